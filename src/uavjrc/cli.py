@@ -1,0 +1,317 @@
+"""The ``uavjrc`` command line (SPEC section 5).
+
+Bad input of any kind ends with exit status 2 and one line on stderr naming
+the file, the field and what is wrong; output files are written atomically
+and only once everything has succeeded.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import click
+
+from .errors import InputError
+from .params import PARAM_NAMES
+
+EXIT_BAD_INPUT = 2
+
+
+# --- parsing helpers ------------------------------------------------------------------
+
+
+def parse_value(text: str) -> Any:
+    """Turn ``--set`` text into a number, a boolean or a string."""
+    lowered = text.strip().lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text.strip()
+
+
+def split_settings(settings: Sequence[str]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Split ``name=value`` strings into parameter overrides and solver options."""
+    params: dict[str, Any] = {}
+    options: dict[str, Any] = {}
+    for item in settings:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise InputError(f"expected name=value, got {item!r}", "--set")
+        if name in PARAM_NAMES:
+            number = parse_value(value)
+            if isinstance(number, bool) or not isinstance(number, int | float):
+                raise InputError(f"must be a number, got {value!r}", "--set", name)
+            params[name] = number
+        else:
+            options[name] = parse_value(value)
+    return params, options
+
+
+def _load(path: str, params: dict[str, Any]):
+    from .scenario import load_scenario
+
+    return load_scenario(path, params)
+
+
+def _read_json(path: str) -> dict[str, Any]:
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read file ({exc.strerror or exc})", path) from None
+    except UnicodeDecodeError:
+        raise InputError("is not UTF-8 text", path) from None
+    try:
+        data = json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"invalid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})", path) from None
+    except InputError as exc:
+        raise exc.with_source(path) from None
+    if not isinstance(data, dict):
+        raise InputError("must hold a JSON object with targets, uavs, gamma and fbs", path)
+    return data
+
+
+def _reject_constant(name: str) -> Any:
+    raise InputError(f"{name} is not a valid number")
+
+
+def _no_options(options: dict[str, Any]) -> None:
+    if options:
+        name = sorted(options)[0]
+        raise InputError("unknown parameter name (see the parameter table in the README)", "--set", name)
+
+
+# --- commands -------------------------------------------------------------------------
+
+SET_OPTION = click.option(
+    "--set",
+    "settings",
+    multiple=True,
+    metavar="NAME=VALUE",
+    help="Override a parameter (SPEC section 1 names) or a solver option; repeatable.",
+)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="uavjrc")
+def cli() -> None:
+    """Plan UAV swarm deployments for joint radar-communication search and rescue (DJRC)."""
+
+
+@cli.group()
+def scenario() -> None:
+    """Make and check scenario files."""
+
+
+@scenario.command("random")
+@click.option("--targets", "n_targets", type=int, required=True, help="Number of targets N (= UAVs M).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Random seed (numpy PCG64).")
+@click.option("--out", type=click.Path(dir_okay=False), required=True, help="Scenario TOML to write.")
+@SET_OPTION
+def scenario_random(n_targets: int, seed: int, out: str, settings: tuple[str, ...]) -> None:
+    """Targets uniform in the area, reproducible for a seed."""
+    from .params import make_params
+    from .scenario import Scenario
+
+    params, options = split_settings(settings)
+    _no_options(options)
+    if n_targets < 1:
+        raise InputError(f"must be at least 1, got {n_targets}", "--targets")
+    sc = Scenario.random(n_targets, seed, make_params(params, "--set"))
+    sc.save(out)
+    click.echo(f"wrote {out}: {n_targets} targets, seed {seed}")
+
+
+@scenario.command("check")
+@click.argument("path", type=str)
+@SET_OPTION
+def scenario_check(path: str, settings: tuple[str, ...]) -> None:
+    """Validate a scenario file and print what it holds."""
+    from .params import Params
+
+    params, options = split_settings(settings)
+    _no_options(options)
+    sc = _load(path, params)
+    defaults = Params()
+    changed = {k: v for k, v in sc.params.model_dump().items() if getattr(defaults, k) != v}
+    click.echo(f"{path}: valid scenario {sc.name!r} with {sc.n_targets} targets")
+    click.echo(
+        "parameters changed from the defaults: " + (", ".join(f"{k}={v:g}" for k, v in changed.items()) or "none")
+    )
+    click.echo(f"{'target':>6} {'x_m':>10} {'y_m':>10} {'weight':>8} {'rcs_m2':>8}")
+    for k, ((x, y), w, r) in enumerate(zip(sc.targets, sc.weights, sc.rcs, strict=True)):
+        click.echo(f"{k:>6} {x:>10.2f} {y:>10.2f} {w:>8.4f} {r:>8.3g}")
+
+
+@cli.command("solve")
+@click.argument("path", type=str)
+@click.option("--method", default="djrc", show_default=True, help="djrc, froc, orfc or optimal.")
+@click.option("--channel", default="fixed", show_default=True, help="Channel model: fixed (paper) or elevation.")
+@click.option("--out", type=click.Path(dir_okay=False), help="Result JSON to write.")
+@SET_OPTION
+def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: tuple[str, ...]) -> None:
+    """Plan a deployment for a scenario and print a summary."""
+    from .channel import make_channel
+    from .solvers import solve, solver_class
+
+    params, options = split_settings(settings)
+    sc = _load(path, params)
+    cls = solver_class(method)
+    cls.Options.parse(options, "--set")  # fail on bad options before any work
+    try:
+        model = make_channel(channel)
+    except ValueError as exc:
+        raise InputError(str(exc), "--channel") from None
+    result = solve(sc, method, channel=model, **options)
+    if out:
+        result.to_json(out)
+    click.echo(result.summary())
+
+
+@cli.command("evaluate")
+@click.argument("path", type=str)
+@click.option("--out", type=click.Path(dir_okay=False), help="Write the re-evaluated result JSON here.")
+def evaluate_cmd(path: str, out: str | None) -> None:
+    """Recompute every figure and constraint from targets, uavs, gamma, fbs and params."""
+    from .evaluation import Deployment, evaluate
+    from .params import make_params
+    from .result import History, SolveResult
+
+    data = _read_json(path)
+    for key in ("targets", "uavs", "gamma", "fbs"):
+        if key not in data:
+            raise InputError("missing (need targets, uavs, gamma and fbs)", path, key)
+    raw_params = data.get("params") or {}
+    if not isinstance(raw_params, dict):
+        raise InputError("must be an object of parameter names and values", path, "params")
+    params = make_params(raw_params, path)
+    dep = Deployment.build(
+        data["targets"],
+        data["uavs"],
+        data["gamma"],
+        data["fbs"],
+        params,
+        data.get("weights"),
+        data.get("rcs_m2"),
+        source=path,
+    )
+    ev = evaluate(dep, params)
+    result = SolveResult(
+        str(data.get("method", "evaluate")),
+        _status_of(data, ev.feasible),
+        "re-evaluated from positions",
+        int(data.get("iterations", 0) or 0),
+        params,
+        dep,
+        ev,
+        History(mode="totals"),
+        0.0,
+    )
+    click.echo(_evaluation_table(result))
+    if out:
+        result.to_json(out)
+
+
+def _status_of(data: dict[str, Any], feasible: bool) -> str:
+    status = data.get("status")
+    if status in ("converged", "infeasible", "max_iter"):
+        return "infeasible" if status == "converged" and not feasible else status
+    return "converged" if feasible else "infeasible"
+
+
+def _evaluation_table(result: Any) -> str:
+    header = (
+        f"{'uav':>4} {'x_m':>9} {'y_m':>9} {'h_m':>7} {'gamma':>6} {'snr_dB':>8} {'d_mn_m':>8} "
+        f"{'range_m':>8} {'rate_kbps':>10}"
+    )
+    lines = [header]
+    for row in result.table():
+        lines.append(
+            f"{row['uav']:>4} {row['x_m']:>9.2f} {row['y_m']:>9.2f} {row['h_m']:>7.2f} "
+            f"{row['gamma']:>6.3f} {row['radar_snr_db']:>8.3f} {row['target_distance_m']:>8.2f} "
+            f"{row['radar_range_m']:>8.2f} {row['rate_bps'] / 1e3:>10.3f}"
+        )
+    ev = result.evaluation
+    lines.append(
+        f"eta_total {result.eta_total_db:.4f} dB, R_total {result.rate_total_bps / 1e6:.6f} Mbit/s, "
+        f"objective {result.objective:.6g}, feasible {ev.feasible}"
+    )
+    for v in ev.violations:
+        who = "FBS" if v.uav is None else f"UAV {v.uav}"
+        lines.append(f"  violates {v.constraint} ({who}): {v.detail}")
+    return "\n".join(lines)
+
+
+@cli.command("compare")
+@click.argument("path", type=str)
+@click.option("--methods", default="djrc,froc,orfc,optimal", show_default=True, help="Comma-separated methods to run.")
+@click.option("--out", type=click.Path(dir_okay=False), help="Write the table as CSV here.")
+@SET_OPTION
+def compare_cmd(path: str, methods: str, out: str | None, settings: tuple[str, ...]) -> None:
+    """Run several methods on one scenario and tabulate them against the optimum."""
+    from .experiments.compare import compare
+
+    params, options = split_settings(settings)
+    sc = _load(path, params)
+    names = [m.strip() for m in methods.split(",") if m.strip()]
+    if not names:
+        raise InputError("name at least one method", "--methods")
+    table = compare(sc, names, options)
+    click.echo(table.to_text())
+    if out:
+        table.to_csv(out)
+
+
+@cli.command("reproduce")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Output folder.")
+@click.option("--quick", is_flag=True, help="10 seeds per point instead of 100.")
+@click.option("--seeds", type=int, default=None, help="Seeds (random layouts) per point.")
+@click.option("--workers", type=int, default=None, help="Local worker processes (default: all cores).")
+@click.option("--scheduler", default=None, help="Address of a running Dask scheduler, e.g. tcp://host:8786.")
+@click.option("--no-optimal", is_flag=True, help="Skip the centralised optimum.")
+def reproduce_cmd(
+    out_dir: str, quick: bool, seeds: int | None, workers: int | None, scheduler: str | None, no_optimal: bool
+) -> None:
+    """Reproduce the paper's evaluation, figures 2 to 5, into a folder."""
+    from .experiments.reproduce import reproduce
+
+    if seeds is not None and seeds < 1:
+        raise InputError(f"must be at least 1, got {seeds}", "--seeds")
+    if workers is not None and workers < 1:
+        raise InputError(f"must be at least 1, got {workers}", "--workers")
+    summary = reproduce(
+        Path(out_dir), quick=quick, seeds=seeds, workers=workers, scheduler=scheduler, include_optimal=not no_optimal
+    )
+    click.echo(summary)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point: run the CLI, turning bad input into one line and exit status 2."""
+    try:
+        cli.main(args=list(argv) if argv is not None else None, prog_name="uavjrc", standalone_mode=False)
+    except InputError as exc:
+        click.echo(f"uavjrc: error: {exc.one_line()}", err=True)
+        return EXIT_BAD_INPUT
+    except click.UsageError as exc:
+        hint = f" (try 'uavjrc {exc.ctx.command_path.partition(' ')[2]} --help')" if exc.ctx else ""
+        click.echo(f"uavjrc: error: {' '.join(exc.format_message().split())}{hint}".replace("  ", " "), err=True)
+        return EXIT_BAD_INPUT
+    except click.exceptions.Abort:
+        click.echo("uavjrc: aborted", err=True)
+        return 130
+    except click.exceptions.Exit as exc:
+        return int(exc.exit_code)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,315 @@
+"""Evaluate a deployment: every figure of merit and every constraint of problem P.
+
+This is the single audit used by every solver, the command line and the
+tests: a result's ``feasible`` flag is whatever this function says about its
+positions, power splits and FBS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from . import model
+from .channel import ChannelModel
+from .errors import InputError
+from .params import Params
+
+Array = NDArray[np.float64]
+
+#: Relative tolerance of every constraint check (a figure within this fraction
+#: of its limit counts as meeting it), so that answers placed on a constraint
+#: boundary by bisection or an NLP solver are not failed by rounding.
+FEASIBILITY_RTOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Deployment:
+    """Where everything is: the decision variables of problem P plus the targets.
+
+    Attributes
+    ----------
+    targets : ndarray (M, 2)
+        Ground target positions (x_n, y_n) [m]; UAV m serves target m.
+    uavs : ndarray (M, 3)
+        UAV positions q_m = (x, y, H) [m].
+    gamma : ndarray (M,)
+        Power split factors (share of p_t for comms).
+    fbs : ndarray (3,)
+        FBS position L^h [m].
+    weights : ndarray (M,)
+        Objective weights, summing to one.
+    rcs : ndarray (M,)
+        Target radar cross-sections [m^2].
+    """
+
+    targets: Array
+    uavs: Array
+    gamma: Array
+    fbs: Array
+    weights: Array
+    rcs: Array
+
+    @classmethod
+    def build(
+        cls,
+        targets: ArrayLike,
+        uavs: ArrayLike,
+        gamma: ArrayLike,
+        fbs: ArrayLike,
+        params: Params,
+        weights: ArrayLike | None = None,
+        rcs: ArrayLike | None = None,
+        source: str | None = None,
+    ) -> Deployment:
+        """Validate shapes and values and build a deployment (raises :class:`InputError`)."""
+        t = _as_array(targets, "targets", source)
+        if t.ndim != 2 or t.shape[1] not in (2, 3) or len(t) == 0:
+            raise InputError(f"must be a non-empty list of [x, y] or [x, y, 0], got shape {t.shape}", source, "targets")
+        m = len(t)
+        q = _as_array(uavs, "uavs", source)
+        if q.shape != (m, 3):
+            raise InputError(f"must be {m} rows of [x, y, h] (one per target), got shape {q.shape}", source, "uavs")
+        g = _as_array(gamma, "gamma", source)
+        if g.shape != (m,):
+            raise InputError(f"must hold {m} numbers (one per UAV), got shape {g.shape}", source, "gamma")
+        f = _as_array(fbs, "fbs", source)
+        if f.shape != (3,):
+            raise InputError(f"must be [x, y, h], got shape {f.shape}", source, "fbs")
+        w = normalise_weights(np.ones(m) if weights is None else weights, m, source)
+        r = np.full(m, params.rcs_m2) if rcs is None else _as_array(rcs, "rcs_m2", source)
+        if r.shape != (m,) or np.any(r <= 0):
+            raise InputError(f"must hold {m} positive numbers", source, "rcs_m2")
+        return cls(t[:, :2].copy(), q, g, f, w, r)
+
+
+def _as_array(value: ArrayLike, name: str, source: str | None) -> Array:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("must be numbers (nested lists of the right shape)", source, name) from None
+    if not np.all(np.isfinite(arr)):
+        raise InputError("must be finite numbers (found NaN or infinity)", source, name)
+    return arr
+
+
+def normalise_weights(weights: ArrayLike, m: int, source: str | None = None) -> Array:
+    """Validate objective weights and scale them to sum to one."""
+    w = _as_array(weights, "weights", source)
+    if w.shape != (m,):
+        raise InputError(f"must hold {m} numbers (one per target), got shape {w.shape}", source, "weights")
+    if np.any(w < 0):
+        raise InputError("must not be negative", source, "weights")
+    if w.sum() <= 0:
+        raise InputError("must not all be zero", source, "weights")
+    return w / w.sum()
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One failed constraint: which, for whom, the value and the limit it breaks.
+
+    ``uav`` is the UAV index, or ``None`` when the FBS breaks it; ``other`` is
+    the second UAV of a C3 pair.
+    """
+
+    constraint: str
+    uav: int | None
+    value: float
+    limit: float
+    detail: str
+    other: int | None = None
+
+    def to_dict(self) -> dict:
+        out = {"constraint": self.constraint, "uav": self.uav, "value": self.value, "limit": self.limit}
+        if self.other is not None:
+            out["other"] = self.other
+        out["detail"] = self.detail
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Violation:
+        return cls(
+            data["constraint"],
+            data.get("uav"),
+            float(data["value"]),
+            float(data["limit"]),
+            data.get("detail", ""),
+            data.get("other"),
+        )
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Every figure of a deployment (SPEC section 2), per UAV and in total.
+
+    Per-UAV arrays have shape (M,). SNRs are linear, distances in metres,
+    rates in bit/s.
+    """
+
+    radar_snr: Array
+    radar_range_m: Array
+    target_distance_m: Array
+    fbs_distance_m: Array
+    channel_gain: Array
+    sinr: Array
+    rate_bps: Array
+    objective: float
+    eta_total: float
+    rate_total_bps: float
+    rate_min_bps: float
+    violations: list[Violation] = field(default_factory=list)
+
+    @property
+    def feasible(self) -> bool:
+        """True when no constraint of problem P fails."""
+        return not self.violations
+
+    @property
+    def eta_total_db(self) -> float:
+        """Total radar SNR eta_t in dB."""
+        return float(10.0 * np.log10(self.eta_total))
+
+    @property
+    def n_rate_satisfied(self) -> int:
+        """Number of UAVs meeting R_min (C2)."""
+        return int(np.count_nonzero(self.rate_bps >= self.rate_min_bps * (1.0 - FEASIBILITY_RTOL)))
+
+
+def evaluate(deployment: Deployment, params: Params, channel: ChannelModel = model.PAPER_CHANNEL) -> Evaluation:
+    """Compute radar SNR, range, SINR, rate, totals and constraint violations.
+
+    Parameters
+    ----------
+    deployment : Deployment
+        Targets, UAV positions, power splits and FBS position.
+    params : Params
+        System parameters.
+    channel : ChannelModel, optional
+        UAV-FBS channel model; the paper's fixed-probability model by default.
+
+    Returns
+    -------
+    Evaluation
+        Every figure and the list of violated constraints (C1-C8 and the FBS
+        height margin), each with its value and limit.
+    """
+    dep = deployment
+    d_target = model.target_distance(dep.uavs, dep.targets)
+    snr = model.radar_snr(dep.gamma, d_target, dep.rcs, params)
+    rng = model.radar_range(dep.gamma, dep.rcs, params)
+    h = model.channel_gain(dep.uavs, dep.fbs, params, channel)
+    psi = model.sinr(model.received_power(dep.gamma, h, params), params)
+    rate = model.rate_from_sinr(psi, params)
+    return Evaluation(
+        radar_snr=snr,
+        radar_range_m=rng,
+        target_distance_m=d_target,
+        fbs_distance_m=model.row_norm(dep.uavs - dep.fbs),
+        channel_gain=h,
+        sinr=psi,
+        rate_bps=rate,
+        objective=float(np.dot(dep.weights, snr)),
+        eta_total=float(snr.sum()),
+        rate_total_bps=float(rate.sum()),
+        rate_min_bps=params.rate_min_bps,
+        violations=find_violations(dep, params, d_target, rng, rate),
+    )
+
+
+def find_violations(dep: Deployment, params: Params, d_target: Array, rng: Array, rate: Array) -> list[Violation]:
+    """List every failed constraint, in the order C1, C2, C3, C5-C8, FBS margin."""
+    tol = FEASIBILITY_RTOL
+    out: list[Violation] = []
+    for m in np.flatnonzero(d_target > rng * (1 + tol)):
+        out.append(
+            Violation(
+                "C1",
+                int(m),
+                float(d_target[m]),
+                float(rng[m]),
+                f"target distance {d_target[m]:.6g} m exceeds radar range {rng[m]:.6g} m",
+            )
+        )
+    for m in np.flatnonzero(rate < params.rate_min_bps * (1 - tol)):
+        out.append(
+            Violation(
+                "C2",
+                int(m),
+                float(rate[m]),
+                params.rate_min_bps,
+                f"rate {rate[m]:.6g} bit/s below R_min {params.rate_min_bps:.6g} bit/s",
+            )
+        )
+    out += separation_violations(dep.uavs, params.d_g_m)
+    out += _box_violations(dep, params)
+    for m in np.flatnonzero((dep.gamma < 0) | (dep.gamma > 1)):
+        limit = 0.0 if dep.gamma[m] < 0 else 1.0
+        out.append(Violation("C8", int(m), float(dep.gamma[m]), limit, f"gamma {dep.gamma[m]:.6g} outside [0, 1]"))
+    gap = dep.fbs[2] - dep.uavs[:, 2]
+    for m in np.flatnonzero(gap < params.d_h_m - tol * params.h_max_m):
+        out.append(
+            Violation(
+                "FBS_MARGIN",
+                int(m),
+                float(gap[m]),
+                params.d_h_m,
+                f"FBS only {gap[m]:.6g} m above this UAV, margin d_h is {params.d_h_m:.6g} m",
+            )
+        )
+    return out
+
+
+def close_pairs(positions: Array, min_distance: float) -> tuple[NDArray[np.intp], Array]:
+    """Pairs (i < j) closer than ``min_distance`` [m], found with a k-d tree in O(M log M)."""
+    limit = min_distance * (1 - FEASIBILITY_RTOL)
+    pairs = cKDTree(positions).query_pairs(limit, output_type="ndarray")
+    if len(pairs) == 0:
+        return pairs.reshape(0, 2), np.empty(0)
+    dist = model.row_norm(positions[pairs[:, 0]] - positions[pairs[:, 1]])
+    keep = dist < limit
+    order = np.lexsort((pairs[keep, 1], pairs[keep, 0]))
+    return pairs[keep][order], dist[keep][order]
+
+
+def separation_violations(uavs: Array, d_g: float) -> list[Violation]:
+    """C3 violations: every UAV pair closer than ``d_g``."""
+    pairs, dist = close_pairs(uavs, d_g)
+    return [
+        Violation("C3", int(i), float(d), d_g, f"only {d:.6g} m from UAV {j}, separation d_g is {d_g:.6g} m", int(j))
+        for (i, j), d in zip(pairs, dist, strict=True)
+    ]
+
+
+def _box_violations(dep: Deployment, params: Params) -> list[Violation]:
+    tol = FEASIBILITY_RTOL
+    out: list[Violation] = []
+    bounds = (
+        ("C5", 0, "x", params.x_min_m, params.x_max_m),
+        ("C6", 1, "y", params.y_min_m, params.y_max_m),
+        ("C7", 2, "height", 0.0, params.h_max_m),
+    )
+    points = np.vstack([dep.uavs, dep.fbs[None, :]])
+    fbs_row = len(dep.uavs)
+    for name, axis, label, lo, hi in bounds:
+        slack = tol * (hi - lo)
+        coord = points[:, axis]
+        # C7 is strict at the bottom (0 < H): a height of exactly zero fails.
+        low = coord <= lo if name == "C7" else coord < lo - slack
+        for m in np.flatnonzero(low | (coord > hi + slack)):
+            who = None if m == fbs_row else int(m)
+            limit = lo if low[m] else hi
+            subject = "FBS" if who is None else "UAV"
+            out.append(
+                Violation(
+                    name,
+                    who,
+                    float(coord[m]),
+                    limit,
+                    f"{subject} {label} {coord[m]:.6g} m outside [{lo:.6g}, {hi:.6g}] m",
+                )
+            )
+    return out

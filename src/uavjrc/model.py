@@ -1,0 +1,133 @@
+"""The system model of SPEC section 2 as vectorised numpy functions.
+
+Arrays have a leading axis over UAVs: positions ``(M, 3)`` in metres,
+power split factors ``gamma`` ``(M,)`` in [0, 1]. Equation numbers are the
+paper's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .channel import ChannelModel, FixedProbabilityChannel
+from .params import Params
+
+Array = NDArray[np.float64]
+PAPER_CHANNEL = FixedProbabilityChannel()
+
+
+def row_norm(vectors: Array) -> Array:
+    """Euclidean norm of each row of ``vectors`` (M, k)."""
+    return np.sqrt(np.einsum("ij,ij->i", vectors, vectors))
+
+
+def radar_power(gamma: ArrayLike, params: Params) -> Array:
+    """Radar transmit power p^r = (1 - gamma) p_t [W]."""
+    return (1.0 - np.asarray(gamma, dtype=float)) * params.p_total_w
+
+
+def comm_power(gamma: ArrayLike, params: Params) -> Array:
+    """Comms transmit power p^c = gamma p_t [W]."""
+    return np.asarray(gamma, dtype=float) * params.p_total_w
+
+
+def radar_constant(rcs: ArrayLike, params: Params) -> Array:
+    """g^T g^R lambda^2 sigma / ((4 pi)^3 Gamma B^r) [m^4 / W], shared by eqs. (1) and (4)."""
+    numerator = params.gain_uav_tx * params.gain_uav_rx * params.wavelength_m**2
+    denominator = (4.0 * math.pi) ** 3 * params.radar_noise_j * params.bandwidth_radar_hz
+    return numerator * np.asarray(rcs, dtype=float) / denominator
+
+
+def target_distance(uavs: Array, targets: Array) -> Array:
+    """d_mn of eq. (2): 3-D distance from each UAV to its ground target [m].
+
+    ``targets`` may be ``(M, 2)`` ground coordinates or ``(M, 3)`` with z = 0.
+    """
+    offset = uavs.copy()
+    offset[:, :2] -= targets[:, :2]
+    return row_norm(offset)
+
+
+def radar_snr(gamma: ArrayLike, distance: ArrayLike, rcs: ArrayLike, params: Params) -> Array:
+    """Radar SNR eta_m of eq. (1) [linear] at UAV-target distance ``distance`` [m]."""
+    d = np.asarray(distance, dtype=float)
+    return radar_power(gamma, params) * radar_constant(rcs, params) / d**4
+
+
+def radar_range(gamma: ArrayLike, rcs: ArrayLike, params: Params) -> Array:
+    """Maximum detection range R_m of eq. (4) [m] at SNR eta_min."""
+    return (radar_power(gamma, params) * radar_constant(rcs, params) / params.snr_min) ** 0.25
+
+
+def channel_gain(uavs: Array, fbs: ArrayLike, params: Params, channel: ChannelModel = PAPER_CHANNEL) -> Array:
+    """Average channel power gain h_m between each UAV and the FBS, eq. (5)."""
+    return channel.gain(uavs - np.asarray(fbs, dtype=float), params)
+
+
+def received_power(gamma: ArrayLike, gain: ArrayLike, params: Params) -> Array:
+    """Power of each UAV's comms signal at the FBS: p^c g^T g_h^R h [W]."""
+    return comm_power(gamma, params) * params.gain_uav_tx * params.gain_fbs_rx * np.asarray(gain)
+
+
+def sinr_from_received(received: Array, total_received: float | Array, params: Params) -> Array:
+    """SINR of eq. (6) given own received power and the total at the FBS.
+
+    All UAVs share one comms channel, so the interference to UAV m is the
+    total received power minus its own.
+    """
+    interference = np.maximum(total_received - received, 0.0)
+    return received / (interference + params.comm_noise_w)
+
+
+def sinr(received: Array, params: Params) -> Array:
+    """SINR of eq. (6) for every UAV from the vector of received powers [W]."""
+    return sinr_from_received(received, received.sum(), params)
+
+
+def rate_from_sinr(sinr_values: ArrayLike, params: Params) -> Array:
+    """Shannon rate r_m = B^c log2(1 + Psi_m) of eq. (7) [bit/s]."""
+    return params.bandwidth_comm_hz * np.log1p(np.asarray(sinr_values)) / math.log(2.0)
+
+
+def rates(
+    uavs: Array,
+    gamma: ArrayLike,
+    fbs: ArrayLike,
+    params: Params,
+    channel: ChannelModel = PAPER_CHANNEL,
+) -> Array:
+    """Data rate of every UAV to the FBS [bit/s] (eqs. 5-7)."""
+    received = received_power(gamma, channel_gain(uavs, fbs, params, channel), params)
+    return rate_from_sinr(sinr(received, params), params)
+
+
+def sum_rate_and_grad(
+    received_unit: Array, delta: Array, params: Params, channel: ChannelModel = PAPER_CHANNEL
+) -> tuple[float, Array]:
+    """Sum rate R_t [bit/s] and its exact gradient with respect to the FBS position [bit/s/m].
+
+    Parameters
+    ----------
+    received_unit : ndarray (M,)
+        ``p^c g^T g_h^R`` per UAV [W], the received power per unit channel gain.
+    delta : ndarray (M, 3)
+        UAV minus FBS positions [m].
+    params : Params
+    channel : ChannelModel
+    """
+    h, dh_ddelta = channel.gain_grad(delta, params)
+    s = received_unit * h
+    total = s.sum()
+    denom = total - s + params.comm_noise_w  # interference + noise, per UAV
+    psi = s / denom
+    scale = params.bandwidth_comm_hz / math.log(2.0)
+    # d S_u / d L = -received_unit_u dh_u/d delta_u (the gain depends on q - L only).
+    ds = -(received_unit[:, None] * dh_ddelta)
+    dtotal = ds.sum(axis=0)
+    # r_m = scale * [log(denom_m + s_m) - log(denom_m)], with denom_m + s_m = total + N.
+    grad = scale * (len(s) * dtotal / (total + params.comm_noise_w))
+    grad -= scale * ((dtotal[None, :] - ds) / denom[:, None]).sum(axis=0)
+    return float(scale * np.log1p(psi).sum()), grad

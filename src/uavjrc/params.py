@@ -1,0 +1,133 @@
+"""The parameter set of SPEC section 1: one validated, immutable object.
+
+Every name here is used verbatim in scenario files, ``--set name=value``
+overrides and result JSON. SI units; gains and probabilities are linear.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .errors import InputError
+
+_POS = {"gt": 0.0}
+_NONNEG = {"ge": 0.0}
+_PROB = {"ge": 0.0, "le": 1.0}
+
+
+class Params(BaseModel):
+    """System parameters with the paper's defaults (Table I) and SPEC assumptions.
+
+    Attributes are in SI units: metres, watts, hertz, kelvin, bit/s.
+    ``snr_min_db`` and ``noise_figure_db`` are in dB; everything else linear.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
+
+    x_min_m: float = Field(0.0, description="Area lower x bound X_min [m]")
+    x_max_m: float = Field(1000.0, description="Area upper x bound X_max [m]")
+    y_min_m: float = Field(0.0, description="Area lower y bound Y_min [m]")
+    y_max_m: float = Field(1000.0, description="Area upper y bound Y_max [m]")
+    h_max_m: float = Field(100.0, description="Maximum flight height H_max [m]", **_POS)
+    d_g_m: float = Field(40.0, description="UAV separation and start height d_g [m]", **_POS)
+    d_h_m: float = Field(10.0, description="FBS height margin above the highest UAV d_h [m]", **_NONNEG)
+    p_total_w: float = Field(30.0, description="Total transmit power per UAV p_t [W]", **_POS)
+    bandwidth_comm_hz: float = Field(40e6, description="Communication bandwidth B^c [Hz]", **_POS)
+    bandwidth_radar_hz: float = Field(20e6, description="Radar bandwidth B^r [Hz]", **_POS)
+    carrier_hz: float = Field(5e9, description="Carrier frequency f_c [Hz]", **_POS)
+    light_speed_m_per_s: float = Field(3e8, description="Speed of light C [m/s]", **_POS)
+    boltzmann_j_per_k: float = Field(1.38e-23, description="Boltzmann constant k [J/K]", **_POS)
+    gain_uav_tx: float = Field(20.0, description="UAV transmit antenna gain g^T [linear]", **_POS)
+    gain_uav_rx: float = Field(20.0, description="UAV radar receive antenna gain g^R [linear]", **_POS)
+    gain_fbs_rx: float = Field(20.0, description="FBS receive antenna gain g_h^R [linear]", **_POS)
+    noise_psd_w_per_hz: float = Field(0.5e-10, description="Comms noise PSD delta_0 [W/Hz]", **_POS)
+    noise_temp_k: float = Field(290.0, description="Radar noise temperature T0 [K]", **_POS)
+    noise_figure_db: float = Field(5.0, description="Radar noise figure F [dB]")
+    probing_loss: float = Field(0.8, description="Radar probing loss l [linear]", **_POS)
+    los_prob: float = Field(0.95, description="LoS probability xi^LoS", **_PROB)
+    nlos_prob: float = Field(0.5, description="NLoS probability xi^NLoS", **_PROB)
+    mu_los: float = Field(0.5, description="LoS attenuation factor mu^LoS", **_POS)
+    mu_nlos: float = Field(2.0, description="NLoS attenuation factor mu^NLoS", **_POS)
+    rate_min_bps: float = Field(0.1e6, description="Minimum UAV data rate R_min [bit/s]", **_NONNEG)
+    snr_min_db: float = Field(0.0, description="Minimum radar SNR eta_min [dB]")
+    rcs_m2: float = Field(1.0, description="Default target radar cross-section sigma [m^2]", **_POS)
+
+    @model_validator(mode="after")
+    def _check_box(self) -> Params:
+        if self.x_min_m >= self.x_max_m:
+            raise ValueError(f"x_min_m ({self.x_min_m}) must be below x_max_m ({self.x_max_m})")
+        if self.y_min_m >= self.y_max_m:
+            raise ValueError(f"y_min_m ({self.y_min_m}) must be below y_max_m ({self.y_max_m})")
+        return self
+
+    # --- derived constants (SPEC section 2) -------------------------------------------
+    @property
+    def wavelength_m(self) -> float:
+        """Carrier wavelength lambda = C / f_c [m]."""
+        return self.light_speed_m_per_s / self.carrier_hz
+
+    @property
+    def radar_noise_j(self) -> float:
+        """Gamma = k T0 F l [J], the radar noise factor of eq. (1)."""
+        noise_figure = 10.0 ** (self.noise_figure_db / 10.0)
+        return self.boltzmann_j_per_k * self.noise_temp_k * noise_figure * self.probing_loss
+
+    @property
+    def k0(self) -> float:
+        """K0 = (4 pi f_c / C)^2 [1/m^2], the free-space constant of eq. (5)."""
+        return (4.0 * math.pi * self.carrier_hz / self.light_speed_m_per_s) ** 2
+
+    @property
+    def snr_min(self) -> float:
+        """eta_min as a linear ratio."""
+        return 10.0 ** (self.snr_min_db / 10.0)
+
+    @property
+    def comm_noise_w(self) -> float:
+        """Comms noise power B^c delta_0 [W] in the SINR denominator of eq. (6)."""
+        return self.bandwidth_comm_hz * self.noise_psd_w_per_hz
+
+    @property
+    def sinr_min(self) -> float:
+        """SINR that gives exactly R_min through eq. (7): 2^(R_min/B^c) - 1."""
+        return math.expm1(self.rate_min_bps / self.bandwidth_comm_hz * math.log(2.0))
+
+    def replace(self, **changes: Any) -> Params:
+        """Return a validated copy with ``changes`` applied."""
+        return make_params({**self.model_dump(), **changes})
+
+
+PARAM_NAMES: tuple[str, ...] = tuple(Params.model_fields)
+
+
+def make_params(values: Mapping[str, Any] | None = None, source: str | None = None) -> Params:
+    """Build :class:`Params` from a mapping, raising :class:`InputError` on bad input.
+
+    Integers are accepted for float fields; strings, booleans, NaN and
+    infinities are not.
+
+    Parameters
+    ----------
+    values : mapping, optional
+        Any subset of :data:`PARAM_NAMES`; the rest keep their defaults.
+    source : str, optional
+        Name of the file the values came from, for error messages.
+    """
+    values = dict(values or {})
+    for name, value in values.items():
+        if name not in Params.model_fields:
+            raise InputError(f"unknown parameter {name!r}", source, "params")
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(f"must be a number, got {value!r}", source, f"params.{name}")
+        values[name] = float(value)
+    try:
+        return Params(**values)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in err.get("loc", ()))
+        field = f"params.{loc}" if loc else "params"
+        raise InputError(err["msg"].removeprefix("Value error, "), source, field) from None

@@ -1,0 +1,338 @@
+"""The one result type every solver returns, with JSON round-trip and table export."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .channel import ChannelModel
+from .evaluation import Deployment, Evaluation, Violation, evaluate
+from .model import PAPER_CHANNEL
+from .params import Params
+from .util import atomic_write_text
+
+Array = NDArray[np.float64]
+STATUSES = ("converged", "infeasible", "max_iter")
+HISTORY_MODES = ("full", "totals")
+#: Above this many UAVs the default history keeps totals only (SPEC 3.9).
+FULL_HISTORY_MAX_UAVS = 1000
+
+
+@dataclass
+class History:
+    """Per-iteration record of a run; entry 0 is the start.
+
+    ``eta_total`` (linear), ``rate_total_bps`` and ``n_satisfied`` always; in
+    ``full`` mode also UAV positions (T+1, M, 3) [m], ``gamma`` (T+1, M) and
+    FBS positions (T+1, 3) [m].
+    """
+
+    mode: str = "full"
+    eta_total: list[float] = field(default_factory=list)
+    rate_total_bps: list[float] = field(default_factory=list)
+    n_satisfied: list[int] = field(default_factory=list)
+    uavs: list[Array] = field(default_factory=list)
+    gamma: list[Array] = field(default_factory=list)
+    fbs: list[Array] = field(default_factory=list)
+
+    def record(
+        self, eta_total: float, rate_total_bps: float, n_satisfied: int, uavs: Array, gamma: Array, fbs: Array
+    ) -> None:
+        """Append one iteration's totals (and, in full mode, its state)."""
+        self.eta_total.append(float(eta_total))
+        self.rate_total_bps.append(float(rate_total_bps))
+        self.n_satisfied.append(int(n_satisfied))
+        if self.mode == "full":
+            self.uavs.append(uavs.copy())
+            self.gamma.append(gamma.copy())
+            self.fbs.append(np.array(fbs, dtype=float))
+
+    def __len__(self) -> int:
+        return len(self.eta_total)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "mode": self.mode,
+            "eta_total": self.eta_total,
+            "rate_total_bps": self.rate_total_bps,
+            "n_satisfied": self.n_satisfied,
+        }
+        if self.mode == "full":
+            out["uavs"] = [u.tolist() for u in self.uavs]
+            out["gamma"] = [g.tolist() for g in self.gamma]
+            out["fbs"] = [f.tolist() for f in self.fbs]
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None) -> History:
+        data = data or {"mode": "totals"}
+        return cls(
+            mode=data.get("mode", "totals"),
+            eta_total=[float(v) for v in data.get("eta_total", [])],
+            rate_total_bps=[float(v) for v in data.get("rate_total_bps", [])],
+            n_satisfied=[int(v) for v in data.get("n_satisfied", [])],
+            uavs=[np.asarray(u, dtype=float) for u in data.get("uavs", [])],
+            gamma=[np.asarray(g, dtype=float) for g in data.get("gamma", [])],
+            fbs=[np.asarray(f, dtype=float) for f in data.get("fbs", [])],
+        )
+
+
+@dataclass
+class SolveResult:
+    """Outcome of :func:`uavjrc.solve`, the same for every method.
+
+    Like ``scipy.optimize.OptimizeResult``: ``status`` says how the run ended
+    (``converged``, ``infeasible`` or ``max_iter``), ``success`` is true only
+    when it converged with every constraint met, ``message`` says why in
+    words, ``iterations`` counts outer iterations. ``feasible`` is the verdict
+    of :func:`uavjrc.evaluation.evaluate` on the final deployment, never the
+    solver's own claim.
+    """
+
+    method: str
+    status: str
+    message: str
+    iterations: int
+    params: Params
+    deployment: Deployment
+    evaluation: Evaluation
+    history: History
+    elapsed_s: float
+    options: dict[str, Any] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    # --- construction -------------------------------------------------------------
+    @classmethod
+    def build(
+        cls,
+        method: str,
+        status: str,
+        message: str,
+        iterations: int,
+        deployment: Deployment,
+        params: Params,
+        *,
+        history: History | None = None,
+        elapsed_s: float = 0.0,
+        options: dict[str, Any] | None = None,
+        info: dict[str, Any] | None = None,
+        channel: ChannelModel = PAPER_CHANNEL,
+    ) -> SolveResult:
+        """Audit ``deployment`` and assemble the result.
+
+        A ``converged`` status whose deployment fails the audit is turned into
+        ``infeasible``, so that a result never claims feasibility it lacks.
+        """
+        if status not in STATUSES:
+            raise ValueError(f"unknown status {status!r}")
+        ev = evaluate(deployment, params, channel)
+        if status == "converged" and not ev.feasible:
+            status = "infeasible"
+            message = f"{message}; but the final audit finds {summarise_violations(ev.violations)}"
+        return cls(
+            method,
+            status,
+            message,
+            iterations,
+            params,
+            deployment,
+            ev,
+            history or History(mode="totals"),
+            elapsed_s,
+            dict(options or {}),
+            dict(info or {}),
+        )
+
+    # --- figures ----------------------------------------------------------------
+    @property
+    def feasible(self) -> bool:
+        return self.evaluation.feasible
+
+    @property
+    def success(self) -> bool:
+        return self.status == "converged" and self.feasible
+
+    @property
+    def violations(self) -> list[Violation]:
+        return self.evaluation.violations
+
+    @property
+    def objective(self) -> float:
+        """sum_m w_m eta_m (linear)."""
+        return self.evaluation.objective
+
+    @property
+    def eta_total(self) -> float:
+        return self.evaluation.eta_total
+
+    @property
+    def eta_total_db(self) -> float:
+        return self.evaluation.eta_total_db
+
+    @property
+    def rate_total_bps(self) -> float:
+        return self.evaluation.rate_total_bps
+
+    @property
+    def uavs(self) -> Array:
+        return self.deployment.uavs
+
+    @property
+    def gamma(self) -> Array:
+        return self.deployment.gamma
+
+    @property
+    def fbs(self) -> Array:
+        return self.deployment.fbs
+
+    def gap_db(self, reference: SolveResult) -> float:
+        """Optimality gap 10 log10(objective_reference / objective_self) [dB]."""
+        return float(10.0 * math.log10(reference.objective / self.objective))
+
+    # --- export ------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The result JSON of SPEC section 5."""
+        dep, ev = self.deployment, self.evaluation
+        return {
+            "method": self.method,
+            "status": self.status,
+            "feasible": self.feasible,
+            "success": self.success,
+            "message": self.message,
+            "iterations": self.iterations,
+            "objective": self.objective,
+            "eta_total": self.eta_total,
+            "eta_total_db": self.eta_total_db,
+            "rate_total_bps": self.rate_total_bps,
+            "params": self.params.model_dump(),
+            "targets": np.column_stack([dep.targets, np.zeros(len(dep.targets))]).tolist(),
+            "weights": dep.weights.tolist(),
+            "rcs_m2": dep.rcs.tolist(),
+            "uavs": dep.uavs.tolist(),
+            "gamma": dep.gamma.tolist(),
+            "fbs": dep.fbs.tolist(),
+            "radar_snr": ev.radar_snr.tolist(),
+            "radar_range_m": ev.radar_range_m.tolist(),
+            "sinr": ev.sinr.tolist(),
+            "rate_bps": ev.rate_bps.tolist(),
+            "violations": [v.to_dict() for v in ev.violations],
+            "history": self.history.to_dict(),
+            "elapsed_s": self.elapsed_s,
+            "options": self.options,
+            "info": self.info,
+        }
+
+    def to_json(self, path: str | Path | None = None) -> str:
+        """Serialise to JSON; with ``path``, also write the file atomically."""
+        text = json.dumps(self.to_dict(), indent=1, allow_nan=False, default=_jsonable)
+        if path is not None:
+            atomic_write_text(Path(path), text + "\n")
+        return text
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], channel: ChannelModel = PAPER_CHANNEL) -> SolveResult:
+        """Rebuild a result from its JSON dictionary (figures are re-evaluated)."""
+        from .params import make_params  # local: params <- result is the usual direction
+
+        params = make_params(data.get("params"))
+        dep = Deployment.build(
+            data["targets"], data["uavs"], data["gamma"], data["fbs"], params, data.get("weights"), data.get("rcs_m2")
+        )
+        ev = evaluate(dep, params, channel)
+        return cls(
+            data.get("method", "unknown"),
+            data.get("status", "max_iter"),
+            data.get("message", ""),
+            int(data.get("iterations", 0)),
+            params,
+            dep,
+            ev,
+            History.from_dict(data.get("history")),
+            float(data.get("elapsed_s", 0.0)),
+            dict(data.get("options", {})),
+            dict(data.get("info", {})),
+        )
+
+    def table(self) -> list[dict[str, float]]:
+        """One row per UAV: position, gamma, radar SNR (dB), range, distance and rate."""
+        dep, ev = self.deployment, self.evaluation
+        return [
+            {
+                "uav": m,
+                "target_x_m": dep.targets[m, 0],
+                "target_y_m": dep.targets[m, 1],
+                "x_m": dep.uavs[m, 0],
+                "y_m": dep.uavs[m, 1],
+                "h_m": dep.uavs[m, 2],
+                "gamma": dep.gamma[m],
+                "radar_snr_db": 10 * math.log10(ev.radar_snr[m]),
+                "target_distance_m": ev.target_distance_m[m],
+                "radar_range_m": ev.radar_range_m[m],
+                "rate_bps": ev.rate_bps[m],
+            }
+            for m in range(len(dep.uavs))
+        ]
+
+    def to_csv(self, path: str | Path | None = None) -> str:
+        """The per-UAV :meth:`table` as CSV text (written atomically with ``path``)."""
+        rows = self.table()
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+        if path is not None:
+            atomic_write_text(Path(path), buf.getvalue())
+        return buf.getvalue()
+
+    def plot(self, ax: Any = None, **kwargs: Any) -> Any:
+        """Plot the deployment (and trajectories, with a full history); see :mod:`uavjrc.plotting`."""
+        from . import plotting
+
+        return plotting.plot_result(self, ax=ax, **kwargs)
+
+    def summary(self) -> str:
+        """A few human-readable lines."""
+        ev = self.evaluation
+        lines = [
+            f"method      {self.method}",
+            f"status      {self.status} ({self.message})",
+            f"feasible    {self.feasible}",
+            f"iterations  {self.iterations}",
+            f"eta_total   {self.eta_total_db:.3f} dB  (objective {self.objective:.6g})",
+            f"rate_total  {self.rate_total_bps / 1e6:.4f} Mbit/s  "
+            f"({ev.n_rate_satisfied}/{len(ev.rate_bps)} UAVs >= R_min)",
+            f"fbs         ({self.fbs[0]:.2f}, {self.fbs[1]:.2f}, {self.fbs[2]:.2f}) m",
+            f"elapsed     {self.elapsed_s:.4f} s",
+        ]
+        if ev.violations:
+            lines.append(f"violations  {summarise_violations(ev.violations)}")
+        return "\n".join(lines)
+
+
+def summarise_violations(violations: list[Violation], most: int = 5) -> str:
+    """Short text naming the failed constraints and who fails them."""
+    by_constraint: dict[str, list[str]] = {}
+    for v in violations:
+        who = "FBS" if v.uav is None else f"UAV {v.uav}"
+        by_constraint.setdefault(v.constraint, []).append(who)
+    parts = []
+    for name, who in by_constraint.items():
+        shown = ", ".join(who[:most]) + (f" and {len(who) - most} more" if len(who) > most else "")
+        parts.append(f"{name} fails for {shown}")
+    return "; ".join(parts) if parts else "no violations"
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"cannot serialise {type(value).__name__}")

@@ -1,0 +1,193 @@
+"""Scenarios: the ground targets and the parameters, with the TOML format of SPEC section 5."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InputError
+from .evaluation import normalise_weights
+from .params import Params, make_params
+from .util import atomic_write_text
+
+Array = NDArray[np.float64]
+_TARGET_KEYS = {"x", "y", "weight", "rcs_m2"}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Ground targets and parameters of one problem instance.
+
+    Attributes
+    ----------
+    targets : ndarray (N, 2)
+        Target ground positions (x_n, y_n) [m]; one UAV is assigned to each.
+    params : Params
+        System parameters.
+    weights : ndarray (N,)
+        Objective weights w_n, normalised to sum to one.
+    rcs : ndarray (N,)
+        Radar cross-section sigma_n of each target [m^2].
+    name : str
+        A label carried into results.
+    """
+
+    targets: Array
+    params: Params = field(default_factory=Params)
+    weights: Array | None = None
+    rcs: Array | None = None
+    name: str = "scenario"
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.targets, dtype=float)
+        if t.ndim != 2 or t.shape[1] not in (2, 3) or len(t) == 0:
+            raise InputError(f"need at least one target as [x, y], got shape {t.shape}", None, "targets")
+        n = len(t)
+        w = np.ones(n) if self.weights is None else self.weights
+        r = np.full(n, self.params.rcs_m2) if self.rcs is None else np.asarray(self.rcs, dtype=float)
+        object.__setattr__(self, "targets", t[:, :2].copy())
+        object.__setattr__(self, "weights", normalise_weights(w, n))
+        object.__setattr__(self, "rcs", r)
+        self._check()
+
+    def _check(self) -> None:
+        p = self.params
+        if not np.all(np.isfinite(self.targets)):
+            raise InputError("must be finite numbers", None, "targets")
+        if self.rcs.shape != (self.n_targets,) or not np.all(np.isfinite(self.rcs)) or np.any(self.rcs <= 0):
+            raise InputError("must be positive finite numbers, one per target", None, "rcs_m2")
+        x, y = self.targets.T
+        outside = (x < p.x_min_m) | (x > p.x_max_m) | (y < p.y_min_m) | (y > p.y_max_m)
+        if outside.any():
+            k = int(np.flatnonzero(outside)[0])
+            box = f"[{p.x_min_m:g}, {p.x_max_m:g}] x [{p.y_min_m:g}, {p.y_max_m:g}] m"
+            raise InputError(f"({x[k]:g}, {y[k]:g}) lies outside the area {box}", None, f"targets[{k}]")
+
+    @property
+    def n_targets(self) -> int:
+        """Number of targets N (= number of UAVs M)."""
+        return len(self.targets)
+
+    def with_params(self, **changes: Any) -> Scenario:
+        """Copy with some parameters changed (validated)."""
+        return Scenario(self.targets, self.params.replace(**changes), self.weights, self.rcs, self.name)
+
+    @classmethod
+    def random(cls, n_targets: int, seed: int, params: Params | None = None, name: str | None = None) -> Scenario:
+        """Targets uniform in the area, reproducible on any machine for a given seed.
+
+        Uses numpy's PCG64 generator (``default_rng(seed)``), whose stream is
+        fixed across platforms and numpy versions.
+        """
+        if n_targets < 1:
+            raise InputError(f"need at least one target, got {n_targets}", None, "--targets")
+        p = params or Params()
+        rng = np.random.default_rng(seed)
+        xy = rng.uniform(size=(n_targets, 2))
+        lo = np.array([p.x_min_m, p.y_min_m])
+        hi = np.array([p.x_max_m, p.y_max_m])
+        return cls(lo + xy * (hi - lo), p, name=name or f"random-{n_targets}-seed{seed}")
+
+    @classmethod
+    def demo(cls) -> Scenario:
+        """The built-in 3-target scenario of the paper's Figs. 2-3 (a layout chosen here)."""
+        return cls(np.array([[300.0, 350.0], [520.0, 640.0], [650.0, 380.0]]), name="demo-3")
+
+    # --- TOML ---------------------------------------------------------------------
+    def to_toml(self) -> str:
+        """The scenario in the TOML format of SPEC section 5 (all parameters written)."""
+        lines = [f"name = {_toml_str(self.name)}", "", "[params]"]
+        lines += [f"{k} = {_toml_float(v)}" for k, v in self.params.model_dump().items()]
+        for (x, y), w, r in zip(self.targets, self.weights, self.rcs, strict=True):
+            lines += [
+                "",
+                "[[targets]]",
+                f"x = {_toml_float(x)}",
+                f"y = {_toml_float(y)}",
+                f"weight = {_toml_float(w)}",
+                f"rcs_m2 = {_toml_float(r)}",
+            ]
+        return "\n".join(lines) + "\n"
+
+    def save(self, path: str | Path) -> None:
+        """Write the scenario to ``path`` atomically (never half-written)."""
+        atomic_write_text(Path(path), self.to_toml())
+
+
+def _toml_float(value: float) -> str:
+    return repr(float(value))
+
+
+def _toml_str(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def scenario_from_mapping(
+    data: Mapping[str, Any], source: str | None = None, overrides: Mapping[str, Any] | None = None
+) -> Scenario:
+    """Build a scenario from parsed TOML, applying parameter ``overrides`` last."""
+    unknown = set(data) - {"name", "params", "targets"}
+    if unknown:
+        raise InputError(f"unknown key {sorted(unknown)[0]!r} (expected name, params, targets)", source)
+    name = data.get("name", Path(source).stem if source else "scenario")
+    if not isinstance(name, str):
+        raise InputError(f"must be a string, got {name!r}", source, "name")
+    raw_params = data.get("params", {})
+    if not isinstance(raw_params, Mapping):
+        raise InputError("must be a table of parameter names and values", source, "params")
+    params = make_params({**raw_params, **(overrides or {})}, source)
+    targets = data.get("targets")
+    if not isinstance(targets, Sequence) or isinstance(targets, str) or len(targets) == 0:
+        raise InputError("need at least one [[targets]] entry with x and y", source, "targets")
+    xy, weights, rcs = _parse_targets(targets, params, source)
+    try:
+        return Scenario(xy, params, weights, rcs, name)
+    except InputError as exc:
+        raise exc.with_source(source or "scenario") from None
+
+
+def _parse_targets(targets: Sequence[Any], params: Params, source: str | None) -> tuple[Array, Array, Array]:
+    rows = []
+    for k, entry in enumerate(targets):
+        where = f"targets[{k}]"
+        if not isinstance(entry, Mapping):
+            raise InputError("must be a table with x and y", source, where)
+        extra = set(entry) - _TARGET_KEYS
+        if extra:
+            raise InputError(f"unknown key {sorted(extra)[0]!r} (expected x, y, weight, rcs_m2)", source, where)
+        for key in ("x", "y"):
+            if key not in entry:
+                raise InputError(f"missing {key!r}", source, where)
+        row = [entry["x"], entry["y"], entry.get("weight", 1.0), entry.get("rcs_m2", params.rcs_m2)]
+        for key, value in zip(("x", "y", "weight", "rcs_m2"), row, strict=True):
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                raise InputError(f"must be a finite number, got {value!r}", source, f"{where}.{key}")
+        if row[3] <= 0:
+            raise InputError(f"must be positive, got {row[3]!r}", source, f"{where}.rcs_m2")
+        rows.append([float(v) for v in row])
+    arr = np.array(rows)
+    return arr[:, :2], arr[:, 2], arr[:, 3]
+
+
+def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """Read a scenario TOML file; raises :class:`InputError` naming file and field."""
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read file ({exc.strerror or exc})", source) from None
+    except UnicodeDecodeError:
+        raise InputError("is not UTF-8 text", source) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"invalid TOML ({exc})", source) from None
+    return scenario_from_mapping(data, source, overrides)
