@@ -1,0 +1,1 @@
+"""Experiments built on :func:`uavjrc.solve`: method comparison and the paper's evaluation."""
