@@ -7,6 +7,7 @@ positions, power splits and FBS.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,6 +70,9 @@ class Deployment:
         t = _as_array(targets, "targets", source)
         if t.ndim != 2 or t.shape[1] not in (2, 3) or len(t) == 0:
             raise InputError(f"must be a non-empty list of [x, y] or [x, y, 0], got shape {t.shape}", source, "targets")
+        if t.shape[1] == 3 and np.any(t[:, 2] != 0):
+            k = int(np.flatnonzero(t[:, 2] != 0)[0])
+            raise InputError(f"ground targets have z = 0, got {t[k, 2]:g}", source, f"targets[{k}]")
         m = len(t)
         q = _as_array(uavs, "uavs", source)
         if q.shape != (m, 3):
@@ -87,13 +91,40 @@ class Deployment:
 
 
 def _as_array(value: ArrayLike, name: str, source: str | None) -> Array:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError("must be numbers (nested lists of the right shape)", source, name) from None
+    """Strictly convert numbers (nested lists or an array) to a finite float array.
+
+    Unlike ``np.asarray(value, dtype=float)`` this refuses strings (``"1.0"``)
+    and booleans, which numpy would silently turn into numbers.
+    """
+    if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":
+        arr = value.astype(float)
+    else:
+        bad = _first_non_number(value, name)
+        if bad is not None:
+            where, item = bad
+            raise InputError(f"must be a number, got {item!r}", source, where)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError("must be numbers (nested lists of the right shape)", source, name) from None
     if not np.all(np.isfinite(arr)):
-        raise InputError("must be finite numbers (found NaN or infinity)", source, name)
+        k = np.argwhere(~np.isfinite(arr))[0]
+        where = name + "".join(f"[{i}]" for i in k)
+        raise InputError(f"must be a finite number, got {arr[tuple(k)]!r}", source, where)
     return arr
+
+
+def _first_non_number(value: object, where: str) -> tuple[str, object] | None:
+    """Path and value of the first element of nested lists that is not an int or float."""
+    if isinstance(value, list | tuple | np.ndarray):
+        for k, item in enumerate(value):
+            bad = _first_non_number(item, f"{where}[{k}]")
+            if bad is not None:
+                return bad
+        return None
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.integer | np.floating):
+        return where, value
+    return None
 
 
 def normalise_weights(weights: ArrayLike, m: int, source: str | None = None) -> Array:
@@ -171,7 +202,9 @@ class Evaluation:
     @property
     def eta_total_db(self) -> float:
         """Total radar SNR eta_t in dB."""
-        return float(10.0 * np.log10(self.eta_total))
+        if self.eta_total <= 0:  # every UAV at gamma = 1 (or out of range): no radar power at all
+            return -math.inf
+        return 10.0 * math.log10(self.eta_total)
 
     @property
     def n_rate_satisfied(self) -> int:
@@ -195,14 +228,18 @@ def evaluate(deployment: Deployment, params: Params, channel: ChannelModel = mod
     -------
     Evaluation
         Every figure and the list of violated constraints (C1-C8 and the FBS
-        height margin), each with its value and limit.
+        height margin), each with its value and limit. Figures are computed
+        with ``gamma`` clipped to [0, 1]; a ``gamma`` outside is reported as C8.
     """
     dep = deployment
+    # Figures use gamma clipped to [0, 1] (C8 is judged on the raw value): outside it a
+    # power would be negative and eq. (4) undefined.
+    gamma = np.clip(dep.gamma, 0.0, 1.0)
     d_target = model.target_distance(dep.uavs, dep.targets)
-    snr = model.radar_snr(dep.gamma, d_target, dep.rcs, params)
-    rng = model.radar_range(dep.gamma, dep.rcs, params)
+    snr = model.radar_snr(gamma, d_target, dep.rcs, params)
+    rng = model.radar_range(gamma, dep.rcs, params)
     h = model.channel_gain(dep.uavs, dep.fbs, params, channel)
-    psi = model.sinr(model.received_power(dep.gamma, h, params), params)
+    psi = model.sinr(model.received_power(gamma, h, params), params)
     rate = model.rate_from_sinr(psi, params)
     return Evaluation(
         radar_snr=snr,
@@ -246,7 +283,7 @@ def find_violations(dep: Deployment, params: Params, d_target: Array, rng: Array
         )
     out += separation_violations(dep.uavs, params.d_g_m)
     out += _box_violations(dep, params)
-    for m in np.flatnonzero((dep.gamma < 0) | (dep.gamma > 1)):
+    for m in np.flatnonzero((dep.gamma < -tol) | (dep.gamma > 1 + tol)):
         limit = 0.0 if dep.gamma[m] < 0 else 1.0
         out.append(Violation("C8", int(m), float(dep.gamma[m]), limit, f"gamma {dep.gamma[m]:.6g} outside [0, 1]"))
     gap = dep.fbs[2] - dep.uavs[:, 2]

@@ -122,12 +122,21 @@ def sum_rate_and_grad(
     s = received_unit * h
     total = s.sum()
     denom = total - s + params.comm_noise_w  # interference + noise, per UAV
-    psi = s / denom
     scale = params.bandwidth_comm_hz / math.log(2.0)
     # d S_u / d L = -received_unit_u dh_u/d delta_u (the gain depends on q - L only).
     ds = -(received_unit[:, None] * dh_ddelta)
     dtotal = ds.sum(axis=0)
-    # r_m = scale * [log(denom_m + s_m) - log(denom_m)], with denom_m + s_m = total + N.
-    grad = scale * (len(s) * dtotal / (total + params.comm_noise_w))
-    grad -= scale * ((dtotal[None, :] - ds) / denom[:, None]).sum(axis=0)
-    return float(scale * np.log1p(psi).sum()), grad
+    inv_denom = 1.0 / denom
+    # r_m = scale [log(total + N) - log(denom_m)], so the sum's gradient needs only
+    # three O(M) reductions: M dtotal / (total + N) - sum_m (dtotal - ds_m) / denom_m.
+    grad = len(s) * dtotal / (total + params.comm_noise_w) - dtotal * inv_denom.sum() + inv_denom @ ds
+    return float(scale * np.log1p(s * inv_denom).sum()), scale * grad
+
+
+def sum_rate(received_unit: Array, delta: Array, params: Params, channel: ChannelModel = PAPER_CHANNEL) -> float:
+    """Sum rate R_t [bit/s] for UAV-minus-FBS offsets ``delta`` (value only, for line searches)."""
+    s = received_unit * channel.gain(delta, params)
+    total = s.sum()
+    denom = total - s + params.comm_noise_w
+    scale = params.bandwidth_comm_hz / math.log(2.0)
+    return float(scale * np.log1p(s / denom).sum())

@@ -6,6 +6,7 @@ overrides and result JSON. SI units; gains and probabilities are linear.
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -102,13 +103,38 @@ class Params(BaseModel):
 
 
 PARAM_NAMES: tuple[str, ...] = tuple(Params.model_fields)
+_BOXES = (("x_min_m", "x_max_m"), ("y_min_m", "y_max_m"))
+
+
+def pydantic_problem(err: Mapping[str, Any]) -> str:
+    """One short line from one pydantic error: ``must be greater than 0, got -1.0``.
+
+    Parameters
+    ----------
+    err : mapping
+        One entry of :meth:`pydantic.ValidationError.errors`.
+    """
+    msg = str(err.get("msg", "invalid value")).removeprefix("Value error, ")
+    if msg.startswith("Input should be "):
+        msg = "must be " + msg.removeprefix("Input should be ")
+    value = err.get("input")
+    if err.get("loc") and not isinstance(value, Mapping | list | tuple) and "got" not in msg:
+        msg += f", got {value!r}"
+    return " ".join(msg.split())
+
+
+def _unknown_name(name: str) -> str:
+    close = difflib.get_close_matches(name, PARAM_NAMES, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else " (see the parameter table in docs/parameters.md)"
+    return f"unknown parameter name{hint}"
 
 
 def make_params(values: Mapping[str, Any] | None = None, source: str | None = None) -> Params:
     """Build :class:`Params` from a mapping, raising :class:`InputError` on bad input.
 
     Integers are accepted for float fields; strings, booleans, NaN and
-    infinities are not.
+    infinities are not. The error names ``source``, the field
+    (``params.<name>``) and the problem on one line.
 
     Parameters
     ----------
@@ -116,18 +142,35 @@ def make_params(values: Mapping[str, Any] | None = None, source: str | None = No
         Any subset of :data:`PARAM_NAMES`; the rest keep their defaults.
     source : str, optional
         Name of the file the values came from, for error messages.
+
+    Returns
+    -------
+    Params
+        The validated parameters.
     """
+    if values is not None and not isinstance(values, Mapping):
+        raise InputError("must be a table of parameter names and values", source, "params")
     values = dict(values or {})
     for name, value in values.items():
         if name not in Params.model_fields:
-            raise InputError(f"unknown parameter {name!r}", source, "params")
+            raise InputError(_unknown_name(str(name)), source, f"params.{name}")
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise InputError(f"must be a number, got {value!r}", source, f"params.{name}")
+        if not math.isfinite(value):
+            raise InputError(f"must be a finite number, got {value!r}", source, f"params.{name}")
         values[name] = float(value)
+    defaults = Params.model_fields
+    for lo_name, hi_name in _BOXES:
+        lo = values.get(lo_name, defaults[lo_name].default)
+        hi = values.get(hi_name, defaults[hi_name].default)
+        if lo >= hi:
+            # Name the field the user set (the upper bound if both or neither were given).
+            field = lo_name if lo_name in values and hi_name not in values else hi_name
+            raise InputError(f"{lo_name} ({lo:g}) must be below {hi_name} ({hi:g})", source, f"params.{field}")
     try:
         return Params(**values)
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(p) for p in err.get("loc", ()))
         field = f"params.{loc}" if loc else "params"
-        raise InputError(err["msg"].removeprefix("Value error, "), source, field) from None
+        raise InputError(pydantic_problem(err), source, field) from None

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
+from .evaluation import _as_array as as_number_array
 from .evaluation import normalise_weights
 from .params import Params, make_params
 from .util import atomic_write_text
@@ -46,12 +47,14 @@ class Scenario:
     name: str = "scenario"
 
     def __post_init__(self) -> None:
-        t = np.asarray(self.targets, dtype=float)
+        if not isinstance(self.params, Params):
+            raise InputError(f"must be a Params object, got {type(self.params).__name__}", None, "params")
+        t = as_number_array(self.targets, "targets", None)
         if t.ndim != 2 or t.shape[1] not in (2, 3) or len(t) == 0:
             raise InputError(f"need at least one target as [x, y], got shape {t.shape}", None, "targets")
         n = len(t)
         w = np.ones(n) if self.weights is None else self.weights
-        r = np.full(n, self.params.rcs_m2) if self.rcs is None else np.asarray(self.rcs, dtype=float)
+        r = np.full(n, self.params.rcs_m2) if self.rcs is None else as_number_array(self.rcs, "rcs_m2", None)
         object.__setattr__(self, "targets", t[:, :2].copy())
         object.__setattr__(self, "weights", normalise_weights(w, n))
         object.__setattr__(self, "rcs", r)
@@ -86,8 +89,10 @@ class Scenario:
         Uses numpy's PCG64 generator (``default_rng(seed)``), whose stream is
         fixed across platforms and numpy versions.
         """
-        if n_targets < 1:
-            raise InputError(f"need at least one target, got {n_targets}", None, "--targets")
+        if isinstance(n_targets, bool) or not isinstance(n_targets, int | np.integer) or n_targets < 1:
+            raise InputError(f"need at least one target, got {n_targets!r}", None, "--targets")
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise InputError(f"must be a non-negative integer, got {seed!r}", None, "--seed")
         p = params or Params()
         rng = np.random.default_rng(seed)
         xy = rng.uniform(size=(n_targets, 2))
@@ -132,17 +137,29 @@ def _toml_str(text: str) -> str:
 def scenario_from_mapping(
     data: Mapping[str, Any], source: str | None = None, overrides: Mapping[str, Any] | None = None
 ) -> Scenario:
-    """Build a scenario from parsed TOML, applying parameter ``overrides`` last."""
+    """Build a scenario from parsed TOML, applying parameter ``overrides`` last.
+
+    An error caused by an override is attributed to ``--set``, any other to
+    ``source``.
+    """
     unknown = set(data) - {"name", "params", "targets"}
     if unknown:
-        raise InputError(f"unknown key {sorted(unknown)[0]!r} (expected name, params, targets)", source)
+        raise InputError("unknown key (expected name, params, targets)", source, sorted(unknown)[0])
     name = data.get("name", Path(source).stem if source else "scenario")
     if not isinstance(name, str):
         raise InputError(f"must be a string, got {name!r}", source, "name")
     raw_params = data.get("params", {})
     if not isinstance(raw_params, Mapping):
         raise InputError("must be a table of parameter names and values", source, "params")
-    params = make_params({**raw_params, **(overrides or {})}, source)
+    make_params(raw_params, source)  # the file on its own first, so its errors name the file
+    overrides = dict(overrides or {})
+    try:
+        params = make_params({**raw_params, **overrides}, source)
+    except InputError as exc:
+        name_in_error = (exc.field or "").removeprefix("params.")
+        if name_in_error in overrides:
+            raise InputError(exc.problem, "--set", name_in_error) from None
+        raise
     targets = data.get("targets")
     if not isinstance(targets, Sequence) or isinstance(targets, str) or len(targets) == 0:
         raise InputError("need at least one [[targets]] entry with x and y", source, "targets")
@@ -161,18 +178,22 @@ def _parse_targets(targets: Sequence[Any], params: Params, source: str | None) -
             raise InputError("must be a table with x and y", source, where)
         extra = set(entry) - _TARGET_KEYS
         if extra:
-            raise InputError(f"unknown key {sorted(extra)[0]!r} (expected x, y, weight, rcs_m2)", source, where)
+            raise InputError("unknown key (expected x, y, weight, rcs_m2)", source, f"{where}.{sorted(extra)[0]}")
         for key in ("x", "y"):
             if key not in entry:
-                raise InputError(f"missing {key!r}", source, where)
+                raise InputError("missing (every target needs x and y)", source, f"{where}.{key}")
         row = [entry["x"], entry["y"], entry.get("weight", 1.0), entry.get("rcs_m2", params.rcs_m2)]
         for key, value in zip(("x", "y", "weight", "rcs_m2"), row, strict=True):
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
                 raise InputError(f"must be a finite number, got {value!r}", source, f"{where}.{key}")
+        if row[2] < 0:
+            raise InputError(f"must not be negative, got {row[2]!r}", source, f"{where}.weight")
         if row[3] <= 0:
             raise InputError(f"must be positive, got {row[3]!r}", source, f"{where}.rcs_m2")
         rows.append([float(v) for v in row])
     arr = np.array(rows)
+    if arr[:, 2].sum() <= 0:
+        raise InputError("must not all be zero (they are normalised to sum to 1)", source, "targets[*].weight")
     return arr[:, :2], arr[:, 2], arr[:, 3]
 
 

@@ -73,12 +73,16 @@ class UavState:
         Assigned target (x_n, y_n) [m].
     rcs : ndarray (M,)
         Target RCS [m^2].
+    ids : ndarray (M,) of int
+        Each UAV's identity (its index in the swarm), by which neighbours
+        sense it.
     """
 
     position: Array
     gamma: Array
     target: Array
     rcs: Array
+    ids: NDArray[np.intp]
 
 
 @dataclass(frozen=True)
@@ -104,11 +108,15 @@ class NeighbourSensor:
     def __init__(self, positions: Array):
         self._tree = cKDTree(positions)
 
-    def clearance(self, points: Array, owners: NDArray[np.intp]) -> Array:
-        """Distance from each point to the nearest UAV other than its owner [m]."""
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        """Distance from each point to the nearest UAV other than its owner [m].
+
+        Only neighbours within ``radius`` are sensed (a farther one reads as
+        ``inf``), which is all that C3 needs and keeps the query local.
+        """
         if self._tree.n < 2:
             return np.full(len(points), np.inf)
-        dist, idx = self._tree.query(points, k=2)
+        dist, idx = self._tree.query(points, k=2, distance_upper_bound=radius)
         return np.where(idx[:, 0] == owners, dist[:, 1], dist[:, 0])
 
 
@@ -205,9 +213,8 @@ def uav_step(
     snr_a2 = model.radar_snr(state.gamma, dist_a2, state.rcs, params)
     moved = model.row_norm(pos_a2 - state.position)
     ok_a2 = _inside(pos_a2, params) & (moved > 1e-9) & (dist_a2 <= model.radar_range(state.gamma, state.rcs, params))
-    owners = np.arange(len(pos_a2))
     check = acting & ok_a2  # neighbour sensing only where it can matter
-    ok_a2[check] = sensor.clearance(pos_a2[check], owners[check]) >= params.d_g_m
+    ok_a2[check] = sensor.clearance(pos_a2[check], state.ids[check], params.d_g_m) >= params.d_g_m
 
     reward_a1 = np.where(ok_a1, _reward(rate_now, rate_a1, snr_now, snr_a1), -np.inf)
     reward_a2 = np.where(ok_a2, _reward(rate_now, rate_a2, snr_now, snr_a2), -np.inf)
@@ -271,6 +278,7 @@ class SwarmState:
     n_stuck: int = 0
     stuck: tuple[int, ...] = ()
     n_acted: int = 0
+    fbs_trial_m: float = float("inf")
 
 
 def measure(state: SwarmState, params: Params, channel: ChannelModel) -> Broadcast:
@@ -300,10 +308,13 @@ def swarm_step(state: SwarmState, params: Params, channel: ChannelModel, options
         max_steps=options.fbs_steps,
         tol=options.fbs_tol,
         rule=options.step_rule(),
-    ).fbs
+        trial_m=state.fbs_trial_m,
+    )
     stuck = np.flatnonzero(decision.stuck)
     acted = int(np.count_nonzero(decision.action != HOLD) - np.count_nonzero(undo))
-    return SwarmState(uavs, fbs, state.iteration + 1, len(stuck), tuple(int(k) for k in stuck[:50]), acted)
+    return SwarmState(
+        uavs, fbs.fbs, state.iteration + 1, len(stuck), tuple(int(k) for k in stuck[:50]), acted, fbs.trial_m
+    )
 
 
 @dataclass(frozen=True)
@@ -366,7 +377,7 @@ class DJRC:
         self._started = time.perf_counter()
         p, sc = self.params, self.scenario
         positions, unresolved = start_positions(sc.targets, p)
-        uavs = UavState(positions, np.zeros(sc.n_targets), sc.targets, sc.rcs)
+        uavs = UavState(positions, np.zeros(sc.n_targets), sc.targets, sc.rcs, np.arange(sc.n_targets))
         self.state = SwarmState(uavs, initial_fbs(sc.targets, positions[:, 2], p), 0)
         self._record()
         if unresolved:
@@ -441,15 +452,21 @@ class DJRC:
     def _stuck_message(self) -> str:
         s = self.state
         assert s is not None
-        if s.n_stuck:
+        unsatisfied = self._unsatisfied()
+        if unsatisfied == 0:
             return (
-                f"no UAV can act: {s.n_stuck} UAVs below R_min are stuck (UAVs {_names(list(s.stuck))}: "
-                "gamma at 1 or no radar range left, and no move towards the FBS keeps the area, C1 and "
-                "d_g); lower rate_min_bps, raise p_total_w, or spread the targets"
+                "no UAV can act: every UAV meets R_min but a constraint still fails (see violations); "
+                "check snr_min_db and d_h_m"
+            )
+        if s.n_stuck == unsatisfied:
+            return (
+                f"no UAV can act: {s.n_stuck} UAVs below R_min are stuck (UAVs {_names(list(s.stuck))}): "
+                "raising gamma or moving towards the FBS would break C1 (radar range), the area or d_g; "
+                "lower rate_min_bps, raise p_total_w, or spread the targets"
             )
         return (
-            "no UAV can act: every UAV meets R_min but a constraint still fails (see violations); "
-            "check snr_min_db and d_h_m"
+            f"no UAV can act: {unsatisfied} UAVs below R_min block each other's moves towards the FBS "
+            f"({s.n_stuck} stuck: UAVs {_names(list(s.stuck))}); lower d_g_m or spread the targets"
         )
 
 

@@ -66,17 +66,31 @@ class SumRate:
         self.channel = channel
         self.evaluations = 0
 
-    def __call__(self, fbs: Array) -> tuple[float, Array]:
+    def value(self, fbs: Array) -> float:
+        """R_t [bit/s] with the FBS at ``fbs``."""
+        self.evaluations += 1
+        return model.sum_rate(self.received_unit, self.uavs - fbs, self.params, self.channel)
+
+    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+        """R_t [bit/s] and its gradient [bit/s/m]."""
         self.evaluations += 1
         return model.sum_rate_and_grad(self.received_unit, self.uavs - fbs, self.params, self.channel)
 
 
-class StepRule(Protocol):
-    """One ascent step: from ``point`` (with value and projected gradient) to the next point."""
+@dataclass
+class Ascent:
+    """State of the ascent, passed from step to step: point [m], R_t, projected gradient, trial length [m]."""
 
-    def step(
-        self, f: SumRate, bounds: FbsBounds, point: Array, value: float, grad: Array
-    ) -> tuple[Array, float, Array]: ...
+    point: Array
+    value: float
+    grad: Array
+    trial_m: float
+
+
+class StepRule(Protocol):
+    """One ascent step ``state -> state``; returning the same point means no step improves R_t."""
+
+    def step(self, f: SumRate, bounds: FbsBounds, state: Ascent) -> Ascent: ...
 
 
 @dataclass(frozen=True)
@@ -85,49 +99,50 @@ class FixedStep:
 
     alpha: float = 1e-3
 
-    def step(
-        self, f: SumRate, bounds: FbsBounds, point: Array, value: float, grad: Array
-    ) -> tuple[Array, float, Array]:
-        new = bounds.project(point + self.alpha * grad)
-        new_value, new_grad = f(new)
-        return new, new_value, new_grad
+    def step(self, f: SumRate, bounds: FbsBounds, state: Ascent) -> Ascent:
+        new = bounds.project(state.point + self.alpha * state.grad)
+        value, grad = f.value_and_grad(new)
+        return Ascent(new, value, bounds.projected_gradient(new, grad), state.trial_m)
 
 
 @dataclass(frozen=True)
 class BacktrackingStep:
-    """Move at most ``max_step_m`` along the gradient; halve until R_t rises (Armijo).
+    """Move along the gradient at most ``max_step_m``; halve until R_t rises (Armijo).
 
-    Returns the unchanged point when no step of at least ``min_step_m``
-    improves R_t, which the caller treats as convergence.
+    The trial length starts at twice the last accepted one (capped), so a
+    warm-started FBS near its optimum spends few evaluations. Returns the
+    unchanged point when no step of at least ``min_step_m`` improves R_t.
     """
 
     max_step_m: float = 10.0
-    min_step_m: float = 1e-3
+    min_step_m: float = 0.01
     armijo: float = 1e-4
 
-    def step(
-        self, f: SumRate, bounds: FbsBounds, point: Array, value: float, grad: Array
-    ) -> tuple[Array, float, Array]:
-        direction = grad / np.linalg.norm(grad)
-        length = self.max_step_m
+    def step(self, f: SumRate, bounds: FbsBounds, state: Ascent) -> Ascent:
+        direction = state.grad / np.linalg.norm(state.grad)
+        length = min(state.trial_m, self.max_step_m)
         while length >= self.min_step_m:
-            new = bounds.project(point + length * direction)
-            new_value, new_grad = f(new)
-            if new_value >= value + self.armijo * float(grad @ (new - point)) and new_value > value:
-                return new, new_value, new_grad
+            new = bounds.project(state.point + length * direction)
+            value = f.value(new)
+            rise = value - state.value
+            if rise > 0 and rise >= self.armijo * float(state.grad @ (new - state.point)):
+                _, grad = f.value_and_grad(new)
+                return Ascent(new, value, bounds.projected_gradient(new, grad), min(2 * length, self.max_step_m))
             length *= 0.5
-        return point, value, grad
+        return Ascent(state.point, state.value, state.grad, self.min_step_m)
 
 
 @dataclass(frozen=True)
 class FbsOutcome:
-    """Result of :func:`optimise_fbs`: position [m], R_t [bit/s], projected-gradient norm, steps."""
+    """Result of :func:`optimise_fbs`: position [m], R_t [bit/s], projected-gradient norm, steps,
+    objective evaluations and the next trial step length [m]."""
 
     fbs: Array
     rate_total_bps: float
     grad_norm: float
     steps: int
     evaluations: int
+    trial_m: float
 
 
 def optimise_fbs(
@@ -140,26 +155,30 @@ def optimise_fbs(
     max_steps: int = 20,
     tol: float = 1.0,
     rule: StepRule | None = None,
+    trial_m: float | None = None,
 ) -> FbsOutcome:
     """Solve P2 from ``fbs`` by projected gradient ascent.
 
     Stops when the projected gradient norm falls below ``tol`` [bit/s/m],
-    when a step no longer moves the FBS, or after ``max_steps`` steps (T_F).
+    when no step improves R_t, or after ``max_steps`` steps (T_F).
+    ``trial_m`` is the first trial step length of the backtracking rule
+    (callers that warm-start pass back :attr:`FbsOutcome.trial_m`).
     """
     rule = rule or BacktrackingStep()
     bounds = FbsBounds.for_uavs(uavs, params)
     f = SumRate(uavs, gamma, params, channel)
     point = bounds.project(np.asarray(fbs, dtype=float))
-    value, grad = f(point)
-    grad = bounds.projected_gradient(point, grad)
+    value, grad = f.value_and_grad(point)
+    state = Ascent(point, value, bounds.projected_gradient(point, grad), trial_m or np.inf)
     steps = 0
-    while steps < max_steps and np.linalg.norm(grad) >= tol:
-        new, value, new_grad = rule.step(f, bounds, point, value, grad)
+    while steps < max_steps and np.linalg.norm(state.grad) >= tol:
+        new = rule.step(f, bounds, state)
         steps += 1
-        if np.array_equal(new, point):
+        moved = not np.array_equal(new.point, state.point)
+        state = new
+        if not moved:
             break
-        point, grad = new, bounds.projected_gradient(new, new_grad)
-    return FbsOutcome(point, value, float(np.linalg.norm(grad)), steps, f.evaluations)
+    return FbsOutcome(state.point, state.value, float(np.linalg.norm(state.grad)), steps, f.evaluations, state.trial_m)
 
 
 def make_rule(name: str, lr: float, max_step_m: float) -> StepRule:
