@@ -42,8 +42,9 @@ def time_iterations(m: int, iterations: int, repeat: int) -> float:
     """Best wall time of ``iterations`` DJRC iterations at M = m [s per iteration]."""
     best = math.inf
     for _ in range(repeat):
-        solver = DJRC(grid_scenario(m), DjrcOptions(max_iter=iterations + 1, history="totals"),
-                      FixedProbabilityChannel())
+        solver = DJRC(
+            grid_scenario(m), DjrcOptions(max_iter=iterations + 1, history="totals"), FixedProbabilityChannel()
+        )
         solver.setup()
         start = time.perf_counter()
         for _ in range(iterations):

@@ -12,6 +12,7 @@ from uavjrc import Deployment, Params, Scenario, evaluate, solve
 from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.cli import main
 from uavjrc.evaluation import close_pairs
+from uavjrc.solvers import djrc
 from uavjrc.solvers.common import initial_fbs, start_positions
 from uavjrc.solvers.djrc import (
     DJRC,
@@ -58,8 +59,13 @@ def hand_snr(gamma: float, uav, target) -> float:
 
 
 def one_uav(position, gamma: float, target=(0.0, 0.0)) -> UavState:
-    return UavState(np.array([position], float), np.array([gamma]), np.array([target], float), np.ones(1),
-                    np.zeros(1, dtype=np.intp))
+    return UavState(
+        np.array([position], float),
+        np.array([gamma]),
+        np.array([target], float),
+        np.ones(1),
+        np.zeros(1, dtype=np.intp),
+    )
 
 
 def test_uav_step_at_zero_rate_raises_gamma_first():
@@ -213,27 +219,36 @@ def test_feasible_flag_agrees_with_audit_on_unseen_layouts(seed):
     assert (result.status == "converged") == result.feasible
 
 
-def test_steps_never_break_c3_or_the_box():
-    # 36 targets on a 42 m grid in a 300 m square: moves towards the FBS collide.
-    rng = np.random.default_rng(7)
-    params = Params().replace(x_max_m=300.0, y_max_m=300.0)
-    grid = np.stack(np.meshgrid(np.arange(6), np.arange(6)), axis=-1).reshape(-1, 2)
-    targets = 45.0 + 42.0 * grid + rng.uniform(-0.9, 0.9, (36, 2))
-    positions, unresolved = start_positions(targets, params)
+def test_steps_never_break_c3_or_the_box(monkeypatch):
+    # 30 UAVs converging on one FBS in a 600 m square: simultaneous moves collide.
+    params = Params().replace(x_max_m=600.0, y_max_m=600.0, rate_min_bps=1e6)
+    sc = Scenario.random(30, 3, params)
+    positions, unresolved = start_positions(sc.targets, params)
     assert not unresolved
-    state = SwarmState(UavState(positions, np.zeros(36), targets, np.ones(36), np.arange(36)),
-                       initial_fbs(targets, positions[:, 2], params), 0)
+    state = SwarmState(
+        UavState(positions, np.zeros(30), sc.targets, np.ones(30), np.arange(30)),
+        initial_fbs(sc.targets, positions[:, 2], params),
+        0,
+    )
+    undone: list[int] = []
+
+    def counting_undo(*args):
+        mask = undo_close_moves(*args)  # the real rule, imported above
+        undone.append(int(mask.sum()))
+        return mask
+
+    monkeypatch.setattr(djrc, "undo_close_moves", counting_undo)
     opts = DjrcOptions(step_move_m=15.0, step_gamma=0.3)
     moves = 0
     for _ in range(60):
         before = state.uavs.position
         state = swarm_step(state, params, CHANNEL, opts)
-        moves += np.count_nonzero(np.any(before != state.uavs.position, axis=1))
         pos = state.uavs.position
+        moves += np.count_nonzero(np.any(before != pos, axis=1))
         assert len(close_pairs(pos, params.d_g_m)[0]) == 0
-        assert np.all((pos[:, :2] >= 0) & (pos[:, :2] <= 300)) and np.all((pos[:, 2] > 0) & (pos[:, 2] <= 100))
+        assert np.all((pos[:, :2] >= 0) & (pos[:, :2] <= 600)) and np.all((pos[:, 2] > 0) & (pos[:, 2] <= 100))
         assert np.all(state.fbs[2] - pos[:, 2] >= params.d_h_m - 1e-9)
-    assert moves > 100  # the test did exercise many moves
+    assert moves > 100 and sum(undone) > 0  # many moves, and some collided and were undone
 
 
 def test_same_input_same_result():
@@ -300,8 +315,22 @@ def test_fbs_update_raises_sum_rate_and_respects_bounds():
 def test_cli_solve_djrc_with_options(tmp_path, capsys):
     sc_path, out = tmp_path / "s.toml", tmp_path / "r.json"
     Scenario.demo().save(sc_path)
-    code = main(["solve", str(sc_path), "--method", "djrc", "--set", "step_move_m=10", "--set", "history=totals",
-                 "--set", "fbs_rule=fixed", "--out", str(out)])
+    code = main(
+        [
+            "solve",
+            str(sc_path),
+            "--method",
+            "djrc",
+            "--set",
+            "step_move_m=10",
+            "--set",
+            "history=totals",
+            "--set",
+            "fbs_rule=fixed",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     data = json.loads(out.read_text())
     assert data["method"] == "djrc" and data["options"]["step_move_m"] == 10

@@ -67,30 +67,30 @@ class Deployment:
         source: str | None = None,
     ) -> Deployment:
         """Validate shapes and values and build a deployment (raises :class:`InputError`)."""
-        t = _as_array(targets, "targets", source)
+        t = as_number_array(targets, "targets", source)
         if t.ndim != 2 or t.shape[1] not in (2, 3) or len(t) == 0:
             raise InputError(f"must be a non-empty list of [x, y] or [x, y, 0], got shape {t.shape}", source, "targets")
         if t.shape[1] == 3 and np.any(t[:, 2] != 0):
             k = int(np.flatnonzero(t[:, 2] != 0)[0])
             raise InputError(f"ground targets have z = 0, got {t[k, 2]:g}", source, f"targets[{k}]")
         m = len(t)
-        q = _as_array(uavs, "uavs", source)
+        q = as_number_array(uavs, "uavs", source)
         if q.shape != (m, 3):
             raise InputError(f"must be {m} rows of [x, y, h] (one per target), got shape {q.shape}", source, "uavs")
-        g = _as_array(gamma, "gamma", source)
+        g = as_number_array(gamma, "gamma", source)
         if g.shape != (m,):
             raise InputError(f"must hold {m} numbers (one per UAV), got shape {g.shape}", source, "gamma")
-        f = _as_array(fbs, "fbs", source)
+        f = as_number_array(fbs, "fbs", source)
         if f.shape != (3,):
             raise InputError(f"must be [x, y, h], got shape {f.shape}", source, "fbs")
         w = normalise_weights(np.ones(m) if weights is None else weights, m, source)
-        r = np.full(m, params.rcs_m2) if rcs is None else _as_array(rcs, "rcs_m2", source)
+        r = np.full(m, params.rcs_m2) if rcs is None else as_number_array(rcs, "rcs_m2", source)
         if r.shape != (m,) or np.any(r <= 0):
             raise InputError(f"must hold {m} positive numbers", source, "rcs_m2")
         return cls(t[:, :2].copy(), q, g, f, w, r)
 
 
-def _as_array(value: ArrayLike, name: str, source: str | None) -> Array:
+def as_number_array(value: ArrayLike, name: str, source: str | None = None) -> Array:
     """Strictly convert numbers (nested lists or an array) to a finite float array.
 
     Unlike ``np.asarray(value, dtype=float)`` this refuses strings (``"1.0"``)
@@ -129,7 +129,7 @@ def _first_non_number(value: object, where: str) -> tuple[str, object] | None:
 
 def normalise_weights(weights: ArrayLike, m: int, source: str | None = None) -> Array:
     """Validate objective weights and scale them to sum to one."""
-    w = _as_array(weights, "weights", source)
+    w = as_number_array(weights, "weights", source)
     if w.shape != (m,):
         raise InputError(f"must hold {m} numbers (one per target), got shape {w.shape}", source, "weights")
     if np.any(w < 0):

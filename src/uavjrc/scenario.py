@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -13,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
-from .evaluation import _as_array as as_number_array
+from .evaluation import as_number_array
 from .evaluation import normalise_weights
 from .params import Params, make_params
 from .util import atomic_write_text
@@ -91,10 +92,11 @@ class Scenario:
         """
         if isinstance(n_targets, bool) or not isinstance(n_targets, int | np.integer) or n_targets < 1:
             raise InputError(f"need at least one target, got {n_targets!r}", None, "--targets")
-        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-            raise InputError(f"must be a non-negative integer, got {seed!r}", None, "--seed")
         p = params or Params()
-        rng = np.random.default_rng(seed)
+        try:
+            rng = np.random.default_rng(seed)
+        except (TypeError, ValueError):
+            raise InputError(f"must be a non-negative integer, got {seed!r}", None, "--seed") from None
         xy = rng.uniform(size=(n_targets, 2))
         lo = np.array([p.x_min_m, p.y_min_m])
         hi = np.array([p.x_max_m, p.y_max_m])
@@ -131,7 +133,8 @@ def _toml_float(value: float) -> str:
 
 
 def _toml_str(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    # A JSON string literal (ASCII, control characters as \uXXXX) is a valid TOML basic string.
+    return json.dumps(text)
 
 
 def scenario_from_mapping(
