@@ -8,12 +8,13 @@ times.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_djrc.py [--sizes 100 1000 10000 100000] [--iterations 10]
+    .venv/bin/python benchmarks/bench_djrc.py [--sizes 100 1000 10000 100000] [--iterations 40]
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import time
 
@@ -57,7 +58,7 @@ def time_iterations(m: int, iterations: int, repeat: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000, 100000])
-    parser.add_argument("--iterations", type=int, default=10)
+    parser.add_argument("--iterations", type=int, default=40)
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     rows = []
@@ -70,7 +71,7 @@ def main() -> None:
     if len(rows) > 1:
         slope = np.polyfit(np.log(sizes), np.log(times), 1)[0]
         print(f"fitted scaling exponent t ~ M^k: k = {slope:.3f}")
-        for (m0, t0), (m1, t1) in zip(rows, rows[1:], strict=False):
+        for (m0, t0), (m1, t1) in itertools.pairwise(rows):
             print(f"  {m0} -> {m1}: x{t1 / t0:.2f} per iteration")
 
 

@@ -346,3 +346,15 @@ def test_cli_rejects_unknown_djrc_option(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "step_gama" in err[0]
     assert not out.exists()
+
+
+def test_benchmark_script_runs(capsys, monkeypatch):
+    import runpy
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_djrc.py"
+    monkeypatch.setattr(sys, "argv", [str(script), "--sizes", "20", "200", "--iterations", "2", "--repeat", "1"])
+    runpy.run_path(str(script), run_name="__main__")
+    out = capsys.readouterr().out
+    assert "M =      20" in out and "M =     200" in out and "scaling exponent" in out

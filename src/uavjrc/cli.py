@@ -8,6 +8,7 @@ and only once everything has succeeded.
 from __future__ import annotations
 
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -63,6 +64,7 @@ def _load(path: str, params: dict[str, Any]):
 
 
 def _read_json(path: str) -> dict[str, Any]:
+    """Parse a JSON object from ``path``; NaN and Infinity (not JSON) are refused by field."""
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
@@ -70,24 +72,79 @@ def _read_json(path: str) -> dict[str, Any]:
     except UnicodeDecodeError:
         raise InputError("is not UTF-8 text", path) from None
     try:
-        data = json.loads(text, parse_constant=_reject_constant)
+        data = json.loads(text, parse_constant=_NonFinite)
     except json.JSONDecodeError as exc:
         raise InputError(f"invalid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})", path) from None
-    except InputError as exc:
-        raise exc.with_source(path) from None
+    except RecursionError:
+        raise InputError("invalid JSON (nested too deeply)", path) from None
     if not isinstance(data, dict):
         raise InputError("must hold a JSON object with targets, uavs, gamma and fbs", path)
+    bad = _find_non_finite(data, "")
+    if bad is not None:
+        where, constant = bad
+        raise InputError(f"{constant} is not a valid JSON number (use finite numbers)", path, where or None)
     return data
 
 
-def _reject_constant(name: str) -> Any:
-    raise InputError(f"{name} is not a valid number")
+class _NonFinite(str):
+    """Marker for a NaN / Infinity / -Infinity literal met while parsing JSON."""
+
+
+def _find_non_finite(value: Any, where: str) -> tuple[str, str] | None:
+    """Path (``uavs[0][2]``) and text of the first NaN/Infinity literal inside parsed JSON."""
+    if isinstance(value, _NonFinite):
+        return where, str(value)
+    if isinstance(value, dict):
+        items: Any = ((f"{where}.{k}" if where else str(k), v) for k, v in value.items())
+    elif isinstance(value, list):
+        items = ((f"{where}[{k}]", v) for k, v in enumerate(value))
+    else:
+        return None
+    for sub, item in items:
+        bad = _find_non_finite(item, sub)
+        if bad is not None:
+            return bad
+    return None
 
 
 def _no_options(options: dict[str, Any]) -> None:
     if options:
+        from .params import _unknown_name
+
         name = sorted(options)[0]
-        raise InputError("unknown parameter name (see the parameter table in the README)", "--set", name)
+        raise InputError(_unknown_name(name), "--set", name)
+
+
+def _write(out: str, text: str) -> None:
+    """Write an output file atomically, turning an OS failure into a one-line error."""
+    from .util import atomic_write_text
+
+    try:
+        atomic_write_text(Path(out), text)
+    except OSError as exc:
+        raise InputError(f"cannot write file ({exc.strerror or exc})", out, "--out") from None
+
+
+def _result_json(result: Any) -> str:
+    """The result JSON; a total radar SNR of zero (every gamma = 1) gives ``eta_total_db: null``."""
+    data = result.to_dict()
+    if not math.isfinite(data["eta_total_db"]):
+        data["eta_total_db"] = None
+    return json.dumps(data, indent=1, allow_nan=False, default=_jsonable) + "\n"
+
+
+def _jsonable(value: Any) -> Any:
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"cannot serialise {type(value).__name__}")
+
+
+def _db(value: float) -> float:
+    return 10.0 * math.log10(value) if value > 0 else -math.inf
 
 
 # --- commands -------------------------------------------------------------------------
@@ -126,8 +183,14 @@ def scenario_random(n_targets: int, seed: int, out: str, settings: tuple[str, ..
     _no_options(options)
     if n_targets < 1:
         raise InputError(f"must be at least 1, got {n_targets}", "--targets")
-    sc = Scenario.random(n_targets, seed, make_params(params, "--set"))
-    sc.save(out)
+    if seed < 0:
+        raise InputError(f"must be a non-negative integer, got {seed}", "--seed")
+    try:
+        chosen = make_params(params)
+    except InputError as exc:
+        raise InputError(exc.problem, "--set", (exc.field or "").removeprefix("params.")) from None
+    sc = Scenario.random(n_targets, seed, chosen)
+    _write(out, sc.to_toml())
     click.echo(f"wrote {out}: {n_targets} targets, seed {seed}")
 
 
@@ -164,33 +227,54 @@ def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: t
     from .solvers import solve, solver_class
 
     params, options = split_settings(settings)
-    sc = _load(path, params)
-    cls = solver_class(method)
-    cls.Options.parse(options, "--set")  # fail on bad options before any work
     try:
         model = make_channel(channel)
     except ValueError as exc:
         raise InputError(str(exc), "--channel") from None
+    try:
+        cls = solver_class(method)
+    except InputError as exc:
+        raise InputError(exc.problem, "--method") from None
+    sc = _load(path, params)
+    known = list(cls.Options.model_fields)
+    for name in options:
+        if name not in known:
+            raise InputError(
+                f"neither a parameter name nor an option of method {method!r} (options: {', '.join(known)})",
+                "--set",
+                name,
+            )
+    cls.Options.parse(options, "--set")  # fail on bad options before any work
     result = solve(sc, method, channel=model, **options)
+    text = _result_json(result) if out else ""
     if out:
-        result.to_json(out)
+        _write(out, text)
     click.echo(result.summary())
 
 
 @cli.command("evaluate")
 @click.argument("path", type=str)
+@click.option("--channel", default="fixed", show_default=True, help="Channel model: fixed (paper) or elevation.")
 @click.option("--out", type=click.Path(dir_okay=False), help="Write the re-evaluated result JSON here.")
-def evaluate_cmd(path: str, out: str | None) -> None:
+def evaluate_cmd(path: str, channel: str, out: str | None) -> None:
     """Recompute every figure and constraint from targets, uavs, gamma, fbs and params."""
+    from .channel import make_channel
     from .evaluation import Deployment, evaluate
     from .params import make_params
     from .result import History, SolveResult
+    from .scenario import Scenario
 
+    try:
+        model = make_channel(channel)
+    except ValueError as exc:
+        raise InputError(str(exc), "--channel") from None
     data = _read_json(path)
     for key in ("targets", "uavs", "gamma", "fbs"):
         if key not in data:
             raise InputError("missing (need targets, uavs, gamma and fbs)", path, key)
-    raw_params = data.get("params") or {}
+    raw_params = data.get("params")
+    if raw_params is None:
+        raw_params = {}
     if not isinstance(raw_params, dict):
         raise InputError("must be an object of parameter names and values", path, "params")
     params = make_params(raw_params, path)
@@ -204,21 +288,46 @@ def evaluate_cmd(path: str, out: str | None) -> None:
         data.get("rcs_m2"),
         source=path,
     )
-    ev = evaluate(dep, params)
+    try:  # the scenario checks: targets inside the area
+        Scenario(dep.targets, params, dep.weights, dep.rcs)
+    except InputError as exc:
+        raise exc.with_source(path) from None
+    import numpy as np
+
+    with np.errstate(all="ignore"):
+        ev = evaluate(dep, params, model)
+    _check_finite(ev, path)
+    method = data.get("method")
+    iterations = data.get("iterations")
     result = SolveResult(
-        str(data.get("method", "evaluate")),
+        method if isinstance(method, str) else "evaluate",
         _status_of(data, ev.feasible),
         "re-evaluated from positions",
-        int(data.get("iterations", 0) or 0),
+        iterations if isinstance(iterations, int) and not isinstance(iterations, bool) and iterations >= 0 else 0,
         params,
         dep,
         ev,
         History(mode="totals"),
         0.0,
     )
+    text = _result_json(result) if out else ""
     click.echo(_evaluation_table(result))
     if out:
-        result.to_json(out)
+        _write(out, text)
+
+
+def _check_finite(ev: Any, path: str) -> None:
+    """Refuse a deployment where the model is singular (a UAV on its target or at the FBS)."""
+    import numpy as np
+
+    for m in range(len(ev.radar_snr)):
+        where = f"uavs[{m}]"
+        if not np.isfinite(ev.radar_snr[m]):
+            raise InputError("sits on its target (distance 0): the radar SNR of eq. (1) is infinite", path, where)
+        if not np.isfinite(ev.channel_gain[m]):
+            raise InputError("sits on the FBS (distance 0): the channel gain of eq. (5) is infinite", path, where)
+    if not (np.all(np.isfinite(ev.sinr)) and np.all(np.isfinite(ev.rate_bps))):
+        raise InputError("the SINR of eq. (6) is not finite for this layout", path, "uavs")
 
 
 def _status_of(data: dict[str, Any], feasible: bool) -> str:
@@ -234,16 +343,15 @@ def _evaluation_table(result: Any) -> str:
         f"{'range_m':>8} {'rate_kbps':>10}"
     )
     lines = [header]
-    for row in result.table():
+    dep, ev = result.deployment, result.evaluation
+    for m, (x, y, h) in enumerate(dep.uavs):
         lines.append(
-            f"{row['uav']:>4} {row['x_m']:>9.2f} {row['y_m']:>9.2f} {row['h_m']:>7.2f} "
-            f"{row['gamma']:>6.3f} {row['radar_snr_db']:>8.3f} {row['target_distance_m']:>8.2f} "
-            f"{row['radar_range_m']:>8.2f} {row['rate_bps'] / 1e3:>10.3f}"
+            f"{m:>4} {x:>9.2f} {y:>9.2f} {h:>7.2f} {dep.gamma[m]:>6.3f} {_db(ev.radar_snr[m]):>8.3f} "
+            f"{ev.target_distance_m[m]:>8.2f} {ev.radar_range_m[m]:>8.2f} {ev.rate_bps[m] / 1e3:>10.3f}"
         )
-    ev = result.evaluation
     lines.append(
-        f"eta_total {result.eta_total_db:.4f} dB, R_total {result.rate_total_bps / 1e6:.6f} Mbit/s, "
-        f"objective {result.objective:.6g}, feasible {ev.feasible}"
+        f"eta_total {_db(ev.eta_total):.4f} dB, R_total {ev.rate_total_bps / 1e6:.6f} Mbit/s, "
+        f"objective {ev.objective:.6g}, feasible {ev.feasible}"
     )
     for v in ev.violations:
         who = "FBS" if v.uav is None else f"UAV {v.uav}"

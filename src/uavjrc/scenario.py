@@ -14,9 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
-from .evaluation import as_number_array
-from .evaluation import normalise_weights
-from .params import Params, make_params
+from .evaluation import as_number_array, normalise_weights
+from .params import _BOXES, Params, make_params
 from .util import atomic_write_text
 
 Array = NDArray[np.float64]
@@ -159,9 +158,12 @@ def scenario_from_mapping(
     try:
         params = make_params({**raw_params, **overrides}, source)
     except InputError as exc:
-        name_in_error = (exc.field or "").removeprefix("params.")
-        if name_in_error in overrides:
-            raise InputError(exc.problem, "--set", name_in_error) from None
+        named = (exc.field or "").removeprefix("params.")
+        # A box error (x_min_m >= x_max_m) names one bound; either may be the override.
+        suspects = [named, *(n for pair in _BOXES if named in pair for n in pair)]
+        for name in suspects:
+            if name in overrides:
+                raise InputError(exc.problem, "--set", name) from None
         raise
     targets = data.get("targets")
     if not isinstance(targets, Sequence) or isinstance(targets, str) or len(targets) == 0:

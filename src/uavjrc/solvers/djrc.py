@@ -19,6 +19,7 @@ Every step is O(M) numpy work plus O(M log M) k-d tree queries.
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, replace
 from typing import Literal
@@ -27,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
 from scipy.spatial import cKDTree
+from tqdm import tqdm
 
 from .. import model
 from ..channel import ChannelModel
@@ -54,6 +56,7 @@ class DjrcOptions(FbsOptions):
     history: Literal["auto", "full", "totals"] = Field(
         "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
     )
+    progress: bool = Field(False, description="show a progress bar on a terminal (stderr)")
 
 
 # --- what a UAV knows and hears --------------------------------------------------------
@@ -413,8 +416,12 @@ class DJRC:
     def run(self) -> SolveResult:
         """``setup()``, then ``while has_next(): next()``, then the audited result."""
         self.setup()
-        while self.has_next():
-            self.next()
+        show = self.options.progress and sys.stderr.isatty()
+        with tqdm(total=self.options.max_iter, desc="DJRC", unit="it", disable=not show, leave=False) as bar:
+            while self.has_next():
+                self.next()
+                bar.set_postfix_str(f"{self._last.n_satisfied}/{self.scenario.n_targets} meet R_min", refresh=False)
+                bar.update(1)
         return self.result()
 
     def result(self) -> SolveResult:

@@ -1,0 +1,240 @@
+"""What the paper's evaluation computes (SPEC section 6): the grid, the seeds and the tasks.
+
+This layer only *describes* work. A :class:`RunConfig` fixes everything that
+determines the numbers (seeds, grids, methods); :meth:`RunConfig.jobs` turns
+it into a list of small, independent, picklable jobs, each a pure function of
+its own fields, so that any engine (serial, process pool, Dask) and any
+order of execution give the same answers.
+
+The two sweeps share their scenarios: a task is keyed by the scenario point
+``(n_targets, p_total_w, seed)``, not by the sweep, so the point N = 10,
+p_t = 30 W that lies on both sweeps is solved once.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from ..errors import InputError
+from ..params import Params
+
+#: Fig. 4: number of targets N = M (the paper sweeps 2 to 20).
+PAPER_TARGETS: tuple[int, ...] = tuple(range(2, 21, 2))
+#: Fig. 5: total power per UAV p_t [W] (the paper sweeps 5 to 50 W).
+PAPER_POWERS_W: tuple[float, ...] = tuple(float(p) for p in range(5, 51, 5))
+#: Fig. 5 holds the number of targets at 10 (the paper's setting).
+POWER_SWEEP_TARGETS = 10
+#: The centralised optimum is run only up to this many targets (its NLP grows as M^2 constraints).
+OPTIMAL_MAX_TARGETS = 10
+DEFAULT_SEEDS = 100
+QUICK_SEEDS = 10
+BASE_METHODS: tuple[str, ...] = ("djrc", "froc", "orfc")
+OPTIMAL = "optimal"
+#: The 3-target run of Figs. 2-3.
+CONVERGENCE_METHOD = "djrc"
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """One of the paper's sweeps: which scenario points it visits, in plotting order.
+
+    Attributes
+    ----------
+    name : str
+        ``targets`` (Fig. 4) or ``power`` (Fig. 5).
+    figure : str
+        Output stem, e.g. ``fig4``.
+    x_column : str
+        The CSV column that varies along the sweep.
+    x_label : str
+        Axis label with units.
+    points : tuple of (int, float)
+        The ``(n_targets, p_total_w [W])`` of each point.
+    """
+
+    name: str
+    figure: str
+    x_column: str
+    x_label: str
+    points: tuple[tuple[int, float], ...]
+
+
+@dataclass(frozen=True, order=True)
+class Task:
+    """One random layout at one scenario point, solved by every method in ``methods``.
+
+    Attributes
+    ----------
+    n_targets : int
+        Number of targets N (= UAVs M).
+    p_total_w : float
+        Total power per UAV p_t [W].
+    seed : int
+        Seed of :meth:`uavjrc.Scenario.random`.
+    methods : tuple of str
+        Methods to run, in the order their rows are stored.
+    """
+
+    n_targets: int
+    p_total_w: float
+    seed: int
+    methods: tuple[str, ...]
+
+    @property
+    def key(self) -> str:
+        """File-name-safe identity, e.g. ``n10-p30-s0007``."""
+        return f"n{self.n_targets:02d}-p{self.p_total_w:g}-s{self.seed:04d}"
+
+    @property
+    def cost(self) -> float:
+        """Rough relative run time, used only to start long tasks first (better load balance)."""
+        weight = sum(50.0 if m == OPTIMAL else 1.0 for m in self.methods)
+        return weight * self.n_targets
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kind": "layout",
+            "n_targets": self.n_targets,
+            "p_total_w": self.p_total_w,
+            "seed": self.seed,
+            "methods": list(self.methods),
+        }
+
+
+@dataclass(frozen=True)
+class ConvergenceTask:
+    """The 3-target run of Figs. 2-3: DJRC on :meth:`uavjrc.Scenario.demo` with the full history."""
+
+    method: str = CONVERGENCE_METHOD
+    key: str = field(default="convergence", init=False)
+
+    @property
+    def cost(self) -> float:
+        return 3.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": "convergence", "method": self.method}
+
+
+Job = Task | ConvergenceTask
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that determines the numbers of a reproduction (not how it is executed).
+
+    Attributes
+    ----------
+    seeds : int
+        Random layouts per point (seeds 0 .. seeds-1).
+    quick : bool
+        Whether ``--quick`` chose the defaults (recorded so that runs are not mixed).
+    include_optimal : bool
+        Whether the centralised optimum runs where N <= ``optimal_max_targets``.
+    methods : tuple of str
+        The compared methods (the optimum excluded).
+    targets : tuple of int
+        Fig. 4 grid of N.
+    powers_w : tuple of float
+        Fig. 5 grid of p_t [W].
+    power_n_targets : int
+        N held fixed along Fig. 5.
+    optimal_max_targets : int
+        Largest N at which the optimum runs.
+    """
+
+    seeds: int
+    quick: bool
+    include_optimal: bool
+    methods: tuple[str, ...] = BASE_METHODS
+    targets: tuple[int, ...] = PAPER_TARGETS
+    powers_w: tuple[float, ...] = PAPER_POWERS_W
+    power_n_targets: int = POWER_SWEEP_TARGETS
+    optimal_max_targets: int = OPTIMAL_MAX_TARGETS
+
+    @property
+    def default_power_w(self) -> float:
+        """p_t along Fig. 4: the parameter default (Table I) [W]."""
+        return Params().p_total_w
+
+    @property
+    def all_methods(self) -> tuple[str, ...]:
+        """Every method that appears somewhere in the run, in row order."""
+        return self.methods + ((OPTIMAL,) if self.include_optimal else ())
+
+    def methods_at(self, n_targets: int) -> tuple[str, ...]:
+        """Methods run at a point with ``n_targets`` targets."""
+        with_optimal = self.include_optimal and n_targets <= self.optimal_max_targets
+        return self.methods + ((OPTIMAL,) if with_optimal else ())
+
+    def sweeps(self) -> tuple[Sweep, Sweep]:
+        """Fig. 4 (targets at the default p_t) and Fig. 5 (power at ``power_n_targets``)."""
+        p0 = self.default_power_w
+        return (
+            Sweep("targets", "fig4", "n_targets", "number of targets N = M", tuple((n, p0) for n in self.targets)),
+            Sweep(
+                "power",
+                "fig5",
+                "p_total_w",
+                "total power per UAV $p_t$ [W]",
+                tuple((self.power_n_targets, p) for p in self.powers_w),
+            ),
+        )
+
+    def tasks(self) -> list[Task]:
+        """Every (point, seed) task of both sweeps, each once, in a fixed order."""
+        points = sorted({pt for sweep in self.sweeps() for pt in sweep.points})
+        return [Task(n, p, s, self.methods_at(n)) for n, p in points for s in range(self.seeds)]
+
+    def jobs(self) -> list[Job]:
+        """The convergence run followed by every sweep task."""
+        return [ConvergenceTask(), *self.tasks()]
+
+    def to_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in data.items()}
+
+
+def make_config(
+    *,
+    quick: bool = False,
+    seeds: int | None = None,
+    include_optimal: bool | None = None,
+    methods: Sequence[str] | None = None,
+    targets: Sequence[int] | None = None,
+    powers_w: Sequence[float] | None = None,
+) -> RunConfig:
+    """Resolve the user's choices into a :class:`RunConfig` (raises :class:`InputError`).
+
+    Parameters
+    ----------
+    quick : bool
+        10 seeds per point instead of 100, and no optimum unless asked for.
+    seeds : int, optional
+        Overrides the number of seeds.
+    include_optimal : bool, optional
+        Run the centralised optimum where N <= 10. ``None`` (the default)
+        means yes for a full run and no for ``quick``: the optimum alone
+        would exceed the quick run's 60 s budget (see ``docs/reproduce.md``).
+    methods : sequence of str, optional
+        The compared methods (default djrc, froc, orfc).
+    targets, powers_w : sequence, optional
+        Shrink or change the grids of Fig. 4 (N) and Fig. 5 (p_t [W]).
+    """
+    n_seeds = seeds if seeds is not None else (QUICK_SEEDS if quick else DEFAULT_SEEDS)
+    if n_seeds < 1:
+        raise InputError(f"must be at least 1, got {n_seeds}", "--seeds")
+    names = tuple(dict.fromkeys(methods if methods is not None else BASE_METHODS))
+    if not names or OPTIMAL in names:
+        raise InputError("name at least one method; the optimum is chosen with --optimal/--no-optimal", "--methods")
+    grid_n = tuple(sorted(set(targets if targets is not None else PAPER_TARGETS)))
+    grid_p = tuple(sorted({float(p) for p in (powers_w if powers_w is not None else PAPER_POWERS_W)}))
+    if not grid_n or any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in grid_n):
+        raise InputError(f"need whole numbers of targets >= 1, got {list(grid_n)}", "--targets")
+    if not grid_p or any(not (math.isfinite(p) and p > 0) for p in grid_p):
+        raise InputError(f"need powers > 0 W, got {list(grid_p)}", "--powers")
+    optimal = (not quick) if include_optimal is None else bool(include_optimal)
+    return RunConfig(n_seeds, bool(quick), optimal, names, grid_n, grid_p)

@@ -1,0 +1,70 @@
+"""FROC, Fixed Radar Optimised Communications: the comms-first baseline (SPEC section 4).
+
+Every UAV keeps the fixed power split ``gamma_fixed`` and sits on its path
+towards the FBS (see :mod:`uavjrc.solvers.path`) as far along as its radar
+still reaches its target, i.e. at d_mn = R_m: the best comms position whose
+radar just holds. The FBS is placed by P2; placement and FBS update alternate
+until the FBS moves less than ``fbs_move_tol_m``.
+
+A UAV whose radar range is longer than its whole path (its target lies
+within R_m of the point below the FBS) sits at the path end instead, below
+the FBS; such UAVs are listed in ``result.info["capped_uavs"]``. They
+usually end closer than d_g to each other, which the audit reports as C3.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import model
+from . import register
+from .path import FbsPath, PathBaseline, PathOptions, Placement, names
+
+
+class FrocOptions(PathOptions):
+    """FROC options: those of :class:`~uavjrc.solvers.path.PathOptions`."""
+
+
+@register
+class FROC(PathBaseline):
+    """Fixed Radar Optimised Communications.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    options : FrocOptions
+    channel : ChannelModel
+    """
+
+    name = "froc"
+    Options = FrocOptions
+
+    def place(self, start: np.ndarray, fbs: np.ndarray) -> Placement:
+        """Every UAV where its path leaves the sphere of radius R_m around its target (closed form)."""
+        path = FbsPath.towards(start, fbs, self.params)
+        reach = model.radar_range(self.gamma, self.scenario.rcs, self.params)
+        s_exit = path.exit_sphere(self.ground, reach)
+        capped = s_exit > 1.0
+        # The start already beyond the radar range (gamma_fixed near 1): stay there; the audit reports C1.
+        out_of_range = model.row_norm(start - self.ground) > reach
+        s = np.where(capped, 1.0, s_exit)
+        info = {
+            "capped_uavs": [int(k) for k in np.flatnonzero(capped)],
+            "out_of_range_uavs": [int(k) for k in np.flatnonzero(out_of_range)],
+        }
+        return Placement(s, path.points(s), True, info)
+
+    def _notes(self, placement: Placement, unresolved: list[int]) -> str:
+        notes = super()._notes(placement, unresolved)
+        capped = placement.info["capped_uavs"]
+        if capped:
+            notes += f"; UAVs {names(capped)} reach the path end below the FBS before their radar range (capped)"
+        if placement.info["out_of_range_uavs"]:
+            notes += (
+                f"; UAVs {names(placement.info['out_of_range_uavs'])} are out of radar range already at the start "
+                "(lower gamma_fixed)"
+            )
+        return notes
+
+
+__all__ = ["FROC", "FrocOptions"]
