@@ -126,21 +126,8 @@ def _write(out: str, text: str) -> None:
 
 
 def _result_json(result: Any) -> str:
-    """The result JSON; a total radar SNR of zero (every gamma = 1) gives ``eta_total_db: null``."""
-    data = result.to_dict()
-    if not math.isfinite(data["eta_total_db"]):
-        data["eta_total_db"] = None
-    return json.dumps(data, indent=1, allow_nan=False, default=_jsonable) + "\n"
-
-
-def _jsonable(value: Any) -> Any:
-    import numpy as np
-
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"cannot serialise {type(value).__name__}")
+    """The result JSON text (``eta_total_db`` is null when every gamma = 1 leaves no radar SNR)."""
+    return result.to_json() + "\n"
 
 
 def _db(value: float) -> float:
@@ -236,15 +223,24 @@ def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: t
     except InputError as exc:
         raise InputError(exc.problem, "--method") from None
     sc = _load(path, params)
-    known = list(cls.Options.model_fields)
-    for name in options:
+    known = cls.Options.model_fields
+    for name, value in options.items():
         if name not in known:
             raise InputError(
                 f"neither a parameter name nor an option of method {method!r} (options: {', '.join(known)})",
                 "--set",
                 name,
             )
-    cls.Options.parse(options, "--set")  # fail on bad options before any work
+        if isinstance(value, bool) and known[name].annotation is not bool:
+            # pydantic's lax mode would read true as 1
+            raise InputError(f"must not be a boolean, got {value!r}", "--set", name)
+    try:  # fail on bad options before any work
+        cls.Options.parse(options, "--set")
+    except InputError as exc:
+        problem = exc.problem.replace("Input should be ", "must be ")
+        if exc.field in options and "got" not in problem:
+            problem += f", got {options[exc.field]!r}"
+        raise InputError(problem, exc.source, exc.field) from None
     result = solve(sc, method, channel=model, **options)
     text = _result_json(result) if out else ""
     if out:
@@ -309,6 +305,7 @@ def evaluate_cmd(path: str, channel: str, out: str | None) -> None:
         ev,
         History(mode="totals"),
         0.0,
+        channel=model.name,
     )
     text = _result_json(result) if out else ""
     click.echo(_evaluation_table(result))
@@ -379,17 +376,52 @@ def compare_cmd(path: str, methods: str, out: str | None, settings: tuple[str, .
         table.to_csv(out)
 
 
+def _number_list(text: str | None, kind: type, option: str) -> list[Any] | None:
+    """Parse ``"2,4,6"`` into numbers of ``kind`` (``None`` passes through)."""
+    if text is None:
+        return None
+    try:
+        values = [kind(item) for item in text.split(",") if item.strip()]
+    except ValueError:
+        raise InputError(f"expected comma-separated {kind.__name__}s, got {text!r}", option) from None
+    if not values:
+        raise InputError("name at least one value", option)
+    return values
+
+
 @cli.command("reproduce")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Output folder.")
-@click.option("--quick", is_flag=True, help="10 seeds per point instead of 100.")
-@click.option("--seeds", type=int, default=None, help="Seeds (random layouts) per point.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Output folder (resumable).")
+@click.option("--quick", is_flag=True, help="10 seeds per point instead of 100, and no optimum unless --optimal.")
+@click.option("--seeds", type=int, default=None, help="Seeds (random layouts) per point; overrides --quick's 10.")
 @click.option("--workers", type=int, default=None, help="Local worker processes (default: all cores).")
 @click.option("--scheduler", default=None, help="Address of a running Dask scheduler, e.g. tcp://host:8786.")
-@click.option("--no-optimal", is_flag=True, help="Skip the centralised optimum.")
+@click.option(
+    "--optimal/--no-optimal",
+    "optimal",
+    default=None,
+    help="Run the centralised optimum where N <= 10 (default: yes, but no with --quick).",
+)
+@click.option("--methods", default=None, help="Compared methods, comma-separated (default djrc,froc,orfc).")
+@click.option("--targets", "targets_grid", default=None, help="Fig. 4 grid of N, comma-separated (default 2,4,...,20).")
+@click.option(
+    "--powers", "powers_grid", default=None, help="Fig. 5 grid of p_t [W], comma-separated (default 5,...,50)."
+)
 def reproduce_cmd(
-    out_dir: str, quick: bool, seeds: int | None, workers: int | None, scheduler: str | None, no_optimal: bool
+    out_dir: str,
+    quick: bool,
+    seeds: int | None,
+    workers: int | None,
+    scheduler: str | None,
+    optimal: bool | None,
+    methods: str | None,
+    targets_grid: str | None,
+    powers_grid: str | None,
 ) -> None:
-    """Reproduce the paper's evaluation, figures 2 to 5, into a folder."""
+    """Reproduce the paper's evaluation, figures 2 to 5 and a report, into a folder.
+
+    A run that is interrupted (even killed) resumes where it stopped when
+    started again with the same --out and options.
+    """
     from .experiments.reproduce import reproduce
 
     if seeds is not None and seeds < 1:
@@ -397,7 +429,15 @@ def reproduce_cmd(
     if workers is not None and workers < 1:
         raise InputError(f"must be at least 1, got {workers}", "--workers")
     summary = reproduce(
-        Path(out_dir), quick=quick, seeds=seeds, workers=workers, scheduler=scheduler, include_optimal=not no_optimal
+        Path(out_dir),
+        quick=quick,
+        seeds=seeds,
+        workers=workers,
+        scheduler=scheduler,
+        include_optimal=optimal,
+        methods=_number_list(methods, str, "--methods"),
+        targets=_number_list(targets_grid, int, "--targets"),
+        powers_w=_number_list(powers_grid, float, "--powers"),
     )
     click.echo(summary)
 

@@ -110,7 +110,7 @@ def as_number_array(value: ArrayLike, name: str, source: str | None = None) -> A
     if not np.all(np.isfinite(arr)):
         k = np.argwhere(~np.isfinite(arr))[0]
         where = name + "".join(f"[{i}]" for i in k)
-        raise InputError(f"must be a finite number, got {arr[tuple(k)]!r}", source, where)
+        raise InputError(f"must be a finite number, got {float(arr[tuple(k)])!r}", source, where)
     return arr
 
 
@@ -128,15 +128,24 @@ def _first_non_number(value: object, where: str) -> tuple[str, object] | None:
 
 
 def normalise_weights(weights: ArrayLike, m: int, source: str | None = None) -> Array:
-    """Validate objective weights and scale them to sum to one."""
+    """Validate objective weights and scale them to sum to one.
+
+    Weights that already sum to one up to rounding are returned unchanged, so
+    that normalising is idempotent and files written with normalised weights
+    read back bit for bit.
+    """
     w = as_number_array(weights, "weights", source)
     if w.shape != (m,):
         raise InputError(f"must hold {m} numbers (one per target), got shape {w.shape}", source, "weights")
     if np.any(w < 0):
-        raise InputError("must not be negative", source, "weights")
-    if w.sum() <= 0:
+        k = int(np.flatnonzero(w < 0)[0])
+        raise InputError(f"must not be negative, got {w[k]:g}", source, f"weights[{k}]")
+    total = float(w.sum())
+    if total <= 0:
         raise InputError("must not all be zero", source, "weights")
-    return w / w.sum()
+    if abs(total - 1.0) <= 8 * m * np.finfo(float).eps:
+        return w.copy()
+    return w / total
 
 
 @dataclass(frozen=True)

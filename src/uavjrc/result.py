@@ -108,6 +108,7 @@ class SolveResult:
     elapsed_s: float
     options: dict[str, Any] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
+    channel: str = "fixed"
 
     # --- construction -------------------------------------------------------------
     @classmethod
@@ -194,8 +195,8 @@ class SolveResult:
         return self.deployment.fbs
 
     def gap_db(self, reference: SolveResult) -> float:
-        """Optimality gap 10 log10(objective_reference / objective_self) [dB]."""
-        return float(10.0 * math.log10(reference.objective / self.objective))
+        """Optimality gap 10 log10(objective_reference / objective_self) [dB] (inf if self's is 0)."""
+        return db_ratio(reference.objective, self.objective)
 
     # --- export ------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -210,7 +211,7 @@ class SolveResult:
             "iterations": self.iterations,
             "objective": self.objective,
             "eta_total": self.eta_total,
-            "eta_total_db": self.eta_total_db,
+            "eta_total_db": _finite_or_none(self.eta_total_db),
             "rate_total_bps": self.rate_total_bps,
             "params": self.params.model_dump(),
             "targets": np.column_stack([dep.targets, np.zeros(len(dep.targets))]).tolist(),
@@ -226,6 +227,7 @@ class SolveResult:
             "violations": [v.to_dict() for v in ev.violations],
             "history": self.history.to_dict(),
             "elapsed_s": self.elapsed_s,
+            "channel": self.channel,
             "options": self.options,
             "info": self.info,
         }
@@ -238,10 +240,15 @@ class SolveResult:
         return text
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], channel: ChannelModel = PAPER_CHANNEL) -> SolveResult:
-        """Rebuild a result from its JSON dictionary (figures are re-evaluated)."""
+    def from_dict(cls, data: dict[str, Any], channel: ChannelModel | None = None) -> SolveResult:
+        """Rebuild a result from its JSON dictionary (figures are re-evaluated).
+
+        The channel model is the one named in the JSON (``channel``) unless given.
+        """
+        from .channel import make_channel
         from .params import make_params  # local: params <- result is the usual direction
 
+        channel = channel or make_channel(data.get("channel", "fixed"))
         params = make_params(data.get("params"))
         dep = Deployment.build(
             data["targets"], data["uavs"], data["gamma"], data["fbs"], params, data.get("weights"), data.get("rcs_m2")
@@ -259,6 +266,7 @@ class SolveResult:
             float(data.get("elapsed_s", 0.0)),
             dict(data.get("options", {})),
             dict(data.get("info", {})),
+            channel.name,
         )
 
     def table(self) -> list[dict[str, float]]:
@@ -273,7 +281,7 @@ class SolveResult:
                 "y_m": dep.uavs[m, 1],
                 "h_m": dep.uavs[m, 2],
                 "gamma": dep.gamma[m],
-                "radar_snr_db": 10 * math.log10(ev.radar_snr[m]),
+                "radar_snr_db": to_db(ev.radar_snr[m]),
                 "target_distance_m": ev.target_distance_m[m],
                 "radar_range_m": ev.radar_range_m[m],
                 "rate_bps": ev.rate_bps[m],
@@ -328,6 +336,22 @@ def summarise_violations(violations: list[Violation], most: int = 5) -> str:
         shown = ", ".join(who[:most]) + (f" and {len(who) - most} more" if len(who) > most else "")
         parts.append(f"{name} fails for {shown}")
     return "; ".join(parts) if parts else "no violations"
+
+
+def to_db(value: float) -> float:
+    """10 log10(value), with -inf for 0 (a UAV that spends all its power on comms)."""
+    return float(10.0 * math.log10(value)) if value > 0 else -math.inf
+
+
+def db_ratio(numerator: float, denominator: float) -> float:
+    """10 log10(numerator / denominator) [dB]; +inf when only the denominator is 0."""
+    if denominator <= 0:
+        return math.inf if numerator > 0 else 0.0
+    return to_db(numerator / denominator)
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
 
 
 def _jsonable(value: Any) -> Any:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -132,8 +131,11 @@ def _toml_float(value: float) -> str:
 
 
 def _toml_str(text: str) -> str:
-    # A JSON string literal (ASCII, control characters as \uXXXX) is a valid TOML basic string.
-    return json.dumps(text)
+    """A TOML basic string: quote, backslash and control characters escaped, the rest verbatim."""
+    escaped = "".join(
+        f"\\u{ord(ch):04X}" if ord(ch) < 0x20 or ord(ch) == 0x7F else "\\" + ch if ch in '"\\' else ch for ch in text
+    )
+    return f'"{escaped}"'
 
 
 def scenario_from_mapping(

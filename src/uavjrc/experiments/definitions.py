@@ -61,6 +61,11 @@ class Sweep:
     x_label: str
     points: tuple[tuple[int, float], ...]
 
+    @property
+    def figure_name(self) -> str:
+        """``Fig. 4`` for ``fig4``."""
+        return f"Fig. {self.figure.removeprefix('fig')}"
+
 
 @dataclass(frozen=True, order=True)
 class Task:
@@ -90,9 +95,12 @@ class Task:
 
     @property
     def cost(self) -> float:
-        """Rough relative run time, used only to start long tasks first (better load balance)."""
-        weight = sum(50.0 if m == OPTIMAL else 1.0 for m in self.methods)
-        return weight * self.n_targets
+        """Rough run time [s], used only to start long tasks first (better load balance).
+
+        Measured orders of magnitude: about 0.01 N s per heuristic, 0.02 N^3 s for the NLP optimum.
+        """
+        n = self.n_targets
+        return sum(0.02 * n**3 if m == OPTIMAL else 0.01 * n for m in self.methods)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -113,7 +121,8 @@ class ConvergenceTask:
 
     @property
     def cost(self) -> float:
-        return 3.0
+        """Rough run time [s] (a 3-UAV DJRC run)."""
+        return 0.1
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": "convergence", "method": self.method}
@@ -206,6 +215,7 @@ def make_config(
     methods: Sequence[str] | None = None,
     targets: Sequence[int] | None = None,
     powers_w: Sequence[float] | None = None,
+    power_n_targets: int = POWER_SWEEP_TARGETS,
 ) -> RunConfig:
     """Resolve the user's choices into a :class:`RunConfig` (raises :class:`InputError`).
 
@@ -223,6 +233,8 @@ def make_config(
         The compared methods (default djrc, froc, orfc).
     targets, powers_w : sequence, optional
         Shrink or change the grids of Fig. 4 (N) and Fig. 5 (p_t [W]).
+    power_n_targets : int
+        N held fixed along Fig. 5 (the paper's 10).
     """
     n_seeds = seeds if seeds is not None else (QUICK_SEEDS if quick else DEFAULT_SEEDS)
     if n_seeds < 1:
@@ -236,5 +248,7 @@ def make_config(
         raise InputError(f"need whole numbers of targets >= 1, got {list(grid_n)}", "--targets")
     if not grid_p or any(not (math.isfinite(p) and p > 0) for p in grid_p):
         raise InputError(f"need powers > 0 W, got {list(grid_p)}", "--powers")
+    if isinstance(power_n_targets, bool) or not isinstance(power_n_targets, int) or power_n_targets < 1:
+        raise InputError(f"must be a whole number >= 1, got {power_n_targets!r}", "power_n_targets")
     optimal = (not quick) if include_optimal is None else bool(include_optimal)
-    return RunConfig(n_seeds, bool(quick), optimal, names, grid_n, grid_p)
+    return RunConfig(n_seeds, bool(quick), optimal, names, grid_n, grid_p, power_n_targets)

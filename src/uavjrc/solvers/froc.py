@@ -8,8 +8,12 @@ until the FBS moves less than ``fbs_move_tol_m``.
 
 A UAV whose radar range is longer than its whole path (its target lies
 within R_m of the point below the FBS) sits at the path end instead, below
-the FBS; such UAVs are listed in ``result.info["capped_uavs"]``. They
-usually end closer than d_g to each other, which the audit reports as C3.
+the FBS; such UAVs are listed in ``result.info["capped_uavs"]``. Capped UAVs
+would all meet at that one point, so with ``separate=True`` (the default) a
+UAV ending closer than d_g to one of lower index backs off along its own
+path until it is d_g away (``info["yielded_uavs"]``): its radar keeps
+holding, only its comms suffers. With ``separate=False`` they stay put and
+the audit reports C3.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import numpy as np
 
 from .. import model
 from . import register
-from .path import FbsPath, PathBaseline, PathOptions, Placement, names
+from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
 
 
 class FrocOptions(PathOptions):
@@ -48,9 +52,16 @@ class FROC(PathBaseline):
         # The start already beyond the radar range (gamma_fixed near 1): stay there; the audit reports C1.
         out_of_range = model.row_norm(start - self.ground) > reach
         s = np.where(capped, 1.0, s_exit)
+        yielded, unseparated = np.zeros(len(s), dtype=bool), []
+        if self.options.separate:
+            # Yield towards the start: the radar range keeps holding, only comms is lost.
+            sep = separate(path, s, self.params.d_g_m, forward=False)
+            s, yielded, unseparated = sep.s, sep.yielded, sep.unresolved
         info = {
-            "capped_uavs": [int(k) for k in np.flatnonzero(capped)],
-            "out_of_range_uavs": [int(k) for k in np.flatnonzero(out_of_range)],
+            "capped_uavs": _indices(capped),
+            "yielded_uavs": _indices(yielded),
+            "unseparated_uavs": unseparated,
+            "out_of_range_uavs": _indices(out_of_range),
         }
         return Placement(s, path.points(s), True, info)
 
@@ -59,12 +70,18 @@ class FROC(PathBaseline):
         capped = placement.info["capped_uavs"]
         if capped:
             notes += f"; UAVs {names(capped)} reach the path end below the FBS before their radar range (capped)"
+        if placement.info["yielded_uavs"]:
+            notes += f"; UAVs {names(placement.info['yielded_uavs'])} stop short to keep d_g from another UAV"
         if placement.info["out_of_range_uavs"]:
             notes += (
                 f"; UAVs {names(placement.info['out_of_range_uavs'])} are out of radar range already at the start "
                 "(lower gamma_fixed)"
             )
         return notes
+
+
+def _indices(mask: np.ndarray) -> list[int]:
+    return [int(k) for k in np.flatnonzero(mask)]
 
 
 __all__ = ["FROC", "FrocOptions"]

@@ -34,7 +34,7 @@ from pydantic import Field
 
 from .. import model
 from ..channel import ChannelModel
-from ..evaluation import Deployment
+from ..evaluation import Deployment, close_pairs
 from ..params import Params
 from ..result import FULL_HISTORY_MAX_UAVS, History, SolveResult, summarise_violations
 from ..scenario import Scenario
@@ -77,6 +77,10 @@ class FbsPath:
             knee = np.where(rise > 0, np.clip((cap - z0) / rise, 0.0, 1.0), 1.0)
         return cls(start, fbs, cap, knee)
 
+    def take(self, rows: NDArray[np.intp]) -> FbsPath:
+        """The paths of the UAVs ``rows`` only."""
+        return FbsPath(self.start[rows], self.fbs, self.cap[rows], self.knee[rows])
+
     @property
     def direction(self) -> Array:
         """d q / d s on the rising segment, (M, 3) [m]: the full offset to the FBS."""
@@ -98,36 +102,120 @@ class FbsPath:
         where the (infinitely extended) path never leaves it; the caller
         clips to the path end ``s = 1``.
         """
-        d = self.direction
-        rising = _larger_root(self.start - centres, d, radius)
-        knee_point = self.points(self.knee)
-        level_dir = d.copy()
-        level_dir[:, 2] = 0.0
-        level = self.knee + _larger_root(knee_point - centres, level_dir, radius)
-        s = np.where(rising <= self.knee, rising, level)
+        _, rise_out, _, level_out = self.ball_interval(centres, radius)
+        s = np.where(rise_out <= self.knee, rise_out, level_out)
         outside = model.row_norm(self.start - centres) > radius
         return np.where(outside, 0.0, s)
 
+    def ball_interval(self, centres: Array, radius: float | Array) -> tuple[Array, Array, Array, Array]:
+        """Where each path runs inside the ball of ``radius`` [m] around ``centres`` (M, 3).
 
-def _larger_root(offset: Array, direction: Array, radius: Array) -> Array:
-    """Larger root s of |offset + s direction|^2 = radius^2, per row.
+        Returns the entry and exit parameters of the rising segment's line and
+        of the level segment's line (``nan`` where a line misses the ball),
+        not clipped to the segments: ``(rise_in, rise_out, level_in, level_out)``.
+        """
+        d = self.direction
+        rise_in, rise_out = _roots(self.start - centres, d, radius)
+        level_dir = d.copy()
+        level_dir[:, 2] = 0.0
+        level_in, level_out = _roots(self.points(self.knee) - centres, level_dir, radius)
+        return rise_in, rise_out, self.knee + level_in, self.knee + level_out
 
-    ``inf`` where the direction is zero (the point never moves) and the
-    point is inside the sphere, ``nan`` where there is no real root.
+    def back_off(self, s: Array, centres: Array, radius: float) -> Array:
+        """Largest s' <= s (>= 0) where each path is outside the ball around ``centres``; s inside it."""
+        rise_in, _, level_in, _ = self.ball_interval(centres, radius)
+        # On the level segment the ball may also cover the knee; then the way out is on the rising one.
+        entry = np.where((s > self.knee) & (level_in > self.knee), level_in, rise_in)
+        return np.clip(np.where(np.isnan(entry), 0.0, entry), 0.0, s)
+
+    def move_on(self, s: Array, centres: Array, radius: float) -> Array:
+        """Smallest s' >= s (<= 1) where each path is outside the ball around ``centres``; s inside it."""
+        _, rise_out, _, level_out = self.ball_interval(centres, radius)
+        exit_ = np.where((s < self.knee) & (rise_out < self.knee), rise_out, level_out)
+        return np.clip(np.where(np.isnan(exit_), 1.0, exit_), s, 1.0)
+
+
+def _roots(offset: Array, direction: Array, radius: float | Array) -> tuple[Array, Array]:
+    """Both roots (smaller, larger) of |offset + s direction|^2 = radius^2, per row.
+
+    ``(-inf, inf)`` where the direction is zero and the point is inside,
+    ``nan`` where there is no real root.
     """
     a = np.einsum("ij,ij->i", direction, direction)
     b = 2.0 * np.einsum("ij,ij->i", offset, direction)
-    c = np.einsum("ij,ij->i", offset, offset) - radius**2
+    c = np.einsum("ij,ij->i", offset, offset) - np.asarray(radius) ** 2
     disc = b * b - 4.0 * a * c
     with np.errstate(divide="ignore", invalid="ignore"):
         sq = np.sqrt(disc)
-        # Numerically stable pair of roots: q = -(b + sign(b) sqrt(disc)) / 2.
+        # Numerically stable pair: q = -(b + sign(b) sqrt(disc)) / 2, roots q / a and c / q.
         q = -0.5 * (b + np.copysign(sq, b))
-        r1 = q / a
-        r2 = c / q
-        root = np.fmax(r1, r2)
-    root = np.where(a > 0, root, np.where(c <= 0, np.inf, np.nan))
-    return np.where(disc < 0, np.nan, root)
+        r1, r2 = q / a, c / q
+        lo, hi = np.fmin(r1, r2), np.fmax(r1, r2)
+    still = a <= 0
+    lo = np.where(still, np.where(c <= 0, -np.inf, np.nan), lo)
+    hi = np.where(still, np.where(c <= 0, np.inf, np.nan), hi)
+    miss = disc < 0
+    return np.where(miss, np.nan, lo), np.where(miss, np.nan, hi)
+
+
+@dataclass(frozen=True)
+class Separation:
+    """Outcome of :func:`separate`: new path parameters, who yielded, pairs left too close."""
+
+    s: Array
+    yielded: NDArray[np.bool_]
+    unresolved: list[int]
+
+
+def separate(path: FbsPath, s: Array, d_g: float, *, forward: bool, max_rounds: int | None = None) -> Separation:
+    """Restore C3 by letting UAVs yield along their own paths.
+
+    In every round, each pair closer than ``d_g`` is settled by moving one
+    UAV of the pair along its path just far enough to be ``d_g`` from the
+    other: the one with the larger index, unless it has no path left in that
+    direction (then the other) -- the same priority DJRC uses to undo
+    simultaneous moves. ``forward=False`` yields towards the start (FROC: the
+    radar keeps holding), ``forward=True`` towards the FBS (ORFC: the rate
+    keeps holding). The path parameters only move one way, so the rounds
+    end; pairs that no yield can separate are returned as ``unresolved``.
+
+    Parameters
+    ----------
+    path : FbsPath
+    s : ndarray (M,)
+        Path parameters before the repair.
+    d_g : float
+        Separation [m].
+    forward : bool
+        Direction of yielding.
+    max_rounds : int, optional
+        Most rounds (default 4 M + 10); each round is vectorised over pairs.
+    """
+    s = np.array(s, dtype=float)
+    yielded = np.zeros(len(s), dtype=bool)
+    for _ in range(max_rounds or 4 * len(s) + 10):  # rounds of pairwise settling, each over all pairs at once
+        q = path.points(s)
+        pairs, _ = close_pairs(q, d_g)
+        if len(pairs) == 0:
+            return Separation(s, yielded, [])
+        room = s < 1.0 if forward else s > 0.0
+        low, high = pairs[:, 0], pairs[:, 1]
+        mover = np.where(room[high], high, low)
+        other = np.where(room[high], low, high)
+        able = room[mover]
+        if not able.any():
+            break
+        mover, other = mover[able], other[able]
+        sub = path.take(mover)
+        if forward:
+            target = sub.move_on(s[mover], q[other], d_g)
+            np.maximum.at(s, mover, target)
+        else:
+            target = sub.back_off(s[mover], q[other], d_g)
+            np.minimum.at(s, mover, target)
+        yielded[mover] = True
+    pairs, _ = close_pairs(path.points(s), d_g)
+    return Separation(s, yielded, sorted({int(k) for k in pairs.ravel()}))
 
 
 class PathOptions(FbsOptions):
@@ -136,6 +224,9 @@ class PathOptions(FbsOptions):
     gamma_fixed: float = Field(0.5, ge=0, le=1, description="fixed power split factor of every UAV")
     max_iter: int = Field(100, ge=1, description="most alternations of UAV placement and FBS update (P2)")
     fbs_move_tol_m: float = Field(1.0, gt=0, description="stop when an FBS update moves it less than this [m]")
+    separate: bool = Field(
+        True, description="C3 repair: a UAV ending closer than d_g to one of lower index yields along its path"
+    )
     history: Literal["auto", "full", "totals"] = Field(
         "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
     )
@@ -251,7 +342,10 @@ class PathBaseline:
                 "raise max_iter or fbs_move_tol_m" + notes
             )
         if ev.feasible:
-            return "converged", f"fixed point after {iterations} placement/FBS alternations; all constraints hold" + notes
+            return (
+                "converged",
+                f"fixed point after {iterations} placement/FBS alternations; all constraints hold" + notes,
+            )
         return "infeasible", (
             f"fixed point after {iterations} placement/FBS alternations, but {summarise_violations(ev.violations)}"
             + notes
@@ -274,4 +368,4 @@ def names(indices: list[int], most: int = 10) -> str:
     return shown + (f" and {len(indices) - most} more" if len(indices) > most else "")
 
 
-__all__ = ["FbsPath", "PathBaseline", "PathOptions", "Placement", "names"]
+__all__ = ["FbsPath", "PathBaseline", "PathOptions", "Placement", "Separation", "names", "separate"]

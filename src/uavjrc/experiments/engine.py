@@ -1,0 +1,158 @@
+"""Execution engines: run one function over many jobs, in-process, on local processes or on Dask.
+
+Every engine calls the same ``fn(job)`` and hands each answer to
+``on_result(job, value)`` *in the calling process*, as soon as it arrives, so
+that storage (which may be a local disk the workers cannot see) stays in one
+place. The engines differ only in where ``fn`` runs; none of them changes
+what it computes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from typing import Any, TypeVar
+
+from tqdm import tqdm
+
+from ..errors import InputError
+
+J = TypeVar("J")
+OnResult = Callable[[Any, Any], None]
+
+#: Libraries that would otherwise start one thread per core in *every* worker process.
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+_DASK_CONNECT_TIMEOUT_S = 10
+
+
+class JobError(RuntimeError):
+    """A job raised; names the job so that it can be rerun alone."""
+
+
+def default_workers() -> int:
+    """Cores this process may use (respects CPU affinity, e.g. in containers)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def progress_bar(total: int, initial: int, desc: str, enabled: bool | None = None) -> tqdm:
+    """A tqdm bar with ETA on stderr; off unless stderr is a terminal (or ``enabled`` says so)."""
+    show = sys.stderr.isatty() if enabled is None else enabled
+    return tqdm(total=total, initial=initial, desc=desc, unit="task", file=sys.stderr, disable=not show, smoothing=0.1)
+
+
+def run_jobs(
+    fn: Callable[[J], Any],
+    jobs: Sequence[J],
+    on_result: OnResult,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    key: Callable[[J], str] = str,
+) -> None:
+    """Run ``fn`` over ``jobs`` and pass every answer to ``on_result`` as it arrives.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level (picklable) function of one job.
+    jobs : sequence
+        Picklable jobs, submitted in this order (put long ones first).
+    on_result : callable
+        ``on_result(job, value)``, called in this process in completion order.
+    workers : int, optional
+        Local processes (default: all cores); 1 runs in this process.
+        Ignored with ``scheduler``.
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:port``).
+    key : callable
+        Names a job in error messages and Dask task keys.
+
+    Raises
+    ------
+    JobError
+        When a job raises; answers already passed to ``on_result`` stay valid.
+    """
+    if not jobs:
+        return
+    if scheduler:
+        _run_dask(fn, jobs, on_result, scheduler, key)
+    elif (workers or default_workers()) == 1:
+        _run_serial(fn, jobs, on_result, key)
+    else:
+        _run_pool(fn, jobs, on_result, workers or default_workers(), key)
+
+
+def _run_serial(fn: Callable[[J], Any], jobs: Sequence[J], on_result: OnResult, key: Callable[[J], str]) -> None:
+    for job in jobs:
+        try:
+            value = fn(job)
+        except Exception as exc:
+            raise JobError(f"job {key(job)} failed: {exc!r}") from exc
+        on_result(job, value)
+
+
+@contextlib.contextmanager
+def _one_thread_per_process() -> Iterator[None]:
+    """Set the BLAS/OpenMP thread variables while workers start (they inherit the environment)."""
+    saved = {name: os.environ.get(name) for name in _THREAD_VARS}
+    os.environ.update({name: "1" for name in _THREAD_VARS})
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+def _run_pool(
+    fn: Callable[[J], Any], jobs: Sequence[J], on_result: OnResult, workers: int, key: Callable[[J], str]
+) -> None:
+    # spawn, not fork: the parent may hold threads (tqdm, BLAS) that fork would copy mid-state.
+    ctx = get_context("spawn")
+    with _one_thread_per_process():
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx)
+        pending: dict[Future, J] = {pool.submit(fn, job): job for job in jobs}
+    try:
+        for future in as_completed(pending):
+            job = pending.pop(future)
+            exc = future.exception()
+            if exc is not None:
+                raise JobError(f"job {key(job)} failed: {exc!r}") from exc
+            on_result(job, future.result())
+    finally:
+        # On error or Ctrl-C, do not wait for queued jobs; finished answers are already stored.
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_dask(
+    fn: Callable[[J], Any], jobs: Sequence[J], on_result: OnResult, address: str, key: Callable[[J], str]
+) -> None:
+    from dask.distributed import Client, as_completed
+
+    try:
+        client = Client(address, timeout=_DASK_CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise InputError(f"cannot connect to a Dask scheduler there ({exc})", "--scheduler", address) from None
+    try:
+        keys = [f"uavjrc-{key(job)}" for job in jobs]
+        futures = client.map(fn, jobs, key=keys, pure=False, retries=0)
+        job_of = dict(zip((f.key for f in futures), jobs, strict=True))
+        for future in as_completed(futures):
+            job = job_of[future.key]
+            if future.status == "error":
+                exc = future.exception()
+                client.cancel(futures)
+                raise JobError(f"job {key(job)} failed on a Dask worker: {exc!r}") from exc
+            on_result(job, future.result())
+            future.release()
+    finally:
+        client.close()

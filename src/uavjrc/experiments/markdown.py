@@ -1,0 +1,210 @@
+"""``report.md``: the figures, the claim verdicts and the per-point numbers, all from the tables.
+
+The report holds no wall-clock figure, so an interrupted and resumed run
+writes the same report as an uninterrupted one (timings go to ``timing.md``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .definitions import OPTIMAL, RunConfig
+from .report import COMPARED, NAMES, Claim, SweepData
+from .stats import mean_ci, summarise
+from .table import Table
+
+FIGURES = {
+    "trajectories": "fig2_trajectories.png",
+    "convergence": "fig3_convergence.png",
+    "targets": "fig4_targets.png",
+    "power": "fig5_power.png",
+}
+MAX_LISTED = 12
+
+
+def render_report(
+    config: RunConfig,
+    targets: SweepData,
+    power: SweepData,
+    claims: Sequence[Claim],
+    convergence: Sequence[dict[str, Any]],
+    convergence_info: dict[str, Any],
+) -> str:
+    """The whole report as Markdown.
+
+    Parameters
+    ----------
+    config : RunConfig
+        The run's configuration.
+    targets, power : SweepData
+        Fig. 4 and Fig. 5 tables.
+    claims : sequence of Claim
+        From :func:`~.report.evaluate_claims`.
+    convergence : sequence of dict
+        Rows of ``fig3.csv``.
+    convergence_info : dict
+        ``method``, ``status``, ``iterations``, ``feasible`` and ``message`` of the convergence run.
+    """
+    parts = [
+        _header(config),
+        _verdicts(claims),
+        _conventions(),
+        _convergence(convergence, convergence_info),
+        _sweep_section(targets, "Fig. 4: number of targets", FIGURES["targets"]),
+        _sweep_section(power, "Fig. 5: power per UAV", FIGURES["power"]),
+    ]
+    if config.include_optimal:
+        parts.append(_gaps((targets, power)))
+    return "\n\n".join(p.rstrip() for p in parts) + "\n"
+
+
+def _header(config: RunConfig) -> str:
+    methods = ", ".join(NAMES.get(m, m) for m in config.methods)
+    optimum = (
+        f"the centralised optimum at every point with N ≤ {config.optimal_max_targets}"
+        if config.include_optimal
+        else "no centralised optimum (`--no-optimal`, or `--quick` without `--optimal`)"
+    )
+    return (
+        "# Reproduction of the paper's evaluation (Figs. 2–5)\n\n"
+        f"Every point averages **{config.seeds} random layouts** (`Scenario.random(N, seed)`, "
+        f"seeds 0–{config.seeds - 1}, "
+        f"the same seeds at every point), solved by {methods} and {optimum}, all with default options and the "
+        f"parameters of Table I. Fig. 4 sweeps N = M ∈ {{{', '.join(map(str, config.targets))}}} at "
+        f"p_t = {config.default_power_w:g} W; Fig. 5 sweeps p_t ∈ {{{', '.join(f'{p:g}' for p in config.powers_w)}}} W "
+        f"at N = {config.power_n_targets}. "
+        f"{'This is a `--quick` run. ' if config.quick else ''}"
+        "The numbers below are computed from `fig4.csv` and `fig5.csv` (one row per method, point and seed); "
+        "`fig2.csv` and `fig3.csv` hold the convergence run. Run times are in `timing.md`."
+    )
+
+
+def _verdicts(claims: Sequence[Claim]) -> str:
+    lines = ["## The paper's claims", "", "| claim | verdict |", "|---|---|"]
+    lines += [f"| {c.statement} | **{c.verdict}** |" for c in claims]
+    for claim in claims:
+        lines += ["", f"### {claim.statement}: {claim.verdict}", ""]
+        for check in claim.checks:
+            tally = f"{check.passed}/{check.total}" if check.total else "no data"
+            lines.append(f"- {check.text}: **{check.verdict}** ({tally})")
+            lines += [f"  - {failure}" for failure in check.failures[:MAX_LISTED]]
+            if len(check.failures) > MAX_LISTED:
+                lines.append(f"  - … and {len(check.failures) - MAX_LISTED} more")
+    return "\n".join(lines)
+
+
+def _conventions() -> str:
+    return (
+        "## How the numbers are formed\n\n"
+        "- η_t is averaged in dB (the mean of 10·log10 η_t, a geometric mean), R_t in bit/s; ± is the half-width "
+        "of a Student-t 95 % confidence interval of the mean; feasible shares carry Wilson 95 % intervals.\n"
+        "- Infeasible layouts: the figures' solid lines and the *all* columns average **every** layout, feasible "
+        "or not (a method's answer is what it returns). The dashed lines and *feasible* columns average each "
+        "method's feasible layouts only. The claims compare methods on both all layouts and the layouts on "
+        "which DJRC, FROC and ORFC are all feasible (*commonly feasible*), and count a point only if the "
+        "comparison holds on both. Each method's feasibility is shown separately, so a mean is never read "
+        "without it.\n"
+        "- *Feasible* is the final audit of every constraint (C1–C8 and the FBS margin), never a solver's own "
+        "claim; *R_min met* means every UAV has r_m ≥ R_min."
+    )
+
+
+def _convergence(rows: Sequence[dict[str, Any]], info: dict[str, Any]) -> str:
+    head = [
+        "## Figs. 2–3: convergence on the 3-target demo",
+        "",
+        f"![3-D trajectories]({FIGURES['trajectories']})",
+        "",
+        f"![convergence]({FIGURES['convergence']})",
+        "",
+    ]
+    if not rows:
+        return "\n".join([*head, "No history was recorded."])
+    first, last = rows[0], rows[-1]
+    m = info.get("n_uavs", "?")
+    text = (
+        f"{NAMES.get(info['method'], info['method'])} ends **{info['status']}** "
+        f"({'feasible' if info['feasible'] else 'infeasible'}) after {info['iterations']} iterations "
+        f"(the paper reports about 40). η_t goes from {first['eta_total_db']:.2f} dB at the start to "
+        f"{last['eta_total_db']:.2f} dB ({last['eta_total_db'] - first['eta_total_db']:+.2f} dB), R_t from "
+        f"{first['rate_total_bps'] / 1e6:.3f} to {last['rate_total_bps'] / 1e6:.3f} Mbit/s, and the UAVs meeting "
+        f"R_min from {first['n_satisfied']}/{m} to {last['n_satisfied']}/{m}: sensing is traded for the rate "
+        "constraint, as the paper describes."
+    )
+    return "\n".join([*head, text])
+
+
+def _cell(mean: float, half: float, scale: float = 1.0, digits: int = 2) -> str:
+    if not math.isfinite(mean):
+        return "–"
+    if not math.isfinite(half):
+        return f"{mean / scale:.{digits}f}"
+    return f"{mean / scale:.{digits}f} ± {half / scale:.{digits}f}"
+
+
+def _sweep_section(data: SweepData, title: str, figure: str) -> str:
+    sweep, table = data.sweep, data.table
+    x_head = "N" if sweep.x_column == "n_targets" else "p_t [W]"
+    lines = [
+        f"## {title}",
+        "",
+        f"![{title}]({figure})",
+        "",
+        f"| {x_head} | method | layouts | feasible [%] | R_min met [%] | η_t all [dB] | η_t feasible [dB] "
+        "| R_t all [Mbit/s] | R_t feasible [Mbit/s] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    methods = table.methods()
+    series = {
+        m: (summarise(table, sweep.x_column, m, "all"), summarise(table, sweep.x_column, m, "feasible"))
+        for m in methods
+    }
+    for x in np.unique(table[sweep.x_column]).astype(float):
+        for m in methods:
+            everything, feasible = series[m]
+            i = everything.at(x)
+            if i is None:
+                continue
+            lines.append(
+                f"| {x:g} | {NAMES.get(m, m)} | {everything.n_layouts[i]} | {100 * everything.feasible_share[i]:.0f} "
+                f"| {100 * everything.rate_ok_share[i]:.0f} | {_cell(everything.eta_db[i], everything.eta_db_ci[i])} "
+                f"| {_cell(feasible.eta_db[i], feasible.eta_db_ci[i])} "
+                f"| {_cell(everything.rate_bps[i], everything.rate_bps_ci[i], 1e6, 3)} "
+                f"| {_cell(feasible.rate_bps[i], feasible.rate_bps_ci[i], 1e6, 3)} |"
+            )
+    return "\n".join(lines)
+
+
+def _gaps(sweeps: Sequence[SweepData]) -> str:
+    lines = [
+        "## Optimality gap",
+        "",
+        "Gap = 10·log10(objective_optimum / objective_method) [dB] on layouts where both the method and the "
+        "optimum are feasible (a negative gap means the method beat the NLP's best start). Median and mean "
+        "with 95 % interval.",
+        "",
+        "| sweep | point | method | layouts | median gap [dB] | mean gap [dB] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for data in sweeps:
+        table, col = data.table, data.sweep.x_column
+        for x in np.unique(table[col][table["method"] == OPTIMAL]).astype(float):
+            for m in [m for m in table.methods() if m != OPTIMAL]:
+                gaps = _gap_values(table, col, x, m)
+                if gaps.size:
+                    name, median, mean = NAMES.get(m, m), np.median(gaps), _cell(*mean_ci(gaps))
+                    lines.append(f"| {data.sweep.figure_name} | {x:g} | {name} | {gaps.size} | {median:.2f} | {mean} |")
+    return "\n".join(lines)
+
+
+def _gap_values(table: Table, column: str, x: float, method: str) -> np.ndarray:
+    sel = (table["method"] == method) & (table[column] == x)
+    gaps = table["gap_db"][sel]
+    return gaps[np.isfinite(gaps)]
+
+
+__all__ = ["COMPARED", "FIGURES", "render_report"]

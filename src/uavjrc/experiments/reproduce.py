@@ -1,0 +1,241 @@
+"""``uavjrc reproduce``: run the paper's evaluation into a folder, resumably, on any engine.
+
+The layers meet here and nowhere else: :mod:`.definitions` says what to
+compute, :mod:`.engine` runs :func:`.tasks.execute` over it, :mod:`.storage`
+keeps each answer as it arrives, :mod:`.assemble` builds the tables,
+:mod:`.report` and :mod:`.markdown` judge the claims, and
+:mod:`uavjrc.plotting` draws the figures.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import plotting
+from ..errors import InputError
+from ..result import SolveResult
+from ..solvers import methods as available_methods
+from ..util import atomic_write_text
+from .assemble import (
+    CONVERGENCE_COLUMNS,
+    TRAJECTORY_COLUMNS,
+    convergence_result,
+    convergence_rows,
+    sweep_rows,
+    trajectory_rows,
+)
+from .definitions import POWER_SWEEP_TARGETS, Job, RunConfig, make_config
+from .engine import default_workers, progress_bar, run_jobs
+from .markdown import FIGURES, render_report
+from .report import Claim, SweepData, evaluate_claims
+from .storage import PART_FORMAT, RunStore, atomic_write_bytes, dumps, part_problem
+from .table import SWEEP_COLUMNS, Table, to_csv_text
+from .tasks import code_fingerprint, execute
+
+
+def reproduce(
+    out_dir: Path,
+    quick: bool = False,
+    seeds: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    include_optimal: bool | None = None,
+    *,
+    methods: Sequence[str] | None = None,
+    targets: Sequence[int] | None = None,
+    powers_w: Sequence[float] | None = None,
+    power_n_targets: int = POWER_SWEEP_TARGETS,
+    progress: bool | None = None,
+) -> str:
+    """Run (or resume) the evaluation of SPEC section 6 and write figures, tables and report.
+
+    Parameters
+    ----------
+    out_dir : Path
+        Output folder; a run killed at any point resumes from the parts stored here.
+    quick : bool
+        10 layouts per point instead of 100, and no optimum unless ``include_optimal`` is true.
+    seeds : int, optional
+        Layouts per point (overrides ``quick``'s choice).
+    workers : int, optional
+        Local worker processes (default: all cores; 1 runs in this process).
+    scheduler : str, optional
+        Address of a running Dask scheduler; the same jobs then run on its workers.
+    include_optimal : bool, optional
+        Run the centralised optimum where N <= 10 (default: yes, except for ``quick``).
+    methods : sequence of str, optional
+        Compared methods (default djrc, froc, orfc).
+    targets, powers_w : sequence, optional
+        Smaller or other grids for Fig. 4 (N) and Fig. 5 (p_t [W]), e.g. for tests.
+    power_n_targets : int
+        N held fixed along Fig. 5 (the paper's 10).
+    progress : bool, optional
+        Force the progress bar on or off (default: on when stderr is a terminal).
+
+    Returns
+    -------
+    str
+        A short summary: what was written, how long it took, and the claims' verdicts.
+
+    Raises
+    ------
+    InputError
+        Bad options, a method that is not installed, or a folder holding
+        another configuration's parts.
+    """
+    config = make_config(
+        quick=quick,
+        seeds=seeds,
+        include_optimal=include_optimal,
+        methods=methods,
+        targets=targets,
+        powers_w=powers_w,
+        power_n_targets=power_n_targets,
+    )
+    _check_methods(config)
+    code = code_fingerprint()
+    store = RunStore(Path(out_dir))
+    with store.session({"format": PART_FORMAT, "run": config.to_dict(), "code": code}):
+        jobs = config.jobs()
+        done, discarded = store.load(jobs, code)
+        resumed = len(done)
+        start = time.perf_counter()
+        _compute(store, jobs, done, code, workers=workers, scheduler=scheduler, progress=progress)
+        compute_s = time.perf_counter() - start
+        claims = write_outputs(store.root, config, done)
+        session = {
+            "jobs": len(jobs),
+            "resumed": resumed,
+            "computed": len(jobs) - resumed,
+            "discarded_invalid_parts": discarded,
+            "compute_s": compute_s,
+            "engine": f"dask {scheduler}" if scheduler else f"local, {workers or default_workers()} worker(s)",
+        }
+        _write_run_log(store.root, config, session)
+    return _summary(store.root, config, session, claims)
+
+
+def _check_methods(config: RunConfig) -> None:
+    installed = set(available_methods())
+    missing = [m for m in config.all_methods if m not in installed]
+    if missing:
+        raise InputError(
+            f"method {', '.join(missing)} is not available (installed: {', '.join(sorted(installed))})", "--methods"
+        )
+
+
+def _compute(
+    store: RunStore,
+    jobs: Sequence[Job],
+    done: dict[str, dict[str, Any]],
+    code: str,
+    *,
+    workers: int | None,
+    scheduler: str | None,
+    progress: bool | None,
+) -> None:
+    """Run every job without a valid part, longest first, storing each answer as it arrives."""
+    todo = sorted((j for j in jobs if j.key not in done), key=lambda j: -j.cost)  # stable: ties keep grid order
+    bar = progress_bar(len(jobs), len(done), "reproduce", progress)
+
+    def on_result(job: Job, payload: dict[str, Any]) -> None:
+        problem = part_problem(payload, job, code)
+        if problem is not None:
+            raise InputError(
+                f"a worker's answer to {job.key} {problem}; install the same uavjrc, numpy and scipy on every worker",
+                scheduler or "worker",
+            )
+        store.save(job, payload)
+        done[job.key] = payload
+        bar.update()
+
+    with bar:
+        run_jobs(execute, todo, on_result, workers=workers, scheduler=scheduler, key=lambda j: j.key)
+
+
+def write_outputs(root: Path, config: RunConfig, done: dict[str, dict[str, Any]]) -> list[Claim]:
+    """Write CSVs, figures and ``report.md`` from the stored answers; return the claims.
+
+    The report and figures are computed from the CSV text itself, so they
+    follow from the files a reader can check.
+    """
+    sweeps = []
+    for sweep in config.sweeps():
+        text = to_csv_text(sweep_rows(config, sweep, done), SWEEP_COLUMNS)
+        atomic_write_text(root / f"{sweep.figure}.csv", text)
+        sweeps.append(SweepData(sweep, Table.from_csv_text(text)))
+    targets, power = sweeps
+    result_dict = convergence_result(done)
+    conv_rows = convergence_rows(result_dict)
+    atomic_write_text(root / "fig3.csv", to_csv_text(conv_rows, CONVERGENCE_COLUMNS))
+    atomic_write_text(root / "fig2.csv", to_csv_text(trajectory_rows(result_dict), TRAJECTORY_COLUMNS))
+    _write_figures(root, config, SolveResult.from_dict(result_dict), targets, power)
+    claims = evaluate_claims(targets, power)
+    info = {k: result_dict[k] for k in ("method", "status", "iterations", "feasible", "message")}
+    info["n_uavs"] = len(result_dict["uavs"])
+    atomic_write_text(root / "report.md", render_report(config, targets, power, claims, conv_rows, info))
+    atomic_write_text(root / "timing.md", timing_report((targets, power)))
+    return claims
+
+
+def _write_figures(root: Path, config: RunConfig, conv: SolveResult, targets: SweepData, power: SweepData) -> None:
+    figures = {
+        FIGURES["trajectories"]: plotting.trajectories_figure(conv),
+        FIGURES["convergence"]: plotting.convergence_figure(conv),
+    }
+    for data, title in ((targets, f"$p_t$ = {config.default_power_w:g} W"), (power, f"N = {config.power_n_targets}")):
+        name = FIGURES[data.sweep.name]
+        full_title = f"{data.sweep.figure_name}: {title}, {config.seeds} layouts per point"
+        figures[name] = plotting.sweep_figure(
+            data.table, data.sweep.x_column, data.sweep.x_label, config.all_methods, full_title
+        )
+    for name, fig in figures.items():
+        atomic_write_bytes(root / name, plotting.save_png(fig))
+
+
+def timing_report(sweeps: Sequence[SweepData]) -> str:
+    """Solve times per method and point (these vary from run to run, unlike ``report.md``)."""
+    lines = [
+        "# Solve times",
+        "",
+        "Wall time of each `solve()` call [s] on the worker that ran it (varies between runs and machines).",
+        "",
+        "| sweep | point | method | mean [s] | median [s] | max [s] | total [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    totals: dict[str, float] = {}
+    for data in sweeps:
+        table, col = data.table, data.sweep.x_column
+        for x in np.unique(table[col]).astype(float):
+            for m in table.methods():
+                t = table["elapsed_s"][(table["method"] == m) & (table[col] == x)]
+                if t.size:
+                    totals[m] = totals.get(m, 0.0) + float(t.sum())
+                    lines.append(
+                        f"| {data.sweep.figure} | {x:g} | {m} | {t.mean():.4f} | {np.median(t):.4f} "
+                        f"| {t.max():.4f} | {t.sum():.2f} |"
+                    )
+    lines += ["", "Total solve time per method over both sweeps (the shared point counted twice):", ""]
+    lines += [f"- {m}: {total:.1f} s" for m, total in sorted(totals.items(), key=lambda kv: -kv[1])]
+    return "\n".join(lines) + "\n"
+
+
+def _write_run_log(root: Path, config: RunConfig, session: dict[str, Any]) -> None:
+    log = {"config": config.to_dict(), "session": session, "python": platform.python_version()}
+    atomic_write_text(root / "run.json", dumps(log) + "\n")
+
+
+def _summary(root: Path, config: RunConfig, session: dict[str, Any], claims: Sequence[Claim]) -> str:
+    lines = [
+        f"wrote {root}/: report.md, {', '.join(FIGURES.values())}, fig2-5 CSVs",
+        f"{session['jobs']} jobs ({session['computed']} computed in {session['compute_s']:.1f} s on "
+        f"{session['engine']}, {session['resumed']} resumed), {config.seeds} layouts per point",
+    ]
+    lines += [f"  {c.verdict:>14}: {c.statement}" for c in claims]
+    return "\n".join(lines)

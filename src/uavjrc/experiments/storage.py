@@ -1,0 +1,262 @@
+"""Storage of a reproduction: run configuration, one part file per finished job, final outputs.
+
+Layout of the output folder::
+
+    config.json          what determines the numbers (seeds, grids, methods, code)
+    parts/<key>.json     one finished job each, written atomically as it finishes
+    .lock                held (flock) while a run uses the folder
+
+Every write is temp file + ``os.replace``, so a reader sees the old file or
+the whole new one, never half of one, even after ``kill -9``. Temporary files
+left by a killed run are deleted on the next start, and each part is
+validated against its job and the configuration before it is trusted; an
+invalid part is deleted and recomputed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..util import atomic_write_text
+from .definitions import ConvergenceTask, Job, Task
+
+PART_FORMAT = 1
+CONFIG_FILE = "config.json"
+PARTS_DIR = "parts"
+LOCK_FILE = ".lock"
+_ROW_TYPES: dict[str, tuple[type, ...]] = {
+    "method": (str,),
+    "status": (str,),
+    "feasible": (bool,),
+    "iterations": (int,),
+    "eta_total_db": (float,),
+    "rate_total_bps": (float,),
+    "objective": (float,),
+    "n_rate_satisfied": (int,),
+    "elapsed_s": (float,),
+}
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a flushed temporary file and ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def dumps(data: Any) -> str:
+    """Canonical JSON (sorted keys; floats by ``repr``, so they read back exactly)."""
+    return json.dumps(data, sort_keys=True, indent=1, default=_jsonable)
+
+
+def config_id(config: dict[str, Any]) -> str:
+    """Short hash of a configuration record, stamped into every part."""
+    return hashlib.sha256(dumps(config).encode()).hexdigest()[:16]
+
+
+class RunStore:
+    """The output folder of one reproduction.
+
+    Parameters
+    ----------
+    root : Path
+        The ``--out`` folder.
+    """
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        self.parts = self.root / PARTS_DIR
+        self._config_id = ""
+
+    # --- session -------------------------------------------------------------------
+    @contextlib.contextmanager
+    def session(self, config: dict[str, Any]) -> Iterator[RunStore]:
+        """Lock the folder, check or record ``config``, and clear temp files of killed runs.
+
+        Raises
+        ------
+        InputError
+            If another run holds the folder, or it holds parts of a different configuration.
+        """
+        if self.root.exists() and not self.root.is_dir():
+            raise InputError("exists and is not a folder", str(self.root))
+        self.parts.mkdir(parents=True, exist_ok=True)
+        with _locked(self.root / LOCK_FILE):
+            self._check_config(config)
+            self._config_id = config_id(config)
+            self._remove_temp_files()
+            yield self
+
+    def _check_config(self, config: dict[str, Any]) -> None:
+        path = self.root / CONFIG_FILE
+        if not path.exists():
+            if any(self.parts.glob("*.json")):
+                raise InputError(
+                    f"holds parts but no {CONFIG_FILE}, so their configuration is unknown; "
+                    "use another --out or delete the folder",
+                    str(self.root),
+                )
+            atomic_write_text(path, dumps(config) + "\n")
+            return
+        try:
+            recorded = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InputError(f"unreadable run configuration ({exc})", str(path)) from None
+        if recorded != config:
+            raise InputError(
+                f"this folder holds a run with a different configuration ({describe_difference(recorded, config)}); "
+                "use another --out or delete the folder",
+                str(path),
+            )
+
+    def _remove_temp_files(self) -> None:
+        # Safe: the lock guarantees no live writer; a temp file is always an abandoned write.
+        for folder in (self.root, self.parts):
+            for tmp in folder.glob(".*.tmp"):
+                tmp.unlink(missing_ok=True)
+
+    # --- parts ---------------------------------------------------------------------
+    def part_path(self, job: Job) -> Path:
+        return self.parts / f"{job.key}.json"
+
+    def save(self, job: Job, payload: dict[str, Any]) -> None:
+        """Store a finished job atomically."""
+        record = {"format": PART_FORMAT, "config_id": self._config_id, **payload}
+        atomic_write_text(self.part_path(job), dumps(record) + "\n")
+
+    def load(self, jobs: Sequence[Job], code: str) -> tuple[dict[str, dict[str, Any]], int]:
+        """Read every valid part of ``jobs``; delete invalid ones so they are recomputed.
+
+        Returns
+        -------
+        done : dict
+            Job key -> payload of every job whose part is valid.
+        discarded : int
+            Number of invalid parts deleted.
+        """
+        done: dict[str, dict[str, Any]] = {}
+        discarded = 0
+        for job in jobs:
+            path = self.part_path(job)
+            if not path.exists():
+                continue
+            payload = self._read_part(path)
+            if payload is not None and part_problem(payload, job, code, self._config_id) is None:
+                done[job.key] = payload
+            else:
+                path.unlink(missing_ok=True)
+                discarded += 1
+        return done, discarded
+
+    @staticmethod
+    def _read_part(path: Path) -> dict[str, Any] | None:
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            return None
+        return data if isinstance(data, dict) else None
+
+
+def part_problem(payload: dict[str, Any], job: Job, code: str, cid: str | None = None) -> str | None:
+    """What is wrong with a part (or a fresh payload) for ``job``, or ``None`` if it is sound.
+
+    Parameters
+    ----------
+    payload : dict
+        The part's content.
+    job : Task or ConvergenceTask
+        The job it should answer.
+    code : str
+        Expected :func:`~.tasks.code_fingerprint`.
+    cid : str, optional
+        Expected configuration id (checked for stored parts only).
+    """
+    if cid is not None and (payload.get("format") != PART_FORMAT or payload.get("config_id") != cid):
+        return "written under another configuration or format"
+    if payload.get("task") != job.to_dict():
+        return "answers another task"
+    if payload.get("code") != code:
+        return "computed by different code or numeric libraries"
+    if isinstance(job, ConvergenceTask):
+        result = payload.get("result")
+        ok = isinstance(result, dict) and all(k in result for k in ("history", "targets", "uavs", "fbs", "params"))
+        return None if ok else "has no usable result"
+    return _rows_problem(payload.get("rows"), job)
+
+
+def _rows_problem(rows: Any, task: Task) -> str | None:
+    if not isinstance(rows, list) or [r.get("method") if isinstance(r, dict) else None for r in rows] != list(
+        task.methods
+    ):
+        return "does not hold one row per method"
+    for row in rows:
+        for name, kinds in _ROW_TYPES.items():
+            value = row.get(name)
+            # bool is an int subclass; an int where a float belongs would not round-trip as repr(float)
+            if isinstance(value, bool) != (kinds == (bool,)) or not isinstance(value, kinds):
+                return f"has a bad {name!r}"
+        if not math.isfinite(row["rate_total_bps"]) or row["elapsed_s"] < 0:
+            return "has an impossible value"
+    return None
+
+
+def describe_difference(recorded: dict[str, Any], asked: dict[str, Any]) -> str:
+    """Name the fields that differ, e.g. ``seeds: 10 recorded, 100 asked``."""
+    rec_run, ask_run = recorded.get("run", {}), asked.get("run", {})
+    diffs = [
+        f"{name}: {rec_run.get(name)!r} recorded, {ask_run.get(name)!r} asked"
+        for name in sorted(set(rec_run) | set(ask_run))
+        if rec_run.get(name) != ask_run.get(name)
+    ]
+    for name in sorted(set(recorded) | set(asked)):
+        if name != "run" and recorded.get(name) != asked.get(name):
+            diffs.append("model/solver code or numeric libraries changed" if name == "code" else f"{name} differs")
+    return "; ".join(diffs) or "unreadable record"
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    """Exclusive advisory lock on ``path``; released by the OS even on ``kill -9``."""
+    try:
+        import fcntl
+    except ImportError:  # Windows: no flock; concurrent runs in one folder are then the user's care
+        yield
+        return
+    with open(path, "a+") as fh:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError("another reproduce run is using this folder", str(path.parent)) from None
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple | set):
+        return list(value)
+    raise TypeError(f"cannot serialise {type(value).__name__}")

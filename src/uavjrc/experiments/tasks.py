@@ -1,0 +1,101 @@
+"""The work of one job, as a pure function of the job (what every engine runs).
+
+:func:`execute` takes a :class:`~.definitions.Task` or
+:class:`~.definitions.ConvergenceTask` and returns a JSON-ready payload. It
+reads nothing but its argument and the installed code, so the payload (bar
+the measured ``elapsed_s``) is the same on any worker, in any order. The
+payload carries the worker's :func:`code_fingerprint`, so that a Dask worker
+running other code or other numerics is caught instead of mixed in.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import platform
+import sys
+import time
+from functools import lru_cache
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from ..result import SolveResult
+from ..scenario import Scenario
+from ..solvers import solve
+from .definitions import ConvergenceTask, Job, Task
+
+#: Modules that only present or schedule results; editing them cannot change a number.
+_PRESENTATION = {"cli.py", "__main__.py", "plotting.py"}
+#: The experiment modules that do shape the numbers.
+_EXPERIMENT_CORE = {"definitions.py", "tasks.py"}
+_NUMERIC_PACKAGES = ("numpy", "scipy")
+
+
+@lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """SHA-256 over the model/solver sources and the numeric library versions.
+
+    Two processes with the same fingerprint compute the same floats for the
+    same task; parts from a different fingerprint are never mixed.
+    """
+    root = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(root)
+        if rel.name in _PRESENTATION and len(rel.parts) == 1:
+            continue
+        if rel.parts[0] == "experiments" and rel.name not in _EXPERIMENT_CORE:
+            continue
+        digest.update(str(rel.as_posix()).encode() + b"\0" + path.read_bytes() + b"\0")
+    versions = [f"python={sys.version_info.major}.{sys.version_info.minor}", f"machine={platform.machine()}"]
+    versions += [f"{name}={metadata.version(name)}" for name in _NUMERIC_PACKAGES]
+    digest.update("\n".join(versions).encode())
+    return digest.hexdigest()
+
+
+def method_row(result: SolveResult, elapsed_s: float) -> dict[str, Any]:
+    """The per-method figures a sweep keeps (SI units; eta in dB).
+
+    Parameters
+    ----------
+    result : SolveResult
+        A solver's answer.
+    elapsed_s : float
+        Wall time of the :func:`uavjrc.solve` call [s].
+    """
+    return {
+        "method": result.method,
+        "status": result.status,
+        "feasible": bool(result.feasible),
+        "iterations": int(result.iterations),
+        "eta_total_db": float(result.eta_total_db),
+        "rate_total_bps": float(result.rate_total_bps),
+        "objective": float(result.objective),
+        "n_rate_satisfied": int(result.evaluation.n_rate_satisfied),
+        "elapsed_s": float(elapsed_s),
+    }
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Solve layout ``seed`` at the task's point with each of its methods (default options)."""
+    base = Scenario.random(task.n_targets, task.seed)
+    scenario = base.with_params(p_total_w=task.p_total_w)
+    rows = []
+    for method in task.methods:
+        start = time.perf_counter()
+        result = solve(scenario, method)
+        rows.append(method_row(result, time.perf_counter() - start))
+    return {"task": task.to_dict(), "code": code_fingerprint(), "rows": rows}
+
+
+def run_convergence(task: ConvergenceTask) -> dict[str, Any]:
+    """The Figs. 2-3 run: the demo scenario with the full per-iteration history."""
+    result = solve(Scenario.demo(), task.method)
+    return {"task": task.to_dict(), "code": code_fingerprint(), "result": result.to_dict()}
+
+
+def execute(job: Job) -> dict[str, Any]:
+    """Run any job; the one function every engine maps over the jobs."""
+    if isinstance(job, ConvergenceTask):
+        return run_convergence(job)
+    return run_task(job)

@@ -1,0 +1,155 @@
+"""ORFC, Optimised Radar Fixed Communications: the radar-first baseline (SPEC section 4).
+
+Every UAV keeps the fixed power split ``gamma_fixed`` and sits on its path
+towards the FBS (see :mod:`uavjrc.solvers.path`) at the point closest to its
+target -- the smallest path parameter -- where its rate reaches R_min. For a
+fixed interference the rate grows monotonically along the path, so that
+point is found by bisection, for all UAVs at once.
+
+Interference couples the UAVs: moving one closer to the FBS raises the
+interference of all others. The placement is therefore iterated
+simultaneously (Jacobi) to a fixed point. Starting from s = 0 every sweep
+can only raise the interference, so the required s only grows and the
+sweeps converge monotonically. Placement and the FBS update (P2) alternate
+until the FBS moves less than ``fbs_move_tol_m``; the last placement puts
+every moved UAV exactly on R_min for the final FBS (on the feasible side of
+the bisection bracket, to about 1e-12 in s).
+
+A UAV that cannot reach R_min even at the end of its path (below the FBS)
+stays at the path end and is listed in ``result.info["unreachable_uavs"]``.
+With ``separate=True`` (the default) a UAV whose R_min point lies closer
+than d_g to a UAV of lower index moves on along its path until it is d_g
+away (``info["yielded_uavs"]``; its rate then exceeds R_min). UAVs placed on
+R_min exactly are ``info["moved_uavs"]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field
+
+from .. import model
+from . import register
+from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
+
+Array = NDArray[np.float64]
+#: Aim this fraction above R_min, so the audit's own arithmetic never finds a moved UAV a rounding error short.
+RATE_MARGIN = 1e-10
+#: Bisection stops when every bracket is this narrow (path parameter, dimensionless).
+S_TOL = 1e-13
+
+
+class OrfcOptions(PathOptions):
+    """ORFC options: those of :class:`~uavjrc.solvers.path.PathOptions` plus the Jacobi sweeps."""
+
+    sweeps: int = Field(200, ge=1, description="most simultaneous placement sweeps per FBS position")
+    sweep_tol: float = Field(1e-12, gt=0, description="sweeps stop when no path parameter changes by more")
+
+
+@register
+class ORFC(PathBaseline):
+    """Optimised Radar Fixed Communications.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    options : OrfcOptions
+    channel : ChannelModel
+    """
+
+    name = "orfc"
+    Options = OrfcOptions
+    options: OrfcOptions
+
+    def place(self, start: Array, fbs: Array) -> Placement:
+        """Jacobi sweeps of the rate bisection from s = 0 to their fixed point."""
+        p = self.params
+        path = FbsPath.towards(start, fbs, p)
+        unit = model.received_power(self.gamma, 1.0, p)  # received power per unit channel gain [W]
+        psi = math.expm1(p.rate_min_bps * (1.0 + RATE_MARGIN) / p.bandwidth_comm_hz * math.log(2.0))
+        s = np.zeros(len(start))
+        converged, unseparated = False, []
+        for _ in range(self.options.sweeps):  # sweeps of the whole swarm, not a loop over UAVs
+            received = unit * self.channel.gain(path.points(s) - fbs, p)
+            need = psi * (received.sum() - received + p.comm_noise_w)
+            required, unreachable = smallest_rate_point(path, fbs, unit, need, self)
+            # The required s only grows from sweep to sweep; max() keeps yields of earlier sweeps monotone too.
+            new_s = np.maximum(required, s)
+            if self.options.separate:
+                # Yield towards the FBS: the rate keeps holding, only the radar suffers.
+                sep = separate(path, new_s, p.d_g_m, forward=True)
+                new_s, unseparated = sep.s, sep.unresolved
+            step = float(np.max(np.abs(new_s - s)))
+            s = new_s
+            if step <= self.options.sweep_tol:
+                converged = True
+                break
+        yielded = s > required + self.options.sweep_tol
+        info = {
+            "unreachable_uavs": _indices(unreachable),
+            "moved_uavs": _indices((s > 0) & ~yielded & ~unreachable),
+            "yielded_uavs": _indices(yielded),
+            "unseparated_uavs": unseparated,
+        }
+        return Placement(s, path.points(s), converged, info)
+
+    def _notes(self, placement: Placement, unresolved: list[int]) -> str:
+        notes = super()._notes(placement, unresolved)
+        if not placement.converged:
+            notes += f"; the placement sweeps did not settle within sweeps = {self.options.sweeps} (raise sweeps)"
+        if placement.info["yielded_uavs"]:
+            notes += f"; UAVs {names(placement.info['yielded_uavs'])} move past R_min to keep d_g from another UAV"
+        bad = placement.info["unreachable_uavs"]
+        if bad:
+            notes += f"; UAVs {names(bad)} cannot reach R_min even at the end of the path below the FBS"
+        return notes
+
+
+def smallest_rate_point(
+    path: FbsPath, fbs: Array, unit: Array, need: Array, solver: ORFC
+) -> tuple[Array, NDArray[np.bool_]]:
+    """Smallest path parameter where each UAV's received power reaches ``need`` [W].
+
+    Vectorised bisection on s in [0, 1] (the received power grows along the
+    path); returns the upper, feasible end of each bracket. UAVs that meet
+    ``need`` at the start get 0; those that miss it at the path end get 1 and
+    are flagged unreachable.
+
+    Parameters
+    ----------
+    path : FbsPath
+    fbs : ndarray (3,)
+        FBS position [m].
+    unit : ndarray (M,)
+        Received power per unit channel gain p^c g^T g_h^R [W].
+    need : ndarray (M,)
+        Received power each UAV needs for R_min at its interference [W].
+    solver : ORFC
+        For the parameters and channel model.
+    """
+    p, channel = solver.params, solver.channel
+
+    m = len(need)
+    ok_start = unit * channel.gain(path.points(np.zeros(m)) - fbs, p) >= need
+    ok_end = unit * channel.gain(path.points(np.ones(m)) - fbs, p) >= need
+    rows = np.flatnonzero(~ok_start & ok_end)
+    sub, sub_unit, sub_need = path.take(rows), unit[rows], need[rows]
+    lo, hi = np.zeros(len(rows)), np.ones(len(rows))
+    while len(rows) and float(np.max(hi - lo)) > S_TOL:  # bisection steps, all UAVs at once
+        mid = 0.5 * (lo + hi)
+        ok = sub_unit * channel.gain(sub.points(mid) - fbs, p) >= sub_need
+        hi = np.where(ok, mid, hi)
+        lo = np.where(ok, lo, mid)
+    s = np.where(ok_start, 0.0, 1.0)
+    s[rows] = hi
+    return s, ~ok_start & ~ok_end
+
+
+def _indices(mask: NDArray[np.bool_]) -> list[int]:
+    return [int(k) for k in np.flatnonzero(mask)]
+
+
+__all__ = ["ORFC", "OrfcOptions", "smallest_rate_point"]
