@@ -332,7 +332,7 @@ BAD: list[Bad] = [
     set_bad("set-option-range", ["max_iter=-1"], "max_iter", "greater than or equal to 0"),
     set_bad("set-option-choice", ["history=sometimes"], "history", "'full'"),
     set_bad("set-option-type", ["step_gamma=abc"], "step_gamma", "valid number"),
-    set_bad("set-option-bool", ["max_iter=true"], "max_iter", "must not be a boolean, got True"),
+    set_bad("set-option-bool", ["max_iter=true"], "max_iter", "must be a valid integer, got True"),
     Bad(
         "unknown-method",
         ["solve", "good.toml", "--method", "foo", "--out", "out.json"],

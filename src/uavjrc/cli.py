@@ -224,23 +224,16 @@ def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: t
         raise InputError(exc.problem, "--method") from None
     sc = _load(path, params)
     known = cls.Options.model_fields
-    for name, value in options.items():
+    for name in options:
         if name not in known:
             raise InputError(
                 f"neither a parameter name nor an option of method {method!r} (options: {', '.join(known)})",
                 "--set",
                 name,
             )
-        if isinstance(value, bool) and known[name].annotation is not bool:
-            # pydantic's lax mode would read true as 1
-            raise InputError(f"must not be a boolean, got {value!r}", "--set", name)
-    try:  # fail on bad options before any work
-        cls.Options.parse(options, "--set")
-    except InputError as exc:
-        problem = exc.problem.replace("Input should be ", "must be ")
-        if exc.field in options and "got" not in problem:
-            problem += f", got {options[exc.field]!r}"
-        raise InputError(problem, exc.source, exc.field) from None
+    cls.Options.parse(options, "--set")  # fail on bad options before any work
+    if "progress" in known:
+        options.setdefault("progress", True)  # a bar on a terminal only; silent in pipes and CI
     result = solve(sc, method, channel=model, **options)
     text = _result_json(result) if out else ""
     if out:

@@ -10,7 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..errors import InputError
 from ..evaluation import close_pairs
-from ..params import Params
+from ..params import Params, pydantic_problem
 from .fbs import StepRule, make_rule
 
 Array = NDArray[np.float64]
@@ -19,7 +19,8 @@ Array = NDArray[np.float64]
 class SolverOptions(BaseModel):
     """Base of every solver's options: validated, immutable, unknown names rejected."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+    # strict: a boolean is not an integer and a string is not a number
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
 
     @classmethod
     def parse(cls, values: dict[str, Any], source: str = "options") -> SolverOptions:
@@ -32,7 +33,7 @@ class SolverOptions(BaseModel):
             if err["type"] == "extra_forbidden":
                 known = ", ".join(cls.model_fields)
                 raise InputError(f"unknown option for this method (known: {known})", source, name) from None
-            raise InputError(err["msg"].removeprefix("Value error, "), source, name) from None
+            raise InputError(pydantic_problem(err), source, name) from None
 
 
 class FbsOptions(SolverOptions):

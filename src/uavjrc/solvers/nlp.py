@@ -1,0 +1,290 @@
+"""Problem P as a smooth nonlinear programme, with exact derivatives (for :mod:`uavjrc.solvers.optimal`).
+
+Two equivalent formulations, both in scaled variables (positions in units of
+``l = H_max``, so every variable is of order one) and both maximising
+sum_m w_m eta_m as minimising ``-log(sum_m w_m eta_m)`` (scale-free):
+
+:class:`FullProblem` -- every UAV position, every gamma and the FBS::
+
+    C1   log eta_m - log eta_min >= 0
+    C2   [S_m (1 + Psi) - Psi (sum_u S_u + N)] / (Psi N) >= 0      (S_m received comms power, N noise)
+    C3   (|q_m - q_m'|^2 - d_g^2) / d_g^2 >= 0                      (every pair)
+    FBS  (H_h - H_m - d_h) / l >= 0
+    C5-C8 as bounds, gamma in [0, 1 - 1e-9].
+
+:class:`ReducedProblem` -- positions only. For fixed positions the
+objective is linear and decreasing in every gamma_m, C1 and C8 bound gamma
+from above, and C2 is the standard SINR-target power-control set, whose
+least element puts every UAV's received power at the same
+
+    P* = Psi N / (1 - (M - 1) Psi)          (Yates' fixed point: S_m = Psi (sum_{u != m} S_u + N) for all m)
+
+so the optimal power split is gamma*_m = P* / (p_t g^T g_h^R h_m), every UAV
+meets R_min with equality, and C2 holds by construction. What remains is
+C1 (as ``1 - gamma*_m - eta_min d_mn^4 / (p_t c_m) >= 0``, which also gives
+gamma* <= 1), C3, the FBS margin and the bounds -- fewer variables, no
+log singularity at gamma = 1, and a far better-conditioned problem for SLSQP.
+
+Both bound UAV heights to H_m >= d_g (not just 0 < H_m): with only C7 the
+objective is unbounded as a UAV descends onto its target.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import Bounds
+
+from .. import model
+from ..channel import ChannelModel
+from ..scenario import Scenario
+
+Array = NDArray[np.float64]
+#: Upper bound of gamma in the full formulation: C1 needs radar power, and log(1 - gamma) must stay finite.
+GAMMA_MAX = 1.0 - 1e-9
+
+
+class _Layout:
+    """Constants and position-only pieces shared by both formulations.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    channel : ChannelModel
+    margin : float
+        Relative tightening of C1 (eta_min), C2 (R_min), C3 (d_g) and the FBS
+        margin (d_h + margin H_max); 0 for the plain problem.
+    """
+
+    def __init__(self, scenario: Scenario, channel: ChannelModel, margin: float = 0.0):
+        p = scenario.params
+        self.params, self.channel, self.margin = p, channel, margin
+        self.m = m = scenario.n_targets
+        self.scale = p.h_max_m
+        self.ground = np.column_stack([scenario.targets, np.zeros(m)])
+        self.weights = scenario.weights
+        self.radar_a = p.p_total_w * model.radar_constant(scenario.rcs, p)  # eta = (1 - gamma) radar_a / d^4
+        self.snr_min = p.snr_min * (1.0 + margin)
+        self.comm_a = p.p_total_w * p.gain_uav_tx * p.gain_fbs_rx  # S = gamma comm_a h
+        self.psi = math.expm1(p.rate_min_bps * (1.0 + margin) / p.bandwidth_comm_hz * math.log(2.0))
+        self.noise = p.comm_noise_w
+        self.d_g = p.d_g_m * (1.0 + margin)
+        self.d_h = p.d_h_m + margin * p.h_max_m
+        self.pair_i, self.pair_j = np.triu_indices(m, 1)
+        self.rows = np.arange(m)
+        self.cols_q = 3 * self.rows[:, None] + np.arange(3)[None, :]  # (M, 3) column of each UAV coordinate
+
+    def position_bounds(self) -> tuple[Array, Array, Array, Array]:
+        """Lower/upper bounds of UAV (M*3) and FBS (3) coordinates [m]."""
+        p, m = self.params, self.m
+        h_hi = max(p.h_max_m - p.d_h_m, 0.0)
+        h_lo = min(p.d_g_m, h_hi)
+        uav_lo = np.tile([p.x_min_m, p.y_min_m, h_lo], m)
+        uav_hi = np.tile([p.x_max_m, p.y_max_m, h_hi], m)
+        fbs_lo = np.array([p.x_min_m, p.y_min_m, min(h_lo + p.d_h_m, p.h_max_m)])
+        fbs_hi = np.array([p.x_max_m, p.y_max_m, p.h_max_m])
+        return uav_lo, uav_hi, fbs_lo, fbs_hi
+
+    def separation_and_margin(self, q: Array, fbs: Array) -> tuple[Array, Array]:
+        """C3 rows (one per pair) and FBS-margin rows (one per UAV), each >= 0 when met."""
+        gap = q[self.pair_i] - q[self.pair_j]
+        c3 = (np.einsum("ij,ij->i", gap, gap) - self.d_g**2) / self.d_g**2
+        c4 = (fbs[2] - q[:, 2] - self.d_h) / self.scale
+        return c3, c4
+
+    def separation_and_margin_jac(self, q: Array, jac: Array, row0: int, col_fbs_z: int) -> None:
+        """Write the C3 and FBS-margin Jacobian rows (scaled variables) into ``jac`` from ``row0``."""
+        k = len(self.pair_i)
+        prow = row0 + np.arange(k)
+        dgap = 2.0 * (q[self.pair_i] - q[self.pair_j]) / self.d_g**2 * self.scale
+        jac[prow[:, None], self.cols_q[self.pair_i]] = dgap
+        jac[prow[:, None], self.cols_q[self.pair_j]] = -dgap
+        mrow = row0 + k + self.rows
+        jac[mrow, self.cols_q[:, 2]] = -1.0
+        jac[mrow, col_fbs_z] = 1.0
+
+
+class FullProblem(_Layout):
+    """Problem P over ``x = [q / l (M*3), gamma (M), L / l (3)]``; see the module docstring."""
+
+    def __init__(self, scenario: Scenario, channel: ChannelModel, margin: float = 0.0):
+        super().__init__(scenario, channel, margin)
+        self.n = 4 * self.m + 3
+        self.n_con = 3 * self.m + len(self.pair_i)
+
+    # --- variables -------------------------------------------------------------------
+    def decode(self, x: Array) -> tuple[Array, Array, Array]:
+        """UAV positions (M, 3) [m], gamma (M,), FBS (3,) [m] from the scaled vector."""
+        m = self.m
+        return x[: 3 * m].reshape(m, 3) * self.scale, x[3 * m : 4 * m], x[4 * m :] * self.scale
+
+    def encode(self, uavs: Array, gamma: Array, fbs: Array) -> Array:
+        """The scaled vector from positions [m], gamma and FBS [m]."""
+        return np.concatenate([np.ravel(uavs) / self.scale, gamma, np.ravel(fbs) / self.scale])
+
+    def bounds(self) -> Bounds:
+        """C5/C6 box, d_g <= H_m <= H_max - d_h, d_g + d_h <= H_h <= H_max, 0 <= gamma <= 1 - 1e-9."""
+        uav_lo, uav_hi, fbs_lo, fbs_hi = self.position_bounds()
+        lo = np.concatenate([uav_lo / self.scale, np.zeros(self.m), fbs_lo / self.scale])
+        hi = np.concatenate([uav_hi / self.scale, np.full(self.m, GAMMA_MAX), fbs_hi / self.scale])
+        return Bounds(lo, hi)
+
+    # --- objective ----------------------------------------------------------------------
+    def _radar(self, x: Array) -> tuple[Array, Array, Array, Array]:
+        q, gamma, _ = self.decode(x)
+        offset = q - self.ground
+        d2 = np.einsum("ij,ij->i", offset, offset)
+        return offset, d2, (1.0 - gamma) * self.radar_a / (d2 * d2), gamma
+
+    def objective(self, x: Array) -> float:
+        """-log(sum_m w_m eta_m)."""
+        return -math.log(float(self.weights @ self._radar(x)[2]))
+
+    def objective_grad(self, x: Array) -> Array:
+        """Exact gradient of :meth:`objective` in scaled variables."""
+        offset, d2, eta, _ = self._radar(x)
+        total = float(self.weights @ eta)
+        grad = np.zeros(self.n)
+        # d eta / d q = -4 eta (q - t) / d^2 ;  d eta / d gamma = -radar_a / d^4
+        grad[: 3 * self.m] = (4.0 * (self.weights * eta / d2)[:, None] * offset).ravel() * self.scale / total
+        grad[3 * self.m : 4 * self.m] = self.weights * self.radar_a / (d2 * d2) / total
+        return grad
+
+    # --- constraints --------------------------------------------------------------------
+    def constraints(self, x: Array) -> Array:
+        """C1 (M), C2 (M), C3 (pairs), FBS margin (M); each >= 0 when met."""
+        q, gamma, fbs = self.decode(x)
+        _, d2, _, _ = self._radar(x)
+        c1 = np.log1p(-gamma) + np.log(self.radar_a / self.snr_min) - 2.0 * np.log(d2)
+        s = gamma * self.comm_a * self.channel.gain(q - fbs, self.params)
+        c2 = (s * (1.0 + self.psi) - self.psi * (s.sum() + self.noise)) / (self.psi * self.noise)
+        return np.concatenate([c1, c2, *self.separation_and_margin(q, fbs)])
+
+    def jacobian(self, x: Array) -> Array:
+        """Exact Jacobian of :meth:`constraints`, dense (n_con, n), in scaled variables."""
+        m, ell, rows, cols_q = self.m, self.scale, self.rows, self.cols_q
+        q, gamma, fbs = self.decode(x)
+        offset, d2, _, _ = self._radar(x)
+        jac = np.zeros((self.n_con, self.n))
+        col_g = 3 * m + rows
+        col_l = 4 * m + np.arange(3)
+        # C1: d/dq = -4 (q - t) / d^2, d/dgamma = -1 / (1 - gamma)
+        jac[rows[:, None], cols_q] = -4.0 * offset / d2[:, None] * ell
+        jac[rows, col_g] = -1.0 / (1.0 - gamma)
+        # C2: c2_m = alpha S_m - beta sum_u S_u - 1, so J = alpha J_S - beta 1 (sum_u J_S[u]).
+        h, dh = self.channel.gain_grad(q - fbs, self.params)
+        js = np.zeros((m, self.n))
+        js[rows[:, None], cols_q] = (gamma * self.comm_a)[:, None] * dh * ell
+        js[rows, col_g] = self.comm_a * h
+        js[:, col_l] = -(gamma * self.comm_a)[:, None] * dh * ell  # the gain depends on q - L only
+        alpha, beta = (1.0 + self.psi) / (self.psi * self.noise), 1.0 / self.noise
+        jac[m : 2 * m] = alpha * js - beta * js.sum(axis=0)[None, :]
+        self.separation_and_margin_jac(q, jac, 2 * m, col_l[2])
+        return jac
+
+    def violation(self, x: Array) -> float:
+        """Total amount by which ``x`` breaks the scaled constraints and bounds (0 when feasible)."""
+        b = self.bounds()
+        out_of_box = float(np.maximum(b.lb - x, 0.0).sum() + np.maximum(x - b.ub, 0.0).sum())
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = self.constraints(np.clip(x, b.lb, b.ub))
+        shortfall = np.nan_to_num(np.maximum(-g, 0.0), nan=np.inf, posinf=np.inf)
+        return float(shortfall.sum()) + out_of_box
+
+
+class ReducedProblem(_Layout):
+    """Problem P over positions only, ``x = [q / l (M*3), L / l (3)]``, gamma = gamma*(q, L).
+
+    Raises
+    ------
+    ValueError
+        When no power split can give every UAV R_min on one shared channel,
+        (M - 1) Psi_min >= 1, whatever the positions.
+    """
+
+    def __init__(self, scenario: Scenario, channel: ChannelModel, margin: float = 0.0):
+        super().__init__(scenario, channel, margin)
+        share = 1.0 - (self.m - 1) * self.psi
+        if share <= 0:
+            raise ValueError(
+                f"{self.m} UAVs cannot all reach R_min on one shared channel: (M - 1) Psi_min = "
+                f"{(self.m - 1) * self.psi:.4g} >= 1; lower rate_min_bps or use fewer targets"
+            )
+        self.target_power = self.psi * self.noise / share  # P*, the same received power for every UAV [W]
+        self.n = 3 * self.m + 3
+        self.n_con = 2 * self.m + len(self.pair_i)
+
+    # --- variables -------------------------------------------------------------------
+    def positions(self, x: Array) -> tuple[Array, Array]:
+        m = self.m
+        return x[: 3 * m].reshape(m, 3) * self.scale, x[3 * m :] * self.scale
+
+    def decode(self, x: Array) -> tuple[Array, Array, Array]:
+        """UAV positions (M, 3) [m], the optimal gamma* (M,) and the FBS (3,) [m]."""
+        q, fbs = self.positions(x)
+        return q, np.clip(self.gamma(q, fbs), 0.0, 1.0), fbs
+
+    def encode(self, uavs: Array, gamma: Array | None, fbs: Array) -> Array:
+        """The scaled vector from positions [m] and FBS [m] (``gamma`` is implied and ignored)."""
+        return np.concatenate([np.ravel(uavs) / self.scale, np.ravel(fbs) / self.scale])
+
+    def bounds(self) -> Bounds:
+        """C5/C6 box, d_g <= H_m <= H_max - d_h, d_g + d_h <= H_h <= H_max."""
+        uav_lo, uav_hi, fbs_lo, fbs_hi = self.position_bounds()
+        return Bounds(np.concatenate([uav_lo, fbs_lo]) / self.scale, np.concatenate([uav_hi, fbs_hi]) / self.scale)
+
+    def gamma(self, q: Array, fbs: Array) -> Array:
+        """gamma*_m = P* / (p_t g^T g_h^R h_m): the least power split meeting C2 for every UAV."""
+        return self.target_power / (self.comm_a * self.channel.gain(q - fbs, self.params))
+
+    def _terms(self, x: Array) -> tuple[Array, Array, Array, Array, Array, Array]:
+        """Offsets to targets, d_mn^2, gamma*, d gamma*/d q (M, 3), eta, positions."""
+        q, fbs = self.positions(x)
+        h, dh = self.channel.gain_grad(q - fbs, self.params)
+        gamma = self.target_power / (self.comm_a * h)
+        dgamma = -(gamma / h)[:, None] * dh  # d gamma*/d q_m; d gamma*/d L is its negative
+        offset = q - self.ground
+        d2 = np.einsum("ij,ij->i", offset, offset)
+        eta = (1.0 - gamma) * self.radar_a / (d2 * d2)
+        return offset, d2, gamma, dgamma, eta, q
+
+    # --- objective ----------------------------------------------------------------------
+    def objective(self, x: Array) -> float:
+        """-log(sum_m w_m eta_m), or +inf-like where no radar power is left (gamma* >= 1)."""
+        total = float(self.weights @ self._terms(x)[4])
+        return -math.log(total) if total > 0 else 1e3 - total
+
+    def objective_grad(self, x: Array) -> Array:
+        """Exact gradient of :meth:`objective` in scaled variables."""
+        offset, d2, _, dgamma, eta, _ = self._terms(x)
+        total = float(self.weights @ eta)
+        # d eta/d q = -(A / d^4) d gamma*/d q - 4 eta (q - t) / d^2 ;  d eta/d L = (A / d^4) d gamma*/d q
+        weight = self.weights * self.radar_a / (d2 * d2)
+        d_eta_q = -weight[:, None] * dgamma - 4.0 * (self.weights * eta / d2)[:, None] * offset
+        d_eta_l = (weight[:, None] * dgamma).sum(axis=0)
+        scale = -self.scale / total if total > 0 else -self.scale
+        return np.concatenate([d_eta_q.ravel(), d_eta_l]) * scale
+
+    # --- constraints --------------------------------------------------------------------
+    def constraints(self, x: Array) -> Array:
+        """C1 (M), C3 (pairs), FBS margin (M); each >= 0 when met. C2 holds by construction."""
+        _, d2, gamma, _, _, q = self._terms(x)
+        c1 = 1.0 - gamma - self.snr_min * d2 * d2 / self.radar_a
+        return np.concatenate([c1, *self.separation_and_margin(q, self.positions(x)[1])])
+
+    def jacobian(self, x: Array) -> Array:
+        """Exact Jacobian of :meth:`constraints`, dense (n_con, n), in scaled variables."""
+        m, ell, rows, cols_q = self.m, self.scale, self.rows, self.cols_q
+        offset, d2, _, dgamma, _, q = self._terms(x)
+        jac = np.zeros((self.n_con, self.n))
+        col_l = 3 * m + np.arange(3)
+        # C1: d/dq = -d gamma*/dq - 4 eta_min d^2 (q - t) / A ;  d/dL = +d gamma*/dq
+        jac[rows[:, None], cols_q] = (-dgamma - 4.0 * (self.snr_min * d2 / self.radar_a)[:, None] * offset) * ell
+        jac[rows[:, None], col_l[None, :]] = dgamma * ell
+        self.separation_and_margin_jac(q, jac, m, col_l[2])
+        return jac
+
+
+__all__ = ["GAMMA_MAX", "FullProblem", "ReducedProblem"]
