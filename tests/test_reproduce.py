@@ -124,7 +124,7 @@ def test_dask_cluster_gives_identical_files(serial_run: Path, tmp_path: Path) ->
     distributed = pytest.importorskip("dask.distributed")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         summary = reproduce(tmp_path, scheduler=cluster.scheduler_address, include_optimal=False, **SMALL)
-    assert "dask" in summary
+    assert "Dask cluster" in summary
     assert deterministic_files(tmp_path) == deterministic_files(serial_run)
 
 
@@ -187,6 +187,10 @@ def test_a_different_configuration_is_refused(serial_run: Path, tmp_path: Path) 
         reproduce(out, workers=1, include_optimal=False, **{**SMALL, "seeds": 3})
     with pytest.raises(InputError, match="include_optimal"):
         reproduce(out, workers=1, include_optimal=True, **SMALL)
+    assert json.loads((out / "config.json").read_text())["run"]["seeds"] == 2  # a refusal changes nothing
+    summary = reproduce(out, workers=1, include_optimal=False, fresh=True, **{**SMALL, "seeds": 1})
+    assert "0 resumed" in summary and json.loads((out / "config.json").read_text())["run"]["seeds"] == 1
+    assert len(list((out / "parts").glob("n*.json"))) == 3  # 3 distinct points (N=4, 30 W is shared), 1 seed
 
 
 def test_cli_refuses_a_mixed_folder_with_exit_2(serial_run: Path, tmp_path: Path, capsys) -> None:
@@ -259,7 +263,7 @@ def test_kill_9_and_resume_ends_like_an_uninterrupted_run(tmp_path: Path) -> Non
     rerun = subprocess.run(_cli(killed, 1), capture_output=True, text=True, timeout=120)
     assert rerun.returncode == 0, rerun.stderr
     n_resumed = n_before + (killed / "parts" / "convergence.json").exists()
-    assert f"{n_resumed} resumed" in rerun.stdout
+    assert f"{n_resumed} resumed" in rerun.stdout, (n_before, rerun.stdout)
     subprocess.run(_cli(clean, 1), check=True, capture_output=True, timeout=120)
     assert deterministic_files(killed) == deterministic_files(clean)
 
@@ -439,6 +443,7 @@ def test_rate_min_and_common_feasibility_enter_the_verdicts() -> None:
     assert claims[0].verdict == PARTLY
     # At N = 4 no layout is commonly feasible: the comparison rests on all layouts alone and still holds.
     assert claims[0].checks[0].verdict == HOLDS
+    assert claims[0].checks[0].note == "commonly feasible layouts at 2 of 3 points"
 
 
 def test_claims_need_the_compared_methods() -> None:
@@ -456,3 +461,31 @@ def test_summary_statistics_follow_the_basis() -> None:
     assert everything.n_layouts[0] == 4 and feasible.n_layouts[0] == 0
     assert everything.eta_db[0] == pytest.approx(10.015) and math.isnan(feasible.eta_db[0])
     assert everything.feasible_share[0] == 0.0 and everything.rate_ok_share[0] == 0.0
+
+
+# --- slow -------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_quick_cli_run_end_to_end(tmp_path: Path) -> None:
+    if not {"djrc", "froc", "orfc"} <= set(methods()):
+        pytest.skip("needs djrc, froc and orfc")
+    run = subprocess.run(
+        [sys.executable, "-m", "uavjrc", "reproduce", "--quick", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert run.returncode == 0, run.stderr
+    for name in OUTPUTS:
+        assert (tmp_path / name).exists(), name
+    table = Table.from_csv_text((tmp_path / "fig4.csv").read_text())
+    assert len(table) == 3 * 10 * 10 and "optimal" not in table.methods()
+
+
+@pytest.mark.slow
+def test_unreachable_scheduler_fails_before_writing(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    assert main(["reproduce", "--out", str(out), "--scheduler", "tcp://127.0.0.1:9", "--seeds", "1"]) == 2
+    assert "--scheduler" in capsys.readouterr().err
+    assert not out.exists()

@@ -399,6 +399,7 @@ def _number_list(text: str | None, kind: type, option: str) -> list[Any] | None:
 @click.option(
     "--powers", "powers_grid", default=None, help="Fig. 5 grid of p_t [W], comma-separated (default 5,...,50)."
 )
+@click.option("--fresh", is_flag=True, help="Discard the parts already in --out (other options or code) first.")
 def reproduce_cmd(
     out_dir: str,
     quick: bool,
@@ -409,6 +410,7 @@ def reproduce_cmd(
     methods: str | None,
     targets_grid: str | None,
     powers_grid: str | None,
+    fresh: bool,
 ) -> None:
     """Reproduce the paper's evaluation, figures 2 to 5 and a report, into a folder.
 
@@ -431,6 +433,7 @@ def reproduce_cmd(
         methods=_number_list(methods, str, "--methods"),
         targets=_number_list(targets_grid, int, "--targets"),
         powers_w=_number_list(powers_grid, float, "--powers"),
+        fresh=fresh,
     )
     click.echo(summary)
 

@@ -176,7 +176,14 @@ def convergence_figure(result: SolveResult) -> Figure:
 # --- Figs. 4 and 5 ---------------------------------------------------------------------
 
 
-def sweep_figure(table: Table, x_column: str, x_label: str, methods: Sequence[str], title: str = "") -> Figure:
+def sweep_figure(
+    table: Table,
+    x_column: str,
+    x_label: str,
+    methods: Sequence[str],
+    title: str = "",
+    rate_min_bps: float | None = None,
+) -> Figure:
     """Figs. 4-5: mean eta_t [dB], mean R_t [Mbit/s] and feasible share along a sweep.
 
     Solid lines with shaded 95 % confidence bands average over all layouts;
@@ -196,6 +203,8 @@ def sweep_figure(table: Table, x_column: str, x_label: str, methods: Sequence[st
         Methods to draw, in legend order.
     title : str
         Figure title.
+    rate_min_bps : float, optional
+        R_min [bit/s]; draws N R_min, the least sum rate of a layout where every UAV meets it.
     """
     fig = Figure(figsize=(14.0, 4.4), layout="constrained")
     ax_eta, ax_rate, ax_feas = fig.subplots(1, 3)
@@ -220,6 +229,9 @@ def sweep_figure(table: Table, x_column: str, x_label: str, methods: Sequence[st
             linestyle=style.get("linestyle", "-"),
             markersize=5,
         )
+    if rate_min_bps is not None:
+        n_at = np.array([table["n_targets"][table[x_column] == x][0] for x in grid], dtype=float)
+        ax_rate.plot(grid, n_at * rate_min_bps / 1e6, color="0.4", linestyle=":", label="_floor")
     _rate_scale(ax_rate)
     ax_eta.set_ylabel("mean total radar SNR $\\eta_t$ [dB]")
     ax_rate.set_ylabel("mean sum rate $R_t$ [Mbit/s]")
@@ -231,7 +243,7 @@ def sweep_figure(table: Table, x_column: str, x_label: str, methods: Sequence[st
         ax.grid(True, alpha=0.3)
         ax.set_title(f"({tag})", loc="left")
     ax_eta.legend(handles=_legend_handles(methods), fontsize="small", loc="best")
-    ax_rate.legend(handles=_basis_handles(), fontsize="small", loc="best")
+    ax_rate.legend(handles=_basis_handles(rate_min_bps is not None), fontsize="small", loc="best")
     if title:
         fig.suptitle(title)
     return fig
@@ -267,11 +279,14 @@ def _legend_handles(methods: Sequence[str]) -> list[Line2D]:
     return handles
 
 
-def _basis_handles() -> list[Line2D]:
-    return [
+def _basis_handles(with_floor: bool) -> list[Line2D]:
+    handles = [
         Line2D([], [], color="0.3", label="mean over all layouts (band: 95 % CI)"),
         Line2D([], [], color="0.3", linestyle=(0, (4, 2)), linewidth=1.0, label="mean over feasible layouts"),
     ]
+    if with_floor:
+        handles.append(Line2D([], [], color="0.4", linestyle=":", label="$N\\,R_{\\min}$"))
+    return handles
 
 
 def save_png(fig: Figure) -> bytes:

@@ -5,6 +5,10 @@ Every engine calls the same ``fn(job)`` and hands each answer to
 that storage (which may be a local disk the workers cannot see) stays in one
 place. The engines differ only in where ``fn`` runs; none of them changes
 what it computes.
+
+Open an engine with :func:`open_engine` (a context manager: it connects to
+Dask before the caller writes anything, and disconnects afterwards), then
+call its ``run``; :func:`run_jobs` does both.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
-from typing import Any, TypeVar
+from typing import Any, Protocol, TypeVar
 
 from tqdm import tqdm
 
@@ -23,6 +27,7 @@ from ..errors import InputError
 
 J = TypeVar("J")
 OnResult = Callable[[Any, Any], None]
+Key = Callable[[Any], str]
 
 #: Libraries that would otherwise start one thread per core in *every* worker process.
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -31,6 +36,16 @@ _DASK_CONNECT_TIMEOUT_S = 10
 
 class JobError(RuntimeError):
     """A job raised; names the job so that it can be rerun alone."""
+
+
+class Engine(Protocol):
+    """Where jobs run."""
+
+    description: str
+
+    def run(self, fn: Callable[[Any], Any], jobs: Sequence[Any], on_result: OnResult, key: Key) -> None:
+        """Run ``fn`` over ``jobs`` (submitted in order), calling ``on_result`` as answers arrive."""
+        ...
 
 
 def default_workers() -> int:
@@ -47,6 +62,97 @@ def progress_bar(total: int, initial: int, desc: str, enabled: bool | None = Non
     return tqdm(total=total, initial=initial, desc=desc, unit="task", file=sys.stderr, disable=not show, smoothing=0.1)
 
 
+class SerialEngine:
+    """Runs every job in this process, in order (``workers=1``: no start-up cost, easy to debug)."""
+
+    description = "this process"
+
+    def run(self, fn: Callable[[Any], Any], jobs: Sequence[Any], on_result: OnResult, key: Key) -> None:
+        for job in jobs:
+            try:
+                value = fn(job)
+            except Exception as exc:
+                raise JobError(f"job {key(job)} failed: {exc!r}") from exc
+            on_result(job, value)
+
+
+class PoolEngine:
+    """A local :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` spawned processes."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.description = f"{workers} local processes"
+
+    def run(self, fn: Callable[[Any], Any], jobs: Sequence[Any], on_result: OnResult, key: Key) -> None:
+        if not jobs:
+            return
+        # spawn, not fork: the parent may hold threads (tqdm, BLAS) that fork would copy mid-state.
+        ctx = get_context("spawn")
+        with _one_thread_per_process():
+            pool = ProcessPoolExecutor(max_workers=min(self.workers, len(jobs)), mp_context=ctx)
+            pending: dict[Future, Any] = {pool.submit(fn, job): job for job in jobs}
+        try:
+            for future in as_completed(pending):
+                job = pending.pop(future)
+                exc = future.exception()
+                if exc is not None:
+                    raise JobError(f"job {key(job)} failed: {exc!r}") from exc
+                on_result(job, future.result())
+        finally:
+            # On error or Ctrl-C, do not start queued jobs; finished answers are already stored.
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskEngine:
+    """The workers of a running Dask cluster, reached through ``dask.distributed.Client``."""
+
+    def __init__(self, client: Any, address: str) -> None:
+        self.client = client
+        self.description = f"Dask cluster {address}"
+
+    def run(self, fn: Callable[[Any], Any], jobs: Sequence[Any], on_result: OnResult, key: Key) -> None:
+        from dask.distributed import as_completed as dask_as_completed
+
+        if not jobs:
+            return
+        futures = self.client.map(fn, jobs, key=[f"uavjrc-{key(job)}" for job in jobs], pure=False, retries=0)
+        job_of = dict(zip((f.key for f in futures), jobs, strict=True))
+        try:
+            for future in dask_as_completed(futures):
+                job = job_of[future.key]
+                if future.status == "error":
+                    raise JobError(f"job {key(job)} failed on a Dask worker: {future.exception()!r}")
+                on_result(job, future.result())
+                future.release()
+        finally:
+            self.client.cancel(futures)  # nothing left running for us on a shared cluster
+
+
+@contextlib.contextmanager
+def open_engine(workers: int | None = None, scheduler: str | None = None) -> Iterator[Engine]:
+    """The engine for the options: Dask with ``scheduler``, else a pool of ``workers`` (1: in-process).
+
+    Raises
+    ------
+    InputError
+        If the Dask scheduler cannot be reached (before anything else happens).
+    """
+    if not scheduler:
+        n = workers or default_workers()
+        yield SerialEngine() if n == 1 else PoolEngine(n)
+        return
+    from dask.distributed import Client
+
+    try:
+        client = Client(scheduler, timeout=_DASK_CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise InputError(f"cannot connect to a Dask scheduler there ({exc})", "--scheduler", scheduler) from None
+    try:
+        yield DaskEngine(client, scheduler)
+    finally:
+        client.close()
+
+
 def run_jobs(
     fn: Callable[[J], Any],
     jobs: Sequence[J],
@@ -54,9 +160,9 @@ def run_jobs(
     *,
     workers: int | None = None,
     scheduler: str | None = None,
-    key: Callable[[J], str] = str,
+    key: Key = str,
 ) -> None:
-    """Run ``fn`` over ``jobs`` and pass every answer to ``on_result`` as it arrives.
+    """Open the engine for ``workers``/``scheduler`` and run ``fn`` over ``jobs`` on it.
 
     Parameters
     ----------
@@ -67,8 +173,7 @@ def run_jobs(
     on_result : callable
         ``on_result(job, value)``, called in this process in completion order.
     workers : int, optional
-        Local processes (default: all cores); 1 runs in this process.
-        Ignored with ``scheduler``.
+        Local processes (default: all cores); 1 runs in this process. Ignored with ``scheduler``.
     scheduler : str, optional
         Address of a running Dask scheduler (``tcp://host:port``).
     key : callable
@@ -79,23 +184,8 @@ def run_jobs(
     JobError
         When a job raises; answers already passed to ``on_result`` stay valid.
     """
-    if not jobs:
-        return
-    if scheduler:
-        _run_dask(fn, jobs, on_result, scheduler, key)
-    elif (workers or default_workers()) == 1:
-        _run_serial(fn, jobs, on_result, key)
-    else:
-        _run_pool(fn, jobs, on_result, workers or default_workers(), key)
-
-
-def _run_serial(fn: Callable[[J], Any], jobs: Sequence[J], on_result: OnResult, key: Callable[[J], str]) -> None:
-    for job in jobs:
-        try:
-            value = fn(job)
-        except Exception as exc:
-            raise JobError(f"job {key(job)} failed: {exc!r}") from exc
-        on_result(job, value)
+    with open_engine(workers, scheduler) as engine:
+        engine.run(fn, jobs, on_result, key)
 
 
 @contextlib.contextmanager
@@ -111,48 +201,3 @@ def _one_thread_per_process() -> Iterator[None]:
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
-
-
-def _run_pool(
-    fn: Callable[[J], Any], jobs: Sequence[J], on_result: OnResult, workers: int, key: Callable[[J], str]
-) -> None:
-    # spawn, not fork: the parent may hold threads (tqdm, BLAS) that fork would copy mid-state.
-    ctx = get_context("spawn")
-    with _one_thread_per_process():
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx)
-        pending: dict[Future, J] = {pool.submit(fn, job): job for job in jobs}
-    try:
-        for future in as_completed(pending):
-            job = pending.pop(future)
-            exc = future.exception()
-            if exc is not None:
-                raise JobError(f"job {key(job)} failed: {exc!r}") from exc
-            on_result(job, future.result())
-    finally:
-        # On error or Ctrl-C, do not wait for queued jobs; finished answers are already stored.
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _run_dask(
-    fn: Callable[[J], Any], jobs: Sequence[J], on_result: OnResult, address: str, key: Callable[[J], str]
-) -> None:
-    from dask.distributed import Client, as_completed
-
-    try:
-        client = Client(address, timeout=_DASK_CONNECT_TIMEOUT_S)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise InputError(f"cannot connect to a Dask scheduler there ({exc})", "--scheduler", address) from None
-    try:
-        keys = [f"uavjrc-{key(job)}" for job in jobs]
-        futures = client.map(fn, jobs, key=keys, pure=False, retries=0)
-        job_of = dict(zip((f.key for f in futures), jobs, strict=True))
-        for future in as_completed(futures):
-            job = job_of[future.key]
-            if future.status == "error":
-                exc = future.exception()
-                client.cancel(futures)
-                raise JobError(f"job {key(job)} failed on a Dask worker: {exc!r}") from exc
-            on_result(job, future.result())
-            future.release()
-    finally:
-        client.close()

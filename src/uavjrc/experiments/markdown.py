@@ -90,6 +90,7 @@ def _verdicts(claims: Sequence[Claim]) -> str:
         lines += ["", f"### {claim.statement}: {claim.verdict}", ""]
         for check in claim.checks:
             tally = f"{check.passed}/{check.total}" if check.total else "no data"
+            tally += f"; {check.note}" if check.note else ""
             lines.append(f"- {check.text}: **{check.verdict}** ({tally})")
             lines += [f"  - {failure}" for failure in check.failures[:MAX_LISTED]]
             if len(check.failures) > MAX_LISTED:

@@ -46,12 +46,15 @@ class Check:
         Points where it holds, and points where it could be evaluated.
     failures : tuple of str
         The points where it does not hold, with the numbers.
+    note : str
+        What the tally rests on, e.g. how many points had commonly feasible layouts.
     """
 
     text: str
     passed: int
     total: int
     failures: tuple[str, ...] = ()
+    note: str = ""
 
     @property
     def verdict(self) -> str:
@@ -134,13 +137,14 @@ def comparison_check(
         Methods that must all have data at a point for it to count.
     """
     bases = {basis: _means(data, basis) for basis in ("all", "common")}
-    passed, total, failures = 0, 0, []
+    passed, total, with_common, failures = 0, 0, 0, []
     for x in _points(data):
         means = {b: {m: _value(s, m, x, metric) for m in methods} for b, s in bases.items()}
         if any(v is None for v in means["all"].values()):
             continue
         total += 1
         n_common = _n_layouts(bases["common"], methods[0], x)
+        with_common += n_common > 0
         if holds(means["all"]) and (n_common == 0 or holds(means["common"])):
             passed += 1
             continue
@@ -150,7 +154,8 @@ def comparison_check(
         else:
             detail += "; no commonly feasible layout"
         failures.append(detail)
-    return Check(f"{text} ({data.sweep.figure_name})", passed, total, tuple(failures))
+    note = f"commonly feasible layouts at {with_common} of {total} points" if total else ""
+    return Check(f"{text} ({data.sweep.figure_name})", passed, total, tuple(failures), note)
 
 
 def _n_layouts(series: dict[str, Series], method: str, x: float) -> int:

@@ -19,6 +19,7 @@ import numpy as np
 
 from .. import plotting
 from ..errors import InputError
+from ..params import Params
 from ..result import SolveResult
 from ..solvers import methods as available_methods
 from ..util import atomic_write_text
@@ -31,7 +32,7 @@ from .assemble import (
     trajectory_rows,
 )
 from .definitions import POWER_SWEEP_TARGETS, Job, RunConfig, make_config
-from .engine import default_workers, progress_bar, run_jobs
+from .engine import Engine, open_engine, progress_bar
 from .markdown import FIGURES, render_report
 from .report import Claim, SweepData, evaluate_claims
 from .storage import PART_FORMAT, RunStore, atomic_write_bytes, dumps, part_problem
@@ -52,6 +53,7 @@ def reproduce(
     powers_w: Sequence[float] | None = None,
     power_n_targets: int = POWER_SWEEP_TARGETS,
     progress: bool | None = None,
+    fresh: bool = False,
 ) -> str:
     """Run (or resume) the evaluation of SPEC section 6 and write figures, tables and report.
 
@@ -77,6 +79,8 @@ def reproduce(
         N held fixed along Fig. 5 (the paper's 10).
     progress : bool, optional
         Force the progress bar on or off (default: on when stderr is a terminal).
+    fresh : bool
+        Discard the parts already in ``out_dir`` (e.g. of another configuration or older code) and start again.
 
     Returns
     -------
@@ -101,12 +105,13 @@ def reproduce(
     _check_methods(config)
     code = code_fingerprint()
     store = RunStore(Path(out_dir))
-    with store.session({"format": PART_FORMAT, "run": config.to_dict(), "code": code}):
+    # The engine first: an unreachable scheduler must fail before anything is written.
+    with open_engine(workers, scheduler) as engine, store.session(_record(config, code), fresh):
         jobs = config.jobs()
         done, discarded = store.load(jobs, code)
         resumed = len(done)
         start = time.perf_counter()
-        _compute(store, jobs, done, code, workers=workers, scheduler=scheduler, progress=progress)
+        _compute(engine, store, jobs, done, code, scheduler=scheduler, progress=progress)
         compute_s = time.perf_counter() - start
         claims = write_outputs(store.root, config, done)
         session = {
@@ -115,7 +120,7 @@ def reproduce(
             "computed": len(jobs) - resumed,
             "discarded_invalid_parts": discarded,
             "compute_s": compute_s,
-            "engine": f"dask {scheduler}" if scheduler else f"local, {workers or default_workers()} worker(s)",
+            "engine": engine.description,
         }
         _write_run_log(store.root, config, session)
     return _summary(store.root, config, session, claims)
@@ -130,13 +135,18 @@ def _check_methods(config: RunConfig) -> None:
         )
 
 
+def _record(config: RunConfig, code: str) -> dict[str, Any]:
+    """What ``config.json`` holds: the configuration and the code that computes the numbers."""
+    return {"format": PART_FORMAT, "run": config.to_dict(), "code": code}
+
+
 def _compute(
+    engine: Engine,
     store: RunStore,
     jobs: Sequence[Job],
     done: dict[str, dict[str, Any]],
     code: str,
     *,
-    workers: int | None,
     scheduler: str | None,
     progress: bool | None,
 ) -> None:
@@ -156,7 +166,7 @@ def _compute(
         bar.update()
 
     with bar:
-        run_jobs(execute, todo, on_result, workers=workers, scheduler=scheduler, key=lambda j: j.key)
+        engine.run(execute, todo, on_result, key=lambda j: j.key)
 
 
 def write_outputs(root: Path, config: RunConfig, done: dict[str, dict[str, Any]]) -> list[Claim]:
@@ -193,7 +203,7 @@ def _write_figures(root: Path, config: RunConfig, conv: SolveResult, targets: Sw
         name = FIGURES[data.sweep.name]
         full_title = f"{data.sweep.figure_name}: {title}, {config.seeds} layouts per point"
         figures[name] = plotting.sweep_figure(
-            data.table, data.sweep.x_column, data.sweep.x_label, config.all_methods, full_title
+            data.table, data.sweep.x_column, data.sweep.x_label, config.all_methods, full_title, Params().rate_min_bps
         )
     for name, fig in figures.items():
         atomic_write_bytes(root / name, plotting.save_png(fig))
@@ -218,7 +228,7 @@ def timing_report(sweeps: Sequence[SweepData]) -> str:
                 if t.size:
                     totals[m] = totals.get(m, 0.0) + float(t.sum())
                     lines.append(
-                        f"| {data.sweep.figure} | {x:g} | {m} | {t.mean():.4f} | {np.median(t):.4f} "
+                        f"| {data.sweep.figure_name} | {x:g} | {m} | {t.mean():.4f} | {np.median(t):.4f} "
                         f"| {t.max():.4f} | {t.sum():.2f} |"
                     )
     lines += ["", "Total solve time per method over both sweeps (the shared point counted twice):", ""]

@@ -89,8 +89,15 @@ class RunStore:
 
     # --- session -------------------------------------------------------------------
     @contextlib.contextmanager
-    def session(self, config: dict[str, Any]) -> Iterator[RunStore]:
+    def session(self, config: dict[str, Any], fresh: bool = False) -> Iterator[RunStore]:
         """Lock the folder, check or record ``config``, and clear temp files of killed runs.
+
+        Parameters
+        ----------
+        config : dict
+            The configuration record (see ``config.json``).
+        fresh : bool
+            Discard the folder's parts and recorded configuration first, whatever they were.
 
         Raises
         ------
@@ -101,6 +108,8 @@ class RunStore:
             raise InputError("exists and is not a folder", str(self.root))
         self.parts.mkdir(parents=True, exist_ok=True)
         with _locked(self.root / LOCK_FILE):
+            if fresh:
+                self._discard()
             self._check_config(config)
             self._config_id = config_id(config)
             self._remove_temp_files()
@@ -112,7 +121,7 @@ class RunStore:
             if any(self.parts.glob("*.json")):
                 raise InputError(
                     f"holds parts but no {CONFIG_FILE}, so their configuration is unknown; "
-                    "use another --out or delete the folder",
+                    "use another --out, or --fresh to discard them",
                     str(self.root),
                 )
             atomic_write_text(path, dumps(config) + "\n")
@@ -124,9 +133,14 @@ class RunStore:
         if recorded != config:
             raise InputError(
                 f"this folder holds a run with a different configuration ({describe_difference(recorded, config)}); "
-                "use another --out or delete the folder",
+                "use another --out, or --fresh to discard its parts",
                 str(path),
             )
+
+    def _discard(self) -> None:
+        for part in self.parts.glob("*.json"):
+            part.unlink()
+        (self.root / CONFIG_FILE).unlink(missing_ok=True)
 
     def _remove_temp_files(self) -> None:
         # Safe: the lock guarantees no live writer; a temp file is always an abandoned write.

@@ -1,29 +1,29 @@
 """A centralised reference for problem P: every UAV position, power split and the FBS at once.
 
-Problem P (SPEC section 2) is solved as one smooth nonlinear programme with
-scipy's SLSQP and exact analytic gradients:
+Problem P (SPEC section 2) is solved as one smooth nonlinear programme by
+scipy's SLSQP with exact analytic gradients and Jacobians; the formulations
+are in :mod:`uavjrc.solvers.nlp`:
 
-* maximise sum_m w_m eta_m, as minimising ``-log(sum_m w_m eta_m)`` (scale-free);
-* C1 as ``log eta_m - log eta_min >= 0``;
-* C2 as ``[S_m (1 + Psi_min) - Psi_min (sum_u S_u + N)] / (Psi_min N) >= 0``,
-  S_m the received comms power at the FBS and N the noise, so a UAV on R_min
-  gives 0 and the scale is one noise-limited link;
-* C3 as ``(|q_m - q_m'|^2 - d_g^2) / d_g^2 >= 0`` for every pair;
-* the FBS margin as ``(H_h - H_m - d_h) / l >= 0``;
-* the box (C5, C6), heights, and gamma in [0, 1) (C8) as bounds.
+* ``formulation="reduced"`` (the default): positions only, with every gamma
+  at its provably optimal value gamma*(q, L) -- the least power split that
+  gives every UAV R_min on the shared channel (all received powers equal
+  P* = Psi N / (1 - (M - 1) Psi)). The objective is decreasing in every
+  gamma and C1/C8 only bound gamma from above, so no feasible point with a
+  larger gamma can be better: the reduction is exact, C2 holds by
+  construction, and SLSQP converges far more reliably.
+* ``formulation="full"``: all positions, all gamma and the FBS, with C1 as
+  ``log eta_m >= log eta_min``, C2 as
+  ``[S_m (1 + Psi) - Psi (sum S + N)] / (Psi N) >= 0``, C3 for every pair,
+  the FBS margin, and gamma in [0, 1 - 1e-9] -- a cross-check.
 
-Positions enter the solver in units of ``l = H_max``, so that every variable
-is of order one.
-
-Decision (also in docs/baselines.md): with only 0 < H_m (C7) the objective is
-unbounded -- eta_m grows as d_mn^-4 while a UAV descends onto its target --
-so the optimum bounds UAV heights to H_m >= d_g, the paper's start height
-and safe distance; every other method stays at or above d_g too. gamma = 1
-leaves no radar power, which C1 excludes anyway; the bound is 1 - 1e-9 so
-that log(1 - gamma) stays finite.
+Decision: with only 0 < H_m (C7) the objective is unbounded -- eta_m grows as
+d_mn^-4 while a UAV descends onto its target -- so the optimum bounds UAV
+heights to H_m >= d_g, the paper's start height and safe distance; every
+other method stays at or above d_g too.
 
 SLSQP finds local optima, so the solver runs from several starts: the
-answers of DJRC, ORFC and FROC, and ``starts`` seeded random layouts. Each
+answers of DJRC, ORFC and FROC, ``hub_starts`` layouts with the FBS above
+one target each, and ``starts`` seeded random layouts. Each
 start and each polished answer is audited independently by
 :func:`uavjrc.evaluation.evaluate`, and the best feasible one is kept (a
 feasible start is a candidate too, so the optimum is never worse than a
@@ -33,29 +33,33 @@ relative ``margin`` so that SLSQP's own tolerance does not fail the audit.
 
 from __future__ import annotations
 
-import math
+import contextlib
 import time
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field, field_validator
-from scipy.optimize import Bounds, minimize
+from scipy.optimize import minimize
 
-from .. import model
 from ..channel import ChannelModel
 from ..evaluation import Deployment, evaluate
 from ..result import History, SolveResult, summarise_violations
 from ..scenario import Scenario
 from . import register, solve
-from .common import SolverOptions
+from .common import SolverOptions, start_positions
+from .nlp import FullProblem, ReducedProblem
+
+try:  # optional: SLSQP's small dense solves run several times faster on one BLAS thread
+    from threadpoolctl import threadpool_limits
+except ImportError:  # pragma: no cover - depends on the environment
+    threadpool_limits = None
 
 Array = NDArray[np.float64]
-#: Upper bound of gamma: C1 needs radar power, and log(1 - gamma) must stay finite.
-GAMMA_MAX = 1.0 - 1e-9
+Problem = FullProblem | ReducedProblem
 SEED_METHODS = ("djrc", "orfc", "froc")
 #: A polished answer violating the scaled constraints by less than this gets a stricter second run.
 NEAR_FEASIBLE = 1e-2
@@ -64,19 +68,25 @@ NEAR_FEASIBLE = 1e-2
 class OptimalOptions(SolverOptions):
     """Options of the centralised optimum (defaults chosen here)."""
 
-    starts: int = Field(4, ge=0, description="seeded random starts, on top of the seed methods' answers")
+    starts: int = Field(2, ge=0, description="seeded random starts, on top of the seed methods and hub starts")
+    hub_starts: int = Field(8, ge=0, description="starts with the FBS above one target: the most central ones")
     seed: int = Field(0, description="seed of the random starts (numpy PCG64)")
     seed_methods: tuple[str, ...] = Field(SEED_METHODS, description="methods whose answers are starts")
+    formulation: Literal["reduced", "full"] = Field(
+        "reduced", description="NLP: positions with the optimal gamma in closed form, or every variable"
+    )
     max_iter: int = Field(300, ge=1, description="most SLSQP iterations per start")
     ftol: float = Field(1e-10, gt=0, description="SLSQP tolerance on the objective -log(sum w eta)")
-    margin: float = Field(1e-7, ge=0, lt=1e-2, description="relative tightening of C1, C2, C3 and the FBS margin")
+    margin: float = Field(1e-7, ge=0, lt=1e-3, description="relative tightening of C1, C2, C3 and the FBS margin")
 
     @field_validator("seed_methods", mode="before")
     @classmethod
     def _split(cls, value: Any) -> Any:
-        """Accept ``'djrc,orfc'`` (as ``--set seed_methods=djrc,orfc`` gives) as well as a list."""
+        """Accept ``'djrc,orfc'`` (as ``--set seed_methods=djrc,orfc`` gives) as well as a list or tuple."""
         if isinstance(value, str):
             return tuple(m.strip() for m in value.split(",") if m.strip())
+        if isinstance(value, list):
+            return tuple(value)
         return value
 
     @field_validator("seed_methods")
@@ -91,43 +101,78 @@ class OptimalOptions(SolverOptions):
 # --- starts and the multi-start driver -------------------------------------------------------
 
 
+def single_blas_thread() -> contextlib.AbstractContextManager[Any]:
+    """Limit BLAS to one thread while SLSQP runs, when threadpoolctl is installed.
+
+    SLSQP solves many small dense least-squares problems; OpenBLAS's thread
+    hand-off costs more than the work (2-10x slower measured on 2 cores).
+    """
+    if threadpool_limits is None:
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 @dataclass(frozen=True)
 class Start:
-    """One start: a label and a scaled variable vector."""
+    """One start: a label and a deployment (UAVs (M, 3) [m], gamma (M,), FBS (3,) [m])."""
 
     label: str
-    x: Array
+    uavs: Array
+    gamma: Array
+    fbs: Array
 
 
 @dataclass(frozen=True)
 class Candidate:
-    """An audited answer: where it came from, its vector, the audit and the NLP's report."""
+    """An audited answer: where it came from, its variables, the audit and the NLP's report."""
 
     label: str
-    x: Array
+    start: Start
     objective: float
     feasible: bool
     violation: float
     report: dict[str, Any]
 
+    def summary(self) -> dict[str, Any]:
+        """What ``result.info["candidates"]`` records: origin, audit and SLSQP's own status and message."""
+        verdict = {"objective": self.objective, "feasible": self.feasible, "violation": self.violation}
+        return {"start": self.label, **verdict, **self.report}
 
-def random_starts(problem: ProblemP, count: int, seed: int) -> list[Start]:
+
+def hub_starts(scenario: Scenario, count: int) -> list[Start]:
+    """Starts with every UAV at its start position and the FBS just above one target (a *hub*).
+
+    Local optima of P differ mainly in which UAVs the FBS sits close to, so
+    one start per hub covers them systematically. The ``count`` hubs used
+    are those with the smallest distance to their farthest target (the most
+    central); gamma starts at 0.5.
+    """
+    p, m = scenario.params, scenario.n_targets
+    uavs, _ = start_positions(scenario.targets, p)
+    spread = np.linalg.norm(scenario.targets[:, None, :] - scenario.targets[None, :, :], axis=2).max(axis=1)
+    height = min(float(uavs[:, 2].max()) + p.d_h_m, p.h_max_m)
+    return [
+        Start(f"hub{k}", uavs.copy(), np.full(m, 0.5), np.array([*scenario.targets[k], height]))
+        for k in np.argsort(spread, kind="stable")[:count]
+    ]
+
+
+def random_starts(scenario: Scenario, count: int, seed: int) -> list[Start]:
     """``count`` seeded random layouts: each UAV near its target, random gamma, FBS above a random target.
 
     The FBS above one target mirrors the structure P2 tends to: the sum rate
     is largest when the FBS sits close to some UAV.
     """
     rng = np.random.default_rng(seed)
-    b, m, p = problem.bounds(), problem.m, problem.params
+    p, m = scenario.params, scenario.n_targets
+    ceiling = max(p.h_max_m - p.d_h_m, p.d_g_m)
     starts = []
-    for k in range(count):  # a handful of starts, each fully vectorised over UAVs
-        q = problem.ground + np.column_stack([rng.normal(0.0, p.d_g_m, (m, 2)), np.zeros(m)])
-        q[:, 2] = rng.uniform(p.d_g_m, max(p.h_max_m - p.d_h_m, p.d_g_m), m)
-        gamma = rng.uniform(0.05, 0.95, m)
-        hub = problem.ground[rng.integers(m)]
-        fbs = np.array([hub[0], hub[1], 0.0]) + np.array([*rng.normal(0.0, p.d_g_m, 2), 0.0])
-        fbs[2] = rng.uniform(q[:, 2].max() + p.d_h_m, max(p.h_max_m, q[:, 2].max() + p.d_h_m))
-        starts.append(Start(f"random{k}", np.clip(problem.pack(q, gamma, fbs), b.lb, b.ub)))
+    for k in range(count):  # a handful of starts, each vectorised over UAVs
+        uavs = np.column_stack([scenario.targets + rng.normal(0.0, p.d_g_m, (m, 2)), rng.uniform(p.d_g_m, ceiling, m)])
+        hub = scenario.targets[rng.integers(m)] + rng.normal(0.0, p.d_g_m, 2)
+        floor = uavs[:, 2].max() + p.d_h_m
+        fbs = np.array([hub[0], hub[1], rng.uniform(floor, max(p.h_max_m, floor))])
+        starts.append(Start(f"random{k}", uavs, rng.uniform(0.05, 0.95, m), fbs))
     return starts
 
 
@@ -160,23 +205,33 @@ class Optimal:
         self.channel = channel
         self.params = scenario.params
         self.warm_starts = dict(warm_starts or {})
-        self.problem = ProblemP(scenario, channel, options.margin)
-        self.plain = ProblemP(scenario, channel, 0.0)  # untightened, to measure violations
-        self.strict = ProblemP(scenario, channel, min(100.0 * options.margin, 1e-3))
+        self.plain = FullProblem(scenario, channel, 0.0)  # untightened, to measure violations
+        self.problem, self.strict = self._problems()
+
+    def _problems(self) -> tuple[Problem, Problem]:
+        """The tightened NLP and a stricter one (a hundred times the margin) for near misses."""
+        o, sc, ch = self.options, self.scenario, self.channel
+        strict_margin = min(100.0 * o.margin, 1e-3)
+        if o.formulation == "reduced":
+            try:
+                return ReducedProblem(sc, ch, o.margin), ReducedProblem(sc, ch, strict_margin)
+            except ValueError:
+                pass  # C2 cannot hold at all; the full formulation reports the least violating answer
+        return FullProblem(sc, ch, o.margin), FullProblem(sc, ch, strict_margin)
 
     def starts(self) -> list[Start]:
-        """The seed methods' answers (clipped into the bounds), then the random starts."""
-        b = self.problem.bounds()
-        out = []
-        for method in self.options.seed_methods:
+        """The seed methods' answers, the hub starts, then the seeded random starts."""
+        o, out = self.options, []
+        for method in o.seed_methods:
             res = self.warm_starts.get(method) or solve(self.scenario, method, channel=self.channel)
-            x = self.problem.pack(res.uavs, res.gamma, res.fbs)
-            out.append(Start(method, np.clip(x, b.lb, b.ub)))
-        return out + random_starts(self.problem, self.options.starts, self.options.seed)
+            out.append(Start(method, res.uavs.copy(), res.gamma.copy(), res.fbs.copy()))
+        return out + hub_starts(self.scenario, o.hub_starts) + random_starts(self.scenario, o.starts, o.seed)
 
-    def polish(self, start: Start, problem: ProblemP | None = None) -> tuple[Array, dict[str, Any]]:
+    def polish(self, start: Start, problem: Problem | None = None) -> tuple[Start, dict[str, Any]]:
         """Run SLSQP on ``problem`` (the tightened P by default) from ``start``; the answer and SLSQP's report."""
         pr, o = problem or self.problem, self.options
+        b = pr.bounds()
+        x0 = np.clip(pr.encode(start.uavs, start.gamma, start.fbs), b.lb, b.ub)
         cache: dict[str, Any] = {}
 
         def jac(x: Array) -> Array:  # SLSQP asks for it after the values at the same x; compute once
@@ -184,26 +239,28 @@ class Optimal:
                 cache["x"], cache["jac"] = x.copy(), pr.jacobian(x)
             return cache["jac"]
 
-        with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore"):
+        with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             # SLSQP may probe points where a log is undefined; it then backtracks on its own.
             warnings.simplefilter("ignore", RuntimeWarning)
             res = minimize(
                 pr.objective,
-                start.x,
+                x0,
                 jac=pr.objective_grad,
                 method="SLSQP",
-                bounds=pr.bounds(),
+                bounds=b,
                 constraints=[{"type": "ineq", "fun": pr.constraints, "jac": jac}],
                 options={"maxiter": o.max_iter, "ftol": o.ftol},
             )
-        b = pr.bounds()
-        x = np.clip(res.x, b.lb, b.ub) if np.all(np.isfinite(res.x)) else start.x
-        return x, {"slsqp_status": int(res.status), "slsqp_message": str(res.message), "nit": int(res.nit)}
+        x = np.clip(res.x, b.lb, b.ub) if np.all(np.isfinite(res.x)) else x0
+        uavs, gamma, fbs = pr.decode(x)
+        report = {"slsqp_status": int(res.status), "slsqp_message": str(res.message), "nit": int(res.nit)}
+        return Start(f"{start.label}+slsqp", uavs.copy(), gamma.copy(), fbs.copy()), report
 
-    def audit(self, label: str, x: Array, report: dict[str, Any]) -> Candidate:
-        """Independent verdict on ``x`` by :func:`uavjrc.evaluation.evaluate`."""
-        ev = evaluate(self._deployment(x), self.params, self.channel)
-        return Candidate(label, x, ev.objective, ev.feasible, self.plain.violation(x), report)
+    def audit(self, start: Start, report: dict[str, Any]) -> Candidate:
+        """Independent verdict on a deployment by :func:`uavjrc.evaluation.evaluate`."""
+        ev = evaluate(self._deployment(start), self.params, self.channel)
+        violation = self.plain.violation(self.plain.encode(start.uavs, start.gamma, start.fbs))
+        return Candidate(start.label, start, ev.objective, ev.feasible, violation, report)
 
     def candidates_from(self, start: Start) -> list[Candidate]:
         """The start as is, its SLSQP answer and, if that misses feasibility narrowly, a stricter re-run.
@@ -212,36 +269,30 @@ class Optimal:
         outside the tightened constraints; a second run from there with a
         hundred times the margin almost always lands inside.
         """
-        out = [self.audit(start.label, start.x, {"polished": False})]
-        x, report = self.polish(start)
-        out.append(self.audit(f"{start.label}+slsqp", x, {"polished": True, **report}))
+        out = [self.audit(start, {"polished": False})]
+        polished, report = self.polish(start)
+        out.append(self.audit(polished, {"polished": True, **report}))
         if not out[-1].feasible and out[-1].violation < NEAR_FEASIBLE:
-            x, report = self.polish(Start(out[-1].label, x), self.strict)
-            out.append(self.audit(f"{start.label}+slsqp+strict", x, {"polished": True, **report}))
+            again, report = self.polish(polished, self.strict)
+            strict = Start(f"{polished.label}+strict", again.uavs, again.gamma, again.fbs)
+            out.append(self.audit(strict, {"polished": True, **report}))
         return out
 
     def run(self) -> SolveResult:
         """Every start as is and polished; the best feasible candidate (else the least violating)."""
         started = time.perf_counter()
         starts = self.starts()
-        candidates = [c for start in starts for c in self.candidates_from(start)]  # a handful of starts
+        with single_blas_thread():
+            candidates = [c for start in starts for c in self.candidates_from(start)]  # a handful of starts
         best, status, message = self._choose(candidates, len(starts))
-        dep = self._deployment(best.x)
+        dep = self._deployment(best.start)
         info = {
+            "formulation": type(self.problem).__name__,
             "best_start": best.label,
-            "candidates": [
-                {
-                    "start": c.label,
-                    "objective": c.objective,
-                    "feasible": c.feasible,
-                    "violation": c.violation,
-                    **c.report,
-                }  # fmt: skip
-                for c in candidates
-            ],
+            "candidates": [c.summary() for c in candidates],
         }
-        history = History(mode="totals")
         ev = evaluate(dep, self.params, self.channel)
+        history = History(mode="totals")
         history.record(ev.eta_total, ev.rate_total_bps, ev.n_rate_satisfied, dep.uavs, dep.gamma, dep.fbs)
         return SolveResult.build(
             self.name,
@@ -258,31 +309,26 @@ class Optimal:
         )
 
     # --- helpers ------------------------------------------------------------------------
-    def _deployment(self, x: Array) -> Deployment:
-        q, gamma, fbs = self.problem.unpack(x)
+    def _deployment(self, start: Start) -> Deployment:
         sc = self.scenario
-        return Deployment(sc.targets, q.copy(), gamma.copy(), fbs.copy(), sc.weights, sc.rcs)
+        return Deployment(sc.targets, start.uavs, start.gamma, start.fbs, sc.weights, sc.rcs)
 
     def _choose(self, candidates: list[Candidate], n_starts: int) -> tuple[Candidate, str, str]:
         feasible = [c for c in candidates if c.feasible]
         if feasible:
             best = max(feasible, key=lambda c: c.objective)
             how = best.report.get("slsqp_message", "start kept as is: no polished answer was better")
-            return (
-                best,
-                "converged",
-                (f"best feasible of {len(feasible)} audited candidates from {n_starts} starts: {best.label} ({how})"),
+            message = (
+                f"best feasible of {len(feasible)} audited candidates from {n_starts} starts: {best.label} ({how})"
             )
+            return best, "converged", message
         best = min(candidates, key=lambda c: c.violation)
-        ev = evaluate(self._deployment(best.x), self.params, self.channel)
-        return (
-            best,
-            "infeasible",
-            (
-                f"no start led to a feasible deployment; least violating is {best.label} "
-                f"({summarise_violations(ev.violations)}); raise starts, lower rate_min_bps or raise p_total_w"
-            ),
+        ev = evaluate(self._deployment(best.start), self.params, self.channel)
+        message = (
+            f"no start led to a feasible deployment; least violating is {best.label} "
+            f"({summarise_violations(ev.violations)}); raise starts, lower rate_min_bps or raise p_total_w"
         )
+        return best, "infeasible", message
 
 
-__all__ = ["Optimal", "OptimalOptions", "ProblemP", "random_starts"]
+__all__ = ["Optimal", "OptimalOptions", "hub_starts", "random_starts", "single_blas_thread"]

@@ -296,8 +296,8 @@ class PathBaseline:
                 fixed_point = True
                 break
         placement = self.place(start, fbs)  # UAVs exactly where the rule wants them for the final FBS
-        dep = Deployment(self.scenario.targets, placement.positions, self.gamma, fbs, self.scenario.weights,
-                         self.scenario.rcs)  # fmt: skip
+        sc = self.scenario
+        dep = Deployment(sc.targets, placement.positions, self.gamma, fbs, sc.weights, sc.rcs)
         status, message = self._verdict(dep, fixed_point and placement.converged, iterations, unresolved, placement)
         info: dict[str, Any] = {**placement.info, "start_unresolved_uavs": unresolved, "path_s": placement.s.tolist()}
         return SolveResult.build(
