@@ -174,10 +174,16 @@ def test_froc_gamma_fixed_is_honoured_and_full_comms_leaves_no_radar():
     assert "C1" in r1.message and "gamma_fixed" in r1.message
 
 
-def test_froc_finishes_with_a_placement_for_the_final_fbs():
-    r = solve(Scenario.random(6, 0), "froc")
+@pytest.mark.parametrize("method", ["froc", "orfc"])
+def test_answer_is_the_placement_for_the_final_fbs(method):
+    r = solve(Scenario.random(6, 0), method)
     assert r.fbs[2] - r.uavs[:, 2].max() >= r.params.d_h_m - 1e-9
+    assert len(r.history) == r.iterations + 1
     np.testing.assert_allclose(r.history.fbs[-1], r.fbs)
+    np.testing.assert_allclose(r.history.uavs[-1], r.uavs)
+    assert r.history.eta_total[-1] == pytest.approx(r.eta_total)
+    start = np.column_stack([r.deployment.targets, np.full(6, r.params.d_g_m)])
+    np.testing.assert_allclose(FbsPath.towards(start, r.fbs, r.params).points(np.array(r.info["path_s"])), r.uavs)
 
 
 # --- ORFC ---------------------------------------------------------------------------------
@@ -235,17 +241,16 @@ def test_orfc_stops_at_max_iter_when_not_at_a_fixed_point():
 
 def test_orfc_interference_fixed_point_holds():
     """At the answer, re-running the bisection with the final interference moves nobody."""
-    from uavjrc.solvers.orfc import ORFC, smallest_rate_point
+    from uavjrc.solvers.orfc import smallest_rate_point
 
     sc = Scenario.random(6, 3)
     r = solve(sc, "orfc")
-    solver = ORFC(sc, ORFC.Options(), model.PAPER_CHANNEL)
     start = np.column_stack([sc.targets, np.full(6, sc.params.d_g_m)])
     path = FbsPath.towards(start, r.fbs, sc.params)
     unit = model.received_power(r.gamma, 1.0, sc.params)
     received = unit * model.channel_gain(r.uavs, r.fbs, sc.params)
     need = sc.params.sinr_min * (received.sum() - received + sc.params.comm_noise_w)
-    s, _ = smallest_rate_point(path, r.fbs, unit, need, solver)
+    s, _ = smallest_rate_point(path, unit, need, sc.params, model.PAPER_CHANNEL)
     moved = r.info["moved_uavs"]
     np.testing.assert_allclose(s[moved], np.asarray(r.info["path_s"])[moved], atol=1e-8)
 
@@ -259,3 +264,13 @@ def test_baselines_scale_without_python_loops_over_uavs():
         r = solve(sc, method, max_iter=3)
         assert r.uavs.shape == (400, 3)
     assert time.perf_counter() - t0 < 20.0
+
+
+@pytest.mark.parametrize("method", ["froc", "orfc"])
+def test_crowded_targets_start_in_layers_and_are_reported(method):
+    # Three targets at one spot: layers at 40 and 80 m, the third has no layer below H_max - d_h = 90 m.
+    sc = Scenario(np.array([[500.0, 500.0], [500.0, 500.0], [500.0, 500.0], [700.0, 600.0]]))
+    r = solve(sc, method)
+    assert r.info["start_unresolved_uavs"] == [2]
+    assert "too crowded" in r.message
+    assert r.feasible == evaluate(r.deployment, r.params).feasible

@@ -140,3 +140,16 @@ def test_twenty_uavs_are_practical():
     assert time.perf_counter() - t0 < 120.0
     assert r.feasible
     assert r.feasible == evaluate(r.deployment, r.params).feasible
+
+
+def test_watching_only_nearby_pairs_still_keeps_c3():
+    """With all_pairs_max=0 only nearby pairs get C3 rows; the answer must still pass the full audit."""
+    sc = Scenario.random(5, 3)
+    r = solve(sc, "optimal", all_pairs_max=0, **FAST)
+    assert r.feasible and r.feasible == evaluate(r.deployment, r.params).feasible
+    polished = [c for c in r.info["candidates"] if c["polished"]]
+    assert min(c["pairs_watched"] for c in polished) < 10  # fewer rows than all 10 pairs
+    assert max(c["pair_rounds"] for c in polished) >= 2  # an answer brought a new pair near: re-run
+    full = solve(sc, "optimal", **FAST)
+    assert all(c["pairs_watched"] == 10 for c in full.info["candidates"] if c["polished"])
+    assert 10 * math.log10(full.objective / r.objective) == pytest.approx(0.0, abs=0.05)

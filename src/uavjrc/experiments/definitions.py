@@ -97,10 +97,10 @@ class Task:
     def cost(self) -> float:
         """Rough run time [s], used only to start long tasks first (better load balance).
 
-        Measured orders of magnitude: about 0.01 N s per heuristic, 0.02 N^3 s for the NLP optimum.
+        Measured orders of magnitude: about 0.01 N s per heuristic, 0.003 N^3 s for the NLP optimum.
         """
         n = self.n_targets
-        return sum(0.02 * n**3 if m == OPTIMAL else 0.01 * n for m in self.methods)
+        return sum(0.003 * n**3 if m == OPTIMAL else 0.01 * n for m in self.methods)
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -31,7 +31,9 @@ objective is unbounded as a UAV descends onto its target.
 
 from __future__ import annotations
 
+import copy
 import math
+from typing import Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -72,9 +74,27 @@ class _Layout:
         self.noise = p.comm_noise_w
         self.d_g = p.d_g_m * (1.0 + margin)
         self.d_h = p.d_h_m + margin * p.h_max_m
-        self.pair_i, self.pair_j = np.triu_indices(m, 1)
+        self.pair_i, self.pair_j = np.triu_indices(m, 1)  # C3 rows: every pair unless restricted
         self.rows = np.arange(m)
         self.cols_q = 3 * self.rows[:, None] + np.arange(3)[None, :]  # (M, 3) column of each UAV coordinate
+
+    #: Constraint rows per UAV besides C3 (C1 and the FBS margin, plus C2 in the full form).
+    rows_per_uav = 2
+
+    @property
+    def n_con(self) -> int:
+        """Number of constraint rows."""
+        return self.rows_per_uav * self.m + len(self.pair_i)
+
+    def restrict_pairs(self, pairs: NDArray[np.intp]) -> Self:
+        """A copy whose C3 rows cover only ``pairs`` (K, 2), each ``i < j``.
+
+        Far-apart pairs cannot be active, and SLSQP's least-squares step costs
+        grow with the number of rows; the caller checks every pair afterwards.
+        """
+        new = copy.copy(self)
+        new.pair_i, new.pair_j = pairs[:, 0].copy(), pairs[:, 1].copy()
+        return new
 
     def position_bounds(self) -> tuple[Array, Array, Array, Array]:
         """Lower/upper bounds of UAV (M*3) and FBS (3) coordinates [m]."""
@@ -109,10 +129,11 @@ class _Layout:
 class FullProblem(_Layout):
     """Problem P over ``x = [q / l (M*3), gamma (M), L / l (3)]``; see the module docstring."""
 
+    rows_per_uav = 3
+
     def __init__(self, scenario: Scenario, channel: ChannelModel, margin: float = 0.0):
         super().__init__(scenario, channel, margin)
         self.n = 4 * self.m + 3
-        self.n_con = 3 * self.m + len(self.pair_i)
 
     # --- variables -------------------------------------------------------------------
     def decode(self, x: Array) -> tuple[Array, Array, Array]:
@@ -214,7 +235,6 @@ class ReducedProblem(_Layout):
             )
         self.target_power = self.psi * self.noise / share  # P*, the same received power for every UAV [W]
         self.n = 3 * self.m + 3
-        self.n_con = 2 * self.m + len(self.pair_i)
 
     # --- variables -------------------------------------------------------------------
     def positions(self, x: Array) -> tuple[Array, Array]:

@@ -46,7 +46,7 @@ from pydantic import Field, field_validator
 from scipy.optimize import minimize
 
 from ..channel import ChannelModel
-from ..evaluation import Deployment, evaluate
+from ..evaluation import Deployment, close_pairs, evaluate
 from ..result import History, SolveResult, summarise_violations
 from ..scenario import Scenario
 from . import register, solve
@@ -63,6 +63,12 @@ Problem = FullProblem | ReducedProblem
 SEED_METHODS = ("djrc", "orfc", "froc")
 #: A polished answer violating the scaled constraints by less than this gets a stricter second run.
 NEAR_FEASIBLE = 1e-2
+#: C3 rows start with the pairs closer than this many d_g at the start ...
+WATCH_D_G = 4.0
+#: ... and take in any pair an answer brings closer than this many d_g (then SLSQP runs again).
+NEAR_D_G = 2.0
+#: Most SLSQP runs per start for that.
+PAIR_ROUNDS = 4
 
 
 class OptimalOptions(SolverOptions):
@@ -75,7 +81,10 @@ class OptimalOptions(SolverOptions):
     formulation: Literal["reduced", "full"] = Field(
         "reduced", description="NLP: positions with the optimal gamma in closed form, or every variable"
     )
-    max_iter: int = Field(300, ge=1, description="most SLSQP iterations per start")
+    max_iter: int = Field(300, ge=1, description="most SLSQP iterations per start (per pair round)")
+    all_pairs_max: int = Field(
+        100, ge=0, description="up to this many UAV pairs (M <= 14) C3 covers all; beyond, nearby pairs only"
+    )
     ftol: float = Field(1e-10, gt=0, description="SLSQP tolerance on the objective -log(sum w eta)")
     margin: float = Field(1e-7, ge=0, lt=1e-3, description="relative tightening of C1, C2, C3 and the FBS margin")
 
@@ -228,10 +237,49 @@ class Optimal:
         return out + hub_starts(self.scenario, o.hub_starts) + random_starts(self.scenario, o.starts, o.seed)
 
     def polish(self, start: Start, problem: Problem | None = None) -> tuple[Start, dict[str, Any]]:
-        """Run SLSQP on ``problem`` (the tightened P by default) from ``start``; the answer and SLSQP's report."""
-        pr, o = problem or self.problem, self.options
-        b = pr.bounds()
-        x0 = np.clip(pr.encode(start.uavs, start.gamma, start.fbs), b.lb, b.ub)
+        """Run SLSQP on ``problem`` (the tightened P by default) from ``start``; the answer and SLSQP's report.
+
+        Up to ``all_pairs_max`` UAV pairs, C3 has a row for every pair. Beyond,
+        it covers only the pairs within ``WATCH_D_G`` d_g of each other at the
+        start (far pairs cannot be active, and every row makes SLSQP's
+        least-squares steps dearer); when the answer brings another pair
+        within ``NEAR_D_G`` d_g, it joins and SLSQP runs again from there. The
+        audit checks every pair regardless.
+        """
+        pr_all = problem or self.problem
+        b = pr_all.bounds()
+        x = np.clip(pr_all.encode(start.uavs, start.gamma, start.fbs), b.lb, b.ub)
+        d_g, m = self.params.d_g_m, self.scenario.n_targets
+        if m * (m - 1) // 2 <= self.options.all_pairs_max:
+            watched = np.column_stack(np.triu_indices(m, 1))
+        else:
+            watched = close_pairs(start.uavs, WATCH_D_G * d_g)[0]
+        nit, rounds = 0, 0
+        while True:  # a few rounds at most: each adds pairs, never removes
+            pr = pr_all.restrict_pairs(watched)
+            res = self._slsqp(pr, x)
+            nit, rounds = nit + int(res.nit), rounds + 1
+            x = np.clip(res.x, b.lb, b.ub) if np.all(np.isfinite(res.x)) else x
+            near = close_pairs(pr_all.decode(x)[0], NEAR_D_G * d_g)[0]
+            key = np.setdiff1d(near[:, 0] * m + near[:, 1], watched[:, 0] * m + watched[:, 1])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                missed = not np.all(pr.constraints(x) >= -NEAR_FEASIBLE)
+            # No new pair, or SLSQP could not even meet the watched rows: more rows will not help.
+            if len(key) == 0 or missed or rounds >= PAIR_ROUNDS:
+                break
+            watched = np.vstack([watched, np.column_stack([key // m, key % m])])
+        uavs, gamma, fbs = pr_all.decode(x)
+        report = {
+            "slsqp_status": int(res.status),
+            "slsqp_message": str(res.message),
+            "nit": nit,
+            "pair_rounds": rounds,
+            "pairs_watched": len(watched),
+        }
+        return Start(f"{start.label}+slsqp", uavs.copy(), gamma.copy(), fbs.copy()), report
+
+    def _slsqp(self, pr: Problem, x0: Array) -> Any:
+        """One SLSQP run of ``pr`` from ``x0`` (scipy's ``OptimizeResult``)."""
         cache: dict[str, Any] = {}
 
         def jac(x: Array) -> Array:  # SLSQP asks for it after the values at the same x; compute once
@@ -242,19 +290,15 @@ class Optimal:
         with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             # SLSQP may probe points where a log is undefined; it then backtracks on its own.
             warnings.simplefilter("ignore", RuntimeWarning)
-            res = minimize(
+            return minimize(
                 pr.objective,
                 x0,
                 jac=pr.objective_grad,
                 method="SLSQP",
-                bounds=b,
+                bounds=pr.bounds(),
                 constraints=[{"type": "ineq", "fun": pr.constraints, "jac": jac}],
-                options={"maxiter": o.max_iter, "ftol": o.ftol},
+                options={"maxiter": self.options.max_iter, "ftol": self.options.ftol},
             )
-        x = np.clip(res.x, b.lb, b.ub) if np.all(np.isfinite(res.x)) else x0
-        uavs, gamma, fbs = pr.decode(x)
-        report = {"slsqp_status": int(res.status), "slsqp_message": str(res.message), "nit": int(res.nit)}
-        return Start(f"{start.label}+slsqp", uavs.copy(), gamma.copy(), fbs.copy()), report
 
     def audit(self, start: Start, report: dict[str, Any]) -> Candidate:
         """Independent verdict on a deployment by :func:`uavjrc.evaluation.evaluate`."""

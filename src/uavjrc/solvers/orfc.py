@@ -32,6 +32,8 @@ from numpy.typing import NDArray
 from pydantic import Field
 
 from .. import model
+from ..channel import ChannelModel
+from ..params import Params
 from . import register
 from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
 
@@ -75,7 +77,7 @@ class ORFC(PathBaseline):
         for _ in range(self.options.sweeps):  # sweeps of the whole swarm, not a loop over UAVs
             received = unit * self.channel.gain(path.points(s) - fbs, p)
             need = psi * (received.sum() - received + p.comm_noise_w)
-            required, unreachable = smallest_rate_point(path, fbs, unit, need, self)
+            required, unreachable = smallest_rate_point(path, unit, need, p, self.channel)
             # The required s only grows from sweep to sweep; max() keeps yields of earlier sweeps monotone too.
             new_s = np.maximum(required, s)
             if self.options.separate:
@@ -109,7 +111,7 @@ class ORFC(PathBaseline):
 
 
 def smallest_rate_point(
-    path: FbsPath, fbs: Array, unit: Array, need: Array, solver: ORFC
+    path: FbsPath, unit: Array, need: Array, params: Params, channel: ChannelModel
 ) -> tuple[Array, NDArray[np.bool_]]:
     """Smallest path parameter where each UAV's received power reaches ``need`` [W].
 
@@ -121,17 +123,21 @@ def smallest_rate_point(
     Parameters
     ----------
     path : FbsPath
-    fbs : ndarray (3,)
-        FBS position [m].
+        The paths, towards ``path.fbs``.
     unit : ndarray (M,)
         Received power per unit channel gain p^c g^T g_h^R [W].
     need : ndarray (M,)
         Received power each UAV needs for R_min at its interference [W].
-    solver : ORFC
-        For the parameters and channel model.
-    """
-    p, channel = solver.params, solver.channel
+    params : Params
+    channel : ChannelModel
 
+    Returns
+    -------
+    s : ndarray (M,)
+        Path parameters.
+    unreachable : ndarray of bool (M,)
+    """
+    fbs, p = path.fbs, params
     m = len(need)
     ok_start = unit * channel.gain(path.points(np.zeros(m)) - fbs, p) >= need
     ok_end = unit * channel.gain(path.points(np.ones(m)) - fbs, p) >= need

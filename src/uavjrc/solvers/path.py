@@ -34,7 +34,7 @@ from pydantic import Field
 
 from .. import model
 from ..channel import ChannelModel
-from ..evaluation import Deployment, close_pairs
+from ..evaluation import FEASIBILITY_RTOL, Deployment, close_pairs, evaluate
 from ..params import Params
 from ..result import FULL_HISTORY_MAX_UAVS, History, SolveResult, summarise_violations
 from ..scenario import Scenario
@@ -252,10 +252,12 @@ class PathBaseline:
     """Driver shared by FROC and ORFC: alternate UAV placement on the paths and P2.
 
     Subclasses set ``name`` and ``Options`` and implement :meth:`place`.
-    The loop: start layout, FBS by eq. (15); then repeatedly place every UAV
-    on its path to the current FBS and update the FBS by P2, until an update
-    moves the FBS less than ``fbs_move_tol_m``; a last placement puts the
-    UAVs exactly where the rule wants them for the final FBS.
+    The loop: start layout, FBS by eq. (15), a first placement; then
+    repeatedly update the FBS by P2 and place every UAV on its path to the
+    new FBS, until an update moves the FBS less than ``fbs_move_tol_m`` (one
+    iteration and one history entry per update). The answer is the last
+    placement, so the UAVs sit exactly where the rule wants them for the
+    final FBS.
     """
 
     name = "path"
@@ -284,18 +286,19 @@ class PathBaseline:
         fbs = initial_fbs(self.scenario.targets, start[:, 2], p)
         self._record(start, fbs)
         fixed_point, iterations = False, 0
-        placement = Placement(np.zeros(len(start)), start, True, {})
+        placement = self.place(start, fbs)
         while iterations < opts.max_iter:
-            placement = self.place(start, fbs)
             new_fbs = self._update_fbs(fbs, placement.positions)
-            iterations += 1
             moved = float(np.linalg.norm(new_fbs - fbs))
             fbs = new_fbs
+            # Placement always follows the FBS update, so the answer has the UAVs exactly where the
+            # rule wants them for the final FBS (and the FBS margin holds by construction).
+            placement = self.place(start, fbs)
+            iterations += 1
             self._record(placement.positions, fbs)
             if moved < opts.fbs_move_tol_m and placement.converged:
                 fixed_point = True
                 break
-        placement = self.place(start, fbs)  # UAVs exactly where the rule wants them for the final FBS
         sc = self.scenario
         dep = Deployment(sc.targets, placement.positions, self.gamma, fbs, sc.weights, sc.rcs)
         status, message = self._verdict(dep, fixed_point and placement.converged, iterations, unresolved, placement)
@@ -325,14 +328,12 @@ class PathBaseline:
         p = self.params
         rate = model.rates(uavs, self.gamma, fbs, p, self.channel)
         snr = model.radar_snr(self.gamma, model.target_distance(uavs, self.ground), self.scenario.rcs, p)
-        n_ok = int(np.count_nonzero(rate >= p.rate_min_bps))
+        n_ok = int(np.count_nonzero(rate >= p.rate_min_bps * (1 - FEASIBILITY_RTOL)))
         self.history.record(float(snr.sum()), float(rate.sum()), n_ok, uavs, self.gamma, fbs)
 
     def _verdict(
         self, dep: Deployment, fixed_point: bool, iterations: int, unresolved: list[int], placement: Placement
     ) -> tuple[str, str]:
-        from ..evaluation import evaluate
-
         ev = evaluate(dep, self.params, self.channel)
         notes = self._notes(placement, unresolved)
         if not fixed_point:
