@@ -486,3 +486,19 @@ def test_unwritable_output(work: Path, capsys: pytest.CaptureFixture[str]) -> No
     code, _, err = run(capsys, "scenario", "random", "--targets", "2", "--out", "blocker/s.toml")
     assert code == 2
     assert len(err.splitlines()) == 1 and err.startswith("uavjrc: error: blocker/s.toml: --out: cannot write file")
+
+
+def test_evaluate_uses_the_channel_named_in_the_result(tmp_path, capsys):
+    from uavjrc import Scenario
+
+    sc_path, r_path, e_path = tmp_path / "s.toml", tmp_path / "r.json", tmp_path / "e.json"
+    Scenario.demo().save(sc_path)
+    assert main(["solve", str(sc_path), "--channel", "elevation", "--set", "max_iter=5", "--out", str(r_path)]) == 0
+    assert main(["evaluate", str(r_path), "--out", str(e_path)]) == 0
+    solved, evaluated = json.loads(r_path.read_text()), json.loads(e_path.read_text())
+    assert solved["channel"] == evaluated["channel"] == "elevation"
+    assert evaluated["rate_bps"] == pytest.approx(solved["rate_bps"], rel=1e-12)
+    # the paper's fixed channel gives other rates for the same positions
+    assert main(["evaluate", str(r_path), "--channel", "fixed", "--out", str(e_path)]) == 0
+    assert json.loads(e_path.read_text())["rate_bps"] != pytest.approx(solved["rate_bps"], rel=1e-6)
+    capsys.readouterr()

@@ -433,6 +433,9 @@ def test_trends_that_go_the_wrong_way_fail() -> None:
     )
     assert claims[3].verdict == FAILS
     assert all(c.verdict == FAILS for c in claims[3].checks)
+    # DJRC: 12.01 dB at N = 2 and 32.01 dB at N = 6, i.e. 9.00 and 24.23 dB per UAV
+    assert claims[3].checks[0].text.startswith("DJRC")
+    assert claims[3].checks[0].note == "per UAV, η_t/N goes 9.00 → 24.23 dB"
 
 
 def test_rate_min_and_common_feasibility_enter_the_verdicts() -> None:

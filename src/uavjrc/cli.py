@@ -115,6 +115,16 @@ def _no_options(options: dict[str, Any]) -> None:
         raise InputError(_unknown_name(name), "--set", name)
 
 
+def _channel(name: str, source: str = "--channel") -> Any:
+    """The channel model called ``name`` (InputError naming ``source`` if there is none)."""
+    from .channel import make_channel
+
+    try:
+        return make_channel(name)
+    except ValueError as exc:
+        raise InputError(str(exc), source, None if source == "--channel" else "channel") from None
+
+
 def _write(out: str, text: str) -> None:
     """Write an output file atomically, turning an OS failure into a one-line error."""
     from .util import atomic_write_text
@@ -210,14 +220,10 @@ def scenario_check(path: str, settings: tuple[str, ...]) -> None:
 @SET_OPTION
 def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: tuple[str, ...]) -> None:
     """Plan a deployment for a scenario and print a summary."""
-    from .channel import make_channel
     from .solvers import solve, solver_class
 
     params, options = split_settings(settings)
-    try:
-        model = make_channel(channel)
-    except ValueError as exc:
-        raise InputError(str(exc), "--channel") from None
+    model = _channel(channel)
     try:
         cls = solver_class(method)
     except InputError as exc:
@@ -243,21 +249,18 @@ def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: t
 
 @cli.command("evaluate")
 @click.argument("path", type=str)
-@click.option("--channel", default="fixed", show_default=True, help="Channel model: fixed (paper) or elevation.")
+@click.option("--channel", default=None, help="Channel model: fixed or elevation [default: the JSON's, else fixed].")
 @click.option("--out", type=click.Path(dir_okay=False), help="Write the re-evaluated result JSON here.")
-def evaluate_cmd(path: str, channel: str, out: str | None) -> None:
+def evaluate_cmd(path: str, channel: str | None, out: str | None) -> None:
     """Recompute every figure and constraint from targets, uavs, gamma, fbs and params."""
-    from .channel import make_channel
     from .evaluation import Deployment, evaluate
     from .params import make_params
     from .result import History, SolveResult
     from .scenario import Scenario
 
-    try:
-        model = make_channel(channel)
-    except ValueError as exc:
-        raise InputError(str(exc), "--channel") from None
     data = _read_json(path)
+    named = data.get("channel")
+    model = _channel(channel or (named if isinstance(named, str) else "fixed"), "--channel" if channel else path)
     for key in ("targets", "uavs", "gamma", "fbs"):
         if key not in data:
             raise InputError("missing (need targets, uavs, gamma and fbs)", path, key)
@@ -352,9 +355,10 @@ def _evaluation_table(result: Any) -> str:
 @cli.command("compare")
 @click.argument("path", type=str)
 @click.option("--methods", default="djrc,froc,orfc,optimal", show_default=True, help="Comma-separated methods to run.")
+@click.option("--channel", default="fixed", show_default=True, help="Channel model: fixed (paper) or elevation.")
 @click.option("--out", type=click.Path(dir_okay=False), help="Write the table as CSV here.")
 @SET_OPTION
-def compare_cmd(path: str, methods: str, out: str | None, settings: tuple[str, ...]) -> None:
+def compare_cmd(path: str, methods: str, channel: str, out: str | None, settings: tuple[str, ...]) -> None:
     """Run several methods on one scenario and tabulate them against the optimum."""
     from .experiments.compare import compare
 
@@ -363,10 +367,10 @@ def compare_cmd(path: str, methods: str, out: str | None, settings: tuple[str, .
     names = [m.strip() for m in methods.split(",") if m.strip()]
     if not names:
         raise InputError("name at least one method", "--methods")
-    table = compare(sc, names, options)
+    table = compare(sc, names, options, channel=_channel(channel))
     click.echo(table.to_text())
     if out:
-        table.to_csv(out)
+        _write(out, table.to_csv())
 
 
 def _number_list(text: str | None, kind: type, option: str) -> list[Any] | None:

@@ -150,6 +150,7 @@ class SolveResult:
             elapsed_s,
             dict(options or {}),
             dict(info or {}),
+            getattr(channel, "name", type(channel).__name__),
         )
 
     # --- figures ----------------------------------------------------------------

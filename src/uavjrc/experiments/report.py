@@ -206,7 +206,12 @@ def trend_check(data: SweepData, method: str, falling: bool) -> Check:
         if not ok
     )
     total_change = f"; {s.eta_db[0]:.2f} → {s.eta_db[-1]:.2f} dB end to end"
-    return Check(text + total_change, int(good.sum()), int(good.size), failures)
+    note = ""
+    if data.sweep.x_column == "n_targets":
+        # eta_t is a sum over the N UAVs, so it can grow with N while each UAV's share falls.
+        per_uav = s.eta_db - 10.0 * np.log10(s.x)
+        note = f"per UAV, η_t/N goes {per_uav[0]:.2f} → {per_uav[-1]:.2f} dB"
+    return Check(text + total_change, int(good.sum()), int(good.size), failures, note)
 
 
 def evaluate_claims(targets: SweepData, power: SweepData) -> list[Claim]:

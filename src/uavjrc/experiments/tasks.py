@@ -26,8 +26,9 @@ from .definitions import ConvergenceTask, Job, Task
 
 #: Modules that only present or schedule results; editing them cannot change a number.
 _PRESENTATION = {"cli.py", "__main__.py", "plotting.py"}
-#: The experiment modules that do shape the numbers.
-_EXPERIMENT_CORE = {"definitions.py", "tasks.py"}
+#: The one experiment module that shapes the numbers (how a task builds its scenario and calls
+#: the solvers); the grid itself is recorded in the configuration, not fingerprinted.
+_EXPERIMENT_CORE = {"tasks.py"}
 _NUMERIC_PACKAGES = ("numpy", "scipy")
 
 
