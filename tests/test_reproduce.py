@@ -122,7 +122,7 @@ def test_two_workers_give_identical_files(serial_run: Path, tmp_path: Path) -> N
 
 def test_dask_cluster_gives_identical_files(serial_run: Path, tmp_path: Path) -> None:
     distributed = pytest.importorskip("dask.distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         summary = reproduce(tmp_path, scheduler=cluster.scheduler_address, include_optimal=False, **SMALL)
     assert "Dask cluster" in summary
     assert deterministic_files(tmp_path) == deterministic_files(serial_run)
