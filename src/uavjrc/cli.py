@@ -155,6 +155,11 @@ SET_OPTION = click.option(
 )
 
 
+CHANNEL_OPTION = click.option(
+    "--channel", default="fixed", show_default=True, help="Channel model: fixed (paper) or elevation."
+)
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="uavjrc")
 def cli() -> None:
@@ -215,7 +220,7 @@ def scenario_check(path: str, settings: tuple[str, ...]) -> None:
 @cli.command("solve")
 @click.argument("path", type=str)
 @click.option("--method", default="djrc", show_default=True, help="djrc, froc, orfc or optimal.")
-@click.option("--channel", default="fixed", show_default=True, help="Channel model: fixed (paper) or elevation.")
+@CHANNEL_OPTION
 @click.option("--out", type=click.Path(dir_okay=False), help="Result JSON to write.")
 @SET_OPTION
 def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: tuple[str, ...]) -> None:
@@ -355,7 +360,7 @@ def _evaluation_table(result: Any) -> str:
 @cli.command("compare")
 @click.argument("path", type=str)
 @click.option("--methods", default="djrc,froc,orfc,optimal", show_default=True, help="Comma-separated methods to run.")
-@click.option("--channel", default="fixed", show_default=True, help="Channel model: fixed (paper) or elevation.")
+@CHANNEL_OPTION
 @click.option("--out", type=click.Path(dir_okay=False), help="Write the table as CSV here.")
 @SET_OPTION
 def compare_cmd(path: str, methods: str, channel: str, out: str | None, settings: tuple[str, ...]) -> None:

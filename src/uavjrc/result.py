@@ -55,6 +55,15 @@ class History:
             self.gamma.append(gamma.copy())
             self.fbs.append(np.array(fbs, dtype=float))
 
+    @classmethod
+    def for_swarm(cls, mode: str, n_uavs: int) -> History:
+        """An empty history; ``auto`` is ``full`` up to 1000 UAVs and ``totals`` above (SPEC 3.9)."""
+        if mode == "auto":
+            mode = "full" if n_uavs <= FULL_HISTORY_MAX_UAVS else "totals"
+        if mode not in HISTORY_MODES:
+            raise ValueError(f"unknown history mode {mode!r}; choose auto, full or totals")
+        return cls(mode=mode)
+
     def __len__(self) -> int:
         return len(self.eta_total)
 

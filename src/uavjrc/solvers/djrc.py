@@ -34,7 +34,7 @@ from .. import model
 from ..channel import ChannelModel
 from ..evaluation import FEASIBILITY_RTOL, Deployment
 from ..params import Params
-from ..result import FULL_HISTORY_MAX_UAVS, History, SolveResult
+from ..result import History, SolveResult
 from ..scenario import Scenario
 from . import register
 from .common import FbsOptions, initial_fbs, start_positions
@@ -367,8 +367,7 @@ class DJRC:
         self.channel = channel
         self.params = scenario.params
         m = scenario.n_targets
-        mode = options.history
-        self.history = History(mode=("full" if m <= FULL_HISTORY_MAX_UAVS else "totals") if mode == "auto" else mode)
+        self.history = History.for_swarm(options.history, m)
         self.state: SwarmState | None = None
         self.status: str | None = None
         self.message = ""

@@ -36,7 +36,7 @@ from .. import model
 from ..channel import ChannelModel
 from ..evaluation import FEASIBILITY_RTOL, Deployment, close_pairs, evaluate
 from ..params import Params
-from ..result import FULL_HISTORY_MAX_UAVS, History, SolveResult, summarise_violations
+from ..result import History, SolveResult, summarise_violations
 from ..scenario import Scenario
 from .common import FbsOptions, initial_fbs, start_positions
 from .fbs import optimise_fbs
@@ -269,8 +269,7 @@ class PathBaseline:
         self.channel = channel
         self.params = scenario.params
         m = scenario.n_targets
-        mode = options.history
-        self.history = History(mode=("full" if m <= FULL_HISTORY_MAX_UAVS else "totals") if mode == "auto" else mode)
+        self.history = History.for_swarm(options.history, m)
         self.gamma = np.full(m, options.gamma_fixed)
         self.ground = np.column_stack([scenario.targets, np.zeros(m)])
 
