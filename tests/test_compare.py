@@ -106,3 +106,14 @@ def test_cli_compare_bad_option_exits_2_without_output(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--set" in err[0] and "gamma_fixed" in err[0]
     assert not out.exists()
+
+
+def test_route_options_method_qualified_names_win():
+    routed = route_options(["djrc", "froc"], {"froc.max_iter": 3, "max_iter": 7})
+    assert routed["djrc"] == {"max_iter": 7}
+    assert routed["froc"] == {"max_iter": 3}
+
+
+def test_route_options_rejects_qualified_name_of_unchosen_method():
+    with pytest.raises(InputError, match="not a chosen method"):
+        route_options(["djrc"], {"froc.max_iter": 3})

@@ -164,7 +164,9 @@ class Violation:
     other: int | None = None
 
     def to_dict(self) -> dict:
-        out = {"constraint": self.constraint, "uav": self.uav, "value": self.value, "limit": self.limit}
+        # JSON has no NaN or infinity: a non-finite figure is written as null
+        value = self.value if math.isfinite(self.value) else None
+        out = {"constraint": self.constraint, "uav": self.uav, "value": value, "limit": self.limit}
         if self.other is not None:
             out["other"] = self.other
         out["detail"] = self.detail
@@ -270,7 +272,8 @@ def find_violations(dep: Deployment, params: Params, d_target: Array, rng: Array
     """List every failed constraint, in the order C1, C2, C3, C5-C8, FBS margin."""
     tol = FEASIBILITY_RTOL
     out: list[Violation] = []
-    for m in np.flatnonzero(d_target > rng * (1 + tol)):
+    # written as 'not within the limit' so that a NaN figure counts as a violation
+    for m in np.flatnonzero(~(d_target <= rng * (1 + tol))):
         out.append(
             Violation(
                 "C1",
@@ -280,7 +283,7 @@ def find_violations(dep: Deployment, params: Params, d_target: Array, rng: Array
                 f"target distance {d_target[m]:.6g} m exceeds radar range {rng[m]:.6g} m",
             )
         )
-    for m in np.flatnonzero(rate < params.rate_min_bps * (1 - tol)):
+    for m in np.flatnonzero(~(rate >= params.rate_min_bps * (1 - tol))):
         out.append(
             Violation(
                 "C2",
@@ -296,7 +299,7 @@ def find_violations(dep: Deployment, params: Params, d_target: Array, rng: Array
         limit = 0.0 if dep.gamma[m] < 0 else 1.0
         out.append(Violation("C8", int(m), float(dep.gamma[m]), limit, f"gamma {dep.gamma[m]:.6g} outside [0, 1]"))
     gap = dep.fbs[2] - dep.uavs[:, 2]
-    for m in np.flatnonzero(gap < params.d_h_m - tol * params.h_max_m):
+    for m in np.flatnonzero(~(gap >= params.d_h_m - tol * params.h_max_m)):
         out.append(
             Violation(
                 "FBS_MARGIN",

@@ -35,7 +35,7 @@ class Params(BaseModel):
     y_max_m: float = Field(1000.0, description="Area upper y bound Y_max [m]")
     h_max_m: float = Field(100.0, description="Maximum flight height H_max [m]", **_POS)
     d_g_m: float = Field(40.0, description="UAV separation and start height d_g [m]", **_POS)
-    d_h_m: float = Field(10.0, description="FBS height margin above the highest UAV d_h [m]", **_NONNEG)
+    d_h_m: float = Field(10.0, description="FBS height margin above the highest UAV d_h [m]", **_POS)
     p_total_w: float = Field(30.0, description="Total transmit power per UAV p_t [W]", **_POS)
     bandwidth_comm_hz: float = Field(40e6, description="Communication bandwidth B^c [Hz]", **_POS)
     bandwidth_radar_hz: float = Field(20e6, description="Radar bandwidth B^r [Hz]", **_POS)
@@ -63,6 +63,20 @@ class Params(BaseModel):
             raise ValueError(f"x_min_m ({self.x_min_m}) must be below x_max_m ({self.x_max_m})")
         if self.y_min_m >= self.y_max_m:
             raise ValueError(f"y_min_m ({self.y_min_m}) must be below y_max_m ({self.y_max_m})")
+        if self.d_g_m + self.d_h_m > self.h_max_m:
+            # UAVs start at d_g and the FBS must fly d_h above them, below H_max
+            raise ValueError(
+                f"d_g_m + d_h_m ({self.d_g_m + self.d_h_m:g}) must not exceed h_max_m ({self.h_max_m:g}): "
+                "UAVs start at d_g and the FBS flies d_h above them"
+            )
+        names = ("wavelength_m", "radar_noise_j", "k0", "snr_min", "comm_noise_w", "sinr_min")
+        for name in names:
+            try:
+                value = getattr(self, name)
+            except (OverflowError, ZeroDivisionError):
+                value = math.inf
+            if not math.isfinite(value) or (value <= 0 and name != "sinr_min"):
+                raise ValueError(f"these parameters give {name} = {value!r}; choose values of realistic magnitude")
         return self
 
     # --- derived constants (SPEC section 2) -------------------------------------------

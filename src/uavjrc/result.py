@@ -230,16 +230,16 @@ class SolveResult:
             "uavs": dep.uavs.tolist(),
             "gamma": dep.gamma.tolist(),
             "fbs": dep.fbs.tolist(),
-            "radar_snr": ev.radar_snr.tolist(),
-            "radar_range_m": ev.radar_range_m.tolist(),
-            "sinr": ev.sinr.tolist(),
-            "rate_bps": ev.rate_bps.tolist(),
+            "radar_snr": json_list(ev.radar_snr),
+            "radar_range_m": json_list(ev.radar_range_m),
+            "sinr": json_list(ev.sinr),
+            "rate_bps": json_list(ev.rate_bps),
             "violations": [v.to_dict() for v in ev.violations],
             "history": self.history.to_dict(),
             "elapsed_s": self.elapsed_s,
             "channel": self.channel,
             "options": self.options,
-            "info": self.info,
+            "info": finite_json(self.info),
         }
 
     def to_json(self, path: str | Path | None = None) -> str:
@@ -362,6 +362,26 @@ def db_ratio(numerator: float, denominator: float) -> float:
 
 def _finite_or_none(value: float) -> float | None:
     return value if math.isfinite(value) else None
+
+
+def json_list(values: Array) -> list:
+    """``values.tolist()`` with NaN and infinities as ``None`` (JSON has neither)."""
+    if np.all(np.isfinite(values)):
+        return values.tolist()
+    return np.where(np.isfinite(values), values, None).tolist()
+
+
+def finite_json(data: Any) -> Any:
+    """A copy of nested dicts/lists with every non-finite float replaced by ``None``."""
+    if isinstance(data, dict):
+        return {k: finite_json(v) for k, v in data.items()}
+    if isinstance(data, list | tuple):
+        return [finite_json(v) for v in data]
+    if isinstance(data, np.ndarray):
+        return finite_json(data.tolist())
+    if isinstance(data, float | np.floating):
+        return float(data) if math.isfinite(data) else None
+    return data
 
 
 def _jsonable(value: Any) -> Any:

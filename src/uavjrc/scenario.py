@@ -107,18 +107,22 @@ class Scenario:
 
     # --- TOML ---------------------------------------------------------------------
     def to_toml(self) -> str:
-        """The scenario in the TOML format of SPEC section 5 (all parameters written)."""
+        """The scenario in the TOML format of SPEC section 5 (all parameters written).
+
+        A target's ``weight`` is written only when the weights differ, and its
+        ``rcs_m2`` only when it differs from ``params.rcs_m2``, so that a later
+        ``--set rcs_m2=...`` still applies to the targets that use the default.
+        """
         lines = [f"name = {_toml_str(self.name)}", "", "[params]"]
         lines += [f"{k} = {_toml_float(v)}" for k, v in self.params.model_dump().items()]
+        # omitted weights read back as equal ones: omit them only when that is exact
+        equal_weights = np.array_equal(self.weights, normalise_weights(np.ones(self.n_targets), self.n_targets))
         for (x, y), w, r in zip(self.targets, self.weights, self.rcs, strict=True):
-            lines += [
-                "",
-                "[[targets]]",
-                f"x = {_toml_float(x)}",
-                f"y = {_toml_float(y)}",
-                f"weight = {_toml_float(w)}",
-                f"rcs_m2 = {_toml_float(r)}",
-            ]
+            lines += ["", "[[targets]]", f"x = {_toml_float(x)}", f"y = {_toml_float(y)}"]
+            if not equal_weights:
+                lines.append(f"weight = {_toml_float(w)}")
+            if r != self.params.rcs_m2:
+                lines.append(f"rcs_m2 = {_toml_float(r)}")
         return "\n".join(lines) + "\n"
 
     def save(self, path: str | Path) -> None:

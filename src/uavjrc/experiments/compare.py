@@ -111,6 +111,9 @@ class CompareTable:
 def route_options(methods: Sequence[str], options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     """Give each method the options its ``Options`` model has; reject options no chosen method knows.
 
+    ``name=value`` goes to every chosen method that has an option ``name``;
+    ``method.name=value`` goes to that method only (e.g. ``froc.max_iter``).
+
     Raises
     ------
     InputError
@@ -118,13 +121,22 @@ def route_options(methods: Sequence[str], options: Mapping[str, Any]) -> dict[st
         knows, or for a value a method's options reject.
     """
     fields = {m: set(solver_class(m).Options.model_fields) for m in methods}
-    for name in options:
-        if not any(name in known for known in fields.values()):
+    routed: dict[str, dict[str, Any]] = {m: {} for m in methods}
+    for name, value in options.items():
+        method, dot, option = name.rpartition(".")
+        if dot:
+            if method not in fields or option not in fields[method]:
+                raise InputError(f"{method!r} is not a chosen method with option {option!r}", "--set", name)
+            routed[method][option] = value
+            continue
+        takers = [m for m in methods if name in fields[m]]
+        if not takers:
             known = ", ".join(sorted(set().union(*fields.values())))
             raise InputError(
                 f"no chosen method ({', '.join(methods)}) has this option; options they know: {known}", "--set", name
             )
-    routed = {m: {k: v for k, v in options.items() if k in fields[m]} for m in methods}
+        for m in takers:
+            routed[m].setdefault(name, value)
     for m, opts in routed.items():
         solver_class(m).Options.parse(opts, "--set")  # fail on a bad value before any work
     return routed

@@ -22,7 +22,7 @@ from ..errors import InputError
 from ..params import Params
 from ..result import SolveResult
 from ..solvers import methods as available_methods
-from ..util import atomic_write_text
+from ..util import atomic_write_bytes, atomic_write_text
 from .assemble import (
     CONVERGENCE_COLUMNS,
     TRAJECTORY_COLUMNS,
@@ -35,7 +35,7 @@ from .definitions import POWER_SWEEP_TARGETS, Job, RunConfig, make_config
 from .engine import Engine, open_engine, progress_bar
 from .markdown import FIGURES, render_report
 from .report import Claim, SweepData, evaluate_claims
-from .storage import PART_FORMAT, RunStore, atomic_write_bytes, dumps, part_problem
+from .storage import PART_FORMAT, RunStore, dumps, part_problem
 from .table import SWEEP_COLUMNS, Table, to_csv_text
 from .tasks import code_fingerprint, execute
 

@@ -81,7 +81,7 @@ class OptimalOptions(SolverOptions):
     formulation: Literal["reduced", "full"] = Field(
         "reduced", description="NLP: positions with the optimal gamma in closed form, or every variable"
     )
-    max_iter: int = Field(300, ge=1, description="most SLSQP iterations per start (per pair round)")
+    nlp_max_iter: int = Field(300, ge=1, description="most SLSQP iterations per start (per pair round)")
     all_pairs_max: int = Field(
         100, ge=0, description="up to this many UAV pairs (M <= 14) C3 covers all; beyond, nearby pairs only"
     )
@@ -297,7 +297,7 @@ class Optimal:
                 method="SLSQP",
                 bounds=pr.bounds(),
                 constraints=[{"type": "ineq", "fun": pr.constraints, "jac": jac}],
-                options={"maxiter": self.options.max_iter, "ftol": self.options.ftol},
+                options={"maxiter": self.options.nlp_max_iter, "ftol": self.options.ftol},
             )
 
     def audit(self, start: Start, report: dict[str, Any]) -> Candidate:
