@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/uavjrc reproduce --quick --out results/
+	$(BIN)/uavjrc reproduce --quick --fresh --out results/
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q

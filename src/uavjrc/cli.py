@@ -20,6 +20,8 @@ from .errors import InputError
 from .params import PARAM_NAMES
 
 EXIT_BAD_INPUT = 2
+#: Largest swarm `scenario random` makes (memory stays well under 1 GB).
+MAX_TARGETS = 10_000_000
 
 
 # --- parsing helpers ------------------------------------------------------------------
@@ -183,8 +185,8 @@ def scenario_random(n_targets: int, seed: int, out: str, settings: tuple[str, ..
 
     params, options = split_settings(settings)
     _no_options(options)
-    if n_targets < 1:
-        raise InputError(f"must be at least 1, got {n_targets}", "--targets")
+    if not 1 <= n_targets <= MAX_TARGETS:
+        raise InputError(f"must be between 1 and {MAX_TARGETS}, got {n_targets}", "--targets")
     if seed < 0:
         raise InputError(f"must be a non-negative integer, got {seed}", "--seed")
     try:

@@ -69,7 +69,16 @@ class Params(BaseModel):
                 f"d_g_m + d_h_m ({self.d_g_m + self.d_h_m:g}) must not exceed h_max_m ({self.h_max_m:g}): "
                 "UAVs start at d_g and the FBS flies d_h above them"
             )
-        names = ("wavelength_m", "radar_noise_j", "k0", "snr_min", "comm_noise_w", "sinr_min")
+        names = (
+            "wavelength_m",
+            "radar_noise_j",
+            "k0",
+            "snr_min",
+            "comm_noise_w",
+            "sinr_min",
+            "full_power_range_m",
+            "full_power_received_w",
+        )
         for name in names:
             try:
                 value = getattr(self, name)
@@ -110,6 +119,18 @@ class Params(BaseModel):
     def sinr_min(self) -> float:
         """SINR that gives exactly R_min through eq. (7): 2^(R_min/B^c) - 1."""
         return math.expm1(self.rate_min_bps / self.bandwidth_comm_hz * math.log(2.0))
+
+    @property
+    def full_power_range_m(self) -> float:
+        """Radar range (4) with all of p_t on radar and the default RCS [m] (a magnitude check)."""
+        c = self.gain_uav_tx * self.gain_uav_rx * self.wavelength_m**2 * self.rcs_m2
+        c /= (4.0 * math.pi) ** 3 * self.radar_noise_j * self.bandwidth_radar_hz * self.snr_min
+        return (self.p_total_w * c) ** 0.25
+
+    @property
+    def full_power_received_w(self) -> float:
+        """p_t g^T g_h^R [W], the largest received power per unit channel gain (a magnitude check)."""
+        return self.p_total_w * self.gain_uav_tx * self.gain_fbs_rx
 
     def replace(self, **changes: Any) -> Params:
         """Return a validated copy with ``changes`` applied."""

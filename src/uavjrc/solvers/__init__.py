@@ -11,6 +11,8 @@ from __future__ import annotations
 import importlib
 from typing import Any, Protocol
 
+import numpy as np
+
 from ..channel import ChannelModel, make_channel
 from ..errors import InputError
 from ..result import SolveResult
@@ -87,7 +89,10 @@ def solve(
     """
     cls = solver_class(method)
     opts = cls.Options.parse(options)
-    return cls(scenario, opts, make_channel(channel)).run()
+    # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
+    # the answer is re-audited, and a non-finite one counts as a violation.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return cls(scenario, opts, make_channel(channel)).run()
 
 
 __all__ = ["Solver", "methods", "register", "solve", "solver_class"]
