@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from test_audit import independent_verdict
 from uavjrc import Deployment, Params, Scenario, evaluate, solve
 from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.cli import main
@@ -37,10 +38,8 @@ CONFIG = StepConfig(step_gamma=0.05, step_move_m=5.0, move="straight")
 
 
 def audit(result) -> bool:
-    """Independent audit: re-evaluate the final deployment from scratch."""
-    dep = result.deployment
-    fresh = Deployment.build(dep.targets, dep.uavs, dep.gamma, dep.fbs, result.params, dep.weights, dep.rcs)
-    return evaluate(fresh, result.params).feasible
+    """Independent audit: the scalar re-derivation of every constraint in tests/test_model.py."""
+    return independent_verdict(result)
 
 
 # --- hand computations for one UAV (SPEC section 2 written out with math) ------------------
