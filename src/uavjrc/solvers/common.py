@@ -8,9 +8,12 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from ..channel import ChannelModel
 from ..errors import InputError
 from ..evaluation import close_pairs
 from ..params import Params, pydantic_problem
+from ..result import History
+from ..scenario import Scenario
 from .fbs import StepRule, make_rule
 
 Array = NDArray[np.float64]
@@ -49,6 +52,20 @@ class FbsOptions(SolverOptions):
 
     def step_rule(self) -> StepRule:
         return make_rule(self.fbs_rule, self.fbs_lr, self.fbs_max_step_m)
+
+
+class IterativeSolver:
+    """Shared set-up of the iterative methods: scenario, options, channel, parameters, history.
+
+    ``options`` must have a ``history`` field (``auto``, ``full`` or ``totals``).
+    """
+
+    def __init__(self, scenario: Scenario, options: Any, channel: ChannelModel):
+        self.scenario = scenario
+        self.options = options
+        self.channel = channel
+        self.params = scenario.params
+        self.history = History.for_swarm(options.history, scenario.n_targets)
 
 
 def initial_fbs(targets: Array, uav_heights: Array, params: Params) -> Array:

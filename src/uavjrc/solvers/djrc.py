@@ -34,10 +34,10 @@ from .. import model
 from ..channel import ChannelModel
 from ..evaluation import FEASIBILITY_RTOL, Deployment
 from ..params import Params
-from ..result import History, SolveResult
+from ..result import SolveResult
 from ..scenario import Scenario
 from . import register
-from .common import FbsOptions, initial_fbs, start_positions
+from .common import FbsOptions, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs
 
 Array = NDArray[np.float64]
@@ -348,7 +348,7 @@ def totals(state: SwarmState, params: Params, channel: ChannelModel) -> Totals:
 
 
 @register
-class DJRC:
+class DJRC(IterativeSolver):
     """Distributed Joint Radar-Communication (Algorithm 1).
 
     Parameters
@@ -362,12 +362,7 @@ class DJRC:
     Options = DjrcOptions
 
     def __init__(self, scenario: Scenario, options: DjrcOptions, channel: ChannelModel):
-        self.scenario = scenario
-        self.options = options
-        self.channel = channel
-        self.params = scenario.params
-        m = scenario.n_targets
-        self.history = History.for_swarm(options.history, m)
+        super().__init__(scenario, options, channel)
         self.state: SwarmState | None = None
         self.status: str | None = None
         self.message = ""

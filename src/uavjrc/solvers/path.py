@@ -36,9 +36,9 @@ from .. import model
 from ..channel import ChannelModel
 from ..evaluation import FEASIBILITY_RTOL, Deployment, close_pairs, evaluate
 from ..params import Params
-from ..result import History, SolveResult, summarise_violations
+from ..result import SolveResult, summarise_violations
 from ..scenario import Scenario
-from .common import FbsOptions, initial_fbs, start_positions
+from .common import FbsOptions, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs
 
 Array = NDArray[np.float64]
@@ -248,7 +248,7 @@ class Placement:
     info: dict[str, list[int]]
 
 
-class PathBaseline:
+class PathBaseline(IterativeSolver):
     """Driver shared by FROC and ORFC: alternate UAV placement on the paths and P2.
 
     Subclasses set ``name`` and ``Options`` and implement :meth:`place`.
@@ -264,12 +264,8 @@ class PathBaseline:
     Options: type[PathOptions] = PathOptions
 
     def __init__(self, scenario: Scenario, options: PathOptions, channel: ChannelModel):
-        self.scenario = scenario
-        self.options = options
-        self.channel = channel
-        self.params = scenario.params
+        super().__init__(scenario, options, channel)
         m = scenario.n_targets
-        self.history = History.for_swarm(options.history, m)
         self.gamma = np.full(m, options.gamma_fixed)
         self.ground = np.column_stack([scenario.targets, np.zeros(m)])
 
