@@ -190,7 +190,7 @@ def uav_step(
     the area, end closer than d_g to another UAV, or not move at all) or when
     it would break the UAV's radar-range constraint C1. Ties go to a1.
     """
-    unit_power = params.p_total_w * params.gain_uav_tx * params.gain_fbs_rx
+    unit_power = params.full_power_received_w
     fbs = broadcast.fbs
     ground = np.column_stack([state.target, np.zeros(len(state.target))])
     gain_now = channel.gain(state.position - fbs, params)
@@ -287,7 +287,7 @@ class SwarmState:
 def measure(state: SwarmState, params: Params, channel: ChannelModel) -> Broadcast:
     """What the FBS measures and broadcasts: its position and the total received power."""
     u = state.uavs
-    unit = params.p_total_w * params.gain_uav_tx * params.gain_fbs_rx
+    unit = params.full_power_received_w
     total = float(np.sum(u.gamma * unit * channel.gain(u.position - state.fbs, params)))
     return Broadcast(fbs=state.fbs.copy(), total_received_w=total)
 
