@@ -23,7 +23,7 @@ def independent_verdict(result) -> bool:
         result.params.model_dump(),
         dep.weights.tolist(),
         dep.rcs.tolist(),
-        result.channel,
+        result.channel.name,
     )
     return not fig["violations"]
 
@@ -46,5 +46,5 @@ def test_optimum_flag_agrees_with_independent_audit(seed):
 def test_elevation_channel_flags_agree():
     for seed in (320, 321):
         result = solve(Scenario.random(5, seed), "djrc", channel="elevation")
-        assert result.channel == "elevation"
+        assert result.channel.name == "elevation"
         assert result.feasible == independent_verdict(result)

@@ -512,7 +512,7 @@ def test_evaluate_uses_the_channel_named_in_the_result(tmp_path, capsys):
     assert main(["solve", str(sc_path), "--channel", "elevation", "--set", "max_iter=5", "--out", str(r_path)]) == 0
     assert main(["evaluate", str(r_path), "--out", str(e_path)]) == 0
     solved, evaluated = json.loads(r_path.read_text()), json.loads(e_path.read_text())
-    assert solved["channel"] == evaluated["channel"] == "elevation"
+    assert solved["channel"] == evaluated["channel"] == {"name": "elevation", "a": 9.61, "b": 0.16}
     assert evaluated["rate_bps"] == pytest.approx(solved["rate_bps"], rel=1e-12)
     # the paper's fixed channel gives other rates for the same positions
     assert main(["evaluate", str(r_path), "--channel", "fixed", "--out", str(e_path)]) == 0

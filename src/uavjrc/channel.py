@@ -9,8 +9,10 @@ respect to the FBS position is the negative of the one returned here.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, is_dataclass
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -70,12 +72,29 @@ class ElevationAngleChannel:
     xi_LoS(theta) = 1 / (1 + a exp(-b (theta - a))), theta the elevation angle
     in degrees between UAV and FBS, xi_NLoS = 1 - xi_LoS, and
     h = K0^-1 d^-2 [xi_LoS mu_LoS + xi_NLoS mu_NLoS]^-1. The defaults
-    a = 9.61, b = 0.16 are the suburban S-curve.
+    a = 9.61, b = 0.16 are the S-curve of the *urban* environment; the four
+    environments of Al-Hourani et al. are in :data:`ENVIRONMENTS` and
+    :meth:`for_environment` builds one.
+
+    The S-curve was fitted for air-to-ground links (a low-altitude platform
+    seen from the ground). On the UAV-FBS link both ends fly, so the link
+    clears more obstacles than the fit assumes: the model is a conservative
+    stand-in there (it under-estimates the LoS probability).
     """
 
     a: float = 9.61
     b: float = 0.16
     name: str = "elevation"
+
+    @classmethod
+    def for_environment(cls, environment: str) -> ElevationAngleChannel:
+        """The S-curve of a named environment: ``urban``, ``suburban``, ``dense_urban`` or ``high_rise_urban``."""
+        try:
+            a, b = ENVIRONMENTS[environment]
+        except KeyError:
+            known = ", ".join(ENVIRONMENTS)
+            raise ValueError(f"unknown environment {environment!r}; choose one of {known}") from None
+        return cls(a=a, b=b)
 
     def _los(self, delta: Array) -> tuple[Array, Array, Array]:
         """LoS probability, d^2, and d(theta_deg)/d(delta)."""
@@ -108,25 +127,95 @@ class ElevationAngleChannel:
         return h, grad
 
 
+#: S-curve parameters (a, b) per environment, Al-Hourani, Kandeepan and Lardner (2014), Table I.
+ENVIRONMENTS: dict[str, tuple[float, float]] = {
+    "suburban": (4.88, 0.43),
+    "urban": (9.61, 0.16),
+    "dense_urban": (12.08, 0.11),
+    "high_rise_urban": (27.23, 0.08),
+}
+
+#: Registered channel models by name; :func:`register_channel` adds more.
 CHANNELS: dict[str, type] = {"fixed": FixedProbabilityChannel, "elevation": ElevationAngleChannel}
 
 
-def make_channel(name_or_model: str | ChannelModel | None) -> ChannelModel:
-    """Return a channel model from its name (``fixed``, ``elevation``) or pass one through."""
-    if name_or_model is None:
+def register_channel(cls: type) -> type:
+    """Class decorator adding a channel model under its default ``name``.
+
+    The class must be a dataclass whose fields other than ``name`` are its
+    parameters (floats); they are what the scenario's ``[channel]`` table
+    and the result JSON's ``channel`` object hold.
+    """
+    CHANNELS[cls.name] = cls
+    return cls
+
+
+def channel_to_dict(channel: ChannelModel) -> dict[str, Any]:
+    """``{"name": ..., **parameters}``: the ``[channel]`` table and the result JSON's ``channel``."""
+    params = (
+        {f.name: getattr(channel, f.name) for f in fields(channel) if f.name != "name"} if is_dataclass(channel) else {}
+    )
+    return {"name": channel.name, **params}
+
+
+def _from_table(table: Mapping[str, Any]) -> ChannelModel:
+    name = table.get("name", "fixed")
+    if not isinstance(name, str):
+        raise ValueError(f"channel name must be a string, got {name!r}")
+    cls = _channel_class(name)
+    values = {k: v for k, v in table.items() if k != "name"}
+    environment = values.pop("environment", None)
+    if environment is not None:
+        if not hasattr(cls, "for_environment"):
+            raise ValueError(f"channel {name!r} has no environments")
+        if values:
+            raise ValueError("give either environment or the parameters, not both")
+        if not isinstance(environment, str):
+            raise ValueError(f"environment must be a string, got {environment!r}")
+        return cls.for_environment(environment)
+    known = {f.name for f in fields(cls) if f.name != "name"}
+    for key, value in values.items():
+        if key not in known:
+            allowed = ", ".join(sorted(known)) or "none"
+            raise ValueError(f"unknown parameter {key!r} of channel {name!r} (parameters: {allowed})")
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise ValueError(f"channel parameter {key} must be a finite number, got {value!r}")
+    return cls(**{k: float(v) for k, v in values.items()})
+
+
+def _channel_class(name: str) -> type:
+    try:
+        return CHANNELS[name]
+    except KeyError:
+        known = ", ".join(CHANNELS)
+        raise ValueError(f"unknown channel {name!r}; choose one of {known}") from None
+
+
+def make_channel(spec: str | Mapping[str, Any] | ChannelModel | None) -> ChannelModel:
+    """A channel model from its name, a ``[channel]`` table (name and parameters, or
+    ``environment``), or a model passed through; ``None`` is the paper's.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, environment or parameter, or a parameter that is not a finite number.
+    """
+    if spec is None:
         return FixedProbabilityChannel()
-    if isinstance(name_or_model, str):
-        try:
-            return CHANNELS[name_or_model]()
-        except KeyError:
-            known = ", ".join(CHANNELS)
-            raise ValueError(f"unknown channel {name_or_model!r}; choose one of {known}") from None
-    return name_or_model
+    if isinstance(spec, str):
+        return _channel_class(spec)()
+    if isinstance(spec, Mapping):
+        return _from_table(spec)
+    return spec
 
 
 __all__ = [
+    "CHANNELS",
+    "ENVIRONMENTS",
     "ChannelModel",
     "ElevationAngleChannel",
     "FixedProbabilityChannel",
+    "channel_to_dict",
     "make_channel",
+    "register_channel",
 ]

@@ -260,81 +260,26 @@ def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: t
 @click.option("--out", type=click.Path(dir_okay=False), help="Write the re-evaluated result JSON here.")
 def evaluate_cmd(path: str, channel: str | None, out: str | None) -> None:
     """Recompute every figure and constraint from targets, uavs, gamma, fbs and params."""
-    from .evaluation import Deployment, evaluate
-    from .params import make_params
+    from dataclasses import replace
+
     from .result import History, SolveResult
-    from .scenario import Scenario
 
     data = _read_json(path)
-    named = data.get("channel")
-    model = _channel(channel or (named if isinstance(named, str) else "fixed"), "--channel" if channel else path)
-    for key in ("targets", "uavs", "gamma", "fbs"):
-        if key not in data:
-            raise InputError("missing (need targets, uavs, gamma and fbs)", path, key)
-    raw_params = data.get("params")
-    if raw_params is None:
-        raw_params = {}
-    if not isinstance(raw_params, dict):
-        raise InputError("must be an object of parameter names and values", path, "params")
-    params = make_params(raw_params, path)
-    dep = Deployment.build(
-        data["targets"],
-        data["uavs"],
-        data["gamma"],
-        data["fbs"],
-        params,
-        data.get("weights"),
-        data.get("rcs_m2"),
-        source=path,
-    )
-    try:  # the scenario checks: targets inside the area
-        Scenario(dep.targets, params, dep.weights, dep.rcs)
-    except InputError as exc:
-        raise exc.with_source(path) from None
-    import numpy as np
-
-    with np.errstate(all="ignore"):
-        ev = evaluate(dep, params, model)
-    _check_finite(ev, path)
-    method = data.get("method")
-    iterations = data.get("iterations")
-    result = SolveResult(
-        method if isinstance(method, str) else "evaluate",
-        _status_of(data, ev.feasible),
-        "re-evaluated from positions",
-        iterations if isinstance(iterations, int) and not isinstance(iterations, bool) and iterations >= 0 else 0,
-        params,
-        dep,
-        ev,
-        History(mode="totals"),
-        0.0,
-        channel=model.name,
+    model = _channel(channel) if channel else None
+    parsed = SolveResult.from_dict(data, model, source=path)
+    result = replace(
+        parsed,
+        method=parsed.method if isinstance(data.get("method"), str) else "evaluate",
+        message="re-evaluated from positions",
+        history=History(mode="totals"),
+        elapsed_s=0.0,
+        options={},
+        info={},
     )
     text = _result_json(result) if out else ""
     click.echo(_evaluation_table(result))
     if out:
         _write(out, text)
-
-
-def _check_finite(ev: Any, path: str) -> None:
-    """Refuse a deployment where the model is singular (a UAV on its target or at the FBS)."""
-    import numpy as np
-
-    for m in range(len(ev.radar_snr)):
-        where = f"uavs[{m}]"
-        if not np.isfinite(ev.radar_snr[m]):
-            raise InputError("sits on its target (distance 0): the radar SNR of eq. (1) is infinite", path, where)
-        if not np.isfinite(ev.channel_gain[m]):
-            raise InputError("sits on the FBS (distance 0): the channel gain of eq. (5) is infinite", path, where)
-    if not (np.all(np.isfinite(ev.sinr)) and np.all(np.isfinite(ev.rate_bps))):
-        raise InputError("the SINR of eq. (6) is not finite for this layout", path, "uavs")
-
-
-def _status_of(data: dict[str, Any], feasible: bool) -> str:
-    status = data.get("status")
-    if status in ("converged", "infeasible", "max_iter"):
-        return "infeasible" if status == "converged" and not feasible else status
-    return "converged" if feasible else "infeasible"
 
 
 def _evaluation_table(result: Any) -> str:

@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .channel import ChannelModel
+from .channel import ChannelModel, channel_to_dict, make_channel
+from .errors import InputError
 from .evaluation import Deployment, Evaluation, Violation, evaluate
 from .model import PAPER_CHANNEL
 from .params import Params
@@ -117,7 +118,7 @@ class SolveResult:
     elapsed_s: float
     options: dict[str, Any] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
-    channel: str = "fixed"
+    channel: ChannelModel = PAPER_CHANNEL
 
     # --- construction -------------------------------------------------------------
     @classmethod
@@ -159,7 +160,7 @@ class SolveResult:
             elapsed_s,
             dict(options or {}),
             dict(info or {}),
-            getattr(channel, "name", type(channel).__name__),
+            channel,
         )
 
     # --- figures ----------------------------------------------------------------
@@ -237,7 +238,7 @@ class SolveResult:
             "violations": [v.to_dict() for v in ev.violations],
             "history": self.history.to_dict(),
             "elapsed_s": self.elapsed_s,
-            "channel": self.channel,
+            "channel": channel_to_dict(self.channel),
             "options": self.options,
             "info": finite_json(self.info),
         }
@@ -250,33 +251,74 @@ class SolveResult:
         return text
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], channel: ChannelModel | None = None) -> SolveResult:
-        """Rebuild a result from its JSON dictionary (figures are re-evaluated).
+    def from_dict(
+        cls, data: dict[str, Any], channel: ChannelModel | None = None, source: str | None = None
+    ) -> SolveResult:
+        """Rebuild a result from its JSON dictionary, re-evaluating every figure: the one JSON reader.
 
-        The channel model is the one named in the JSON (``channel``) unless given.
+        Only ``targets``, ``uavs``, ``gamma`` and ``fbs`` are required;
+        ``params`` (default: Table I), ``weights``, ``rcs_m2`` and ``channel``
+        (a name or an object with ``name`` and the model's parameters; the
+        paper's model if absent) are optional, other keys are kept where
+        they fit and ignored otherwise. The channel is the JSON's unless
+        ``channel`` is given. A ``converged`` status whose deployment fails
+        the audit comes back ``infeasible``.
+
+        Raises
+        ------
+        InputError
+            Naming ``source`` and the field, for any bad or missing value.
         """
-        from .channel import make_channel
         from .params import make_params  # local: params <- result is the usual direction
+        from .scenario import Scenario
 
-        channel = channel or make_channel(data.get("channel", "fixed"))
-        params = make_params(data.get("params"))
+        for key in ("targets", "uavs", "gamma", "fbs"):
+            if key not in data:
+                raise InputError("missing (need targets, uavs, gamma and fbs)", source, key)
+        if channel is None:
+            try:
+                channel = make_channel(data.get("channel"))
+            except ValueError as exc:
+                raise InputError(str(exc), source, "channel") from None
+        raw_params = data.get("params")
+        if raw_params is not None and not isinstance(raw_params, dict):
+            raise InputError("must be an object of parameter names and values", source, "params")
+        params = make_params(raw_params, source)
         dep = Deployment.build(
-            data["targets"], data["uavs"], data["gamma"], data["fbs"], params, data.get("weights"), data.get("rcs_m2")
+            data["targets"],
+            data["uavs"],
+            data["gamma"],
+            data["fbs"],
+            params,
+            data.get("weights"),
+            data.get("rcs_m2"),
+            source=source,
         )
-        ev = evaluate(dep, params, channel)
+        try:  # the scenario checks: targets inside the area
+            Scenario(dep.targets, params, dep.weights, dep.rcs)
+        except InputError as exc:
+            raise exc.with_source(source or "result") from None
+        with np.errstate(all="ignore"):
+            ev = evaluate(dep, params, channel)
+        _check_finite(ev, source)
+        method, iterations, elapsed = data.get("method"), data.get("iterations"), data.get("elapsed_s")
+        try:
+            history = History.from_dict(data.get("history"))
+        except (TypeError, ValueError, AttributeError):  # keys other than the four are optional
+            history = History(mode="totals")
         return cls(
-            data.get("method", "unknown"),
-            data.get("status", "max_iter"),
-            data.get("message", ""),
-            int(data.get("iterations", 0)),
+            method if isinstance(method, str) else "unknown",
+            _status_of(data.get("status"), ev.feasible),
+            str(data.get("message", "")),
+            iterations if isinstance(iterations, int) and not isinstance(iterations, bool) and iterations >= 0 else 0,
             params,
             dep,
             ev,
-            History.from_dict(data.get("history")),
-            float(data.get("elapsed_s", 0.0)),
-            dict(data.get("options", {})),
-            dict(data.get("info", {})),
-            channel.name,
+            history,
+            float(elapsed) if isinstance(elapsed, int | float) and not isinstance(elapsed, bool) else 0.0,
+            _object(data.get("options")),
+            _object(data.get("info")),
+            channel,
         )
 
     def table(self) -> list[dict[str, float]]:
@@ -333,6 +375,31 @@ class SolveResult:
         if ev.violations:
             lines.append(f"violations  {summarise_violations(ev.violations)}")
         return "\n".join(lines)
+
+
+def _object(value: Any) -> dict[str, Any]:
+    return dict(value) if isinstance(value, dict) else {}
+
+
+def _status_of(status: Any, feasible: bool) -> str:
+    """The status to keep for a re-read result: never ``converged`` when the audit fails."""
+    if status in STATUSES:
+        return "infeasible" if status == "converged" and not feasible else status
+    return "converged" if feasible else "infeasible"
+
+
+def _check_finite(ev: Evaluation, source: str | None) -> None:
+    """Refuse a deployment where the model is singular (a UAV on its target or at the FBS)."""
+    on_target = np.flatnonzero(~np.isfinite(ev.radar_snr))
+    on_fbs = np.flatnonzero(~np.isfinite(ev.channel_gain))
+    if on_target.size and (not on_fbs.size or on_target[0] <= on_fbs[0]):
+        problem = "sits on its target (distance 0): the radar SNR of eq. (1) is infinite"
+        raise InputError(problem, source, f"uavs[{on_target[0]}]")
+    if on_fbs.size:
+        problem = "sits on the FBS (distance 0): the channel gain of eq. (5) is infinite"
+        raise InputError(problem, source, f"uavs[{on_fbs[0]}]")
+    if not (np.all(np.isfinite(ev.sinr)) and np.all(np.isfinite(ev.rate_bps))):
+        raise InputError("the SINR of eq. (6) is not finite for this layout", source, "uavs")
 
 
 def summarise_violations(violations: list[Violation], most: int = 5) -> str:

@@ -49,7 +49,7 @@ from ..channel import ChannelModel
 from ..evaluation import Deployment, close_pairs, evaluate
 from ..result import History, SolveResult, summarise_violations
 from ..scenario import Scenario
-from . import register, solve
+from . import methods, register, solve
 from .common import SolverOptions, start_positions
 from .nlp import FullProblem, ReducedProblem
 
@@ -101,9 +101,11 @@ class OptimalOptions(SolverOptions):
     @field_validator("seed_methods")
     @classmethod
     def _known(cls, value: tuple[str, ...]) -> tuple[str, ...]:
-        unknown = [m for m in value if m not in SEED_METHODS]
+        """Any registered method but the optimum itself may give a start."""
+        known = [m for m in methods() if m != Optimal.name]
+        unknown = [m for m in value if m not in known]
         if unknown:
-            raise ValueError(f"unknown seed method {unknown[0]!r}; choose from {', '.join(SEED_METHODS)}")
+            raise ValueError(f"unknown seed method {unknown[0]!r}; choose from {', '.join(known)}")
         return value
 
 
