@@ -158,7 +158,9 @@ SET_OPTION = click.option(
 
 
 CHANNEL_OPTION = click.option(
-    "--channel", default="fixed", show_default=True, help="Channel model: fixed (paper) or elevation."
+    "--channel",
+    default=None,
+    help="Channel model: fixed (paper) or elevation, with its defaults [default: the scenario's [channel]].",
 )
 
 
@@ -230,7 +232,7 @@ def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: t
     from .solvers import solve, solver_class
 
     params, options = split_settings(settings)
-    model = _channel(channel)
+    model = _channel(channel) if channel else None
     try:
         cls = solver_class(method)
     except InputError as exc:
@@ -319,7 +321,7 @@ def compare_cmd(path: str, methods: str, channel: str, out: str | None, settings
     names = [m.strip() for m in methods.split(",") if m.strip()]
     if not names:
         raise InputError("name at least one method", "--methods")
-    table = compare(sc, names, options, channel=_channel(channel))
+    table = compare(sc, names, options, channel=_channel(channel) if channel else None)
     click.echo(table.to_text())
     if out:
         _write(out, table.to_csv())

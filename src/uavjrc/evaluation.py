@@ -12,19 +12,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from . import model
 from .channel import ChannelModel
 from .errors import InputError
 from .params import Params
+from .system import FEASIBILITY_RTOL, System, close_pairs, meets_rate
+from .validation import as_number_array, normalise_weights
 
 Array = NDArray[np.float64]
-
-#: Relative tolerance of every constraint check (a figure within this fraction
-#: of its limit counts as meeting it), so that answers placed on a constraint
-#: boundary by bisection or an NLP solver are not failed by rounding.
-FEASIBILITY_RTOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -88,64 +84,6 @@ class Deployment:
         if r.shape != (m,) or np.any(r <= 0):
             raise InputError(f"must hold {m} positive numbers", source, "rcs_m2")
         return cls(t[:, :2].copy(), q, g, f, w, r)
-
-
-def as_number_array(value: ArrayLike, name: str, source: str | None = None) -> Array:
-    """Strictly convert numbers (nested lists or an array) to a finite float array.
-
-    Unlike ``np.asarray(value, dtype=float)`` this refuses strings (``"1.0"``)
-    and booleans, which numpy would silently turn into numbers.
-    """
-    if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":
-        arr = value.astype(float)
-    else:
-        bad = _first_non_number(value, name)
-        if bad is not None:
-            where, item = bad
-            raise InputError(f"must be a number, got {item!r}", source, where)
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise InputError("must be numbers (nested lists of the right shape)", source, name) from None
-    if not np.all(np.isfinite(arr)):
-        k = np.argwhere(~np.isfinite(arr))[0]
-        where = name + "".join(f"[{i}]" for i in k)
-        raise InputError(f"must be a finite number, got {float(arr[tuple(k)])!r}", source, where)
-    return arr
-
-
-def _first_non_number(value: object, where: str) -> tuple[str, object] | None:
-    """Path and value of the first element of nested lists that is not an int or float."""
-    if isinstance(value, list | tuple | np.ndarray):
-        for k, item in enumerate(value):
-            bad = _first_non_number(item, f"{where}[{k}]")
-            if bad is not None:
-                return bad
-        return None
-    if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.integer | np.floating):
-        return where, value
-    return None
-
-
-def normalise_weights(weights: ArrayLike, m: int, source: str | None = None) -> Array:
-    """Validate objective weights and scale them to sum to one.
-
-    Weights that already sum to one up to rounding are returned unchanged, so
-    that normalising is idempotent and files written with normalised weights
-    read back bit for bit.
-    """
-    w = as_number_array(weights, "weights", source)
-    if w.shape != (m,):
-        raise InputError(f"must hold {m} numbers (one per target), got shape {w.shape}", source, "weights")
-    if np.any(w < 0):
-        k = int(np.flatnonzero(w < 0)[0])
-        raise InputError(f"must not be negative, got {w[k]:g}", source, f"weights[{k}]")
-    total = float(w.sum())
-    if total <= 0:
-        raise InputError("must not all be zero", source, "weights")
-    if abs(total - 1.0) <= 8 * m * np.finfo(float).eps:
-        return w.copy()
-    return w / total
 
 
 @dataclass(frozen=True)
@@ -220,7 +158,7 @@ class Evaluation:
     @property
     def n_rate_satisfied(self) -> int:
         """Number of UAVs meeting R_min (C2)."""
-        return int(np.count_nonzero(self.rate_bps >= self.rate_min_bps * (1.0 - FEASIBILITY_RTOL)))
+        return int(np.count_nonzero(meets_rate(self.rate_bps, self.rate_min_bps)))
 
 
 def evaluate(deployment: Deployment, params: Params, channel: ChannelModel = model.PAPER_CHANNEL) -> Evaluation:
@@ -242,16 +180,21 @@ def evaluate(deployment: Deployment, params: Params, channel: ChannelModel = mod
         height margin), each with its value and limit. Figures are computed
         with ``gamma`` clipped to [0, 1]; a ``gamma`` outside is reported as C8.
     """
-    dep = deployment
+    return evaluate_system(deployment, System(params, channel))
+
+
+def evaluate_system(deployment: Deployment, system: System) -> Evaluation:
+    """:func:`evaluate` for a :class:`~uavjrc.system.System` (what :meth:`System.evaluate` runs)."""
+    dep, params = deployment, system.params
     # Figures use gamma clipped to [0, 1] (C8 is judged on the raw value): outside it a
     # power would be negative and eq. (4) undefined.
     gamma = np.clip(dep.gamma, 0.0, 1.0)
     d_target = model.target_distance(dep.uavs, dep.targets)
-    snr = model.radar_snr(gamma, d_target, dep.rcs, params)
-    rng = model.radar_range(gamma, dep.rcs, params)
-    h = model.channel_gain(dep.uavs, dep.fbs, params, channel)
-    psi = model.sinr(model.received_power(gamma, h, params), params)
-    rate = model.rate_from_sinr(psi, params)
+    snr = system.radar_snr(gamma, d_target, dep.rcs)
+    rng = system.radar_range(gamma, dep.rcs)
+    h = system.channel_gain(dep.uavs, dep.fbs)
+    psi = system.sinr(system.received_power(gamma, h))
+    rate = system.rate_from_sinr(psi)
     return Evaluation(
         radar_snr=snr,
         radar_range_m=rng,
@@ -264,16 +207,15 @@ def evaluate(deployment: Deployment, params: Params, channel: ChannelModel = mod
         eta_total=float(snr.sum()),
         rate_total_bps=float(rate.sum()),
         rate_min_bps=params.rate_min_bps,
-        violations=find_violations(dep, params, d_target, rng, rate),
+        violations=find_violations(dep, system, d_target, rng, rate),
     )
 
 
-def find_violations(dep: Deployment, params: Params, d_target: Array, rng: Array, rate: Array) -> list[Violation]:
-    """List every failed constraint, in the order C1, C2, C3, C5-C8, FBS margin."""
-    tol = FEASIBILITY_RTOL
+def find_violations(dep: Deployment, system: System, d_target: Array, rng: Array, rate: Array) -> list[Violation]:
+    """List every failed constraint, in the order C1, C2, C3, C5-C8, FBS margin (checks of ``system``)."""
+    params = system.params
     out: list[Violation] = []
-    # written as 'not within the limit' so that a NaN figure counts as a violation
-    for m in np.flatnonzero(~(d_target <= rng * (1 + tol))):
+    for m in np.flatnonzero(~system.in_radar_range(d_target, rng)):
         out.append(
             Violation(
                 "C1",
@@ -283,7 +225,7 @@ def find_violations(dep: Deployment, params: Params, d_target: Array, rng: Array
                 f"target distance {d_target[m]:.6g} m exceeds radar range {rng[m]:.6g} m",
             )
         )
-    for m in np.flatnonzero(~(rate >= params.rate_min_bps * (1 - tol))):
+    for m in np.flatnonzero(~system.meets_rate(rate)):
         out.append(
             Violation(
                 "C2",
@@ -294,12 +236,12 @@ def find_violations(dep: Deployment, params: Params, d_target: Array, rng: Array
             )
         )
     out += separation_violations(dep.uavs, params.d_g_m)
-    out += _box_violations(dep, params)
-    for m in np.flatnonzero((dep.gamma < -tol) | (dep.gamma > 1 + tol)):
+    out += _box_violations(dep, system)
+    for m in np.flatnonzero(~system.gamma_valid(dep.gamma)):
         limit = 0.0 if dep.gamma[m] < 0 else 1.0
         out.append(Violation("C8", int(m), float(dep.gamma[m]), limit, f"gamma {dep.gamma[m]:.6g} outside [0, 1]"))
     gap = dep.fbs[2] - dep.uavs[:, 2]
-    for m in np.flatnonzero(~(gap >= params.d_h_m - tol * params.h_max_m)):
+    for m in np.flatnonzero(~system.fbs_margin(dep.fbs, dep.uavs)):
         out.append(
             Violation(
                 "FBS_MARGIN",
@@ -312,18 +254,6 @@ def find_violations(dep: Deployment, params: Params, d_target: Array, rng: Array
     return out
 
 
-def close_pairs(positions: Array, min_distance: float) -> tuple[NDArray[np.intp], Array]:
-    """Pairs (i < j) closer than ``min_distance`` [m], found with a k-d tree in O(M log M)."""
-    limit = min_distance * (1 - FEASIBILITY_RTOL)
-    pairs = cKDTree(positions).query_pairs(limit, output_type="ndarray")
-    if len(pairs) == 0:
-        return pairs.reshape(0, 2), np.empty(0)
-    dist = model.row_norm(positions[pairs[:, 0]] - positions[pairs[:, 1]])
-    keep = dist < limit
-    order = np.lexsort((pairs[keep, 1], pairs[keep, 0]))
-    return pairs[keep][order], dist[keep][order]
-
-
 def separation_violations(uavs: Array, d_g: float) -> list[Violation]:
     """C3 violations: every UAV pair closer than ``d_g``."""
     pairs, dist = close_pairs(uavs, d_g)
@@ -333,32 +263,37 @@ def separation_violations(uavs: Array, d_g: float) -> list[Violation]:
     ]
 
 
-def _box_violations(dep: Deployment, params: Params) -> list[Violation]:
-    tol = FEASIBILITY_RTOL
-    out: list[Violation] = []
-    bounds = (
-        ("C5", 0, "x", params.x_min_m, params.x_max_m),
-        ("C6", 1, "y", params.y_min_m, params.y_max_m),
-        ("C7", 2, "height", 0.0, params.h_max_m),
-    )
+def _box_violations(dep: Deployment, system: System) -> list[Violation]:
     points = np.vstack([dep.uavs, dep.fbs[None, :]])
+    below, above = system.outside_box(points)
+    lo, hi = system.box()
     fbs_row = len(dep.uavs)
-    for name, axis, label, lo, hi in bounds:
-        slack = tol * (hi - lo)
-        coord = points[:, axis]
-        # C7 is strict at the bottom (0 < H): a height of exactly zero fails.
-        low = coord <= lo if name == "C7" else coord < lo - slack
-        for m in np.flatnonzero(low | (coord > hi + slack)):
+    out: list[Violation] = []
+    for axis, (name, label) in enumerate((("C5", "x"), ("C6", "y"), ("C7", "height"))):
+        for m in np.flatnonzero(below[:, axis] | above[:, axis]):
             who = None if m == fbs_row else int(m)
-            limit = lo if low[m] else hi
             subject = "FBS" if who is None else "UAV"
+            coord = points[m, axis]
             out.append(
                 Violation(
                     name,
                     who,
-                    float(coord[m]),
-                    limit,
-                    f"{subject} {label} {coord[m]:.6g} m outside [{lo:.6g}, {hi:.6g}] m",
+                    float(coord),
+                    float(lo[axis] if below[m, axis] else hi[axis]),
+                    f"{subject} {label} {coord:.6g} m outside [{lo[axis]:.6g}, {hi[axis]:.6g}] m",
                 )
             )
     return out
+
+
+__all__ = [
+    "FEASIBILITY_RTOL",
+    "Deployment",
+    "Evaluation",
+    "Violation",
+    "as_number_array",
+    "close_pairs",
+    "evaluate",
+    "evaluate_system",
+    "normalise_weights",
+]

@@ -12,10 +12,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .channel import ChannelModel, FixedProbabilityChannel, channel_to_dict, make_channel
 from .errors import InputError
-from .evaluation import as_number_array, normalise_weights
 from .params import _BOXES, Params, make_params
 from .util import atomic_write_text
+from .validation import as_number_array, normalise_weights
 
 Array = NDArray[np.float64]
 _TARGET_KEYS = {"x", "y", "weight", "rcs_m2"}
@@ -37,6 +38,8 @@ class Scenario:
         Radar cross-section sigma_n of each target [m^2].
     name : str
         A label carried into results.
+    channel : ChannelModel
+        UAV-FBS channel model (the scenario's ``[channel]`` table); the paper's by default.
     """
 
     targets: Array
@@ -44,6 +47,7 @@ class Scenario:
     weights: Array | None = None
     rcs: Array | None = None
     name: str = "scenario"
+    channel: ChannelModel = field(default_factory=FixedProbabilityChannel)
 
     def __post_init__(self) -> None:
         if not isinstance(self.params, Params):
@@ -79,7 +83,7 @@ class Scenario:
 
     def with_params(self, **changes: Any) -> Scenario:
         """Copy with some parameters changed (validated)."""
-        return Scenario(self.targets, self.params.replace(**changes), self.weights, self.rcs, self.name)
+        return Scenario(self.targets, self.params.replace(**changes), self.weights, self.rcs, self.name, self.channel)
 
     @classmethod
     def random(cls, n_targets: int, seed: int, params: Params | None = None, name: str | None = None) -> Scenario:
@@ -115,6 +119,7 @@ class Scenario:
         """
         lines = [f"name = {_toml_str(self.name)}", "", "[params]"]
         lines += [f"{k} = {_toml_float(v)}" for k, v in self.params.model_dump().items()]
+        lines += ["", "[channel]"] + [_toml_pair(k, v) for k, v in channel_to_dict(self.channel).items()]
         # omitted weights read back as equal ones: omit them only when that is exact
         equal_weights = np.array_equal(self.weights, normalise_weights(np.ones(self.n_targets), self.n_targets))
         for (x, y), w, r in zip(self.targets, self.weights, self.rcs, strict=True):
@@ -134,6 +139,10 @@ def _toml_float(value: float) -> str:
     return repr(float(value))
 
 
+def _toml_pair(key: str, value: Any) -> str:
+    return f"{key} = {_toml_str(value) if isinstance(value, str) else _toml_float(value)}"
+
+
 def _toml_str(text: str) -> str:
     """A TOML basic string: quote, backslash and control characters escaped, the rest verbatim."""
     escaped = "".join(
@@ -150,9 +159,9 @@ def scenario_from_mapping(
     An error caused by an override is attributed to ``--set``, any other to
     ``source``.
     """
-    unknown = set(data) - {"name", "params", "targets"}
+    unknown = set(data) - {"name", "params", "targets", "channel"}
     if unknown:
-        raise InputError("unknown key (expected name, params, targets)", source, sorted(unknown)[0])
+        raise InputError("unknown key (expected name, params, channel, targets)", source, sorted(unknown)[0])
     name = data.get("name", Path(source).stem if source else "scenario")
     if not isinstance(name, str):
         raise InputError(f"must be a string, got {name!r}", source, "name")
@@ -175,10 +184,21 @@ def scenario_from_mapping(
     if not isinstance(targets, Sequence) or isinstance(targets, str) or len(targets) == 0:
         raise InputError("need at least one [[targets]] entry with x and y", source, "targets")
     xy, weights, rcs = _parse_targets(targets, params, source)
+    channel = _parse_channel(data.get("channel", {}), source)
     try:
-        return Scenario(xy, params, weights, rcs, name)
+        return Scenario(xy, params, weights, rcs, name, channel)
     except InputError as exc:
         raise exc.with_source(source or "scenario") from None
+
+
+def _parse_channel(table: Any, source: str | None) -> ChannelModel:
+    """The ``[channel]`` table: ``name`` and the model's parameters (or ``environment``); absent: the paper's."""
+    if not isinstance(table, Mapping):
+        raise InputError("must be a table with name and the model's parameters", source, "channel")
+    try:
+        return make_channel(table)
+    except ValueError as exc:
+        raise InputError(str(exc), source, "channel") from None
 
 
 def _parse_targets(targets: Sequence[Any], params: Params, source: str | None) -> tuple[Array, Array, Array]:

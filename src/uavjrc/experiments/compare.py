@@ -160,8 +160,8 @@ def compare(
     options : mapping, optional
         Solver options; each goes to every chosen method whose ``Options``
         model has it.
-    channel : str or ChannelModel, optional
-        UAV-FBS channel model (the paper's by default).
+    channel : str, mapping or ChannelModel, optional
+        UAV-FBS channel model; the scenario's by default.
 
     Returns
     -------
@@ -178,7 +178,7 @@ def compare(
     for m in names:
         solver_class(m)  # unknown names fail here, before any work
     routed = route_options(names, dict(options or {}))
-    model = make_channel(channel)
+    model = scenario.channel if channel is None else make_channel(channel)
     results: dict[str, SolveResult] = {}
     for m in [n for n in names if n != OPTIMAL]:
         cls = solver_class(m)

@@ -77,8 +77,9 @@ def solve(
         Targets and parameters.
     method : {'djrc', 'froc', 'orfc', 'optimal'} or any registered name
         The algorithm.
-    channel : str or ChannelModel, optional
-        UAV-FBS channel model (``'fixed'``, the paper's, by default; ``'elevation'``).
+    channel : str, mapping or ChannelModel, optional
+        UAV-FBS channel model; overrides the scenario's (``scenario.channel``,
+        the paper's ``'fixed'`` unless its file has a ``[channel]`` table).
     **options
         The method's options (see each solver's ``Options``), e.g. ``max_iter``.
 
@@ -92,7 +93,7 @@ def solve(
     # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
     # the answer is re-audited, and a non-finite one counts as a violation.
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        return cls(scenario, opts, make_channel(channel)).run()
+        return cls(scenario, opts, scenario.channel if channel is None else make_channel(channel)).run()
 
 
 __all__ = ["Solver", "methods", "register", "solve", "solver_class"]

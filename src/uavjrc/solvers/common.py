@@ -10,10 +10,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..channel import ChannelModel
 from ..errors import InputError
-from ..evaluation import close_pairs
 from ..params import Params, pydantic_problem
 from ..result import History
 from ..scenario import Scenario
+from ..system import System, close_pairs, fbs_floor
 from .fbs import StepRule, make_rule
 
 Array = NDArray[np.float64]
@@ -65,13 +65,14 @@ class IterativeSolver:
         self.options = options
         self.channel = channel
         self.params = scenario.params
+        self.system = System(scenario.params, channel)
         self.history = History.for_swarm(options.history, scenario.n_targets)
 
 
 def initial_fbs(targets: Array, uav_heights: Array, params: Params) -> Array:
     """Eq. (15): target centroid, height max_m H_m + d_h clipped to H_max [m]."""
     cx, cy = targets.mean(axis=0)
-    return np.array([cx, cy, min(float(uav_heights.max()) + params.d_h_m, params.h_max_m)])
+    return np.array([cx, cy, fbs_floor(uav_heights, params)])
 
 
 def start_positions(targets: Array, params: Params) -> tuple[Array, list[int]]:

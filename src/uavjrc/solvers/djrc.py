@@ -32,10 +32,11 @@ from tqdm import tqdm
 
 from .. import model
 from ..channel import ChannelModel
-from ..evaluation import FEASIBILITY_RTOL, Deployment
+from ..evaluation import Deployment
 from ..params import Params
 from ..result import SolveResult
 from ..scenario import Scenario
+from ..system import System, close_pairs
 from . import register
 from .common import FbsOptions, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs
@@ -199,14 +200,15 @@ def uav_step(
     rate_now = model.rate_from_sinr(received / interference_noise, params)
     dist_now = model.row_norm(state.position - ground)
     snr_now = model.radar_snr(state.gamma, dist_now, state.rcs, params)
-    acting = rate_now < params.rate_min_bps * (1 - FEASIBILITY_RTOL)
+    system = System(params, channel)
+    acting = ~system.meets_rate(rate_now)
 
     # a1: more comms power
     gamma_a1 = np.minimum(state.gamma + config.step_gamma, 1.0)
     received_a1 = gamma_a1 * unit_power * gain_now
     rate_a1 = model.rate_from_sinr(received_a1 / interference_noise, params)
     snr_a1 = model.radar_snr(gamma_a1, dist_now, state.rcs, params)
-    ok_a1 = (state.gamma < 1.0) & (dist_now <= model.radar_range(gamma_a1, state.rcs, params))
+    ok_a1 = (state.gamma < 1.0) & system.in_radar_range(dist_now, model.radar_range(gamma_a1, state.rcs, params))
 
     # a2: move towards the FBS
     pos_a2 = _move_towards(state, fbs, config, params)
@@ -215,9 +217,10 @@ def uav_step(
     rate_a2 = model.rate_from_sinr(received_a2 / interference_noise, params)
     snr_a2 = model.radar_snr(state.gamma, dist_a2, state.rcs, params)
     moved = model.row_norm(pos_a2 - state.position)
-    ok_a2 = _inside(pos_a2, params) & (moved > 1e-9) & (dist_a2 <= model.radar_range(state.gamma, state.rcs, params))
+    in_range_a2 = system.in_radar_range(dist_a2, model.radar_range(state.gamma, state.rcs, params))
+    ok_a2 = system.inside_box(pos_a2) & (moved > 1e-9) & in_range_a2
     check = acting & ok_a2  # neighbour sensing only where it can matter
-    ok_a2[check] = sensor.clearance(pos_a2[check], state.ids[check], params.d_g_m) >= params.d_g_m
+    ok_a2[check] = system.separated(sensor.clearance(pos_a2[check], state.ids[check], params.d_g_m))
 
     reward_a1 = np.where(ok_a1, _reward(rate_now, rate_a1, snr_now, snr_a1), -np.inf)
     reward_a2 = np.where(ok_a2, _reward(rate_now, rate_a2, snr_now, snr_a2), -np.inf)
@@ -235,18 +238,6 @@ def uav_step(
     )
 
 
-def _inside(points: Array, params: Params) -> NDArray[np.bool_]:
-    x, y, h = points.T
-    return (
-        (x >= params.x_min_m)
-        & (x <= params.x_max_m)
-        & (y >= params.y_min_m)
-        & (y <= params.y_max_m)
-        & (h > 0)
-        & (h <= params.h_max_m)
-    )
-
-
 def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArray[np.bool_]:
     """Movers whose simultaneous moves must be undone to keep C3.
 
@@ -260,11 +251,8 @@ def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArr
     undo = np.zeros(len(movers), dtype=bool)
     if len(index) < 2:
         return undo
-    pairs = cKDTree(new[index]).query_pairs(d_g, output_type="ndarray")
-    if len(pairs):
-        a, b = index[pairs[:, 0]], index[pairs[:, 1]]
-        close = model.row_norm(new[a] - new[b]) < d_g
-        undo[np.maximum(a, b)[close]] = True
+    pairs, _ = close_pairs(new[index], d_g)
+    undo[index[pairs.max(axis=1)]] = True
     return undo
 
 
@@ -336,14 +324,13 @@ def totals(state: SwarmState, params: Params, channel: ChannelModel) -> Totals:
     C3 and the box hold by construction of every step; the final result is
     audited in full by :func:`uavjrc.evaluation.evaluate` regardless.
     """
-    u = state.uavs
-    rate = model.rates(u.position, u.gamma, state.fbs, params, channel)
+    u, system = state.uavs, System(params, channel)
+    rate = system.rates(u.position, u.gamma, state.fbs)
     dist = model.target_distance(u.position, u.target)
-    snr = model.radar_snr(u.gamma, dist, u.rcs, params)
-    ok_rate = rate >= params.rate_min_bps * (1 - FEASIBILITY_RTOL)
-    in_range = dist <= model.radar_range(u.gamma, u.rcs, params) * (1 + FEASIBILITY_RTOL)
-    margin = state.fbs[2] - u.position[:, 2].max() >= params.d_h_m - FEASIBILITY_RTOL * params.h_max_m
-    feasible = bool(ok_rate.all() and in_range.all() and margin)
+    snr = system.radar_snr(u.gamma, dist, u.rcs)
+    ok_rate = system.meets_rate(rate)
+    in_range = system.in_radar_range(dist, system.radar_range(u.gamma, u.rcs))
+    feasible = bool(ok_rate.all() and in_range.all() and system.fbs_margin(state.fbs, u.position).all())
     return Totals(float(snr.sum()), float(rate.sum()), int(ok_rate.sum()), feasible)
 
 

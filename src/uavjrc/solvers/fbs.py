@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from .. import model
 from ..channel import ChannelModel
 from ..params import Params
+from ..system import fbs_floor
 
 Array = NDArray[np.float64]
 
@@ -33,7 +34,7 @@ class FbsBounds:
 
     @classmethod
     def for_uavs(cls, uavs: Array, params: Params) -> FbsBounds:
-        floor = min(float(uavs[:, 2].max()) + params.d_h_m, params.h_max_m)
+        floor = fbs_floor(uavs[:, 2], params)
         return cls(
             np.array([params.x_min_m, params.y_min_m, floor]),
             np.array([params.x_max_m, params.y_max_m, params.h_max_m]),

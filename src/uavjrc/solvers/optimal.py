@@ -46,9 +46,10 @@ from pydantic import Field, field_validator
 from scipy.optimize import minimize
 
 from ..channel import ChannelModel
-from ..evaluation import Deployment, close_pairs, evaluate
+from ..evaluation import Deployment, evaluate
 from ..result import History, SolveResult, summarise_violations
 from ..scenario import Scenario
+from ..system import close_pairs, fbs_floor
 from . import methods, register, solve
 from .common import SolverOptions, start_positions
 from .nlp import FullProblem, ReducedProblem
@@ -161,7 +162,7 @@ def hub_starts(scenario: Scenario, count: int) -> list[Start]:
     p, m = scenario.params, scenario.n_targets
     uavs, _ = start_positions(scenario.targets, p)
     spread = np.linalg.norm(scenario.targets[:, None, :] - scenario.targets[None, :, :], axis=2).max(axis=1)
-    height = min(float(uavs[:, 2].max()) + p.d_h_m, p.h_max_m)
+    height = fbs_floor(uavs[:, 2], p)
     return [
         Start(f"hub{k}", uavs.copy(), np.full(m, 0.5), np.array([*scenario.targets[k], height]))
         for k in np.argsort(spread, kind="stable")[:count]
@@ -181,7 +182,7 @@ def random_starts(scenario: Scenario, count: int, seed: int) -> list[Start]:
     for k in range(count):  # a handful of starts, each vectorised over UAVs
         uavs = np.column_stack([scenario.targets + rng.normal(0.0, p.d_g_m, (m, 2)), rng.uniform(p.d_g_m, ceiling, m)])
         hub = scenario.targets[rng.integers(m)] + rng.normal(0.0, p.d_g_m, 2)
-        floor = uavs[:, 2].max() + p.d_h_m
+        floor = fbs_floor(uavs[:, 2], p)
         fbs = np.array([hub[0], hub[1], rng.uniform(floor, max(p.h_max_m, floor))])
         starts.append(Start(f"random{k}", uavs, rng.uniform(0.05, 0.95, m), fbs))
     return starts

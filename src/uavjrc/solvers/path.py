@@ -34,10 +34,11 @@ from pydantic import Field
 
 from .. import model
 from ..channel import ChannelModel
-from ..evaluation import FEASIBILITY_RTOL, Deployment, close_pairs, evaluate
+from ..evaluation import Deployment
 from ..params import Params
 from ..result import SolveResult, summarise_violations
 from ..scenario import Scenario
+from ..system import close_pairs
 from .common import FbsOptions, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs
 
@@ -320,16 +321,16 @@ class PathBaseline(IterativeSolver):
         ).fbs
 
     def _record(self, uavs: Array, fbs: Array) -> None:
-        p = self.params
-        rate = model.rates(uavs, self.gamma, fbs, p, self.channel)
-        snr = model.radar_snr(self.gamma, model.target_distance(uavs, self.ground), self.scenario.rcs, p)
-        n_ok = int(np.count_nonzero(rate >= p.rate_min_bps * (1 - FEASIBILITY_RTOL)))
+        system = self.system
+        rate = system.rates(uavs, self.gamma, fbs)
+        snr = system.radar_snr(self.gamma, model.target_distance(uavs, self.ground), self.scenario.rcs)
+        n_ok = int(np.count_nonzero(system.meets_rate(rate)))
         self.history.record(float(snr.sum()), float(rate.sum()), n_ok, uavs, self.gamma, fbs)
 
     def _verdict(
         self, dep: Deployment, fixed_point: bool, iterations: int, unresolved: list[int], placement: Placement
     ) -> tuple[str, str]:
-        ev = evaluate(dep, self.params, self.channel)
+        ev = self.system.evaluate(dep)
         notes = self._notes(placement, unresolved)
         if not fixed_point:
             return "max_iter", (

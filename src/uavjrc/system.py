@@ -1,0 +1,182 @@
+"""The system: parameters plus channel model, the one owner of equations (1)-(7) and of every constraint check.
+
+:class:`System` binds a :class:`~uavjrc.params.Params` to a
+:class:`~uavjrc.channel.ChannelModel`. Solvers, the audit
+(:func:`uavjrc.evaluation.evaluate`), the command line and the JSON reader
+ask it for figures (radar SNR and range, channel gain, SINR, rate) and for
+verdicts (R_min, C1, C3, the box, the FBS floor and margin), so that each
+tolerance and each limit is written once, here.
+
+The equations themselves are the vectorised functions of
+:mod:`uavjrc.model`; the methods here only bind the parameters and the
+channel to them. Arrays have a leading axis over UAVs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from . import model
+from .channel import ChannelModel, FixedProbabilityChannel
+from .params import Params
+
+if TYPE_CHECKING:
+    from .evaluation import Deployment, Evaluation
+
+Array = NDArray[np.float64]
+Mask = NDArray[np.bool_]
+
+#: Relative tolerance of every constraint check (a figure within this fraction
+#: of its limit counts as meeting it), so that answers placed on a constraint
+#: boundary by bisection or an NLP solver are not failed by rounding.
+FEASIBILITY_RTOL = 1e-9
+
+
+def meets_rate(rate_bps: ArrayLike, rate_min_bps: float) -> Mask:
+    """C2 per UAV: ``r_m >= R_min`` within :data:`FEASIBILITY_RTOL` (NaN fails)."""
+    return np.asarray(rate_bps) >= rate_min_bps * (1.0 - FEASIBILITY_RTOL)
+
+
+def close_pairs(positions: Array, min_distance: float) -> tuple[NDArray[np.intp], Array]:
+    """Pairs (i < j) closer than ``min_distance`` [m] (C3 with its tolerance), found with a k-d tree in O(M log M).
+
+    Returns the pairs sorted by (i, j) and their distances [m].
+    """
+    limit = min_distance * (1 - FEASIBILITY_RTOL)
+    pairs = cKDTree(positions).query_pairs(limit, output_type="ndarray")
+    if len(pairs) == 0:
+        return pairs.reshape(0, 2), np.empty(0)
+    dist = model.row_norm(positions[pairs[:, 0]] - positions[pairs[:, 1]])
+    keep = dist < limit
+    order = np.lexsort((pairs[keep, 1], pairs[keep, 0]))
+    return pairs[keep][order], dist[keep][order]
+
+
+def fbs_floor(uav_heights: ArrayLike, params: Params) -> float:
+    """Lowest allowed FBS height: max_m H_m + d_h, capped at H_max [m]."""
+    return min(float(np.max(uav_heights)) + params.d_h_m, params.h_max_m)
+
+
+@dataclass(frozen=True)
+class System:
+    """Parameters and channel model of one problem: its equations and its constraint checks.
+
+    Parameters
+    ----------
+    params : Params
+        System parameters (SPEC section 1).
+    channel : ChannelModel
+        UAV-FBS channel model; the paper's fixed-probability model by default.
+    """
+
+    params: Params = field(default_factory=Params)
+    channel: ChannelModel = field(default_factory=FixedProbabilityChannel)
+
+    # --- equations (1)-(7) -----------------------------------------------------------------
+    def radar_snr(self, gamma: ArrayLike, distance: ArrayLike, rcs: ArrayLike) -> Array:
+        """Radar SNR eta_m of eq. (1) [linear] at UAV-target ``distance`` [m]."""
+        return model.radar_snr(gamma, distance, rcs, self.params)
+
+    def radar_range(self, gamma: ArrayLike, rcs: ArrayLike) -> Array:
+        """Radar range R_m of eq. (4) [m]."""
+        return model.radar_range(gamma, rcs, self.params)
+
+    def gain(self, delta: Array) -> Array:
+        """Channel gain h_m of eq. (5) for UAV-minus-FBS offsets ``delta`` (M, 3) [m]."""
+        return self.channel.gain(delta, self.params)
+
+    def channel_gain(self, uavs: Array, fbs: ArrayLike) -> Array:
+        """Channel gain h_m of eq. (5) between each UAV (M, 3) and the FBS (3,) [m]."""
+        return model.channel_gain(uavs, fbs, self.params, self.channel)
+
+    def received_power(self, gamma: ArrayLike, gain: ArrayLike) -> Array:
+        """Received comms power p^c g^T g_h^R h at the FBS [W]."""
+        return model.received_power(gamma, gain, self.params)
+
+    def sinr(self, received: Array) -> Array:
+        """SINR of eq. (6) from every UAV's received power [W]."""
+        return model.sinr(received, self.params)
+
+    def rate_from_sinr(self, sinr: ArrayLike) -> Array:
+        """Rate of eq. (7) [bit/s]."""
+        return model.rate_from_sinr(sinr, self.params)
+
+    def rates(self, uavs: Array, gamma: ArrayLike, fbs: ArrayLike) -> Array:
+        """Rate of every UAV [bit/s] (eqs. 5-7)."""
+        return model.rates(uavs, gamma, fbs, self.params, self.channel)
+
+    def sum_rate(self, received_unit: Array, delta: Array) -> float:
+        """R_t [bit/s] for received power per unit gain ``received_unit`` [W] and offsets ``delta`` [m]."""
+        return model.sum_rate(received_unit, delta, self.params, self.channel)
+
+    def sum_rate_and_grad(self, received_unit: Array, delta: Array) -> tuple[float, Array]:
+        """R_t [bit/s] and its gradient with respect to the FBS position [bit/s/m]."""
+        return model.sum_rate_and_grad(received_unit, delta, self.params, self.channel)
+
+    # --- constraint checks ---------------------------------------------------------------
+    def meets_rate(self, rate_bps: ArrayLike) -> Mask:
+        """C2 per UAV: r_m >= R_min (within the tolerance)."""
+        return meets_rate(rate_bps, self.params.rate_min_bps)
+
+    def in_radar_range(self, distance: ArrayLike, radar_range: ArrayLike) -> Mask:
+        """C1 per UAV: d_mn <= R_m (within the tolerance; NaN fails)."""
+        return np.asarray(distance) <= np.asarray(radar_range) * (1 + FEASIBILITY_RTOL)
+
+    def close_pairs(self, positions: Array) -> tuple[NDArray[np.intp], Array]:
+        """C3: UAV pairs closer than d_g, and their distances [m]."""
+        return close_pairs(positions, self.params.d_g_m)
+
+    def separated(self, distance: ArrayLike) -> Mask:
+        """C3 for one distance per row: at least d_g (within the tolerance)."""
+        return np.asarray(distance) >= self.params.d_g_m * (1 - FEASIBILITY_RTOL)
+
+    def fbs_floor(self, uav_heights: ArrayLike) -> float:
+        """Lowest allowed FBS height: max_m H_m + d_h, capped at H_max [m]."""
+        return fbs_floor(uav_heights, self.params)
+
+    def fbs_margin(self, fbs: ArrayLike, uavs: Array) -> Mask:
+        """The FBS margin per UAV: H_h - H_m >= d_h (within the tolerance)."""
+        p = self.params
+        return np.asarray(fbs)[2] - uavs[:, 2] >= p.d_h_m - FEASIBILITY_RTOL * p.h_max_m
+
+    def box(self) -> tuple[Array, Array]:
+        """Lower and upper corners (x, y, H) of the allowed flight box (C5-C7) [m]."""
+        p = self.params
+        return np.array([p.x_min_m, p.y_min_m, 0.0]), np.array([p.x_max_m, p.y_max_m, p.h_max_m])
+
+    def outside_box(self, points: Array) -> tuple[Mask, Mask]:
+        """Which coordinates (rows x axes) lie below and above the box (C5, C6, C7).
+
+        Each bound has the tolerance relative to the box's extent along
+        that axis, except the floor of C7, which is strict (0 < H).
+        """
+        lo, hi = self.box()
+        slack = FEASIBILITY_RTOL * (hi - lo)
+        below = points < lo - slack
+        below[:, 2] = points[:, 2] <= lo[2]
+        return below, points > hi + slack
+
+    def inside_box(self, points: Array) -> Mask:
+        """Rows of ``points`` (n, 3) inside the box (C5-C7)."""
+        below, above = self.outside_box(points)
+        return ~(below | above).any(axis=1)
+
+    def gamma_valid(self, gamma: ArrayLike) -> Mask:
+        """C8 per UAV: gamma in [0, 1] (within the tolerance)."""
+        g = np.asarray(gamma)
+        return (g >= -FEASIBILITY_RTOL) & (g <= 1 + FEASIBILITY_RTOL)
+
+    # --- the audit -------------------------------------------------------------------------
+    def evaluate(self, deployment: Deployment) -> Evaluation:
+        """Every figure and every constraint verdict of ``deployment`` (see :func:`uavjrc.evaluation.evaluate`)."""
+        from .evaluation import evaluate_system  # the audit's data types live there
+
+        return evaluate_system(deployment, self)
+
+
+__all__ = ["FEASIBILITY_RTOL", "System", "close_pairs", "fbs_floor", "meets_rate"]
