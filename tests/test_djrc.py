@@ -22,7 +22,7 @@ from uavjrc.solvers.djrc import (
     RAISE_GAMMA,
     Broadcast,
     DjrcOptions,
-    NeighbourSensor,
+    KdTreeSensor,
     StepConfig,
     SwarmState,
     UavState,
@@ -71,7 +71,7 @@ def test_uav_step_at_zero_rate_raises_gamma_first():
     # gamma = 0 means r = 0: a1 makes the rate positive (+inf reward), a2 cannot.
     state = one_uav((0.0, 0.0, 40.0), 0.0)
     bc = Broadcast(np.array([300.0, 0.0, 60.0]), total_received_w=0.0)
-    d = uav_step(state, bc, NeighbourSensor(state.position), P, CHANNEL, CONFIG)
+    d = uav_step(state, bc, KdTreeSensor(state.position), P, CHANNEL, CONFIG)
     assert d.action[0] == RAISE_GAMMA
     assert d.reward_a1[0] == np.inf
     assert d.gamma[0] == pytest.approx(0.05)
@@ -87,7 +87,7 @@ def test_uav_step_rewards_match_eq_19_by_hand():
     d2 = sum((a - b) ** 2 for a, b in zip(uav, fbs, strict=True))
     own_rx = gamma * 30 * 400 / (P.k0 * d2 * 1.475)
     bc = Broadcast(np.array(fbs), total_received_w=own_rx + other_w)
-    dec = uav_step(state, bc, NeighbourSensor(state.position), P, CHANNEL, CONFIG)
+    dec = uav_step(state, bc, KdTreeSensor(state.position), P, CHANNEL, CONFIG)
 
     r0, eta0 = hand_rate(gamma, uav, fbs, other_w), hand_snr(gamma, uav, target)
     r1, eta1 = hand_rate(gamma + 0.05, uav, fbs, other_w), hand_snr(gamma + 0.05, uav, target)
@@ -108,7 +108,7 @@ def test_uav_step_moves_when_power_is_maxed():
     # At gamma = 0.95 a1 would set gamma = 1 and leave no radar range (C1): only a2 is left.
     state = one_uav((0.0, 0.0, 40.0), 0.95)
     bc = Broadcast(np.array([200.0, 0.0, 60.0]), total_received_w=1.0)
-    dec = uav_step(state, bc, NeighbourSensor(state.position), P, CHANNEL, CONFIG)
+    dec = uav_step(state, bc, KdTreeSensor(state.position), P, CHANNEL, CONFIG)
     assert dec.action[0] == MOVE
     step = dec.position[0] - state.position[0]
     assert np.linalg.norm(step) == pytest.approx(5.0)
@@ -118,7 +118,7 @@ def test_uav_step_moves_when_power_is_maxed():
 def test_uav_step_height_stays_d_h_below_fbs():
     state = one_uav((0.0, 0.0, 49.0), 0.95)
     bc = Broadcast(np.array([3.0, 0.0, 60.0]), total_received_w=1.0)
-    dec = uav_step(state, bc, NeighbourSensor(state.position), P, CHANNEL, CONFIG)
+    dec = uav_step(state, bc, KdTreeSensor(state.position), P, CHANNEL, CONFIG)
     assert dec.action[0] == MOVE
     assert dec.position[0, 2] == pytest.approx(50.0)
 
@@ -126,7 +126,7 @@ def test_uav_step_height_stays_d_h_below_fbs():
 def test_uav_step_satisfied_uavs_hold():
     state = one_uav((0.0, 0.0, 40.0), 0.5)
     bc = Broadcast(np.array([0.0, 0.0, 50.0]), total_received_w=0.0)  # FBS 10 m overhead: rate is ample
-    dec = uav_step(state, bc, NeighbourSensor(state.position), P, CHANNEL, CONFIG)
+    dec = uav_step(state, bc, KdTreeSensor(state.position), P, CHANNEL, CONFIG)
     assert dec.rate_bps[0] > P.rate_min_bps
     assert dec.action[0] == HOLD and not dec.stuck[0]
 
@@ -135,7 +135,7 @@ def test_uav_step_is_stuck_without_actions():
     # gamma at the top and the FBS straight overhead at the margin: no move, no more power.
     state = one_uav((0.0, 0.0, 40.0), 0.95)
     bc = Broadcast(np.array([0.0, 0.0, 50.0]), total_received_w=10.0)  # huge interference
-    dec = uav_step(state, bc, NeighbourSensor(state.position), P, CHANNEL, CONFIG)
+    dec = uav_step(state, bc, KdTreeSensor(state.position), P, CHANNEL, CONFIG)
     assert dec.action[0] == HOLD and dec.stuck[0]
 
 
@@ -147,7 +147,7 @@ def test_uav_step_rows_are_independent():
     pos = np.column_stack([targets + rng.uniform(-50, 50, (m, 2)), rng.uniform(40, 80, m)])
     state = UavState(pos, rng.uniform(0, 0.9, m), targets, np.ones(m), np.arange(m))
     bc = Broadcast(np.array([500.0, 500.0, 95.0]), total_received_w=3e-4)
-    sensor = NeighbourSensor(pos)
+    sensor = KdTreeSensor(pos)
     full = uav_step(state, bc, sensor, P, CHANNEL, CONFIG)
     for k in range(m):
         alone = UavState(pos[k : k + 1], state.gamma[k : k + 1], targets[k : k + 1], np.ones(1), np.array([k]))
@@ -162,7 +162,7 @@ def test_move_blocked_by_neighbour():
     pos = np.array([[0.0, 0.0, 40.0], [42.0, 0.0, 40.0]])
     state = UavState(pos[:1], np.array([0.95]), np.zeros((1, 2)), np.ones(1), np.array([0]))
     bc = Broadcast(np.array([300.0, 0.0, 50.0]), total_received_w=1.0)
-    dec = uav_step(state, bc, NeighbourSensor(pos), P, CHANNEL, CONFIG)
+    dec = uav_step(state, bc, KdTreeSensor(pos), P, CHANNEL, CONFIG)
     assert dec.action[0] == HOLD and dec.stuck[0]
 
 
@@ -285,7 +285,7 @@ def test_sphere_move_grows_distance_to_target_by_step():
     state = one_uav((0.0, 0.0, 40.0), 0.95)
     bc = Broadcast(np.array([200.0, 0.0, 100.0]), total_received_w=1.0)
     config = StepConfig(step_gamma=0.05, step_move_m=5.0, move="sphere")
-    dec = uav_step(state, bc, NeighbourSensor(state.position), P, CHANNEL, config)
+    dec = uav_step(state, bc, KdTreeSensor(state.position), P, CHANNEL, config)
     assert dec.action[0] == MOVE
     assert np.linalg.norm(dec.position[0]) == pytest.approx(45.0)
 
@@ -298,17 +298,17 @@ def test_fbs_update_raises_sum_rate_and_respects_bounds():
     uavs = np.column_stack([rng.uniform(0, 1000, (6, 2)), rng.uniform(40, 60, 6)])
     gamma = np.full(6, 0.5)
     start = np.array([500.0, 500.0, 100.0])
-    before = optimise_fbs(start, uavs, gamma, P, CHANNEL, max_steps=0).rate_total_bps
+    before = optimise_fbs(start, uavs, gamma, P, CHANNEL, max_steps=0).value
     for rule in (None, FixedStep(alpha=1e-3)):
         out = optimise_fbs(start, uavs, gamma, P, CHANNEL, max_steps=200, rule=rule)
-        assert out.rate_total_bps >= before
+        assert out.value >= before
         assert uavs[:, 2].max() + P.d_h_m - 1e-12 <= out.fbs[2] <= P.h_max_m
     best = optimise_fbs(start, uavs, gamma, P, CHANNEL, max_steps=500, tol=1e-3)
     # No neighbouring point on a 1 m grid is better: a local maximum of R_t.
     for delta in np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1])).reshape(3, -1).T:
         p = np.clip(best.fbs + delta, [0, 0, uavs[:, 2].max() + 10], [1000, 1000, 100])
         ev = evaluate(Deployment.build(uavs[:, :2], uavs, gamma, p, P), P)
-        assert ev.rate_total_bps <= best.rate_total_bps * (1 + 1e-9)
+        assert ev.rate_total_bps <= best.value * (1 + 1e-9)
 
 
 def test_cli_solve_djrc_with_options(tmp_path, capsys):

@@ -232,6 +232,9 @@ def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: t
     from .solvers import solve, solver_class
 
     params, options = split_settings(settings)
+    progress = options.pop("progress", True)  # a bar on a terminal only; silent in pipes and CI
+    if not isinstance(progress, bool):
+        raise InputError(f"must be true or false, got {progress!r}", "--set", "progress")
     model = _channel(channel) if channel else None
     try:
         cls = solver_class(method)
@@ -247,9 +250,7 @@ def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: t
                 name,
             )
     cls.Options.parse(options, "--set")  # fail on bad options before any work
-    if "progress" in known:
-        options.setdefault("progress", True)  # a bar on a terminal only; silent in pipes and CI
-    result = solve(sc, method, channel=model, **options)
+    result = solve(sc, method, channel=model, progress=progress, **options)
     text = _result_json(result) if out else ""
     if out:
         _write(out, text)

@@ -2,36 +2,52 @@
 
 Each method lives in its own module and registers a solver class with
 :func:`register`. A solver class has an ``Options`` model (validated, unknown
-names rejected) and is built as ``Solver(scenario, options, channel)``; its
-``run()`` returns a :class:`~uavjrc.result.SolveResult`.
+names rejected), a ``label`` and a plot ``style``, and is built as
+``Solver(scenario, options, channel, warm_start=None)``. Every solver has the
+same lifecycle (:class:`~uavjrc.solvers.common.LifecycleSolver`):
+``setup()``, ``while has_next(): next()``, ``result()``; ``run(callback)``
+does all three and returns a :class:`~uavjrc.result.SolveResult`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+from collections.abc import Mapping
 from typing import Any, Protocol
 
 import numpy as np
 
 from ..channel import ChannelModel, make_channel
 from ..errors import InputError
+from ..progress import ProgressBar
 from ..result import SolveResult
 from ..scenario import Scenario
-from .common import SolverOptions
+from .common import Callback, Iterate, SolverOptions, WarmStart
 
 _REGISTRY: dict[str, type[Solver]] = {}
 _BUILTIN_MODULES = ("djrc", "froc", "orfc", "optimal")
 
 
 class Solver(Protocol):
-    """What :func:`solve` needs from a method."""
+    """What :func:`solve` needs from a method (:class:`~uavjrc.solvers.common.LifecycleSolver` provides it)."""
 
     name: str
     Options: type[SolverOptions]
 
-    def __init__(self, scenario: Scenario, options: SolverOptions, channel: ChannelModel) -> None: ...
+    def __init__(
+        self, scenario: Scenario, options: SolverOptions, channel: ChannelModel, *, warm_start: Any = None
+    ) -> None: ...
 
-    def run(self) -> SolveResult: ...
+    def setup(self) -> None: ...
+
+    def has_next(self) -> bool: ...
+
+    def next(self) -> None: ...
+
+    def result(self) -> SolveResult: ...
+
+    def run(self, callback: Callback | None = None) -> SolveResult: ...
 
 
 def register(cls: type[Solver]) -> type[Solver]:
@@ -67,7 +83,14 @@ def solver_class(method: str) -> type[Solver]:
 
 
 def solve(
-    scenario: Scenario, method: str = "djrc", *, channel: str | ChannelModel | None = None, **options: Any
+    scenario: Scenario,
+    method: str = "djrc",
+    *,
+    channel: str | Mapping[str, Any] | ChannelModel | None = None,
+    callback: Callback | None = None,
+    warm_start: WarmStart | None = None,
+    progress: bool = False,
+    **options: Any,
 ) -> SolveResult:
     """Plan a deployment for ``scenario`` with ``method``.
 
@@ -80,6 +103,15 @@ def solve(
     channel : str, mapping or ChannelModel, optional
         UAV-FBS channel model; overrides the scenario's (``scenario.channel``,
         the paper's ``'fixed'`` unless its file has a ``[channel]`` table).
+    callback : callable, optional
+        Called as ``callback(iterate)`` after every iteration with the
+        state it left (a :class:`~uavjrc.solvers.common.Iterate`).
+    warm_start : SolveResult or Deployment, optional
+        A deployment to start from, for methods that can use one (DJRC
+        starts the swarm there, FROC/ORFC take its FBS, the optimum adds it
+        as a start).
+    progress : bool
+        Draw a progress bar on a terminal (a :class:`~uavjrc.progress.ProgressBar` callback).
     **options
         The method's options (see each solver's ``Options``), e.g. ``max_iter``.
 
@@ -90,10 +122,24 @@ def solve(
     """
     cls = solver_class(method)
     opts = cls.Options.parse(options)
-    # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
-    # the answer is re-audited, and a non-finite one counts as a violation.
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        return cls(scenario, opts, scenario.channel if channel is None else make_channel(channel)).run()
+    model = scenario.channel if channel is None else make_channel(channel)
+    solver = cls(scenario, opts, model, warm_start=warm_start)
+    with contextlib.ExitStack() as stack:
+        if progress:
+            bar = stack.enter_context(ProgressBar(method))
+            callback = bar if callback is None else _both(bar, callback)
+        # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
+        # the answer is re-audited, and a non-finite one counts as a violation.
+        stack.enter_context(np.errstate(divide="ignore", invalid="ignore", over="ignore"))
+        return solver.run(callback)
+
+
+def _both(first: Callback, second: Callback) -> Callback:
+    def call(it: Iterate) -> Any:
+        first(it)
+        return second(it)
+
+    return call
 
 
 __all__ = ["Solver", "methods", "register", "solve", "solver_class"]

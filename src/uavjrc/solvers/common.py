@@ -1,8 +1,10 @@
-"""Pieces every solver shares: option models, the start layout (eq. 15) and FBS options."""
+"""Pieces every solver shares: option models, the lifecycle, the start layout (eq. 15) and FBS options."""
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -10,8 +12,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..channel import ChannelModel
 from ..errors import InputError
+from ..evaluation import Deployment
 from ..params import Params, pydantic_problem
-from ..result import History
+from ..result import History, SolveResult
 from ..scenario import Scenario
 from ..system import System, close_pairs, fbs_floor
 from .fbs import StepRule, make_rule
@@ -54,18 +57,133 @@ class FbsOptions(SolverOptions):
         return make_rule(self.fbs_rule, self.fbs_lr, self.fbs_max_step_m)
 
 
-class IterativeSolver:
-    """Shared set-up of the iterative methods: scenario, options, channel, parameters, history.
+@dataclass(frozen=True)
+class Iterate:
+    """What ``callback=`` sees after each iteration (like scipy's ``intermediate_result``).
 
-    ``options`` must have a ``history`` field (``auto``, ``full`` or ``totals``).
+    Attributes
+    ----------
+    method : str
+        The solver's registered name.
+    iteration : int
+        Iterations done so far.
+    uavs : ndarray (M, 3)
+        UAV positions [m].
+    gamma : ndarray (M,)
+        Power splits.
+    fbs : ndarray (3,)
+        FBS position [m].
+    eta_total : float
+        Total radar SNR eta_t (linear).
+    rate_total_bps : float
+        Sum rate R_t [bit/s].
+    n_satisfied : int
+        UAVs meeting R_min.
+    total : int or None
+        Most iterations the method may take (for a progress bar), if it has a limit.
+    state : object
+        The method's own state object (e.g. DJRC's :class:`~uavjrc.solvers.djrc.SwarmState`).
     """
 
-    def __init__(self, scenario: Scenario, options: Any, channel: ChannelModel):
+    method: str
+    iteration: int
+    uavs: Array
+    gamma: Array
+    fbs: Array
+    eta_total: float
+    rate_total_bps: float
+    n_satisfied: int
+    total: int | None
+    state: Any
+
+
+Callback = Callable[[Iterate], Any]
+
+
+class WarmStart(Protocol):
+    """A deployment to start from: a :class:`~uavjrc.result.SolveResult` or :class:`~uavjrc.evaluation.Deployment`."""
+
+    @property
+    def uavs(self) -> Array: ...
+
+    @property
+    def gamma(self) -> Array: ...
+
+    @property
+    def fbs(self) -> Array: ...
+
+
+class LifecycleSolver:
+    """The one lifecycle of every method, pymoo style: ``setup(); while has_next(): next(); result()``.
+
+    Subclasses set ``name`` and ``Options`` and implement :meth:`setup`,
+    :meth:`has_next`, :meth:`next`, :meth:`result` and :meth:`iterate`.
+    ``warm_start`` is a deployment to start from, for methods that can use
+    one (each says how in its docs); :meth:`check_warm_start` validates it.
+    """
+
+    name: str = "solver"
+    Options: type[SolverOptions] = SolverOptions
+
+    def __init__(self, scenario: Scenario, options: Any, channel: ChannelModel, *, warm_start: WarmStart | None = None):
         self.scenario = scenario
         self.options = options
         self.channel = channel
         self.params = scenario.params
         self.system = System(scenario.params, channel)
+        self.warm_start = None if warm_start is None else self.check_warm_start(warm_start)
+
+    def setup(self) -> None:  # pragma: no cover - abstract
+        """Build the start state."""
+        raise NotImplementedError
+
+    def has_next(self) -> bool:  # pragma: no cover - abstract
+        """Whether another iteration is due."""
+        raise NotImplementedError
+
+    def next(self) -> None:  # pragma: no cover - abstract
+        """One iteration (or the decision that the run has ended)."""
+        raise NotImplementedError
+
+    def result(self) -> SolveResult:  # pragma: no cover - abstract
+        """The audited answer."""
+        raise NotImplementedError
+
+    def iterate(self) -> Iterate:  # pragma: no cover - abstract
+        """The state after the latest iteration, as ``callback=`` sees it."""
+        raise NotImplementedError
+
+    def run(self, callback: Callback | None = None) -> SolveResult:
+        """``setup()``, then ``while has_next(): next()``, calling ``callback(iterate())`` after each iteration."""
+        self.setup()
+        seen = self.iterate().iteration
+        while self.has_next():
+            self.next()
+            now = self.iterate()
+            if callback is not None and now.iteration != seen:
+                callback(now)
+            seen = now.iteration
+        return self.result()
+
+    def check_warm_start(self, start: WarmStart) -> Deployment:
+        """``start`` as a deployment of this scenario (raises :class:`InputError` on a shape mismatch)."""
+        sc = self.scenario
+        try:
+            uavs, gamma, fbs = start.uavs, start.gamma, start.fbs
+        except AttributeError:
+            raise InputError("must have uavs, gamma and fbs (a result or a deployment)", None, "warm_start") from None
+        dep = Deployment.build(sc.targets, uavs, gamma, fbs, self.params, sc.weights, sc.rcs, source="warm_start")
+        return dep
+
+
+class IterativeSolver(LifecycleSolver):
+    """Shared set-up of the iterative methods: the lifecycle plus a per-iteration history.
+
+    ``options`` must have a ``history`` field (``auto``, ``full`` or ``totals``).
+    """
+
+    def __init__(self, scenario: Scenario, options: Any, channel: ChannelModel, *, warm_start: WarmStart | None = None):
+        super().__init__(scenario, options, channel, warm_start=warm_start)
         self.history = History.for_swarm(options.history, scenario.n_targets)
 
 

@@ -4,14 +4,18 @@ The algorithm is split the way it would run in the air:
 
 * :class:`UavState` is what each UAV knows of itself (row m of every array
   is UAV m's own data); :class:`Broadcast` is what the FBS sends to all;
-  :class:`NeighbourSensor` is the local collision-avoidance sensing of
-  nearby UAVs, the one thing beyond the broadcast a UAV uses (for C3).
+  a :class:`NeighbourSensor` (a protocol; :class:`KdTreeSensor` here) is
+  the local collision-avoidance sensing of nearby UAVs, the one thing
+  beyond the broadcast a UAV uses (for C3).
 * :func:`uav_step` is the UAV-side decision. It is written row-wise: no
   operation mixes rows, so UAV m's decision depends on its own row, the
   broadcast and its neighbour sensing only (the tests check this).
-* :func:`swarm_step` is one iteration ``state -> state``: broadcast, all
-  UAVs decide at once, simultaneous moves that end too close are undone,
-  then the FBS solves P2.
+* :func:`swarm_step` is one iteration ``state -> state`` in three phases:
+  :func:`observe` (the FBS measures and broadcasts, each UAV senses its
+  neighbours), :func:`decide` (every UAV's :func:`uav_step` from what it
+  was told) and :func:`apply` (the moves, the explicit C3 repair round that
+  undoes simultaneous moves ending too close, then the FBS update P2). A
+  distributed runtime replaces :func:`observe` by messages.
 * :class:`DJRC` drives it, pymoo style: ``while has_next(): next()``.
 
 Every step is O(M) numpy work plus O(M log M) k-d tree queries.
@@ -19,16 +23,14 @@ Every step is O(M) numpy work plus O(M log M) k-d tree queries.
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
 from scipy.spatial import cKDTree
-from tqdm import tqdm
 
 from .. import model
 from ..channel import ChannelModel
@@ -38,7 +40,7 @@ from ..result import SolveResult
 from ..scenario import Scenario
 from ..system import System, close_pairs
 from . import register
-from .common import FbsOptions, IterativeSolver, initial_fbs, start_positions
+from .common import FbsOptions, Iterate, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs
 
 Array = NDArray[np.float64]
@@ -57,7 +59,6 @@ class DjrcOptions(FbsOptions):
     history: Literal["auto", "full", "totals"] = Field(
         "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
     )
-    progress: bool = Field(False, description="show a progress bar on a terminal (stderr)")
 
 
 # --- what a UAV knows and hears --------------------------------------------------------
@@ -106,8 +107,21 @@ class Broadcast:
     total_received_w: float
 
 
-class NeighbourSensor:
-    """Local sensing of other UAVs' current positions (for C3), via a k-d tree."""
+@runtime_checkable
+class NeighbourSensor(Protocol):
+    """Local sensing of other UAVs' current positions (for C3)."""
+
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        """Distance from each point (n, 3) [m] to the nearest UAV other than its owner (n,) [m].
+
+        Only neighbours within ``radius`` [m] need be sensed; a farther one
+        reads as ``inf``.
+        """
+        ...
+
+
+class KdTreeSensor:
+    """:class:`NeighbourSensor` of a whole swarm in one process, via a k-d tree of its positions (M, 3) [m]."""
 
     def __init__(self, positions: Array):
         self._tree = cKDTree(positions)
@@ -149,6 +163,10 @@ class StepConfig:
     step_gamma: float
     step_move_m: float
     move: str
+
+    @classmethod
+    def from_options(cls, options: DjrcOptions) -> StepConfig:
+        return cls(options.step_gamma, options.step_move_m, options.move)
 
 
 def _reward(rate_now: Array, rate_new: Array, snr_now: Array, snr_new: Array) -> Array:
@@ -280,12 +298,27 @@ def measure(state: SwarmState, params: Params, channel: ChannelModel) -> Broadca
     return Broadcast(fbs=state.fbs.copy(), total_received_w=total)
 
 
-def swarm_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcOptions) -> SwarmState:
-    """One DJRC iteration: broadcast, simultaneous UAV decisions, C3 repair, FBS update (P2)."""
-    config = StepConfig(options.step_gamma, options.step_move_m, options.move)
-    broadcast = measure(state, params, channel)
-    sensor = NeighbourSensor(state.uavs.position)
-    decision = uav_step(state.uavs, broadcast, sensor, params, channel, config)
+@dataclass(frozen=True)
+class Observation:
+    """What the swarm learns in one iteration before deciding: the FBS's broadcast and the neighbour sensing."""
+
+    broadcast: Broadcast
+    sensor: NeighbourSensor
+
+
+def observe(state: SwarmState, system: System) -> Observation:
+    """Phase 1: the FBS measures and broadcasts; each UAV senses its neighbours (a k-d tree here)."""
+    return Observation(measure(state, system.params, system.channel), KdTreeSensor(state.uavs.position))
+
+
+def decide(state: SwarmState, observation: Observation, system: System, config: StepConfig) -> Decision:
+    """Phase 2: every UAV's :func:`uav_step`, all at once, from what it observed."""
+    return uav_step(state.uavs, observation.broadcast, observation.sensor, system.params, system.channel, config)
+
+
+def apply(state: SwarmState, decision: Decision, system: System, options: DjrcOptions) -> SwarmState:
+    """Phase 3: the moves, the explicit C3 repair round (:func:`undo_close_moves`), then the FBS update (P2)."""
+    params = system.params
     movers = decision.action == MOVE
     undo = undo_close_moves(decision.position, movers, params.d_g_m)
     position = np.where(undo[:, None], state.uavs.position, decision.position)
@@ -295,7 +328,7 @@ def swarm_step(state: SwarmState, params: Params, channel: ChannelModel, options
         position,
         decision.gamma,
         params,
-        channel,
+        system.channel,
         max_steps=options.fbs_steps,
         tol=options.fbs_tol,
         rule=options.step_rule(),
@@ -306,6 +339,13 @@ def swarm_step(state: SwarmState, params: Params, channel: ChannelModel, options
     return SwarmState(
         uavs, fbs.fbs, state.iteration + 1, len(stuck), tuple(int(k) for k in stuck[:50]), acted, fbs.trial_m
     )
+
+
+def swarm_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcOptions) -> SwarmState:
+    """One DJRC iteration: :func:`observe`, :func:`decide`, :func:`apply`."""
+    system = System(params, channel)
+    observation = observe(state, system)
+    return apply(state, decide(state, observation, system, StepConfig.from_options(options)), system, options)
 
 
 @dataclass(frozen=True)
@@ -348,8 +388,8 @@ class DJRC(IterativeSolver):
     name = "djrc"
     Options = DjrcOptions
 
-    def __init__(self, scenario: Scenario, options: DjrcOptions, channel: ChannelModel):
-        super().__init__(scenario, options, channel)
+    def __init__(self, scenario: Scenario, options: DjrcOptions, channel: ChannelModel, **kwargs: Any):
+        super().__init__(scenario, options, channel, **kwargs)
         self.state: SwarmState | None = None
         self.status: str | None = None
         self.message = ""
@@ -357,14 +397,25 @@ class DJRC(IterativeSolver):
 
     # --- pymoo-style loop ----------------------------------------------------------------
     def setup(self) -> None:
-        """Algorithm 1 lines 1-2: start positions, gamma = 0, FBS by eq. (15)."""
+        """Algorithm 1 lines 1-2: start positions, gamma = 0, FBS by eq. (15).
+
+        With ``warm_start`` the swarm starts from its positions, power splits and FBS instead.
+        """
         self._started = time.perf_counter()
         p, sc = self.params, self.scenario
-        positions, unresolved = start_positions(sc.targets, p)
-        uavs = UavState(positions, np.zeros(sc.n_targets), sc.targets, sc.rcs, np.arange(sc.n_targets))
-        self.state = SwarmState(uavs, initial_fbs(sc.targets, positions[:, 2], p), 0)
+        if self.warm_start is not None:
+            positions, gamma, fbs = self.warm_start.uavs, self.warm_start.gamma, self.warm_start.fbs
+            unresolved = sorted({int(k) for k in self.system.close_pairs(positions)[0].ravel()})
+        else:
+            positions, unresolved = start_positions(sc.targets, p)
+            gamma, fbs = np.zeros(sc.n_targets), initial_fbs(sc.targets, positions[:, 2], p)
+        uavs = UavState(positions, gamma, sc.targets, sc.rcs, np.arange(sc.n_targets))
+        self.state = SwarmState(uavs, fbs, 0)
         self._record()
-        if unresolved:
+        if unresolved and self.warm_start is not None:
+            self.status = "infeasible"
+            self.message = f"the warm start breaks C3: UAVs {_names(unresolved)} are closer than d_g = {p.d_g_m:g} m"
+        elif unresolved:
             self.status = "infeasible"
             self.message = (
                 f"targets too crowded to start apart: UAVs {_names(unresolved)} cannot be "
@@ -394,16 +445,21 @@ class DJRC(IterativeSolver):
             self.status = "infeasible"
             self.message = self._stuck_message()
 
-    def run(self) -> SolveResult:
-        """``setup()``, then ``while has_next(): next()``, then the audited result."""
-        self.setup()
-        show = self.options.progress and sys.stderr.isatty()
-        with tqdm(total=self.options.max_iter, desc="DJRC", unit="it", disable=not show, leave=False) as bar:
-            while self.has_next():
-                self.next()
-                bar.set_postfix_str(f"{self._last.n_satisfied}/{self.scenario.n_targets} meet R_min", refresh=False)
-                bar.update(1)
-        return self.result()
+    def iterate(self) -> Iterate:
+        assert self.state is not None
+        u, last = self.state.uavs, self._last
+        return Iterate(
+            self.name,
+            self.state.iteration,
+            u.position,
+            u.gamma,
+            self.state.fbs,
+            last.eta_total,
+            last.rate_total_bps,
+            last.n_satisfied,
+            self.options.max_iter,
+            self.state,
+        )
 
     def result(self) -> SolveResult:
         assert self.state is not None and self.status is not None
@@ -468,10 +524,16 @@ __all__ = [
     "Broadcast",
     "Decision",
     "DjrcOptions",
+    "KdTreeSensor",
     "NeighbourSensor",
+    "Observation",
+    "StepConfig",
     "SwarmState",
     "UavState",
+    "apply",
+    "decide",
     "measure",
+    "observe",
     "swarm_step",
     "uav_step",
     "undo_close_moves",

@@ -1,18 +1,22 @@
-"""FBS placement, problem P2: maximise the sum rate R_t over the FBS position.
+"""FBS placement, problem P2: maximise an objective (the sum rate R_t by default) over the FBS position.
 
-Projected gradient ascent with the exact gradient of
-:func:`uavjrc.model.sum_rate_and_grad`, on the box ``[X_min, X_max] x
-[Y_min, Y_max] x [max_m H_m + d_h, H_max]``. The step-size rule is a
-strategy object: :class:`FixedStep` is the paper's ``L += alpha grad f``;
+Projected gradient ascent on the box ``[X_min, X_max] x [Y_min, Y_max] x
+[max_m H_m + d_h, H_max]``. Both the objective and the step-size rule are
+strategy objects. An :class:`FbsObjective` is built from the UAVs' state
+(positions and power splits) and offers ``value(fbs)`` and
+``value_and_grad(fbs)`` with an exact gradient; :class:`SumRate` (the
+paper's P2, with the gradient of :func:`uavjrc.model.sum_rate_and_grad`) is
+the default, and any other objective drops in unchanged. The step rule:
+:class:`FixedStep` is the paper's ``L += alpha grad f``;
 :class:`BacktrackingStep` (the default) walks along the gradient direction a
-distance capped in metres and halves it until R_t rises, which works at any
+distance capped in metres and halves it until the objective rises, which works at any
 scale of the rate without tuning alpha.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,8 +53,25 @@ class FbsBounds:
         return np.where(blocked, 0.0, grad)
 
 
+@runtime_checkable
+class FbsObjective(Protocol):
+    """What the FBS maximises over its position (3,) [m], for UAVs held fixed.
+
+    An objective is built from the UAVs' state (positions (M, 3) [m] and
+    power splits (M,)), e.g. ``SumRate(uavs, gamma, params, channel)``.
+    """
+
+    def value(self, fbs: Array) -> float:
+        """The objective with the FBS at ``fbs``."""
+        ...
+
+    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+        """The objective and its exact gradient with respect to ``fbs`` (3,) (per metre)."""
+        ...
+
+
 class SumRate:
-    """R_t and its gradient as a function of the FBS position, for fixed UAVs.
+    """P2: the sum rate R_t [bit/s] and its gradient [bit/s/m] as a function of the FBS position.
 
     Parameters
     ----------
@@ -58,6 +79,8 @@ class SumRate:
         UAV positions [m].
     gamma : ndarray (M,)
         Power split factors.
+    params : Params
+    channel : ChannelModel
     """
 
     def __init__(self, uavs: Array, gamma: Array, params: Params, channel: ChannelModel):
@@ -65,22 +88,19 @@ class SumRate:
         self.received_unit = model.comm_power(gamma, params) * params.gain_uav_tx * params.gain_fbs_rx
         self.params = params
         self.channel = channel
-        self.evaluations = 0
 
     def value(self, fbs: Array) -> float:
         """R_t [bit/s] with the FBS at ``fbs``."""
-        self.evaluations += 1
         return model.sum_rate(self.received_unit, self.uavs - fbs, self.params, self.channel)
 
     def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
         """R_t [bit/s] and its gradient [bit/s/m]."""
-        self.evaluations += 1
         return model.sum_rate_and_grad(self.received_unit, self.uavs - fbs, self.params, self.channel)
 
 
 @dataclass
 class Ascent:
-    """State of the ascent, passed from step to step: point [m], R_t, projected gradient, trial length [m]."""
+    """State of the ascent, passed from step to step: point [m], objective, projected gradient, trial length [m]."""
 
     point: Array
     value: float
@@ -89,9 +109,9 @@ class Ascent:
 
 
 class StepRule(Protocol):
-    """One ascent step ``state -> state``; returning the same point means no step improves R_t."""
+    """One ascent step ``state -> state`` of any objective; returning the same point means no step improves it."""
 
-    def step(self, f: SumRate, bounds: FbsBounds, state: Ascent) -> Ascent: ...
+    def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent: ...
 
 
 @dataclass(frozen=True)
@@ -100,7 +120,7 @@ class FixedStep:
 
     alpha: float = 1e-3
 
-    def step(self, f: SumRate, bounds: FbsBounds, state: Ascent) -> Ascent:
+    def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent:
         new = bounds.project(state.point + self.alpha * state.grad)
         value, grad = f.value_and_grad(new)
         return Ascent(new, value, bounds.projected_gradient(new, grad), state.trial_m)
@@ -108,18 +128,18 @@ class FixedStep:
 
 @dataclass(frozen=True)
 class BacktrackingStep:
-    """Move along the gradient at most ``max_step_m``; halve until R_t rises (Armijo).
+    """Move along the gradient at most ``max_step_m``; halve until the objective rises (Armijo).
 
     The trial length starts at twice the last accepted one (capped), so a
     warm-started FBS near its optimum spends few evaluations. Returns the
-    unchanged point when no step of at least ``min_step_m`` improves R_t.
+    unchanged point when no step of at least ``min_step_m`` improves the objective.
     """
 
     max_step_m: float = 10.0
     min_step_m: float = 0.01
     armijo: float = 1e-4
 
-    def step(self, f: SumRate, bounds: FbsBounds, state: Ascent) -> Ascent:
+    def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent:
         direction = state.grad / np.linalg.norm(state.grad)
         length = min(state.trial_m, self.max_step_m)
         while length >= self.min_step_m:
@@ -135,14 +155,10 @@ class BacktrackingStep:
 
 @dataclass(frozen=True)
 class FbsOutcome:
-    """Result of :func:`optimise_fbs`: position [m], R_t [bit/s], projected-gradient norm, steps,
-    objective evaluations and the next trial step length [m]."""
+    """Result of :func:`optimise_fbs`: FBS position [m], the objective there and the next trial step length [m]."""
 
     fbs: Array
-    rate_total_bps: float
-    grad_norm: float
-    steps: int
-    evaluations: int
+    value: float
     trial_m: float
 
 
@@ -157,17 +173,20 @@ def optimise_fbs(
     tol: float = 1.0,
     rule: StepRule | None = None,
     trial_m: float | None = None,
+    objective: FbsObjective | None = None,
 ) -> FbsOutcome:
-    """Solve P2 from ``fbs`` by projected gradient ascent.
+    """Maximise ``objective`` (P2's sum rate by default) over the FBS position from ``fbs``.
 
-    Stops when the projected gradient norm falls below ``tol`` [bit/s/m],
-    when no step improves R_t, or after ``max_steps`` steps (T_F).
-    ``trial_m`` is the first trial step length of the backtracking rule
-    (callers that warm-start pass back :attr:`FbsOutcome.trial_m`).
+    Projected gradient ascent; stops when the projected gradient norm falls
+    below ``tol`` (bit/s/m for the sum rate), when no step improves the
+    objective, or after ``max_steps`` steps (T_F). ``trial_m`` is the first
+    trial step length of the backtracking rule (callers that warm-start
+    pass back :attr:`FbsOutcome.trial_m`). ``objective`` must be built from
+    the same ``uavs`` (and ``gamma``); they also set the FBS floor.
     """
     rule = rule or BacktrackingStep()
     bounds = FbsBounds.for_uavs(uavs, params)
-    f = SumRate(uavs, gamma, params, channel)
+    f = objective if objective is not None else SumRate(uavs, gamma, params, channel)
     point = bounds.project(np.asarray(fbs, dtype=float))
     value, grad = f.value_and_grad(point)
     state = Ascent(point, value, bounds.projected_gradient(point, grad), trial_m or np.inf)
@@ -179,7 +198,7 @@ def optimise_fbs(
         state = new
         if not moved:
             break
-    return FbsOutcome(state.point, state.value, float(np.linalg.norm(state.grad)), steps, f.evaluations, state.trial_m)
+    return FbsOutcome(state.point, state.value, state.trial_m)
 
 
 def make_rule(name: str, lr: float, max_step_m: float) -> StepRule:
@@ -189,3 +208,17 @@ def make_rule(name: str, lr: float, max_step_m: float) -> StepRule:
     if name == "backtracking":
         return BacktrackingStep(max_step_m=max_step_m)
     raise ValueError(f"unknown fbs_rule {name!r}; choose 'backtracking' or 'fixed'")
+
+
+__all__ = [
+    "Ascent",
+    "BacktrackingStep",
+    "FbsBounds",
+    "FbsObjective",
+    "FbsOutcome",
+    "FixedStep",
+    "StepRule",
+    "SumRate",
+    "make_rule",
+    "optimise_fbs",
+]

@@ -46,12 +46,12 @@ from pydantic import Field, field_validator
 from scipy.optimize import minimize
 
 from ..channel import ChannelModel
-from ..evaluation import Deployment, evaluate
+from ..evaluation import Deployment
 from ..result import History, SolveResult, summarise_violations
 from ..scenario import Scenario
 from ..system import close_pairs, fbs_floor
 from . import methods, register, solve
-from .common import SolverOptions, start_positions
+from .common import Iterate, LifecycleSolver, SolverOptions, start_positions
 from .nlp import FullProblem, ReducedProblem
 
 try:  # optional: SLSQP's small dense solves run several times faster on one BLAS thread
@@ -189,8 +189,12 @@ def random_starts(scenario: Scenario, count: int, seed: int) -> list[Start]:
 
 
 @register
-class Optimal:
+class Optimal(LifecycleSolver):
     """Centralised multi-start SLSQP reference for problem P.
+
+    The lifecycle: :meth:`setup` gathers the starts; each :meth:`next`
+    audits one start as is, polished and (if needed) polished again;
+    :meth:`result` keeps the best feasible candidate.
 
     Parameters
     ----------
@@ -200,6 +204,8 @@ class Optimal:
     warm_starts : mapping of str to SolveResult, optional
         Answers already computed (e.g. by :func:`uavjrc.experiments.compare.compare`),
         used as starts in place of running those seed methods again.
+    warm_start : SolveResult or Deployment, optional
+        One more start (labelled ``warm``), tried first.
     """
 
     name = "optimal"
@@ -211,11 +217,9 @@ class Optimal:
         options: OptimalOptions,
         channel: ChannelModel,
         warm_starts: Mapping[str, SolveResult] | None = None,
+        **kwargs: Any,
     ):
-        self.scenario = scenario
-        self.options = options
-        self.channel = channel
-        self.params = scenario.params
+        super().__init__(scenario, options, channel, **kwargs)
         self.warm_starts = dict(warm_starts or {})
         self.plain = FullProblem(scenario, channel, 0.0)  # untightened, to measure violations
         self.problem, self.strict = self._problems()
@@ -232,8 +236,11 @@ class Optimal:
         return FullProblem(sc, ch, o.margin), FullProblem(sc, ch, strict_margin)
 
     def starts(self) -> list[Start]:
-        """The seed methods' answers, the hub starts, then the seeded random starts."""
+        """The warm start, the seed methods' answers, the hub starts, then the seeded random starts."""
         o, out = self.options, []
+        if self.warm_start is not None:
+            w = self.warm_start
+            out.append(Start("warm", w.uavs.copy(), w.gamma.copy(), w.fbs.copy()))
         for method in o.seed_methods:
             res = self.warm_starts.get(method) or solve(self.scenario, method, channel=self.channel)
             out.append(Start(method, res.uavs.copy(), res.gamma.copy(), res.fbs.copy()))
@@ -305,7 +312,7 @@ class Optimal:
 
     def audit(self, start: Start, report: dict[str, Any]) -> Candidate:
         """Independent verdict on a deployment by :func:`uavjrc.evaluation.evaluate`."""
-        ev = evaluate(self._deployment(start), self.params, self.channel)
+        ev = self.system.evaluate(self._deployment(start))
         violation = self.plain.violation(self.plain.encode(start.uavs, start.gamma, start.fbs))
         return Candidate(start.label, start, ev.objective, ev.feasible, violation, report)
 
@@ -325,20 +332,48 @@ class Optimal:
             out.append(self.audit(strict, {"polished": True, **report}))
         return out
 
-    def run(self) -> SolveResult:
-        """Every start as is and polished; the best feasible candidate (else the least violating)."""
-        started = time.perf_counter()
-        starts = self.starts()
+    # --- the lifecycle: one start per iteration ----------------------------------------
+    def setup(self) -> None:
+        self._started = time.perf_counter()
+        self.start_list = self.starts()
+        self.candidates: list[Candidate] = []
+        self.done = 0
+
+    def has_next(self) -> bool:
+        return self.done < len(self.start_list)
+
+    def next(self) -> None:
+        """Audit the next start as is and polished."""
         with single_blas_thread():
-            candidates = [c for start in starts for c in self.candidates_from(start)]  # a handful of starts
-        best, status, message = self._choose(candidates, len(starts))
+            self.candidates += self.candidates_from(self.start_list[self.done])
+        self.done += 1
+
+    def iterate(self) -> Iterate:
+        """The best candidate so far (feasible ones first), after ``done`` starts."""
+        m = self.scenario.n_targets
+        if not self.candidates:
+            return Iterate(
+                self.name, 0, np.zeros((m, 3)), np.zeros(m), np.zeros(3), 0.0, 0.0, 0, len(self.start_list), []
+            )
+        pool = [c for c in self.candidates if c.feasible] or self.candidates
+        best = max(pool, key=lambda c: c.objective).start
+        ev = self.system.evaluate(self._deployment(best))
+        figures = (ev.eta_total, ev.rate_total_bps, ev.n_rate_satisfied)
+        return Iterate(
+            self.name, self.done, best.uavs, best.gamma, best.fbs, *figures, len(self.start_list), self.candidates
+        )
+
+    def result(self) -> SolveResult:
+        """The best feasible candidate (else the least violating)."""
+        candidates = self.candidates
+        best, status, message = self._choose(candidates, len(self.start_list))
         dep = self._deployment(best.start)
         info = {
             "formulation": type(self.problem).__name__,
             "best_start": best.label,
             "candidates": [c.summary() for c in candidates],
         }
-        ev = evaluate(dep, self.params, self.channel)
+        ev = self.system.evaluate(dep)
         history = History(mode="totals")
         history.record(ev.eta_total, ev.rate_total_bps, ev.n_rate_satisfied, dep.uavs, dep.gamma, dep.fbs)
         return SolveResult.build(
@@ -349,7 +384,7 @@ class Optimal:
             dep,
             self.params,
             history=history,
-            elapsed_s=time.perf_counter() - started,
+            elapsed_s=time.perf_counter() - self._started,
             options=self.options.model_dump(),
             info=info,
             channel=self.channel,
@@ -370,7 +405,7 @@ class Optimal:
             )
             return best, "converged", message
         best = min(candidates, key=lambda c: c.violation)
-        ev = evaluate(self._deployment(best.start), self.params, self.channel)
+        ev = self.system.evaluate(self._deployment(best.start))
         message = (
             f"no start led to a feasible deployment; least violating is {best.label} "
             f"({summarise_violations(ev.violations)}); raise starts, lower rate_min_bps or raise p_total_w"

@@ -39,7 +39,7 @@ from ..params import Params
 from ..result import SolveResult, summarise_violations
 from ..scenario import Scenario
 from ..system import close_pairs
-from .common import FbsOptions, IterativeSolver, initial_fbs, start_positions
+from .common import FbsOptions, Iterate, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs
 
 Array = NDArray[np.float64]
@@ -253,19 +253,21 @@ class PathBaseline(IterativeSolver):
     """Driver shared by FROC and ORFC: alternate UAV placement on the paths and P2.
 
     Subclasses set ``name`` and ``Options`` and implement :meth:`place`.
-    The loop: start layout, FBS by eq. (15), a first placement; then
-    repeatedly update the FBS by P2 and place every UAV on its path to the
-    new FBS, until an update moves the FBS less than ``fbs_move_tol_m`` (one
+    The loop (:meth:`setup`, then :meth:`next` while :meth:`has_next`):
+    start layout, FBS by eq. (15), a first placement; then repeatedly
+    update the FBS by P2 and place every UAV on its path to the new FBS,
+    until an update moves the FBS less than ``fbs_move_tol_m`` (one
     iteration and one history entry per update). The answer is the last
     placement, so the UAVs sit exactly where the rule wants them for the
-    final FBS.
+    final FBS. A ``warm_start`` gives the first FBS position instead of
+    eq. (15) (the UAVs' paths always start at the start layout).
     """
 
     name = "path"
     Options: type[PathOptions] = PathOptions
 
-    def __init__(self, scenario: Scenario, options: PathOptions, channel: ChannelModel):
-        super().__init__(scenario, options, channel)
+    def __init__(self, scenario: Scenario, options: PathOptions, channel: ChannelModel, **kwargs: Any):
+        super().__init__(scenario, options, channel, **kwargs)
         m = scenario.n_targets
         self.gamma = np.full(m, options.gamma_fixed)
         self.ground = np.column_stack([scenario.targets, np.zeros(m)])
@@ -274,40 +276,69 @@ class PathBaseline(IterativeSolver):
         """Put every UAV on its path towards ``fbs``."""
         raise NotImplementedError
 
-    def run(self) -> SolveResult:
-        """Alternate placement and P2 to a fixed point, then audit the deployment."""
-        started = time.perf_counter()
-        p, opts = self.params, self.options
-        start, unresolved = start_positions(self.scenario.targets, p)
-        fbs = initial_fbs(self.scenario.targets, start[:, 2], p)
-        self._record(start, fbs)
-        fixed_point, iterations = False, 0
-        placement = self.place(start, fbs)
-        while iterations < opts.max_iter:
-            new_fbs = self._update_fbs(fbs, placement.positions)
-            moved = float(np.linalg.norm(new_fbs - fbs))
-            fbs = new_fbs
-            # Placement always follows the FBS update, so the answer has the UAVs exactly where the
-            # rule wants them for the final FBS (and the FBS margin holds by construction).
-            placement = self.place(start, fbs)
-            iterations += 1
-            self._record(placement.positions, fbs)
-            if moved < opts.fbs_move_tol_m and placement.converged:
-                fixed_point = True
-                break
-        sc = self.scenario
-        dep = Deployment(sc.targets, placement.positions, self.gamma, fbs, sc.weights, sc.rcs)
-        status, message = self._verdict(dep, fixed_point and placement.converged, iterations, unresolved, placement)
-        info: dict[str, Any] = {**placement.info, "start_unresolved_uavs": unresolved, "path_s": placement.s.tolist()}
+    # --- the lifecycle: alternate placement and P2 to a fixed point ---------------------
+    def setup(self) -> None:
+        """Start layout, FBS by eq. (15) (or the ``warm_start``'s FBS) and a first placement."""
+        self._started = time.perf_counter()
+        p = self.params
+        self.start, self.unresolved = start_positions(self.scenario.targets, p)
+        if self.warm_start is not None:
+            self.fbs = self.warm_start.fbs.copy()
+        else:
+            self.fbs = initial_fbs(self.scenario.targets, self.start[:, 2], p)
+        self._record(self.start, self.fbs)
+        self.iterations, self.fixed_point = 0, False
+        self.placement = self.place(self.start, self.fbs)
+
+    def has_next(self) -> bool:
+        return not self.fixed_point and self.iterations < self.options.max_iter
+
+    def next(self) -> None:
+        """One alternation: the FBS update (P2), then every UAV placed for the new FBS."""
+        new_fbs = self._update_fbs(self.fbs, self.placement.positions)
+        moved = float(np.linalg.norm(new_fbs - self.fbs))
+        self.fbs = new_fbs
+        # Placement always follows the FBS update, so the answer has the UAVs exactly where the
+        # rule wants them for the final FBS (and the FBS margin holds by construction).
+        self.placement = self.place(self.start, self.fbs)
+        self.iterations += 1
+        self._record(self.placement.positions, self.fbs)
+        self.fixed_point = moved < self.options.fbs_move_tol_m and self.placement.converged
+
+    def iterate(self) -> Iterate:
+        eta, rate, n_ok = self._last
+        return Iterate(
+            self.name,
+            self.iterations,
+            self.placement.positions,
+            self.gamma,
+            self.fbs,
+            eta,
+            rate,
+            n_ok,
+            self.options.max_iter,
+            self.placement,
+        )
+
+    def result(self) -> SolveResult:
+        """The last placement and FBS, audited."""
+        p, opts, sc, placement = self.params, self.options, self.scenario, self.placement
+        dep = Deployment(sc.targets, placement.positions, self.gamma, self.fbs, sc.weights, sc.rcs)
+        status, message = self._verdict(dep, self.fixed_point, self.iterations, self.unresolved, placement)
+        info: dict[str, Any] = {
+            **placement.info,
+            "start_unresolved_uavs": self.unresolved,
+            "path_s": placement.s.tolist(),
+        }
         return SolveResult.build(
             self.name,
             status,
             message,
-            iterations,
+            self.iterations,
             dep,
             p,
             history=self.history,
-            elapsed_s=time.perf_counter() - started,
+            elapsed_s=time.perf_counter() - self._started,
             options=opts.model_dump(),
             info=info,
             channel=self.channel,
@@ -325,7 +356,8 @@ class PathBaseline(IterativeSolver):
         rate = system.rates(uavs, self.gamma, fbs)
         snr = system.radar_snr(self.gamma, model.target_distance(uavs, self.ground), self.scenario.rcs)
         n_ok = int(np.count_nonzero(system.meets_rate(rate)))
-        self.history.record(float(snr.sum()), float(rate.sum()), n_ok, uavs, self.gamma, fbs)
+        self._last = (float(snr.sum()), float(rate.sum()), n_ok)
+        self.history.record(*self._last, uavs, self.gamma, fbs)
 
     def _verdict(
         self, dep: Deployment, fixed_point: bool, iterations: int, unresolved: list[int], placement: Placement
