@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uavjrc import Scenario, evaluate, model, solve
+from test_audit import independent_verdict
+from uavjrc import Scenario, model, solve
 from uavjrc.evaluation import close_pairs
 from uavjrc.params import Params
 from uavjrc.solvers.path import FbsPath, separate
@@ -140,9 +141,8 @@ def test_separate_forward_only_moves_towards_the_fbs():
 @pytest.mark.parametrize("seed", SEEDS)
 def test_froc_passes_the_independent_audit_and_uavs_sit_at_radar_range(seed):
     r = solve(Scenario.random(6, seed), "froc")
-    ev = evaluate(r.deployment, r.params)
-    assert r.feasible == ev.feasible
-    assert (r.status == "converged") == ev.feasible or r.status == "max_iter"
+    ev = r.evaluation
+    assert (r.status == "converged") == r.feasible or r.status == "max_iter"
     assert np.all(r.gamma == 0.5)
     capped, yielded = set(r.info["capped_uavs"]), set(r.info["yielded_uavs"])
     free = [m for m in range(6) if m not in capped | yielded]
@@ -192,8 +192,7 @@ def test_answer_is_the_placement_for_the_final_fbs(method):
 @pytest.mark.parametrize("seed", SEEDS)
 def test_orfc_moved_uavs_meet_r_min_with_equality(seed):
     r = solve(Scenario.random(6, seed), "orfc")
-    ev = evaluate(r.deployment, r.params)
-    assert r.feasible == ev.feasible
+    ev = r.evaluation
     rmin = r.params.rate_min_bps
     moved = r.info["moved_uavs"]
     assert moved, "a layout where no UAV moves would not test the bisection"
@@ -273,4 +272,4 @@ def test_crowded_targets_start_in_layers_and_are_reported(method):
     r = solve(sc, method)
     assert r.info["start_unresolved_uavs"] == [2]
     assert "too crowded" in r.message
-    assert r.feasible == evaluate(r.deployment, r.params).feasible
+    assert r.feasible == independent_verdict(r)

@@ -8,7 +8,8 @@ import math
 
 import pytest
 
-from uavjrc import InputError, Scenario, evaluate
+from test_audit import independent_verdict
+from uavjrc import InputError, Scenario
 from uavjrc.cli import main
 from uavjrc.experiments.compare import CSV_FIELDS, compare, route_options
 
@@ -25,10 +26,9 @@ def test_rows_follow_the_methods_and_audit_independently(table):
     assert [r.method for r in table.rows] == ALL
     for r in table.rows:
         res = table.results[r.method]
-        ev = evaluate(res.deployment, res.params)
-        assert r.feasible == ev.feasible == res.feasible
-        assert r.eta_total_db == pytest.approx(ev.eta_total_db)
-        assert r.rate_total_mbps == pytest.approx(ev.rate_total_bps / 1e6)
+        assert r.feasible == res.feasible == independent_verdict(res)
+        assert r.eta_total_db == pytest.approx(res.eta_total_db)
+        assert r.rate_total_mbps == pytest.approx(res.rate_total_bps / 1e6)
         assert r.status == res.status and r.iterations == res.iterations
 
 

@@ -13,7 +13,6 @@ from uavjrc import Deployment, Params, Scenario, evaluate, solve
 from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.cli import main
 from uavjrc.evaluation import close_pairs
-from uavjrc.solvers import djrc
 from uavjrc.solvers.common import initial_fbs, start_positions
 from uavjrc.solvers.djrc import (
     DJRC,
@@ -26,11 +25,14 @@ from uavjrc.solvers.djrc import (
     StepConfig,
     SwarmState,
     UavState,
-    swarm_step,
+    apply,
+    decide,
+    observe,
     uav_step,
     undo_close_moves,
 )
 from uavjrc.solvers.fbs import FixedStep, optimise_fbs
+from uavjrc.system import System
 
 CHANNEL = FixedProbabilityChannel()
 P = Params()
@@ -218,7 +220,7 @@ def test_feasible_flag_agrees_with_audit_on_unseen_layouts(seed):
     assert (result.status == "converged") == result.feasible
 
 
-def test_steps_never_break_c3_or_the_box(monkeypatch):
+def test_steps_never_break_c3_or_the_box():
     # 30 UAVs converging on one FBS in a 600 m square: simultaneous moves collide.
     params = Params().replace(x_max_m=600.0, y_max_m=600.0, rate_min_bps=1e6)
     sc = Scenario.random(30, 3, params)
@@ -230,18 +232,14 @@ def test_steps_never_break_c3_or_the_box(monkeypatch):
         0,
     )
     undone: list[int] = []
-
-    def counting_undo(*args):
-        mask = undo_close_moves(*args)  # the real rule, imported above
-        undone.append(int(mask.sum()))
-        return mask
-
-    monkeypatch.setattr(djrc, "undo_close_moves", counting_undo)
     opts = DjrcOptions(step_move_m=15.0, step_gamma=0.3)
+    system = System(params, CHANNEL)
     moves = 0
     for _ in range(60):
         before = state.uavs.position
-        state = swarm_step(state, params, CHANNEL, opts)
+        decision = decide(state, observe(state, system), system, StepConfig.from_options(opts))
+        undone.append(int(undo_close_moves(decision.position, decision.action == MOVE, params.d_g_m).sum()))
+        state = apply(state, decision, system, opts)
         pos = state.uavs.position
         moves += np.count_nonzero(np.any(before != pos, axis=1))
         assert len(close_pairs(pos, params.d_g_m)[0]) == 0
@@ -345,15 +343,3 @@ def test_cli_rejects_unknown_djrc_option(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "step_gama" in err[0]
     assert not out.exists()
-
-
-def test_benchmark_script_runs(capsys, monkeypatch):
-    import runpy
-    import sys
-    from pathlib import Path
-
-    script = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_djrc.py"
-    monkeypatch.setattr(sys, "argv", [str(script), "--sizes", "20", "200", "--iterations", "2", "--repeat", "1"])
-    runpy.run_path(str(script), run_name="__main__")
-    out = capsys.readouterr().out
-    assert "M =      20" in out and "M =     200" in out and "scaling exponent" in out

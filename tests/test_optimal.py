@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from uavjrc import InputError, Scenario, evaluate, model, solve
+from test_audit import independent_verdict
+from uavjrc import InputError, Scenario, model, solve
 from uavjrc.channel import ElevationAngleChannel, FixedProbabilityChannel
 from uavjrc.solvers.nlp import FullProblem, ReducedProblem
 from uavjrc.solvers.optimal import Optimal, random_starts
@@ -77,10 +78,9 @@ def test_full_and_reduced_formulations_agree():
 def test_optimum_passes_the_audit_and_beats_every_feasible_method(seed):
     sc = Scenario.random(4, seed)
     opt = solve(sc, "optimal", **FAST)
-    ev = evaluate(opt.deployment, opt.params)
-    assert opt.feasible == ev.feasible
-    assert opt.status == ("converged" if ev.feasible else "infeasible")
-    assert opt.feasible, "these layouts are feasible"
+    ev = opt.evaluation
+    assert opt.feasible and independent_verdict(opt), "these layouts are feasible"
+    assert opt.status == "converged"
     assert np.all(opt.uavs[:, 2] >= sc.params.d_g_m - 1e-9)  # the H >= d_g decision
     # At the optimum every UAV sits on R_min (the power-control reduction), within the margin.
     ratio = ev.rate_bps / sc.params.rate_min_bps - 1
@@ -138,15 +138,14 @@ def test_twenty_uavs_are_practical():
     t0 = time.perf_counter()
     r = solve(Scenario.random(20, 1), "optimal")
     assert time.perf_counter() - t0 < 120.0
-    assert r.feasible
-    assert r.feasible == evaluate(r.deployment, r.params).feasible
+    assert r.feasible and independent_verdict(r)
 
 
 def test_watching_only_nearby_pairs_still_keeps_c3():
     """With all_pairs_max=0 only nearby pairs get C3 rows; the answer must still pass the full audit."""
     sc = Scenario.random(5, 3)
     r = solve(sc, "optimal", all_pairs_max=0, **FAST)
-    assert r.feasible and r.feasible == evaluate(r.deployment, r.params).feasible
+    assert r.feasible and independent_verdict(r)  # every pair passes an audit that shares no code
     polished = [c for c in r.info["candidates"] if c["polished"]]
     assert min(c["pairs_watched"] for c in polished) < 10  # fewer rows than all 10 pairs
     assert max(c["pair_rounds"] for c in polished) >= 2  # an answer brought a new pair near: re-run

@@ -13,8 +13,9 @@ from matplotlib.figure import Figure
 
 from uavjrc import Scenario, solve
 from uavjrc.evaluation import Deployment
+from uavjrc.experiments.figures import sweep_figure
 from uavjrc.experiments.table import Table
-from uavjrc.plotting import convergence_figure, plot_result, save_png, sweep_figure, trajectories_figure
+from uavjrc.plotting import convergence_figure, plot_result, save_png, trajectories_figure
 from uavjrc.result import History, SolveResult
 
 

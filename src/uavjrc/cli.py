@@ -223,11 +223,11 @@ def scenario_check(path: str, settings: tuple[str, ...]) -> None:
 
 @cli.command("solve")
 @click.argument("path", type=str)
-@click.option("--method", default="djrc", show_default=True, help="djrc, froc, orfc or optimal.")
+@click.option("--method", default="djrc", show_default=True, help="A registered method (an unknown name lists them).")
 @CHANNEL_OPTION
 @click.option("--out", type=click.Path(dir_okay=False), help="Result JSON to write.")
 @SET_OPTION
-def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: tuple[str, ...]) -> None:
+def solve_cmd(path: str, method: str, channel: str | None, out: str | None, settings: tuple[str, ...]) -> None:
     """Plan a deployment for a scenario and print a summary."""
     from .solvers import solve, solver_class
 
@@ -309,18 +309,20 @@ def _evaluation_table(result: Any) -> str:
 
 @cli.command("compare")
 @click.argument("path", type=str)
-@click.option("--methods", default="djrc,froc,orfc,optimal", show_default=True, help="Comma-separated methods to run.")
+@click.option("--methods", default=None, help="Comma-separated methods to run [default: every registered method].")
 @CHANNEL_OPTION
 @click.option("--out", type=click.Path(dir_okay=False), help="Write the table as CSV here.")
 @SET_OPTION
-def compare_cmd(path: str, methods: str, channel: str, out: str | None, settings: tuple[str, ...]) -> None:
+def compare_cmd(
+    path: str, methods: str | None, channel: str | None, out: str | None, settings: tuple[str, ...]
+) -> None:
     """Run several methods on one scenario and tabulate them against the optimum."""
     from .experiments.compare import compare
 
     params, options = split_settings(settings)
     sc = _load(path, params)
-    names = [m.strip() for m in methods.split(",") if m.strip()]
-    if not names:
+    names = None if methods is None else [m.strip() for m in methods.split(",") if m.strip()]
+    if names == []:
         raise InputError("name at least one method", "--methods")
     table = compare(sc, names, options, channel=_channel(channel) if channel else None)
     click.echo(table.to_text())

@@ -1,4 +1,9 @@
-"""Figures: a deployment in 3-D (:func:`plot_result`) and the paper's Figs. 2-5.
+"""Figures of one result: a deployment in 3-D (:func:`plot_result`) and the paper's Figs. 2-3.
+
+Figs. 4-5 summarise a sweep and live with the experiments
+(:func:`uavjrc.experiments.figures.sweep_figure`). Each method's look
+(colour, marker, label) comes from the solver registry
+(:func:`uavjrc.solvers.method_style`).
 
 The figure builders return :class:`matplotlib.figure.Figure` objects made
 without pyplot, so they render with the Agg backend in any process (workers,
@@ -9,38 +14,27 @@ servers, tests) and never touch global pyplot state. Only
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
-
-from .experiments.stats import Series, summarise
-from .experiments.table import Table
 
 if TYPE_CHECKING:
     from mpl_toolkits.mplot3d.axes3d import Axes3D
 
     from .result import SolveResult
 
-#: Fixed look per method, so a method has the same colour in every figure.
-METHOD_STYLE: dict[str, dict[str, Any]] = {
-    "djrc": {"color": "C0", "marker": "o", "label": "DJRC"},
-    "froc": {"color": "C1", "marker": "s", "label": "FROC"},
-    "orfc": {"color": "C2", "marker": "^", "label": "ORFC"},
-    "optimal": {"color": "k", "marker": "*", "label": "optimum", "linestyle": "--"},
-}
-_EXTRA_COLOURS = ("C4", "C5", "C6", "C8", "C9")
 UAV_COLOUR, FBS_COLOUR, TARGET_COLOUR, FAIL_COLOUR = "C0", "C3", "k", "red"
 DPI = 200
 
 
-def method_style(method: str, index: int = 0) -> dict[str, Any]:
-    """Colour, marker, label (and line style) of ``method``; unknown methods get spare colours."""
-    if method in METHOD_STYLE:
-        return dict(METHOD_STYLE[method])
-    return {"color": _EXTRA_COLOURS[index % len(_EXTRA_COLOURS)], "marker": "D", "label": method}
+def __getattr__(name: str) -> Any:
+    """``plotting.sweep_figure``: the old place of :func:`uavjrc.experiments.figures.sweep_figure`."""
+    if name == "sweep_figure":
+        from .experiments.figures import sweep_figure
+
+        return sweep_figure
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # --- a single deployment ------------------------------------------------------------
@@ -171,122 +165,6 @@ def convergence_figure(result: SolveResult) -> Figure:
         ax.grid(True, alpha=0.3)
     fig.suptitle(f"{result.method.upper()} on {m} targets: {result.status} after {result.iterations} iterations")
     return fig
-
-
-# --- Figs. 4 and 5 ---------------------------------------------------------------------
-
-
-def sweep_figure(
-    table: Table,
-    x_column: str,
-    x_label: str,
-    methods: Sequence[str],
-    title: str = "",
-    rate_min_bps: float | None = None,
-) -> Figure:
-    """Figs. 4-5: mean eta_t [dB], mean R_t [Mbit/s] and feasible share along a sweep.
-
-    Solid lines with shaded 95 % confidence bands average over all layouts;
-    dashed lines over each method's feasible layouts only; the third panel
-    shows the share of layouts each method ends feasible, with Wilson 95 %
-    intervals.
-
-    Parameters
-    ----------
-    table : Table
-        The sweep table.
-    x_column : str
-        ``n_targets`` or ``p_total_w``.
-    x_label : str
-        Label (with units) of the swept variable.
-    methods : sequence of str
-        Methods to draw, in legend order.
-    title : str
-        Figure title.
-    rate_min_bps : float, optional
-        R_min [bit/s]; draws N R_min, the least sum rate of a layout where every UAV meets it.
-    """
-    fig = Figure(figsize=(14.0, 4.4), layout="constrained")
-    ax_eta, ax_rate, ax_feas = fig.subplots(1, 3)
-    grid = np.unique(table[x_column]).astype(float)
-    dodge = 0.012 * (grid.max() - grid.min() if grid.size > 1 else 1.0)  # keep error bars apart
-    for i, method in enumerate(methods):
-        style = method_style(method, i)
-        everything = summarise(table, x_column, method, "all")
-        feasible_only = summarise(table, x_column, method, "feasible")
-        _band(ax_eta, everything, everything.eta_db, everything.eta_db_ci, style)
-        _band(ax_rate, everything, everything.rate_bps / 1e6, everything.rate_bps_ci / 1e6, style)
-        _dashed(ax_eta, feasible_only, feasible_only.eta_db, style)
-        _dashed(ax_rate, feasible_only, feasible_only.rate_bps / 1e6, style)
-        share, lo, hi = everything.feasible_share, everything.feasible_lo, everything.feasible_hi
-        ax_feas.errorbar(
-            everything.x + (i - (len(methods) - 1) / 2) * dodge,
-            100 * share,
-            yerr=100 * np.clip(np.vstack([share - lo, hi - share]), 0.0, None),  # clip rounding
-            capsize=3,
-            color=style["color"],
-            marker=style["marker"],
-            linestyle=style.get("linestyle", "-"),
-            markersize=5,
-        )
-    if rate_min_bps is not None:
-        n_at = np.array([table["n_targets"][table[x_column] == x][0] for x in grid], dtype=float)
-        ax_rate.plot(grid, n_at * rate_min_bps / 1e6, color="0.4", linestyle=":", label="_floor")
-    _rate_scale(ax_rate)
-    ax_eta.set_ylabel("mean total radar SNR $\\eta_t$ [dB]")
-    ax_rate.set_ylabel("mean sum rate $R_t$ [Mbit/s]")
-    ax_feas.set_ylabel("layouts ending feasible [%]")
-    ax_feas.set_ylim(-3, 103)
-    for ax, tag in zip((ax_eta, ax_rate, ax_feas), "abc", strict=True):
-        ax.set_xticks(grid)
-        ax.set_xlabel(x_label)
-        ax.grid(True, alpha=0.3)
-        ax.set_title(f"({tag})", loc="left")
-    ax_eta.legend(handles=_legend_handles(methods), fontsize="small", loc="best")
-    ax_rate.legend(handles=_basis_handles(rate_min_bps is not None), fontsize="small", loc="best")
-    if title:
-        fig.suptitle(title)
-    return fig
-
-
-def _band(ax: Any, s: Series, mean: np.ndarray, half: np.ndarray, style: dict[str, Any]) -> None:
-    ax.plot(s.x, mean, color=style["color"], marker=style["marker"], linestyle=style.get("linestyle", "-"), ms=5)
-    ok = np.isfinite(half)
-    low = np.maximum(mean - half, 0.5 * mean)  # a wide interval must not reach <= 0 on a log rate axis
-    ax.fill_between(s.x[ok], low[ok], (mean + half)[ok], color=style["color"], alpha=0.18, linewidth=0)
-
-
-def _dashed(ax: Any, s: Series, mean: np.ndarray, style: dict[str, Any]) -> None:
-    ax.plot(s.x, mean, color=style["color"], linestyle=(0, (4, 2)), linewidth=1.0, alpha=0.9)
-
-
-def _rate_scale(ax: Any) -> None:
-    """Log scale when the rates span more than a factor of 20 (FROC's can dwarf the rest)."""
-    ys = np.concatenate([line.get_ydata() for line in ax.get_lines()]).astype(float)
-    ys = ys[np.isfinite(ys) & (ys > 0)]
-    if ys.size and ys.max() / ys.min() > 20:
-        ax.set_yscale("log")
-
-
-def _legend_handles(methods: Sequence[str]) -> list[Line2D]:
-    handles = []
-    for i, method in enumerate(methods):
-        style = method_style(method, i)
-        line_style = style.get("linestyle", "-")
-        handles.append(
-            Line2D([], [], color=style["color"], marker=style["marker"], ls=line_style, label=style["label"])
-        )
-    return handles
-
-
-def _basis_handles(with_floor: bool) -> list[Line2D]:
-    handles = [
-        Line2D([], [], color="0.3", label="mean over all layouts (band: 95 % CI)"),
-        Line2D([], [], color="0.3", linestyle=(0, (4, 2)), linewidth=1.0, label="mean over feasible layouts"),
-    ]
-    if with_floor:
-        handles.append(Line2D([], [], color="0.4", linestyle=":", label="$N\\,R_{\\min}$"))
-    return handles
 
 
 def save_png(fig: Figure) -> bytes:

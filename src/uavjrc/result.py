@@ -205,10 +205,6 @@ class SolveResult:
     def fbs(self) -> Array:
         return self.deployment.fbs
 
-    def gap_db(self, reference: SolveResult) -> float:
-        """Optimality gap 10 log10(objective_reference / objective_self) [dB] (inf if self's is 0)."""
-        return db_ratio(reference.objective, self.objective)
-
     # --- export ------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """The result JSON of SPEC section 5."""
@@ -418,13 +414,6 @@ def summarise_violations(violations: list[Violation], most: int = 5) -> str:
 def to_db(value: float) -> float:
     """10 log10(value), with -inf for 0 (a UAV that spends all its power on comms)."""
     return float(10.0 * math.log10(value)) if value > 0 else -math.inf
-
-
-def db_ratio(numerator: float, denominator: float) -> float:
-    """10 log10(numerator / denominator) [dB]; +inf when only the denominator is 0."""
-    if denominator <= 0:
-        return math.inf if numerator > 0 else 0.0
-    return to_db(numerator / denominator)
 
 
 def _finite_or_none(value: float) -> float | None:

@@ -1,9 +1,11 @@
 """Run several methods on one scenario and tabulate them against the centralised optimum.
 
 ``compare(scenario, ["djrc", "froc", "orfc", "optimal"], {"gamma_fixed": 0.4})``
-runs each method with the options its ``Options`` model knows, the optimum
-last (warm-started from the other answers, so it is never worse than any of
-them that is feasible), and returns a :class:`CompareTable`.
+runs each method with the options its ``Options`` model knows, the
+reference methods (those registered with ``reference = True``: the optimum)
+last -- the optimum warm-started from the other answers, so it is never
+worse than any of them that is feasible -- and returns a :class:`CompareTable`.
+Without ``methods`` every registered method runs.
 
 The optimality gap of a method is ``10 log10(objective_optimal / objective_method)``
 [dB]; it is left blank when the optimum found no feasible deployment, and for
@@ -25,11 +27,10 @@ from ..channel import ChannelModel, make_channel
 from ..errors import InputError
 from ..result import SolveResult
 from ..scenario import Scenario
-from ..solvers import solver_class
+from ..solvers import compared_methods, reference_methods, solver_class
 from ..solvers.optimal import Optimal
 from ..util import atomic_write_text
 
-OPTIMAL = "optimal"
 CSV_FIELDS = (
     "method",
     "eta_total_db",
@@ -144,7 +145,7 @@ def route_options(methods: Sequence[str], options: Mapping[str, Any]) -> dict[st
 
 def compare(
     scenario: Scenario,
-    methods: Sequence[str],
+    methods: Sequence[str] | None = None,
     options: Mapping[str, Any] | None = None,
     *,
     channel: str | ChannelModel | None = None,
@@ -154,9 +155,9 @@ def compare(
     Parameters
     ----------
     scenario : Scenario
-    methods : sequence of str
+    methods : sequence of str, optional
         Registered method names, e.g. ``["djrc", "froc", "orfc", "optimal"]``;
-        repeats are run once.
+        repeats are run once. Default: every registered method.
     options : mapping, optional
         Solver options; each goes to every chosen method whose ``Options``
         model has it.
@@ -172,22 +173,24 @@ def compare(
     InputError
         For an unknown method, or an option no chosen method knows.
     """
-    names = list(dict.fromkeys(methods))
+    names = list(dict.fromkeys(compared_methods() + reference_methods() if methods is None else methods))
     if not names:
         raise InputError("name at least one method", "--methods")
     for m in names:
         solver_class(m)  # unknown names fail here, before any work
     routed = route_options(names, dict(options or {}))
     model = scenario.channel if channel is None else make_channel(channel)
+    references = [n for n in names if solver_class(n).reference]
     results: dict[str, SolveResult] = {}
-    for m in [n for n in names if n != OPTIMAL]:
+    for m in [n for n in names if n not in references] + references:
         cls = solver_class(m)
-        results[m] = cls(scenario, cls.Options.parse(routed[m], "--set"), model).run()
-    if OPTIMAL in names:
-        opts = Optimal.Options.parse(routed[OPTIMAL], "--set")
-        warm = {m: results[m] for m in opts.seed_methods if m in results}
-        results[OPTIMAL] = Optimal(scenario, opts, model, warm_starts=warm).run()
-    best = results.get(OPTIMAL)
+        opts = cls.Options.parse(routed[m], "--set")
+        if issubclass(cls, Optimal):  # the optimum reuses the answers already computed as starts
+            warm = {s: results[s] for s in opts.seed_methods if s in results}
+            results[m] = cls(scenario, opts, model, warm_starts=warm).run()
+        else:
+            results[m] = cls(scenario, opts, model).run()
+    best = results.get(references[0]) if references else None
     reference = best.objective if best is not None and best.feasible else None
     rows = [_row(results[m], reference) for m in names]
     return CompareTable(scenario.name, rows, results)

@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from ..solvers import method_label
 from .definitions import OPTIMAL, RunConfig
-from .report import COMPARED, NAMES, Claim, SweepData
+from .report import COMPARED, Claim, SweepData
 from .stats import mean_ci, summarise
 from .table import Table
 
@@ -63,7 +64,7 @@ def render_report(
 
 
 def _header(config: RunConfig) -> str:
-    methods = ", ".join(NAMES.get(m, m) for m in config.methods)
+    methods = ", ".join(method_label(m) for m in config.methods)
     optimum = (
         f"the centralised optimum at every point with N ≤ {config.optimal_max_targets}"
         if config.include_optimal
@@ -128,7 +129,7 @@ def _convergence(rows: Sequence[dict[str, Any]], info: dict[str, Any]) -> str:
     first, last = rows[0], rows[-1]
     m = info.get("n_uavs", "?")
     text = (
-        f"{NAMES.get(info['method'], info['method'])} ends **{info['status']}** "
+        f"{method_label(info['method'])} ends **{info['status']}** "
         f"({'feasible' if info['feasible'] else 'infeasible'}) after {info['iterations']} iterations "
         f"(the paper reports about 40). η_t goes from {first['eta_total_db']:.2f} dB at the start to "
         f"{last['eta_total_db']:.2f} dB ({last['eta_total_db'] - first['eta_total_db']:+.2f} dB), R_t from "
@@ -171,7 +172,7 @@ def _sweep_section(data: SweepData, title: str, figure: str) -> str:
             if i is None:
                 continue
             lines.append(
-                f"| {x:g} | {NAMES.get(m, m)} | {everything.n_layouts[i]} | {100 * everything.feasible_share[i]:.0f} "
+                f"| {x:g} | {method_label(m)} | {everything.n_layouts[i]} | {100 * everything.feasible_share[i]:.0f} "
                 f"| {100 * everything.rate_ok_share[i]:.0f} | {_cell(everything.eta_db[i], everything.eta_db_ci[i])} "
                 f"| {_cell(feasible.eta_db[i], feasible.eta_db_ci[i])} "
                 f"| {_cell(everything.rate_bps[i], everything.rate_bps_ci[i], 1e6, 3)} "
@@ -197,7 +198,7 @@ def _gaps(sweeps: Sequence[SweepData]) -> str:
             for m in [m for m in table.methods() if m != OPTIMAL]:
                 gaps = _gap_values(table, col, x, m)
                 if gaps.size:
-                    name, median, mean = NAMES.get(m, m), np.median(gaps), _cell(*mean_ci(gaps))
+                    name, median, mean = method_label(m), np.median(gaps), _cell(*mean_ci(gaps))
                     lines.append(f"| {data.sweep.figure_name} | {x:g} | {name} | {gaps.size} | {median:.2f} | {mean} |")
     return "\n".join(lines)
 

@@ -25,12 +25,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .definitions import OPTIMAL, Sweep
+from ..solvers import method_label
+from .definitions import BASE_METHODS, OPTIMAL, Sweep
 from .stats import Series, summarise
 from .table import Table
 
-COMPARED: tuple[str, ...] = ("djrc", "froc", "orfc")
-NAMES = {"djrc": "DJRC", "froc": "FROC", "orfc": "ORFC", OPTIMAL: "optimum"}
+#: The paper's claims compare its three methods.
+COMPARED: tuple[str, ...] = BASE_METHODS
 HOLDS, PARTLY, FAILS, UNTESTED = "holds", "partly holds", "fails", "not evaluated"
 
 
@@ -165,7 +166,7 @@ def _n_layouts(series: dict[str, Series], method: str, x: float) -> int:
 
 
 def _listing(means: dict[str, float], metric: str) -> str:
-    return ", ".join(f"{NAMES.get(m, m)} {_fmt(metric, v)}" for m, v in means.items())
+    return ", ".join(f"{method_label(m)} {_fmt(metric, v)}" for m, v in means.items())
 
 
 def _points(data: SweepData) -> list[float]:
@@ -176,7 +177,7 @@ def rate_min_check(data: SweepData, method: str = "djrc") -> Check:
     """Does ``method`` leave every UAV at r_m >= R_min on every layout, at each point?"""
     s = _means(data, "all").get(method)
     if s is None:
-        return Check(f"{NAMES[method]} meets R_min on every layout ({data.sweep.figure_name})", 0, 0)
+        return Check(f"{method_label(method)} meets R_min on every layout ({data.sweep.figure_name})", 0, 0)
     ok = s.rate_ok_share >= 1.0
     failures = tuple(
         f"{_x_name(data.sweep, x)}: {100 * share:.0f} % of {n} layouts"
@@ -185,7 +186,7 @@ def rate_min_check(data: SweepData, method: str = "djrc") -> Check:
     )
     overall = float(np.mean(s.rate_ok_share)) if s.x.size else math.nan
     text = (
-        f"{NAMES[method]} meets R_min (every UAV) on every layout ({data.sweep.figure_name}; "
+        f"{method_label(method)} meets R_min (every UAV) on every layout ({data.sweep.figure_name}; "
         f"{100 * overall:.1f} % of layouts overall)"
     )
     return Check(text, int(ok.sum()), int(ok.size), failures)
@@ -195,7 +196,7 @@ def trend_check(data: SweepData, method: str, falling: bool) -> Check:
     """Does ``method``'s mean eta_t (all layouts) fall (or rise) at every step of the sweep?"""
     s = _means(data, "all").get(method)
     word = "falls" if falling else "rises"
-    text = f"{NAMES.get(method, method)}: mean η_t {word} at every step of {data.sweep.figure_name}"
+    text = f"{method_label(method)}: mean η_t {word} at every step of {data.sweep.figure_name}"
     if s is None or s.x.size < 2:
         return Check(text, 0, 0)
     steps = np.diff(s.eta_db)

@@ -33,6 +33,7 @@ from .assemble import (
 )
 from .definitions import POWER_SWEEP_TARGETS, Job, RunConfig, make_config
 from .engine import Engine, open_engine, progress_bar
+from .figures import sweep_figure
 from .markdown import FIGURES, render_report
 from .report import Claim, SweepData, evaluate_claims
 from .storage import PART_FORMAT, RunStore, dumps, part_problem
@@ -202,7 +203,7 @@ def _write_figures(root: Path, config: RunConfig, conv: SolveResult, targets: Sw
     for data, title in ((targets, f"$p_t$ = {config.default_power_w:g} W"), (power, f"N = {config.power_n_targets}")):
         name = FIGURES[data.sweep.name]
         full_title = f"{data.sweep.figure_name}: {title}, {config.seeds} layouts per point"
-        figures[name] = plotting.sweep_figure(
+        figures[name] = sweep_figure(
             data.table, data.sweep.x_column, data.sweep.x_label, config.all_methods, full_title, Params().rate_min_bps
         )
     for name, fig in figures.items():

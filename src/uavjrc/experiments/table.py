@@ -33,8 +33,6 @@ SWEEP_COLUMNS: dict[str, type] = {
     "gap_db": float,
     "elapsed_s": float,
 }
-#: Columns that vary from run to run (wall-clock timing); everything else is reproducible bit for bit.
-TIMING_COLUMNS = ("elapsed_s",)
 
 
 def format_cell(value: Any) -> str:

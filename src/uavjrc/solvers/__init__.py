@@ -23,7 +23,7 @@ from ..errors import InputError
 from ..progress import ProgressBar
 from ..result import SolveResult
 from ..scenario import Scenario
-from .common import Callback, Iterate, SolverOptions, WarmStart
+from .common import Callback, Iterate, SolverOptions, Style, WarmStart
 
 _REGISTRY: dict[str, type[Solver]] = {}
 _BUILTIN_MODULES = ("djrc", "froc", "orfc", "optimal")
@@ -69,6 +69,39 @@ def methods() -> list[str]:
     """Names of every registered method."""
     _load_builtins()
     return sorted(_REGISTRY)
+
+
+def compared_methods() -> list[str]:
+    """Registered methods that are compared (not a reference), built-ins first, in registration order."""
+    _load_builtins()
+    return [name for name, cls in _REGISTRY.items() if not getattr(cls, "reference", False)]
+
+
+def reference_methods() -> list[str]:
+    """Registered centralised yardsticks (the optimum), in registration order."""
+    _load_builtins()
+    return [name for name, cls in _REGISTRY.items() if getattr(cls, "reference", False)]
+
+
+#: Colours for methods that register no style of their own (the built-ins use C0-C2 and black).
+_SPARE_COLOURS = ("C4", "C5", "C6", "C8", "C9")
+
+
+def method_label(method: str) -> str:
+    """The name of ``method`` in tables, reports and legends (its class's ``label``, else the name)."""
+    _load_builtins()
+    cls = _REGISTRY.get(method)
+    return (getattr(cls, "label", "") if cls is not None else "") or method
+
+
+def method_style(method: str, index: int = 0) -> dict[str, Any]:
+    """Colour, marker, label (and line style) of ``method`` in every figure.
+
+    A method without a registered ``style`` gets spare colour number ``index`` and a diamond.
+    """
+    _load_builtins()
+    style = getattr(_REGISTRY.get(method), "style", None) or Style(_SPARE_COLOURS[index % len(_SPARE_COLOURS)], "D")
+    return {"color": style.color, "marker": style.marker, "linestyle": style.linestyle, "label": method_label(method)}
 
 
 def solver_class(method: str) -> type[Solver]:
@@ -142,4 +175,14 @@ def _both(first: Callback, second: Callback) -> Callback:
     return call
 
 
-__all__ = ["Solver", "methods", "register", "solve", "solver_class"]
+__all__ = [
+    "Solver",
+    "compared_methods",
+    "method_label",
+    "method_style",
+    "methods",
+    "reference_methods",
+    "register",
+    "solve",
+    "solver_class",
+]

@@ -113,6 +113,15 @@ class WarmStart(Protocol):
     def fbs(self) -> Array: ...
 
 
+@dataclass(frozen=True)
+class Style:
+    """How a method looks in every figure: matplotlib colour, marker and line style."""
+
+    color: str
+    marker: str
+    linestyle: str = "-"
+
+
 class LifecycleSolver:
     """The one lifecycle of every method, pymoo style: ``setup(); while has_next(): next(); result()``.
 
@@ -124,6 +133,12 @@ class LifecycleSolver:
 
     name: str = "solver"
     Options: type[SolverOptions] = SolverOptions
+    #: Name in tables, reports and legends (the registered name if empty).
+    label: str = ""
+    #: Look in every figure; ``None``: a spare colour.
+    style: Style | None = None
+    #: A centralised yardstick (the optimum) rather than a compared method: run last, gaps measured to it.
+    reference: bool = False
 
     def __init__(self, scenario: Scenario, options: Any, channel: ChannelModel, *, warm_start: WarmStart | None = None):
         self.scenario = scenario

@@ -40,7 +40,7 @@ from ..result import SolveResult
 from ..scenario import Scenario
 from ..system import System, close_pairs
 from . import register
-from .common import FbsOptions, Iterate, IterativeSolver, initial_fbs, start_positions
+from .common import FbsOptions, Iterate, IterativeSolver, Style, initial_fbs, start_positions
 from .fbs import optimise_fbs
 
 Array = NDArray[np.float64]
@@ -387,6 +387,8 @@ class DJRC(IterativeSolver):
 
     name = "djrc"
     Options = DjrcOptions
+    label = "DJRC"
+    style = Style("C0", "o")
 
     def __init__(self, scenario: Scenario, options: DjrcOptions, channel: ChannelModel, **kwargs: Any):
         super().__init__(scenario, options, channel, **kwargs)

@@ -22,6 +22,7 @@ import numpy as np
 
 from .. import model
 from . import register
+from .common import Style
 from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
 
 
@@ -42,6 +43,8 @@ class FROC(PathBaseline):
 
     name = "froc"
     Options = FrocOptions
+    label = "FROC"
+    style = Style("C1", "s")
 
     def place(self, start: np.ndarray, fbs: np.ndarray) -> Placement:
         """Every UAV where its path leaves the sphere of radius R_m around its target (closed form)."""

@@ -51,7 +51,7 @@ from ..result import History, SolveResult, summarise_violations
 from ..scenario import Scenario
 from ..system import close_pairs, fbs_floor
 from . import methods, register, solve
-from .common import Iterate, LifecycleSolver, SolverOptions, start_positions
+from .common import Iterate, LifecycleSolver, SolverOptions, Style, start_positions
 from .nlp import FullProblem, ReducedProblem
 
 try:  # optional: SLSQP's small dense solves run several times faster on one BLAS thread
@@ -210,6 +210,9 @@ class Optimal(LifecycleSolver):
 
     name = "optimal"
     Options = OptimalOptions
+    label = "optimum"
+    style = Style("k", "*", "--")
+    reference = True
 
     def __init__(
         self,

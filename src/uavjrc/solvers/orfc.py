@@ -35,6 +35,7 @@ from .. import model
 from ..channel import ChannelModel
 from ..params import Params
 from . import register
+from .common import Style
 from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
 
 Array = NDArray[np.float64]
@@ -64,6 +65,8 @@ class ORFC(PathBaseline):
 
     name = "orfc"
     Options = OrfcOptions
+    label = "ORFC"
+    style = Style("C2", "^")
     options: OrfcOptions
 
     def place(self, start: Array, fbs: Array) -> Placement:
