@@ -8,22 +8,8 @@ import pytest
 from uavjrc import InputError, Params, Scenario, solve
 from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.progress import ProgressBar
-from uavjrc.solvers import solver_class
+from uavjrc.solvers import djrc, solver_class
 from uavjrc.solvers.common import initial_fbs, start_positions
-from uavjrc.solvers.djrc import (
-    MOVE,
-    RAISE_GAMMA,
-    DjrcOptions,
-    KdTreeSensor,
-    NeighbourSensor,
-    StepConfig,
-    SwarmState,
-    UavState,
-    apply,
-    decide,
-    observe,
-    swarm_step,
-)
 from uavjrc.solvers.fbs import BacktrackingStep, FbsBounds, FbsObjective, FixedStep, SumRate, optimise_fbs
 from uavjrc.system import System
 
@@ -67,7 +53,7 @@ def test_stepping_by_hand_gives_the_same_answer_as_run(method):
 def test_progress_bar_is_driven_by_the_callback():
     with ProgressBar("djrc", enabled=True) as bar:
         r = solve(Scenario.random(3, 0), "djrc", callback=bar)
-        assert bar.bar is not None and bar.bar.n == r.iterations and bar.bar.total == DjrcOptions().max_iter
+        assert bar.bar is not None and bar.bar.n == r.iterations and bar.bar.total == djrc.DjrcOptions().max_iter
     assert bar.bar is None
 
 
@@ -127,8 +113,8 @@ def _crowded_swarm():
     params = P.replace(x_max_m=600.0, y_max_m=600.0, rate_min_bps=1e6)
     sc = Scenario.random(30, 3, params)
     positions, _ = start_positions(sc.targets, params)
-    state = SwarmState(
-        UavState(positions, np.full(30, 0.3), sc.targets, np.ones(30), np.arange(30)),
+    state = djrc.SwarmState(
+        djrc.UavState(positions, np.full(30, 0.3), sc.targets, np.ones(30), np.arange(30)),
         initial_fbs(sc.targets, positions[:, 2], params),
         0,
     )
@@ -144,18 +130,18 @@ class BlindSensor:
 
 def test_the_three_phases_compose_to_swarm_step_and_take_any_sensor():
     state, system = _crowded_swarm()
-    options = DjrcOptions(step_move_m=15.0)
-    config = StepConfig.from_options(options)
-    observation = observe(state, system)
-    assert isinstance(observation.sensor, KdTreeSensor) and isinstance(BlindSensor(), NeighbourSensor)
-    decision = decide(state, observation, system, config)
-    assert np.count_nonzero(decision.action == MOVE) > 0
-    stepped = swarm_step(state, system.params, system.channel, options)
-    applied = apply(state, decision, system, options)
+    options = djrc.DjrcOptions(step_move_m=15.0)
+    config = djrc.StepConfig.from_options(options)
+    observation = djrc.observe(state, system)
+    assert isinstance(observation.sensor, djrc.KdTreeSensor) and isinstance(BlindSensor(), djrc.NeighbourSensor)
+    decision = djrc.decide(state, observation, system, config)
+    assert np.count_nonzero(decision.action == djrc.MOVE) > 0
+    stepped = djrc.swarm_step(state, system.params, system.channel, options)
+    applied = djrc.apply(state, decision, system, options)
     np.testing.assert_array_equal(applied.uavs.position, stepped.uavs.position)
     np.testing.assert_array_equal(applied.fbs, stepped.fbs)
     # The same broadcast with a sensor that sees a neighbour everywhere: a2 is never available.
-    blind = decide(state, type(observation)(observation.broadcast, BlindSensor()), system, config)
-    assert not np.any(blind.action == MOVE)
-    movers = decision.action == MOVE  # these now raise gamma or, where a1 breaks C1, are stuck
-    assert np.all((blind.action[movers] == RAISE_GAMMA) | blind.stuck[movers])
+    blind = djrc.decide(state, type(observation)(observation.broadcast, BlindSensor()), system, config)
+    assert not np.any(blind.action == djrc.MOVE)
+    movers = decision.action == djrc.MOVE  # these now raise gamma or, where a1 breaks C1, are stuck
+    assert np.all((blind.action[movers] == djrc.RAISE_GAMMA) | blind.stuck[movers])

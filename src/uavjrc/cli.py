@@ -250,7 +250,10 @@ def solve_cmd(path: str, method: str, channel: str | None, out: str | None, sett
                 name,
             )
     cls.Options.parse(options, "--set")  # fail on bad options before any work
-    result = solve(sc, method, channel=model, progress=progress, **options)
+    from .progress import ProgressBar
+
+    with ProgressBar(method, enabled=None if progress else False) as bar:
+        result = solve(sc, method, channel=model, callback=bar, **options)
     text = _result_json(result) if out else ""
     if out:
         _write(out, text)

@@ -11,7 +11,6 @@ does all three and returns a :class:`~uavjrc.result.SolveResult`.
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 from collections.abc import Mapping
 from typing import Any, Protocol
@@ -20,10 +19,9 @@ import numpy as np
 
 from ..channel import ChannelModel, make_channel
 from ..errors import InputError
-from ..progress import ProgressBar
 from ..result import SolveResult
 from ..scenario import Scenario
-from .common import Callback, Iterate, SolverOptions, Style, WarmStart
+from .common import Callback, SolverOptions, Style, WarmStart
 
 _REGISTRY: dict[str, type[Solver]] = {}
 _BUILTIN_MODULES = ("djrc", "froc", "orfc", "optimal")
@@ -122,7 +120,6 @@ def solve(
     channel: str | Mapping[str, Any] | ChannelModel | None = None,
     callback: Callback | None = None,
     warm_start: WarmStart | None = None,
-    progress: bool = False,
     **options: Any,
 ) -> SolveResult:
     """Plan a deployment for ``scenario`` with ``method``.
@@ -138,13 +135,12 @@ def solve(
         the paper's ``'fixed'`` unless its file has a ``[channel]`` table).
     callback : callable, optional
         Called as ``callback(iterate)`` after every iteration with the
-        state it left (a :class:`~uavjrc.solvers.common.Iterate`).
+        state it left (a :class:`~uavjrc.solvers.common.Iterate`); e.g. a
+        :class:`~uavjrc.progress.ProgressBar`.
     warm_start : SolveResult or Deployment, optional
         A deployment to start from, for methods that can use one (DJRC
         starts the swarm there, FROC/ORFC take its FBS, the optimum adds it
         as a start).
-    progress : bool
-        Draw a progress bar on a terminal (a :class:`~uavjrc.progress.ProgressBar` callback).
     **options
         The method's options (see each solver's ``Options``), e.g. ``max_iter``.
 
@@ -157,22 +153,10 @@ def solve(
     opts = cls.Options.parse(options)
     model = scenario.channel if channel is None else make_channel(channel)
     solver = cls(scenario, opts, model, warm_start=warm_start)
-    with contextlib.ExitStack() as stack:
-        if progress:
-            bar = stack.enter_context(ProgressBar(method))
-            callback = bar if callback is None else _both(bar, callback)
-        # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
-        # the answer is re-audited, and a non-finite one counts as a violation.
-        stack.enter_context(np.errstate(divide="ignore", invalid="ignore", over="ignore"))
+    # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
+    # the answer is re-audited, and a non-finite one counts as a violation.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         return solver.run(callback)
-
-
-def _both(first: Callback, second: Callback) -> Callback:
-    def call(it: Iterate) -> Any:
-        first(it)
-        return second(it)
-
-    return call
 
 
 __all__ = [

@@ -125,10 +125,21 @@ class Style:
 class LifecycleSolver:
     """The one lifecycle of every method, pymoo style: ``setup(); while has_next(): next(); result()``.
 
-    Subclasses set ``name`` and ``Options`` and implement :meth:`setup`,
-    :meth:`has_next`, :meth:`next`, :meth:`result` and :meth:`iterate`.
-    ``warm_start`` is a deployment to start from, for methods that can use
-    one (each says how in its docs); :meth:`check_warm_start` validates it.
+    Subclasses set ``name`` and ``Options`` (and ``label``, ``style``,
+    ``reference``) and implement :meth:`setup`, :meth:`has_next`,
+    :meth:`next`, :meth:`result` and :meth:`iterate`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Targets, parameters and channel.
+    options : SolverOptions
+        The method's validated ``Options``.
+    channel : ChannelModel
+        The UAV-FBS channel model to plan with.
+    warm_start : SolveResult or Deployment, optional
+        A deployment to start from, for methods that can use one (each says
+        how in its docs); :meth:`check_warm_start` validates it.
     """
 
     name: str = "solver"

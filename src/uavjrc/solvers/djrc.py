@@ -376,14 +376,8 @@ def totals(state: SwarmState, params: Params, channel: ChannelModel) -> Totals:
 
 @register
 class DJRC(IterativeSolver):
-    """Distributed Joint Radar-Communication (Algorithm 1).
-
-    Parameters
-    ----------
-    scenario : Scenario
-    options : DjrcOptions
-    channel : ChannelModel
-    """
+    """Distributed Joint Radar-Communication (Algorithm 1); built like every solver
+    (:class:`~uavjrc.solvers.common.LifecycleSolver`), with :class:`DjrcOptions`."""
 
     name = "djrc"
     Options = DjrcOptions

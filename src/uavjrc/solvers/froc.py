@@ -32,14 +32,7 @@ class FrocOptions(PathOptions):
 
 @register
 class FROC(PathBaseline):
-    """Fixed Radar Optimised Communications.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    options : FrocOptions
-    channel : ChannelModel
-    """
+    """Fixed Radar Optimised Communications; built like every solver, with :class:`FrocOptions`."""
 
     name = "froc"
     Options = FrocOptions

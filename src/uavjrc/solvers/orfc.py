@@ -54,14 +54,7 @@ class OrfcOptions(PathOptions):
 
 @register
 class ORFC(PathBaseline):
-    """Optimised Radar Fixed Communications.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    options : OrfcOptions
-    channel : ChannelModel
-    """
+    """Optimised Radar Fixed Communications; built like every solver, with :class:`OrfcOptions`."""
 
     name = "orfc"
     Options = OrfcOptions
