@@ -61,6 +61,10 @@ class Scenario:
         object.__setattr__(self, "targets", t[:, :2].copy())
         object.__setattr__(self, "weights", normalise_weights(w, n))
         object.__setattr__(self, "rcs", r)
+        try:  # a name or a [channel] table is accepted as well as a model
+            object.__setattr__(self, "channel", make_channel(self.channel))
+        except ValueError as exc:
+            raise InputError(str(exc), None, "channel") from None
         self._check()
 
     def _check(self) -> None:

@@ -25,7 +25,7 @@ from ..solvers import solve
 from .definitions import ConvergenceTask, Job, Task
 
 #: Modules that only present or schedule results; editing them cannot change a number.
-_PRESENTATION = {"cli.py", "__main__.py", "plotting.py"}
+_PRESENTATION = {"cli.py", "__main__.py", "plotting.py", "progress.py"}
 #: The one experiment module that shapes the numbers (how a task builds its scenario and calls
 #: the solvers); the grid itself is recorded in the configuration, not fingerprinted.
 _EXPERIMENT_CORE = {"tasks.py"}
