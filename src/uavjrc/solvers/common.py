@@ -182,11 +182,13 @@ class LifecycleSolver:
     def run(self, callback: Callback | None = None) -> SolveResult:
         """``setup()``, then ``while has_next(): next()``, calling ``callback(iterate())`` after each iteration."""
         self.setup()
-        seen = self.iterate().iteration
+        seen = self.iterate().iteration if callback is not None else 0
         while self.has_next():
             self.next()
+            if callback is None:
+                continue
             now = self.iterate()
-            if callback is not None and now.iteration != seen:
+            if now.iteration != seen:  # a last next() may only decide that the run has ended
                 callback(now)
             seen = now.iteration
         return self.result()
