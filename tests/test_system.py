@@ -86,3 +86,38 @@ def test_bad_channel_table_is_one_line_exit_2(tmp_path, capsys, table, problem):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"uavjrc: error: {path}: channel: ") and problem in err[0]
     assert not out.exists()
+
+
+def test_a_registered_channel_model_works_by_name_in_files(tmp_path):
+    """A toy free-space model (h = 1 / (K0 d^2 loss)) registered once is usable from TOML and JSON."""
+    from dataclasses import dataclass
+
+    from uavjrc.channel import CHANNELS, register_channel
+
+    @register_channel
+    @dataclass(frozen=True)
+    class FreeSpace:
+        loss: float = 1.0
+        name: str = "free_space"
+
+        def gain(self, delta, params):
+            return 1.0 / (params.k0 * self.loss * np.einsum("ij,ij->i", delta, delta))
+
+        def gain_grad(self, delta, params):
+            h = self.gain(delta, params)
+            return h, (-2.0 * h / np.einsum("ij,ij->i", delta, delta))[:, None] * delta
+
+    try:
+        text = Scenario.random(3, 0).to_toml().replace('name = "fixed"', 'name = "free_space"\nloss = 2.0')
+        sc = load_scenario_text(tmp_path, text)
+        assert sc.channel == FreeSpace(loss=2.0)
+        r = solve(sc, "froc")
+        back = json.loads(r.to_json())
+        assert back["channel"] == {"name": "free_space", "loss": 2.0}
+        # loss 2 is the fixed model's attenuation sum with xi_LoS mu_LoS + xi_NLoS mu_NLoS = 2
+        fixed = FixedProbabilityChannel()
+        p = P.replace(los_prob=1.0, mu_los=1.0, nlos_prob=0.5, mu_nlos=2.0)
+        delta = np.array([[30.0, 40.0, 0.0]])
+        assert FreeSpace(loss=2.0).gain(delta, p)[0] == pytest.approx(fixed.gain(delta, p)[0], rel=1e-15)
+    finally:
+        del CHANNELS["free_space"]
