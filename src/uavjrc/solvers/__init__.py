@@ -2,13 +2,17 @@
 
 Each method lives in its own module and registers a solver class with
 :func:`register`. A solver class has an ``Options`` model (validated, unknown
-names rejected) and is built as ``Solver(scenario, options, channel)``; its
-``run()`` returns a :class:`~uavjrc.result.SolveResult`.
+names rejected), a ``label`` and a plot ``style``, and is built as
+``Solver(scenario, options, channel, warm_start=None)``. Every solver has the
+same lifecycle (:class:`~uavjrc.solvers.common.LifecycleSolver`):
+``setup()``, ``while has_next(): next()``, ``result()``; ``run(callback)``
+does all three and returns a :class:`~uavjrc.result.SolveResult`.
 """
 
 from __future__ import annotations
 
 import importlib
+from collections.abc import Mapping
 from typing import Any, Protocol
 
 import numpy as np
@@ -17,21 +21,31 @@ from ..channel import ChannelModel, make_channel
 from ..errors import InputError
 from ..result import SolveResult
 from ..scenario import Scenario
-from .common import SolverOptions
+from .common import Callback, SolverOptions, Style, WarmStart
 
 _REGISTRY: dict[str, type[Solver]] = {}
 _BUILTIN_MODULES = ("djrc", "froc", "orfc", "optimal")
 
 
 class Solver(Protocol):
-    """What :func:`solve` needs from a method."""
+    """What :func:`solve` needs from a method (:class:`~uavjrc.solvers.common.LifecycleSolver` provides it)."""
 
     name: str
     Options: type[SolverOptions]
 
-    def __init__(self, scenario: Scenario, options: SolverOptions, channel: ChannelModel) -> None: ...
+    def __init__(
+        self, scenario: Scenario, options: SolverOptions, channel: ChannelModel, *, warm_start: Any = None
+    ) -> None: ...
 
-    def run(self) -> SolveResult: ...
+    def setup(self) -> None: ...
+
+    def has_next(self) -> bool: ...
+
+    def next(self) -> None: ...
+
+    def result(self) -> SolveResult: ...
+
+    def run(self, callback: Callback | None = None) -> SolveResult: ...
 
 
 def register(cls: type[Solver]) -> type[Solver]:
@@ -55,6 +69,39 @@ def methods() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def compared_methods() -> list[str]:
+    """Registered methods that are compared (not a reference), built-ins first, in registration order."""
+    _load_builtins()
+    return [name for name, cls in _REGISTRY.items() if not getattr(cls, "reference", False)]
+
+
+def reference_methods() -> list[str]:
+    """Registered centralised yardsticks (the optimum), in registration order."""
+    _load_builtins()
+    return [name for name, cls in _REGISTRY.items() if getattr(cls, "reference", False)]
+
+
+#: Colours for methods that register no style of their own (the built-ins use C0-C2 and black).
+_SPARE_COLOURS = ("C4", "C5", "C6", "C8", "C9")
+
+
+def method_label(method: str) -> str:
+    """The name of ``method`` in tables, reports and legends (its class's ``label``, else the name)."""
+    _load_builtins()
+    cls = _REGISTRY.get(method)
+    return (getattr(cls, "label", "") if cls is not None else "") or method
+
+
+def method_style(method: str, index: int = 0) -> dict[str, Any]:
+    """Colour, marker, label (and line style) of ``method`` in every figure.
+
+    A method without a registered ``style`` gets spare colour number ``index`` and a diamond.
+    """
+    _load_builtins()
+    style = getattr(_REGISTRY.get(method), "style", None) or Style(_SPARE_COLOURS[index % len(_SPARE_COLOURS)], "D")
+    return {"color": style.color, "marker": style.marker, "linestyle": style.linestyle, "label": method_label(method)}
+
+
 def solver_class(method: str) -> type[Solver]:
     """The solver class registered as ``method`` (raises :class:`InputError` if none)."""
     _load_builtins()
@@ -67,7 +114,13 @@ def solver_class(method: str) -> type[Solver]:
 
 
 def solve(
-    scenario: Scenario, method: str = "djrc", *, channel: str | ChannelModel | None = None, **options: Any
+    scenario: Scenario,
+    method: str = "djrc",
+    *,
+    channel: str | Mapping[str, Any] | ChannelModel | None = None,
+    callback: Callback | None = None,
+    warm_start: WarmStart | None = None,
+    **options: Any,
 ) -> SolveResult:
     """Plan a deployment for ``scenario`` with ``method``.
 
@@ -77,8 +130,17 @@ def solve(
         Targets and parameters.
     method : {'djrc', 'froc', 'orfc', 'optimal'} or any registered name
         The algorithm.
-    channel : str or ChannelModel, optional
-        UAV-FBS channel model (``'fixed'``, the paper's, by default; ``'elevation'``).
+    channel : str, mapping or ChannelModel, optional
+        UAV-FBS channel model; overrides the scenario's (``scenario.channel``,
+        the paper's ``'fixed'`` unless its file has a ``[channel]`` table).
+    callback : callable, optional
+        Called as ``callback(iterate)`` after every iteration with the
+        state it left (a :class:`~uavjrc.solvers.common.Iterate`); e.g. a
+        :class:`~uavjrc.progress.ProgressBar`.
+    warm_start : SolveResult or Deployment, optional
+        A deployment to start from, for methods that can use one (DJRC
+        starts the swarm there, FROC/ORFC take its FBS, the optimum adds it
+        as a start).
     **options
         The method's options (see each solver's ``Options``), e.g. ``max_iter``.
 
@@ -89,10 +151,22 @@ def solve(
     """
     cls = solver_class(method)
     opts = cls.Options.parse(options)
+    model = scenario.channel if channel is None else make_channel(channel)
+    solver = cls(scenario, opts, model, warm_start=warm_start)
     # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
     # the answer is re-audited, and a non-finite one counts as a violation.
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        return cls(scenario, opts, make_channel(channel)).run()
+        return solver.run(callback)
 
 
-__all__ = ["Solver", "methods", "register", "solve", "solver_class"]
+__all__ = [
+    "Solver",
+    "compared_methods",
+    "method_label",
+    "method_style",
+    "methods",
+    "reference_methods",
+    "register",
+    "solve",
+    "solver_class",
+]

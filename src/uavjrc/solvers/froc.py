@@ -22,6 +22,7 @@ import numpy as np
 
 from .. import model
 from . import register
+from .common import Style
 from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
 
 
@@ -31,17 +32,12 @@ class FrocOptions(PathOptions):
 
 @register
 class FROC(PathBaseline):
-    """Fixed Radar Optimised Communications.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    options : FrocOptions
-    channel : ChannelModel
-    """
+    """Fixed Radar Optimised Communications; built like every solver, with :class:`FrocOptions`."""
 
     name = "froc"
     Options = FrocOptions
+    label = "FROC"
+    style = Style("C1", "s")
 
     def place(self, start: np.ndarray, fbs: np.ndarray) -> Placement:
         """Every UAV where its path leaves the sphere of radius R_m around its target (closed form)."""

@@ -35,6 +35,7 @@ from .. import model
 from ..channel import ChannelModel
 from ..params import Params
 from . import register
+from .common import Style
 from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
 
 Array = NDArray[np.float64]
@@ -53,17 +54,12 @@ class OrfcOptions(PathOptions):
 
 @register
 class ORFC(PathBaseline):
-    """Optimised Radar Fixed Communications.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    options : OrfcOptions
-    channel : ChannelModel
-    """
+    """Optimised Radar Fixed Communications; built like every solver, with :class:`OrfcOptions`."""
 
     name = "orfc"
     Options = OrfcOptions
+    label = "ORFC"
+    style = Style("C2", "^")
     options: OrfcOptions
 
     def place(self, start: Array, fbs: Array) -> Placement:
