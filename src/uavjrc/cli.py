@@ -219,6 +219,89 @@ def scenario_check(path: str, settings: tuple[str, ...]) -> None:
         click.echo(f"{k:>6} {x:>10.2f} {y:>10.2f} {w:>8.4f} {r:>8.3g}")
 
 
+@scenario.command("import")
+@click.argument("path", type=str)
+@click.option("--out", type=click.Path(dir_okay=False), required=True, help="Scenario TOML to write.")
+@click.option("--origin", default=None, metavar="LAT,LON", help="Origin of the local frame [deg] (default: centroid).")
+@click.option("--margin-m", type=float, default=200.0, show_default=True, help="Margin around the targets [m].")
+def scenario_import(path: str, out: str, origin: str | None, margin_m: float) -> None:
+    """Make a scenario from a GeoJSON FeatureCollection of Points or a CSV with lat and lon."""
+    from .geo import import_targets, parse_latlon
+
+    where = parse_latlon(origin, "--origin") if origin is not None else None
+    sc = import_targets(path, where, margin_m)
+    _write(out, sc.to_toml())
+    p = sc.params
+    click.echo(
+        f"wrote {out}: {sc.n_targets} targets, origin {sc.geo.lat_deg:.7f}, {sc.geo.lon_deg:.7f}, "
+        f"area {p.x_max_m - p.x_min_m:.0f} m x {p.y_max_m - p.y_min_m:.0f} m"
+        + (", geofence from the Polygon" if sc.geo.geofence_deg is not None else "")
+    )
+
+
+def _load_result(path: str, need_origin: bool) -> Any:
+    """A result JSON as a :class:`SolveResult` (with an origin, when ``need_origin``)."""
+    from .export import require_geo
+    from .result import SolveResult
+
+    data = _read_json(path)
+    if need_origin and "origin" not in data:
+        raise InputError(
+            "has no origin, so its metres cannot be placed on a map; solve a scenario made by "
+            "'uavjrc scenario import' (or one with an [origin] table)",
+            path,
+            "origin",
+        )
+    for key in ("targets", "uavs", "gamma", "fbs"):
+        if key not in data:
+            raise InputError("missing (need targets, uavs, gamma and fbs)", path, key)
+    try:
+        result = SolveResult.from_dict(data)
+    except InputError as exc:
+        raise exc.with_source(path) from None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"is not a result JSON ({exc})", path) from None
+    if need_origin:
+        require_geo(result, path)
+    return result
+
+
+@cli.command("export")
+@click.argument("path", type=str)
+@click.option("--format", "fmt", type=click.Choice(["geojson", "kml", "qgc", "wpl"]), required=True)
+@click.option("--out", type=click.Path(), required=True, help="File (geojson, kml) or folder (qgc, wpl) to write.")
+@click.option("--launch", default=None, metavar="LAT,LON", help="Launch (home) point of every vehicle [deg].")
+def export_cmd(path: str, fmt: str, out: str, launch: str | None) -> None:
+    """Export a result to a map (geojson, kml) or one flight plan per vehicle (qgc, wpl)."""
+    from . import export
+    from .geo import parse_latlon
+
+    home = parse_latlon(launch, "--launch") if launch is not None else None
+    result = _load_result(path, need_origin=True)
+    if fmt in export.MISSION_FORMATS:
+        files = export.to_mission(result, fmt, home, path)
+        export.write_files(out, files)
+        click.echo(f"wrote {len(files)} {fmt} plans into {out}: {', '.join(files)}")
+        return
+    if home is not None:
+        raise InputError("applies to the qgc and wpl formats only", "--launch")
+    text = json.dumps(export.to_geojson(result, path), indent=1) + "\n" if fmt == "geojson" else export.to_kml(result)
+    _write(out, text)
+    click.echo(f"wrote {out}")
+
+
+@cli.command("view")
+@click.argument("path", type=str)
+@click.option("--out", type=click.Path(dir_okay=False), required=True, help="HTML page to write.")
+def view_cmd(path: str, out: str) -> None:
+    """Write an interactive 3-D view of a result as one self-contained HTML page."""
+    from .view import view_html
+
+    result = _load_result(path, need_origin=False)
+    _write(out, view_html(result))
+    click.echo(f"wrote {out}")
+
+
 @cli.command("solve")
 @click.argument("path", type=str)
 @click.option("--method", default="djrc", show_default=True, help="djrc, froc, orfc or optimal.")

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from .channel import ChannelModel
 from .evaluation import Deployment, Evaluation, Violation, evaluate
+from .geo import GeoFrame
 from .model import PAPER_CHANNEL
 from .params import Params
 from .util import atomic_write_text
@@ -118,6 +119,9 @@ class SolveResult:
     options: dict[str, Any] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
     channel: str = "fixed"
+    #: Origin and geofence of the scenario's local frame, when it has one (:mod:`uavjrc.geo`).
+    geo: GeoFrame | None = None
+    target_names: tuple[str, ...] | None = None
 
     # --- construction -------------------------------------------------------------
     @classmethod
@@ -240,6 +244,8 @@ class SolveResult:
             "channel": self.channel,
             "options": self.options,
             "info": finite_json(self.info),
+            **(self.geo.to_dict() if self.geo is not None else {}),
+            **({"target_names": list(self.target_names)} if self.target_names is not None else {}),
         }
 
     def to_json(self, path: str | Path | None = None) -> str:
@@ -277,6 +283,8 @@ class SolveResult:
             dict(data.get("options", {})),
             dict(data.get("info", {})),
             channel.name,
+            GeoFrame.from_parts(data["origin"], data.get("geofence"), None, "geofence") if "origin" in data else None,
+            tuple(data["target_names"]) if "target_names" in data else None,
         )
 
     def table(self) -> list[dict[str, float]]:
@@ -315,6 +323,30 @@ class SolveResult:
         from . import plotting
 
         return plotting.plot_result(self, ax=ax, **kwargs)
+
+    def to_geojson(self) -> dict[str, Any]:
+        """The deployment as a GeoJSON FeatureCollection (needs an origin); see :mod:`uavjrc.export`."""
+        from . import export
+
+        return export.to_geojson(self)
+
+    def to_kml(self) -> str:
+        """The deployment as KML text for Google Earth (needs an origin); see :mod:`uavjrc.export`."""
+        from . import export
+
+        return export.to_kml(self)
+
+    def to_mission(self, format: str = "qgc", launch: tuple[float, float] | None = None) -> dict[str, str]:
+        """One flight plan per vehicle, ``{file name: text}``, as ``qgc`` or ``wpl``; see :mod:`uavjrc.export`."""
+        from . import export
+
+        return export.to_mission(self, format, launch)
+
+    def view(self, path: str | Path | None = None) -> str:
+        """A self-contained interactive HTML page (written to ``path`` if given); see :mod:`uavjrc.view`."""
+        from . import view
+
+        return view.write_view(self, path)
 
     def summary(self) -> str:
         """A few human-readable lines."""

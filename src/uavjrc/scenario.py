@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -14,11 +15,12 @@ from numpy.typing import NDArray
 
 from .errors import InputError
 from .evaluation import as_number_array, normalise_weights
+from .geo import GeoFrame
 from .params import _BOXES, Params, make_params
 from .util import atomic_write_text
 
 Array = NDArray[np.float64]
-_TARGET_KEYS = {"x", "y", "weight", "rcs_m2"}
+_TARGET_KEYS = {"x", "y", "weight", "rcs_m2", "name"}
 
 
 @dataclass(frozen=True)
@@ -37,6 +39,10 @@ class Scenario:
         Radar cross-section sigma_n of each target [m^2].
     name : str
         A label carried into results.
+    geo : GeoFrame, optional
+        Where the local frame is on the Earth (origin, geofence); see :mod:`uavjrc.geo`.
+    target_names : tuple of str, optional
+        One label per target, carried into results and exports.
     """
 
     targets: Array
@@ -44,6 +50,8 @@ class Scenario:
     weights: Array | None = None
     rcs: Array | None = None
     name: str = "scenario"
+    geo: GeoFrame | None = None
+    target_names: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.params, Params):
@@ -57,7 +65,14 @@ class Scenario:
         object.__setattr__(self, "targets", t[:, :2].copy())
         object.__setattr__(self, "weights", normalise_weights(w, n))
         object.__setattr__(self, "rcs", r)
+        if self.target_names is not None:
+            names = tuple(str(v) for v in self.target_names)
+            if len(names) != n:
+                raise InputError(f"must hold {n} names (one per target), got {len(names)}", None, "target_names")
+            object.__setattr__(self, "target_names", names)
         self._check()
+        if self.geo is not None:
+            self.geo.check_range(self.targets, None, "targets")
 
     def _check(self) -> None:
         p = self.params
@@ -79,7 +94,7 @@ class Scenario:
 
     def with_params(self, **changes: Any) -> Scenario:
         """Copy with some parameters changed (validated)."""
-        return Scenario(self.targets, self.params.replace(**changes), self.weights, self.rcs, self.name)
+        return dataclasses.replace(self, params=self.params.replace(**changes))
 
     @classmethod
     def random(cls, n_targets: int, seed: int, params: Params | None = None, name: str | None = None) -> Scenario:
@@ -115,10 +130,16 @@ class Scenario:
         """
         lines = [f"name = {_toml_str(self.name)}", "", "[params]"]
         lines += [f"{k} = {_toml_float(v)}" for k, v in self.params.model_dump().items()]
+        if self.geo is not None:
+            lines += ["", *self.geo.toml_lines()]
         # omitted weights read back as equal ones: omit them only when that is exact
         equal_weights = np.array_equal(self.weights, normalise_weights(np.ones(self.n_targets), self.n_targets))
-        for (x, y), w, r in zip(self.targets, self.weights, self.rcs, strict=True):
-            lines += ["", "[[targets]]", f"x = {_toml_float(x)}", f"y = {_toml_float(y)}"]
+        names = self.target_names or (None,) * self.n_targets
+        for (x, y), w, r, label in zip(self.targets, self.weights, self.rcs, names, strict=True):
+            lines += ["", "[[targets]]"]
+            if label is not None:
+                lines.append(f"name = {_toml_str(label)}")
+            lines += [f"x = {_toml_float(x)}", f"y = {_toml_float(y)}"]
             if not equal_weights:
                 lines.append(f"weight = {_toml_float(w)}")
             if r != self.params.rcs_m2:
@@ -150,9 +171,9 @@ def scenario_from_mapping(
     An error caused by an override is attributed to ``--set``, any other to
     ``source``.
     """
-    unknown = set(data) - {"name", "params", "targets"}
+    unknown = set(data) - {"name", "params", "targets", "origin", "geofence"}
     if unknown:
-        raise InputError("unknown key (expected name, params, targets)", source, sorted(unknown)[0])
+        raise InputError("unknown key (expected name, params, origin, geofence, targets)", source, sorted(unknown)[0])
     name = data.get("name", Path(source).stem if source else "scenario")
     if not isinstance(name, str):
         raise InputError(f"must be a string, got {name!r}", source, "name")
@@ -175,10 +196,37 @@ def scenario_from_mapping(
     if not isinstance(targets, Sequence) or isinstance(targets, str) or len(targets) == 0:
         raise InputError("need at least one [[targets]] entry with x and y", source, "targets")
     xy, weights, rcs = _parse_targets(targets, params, source)
+    geo = _parse_geo(data, source)
+    names = _parse_names(targets, source)
     try:
-        return Scenario(xy, params, weights, rcs, name)
+        return Scenario(xy, params, weights, rcs, name, geo, names)
     except InputError as exc:
         raise exc.with_source(source or "scenario") from None
+
+
+def _parse_geo(data: Mapping[str, Any], source: str | None) -> GeoFrame | None:
+    """The ``[origin]`` and ``[geofence]`` tables (a geofence needs an origin)."""
+    fence = data.get("geofence")
+    if "origin" not in data:
+        if fence is not None:
+            raise InputError("needs an [origin] table (lat_deg, lon_deg) to place it", source, "geofence")
+        return None
+    if fence is not None:
+        if not isinstance(fence, Mapping) or set(fence) != {"polygon_deg"}:
+            raise InputError("must be a table with polygon_deg = [[lat, lon], ...]", source, "geofence")
+        fence = fence["polygon_deg"]
+    return GeoFrame.from_parts(data["origin"], fence, source, "geofence.polygon_deg")
+
+
+def _parse_names(targets: Sequence[Any], source: str | None) -> tuple[str, ...] | None:
+    """Target names, when any target has one (the others get ``target-<k>``)."""
+    names = [entry.get("name") for entry in targets]
+    if all(v is None for v in names):
+        return None
+    for k, value in enumerate(names):
+        if value is not None and not isinstance(value, str):
+            raise InputError(f"must be a string, got {value!r}", source, f"targets[{k}].name")
+    return tuple(f"target-{k}" if v is None else v for k, v in enumerate(names))
 
 
 def _parse_targets(targets: Sequence[Any], params: Params, source: str | None) -> tuple[Array, Array, Array]:
@@ -189,7 +237,7 @@ def _parse_targets(targets: Sequence[Any], params: Params, source: str | None) -
             raise InputError("must be a table with x and y", source, where)
         extra = set(entry) - _TARGET_KEYS
         if extra:
-            raise InputError("unknown key (expected x, y, weight, rcs_m2)", source, f"{where}.{sorted(extra)[0]}")
+            raise InputError("unknown key (expected x, y, weight, rcs_m2, name)", source, f"{where}.{sorted(extra)[0]}")
         for key in ("x", "y"):
             if key not in entry:
                 raise InputError("missing (every target needs x and y)", source, f"{where}.{key}")

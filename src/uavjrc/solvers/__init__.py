@@ -92,7 +92,9 @@ def solve(
     # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
     # the answer is re-audited, and a non-finite one counts as a violation.
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        return cls(scenario, opts, make_channel(channel)).run()
+        result = cls(scenario, opts, make_channel(channel)).run()
+    result.geo, result.target_names = scenario.geo, scenario.target_names  # for exports (uavjrc.export)
+    return result
 
 
 __all__ = ["Solver", "methods", "register", "solve", "solver_class"]
