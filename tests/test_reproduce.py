@@ -35,6 +35,7 @@ METHODS = [m for m in ("djrc", "froc", "orfc") if m in methods()]
 SMALL = {"seeds": 2, "methods": METHODS, "targets": [2, 4], "powers_w": [20.0, 30.0], "power_n_targets": 4}
 OUTPUTS = (
     "fig2_trajectories.png",
+    "fig2_trajectories.html",
     "fig3_convergence.png",
     "fig4_targets.png",
     "fig5_power.png",

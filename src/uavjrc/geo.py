@@ -161,7 +161,7 @@ def check_latlon(lat: Array, lon: Array, source: str | None, field: str) -> None
         if bad.size:
             k = int(bad[0])
             where = f"{field}[{k}]" if len(values) > 1 else field
-            raise InputError(f"{name} {values[k]!r} is outside [-{limit:g}, {limit:g}] degrees", source, where)
+            raise InputError(f"{name} {float(values[k])!r} is outside [-{limit:g}, {limit:g}] degrees", source, where)
 
 
 def _number(value: Any, source: str | None, field: str) -> float:

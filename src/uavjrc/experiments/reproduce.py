@@ -23,6 +23,7 @@ from ..params import Params
 from ..result import SolveResult
 from ..solvers import methods as available_methods
 from ..util import atomic_write_bytes, atomic_write_text
+from ..view import view_html
 from .assemble import (
     CONVERGENCE_COLUMNS,
     TRAJECTORY_COLUMNS,
@@ -38,6 +39,9 @@ from .report import Claim, SweepData, evaluate_claims
 from .storage import PART_FORMAT, RunStore, dumps, part_problem
 from .table import SWEEP_COLUMNS, Table, to_csv_text
 from .tasks import code_fingerprint, execute
+
+#: The convergence run of Fig. 2 as an interactive page (uavjrc.view).
+TRAJECTORIES_HTML = "fig2_trajectories.html"
 
 
 def reproduce(
@@ -207,6 +211,7 @@ def _write_figures(root: Path, config: RunConfig, conv: SolveResult, targets: Sw
         )
     for name, fig in figures.items():
         atomic_write_bytes(root / name, plotting.save_png(fig))
+    atomic_write_text(root / TRAJECTORIES_HTML, view_html(conv))  # the same run, to explore in a browser
 
 
 def timing_report(sweeps: Sequence[SweepData]) -> str:
@@ -243,7 +248,7 @@ def _write_run_log(root: Path, config: RunConfig, session: dict[str, Any]) -> No
 
 def _summary(root: Path, config: RunConfig, session: dict[str, Any], claims: Sequence[Claim]) -> str:
     lines = [
-        f"wrote {root}/: report.md, {', '.join(FIGURES.values())}, fig2-5 CSVs",
+        f"wrote {root}/: report.md, {', '.join(FIGURES.values())}, {TRAJECTORIES_HTML}, fig2-5 CSVs",
         f"{session['jobs']} jobs ({session['computed']} computed in {session['compute_s']:.1f} s on "
         f"{session['engine']}, {session['resumed']} resumed), {config.seeds} layouts per point",
     ]
