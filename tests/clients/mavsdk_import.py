@@ -4,7 +4,9 @@ Run as ``python mavsdk_import.py PLAN...`` (a subprocess, so that a crash in the
 native library cannot take the test process with it). A ground-station MAVSDK
 instance is joined to an autopilot MAVSDK instance by a ``raw://`` connection on
 both sides, bytes handed across in process; MAVSDK imports a plan for the
-system it is connected to. For a PX4 (generic) autopilot the importer checks the
+system it is connected to. Bytes cross through a queue and one pump thread:
+handing them over inside a send callback would make each instance wait on
+the other's lock. For a PX4 (generic) autopilot the importer checks the
 planned home but keeps it out of the items; for ArduPilot it puts home first as
 item 0, so a second system announces itself as ArduPilot with a real MAVLink
 HEARTBEAT (encoded by pymavlink) and the plans are imported for it too.
@@ -13,6 +15,7 @@ HEARTBEAT (encoded by pymavlink) and the plans are imported for it too.
 from __future__ import annotations
 
 import json
+import queue
 import sys
 import threading
 import time
@@ -42,21 +45,29 @@ def main(paths: list[str]) -> dict:
     autopilot = Mavsdk(Configuration.create_with_component_type(ComponentType.AUTOPILOT))
     ground.add_any_connection("raw://")
     autopilot.add_any_connection("raw://")
-    to_ground = autopilot.subscribe_raw_bytes_to_be_sent(ground.pass_received_raw_bytes)
-    to_autopilot = ground.subscribe_raw_bytes_to_be_sent(autopilot.pass_received_raw_bytes)
+    wire: queue.SimpleQueue = queue.SimpleQueue()
+    to_ground = autopilot.subscribe_raw_bytes_to_be_sent(lambda data: wire.put((ground, data)))
+    to_autopilot = ground.subscribe_raw_bytes_to_be_sent(lambda data: wire.put((autopilot, data)))
     encoder = mavlink.MAVLink(None, srcSystem=ARDUPILOT_SYSTEM_ID, srcComponent=1)
     heartbeat = encoder.heartbeat_encode(
         mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, mavlink.MAV_STATE_STANDBY
     ).pack(encoder)
     stop = threading.Event()
 
-    def beat() -> None:
+    def pump() -> None:
+        next_beat = 0.0
         while not stop.is_set():
-            ground.pass_received_raw_bytes(heartbeat)
-            time.sleep(0.05)
+            if time.monotonic() >= next_beat:  # the ArduPilot system's 20 Hz heartbeat
+                wire.put((ground, heartbeat))
+                next_beat = time.monotonic() + 0.05
+            try:
+                target, data = wire.get(timeout=0.01)
+            except queue.Empty:
+                continue
+            target.pass_received_raw_bytes(data)
 
-    beater = threading.Thread(target=beat, daemon=True)
-    beater.start()
+    pumper = threading.Thread(target=pump, daemon=True)
+    pumper.start()
     try:
         deadline = time.monotonic() + 10.0
         while ground.system_count() < 2 and time.monotonic() < deadline:
@@ -68,7 +79,7 @@ def main(paths: list[str]) -> dict:
         del systems, system
     finally:
         stop.set()
-        beater.join()
+        pumper.join()
         autopilot.unsubscribe_raw_bytes_to_be_sent(to_ground)
         ground.unsubscribe_raw_bytes_to_be_sent(to_autopilot)
         ground.destroy()
