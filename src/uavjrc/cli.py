@@ -214,9 +214,16 @@ def scenario_check(path: str, settings: tuple[str, ...]) -> None:
     click.echo(
         "parameters changed from the defaults: " + (", ".join(f"{k}={v:g}" for k, v in changed.items()) or "none")
     )
-    click.echo(f"{'target':>6} {'x_m':>10} {'y_m':>10} {'weight':>8} {'rcs_m2':>8}")
-    for k, ((x, y), w, r) in enumerate(zip(sc.targets, sc.weights, sc.rcs, strict=True)):
-        click.echo(f"{k:>6} {x:>10.2f} {y:>10.2f} {w:>8.4f} {r:>8.3g}")
+    if sc.geo is not None:
+        fence = sc.geo.geofence_deg
+        click.echo(
+            f"origin {sc.geo.lat_deg:.7f}, {sc.geo.lon_deg:.7f} deg (x east, y north); "
+            + (f"geofence of {len(fence)} vertices" if fence is not None else "no geofence (the area is the box)")
+        )
+    click.echo(f"{'target':>6} {'x_m':>10} {'y_m':>10} {'weight':>8} {'rcs_m2':>8}  name")
+    names = sc.target_names or ("",) * sc.n_targets
+    for k, ((x, y), w, r, label) in enumerate(zip(sc.targets, sc.weights, sc.rcs, names, strict=True)):
+        click.echo(f"{k:>6} {x:>10.2f} {y:>10.2f} {w:>8.4f} {r:>8.3g}  {label}")
 
 
 @scenario.command("import")

@@ -1,0 +1,140 @@
+"""The interactive HTML view: its contents, that it loads nothing from the network, and a real headless Chromium."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uavjrc import Scenario, solve
+from uavjrc.cli import main
+from uavjrc.view import FBS_COLOUR, MAX_FRAMES, TARGET_COLOUR, UAV_COLOUR, figure, ground_circles
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "victims.geojson"
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",  # tests run as root in CI
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",  # software WebGL for plotly's 3-D scene
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--hide-scrollbars",
+    "--host-resolver-rules=MAP * ~NOTFOUND",  # any attempt to reach the network fails
+    "--window-size=1200,800",
+    "--virtual-time-budget=5000",
+)
+
+
+@pytest.fixture(scope="module")
+def page(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """r.html made by the README's commands on the shipped example."""
+    folder = tmp_path_factory.mktemp("view")
+    assert main(["scenario", "import", str(EXAMPLE), "--out", str(folder / "s.toml")]) == 0
+    assert main(["solve", str(folder / "s.toml"), "--out", str(folder / "r.json")]) == 0
+    assert main(["view", str(folder / "r.json"), "--out", str(folder / "r.html")]) == 0
+    return folder / "r.html"
+
+
+class _Links(HTMLParser):
+    """Every URL-valued attribute and every inline script of a page."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.urls: list[tuple[str, str, str]] = []
+        self.tags: list[str] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self.tags.append(tag)
+        for name, value in attrs:
+            if name in ("src", "href", "srcset", "data", "poster", "action") and value:
+                self.urls.append((tag, name, value))
+
+
+def test_page_embeds_plotly_and_loads_no_external_url(page: Path) -> None:
+    html = page.read_text(encoding="utf-8")
+    parser = _Links()
+    parser.feed(html)
+    assert parser.urls == []  # no <script src>, <link href>, <img src>, ... at all
+    assert "link" not in parser.tags and "iframe" not in parser.tags
+    assert "@import" not in html
+    assert len(html) > 3_000_000 and "plotly.js v" in html  # the library itself is inline
+
+
+def test_figure_shows_every_kind_with_hover_text_and_a_slider(tmp_path: Path) -> None:
+    result = solve(Scenario.demo(), "djrc", history="full")
+    fig = figure(result)
+    by_name = {t.name: t for t in fig.data}
+    for name in ("targets", "UAVs", "FBS", "UAV–FBS link (rate margin)", "radar range on the ground"):
+        assert name in by_name
+    uav = by_name["UAVs"]
+    np.testing.assert_array_equal(np.column_stack([uav.x, uav.y, uav.z]), result.uavs)
+    assert "γ" in uav.text[0] and "radar SNR" in uav.text[0] and "Mbit/s" in uav.text[0]
+    frames = len(result.history.uavs)
+    assert len(fig.frames) == min(frames, MAX_FRAMES)
+    last = fig.frames[-1].data[0]
+    np.testing.assert_array_equal(np.column_stack([last.x, last.y, last.z]), result.history.uavs[-1])
+    assert fig.layout.sliders[0].active == len(fig.frames) - 1
+    # link colour is log10(rate / R_min), one value per segment end
+    link = by_name["UAV–FBS link (rate margin)"]
+    expected = np.log10(result.evaluation.rate_bps / result.params.rate_min_bps)
+    np.testing.assert_allclose(np.asarray(link.line.color)[::3], np.clip(expected, -2, 2))
+
+
+def test_ground_circle_radius_is_where_the_radar_range_meets_the_ground() -> None:
+    uavs = np.array([[100.0, 200.0, 30.0], [0.0, 0.0, 50.0]])
+    x, y, z = ground_circles(uavs, np.array([50.0, 40.0]))  # the second UAV's range stops above the ground
+    first = ~np.isnan(x)
+    radius = np.hypot(x[first] - 100.0, y[first] - 200.0)
+    np.testing.assert_allclose(radius, 40.0)  # sqrt(50^2 - 30^2)
+    assert np.all(z[first] == 0) and first.sum() == 49
+
+
+def _colour_pixels(rgb: np.ndarray, colour: tuple[int, int, int], tolerance: float = 30.0) -> int:
+    return int(np.count_nonzero(np.linalg.norm(rgb - np.array(colour), axis=-1) < tolerance))
+
+
+def _chromium() -> str:
+    found = shutil.which("chromium") or shutil.which("chromium-browser")
+    if found is None:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is not installed; .ci/run installs it (apt-get install -y chromium)")
+        pytest.skip("chromium is not installed (apt-get install -y chromium)")
+    return found
+
+
+def test_real_headless_chromium_renders_targets_uavs_and_fbs(page: Path, tmp_path: Path) -> None:
+    from PIL import Image
+
+    shot = tmp_path / "view.png"
+    cmd = [_chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}"]
+    subprocess.run([*cmd, page.as_uri()], capture_output=True, timeout=60, check=True)
+    rgb = np.asarray(Image.open(shot).convert("RGB"), dtype=float)
+    assert rgb.shape == (800, 1200, 3)
+    not_white = np.count_nonzero(np.any(rgb < 240, axis=-1)) / (rgb.shape[0] * rgb.shape[1])
+    assert not_white > 0.05, "blank page"
+    assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 100
+    counts = {name: _colour_pixels(rgb, c) for name, c in (("targets", TARGET_COLOUR), ("UAVs", UAV_COLOUR))}
+    counts["FBS"] = _colour_pixels(rgb, FBS_COLOUR)
+    assert all(n >= 40 for n in counts.values()), counts
+    assert _colour_pixels(rgb, (255, 0, 255)) == 0  # the counter does not match just anything
+
+
+def test_view_of_a_result_without_origin_and_bad_input(tmp_path: Path, capsys) -> None:
+    solve(Scenario.demo(), "djrc").to_json(tmp_path / "r.json")
+    assert main(["view", str(tmp_path / "r.json"), "--out", str(tmp_path / "r.html")]) == 0
+    assert "x east [m]" in (tmp_path / "r.html").read_text()
+    capsys.readouterr()
+    (tmp_path / "bad.json").write_text(json.dumps({"uavs": []}))
+    assert main(["view", str(tmp_path / "bad.json"), "--out", str(tmp_path / "bad.html")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bad.json: targets: missing" in err
+    assert not (tmp_path / "bad.html").exists()
