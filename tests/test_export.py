@@ -186,3 +186,15 @@ def test_export_bad_result_file(content: str, expected: str, tmp_path: Path, cap
     code, _, err = run(capsys, "export", path, "--format", "kml", "--out", tmp_path / "r.kml")
     assert code == 2 and err.count("\n") == 1 and expected in err
     assert not (tmp_path / "r.kml").exists()
+
+
+def test_launch_point_far_from_the_origin_is_refused(solved, capsys) -> None:
+    import pymap3d
+
+    folder, result = solved
+    out = folder / "far-plans"
+    code, _, err = run(capsys, "export", folder / "r.json", "--format", "qgc", "--out", out, "--launch", "45.0,13.29")
+    east, north, _ = pymap3d.geodetic2enu(45.0, 13.29, 0.0, result.geo.lat_deg, result.geo.lon_deg, 0.0)
+    expected = f"--launch: launch point: lies {np.hypot(east, north) / 1e3:.1f} km from the origin"
+    assert code == 2 and err.count("\n") == 1 and expected in err
+    assert not out.exists()

@@ -303,6 +303,7 @@ def flights(g: GeoDeployment, launch: tuple[float, float] | None = None) -> list
     """Every UAV's flight, then the FBS's, all from ``launch`` (default: the origin) [deg]."""
     home = launch if launch is not None else (g.frame.lat_deg, g.frame.lon_deg)
     home = (float(home[0]), float(home[1]))
+    g.frame.check_range(g.frame.to_enu([home[0]], [home[1]]), "--launch", ["launch point"])
     hover = [*g.uavs_deg.tolist(), g.fbs_deg.tolist()]
     heights = [*g.heights_m.tolist(), g.fbs_height_m]
     return [
