@@ -65,7 +65,7 @@ def require_geo(result: SolveResult, source: str | None = None) -> GeoFrame:
     return result.geo
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GeoDeployment:
     """A deployment in latitude and longitude, with the figures every format shows.
 

@@ -46,7 +46,7 @@ _GROUND_PASSES = 3
 _PROPERTIES = ("weight", "rcs_m2", "name")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # identity equality: an array field has no single truth value
 class GeoFrame:
     """The local frame of a scenario: its origin and, optionally, its geofence.
 
@@ -185,7 +185,7 @@ def _vertex_array(vertices: Any, source: str | None, field: str) -> Array:
 # --- import ------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GeoTargets:
     """Targets read from a geographic file, before they are put in a local frame.
 
