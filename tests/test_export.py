@@ -198,3 +198,13 @@ def test_launch_point_far_from_the_origin_is_refused(solved, capsys) -> None:
     expected = f"--launch: launch point: lies {np.hypot(east, north) / 1e3:.1f} km from the origin"
     assert code == 2 and err.count("\n") == 1 and expected in err
     assert not out.exists()
+
+
+def test_evaluated_result_keeps_the_frame_and_still_exports(solved, capsys) -> None:
+    folder, _ = solved
+    assert run(capsys, "evaluate", folder / "r.json", "--out", folder / "e.json")[0] == 0
+    evaluated = json.loads((folder / "e.json").read_text())
+    original = json.loads((folder / "r.json").read_text())
+    for key in ("origin", "geofence", "target_names"):
+        assert evaluated[key] == original[key]
+    assert run(capsys, "export", folder / "e.json", "--format", "geojson", "--out", folder / "e.geojson")[0] == 0

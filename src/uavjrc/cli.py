@@ -400,6 +400,9 @@ def evaluate_cmd(path: str, channel: str | None, out: str | None) -> None:
         0.0,
         channel=model.name,
     )
+    from .geo import frame_from_json
+
+    result.geo, result.target_names = frame_from_json(data, path)  # so that E.json still exports
     text = _result_json(result) if out else ""
     click.echo(_evaluation_table(result))
     if out:

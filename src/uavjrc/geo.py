@@ -154,6 +154,19 @@ class GeoFrame:
             raise InputError(exc.problem, source, field) from None
 
 
+def frame_from_json(
+    data: Mapping[str, Any], source: str | None = None
+) -> tuple[GeoFrame | None, tuple[str, ...] | None]:
+    """The ``origin``/``geofence`` frame and the ``target_names`` of a result JSON (each ``None`` if absent)."""
+    frame = GeoFrame.from_parts(data["origin"], data.get("geofence"), source, "geofence") if "origin" in data else None
+    names = data.get("target_names")
+    if names is not None:
+        if not isinstance(names, list) or not all(isinstance(v, str) for v in names):
+            raise InputError("must be a list of strings", source, "target_names")
+        names = tuple(names)
+    return frame, names
+
+
 def check_latlon(lat: Array, lon: Array, source: str | None, field: str) -> None:
     """Refuse latitudes outside [-90, 90] and longitudes outside [-180, 180] degrees."""
     for values, limit, name in ((lat, 90.0, "latitude"), (lon, 180.0, "longitude")):
@@ -445,6 +458,7 @@ __all__ = [
     "GeoTargets",
     "centroid",
     "check_latlon",
+    "frame_from_json",
     "import_targets",
     "parse_latlon",
     "read_targets",

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from .channel import ChannelModel
 from .evaluation import Deployment, Evaluation, Violation, evaluate
-from .geo import GeoFrame
+from .geo import GeoFrame, frame_from_json
 from .model import PAPER_CHANNEL
 from .params import Params
 from .util import atomic_write_text
@@ -270,6 +270,7 @@ class SolveResult:
             data["targets"], data["uavs"], data["gamma"], data["fbs"], params, data.get("weights"), data.get("rcs_m2")
         )
         ev = evaluate(dep, params, channel)
+        geo, names = frame_from_json(data)
         return cls(
             data.get("method", "unknown"),
             data.get("status", "max_iter"),
@@ -283,8 +284,8 @@ class SolveResult:
             dict(data.get("options", {})),
             dict(data.get("info", {})),
             channel.name,
-            GeoFrame.from_parts(data["origin"], data.get("geofence"), None, "geofence") if "origin" in data else None,
-            tuple(data["target_names"]) if "target_names" in data else None,
+            geo,
+            names,
         )
 
     def table(self) -> list[dict[str, float]]:
