@@ -126,7 +126,7 @@ def test_random_respects_the_area() -> None:
     np.testing.assert_allclose(sc.targets, [-200.0, 5000.0] + unit * [100.0, 10.0], rtol=1e-12)
 
 
-@pytest.mark.parametrize(("n", "seed", "field"), [(0, 0, "--targets"), (-3, 0, "--targets"), (2, -1, "--seed")])
+@pytest.mark.parametrize(("n", "seed", "field"), [(0, 0, "n_targets"), (-3, 0, "n_targets"), (2, -1, "seed")])
 def test_random_rejects_bad_arguments(n: int, seed: int, field: str) -> None:
     with pytest.raises(InputError) as info:
         Scenario.random(n, seed)

@@ -121,6 +121,10 @@ def make_channel(name_or_model: str | ChannelModel | None) -> ChannelModel:
         except KeyError:
             known = ", ".join(CHANNELS)
             raise ValueError(f"unknown channel {name_or_model!r}; choose one of {known}") from None
+    if not callable(getattr(name_or_model, "gain", None)) or not isinstance(getattr(name_or_model, "name", None), str):
+        raise TypeError(
+            f"channel must be a channel name (fixed, elevation) or a ChannelModel, got {type(name_or_model).__name__}"
+        )
     return name_or_model
 
 

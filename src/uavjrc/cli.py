@@ -7,8 +7,12 @@ and only once everything has succeeded.
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
+import os
+import re
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -17,18 +21,28 @@ from typing import Any
 import click
 
 from .errors import InputError
+from .numeric import MAX_INTEGER_DIGITS, short_repr
 from .params import PARAM_NAMES
 
 EXIT_BAD_INPUT = 2
-#: Largest swarm `scenario random` makes (memory stays well under 1 GB).
-MAX_TARGETS = 10_000_000
+#: Largest swarm `scenario random` makes: its TOML is about 60 MB and reads back in under a
+#: minute; every method refuses far smaller swarms on the default area (see docs/hardening.md).
+MAX_TARGETS = 1_000_000
+_INTEGER = re.compile(r"\s*[+-]?\d+\s*")
 
 
 # --- parsing helpers ------------------------------------------------------------------
 
 
-def parse_value(text: str) -> Any:
-    """Turn ``--set`` text into a number, a boolean or a string."""
+def parse_value(text: str, name: str = "") -> Any:
+    """Turn ``--set`` text into a number, a boolean or a string.
+
+    An integer longer than :data:`~uavjrc.numeric.MAX_INTEGER_DIGITS` digits is
+    refused (no float holds it; Python would not even parse 4300 digits).
+    """
+    if _INTEGER.fullmatch(text) and len(text.strip().lstrip("+-")) > MAX_INTEGER_DIGITS:
+        digits = len(text.strip().lstrip("+-"))
+        raise InputError(f"a {digits}-digit integer is too large for a 64-bit float", "--set", name)
     lowered = text.strip().lower()
     if lowered in ("true", "false"):
         return lowered == "true"
@@ -50,12 +64,12 @@ def split_settings(settings: Sequence[str]) -> tuple[dict[str, Any], dict[str, A
         if not sep or not name:
             raise InputError(f"expected name=value, got {item!r}", "--set")
         if name in PARAM_NAMES:
-            number = parse_value(value)
+            number = parse_value(value, name)
             if isinstance(number, bool) or not isinstance(number, int | float):
-                raise InputError(f"must be a number, got {value!r}", "--set", name)
+                raise InputError(f"must be a number, got {short_repr(value)}", "--set", name)
             params[name] = number
         else:
-            options[name] = parse_value(value)
+            options[name] = parse_value(value, name)
     return params, options
 
 
@@ -74,7 +88,7 @@ def _read_json(path: str) -> dict[str, Any]:
     except UnicodeDecodeError:
         raise InputError("is not UTF-8 text", path) from None
     try:
-        data = json.loads(text, parse_constant=_NonFinite)
+        data = json.loads(text, parse_constant=_NonFinite, parse_int=_parse_int)
     except json.JSONDecodeError as exc:
         raise InputError(f"invalid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})", path) from None
     except RecursionError:
@@ -84,7 +98,11 @@ def _read_json(path: str) -> dict[str, Any]:
     bad = _find_non_finite(data, "")
     if bad is not None:
         where, constant = bad
-        raise InputError(f"{constant} is not a valid JSON number (use finite numbers)", path, where or None)
+        if isinstance(constant, _HugeInt):
+            problem = f"a {len(constant.lstrip('-'))}-digit integer is too large for a 64-bit float"
+        else:
+            problem = f"{constant} is not a valid JSON number (use finite numbers)"
+        raise InputError(problem, path, where or None)
     return data
 
 
@@ -92,10 +110,18 @@ class _NonFinite(str):
     """Marker for a NaN / Infinity / -Infinity literal met while parsing JSON."""
 
 
+class _HugeInt(_NonFinite):
+    """Marker for an integer literal longer than :data:`~uavjrc.numeric.MAX_INTEGER_DIGITS` digits."""
+
+
+def _parse_int(text: str) -> int | _HugeInt:
+    return _HugeInt(text) if len(text.lstrip("-")) > MAX_INTEGER_DIGITS else int(text)
+
+
 def _find_non_finite(value: Any, where: str) -> tuple[str, str] | None:
-    """Path (``uavs[0][2]``) and text of the first NaN/Infinity literal inside parsed JSON."""
+    """Path (``uavs[0][2]``) and text of the first NaN/Infinity literal (or huge integer) inside parsed JSON."""
     if isinstance(value, _NonFinite):
-        return where, str(value)
+        return where, value
     if isinstance(value, dict):
         items: Any = ((f"{where}.{k}" if where else str(k), v) for k, v in value.items())
     elif isinstance(value, list):
@@ -135,6 +161,36 @@ def _write(out: str, text: str) -> None:
         atomic_write_text(Path(out), text)
     except OSError as exc:
         raise InputError(f"cannot write file ({exc.strerror or exc})", out, "--out") from None
+
+
+def _check_out(out: str | None, *inputs: str) -> None:
+    """Refuse, before any work, an ``--out`` that names a folder or one of the input files."""
+    if out is None:
+        return
+    if out.endswith(("/", os.sep)) or Path(out).is_dir():
+        raise InputError("is a folder; give the name of the file to write", out, "--out")
+    for given in inputs:
+        if _same_file(Path(out), Path(given)):
+            raise InputError(f"is the input file {given}; write the output to another file", out, "--out")
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def printable(text: str, stream: Any = None) -> str:
+    """``text`` as the stream can print it: undecodable file-name bytes (and anything else
+    the stream's encoding lacks) as backslash escapes instead of a UnicodeEncodeError."""
+    encoding = getattr(stream or sys.stdout, "encoding", None) or "utf-8"
+    raw = text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    return raw.encode(encoding, "backslashreplace").decode(encoding)
+
+
+def _echo(text: str, err: bool = False) -> None:
+    click.echo(printable(text, sys.stderr if err else sys.stdout), err=err)
 
 
 def _result_json(result: Any) -> str:
@@ -181,21 +237,25 @@ def scenario() -> None:
 def scenario_random(n_targets: int, seed: int, out: str, settings: tuple[str, ...]) -> None:
     """Targets uniform in the area, reproducible for a seed."""
     from .params import make_params
-    from .scenario import Scenario
+    from .scenario import Scenario, blame_override
 
     params, options = split_settings(settings)
     _no_options(options)
     if not 1 <= n_targets <= MAX_TARGETS:
-        raise InputError(f"must be between 1 and {MAX_TARGETS}, got {n_targets}", "--targets")
+        raise InputError(
+            f"must be between 1 and {MAX_TARGETS}, got {n_targets} (larger files take minutes to write and read)",
+            "--targets",
+        )
     if seed < 0:
         raise InputError(f"must be a non-negative integer, got {seed}", "--seed")
+    _check_out(out)
     try:
         chosen = make_params(params)
     except InputError as exc:
-        raise InputError(exc.problem, "--set", (exc.field or "").removeprefix("params.")) from None
+        raise blame_override(exc, params) from None
     sc = Scenario.random(n_targets, seed, chosen)
     _write(out, sc.to_toml())
-    click.echo(f"wrote {out}: {n_targets} targets, seed {seed}")
+    _echo(f"wrote {out}: {n_targets} targets, seed {seed}")
 
 
 @scenario.command("check")
@@ -210,7 +270,7 @@ def scenario_check(path: str, settings: tuple[str, ...]) -> None:
     sc = _load(path, params)
     defaults = Params()
     changed = {k: v for k, v in sc.params.model_dump().items() if getattr(defaults, k) != v}
-    click.echo(f"{path}: valid scenario {sc.name!r} with {sc.n_targets} targets")
+    _echo(f"{path}: valid scenario {sc.name!r} with {sc.n_targets} targets")
     click.echo(
         "parameters changed from the defaults: " + (", ".join(f"{k}={v:g}" for k, v in changed.items()) or "none")
     )
@@ -235,19 +295,21 @@ def solve_cmd(path: str, method: str, channel: str, out: str | None, settings: t
         cls = solver_class(method)
     except InputError as exc:
         raise InputError(exc.problem, "--method") from None
+    _check_out(out, path)
     sc = _load(path, params)
     known = cls.Options.model_fields
     for name in options:
         if name not in known:
-            raise InputError(
-                f"neither a parameter name nor an option of method {method!r} (options: {', '.join(known)})",
-                "--set",
-                name,
-            )
+            close = difflib.get_close_matches(name, [*PARAM_NAMES, *known], n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else f" (options: {', '.join(known)})"
+            raise InputError(f"neither a parameter name nor an option of method {method!r}{hint}", "--set", name)
     cls.Options.parse(options, "--set")  # fail on bad options before any work
     if "progress" in known:
         options.setdefault("progress", True)  # a bar on a terminal only; silent in pipes and CI
-    result = solve(sc, method, channel=model, **options)
+    try:
+        result = solve(sc, method, channel=model, **options)
+    except InputError as exc:
+        raise _method_source(exc, "--method") from None
     text = _result_json(result) if out else ""
     if out:
         _write(out, text)
@@ -265,8 +327,11 @@ def evaluate_cmd(path: str, channel: str | None, out: str | None) -> None:
     from .result import History, SolveResult
     from .scenario import Scenario
 
+    _check_out(out, path)
     data = _read_json(path)
     named = data.get("channel")
+    if named is not None and not isinstance(named, str) and channel is None:
+        raise InputError(f"must be a channel name (fixed or elevation), got {short_repr(named)}", path, "channel")
     model = _channel(channel or (named if isinstance(named, str) else "fixed"), "--channel" if channel else path)
     for key in ("targets", "uavs", "gamma", "fbs"):
         if key not in data:
@@ -368,13 +433,23 @@ def _evaluation_table(result: Any) -> str:
 def compare_cmd(path: str, methods: str, channel: str, out: str | None, settings: tuple[str, ...]) -> None:
     """Run several methods on one scenario and tabulate them against the optimum."""
     from .experiments.compare import compare
+    from .solvers import solver_class
 
     params, options = split_settings(settings)
-    sc = _load(path, params)
     names = [m.strip() for m in methods.split(",") if m.strip()]
     if not names:
         raise InputError("name at least one method", "--methods")
-    table = compare(sc, names, options, channel=_channel(channel))
+    for name in names:
+        try:
+            solver_class(name)
+        except InputError as exc:
+            raise InputError(exc.problem, "--methods") from None
+    _check_out(out, path)
+    sc = _load(path, params)
+    try:
+        table = compare(sc, names, options, channel=_channel(channel))
+    except InputError as exc:
+        raise _method_source(exc, "--methods") from None
     click.echo(table.to_text())
     if out:
         _write(out, table.to_csv())
@@ -434,38 +509,77 @@ def reproduce_cmd(
         raise InputError(f"must be at least 1, got {seeds}", "--seeds")
     if workers is not None and workers < 1:
         raise InputError(f"must be at least 1, got {workers}", "--workers")
-    summary = reproduce(
-        Path(out_dir),
-        quick=quick,
-        seeds=seeds,
-        workers=workers,
-        scheduler=scheduler,
-        include_optimal=optimal,
-        methods=_number_list(methods, str, "--methods"),
-        targets=_number_list(targets_grid, int, "--targets"),
-        powers_w=_number_list(powers_grid, float, "--powers"),
-        fresh=fresh,
-    )
-    click.echo(summary)
+    try:
+        summary = reproduce(
+            Path(out_dir),
+            quick=quick,
+            seeds=seeds,
+            workers=workers,
+            scheduler=scheduler,
+            include_optimal=optimal,
+            methods=_number_list(methods, str, "--methods"),
+            targets=_number_list(targets_grid, int, "--targets"),
+            powers_w=_number_list(powers_grid, float, "--powers"),
+            fresh=fresh,
+        )
+    except OSError as exc:  # a folder that cannot be made or written: read-only, under /proc, below a file
+        where = exc.filename if isinstance(exc.filename, str) else out_dir
+        raise InputError(f"cannot write the output folder ({exc.strerror or exc})", where, "--out") from None
+    _echo(summary)
+
+
+def _method_source(exc: InputError, option: str) -> InputError:
+    """A resource refusal of :func:`uavjrc.solve` (source ``method``) re-addressed to the command's option."""
+    return InputError(exc.problem, option, exc.field) if exc.source == "method" else exc
+
+
+class _Terminated(SystemExit):
+    """SIGTERM as an exception, so that ``finally`` blocks remove temporary files."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise _Terminated(128 + signum)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: run the CLI, turning bad input into one line and exit status 2."""
+    args = list(argv) if argv is not None else sys.argv[1:]
+    if not args:  # the help, as help (not squashed into an error line)
+        _echo(cli.get_help(click.Context(cli, info_name="uavjrc")))
+        return 0
+    previous = _install_sigterm()
     try:
-        cli.main(args=list(argv) if argv is not None else None, prog_name="uavjrc", standalone_mode=False)
+        cli.main(args=args, prog_name="uavjrc", standalone_mode=False)
     except InputError as exc:
-        click.echo(f"uavjrc: error: {exc.one_line()}", err=True)
+        _echo(f"uavjrc: error: {exc.one_line()}", err=True)
         return EXIT_BAD_INPUT
     except click.UsageError as exc:
         hint = f" (try 'uavjrc {exc.ctx.command_path.partition(' ')[2]} --help')" if exc.ctx else ""
-        click.echo(f"uavjrc: error: {' '.join(exc.format_message().split())}{hint}".replace("  ", " "), err=True)
+        _echo(f"uavjrc: error: {' '.join(exc.format_message().split())}{hint}".replace("  ", " "), err=True)
         return EXIT_BAD_INPUT
+    except MemoryError:
+        _echo("uavjrc: error: out of memory: use a smaller scenario or a lighter method", err=True)
+        return EXIT_BAD_INPUT
+    except _Terminated as exc:
+        _echo("uavjrc: terminated", err=True)
+        return int(exc.code or 143)
     except click.exceptions.Abort:
         click.echo("uavjrc: aborted", err=True)
         return 130
     except click.exceptions.Exit as exc:
         return int(exc.exit_code)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return 0
+
+
+def _install_sigterm() -> Any:
+    """Turn SIGTERM into :class:`_Terminated` (main thread only); return the handler it replaces."""
+    try:
+        return signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread: leave signals alone
+        return None
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -17,6 +17,7 @@ from scipy.spatial import cKDTree
 from . import model
 from .channel import ChannelModel
 from .errors import InputError
+from .numeric import short_repr, too_large
 from .params import Params
 
 Array = NDArray[np.float64]
@@ -102,9 +103,12 @@ def as_number_array(value: ArrayLike, name: str, source: str | None = None) -> A
         bad = _first_non_number(value, name)
         if bad is not None:
             where, item = bad
-            raise InputError(f"must be a number, got {item!r}", source, where)
+            raise InputError(f"must be a number, got {short_repr(item)}", source, where)
         try:
             arr = np.asarray(value, dtype=float)
+        except OverflowError:
+            where, item = _first_too_large(value, name)
+            raise InputError(too_large(item), source, where) from None
         except (TypeError, ValueError):
             raise InputError("must be numbers (nested lists of the right shape)", source, name) from None
     if not np.all(np.isfinite(arr)):
@@ -112,6 +116,17 @@ def as_number_array(value: ArrayLike, name: str, source: str | None = None) -> A
         where = name + "".join(f"[{i}]" for i in k)
         raise InputError(f"must be a finite number, got {float(arr[tuple(k)])!r}", source, where)
     return arr
+
+
+def _first_too_large(value: object, where: str) -> tuple[str, object]:
+    """Path and value of the first integer inside nested lists that no float can hold."""
+    if isinstance(value, list | tuple):
+        for k, item in enumerate(value):
+            try:
+                np.asarray(item, dtype=float)
+            except OverflowError:
+                return _first_too_large(item, f"{where}[{k}]")
+    return where, value
 
 
 def _first_non_number(value: object, where: str) -> tuple[str, object] | None:
@@ -140,7 +155,11 @@ def normalise_weights(weights: ArrayLike, m: int, source: str | None = None) -> 
     if np.any(w < 0):
         k = int(np.flatnonzero(w < 0)[0])
         raise InputError(f"must not be negative, got {w[k]:g}", source, f"weights[{k}]")
-    total = float(w.sum())
+    with np.errstate(over="ignore"):
+        total = float(w.sum())
+    if not math.isfinite(total):  # finite weights whose sum overflows (1e308 each): scale by the largest first
+        w = w / w.max()
+        total = float(w.sum())
     if total <= 0:
         raise InputError("must not all be zero", source, "weights")
     if abs(total - 1.0) <= 8 * m * np.finfo(float).eps:
@@ -242,6 +261,12 @@ def evaluate(deployment: Deployment, params: Params, channel: ChannelModel = mod
         height margin), each with its value and limit. Figures are computed
         with ``gamma`` clipped to [0, 1]; a ``gamma`` outside is reported as C8.
     """
+    if not isinstance(deployment, Deployment):
+        raise TypeError(f"deployment must be a Deployment (see Deployment.build), got {type(deployment).__name__}")
+    if not isinstance(params, Params):
+        raise TypeError(f"params must be a Params object, got {type(params).__name__}")
+    if not callable(getattr(channel, "gain", None)):
+        raise TypeError(f"channel must be a ChannelModel, got {type(channel).__name__}")
     dep = deployment
     # Figures use gamma clipped to [0, 1] (C8 is judged on the raw value): outside it a
     # power would be negative and eq. (4) undefined.

@@ -11,9 +11,10 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import InputError
+from .numeric import check_coordinate, finite_float
 
 _POS = {"gt": 0.0}
 _NONNEG = {"ge": 0.0}
@@ -56,6 +57,22 @@ class Params(BaseModel):
     rate_min_bps: float = Field(0.1e6, description="Minimum UAV data rate R_min [bit/s]", **_NONNEG)
     snr_min_db: float = Field(0.0, description="Minimum radar SNR eta_min [dB]")
     rcs_m2: float = Field(1.0, description="Default target radar cross-section sigma [m^2]", **_POS)
+
+    def __init__(self, **values: Any) -> None:
+        # One line, as InputError, instead of pydantic's multi-line report.
+        try:
+            super().__init__(**values)
+        except ValidationError as exc:
+            raise params_error(exc) from None
+
+    @field_validator("x_min_m", "x_max_m", "y_min_m", "y_max_m", "h_max_m", "d_g_m", "d_h_m")
+    @classmethod
+    def _check_coordinate(cls, value: float) -> float:
+        try:
+            check_coordinate(value, None, "")
+        except InputError as exc:
+            raise ValueError(exc.problem) from None
+        return value
 
     @model_validator(mode="after")
     def _check_box(self) -> Params:
@@ -189,11 +206,7 @@ def make_params(values: Mapping[str, Any] | None = None, source: str | None = No
     for name, value in values.items():
         if name not in Params.model_fields:
             raise InputError(_unknown_name(str(name)), source, f"params.{name}")
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InputError(f"must be a number, got {value!r}", source, f"params.{name}")
-        if not math.isfinite(value):
-            raise InputError(f"must be a finite number, got {value!r}", source, f"params.{name}")
-        values[name] = float(value)
+        values[name] = finite_float(value, source, f"params.{name}")
     defaults = Params.model_fields
     for lo_name, hi_name in _BOXES:
         lo = values.get(lo_name, defaults[lo_name].default)
@@ -204,8 +217,12 @@ def make_params(values: Mapping[str, Any] | None = None, source: str | None = No
             raise InputError(f"{lo_name} ({lo:g}) must be below {hi_name} ({hi:g})", source, f"params.{field}")
     try:
         return Params(**values)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err.get("loc", ()))
-        field = f"params.{loc}" if loc else "params"
-        raise InputError(pydantic_problem(err), source, field) from None
+    except InputError as exc:
+        raise exc.with_source(source) if source else exc from None
+
+
+def params_error(exc: ValidationError, source: str | None = None) -> InputError:
+    """The first error of a :class:`Params` validation as one :class:`InputError` (field ``params.<name>``)."""
+    err = exc.errors()[0]
+    loc = ".".join(str(p) for p in err.get("loc", ()))
+    return InputError(pydantic_problem(err), source, f"params.{loc}" if loc else "params")

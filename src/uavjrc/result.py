@@ -342,7 +342,8 @@ def summarise_violations(violations: list[Violation], most: int = 5) -> str:
         who = "FBS" if v.uav is None else f"UAV {v.uav}"
         by_constraint.setdefault(v.constraint, []).append(who)
     parts = []
-    for name, who in by_constraint.items():
+    for name, every in by_constraint.items():
+        who = list(dict.fromkeys(every))  # a UAV in several C3 pairs is named once
         shown = ", ".join(who[:most]) + (f" and {len(who) - most} more" if len(who) > most else "")
         parts.append(f"{name} fails for {shown}")
     return "; ".join(parts) if parts else "no violations"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -14,6 +13,7 @@ from numpy.typing import NDArray
 
 from .errors import InputError
 from .evaluation import as_number_array, normalise_weights
+from .numeric import finite_float, short_repr
 from .params import _BOXES, Params, make_params
 from .util import atomic_write_text
 
@@ -51,6 +51,9 @@ class Scenario:
         t = as_number_array(self.targets, "targets", None)
         if t.ndim != 2 or t.shape[1] not in (2, 3) or len(t) == 0:
             raise InputError(f"need at least one target as [x, y], got shape {t.shape}", None, "targets")
+        if t.shape[1] == 3 and np.any(t[:, 2] != 0):
+            k = int(np.flatnonzero(t[:, 2] != 0)[0])
+            raise InputError(f"ground targets have z = 0, got {float(t[k, 2])!r}", None, f"targets[{k}]")
         n = len(t)
         w = np.ones(n) if self.weights is None else self.weights
         r = np.full(n, self.params.rcs_m2) if self.rcs is None else as_number_array(self.rcs, "rcs_m2", None)
@@ -70,7 +73,8 @@ class Scenario:
         if outside.any():
             k = int(np.flatnonzero(outside)[0])
             box = f"[{p.x_min_m:g}, {p.x_max_m:g}] x [{p.y_min_m:g}, {p.y_max_m:g}] m"
-            raise InputError(f"({x[k]:g}, {y[k]:g}) lies outside the area {box}", None, f"targets[{k}]")
+            where = f"({float(x[k])!r}, {float(y[k])!r})"  # repr: 1000.0000000001 must not read as 1000
+            raise InputError(f"{where} lies outside the area {box}", None, f"targets[{k}]")
 
     @property
     def n_targets(self) -> int:
@@ -89,12 +93,13 @@ class Scenario:
         fixed across platforms and numpy versions.
         """
         if isinstance(n_targets, bool) or not isinstance(n_targets, int | np.integer) or n_targets < 1:
-            raise InputError(f"need at least one target, got {n_targets!r}", None, "--targets")
+            raise InputError(f"need at least one target, got {short_repr(n_targets)}", None, "n_targets")
+        if params is not None and not isinstance(params, Params):
+            raise InputError(f"must be a Params object, got {type(params).__name__}", None, "params")
         p = params or Params()
-        try:
-            rng = np.random.default_rng(seed)
-        except (TypeError, ValueError):
-            raise InputError(f"must be a non-negative integer, got {seed!r}", None, "--seed") from None
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise InputError(f"must be a non-negative integer, got {short_repr(seed)}", None, "seed")
+        rng = np.random.default_rng(seed)
         xy = rng.uniform(size=(n_targets, 2))
         lo = np.array([p.x_min_m, p.y_min_m])
         hi = np.array([p.x_max_m, p.y_max_m])
@@ -164,13 +169,8 @@ def scenario_from_mapping(
     try:
         params = make_params({**raw_params, **overrides}, source)
     except InputError as exc:
-        named = (exc.field or "").removeprefix("params.")
-        # A box error (x_min_m >= x_max_m) names one bound; either may be the override.
-        suspects = [named, *(n for pair in _BOXES if named in pair for n in pair)]
-        for name in suspects:
-            if name in overrides:
-                raise InputError(exc.problem, "--set", name) from None
-        raise
+        # The file alone is valid, so the overrides broke it.
+        raise blame_override(exc, overrides) from None
     targets = data.get("targets")
     if not isinstance(targets, Sequence) or isinstance(targets, str) or len(targets) == 0:
         raise InputError("need at least one [[targets]] entry with x and y", source, "targets")
@@ -179,6 +179,22 @@ def scenario_from_mapping(
         return Scenario(xy, params, weights, rcs, name)
     except InputError as exc:
         raise exc.with_source(source or "scenario") from None
+
+
+def blame_override(exc: InputError, overrides: Mapping[str, Any]) -> InputError:
+    """``exc`` re-addressed to ``--set NAME``, for parameters that were valid until ``overrides`` applied.
+
+    The override named by the error's field comes first; then one of a box's
+    pair (x_min_m >= x_max_m names one bound); then one the problem text names
+    (``d_g_m + d_h_m must not exceed h_max_m``); else the first override.
+    """
+    named = (exc.field or "").removeprefix("params.")
+    suspects = [named, *(n for pair in _BOXES if named in pair for n in pair)]
+    suspects += [n for n in overrides if n in exc.problem] + list(overrides)
+    for name in suspects:
+        if name in overrides:
+            return InputError(exc.problem, "--set", name)
+    return exc
 
 
 def _parse_targets(targets: Sequence[Any], params: Params, source: str | None) -> tuple[Array, Array, Array]:
@@ -193,15 +209,14 @@ def _parse_targets(targets: Sequence[Any], params: Params, source: str | None) -
         for key in ("x", "y"):
             if key not in entry:
                 raise InputError("missing (every target needs x and y)", source, f"{where}.{key}")
-        row = [entry["x"], entry["y"], entry.get("weight", 1.0), entry.get("rcs_m2", params.rcs_m2)]
-        for key, value in zip(("x", "y", "weight", "rcs_m2"), row, strict=True):
-            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-                raise InputError(f"must be a finite number, got {value!r}", source, f"{where}.{key}")
+        raw = [entry["x"], entry["y"], entry.get("weight", 1.0), entry.get("rcs_m2", params.rcs_m2)]
+        keys = ("x", "y", "weight", "rcs_m2")
+        row = [finite_float(value, source, f"{where}.{key}") for key, value in zip(keys, raw, strict=True)]
         if row[2] < 0:
             raise InputError(f"must not be negative, got {row[2]!r}", source, f"{where}.weight")
         if row[3] <= 0:
             raise InputError(f"must be positive, got {row[3]!r}", source, f"{where}.rcs_m2")
-        rows.append([float(v) for v in row])
+        rows.append(row)
     arr = np.array(rows)
     if arr[:, 2].sum() <= 0:
         raise InputError("must not all be zero (they are normalised to sum to 1)", source, "targets[*].weight")
@@ -218,8 +233,12 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         raise InputError(f"cannot read file ({exc.strerror or exc})", source) from None
     except UnicodeDecodeError:
         raise InputError("is not UTF-8 text", source) from None
+    if text.startswith("\ufeff"):
+        raise InputError("starts with a UTF-8 byte-order mark (BOM), which TOML forbids; save it without BOM", source)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"invalid TOML ({exc})", source) from None
+    except RecursionError:
+        raise InputError("invalid TOML (nested too deeply)", source) from None
     return scenario_from_mapping(data, source, overrides)

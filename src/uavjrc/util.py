@@ -21,7 +21,10 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     renamed over ``path`` (an atomic operation on POSIX). The folder must exist.
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{_short_name(path.name)}.", suffix=".tmp")
+    except OSError as exc:  # name the target, not the temporary file
+        raise type(exc)(exc.errno, exc.strerror, os.fspath(path)) from None
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -29,9 +32,27 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise type(exc)(exc.errno, exc.strerror, os.fspath(path)) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+#: Longest file-name stem of a temporary file [bytes]: with the dot, mkstemp's 8 random
+#: characters and ``.tmp`` it stays far below the usual 255-byte limit of a name.
+_TEMP_STEM_BYTES = 200
+
+
+def _short_name(name: str) -> str:
+    """``name`` cut to at most :data:`_TEMP_STEM_BYTES` bytes, for a temporary name.
+
+    A cut through a multi-byte character leaves raw bytes, which a POSIX
+    file name may hold (``fsdecode`` keeps them as surrogate escapes).
+    """
+    encoded = os.fsencode(name)
+    return name if len(encoded) <= _TEMP_STEM_BYTES else os.fsdecode(encoded[:_TEMP_STEM_BYTES])
 
 
 def atomic_write_text(path: Path, text: str) -> None:

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..channel import ChannelModel, make_channel
 from ..errors import InputError
+from ..resources import check_fits
 from ..result import SolveResult
 from ..scenario import Scenario
 from .common import SolverOptions
@@ -87,12 +88,20 @@ def solve(
     SolveResult
         The same result type for every method.
     """
+    if not isinstance(scenario, Scenario):
+        raise TypeError(
+            f"scenario must be a Scenario (Scenario(targets) or load_scenario(path)), got {type(scenario).__name__}"
+        )
+    if not isinstance(method, str):
+        raise TypeError(f"method must be a method name such as 'djrc', got {type(method).__name__}")
     cls = solver_class(method)
     opts = cls.Options.parse(options)
+    model = make_channel(channel)
+    check_fits(cls, scenario, opts)  # refuse, before any work, a run that cannot fit in memory
     # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
     # the answer is re-audited, and a non-finite one counts as a violation.
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        return cls(scenario, opts, make_channel(channel)).run()
+        return cls(scenario, opts, model).run()
 
 
 __all__ = ["Solver", "methods", "register", "solve", "solver_class"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, Literal
 
 import numpy as np
@@ -11,6 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from ..channel import ChannelModel
 from ..errors import InputError
 from ..evaluation import close_pairs
+from ..numeric import plain_scalar
 from ..params import Params, pydantic_problem
 from ..result import History
 from ..scenario import Scenario
@@ -27,7 +29,13 @@ class SolverOptions(BaseModel):
 
     @classmethod
     def parse(cls, values: dict[str, Any], source: str = "options") -> SolverOptions:
-        """Validate ``values`` into options, raising :class:`InputError` on bad ones."""
+        """Validate ``values`` into options, raising :class:`InputError` on bad ones.
+
+        numpy scalars count as the Python numbers they hold (``np.int64(10)`` is an int).
+        """
+        if not isinstance(values, Mapping):
+            raise TypeError(f"options must be a mapping of names to values, got {type(values).__name__}")
+        values = {str(k): plain_scalar(v) for k, v in values.items()}
         try:
             return cls(**values)
         except ValidationError as exc:

@@ -1,0 +1,106 @@
+"""Resource bounds: what a method will need, estimated before it starts, against a limit.
+
+A solver class may define a classmethod ``estimate_bytes(scenario, options)``
+returning the peak memory [bytes] its run would take (an upper-side estimate
+from its own data structures; see each solver). :func:`uavjrc.solve` calls
+:func:`check_fits` before any work, and a run that would not fit is refused
+with one line: what it needs, the limit, and what to do instead. A new
+backend (say another NLP solver for the optimum) supplies its own estimate;
+a method without one is not checked.
+
+The limit is :data:`DEFAULT_LIMIT_BYTES` (2 GiB), or the environment
+variable ``UAVJRC_MEMORY_LIMIT`` (bytes, or a number with ``K``, ``M``,
+``G``, ``T`` and an optional ``iB``/``B``, e.g. ``8GiB``).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import InputError
+
+DEFAULT_LIMIT_BYTES = 2 * 2**30
+LIMIT_ENV = "UAVJRC_MEMORY_LIMIT"
+_UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
+_SIZE = re.compile(r"\s*(\d+(?:\.\d+)?)\s*([KMGT]?)(?:I?B)?\s*", re.IGNORECASE)
+#: Memory per UAV of the O(M) state every iterative method keeps (positions, powers, trial
+#: moves, k-d trees, the audit) [bytes]; measured peak RSS over M = 1e4..1e5 is ~1.5 kB.
+BYTES_PER_UAV = 4096
+#: Memory per UAV pair closer than d_g while pairs are listed (k-d tree output, index and
+#: distance arrays, the per-pair path geometry of a C3 repair round) [bytes].
+BYTES_PER_PAIR = 400
+
+
+def memory_limit() -> int:
+    """The memory limit [bytes]: ``UAVJRC_MEMORY_LIMIT`` if set, else 2 GiB."""
+    text = os.environ.get(LIMIT_ENV)
+    if not text:
+        return DEFAULT_LIMIT_BYTES
+    match = _SIZE.fullmatch(text)
+    if match is None:
+        raise InputError(f"must be a size such as 4GiB or 500M, got {text[:40]!r}", LIMIT_ENV)
+    return int(float(match.group(1)) * _UNITS[match.group(2).upper()])
+
+
+def format_bytes(n: float) -> str:
+    """``31_000_000_000`` -> ``'28.9 GiB'``."""
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    raise AssertionError("unreachable")
+
+
+def check_fits(cls: Any, scenario: Any, options: Any) -> None:
+    """Refuse, before it starts, a run of solver class ``cls`` that would need more than the limit.
+
+    Raises
+    ------
+    InputError
+        Source ``method``, field the method name: the estimate, the limit and
+        the advice (``cls.resource_advice`` if the class has one).
+    """
+    estimate = getattr(cls, "estimate_bytes", None)
+    if estimate is None:
+        return
+    need, limit = int(estimate(scenario, options)), memory_limit()
+    if need <= limit:
+        return
+    advice = getattr(cls, "resource_advice", "use fewer targets or a larger area")
+    raise InputError(
+        f"would need about {format_bytes(need)} of memory for {scenario.n_targets} UAVs, over the limit of "
+        f"{format_bytes(limit)}; {advice}, or raise the limit with {LIMIT_ENV}=8GiB",
+        "method",
+        getattr(cls, "name", cls.__name__),
+    )
+
+
+def count_close_pairs(points: np.ndarray, radius: float) -> int:
+    """Number of point pairs closer than ``radius`` [m], counted without listing them.
+
+    A dual-tree count (``cKDTree.count_neighbors``): it counts whole subtrees
+    at once, so it stays fast and O(M) in memory even where the pairs number
+    in the billions.
+    """
+    if len(points) < 2:
+        return 0
+    tree = cKDTree(points)
+    ordered = int(tree.count_neighbors(tree, radius))  # (i, j) and (j, i), plus every (i, i)
+    return (ordered - len(points)) // 2
+
+
+def linear_bytes(n_uavs: int) -> int:
+    """The O(M) part every iterative method needs [bytes]."""
+    return BYTES_PER_UAV * n_uavs
+
+
+def history_bytes(mode: str, n_uavs: int, max_iter: int, full_max_uavs: int) -> int:
+    """Memory of a history record of ``max_iter`` iterations [bytes] (positions, gamma and FBS per entry when full)."""
+    if mode == "totals" or (mode == "auto" and n_uavs > full_max_uavs):
+        return 24 * (max_iter + 1)
+    return 8 * (4 * n_uavs + 3) * (max_iter + 1)
