@@ -16,6 +16,8 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
@@ -89,7 +91,12 @@ class PoolEngine:
         # spawn, not fork: the parent may hold threads (tqdm, BLAS) that fork would copy mid-state.
         ctx = get_context("spawn")
         with _one_thread_per_process():
-            pool = ProcessPoolExecutor(max_workers=min(self.workers, len(jobs)), mp_context=ctx)
+            pool = ProcessPoolExecutor(
+                max_workers=min(self.workers, len(jobs)),
+                mp_context=ctx,
+                initializer=exit_with_parent,
+                initargs=(os.getpid(),),
+            )
             pending: dict[Future, Any] = {pool.submit(fn, job): job for job in jobs}
         try:
             for future in as_completed(pending):
@@ -101,6 +108,24 @@ class PoolEngine:
         finally:
             # On error or Ctrl-C, do not start queued jobs; finished answers are already stored.
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+def exit_with_parent(parent: int, poll_s: float = 0.5) -> None:
+    """Worker initializer: end this process as soon as ``parent`` is gone (e.g. after ``kill -9``).
+
+    A daemon thread polls the parent id (an orphan is re-parented, so its
+    ``getppid()`` changes); the pool's own clean-up never runs when the parent
+    is killed, and without this the workers would keep computing.
+    """
+    if os.getppid() != parent:
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os._exit(1)  # no clean-up to do: answers are stored by the parent only
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 class DaskEngine:

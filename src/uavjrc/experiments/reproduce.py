@@ -104,7 +104,7 @@ def reproduce(
     )
     _check_methods(config)
     code = code_fingerprint()
-    store = RunStore(Path(out_dir))
+    store = RunStore(Path(out_dir), output_names(config))
     # The engine first: an unreachable scheduler must fail before anything is written.
     with open_engine(workers, scheduler) as engine, store.session(_record(config, code), fresh):
         jobs = config.jobs()
@@ -167,6 +167,12 @@ def _compute(
 
     with bar:
         engine.run(execute, todo, on_result, key=lambda j: j.key)
+
+
+def output_names(config: RunConfig) -> list[str]:
+    """Every file :func:`write_outputs` and the run log write into the folder."""
+    csvs = [f"{sweep.figure}.csv" for sweep in config.sweeps()] + ["fig3.csv", "fig2.csv"]
+    return [*csvs, *FIGURES.values(), "report.md", "timing.md", "run.json"]
 
 
 def write_outputs(root: Path, config: RunConfig, done: dict[str, dict[str, Any]]) -> list[Claim]:

@@ -9,8 +9,11 @@ Layout of the output folder::
 Every write is temp file + ``os.replace``, so a reader sees the old file or
 the whole new one, never half of one, even after ``kill -9``. Temporary files
 left by a killed run are deleted on the next start, and each part is
-validated against its job and the configuration before it is trusted; an
-invalid part is deleted and recomputed.
+validated against its job and the configuration before it is trusted (strict
+JSON, a SHA-256 checksum of its content, finite figures); an invalid part is
+deleted and recomputed. Whenever ``config.json`` is written anew, the outputs
+of the previous run are deleted first, so the outputs never describe another
+configuration than ``config.json``.
 """
 
 from __future__ import annotations
@@ -65,9 +68,10 @@ class RunStore:
         The ``--out`` folder.
     """
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, outputs: Sequence[str] = ()) -> None:
         self.root = Path(root)
         self.parts = self.root / PARTS_DIR
+        self.outputs = tuple(outputs)  # names of the files a run writes into root (deleted with its config)
         self._config_id = ""
 
     # --- session -------------------------------------------------------------------
@@ -107,6 +111,7 @@ class RunStore:
                     "use another --out, or --fresh to discard them",
                     str(self.root),
                 )
+            self._remove_outputs()  # left by a run whose config.json is gone: they would disagree
             atomic_write_text(path, dumps(config) + "\n")
             return
         try:
@@ -121,15 +126,22 @@ class RunStore:
             )
 
     def _discard(self) -> None:
+        # Outputs first: a run killed in here leaves the old config with fewer parts (resumable), never
+        # old outputs beside a new configuration.
+        self._remove_outputs()
         for part in self.parts.glob("*.json"):
-            part.unlink()
+            _unlink_file(part)
         (self.root / CONFIG_FILE).unlink(missing_ok=True)
+
+    def _remove_outputs(self) -> None:
+        for name in self.outputs:
+            _unlink_file(self.root / name)
 
     def _remove_temp_files(self) -> None:
         # Safe: the lock guarantees no live writer; a temp file is always an abandoned write.
         for folder in (self.root, self.parts):
             for tmp in folder.glob(".*.tmp"):
-                tmp.unlink(missing_ok=True)
+                _unlink_file(tmp)
 
     # --- parts ---------------------------------------------------------------------
     def part_path(self, job: Job) -> Path:
@@ -138,6 +150,7 @@ class RunStore:
     def save(self, job: Job, payload: dict[str, Any]) -> None:
         """Store a finished job atomically."""
         record = {"format": PART_FORMAT, "config_id": self._config_id, **payload}
+        record["checksum"] = checksum(record)
         atomic_write_text(self.part_path(job), dumps(record) + "\n")
 
     def load(self, jobs: Sequence[Job], code: str) -> tuple[dict[str, dict[str, Any]], int]:
@@ -152,6 +165,13 @@ class RunStore:
         """
         done: dict[str, dict[str, Any]] = {}
         discarded = 0
+        # Before deleting anything: a part name taken by a folder (or other non-file) is the user's.
+        for job in jobs:
+            path = self.part_path(job)
+            if path.exists() and not path.is_file():
+                raise InputError(
+                    "is not a regular file where a part file belongs; move it away and run again", str(path)
+                )
         for job in jobs:
             path = self.part_path(job)
             if not path.exists():
@@ -166,11 +186,32 @@ class RunStore:
 
     @staticmethod
     def _read_part(path: Path) -> dict[str, Any] | None:
+        """The part's record if it is strict JSON (no NaN) and matches its checksum, else ``None``."""
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            data = json.loads(path.read_text(encoding="utf-8"), parse_constant=_non_finite)
+        except (OSError, UnicodeDecodeError, ValueError, RecursionError):
             return None
-        return data if isinstance(data, dict) else None
+        if not isinstance(data, dict):
+            return None
+        stored = data.pop("checksum", None)
+        return data if stored == checksum(data) else None
+
+
+def checksum(record: dict[str, Any]) -> str:
+    """SHA-256 of a part's canonical JSON without its ``checksum`` field."""
+    return hashlib.sha256(dumps({k: v for k, v in record.items() if k != "checksum"}).encode()).hexdigest()
+
+
+def _non_finite(constant: str) -> float:
+    # Only eta_total_db may be -inf (every UAV on comms); it is checked per field below.
+    if constant == "-Infinity":
+        return -math.inf
+    raise ValueError(f"{constant} in a part file")
+
+
+def _unlink_file(path: Path) -> None:
+    if path.is_file() or path.is_symlink():
+        path.unlink()
 
 
 def part_problem(payload: dict[str, Any], job: Job, code: str, cid: str | None = None) -> str | None:
@@ -211,7 +252,10 @@ def _rows_problem(rows: Any, task: Task) -> str | None:
             # bool is an int subclass; an int where a float belongs would not round-trip as repr(float)
             if isinstance(value, bool) != (kinds == (bool,)) or not isinstance(value, kinds):
                 return f"has a bad {name!r}"
-        if not math.isfinite(row["rate_total_bps"]) or row["elapsed_s"] < 0:
+        finite = ("rate_total_bps", "objective", "elapsed_s")
+        if not all(math.isfinite(row[name]) for name in finite) or row["elapsed_s"] < 0 or row["objective"] < 0:
+            return "has an impossible value"
+        if math.isnan(row["eta_total_db"]) or row["eta_total_db"] == math.inf or row["iterations"] < 0:
             return "has an impossible value"
     return None
 
