@@ -349,13 +349,47 @@ def close_pairs(positions: Array, min_distance: float) -> tuple[NDArray[np.intp]
     return pairs[keep][order], dist[keep][order]
 
 
+#: Up to this many UAV pairs closer than d_g, C3 lists one violation per pair; beyond, one per UAV.
+MAX_LISTED_PAIRS = 10_000
+
+
 def separation_violations(uavs: Array, d_g: float) -> list[Violation]:
-    """C3 violations: every UAV pair closer than ``d_g``."""
-    pairs, dist = close_pairs(uavs, d_g)
+    """C3 violations: every UAV pair closer than ``d_g`` (i < j, ``uav`` i, ``other`` j).
+
+    Where UAVs crowd (more than :data:`MAX_LISTED_PAIRS` pairs; a dense
+    layout has O(M^2)), each UAV in breach is listed once instead, with its
+    nearest neighbour as ``other``, so the audit stays O(M log M). Either
+    way a UAV is in breach exactly when it appears in the list.
+    """
+    if len(uavs) < 2:
+        return []
+    limit = d_g * (1 - FEASIBILITY_RTOL)
+    dist, idx = cKDTree(uavs).query(uavs, k=2, distance_upper_bound=limit)
+    # Column 0 is the UAV itself unless another sits on exactly the same point.
+    nearest = np.where(idx[:, 0] == np.arange(len(uavs)), idx[:, 1], idx[:, 0])
+    suspects = np.flatnonzero(dist[:, 1] <= limit)  # a superset of every UAV in a close pair
+    if len(suspects) < 2:
+        return []
+    if _count_pairs(uavs[suspects], limit) <= MAX_LISTED_PAIRS:
+        pairs, pair_dist = close_pairs(uavs[suspects], d_g)
+        return [
+            Violation(
+                "C3", int(i), float(d), d_g, f"only {d:.6g} m from UAV {j}, separation d_g is {d_g:.6g} m", int(j)
+            )
+            for (i, j), d in zip(suspects[pairs], pair_dist, strict=True)
+        ]
+    near = model.row_norm(uavs[suspects] - uavs[nearest[suspects]])
+    crowded = near < limit
     return [
-        Violation("C3", int(i), float(d), d_g, f"only {d:.6g} m from UAV {j}, separation d_g is {d_g:.6g} m", int(j))
-        for (i, j), d in zip(pairs, dist, strict=True)
+        Violation("C3", int(i), float(d), d_g, f"only {d:.6g} m from UAV {j} (its nearest), d_g is {d_g:.6g} m", int(j))
+        for i, j, d in zip(suspects[crowded], nearest[suspects][crowded], near[crowded], strict=True)
     ]
+
+
+def _count_pairs(points: Array, radius: float) -> int:
+    """Pairs closer than ``radius`` (dual-tree count, no list): O(M log M) memory at any density."""
+    tree = cKDTree(points)
+    return (int(tree.count_neighbors(tree, radius)) - len(points)) // 2
 
 
 def _box_violations(dep: Deployment, params: Params) -> list[Violation]:

@@ -8,10 +8,12 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from scipy.spatial import cKDTree
 
+from .. import model
 from ..channel import ChannelModel
 from ..errors import InputError
-from ..evaluation import close_pairs
+from ..evaluation import FEASIBILITY_RTOL, close_pairs
 from ..numeric import plain_scalar
 from ..params import Params, pydantic_problem
 from ..result import History
@@ -91,6 +93,10 @@ def start_positions(targets: Array, params: Params) -> tuple[Array, list[int]]:
     Layers stay within H_max - d_h so the FBS keeps its margin. Layers are
     d_g apart vertically, so only UAVs of the same layer can conflict.
 
+    Each layer costs O(M log M) however crowded it is (see
+    :func:`has_lower_neighbour`), so a dense layout of 10^5 random targets
+    takes as long as a sparse one.
+
     Returns
     -------
     positions : ndarray (M, 3)
@@ -102,15 +108,51 @@ def start_positions(targets: Array, params: Params) -> tuple[Array, list[int]]:
     m = len(targets)
     positions = np.column_stack([targets, np.full(m, params.d_g_m)])
     ceiling = params.h_max_m - params.d_h_m
+    in_layer = np.arange(m)  # the UAVs of the current layer, in index order
     layer = 0
     while True:
         height = params.d_g_m * (layer + 1)
-        in_layer = np.flatnonzero(np.isclose(positions[:, 2], height))
-        pairs, _ = close_pairs(positions[in_layer], params.d_g_m)
-        if len(pairs) == 0:
+        movers = in_layer[has_lower_neighbour(targets[in_layer], params.d_g_m)]
+        if len(movers) == 0:
             return positions, []
-        movers = np.unique(in_layer[pairs.max(axis=1)])
         if height + params.d_g_m > ceiling:
-            return positions, sorted(int(k) for k in movers)
+            return positions, movers.tolist()
         positions[movers, 2] = height + params.d_g_m
+        in_layer = movers
         layer += 1
+
+
+def has_lower_neighbour(points: Array, min_distance: float) -> NDArray[np.bool_]:
+    """For each point, whether a point of lower index lies closer than ``min_distance`` [m].
+
+    The same verdict as listing :func:`~uavjrc.evaluation.close_pairs` and
+    taking the larger index of every pair, without listing the pairs (there
+    are O(M^2) of them where points crowd). Points are binned into square
+    cells of side 0.7 ``min_distance``, whose diagonal is shorter than
+    ``min_distance``: every point but the first of its cell has a closer
+    lower-index point. Only the first point of each cell is checked against
+    its neighbours, and each point lies within reach of at most 25 cells'
+    first points, so the cost is O(M log M) at any density.
+    """
+    m = len(points)
+    out = np.zeros(m, dtype=bool)
+    if m < 2:
+        return out
+    scaled = (points - points.min(axis=0)) / (0.7 * min_distance)
+    if not np.all(scaled < 2.0**52):  # cells too fine for integers (a tiny d_g): no crowding to exploit
+        pairs, _ = close_pairs(points, min_distance)
+        out[pairs.max(axis=1)] = True
+        return out
+    cells = np.floor(scaled).astype(np.int64)
+    _, first = np.unique(cells, axis=0, return_index=True)  # lowest index of each cell
+    out[:] = True
+    out[first] = False
+    first.sort()
+    limit = min_distance * (1 - FEASIBILITY_RTOL)
+    near = cKDTree(points[first]).sparse_distance_matrix(cKDTree(points), limit, output_type="ndarray")
+    rep, other = first[near["i"]], near["j"].astype(np.intp)
+    lower = other < rep
+    rep, other = rep[lower], other[lower]
+    close = model.row_norm(points[rep] - points[other]) < limit
+    out[rep[close]] = True
+    return out
