@@ -19,6 +19,7 @@ from .channel import ChannelModel
 from .errors import InputError
 from .numeric import short_repr, too_large
 from .params import Params
+from .resources import count_close_pairs
 
 Array = NDArray[np.float64]
 
@@ -364,13 +365,12 @@ def separation_violations(uavs: Array, d_g: float) -> list[Violation]:
     if len(uavs) < 2:
         return []
     limit = d_g * (1 - FEASIBILITY_RTOL)
-    dist, idx = cKDTree(uavs).query(uavs, k=2, distance_upper_bound=limit)
-    # Column 0 is the UAV itself unless another sits on exactly the same point.
-    nearest = np.where(idx[:, 0] == np.arange(len(uavs)), idx[:, 1], idx[:, 0])
-    suspects = np.flatnonzero(dist[:, 1] <= limit)  # a superset of every UAV in a close pair
+    nearest, dist = nearest_other(uavs, limit)
+    suspects = np.flatnonzero(dist <= limit)  # a superset of every UAV in a close pair
     if len(suspects) < 2:
         return []
-    if _count_pairs(uavs[suspects], limit) <= MAX_LISTED_PAIRS:
+    # Every suspect is in a pair, so 2 * MAX_LISTED_PAIRS suspects are too many without counting.
+    if len(suspects) <= 2 * MAX_LISTED_PAIRS and count_close_pairs(uavs[suspects], limit) <= MAX_LISTED_PAIRS:
         pairs, pair_dist = close_pairs(uavs[suspects], d_g)
         return [
             Violation(
@@ -386,10 +386,28 @@ def separation_violations(uavs: Array, d_g: float) -> list[Violation]:
     ]
 
 
-def _count_pairs(points: Array, radius: float) -> int:
-    """Pairs closer than ``radius`` (dual-tree count, no list): O(M log M) memory at any density."""
-    tree = cKDTree(points)
-    return (int(tree.count_neighbors(tree, radius)) - len(points)) // 2
+def nearest_other(points: Array, radius: float) -> tuple[NDArray[np.intp], Array]:
+    """Each point's nearest other point within ``radius`` and its distance (``inf`` and M where none).
+
+    Coincident points are merged before the k-d tree query: a tree cannot
+    split thousands of equal points (FROC parks every capped UAV on one
+    point), and its query would then cost O(k^2) for k of them.
+    """
+    m = len(points)
+    uniq, first, inverse, counts = np.unique(points, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    dist, idx = cKDTree(uniq).query(uniq, k=2, distance_upper_bound=radius)
+    found = idx[:, 1] < len(uniq)
+    nearest = np.where(found, first[np.minimum(idx[:, 1], len(uniq) - 1)], m)[inverse]
+    distance = dist[:, 1][inverse]
+    # A point sharing its position: the nearest is another of its group, 0 m away.
+    shared = counts[inverse] > 1
+    mate = np.full(len(uniq), m)
+    rest = np.setdiff1d(np.arange(m), first)  # every point but the first of its group
+    mate[inverse[rest]] = rest
+    own_first = first[inverse]
+    nearest = np.where(shared, np.where(own_first == np.arange(m), mate[inverse], own_first), nearest)
+    return nearest, np.where(shared, 0.0, distance)
 
 
 def _box_violations(dep: Deployment, params: Params) -> list[Violation]:

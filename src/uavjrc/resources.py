@@ -89,9 +89,12 @@ def count_close_pairs(points: np.ndarray, radius: float) -> int:
     """
     if len(points) < 2:
         return 0
-    tree = cKDTree(points)
-    ordered = int(tree.count_neighbors(tree, radius))  # (i, j) and (j, i), plus every (i, i)
-    return (ordered - len(points)) // 2
+    # Coincident points merged and weighted by their number: a k-d tree cannot split equal points.
+    uniq, counts = np.unique(points, axis=0, return_counts=True)
+    tree = cKDTree(uniq)
+    weights = counts.astype(float)
+    ordered = tree.count_neighbors(tree, radius, weights=(weights, weights))  # (i, j), (j, i) and (i, i)
+    return round((float(ordered) - len(points)) / 2)
 
 
 def linear_bytes(n_uavs: int) -> int:

@@ -34,7 +34,8 @@ from .. import model
 from ..channel import ChannelModel
 from ..evaluation import FEASIBILITY_RTOL, Deployment
 from ..params import Params
-from ..result import SolveResult
+from ..resources import history_bytes, linear_bytes
+from ..result import FULL_HISTORY_MAX_UAVS, SolveResult
 from ..scenario import Scenario
 from . import register
 from .common import FbsOptions, IterativeSolver, initial_fbs, start_positions
@@ -360,6 +361,13 @@ class DJRC(IterativeSolver):
 
     name = "djrc"
     Options = DjrcOptions
+    resource_advice = "use fewer targets or history=totals"
+
+    @classmethod
+    def estimate_bytes(cls, scenario: Scenario, options: DjrcOptions) -> int:
+        """Peak memory of a run [bytes]: O(M) state plus the history (see :mod:`uavjrc.resources`)."""
+        m = scenario.n_targets
+        return linear_bytes(m) + history_bytes(options.history, m, options.max_iter, FULL_HISTORY_MAX_UAVS)
 
     def __init__(self, scenario: Scenario, options: DjrcOptions, channel: ChannelModel):
         super().__init__(scenario, options, channel)

@@ -21,7 +21,12 @@ from __future__ import annotations
 import numpy as np
 
 from .. import model
+from ..channel import make_channel
+from ..resources import BYTES_PER_PAIR, count_close_pairs, history_bytes, linear_bytes
+from ..result import FULL_HISTORY_MAX_UAVS
+from ..scenario import Scenario
 from . import register
+from .common import initial_fbs, start_positions
 from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
 
 
@@ -42,16 +47,41 @@ class FROC(PathBaseline):
 
     name = "froc"
     Options = FrocOptions
+    resource_advice = (
+        "UAVs whose radar outreaches their path all meet below the FBS and every C3 repair round lists their "
+        "pairs; set separate=false (C3 is then reported, not repaired), lower gamma_fixed, spread the targets "
+        "or use djrc"
+    )
 
-    def place(self, start: np.ndarray, fbs: np.ndarray) -> Placement:
-        """Every UAV where its path leaves the sphere of radius R_m around its target (closed form)."""
+    @classmethod
+    def estimate_bytes(cls, scenario: Scenario, options: FrocOptions) -> int:
+        """Peak memory [bytes]: O(M) state, the history, and the UAV pairs of the first C3 repair round.
+
+        The pairs are counted (not listed) on the first placement, before
+        any repair: where many UAVs meet below the FBS they number O(M^2).
+        """
+        m = scenario.n_targets
+        need = linear_bytes(m) + history_bytes(options.history, m, options.max_iter, FULL_HISTORY_MAX_UAVS)
+        if options.separate:
+            solver = cls(scenario, options, make_channel(None))
+            start, _ = start_positions(scenario.targets, scenario.params)
+            path, s, _, _ = solver.unseparated(start, initial_fbs(scenario.targets, start[:, 2], scenario.params))
+            need += BYTES_PER_PAIR * count_close_pairs(path.points(s), scenario.params.d_g_m)
+        return need
+
+    def unseparated(self, start: np.ndarray, fbs: np.ndarray) -> tuple[FbsPath, np.ndarray, np.ndarray, np.ndarray]:
+        """The placement before the C3 repair: paths, path parameters, capped and out-of-range UAVs."""
         path = FbsPath.towards(start, fbs, self.params)
         reach = model.radar_range(self.gamma, self.scenario.rcs, self.params)
         s_exit = path.exit_sphere(self.ground, reach)
         capped = s_exit > 1.0
         # The start already beyond the radar range (gamma_fixed near 1): stay there; the audit reports C1.
         out_of_range = model.row_norm(start - self.ground) > reach
-        s = np.where(capped, 1.0, s_exit)
+        return path, np.where(capped, 1.0, s_exit), capped, out_of_range
+
+    def place(self, start: np.ndarray, fbs: np.ndarray) -> Placement:
+        """Every UAV where its path leaves the sphere of radius R_m around its target (closed form)."""
+        path, s, capped, out_of_range = self.unseparated(start, fbs)
         yielded, unseparated = np.zeros(len(s), dtype=bool), []
         if self.options.separate:
             # Yield towards the start: the radar range keeps holding, only comms is lost.

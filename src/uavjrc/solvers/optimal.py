@@ -47,9 +47,10 @@ from scipy.optimize import minimize
 
 from ..channel import ChannelModel
 from ..evaluation import Deployment, close_pairs, evaluate
+from ..resources import count_close_pairs
 from ..result import History, SolveResult, summarise_violations
 from ..scenario import Scenario
-from . import register, solve
+from . import register, solve, solver_class
 from .common import SolverOptions, start_positions
 from .nlp import FullProblem, ReducedProblem
 
@@ -201,6 +202,34 @@ class Optimal:
 
     name = "optimal"
     Options = OptimalOptions
+    resource_advice = (
+        "the optimum is a dense-NLP reference for small swarms (the paper's N <= 10); use djrc, froc or orfc"
+    )
+
+    @classmethod
+    def estimate_bytes(cls, scenario: Scenario, options: OptimalOptions) -> int:
+        """Peak memory [bytes] of SLSQP on the NLP, the dense Jacobians, the hub ranking and the seed methods.
+
+        SLSQP's workspace for n variables and r constraint rows is
+        n(n+1)/2 + 3 r n + 8 n^2 + O(n + r) floats (scipy's ``_slsqp_py``),
+        its copy of the constraint normals r n more, and the Jacobian this
+        module builds (and caches) 2 r n; r counts the C3 rows of the pairs
+        watched at the start. Another NLP backend replaces this estimate.
+        """
+        p, m = scenario.params, scenario.n_targets
+        n = (3 if options.formulation == "reduced" else 4) * m + 3
+        if m * (m - 1) // 2 <= options.all_pairs_max:
+            pairs = m * (m - 1) // 2
+        else:
+            pairs = count_close_pairs(start_positions(scenario.targets, p)[0], WATCH_D_G * p.d_g_m)
+        rows = (2 if options.formulation == "reduced" else 3) * m + pairs
+        floats = n * (n + 1) // 2 + 3 * rows * n + 9 * rows + 8 * n * n + 35 * n + 3 * rows * n
+        floats += 3 * m * m  # hub_starts ranks hubs by an M x M distance matrix
+        seeds = [solver_class(method) for method in options.seed_methods]
+        seed_need = max(
+            (c.estimate_bytes(scenario, c.Options()) for c in seeds if hasattr(c, "estimate_bytes")), default=0
+        )
+        return 8 * floats + seed_need
 
     def __init__(
         self,

@@ -34,6 +34,9 @@ from pydantic import Field
 from .. import model
 from ..channel import ChannelModel
 from ..params import Params
+from ..resources import history_bytes, linear_bytes
+from ..result import FULL_HISTORY_MAX_UAVS
+from ..scenario import Scenario
 from . import register
 from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
 
@@ -65,6 +68,13 @@ class ORFC(PathBaseline):
     name = "orfc"
     Options = OrfcOptions
     options: OrfcOptions
+    resource_advice = "use fewer targets or history=totals"
+
+    @classmethod
+    def estimate_bytes(cls, scenario: Scenario, options: OrfcOptions) -> int:
+        """Peak memory [bytes]: O(M) state and the history (its C3 repair starts from separated starts)."""
+        m = scenario.n_targets
+        return linear_bytes(m) + history_bytes(options.history, m, options.max_iter, FULL_HISTORY_MAX_UAVS)
 
     def place(self, start: Array, fbs: Array) -> Placement:
         """Jacobi sweeps of the rate bisection from s = 0 to their fixed point."""
