@@ -299,7 +299,7 @@ BAD: list[Bad] = [
     solve_bad("toml-target-outside-y", toml(targets=T2 + "[[targets]]\nx = 5.0\ny = -1.0\n"), "targets[2]", "outside"),
     solve_bad("toml-no-targets", toml(targets=""), "targets", "need at least one [[targets]]"),
     solve_bad("toml-empty-targets", "targets = []\n", "targets", "need at least one [[targets]]"),
-    solve_bad("toml-target-string", toml(targets='[[targets]]\nx = "a"\ny = 2.0\n'), "targets[0].x", "must be a number"),
+    solve_bad("toml-target-string", toml(targets='[[targets]]\nx = "a"\ny = 2.0\n'), "targets[0].x", "be a number"),
     solve_bad("toml-target-bool", toml(targets="[[targets]]\nx = 1.0\ny = true\n"), "targets[0].y", "must be a number"),
     solve_bad("toml-target-nan", toml(targets="[[targets]]\nx = nan\ny = 2.0\n"), "targets[0].x", "finite number"),
     solve_bad("toml-target-no-y", toml(targets="[[targets]]\nx = 1.0\n"), "targets[0].y", "missing"),

@@ -218,7 +218,7 @@ def _parse_targets(targets: Sequence[Any], params: Params, source: str | None) -
             raise InputError(f"must be positive, got {row[3]!r}", source, f"{where}.rcs_m2")
         rows.append(row)
     arr = np.array(rows)
-    if arr[:, 2].sum() <= 0:
+    if not np.any(arr[:, 2] > 0):
         raise InputError("must not all be zero (they are normalised to sum to 1)", source, "targets[*].weight")
     return arr[:, :2], arr[:, 2], arr[:, 3]
 
