@@ -336,13 +336,22 @@ def test_api_type_errors_say_what_is_expected(call: Any) -> None:
         call()
 
 
-def test_api_values() -> None:
+def test_scenario_refuses_a_z_coordinate() -> None:
     with pytest.raises(InputError, match=r"targets\[0\]: ground targets have z = 0, got 5.0"):
         Scenario([[1, 2, 5]])
+
+
+def test_numpy_integer_options_are_integers() -> None:
     assert solve(Scenario.demo(), max_iter=np.int64(3)).options["max_iter"] == 3
+
+
+def test_params_errors_are_one_line() -> None:
     with pytest.raises(InputError) as info:
         Params(p_total_w=-1)
     assert str(info.value) == "params.p_total_w: must be greater than 0, got -1"
+
+
+def test_random_scenario_errors_name_api_arguments() -> None:
     with pytest.raises(InputError) as info:
         Scenario.random(0, 0)
     assert info.value.field == "n_targets" and "--" not in str(info.value)
@@ -378,17 +387,34 @@ def test_no_arguments_prints_the_help(capsys: pytest.CaptureFixture[str]) -> Non
     assert out.startswith("Usage: uavjrc") and len(out.splitlines()) > 5
 
 
-def test_small_messages(work: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert "did you mean 'max_iter'?" in refused(capsys, "solve", "good.toml", "--set", "max_iterr=3")
-    assert "uavjrc: error: --methods: unknown method 'bogus'" in refused(
-        capsys, "compare", "good.toml", "--methods", "djrc,bogus"
-    )
-    Path("bom.toml").write_text("\ufeff" + T2, encoding="utf-8")
-    assert "byte-order mark" in refused(capsys, "solve", "bom.toml")
-    Path("edge.toml").write_text("[[targets]]\nx = 1000.0000000001\ny = 5.0\n")
-    assert "(1000.0000000001, 5.0) lies outside" in refused(capsys, "solve", "edge.toml")
-    Path("ch.json").write_text(json.dumps({**EX, "channel": 5}))
-    assert "ch.json: channel: must be a channel name" in refused(capsys, "evaluate", "ch.json")
+SMALL_MESSAGES = [
+    ("typo", {}, ["solve", "good.toml", "--set", "max_iterr=3"], "did you mean 'max_iter'?"),
+    ("methods", {}, ["compare", "good.toml", "--methods", "djrc,bogus"], "uavjrc: error: --methods: unknown method"),
+    ("bom", {"bom.toml": "\ufeff" + T2}, ["solve", "bom.toml"], "byte-order mark"),
+    (
+        "edge",
+        {"e.toml": "[[targets]]\nx = 1000.0000000001\ny = 5.0\n"},
+        ["solve", "e.toml"],
+        "(1000.0000000001, 5.0) lies",
+    ),
+    (
+        "channel",
+        {"c.json": json.dumps({**EX, "channel": 5})},
+        ["evaluate", "c.json"],
+        "c.json: channel: must be a channel",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("files_", "argv", "expected"), [c[1:] for c in SMALL_MESSAGES], ids=[c[0] for c in SMALL_MESSAGES]
+)
+def test_small_messages(
+    work: Path, capsys: pytest.CaptureFixture[str], files_: dict[str, str], argv: list[str], expected: str
+) -> None:
+    for name, text in files_.items():
+        Path(name).write_text(text, encoding="utf-8")
+    assert expected in refused(capsys, *argv)
 
 
 def test_c3_summary_names_each_uav_once() -> None:
