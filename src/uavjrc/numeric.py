@@ -22,6 +22,9 @@ from .errors import InputError
 #: (d_g, Delta_r) drown in float rounding and squared distances overflow; no real search
 #: area comes near it.
 MAX_COORDINATE_M = 1e9
+#: Shortest d_g, d_h and H_max [m]: below a millimetre a UAV d_g above its target has a radar
+#: SNR (1/d^4, eq. 1) beyond any float, and no UAV flies that close anyway.
+MIN_LENGTH_M = 1e-3
 #: Longest decimal integer text read as a number (Python itself refuses 4300 digits).
 MAX_INTEGER_DIGITS = 400
 

@@ -14,7 +14,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import InputError
-from .numeric import check_coordinate, finite_float
+from .numeric import MIN_LENGTH_M, check_coordinate, finite_float
 
 _POS = {"gt": 0.0}
 _NONNEG = {"ge": 0.0}
@@ -74,6 +74,13 @@ class Params(BaseModel):
             raise ValueError(exc.problem) from None
         return value
 
+    @field_validator("h_max_m", "d_g_m", "d_h_m")
+    @classmethod
+    def _check_length(cls, value: float) -> float:
+        if value < MIN_LENGTH_M:
+            raise ValueError(f"must be at least {MIN_LENGTH_M:g} m, got {value!r} (the model is singular below)")
+        return value
+
     @model_validator(mode="after")
     def _check_box(self) -> Params:
         if self.x_min_m >= self.x_max_m:
@@ -103,6 +110,15 @@ class Params(BaseModel):
                 value = math.inf
             if not math.isfinite(value) or (value <= 0 and name != "sinr_min"):
                 raise ValueError(f"these parameters give {name} = {value!r}; choose values of realistic magnitude")
+        # The largest radar SNR a UAV can have (all power on radar, d_g above its target) must be a float too.
+        try:
+            peak_snr = (self.full_power_range_m / self.d_g_m) ** 4 * self.snr_min
+        except OverflowError:
+            peak_snr = math.inf
+        if not math.isfinite(peak_snr):
+            raise ValueError(
+                "these parameters give an infinite radar SNR at d_g_m; choose values of realistic magnitude"
+            )
         return self
 
     # --- derived constants (SPEC section 2) -------------------------------------------
