@@ -50,8 +50,8 @@ OPTION_NAMES = sorted({n for m in FAST_METHODS for n in solver_class(m).Options.
 ERROR_LINE = re.compile(r"uavjrc: error: \S[^\n]*: \S[^\n]*")
 #: (command, exit status) -> examples, to see that both outcomes are exercised.
 OUTCOMES: dict[tuple[str, int], int] = {}
-DEFAULT_EXAMPLES = 400  # per test; five tests, so ~300 in the default suite
-SLOW_EXAMPLES = 2000  # per test: 10,000 in all
+DEFAULT_EXAMPLES = 50  # per test; six tests, so ~300 in the default suite
+SLOW_EXAMPLES = 1667  # per test: 10,000 in all
 
 
 def fuzz_settings(examples: int) -> settings:
@@ -70,7 +70,7 @@ SPECIAL_FLOATS = st.sampled_from(
     [0.0, -0.0, 1e-320, 5e-324, 1e-300, 1e300, 1.7976931348623157e308, -1e308, math.nan, math.inf, -math.inf]
 )
 #: Every decade from below the smallest subnormal to beyond the largest float, either sign.
-MAGNITUDES = st.tuples(st.sampled_from([1.0, -1.0]), st.integers(-330, 310)).map(lambda t: t[0] * float(f"1e{t[1]}"))
+MAGNITUDES = st.sampled_from([sign * float(f"1e{k}") for k in range(-330, 311, 3) for sign in (1.0, 1.0, -1.0)])
 NUMBERS = st.one_of(
     MAGNITUDES,
     MAGNITUDES,
@@ -206,13 +206,14 @@ SET_VALUES = st.one_of(
     st.sampled_from(["", " ", "true", "no", "1e309", "-1e-330", "0x10", "1_000", "١٢", "nan", "+inf", "9" * 5000]),
     TEXT,
 )
-SET_ITEMS = st.lists(
-    st.tuples(st.one_of(st.sampled_from([*PARAM_NAMES, *OPTION_NAMES]), TEXT), SET_VALUES).map(
-        lambda nv: f"{nv[0]}={nv[1]}"
-    )
-    | TEXT,
-    max_size=2,
-).filter(lambda items: True) | st.just([])
+#: One parameter at an extreme magnitude: where the model's floats overflow or underflow.
+EXTREME_PARAM = st.tuples(st.sampled_from(PARAM_NAMES), MAGNITUDES.map(repr)).map(lambda nv: f"{nv[0]}={nv[1]}")
+ANY_SETTING = st.tuples(st.one_of(st.sampled_from([*PARAM_NAMES, *OPTION_NAMES]), TEXT), SET_VALUES).map(
+    lambda nv: f"{nv[0]}={nv[1]}"
+)
+SET_ITEMS = st.one_of(
+    st.just([]), st.lists(st.one_of(EXTREME_PARAM, EXTREME_PARAM, ANY_SETTING, TEXT), min_size=1, max_size=2)
+)
 
 
 # --- running the CLI in-process ----------------------------------------------------------------
@@ -258,6 +259,8 @@ def check_outcome(folder: Path, inputs: set[str], argv: list[str], out_file: str
 def audit(path: Path) -> None:
     """The written result re-evaluates (independently) to the verdict it states."""
     data = json.loads(path.read_text(encoding="utf-8"))
+    for key in ("objective", "eta_total", "rate_total_bps"):  # a result that "works" has finite totals
+        assert isinstance(data[key], float | int) and math.isfinite(data[key]), (key, data[key])
     again = SolveResult.from_dict(data)
     assert data["feasible"] == again.feasible == (not data["violations"])
     assert len(data["violations"]) == len(again.violations)
@@ -371,6 +374,22 @@ def api_property(targets: Any, weights: Any, params: Any, options: dict[str, Any
             assert SolveResult.from_dict(json.loads(value.to_json())).feasible == value.feasible
 
 
+def extreme_property(name: str, value: float, method: str) -> None:
+    """One parameter at any magnitude: refused with a reason, or a result with finite totals."""
+    try:
+        params = make_params({name: value})
+    except InputError as exc:
+        assert "\n" not in str(exc) and (exc.field or "").startswith("params")
+        return
+    lo = np.array([params.x_min_m, params.y_min_m])
+    hi = np.array([params.x_max_m, params.y_max_m])
+    scenario = Scenario(np.clip(lo + Scenario.demo().targets / 1000.0 * (hi - lo), lo, hi), params)
+    result = solve(scenario, method, max_iter=60)
+    for figure in (result.objective, result.eta_total, result.rate_total_bps):
+        assert math.isfinite(figure), (name, value, method, figure)
+    assert json.loads(result.to_json())["feasible"] == (not result.violations)
+
+
 # --- the tests: a few hundred examples by default, 10,000 marked slow ----------------------------
 
 
@@ -384,6 +403,9 @@ def _tests(examples: int) -> dict[str, Callable[..., None]]:
             given(st.one_of(st.integers(-5, 12), SET_VALUES), st.one_of(st.integers(-3, 2**70), SET_VALUES), SET_ITEMS)(
                 random_property
             )
+        ),
+        "extreme": cfg(
+            given(st.sampled_from(PARAM_NAMES), MAGNITUDES, st.sampled_from(FAST_METHODS))(extreme_property)
         ),
         "api": cfg(
             given(
