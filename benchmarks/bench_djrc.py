@@ -1,14 +1,20 @@
-"""DJRC cost per iteration and per UAV-iteration as the swarm grows.
+"""DJRC cost per iteration and per UAV-iteration as the swarm grows, on grid and random layouts.
 
-Targets sit on a jittered grid (spacing 80 m, jitter +-10 m, so neighbours
-are at least 60 m apart) in a square area sized to fit them. Each size runs
-``--iterations`` DJRC iterations after the start; the best of ``--repeat``
-timings is reported, and a power law t ~ M^k is fitted to the per-iteration
-times.
+``grid``: targets on a jittered grid (spacing 80 m, jitter +-10 m, so
+neighbours are at least 60 m apart) in a square area sized to fit them.
+``random``: as many targets uniform in the same area, so that about half
+have a neighbour closer than d_g = 40 m and start in higher layers (H_max
+is raised to 400 m to leave room for them). Each size runs ``--iterations``
+DJRC iterations after the start; the best of ``--repeat`` timings is
+reported, and a power law t ~ M^k is fitted to the per-iteration times.
+``--dense`` also times a whole ``solve()`` on 10^5 uniform random targets
+in the default 1 km^2 area (a start too crowded to separate: DJRC stops at
+its start with the reason).
 
 Usage::
 
     .venv/bin/python benchmarks/bench_djrc.py [--sizes 100 1000 10000 100000] [--iterations 40]
+        [--layout grid random] [--dense]
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import time
 
 import numpy as np
 
-from uavjrc import Params, Scenario
+from uavjrc import Params, Scenario, solve
 from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.solvers.djrc import DJRC, DjrcOptions
 
@@ -39,12 +45,22 @@ def grid_scenario(m: int, seed: int = 0) -> Scenario:
     return Scenario(xy, params, name=f"grid-{m}")
 
 
-def time_iterations(m: int, iterations: int, repeat: int) -> float:
+def random_scenario(m: int, seed: int = 0) -> Scenario:
+    """M targets uniform in the grid layout's area; H_max 400 m leaves start layers for the crowded ones."""
+    extent = math.ceil(math.sqrt(m)) * SPACING_M
+    params = Params().replace(x_max_m=extent, y_max_m=extent, h_max_m=400.0)
+    return Scenario.random(m, seed, params, name=f"random-{m}")
+
+
+LAYOUTS = {"grid": grid_scenario, "random": random_scenario}
+
+
+def time_iterations(m: int, iterations: int, repeat: int, layout: str = "grid") -> float:
     """Best wall time of ``iterations`` DJRC iterations at M = m [s per iteration]."""
     best = math.inf
     for _ in range(repeat):
         solver = DJRC(
-            grid_scenario(m), DjrcOptions(max_iter=iterations + 1, history="totals"), FixedProbabilityChannel()
+            LAYOUTS[layout](m), DjrcOptions(max_iter=iterations + 1, history="totals"), FixedProbabilityChannel()
         )
         solver.setup()
         start = time.perf_counter()
@@ -60,12 +76,30 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000, 100000])
     parser.add_argument("--iterations", type=int, default=40)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--layout", nargs="+", choices=sorted(LAYOUTS), default=["grid", "random"])
+    parser.add_argument("--dense", action="store_true", help="also solve 10^5 random targets in the default area")
     args = parser.parse_args()
-    rows = []
-    for m in args.sizes:
-        t = time_iterations(m, args.iterations, args.repeat)
-        rows.append((m, t))
-        print(f"M = {m:>7}: {t * 1e3:9.3f} ms per iteration, {t / m * 1e6:7.3f} us per UAV-iteration", flush=True)
+    for layout in args.layout:
+        rows = []
+        for m in args.sizes:
+            t = time_iterations(m, args.iterations, args.repeat, layout)
+            rows.append((m, t))
+            print(
+                f"{layout:>6} M = {m:>7}: {t * 1e3:9.3f} ms per iteration, {t / m * 1e6:7.3f} us per UAV-iteration",
+                flush=True,
+            )
+        report_scaling(rows)
+    if args.dense:
+        start = time.perf_counter()
+        result = solve(Scenario.random(100_000, 0), "djrc", max_iter=args.iterations)
+        print(
+            f" dense M =  100000 (default area): solve() {time.perf_counter() - start:.3f} s, "
+            f"{result.status} after {result.iterations} iterations: {result.message[:60]}..."
+        )
+
+
+def report_scaling(rows: list[tuple[int, float]]) -> None:
+    """Fit t ~ M^k and print the ratio between successive sizes."""
     sizes = np.array([r[0] for r in rows], dtype=float)
     times = np.array([r[1] for r in rows])
     if len(rows) > 1:
