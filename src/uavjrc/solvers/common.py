@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 from typing import Any, Literal
 
@@ -9,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from scipy.spatial import cKDTree
+from tqdm import tqdm
 
 from .. import model
 from ..channel import ChannelModel
@@ -62,6 +64,11 @@ class FbsOptions(SolverOptions):
 
     def step_rule(self) -> StepRule:
         return make_rule(self.fbs_rule, self.fbs_lr, self.fbs_max_step_m)
+
+
+def progress_bar(enabled: bool, total: int, desc: str) -> tqdm:
+    """A tqdm bar on stderr when ``enabled`` and stderr is a terminal (silent in pipes, CI and tests)."""
+    return tqdm(total=total, desc=desc, unit="it", disable=not (enabled and sys.stderr.isatty()), leave=False)
 
 
 class IterativeSolver:

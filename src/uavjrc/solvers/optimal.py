@@ -51,7 +51,7 @@ from ..resources import count_close_pairs
 from ..result import History, SolveResult, summarise_violations
 from ..scenario import Scenario
 from . import register, solve, solver_class
-from .common import SolverOptions, start_positions
+from .common import SolverOptions, progress_bar, start_positions
 from .nlp import FullProblem, ReducedProblem
 
 try:  # optional: SLSQP's small dense solves run several times faster on one BLAS thread
@@ -88,6 +88,7 @@ class OptimalOptions(SolverOptions):
     )
     ftol: float = Field(1e-10, gt=0, description="SLSQP tolerance on the objective -log(sum w eta)")
     margin: float = Field(1e-7, ge=0, lt=1e-3, description="relative tightening of C1, C2, C3 and the FBS margin")
+    progress: bool = Field(False, description="show a progress bar over the starts on a terminal (stderr)")
 
     @field_validator("seed_methods", mode="before")
     @classmethod
@@ -355,8 +356,11 @@ class Optimal:
         """Every start as is and polished; the best feasible candidate (else the least violating)."""
         started = time.perf_counter()
         starts = self.starts()
-        with single_blas_thread():
-            candidates = [c for start in starts for c in self.candidates_from(start)]  # a handful of starts
+        candidates: list[Candidate] = []
+        with single_blas_thread(), progress_bar(self.options.progress, len(starts), "optimal starts") as bar:
+            for start in starts:  # a handful of starts
+                candidates += self.candidates_from(start)
+                bar.update(1)
         best, status, message = self._choose(candidates, len(starts))
         dep = self._deployment(best.start)
         info = {

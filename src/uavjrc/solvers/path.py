@@ -38,7 +38,7 @@ from ..evaluation import FEASIBILITY_RTOL, Deployment, close_pairs, evaluate
 from ..params import Params
 from ..result import SolveResult, summarise_violations
 from ..scenario import Scenario
-from .common import FbsOptions, IterativeSolver, initial_fbs, start_positions
+from .common import FbsOptions, IterativeSolver, initial_fbs, progress_bar, start_positions
 from .fbs import optimise_fbs
 
 Array = NDArray[np.float64]
@@ -230,6 +230,7 @@ class PathOptions(FbsOptions):
     history: Literal["auto", "full", "totals"] = Field(
         "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
     )
+    progress: bool = Field(False, description="show a progress bar on a terminal (stderr)")
 
 
 @dataclass(frozen=True)
@@ -282,7 +283,9 @@ class PathBaseline(IterativeSolver):
         self._record(start, fbs)
         fixed_point, iterations = False, 0
         placement = self.place(start, fbs)
+        bar = progress_bar(opts.progress, opts.max_iter, self.name.upper())
         while iterations < opts.max_iter:
+            bar.update(1)
             new_fbs = self._update_fbs(fbs, placement.positions)
             moved = float(np.linalg.norm(new_fbs - fbs))
             fbs = new_fbs
@@ -294,6 +297,7 @@ class PathBaseline(IterativeSolver):
             if moved < opts.fbs_move_tol_m and placement.converged:
                 fixed_point = True
                 break
+        bar.close()
         sc = self.scenario
         dep = Deployment(sc.targets, placement.positions, self.gamma, fbs, sc.weights, sc.rcs)
         status, message = self._verdict(dep, fixed_point and placement.converged, iterations, unresolved, placement)
