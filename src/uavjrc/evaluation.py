@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from . import model
 from .channel import ChannelModel
 from .errors import InputError
-from .numeric import short_repr, too_large
+from .numeric import check_coordinates, short_repr, too_large
 from .params import Params
 from .resources import count_close_pairs
 
@@ -85,6 +85,8 @@ class Deployment:
         f = as_number_array(fbs, "fbs", source)
         if f.shape != (3,):
             raise InputError(f"must be [x, y, h], got shape {f.shape}", source, "fbs")
+        for array, label in ((t, "targets"), (q, "uavs"), (f, "fbs")):
+            check_coordinates(array, label, source)  # beyond 1e9 m, d^4 in eq. (1) overflows
         w = normalise_weights(np.ones(m) if weights is None else weights, m, source)
         r = np.full(m, params.rcs_m2) if rcs is None else as_number_array(rcs, "rcs_m2", source)
         if r.shape != (m,) or np.any(r <= 0):

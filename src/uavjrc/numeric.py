@@ -98,3 +98,12 @@ def check_coordinate(value: float, source: str | None, field: str) -> None:
             source,
             field,
         )
+
+
+def check_coordinates(values: np.ndarray, name: str, source: str | None = None) -> None:
+    """Refuse any element of a position array beyond :data:`MAX_COORDINATE_M` (named ``name[i][j]``)."""
+    beyond = np.abs(values) > MAX_COORDINATE_M
+    if beyond.any():
+        k = np.argwhere(beyond)[0]
+        where = name + "".join(f"[{i}]" for i in k)
+        check_coordinate(float(values[tuple(k)]), source, where)
