@@ -144,6 +144,8 @@ def test_the_optimum_refuses_2000_targets_up_front(work: Path, capsys: pytest.Ca
     assert time.perf_counter() - start < 30
     assert "--method: optimal: would need about" in line and "GiB" in line and "limit of 2.0 GiB" in line
     assert "use djrc" in line and not Path("R.json").exists()
+    line = refused(capsys, "compare", "big.toml", "--out", "table.csv")  # every method is checked before any runs
+    assert "--methods: optimal: would need about" in line and not Path("table.csv").exists()
 
 
 def test_froc_refuses_a_crowded_path_end_and_runs_without_repair() -> None:

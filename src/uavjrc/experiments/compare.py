@@ -23,6 +23,7 @@ from typing import Any
 
 from ..channel import ChannelModel, make_channel
 from ..errors import InputError
+from ..resources import check_fits
 from ..result import SolveResult
 from ..scenario import Scenario
 from ..solvers import solver_class
@@ -179,12 +180,14 @@ def compare(
         solver_class(m)  # unknown names fail here, before any work
     routed = route_options(names, dict(options or {}))
     model = make_channel(channel)
+    parsed = {m: solver_class(m).Options.parse(routed[m], "--set") for m in names}
+    for m in names:  # every method's memory estimate before any of them runs
+        check_fits(solver_class(m), scenario, parsed[m])
     results: dict[str, SolveResult] = {}
     for m in [n for n in names if n != OPTIMAL]:
-        cls = solver_class(m)
-        results[m] = cls(scenario, cls.Options.parse(routed[m], "--set"), model).run()
+        results[m] = solver_class(m)(scenario, parsed[m], model).run()
     if OPTIMAL in names:
-        opts = Optimal.Options.parse(routed[OPTIMAL], "--set")
+        opts = parsed[OPTIMAL]
         warm = {m: results[m] for m in opts.seed_methods if m in results}
         results[OPTIMAL] = Optimal(scenario, opts, model, warm_starts=warm).run()
     best = results.get(OPTIMAL)
