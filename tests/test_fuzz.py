@@ -36,7 +36,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from hypothesis.database import DirectoryBasedExampleDatabase
+from hypothesis.database import DirectoryBasedExampleDatabase, ReadOnlyDatabase
 
 from uavjrc import Deployment, InputError, Params, Scenario, SolveResult, evaluate, make_params, solve
 from uavjrc.cli import main
@@ -54,11 +54,11 @@ DEFAULT_EXAMPLES = 50  # per test; six tests, so ~300 in the default suite
 SLOW_EXAMPLES = 1667  # per test: 10,000 in all
 
 
-def fuzz_settings(examples: int) -> settings:
+def fuzz_settings(examples: int, database: Any = DB) -> settings:
     return settings(
         max_examples=examples,
         deadline=None,
-        database=DB,
+        database=database,
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much],
     )
 
@@ -393,8 +393,8 @@ def extreme_property(name: str, value: float, method: str) -> None:
 # --- the tests: a few hundred examples by default, 10,000 marked slow ----------------------------
 
 
-def _tests(examples: int) -> dict[str, Callable[..., None]]:
-    cfg = fuzz_settings(examples)
+def _tests(examples: int, database: Any) -> dict[str, Callable[..., None]]:
+    cfg = fuzz_settings(examples, database)
     return {
         "solve": cfg(given(SCENARIO, st.data())(solve_property)),
         "check": cfg(given(SCENARIO, st.data())(check_property)),
@@ -419,8 +419,10 @@ def _tests(examples: int) -> dict[str, Callable[..., None]]:
     }
 
 
-DEFAULT = _tests(DEFAULT_EXAMPLES)
-SLOW = _tests(SLOW_EXAMPLES)
+# The default suite replays the committed examples without adding to them (a clean checkout
+# stays clean); the slow run records what it finds.
+DEFAULT = _tests(DEFAULT_EXAMPLES, ReadOnlyDatabase(DB))
+SLOW = _tests(SLOW_EXAMPLES, DB)
 
 
 @pytest.mark.parametrize("name", sorted(DEFAULT))
