@@ -157,6 +157,13 @@ def test_froc_refuses_a_crowded_path_end_and_runs_without_repair() -> None:
     assert any(v.constraint == "C3" for v in r.violations) and not r.feasible
 
 
+def test_orfc_refuses_a_repair_round_that_cannot_fit() -> None:
+    """ORFC's crowding is known only while its sweeps run: the repair round counts its pairs first."""
+    with pytest.raises(InputError, match=r"method: orfc: its C3 repair would list \d+ UAV pairs .* GiB") as info:
+        solve(Scenario.random(10_000, 0), "orfc")
+    assert "\n" not in str(info.value)
+
+
 def test_memory_limit_comes_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("UAVJRC_MEMORY_LIMIT", "64GiB")
     assert memory_limit() == 64 * 2**30

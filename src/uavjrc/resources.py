@@ -80,6 +80,22 @@ def check_fits(cls: Any, scenario: Any, options: Any) -> None:
     )
 
 
+def check_pair_memory(n_pairs: int, method: str, advice: str) -> None:
+    """Refuse a step that would list ``n_pairs`` UAV pairs (e.g. a C3 repair round) beyond the limit.
+
+    The pairs are counted first (:func:`count_close_pairs`, O(M) memory), so
+    the refusal comes before the listing would allocate.
+    """
+    need, limit = BYTES_PER_PAIR * n_pairs, memory_limit()
+    if need > limit:
+        raise InputError(
+            f"its C3 repair would list {n_pairs} UAV pairs closer than d_g, about {format_bytes(need)} of memory, "
+            f"over the limit of {format_bytes(limit)}; {advice}, or raise the limit with {LIMIT_ENV}=8GiB",
+            "method",
+            method,
+        )
+
+
 def count_close_pairs(points: np.ndarray, radius: float) -> int:
     """Number of point pairs closer than ``radius`` [m], counted without listing them.
 

@@ -85,7 +85,7 @@ class FROC(PathBaseline):
         yielded, unseparated = np.zeros(len(s), dtype=bool), []
         if self.options.separate:
             # Yield towards the start: the radar range keeps holding, only comms is lost.
-            sep = separate(path, s, self.params.d_g_m, forward=False)
+            sep = separate(path, s, self.params.d_g_m, forward=False, method=self.name, advice=self.resource_advice)
             s, yielded, unseparated = sep.s, sep.yielded, sep.unresolved
         info = {
             "capped_uavs": _indices(capped),

@@ -68,11 +68,20 @@ class ORFC(PathBaseline):
     name = "orfc"
     Options = OrfcOptions
     options: OrfcOptions
-    resource_advice = "use fewer targets or history=totals"
+    resource_advice = (
+        "UAVs that cannot reach R_min all meet at their path end below the FBS and every C3 repair round lists "
+        "their pairs; set separate=false (C3 is then reported, not repaired), lower rate_min_bps, spread the "
+        "targets or use djrc"
+    )
 
     @classmethod
     def estimate_bytes(cls, scenario: Scenario, options: OrfcOptions) -> int:
-        """Peak memory [bytes]: O(M) state and the history (its C3 repair starts from separated starts)."""
+        """Peak memory [bytes] before the sweeps: O(M) state and the history.
+
+        Where the sweeps' UAVs crowd is known only as they run, so every C3
+        repair round counts its pairs before listing them and refuses beyond
+        the limit (see :func:`~uavjrc.solvers.path.separate`).
+        """
         m = scenario.n_targets
         return linear_bytes(m) + history_bytes(options.history, m, options.max_iter, FULL_HISTORY_MAX_UAVS)
 
@@ -92,7 +101,7 @@ class ORFC(PathBaseline):
             new_s = np.maximum(required, s)
             if self.options.separate:
                 # Yield towards the FBS: the rate keeps holding, only the radar suffers.
-                sep = separate(path, new_s, p.d_g_m, forward=True)
+                sep = separate(path, new_s, p.d_g_m, forward=True, method=self.name, advice=self.resource_advice)
                 new_s, unseparated = sep.s, sep.unresolved
             step = float(np.max(np.abs(new_s - s)))
             s = new_s

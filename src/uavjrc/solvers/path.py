@@ -36,6 +36,7 @@ from .. import model
 from ..channel import ChannelModel
 from ..evaluation import FEASIBILITY_RTOL, Deployment, close_pairs, evaluate
 from ..params import Params
+from ..resources import check_pair_memory, count_close_pairs
 from ..result import SolveResult, summarise_violations
 from ..scenario import Scenario
 from .common import FbsOptions, IterativeSolver, initial_fbs, progress_bar, start_positions
@@ -167,7 +168,16 @@ class Separation:
     unresolved: list[int]
 
 
-def separate(path: FbsPath, s: Array, d_g: float, *, forward: bool, max_rounds: int | None = None) -> Separation:
+def separate(
+    path: FbsPath,
+    s: Array,
+    d_g: float,
+    *,
+    forward: bool,
+    max_rounds: int | None = None,
+    method: str = "path",
+    advice: str = "set separate=false",
+) -> Separation:
     """Restore C3 by letting UAVs yield along their own paths.
 
     In every round, each pair closer than ``d_g`` is settled by moving one
@@ -190,11 +200,16 @@ def separate(path: FbsPath, s: Array, d_g: float, *, forward: bool, max_rounds: 
         Direction of yielding.
     max_rounds : int, optional
         Most rounds (default 4 M + 10); each round is vectorised over pairs.
+    method, advice : str
+        Who is repairing and what to do instead, for the refusal of a round whose
+        pairs (counted first, see :func:`uavjrc.resources.check_pair_memory`) would
+        not fit in memory; where UAVs meet in one point there are O(M^2).
     """
     s = np.array(s, dtype=float)
     yielded = np.zeros(len(s), dtype=bool)
     for _ in range(max_rounds or 4 * len(s) + 10):  # rounds of pairwise settling, each over all pairs at once
         q = path.points(s)
+        check_pair_memory(count_close_pairs(q, d_g), method, advice)
         pairs, _ = close_pairs(q, d_g)
         if len(pairs) == 0:
             return Separation(s, yielded, [])
@@ -215,7 +230,7 @@ def separate(path: FbsPath, s: Array, d_g: float, *, forward: bool, max_rounds: 
             np.minimum.at(s, mover, target)
         yielded[mover] = True
     pairs, _ = close_pairs(path.points(s), d_g)
-    return Separation(s, yielded, sorted({int(k) for k in pairs.ravel()}))
+    return Separation(s, yielded, np.unique(pairs).tolist())
 
 
 class PathOptions(FbsOptions):
