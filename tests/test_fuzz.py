@@ -50,8 +50,8 @@ OPTION_NAMES = sorted({n for m in FAST_METHODS for n in solver_class(m).Options.
 ERROR_LINE = re.compile(r"uavjrc: error: \S[^\n]*: \S[^\n]*")
 #: (command, exit status) -> examples, to see that both outcomes are exercised.
 OUTCOMES: dict[tuple[str, int], int] = {}
-DEFAULT_EXAMPLES = 50  # per test; six tests, so ~300 in the default suite
-SLOW_EXAMPLES = 1667  # per test: 10,000 in all
+DEFAULT_EXAMPLES = 50  # per test; seven tests, so 350 in the default suite
+SLOW_EXAMPLES = 1429  # per test: 10,000 in all
 
 
 def fuzz_settings(examples: int, database: Any = DB) -> settings:
@@ -289,6 +289,21 @@ def solve_property(scenario: dict[str, Any], data: st.DataObject) -> None:
         check_outcome(folder, {"s.toml"}, argv, out if out == "R.json" else None)
 
 
+def compare_property(scenario: dict[str, Any], data: st.DataObject) -> None:
+    raw = data.draw(garbled(scenario_toml(scenario)))
+    methods = data.draw(st.lists(st.sampled_from([*FAST_METHODS, "bogus", ""]), min_size=1, max_size=3))
+    extras = data.draw(SET_ITEMS)
+    with scratch() as folder:
+        Path("s.toml").write_bytes(raw)
+        argv = ["compare", "s.toml", "--methods", ",".join(methods), "--out", "t.csv", "--set", "max_iter=60"]
+        for item in extras:
+            argv += ["--set", item]
+        check_outcome(folder, {"s.toml"}, argv, None)
+        if Path("t.csv").exists():  # one row per distinct method asked
+            rows = Path("t.csv").read_text().splitlines()[1:]
+            assert len(rows) == len(dict.fromkeys(m for m in methods if m)), rows
+
+
 def check_property(scenario: dict[str, Any], data: st.DataObject) -> None:
     raw = data.draw(garbled(scenario_toml(scenario)))
     with scratch() as folder:
@@ -398,6 +413,7 @@ def _tests(examples: int, database: Any) -> dict[str, Callable[..., None]]:
     return {
         "solve": cfg(given(SCENARIO, st.data())(solve_property)),
         "check": cfg(given(SCENARIO, st.data())(check_property)),
+        "compare": cfg(given(SCENARIO, st.data())(compare_property)),
         "evaluate": cfg(given(result_json(), st.data())(evaluate_property)),
         "random": cfg(
             given(st.one_of(st.integers(-5, 12), SET_VALUES), st.one_of(st.integers(-3, 2**70), SET_VALUES), SET_ITEMS)(
