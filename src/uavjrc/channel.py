@@ -206,6 +206,11 @@ def make_channel(spec: str | Mapping[str, Any] | ChannelModel | None) -> Channel
         return _channel_class(spec)()
     if isinstance(spec, Mapping):
         return _from_table(spec)
+    if not callable(getattr(spec, "gain", None)) or not isinstance(getattr(spec, "name", None), str):
+        raise TypeError(
+            f"channel must be a channel name (fixed, elevation), a [channel] table or a ChannelModel, "
+            f"got {type(spec).__name__}"
+        )
     return spec
 
 

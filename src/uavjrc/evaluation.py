@@ -12,11 +12,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 from . import model
 from .channel import ChannelModel
 from .errors import InputError
+from .numeric import check_coordinates
 from .params import Params
+from .resources import count_close_pairs
 from .system import FEASIBILITY_RTOL, System, close_pairs, meets_rate
 from .validation import as_number_array, normalise_weights
 
@@ -79,6 +82,8 @@ class Deployment:
         f = as_number_array(fbs, "fbs", source)
         if f.shape != (3,):
             raise InputError(f"must be [x, y, h], got shape {f.shape}", source, "fbs")
+        for array, label in ((t, "targets"), (q, "uavs"), (f, "fbs")):
+            check_coordinates(array, label, source)  # beyond 1e9 m, d^4 in eq. (1) overflows
         w = normalise_weights(np.ones(m) if weights is None else weights, m, source)
         r = np.full(m, params.rcs_m2) if rcs is None else as_number_array(rcs, "rcs_m2", source)
         if r.shape != (m,) or np.any(r <= 0):
@@ -180,6 +185,12 @@ def evaluate(deployment: Deployment, params: Params, channel: ChannelModel = mod
         height margin), each with its value and limit. Figures are computed
         with ``gamma`` clipped to [0, 1]; a ``gamma`` outside is reported as C8.
     """
+    if not isinstance(deployment, Deployment):
+        raise TypeError(f"deployment must be a Deployment (see Deployment.build), got {type(deployment).__name__}")
+    if not isinstance(params, Params):
+        raise TypeError(f"params must be a Params object, got {type(params).__name__}")
+    if not callable(getattr(channel, "gain", None)):
+        raise TypeError(f"channel must be a ChannelModel, got {type(channel).__name__}")
     return evaluate_system(deployment, System(params, channel))
 
 
@@ -254,13 +265,64 @@ def find_violations(dep: Deployment, system: System, d_target: Array, rng: Array
     return out
 
 
+#: Up to this many UAV pairs closer than d_g, C3 lists one violation per pair; beyond, one per UAV.
+MAX_LISTED_PAIRS = 10_000
+
+
 def separation_violations(uavs: Array, d_g: float) -> list[Violation]:
-    """C3 violations: every UAV pair closer than ``d_g``."""
-    pairs, dist = close_pairs(uavs, d_g)
+    """C3 violations: every UAV pair closer than ``d_g`` (i < j, ``uav`` i, ``other`` j).
+
+    Where UAVs crowd (more than :data:`MAX_LISTED_PAIRS` pairs; a dense
+    layout has O(M^2)), each UAV in breach is listed once instead, with its
+    nearest neighbour as ``other``, so the audit stays O(M log M). Either
+    way a UAV is in breach exactly when it appears in the list.
+    """
+    if len(uavs) < 2:
+        return []
+    limit = d_g * (1 - FEASIBILITY_RTOL)
+    nearest, dist = nearest_other(uavs, limit)
+    suspects = np.flatnonzero(dist <= limit)  # a superset of every UAV in a close pair
+    if len(suspects) < 2:
+        return []
+    # Every suspect is in a pair, so 2 * MAX_LISTED_PAIRS suspects are too many without counting.
+    if len(suspects) <= 2 * MAX_LISTED_PAIRS and count_close_pairs(uavs[suspects], limit) <= MAX_LISTED_PAIRS:
+        pairs, pair_dist = close_pairs(uavs[suspects], d_g)
+        return [
+            Violation(
+                "C3", int(i), float(d), d_g, f"only {d:.6g} m from UAV {j}, separation d_g is {d_g:.6g} m", int(j)
+            )
+            for (i, j), d in zip(suspects[pairs], pair_dist, strict=True)
+        ]
+    near = model.row_norm(uavs[suspects] - uavs[nearest[suspects]])
+    crowded = near < limit
     return [
-        Violation("C3", int(i), float(d), d_g, f"only {d:.6g} m from UAV {j}, separation d_g is {d_g:.6g} m", int(j))
-        for (i, j), d in zip(pairs, dist, strict=True)
+        Violation("C3", int(i), float(d), d_g, f"only {d:.6g} m from UAV {j} (its nearest), d_g is {d_g:.6g} m", int(j))
+        for i, j, d in zip(suspects[crowded], nearest[suspects][crowded], near[crowded], strict=True)
     ]
+
+
+def nearest_other(points: Array, radius: float) -> tuple[NDArray[np.intp], Array]:
+    """Each point's nearest other point within ``radius`` and its distance (``inf`` and M where none).
+
+    Coincident points are merged before the k-d tree query: a tree cannot
+    split thousands of equal points (FROC parks every capped UAV on one
+    point), and its query would then cost O(k^2) for k of them.
+    """
+    m = len(points)
+    uniq, first, inverse, counts = np.unique(points, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    dist, idx = cKDTree(uniq).query(uniq, k=2, distance_upper_bound=radius)
+    found = idx[:, 1] < len(uniq)
+    nearest = np.where(found, first[np.minimum(idx[:, 1], len(uniq) - 1)], m)[inverse]
+    distance = dist[:, 1][inverse]
+    # A point sharing its position: the nearest is another of its group, 0 m away.
+    shared = counts[inverse] > 1
+    mate = np.full(len(uniq), m)
+    rest = np.setdiff1d(np.arange(m), first)  # every point but the first of its group
+    mate[inverse[rest]] = rest
+    own_first = first[inverse]
+    nearest = np.where(shared, np.where(own_first == np.arange(m), mate[inverse], own_first), nearest)
+    return nearest, np.where(shared, 0.0, distance)
 
 
 def _box_violations(dep: Deployment, system: System) -> list[Violation]:

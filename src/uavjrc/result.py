@@ -220,10 +220,10 @@ class SolveResult:
             "success": self.success,
             "message": self.message,
             "iterations": self.iterations,
-            "objective": self.objective,
-            "eta_total": self.eta_total,
+            "objective": _finite_or_none(self.objective),
+            "eta_total": _finite_or_none(self.eta_total),
             "eta_total_db": _finite_or_none(self.eta_total_db),
-            "rate_total_bps": self.rate_total_bps,
+            "rate_total_bps": _finite_or_none(self.rate_total_bps),
             "params": self.params.model_dump(),
             "targets": np.column_stack([dep.targets, np.zeros(len(dep.targets))]).tolist(),
             "weights": dep.weights.tolist(),
@@ -236,7 +236,7 @@ class SolveResult:
             "sinr": json_list(ev.sinr),
             "rate_bps": json_list(ev.rate_bps),
             "violations": [v.to_dict() for v in ev.violations],
-            "history": self.history.to_dict(),
+            "history": finite_json(self.history.to_dict()),
             "elapsed_s": self.elapsed_s,
             "channel": channel_to_dict(self.channel),
             "options": self.options,
@@ -280,8 +280,8 @@ class SolveResult:
         if channel is None:
             try:
                 channel = make_channel(data.get("channel"))
-            except ValueError as exc:
-                raise InputError(str(exc), source, "channel") from None
+            except (TypeError, ValueError) as exc:
+                raise InputError(str(exc).removeprefix("channel "), source, "channel") from None
         raw_params = data.get("params")
         if raw_params is not None and not isinstance(raw_params, dict):
             raise InputError("must be an object of parameter names and values", source, "params")
@@ -438,7 +438,8 @@ def summarise_violations(violations: list[Violation], most: int = 5) -> str:
         who = "FBS" if v.uav is None else f"UAV {v.uav}"
         by_constraint.setdefault(v.constraint, []).append(who)
     parts = []
-    for name, who in by_constraint.items():
+    for name, every in by_constraint.items():
+        who = list(dict.fromkeys(every))  # a UAV in several C3 pairs is named once
         shown = ", ".join(who[:most]) + (f" and {len(who) - most} more" if len(who) > most else "")
         parts.append(f"{name} fails for {shown}")
     return "; ".join(parts) if parts else "no violations"

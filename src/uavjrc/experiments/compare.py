@@ -25,6 +25,7 @@ from typing import Any
 
 from ..channel import ChannelModel, make_channel
 from ..errors import InputError
+from ..resources import check_fits
 from ..result import SolveResult
 from ..scenario import Scenario
 from ..solvers import compared_methods, reference_methods, solver_class
@@ -180,11 +181,13 @@ def compare(
         solver_class(m)  # unknown names fail here, before any work
     routed = route_options(names, dict(options or {}))
     model = scenario.channel if channel is None else make_channel(channel)
+    parsed = {m: solver_class(m).Options.parse(routed[m], "--set") for m in names}
+    for m in names:  # every method's memory estimate before any of them runs
+        check_fits(solver_class(m), scenario, parsed[m])
     references = [n for n in names if solver_class(n).reference]
     results: dict[str, SolveResult] = {}
     for m in [n for n in names if n not in references] + references:
-        cls = solver_class(m)
-        opts = cls.Options.parse(routed[m], "--set")
+        cls, opts = solver_class(m), parsed[m]
         if issubclass(cls, Optimal):  # the optimum reuses the answers already computed as starts
             warm = {s: results[s] for s in opts.seed_methods if s in results}
             results[m] = cls(scenario, opts, model, warm_starts=warm).run()

@@ -34,6 +34,9 @@ from pydantic import Field
 from .. import model
 from ..channel import ChannelModel
 from ..params import Params
+from ..resources import history_bytes, linear_bytes
+from ..result import FULL_HISTORY_MAX_UAVS
+from ..scenario import Scenario
 from . import register
 from .common import Style
 from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
@@ -61,6 +64,22 @@ class ORFC(PathBaseline):
     label = "ORFC"
     style = Style("C2", "^")
     options: OrfcOptions
+    resource_advice = (
+        "UAVs that cannot reach R_min all meet at their path end below the FBS and every C3 repair round lists "
+        "their pairs; set separate=false (C3 is then reported, not repaired), lower rate_min_bps, spread the "
+        "targets or use djrc"
+    )
+
+    @classmethod
+    def estimate_bytes(cls, scenario: Scenario, options: OrfcOptions) -> int:
+        """Peak memory [bytes] before the sweeps: O(M) state and the history.
+
+        Where the sweeps' UAVs crowd is known only as they run, so every C3
+        repair round counts its pairs before listing them and refuses beyond
+        the limit (see :func:`~uavjrc.solvers.path.separate`).
+        """
+        m = scenario.n_targets
+        return linear_bytes(m) + history_bytes(options.history, m, options.max_iter, FULL_HISTORY_MAX_UAVS)
 
     def place(self, start: Array, fbs: Array) -> Placement:
         """Jacobi sweeps of the rate bisection from s = 0 to their fixed point."""
@@ -78,7 +97,7 @@ class ORFC(PathBaseline):
             new_s = np.maximum(required, s)
             if self.options.separate:
                 # Yield towards the FBS: the rate keeps holding, only the radar suffers.
-                sep = separate(path, new_s, p.d_g_m, forward=True)
+                sep = separate(path, new_s, p.d_g_m, forward=True, method=self.name, advice=self.resource_advice)
                 new_s, unseparated = sep.s, sep.unresolved
             step = float(np.max(np.abs(new_s - s)))
             s = new_s
