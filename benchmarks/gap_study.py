@@ -12,7 +12,10 @@ starts, to show how much more multi-starting would find.
 
 Usage::
 
-    .venv/bin/python benchmarks/gap_study.py [--targets 6] [--seeds 20] [--check-starts 0]
+    .venv/bin/python benchmarks/gap_study.py [--targets 6] [--seeds 20] [--check-starts 0] [--fixed-area]
+
+Beyond N = 10 the area grows (a square of side sqrt(N / 10) km) so that the
+target density stays the paper's N = 10 per km^2, unless ``--fixed-area``.
 """
 
 from __future__ import annotations
@@ -28,10 +31,22 @@ import math
 import statistics
 import time
 
-from uavjrc import Scenario, solve
+from uavjrc import Params, Scenario, solve
 from uavjrc.experiments.compare import compare
 
 BASELINES = ("djrc", "froc", "orfc")
+#: The paper's density: N = 10 targets in the 1 km x 1 km area.
+PAPER_DENSITY_PER_M2 = 10 / 1e6
+
+
+def density_params(n_targets: int) -> Params:
+    """Table I parameters with a square area grown so that ``n_targets`` have the paper's density.
+
+    The side is sqrt(N / density) [m], never below the paper's 1 km.
+    """
+    base = Params()
+    side = max(math.sqrt(n_targets / PAPER_DENSITY_PER_M2), base.x_max_m - base.x_min_m)
+    return Params(**{**base.model_dump(), "x_max_m": base.x_min_m + side, "y_max_m": base.y_min_m + side})
 
 
 def db(value: float) -> float:
@@ -42,14 +57,14 @@ def fmt(value: float | None, digits: int = 3) -> str:
     return "" if value is None else f"{value:.{digits}f}"
 
 
-def study(n_targets: int, seeds: int, check_starts: int) -> tuple[list[dict], list[str]]:
+def study(n_targets: int, seeds: int, check_starts: int, params: Params | None = None) -> tuple[list[dict], list[str]]:
     """Run every layout; returns per-layout records and the markdown lines of the per-layout table."""
     records, lines = [], []
     gap_columns = " | ".join(f"{m} gap dB" for m in BASELINES)
     lines.append(f"| seed | optimum Σwη dB | optimum η_t dB | {gap_columns} | optimum s |")
     lines.append("|---:|---:|---:|" + "---:|" * len(BASELINES) + "---:|")
     for seed in range(seeds):
-        sc = Scenario.random(n_targets, seed)
+        sc = Scenario.random(n_targets, seed, params)
         t0 = time.perf_counter()
         table = compare(sc, [*BASELINES, "optimal"], {})
         total = time.perf_counter() - t0
@@ -109,9 +124,17 @@ def main() -> None:
     parser.add_argument("--targets", type=int, default=6, help="targets (= UAVs) per layout")
     parser.add_argument("--seeds", type=int, default=20, help="layouts: seeds 0 .. seeds-1")
     parser.add_argument("--check-starts", type=int, default=0, help="re-solve the optimum with this many random starts")
+    parser.add_argument(
+        "--fixed-area", action="store_true", help="keep the 1 km^2 area beyond N = 10 (default: grow it, same density)"
+    )
     args = parser.parse_args()
-    records, lines = study(args.targets, args.seeds, args.check_starts)
-    print(f"## Gap to the optimum: {args.seeds} layouts of {args.targets} targets (Scenario.random, seeds 0..)\n")
+    params = None if args.fixed_area else density_params(args.targets)
+    records, lines = study(args.targets, args.seeds, args.check_starts, params)
+    side = (params or Params()).x_max_m
+    print(
+        f"## Gap to the optimum: {args.seeds} layouts of {args.targets} targets "
+        f"(Scenario.random, seeds 0.., area {side:.0f} m x {side:.0f} m)\n"
+    )
     print("\n".join(lines))
     print()
     print("\n".join(summary(records, args.check_starts)))

@@ -91,15 +91,16 @@ def test_optimum_passes_the_audit_and_beats_every_feasible_method(seed):
             assert opt.objective >= other.objective * (1 - 1e-12), method
 
 
-def test_every_start_reports_slsqp_status():
-    r = solve(Scenario.random(3, 0), "optimal", **FAST)
+@pytest.mark.parametrize(("solver", "status_key"), [("slsqp", "slsqp_message"), ("ipopt", "ipopt_status")])
+def test_every_start_reports_the_nlp_status(solver, status_key):
+    r = solve(Scenario.random(3, 0), "optimal", nlp_solver=solver, patience=0, **FAST)
     polished = [c for c in r.info["candidates"] if c["polished"]]
     assert len(polished) >= 3 + FAST["starts"] + FAST["hub_starts"]
-    assert all("slsqp_message" in c and "nit" in c for c in polished)
+    assert all(status_key in c and "nit" in c for c in polished)
     labels = [c["start"] for c in r.info["candidates"]]
-    assert {"djrc", "orfc", "froc", "random0", "djrc+slsqp"} <= set(labels)
-    assert sum(label.startswith("hub") and label.endswith("slsqp") for label in labels) == FAST["hub_starts"]
-    assert r.info["best_start"] in labels
+    assert {"djrc", "orfc", "froc", "random0", f"djrc+{solver}"} <= set(labels)
+    assert sum(label.startswith("hub") and label.endswith(solver) for label in labels) == FAST["hub_starts"]
+    assert r.info["best_start"] in labels and r.info["nlp_solver"] == solver
 
 
 def test_warm_starts_replace_the_seed_runs():
@@ -145,11 +146,11 @@ def test_twenty_uavs_are_practical():
 def test_watching_only_nearby_pairs_still_keeps_c3():
     """With all_pairs_max=0 only nearby pairs get C3 rows; the answer must still pass the full audit."""
     sc = Scenario.random(5, 3)
-    r = solve(sc, "optimal", all_pairs_max=0, **FAST)
+    r = solve(sc, "optimal", nlp_solver="slsqp", all_pairs_max=0, **FAST)
     assert r.feasible and r.feasible == evaluate(r.deployment, r.params).feasible
     polished = [c for c in r.info["candidates"] if c["polished"]]
     assert min(c["pairs_watched"] for c in polished) < 10  # fewer rows than all 10 pairs
     assert max(c["pair_rounds"] for c in polished) >= 2  # an answer brought a new pair near: re-run
-    full = solve(sc, "optimal", **FAST)
+    full = solve(sc, "optimal", nlp_solver="slsqp", **FAST)
     assert all(c["pairs_watched"] == 10 for c in full.info["candidates"] if c["polished"])
     assert 10 * math.log10(full.objective / r.objective) == pytest.approx(0.0, abs=0.05)

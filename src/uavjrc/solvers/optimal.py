@@ -34,6 +34,7 @@ relative ``margin`` so that SLSQP's own tolerance does not fail the audit.
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 import warnings
 from collections.abc import Mapping
@@ -49,9 +50,10 @@ from ..channel import ChannelModel
 from ..evaluation import Deployment, close_pairs, evaluate
 from ..result import History, SolveResult, summarise_violations
 from ..scenario import Scenario
-from . import register, solve
+from . import methods, register, solve
 from .common import SolverOptions, start_positions
 from .nlp import FullProblem, ReducedProblem
+from .nlp_ipopt import IpoptPolisher
 
 try:  # optional: SLSQP's small dense solves run several times faster on one BLAS thread
     from threadpoolctl import threadpool_limits
@@ -60,6 +62,7 @@ except ImportError:  # pragma: no cover - depends on the environment
 
 Array = NDArray[np.float64]
 Problem = FullProblem | ReducedProblem
+#: The paper's methods, always registered; :func:`seed_method_names` adds any other registered method.
 SEED_METHODS = ("djrc", "orfc", "froc")
 #: A polished answer violating the scaled constraints by less than this gets a stricter second run.
 NEAR_FEASIBLE = 1e-2
@@ -67,6 +70,10 @@ NEAR_FEASIBLE = 1e-2
 WATCH_D_G = 4.0
 #: ... and take in any pair an answer brings closer than this many d_g (then SLSQP runs again).
 NEAR_D_G = 2.0
+#: Default patience of the IPOPT multi-start (starts in a row without a better answer before stopping).
+IPOPT_PATIENCE = 6
+#: A start must raise the best objective by more than this fraction to count as an improvement.
+IMPROVE_RTOL = 1e-6
 #: Most SLSQP runs per start for that.
 PAIR_ROUNDS = 4
 
@@ -77,15 +84,30 @@ class OptimalOptions(SolverOptions):
     starts: int = Field(2, ge=0, description="seeded random starts, on top of the seed methods and hub starts")
     hub_starts: int = Field(8, ge=0, description="starts with the FBS above one target: the most central ones")
     seed: int = Field(0, description="seed of the random starts (numpy PCG64)")
-    seed_methods: tuple[str, ...] = Field(SEED_METHODS, description="methods whose answers are starts")
+    seed_methods: tuple[str, ...] = Field(
+        default_factory=lambda: seed_method_names(), description="methods whose answers are starts"
+    )
     formulation: Literal["reduced", "full"] = Field(
         "reduced", description="NLP: positions with the optimal gamma in closed form, or every variable"
     )
-    nlp_max_iter: int = Field(300, ge=1, description="most SLSQP iterations per start (per pair round)")
+    nlp_max_iter: int = Field(300, ge=1, description="most SLSQP / IPOPT iterations per start (per pair round)")
     all_pairs_max: int = Field(
         100, ge=0, description="up to this many UAV pairs (M <= 14) C3 covers all; beyond, nearby pairs only"
     )
     ftol: float = Field(1e-10, gt=0, description="SLSQP tolerance on the objective -log(sum w eta)")
+    nlp_solver: Literal["ipopt", "slsqp"] = Field(
+        "ipopt", description="NLP solver: IPOPT with sparse exact derivatives (reduced form), or SLSQP (cross-check)"
+    )
+    neighbour_d_g: float = Field(
+        4.0, gt=0, description="IPOPT: pairs within this many d_g at the start get a C3 row; others join lazily"
+    )
+    patience: int | None = Field(
+        None,
+        ge=0,
+        description="stop after this many starts in a row gave no better answer (0: every start; "
+        f"default {IPOPT_PATIENCE} with IPOPT, 0 with SLSQP)",
+    )
+    lazy_rounds: int = Field(10, ge=1, description="IPOPT: most solves per start while broken C3 pairs are added")
     margin: float = Field(1e-7, ge=0, lt=1e-3, description="relative tightening of C1, C2, C3 and the FBS margin")
 
     @field_validator("seed_methods", mode="before")
@@ -101,10 +123,17 @@ class OptimalOptions(SolverOptions):
     @field_validator("seed_methods")
     @classmethod
     def _known(cls, value: tuple[str, ...]) -> tuple[str, ...]:
-        unknown = [m for m in value if m not in SEED_METHODS]
+        known = seed_method_names()
+        unknown = [m for m in value if m not in known]
         if unknown:
-            raise ValueError(f"unknown seed method {unknown[0]!r}; choose from {', '.join(SEED_METHODS)}")
+            raise ValueError(f"unknown seed method {unknown[0]!r}; choose from {', '.join(known)}")
         return value
+
+
+def seed_method_names() -> tuple[str, ...]:
+    """Every registered method but the optimum itself (the paper's three first): the default starts."""
+    others = [m for m in methods() if m not in SEED_METHODS and m != "optimal"]
+    return (*SEED_METHODS, *others)
 
 
 # --- starts and the multi-start driver -------------------------------------------------------
@@ -216,6 +245,7 @@ class Optimal:
         self.warm_starts = dict(warm_starts or {})
         self.plain = FullProblem(scenario, channel, 0.0)  # untightened, to measure violations
         self.problem, self.strict = self._problems()
+        self._polishers: dict[int, IpoptPolisher] = {}  # IPOPT solvers, built once per problem
 
     def _problems(self) -> tuple[Problem, Problem]:
         """The tightened NLP and a stricter one (a hundred times the margin) for near misses."""
@@ -236,7 +266,9 @@ class Optimal:
             out.append(Start(method, res.uavs.copy(), res.gamma.copy(), res.fbs.copy()))
         return out + hub_starts(self.scenario, o.hub_starts) + random_starts(self.scenario, o.starts, o.seed)
 
-    def polish(self, start: Start, problem: Problem | None = None) -> tuple[Start, dict[str, Any]]:
+    def polish(
+        self, start: Start, problem: Problem | None = None, max_iter: int | None = None
+    ) -> tuple[Start, dict[str, Any]]:
         """Run SLSQP on ``problem`` (the tightened P by default) from ``start``; the answer and SLSQP's report.
 
         Up to ``all_pairs_max`` UAV pairs, C3 has a row for every pair. Beyond,
@@ -247,6 +279,8 @@ class Optimal:
         audit checks every pair regardless.
         """
         pr_all = problem or self.problem
+        if self.options.nlp_solver == "ipopt" and isinstance(pr_all, ReducedProblem):
+            return self._ipopt(start, pr_all, max_iter)
         b = pr_all.bounds()
         x = np.clip(pr_all.encode(start.uavs, start.gamma, start.fbs), b.lb, b.ub)
         d_g, m = self.params.d_g_m, self.scenario.n_targets
@@ -278,6 +312,17 @@ class Optimal:
         }
         return Start(f"{start.label}+slsqp", uavs.copy(), gamma.copy(), fbs.copy()), report
 
+    def _ipopt(self, start: Start, problem: ReducedProblem, max_iter: int | None) -> tuple[Start, dict[str, Any]]:
+        """IPOPT with lazy C3 rows (:mod:`uavjrc.solvers.nlp_ipopt`) from ``start``; the answer and its report."""
+        key = id(problem)
+        if key not in self._polishers:
+            o = self.options
+            radius = o.neighbour_d_g * self.params.d_g_m
+            self._polishers[key] = IpoptPolisher(problem, o.nlp_max_iter, radius, o.lazy_rounds)
+        x, outcome = self._polishers[key].polish(problem.encode(start.uavs, start.gamma, start.fbs), max_iter)
+        uavs, gamma, fbs = problem.decode(x)
+        return Start(f"{start.label}+ipopt", uavs.copy(), gamma.copy(), fbs.copy()), outcome.report()
+
     def _slsqp(self, pr: Problem, x0: Array) -> Any:
         """One SLSQP run of ``pr`` from ``x0`` (scipy's ``OptimizeResult``)."""
         cache: dict[str, Any] = {}
@@ -306,15 +351,15 @@ class Optimal:
         violation = self.plain.violation(self.plain.encode(start.uavs, start.gamma, start.fbs))
         return Candidate(start.label, start, ev.objective, ev.feasible, violation, report)
 
-    def candidates_from(self, start: Start) -> list[Candidate]:
+    def candidates_from(self, start: Start, max_iter: int | None = None, as_is: bool = True) -> list[Candidate]:
         """The start as is, its SLSQP answer and, if that misses feasibility narrowly, a stricter re-run.
 
         SLSQP can stop (iteration limit, or no descent direction) a hair
         outside the tightened constraints; a second run from there with a
         hundred times the margin almost always lands inside.
         """
-        out = [self.audit(start, {"polished": False})]
-        polished, report = self.polish(start)
+        out = [self.audit(start, {"polished": False})] if as_is else []
+        polished, report = self.polish(start, max_iter=max_iter)
         out.append(self.audit(polished, {"polished": True, **report}))
         if not out[-1].feasible and out[-1].violation < NEAR_FEASIBLE:
             again, report = self.polish(polished, self.strict)
@@ -327,11 +372,14 @@ class Optimal:
         started = time.perf_counter()
         starts = self.starts()
         with single_blas_thread():
-            candidates = [c for start in starts for c in self.candidates_from(start)]  # a handful of starts
-        best, status, message = self._choose(candidates, len(starts))
+            candidates, polished = self._multi_start(starts)
+        best, status, message = self._choose(candidates, polished)
         dep = self._deployment(best.start)
         info = {
             "formulation": type(self.problem).__name__,
+            "nlp_solver": self.options.nlp_solver,
+            "starts_polished": polished,
+            "starts_total": len(starts),
             "best_start": best.label,
             "candidates": [c.summary() for c in candidates],
         }
@@ -352,6 +400,28 @@ class Optimal:
             channel=self.channel,
         )
 
+    def _multi_start(self, starts: list[Start]) -> tuple[list[Candidate], int]:
+        """Audited candidates of the starts in order, and how many starts were polished.
+
+        With a patience of P > 0, polishing stops once P starts in a row have
+        not raised the best audited feasible objective by more than
+        ``IMPROVE_RTOL``: IPOPT lands on the same point from most starts, so
+        the rest would mostly repeat it. 0 polishes every start.
+        """
+        patience = self.options.patience
+        if patience is None:
+            patience = IPOPT_PATIENCE if self.options.nlp_solver == "ipopt" else 0
+        candidates: list[Candidate] = []
+        best, idle = -math.inf, 0
+        for k, start in enumerate(starts):  # a handful of starts, each a vectorised NLP solve
+            candidates += self.candidates_from(start)
+            top = max((c.objective for c in candidates if c.feasible), default=-math.inf)
+            improved = top > best + IMPROVE_RTOL * abs(best) if math.isfinite(best) else math.isfinite(top)
+            best, idle = (top, 0) if improved else (best, idle + 1)
+            if patience and idle >= patience:
+                return candidates, k + 1
+        return candidates, len(starts)
+
     # --- helpers ------------------------------------------------------------------------
     def _deployment(self, start: Start) -> Deployment:
         sc = self.scenario
@@ -361,7 +431,8 @@ class Optimal:
         feasible = [c for c in candidates if c.feasible]
         if feasible:
             best = max(feasible, key=lambda c: c.objective)
-            how = best.report.get("slsqp_message", "start kept as is: no polished answer was better")
+            how = best.report.get("slsqp_message") or best.report.get("ipopt_status")
+            how = how or "start kept as is: no polished answer was better"
             message = (
                 f"best feasible of {len(feasible)} audited candidates from {n_starts} starts: {best.label} ({how})"
             )

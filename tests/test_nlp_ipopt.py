@@ -1,0 +1,75 @@
+"""The IPOPT formulation of problem P: the same model as the numpy one, lazy C3 rows, and SLSQP agreement."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from uavjrc import Scenario, evaluate, solve
+from uavjrc.channel import ElevationAngleChannel, FixedProbabilityChannel
+from uavjrc.solvers.nlp import ReducedProblem
+from uavjrc.solvers.nlp_ipopt import IpoptNlp, broken_pairs, neighbour_pairs
+from uavjrc.solvers.optimal import random_starts
+
+
+@pytest.mark.parametrize("channel", [FixedProbabilityChannel(), ElevationAngleChannel()], ids=["fixed", "elevation"])
+def test_casadi_model_matches_the_numpy_model(channel):
+    """C1, the FBS margin, C3 and sum w eta from casadi equal ReducedProblem's independent numpy formulas."""
+    sc = Scenario.random(6, 2)
+    pr = ReducedProblem(sc, channel, 1e-7)
+    st = random_starts(sc, 1, 5)[0]
+    x = pr.encode(st.uavs, st.gamma, st.fbs)
+    pairs = np.column_stack(np.triu_indices(6, 1))
+    nlp = IpoptNlp(pr, pairs, 10)
+    g = np.asarray(nlp.solver.get_function("nlp_g")(x, 1.0)).ravel()
+    expected = pr.constraints(x)  # C1 (M), C3 (pairs), FBS margin (M)
+    m, k = 6, len(pairs)
+    np.testing.assert_allclose(g[:m], expected[:m], rtol=1e-6, atol=1e-9)  # C1
+    np.testing.assert_allclose(g[m : 2 * m], expected[m + k :], rtol=1e-12, atol=1e-12)  # FBS margin
+    np.testing.assert_allclose(g[2 * m :], expected[m : m + k], rtol=1e-12, atol=1e-12)  # C3
+    eta = pr._terms(x)[4]  # (1 - gamma*) radar_a / d^4 per UAV, negative where gamma* > 1
+    assert float(nlp.total(x)) == pytest.approx(float(pr.weights @ eta), rel=1e-9)
+
+
+def test_neighbour_pairs_are_the_kd_tree_pairs_of_any_layout():
+    a = np.array([[0.0, 0, 40], [30, 0, 40], [500, 0, 40]])
+    b = np.array([[0.0, 0, 40], [480, 0, 40], [520, 0, 40]])
+    assert neighbour_pairs([a, b], 50.0).tolist() == [[0, 1], [1, 2]]
+    assert neighbour_pairs([a], 10.0).shape == (0, 2)
+
+
+def test_a_far_pair_drawn_together_gets_a_lazy_c3_row():
+    """Two targets 400 m apart (no C3 row at the start: 10 d_g away), but R_min pulls one UAV onto the other.
+
+    The FBS sits above target 0; at 1 Mbit/s UAV 1 must come within 24 m of UAV 0 (measured without
+    the lazy row). With it, the answer keeps exactly d_g and passes the audit.
+    """
+    sc = Scenario(np.array([[300.0, 500.0], [700.0, 500.0]])).with_params(rate_min_bps=1e6)
+    one = {"seed_methods": "", "starts": 0, "hub_starts": 1, "patience": 0}
+    unchecked = solve(sc, "optimal", lazy_rounds=1, **one)  # one solve: no far pair may join
+    assert not unchecked.feasible and {v.constraint for v in unchecked.evaluation.violations} == {"C3"}
+    lazy = solve(sc, "optimal", **one)
+    (polished,) = [c for c in lazy.info["candidates"] if c["polished"]]
+    assert polished["lazy_pairs_added"] == 1 and polished["pair_rounds"] == 2
+    assert lazy.feasible and evaluate(lazy.deployment, lazy.params).feasible
+    gap = float(np.linalg.norm(lazy.uavs[0] - lazy.uavs[1]))
+    assert gap == pytest.approx(sc.params.d_g_m, rel=1e-5) and gap >= sc.params.d_g_m
+
+
+def test_broken_pairs_checks_every_pair():
+    sc = Scenario(np.array([[0.0, 0.0], [900.0, 900.0], [10.0, 0.0]]))
+    pr = ReducedProblem(sc, FixedProbabilityChannel(), 0.0)
+    uavs = np.array([[100.0, 100, 40], [900, 900, 40], [110, 100, 40]])
+    x = pr.encode(uavs, None, np.array([500.0, 500, 60]))
+    assert broken_pairs(pr, x).tolist() == [[0, 2]]
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_ipopt_matches_slsqp_on_small_layouts(seed):
+    sc = Scenario.random(5, seed)
+    a = solve(sc, "optimal", nlp_solver="ipopt")
+    b = solve(sc, "optimal", nlp_solver="slsqp")
+    assert a.feasible and b.feasible
+    assert 10 * math.log10(b.objective / a.objective) <= 0.01
