@@ -218,6 +218,35 @@ def separate(path: FbsPath, s: Array, d_g: float, *, forward: bool, max_rounds: 
     return Separation(s, yielded, sorted({int(k) for k in pairs.ravel()}))
 
 
+@dataclass
+class FbsDamping:
+    """Damping of the FBS update against oscillations of the placement/P2 alternation.
+
+    The FBS moves ``factor`` times P2's proposed step. ``factor`` starts at 1
+    and halves whenever the proposed step points backwards (negative dot
+    product with the previous proposal) while being at least half as long:
+    an oscillation, not a converging overshoot. So a 2-cycle between two
+    points a distance D apart stops moving by more than the tolerance after
+    about log2(D / tol) reversals.
+    """
+
+    factor: float = 1.0
+    reversals: int = 0
+    last: Array | None = None
+    #: A reversed step at least this share of the previous one's length counts as an oscillation.
+    persist: float = 0.5
+
+    def step(self, fbs: Array, proposal: Array) -> Array:
+        """The next FBS [m] from the current one and P2's proposal [m]."""
+        step = proposal - fbs
+        reversed_ = self.last is not None and float(step @ self.last) < 0
+        if reversed_ and np.linalg.norm(step) >= self.persist * np.linalg.norm(self.last):
+            self.factor *= 0.5
+            self.reversals += 1
+        self.last = step
+        return fbs + self.factor * step if self.factor < 1.0 else proposal
+
+
 class PathOptions(FbsOptions):
     """Options shared by FROC and ORFC (defaults chosen here; the paper gives none)."""
 
@@ -258,6 +287,14 @@ class PathBaseline(IterativeSolver):
     iteration and one history entry per update). The answer is the last
     placement, so the UAVs sit exactly where the rule wants them for the
     final FBS.
+
+    Oscillation rule (:class:`FbsDamping`): P2 puts the FBS close above one
+    UAV (the sum rate peaks there), the placement then pulls other UAVs
+    towards it, and P2 can jump back -- the alternation flips between two
+    (or a few) points for ever. The FBS therefore moves only a share of
+    P2's step, halved whenever the step reverses without having shrunk; a
+    run that never oscillates is unchanged. ``info["fbs_damping"]`` is the
+    final share (1 when no oscillation was met). See ``docs/baselines.md``.
     """
 
     name = "path"
@@ -282,8 +319,9 @@ class PathBaseline(IterativeSolver):
         self._record(start, fbs)
         fixed_point, iterations = False, 0
         placement = self.place(start, fbs)
+        damping = FbsDamping()
         while iterations < opts.max_iter:
-            new_fbs = self._update_fbs(fbs, placement.positions)
+            new_fbs = damping.step(fbs, self._update_fbs(fbs, placement.positions))
             moved = float(np.linalg.norm(new_fbs - fbs))
             fbs = new_fbs
             # Placement always follows the FBS update, so the answer has the UAVs exactly where the
@@ -297,7 +335,13 @@ class PathBaseline(IterativeSolver):
         sc = self.scenario
         dep = Deployment(sc.targets, placement.positions, self.gamma, fbs, sc.weights, sc.rcs)
         status, message = self._verdict(dep, fixed_point and placement.converged, iterations, unresolved, placement)
+        if damping.reversals:
+            message += (
+                f"; the FBS update reversed {damping.reversals} times without shrinking (an oscillation of "
+                f"placement and P2), so its steps were damped to {damping.factor:g} of P2's"
+            )
         info: dict[str, Any] = {**placement.info, "start_unresolved_uavs": unresolved, "path_s": placement.s.tolist()}
+        info["fbs_damping"] = damping.factor
         return SolveResult.build(
             self.name,
             status,
@@ -364,4 +408,4 @@ def names(indices: list[int], most: int = 10) -> str:
     return shown + (f" and {len(indices) - most} more" if len(indices) > most else "")
 
 
-__all__ = ["FbsPath", "PathBaseline", "PathOptions", "Placement", "Separation", "names", "separate"]
+__all__ = ["FbsDamping", "FbsPath", "PathBaseline", "PathOptions", "Placement", "Separation", "names", "separate"]
