@@ -46,6 +46,10 @@ Pairs = NDArray[np.intp]
 #: Horizontal offset [m] added in quadrature under the elevation channel: the elevation angle has a
 #: cone-shaped peak straight below the FBS, where its derivatives do not exist.
 ELEVATION_SMOOTHING_M = 1e-3
+#: Each UAV gets C3 rows with at most this many nearest neighbours at the start (others join lazily).
+NEIGHBOURS_PER_UAV = 8
+#: IPOPT return statuses after which the answer is a local solution (so lazy rows are worth a re-solve).
+SOLVED = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
 #: IPOPT settings (tolerances are on the scaled problem; constraint rows are O(1)).
 IPOPT_OPTIONS: dict[str, Any] = {
     "print_level": 0,
@@ -82,11 +86,25 @@ def symbolic_gain(channel: ChannelModel, delta: ca.SX, params: Params) -> ca.SX:
     )
 
 
-def neighbour_pairs(points: list[Array], radius: float) -> Pairs:
-    """Pairs (i < j, sorted) within ``radius`` [m] of each other in any of the layouts ``points`` (each (M, 3))."""
-    found = [cKDTree(p).query_pairs(radius, output_type="ndarray").reshape(-1, 2) for p in points]
-    pairs = np.unique(np.sort(np.vstack(found), axis=1), axis=0) if found else np.empty((0, 2), dtype=np.intp)
-    return pairs.astype(np.intp).reshape(-1, 2)
+def neighbour_pairs(points: list[Array], radius: float, most: int = NEIGHBOURS_PER_UAV) -> Pairs:
+    """Pairs (i < j, sorted): each UAV with its ``most`` nearest others within ``radius`` [m], in any layout.
+
+    ``points`` are layouts (each (M, 3) [m]). Capping the neighbours per UAV
+    keeps the C3 rows (and the Hessian) O(M) even where a start heaps many
+    UAVs together; any pair left out that an answer brings too close joins
+    lazily.
+    """
+    found = []
+    for layout in points:
+        k = min(most + 1, len(layout))  # the nearest "neighbour" of a point is itself
+        dist, idx = cKDTree(layout).query(layout, k=k, distance_upper_bound=radius)
+        rows = np.repeat(np.arange(len(layout)), k).reshape(len(layout), k)
+        keep = np.isfinite(dist) & (idx != rows)
+        found.append(np.column_stack([rows[keep], idx[keep]]))
+    if not found:
+        return np.empty((0, 2), dtype=np.intp)
+    pairs = np.sort(np.vstack(found), axis=1)
+    return np.unique(pairs, axis=0).astype(np.intp).reshape(-1, 2)
 
 
 def broken_pairs(problem: ReducedProblem, x: Array) -> Pairs:
@@ -219,7 +237,8 @@ class IpoptPolisher:
             x, stats = self.nlp(pairs, max_iter or self.max_iter).solve(x)
             iterations, rounds = iterations + int(stats.get("iter_count", 0)), rounds + 1
             new = _missing(broken_pairs(pr, x), pairs)
-            if len(new) == 0 or rounds >= self.max_rounds:
+            # Pairs broken by a failed solve (iteration limit, local infeasibility) say little; stop there.
+            if len(new) == 0 or rounds >= self.max_rounds or stats.get("return_status") not in SOLVED:
                 break
             pairs, self.learned = _union(pairs, new), _union(self.learned, new)
             added += len(new)

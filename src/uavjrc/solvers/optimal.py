@@ -99,7 +99,7 @@ class OptimalOptions(SolverOptions):
         "ipopt", description="NLP solver: IPOPT with sparse exact derivatives (reduced form), or SLSQP (cross-check)"
     )
     neighbour_d_g: float = Field(
-        4.0, gt=0, description="IPOPT: pairs within this many d_g at the start get a C3 row; others join lazily"
+        2.0, gt=0, description="IPOPT: pairs within this many d_g at the start get a C3 row; others join lazily"
     )
     patience: int | None = Field(
         None,
