@@ -96,6 +96,8 @@ def neighbour_pairs(points: list[Array], radius: float, most: int = NEIGHBOURS_P
     """
     found = []
     for layout in points:
+        if len(layout) < 2:
+            continue
         k = min(most + 1, len(layout))  # the nearest "neighbour" of a point is itself
         dist, idx = cKDTree(layout).query(layout, k=k, distance_upper_bound=radius)
         rows = np.repeat(np.arange(len(layout)), k).reshape(len(layout), k)
