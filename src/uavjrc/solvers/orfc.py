@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from pydantic import Field
 
 from .. import model
-from ..channel import ChannelModel
+from ..channel import ChannelModel, FixedProbabilityChannel
 from ..params import Params
 from . import register
 from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
@@ -142,6 +142,17 @@ def smallest_rate_point(
     ok_start = unit * channel.gain(path.points(np.zeros(m)) - fbs, p) >= need
     ok_end = unit * channel.gain(path.points(np.ones(m)) - fbs, p) >= need
     rows = np.flatnonzero(~ok_start & ok_end)
+    s = np.where(ok_start, 0.0, 1.0)
+    if isinstance(channel, FixedProbabilityChannel) and len(rows):
+        # h = c / |q - L|^2: the rate point is where the path enters the ball of radius
+        # sqrt(unit c / need) around the FBS (closed form); rows a rounding error short are bisected.
+        gain_at_1m = channel.gain(np.eye(1, 3), p)[0]  # c [m^2 * 1/m^2]
+        # S_TOL past the root: the feasible side, as the bisection's upper bracket end would be.
+        entry = np.minimum(_ball_entry(path.take(rows), unit[rows] * gain_at_1m / need[rows]) + S_TOL, 1.0)
+        sub = path.take(rows)
+        ok = unit[rows] * channel.gain(sub.points(entry) - fbs, p) >= need[rows]
+        s[rows[ok]] = entry[ok]
+        rows = rows[~ok]
     sub, sub_unit, sub_need = path.take(rows), unit[rows], need[rows]
     lo, hi = np.zeros(len(rows)), np.ones(len(rows))
     while len(rows) and float(np.max(hi - lo)) > S_TOL:  # bisection steps, all UAVs at once
@@ -149,9 +160,17 @@ def smallest_rate_point(
         ok = sub_unit * channel.gain(sub.points(mid) - fbs, p) >= sub_need
         hi = np.where(ok, mid, hi)
         lo = np.where(ok, lo, mid)
-    s = np.where(ok_start, 0.0, 1.0)
     s[rows] = hi
     return s, ~ok_start & ~ok_end
+
+
+def _ball_entry(path: FbsPath, radius_sq: Array) -> Array:
+    """Path parameter where each path (its start outside, its end inside) enters the ball of
+    squared radius ``radius_sq`` [m^2] around the FBS; the distance to the FBS falls monotonically."""
+    centres = np.broadcast_to(path.fbs, path.start.shape)
+    rise_in, _, level_in, _ = path.ball_interval(centres, np.sqrt(radius_sq))
+    entry = np.where(rise_in <= path.knee, rise_in, level_in)
+    return np.clip(np.nan_to_num(entry, nan=1.0), 0.0, 1.0)
 
 
 def _indices(mask: NDArray[np.bool_]) -> list[int]:
