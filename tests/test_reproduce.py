@@ -280,7 +280,7 @@ def test_config_defaults_and_grid() -> None:
     tasks = full.tasks()
     # 10 + 10 points sharing (N=10, p=30 W): 19 distinct points
     assert len(tasks) == 19 * 100 and len({t.key for t in tasks}) == len(tasks)
-    assert all(("optimal" in t.methods) == (t.n_targets <= 10) for t in tasks)
+    assert all(("optimal" in t.methods) == (t.n_targets <= 20) for t in tasks)  # every N of Fig. 4
     for bad in ({"seeds": 0}, {"targets": [0]}, {"powers_w": [-1.0]}, {"methods": []}, {"methods": ["optimal"]}):
         with pytest.raises(InputError):
             make_config(**bad)

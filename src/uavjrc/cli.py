@@ -403,7 +403,7 @@ def _number_list(text: str | None, kind: type, option: str) -> list[Any] | None:
     "--optimal/--no-optimal",
     "optimal",
     default=None,
-    help="Run the centralised optimum where N <= 10 (default: yes, but no with --quick).",
+    help="Run the centralised optimum where N <= 20 (default: yes, but no with --quick).",
 )
 @click.option("--methods", default=None, help="Compared methods, comma-separated (default djrc,froc,orfc).")
 @click.option("--targets", "targets_grid", default=None, help="Fig. 4 grid of N, comma-separated (default 2,4,...,20).")

@@ -27,8 +27,8 @@ PAPER_TARGETS: tuple[int, ...] = tuple(range(2, 21, 2))
 PAPER_POWERS_W: tuple[float, ...] = tuple(float(p) for p in range(5, 51, 5))
 #: Fig. 5 holds the number of targets at 10 (the paper's setting).
 POWER_SWEEP_TARGETS = 10
-#: The centralised optimum is run only up to this many targets (its NLP grows as M^2 constraints).
-OPTIMAL_MAX_TARGETS = 10
+#: The centralised optimum runs up to this many targets: every N of Fig. 4 (IPOPT, see docs/optimal.md).
+OPTIMAL_MAX_TARGETS = 20
 DEFAULT_SEEDS = 100
 QUICK_SEEDS = 10
 BASE_METHODS: tuple[str, ...] = ("djrc", "froc", "orfc")
@@ -97,10 +97,10 @@ class Task:
     def cost(self) -> float:
         """Rough run time [s], used only to start long tasks first (better load balance).
 
-        Measured orders of magnitude: about 0.01 N s per heuristic, 0.003 N^3 s for the NLP optimum.
+        Measured orders of magnitude: about 0.01 N s per heuristic, 0.05 N s for the IPOPT optimum.
         """
         n = self.n_targets
-        return sum(0.003 * n**3 if m == OPTIMAL else 0.01 * n for m in self.methods)
+        return sum(0.05 * n if m == OPTIMAL else 0.01 * n for m in self.methods)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -226,7 +226,7 @@ def make_config(
     seeds : int, optional
         Overrides the number of seeds.
     include_optimal : bool, optional
-        Run the centralised optimum where N <= 10. ``None`` (the default)
+        Run the centralised optimum where N <= 20. ``None`` (the default)
         means yes for a full run and no for ``quick``: the optimum alone
         would exceed the quick run's 60 s budget (see ``docs/reproduce.md``).
     methods : sequence of str, optional

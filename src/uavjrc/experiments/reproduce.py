@@ -70,7 +70,7 @@ def reproduce(
     scheduler : str, optional
         Address of a running Dask scheduler; the same jobs then run on its workers.
     include_optimal : bool, optional
-        Run the centralised optimum where N <= 10 (default: yes, except for ``quick``).
+        Run the centralised optimum where N <= 20 (default: yes, except for ``quick``).
     methods : sequence of str, optional
         Compared methods (default djrc, froc, orfc).
     targets, powers_w : sequence, optional

@@ -19,9 +19,13 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from ..channel import make_channel
 from ..result import SolveResult
 from ..scenario import Scenario
 from ..solvers import solve
+from ..solvers.optimal import Optimal
 from .definitions import ConvergenceTask, Job, Task
 
 #: Modules that only present or schedule results; editing them cannot change a number.
@@ -81,12 +85,27 @@ def run_task(task: Task) -> dict[str, Any]:
     """Solve layout ``seed`` at the task's point with each of its methods (default options)."""
     base = Scenario.random(task.n_targets, task.seed)
     scenario = base.with_params(p_total_w=task.p_total_w)
-    rows = []
+    rows, results = [], {}
     for method in task.methods:
         start = time.perf_counter()
-        result = solve(scenario, method)
+        results[method] = result = _solve(scenario, method, results)
         rows.append(method_row(result, time.perf_counter() - start))
     return {"task": task.to_dict(), "code": code_fingerprint(), "rows": rows}
+
+
+def _solve(scenario: Scenario, method: str, done: dict[str, SolveResult]) -> SolveResult:
+    """``solve(scenario, method)``; the optimum reuses the answers ``done`` as its seed starts.
+
+    The seed methods are deterministic, so reusing their answers gives the
+    optimum they would give if run again, without the repeated work (its
+    ``elapsed_s`` then excludes them: they have rows of their own).
+    """
+    if method != Optimal.name:
+        return solve(scenario, method)
+    opts = Optimal.Options.parse({})
+    warm = {m: done[m] for m in opts.seed_methods if m in done}
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # as solve() does
+        return Optimal(scenario, opts, make_channel(None), warm_starts=warm).run()
 
 
 def run_convergence(task: ConvergenceTask) -> dict[str, Any]:
