@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from uavjrc import Scenario, evaluate, solve
+from uavjrc import Params, Scenario, evaluate, solve
 from uavjrc.channel import ElevationAngleChannel, FixedProbabilityChannel
 from uavjrc.solvers.nlp import ReducedProblem
 from uavjrc.solvers.nlp_ipopt import IpoptNlp, broken_pairs, neighbour_pairs
-from uavjrc.solvers.optimal import random_starts
+from uavjrc.solvers.optimal import infeasibility_certificate, link_reach_m, random_starts
 
 
 @pytest.mark.parametrize("channel", [FixedProbabilityChannel(), ElevationAngleChannel()], ids=["fixed", "elevation"])
@@ -73,3 +73,21 @@ def test_ipopt_matches_slsqp_on_small_layouts(seed):
     b = solve(sc, "optimal", nlp_solver="slsqp")
     assert a.feasible and b.feasible
     assert 10 * math.log10(b.objective / a.objective) <= 0.01
+
+
+def test_far_apart_targets_are_proven_infeasible_without_an_nlp_run():
+    """Two targets 3 km apart: R_m (573 m) + r (229 m) each side is 1.6 km, so no FBS serves both."""
+    p = Params()
+    big = Params(**{**p.model_dump(), "x_max_m": 4000.0, "y_max_m": 4000.0})
+    sc = Scenario(np.array([[500.0, 500.0], [3500.0, 500.0]]), big)
+    pr = ReducedProblem(sc, FixedProbabilityChannel())
+    reach = link_reach_m(pr)
+    # At r the least split gamma* = P* / (p_t g g h(r)) is exactly 1.
+    h = FixedProbabilityChannel().gain(np.array([[reach, 0.0, 0.0]]), big)[0]
+    assert pr.target_power / (pr.comm_a * h) == pytest.approx(1.0, rel=1e-12)
+    assert "targets 0 and 1 are 3000 m apart" in infeasibility_certificate(pr)
+    r = solve(sc, "optimal")
+    assert r.status == "infeasible" and "proven infeasible" in r.message
+    assert not any(c["polished"] for c in r.info["candidates"])
+    near = Scenario(np.array([[500.0, 500.0], [1900.0, 500.0]]), big)  # 1.4 km: the test cannot tell
+    assert infeasibility_certificate(ReducedProblem(near, FixedProbabilityChannel())) is None

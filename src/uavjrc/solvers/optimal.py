@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 from pydantic import Field, field_validator
 from scipy.optimize import minimize
 
-from ..channel import ChannelModel
+from ..channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
 from ..evaluation import Deployment, close_pairs, evaluate
 from ..result import History, SolveResult, summarise_violations
 from ..scenario import Scenario
@@ -134,6 +134,50 @@ def seed_method_names() -> tuple[str, ...]:
     """Every registered method but the optimum itself (the paper's three first): the default starts."""
     others = [m for m in methods() if m not in SEED_METHODS and m != "optimal"]
     return (*SEED_METHODS, *others)
+
+
+def link_reach_m(problem: ReducedProblem) -> float | None:
+    """Longest UAV-FBS distance [m] at which a UAV can still reach R_min (gamma = 1), or None.
+
+    C2's least power split is gamma* = P* / (p_t g^T g_h^R h), and C1 needs
+    gamma* <= 1, so h >= P* / (p_t g^T g_h^R). Under both shipped channels
+    h <= 1 / (K0 d^2 mu_min), mu_min the smallest attenuation they can give,
+    which bounds d. None for other channel models.
+    """
+    p, ch = problem.params, problem.channel
+    if isinstance(ch, FixedProbabilityChannel):
+        least_attenuation = ch.attenuation(p)
+    elif isinstance(ch, ElevationAngleChannel):
+        least_attenuation = min(p.mu_los, p.mu_nlos)
+    else:
+        return None
+    return math.sqrt(problem.comm_a / (p.k0 * least_attenuation * problem.target_power))
+
+
+def infeasibility_certificate(problem: ReducedProblem) -> str | None:
+    """A proof that problem P has no feasible point, or None when this test cannot tell.
+
+    Every UAV must lie within its radar range at full power R_m = (p_t c_m / eta_min)^(1/4)
+    of its target (C1 with gamma >= 0) and within :func:`link_reach_m` r of the one FBS, so
+    the horizontal distance of target m to the FBS is at most R_m + r. Two targets farther
+    apart than R_i + R_j + 2 r cannot both be served: no FBS position exists.
+    """
+    reach = link_reach_m(problem)
+    if reach is None or problem.m < 2:
+        return None
+    radius = (problem.radar_a / problem.snr_min) ** 0.25 + reach  # [m] per target
+    xy = problem.ground[:, :2]
+    # The farthest pair is what matters; M is at most a few hundred, so the (M, M) distances are cheap.
+    excess = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=2) - (radius[:, None] + radius[None, :])
+    i, j = np.unravel_index(int(np.argmax(excess)), excess.shape)
+    if excess[i, j] <= 0:
+        return None
+    i, j = sorted((int(i), int(j)))
+    return (
+        f"targets {i} and {j} are {excess[i, j] + radius[i] + radius[j]:.0f} m apart, farther than their radar "
+        f"ranges at full power plus twice the longest link that reaches R_min ({radius[i]:.0f} + {radius[j]:.0f} m): "
+        "no single FBS position can serve both"
+    )
 
 
 # --- starts and the multi-start driver -------------------------------------------------------
@@ -371,9 +415,16 @@ class Optimal:
         """Every start as is and polished; the best feasible candidate (else the least violating)."""
         started = time.perf_counter()
         starts = self.starts()
+        reduced = isinstance(self.problem, ReducedProblem)
+        certificate = infeasibility_certificate(ReducedProblem(self.scenario, self.channel)) if reduced else None
         with single_blas_thread():
-            candidates, polished = self._multi_start(starts)
+            if certificate is None:
+                candidates, polished = self._multi_start(starts)
+            else:  # provably no feasible point: the least violating start is the answer, no NLP runs
+                candidates, polished = [self.audit(start, {"polished": False}) for start in starts], 0
         best, status, message = self._choose(candidates, polished)
+        if certificate is not None:
+            message += f"; proven infeasible: {certificate}"
         dep = self._deployment(best.start)
         info = {
             "formulation": type(self.problem).__name__,
@@ -381,6 +432,7 @@ class Optimal:
             "starts_polished": polished,
             "starts_total": len(starts),
             "best_start": best.label,
+            "infeasibility_certificate": certificate,
             "candidates": [c.summary() for c in candidates],
         }
         ev = evaluate(dep, self.params, self.channel)
@@ -446,4 +498,13 @@ class Optimal:
         return best, "infeasible", message
 
 
-__all__ = ["Optimal", "OptimalOptions", "hub_starts", "random_starts", "single_blas_thread"]
+__all__ = [
+    "Optimal",
+    "OptimalOptions",
+    "hub_starts",
+    "infeasibility_certificate",
+    "link_reach_m",
+    "random_starts",
+    "seed_method_names",
+    "single_blas_thread",
+]
