@@ -43,6 +43,7 @@ def main() -> None:
     times: dict[str, list[float]] = {s: [] for s in solvers}
     seed_times: list[float] = []
     shortfall, rows = [], []
+    feasible = dict.fromkeys(solvers, 0)
     for seed in range(args.seeds):
         sc = Scenario.random(args.targets, seed, params)
         t0 = time.perf_counter()
@@ -55,6 +56,8 @@ def main() -> None:
             times[nlp].append(time.perf_counter() - t0)
             out[nlp] = res
         obj = {k: db(r.objective) if r.feasible else None for k, r in out.items()}
+        for k in solvers:
+            feasible[k] += obj[k] is not None
         if "slsqp" in obj and obj["slsqp"] is not None:
             shortfall.append(obj["slsqp"] - (obj["ipopt"] if obj["ipopt"] is not None else -math.inf))
         cells = " | ".join(f"{'' if obj[k] is None else f'{obj[k]:.4f}'} | {times[k][-1]:.2f}" for k in solvers)
@@ -70,7 +73,7 @@ def main() -> None:
         print(
             f"- {k}: median {statistics.median(times[k]):.2f} s per layout warm-started, "
             f"{statistics.median(whole):.2f} s with the seed methods; max {max(times[k]):.2f} s; "
-            f"feasible {sum(1 for r in rows if r)}"
+            f"feasible {feasible[k]}/{args.seeds}"
         )
     if not args.no_slsqp:
         ratio = statistics.median(times["slsqp"]) / statistics.median(times["ipopt"])
