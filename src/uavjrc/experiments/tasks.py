@@ -33,7 +33,7 @@ _PRESENTATION = {"cli.py", "__main__.py", "plotting.py"}
 #: The one experiment module that shapes the numbers (how a task builds its scenario and calls
 #: the solvers); the grid itself is recorded in the configuration, not fingerprinted.
 _EXPERIMENT_CORE = {"tasks.py"}
-_NUMERIC_PACKAGES = ("numpy", "scipy")
+_NUMERIC_PACKAGES = ("numpy", "scipy", "casadi")  # casadi ships the IPOPT the optimum runs on
 
 
 @lru_cache(maxsize=1)
