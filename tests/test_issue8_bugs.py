@@ -49,7 +49,7 @@ def test_optimal_accepts_a_registered_method_as_start(toy_froc):
     opts = OptimalOptions.parse({"seed_methods": toy_froc})
     assert opts.seed_methods == (toy_froc,)
     r = solve(Scenario.random(3, 0), "optimal", seed_methods=toy_froc, starts=0, hub_starts=0)
-    assert [c["start"] for c in r.info["candidates"]][:2] == [toy_froc, f"{toy_froc}+slsqp"]
+    assert [c["start"] for c in r.info["candidates"]][:2] == [toy_froc, f"{toy_froc}+{opts.nlp_solver}"]
 
 
 @pytest.mark.parametrize(

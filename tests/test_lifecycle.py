@@ -69,7 +69,7 @@ def test_warm_start_from_a_converged_answer():
     assert warm.iterations < froc.iterations and warm.status == "converged"
     np.testing.assert_allclose(warm.fbs, froc.fbs, atol=2 * froc.options["fbs_move_tol_m"])
     opt = solve(sc, "optimal", warm_start=first, seed_methods="", starts=0, hub_starts=0)
-    assert [c["start"] for c in opt.info["candidates"]][:2] == ["warm", "warm+slsqp"]
+    assert [c["start"] for c in opt.info["candidates"]][:2] == ["warm", f"warm+{opt.options['nlp_solver']}"]
     assert opt.objective >= first.objective
 
 

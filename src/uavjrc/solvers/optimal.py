@@ -34,6 +34,7 @@ relative ``margin`` so that SLSQP's own tolerance does not fail the audit.
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 import warnings
 from collections.abc import Mapping
@@ -45,7 +46,7 @@ from numpy.typing import NDArray
 from pydantic import Field, field_validator
 from scipy.optimize import minimize
 
-from ..channel import ChannelModel
+from ..channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
 from ..evaluation import Deployment
 from ..resources import count_close_pairs
 from ..result import History, SolveResult, summarise_violations
@@ -54,6 +55,7 @@ from ..system import close_pairs, fbs_floor
 from . import methods, register, solve, solver_class
 from .common import Iterate, LifecycleSolver, SolverOptions, Style, start_positions
 from .nlp import FullProblem, ReducedProblem
+from .nlp_ipopt import IpoptPolisher
 
 try:  # optional: SLSQP's small dense solves run several times faster on one BLAS thread
     from threadpoolctl import threadpool_limits
@@ -62,6 +64,7 @@ except ImportError:  # pragma: no cover - depends on the environment
 
 Array = NDArray[np.float64]
 Problem = FullProblem | ReducedProblem
+#: The paper's methods, always registered; :func:`seed_method_names` adds any other registered method.
 SEED_METHODS = ("djrc", "orfc", "froc")
 #: A polished answer violating the scaled constraints by less than this gets a stricter second run.
 NEAR_FEASIBLE = 1e-2
@@ -69,6 +72,10 @@ NEAR_FEASIBLE = 1e-2
 WATCH_D_G = 4.0
 #: ... and take in any pair an answer brings closer than this many d_g (then SLSQP runs again).
 NEAR_D_G = 2.0
+#: Default patience of the IPOPT multi-start (starts in a row without a better answer before stopping).
+IPOPT_PATIENCE = 6
+#: A start must raise the best objective by more than this fraction to count as an improvement.
+IMPROVE_RTOL = 1e-6
 #: Most SLSQP runs per start for that.
 PAIR_ROUNDS = 4
 
@@ -79,15 +86,30 @@ class OptimalOptions(SolverOptions):
     starts: int = Field(2, ge=0, description="seeded random starts, on top of the seed methods and hub starts")
     hub_starts: int = Field(8, ge=0, description="starts with the FBS above one target: the most central ones")
     seed: int = Field(0, description="seed of the random starts (numpy PCG64)")
-    seed_methods: tuple[str, ...] = Field(SEED_METHODS, description="methods whose answers are starts")
+    seed_methods: tuple[str, ...] = Field(
+        default_factory=lambda: seed_method_names(), description="methods whose answers are starts"
+    )
     formulation: Literal["reduced", "full"] = Field(
         "reduced", description="NLP: positions with the optimal gamma in closed form, or every variable"
     )
-    nlp_max_iter: int = Field(300, ge=1, description="most SLSQP iterations per start (per pair round)")
+    nlp_max_iter: int = Field(300, ge=1, description="most SLSQP / IPOPT iterations per start (per pair round)")
     all_pairs_max: int = Field(
         100, ge=0, description="up to this many UAV pairs (M <= 14) C3 covers all; beyond, nearby pairs only"
     )
     ftol: float = Field(1e-10, gt=0, description="SLSQP tolerance on the objective -log(sum w eta)")
+    nlp_solver: Literal["ipopt", "slsqp"] = Field(
+        "ipopt", description="NLP solver: IPOPT with sparse exact derivatives (reduced form), or SLSQP (cross-check)"
+    )
+    neighbour_d_g: float = Field(
+        2.0, gt=0, description="IPOPT: pairs within this many d_g at the start get a C3 row; others join lazily"
+    )
+    patience: int | None = Field(
+        None,
+        ge=0,
+        description="stop after this many starts in a row gave no better answer (0: every start; "
+        f"default {IPOPT_PATIENCE} with IPOPT, 0 with SLSQP)",
+    )
+    lazy_rounds: int = Field(10, ge=1, description="IPOPT: most solves per start while broken C3 pairs are added")
     margin: float = Field(1e-7, ge=0, lt=1e-3, description="relative tightening of C1, C2, C3 and the FBS margin")
 
     @field_validator("seed_methods", mode="before")
@@ -103,12 +125,61 @@ class OptimalOptions(SolverOptions):
     @field_validator("seed_methods")
     @classmethod
     def _known(cls, value: tuple[str, ...]) -> tuple[str, ...]:
-        """Any registered method but the optimum itself may give a start."""
-        known = [m for m in methods() if m != Optimal.name]
+        known = seed_method_names()
         unknown = [m for m in value if m not in known]
         if unknown:
             raise ValueError(f"unknown seed method {unknown[0]!r}; choose from {', '.join(known)}")
         return value
+
+
+def seed_method_names() -> tuple[str, ...]:
+    """Every registered method but the optimum itself (the paper's three first): the default starts."""
+    others = [m for m in methods() if m not in SEED_METHODS and m != "optimal"]
+    return (*SEED_METHODS, *others)
+
+
+def link_reach_m(problem: ReducedProblem) -> float | None:
+    """Longest UAV-FBS distance [m] at which a UAV can still reach R_min (gamma = 1), or None.
+
+    C2's least power split is gamma* = P* / (p_t g^T g_h^R h), and C1 needs
+    gamma* <= 1, so h >= P* / (p_t g^T g_h^R). Under both shipped channels
+    h <= 1 / (K0 d^2 mu_min), mu_min the smallest attenuation they can give,
+    which bounds d. None for other channel models.
+    """
+    p, ch = problem.params, problem.channel
+    if isinstance(ch, FixedProbabilityChannel):
+        least_attenuation = ch.attenuation(p)
+    elif isinstance(ch, ElevationAngleChannel):
+        least_attenuation = min(p.mu_los, p.mu_nlos)
+    else:
+        return None
+    return math.sqrt(problem.comm_a / (p.k0 * least_attenuation * problem.target_power))
+
+
+def infeasibility_certificate(problem: ReducedProblem) -> str | None:
+    """A proof that problem P has no feasible point, or None when this test cannot tell.
+
+    Every UAV must lie within its radar range at full power R_m = (p_t c_m / eta_min)^(1/4)
+    of its target (C1 with gamma >= 0) and within :func:`link_reach_m` r of the one FBS, so
+    the horizontal distance of target m to the FBS is at most R_m + r. Two targets farther
+    apart than R_i + R_j + 2 r cannot both be served: no FBS position exists.
+    """
+    reach = link_reach_m(problem)
+    if reach is None or problem.m < 2:
+        return None
+    radius = (problem.radar_a / problem.snr_min) ** 0.25 + reach  # [m] per target
+    xy = problem.ground[:, :2]
+    # The farthest pair is what matters; M is at most a few hundred, so the (M, M) distances are cheap.
+    excess = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=2) - (radius[:, None] + radius[None, :])
+    i, j = np.unravel_index(int(np.argmax(excess)), excess.shape)
+    if excess[i, j] <= 0:
+        return None
+    i, j = sorted((int(i), int(j)))
+    return (
+        f"targets {i} and {j} are {excess[i, j] + radius[i] + radius[j]:.0f} m apart, farther than their radar "
+        f"ranges at full power plus twice the longest link that reaches R_min ({radius[i]:.0f} + {radius[j]:.0f} m): "
+        "no single FBS position can serve both"
+    )
 
 
 # --- starts and the multi-start driver -------------------------------------------------------
@@ -255,6 +326,7 @@ class Optimal(LifecycleSolver):
         self.warm_starts = dict(warm_starts or {})
         self.plain = FullProblem(scenario, channel, 0.0)  # untightened, to measure violations
         self.problem, self.strict = self._problems()
+        self._polishers: dict[int, IpoptPolisher] = {}  # IPOPT solvers, built once per problem
 
     def _problems(self) -> tuple[Problem, Problem]:
         """The tightened NLP and a stricter one (a hundred times the margin) for near misses."""
@@ -278,7 +350,9 @@ class Optimal(LifecycleSolver):
             out.append(Start(method, res.uavs.copy(), res.gamma.copy(), res.fbs.copy()))
         return out + hub_starts(self.scenario, o.hub_starts) + random_starts(self.scenario, o.starts, o.seed)
 
-    def polish(self, start: Start, problem: Problem | None = None) -> tuple[Start, dict[str, Any]]:
+    def polish(
+        self, start: Start, problem: Problem | None = None, max_iter: int | None = None
+    ) -> tuple[Start, dict[str, Any]]:
         """Run SLSQP on ``problem`` (the tightened P by default) from ``start``; the answer and SLSQP's report.
 
         Up to ``all_pairs_max`` UAV pairs, C3 has a row for every pair. Beyond,
@@ -289,6 +363,8 @@ class Optimal(LifecycleSolver):
         audit checks every pair regardless.
         """
         pr_all = problem or self.problem
+        if self.options.nlp_solver == "ipopt" and isinstance(pr_all, ReducedProblem):
+            return self._ipopt(start, pr_all, max_iter)
         b = pr_all.bounds()
         x = np.clip(pr_all.encode(start.uavs, start.gamma, start.fbs), b.lb, b.ub)
         d_g, m = self.params.d_g_m, self.scenario.n_targets
@@ -320,6 +396,17 @@ class Optimal(LifecycleSolver):
         }
         return Start(f"{start.label}+slsqp", uavs.copy(), gamma.copy(), fbs.copy()), report
 
+    def _ipopt(self, start: Start, problem: ReducedProblem, max_iter: int | None) -> tuple[Start, dict[str, Any]]:
+        """IPOPT with lazy C3 rows (:mod:`uavjrc.solvers.nlp_ipopt`) from ``start``; the answer and its report."""
+        key = id(problem)
+        if key not in self._polishers:
+            o = self.options
+            radius = o.neighbour_d_g * self.params.d_g_m
+            self._polishers[key] = IpoptPolisher(problem, o.nlp_max_iter, radius, o.lazy_rounds)
+        x, outcome = self._polishers[key].polish(problem.encode(start.uavs, start.gamma, start.fbs), max_iter)
+        uavs, gamma, fbs = problem.decode(x)
+        return Start(f"{start.label}+ipopt", uavs.copy(), gamma.copy(), fbs.copy()), outcome.report()
+
     def _slsqp(self, pr: Problem, x0: Array) -> Any:
         """One SLSQP run of ``pr`` from ``x0`` (scipy's ``OptimizeResult``)."""
         cache: dict[str, Any] = {}
@@ -348,15 +435,15 @@ class Optimal(LifecycleSolver):
         violation = self.plain.violation(self.plain.encode(start.uavs, start.gamma, start.fbs))
         return Candidate(start.label, start, ev.objective, ev.feasible, violation, report)
 
-    def candidates_from(self, start: Start) -> list[Candidate]:
+    def candidates_from(self, start: Start, max_iter: int | None = None, as_is: bool = True) -> list[Candidate]:
         """The start as is, its SLSQP answer and, if that misses feasibility narrowly, a stricter re-run.
 
         SLSQP can stop (iteration limit, or no descent direction) a hair
         outside the tightened constraints; a second run from there with a
         hundred times the margin almost always lands inside.
         """
-        out = [self.audit(start, {"polished": False})]
-        polished, report = self.polish(start)
+        out = [self.audit(start, {"polished": False})] if as_is else []
+        polished, report = self.polish(start, max_iter=max_iter)
         out.append(self.audit(polished, {"polished": True, **report}))
         if not out[-1].feasible and out[-1].violation < NEAR_FEASIBLE:
             again, report = self.polish(polished, self.strict)
@@ -366,19 +453,41 @@ class Optimal(LifecycleSolver):
 
     # --- the lifecycle: one start per iteration ----------------------------------------
     def setup(self) -> None:
+        """The starts, and the infeasibility certificate that spares the NLP where one exists."""
         self._started = time.perf_counter()
         self.start_list = self.starts()
         self.candidates: list[Candidate] = []
         self.done = 0
+        reduced = isinstance(self.problem, ReducedProblem)
+        self.certificate = infeasibility_certificate(ReducedProblem(self.scenario, self.channel)) if reduced else None
+        patience = self.options.patience
+        if patience is None:
+            patience = IPOPT_PATIENCE if self.options.nlp_solver == "ipopt" else 0
+        self.patience, self._best, self._idle, self._patience_out = patience, -math.inf, 0, False
 
     def has_next(self) -> bool:
-        return self.done < len(self.start_list)
+        return not self._patience_out and self.done < len(self.start_list)
 
     def next(self) -> None:
-        """Audit the next start as is and polished."""
-        with single_blas_thread():
-            self.candidates += self.candidates_from(self.start_list[self.done])
+        """Audit the next start as is and polished (as is only, when provably infeasible).
+
+        With a patience of P > 0, polishing stops once P starts in a row have
+        not raised the best audited feasible objective by more than
+        ``IMPROVE_RTOL``: IPOPT lands on the same point from most starts, so
+        the rest would mostly repeat it. 0 polishes every start.
+        """
+        start = self.start_list[self.done]
         self.done += 1
+        if self.certificate is not None:  # provably no feasible point: no NLP runs
+            self.candidates.append(self.audit(start, {"polished": False}))
+            return
+        with single_blas_thread():
+            self.candidates += self.candidates_from(start)
+        top = max((c.objective for c in self.candidates if c.feasible), default=-math.inf)
+        best = self._best
+        improved = top > best + IMPROVE_RTOL * abs(best) if math.isfinite(best) else math.isfinite(top)
+        self._best, self._idle = (top, 0) if improved else (best, self._idle + 1)
+        self._patience_out = bool(self.patience) and self._idle >= self.patience
 
     def iterate(self) -> Iterate:
         """The best candidate so far (feasible ones first), after ``done`` starts."""
@@ -397,12 +506,19 @@ class Optimal(LifecycleSolver):
 
     def result(self) -> SolveResult:
         """The best feasible candidate (else the least violating)."""
-        candidates = self.candidates
-        best, status, message = self._choose(candidates, len(self.start_list))
+        candidates, starts, certificate = self.candidates, self.start_list, self.certificate
+        polished = 0 if certificate is not None else self.done
+        best, status, message = self._choose(candidates, polished)
+        if certificate is not None:
+            message += f"; proven infeasible: {certificate}"
         dep = self._deployment(best.start)
         info = {
             "formulation": type(self.problem).__name__,
+            "nlp_solver": self.options.nlp_solver,
+            "starts_polished": polished,
+            "starts_total": len(starts),
             "best_start": best.label,
+            "infeasibility_certificate": certificate,
             "candidates": [c.summary() for c in candidates],
         }
         ev = self.system.evaluate(dep)
@@ -431,7 +547,8 @@ class Optimal(LifecycleSolver):
         feasible = [c for c in candidates if c.feasible]
         if feasible:
             best = max(feasible, key=lambda c: c.objective)
-            how = best.report.get("slsqp_message", "start kept as is: no polished answer was better")
+            how = best.report.get("slsqp_message") or best.report.get("ipopt_status")
+            how = how or "start kept as is: no polished answer was better"
             message = (
                 f"best feasible of {len(feasible)} audited candidates from {n_starts} starts: {best.label} ({how})"
             )
@@ -445,4 +562,13 @@ class Optimal(LifecycleSolver):
         return best, "infeasible", message
 
 
-__all__ = ["Optimal", "OptimalOptions", "hub_starts", "random_starts", "single_blas_thread"]
+__all__ = [
+    "Optimal",
+    "OptimalOptions",
+    "hub_starts",
+    "infeasibility_certificate",
+    "link_reach_m",
+    "random_starts",
+    "seed_method_names",
+    "single_blas_thread",
+]

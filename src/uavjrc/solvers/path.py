@@ -234,6 +234,35 @@ def separate(
     return Separation(s, yielded, np.unique(pairs).tolist())
 
 
+@dataclass
+class FbsDamping:
+    """Damping of the FBS update against oscillations of the placement/P2 alternation.
+
+    The FBS moves ``factor`` times P2's proposed step. ``factor`` starts at 1
+    and halves whenever the proposed step points backwards (negative dot
+    product with the previous proposal) while being at least half as long:
+    an oscillation, not a converging overshoot. So a 2-cycle between two
+    points a distance D apart stops moving by more than the tolerance after
+    about log2(D / tol) reversals.
+    """
+
+    factor: float = 1.0
+    reversals: int = 0
+    last: Array | None = None
+    #: A reversed step at least this share of the previous one's length counts as an oscillation.
+    persist: float = 0.5
+
+    def step(self, fbs: Array, proposal: Array) -> Array:
+        """The next FBS [m] from the current one and P2's proposal [m]."""
+        step = proposal - fbs
+        reversed_ = self.last is not None and float(step @ self.last) < 0
+        if reversed_ and np.linalg.norm(step) >= self.persist * np.linalg.norm(self.last):
+            self.factor *= 0.5
+            self.reversals += 1
+        self.last = step
+        return fbs + self.factor * step if self.factor < 1.0 else proposal
+
+
 class PathOptions(FbsOptions):
     """Options shared by FROC and ORFC (defaults chosen here; the paper gives none)."""
 
@@ -276,6 +305,14 @@ class PathBaseline(IterativeSolver):
     placement, so the UAVs sit exactly where the rule wants them for the
     final FBS. A ``warm_start`` gives the first FBS position instead of
     eq. (15) (the UAVs' paths always start at the start layout).
+
+    Oscillation rule (:class:`FbsDamping`): P2 puts the FBS close above one
+    UAV (the sum rate peaks there), the placement then pulls other UAVs
+    towards it, and P2 can jump back -- the alternation flips between two
+    (or a few) points for ever. The FBS therefore moves only a share of
+    P2's step, halved whenever the step reverses without having shrunk; a
+    run that never oscillates is unchanged. ``info["fbs_damping"]`` is the
+    final share (1 when no oscillation was met). See ``docs/baselines.md``.
     """
 
     name = "path"
@@ -304,13 +341,14 @@ class PathBaseline(IterativeSolver):
         self._record(self.start, self.fbs)
         self.iterations, self.fixed_point = 0, False
         self.placement = self.place(self.start, self.fbs)
+        self.damping = FbsDamping()
 
     def has_next(self) -> bool:
         return not self.fixed_point and self.iterations < self.options.max_iter
 
     def next(self) -> None:
         """One alternation: the FBS update (P2), then every UAV placed for the new FBS."""
-        new_fbs = self._update_fbs(self.fbs, self.placement.positions)
+        new_fbs = self.damping.step(self.fbs, self._update_fbs(self.fbs, self.placement.positions))
         moved = float(np.linalg.norm(new_fbs - self.fbs))
         self.fbs = new_fbs
         # Placement always follows the FBS update, so the answer has the UAVs exactly where the
@@ -340,10 +378,17 @@ class PathBaseline(IterativeSolver):
         p, opts, sc, placement = self.params, self.options, self.scenario, self.placement
         dep = Deployment(sc.targets, placement.positions, self.gamma, self.fbs, sc.weights, sc.rcs)
         status, message = self._verdict(dep, self.fixed_point, self.iterations, self.unresolved, placement)
+        damping = self.damping
+        if damping.reversals:
+            message += (
+                f"; the FBS update reversed {damping.reversals} times without shrinking (an oscillation of "
+                f"placement and P2), so its steps were damped to {damping.factor:g} of P2's"
+            )
         info: dict[str, Any] = {
             **placement.info,
             "start_unresolved_uavs": self.unresolved,
             "path_s": placement.s.tolist(),
+            "fbs_damping": damping.factor,
         }
         return SolveResult.build(
             self.name,
@@ -412,4 +457,4 @@ def names(indices: list[int], most: int = 10) -> str:
     return shown + (f" and {len(indices) - most} more" if len(indices) > most else "")
 
 
-__all__ = ["FbsPath", "PathBaseline", "PathOptions", "Placement", "Separation", "names", "separate"]
+__all__ = ["FbsDamping", "FbsPath", "PathBaseline", "PathOptions", "Placement", "Separation", "names", "separate"]
