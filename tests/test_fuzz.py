@@ -337,8 +337,9 @@ def result_json(draw: st.DrawFn) -> bytes:
         "params": st.one_of(PARAMS, ANY_VALUE),
         "weights": st.one_of(st.lists(NUMBERS, min_size=2, max_size=2), ANY_VALUE),
         "rcs_m2": st.one_of(st.lists(NUMBERS, min_size=2, max_size=2), ANY_VALUE),
-        "channel": st.one_of(st.sampled_from(["fixed", "elevation"]), ANY_VALUE),
-        "method": ANY_VALUE,
+        # st.text() here includes lone surrogates, which JSON can carry ("\ud800") and TOML cannot
+        "channel": st.one_of(st.sampled_from(["fixed", "elevation"]), ANY_VALUE, st.text(max_size=3)),
+        "method": st.one_of(ANY_VALUE, st.text(max_size=3)),
         "status": st.one_of(st.sampled_from(["converged", "infeasible", "max_iter"]), ANY_VALUE),
         "iterations": ANY_VALUE,
     }

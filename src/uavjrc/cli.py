@@ -185,7 +185,10 @@ def printable(text: str, stream: Any = None) -> str:
     """``text`` as the stream can print it: undecodable file-name bytes (and anything else
     the stream's encoding lacks) as backslash escapes instead of a UnicodeEncodeError."""
     encoding = getattr(stream or sys.stdout, "encoding", None) or "utf-8"
-    raw = text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    try:  # file-name bytes that are not UTF-8 arrive as surrogate escapes (PEP 383)
+        raw = text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    except UnicodeEncodeError:  # any other lone surrogate (e.g. from JSON "\ud800")
+        raw = text.encode("utf-8", "backslashreplace").decode("utf-8")
     return raw.encode(encoding, "backslashreplace").decode(encoding)
 
 
