@@ -29,8 +29,9 @@ LIMIT_ENV = "UAVJRC_MEMORY_LIMIT"
 _UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
 _SIZE = re.compile(r"\s*(\d+(?:\.\d+)?)\s*([KMGT]?)(?:I?B)?\s*", re.IGNORECASE)
 #: Memory per UAV of the O(M) state every iterative method keeps (positions, powers, trial
-#: moves, k-d trees, the audit) [bytes]; measured peak RSS over M = 1e4..1e5 is ~1.5 kB.
-BYTES_PER_UAV = 4096
+#: moves, k-d trees, the audit) [bytes]. Measured at M = 1e5 above the imports' 76 MB of peak
+#: RSS: DJRC 0.8 kB (20 grid iterations), FROC without its repair 1.4 kB.
+BYTES_PER_UAV = 2048
 #: Memory per UAV pair closer than d_g while pairs are listed (k-d tree output, index and
 #: distance arrays, the per-pair path geometry of a C3 repair round) [bytes].
 BYTES_PER_PAIR = 400
