@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -12,6 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import model
 from .channel import ChannelModel, FixedProbabilityChannel, channel_to_dict, make_channel
 from .errors import InputError
 from .geo import GeoFrame
@@ -91,6 +93,19 @@ class Scenario:
             raise InputError("must be finite numbers", None, "targets")
         if self.rcs.shape != (self.n_targets,) or not np.all(np.isfinite(self.rcs)) or np.any(self.rcs <= 0):
             raise InputError("must be positive finite numbers, one per target", None, "rcs_m2")
+        # eq. (1) scales with sigma: p_t times its constant, and the peak SNR (all power on radar, d_g above
+        # the target), must stay floats for every target's own RCS
+        log_peak = 4 * math.log10(p.full_power_range_m / p.d_g_m) + math.log10(p.snr_min)
+        log_constant = math.log10(p.p_total_w * float(model.radar_constant(1.0, p)))
+        log_scale = np.log10(self.rcs) + max(log_peak - math.log10(p.rcs_m2), log_constant)
+        too_big = log_scale >= math.log10(np.finfo(float).max)
+        if too_big.any():
+            k = int(np.flatnonzero(too_big)[0])
+            raise InputError(
+                f"{float(self.rcs[k])!r} gives an infinite radar SNR at d_g_m; choose a realistic RCS",
+                None,
+                f"targets[{k}].rcs_m2",
+            )
         x, y = self.targets.T
         outside = (x < p.x_min_m) | (x > p.x_max_m) | (y < p.y_min_m) | (y > p.y_max_m)
         if outside.any():
