@@ -15,8 +15,6 @@ import importlib
 from collections.abc import Mapping
 from typing import Any, Protocol
 
-import numpy as np
-
 from ..channel import ChannelModel, make_channel
 from ..errors import InputError
 from ..resources import check_fits
@@ -161,10 +159,7 @@ def solve(
     model = scenario.channel if channel is None else make_channel(channel)
     check_fits(cls, scenario, opts)  # refuse, before any work, a run that cannot fit in memory
     solver = cls(scenario, opts, model, warm_start=warm_start)
-    # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
-    # the answer is re-audited, and a non-finite one counts as a violation.
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        result = solver.run(callback)
+    result = solver.run(callback)
     result.geo, result.target_names = scenario.geo, scenario.target_names  # for exports (uavjrc.export)
     return result
 

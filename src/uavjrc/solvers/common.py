@@ -190,17 +190,20 @@ class LifecycleSolver:
 
     def run(self, callback: Callback | None = None) -> SolveResult:
         """``setup()``, then ``while has_next(): next()``, calling ``callback(iterate())`` after each iteration."""
-        self.setup()
-        seen = self.iterate().iteration if callback is not None else 0
-        while self.has_next():
-            self.next()
-            if callback is None:
-                continue
-            now = self.iterate()
-            if now.iteration != seen:  # a last next() may only decide that the run has ended
-                callback(now)
-            seen = now.iteration
-        return self.result()
+        # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
+        # the answer is re-audited, and a non-finite one counts as a violation.
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            self.setup()
+            seen = self.iterate().iteration if callback is not None else 0
+            while self.has_next():
+                self.next()
+                if callback is None:
+                    continue
+                now = self.iterate()
+                if now.iteration != seen:  # a last next() may only decide that the run has ended
+                    callback(now)
+                seen = now.iteration
+            return self.result()
 
     def check_warm_start(self, start: WarmStart) -> Deployment:
         """``start`` as a deployment of this scenario (raises :class:`InputError` on a shape mismatch)."""
