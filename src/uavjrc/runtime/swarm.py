@@ -1,0 +1,438 @@
+"""Launch a swarm of agents, inject faults, and assemble the result.
+
+:func:`run_swarm` is the Python entry point behind ``uavjrc swarm``. It binds
+one UDP socket per agent on 127.0.0.1, starts the FBS, the sensing service
+and one agent per UAV, either as asyncio tasks in this process or as one OS
+process each (``processes=True``), kills and restarts UAV agents at the
+rounds asked for, waits for the FBS to finish (every wait is bounded), stops
+everything it started, and returns a :class:`SwarmResult`: the usual result
+of the UAVs that are still flying, plus a ``network`` section.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import multiprocessing
+import os
+import queue
+import signal
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from ..channel import ChannelModel, make_channel
+from ..errors import InputError
+from ..evaluation import Deployment
+from ..params import pydantic_problem
+from ..result import History, SolveResult
+from ..scenario import Scenario
+from .agents import Timing, run_fbs, run_sky, run_uav
+from .methods import MethodAdapter, adapter_class
+from .transport import FBS, SKY, Endpoint, LinkFaults, bind_loopback, uav_name
+
+
+class NetworkOptions(BaseModel):
+    """How the swarm runs: transport, faults and time-outs (validated; unknown names rejected)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    processes: bool = Field(False, description="one OS process per agent instead of asyncio tasks")
+    loss: float = Field(0.0, ge=0.0, lt=1.0, description="probability that a radio message is dropped")
+    delay_ms: float = Field(0.0, ge=0.0, le=10_000.0, description="mean one-way radio delay [ms]")
+    jitter_ms: float | None = Field(
+        None, ge=0.0, description="delays are uniform in delay_ms +- jitter_ms [ms] (default delay_ms / 2)"
+    )
+    seed: int = Field(0, ge=0, description="seed of the loss and delay generators")
+    kill: tuple[tuple[int, int], ...] = Field((), description="(uav, round): stop that UAV's agent at that round")
+    rejoin: tuple[tuple[int, int], ...] = Field((), description="(uav, round): restart that UAV's agent")
+    round_timeout_s: float = Field(1.0, gt=0.0, le=60.0, description="longest the FBS waits for a round's reports [s]")
+    dead_after: int = Field(3, ge=1, description="rounds without a report after which the FBS counts a UAV lost")
+
+    def faults(self) -> LinkFaults:
+        jitter = self.delay_ms / 2 if self.jitter_ms is None else min(self.jitter_ms, self.delay_ms)
+        return LinkFaults(self.loss, self.delay_ms, jitter, self.seed)
+
+    def timing(self) -> Timing:
+        # re-send only after a reply had the time to come back through the delayed link
+        resend = max(0.05, 3 * (self.delay_ms + (self.faults().jitter_ms)) / 1e3)
+        round_timeout = max(self.round_timeout_s, 4 * resend)
+        return Timing(
+            round_timeout_s=round_timeout,
+            resend_s=resend,
+            barrier_s=round_timeout / 2,
+            idle_timeout_s=max(5.0, 4 * round_timeout),
+            dead_after=self.dead_after,
+        )
+
+
+@dataclass
+class SwarmResult(SolveResult):
+    """A :class:`~uavjrc.result.SolveResult` of the UAVs still flying, plus what the network did.
+
+    ``network`` holds message counts (sent, lost, late, invalid), rounds, wall
+    time, and the UAVs lost and rejoined; ``trace`` (not written to JSON) the
+    FBS's positions per round and every UAV agent's own log, for audits.
+    """
+
+    network: dict[str, Any] = field(default_factory=dict)
+    trace: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = super().to_dict()
+        out["network"] = self.network
+        return out
+
+
+def run_swarm(
+    scenario: Scenario,
+    method: str = "djrc",
+    *,
+    channel: str | ChannelModel | None = None,
+    network: NetworkOptions | dict[str, Any] | None = None,
+    **options: Any,
+) -> SwarmResult:
+    """Run ``method`` as a distributed system: one agent per UAV, the FBS and a sensing service.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    method : str
+        A method with a runtime adapter (``djrc``; see :func:`runtime_methods`).
+    channel : str or ChannelModel, optional
+    network : NetworkOptions or dict, optional
+        Transport, faults and time-outs; its field names may also be passed
+        as keyword arguments (``loss=0.1, processes=True``).
+    **options
+        The method's options, as for :func:`uavjrc.solve` (e.g. ``max_iter``).
+
+    Returns
+    -------
+    SwarmResult
+        With no faults, the same deployment as ``solve(scenario, method)``.
+    """
+    net_fields = set(NetworkOptions.model_fields)
+    net_values = dict(network.model_dump() if isinstance(network, NetworkOptions) else network or {})
+    net_values.update({k: options.pop(k) for k in list(options) if k in net_fields})
+    net = parse_network(net_values)
+    cls = adapter_class(method)
+    opts = cls.Options.parse(options)
+    model = make_channel(channel)
+    adapter = cls(opts, scenario.params, model)
+    for uav, _ in (*net.kill, *net.rejoin):
+        if not 0 <= uav < scenario.n_targets:
+            raise InputError(f"no UAV {uav} (the scenario has {scenario.n_targets})", "--kill-uav/--rejoin")
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return _Run(scenario, adapter, net, model).go()
+
+
+def parse_network(values: dict[str, Any], source: str = "network") -> NetworkOptions:
+    """Validate network options, raising :class:`InputError` naming the bad one."""
+    try:
+        return NetworkOptions(**values)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        name = ".".join(str(p) for p in err.get("loc", ())) or "network"
+        raise InputError(pydantic_problem(err), source, name) from None
+
+
+class _Run:
+    """One run: the plan, the sockets, the agents, the outcome."""
+
+    def __init__(self, scenario: Scenario, adapter: MethodAdapter, net: NetworkOptions, channel: ChannelModel):
+        self.scenario, self.adapter, self.net, self.channel = scenario, adapter, net, channel
+        self.timing = net.timing()
+        self.faults = net.faults()
+        self.m = scenario.n_targets
+        self.killed: list[dict[str, int]] = []
+        self.restarted: list[dict[str, int]] = []
+        self.boots = [0] * self.m
+
+    def limit_s(self) -> float:
+        """A bound on the whole run [s]: start, every round at its time-out, and the shutdown."""
+        t = self.timing
+        return t.start_timeout_s + (self.adapter.options.max_iter + 2) * (t.round_timeout_s + t.resend_s) + 30.0
+
+    def go(self) -> SwarmResult:
+        started = time.perf_counter()
+        self.start, unresolved = self.adapter.start(self.scenario)
+        if unresolved:  # as DJRC: the swarm cannot take off apart, so no agent starts
+            return self._grounded(unresolved, time.perf_counter() - started)
+        names = [FBS, SKY, *(uav_name(m) for m in range(self.m))]
+        self.socks = {name: bind_loopback() for name in names}
+        self.book = {name: s.getsockname() for name, s in self.socks.items()}
+        try:
+            outcome = _Processes(self).run() if self.net.processes else asyncio.run(self._in_process())
+        finally:
+            for s in self.socks.values():
+                s.close()
+        return self._result(outcome, time.perf_counter() - started)
+
+    def _grounded(self, unresolved: list[int], wall_s: float) -> SwarmResult:
+        sc, p = self.scenario, self.scenario.params
+        fbs = self.adapter.initial_fbs(sc.targets, self.start[:, 2])
+        dep = Deployment(sc.targets, self.start, np.zeros(self.m), fbs, sc.weights, sc.rcs)
+        message = (
+            f"targets too crowded to start apart: UAVs {', '.join(str(u) for u in unresolved[:10])} cannot be "
+            f"separated by d_g = {p.d_g_m:g} m below H_max - d_h = {p.h_max_m - p.d_h_m:g} m; no agent was started"
+        )
+        result = SwarmResult.build(
+            self.adapter.name,
+            "infeasible",
+            message,
+            0,
+            dep,
+            p,
+            elapsed_s=wall_s,
+            options=self.adapter.options.model_dump(),
+            channel=self.channel,
+        )
+        result.network = {"rounds": 0, "messages_sent": 0, "messages_lost": 0, "messages_late": 0, "wall_s": wall_s}
+        return result
+
+    # --- agents ------------------------------------------------------------------------
+    def endpoint(self, name: str, stream: int) -> Endpoint:
+        return Endpoint(name, self.socks[name], self.book, self.faults, stream)
+
+    def uav_coroutine(self, uav: int, boot: int) -> Any:
+        start = self.start[uav] if boot == 0 else None
+        ep = self.endpoint(uav_name(uav), 2 + uav + boot * self.m)
+        sc = self.scenario
+        return run_uav(ep, uav, sc.targets[uav], float(sc.rcs[uav]), start, self.adapter, self.timing, boot)
+
+    def sky_coroutine(self) -> Any:
+        return run_sky(self.endpoint(SKY, 1), self.start, self.scenario.params, self.timing)
+
+    def fbs_coroutine(self, on_round: Any) -> Any:
+        o = self.adapter.options
+        return run_fbs(self.endpoint(FBS, 0), self.m, self.adapter, o.max_iter, o.history, self.timing, on_round)
+
+    def events_at(self, round_: int) -> tuple[list[int], list[int]]:
+        kills = [u for u, r in self.net.kill if r == round_]
+        rejoins = [u for u, r in self.net.rejoin if r == round_]
+        return kills, rejoins
+
+    async def _in_process(self) -> dict[str, Any]:
+        uavs: dict[int, asyncio.Task] = {}
+        finished: list[Any] = []
+
+        def on_round(r: int) -> None:
+            kills, rejoins = self.events_at(r)
+            for u in kills:
+                if not uavs[u].done():
+                    uavs[u].cancel()  # the agent really stops: its task ends, its socket closes
+                    self.killed.append({"uav": u, "round": r})
+            for u in rejoins:
+                if uavs[u].done():
+                    finished.append(uavs[u])
+                    self.boots[u] += 1
+                    uavs[u] = asyncio.create_task(self.uav_coroutine(u, self.boots[u]))
+                    self.restarted.append({"uav": u, "round": r})
+
+        sky = asyncio.create_task(self.sky_coroutine())
+        for m in range(self.m):
+            uavs[m] = asyncio.create_task(self.uav_coroutine(m, 0))
+        fbs = asyncio.create_task(self.fbs_coroutine(on_round))
+        try:
+            fbs_out = await asyncio.wait_for(fbs, self.limit_s())
+            rest = [sky, *uavs.values()]
+            await asyncio.wait(rest, timeout=self.timing.idle_timeout_s + 5)
+        finally:
+            for task in [fbs, sky, *uavs.values()]:
+                task.cancel()
+            await asyncio.gather(fbs, sky, *uavs.values(), *finished, return_exceptions=True)
+        records = {m: _task_result(t) for m, t in uavs.items()}
+        return {"fbs": fbs_out, "sky": _task_result(sky), "uavs": records}
+
+    def _result(self, outcome: dict[str, Any], wall_s: float) -> SwarmResult:
+        f, sc = outcome["fbs"], self.scenario
+        alive = np.array(f["alive"], dtype=bool)
+        position = np.array(f["view"]["position"])
+        gamma = np.array(f["view"]["gamma"])
+        stale = []
+        for m, record in outcome["uavs"].items():
+            state = (record or {}).get("state")
+            if state is None or not alive[m]:
+                continue
+            own_p, own_g = np.array(state["position"]), float(state["gamma"])
+            if not (np.array_equal(own_p, position[m]) and own_g == gamma[m]):
+                stale.append(m)
+            position[m], gamma[m] = own_p, own_g  # the UAV's own state is the truth
+        ids = np.flatnonzero(alive)
+        dep = Deployment.build(
+            sc.targets[ids], position[ids], gamma[ids], np.array(f["fbs"]), sc.params, sc.weights[ids], sc.rcs[ids]
+        )
+        network = self._network(outcome, wall_s, ids, stale)
+        info = {"uav_ids": ids.tolist(), "lost_uavs": f["lost"]}
+        result = SwarmResult.build(
+            self.adapter.name,
+            f["status"],
+            f["message"],
+            f["iterations"],
+            dep,
+            sc.params,
+            history=History.from_dict(f["history"]),
+            elapsed_s=wall_s,
+            options=self.adapter.options.model_dump(),
+            info=info,
+            channel=self.channel,
+        )
+        result.network = network
+        result.trace = {
+            "fbs": f["fbs_log"],
+            "uav_logs": {m: (r or {}).get("log", []) for m, r in outcome["uavs"].items()},
+            "start": self.start.tolist(),
+        }
+        return result
+
+    def _network(self, outcome: dict[str, Any], wall_s: float, ids: Any, stale: list[int]) -> dict[str, Any]:
+        stats = [outcome["fbs"]["stats"], (outcome["sky"] or {}).get("stats", {})]
+        stats += [(r or {}).get("stats", {}) for r in outcome["uavs"].values()]
+        stats += outcome.get("extra_stats", [])
+        total = {k: sum(s.get(k, 0) for s in stats) for k in ("sent", "lost", "received", "invalid", "late")}
+        f = outcome["fbs"]
+        n = self.net
+        return {
+            "transport": "processes" if n.processes else "asyncio",
+            "host": "127.0.0.1",
+            "agents": self.m + 2,
+            "messages_sent": total["sent"],
+            "messages_lost": total["lost"],
+            "messages_late": total["late"],
+            "messages_invalid": total["invalid"],
+            "messages_received": total["received"],
+            "rounds": f["iterations"],
+            "round_timeouts": f["timeouts"],
+            "wall_s": wall_s,
+            "uavs_lost": f["lost_log"],
+            "uavs_rejoined": f["rejoined"],
+            "uavs_killed": self.killed,
+            "uavs_restarted": self.restarted,
+            "uavs_flying": ids.tolist(),
+            "stale_at_end": stale,
+            "faults": {
+                "loss": n.loss,
+                "delay_ms": n.delay_ms,
+                "jitter_ms": self.faults.jitter_ms,
+                "seed": n.seed,
+                "kill": [list(k) for k in n.kill],
+                "rejoin": [list(r) for r in n.rejoin],
+            },
+            "timing": {
+                "round_timeout_s": self.timing.round_timeout_s,
+                "resend_s": self.timing.resend_s,
+                "dead_after": self.timing.dead_after,
+            },
+        }
+
+
+def _task_result(task: asyncio.Task) -> Any:
+    if task.cancelled() or not task.done() or task.exception() is not None:
+        return None
+    return task.result()
+
+
+# --- one OS process per agent ------------------------------------------------------------
+
+
+def _child(coroutine_factory: Any, name: str, results: Any) -> None:
+    """Body of an agent process: run the agent, send its record home."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the launcher ends its children itself
+    out = asyncio.run(coroutine_factory())
+    results.put((name, out))
+
+
+class _Processes:
+    """Each agent in its own OS process (fork: the sockets bound by the launcher are inherited)."""
+
+    def __init__(self, run: _Run):
+        self.run_ = run
+        self.ctx = multiprocessing.get_context("fork")
+        self.results = self.ctx.Queue()
+        self.control = self.ctx.Queue()
+        self.procs: dict[str, Any] = {}
+        self.retired: list[Any] = []
+
+    def _spawn(self, name: str, factory: Any) -> None:
+        proc = self.ctx.Process(target=_child, args=(factory, name, self.results), name=f"uavjrc-{name}", daemon=True)
+        proc.start()
+        self.procs[name] = proc
+
+    def run(self) -> dict[str, Any]:
+        r = self.run_
+        control = self.control
+        self._spawn(SKY, r.sky_coroutine)
+        for m in range(r.m):
+            self._spawn(uav_name(m), lambda m=m: r.uav_coroutine(m, 0))
+        self._spawn(FBS, lambda: r.fbs_coroutine(control.put))
+        records: dict[str, Any] = {}
+        deadline = time.monotonic() + r.limit_s()
+        try:
+            while FBS not in records and time.monotonic() < deadline:
+                self._drain(records)
+                self._events()
+                if not self.procs[FBS].is_alive() and FBS not in records:
+                    self._drain(records, wait=1.0)
+                    if FBS not in records:
+                        raise RuntimeError("the FBS agent process ended without a result")
+            if FBS not in records:
+                raise RuntimeError(f"the swarm did not finish within {r.limit_s():.0f} s")
+            end = time.monotonic() + r.timing.idle_timeout_s + 5
+            while time.monotonic() < end and any(p.is_alive() for p in self.procs.values()):
+                self._drain(records, wait=0.05)
+            self._drain(records)
+        finally:
+            self._stop_all()
+        uavs = {m: records.get(uav_name(m)) for m in range(r.m)}
+        return {"fbs": records[FBS], "sky": records.get(SKY), "uavs": uavs}
+
+    def _drain(self, records: dict[str, Any], wait: float = 0.02) -> None:
+        try:
+            name, out = self.results.get(timeout=wait)
+        except queue.Empty:
+            return
+        records[name] = out
+        while True:
+            try:
+                name, out = self.results.get_nowait()
+            except queue.Empty:
+                return
+            records[name] = out
+
+    def _events(self) -> None:
+        r = self.run_
+        while True:
+            try:
+                round_ = self.control.get_nowait()
+            except queue.Empty:
+                return
+            kills, rejoins = r.events_at(round_)
+            for u in kills:
+                proc = self.procs[uav_name(u)]
+                if proc.is_alive():
+                    os.kill(proc.pid, signal.SIGKILL)  # really stop it: no goodbye, no record
+                    proc.join(5)
+                    r.killed.append({"uav": u, "round": round_, "pid": proc.pid})
+            for u in rejoins:
+                name = uav_name(u)
+                if not self.procs[name].is_alive():
+                    self.retired.append(self.procs[name])
+                    r.boots[u] += 1
+                    boot = r.boots[u]
+                    self._spawn(name, lambda u=u, boot=boot: r.uav_coroutine(u, boot))
+                    r.restarted.append({"uav": u, "round": round_, "pid": self.procs[name].pid})
+
+    def _stop_all(self) -> None:
+        for proc in [*self.procs.values(), *self.retired]:
+            if proc.is_alive():
+                proc.kill()
+            proc.join(5)
+            proc.close()
+        for q in (self.results, self.control):
+            q.close()
+            q.join_thread()
+
+
+__all__ = ["NetworkOptions", "SwarmResult", "parse_network", "run_swarm"]
