@@ -449,6 +449,11 @@ def reproduce_cmd(
     click.echo(summary)
 
 
+from .cli_swarm import swarm_cmd  # noqa: E402  (it reuses the helpers above)
+
+cli.add_command(swarm_cmd)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: run the CLI, turning bad input into one line and exit status 2."""
     try:

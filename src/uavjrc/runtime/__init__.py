@@ -9,7 +9,7 @@ section. See docs/runtime.md.
 
 from .messages import SCHEMA, VERSION, json_schema
 from .methods import DjrcAdapter, MethodAdapter, adapter_class, register_adapter, runtime_methods
-from .swarm import NetworkOptions, SwarmResult, parse_network, run_swarm
+from .swarm import NetworkOptions, SwarmResult, parse_network, run_swarm, true_rounds
 
 __all__ = [
     "SCHEMA",
@@ -24,4 +24,5 @@ __all__ = [
     "register_adapter",
     "run_swarm",
     "runtime_methods",
+    "true_rounds",
 ]

@@ -20,6 +20,7 @@ the launcher runs them as asyncio tasks or one OS process each.
 
 from __future__ import annotations
 
+import asyncio
 import time
 from collections import deque
 from collections.abc import Callable
@@ -403,10 +404,11 @@ async def run_fbs(
     fbs_agent = _Fbs(ep, n_uavs, adapter, timing, History.for_swarm(history_mode, n_uavs))
     try:
         out = await fbs_agent.run(max_iter, on_round or (lambda r: None))
-        for _ in range(3):  # the radio may drop a stop; an agent that hears nothing ends itself anyway
+        for _ in range(10):  # the radio may drop a stop; an agent that hears nothing ends itself anyway
             for m in range(n_uavs):
                 ep.send(uav_name(m), "stop")
-            ep.send(SKY, "stop")
+        ep.send(SKY, "stop")
+        await asyncio.sleep(ep.longest_delay_s())  # let delayed stops leave before the socket closes
         out["stats"] = ep.stats.as_dict()
         return out
     finally:
@@ -449,6 +451,9 @@ class _Fbs:
                 message = f"T_m = {max_iter} rounds reached with {self._unsatisfied(last)} live UAVs below R_min"
                 break
             fresh, acted, stuck = await self._round(on_round)
+            if not self.alive().any():
+                status, message = "infeasible", f"every UAV lost: none reported for {self.timing.dead_after} rounds"
+                break
             last = self._record()
             if fresh and acted == 0 and not last.feasible:
                 status = "infeasible"
@@ -507,6 +512,8 @@ class _Fbs:
         stuck = sorted(u for u, msg in reports.items() if msg["stuck"])
         self._liveness(expected_mask)
         alive = self.alive()
+        if not alive.any():
+            return fresh, acted, stuck
         fbs, self.trial_m = self.adapter.update_fbs(self.fbs, self.known.view(alive), self.trial_m)
         # A UAV whose report is missing may have climbed to (a broadcast FBS height - d_h):
         # never sink below that (with every report in, this bound is the usual one of P2).

@@ -50,6 +50,9 @@ class NetworkOptions(BaseModel):
     rejoin: tuple[tuple[int, int], ...] = Field((), description="(uav, round): restart that UAV's agent")
     round_timeout_s: float = Field(1.0, gt=0.0, le=60.0, description="longest the FBS waits for a round's reports [s]")
     dead_after: int = Field(3, ge=1, description="rounds without a report after which the FBS counts a UAV lost")
+    resend: bool = Field(
+        True, description="re-send an unanswered broadcast within the round (False: one shot per round)"
+    )
 
     def faults(self) -> LinkFaults:
         jitter = self.delay_ms / 2 if self.jitter_ms is None else min(self.jitter_ms, self.delay_ms)
@@ -57,11 +60,11 @@ class NetworkOptions(BaseModel):
 
     def timing(self) -> Timing:
         # re-send only after a reply had the time to come back through the delayed link
-        resend = max(0.05, 3 * (self.delay_ms + (self.faults().jitter_ms)) / 1e3)
-        round_timeout = max(self.round_timeout_s, 4 * resend)
+        resend = max(0.02, 3 * (self.delay_ms + (self.faults().jitter_ms)) / 1e3)
+        round_timeout = max(self.round_timeout_s, 4 * resend) if self.resend else self.round_timeout_s
         return Timing(
             round_timeout_s=round_timeout,
-            resend_s=resend,
+            resend_s=resend if self.resend else round_timeout,
             barrier_s=round_timeout / 2,
             idle_timeout_s=max(5.0, 4 * round_timeout),
             dead_after=self.dead_after,
@@ -121,9 +124,10 @@ def run_swarm(
     opts = cls.Options.parse(options)
     model = make_channel(channel)
     adapter = cls(opts, scenario.params, model)
-    for uav, _ in (*net.kill, *net.rejoin):
-        if not 0 <= uav < scenario.n_targets:
-            raise InputError(f"no UAV {uav} (the scenario has {scenario.n_targets})", "--kill-uav/--rejoin")
+    for events, flag in ((net.kill, "--kill-uav"), (net.rejoin, "--rejoin")):
+        for uav, _ in events:
+            if not 0 <= uav < scenario.n_targets:
+                raise InputError(f"no UAV {uav} (the scenario has UAVs 0 to {scenario.n_targets - 1})", flag)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         return _Run(scenario, adapter, net, model).go()
 
@@ -260,7 +264,7 @@ class _Run:
             if not (np.array_equal(own_p, position[m]) and own_g == gamma[m]):
                 stale.append(m)
             position[m], gamma[m] = own_p, own_g  # the UAV's own state is the truth
-        ids = np.flatnonzero(alive)
+        ids = np.flatnonzero(alive) if alive.any() else np.arange(self.m)  # all lost: the last known swarm
         dep = Deployment.build(
             sc.targets[ids], position[ids], gamma[ids], np.array(f["fbs"]), sc.params, sc.weights[ids], sc.rcs[ids]
         )
@@ -284,6 +288,8 @@ class _Run:
             "fbs": f["fbs_log"],
             "uav_logs": {m: (r or {}).get("log", []) for m, r in outcome["uavs"].items()},
             "start": self.start.tolist(),
+            "targets": sc.targets.tolist(),
+            "rcs": sc.rcs.tolist(),
         }
         return result
 
@@ -326,6 +332,29 @@ class _Run:
                 "dead_after": self.timing.dead_after,
             },
         }
+
+
+def true_rounds(result: SwarmResult) -> list[Deployment]:
+    """The swarm's true state at the end of every round, from the agents' own logs.
+
+    Entry r holds every UAV's own position and gamma after round r (its start
+    before it first acted) and the FBS's position after its update of round
+    r; entry 0 is the start. Built for audits of what happened in flight,
+    where the result itself only holds the end.
+    """
+    t = result.trace
+    start = np.array(t["start"])
+    fbs_log = np.array(t["fbs"])
+    m = len(start)
+    position = np.repeat(start[None], len(fbs_log), axis=0)
+    gamma = np.zeros((len(fbs_log), m))
+    for uav, log in t["uav_logs"].items():
+        for r, pos, g in log:
+            if r < len(fbs_log):
+                position[r:, int(uav)] = pos
+                gamma[r:, int(uav)] = g
+    targets, rcs, weights = np.asarray(t["targets"]), np.asarray(t["rcs"]), np.full(m, 1.0 / m)
+    return [Deployment(targets, position[r], gamma[r], fbs_log[r], weights, rcs) for r in range(len(fbs_log))]
 
 
 def _task_result(task: asyncio.Task) -> Any:
@@ -435,4 +464,4 @@ class _Processes:
             q.join_thread()
 
 
-__all__ = ["NetworkOptions", "SwarmResult", "parse_network", "run_swarm"]
+__all__ = ["NetworkOptions", "SwarmResult", "parse_network", "run_swarm", "true_rounds"]

@@ -154,6 +154,10 @@ class Endpoint(asyncio.DatagramProtocol):
         else:
             self._transport.sendto(data, address)
 
+    def longest_delay_s(self) -> float:
+        """The longest delay a message sent now may take [s]."""
+        return (self._faults.delay_ms + self._faults.jitter_ms) / 1e3
+
     def _send_later(self, data: bytes, address: tuple[str, int]) -> None:
         if self._transport is not None and not self._transport.is_closing():
             self._transport.sendto(data, address)

@@ -1,0 +1,102 @@
+"""``uavjrc swarm``: run a method as a distributed system of agents (see docs/runtime.md).
+
+Registered on the main command group by :mod:`uavjrc.cli`; it reuses that
+module's error machinery (one line and exit status 2 for bad input, output
+written atomically only after success).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+from .cli import CHANNEL_OPTION, SET_OPTION, _channel, _load, _result_json, _write, split_settings
+from .errors import InputError
+
+
+def parse_events(values: tuple[str, ...], option: str) -> tuple[tuple[int, int], ...]:
+    """Parse ``ID@ROUND`` items (e.g. ``3@10``) into (uav, round) pairs."""
+    events = []
+    for text in values:
+        uav, sep, round_ = text.partition("@")
+        if not sep or not uav.strip().isdigit() or not round_.strip().isdigit():
+            raise InputError(f"expected ID@ROUND with non-negative integers, e.g. 3@10, got {text!r}", option)
+        if int(round_) < 1:
+            raise InputError(f"the round must be at least 1, got {text!r}", option)
+        events.append((int(uav), int(round_)))
+    return tuple(events)
+
+
+_NETWORK_FLAGS = {
+    "loss": "--loss",
+    "delay_ms": "--delay-ms",
+    "jitter_ms": "--jitter-ms",
+    "seed": "--seed",
+    "round_timeout_s": "--round-timeout",
+    "dead_after": "--dead-after",
+}
+
+
+@click.command("swarm")
+@click.argument("path", type=str)
+@click.option("--method", default="djrc", show_default=True, help="Distributed method (djrc).")
+@click.option("--processes", is_flag=True, help="One OS process per agent (default: asyncio tasks in one process).")
+@click.option("--loss", type=float, default=0.0, show_default=True, help="Probability that a radio message is lost.")
+@click.option("--delay-ms", type=float, default=0.0, show_default=True, help="Mean one-way radio delay [ms].")
+@click.option("--jitter-ms", type=float, default=None, help="Delay jitter: uniform +- this [ms] (default delay/2).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the loss and delay generators.")
+@click.option("--kill-uav", "kill", multiple=True, metavar="ID@ROUND", help="Stop UAV ID's agent at ROUND; repeatable.")
+@click.option("--rejoin", multiple=True, metavar="ID@ROUND", help="Restart UAV ID's agent at ROUND; repeatable.")
+@click.option("--round-timeout", "round_timeout_s", type=float, default=1.0, show_default=True, help="[s]")
+@click.option("--dead-after", type=int, default=3, show_default=True, help="Rounds without report: UAV lost.")
+@click.option("--no-resend", is_flag=True, help="Send each broadcast once per round (no re-sending).")
+@CHANNEL_OPTION
+@click.option("--out", type=click.Path(dir_okay=False), help="Result JSON (with a network section) to write.")
+@SET_OPTION
+def swarm_cmd(
+    path: str,
+    method: str,
+    processes: bool,
+    kill: tuple[str, ...],
+    rejoin: tuple[str, ...],
+    no_resend: bool,
+    channel: str,
+    out: str | None,
+    settings: tuple[str, ...],
+    **network: Any,
+) -> None:
+    """Run METHOD with one agent per UAV and the FBS, over loopback UDP, with injected faults."""
+    from .runtime import adapter_class, parse_network, run_swarm
+
+    params, options = split_settings(settings)
+    model = _channel(channel)
+    cls = adapter_class(method)
+    known = cls.Options.model_fields
+    for name in options:
+        if name not in known:
+            raise InputError(
+                f"neither a parameter name nor an option of method {method!r} (options: {', '.join(known)})",
+                "--set",
+                name,
+            )
+    cls.Options.parse(options, "--set")
+    values = dict(network, processes=processes, resend=not no_resend)
+    values["kill"], values["rejoin"] = parse_events(kill, "--kill-uav"), parse_events(rejoin, "--rejoin")
+    try:
+        net = parse_network(values)
+    except InputError as exc:
+        raise InputError(exc.problem, _NETWORK_FLAGS.get(exc.field or "", "--" + (exc.field or "network"))) from None
+    sc = _load(path, params)
+    options.pop("progress", None)
+    result = run_swarm(sc, method, channel=model, network=net, **options)
+    text = _result_json(result) if out else ""
+    if out:
+        _write(out, text)
+    n = result.network
+    click.echo(result.summary())
+    click.echo(
+        f"network     {n['rounds']} rounds, {n['messages_sent']} messages sent, {n['messages_lost']} lost, "
+        f"{n['messages_late']} late, {n['wall_s']:.2f} s; UAVs lost {[e['uav'] for e in n.get('uavs_lost', [])]}, "
+        f"rejoined {[e['uav'] for e in n.get('uavs_rejoined', [])]}"
+    )

@@ -1,0 +1,264 @@
+"""The distributed runtime: agents over loopback UDP, faults, the swarm command, no leftovers."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uavjrc import Params, Scenario, evaluate, solve
+from uavjrc.cli import main
+from uavjrc.runtime import json_schema, run_swarm, true_rounds
+from uavjrc.runtime import transport as transport_module
+from uavjrc.runtime.messages import SCHEMA, decode, encode
+
+WIDE = Params(x_max_m=3000.0, y_max_m=3000.0)  # room for 100 UAVs to take off apart
+SAFETY = {"C1", "C3", "C5", "C6", "C7", "C8", "FBS_MARGIN"}  # every constraint but the goal C2
+
+
+def _udp_inodes_of_this_process() -> set[str]:
+    """Socket inodes held by this process that are UDP sockets (from /proc)."""
+    held = set()
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            target = os.readlink(f"/proc/self/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            held.add(target[8:-1])
+    udp = set()
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        with open(table) as fh:
+            next(fh)
+            udp |= {line.split()[9] for line in fh}
+    return held & udp
+
+
+def _children() -> list[int]:
+    """PIDs of this process's live child processes (from /proc)."""
+    me, out = os.getpid(), []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as fh:
+                    fields = fh.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == me and fields[0] != "Z":
+                out.append(int(entry))
+    return out
+
+
+@pytest.fixture(autouse=True)
+def nothing_left_behind():
+    """Every runtime test must end with no child process and no UDP socket of its own left."""
+    before = _udp_inodes_of_this_process()
+    yield
+    deadline = time.monotonic() + 5
+    while _children() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _children() == []
+    assert multiprocessing.active_children() == []
+    assert _udp_inodes_of_this_process() <= before
+
+
+def _same_deployment(a, b) -> None:
+    np.testing.assert_allclose(a.uavs, b.uavs, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.gamma, b.gamma, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.fbs, b.fbs, rtol=0, atol=1e-9)
+    assert (a.status, a.iterations, a.feasible) == (b.status, b.iterations, b.feasible)
+
+
+def _safety_breaks(result) -> list[tuple[int, str]]:
+    """(round, constraint) of every safety constraint broken at the end of any round."""
+    return [
+        (r, v.constraint)
+        for r, dep in enumerate(true_rounds(result))
+        for v in evaluate(dep, result.params).violations
+        if v.constraint in SAFETY
+    ]
+
+
+# --- messages ---------------------------------------------------------------------------
+
+
+def test_messages_round_trip_bit_for_bit_and_reject_bad_ones():
+    x = 0.1 + 0.2  # not representable in a short decimal
+    data = encode("broadcast", "fbs", 7, round=3, fbs=[x, 1 / 3, 95.0], total_received_w=np.float64(2e-13))
+    msg = decode(data)
+    assert (msg.type, msg.src, msg.seq, msg["round"]) == ("broadcast", "fbs", 7, 3)
+    assert msg["fbs"] == [x, 1 / 3, 95.0] and msg["total_received_w"] == 2e-13
+    body = json.loads(data)
+    assert decode(json.dumps({**body, "v": 2}).encode()) is None  # another version
+    assert decode(json.dumps({**body, "round": "3"}).encode()) is None  # wrong kind
+    assert decode(json.dumps({**body, "extra": 1}).encode()) is None  # unknown field
+    assert decode(b"\xff not json") is None
+    inf = decode(encode("clearance", "sky", 0, round=1, distance=float("inf")))
+    assert inf["distance"] == float("inf")
+    schema = json_schema()
+    assert {v["properties"]["type"]["const"] for v in schema["oneOf"]} == set(SCHEMA)
+
+
+# --- no faults: the same deployment as solve ----------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_no_faults_in_process_same_as_solve(seed):
+    sc = Scenario.random(8, seed)
+    _same_deployment(run_swarm(sc, "djrc", round_timeout_s=10.0), solve(sc, "djrc"))
+
+
+def test_no_faults_hundred_agents_same_as_solve():
+    sc = Scenario.random(100, 0, WIDE)
+    swarm = run_swarm(sc, "djrc", max_iter=25, round_timeout_s=10.0)
+    assert swarm.network["agents"] == 102 and swarm.network["messages_lost"] == 0
+    _same_deployment(swarm, solve(sc, "djrc", max_iter=25))
+
+
+def test_no_faults_processes_same_as_solve():
+    sc = Scenario.random(8, 1)
+    swarm = run_swarm(sc, "djrc", processes=True, round_timeout_s=10.0)
+    assert swarm.network["transport"] == "processes"
+    _same_deployment(swarm, solve(sc, "djrc"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(20))
+def test_no_faults_sweep_hundred_agents(seed):
+    sc = Scenario.random(100, seed, WIDE)
+    _same_deployment(run_swarm(sc, "djrc", round_timeout_s=10.0), solve(sc, "djrc"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(20))
+def test_no_faults_sweep_processes(seed):
+    sc = Scenario.random(8, seed)
+    _same_deployment(run_swarm(sc, "djrc", processes=True, round_timeout_s=10.0), solve(sc, "djrc"))
+
+
+# --- message loss ----------------------------------------------------------------------------
+
+
+def _loss_case(seed: int, loss: float, max_iter: int = 1000, **network) -> None:
+    sc = Scenario.random(8, seed)
+    clean = solve(sc, "djrc", max_iter=max_iter)
+    lossy = run_swarm(sc, "djrc", loss=loss, seed=seed, max_iter=max_iter, **network)
+    assert lossy.network["messages_lost"] > 0
+    if clean.feasible and network.get("resend", True):
+        assert lossy.feasible and lossy.status == "converged"
+    assert _safety_breaks(lossy) == []
+
+
+@pytest.mark.parametrize(("seed", "loss"), [(1, 0.1), (1, 0.3)])
+def test_loss_ends_feasible_and_breaks_nothing(seed, loss):
+    _loss_case(seed, loss)
+
+
+def test_one_shot_rounds_under_loss_break_nothing():
+    # No re-sending: UAVs that miss a broadcast hold, the FBS keeps stale reports.
+    _loss_case(1, 0.3, max_iter=40, resend=False, round_timeout_s=0.05, dead_after=10)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("loss", [0.1, 0.3])
+@pytest.mark.parametrize("seed", range(20))
+def test_loss_sweep(seed, loss):
+    _loss_case(seed, loss)
+
+
+def test_delay_with_jitter_reorders_but_ends_as_without():
+    sc = Scenario.random(6, 0)
+    delayed = run_swarm(sc, "djrc", delay_ms=4.0, jitter_ms=3.0, max_iter=15)
+    assert delayed.network["faults"]["jitter_ms"] == 3.0
+    _same_deployment(delayed, solve(sc, "djrc", max_iter=15))
+
+
+# --- failures --------------------------------------------------------------------------------
+
+
+def test_killed_uav_process_really_stops_and_the_rest_finish():
+    sc = Scenario.random(8, 1)
+    result = run_swarm(sc, "djrc", processes=True, kill=((3, 10),), round_timeout_s=0.3)
+    (killed,) = result.network["uavs_killed"]
+    assert killed["uav"] == 3
+    with pytest.raises(ProcessLookupError):
+        os.kill(killed["pid"], 0)  # the process is gone
+    assert [e["uav"] for e in result.network["uavs_lost"]] == [3]
+    assert result.info["uav_ids"] == [0, 1, 2, 4, 5, 6, 7] and "lost UAVs 3" in result.message
+    assert result.status == "converged" and result.violations == []
+    survivors = sc.targets[result.info["uav_ids"]]
+    np.testing.assert_array_equal(result.deployment.targets, survivors)
+
+
+def test_rejoined_uav_is_counted_again():
+    sc = Scenario.random(8, 1)
+    result = run_swarm(sc, "djrc", kill=((3, 5),), rejoin=((3, 12),), round_timeout_s=0.3)
+    assert [e["uav"] for e in result.network["uavs_rejoined"]] == [3]
+    assert result.info["uav_ids"] == list(range(8)) and result.feasible
+    assert _safety_breaks(result) == []
+
+
+def test_every_uav_lost_ends_by_itself():
+    sc = Scenario.random(3, 2)
+    started = time.monotonic()
+    result = run_swarm(sc, "djrc", kill=((0, 2), (1, 2), (2, 2)), round_timeout_s=0.1)
+    assert time.monotonic() - started < 15
+    assert result.status == "infeasible" and "every UAV lost" in result.message
+
+
+def test_sockets_are_bound_to_loopback_only(monkeypatch):
+    bound: list[tuple[str, int]] = []
+    real = transport_module.bind_loopback
+
+    def spy() -> socket.socket:
+        sock = real()
+        bound.append(sock.getsockname())
+        return sock
+
+    monkeypatch.setattr("uavjrc.runtime.swarm.bind_loopback", spy)
+    run_swarm(Scenario.random(3, 0), "djrc", max_iter=5)
+    assert len(bound) == 5 and {host for host, _ in bound} == {"127.0.0.1"}
+
+
+# --- command line ----------------------------------------------------------------------------
+
+
+def test_swarm_command_writes_result_with_network(tmp_path: Path, capsys):
+    sc = tmp_path / "s.toml"
+    Scenario.random(6, 0).save(sc)
+    out = tmp_path / "r.json"
+    assert (
+        main(["swarm", str(sc), "--loss", "0.1", "--kill-uav", "2@4", "--set", "max_iter=30", "--out", str(out)]) == 0
+    )
+    data = json.loads(out.read_text())
+    net = data["network"]
+    assert net["messages_sent"] > net["messages_lost"] > 0 and net["rounds"] == data["iterations"]
+    assert [e["uav"] for e in net["uavs_lost"]] == [2] and net["wall_s"] > 0
+    assert main(["evaluate", str(out)]) == 0
+    assert "feasible" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--loss", "1.5"], "--loss: must be less than 1"),
+        (["--kill-uav", "3"], "--kill-uav: expected ID@ROUND"),
+        (["--rejoin", "9@2"], "--rejoin: no UAV 9"),
+        (["--method", "froc"], "--method: no distributed runtime"),
+        (["--set", "max_iter=x"], "--set: max_iter"),
+    ],
+)
+def test_swarm_bad_input_is_one_line(tmp_path: Path, capsys, args, expected):
+    sc = tmp_path / "s.toml"
+    Scenario.random(3, 0).save(sc)
+    out = tmp_path / "r.json"
+    assert main(["swarm", str(sc), *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("uavjrc: error: ") and expected in err
+    assert not out.exists()
