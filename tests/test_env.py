@@ -39,7 +39,7 @@ def test_djrc_policy_through_the_env_reproduces_solve():
         own = UavState(table[:, :3], f["gamma"], table[:, 4:6], f["rcs_m2"], np.arange(len(table)))
         broadcast = Broadcast(table[0, 7:10], float(f["total_received_w"][0]))
         decision = uav_step(own, broadcast, NeighbourSensor(own.position), p, env.channel, config)
-        obs, rewards, *_ = env.step({a: int(decision.action[k]) for k, a in enumerate(env.possible_agents)})
+        obs, *_ = env.step({a: int(decision.action[k]) for k, a in enumerate(env.possible_agents)})
         steps += 1
         if all(decision.action == HOLD):
             break
