@@ -160,7 +160,8 @@ async def run_uav(
         _report(ep, own, report)
         last_round, started = 0, False
         while True:
-            msg = await inbox.next(timing.resend_s if not started else timing.idle_timeout_s)
+            hello_every = max(timing.resend_s, timing.round_timeout_s / 4)
+            msg = await inbox.next(hello_every if not started else timing.idle_timeout_s)
             if msg is None:
                 if started:
                     break
@@ -266,6 +267,7 @@ class _Sky:
         self.heard = np.zeros(m, dtype=int)  # last round each UAV said something in
         self.round, self.open, self.opened_at = 0, False, 0.0
         self.intents: dict[int, Array | None] = {}
+        self.said = np.zeros(m, dtype=bool)  # who said what it does in the open round
         self.verdicts: dict[int, bool] = {}
         self.sensor = NeighbourSensor(positions)
         self.deferred: deque[Message] = deque()
@@ -291,6 +293,7 @@ class _Sky:
         if r > self.round:
             self.round, self.open, self.opened_at = r, True, time.monotonic()
             self.intents, self.verdicts = {}, {}
+            self.said[:] = False
         self.heard[uav] = max(self.heard[uav], r)
         if msg.type == "query":
             distance = self.sensor.clearance(np.array([msg["point"]]), np.array([uav]), msg["radius"])[0]
@@ -306,8 +309,9 @@ class _Sky:
                 self.ep.send(msg.src, "verdict", round=r, **{"yield": self.verdicts.get(uav, True), "late": not known})
             return
         self.intents[uav] = np.array(msg["destination"]) if move else None
-        expected = np.flatnonzero(self.heard >= self.round - self.timing.dead_after)
-        if all(int(k) in self.intents for k in expected):
+        self.said[uav] = True
+        expected = self.heard >= self.round - self.timing.dead_after
+        if self.said[expected].all():
             self.settle()
 
     def settle(self) -> None:
@@ -428,6 +432,7 @@ class _Fbs:
         self.lost_log: list[dict[str, int]] = []
         self.fbs_log: list[list[float]] = []
         self.timeouts = 0
+        self.latency_s = 0.0  # median time from broadcast to report in the last round [s]
 
     def alive(self) -> NDArray[np.bool_]:
         k = self.known
@@ -534,8 +539,15 @@ class _Fbs:
     async def _collect(self, expected: set[int], timeout: float, resend: bool) -> dict[int, Message]:
         """Reports of this round from ``expected`` until all came or ``timeout``; late ones are used too."""
         got: dict[int, Message] = {}
-        deadline = time.monotonic() + timeout
-        next_resend = time.monotonic() + self.timing.resend_s
+        started = time.monotonic()
+        deadline = started + timeout
+        # Re-send only after twice the time the median report took last round: a large swarm in
+        # one event loop answers slowly, and re-sending before it could answer only adds work.
+        # Each report is timed from the last send to its UAV, so losses do not inflate the median.
+        interval = max(self.timing.resend_s, 2 * self.latency_s)
+        next_resend = started + interval
+        arrivals: list[float] = []
+        sent_at = np.full(self.m, started)
         while not expected <= set(got):
             now = time.monotonic()
             if now >= deadline:
@@ -544,7 +556,8 @@ class _Fbs:
             if resend and now >= next_resend:
                 for m in expected - set(got):
                     self._send_broadcast(m)
-                next_resend = now + self.timing.resend_s
+                    sent_at[m] = now
+                next_resend = now + interval
             msg = await self.ep.receive(min(deadline, next_resend if resend else deadline) - now)
             if msg is None or msg.type != "report":
                 continue
@@ -557,8 +570,11 @@ class _Fbs:
             if uav in self.lost:
                 self.rejoined.append({"uav": uav, "round": self.round})
                 del self.lost[uav]
-            if msg["round"] == self.round:
+            if msg["round"] == self.round and uav not in got:
                 got[uav] = msg
+                arrivals.append(time.monotonic() - sent_at[uav])
+        if arrivals:
+            self.latency_s = float(np.median(arrivals))
         return got
 
     def _liveness(self, was_alive: NDArray[np.bool_]) -> None:

@@ -37,7 +37,8 @@ from .transport import FBS, SKY, Endpoint, LinkFaults, bind_loopback, uav_name
 class NetworkOptions(BaseModel):
     """How the swarm runs: transport, faults and time-outs (validated; unknown names rejected)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+    # strict, like every option model here: a string is not a number, nor a number a flag
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
 
     processes: bool = Field(False, description="one OS process per agent instead of asyncio tasks")
     loss: float = Field(0.0, ge=0.0, lt=1.0, description="probability that a radio message is dropped")
@@ -119,6 +120,9 @@ def run_swarm(
     net_fields = set(NetworkOptions.model_fields)
     net_values = dict(network.model_dump() if isinstance(network, NetworkOptions) else network or {})
     net_values.update({k: options.pop(k) for k in list(options) if k in net_fields})
+    for name in ("kill", "rejoin"):  # (uav, round) pairs may come as lists, e.g. from JSON
+        if isinstance(net_values.get(name), list | tuple):
+            net_values[name] = tuple(tuple(e) if isinstance(e, list | tuple) else e for e in net_values[name])
     net = parse_network(net_values)
     cls = adapter_class(method)
     opts = cls.Options.parse(options)
