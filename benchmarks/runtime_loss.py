@@ -9,6 +9,7 @@ the round) and ``--one-shot`` (each broadcast sent once; a round lasts
 ``--round-timeout``).
 
     .venv/bin/python benchmarks/runtime_loss.py --seeds 20 --out results/runtime_loss.csv
+    .venv/bin/python benchmarks/runtime_loss.py --seeds 20 --area 500 --out results/runtime_loss_500.csv
     .venv/bin/python benchmarks/runtime_loss.py --seeds 20 --one-shot --max-iter 300
 """
 
@@ -21,14 +22,14 @@ import statistics
 import sys
 from pathlib import Path
 
-from uavjrc import Scenario, evaluate
+from uavjrc import Params, Scenario, evaluate
 from uavjrc.runtime import run_swarm, true_rounds
 
 SAFETY = {"C1", "C3", "C5", "C6", "C7", "C8", "FBS_MARGIN"}
 
 
 def one_run(seed: int, targets: int, loss: float, args: argparse.Namespace) -> dict:
-    sc = Scenario.random(targets, seed)
+    sc = Scenario.random(targets, seed, Params(x_max_m=args.area, y_max_m=args.area))
     network = {"loss": loss, "seed": seed}
     if args.one_shot:
         network.update(resend=False, round_timeout_s=args.round_timeout, dead_after=args.dead_after)
@@ -84,6 +85,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--targets", type=int, default=8)
+    parser.add_argument("--area", type=float, default=1000.0, help="side of the square area [m]")
     parser.add_argument("--rates", default="0,0.1,0.3,0.5")
     parser.add_argument("--max-iter", type=int, default=1000)
     parser.add_argument("--one-shot", action="store_true", help="send each broadcast once per round")
@@ -109,7 +111,9 @@ def main() -> None:
             writer.writeheader()
             writer.writerows(rows)
     protocol = "one-shot" if args.one_shot else "re-send within the round"
-    print(f"M = {args.targets}, {args.seeds} layouts, protocol: {protocol}, max_iter {args.max_iter}\n")
+    print(
+        f"M = {args.targets}, area {args.area:g} m, {args.seeds} layouts, protocol: {protocol}, max_iter {args.max_iter}\n"
+    )
     print(summarise(rows, rates))
 
 

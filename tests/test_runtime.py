@@ -145,8 +145,8 @@ def test_no_faults_sweep_processes(seed):
 # --- message loss ----------------------------------------------------------------------------
 
 
-def _loss_case(seed: int, loss: float, max_iter: int = 1000, **network) -> None:
-    sc = Scenario.random(8, seed)
+def _loss_case(seed: int, loss: float, max_iter: int = 1000, area: float = 1000.0, **network) -> None:
+    sc = Scenario.random(8, seed, Params(x_max_m=area, y_max_m=area))
     clean = solve(sc, "djrc", max_iter=max_iter)
     lossy = run_swarm(sc, "djrc", loss=loss, seed=seed, max_iter=max_iter, **network)
     assert lossy.network["messages_lost"] > 0
@@ -168,8 +168,9 @@ def test_one_shot_rounds_under_loss_break_nothing():
 @pytest.mark.slow
 @pytest.mark.parametrize("loss", [0.1, 0.3])
 @pytest.mark.parametrize("seed", range(20))
-def test_loss_sweep(seed, loss):
-    _loss_case(seed, loss)
+@pytest.mark.parametrize("area", [1000.0, 500.0])  # 500 m: DJRC ends feasible on 11 of the 20 layouts
+def test_loss_sweep(seed, loss, area):
+    _loss_case(seed, loss, area=area)
 
 
 def test_delay_with_jitter_reorders_but_ends_as_without():

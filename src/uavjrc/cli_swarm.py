@@ -48,7 +48,7 @@ _NETWORK_FLAGS = {
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the loss and delay generators.")
 @click.option("--kill-uav", "kill", multiple=True, metavar="ID@ROUND", help="Stop UAV ID's agent at ROUND; repeatable.")
 @click.option("--rejoin", multiple=True, metavar="ID@ROUND", help="Restart UAV ID's agent at ROUND; repeatable.")
-@click.option("--round-timeout", "round_timeout_s", type=float, default=1.0, show_default=True, help="[s]")
+@click.option("--round-timeout", "round_timeout_s", type=float, default=2.0, show_default=True, help="[s]")
 @click.option("--dead-after", type=int, default=3, show_default=True, help="Rounds without report: UAV lost.")
 @click.option("--no-resend", is_flag=True, help="Send each broadcast once per round (no re-sending).")
 @CHANNEL_OPTION

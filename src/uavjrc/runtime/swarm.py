@@ -49,7 +49,7 @@ class NetworkOptions(BaseModel):
     seed: int = Field(0, ge=0, description="seed of the loss and delay generators")
     kill: tuple[tuple[int, int], ...] = Field((), description="(uav, round): stop that UAV's agent at that round")
     rejoin: tuple[tuple[int, int], ...] = Field((), description="(uav, round): restart that UAV's agent")
-    round_timeout_s: float = Field(1.0, gt=0.0, le=60.0, description="longest the FBS waits for a round's reports [s]")
+    round_timeout_s: float = Field(2.0, gt=0.0, le=60.0, description="longest the FBS waits for a round's reports [s]")
     dead_after: int = Field(3, ge=1, description="rounds without a report after which the FBS counts a UAV lost")
     resend: bool = Field(
         True, description="re-send an unanswered broadcast within the round (False: one shot per round)"
