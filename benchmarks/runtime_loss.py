@@ -112,7 +112,8 @@ def main() -> None:
             writer.writerows(rows)
     protocol = "one-shot" if args.one_shot else "re-send within the round"
     print(
-        f"M = {args.targets}, area {args.area:g} m, {args.seeds} layouts, protocol: {protocol}, max_iter {args.max_iter}\n"
+        f"M = {args.targets}, area {args.area:g} m, {args.seeds} layouts, protocol: {protocol}, "
+        f"max_iter {args.max_iter}\n"
     )
     print(summarise(rows, rates))
 
