@@ -432,7 +432,7 @@ class _Fbs:
         self.lost_log: list[dict[str, int]] = []
         self.fbs_log: list[list[float]] = []
         self.timeouts = 0
-        self.latency_s = 0.0  # median time from broadcast to report in the last round [s]
+        self.latency_s = 0.0  # 10 % quantile of the time from broadcast to report last round [s]
 
     def alive(self) -> NDArray[np.bool_]:
         k = self.known
@@ -541,10 +541,12 @@ class _Fbs:
         got: dict[int, Message] = {}
         started = time.monotonic()
         deadline = started + timeout
-        # Re-send only after twice the time the median report took last round: a large swarm in
-        # one event loop answers slowly, and re-sending before it could answer only adds work.
-        # Each report is timed from the last send to its UAV, so losses do not inflate the median.
-        interval = max(self.timing.resend_s, 2 * self.latency_s)
+        # Re-send only after twice the time the fast reports took last round: a large swarm in one
+        # event loop answers slowly, and re-sending before it could answer only adds work. Each
+        # report is timed from the last send to its UAV, and the 10 % quantile is used, because a
+        # mover's report also waits for the slowest UAV's intent, which loss delays.
+        cap = max(self.timing.resend_s, self.timing.round_timeout_s / 10)
+        interval = min(max(self.timing.resend_s, 2 * self.latency_s), cap)
         next_resend = started + interval
         arrivals: list[float] = []
         sent_at = np.full(self.m, started)
@@ -574,7 +576,7 @@ class _Fbs:
                 got[uav] = msg
                 arrivals.append(time.monotonic() - sent_at[uav])
         if arrivals:
-            self.latency_s = float(np.median(arrivals))
+            self.latency_s = float(np.quantile(arrivals, 0.1))
         return got
 
     def _liveness(self, was_alive: NDArray[np.bool_]) -> None:

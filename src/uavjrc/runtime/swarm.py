@@ -197,8 +197,28 @@ class _Run:
             options=self.adapter.options.model_dump(),
             channel=self.channel,
         )
-        result.network = {"rounds": 0, "messages_sent": 0, "messages_lost": 0, "messages_late": 0, "wall_s": wall_s}
+        result.network = {
+            "rounds": 0,
+            "messages_sent": 0,
+            "messages_lost": 0,
+            "messages_late": 0,
+            "round_timeouts": 0,
+            "wall_s": wall_s,
+            "uavs_lost": [],
+            "uavs_rejoined": [],
+        }
+        result.trace = self._trace([fbs.tolist()], {})
         return result
+
+    def _trace(self, fbs_log: list, uav_logs: dict) -> dict[str, Any]:
+        sc = self.scenario
+        return {
+            "fbs": fbs_log,
+            "uav_logs": uav_logs,
+            "start": self.start.tolist(),
+            "targets": sc.targets.tolist(),
+            "rcs": sc.rcs.tolist(),
+        }
 
     # --- agents ------------------------------------------------------------------------
     def endpoint(self, name: str, stream: int) -> Endpoint:
@@ -288,13 +308,7 @@ class _Run:
             channel=self.channel,
         )
         result.network = network
-        result.trace = {
-            "fbs": f["fbs_log"],
-            "uav_logs": {m: (r or {}).get("log", []) for m, r in outcome["uavs"].items()},
-            "start": self.start.tolist(),
-            "targets": sc.targets.tolist(),
-            "rcs": sc.rcs.tolist(),
-        }
+        result.trace = self._trace(f["fbs_log"], {m: (r or {}).get("log", []) for m, r in outcome["uavs"].items()})
         return result
 
     def _network(self, outcome: dict[str, Any], wall_s: float, ids: Any, stale: list[int]) -> dict[str, Any]:
