@@ -57,15 +57,19 @@ def _children() -> list[int]:
 
 @pytest.fixture(autouse=True)
 def nothing_left_behind():
-    """Every runtime test must end with no child process and no UDP socket of its own left."""
-    before = _udp_inodes_of_this_process()
+    """Every runtime test must end with no new child process and no new UDP socket left.
+
+    Helpers that other tests of the suite started (e.g. multiprocessing's resource tracker)
+    may already be there; only what appeared during the test counts.
+    """
+    sockets, children = _udp_inodes_of_this_process(), set(_children())
     yield
     deadline = time.monotonic() + 5
-    while _children() and time.monotonic() < deadline:
+    while set(_children()) - children and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert _children() == []
+    assert set(_children()) - children == set()
     assert multiprocessing.active_children() == []
-    assert _udp_inodes_of_this_process() <= before
+    assert _udp_inodes_of_this_process() <= sockets
 
 
 def _same_deployment(a, b) -> None:
