@@ -358,7 +358,9 @@ def true_rounds(result: SwarmResult) -> list[Deployment]:
     Entry r holds every UAV's own position and gamma after round r (its start
     before it first acted) and the FBS's position after its update of round
     r; entry 0 is the start. Built for audits of what happened in flight,
-    where the result itself only holds the end.
+    where the result itself only holds the end. A killed agent's log dies
+    with it: for a UAV that was killed and rejoined, only the new agent's
+    rounds are known (before them it reads as at its start).
     """
     t = result.trace
     start = np.array(t["start"])
