@@ -153,6 +153,9 @@ def _loss_case(seed: int, loss: float, max_iter: int = 1000, area: float = 1000.
     sc = Scenario.random(8, seed, Params(x_max_m=area, y_max_m=area))
     clean = solve(sc, "djrc", max_iter=max_iter)
     lossy = run_swarm(sc, "djrc", loss=loss, seed=seed, max_iter=max_iter, **network)
+    if clean.iterations == 0:  # too crowded to take off apart: as DJRC, no agent starts
+        assert (lossy.status, lossy.iterations, lossy.network["messages_sent"]) == ("infeasible", 0, 0)
+        return
     assert lossy.network["messages_lost"] > 0
     if clean.feasible and network.get("resend", True):
         assert lossy.feasible and lossy.status == "converged"
