@@ -580,6 +580,11 @@ def _on_sigterm(signum: int, frame: Any) -> None:
     raise _Terminated(128 + signum)
 
 
+from .cli_swarm import swarm_cmd  # noqa: E402  (it reuses the helpers above)
+
+cli.add_command(swarm_cmd)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: run the CLI, turning bad input into one line and exit status 2."""
     args = list(argv) if argv is not None else sys.argv[1:]
