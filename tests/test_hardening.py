@@ -118,6 +118,14 @@ def test_area_of_1e308_is_refused(work: Path, capsys: pytest.CaptureFixture[str]
     assert not Path("s.toml").exists()
 
 
+def test_a_target_rcs_of_1e300_is_refused(work: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Found by the fuzzer: a per-target RCS escaped the magnitude check params.rcs_m2 gets."""
+    Path("r.toml").write_text("[[targets]]\nx = 1.0\ny = 1.0\nrcs_m2 = 1e300\n")
+    for command in ("solve", "compare"):
+        line = refused(capsys, command, "r.toml")
+        assert "r.toml: targets[0].rcs_m2: 1e+300 m^2 gives an infinite radar SNR" in line
+
+
 def test_weights_of_1e308_normalise(work: Path, capsys: pytest.CaptureFixture[str]) -> None:
     Path("w.toml").write_text(
         T2.replace("y = 200.0", "y = 200.0\nweight = 1e308").replace("y = 300.0", "y = 300.0\nweight = 1e308")

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import model
 from .errors import InputError
 from .evaluation import as_number_array, normalise_weights
 from .numeric import finite_float, short_repr
@@ -68,6 +69,18 @@ class Scenario:
             raise InputError("must be finite numbers", None, "targets")
         if self.rcs.shape != (self.n_targets,) or not np.all(np.isfinite(self.rcs)) or np.any(self.rcs <= 0):
             raise InputError("must be positive finite numbers, one per target", None, "rcs_m2")
+        # The same magnitude check as params.rcs_m2 gets: a finite radar SNR d_g above the target.
+        with np.errstate(over="ignore", invalid="ignore"):
+            constant = model.radar_constant(self.rcs, p)  # eqs. (1) and (4) [m^4 / W]
+            peak_snr = model.radar_snr(0.0, p.d_g_m, self.rcs, p)
+        bad = ~(np.isfinite(constant) & np.isfinite(peak_snr) & np.isfinite(constant * p.p_total_w))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise InputError(
+                f"{float(self.rcs[k])!r} m^2 gives an infinite radar SNR d_g above the target; use realistic values",
+                None,
+                f"targets[{k}].rcs_m2",
+            )
         x, y = self.targets.T
         outside = (x < p.x_min_m) | (x > p.x_max_m) | (y < p.y_min_m) | (y > p.y_max_m)
         if outside.any():

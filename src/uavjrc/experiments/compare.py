@@ -26,7 +26,7 @@ from ..errors import InputError
 from ..resources import check_fits
 from ..result import SolveResult
 from ..scenario import Scenario
-from ..solvers import solver_class
+from ..solvers import solver_class, trial_errstate
 from ..solvers.optimal import Optimal
 from ..util import atomic_write_text
 
@@ -184,12 +184,13 @@ def compare(
     for m in names:  # every method's memory estimate before any of them runs
         check_fits(solver_class(m), scenario, parsed[m])
     results: dict[str, SolveResult] = {}
-    for m in [n for n in names if n != OPTIMAL]:
-        results[m] = solver_class(m)(scenario, parsed[m], model).run()
-    if OPTIMAL in names:
-        opts = parsed[OPTIMAL]
-        warm = {m: results[m] for m in opts.seed_methods if m in results}
-        results[OPTIMAL] = Optimal(scenario, opts, model, warm_starts=warm).run()
+    with trial_errstate():  # as in solve()
+        for m in [n for n in names if n != OPTIMAL]:
+            results[m] = solver_class(m)(scenario, parsed[m], model).run()
+        if OPTIMAL in names:
+            opts = parsed[OPTIMAL]
+            warm = {m: results[m] for m in opts.seed_methods if m in results}
+            results[OPTIMAL] = Optimal(scenario, opts, model, warm_starts=warm).run()
     best = results.get(OPTIMAL)
     reference = best.objective if best is not None and best.feasible else None
     rows = [_row(results[m], reference) for m in names]

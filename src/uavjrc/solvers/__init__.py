@@ -98,10 +98,17 @@ def solve(
     opts = cls.Options.parse(options)
     model = make_channel(channel)
     check_fits(cls, scenario, opts)  # refuse, before any work, a run that cannot fit in memory
-    # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
-    # the answer is re-audited, and a non-finite one counts as a violation.
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+    with trial_errstate():
         return cls(scenario, opts, model).run()
+
+
+def trial_errstate() -> np.errstate:
+    """The floating-point state solvers run in (:func:`solve` and ``compare`` alike).
+
+    Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
+    the answer is re-audited, and a non-finite one counts as a violation.
+    """
+    return np.errstate(divide="ignore", invalid="ignore", over="ignore")
 
 
 __all__ = ["Solver", "methods", "register", "solve", "solver_class"]
