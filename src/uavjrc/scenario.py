@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -93,16 +92,15 @@ class Scenario:
             raise InputError("must be finite numbers", None, "targets")
         if self.rcs.shape != (self.n_targets,) or not np.all(np.isfinite(self.rcs)) or np.any(self.rcs <= 0):
             raise InputError("must be positive finite numbers, one per target", None, "rcs_m2")
-        # eq. (1) scales with sigma: p_t times its constant, and the peak SNR (all power on radar, d_g above
-        # the target), must stay floats for every target's own RCS
-        log_peak = 4 * math.log10(p.full_power_range_m / p.d_g_m) + math.log10(p.snr_min)
-        log_constant = math.log10(p.p_total_w * float(model.radar_constant(1.0, p)))
-        log_scale = np.log10(self.rcs) + max(log_peak - math.log10(p.rcs_m2), log_constant)
-        too_big = log_scale >= math.log10(np.finfo(float).max)
-        if too_big.any():
-            k = int(np.flatnonzero(too_big)[0])
+        # The same magnitude check as params.rcs_m2 gets: a finite radar SNR d_g above the target.
+        with np.errstate(over="ignore", invalid="ignore"):
+            constant = model.radar_constant(self.rcs, p)  # eqs. (1) and (4) [m^4 / W]
+            peak_snr = model.radar_snr(0.0, p.d_g_m, self.rcs, p)
+        bad = ~(np.isfinite(constant) & np.isfinite(peak_snr) & np.isfinite(constant * p.p_total_w))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
             raise InputError(
-                f"{float(self.rcs[k])!r} gives an infinite radar SNR at d_g_m; choose a realistic RCS",
+                f"{float(self.rcs[k])!r} m^2 gives an infinite radar SNR d_g above the target; use realistic values",
                 None,
                 f"targets[{k}].rcs_m2",
             )
