@@ -20,7 +20,7 @@ import sys
 import threading
 import time
 
-from mavsdk import ComponentType, Configuration, Mavsdk
+from mavsdk import Autopilot, ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.mission_raw import MissionRaw
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -69,10 +69,14 @@ def main(paths: list[str]) -> dict:
     pumper = threading.Thread(target=pump, daemon=True)
     pumper.start()
     try:
-        deadline = time.monotonic() + 10.0
-        while ground.system_count() < 2 and time.monotonic() < deadline:
+        # Both systems, each with its autopilot type known from a heartbeat; a loaded machine may take a while.
+        deadline = time.monotonic() + 30.0
+        systems: dict = {}
+        while time.monotonic() < deadline:
+            systems = {s.autopilot_type(): s for s in ground.get_systems()}
+            if set(systems) == {Autopilot.GENERIC, Autopilot.ARDUPILOT}:
+                break
             time.sleep(0.05)
-        systems = {s.autopilot_type(): s for s in ground.get_systems()}
         result = {"autopilots": sorted(int(k) for k in systems)}
         for kind, system in systems.items():
             result[str(int(kind))] = _import(system, paths)
