@@ -81,12 +81,9 @@ def _load(path: str, params: dict[str, Any]):
 
 def _read_json(path: str) -> dict[str, Any]:
     """Parse a JSON object from ``path``; NaN and Infinity (not JSON) are refused by field."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read file ({exc.strerror or exc})", path) from None
-    except UnicodeDecodeError:
-        raise InputError("is not UTF-8 text", path) from None
+    from .util import read_text
+
+    text = read_text(path)
     try:
         data = json.loads(text, parse_constant=_NonFinite, parse_int=_parse_int)
     except json.JSONDecodeError as exc:

@@ -28,6 +28,7 @@ import pymap3d
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
+from .util import read_text
 
 if TYPE_CHECKING:
     from .scenario import Scenario
@@ -228,12 +229,7 @@ class GeoTargets:
 def read_targets(path: str | Path) -> GeoTargets:
     """Read a ``.geojson``/``.json`` FeatureCollection or a ``.csv`` file of targets."""
     source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise InputError(f"cannot read file ({exc.strerror or exc})", source) from None
-    except UnicodeDecodeError:
-        raise InputError("is not UTF-8 text", source) from None
+    text = read_text(path, encoding="utf-8-sig")
     if not text.strip():
         raise InputError("is empty (expected a GeoJSON FeatureCollection or a CSV with lat and lon)", source)
     if Path(path).suffix.lower() == ".csv":

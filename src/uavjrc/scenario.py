@@ -18,7 +18,7 @@ from .errors import InputError
 from .geo import GeoFrame
 from .numeric import finite_float, short_repr
 from .params import _BOXES, Params, make_params
-from .util import atomic_write_text
+from .util import atomic_write_text, read_text
 from .validation import as_number_array, normalise_weights
 
 Array = NDArray[np.float64]
@@ -314,12 +314,7 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     """Read a scenario TOML file; raises :class:`InputError` naming file and field."""
     path = Path(path)
     source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read file ({exc.strerror or exc})", source) from None
-    except UnicodeDecodeError:
-        raise InputError("is not UTF-8 text", source) from None
+    text = read_text(path)
     if text.startswith("\ufeff"):
         raise InputError("starts with a UTF-8 byte-order mark (BOM), which TOML forbids; save it without BOM", source)
     try:

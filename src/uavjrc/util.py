@@ -6,6 +6,18 @@ import os
 import tempfile
 from pathlib import Path
 
+from .errors import InputError
+
+
+def read_text(path: str | Path, encoding: str = "utf-8") -> str:
+    """The text of an input file; :class:`InputError` naming the file if it cannot be read or decoded."""
+    try:
+        return Path(path).read_text(encoding=encoding)
+    except OSError as exc:
+        raise InputError(f"cannot read file ({exc.strerror or exc})", str(path)) from None
+    except UnicodeDecodeError:
+        raise InputError("is not UTF-8 text", str(path)) from None
+
 
 def _umask() -> int:
     mask = os.umask(0)

@@ -17,7 +17,8 @@ from ..errors import InputError
 from ..evaluation import Deployment
 from ..numeric import plain_scalar
 from ..params import Params, pydantic_problem
-from ..result import History, SolveResult
+from ..resources import history_bytes, linear_bytes
+from ..result import FULL_HISTORY_MAX_UAVS, History, SolveResult
 from ..scenario import Scenario
 from ..system import FEASIBILITY_RTOL, System, close_pairs, fbs_floor
 from .fbs import StepRule, make_rule
@@ -225,6 +226,12 @@ class IterativeSolver(LifecycleSolver):
     def __init__(self, scenario: Scenario, options: Any, channel: ChannelModel, *, warm_start: WarmStart | None = None):
         super().__init__(scenario, options, channel, warm_start=warm_start)
         self.history = History.for_swarm(options.history, scenario.n_targets)
+
+    @classmethod
+    def estimate_bytes(cls, scenario: Scenario, options: Any) -> int:
+        """Peak memory of a run [bytes]: O(M) state plus the history (see :mod:`uavjrc.resources`)."""
+        m = scenario.n_targets
+        return linear_bytes(m) + history_bytes(options.history, m, options.max_iter, FULL_HISTORY_MAX_UAVS)
 
 
 def initial_fbs(targets: Array, uav_heights: Array, params: Params) -> Array:

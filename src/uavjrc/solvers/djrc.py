@@ -36,8 +36,7 @@ from .. import model
 from ..channel import ChannelModel
 from ..evaluation import Deployment
 from ..params import Params
-from ..resources import history_bytes, linear_bytes
-from ..result import FULL_HISTORY_MAX_UAVS, SolveResult
+from ..result import SolveResult
 from ..scenario import Scenario
 from ..system import System, close_pairs
 from . import register
@@ -385,12 +384,6 @@ class DJRC(IterativeSolver):
     label = "DJRC"
     style = Style("C0", "o")
     resource_advice = "use fewer targets or history=totals"
-
-    @classmethod
-    def estimate_bytes(cls, scenario: Scenario, options: DjrcOptions) -> int:
-        """Peak memory of a run [bytes]: O(M) state plus the history (see :mod:`uavjrc.resources`)."""
-        m = scenario.n_targets
-        return linear_bytes(m) + history_bytes(options.history, m, options.max_iter, FULL_HISTORY_MAX_UAVS)
 
     def __init__(self, scenario: Scenario, options: DjrcOptions, channel: ChannelModel, **kwargs: Any):
         super().__init__(scenario, options, channel, **kwargs)

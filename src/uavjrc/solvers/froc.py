@@ -22,8 +22,7 @@ import numpy as np
 
 from .. import model
 from ..channel import make_channel
-from ..resources import BYTES_PER_PAIR, count_close_pairs, history_bytes, linear_bytes
-from ..result import FULL_HISTORY_MAX_UAVS
+from ..resources import BYTES_PER_PAIR, count_close_pairs
 from ..scenario import Scenario
 from . import register
 from .common import Style, initial_fbs, start_positions
@@ -55,8 +54,7 @@ class FROC(PathBaseline):
         The pairs are counted (not listed) on the first placement, before
         any repair: where many UAVs meet below the FBS they number O(M^2).
         """
-        m = scenario.n_targets
-        need = linear_bytes(m) + history_bytes(options.history, m, options.max_iter, FULL_HISTORY_MAX_UAVS)
+        need = super().estimate_bytes(scenario, options)
         if options.separate:
             solver = cls(scenario, options, make_channel(None))
             start, _ = start_positions(scenario.targets, scenario.params)

@@ -34,9 +34,6 @@ from pydantic import Field
 from .. import model
 from ..channel import ChannelModel, FixedProbabilityChannel
 from ..params import Params
-from ..resources import history_bytes, linear_bytes
-from ..result import FULL_HISTORY_MAX_UAVS
-from ..scenario import Scenario
 from . import register
 from .common import Style
 from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
@@ -69,17 +66,9 @@ class ORFC(PathBaseline):
         "their pairs; set separate=false (C3 is then reported, not repaired), lower rate_min_bps, spread the "
         "targets or use djrc"
     )
-
-    @classmethod
-    def estimate_bytes(cls, scenario: Scenario, options: OrfcOptions) -> int:
-        """Peak memory [bytes] before the sweeps: O(M) state and the history.
-
-        Where the sweeps' UAVs crowd is known only as they run, so every C3
-        repair round counts its pairs before listing them and refuses beyond
-        the limit (see :func:`~uavjrc.solvers.path.separate`).
-        """
-        m = scenario.n_targets
-        return linear_bytes(m) + history_bytes(options.history, m, options.max_iter, FULL_HISTORY_MAX_UAVS)
+    # The memory estimate is the iterative solvers' (O(M) state and the history): where the sweeps' UAVs
+    # crowd is known only as they run, so every C3 repair round counts its pairs before listing them and
+    # refuses beyond the limit (see :func:`~uavjrc.solvers.path.separate`).
 
     def place(self, start: Array, fbs: Array) -> Placement:
         """Jacobi sweeps of the rate bisection from s = 0 to their fixed point."""
