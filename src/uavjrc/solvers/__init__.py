@@ -20,7 +20,7 @@ from ..scenario import Scenario
 from .common import SolverOptions
 
 _REGISTRY: dict[str, type[Solver]] = {}
-_BUILTIN_MODULES = ("djrc", "froc", "orfc", "optimal")
+_BUILTIN_MODULES = ("djrc", "froc", "orfc", "optimal", "djrc_plus")
 
 
 class Solver(Protocol):
@@ -75,7 +75,7 @@ def solve(
     ----------
     scenario : Scenario
         Targets and parameters.
-    method : {'djrc', 'froc', 'orfc', 'optimal'} or any registered name
+    method : {'djrc', 'djrc+', 'froc', 'orfc', 'optimal'} or any registered name
         The algorithm.
     channel : str or ChannelModel, optional
         UAV-FBS channel model (``'fixed'``, the paper's, by default; ``'elevation'``).

@@ -14,7 +14,8 @@ from ..evaluation import close_pairs
 from ..params import Params, pydantic_problem
 from ..result import History
 from ..scenario import Scenario
-from .fbs import StepRule, make_rule
+from .fbs import FbsObjective, StepRule, make_rule
+from .fbs_objectives import FbsObjectiveName, FbsView, make_objective
 
 Array = NDArray[np.float64]
 
@@ -49,9 +50,16 @@ class FbsOptions(SolverOptions):
     )
     fbs_lr: float = Field(1e-3, gt=0, description="alpha of the fixed rule [m^2 s/bit]")
     fbs_max_step_m: float = Field(10.0, gt=0, description="longest FBS step of the backtracking rule [m]")
+    fbs_objective: FbsObjectiveName = Field(
+        "sum_rate", description="what the FBS maximises: sum_rate (P2), max_min_rate, least_power or sensing"
+    )
 
     def step_rule(self) -> StepRule:
         return make_rule(self.fbs_rule, self.fbs_lr, self.fbs_max_step_m)
+
+    def objective(self, view: FbsView, params: Params, channel: ChannelModel) -> tuple[FbsObjective, float]:
+        """The FBS objective named by ``fbs_objective`` for ``view``, and ``fbs_tol`` in its gradient unit."""
+        return make_objective(self.fbs_objective, view, params, channel, self.fbs_tol)
 
 
 class IterativeSolver:

@@ -39,6 +39,7 @@ from ..scenario import Scenario
 from . import register
 from .common import FbsOptions, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs
+from .fbs_objectives import FbsView
 
 Array = NDArray[np.float64]
 HOLD, RAISE_GAMMA, MOVE = 0, 1, 2  # a1 = RAISE_GAMMA, a2 = MOVE
@@ -79,6 +80,8 @@ class UavState:
     ids : ndarray (M,) of int
         Each UAV's identity (its index in the swarm), by which neighbours
         sense it.
+    weight : ndarray (M,), optional
+        Objective weight of the UAV's target (uniform when omitted).
     """
 
     position: Array
@@ -86,6 +89,12 @@ class UavState:
     target: Array
     rcs: Array
     ids: NDArray[np.intp]
+    weight: Array | None = None
+
+    def weights(self) -> Array:
+        """The objective weights, uniform when none were given."""
+        m = len(self.gamma)
+        return np.full(m, 1.0 / m) if self.weight is None else self.weight
 
 
 @dataclass(frozen=True)
@@ -302,6 +311,8 @@ def swarm_step(state: SwarmState, params: Params, channel: ChannelModel, options
     undo = undo_close_moves(decision.position, movers, params.d_g_m)
     position = np.where(undo[:, None], state.uavs.position, decision.position)
     uavs = replace(state.uavs, position=position, gamma=decision.gamma)
+    view = FbsView(position, decision.gamma, state.fbs, uavs.target, uavs.rcs, uavs.weights())
+    objective, tol = options.objective(view, params, channel)
     fbs = optimise_fbs(
         state.fbs,
         position,
@@ -309,9 +320,10 @@ def swarm_step(state: SwarmState, params: Params, channel: ChannelModel, options
         params,
         channel,
         max_steps=options.fbs_steps,
-        tol=options.fbs_tol,
+        tol=tol,
         rule=options.step_rule(),
         trial_m=state.fbs_trial_m,
+        objective=objective,
     )
     stuck = np.flatnonzero(decision.stuck)
     acted = int(np.count_nonzero(decision.action != HOLD) - np.count_nonzero(undo))
@@ -374,7 +386,7 @@ class DJRC(IterativeSolver):
         self._started = time.perf_counter()
         p, sc = self.params, self.scenario
         positions, unresolved = start_positions(sc.targets, p)
-        uavs = UavState(positions, np.zeros(sc.n_targets), sc.targets, sc.rcs, np.arange(sc.n_targets))
+        uavs = UavState(positions, np.zeros(sc.n_targets), sc.targets, sc.rcs, np.arange(sc.n_targets), sc.weights)
         self.state = SwarmState(uavs, initial_fbs(sc.targets, positions[:, 2], p), 0)
         self._record()
         if unresolved:

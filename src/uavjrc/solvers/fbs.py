@@ -7,6 +7,11 @@ strategy object: :class:`FixedStep` is the paper's ``L += alpha grad f``;
 :class:`BacktrackingStep` (the default) walks along the gradient direction a
 distance capped in metres and halves it until R_t rises, which works at any
 scale of the rate without tuning alpha.
+
+The function ascended is a strategy object too: any :class:`FbsObjective`
+(``value`` and ``value_and_grad`` of the FBS position, built from the UAVs'
+state). :class:`SumRate` is P2 and the default; the fair objectives live in
+:mod:`uavjrc.solvers.fbs_objectives`.
 """
 
 from __future__ import annotations
@@ -46,6 +51,18 @@ class FbsBounds:
         """Gradient with the components that push out of an active bound removed."""
         blocked = ((point <= self.lo) & (grad < 0)) | ((point >= self.hi) & (grad > 0))
         return np.where(blocked, 0.0, grad)
+
+
+class FbsObjective(Protocol):
+    """A smooth function of the FBS position to maximise, for fixed UAVs."""
+
+    def value(self, fbs: Array) -> float:
+        """The objective with the FBS at ``fbs`` [m]."""
+        ...
+
+    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+        """The objective and its gradient with respect to the FBS position (per metre)."""
+        ...
 
 
 class SumRate:
@@ -90,7 +107,7 @@ class Ascent:
 class StepRule(Protocol):
     """One ascent step ``state -> state``; returning the same point means no step improves R_t."""
 
-    def step(self, f: SumRate, bounds: FbsBounds, state: Ascent) -> Ascent: ...
+    def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent: ...
 
 
 @dataclass(frozen=True)
@@ -99,7 +116,7 @@ class FixedStep:
 
     alpha: float = 1e-3
 
-    def step(self, f: SumRate, bounds: FbsBounds, state: Ascent) -> Ascent:
+    def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent:
         new = bounds.project(state.point + self.alpha * state.grad)
         value, grad = f.value_and_grad(new)
         return Ascent(new, value, bounds.projected_gradient(new, grad), state.trial_m)
@@ -118,7 +135,7 @@ class BacktrackingStep:
     min_step_m: float = 0.01
     armijo: float = 1e-4
 
-    def step(self, f: SumRate, bounds: FbsBounds, state: Ascent) -> Ascent:
+    def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent:
         direction = state.grad / np.linalg.norm(state.grad)
         length = min(state.trial_m, self.max_step_m)
         while length >= self.min_step_m:
@@ -134,8 +151,8 @@ class BacktrackingStep:
 
 @dataclass(frozen=True)
 class FbsOutcome:
-    """Result of :func:`optimise_fbs`: position [m], R_t [bit/s], projected-gradient norm, steps,
-    objective evaluations and the next trial step length [m]."""
+    """Result of :func:`optimise_fbs`: position [m], objective value (R_t [bit/s] for P2),
+    projected-gradient norm, steps, objective evaluations and the next trial step length [m]."""
 
     fbs: Array
     rate_total_bps: float
@@ -156,17 +173,20 @@ def optimise_fbs(
     tol: float = 1.0,
     rule: StepRule | None = None,
     trial_m: float | None = None,
+    objective: FbsObjective | None = None,
 ) -> FbsOutcome:
-    """Solve P2 from ``fbs`` by projected gradient ascent.
+    """Solve P2 (or maximise ``objective``) from ``fbs`` by projected gradient ascent.
 
-    Stops when the projected gradient norm falls below ``tol`` [bit/s/m],
-    when no step improves R_t, or after ``max_steps`` steps (T_F).
-    ``trial_m`` is the first trial step length of the backtracking rule
-    (callers that warm-start pass back :attr:`FbsOutcome.trial_m`).
+    Stops when the projected gradient norm falls below ``tol`` (in the
+    objective's unit per metre; bit/s/m for P2), when no step improves the
+    objective, or after ``max_steps`` steps (T_F). ``trial_m`` is the first
+    trial step length of the backtracking rule (callers that warm-start pass
+    back :attr:`FbsOutcome.trial_m`). ``objective`` defaults to
+    :class:`SumRate` of ``uavs`` and ``gamma`` (P2).
     """
     rule = rule or BacktrackingStep()
     bounds = FbsBounds.for_uavs(uavs, params)
-    f = SumRate(uavs, gamma, params, channel)
+    f = objective if objective is not None else SumRate(uavs, gamma, params, channel)
     point = bounds.project(np.asarray(fbs, dtype=float))
     value, grad = f.value_and_grad(point)
     state = Ascent(point, value, bounds.projected_gradient(point, grad), trial_m or np.inf)
@@ -178,7 +198,9 @@ def optimise_fbs(
         state = new
         if not moved:
             break
-    return FbsOutcome(state.point, state.value, float(np.linalg.norm(state.grad)), steps, f.evaluations, state.trial_m)
+    return FbsOutcome(
+        state.point, state.value, float(np.linalg.norm(state.grad)), steps, getattr(f, "evaluations", 0), state.trial_m
+    )
 
 
 def make_rule(name: str, lr: float, max_step_m: float) -> StepRule:

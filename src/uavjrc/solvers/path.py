@@ -40,6 +40,7 @@ from ..result import SolveResult, summarise_violations
 from ..scenario import Scenario
 from .common import FbsOptions, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs
+from .fbs_objectives import FbsView
 
 Array = NDArray[np.float64]
 
@@ -314,9 +315,19 @@ class PathBaseline(IterativeSolver):
 
     # --- helpers ----------------------------------------------------------------------
     def _update_fbs(self, fbs: Array, uavs: Array) -> Array:
-        o = self.options
+        o, sc = self.options, self.scenario
+        view = FbsView(uavs, self.gamma, fbs, sc.targets, sc.rcs, sc.weights)
+        objective, tol = o.objective(view, self.params, self.channel)
         return optimise_fbs(
-            fbs, uavs, self.gamma, self.params, self.channel, max_steps=o.fbs_steps, tol=o.fbs_tol, rule=o.step_rule()
+            fbs,
+            uavs,
+            self.gamma,
+            self.params,
+            self.channel,
+            max_steps=o.fbs_steps,
+            tol=tol,
+            rule=o.step_rule(),
+            objective=objective,
         ).fbs
 
     def _record(self, uavs: Array, fbs: Array) -> None:

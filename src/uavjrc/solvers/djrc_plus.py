@@ -1,0 +1,476 @@
+"""DJRC+, a distributed planner that meets every UAV's rate wherever it can (docs/djrc_plus.md).
+
+It keeps DJRC's information model and machinery (start layout, neighbour
+sensing, the undo of simultaneous moves that end too close, the FBS ascent)
+and changes the two decisions:
+
+* **UAV best response** (:func:`best_response`). From its own state and the
+  FBS broadcast, each UAV solves its own small problem exactly: maximise its
+  radar SNR eta_m over its position and gamma subject to r_m >= R_min (times a
+  small margin) at the broadcast interference. For a fixed received power the
+  least gamma is ``a d_mh^2``, so the UAV maximises
+  ``(1 - a d_mh^2) / d_mn^4``: its optimum lies in the vertical plane through
+  its target and the FBS, either on the target-FBS line (closed form) or on
+  one of the height bounds d_g and H_FBS - d_h (one cubic, bisected). Every
+  UAV then transmits exactly the power R_min needs, so a satisfied UAV gives
+  its slack back to the radar and stops interfering more than it must.
+* **A feasibility-seeking FBS** (``fbs_objective="sensing"``, see
+  :mod:`uavjrc.solvers.fbs_objectives`): the FBS maximises the radar SNR the
+  UAVs would have at R_min, with a barrier that keeps each one inside its
+  radar range, instead of the sum rate.
+
+Every iteration: the FBS updates from what it measures, broadcasts, every UAV
+best-responds at once (a move that would end closer than d_g to a neighbour
+is shortened, then undone, as in DJRC). Row m of :func:`best_response`
+depends on row m, the broadcast and the neighbour sensing only, so the step is
+O(M) numpy plus k-d tree queries, with no loop over UAVs. The answer is the
+best feasible iterate (audited as every answer is).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field
+
+from .. import model
+from ..channel import ChannelModel
+from ..evaluation import FEASIBILITY_RTOL
+from ..params import Params
+from ..result import SolveResult
+from ..scenario import Scenario
+from . import register
+from .common import FbsOptions
+from .djrc import DJRC, Broadcast, NeighbourSensor, SwarmState, UavState, measure, undo_close_moves
+from .fbs import optimise_fbs
+from .fbs_objectives import FbsObjectiveName, FbsView, common_power_w
+
+Array = NDArray[np.float64]
+#: Bisection steps for the best position on a height bound (precision 2^-48 of the target-FBS distance).
+BISECTION_STEPS = 48
+#: Sensing rounds within one iteration for UAVs whose simultaneous move had to be undone.
+RETRY_ROUNDS = 3
+#: A move is pushed this fraction beyond d_g from the neighbour it would hit, against rounding.
+CLEARANCE_SLACK = 1e-6
+
+
+class DjrcPlusOptions(FbsOptions):
+    """DJRC+ options (defaults chosen here, see docs/djrc_plus.md)."""
+
+    max_iter: int = Field(200, ge=0, description="most outer iterations")
+    rate_margin: float = Field(1e-3, ge=0, lt=1, description="UAVs aim at SINR (1 + this) times the R_min SINR")
+    damping: float = Field(1.0, gt=0, le=1, description="share of the way to its best position a UAV moves")
+    settle_m: float = Field(0.01, gt=0, description="stop when no UAV and not the FBS moved more than this [m]")
+    fbs_starts: int = Field(
+        8, ge=0, description="FBS start candidates above the most central targets, besides eq. (15)'s centroid"
+    )
+    fbs_objective: FbsObjectiveName = Field(
+        "sensing", description="what the FBS maximises: sensing (default), sum_rate (P2), max_min_rate, least_power"
+    )
+    history: Literal["auto", "full", "totals"] = Field(
+        "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
+    )
+    progress: bool = Field(False, description="show a progress bar on a terminal (stderr)")
+
+
+@dataclass(frozen=True)
+class BestResponse:
+    """Outcome of :func:`best_response` (rows as in :class:`~uavjrc.solvers.djrc.UavState`).
+
+    ``position`` is where each UAV goes, ``gamma`` the power split it then
+    uses, ``target_position`` its unconstrained best position, ``need_w`` the
+    received power it aims at [W], ``short`` marks UAVs that cannot meet
+    R_min inside their radar range there.
+    """
+
+    position: Array
+    gamma: Array
+    target_position: Array
+    need_w: Array
+    moved: NDArray[np.bool_]
+    short: NDArray[np.bool_]
+
+
+class ProximitySensor(NeighbourSensor):
+    """DJRC's neighbour sensing, plus where the nearest sensed neighbour is."""
+
+    def __init__(self, positions: Array):
+        super().__init__(positions)
+        self._positions = positions
+
+    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+        """Distance [m] and position (M, 3) of the nearest other UAV within ``radius`` (inf / nan beyond)."""
+        if self._tree.n < 2:
+            return np.full(len(points), np.inf), np.full((len(points), 3), np.nan)
+        dist, idx = self._tree.query(points, k=2, distance_upper_bound=radius)
+        other = idx[:, 0] == owners
+        d = np.where(other, dist[:, 1], dist[:, 0])
+        k = np.where(other, idx[:, 1], idx[:, 0])
+        found = np.isfinite(d)
+        where = np.full((len(points), 3), np.nan)
+        where[found] = self._positions[k[found]]
+        return d, where
+
+
+# --- the UAV's own problem ----------------------------------------------------------------
+
+
+def _on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array) -> Array:
+    """Best horizontal offset x in [0, X] from the target at a given height (bisection).
+
+    Maximises ``(1 - a ((X - x)^2 + (Z - c)^2)) / (x^2 + c^2)^2``; its
+    derivative has the sign of ``a (X - x)(x^2 + c^2) - 2 x (1 - a ((X - x)^2 + e^2))``
+    (e = Z - c), positive at x = 0 and negative at x = X whenever gamma < 1
+    is possible below the FBS.
+    """
+    e2 = (z_fbs - height) ** 2
+    c2 = height**2
+
+    def slope_sign(x: Array) -> Array:
+        return a * (x_fbs - x) * (x * x + c2) - 2.0 * x * (1.0 - a * ((x_fbs - x) ** 2 + e2))
+
+    lo, hi = np.zeros_like(a), x_fbs.copy()
+    for _ in range(BISECTION_STEPS):  # bisection steps, every UAV at once
+        mid = 0.5 * (lo + hi)
+        up = slope_sign(mid) > 0
+        lo = np.where(up, mid, lo)
+        hi = np.where(up, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def _score(a: Array, x: Array, h: Array, x_fbs: Array, z_fbs: Array) -> Array:
+    """(1 - a d_mh^2) / d_mn^4 in the vertical plane (x along the target-FBS direction, h height)."""
+    return (1.0 - a * ((x_fbs - x) ** 2 + (z_fbs - h) ** 2)) / (x * x + h * h) ** 2
+
+
+def best_position(state: UavState, fbs: Array, a: Array, params: Params) -> Array:
+    """Each UAV's position maximising ``(1 - a d_mh^2) / d_mn^4`` at heights d_g .. H_FBS - d_h.
+
+    The unconstrained maximiser lies on the segment target-FBS at
+    ``s = (3 - sqrt(1 + 8 / b)) / 2`` of the way (b = a |L - T|^2); if that
+    point is outside the height range the optimum is on a height bound, on
+    the horizontal line towards the FBS. All candidates are scored, the best
+    kept.
+    """
+    ground = state.target
+    offset = fbs[:2] - ground
+    x_fbs = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        direction = np.where(x_fbs[:, None] > 0, offset / x_fbs[:, None], np.array([1.0, 0.0]))
+    z_fbs = np.full(len(a), float(fbs[2]))
+    low = np.full(len(a), params.d_g_m)
+    high = np.maximum(z_fbs - params.d_h_m, low)
+    xs, hs = [], []
+    for height in (low, high):  # two height bounds, each vectorised over UAVs
+        xs.append(_on_height(a, x_fbs, z_fbs, height))
+        hs.append(height)
+    b = a * (x_fbs**2 + z_fbs**2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s_line = np.where(b > 1.0, 0.5 * (3.0 - np.sqrt(1.0 + 8.0 / b)), 0.0)
+    xs.append(s_line * x_fbs)
+    hs.append(np.clip(s_line * z_fbs, low, high))
+    scores = np.stack([_score(a, x, h, x_fbs, z_fbs) for x, h in zip(xs, hs, strict=True)])
+    pick = np.argmax(scores, axis=0)
+    rows = np.arange(len(a))
+    x_best = np.stack(xs)[pick, rows]
+    h_best = np.stack(hs)[pick, rows]
+    return np.column_stack([ground + x_best[:, None] * direction, h_best])
+
+
+def _gamma_for(position: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel):
+    """Least gamma giving received power ``need_w`` at ``position``, capped by C1 and [0, 1]."""
+    gain = channel.gain(position - fbs, params)
+    gamma = need_w / (params.full_power_received_w * gain)
+    dist = model.target_distance(position, state.target)
+    # C1: (1 - gamma) K sigma p_t / d^4 >= eta_min  <=>  gamma <= 1 - eta_min d^4 / (K sigma p_t)
+    full = model.radar_snr(np.zeros(len(dist)), dist, state.rcs, params)
+    cap = np.clip(1.0 - params.snr_min / full, 0.0, 1.0)
+    return np.minimum(gamma, cap), gamma > cap * (1 + FEASIBILITY_RTOL)
+
+
+def best_response(
+    state: UavState,
+    broadcast: Broadcast,
+    sensor: ProximitySensor,
+    params: Params,
+    channel: ChannelModel,
+    rate_margin: float,
+    damping: float,
+) -> BestResponse:
+    """Every UAV's best response to the broadcast, row-wise (row m sees row m, the broadcast, its sensing).
+
+    The UAV aims at the received power ``Psi (1 + rate_margin) (I_m + N)``,
+    with I_m the broadcast total minus its own contribution; fits the channel
+    locally as ``h = kappa / d^2`` (exact for the paper's channel); moves
+    ``damping`` of the way to its best position -- pushed off the nearest
+    neighbour, or half way, or not at all, where the sensing finds another
+    UAV closer than d_g -- and takes the least gamma that gives that power
+    there with the true channel.
+    """
+    fbs = broadcast.fbs
+    gain_now = channel.gain(state.position - fbs, params)
+    received = state.gamma * params.full_power_received_w * gain_now
+    interference = np.maximum(broadcast.total_received_w - received, 0.0)
+    need = params.sinr_min * (1.0 + rate_margin) * (interference + params.comm_noise_w)
+    kappa = gain_now * model.row_norm(state.position - fbs) ** 2  # h * d^2: the local free-space constant
+    a = need / (params.full_power_received_w * kappa)
+    best = best_position(state, fbs, a, params)
+    position = _clear_move(state, state.position + damping * (best - state.position), sensor, params)
+    gamma, short = _gamma_for(position, fbs, need, state, params, channel)
+    moved = np.any(position != state.position, axis=1)
+    return BestResponse(position, gamma, best, need, moved, short)
+
+
+def _clear_move(state: UavState, wanted: Array, sensor: ProximitySensor, params: Params) -> Array:
+    """Where each UAV can go towards ``wanted`` keeping d_g from every sensed neighbour's current position."""
+    d_g = params.d_g_m
+    position = wanted.copy()
+    blocked = sensor.clearance(wanted, state.ids, d_g) < d_g
+    if not blocked.any():
+        return position
+    rows = np.flatnonzero(blocked)
+    _, neighbour = sensor.nearest(wanted[rows], state.ids[rows], d_g)
+    away = wanted[rows] - neighbour
+    norm = model.row_norm(away)[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        pushed = neighbour + away / norm * d_g * (1.0 + CLEARANCE_SLACK)
+    pushed = _in_bounds(pushed, state.position[rows, 2], params)
+    halfway = 0.5 * (state.position[rows] + wanted[rows])
+    choice = state.position[rows].copy()
+    free = np.zeros(len(rows), dtype=bool)
+    for candidate in (pushed, halfway):  # two fallbacks, each vectorised over the blocked UAVs
+        ok = ~free & np.all(np.isfinite(candidate), axis=1)
+        ok[ok] = sensor.clearance(candidate[ok], state.ids[rows][ok], d_g) >= d_g
+        choice[ok] = candidate[ok]
+        free |= ok
+    position[rows] = choice
+    return position
+
+
+def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
+    """Points clipped to the area; heights outside [d_g, current] reset to the current height."""
+    out = points.copy()
+    out[:, 0] = np.clip(out[:, 0], params.x_min_m, params.x_max_m)
+    out[:, 1] = np.clip(out[:, 1], params.y_min_m, params.y_max_m)
+    bad = (out[:, 2] < params.d_g_m) | (out[:, 2] > np.maximum(heights, params.d_g_m))
+    out[bad, 2] = heights[bad]
+    return out
+
+
+# --- where the FBS starts ----------------------------------------------------------------
+
+
+def predicted_snr(state: UavState, fbs: Array, params: Params, channel: ChannelModel) -> Array:
+    """Radar SNR every UAV would reach by its best response to an FBS at ``fbs``, all at the common power P*.
+
+    What the FBS can predict from the mission alone: with every received
+    power at P* (each UAV exactly at R_min), UAV m's best response is
+    :func:`best_position` with ``a = P* / (p_t g^T g_h^R kappa_m)``.
+    """
+    need = common_power_w(len(state.gamma), params)
+    kappa = channel.gain(state.position - fbs, params) * model.row_norm(state.position - fbs) ** 2
+    a = need / (params.full_power_received_w * kappa)
+    best = best_position(state, fbs, a, params)
+    gamma = need / (params.full_power_received_w * channel.gain(best - fbs, params))
+    return model.radar_snr(gamma, model.target_distance(best, state.target), state.rcs, params)
+
+
+def fbs_candidates(state: UavState, fbs: Array, count: int) -> Array:
+    """Eq. (15)'s start ``fbs`` and, at its height, the points above the ``count`` targets nearest it."""
+    order = np.argsort(model.row_norm(np.column_stack([state.target - fbs[:2], np.zeros(len(state.target))])))
+    hubs = np.column_stack([state.target[order[:count]], np.full(min(count, len(order)), fbs[2])])
+    return np.vstack([fbs[None, :], hubs])
+
+
+def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelModel, count: int) -> Array:
+    """The candidate FBS start whose predicted deployment has the most UAVs in radar range, then the best objective.
+
+    O(count M): a fixed number of candidates, each scored by :func:`predicted_snr`.
+    """
+    best, best_key = fbs, (-1, -np.inf)
+    for candidate in fbs_candidates(state, fbs, count):  # a fixed handful of candidates, each O(M)
+        snr = predicted_snr(state, candidate, params, channel)
+        key = (int(np.count_nonzero(snr >= params.snr_min)), float(state.weights() @ snr))
+        if key > best_key:
+            best, best_key = candidate, key
+    return best
+
+
+# --- the swarm ----------------------------------------------------------------------------
+
+
+def _rows(u: UavState, rows: NDArray[np.intp]) -> UavState:
+    """The UAVs ``rows`` only (their own rows of every array)."""
+    weight = None if u.weight is None else u.weight[rows]
+    return UavState(u.position[rows], u.gamma[rows], u.target[rows], u.rcs[rows], u.ids[rows], weight)
+
+
+def _retry(
+    u: UavState,
+    rows: NDArray[np.intp],
+    best: Array,
+    positions: Array,
+    fbs: Array,
+    need_w: Array,
+    params: Params,
+    channel: ChannelModel,
+    damping: float = 1.0,
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """A second sensing round for the UAVs ``rows`` whose simultaneous move was undone.
+
+    They sense the swarm where it now is and move towards the same best
+    positions (as in :func:`best_response`, row-wise).
+    """
+    mine = replace(_rows(u, rows), position=positions[rows])
+    sensor = ProximitySensor(positions)
+    where = _clear_move(mine, best, sensor, params)
+    gamma, short = _gamma_for(where, fbs, need_w, mine, params, channel)
+    return where, gamma, short
+
+
+@dataclass(frozen=True)
+class PlusStep:
+    """One DJRC+ iteration's outcome: the new state and how far things moved [m]."""
+
+    state: SwarmState
+    uav_move_m: float
+    fbs_move_m: float
+
+
+def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusStep:
+    """One DJRC+ iteration: FBS update from its measurements, broadcast, simultaneous best responses."""
+    u = state.uavs
+    view = FbsView(u.position, u.gamma, state.fbs, u.target, u.rcs, u.weights())
+    objective, tol = options.objective(view, params, channel)
+    # The UAVs answer the start first: the FBS's view of them is only first-order right once they sit at
+    # their best responses to where it is (then their own re-optimisation does not change the gradient).
+    fbs = optimise_fbs(
+        state.fbs,
+        u.position,
+        u.gamma,
+        params,
+        channel,
+        max_steps=options.fbs_steps if state.iteration > 0 else 0,
+        tol=tol,
+        rule=options.step_rule(),
+        trial_m=state.fbs_trial_m,
+        objective=objective,
+    )
+    moved_fbs = replace(state, fbs=fbs.fbs)
+    broadcast = measure(moved_fbs, params, channel)
+    reply = best_response(
+        u, broadcast, ProximitySensor(u.position), params, channel, options.rate_margin, options.damping
+    )
+    position, gamma, short = reply.position, reply.gamma, reply.short
+    undo = undo_close_moves(position, reply.moved, params.d_g_m)
+    for _ in range(RETRY_ROUNDS):  # a few sensing rounds for the UAVs whose move was undone
+        if not undo.any():
+            break
+        position = np.where(undo[:, None], u.position, position)
+        rows = np.flatnonzero(undo)
+        retry = _retry(u, rows, reply.target_position[rows], position, fbs.fbs, reply.need_w[rows], params, channel)
+        position[rows], gamma[rows], short[rows] = retry
+        undo = np.zeros(len(undo), dtype=bool)
+        undo[rows] = undo_close_moves(position, np.isin(np.arange(len(undo)), rows), params.d_g_m)[rows]
+    if undo.any():
+        rows = np.flatnonzero(undo)
+        position[rows] = u.position[rows]
+        gamma[rows], short[rows] = _gamma_for(
+            position[rows], fbs.fbs, reply.need_w[rows], _rows(u, rows), params, channel
+        )
+    moved = np.any(position != u.position, axis=1)
+    short_rows = np.flatnonzero(short)
+    new = SwarmState(
+        replace(u, position=position, gamma=gamma),
+        fbs.fbs,
+        state.iteration + 1,
+        len(short_rows),
+        tuple(int(k) for k in short_rows[:50]),
+        int(np.count_nonzero(moved)),
+        fbs.trial_m,
+    )
+    uav_move = float(np.max(model.row_norm(position - u.position))) if len(position) else 0.0
+    return PlusStep(new, uav_move, float(np.linalg.norm(fbs.fbs - state.fbs)))
+
+
+@register
+class DjrcPlus(DJRC):
+    """DJRC+: UAV best responses and a feasibility-seeking FBS (see the module notes).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    options : DjrcPlusOptions
+    channel : ChannelModel
+    """
+
+    name = "djrc+"
+    Options = DjrcPlusOptions
+    options: DjrcPlusOptions
+
+    def __init__(self, scenario: Scenario, options: DjrcPlusOptions, channel: ChannelModel):
+        super().__init__(scenario, options, channel)
+        self._best: tuple[float, SwarmState] | None = None
+
+    def setup(self) -> None:
+        """DJRC's start (positions, gamma = 0, eq. 15), then the FBS picks the best predicted start."""
+        super().setup()
+        assert self.state is not None
+        fbs = choose_start(self.state.uavs, self.state.fbs, self.params, self.channel, self.options.fbs_starts)
+        self.state = replace(self.state, fbs=fbs)
+
+    def next(self) -> None:
+        """One iteration, then stop at a settled feasible state, a settled infeasible one, or T_m."""
+        assert self.state is not None
+        if self.state.iteration >= self.options.max_iter:
+            self.status = "max_iter"
+            self.message = f"T_m = {self.options.max_iter} iterations reached before the swarm settled" + (
+                "; the best feasible iterate is returned" if self._best else f"; {self._unsatisfied()} UAVs below R_min"
+            )
+            return
+        step = plus_step(self.state, self.params, self.channel, self.options)
+        self.state = step.state
+        self._record()
+        self._keep_best()
+        if max(step.uav_move_m, step.fbs_move_m) < self.options.settle_m:
+            self._settled()
+
+    def _settled(self) -> None:
+        if self._best is not None:
+            self.status = "converged"
+            self.message = f"the swarm settled after {self.state.iteration} iterations; all constraints hold"
+        else:
+            self.status = "infeasible"
+            self.message = (
+                f"the swarm settled after {self.state.iteration} iterations with {self.state.n_stuck} UAVs that "
+                f"cannot meet R_min within their radar range (UAVs {list(self.state.stuck)[:10]}); "
+                "raise p_total_w, lower rate_min_bps, or spread the targets"
+            )
+
+    def _keep_best(self) -> None:
+        if not self._last.feasible:
+            return
+        u = self.state.uavs
+        snr = model.radar_snr(u.gamma, model.target_distance(u.position, u.target), u.rcs, self.params)
+        value = float(u.weights() @ snr)
+        if self._best is None or value > self._best[0]:
+            self._best = (value, self.state)
+
+    def result(self) -> SolveResult:
+        if self._best is not None:
+            self.state = self._best[1]
+        return super().result()
+
+
+__all__ = [
+    "BestResponse",
+    "DjrcPlus",
+    "DjrcPlusOptions",
+    "ProximitySensor",
+    "best_position",
+    "best_response",
+    "plus_step",
+]

@@ -1,0 +1,255 @@
+"""FBS objectives beyond P2, registered by name for the option ``fbs_objective``.
+
+Every objective is an :class:`~uavjrc.solvers.fbs.FbsObjective`: a smooth
+function of the FBS position, built from what the FBS knows when it places
+itself (:class:`FbsView`), with an exact O(M) gradient. They are maximised by
+the same projected ascent as P2 (:func:`~uavjrc.solvers.fbs.optimise_fbs`).
+
+``sum_rate``
+    P2, the paper's: R_t = sum_m r_m [bit/s]. It rewards the UAV under the
+    FBS, not the feasibility that problem P asks for.
+``max_min_rate``
+    A smooth max-min of the rate margins r_m / R_min (a soft minimum with
+    temperature :data:`SOFTMIN_TEMPERATURE`): it pulls the FBS towards the
+    UAV whose rate is lowest.
+``least_power``
+    Minus the mean power split the UAVs need for R_min when all of them
+    transmit the least common power that gives every one R_min (all received
+    powers equal, see :mod:`uavjrc.solvers.nlp`): for the paper's channel, the
+    FBS at the centroid of the UAVs.
+``sensing``
+    What problem P maximises, seen from the FBS: the weighted radar SNR the
+    UAVs would have at their positions if each transmitted exactly the comms
+    power R_min needs at the interference the FBS measures, plus a log
+    barrier that keeps every UAV inside its radar range (C1). This is the
+    feasibility-seeking objective of ``djrc+``.
+
+Information: the FBS hears each UAV's position (reported) and received power
+(measured); it knows the mission (targets, their RCS and weights), as eq. (15)
+already assumes when it starts above the target centroid.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import model
+from ..channel import ChannelModel
+from ..params import Params
+from .fbs import FbsObjective, SumRate
+
+Array = NDArray[np.float64]
+FbsObjectiveName = Literal["sum_rate", "max_min_rate", "least_power", "sensing"]
+#: Soft-min temperature of ``max_min_rate`` (per unit of rate margin r_m / R_min).
+SOFTMIN_TEMPERATURE = 4.0
+#: Weight of the C1 barrier of ``sensing`` relative to the (normalised) radar objective;
+#: the barrier costs at most about this share of the objective (the log-barrier duality gap).
+BARRIER_WEIGHT = 1e-3
+#: Below this radar slack eta_m / eta_min - 1 the log barrier continues as its quadratic
+#: Taylor expansion, so an infeasible UAV is pulled in smoothly instead of giving log(<0).
+BARRIER_KNEE = 1e-6
+#: ``fbs_tol`` is in bit/s/m for P2 (R_t is about 1e6 bit/s); the dimensionless objectives use
+#: ``fbs_tol`` times this, the same relative precision.
+DIMENSIONLESS_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class FbsView:
+    """What the FBS knows when it places itself; row m is UAV m.
+
+    Attributes
+    ----------
+    uavs : ndarray (M, 3)
+        Reported UAV positions [m].
+    gamma : ndarray (M,)
+        Power splits (the FBS infers them from the received power it measures).
+    fbs : ndarray (3,)
+        Where the FBS is now [m].
+    targets : ndarray (M, 2)
+        The mission's targets [m].
+    rcs : ndarray (M,)
+        Target RCS [m^2].
+    weights : ndarray (M,)
+        Objective weights (summing to one).
+    """
+
+    uavs: Array
+    gamma: Array
+    fbs: Array
+    targets: Array
+    rcs: Array
+    weights: Array
+
+
+def _full_power_unit(params: Params) -> float:
+    """p_t g^T g_h^R [W]: received power per unit channel gain at gamma = 1."""
+    return params.p_total_w * params.gain_uav_tx * params.gain_fbs_rx
+
+
+class MaxMinRate:
+    """Soft minimum of the rate margins r_m / R_min (dimensionless), maximised."""
+
+    def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
+        self.uavs = view.uavs
+        self.unit = model.comm_power(view.gamma, params) * params.gain_uav_tx * params.gain_fbs_rx
+        self.params = params
+        self.channel = channel
+        self.scale = params.bandwidth_comm_hz / math.log(2.0) / (params.rate_min_bps or 1.0)
+        self.evaluations = 0
+
+    def _margins(self, h: Array) -> tuple[Array, Array, float]:
+        s = self.unit * h
+        total = float(s.sum())
+        denom = total - s + self.params.comm_noise_w
+        return self.scale * np.log1p(s / denom), denom, total
+
+    def _softmin(self, margins: Array) -> tuple[float, Array]:
+        low = float(margins.min())
+        expo = np.exp(-SOFTMIN_TEMPERATURE * (margins - low))
+        return low - math.log(float(expo.sum())) / SOFTMIN_TEMPERATURE, expo / expo.sum()
+
+    def value(self, fbs: Array) -> float:
+        self.evaluations += 1
+        margins, _, _ = self._margins(self.channel.gain(self.uavs - fbs, self.params))
+        return self._softmin(margins)[0]
+
+    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+        self.evaluations += 1
+        h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs, self.params)
+        margins, denom, total = self._margins(h)
+        value, share = self._softmin(margins)
+        ds = -(self.unit[:, None] * dh_ddelta)  # d S_m / d L
+        dtotal = ds.sum(axis=0)
+        weight = share / denom
+        # r_m = scale [log(total + N) - log(denom_m)]: three O(M) reductions, as for P2.
+        grad = share.sum() * dtotal / (total + self.params.comm_noise_w) - dtotal * weight.sum() + weight @ ds
+        return value, self.scale * grad
+
+
+def common_power_w(m: int, params: Params) -> float:
+    """P* = Psi N / (1 - (M - 1) Psi) [W]: the equal received power that gives every UAV R_min.
+
+    When (M - 1) Psi >= 1 no such power exists; the noise-limited Psi N is returned
+    (only the shape of ``least_power`` matters then).
+    """
+    psi, noise = params.sinr_min, params.comm_noise_w
+    room = 1.0 - (m - 1) * psi
+    return psi * noise / room if room > 0 else psi * noise
+
+
+class LeastPower:
+    """Minus the mean gamma the UAVs need for R_min at the common received power P*."""
+
+    def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
+        self.uavs = view.uavs
+        self.need = common_power_w(len(view.uavs), params) / _full_power_unit(params)
+        self.params = params
+        self.channel = channel
+        self.evaluations = 0
+
+    def value(self, fbs: Array) -> float:
+        self.evaluations += 1
+        return -self.need * float(np.mean(1.0 / self.channel.gain(self.uavs - fbs, self.params)))
+
+    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+        self.evaluations += 1
+        h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs, self.params)
+        # d(1/h)/dL = dh/d delta / h^2 (delta = q - L).
+        grad = -self.need * np.mean(dh_ddelta / (h * h)[:, None], axis=0)
+        return -self.need * float(np.mean(1.0 / h)), grad
+
+
+def barrier(slack: Array) -> tuple[Array, Array]:
+    """log(slack) and its derivative, continued below :data:`BARRIER_KNEE` by the quadratic Taylor form."""
+    k = BARRIER_KNEE
+    below = slack < k
+    safe = np.where(below, k, slack)
+    dx = slack - k
+    value = np.where(below, math.log(k) + dx / k - dx * dx / (2 * k * k), np.log(safe))
+    slope = np.where(below, 1.0 / k - dx / (k * k), 1.0 / safe)
+    return value, slope
+
+
+class Sensing:
+    """Weighted radar SNR at the least comms power for R_min, with a C1 barrier (dimensionless).
+
+    UAV m keeps its position q_m and would transmit the received power
+    ``need_m = Psi (I_m + N)`` that R_min needs at the interference I_m the
+    FBS measures, so gamma_m(L) = need_m / (p_t g^T g_h^R h_m(L)) and
+    eta_m(L) = (1 - gamma_m(L)) p_t K sigma_m / d_mn^4. The value is
+    ``sum_m w_m eta_m(L) / F + (BARRIER_WEIGHT / M) sum_m B(eta_m(L) / eta_min - 1)``
+    with F = sum_m w_m p_t K sigma_m / d_mn^4 (the value at gamma = 0) and B the
+    extended log barrier of :func:`barrier`.
+    """
+
+    def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
+        received = model.received_power(view.gamma, channel.gain(view.uavs - view.fbs, params), params)
+        interference = received.sum() - received
+        self.uavs = view.uavs
+        self.need = params.sinr_min * (interference + params.comm_noise_w) / _full_power_unit(params)
+        dist = model.target_distance(view.uavs, view.targets)
+        self.full_snr = model.radar_snr(np.zeros(len(dist)), dist, view.rcs, params)  # eta at gamma = 0
+        self.weights = view.weights / float(np.sum(view.weights * self.full_snr))
+        self.barrier_weight = BARRIER_WEIGHT / len(dist)
+        self.snr_min = params.snr_min
+        self.params = params
+        self.channel = channel
+        self.evaluations = 0
+
+    def _value(self, h: Array) -> tuple[float, Array]:
+        snr = (1.0 - self.need / h) * self.full_snr
+        value, slope = barrier(snr / self.snr_min - 1.0)
+        total = float(self.weights @ snr + self.barrier_weight * value.sum())
+        return total, self.weights + self.barrier_weight * slope / self.snr_min  # d value / d eta_m
+
+    def value(self, fbs: Array) -> float:
+        self.evaluations += 1
+        return self._value(self.channel.gain(self.uavs - fbs, self.params))[0]
+
+    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+        self.evaluations += 1
+        h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs, self.params)
+        value, d_snr = self._value(h)
+        # eta_m = (1 - need_m / h_m) eta0_m, so d eta_m / dL = -eta0_m need_m / h_m^2 dh_m/d delta (delta = q - L).
+        d_snr_dl = -(self.full_snr * self.need / (h * h))[:, None] * dh_ddelta
+        return value, d_snr @ d_snr_dl
+
+
+Factory = Callable[[FbsView, Params, ChannelModel], FbsObjective]
+#: name -> (factory, factor from ``fbs_tol`` [bit/s/m] to the objective's gradient unit).
+OBJECTIVES: dict[str, tuple[Factory, Callable[[Params], float]]] = {
+    "sum_rate": (lambda v, p, c: SumRate(v.uavs, v.gamma, p, c), lambda p: 1.0),
+    "max_min_rate": (MaxMinRate, lambda p: 1.0 / (p.rate_min_bps or 1.0)),
+    "least_power": (LeastPower, lambda p: DIMENSIONLESS_TOL),
+    "sensing": (Sensing, lambda p: DIMENSIONLESS_TOL),
+}
+
+
+def make_objective(
+    name: str, view: FbsView, params: Params, channel: ChannelModel, tol: float
+) -> tuple[FbsObjective, float]:
+    """The objective registered as ``name`` for ``view``, and ``tol`` [bit/s/m] in its gradient unit."""
+    try:
+        factory, tol_factor = OBJECTIVES[name]
+    except KeyError:
+        raise ValueError(f"unknown fbs_objective {name!r}; choose one of {', '.join(OBJECTIVES)}") from None
+    return factory(view, params, channel), tol * tol_factor(params)
+
+
+__all__ = [
+    "OBJECTIVES",
+    "FbsObjectiveName",
+    "FbsView",
+    "LeastPower",
+    "MaxMinRate",
+    "Sensing",
+    "barrier",
+    "common_power_w",
+    "make_objective",
+]
