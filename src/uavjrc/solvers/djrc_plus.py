@@ -29,6 +29,7 @@ best feasible iterate (audited as every answer is).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Literal
 
@@ -45,8 +46,8 @@ from ..scenario import Scenario
 from . import register
 from .common import FbsOptions
 from .djrc import DJRC, Broadcast, NeighbourSensor, SwarmState, UavState, measure, undo_close_moves
-from .fbs import optimise_fbs
-from .fbs_objectives import FbsObjectiveName, FbsView, common_power_w
+from .fbs import FbsBounds, optimise_fbs
+from .fbs_objectives import DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, common_power_w
 
 Array = NDArray[np.float64]
 #: Bisection steps for the best position on a height bound (precision 2^-48 of the target-FBS distance).
@@ -67,6 +68,7 @@ class DjrcPlusOptions(FbsOptions):
     fbs_starts: int = Field(
         8, ge=0, description="FBS start candidates above the most central targets, besides eq. (15)'s centroid"
     )
+    fbs_start_steps: int = Field(20, ge=0, description="ascent steps of the predicted objective per FBS start")
     fbs_objective: FbsObjectiveName = Field(
         "sensing", description="what the FBS maximises: sensing (default), sum_rate (P2), max_min_rate, least_power"
     )
@@ -141,43 +143,30 @@ def _on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array) -> Array:
     return 0.5 * (lo + hi)
 
 
-def _score(a: Array, x: Array, h: Array, x_fbs: Array, z_fbs: Array) -> Array:
-    """(1 - a d_mh^2) / d_mn^4 in the vertical plane (x along the target-FBS direction, h height)."""
-    return (1.0 - a * ((x_fbs - x) ** 2 + (z_fbs - h) ** 2)) / (x * x + h * h) ** 2
-
-
 def best_position(state: UavState, fbs: Array, a: Array, params: Params) -> Array:
-    """Each UAV's position maximising ``(1 - a d_mh^2) / d_mn^4`` at heights d_g .. H_FBS - d_h.
+    """Each UAV's position maximising ``(1 - a d_mh^2) / d_mn^4`` at height d_g.
 
-    The unconstrained maximiser lies on the segment target-FBS at
-    ``s = (3 - sqrt(1 + 8 / b)) / 2`` of the way (b = a |L - T|^2); if that
-    point is outside the height range the optimum is on a height bound, on
-    the horizontal line towards the FBS. All candidates are scored, the best
-    kept.
+    UAVs fly at d_g, the lowest height the optimum allows (a higher UAV is
+    farther from its target and, because the FBS must fly d_h above the
+    highest UAV, lifts the FBS away from everyone). At a fixed height the
+    maximiser lies on the horizontal line from above the target towards
+    the FBS (both distances shrink towards it), where one cubic is bisected.
     """
-    ground = state.target
-    offset = fbs[:2] - ground
+    offset = fbs[:2] - state.target
     x_fbs = np.sqrt(np.einsum("ij,ij->i", offset, offset))
     with np.errstate(invalid="ignore", divide="ignore"):
         direction = np.where(x_fbs[:, None] > 0, offset / x_fbs[:, None], np.array([1.0, 0.0]))
-    z_fbs = np.full(len(a), float(fbs[2]))
-    low = np.full(len(a), params.d_g_m)
-    high = np.maximum(z_fbs - params.d_h_m, low)
-    xs, hs = [], []
-    for height in (low, high):  # two height bounds, each vectorised over UAVs
-        xs.append(_on_height(a, x_fbs, z_fbs, height))
-        hs.append(height)
-    b = a * (x_fbs**2 + z_fbs**2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s_line = np.where(b > 1.0, 0.5 * (3.0 - np.sqrt(1.0 + 8.0 / b)), 0.0)
-    xs.append(s_line * x_fbs)
-    hs.append(np.clip(s_line * z_fbs, low, high))
-    scores = np.stack([_score(a, x, h, x_fbs, z_fbs) for x, h in zip(xs, hs, strict=True)])
-    pick = np.argmax(scores, axis=0)
-    rows = np.arange(len(a))
-    x_best = np.stack(xs)[pick, rows]
-    h_best = np.stack(hs)[pick, rows]
-    return np.column_stack([ground + x_best[:, None] * direction, h_best])
+    height = np.full(len(a), params.d_g_m)
+    x = _on_height(a, x_fbs, np.full(len(a), float(fbs[2])), height)
+    return np.column_stack([state.target + x[:, None] * direction, height])
+
+
+def radar_score(
+    points: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel
+) -> Array:
+    """eta_m a UAV would have at ``points`` with the least gamma that gives received power ``need_w`` there."""
+    gamma = need_w / (params.full_power_received_w * channel.gain(points - fbs, params))
+    return model.radar_snr(gamma, model.target_distance(points, state.target), state.rcs, params)
 
 
 def _gamma_for(position: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel):
@@ -218,34 +207,56 @@ def best_response(
     kappa = gain_now * model.row_norm(state.position - fbs) ** 2  # h * d^2: the local free-space constant
     a = need / (params.full_power_received_w * kappa)
     best = best_position(state, fbs, a, params)
-    position = _clear_move(state, state.position + damping * (best - state.position), sensor, params)
+
+    def score(points: Array, rows: NDArray[np.intp]) -> Array:
+        return radar_score(points, fbs, need[rows], _rows(state, rows), params, channel)
+
+    position = _clear_move(state, state.position + damping * (best - state.position), sensor, params, score)
     gamma, short = _gamma_for(position, fbs, need, state, params, channel)
     moved = np.any(position != state.position, axis=1)
     return BestResponse(position, gamma, best, need, moved, short)
 
 
-def _clear_move(state: UavState, wanted: Array, sensor: ProximitySensor, params: Params) -> Array:
-    """Where each UAV can go towards ``wanted`` keeping d_g from every sensed neighbour's current position."""
+def _clear_move(
+    state: UavState,
+    wanted: Array,
+    sensor: ProximitySensor,
+    params: Params,
+    score: Callable[[Array, NDArray[np.intp]], Array],
+) -> Array:
+    """Where each UAV goes towards ``wanted`` keeping d_g from every sensed neighbour's current position.
+
+    A UAV whose wanted point is free goes there. A blocked one scores a
+    fixed set of alternatives -- pushed off its nearest neighbour, one or two
+    d_g along or across its way, half way, or staying -- with ``score(points,
+    rows)`` and takes the best free one (staying is always free: C3 holds now).
+    """
     d_g = params.d_g_m
     position = wanted.copy()
     blocked = sensor.clearance(wanted, state.ids, d_g) < d_g
     if not blocked.any():
         return position
     rows = np.flatnonzero(blocked)
-    _, neighbour = sensor.nearest(wanted[rows], state.ids[rows], d_g)
-    away = wanted[rows] - neighbour
-    norm = model.row_norm(away)[:, None]
+    here, goal, ids = state.position[rows], wanted[rows], state.ids[rows]
+    _, neighbour = sensor.nearest(goal, ids, d_g)
     with np.errstate(invalid="ignore", divide="ignore"):
-        pushed = neighbour + away / norm * d_g * (1.0 + CLEARANCE_SLACK)
-    pushed = _in_bounds(pushed, state.position[rows, 2], params)
-    halfway = 0.5 * (state.position[rows] + wanted[rows])
-    choice = state.position[rows].copy()
-    free = np.zeros(len(rows), dtype=bool)
-    for candidate in (pushed, halfway):  # two fallbacks, each vectorised over the blocked UAVs
-        ok = ~free & np.all(np.isfinite(candidate), axis=1)
-        ok[ok] = sensor.clearance(candidate[ok], state.ids[rows][ok], d_g) >= d_g
-        choice[ok] = candidate[ok]
-        free |= ok
+        away = (goal - neighbour) / model.row_norm(goal - neighbour)[:, None]
+        way = goal - here
+        way[:, 2] = 0.0
+        along = way / model.row_norm(way)[:, None]
+    across = np.column_stack([-along[:, 1], along[:, 0], np.zeros(len(rows))])
+    reach = d_g * (1.0 + CLEARANCE_SLACK)
+    options = [neighbour + reach * away, 0.5 * (here + goal)]
+    options += [goal + k * reach * d for k in (-2, -1, 1, 2) for d in (along, across)]
+    choice, best = here.copy(), score(here, rows)
+    for candidate in options:  # a fixed set of alternatives, each vectorised over the blocked UAVs
+        candidate = _in_bounds(candidate, here[:, 2], params)
+        ok = np.all(np.isfinite(candidate), axis=1)
+        value = np.full(len(rows), -np.inf)
+        value[ok] = score(candidate[ok], rows[ok])
+        ok &= value > best
+        ok[ok] = sensor.clearance(candidate[ok], ids[ok], d_g) >= d_g
+        choice[ok], best[ok] = candidate[ok], value[ok]
     position[rows] = choice
     return position
 
@@ -285,17 +296,65 @@ def fbs_candidates(state: UavState, fbs: Array, count: int) -> Array:
     return np.vstack([fbs[None, :], hubs])
 
 
-def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelModel, count: int) -> Array:
-    """The candidate FBS start whose predicted deployment has the most UAVs in radar range, then the best objective.
+class PredictedSensing:
+    """The ``sensing`` objective at the UAVs' predicted best responses: what the FBS expects to get.
 
-    O(count M): a fixed number of candidates, each scored by :func:`predicted_snr`.
+    For an FBS at L every UAV is placed where :func:`best_position` puts it
+    at the common power P*; the value is :class:`~uavjrc.solvers.fbs_objectives.Sensing`
+    there. Each UAV maximises its own radar SNR, so (envelope theorem) the
+    gradient is Sensing's gradient with the UAVs held at those positions.
     """
-    best, best_key = fbs, (-1, -np.inf)
-    for candidate in fbs_candidates(state, fbs, count):  # a fixed handful of candidates, each O(M)
-        snr = predicted_snr(state, candidate, params, channel)
-        key = (int(np.count_nonzero(snr >= params.snr_min)), float(state.weights() @ snr))
-        if key > best_key:
-            best, best_key = candidate, key
+
+    def __init__(self, state: UavState, fbs: Array, params: Params, channel: ChannelModel):
+        self.state = state
+        self.need_w = common_power_w(len(state.gamma), params)
+        kappa = channel.gain(state.position - fbs, params) * model.row_norm(state.position - fbs) ** 2
+        self.a = self.need_w / (params.full_power_received_w * kappa)
+        self.view = FbsView(state.position, state.gamma, fbs, state.target, state.rcs, state.weights())
+        dist = model.target_distance(state.position, state.target)
+        self.scale = float(self.view.weights @ model.radar_snr(np.zeros(len(dist)), dist, state.rcs, params))
+        self.params = params
+        self.channel = channel
+        self.evaluations = 0
+
+    def _at(self, fbs: Array) -> Sensing:
+        where = best_position(self.state, fbs, self.a, self.params)
+        return Sensing.at(where, self.need_w, self.view, self.params, self.channel, self.scale)
+
+    def value(self, fbs: Array) -> float:
+        self.evaluations += 1
+        return self._at(fbs).value(fbs)
+
+    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+        self.evaluations += 1
+        return self._at(fbs).value_and_grad(fbs)
+
+
+def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> Array:
+    """Where the FBS starts: the best of eq. (15)'s centroid and points above the most central targets.
+
+    Each candidate (at the lowest FBS height the UAVs' start allows) is
+    improved by a short ascent of :class:`PredictedSensing`; the one with
+    the highest predicted value wins. O(candidates x steps x M).
+    """
+    floor = FbsBounds.for_uavs(state.position, params).lo[2]
+    best, best_value = fbs, -np.inf
+    for candidate in fbs_candidates(state, fbs, options.fbs_starts):  # a fixed handful of candidates, each O(M)
+        candidate = np.array([candidate[0], candidate[1], floor])
+        objective = PredictedSensing(state, candidate, params, channel)
+        out = optimise_fbs(
+            candidate,
+            state.position,
+            state.gamma,
+            params,
+            channel,
+            max_steps=options.fbs_start_steps,
+            rule=options.step_rule(),
+            tol=options.fbs_tol * DIMENSIONLESS_TOL,
+            objective=objective,
+        )
+        if out.rate_total_bps > best_value:
+            best, best_value = out.fbs, out.rate_total_bps
     return best
 
 
@@ -317,7 +376,6 @@ def _retry(
     need_w: Array,
     params: Params,
     channel: ChannelModel,
-    damping: float = 1.0,
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
     """A second sensing round for the UAVs ``rows`` whose simultaneous move was undone.
 
@@ -326,7 +384,11 @@ def _retry(
     """
     mine = replace(_rows(u, rows), position=positions[rows])
     sensor = ProximitySensor(positions)
-    where = _clear_move(mine, best, sensor, params)
+
+    def score(points: Array, sub: NDArray[np.intp]) -> Array:
+        return radar_score(points, fbs, need_w[sub], _rows(mine, sub), params, channel)
+
+    where = _clear_move(mine, best, sensor, params, score)
     gamma, short = _gamma_for(where, fbs, need_w, mine, params, channel)
     return where, gamma, short
 
@@ -419,7 +481,7 @@ class DjrcPlus(DJRC):
         """DJRC's start (positions, gamma = 0, eq. 15), then the FBS picks the best predicted start."""
         super().setup()
         assert self.state is not None
-        fbs = choose_start(self.state.uavs, self.state.fbs, self.params, self.channel, self.options.fbs_starts)
+        fbs = choose_start(self.state.uavs, self.state.fbs, self.params, self.channel, self.options)
         self.state = replace(self.state, fbs=fbs)
 
     def next(self) -> None:

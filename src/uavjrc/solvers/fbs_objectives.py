@@ -190,12 +190,41 @@ class Sensing:
 
     def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
         received = model.received_power(view.gamma, channel.gain(view.uavs - view.fbs, params), params)
-        interference = received.sum() - received
-        self.uavs = view.uavs
-        self.need = params.sinr_min * (interference + params.comm_noise_w) / _full_power_unit(params)
-        dist = model.target_distance(view.uavs, view.targets)
-        self.full_snr = model.radar_snr(np.zeros(len(dist)), dist, view.rcs, params)  # eta at gamma = 0
-        self.weights = view.weights / float(np.sum(view.weights * self.full_snr))
+        need_w = params.sinr_min * (received.sum() - received + params.comm_noise_w)
+        self._setup(view.uavs, need_w, view.targets, view.rcs, view.weights, params, channel)
+
+    @classmethod
+    def at(
+        cls,
+        uavs: Array,
+        need_w: Array | float,
+        view: FbsView,
+        params: Params,
+        channel: ChannelModel,
+        scale: float | None = None,
+    ) -> Sensing:
+        """The objective for UAVs at ``uavs`` that need received power ``need_w`` [W] (``scale``: fixed F)."""
+        self = cls.__new__(cls)
+        self._setup(uavs, need_w, view.targets, view.rcs, view.weights, params, channel, scale)
+        return self
+
+    def _setup(
+        self,
+        uavs: Array,
+        need_w: Array | float,
+        targets: Array,
+        rcs: Array,
+        weights: Array,
+        params: Params,
+        channel: ChannelModel,
+        scale: float | None = None,
+    ) -> None:
+        self.uavs = uavs
+        self.need = np.asarray(need_w, dtype=float) / _full_power_unit(params)
+        dist = model.target_distance(uavs, targets)
+        self.full_snr = model.radar_snr(np.zeros(len(dist)), dist, rcs, params)  # eta at gamma = 0
+        self.scale = float(np.sum(weights * self.full_snr)) if scale is None else scale
+        self.weights = weights / self.scale
         self.barrier_weight = BARRIER_WEIGHT / len(dist)
         self.snr_min = params.snr_min
         self.params = params
