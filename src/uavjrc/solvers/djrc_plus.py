@@ -50,8 +50,6 @@ from .fbs import FbsBounds, optimise_fbs
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, common_power_w
 
 Array = NDArray[np.float64]
-#: Bisection steps for the best position on a height bound (precision 2^-48 of the target-FBS distance).
-BISECTION_STEPS = 48
 #: Sensing rounds within one iteration for UAVs whose simultaneous move had to be undone.
 RETRY_ROUNDS = 3
 #: A move is pushed this fraction beyond d_g from the neighbour it would hit, against rounding.
@@ -121,25 +119,37 @@ class ProximitySensor(NeighbourSensor):
 
 
 def _on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array) -> Array:
-    """Best horizontal offset x in [0, X] from the target at a given height (bisection).
+    """Best horizontal offset x in [0, X] from the target at height c (closed form).
 
-    Maximises ``(1 - a ((X - x)^2 + (Z - c)^2)) / (x^2 + c^2)^2``; its
-    derivative has the sign of ``a (X - x)(x^2 + c^2) - 2 x (1 - a ((X - x)^2 + e^2))``
-    (e = Z - c), positive at x = 0 and negative at x = X whenever gamma < 1
-    is possible below the FBS.
+    Maximises ``(1 - a ((X - x)^2 + e^2)) / (x^2 + c^2)^2`` (e = Z - c). The
+    derivative has the sign of ``a P(x)`` with the monic cubic
+    ``P = x^3 - 3 X x^2 + (2 X^2 + 2 e^2 - c^2 - 2 / a) x + X c^2``. P(0) > 0
+    and, whenever gamma < 1 is possible below the FBS (a e^2 < 1), P(X) < 0,
+    so P has three real roots (one below 0, one in (0, X), one above X) and
+    the maximiser is the middle one, from the trigonometric formula.
     """
     e2 = (z_fbs - height) ** 2
     c2 = height**2
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        linear = 2.0 * x_fbs**2 + 2.0 * e2 - c2 - 2.0 / a
+        # x = t + X turns P into t^3 + p t + q.
+        p = linear - 3.0 * x_fbs**2
+        q = -2.0 * x_fbs**3 + x_fbs * linear + x_fbs * c2
+        radius = 2.0 * np.sqrt(np.maximum(-p / 3.0, 0.0))
+        cosine = np.clip(1.5 * q / p * np.sqrt(-3.0 / p), -1.0, 1.0)
+        middle = radius * np.cos(np.arccos(cosine) / 3.0 - 2.0 * np.pi / 3.0) + x_fbs  # k = 1: the middle root
+    return np.clip(np.where((a > 0) & np.isfinite(middle), middle, 0.0), 0.0, x_fbs)
 
-    def slope_sign(x: Array) -> Array:
-        return a * (x_fbs - x) * (x * x + c2) - 2.0 * x * (1.0 - a * ((x_fbs - x) ** 2 + e2))
 
+def bisect_on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array, steps: int = 60) -> Array:
+    """The same maximiser as :func:`_on_height` by bisection on the sign of the derivative (a cross-check)."""
+    e2 = (z_fbs - height) ** 2
+    c2 = height**2
     lo, hi = np.zeros_like(a), x_fbs.copy()
-    for _ in range(BISECTION_STEPS):  # bisection steps, every UAV at once
+    for _ in range(steps):  # bisection steps, every UAV at once
         mid = 0.5 * (lo + hi)
-        up = slope_sign(mid) > 0
-        lo = np.where(up, mid, lo)
-        hi = np.where(up, hi, mid)
+        up = a * (x_fbs - mid) * (mid * mid + c2) - 2.0 * mid * (1.0 - a * ((x_fbs - mid) ** 2 + e2)) > 0
+        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
     return 0.5 * (lo + hi)
 
 
