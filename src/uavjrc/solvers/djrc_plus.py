@@ -66,6 +66,7 @@ class DjrcPlusOptions(FbsOptions):
     fbs_starts: int = Field(
         8, ge=0, description="FBS start candidates above the most central targets, besides eq. (15)'s centroid"
     )
+    fbs_polish: int = Field(4, ge=1, description="how many of the best-scored FBS starts are improved")
     fbs_start_steps: int = Field(20, ge=0, description="ascent steps of the predicted objective per FBS start")
     fbs_objective: FbsObjectiveName = Field(
         "sensing", description="what the FBS maximises: sensing (default), sum_rate (P2), max_min_rate, least_power"
@@ -343,17 +344,19 @@ class PredictedSensing:
 def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> Array:
     """Where the FBS starts: the best of eq. (15)'s centroid and points above the most central targets.
 
-    Each candidate (at the lowest FBS height the UAVs' start allows) is
-    improved by a short ascent of :class:`PredictedSensing`; the one with
-    the highest predicted value wins. O(candidates x steps x M).
+    Every candidate (at the lowest FBS height the UAVs' start allows) is
+    scored by :class:`PredictedSensing`; the ``fbs_polish`` best are improved
+    by a short ascent of it, and the highest predicted value wins.
+    O((candidates + polish x steps) M).
     """
     floor = FbsBounds.for_uavs(state.position, params).lo[2]
+    candidates = fbs_candidates(state, fbs, options.fbs_starts)
+    candidates[:, 2] = floor
+    scores = [PredictedSensing(state, c, params, channel).value(c) for c in candidates]  # a fixed handful
     best, best_value = fbs, -np.inf
-    for candidate in fbs_candidates(state, fbs, options.fbs_starts):  # a fixed handful of candidates, each O(M)
-        candidate = np.array([candidate[0], candidate[1], floor])
-        objective = PredictedSensing(state, candidate, params, channel)
+    for k in np.argsort(scores)[::-1][: options.fbs_polish]:  # the few most promising, each O(steps M)
         out = optimise_fbs(
-            candidate,
+            candidates[k],
             state.position,
             state.gamma,
             params,
@@ -361,7 +364,7 @@ def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelMo
             max_steps=options.fbs_start_steps,
             rule=options.step_rule(),
             tol=options.fbs_tol * DIMENSIONLESS_TOL,
-            objective=objective,
+            objective=PredictedSensing(state, candidates[k], params, channel),
         )
         if out.rate_total_bps > best_value:
             best, best_value = out.fbs, out.rate_total_bps

@@ -169,6 +169,8 @@ def barrier(slack: Array) -> tuple[Array, Array]:
     """log(slack) and its derivative, continued below :data:`BARRIER_KNEE` by the quadratic Taylor form."""
     k = BARRIER_KNEE
     below = slack < k
+    if not below.any():  # the common case, at a fraction of the cost
+        return np.log(slack), 1.0 / slack
     safe = np.where(below, k, slack)
     dx = slack - k
     value = np.where(below, math.log(k) + dx / k - dx * dx / (2 * k * k), np.log(safe))
