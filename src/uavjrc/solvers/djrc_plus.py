@@ -50,6 +50,8 @@ from .fbs import FbsBounds, optimise_fbs
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, common_power_w
 
 Array = NDArray[np.float64]
+#: Rounds of the smallest-enclosing-circle approximation of the FBS start candidates.
+ENCLOSING_ROUNDS = 64
 #: Sensing rounds within one iteration for UAVs whose simultaneous move had to be undone.
 RETRY_ROUNDS = 3
 #: A move is pushed this fraction beyond d_g from the neighbour it would hit, against rounding.
@@ -300,11 +302,32 @@ def predicted_snr(state: UavState, fbs: Array, params: Params, channel: ChannelM
     return model.radar_snr(gamma, model.target_distance(best, state.target), state.rcs, params)
 
 
+def enclosing_centre(points: Array, rounds: int = ENCLOSING_ROUNDS) -> Array:
+    """Approximate centre of the smallest circle around ``points`` (M, 2) [m] (Badoiu-Clarkson).
+
+    Each round steps 1/(k+1) of the way towards the farthest point: O(M) per
+    round, within about R / sqrt(rounds) of the true centre.
+    """
+    centre = points.mean(axis=0)
+    for k in range(1, rounds + 1):  # fixed rounds, each one O(M) reduction
+        far = points[np.argmax(np.einsum("ij,ij->i", points - centre, points - centre))]
+        centre = centre + (far - centre) / (k + 1)
+    return centre
+
+
 def fbs_candidates(state: UavState, fbs: Array, count: int) -> Array:
-    """Eq. (15)'s start ``fbs`` and, at its height, the points above the ``count`` targets nearest it."""
+    """FBS start candidates at the height of ``fbs``.
+
+    Eq. (15)'s centroid ``fbs``; the centre of the smallest circle around the
+    targets (where the farthest targets are equally far, the shape of the
+    optimum when radar range binds); and the points above the ``count``
+    targets nearest the centroid (the optimum often serves one target from
+    right above it).
+    """
     order = np.argsort(model.row_norm(np.column_stack([state.target - fbs[:2], np.zeros(len(state.target))])))
-    hubs = np.column_stack([state.target[order[:count]], np.full(min(count, len(order)), fbs[2])])
-    return np.vstack([fbs[None, :], hubs])
+    hubs = state.target[order[:count]]
+    ground = np.vstack([fbs[None, :2], enclosing_centre(state.target)[None, :], hubs])
+    return np.column_stack([ground, np.full(len(ground), fbs[2])])
 
 
 class PredictedSensing:
