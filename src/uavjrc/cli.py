@@ -221,7 +221,7 @@ def scenario_check(path: str, settings: tuple[str, ...]) -> None:
 
 @cli.command("solve")
 @click.argument("path", type=str)
-@click.option("--method", default="djrc", show_default=True, help="djrc, froc, orfc or optimal.")
+@click.option("--method", default="djrc", show_default=True, help="djrc, djrc+, froc, orfc or optimal.")
 @CHANNEL_OPTION
 @click.option("--out", type=click.Path(dir_okay=False), help="Result JSON to write.")
 @SET_OPTION
@@ -405,12 +405,15 @@ def _number_list(text: str | None, kind: type, option: str) -> list[Any] | None:
     default=None,
     help="Run the centralised optimum where N <= 10 (default: yes, but no with --quick).",
 )
-@click.option("--methods", default=None, help="Compared methods, comma-separated (default djrc,froc,orfc).")
+@click.option("--methods", default=None, help="Compared methods, comma-separated (default djrc,froc,orfc,djrc+).")
 @click.option("--targets", "targets_grid", default=None, help="Fig. 4 grid of N, comma-separated (default 2,4,...,20).")
 @click.option(
     "--powers", "powers_grid", default=None, help="Fig. 5 grid of p_t [W], comma-separated (default 5,...,50)."
 )
 @click.option("--fresh", is_flag=True, help="Discard the parts already in --out (other options or code) first.")
+@click.option(
+    "--only", default=None, help="Compute and write only these parts, comma-separated: fig2,fig3,fig4,fig5,noise."
+)
 def reproduce_cmd(
     out_dir: str,
     quick: bool,
@@ -422,8 +425,9 @@ def reproduce_cmd(
     targets_grid: str | None,
     powers_grid: str | None,
     fresh: bool,
+    only: str | None,
 ) -> None:
-    """Reproduce the paper's evaluation, figures 2 to 5 and a report, into a folder.
+    """Reproduce the paper's evaluation, figures 2 to 6 and a report, into a folder.
 
     A run that is interrupted (even killed) resumes where it stopped when
     started again with the same --out and options.
@@ -445,6 +449,7 @@ def reproduce_cmd(
         targets=_number_list(targets_grid, int, "--targets"),
         powers_w=_number_list(powers_grid, float, "--powers"),
         fresh=fresh,
+        only=_number_list(only, str, "--only"),
     )
     click.echo(summary)
 

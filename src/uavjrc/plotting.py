@@ -29,6 +29,7 @@ METHOD_STYLE: dict[str, dict[str, Any]] = {
     "djrc": {"color": "C0", "marker": "o", "label": "DJRC"},
     "froc": {"color": "C1", "marker": "s", "label": "FROC"},
     "orfc": {"color": "C2", "marker": "^", "label": "ORFC"},
+    "djrc+": {"color": "C3", "marker": "P", "label": "DJRC+"},
     "optimal": {"color": "k", "marker": "*", "label": "optimum", "linestyle": "--"},
 }
 _EXTRA_COLOURS = ("C4", "C5", "C6", "C8", "C9")
@@ -183,8 +184,9 @@ def sweep_figure(
     methods: Sequence[str],
     title: str = "",
     rate_min_bps: float | None = None,
+    log_x: bool = False,
 ) -> Figure:
-    """Figs. 4-5: mean eta_t [dB], mean R_t [Mbit/s] and feasible share along a sweep.
+    """Figs. 4-6: mean eta_t [dB], mean R_t [Mbit/s] and feasible share along a sweep.
 
     Solid lines with shaded 95 % confidence bands average over all layouts;
     dashed lines over each method's feasible layouts only; the third panel
@@ -205,11 +207,15 @@ def sweep_figure(
         Figure title.
     rate_min_bps : float, optional
         R_min [bit/s]; draws N R_min, the least sum rate of a layout where every UAV meets it.
+    log_x : bool
+        Logarithmic x axis (the noise sweep); error bars are then spread by a factor, not an offset.
     """
     fig = Figure(figsize=(14.0, 4.4), layout="constrained")
     ax_eta, ax_rate, ax_feas = fig.subplots(1, 3)
     grid = np.unique(table[x_column]).astype(float)
     dodge = 0.012 * (grid.max() - grid.min() if grid.size > 1 else 1.0)  # keep error bars apart
+    if log_x:
+        dodge = 0.0
     for i, method in enumerate(methods):
         style = method_style(method, i)
         everything = summarise(table, x_column, method, "all")
@@ -238,6 +244,8 @@ def sweep_figure(
     ax_feas.set_ylabel("layouts ending feasible [%]")
     ax_feas.set_ylim(-3, 103)
     for ax, tag in zip((ax_eta, ax_rate, ax_feas), "abc", strict=True):
+        if log_x:
+            ax.set_xscale("log")
         ax.set_xticks(grid)
         ax.set_xlabel(x_label)
         ax.grid(True, alpha=0.3)

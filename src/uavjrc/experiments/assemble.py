@@ -49,6 +49,18 @@ def sweep_rows(config: RunConfig, sweep: Sweep, done: dict[str, dict[str, Any]])
     return sorted(rows, key=lambda r: (order[r["method"]], point_index[(r["n_targets"], r["p_total_w"])], r["seed"]))
 
 
+def noise_rows(config: RunConfig, done: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """Every row of the noise sweep (Fig. 6), with its delta_0 [W/Hz], sorted by (method, level, seed)."""
+    rows = []
+    for level in config.noise_levels:
+        for seed in range(config.seeds):
+            task = config.noise_task(level, seed)
+            rows += [{**row, "noise_psd_w_per_hz": level} for row in task_rows(task, done[task.key])]
+    order = {m: i for i, m in enumerate(config.all_methods)}
+    level_index = {level: i for i, level in enumerate(config.noise_levels)}
+    return sorted(rows, key=lambda r: (order[r["method"]], level_index[r["noise_psd_w_per_hz"]], r["seed"]))
+
+
 def convergence_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
     """Per-iteration eta_t (linear and dB), R_t [bit/s] and satisfied UAVs of the convergence run."""
     hist = result["history"]

@@ -31,7 +31,13 @@ POWER_SWEEP_TARGETS = 10
 OPTIMAL_MAX_TARGETS = 10
 DEFAULT_SEEDS = 100
 QUICK_SEEDS = 10
-BASE_METHODS: tuple[str, ...] = ("djrc", "froc", "orfc")
+BASE_METHODS: tuple[str, ...] = ("djrc", "froc", "orfc", "djrc+")
+#: The noise sweep (Fig. 6): comms noise PSD delta_0 [W/Hz], Table I's value first, then 10 to 30 dB lower.
+NOISE_LEVELS: tuple[float, ...] = (0.5e-10, 0.5e-11, 0.5e-12, 0.5e-13)
+#: The noise sweep holds N at 10 and p_t at Table I's value.
+NOISE_N_TARGETS = 10
+#: What ``--only`` can choose; a run computes and writes only these parts.
+PARTS: tuple[str, ...] = ("fig2", "fig3", "fig4", "fig5", "noise")
 OPTIMAL = "optimal"
 #: The 3-target run of Figs. 2-3.
 CONVERGENCE_METHOD = "djrc"
@@ -53,6 +59,8 @@ class Sweep:
         Axis label with units.
     points : tuple of (int, float)
         The ``(n_targets, p_total_w [W])`` of each point.
+    values : tuple of float
+        The swept values in plotting order, when they are not N or p_t (the noise sweep).
     """
 
     name: str
@@ -60,6 +68,13 @@ class Sweep:
     x_column: str
     x_label: str
     points: tuple[tuple[int, float], ...]
+    values: tuple[float, ...] = ()
+
+    def x_values(self) -> list[float]:
+        """The value of ``x_column`` at every point, in plotting order."""
+        if self.values:
+            return list(self.values)
+        return [float(n if self.x_column == "n_targets" else p) for n, p in self.points]
 
     @property
     def figure_name(self) -> str:
@@ -81,17 +96,29 @@ class Task:
         Seed of :meth:`uavjrc.Scenario.random`.
     methods : tuple of str
         Methods to run, in the order their rows are stored.
+    noise_psd_w_per_hz : float, optional
+        delta_0 [W/Hz] if not Table I's (the noise sweep); ``None`` keeps the default.
     """
 
     n_targets: int
     p_total_w: float
     seed: int
     methods: tuple[str, ...]
+    noise_psd_w_per_hz: float | None = None
 
     @property
     def key(self) -> str:
-        """File-name-safe identity, e.g. ``n10-p30-s0007``."""
-        return f"n{self.n_targets:02d}-p{self.p_total_w:g}-s{self.seed:04d}"
+        """File-name-safe identity, e.g. ``n10-p30-s0007`` (``n10-p30-s0007-d5e-12`` off Table I's noise)."""
+        base = f"n{self.n_targets:02d}-p{self.p_total_w:g}-s{self.seed:04d}"
+        return base if self.noise_psd_w_per_hz is None else f"{base}-d{self.noise_psd_w_per_hz:g}"
+
+    @property
+    def scenario_params(self) -> dict[str, float]:
+        """The parameters this task sets on :meth:`uavjrc.Scenario.random`'s layout."""
+        params = {"p_total_w": self.p_total_w}
+        if self.noise_psd_w_per_hz is not None:
+            params["noise_psd_w_per_hz"] = self.noise_psd_w_per_hz
+        return params
 
     @property
     def cost(self) -> float:
@@ -103,13 +130,16 @@ class Task:
         return sum(0.003 * n**3 if m == OPTIMAL else 0.01 * n for m in self.methods)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        data = {
             "kind": "layout",
             "n_targets": self.n_targets,
             "p_total_w": self.p_total_w,
             "seed": self.seed,
             "methods": list(self.methods),
         }
+        if self.noise_psd_w_per_hz is not None:
+            data["noise_psd_w_per_hz"] = self.noise_psd_w_per_hz
+        return data
 
 
 @dataclass(frozen=True)
@@ -153,6 +183,12 @@ class RunConfig:
         N held fixed along Fig. 5.
     optimal_max_targets : int
         Largest N at which the optimum runs.
+    noise_levels : tuple of float
+        delta_0 grid of the noise sweep [W/Hz].
+    noise_n_targets : int
+        N held fixed along the noise sweep.
+    parts : tuple of str
+        Which of :data:`PARTS` the run computes and writes.
     """
 
     seeds: int
@@ -163,6 +199,9 @@ class RunConfig:
     powers_w: tuple[float, ...] = PAPER_POWERS_W
     power_n_targets: int = POWER_SWEEP_TARGETS
     optimal_max_targets: int = OPTIMAL_MAX_TARGETS
+    noise_levels: tuple[float, ...] = NOISE_LEVELS
+    noise_n_targets: int = NOISE_N_TARGETS
+    parts: tuple[str, ...] = PARTS
 
     @property
     def default_power_w(self) -> float:
@@ -193,14 +232,39 @@ class RunConfig:
             ),
         )
 
+    def noise_sweep(self) -> Sweep:
+        """Fig. 6: delta_0 swept at N = ``noise_n_targets`` and Table I's p_t."""
+        point = (self.noise_n_targets, self.default_power_w)
+        return Sweep(
+            "noise",
+            "fig6",
+            "noise_psd_w_per_hz",
+            "comms noise PSD $\\delta_0$ [W/Hz]",
+            tuple(point for _ in self.noise_levels),
+            tuple(self.noise_levels),
+        )
+
+    def chosen_sweeps(self) -> tuple[Sweep, ...]:
+        """The sweeps of Figs. 4-5 that :attr:`parts` asks for."""
+        return tuple(s for s in self.sweeps() if s.figure in self.parts)
+
+    def noise_task(self, level: float, seed: int) -> Task:
+        """The noise-sweep task at delta_0 = ``level`` [W/Hz]; at Table I's value it is Fig. 4's task."""
+        noise = None if level == Params().noise_psd_w_per_hz else level
+        return Task(self.noise_n_targets, self.default_power_w, seed, self.methods_at(self.noise_n_targets), noise)
+
     def tasks(self) -> list[Task]:
-        """Every (point, seed) task of both sweeps, each once, in a fixed order."""
-        points = sorted({pt for sweep in self.sweeps() for pt in sweep.points})
-        return [Task(n, p, s, self.methods_at(n)) for n, p in points for s in range(self.seeds)]
+        """Every (point, seed) task of the chosen sweeps, each once, in a fixed order."""
+        points = sorted({pt for sweep in self.chosen_sweeps() for pt in sweep.points})
+        tasks = [Task(n, p, s, self.methods_at(n)) for n, p in points for s in range(self.seeds)]
+        if "noise" in self.parts:
+            tasks += [self.noise_task(level, s) for level in self.noise_levels for s in range(self.seeds)]
+        return list({t.key: t for t in tasks}.values())
 
     def jobs(self) -> list[Job]:
-        """The convergence run followed by every sweep task."""
-        return [ConvergenceTask(), *self.tasks()]
+        """The convergence run (for Figs. 2-3) followed by every sweep task."""
+        convergence = [ConvergenceTask()] if {"fig2", "fig3"} & set(self.parts) else []
+        return [*convergence, *self.tasks()]
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
@@ -216,6 +280,7 @@ def make_config(
     targets: Sequence[int] | None = None,
     powers_w: Sequence[float] | None = None,
     power_n_targets: int = POWER_SWEEP_TARGETS,
+    only: Sequence[str] | None = None,
 ) -> RunConfig:
     """Resolve the user's choices into a :class:`RunConfig` (raises :class:`InputError`).
 
@@ -230,12 +295,18 @@ def make_config(
         means yes for a full run and no for ``quick``: the optimum alone
         would exceed the quick run's 60 s budget (see ``docs/reproduce.md``).
     methods : sequence of str, optional
-        The compared methods (default djrc, froc, orfc).
+        The compared methods (default djrc, froc, orfc, djrc+).
     targets, powers_w : sequence, optional
         Shrink or change the grids of Fig. 4 (N) and Fig. 5 (p_t [W]).
     power_n_targets : int
         N held fixed along Fig. 5 (the paper's 10).
+    only : sequence of str, optional
+        Compute and write only these of :data:`PARTS` (default: all).
     """
+    parts = tuple(dict.fromkeys(only)) if only is not None else PARTS
+    unknown = [part for part in parts if part not in PARTS]
+    if not parts or unknown:
+        raise InputError(f"choose among {', '.join(PARTS)}, got {', '.join(unknown) or 'nothing'}", "--only")
     n_seeds = seeds if seeds is not None else (QUICK_SEEDS if quick else DEFAULT_SEEDS)
     if n_seeds < 1:
         raise InputError(f"must be at least 1, got {n_seeds}", "--seeds")
@@ -251,4 +322,4 @@ def make_config(
     if isinstance(power_n_targets, bool) or not isinstance(power_n_targets, int) or power_n_targets < 1:
         raise InputError(f"must be a whole number >= 1, got {power_n_targets!r}", "power_n_targets")
     optimal = (not quick) if include_optimal is None else bool(include_optimal)
-    return RunConfig(n_seeds, bool(quick), optimal, names, grid_n, grid_p, power_n_targets)
+    return RunConfig(n_seeds, bool(quick), optimal, names, grid_n, grid_p, power_n_targets, parts=parts)

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from .definitions import OPTIMAL, RunConfig
-from .report import COMPARED, NAMES, Claim, SweepData
+from .report import COMPARED, NAMES, Claim, SweepData, point_verdicts, verdict_table
 from .stats import mean_ci, summarise
 from .table import Table
 
@@ -22,44 +22,77 @@ FIGURES = {
     "convergence": "fig3_convergence.png",
     "targets": "fig4_targets.png",
     "power": "fig5_power.png",
+    "noise": "fig6_noise.png",
 }
 MAX_LISTED = 12
 
 
 def render_report(
     config: RunConfig,
-    targets: SweepData,
-    power: SweepData,
+    targets: SweepData | None,
+    power: SweepData | None,
     claims: Sequence[Claim],
-    convergence: Sequence[dict[str, Any]],
-    convergence_info: dict[str, Any],
+    convergence: Sequence[dict[str, Any]] | None,
+    convergence_info: dict[str, Any] | None,
+    noise: SweepData | None = None,
 ) -> str:
-    """The whole report as Markdown.
+    """The whole report as Markdown; the parts a run did not compute (``None``) are left out.
 
     Parameters
     ----------
     config : RunConfig
         The run's configuration.
-    targets, power : SweepData
+    targets, power : SweepData or None
         Fig. 4 and Fig. 5 tables.
     claims : sequence of Claim
-        From :func:`~.report.evaluate_claims`.
-    convergence : sequence of dict
+        From :func:`~.report.evaluate_claims` (empty without both sweeps).
+    convergence : sequence of dict or None
         Rows of ``fig3.csv``.
-    convergence_info : dict
+    convergence_info : dict or None
         ``method``, ``status``, ``iterations``, ``feasible`` and ``message`` of the convergence run.
+    noise : SweepData, optional
+        The noise sweep (Fig. 6).
     """
-    parts = [
-        _header(config),
-        _verdicts(claims),
-        _conventions(),
-        _convergence(convergence, convergence_info),
-        _sweep_section(targets, "Fig. 4: number of targets", FIGURES["targets"]),
-        _sweep_section(power, "Fig. 5: power per UAV", FIGURES["power"]),
-    ]
-    if config.include_optimal:
-        parts.append(_gaps((targets, power)))
+    parts = [_header(config), _verdicts(claims), _conventions()]
+    if convergence is not None and convergence_info is not None:
+        parts.append(_convergence(convergence, convergence_info))
+    if targets is not None:
+        parts.append(_sweep_section(targets, "Fig. 4: number of targets", FIGURES["targets"]))
+    if power is not None:
+        parts.append(_sweep_section(power, "Fig. 5: power per UAV", FIGURES["power"]))
+    if noise is not None:
+        parts.append(_noise_section(noise))
+    sweeps = [s for s in (targets, power, noise) if s is not None]
+    if config.include_optimal and sweeps:
+        parts.append(_gaps(sweeps))
     return "\n\n".join(p.rstrip() for p in parts) + "\n"
+
+
+def _noise_section(data: SweepData) -> str:
+    """Fig. 6 and, per noise level, whether each comparison claim of the paper holds there."""
+    verdicts = point_verdicts(data)
+    levels = data.sweep.x_values()
+    lines = [
+        "## Fig. 6: noise sensitivity",
+        "",
+        "The paper's δ0 = 0.5e-10 W/Hz (B^c δ0 = 2 mW) is about 100 dB above thermal noise. The same layouts "
+        f"(N = {data.sweep.points[0][0]}, p_t = {data.sweep.points[0][1]:g} W) are solved at lower noise. Each "
+        "comparison claim is judged at each level alone, as at one point of Figs. 4–5 (all layouts and commonly "
+        "feasible ones). The trend claims need a sweep of N or p_t at each level and are judged at Table I's "
+        "noise only (above).",
+        "",
+        "| claim | " + " | ".join(f"δ0 = {x:g} W/Hz" for x in levels) + " |",
+        "|---|" + "---|" * len(levels),
+    ]
+    for statement, at in verdicts.items():
+        lines.append(f"| {statement} | " + " | ".join(f"**{at.get(x, '–')}**" for x in levels) + " |")
+    holds = {st: [x for x in levels if at.get(x) == "holds"] for st, at in verdicts.items()}
+    lines.append("")
+    for statement, xs in holds.items():
+        where = ", ".join(f"{x:g}" for x in xs) + " W/Hz" if xs else "no noise level of the sweep"
+        lines.append(f"- {statement}: holds at {where}.")
+    lines += ["", _sweep_section(data, "Fig. 6 numbers", FIGURES["noise"], heading=False)]
+    return "\n".join(lines)
 
 
 def _header(config: RunConfig) -> str:
@@ -84,14 +117,18 @@ def _header(config: RunConfig) -> str:
 
 
 def _verdicts(claims: Sequence[Claim]) -> str:
-    lines = ["## The paper's claims", "", "| claim | verdict |", "|---|---|"]
-    lines += [f"| {c.statement} | **{c.verdict}** |" for c in claims]
+    if not claims:
+        return "## The paper's claims\n\nNot judged in this run (it needs both Fig. 4 and Fig. 5)."
+    lines = ["## The paper's claims", "", verdict_table(claims)]
     for claim in claims:
         lines += ["", f"### {claim.statement}: {claim.verdict}", ""]
         for check in claim.checks:
-            tally = f"{check.passed}/{check.total}" if check.total else "no data"
-            tally += f"; {check.note}" if check.note else ""
-            lines.append(f"- {check.text}: **{check.verdict}** ({tally})")
+            if check.outcome is not None:
+                tally = check.note
+            else:
+                tally = f"{check.passed}/{check.total}" if check.total else "no data"
+                tally += f"; {check.note}" if check.note else ""
+            lines.append(f"- {check.text}: **{check.verdict}**" + (f" ({tally})" if tally else ""))
             lines += [f"  - {failure}" for failure in check.failures[:MAX_LISTED]]
             if len(check.failures) > MAX_LISTED:
                 lines.append(f"  - … and {len(check.failures) - MAX_LISTED} more")
@@ -147,11 +184,11 @@ def _cell(mean: float, half: float, scale: float = 1.0, digits: int = 2) -> str:
     return f"{mean / scale:.{digits}f} ± {half / scale:.{digits}f}"
 
 
-def _sweep_section(data: SweepData, title: str, figure: str) -> str:
+def _sweep_section(data: SweepData, title: str, figure: str, heading: bool = True) -> str:
     sweep, table = data.sweep, data.table
-    x_head = "N" if sweep.x_column == "n_targets" else "p_t [W]"
+    x_head = {"n_targets": "N", "p_total_w": "p_t [W]"}.get(sweep.x_column, "δ0 [W/Hz]")
     lines = [
-        f"## {title}",
+        f"## {title}" if heading else "",
         "",
         f"![{title}]({figure})",
         "",

@@ -21,17 +21,22 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy import stats as scipy_stats
 
 from .definitions import OPTIMAL, Sweep
-from .stats import Series, summarise
+from .stats import LEVEL, Series, common_feasible_mask, summarise
 from .table import Table
 
 COMPARED: tuple[str, ...] = ("djrc", "froc", "orfc")
-NAMES = {"djrc": "DJRC", "froc": "FROC", "orfc": "ORFC", OPTIMAL: "optimum"}
+NAMES = {"djrc": "DJRC", "froc": "FROC", "orfc": "ORFC", "djrc+": "DJRC+", OPTIMAL: "optimum"}
 HOLDS, PARTLY, FAILS, UNTESTED = "holds", "partly holds", "fails", "not evaluated"
+INCONCLUSIVE = "inconclusive"
+#: Significance level of the trend statistic (two-sided).
+ALPHA = 1.0 - LEVEL
+UP, DOWN, FLAT, MIXED = "up", "down", "flat within noise", "mixed"
 
 
 @dataclass(frozen=True)
@@ -55,9 +60,12 @@ class Check:
     total: int
     failures: tuple[str, ...] = ()
     note: str = ""
+    outcome: str | None = None
 
     @property
     def verdict(self) -> str:
+        if self.outcome is not None:
+            return self.outcome
         if self.total == 0:
             return UNTESTED
         return HOLDS if self.passed == self.total else FAILS if self.passed == 0 else PARTLY
@@ -75,7 +83,7 @@ class Claim:
         verdicts = {c.verdict for c in self.checks} - {UNTESTED}
         if not verdicts:
             return UNTESTED
-        return verdicts.pop() if verdicts in ({HOLDS}, {FAILS}) else PARTLY
+        return verdicts.pop() if len(verdicts) == 1 and verdicts != {PARTLY} else PARTLY
 
 
 @dataclass(frozen=True)
@@ -104,7 +112,11 @@ def _value(series: dict[str, Series], method: str, x: float, metric: str) -> flo
 
 
 def _x_name(sweep: Sweep, x: float) -> str:
-    return f"N = {x:g}" if sweep.x_column == "n_targets" else f"p_t = {x:g} W"
+    if sweep.x_column == "n_targets":
+        return f"N = {x:g}"
+    if sweep.x_column == "p_total_w":
+        return f"p_t = {x:g} W"
+    return f"δ0 = {x:g} W/Hz"
 
 
 def _fmt(metric: str, value: float) -> str:
@@ -155,7 +167,9 @@ def comparison_check(
             detail += "; no commonly feasible layout"
         failures.append(detail)
     note = f"commonly feasible layouts at {with_common} of {total} points" if total else ""
-    return Check(f"{text} ({data.sweep.figure_name})", passed, total, tuple(failures), note)
+    return Check(
+        f"{text} at {passed} of {total} points ({data.sweep.figure_name})", passed, total, tuple(failures), note
+    )
 
 
 def _n_layouts(series: dict[str, Series], method: str, x: float) -> int:
@@ -169,7 +183,7 @@ def _listing(means: dict[str, float], metric: str) -> str:
 
 
 def _points(data: SweepData) -> list[float]:
-    return [float(n if data.sweep.x_column == "n_targets" else p) for n, p in data.sweep.points]
+    return data.sweep.x_values()
 
 
 def rate_min_check(data: SweepData, method: str = "djrc") -> Check:
@@ -185,64 +199,188 @@ def rate_min_check(data: SweepData, method: str = "djrc") -> Check:
     )
     overall = float(np.mean(s.rate_ok_share)) if s.x.size else math.nan
     text = (
-        f"{NAMES[method]} meets R_min (every UAV) on every layout ({data.sweep.figure_name}; "
-        f"{100 * overall:.1f} % of layouts overall)"
+        f"{NAMES[method]} meets R_min (every UAV) on every layout at {int(ok.sum())} of {int(ok.size)} points "
+        f"({data.sweep.figure_name}; on {100 * overall:.1f} % of layouts overall)"
     )
     return Check(text, int(ok.sum()), int(ok.size), failures)
 
 
+@dataclass(frozen=True)
+class Trend:
+    """The trend of per-layout eta_t [dB] along a sweep.
+
+    Attributes
+    ----------
+    first, last : float
+        First and last swept value with at least two layouts.
+    change_db, low_db, high_db : float
+        End-to-end change of the mean eta_t [dB] and its Welch 95 % interval.
+    rho, p_value : float
+        Spearman rank correlation of (swept value, eta_t) over every layout, and its p-value.
+    n_samples : int
+        Layouts the correlation rests on.
+    """
+
+    first: float
+    last: float
+    change_db: float
+    low_db: float
+    high_db: float
+    rho: float
+    p_value: float
+    n_samples: int
+
+    @property
+    def direction(self) -> str:
+        """``up``, ``down``, ``flat within noise`` or ``mixed`` (see the module notes)."""
+        change_up, change_down = self.low_db > 0, self.high_db < 0
+        rank_sig = self.p_value < ALPHA
+        if change_up and rank_sig and self.rho > 0:
+            return UP
+        if change_down and rank_sig and self.rho < 0:
+            return DOWN
+        if not (change_up or change_down or rank_sig):
+            return FLAT
+        return MIXED
+
+    def finding(self, sweep: Sweep) -> str:
+        """The trend in words with its numbers, e.g. ``rises by 16.60 dB from N = 2 to N = 20 (...)``."""
+        verb = {UP: "rises", DOWN: "falls", FLAT: "stays flat within noise", MIXED: "changes"}[self.direction]
+        by = {
+            UP: f" by {abs(self.change_db):.2f} dB",
+            DOWN: f" by {abs(self.change_db):.2f} dB",
+            FLAT: f" ({self.change_db:+.2f} dB)",
+            MIXED: f" by {self.change_db:+.2f} dB, without a consistent trend,",
+        }[self.direction]
+        p = "p < 0.001" if self.p_value < 1e-3 else f"p = {self.p_value:.3f}"
+        return (
+            f"{verb}{by} from {_x_name(sweep, self.first)} to {_x_name(sweep, self.last)} "
+            f"(95 % CI {self.low_db:+.2f} to {self.high_db:+.2f} dB; Spearman ρ = {self.rho:+.2f}, {p}, "
+            f"{self.n_samples} layouts)"
+        )
+
+
+def trend_statistic(x: np.ndarray, eta_db: np.ndarray) -> Trend | None:
+    """The :class:`Trend` of samples ``eta_db`` [dB] at swept values ``x``; ``None`` with too few.
+
+    The end points are the first and last value with at least two samples;
+    the interval of the difference of their means is Welch's (unequal
+    variances), the rank correlation Spearman's over all samples.
+    """
+    x, eta_db = np.asarray(x, dtype=float), np.asarray(eta_db, dtype=float)
+    keep = np.isfinite(eta_db)
+    x, eta_db = x[keep], eta_db[keep]
+    values, counts = np.unique(x, return_counts=True)
+    ends = values[counts >= 2]
+    if ends.size < 2:
+        return None
+    a, b = eta_db[x == ends[0]], eta_db[x == ends[-1]]
+    change = float(b.mean() - a.mean())
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    se = math.sqrt(va + vb)
+    if se > 0:
+        dof = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+        half = float(scipy_stats.t.ppf(0.5 + LEVEL / 2, dof)) * se
+    else:
+        half = 0.0
+    if np.ptp(eta_db) > 0:
+        rho, p_value = scipy_stats.spearmanr(x, eta_db)
+        rho, p_value = float(rho), float(p_value)
+    else:
+        rho, p_value = 0.0, 1.0
+    return Trend(float(ends[0]), float(ends[-1]), change, change - half, change + half, rho, p_value, int(x.size))
+
+
+def _trend_samples(data: SweepData, method: str, basis: str) -> tuple[np.ndarray, np.ndarray]:
+    table, col = data.table, data.sweep.x_column
+    mine = table["method"] == method
+    if basis == "common":
+        mine &= common_feasible_mask(table, col, COMPARED)
+    return table[col][mine].astype(float), table["eta_total_db"][mine].astype(float)
+
+
 def trend_check(data: SweepData, method: str, falling: bool) -> Check:
-    """Does ``method``'s mean eta_t (all layouts) fall (or rise) at every step of the sweep?"""
-    s = _means(data, "all").get(method)
-    word = "falls" if falling else "rises"
-    text = f"{NAMES.get(method, method)}: mean η_t {word} at every step of {data.sweep.figure_name}"
-    if s is None or s.x.size < 2:
-        return Check(text, 0, 0)
-    steps = np.diff(s.eta_db)
-    good = steps < 0 if falling else steps > 0
-    failures = tuple(
-        f"{_x_name(data.sweep, a)} → {b:g}: {ea:.2f} → {eb:.2f} dB ({eb - ea:+.2f} dB)"
-        for a, b, ea, eb, ok in zip(s.x[:-1], s.x[1:], s.eta_db[:-1], s.eta_db[1:], good, strict=True)
-        if not ok
-    )
-    total_change = f"; {s.eta_db[0]:.2f} → {s.eta_db[-1]:.2f} dB end to end"
-    note = ""
+    """Does ``method``'s eta_t fall (or rise) along the sweep? Judged by :func:`trend_statistic`.
+
+    The check's text is the finding on all layouts; the note adds the
+    commonly feasible layouts and, along N, the trend of eta_t / N.
+    """
+    name = NAMES.get(method, method)
+    claimed, opposite = (DOWN, UP) if falling else (UP, DOWN)
+    everything = trend_statistic(*_trend_samples(data, method, "all"))
+    if everything is None:
+        return Check(f"{name}: too few layouts to judge a trend ({data.sweep.figure_name})", 0, 0)
+    common = trend_statistic(*_trend_samples(data, method, "common"))
+    text = f"{name}: mean η_t {everything.finding(data.sweep)} ({data.sweep.figure_name})"
+    notes = []
+    if common is None:
+        notes.append("too few commonly feasible layouts for a trend")
+    else:
+        notes.append(f"on commonly feasible layouts it {common.finding(data.sweep)}")
     if data.sweep.x_column == "n_targets":
         # eta_t is a sum over the N UAVs, so it can grow with N while each UAV's share falls.
-        per_uav = s.eta_db - 10.0 * np.log10(s.x)
-        note = f"per UAV, η_t/N goes {per_uav[0]:.2f} → {per_uav[-1]:.2f} dB"
-    return Check(text + total_change, int(good.sum()), int(good.size), failures, note)
+        x, eta = _trend_samples(data, method, "all")
+        per_uav = trend_statistic(x, eta - 10.0 * np.log10(x))
+        if per_uav is not None:
+            notes.append(f"per UAV, η_t/N {per_uav.finding(data.sweep)}")
+    agrees = everything.direction == claimed and (common is None or common.direction == claimed)
+    outcome = HOLDS if agrees else FAILS if everything.direction == opposite else INCONCLUSIVE
+    return Check(text, int(agrees), 1, (), "; ".join(notes), outcome)
+
+
+def comparison_claims(sweeps: Sequence[SweepData]) -> list[Claim]:
+    """The paper's three comparisons between methods, checked on each of ``sweeps``."""
+    d, f, o = COMPARED
+    return [
+        Claim(
+            "DJRC has the highest η_t while meeting R_min",
+            tuple(comparison_check(s, "DJRC has the highest mean η_t", "eta_db", _highest(d)) for s in sweeps)
+            + tuple(rate_min_check(s, d) for s in sweeps),
+        ),
+        Claim(
+            "FROC has the highest R_t and the lowest η_t",
+            tuple(comparison_check(s, "FROC has the highest mean R_t", "rate_bps", _highest(f)) for s in sweeps)
+            + tuple(comparison_check(s, "FROC has the lowest mean η_t", "eta_db", _lowest(f)) for s in sweeps),
+        ),
+        Claim(
+            "ORFC sits between FROC and DJRC",
+            tuple(comparison_check(s, "FROC < ORFC < DJRC in mean η_t", "eta_db", _between(o, f, d)) for s in sweeps)
+            + tuple(
+                comparison_check(s, "ORFC's mean R_t lies between the others'", "rate_bps", _inside(o)) for s in sweeps
+            ),
+        ),
+    ]
 
 
 def evaluate_claims(targets: SweepData, power: SweepData) -> list[Claim]:
     """The paper's five claims checked on the Fig. 4 (targets) and Fig. 5 (power) tables."""
-    both = (targets, power)
-    d, f, o = COMPARED
-    claims = [
-        Claim(
-            "DJRC has the highest η_t while meeting R_min",
-            tuple(comparison_check(s, "DJRC has the highest mean η_t", "eta_db", _highest(d)) for s in both)
-            + tuple(rate_min_check(s, d) for s in both),
-        ),
-        Claim(
-            "FROC has the highest R_t and the lowest η_t",
-            tuple(comparison_check(s, "FROC has the highest mean R_t", "rate_bps", _highest(f)) for s in both)
-            + tuple(comparison_check(s, "FROC has the lowest mean η_t", "eta_db", _lowest(f)) for s in both),
-        ),
-        Claim(
-            "ORFC sits between FROC and DJRC",
-            tuple(comparison_check(s, "FROC < ORFC < DJRC in mean η_t", "eta_db", _between(o, f, d)) for s in both)
-            + tuple(
-                comparison_check(s, "ORFC's mean R_t lies between the others'", "rate_bps", _inside(o)) for s in both
-            ),
-        ),
+    return [
+        *comparison_claims((targets, power)),
         Claim(
             "η_t falls as N grows",
             tuple(trend_check(targets, m, falling=True) for m in _trend_methods(targets)),
         ),
         Claim("η_t rises with p_t", tuple(trend_check(power, m, falling=False) for m in _trend_methods(power))),
     ]
-    return claims
+
+
+def point_verdicts(data: SweepData) -> dict[str, dict[float, str]]:
+    """Verdict of each comparison claim at each point of ``data`` alone (the noise sweep's section)."""
+    out: dict[str, dict[float, str]] = {}
+    for x in _points(data):
+        single = SweepData(replace(data.sweep, values=(x,)), data.table.where(data.table[data.sweep.x_column] == x))
+        for claim in comparison_claims((single,)):
+            out.setdefault(claim.statement, {})[x] = claim.verdict
+    return out
+
+
+def verdict_table(claims: Sequence[Claim]) -> str:
+    """The claims as a Markdown table: claim, verdict, and the findings behind it (also README's table)."""
+    lines = ["| claim | verdict | findings |", "|---|---|---|"]
+    for claim in claims:
+        findings = "; ".join(c.text.replace("|", "/") for c in claim.checks if c.verdict != UNTESTED)
+        lines.append(f"| {claim.statement} | **{claim.verdict}** | {findings} |")
+    return "\n".join(lines)
 
 
 def _trend_methods(data: SweepData) -> list[str]:

@@ -28,15 +28,16 @@ from .assemble import (
     TRAJECTORY_COLUMNS,
     convergence_result,
     convergence_rows,
+    noise_rows,
     sweep_rows,
     trajectory_rows,
 )
 from .definitions import POWER_SWEEP_TARGETS, Job, RunConfig, make_config
 from .engine import Engine, open_engine, progress_bar
 from .markdown import FIGURES, render_report
-from .report import Claim, SweepData, evaluate_claims
+from .report import Claim, SweepData, evaluate_claims, verdict_table
 from .storage import PART_FORMAT, RunStore, dumps, part_problem
-from .table import SWEEP_COLUMNS, Table, to_csv_text
+from .table import NOISE_COLUMNS, SWEEP_COLUMNS, Table, to_csv_text
 from .tasks import code_fingerprint, execute
 
 
@@ -54,6 +55,7 @@ def reproduce(
     power_n_targets: int = POWER_SWEEP_TARGETS,
     progress: bool | None = None,
     fresh: bool = False,
+    only: Sequence[str] | None = None,
 ) -> str:
     """Run (or resume) the evaluation of SPEC section 6 and write figures, tables and report.
 
@@ -81,6 +83,8 @@ def reproduce(
         Force the progress bar on or off (default: on when stderr is a terminal).
     fresh : bool
         Discard the parts already in ``out_dir`` (e.g. of another configuration or older code) and start again.
+    only : sequence of str, optional
+        Compute and write only these parts: ``fig2``, ``fig3``, ``fig4``, ``fig5``, ``noise`` (default: all).
 
     Returns
     -------
@@ -101,6 +105,7 @@ def reproduce(
         targets=targets,
         powers_w=powers_w,
         power_n_targets=power_n_targets,
+        only=only,
     )
     _check_methods(config)
     code = code_fingerprint()
@@ -170,40 +175,64 @@ def _compute(
 
 
 def write_outputs(root: Path, config: RunConfig, done: dict[str, dict[str, Any]]) -> list[Claim]:
-    """Write CSVs, figures and ``report.md`` from the stored answers; return the claims.
+    """Write the CSVs, figures and ``report.md`` of the chosen parts from the stored answers; return the claims.
 
     The report and figures are computed from the CSV text itself, so they
     follow from the files a reader can check.
     """
-    sweeps = []
-    for sweep in config.sweeps():
+    sweeps: dict[str, SweepData] = {}
+    for sweep in config.chosen_sweeps():
         text = to_csv_text(sweep_rows(config, sweep, done), SWEEP_COLUMNS)
         atomic_write_text(root / f"{sweep.figure}.csv", text)
-        sweeps.append(SweepData(sweep, Table.from_csv_text(text)))
-    targets, power = sweeps
-    result_dict = convergence_result(done)
-    conv_rows = convergence_rows(result_dict)
-    atomic_write_text(root / "fig3.csv", to_csv_text(conv_rows, CONVERGENCE_COLUMNS))
-    atomic_write_text(root / "fig2.csv", to_csv_text(trajectory_rows(result_dict), TRAJECTORY_COLUMNS))
-    _write_figures(root, config, SolveResult.from_dict(result_dict), targets, power)
-    claims = evaluate_claims(targets, power)
-    info = {k: result_dict[k] for k in ("method", "status", "iterations", "feasible", "message")}
-    info["n_uavs"] = len(result_dict["uavs"])
-    atomic_write_text(root / "report.md", render_report(config, targets, power, claims, conv_rows, info))
-    atomic_write_text(root / "timing.md", timing_report((targets, power)))
+        sweeps[sweep.name] = SweepData(sweep, Table.from_csv_text(text))
+    noise = None
+    if "noise" in config.parts:
+        text = to_csv_text(noise_rows(config, done), NOISE_COLUMNS)
+        atomic_write_text(root / "fig6.csv", text)
+        noise = SweepData(config.noise_sweep(), Table.from_csv_text(text, NOISE_COLUMNS))
+    conv, conv_rows, info = None, None, None
+    if {"fig2", "fig3"} & set(config.parts):
+        result_dict = convergence_result(done)
+        conv = SolveResult.from_dict(result_dict)
+        conv_rows = convergence_rows(result_dict)
+        if "fig3" in config.parts:
+            atomic_write_text(root / "fig3.csv", to_csv_text(conv_rows, CONVERGENCE_COLUMNS))
+        if "fig2" in config.parts:
+            atomic_write_text(root / "fig2.csv", to_csv_text(trajectory_rows(result_dict), TRAJECTORY_COLUMNS))
+        info = {k: result_dict[k] for k in ("method", "status", "iterations", "feasible", "message")}
+        info["n_uavs"] = len(result_dict["uavs"])
+    _write_figures(root, config, conv, [*sweeps.values(), *([noise] if noise else [])])
+    targets, power = sweeps.get("targets"), sweeps.get("power")
+    claims = evaluate_claims(targets, power) if targets and power else []
+    report = render_report(config, targets, power, claims, conv_rows, info, noise)
+    atomic_write_text(root / "report.md", report)
+    atomic_write_text(root / "timing.md", timing_report([*sweeps.values(), *([noise] if noise else [])]))
+    if claims:
+        atomic_write_text(root / "verdicts.md", verdict_table(claims) + "\n")
     return claims
 
 
-def _write_figures(root: Path, config: RunConfig, conv: SolveResult, targets: SweepData, power: SweepData) -> None:
-    figures = {
-        FIGURES["trajectories"]: plotting.trajectories_figure(conv),
-        FIGURES["convergence"]: plotting.convergence_figure(conv),
+def _write_figures(root: Path, config: RunConfig, conv: SolveResult | None, sweeps: Sequence[SweepData]) -> None:
+    figures = {}
+    if conv is not None and "fig2" in config.parts:
+        figures[FIGURES["trajectories"]] = plotting.trajectories_figure(conv)
+    if conv is not None and "fig3" in config.parts:
+        figures[FIGURES["convergence"]] = plotting.convergence_figure(conv)
+    titles = {
+        "targets": f"$p_t$ = {config.default_power_w:g} W",
+        "power": f"N = {config.power_n_targets}",
+        "noise": f"N = {config.noise_n_targets}, $p_t$ = {config.default_power_w:g} W",
     }
-    for data, title in ((targets, f"$p_t$ = {config.default_power_w:g} W"), (power, f"N = {config.power_n_targets}")):
-        name = FIGURES[data.sweep.name]
-        full_title = f"{data.sweep.figure_name}: {title}, {config.seeds} layouts per point"
-        figures[name] = plotting.sweep_figure(
-            data.table, data.sweep.x_column, data.sweep.x_label, config.all_methods, full_title, Params().rate_min_bps
+    for data in sweeps:
+        full_title = f"{data.sweep.figure_name}: {titles[data.sweep.name]}, {config.seeds} layouts per point"
+        figures[FIGURES[data.sweep.name]] = plotting.sweep_figure(
+            data.table,
+            data.sweep.x_column,
+            data.sweep.x_label,
+            config.all_methods,
+            full_title,
+            Params().rate_min_bps,
+            log_x=data.sweep.name == "noise",
         )
     for name, fig in figures.items():
         atomic_write_bytes(root / name, plotting.save_png(fig))
@@ -243,7 +272,7 @@ def _write_run_log(root: Path, config: RunConfig, session: dict[str, Any]) -> No
 
 def _summary(root: Path, config: RunConfig, session: dict[str, Any], claims: Sequence[Claim]) -> str:
     lines = [
-        f"wrote {root}/: report.md, {', '.join(FIGURES.values())}, fig2-5 CSVs",
+        f"wrote {root}/: report.md and the figures and CSVs of {', '.join(config.parts)}",
         f"{session['jobs']} jobs ({session['computed']} computed in {session['compute_s']:.1f} s on "
         f"{session['engine']}, {session['resumed']} resumed), {config.seeds} layouts per point",
     ]

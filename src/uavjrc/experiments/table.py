@@ -33,6 +33,8 @@ SWEEP_COLUMNS: dict[str, type] = {
     "gap_db": float,
     "elapsed_s": float,
 }
+#: Columns of ``fig6.csv`` (the noise sweep): those of the sweep tables plus delta_0 [W/Hz].
+NOISE_COLUMNS: dict[str, type] = {**SWEEP_COLUMNS, "noise_psd_w_per_hz": float}
 #: Columns that vary from run to run (wall-clock timing); everything else is reproducible bit for bit.
 TIMING_COLUMNS = ("elapsed_s",)
 

@@ -80,7 +80,7 @@ def method_row(result: SolveResult, elapsed_s: float) -> dict[str, Any]:
 def run_task(task: Task) -> dict[str, Any]:
     """Solve layout ``seed`` at the task's point with each of its methods (default options)."""
     base = Scenario.random(task.n_targets, task.seed)
-    scenario = base.with_params(p_total_w=task.p_total_w)
+    scenario = base.with_params(**task.scenario_params)
     rows = []
     for method in task.methods:
         start = time.perf_counter()
