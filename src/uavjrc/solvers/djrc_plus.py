@@ -65,6 +65,9 @@ class DjrcPlusOptions(FbsOptions):
     rate_margin: float = Field(1e-3, ge=0, lt=1, description="UAVs aim at SINR (1 + this) times the R_min SINR")
     damping: float = Field(1.0, gt=0, le=1, description="share of the way to its best position a UAV moves")
     settle_m: float = Field(0.01, gt=0, description="stop when no UAV and not the FBS moved more than this [m]")
+    fbs_start: Literal["predicted", "centroid"] = Field(
+        "predicted", description="FBS start: the best predicted candidate, or eq. (15)'s target centroid"
+    )
     fbs_starts: int = Field(
         8, ge=0, description="FBS start candidates above the most central targets, besides eq. (15)'s centroid"
     )
@@ -517,6 +520,8 @@ class DjrcPlus(DJRC):
         """DJRC's start (positions, gamma = 0, eq. 15), then the FBS picks the best predicted start."""
         super().setup()
         assert self.state is not None
+        if self.options.fbs_start == "centroid":
+            return
         fbs = choose_start(self.state.uavs, self.state.fbs, self.params, self.channel, self.options)
         self.state = replace(self.state, fbs=fbs)
 
