@@ -1,4 +1,4 @@
-"""DJRC cost per iteration and per UAV-iteration as the swarm grows.
+"""DJRC (or DJRC+) cost per iteration and per UAV-iteration as the swarm grows.
 
 Targets sit on a jittered grid (spacing 80 m, jitter +-10 m, so neighbours
 are at least 60 m apart) in a square area sized to fit them. Each size runs
@@ -8,7 +8,10 @@ times.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_djrc.py [--sizes 100 1000 10000 100000] [--iterations 40]
+    .venv/bin/python benchmarks/bench_djrc.py [--sizes 100 1000 10000 100000] [--iterations 40] [--method djrc+]
+
+DJRC+'s one-off FBS start (a fixed handful of candidates, O(M) each) is part of
+``setup()`` and not timed, like DJRC's start layout.
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ import numpy as np
 from uavjrc import Params, Scenario
 from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.solvers.djrc import DJRC, DjrcOptions
+from uavjrc.solvers.djrc_plus import DjrcPlus, DjrcPlusOptions
+
+SOLVERS = {"djrc": (DJRC, DjrcOptions), "djrc+": (DjrcPlus, DjrcPlusOptions)}
 
 SPACING_M = 80.0
 JITTER_M = 10.0
@@ -39,13 +45,12 @@ def grid_scenario(m: int, seed: int = 0) -> Scenario:
     return Scenario(xy, params, name=f"grid-{m}")
 
 
-def time_iterations(m: int, iterations: int, repeat: int) -> float:
-    """Best wall time of ``iterations`` DJRC iterations at M = m [s per iteration]."""
+def time_iterations(m: int, iterations: int, repeat: int, method: str = "djrc") -> float:
+    """Best wall time of ``iterations`` iterations of ``method`` at M = m [s per iteration]."""
     best = math.inf
+    cls, options = SOLVERS[method]
     for _ in range(repeat):
-        solver = DJRC(
-            grid_scenario(m), DjrcOptions(max_iter=iterations + 1, history="totals"), FixedProbabilityChannel()
-        )
+        solver = cls(grid_scenario(m), options(max_iter=iterations + 1, history="totals"), FixedProbabilityChannel())
         solver.setup()
         start = time.perf_counter()
         for _ in range(iterations):
@@ -60,10 +65,11 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000, 100000])
     parser.add_argument("--iterations", type=int, default=40)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--method", choices=sorted(SOLVERS), default="djrc")
     args = parser.parse_args()
     rows = []
     for m in args.sizes:
-        t = time_iterations(m, args.iterations, args.repeat)
+        t = time_iterations(m, args.iterations, args.repeat, args.method)
         rows.append((m, t))
         print(f"M = {m:>7}: {t * 1e3:9.3f} ms per iteration, {t / m * 1e6:7.3f} us per UAV-iteration", flush=True)
     sizes = np.array([r[0] for r in rows], dtype=float)

@@ -223,12 +223,20 @@ def best_response(
     kappa = gain_now * model.row_norm(state.position - fbs) ** 2  # h * d^2: the local free-space constant
     a = need / (params.full_power_received_w * kappa)
     best = best_position(state, fbs, a, params)
+    # Hopeless: the best position lies beyond even the full-power radar range (C1 cannot hold there for
+    # any gamma). Such a UAV holds, radar at full power, instead of chasing the FBS (and crowding every
+    # other hopeless UAV onto the ring around it where R_min is reachable).
+    reach = model.radar_range(np.zeros(len(a)), state.rcs, params)
+    hopeless = model.target_distance(best, state.target) > reach
+    best[hopeless] = state.position[hopeless]
 
     def score(points: Array, rows: NDArray[np.intp]) -> Array:
         return radar_score(points, fbs, need[rows], _rows(state, rows), params, channel)
 
     position = _clear_move(state, state.position + damping * (best - state.position), sensor, params, score)
     gamma, short = _gamma_for(position, fbs, need, state, params, channel)
+    gamma[hopeless] = 0.0
+    short |= hopeless
     moved = np.any(position != state.position, axis=1)
     return BestResponse(position, gamma, best, need, moved, short)
 
