@@ -101,24 +101,52 @@ class BestResponse:
 
 
 class ProximitySensor(NeighbourSensor):
-    """DJRC's neighbour sensing, plus where the nearest sensed neighbour is."""
+    """DJRC's neighbour sensing, plus where the nearest sensed neighbour is.
 
-    def __init__(self, positions: Array):
+    ``ids`` names the UAV at each of ``positions`` (default: its row), so a
+    sensor may hold part of the swarm.
+    """
+
+    def __init__(self, positions: Array, ids: NDArray[np.intp] | None = None):
         super().__init__(positions)
         self._positions = positions
+        self._ids = np.arange(len(positions)) if ids is None else ids
+
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        return self.nearest(points, owners, radius)[0]
 
     def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
         """Distance [m] and position (M, 3) of the nearest other UAV within ``radius`` (inf / nan beyond)."""
-        if self._tree.n < 2:
-            return np.full(len(points), np.inf), np.full((len(points), 3), np.nan)
-        dist, idx = self._tree.query(points, k=2, distance_upper_bound=radius)
-        other = idx[:, 0] == owners
-        d = np.where(other, dist[:, 1], dist[:, 0])
-        k = np.where(other, idx[:, 1], idx[:, 0])
-        found = np.isfinite(d)
         where = np.full((len(points), 3), np.nan)
-        where[found] = self._positions[k[found]]
+        if self._tree.n == 0 or len(points) == 0:
+            return np.full(len(points), np.inf), where
+        dist, idx = self._tree.query(points, k=min(2, self._tree.n), distance_upper_bound=radius)
+        dist, idx = dist.reshape(len(points), -1), idx.reshape(len(points), -1)
+        found = np.isfinite(dist)
+        who = np.where(found, self._ids[np.minimum(idx, self._tree.n - 1)], -1)
+        mine = who == owners[:, None]
+        dist = np.where(mine, np.inf, dist)
+        pick = np.argmin(dist, axis=1)
+        rows = np.arange(len(points))
+        d = dist[rows, pick]
+        hit = np.isfinite(d)
+        where[hit] = self._positions[np.minimum(idx[rows, pick], self._tree.n - 1)[hit]]
         return d, where
+
+
+class UnionSensor:
+    """Sensing of two groups of UAVs at once (the nearest neighbour in either)."""
+
+    def __init__(self, first: ProximitySensor, second: ProximitySensor):
+        self.sensors = (first, second)
+
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        return self.nearest(points, owners, radius)[0]
+
+    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+        (d1, w1), (d2, w2) = (s.nearest(points, owners, radius) for s in self.sensors)
+        second = d2 < d1
+        return np.where(second, d2, d1), np.where(second[:, None], w2, w1)
 
 
 # --- the UAV's own problem ----------------------------------------------------------------
@@ -257,7 +285,8 @@ def _clear_move(
     """
     d_g = params.d_g_m
     position = wanted.copy()
-    blocked = sensor.clearance(wanted, state.ids, d_g) < d_g
+    blocked = np.any(wanted != state.position, axis=1)  # a UAV that stays is clear: C3 holds now
+    blocked[blocked] = sensor.clearance(wanted[blocked], state.ids[blocked], d_g) < d_g
     if not blocked.any():
         return position
     rows = np.flatnonzero(blocked)
@@ -419,6 +448,8 @@ def _retry(
     rows: NDArray[np.intp],
     best: Array,
     positions: Array,
+    moved: NDArray[np.bool_],
+    sensor: ProximitySensor,
     fbs: Array,
     need_w: Array,
     params: Params,
@@ -426,16 +457,19 @@ def _retry(
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
     """A second sensing round for the UAVs ``rows`` whose simultaneous move was undone.
 
-    They sense the swarm where it now is and move towards the same best
-    positions (as in :func:`best_response`, row-wise).
+    They sense the swarm where it now is -- the UAVs that stayed, through
+    the iteration's ``sensor`` (which also still shows where the movers were:
+    a conservative reading), and the movers at their new positions -- and
+    move towards the same best positions (as in :func:`best_response`, row-wise).
     """
     mine = replace(_rows(u, rows), position=positions[rows])
-    sensor = ProximitySensor(positions)
+    movers = np.flatnonzero(moved)
+    around = UnionSensor(sensor, ProximitySensor(positions[movers], u.ids[movers]))
 
     def score(points: Array, sub: NDArray[np.intp]) -> Array:
         return radar_score(points, fbs, need_w[sub], _rows(mine, sub), params, channel)
 
-    where = _clear_move(mine, best, sensor, params, score)
+    where = _clear_move(mine, best, around, params, score)
     gamma, short = _gamma_for(where, fbs, need_w, mine, params, channel)
     return where, gamma, short
 
@@ -470,9 +504,8 @@ def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options:
     )
     moved_fbs = replace(state, fbs=fbs.fbs)
     broadcast = measure(moved_fbs, params, channel)
-    reply = best_response(
-        u, broadcast, ProximitySensor(u.position), params, channel, options.rate_margin, options.damping
-    )
+    sensor = ProximitySensor(u.position)
+    reply = best_response(u, broadcast, sensor, params, channel, options.rate_margin, options.damping)
     position, gamma, short = reply.position, reply.gamma, reply.short
     undo = undo_close_moves(position, reply.moved, params.d_g_m)
     for _ in range(RETRY_ROUNDS):  # a few sensing rounds for the UAVs whose move was undone
@@ -480,7 +513,10 @@ def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options:
             break
         position = np.where(undo[:, None], u.position, position)
         rows = np.flatnonzero(undo)
-        retry = _retry(u, rows, reply.target_position[rows], position, fbs.fbs, reply.need_w[rows], params, channel)
+        moved = reply.moved & ~undo
+        retry = _retry(
+            u, rows, reply.target_position[rows], position, moved, sensor, fbs.fbs, reply.need_w[rows], params, channel
+        )
         position[rows], gamma[rows], short[rows] = retry
         undo = np.zeros(len(undo), dtype=bool)
         undo[rows] = undo_close_moves(position, np.isin(np.arange(len(undo)), rows), params.d_g_m)[rows]
