@@ -65,6 +65,8 @@ class DjrcPlusOptions(FbsOptions):
     rate_margin: float = Field(1e-3, ge=0, lt=1, description="UAVs aim at SINR (1 + this) times the R_min SINR")
     damping: float = Field(1.0, gt=0, le=1, description="share of the way to its best position a UAV moves")
     settle_m: float = Field(0.01, gt=0, description="stop when no UAV and not the FBS moved more than this [m]")
+    patience: int = Field(10, ge=1, description="stop when the best feasible objective has not risen for this long")
+    stall_rtol: float = Field(1e-6, ge=0, description="a rise smaller than this share does not count")
     fbs_start: Literal["predicted", "centroid"] = Field(
         "predicted", description="FBS start: the best predicted candidate, or eq. (15)'s target centroid"
     )
@@ -559,6 +561,8 @@ class DjrcPlus(DJRC):
     def __init__(self, scenario: Scenario, options: DjrcPlusOptions, channel: ChannelModel):
         super().__init__(scenario, options, channel)
         self._best: tuple[float, SwarmState] | None = None
+        self._improved_at = 0
+        self._most_satisfied = (-1, 0)
 
     def setup(self) -> None:
         """DJRC's start (positions, gamma = 0, eq. 15), then the FBS picks the best predicted start."""
@@ -570,7 +574,7 @@ class DjrcPlus(DJRC):
         self.state = replace(self.state, fbs=fbs)
 
     def next(self) -> None:
-        """One iteration, then stop at a settled feasible state, a settled infeasible one, or T_m."""
+        """One iteration, then stop when the swarm settles or stalls (feasible or not), or at T_m."""
         assert self.state is not None
         if self.state.iteration >= self.options.max_iter:
             self.status = "max_iter"
@@ -582,13 +586,25 @@ class DjrcPlus(DJRC):
         self.state = step.state
         self._record()
         self._keep_best()
-        if max(step.uav_move_m, step.fbs_move_m) < self.options.settle_m:
+        if max(step.uav_move_m, step.fbs_move_m) < self.options.settle_m or self._stalled():
             self._settled()
+
+    def _stalled(self) -> bool:
+        """No better feasible iterate (by more than ``stall_rtol``) for ``patience`` iterations; without
+        one, no more UAVs meeting R_min for three times as long."""
+        it, o = self.state.iteration, self.options
+        if self._best is not None:
+            return it - self._improved_at >= o.patience
+        if self._last.n_satisfied > self._most_satisfied[0]:
+            self._most_satisfied = (self._last.n_satisfied, it)
+        return it - self._most_satisfied[1] >= 3 * o.patience
 
     def _settled(self) -> None:
         if self._best is not None:
             self.status = "converged"
-            self.message = f"the swarm settled after {self.state.iteration} iterations; all constraints hold"
+            self.message = (
+                f"the swarm settled after {self.state.iteration} iterations; the best feasible iterate is returned"
+            )
         else:
             self.status = "infeasible"
             self.message = (
@@ -603,6 +619,8 @@ class DjrcPlus(DJRC):
         u = self.state.uavs
         snr = model.radar_snr(u.gamma, model.target_distance(u.position, u.target), u.rcs, self.params)
         value = float(u.weights() @ snr)
+        if self._best is None or value > self._best[0] * (1.0 + self.options.stall_rtol):
+            self._improved_at = self.state.iteration
         if self._best is None or value > self._best[0]:
             self._best = (value, self.state)
 
