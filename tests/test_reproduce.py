@@ -32,7 +32,14 @@ from uavjrc.experiments.tasks import code_fingerprint, execute
 #: The compared methods that are installed (DJRC always; FROC/ORFC once they exist).
 METHODS = [m for m in ("djrc", "froc", "orfc") if m in methods()]
 #: A tiny grid: 2 + 2 points, 2 seeds, N = 4 on the power sweep to keep it fast.
-SMALL = {"seeds": 2, "methods": METHODS, "targets": [2, 4], "powers_w": [20.0, 30.0], "power_n_targets": 4}
+SMALL = {
+    "seeds": 2,
+    "methods": METHODS,
+    "targets": [2, 4],
+    "powers_w": [20.0, 30.0],
+    "power_n_targets": 4,
+    "only": ["fig2", "fig3", "fig4", "fig5"],  # the noise sweep (N = 10) has its own test
+}
 OUTPUTS = (
     "fig2_trajectories.png",
     "fig3_convergence.png",
@@ -140,6 +147,7 @@ def test_with_the_optimum_gaps_are_filled(tmp_path: Path) -> None:
         targets=[2],
         powers_w=[30.0],
         power_n_targets=2,
+        only=["fig2", "fig3", "fig4", "fig5"],
     )
     table = Table.from_csv_text((tmp_path / "fig4.csv").read_text())
     assert "optimal" in table.methods()
