@@ -220,3 +220,10 @@ def test_predicted_value_matches_the_run_it_predicts():
     predicted = PredictedSensing(solver.state.uavs, result.fbs, P, CHANNEL)
     where = best_position(solver.state.uavs, result.fbs, predicted.a, P)
     assert np.median(np.linalg.norm(where - result.uavs, axis=1)) < 1.0
+
+
+def test_does_not_stop_before_the_powers_settle():
+    # At delta_0 = 0.5e-13 every UAV's best position is its start, so positions settle at once; the
+    # powers still have to absorb the interference (seed 3 stopped after 1 iteration at 98.6 % of R_min).
+    result = solve(Scenario.random(10, 3).with_params(noise_psd_w_per_hz=0.5e-13), "djrc+")
+    assert result.feasible and result.iterations > 1

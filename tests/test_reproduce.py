@@ -286,8 +286,8 @@ def test_config_defaults_and_grid() -> None:
     assert make_config(quick=True, seeds=3, include_optimal=True).include_optimal
     assert full.targets == tuple(range(2, 21, 2)) and full.powers_w == tuple(float(p) for p in range(5, 51, 5))
     tasks = full.tasks()
-    # 10 + 10 points sharing (N=10, p=30 W): 19 distinct points
-    assert len(tasks) == 19 * 100 and len({t.key for t in tasks}) == len(tasks)
+    # 10 + 10 points sharing (N=10, p=30 W): 19 distinct points; the noise sweep adds 3 levels (Table I's is shared)
+    assert len(tasks) == (19 + 3) * 100 and len({t.key for t in tasks}) == len(tasks)
     assert all(("optimal" in t.methods) == (t.n_targets <= 10) for t in tasks)
     for bad in ({"seeds": 0}, {"targets": [0]}, {"powers_w": [-1.0]}, {"methods": []}, {"methods": ["optimal"]}):
         with pytest.raises(InputError):
@@ -443,7 +443,7 @@ def test_trends_that_go_the_wrong_way_fail() -> None:
     assert all(c.verdict == FAILS for c in claims[3].checks)
     # DJRC: 12.01 dB at N = 2 and 32.01 dB at N = 6, i.e. 9.00 and 24.23 dB per UAV
     assert claims[3].checks[0].text.startswith("DJRC")
-    assert claims[3].checks[0].note == "per UAV, η_t/N goes 9.00 → 24.23 dB"
+    assert "per UAV, η_t/N rises by 15.23 dB from N = 2 to N = 6" in claims[3].checks[0].note
 
 
 def test_rate_min_and_common_feasibility_enter_the_verdicts() -> None:

@@ -83,7 +83,12 @@ class Claim:
         verdicts = {c.verdict for c in self.checks} - {UNTESTED}
         if not verdicts:
             return UNTESTED
-        return verdicts.pop() if len(verdicts) == 1 and verdicts != {PARTLY} else PARTLY
+        if len(verdicts) == 1:
+            return verdicts.pop()
+        # A claim that no check supports cannot partly hold: it fails where any check fails.
+        if not verdicts & {HOLDS, PARTLY}:
+            return FAILS if FAILS in verdicts else INCONCLUSIVE
+        return PARTLY
 
 
 @dataclass(frozen=True)

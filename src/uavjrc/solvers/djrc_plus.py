@@ -478,11 +478,16 @@ def _retry(
 
 @dataclass(frozen=True)
 class PlusStep:
-    """One DJRC+ iteration's outcome: the new state and how far things moved [m]."""
+    """One DJRC+ iteration's outcome: the new state, how far things moved [m], the largest relative gamma change."""
 
     state: SwarmState
     uav_move_m: float
     fbs_move_m: float
+    gamma_change: float = 0.0
+
+    def settled(self, settle_m: float, rate_margin: float) -> bool:
+        """Nothing moved more than ``settle_m`` and no power split changed by a tenth of the margin."""
+        return max(self.uav_move_m, self.fbs_move_m) < settle_m and self.gamma_change < 0.1 * rate_margin
 
 
 def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusStep:
@@ -540,7 +545,10 @@ def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options:
         fbs.trial_m,
     )
     uav_move = float(np.max(model.row_norm(position - u.position))) if len(position) else 0.0
-    return PlusStep(new, uav_move, float(np.linalg.norm(fbs.fbs - state.fbs)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        change = np.where(gamma > 0, np.abs(gamma - u.gamma) / gamma, np.abs(gamma - u.gamma))
+    gamma_change = float(np.max(change)) if len(change) else 0.0
+    return PlusStep(new, uav_move, float(np.linalg.norm(fbs.fbs - state.fbs)), gamma_change)
 
 
 @register
@@ -586,7 +594,7 @@ class DjrcPlus(DJRC):
         self.state = step.state
         self._record()
         self._keep_best()
-        if max(step.uav_move_m, step.fbs_move_m) < self.options.settle_m or self._stalled():
+        if step.settled(self.options.settle_m, self.options.rate_margin) or self._stalled():
             self._settled()
 
     def _stalled(self) -> bool:
