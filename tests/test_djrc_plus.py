@@ -227,3 +227,12 @@ def test_does_not_stop_before_the_powers_settle():
     # powers still have to absorb the interference (seed 3 stopped after 1 iteration at 98.6 % of R_min).
     result = solve(Scenario.random(10, 3).with_params(noise_psd_w_per_hz=0.5e-13), "djrc+")
     assert result.feasible and result.iterations > 1
+
+
+def test_compare_runs_djrc_plus_and_routes_the_fbs_objective():
+    from uavjrc.experiments.compare import compare
+
+    table = compare(Scenario.random(4, 1), ["djrc", "djrc+"], {"djrc.fbs_objective": "max_min_rate"})
+    assert [r.method for r in table.rows] == ["djrc", "djrc+"]
+    assert table.results["djrc"].options["fbs_objective"] == "max_min_rate"
+    assert table.results["djrc+"].options["fbs_objective"] == "sensing"

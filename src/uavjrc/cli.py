@@ -361,7 +361,9 @@ def _evaluation_table(result: Any) -> str:
 
 @cli.command("compare")
 @click.argument("path", type=str)
-@click.option("--methods", default="djrc,froc,orfc,optimal", show_default=True, help="Comma-separated methods to run.")
+@click.option(
+    "--methods", default="djrc,froc,orfc,djrc+,optimal", show_default=True, help="Comma-separated methods to run."
+)
 @CHANNEL_OPTION
 @click.option("--out", type=click.Path(dir_okay=False), help="Write the table as CSV here.")
 @SET_OPTION
