@@ -246,7 +246,10 @@ def sweep_figure(
     for ax, tag in zip((ax_eta, ax_rate, ax_feas), "abc", strict=True):
         if log_x:
             ax.set_xscale("log")
-        ax.set_xticks(grid)
+            ax.minorticks_off()
+            ax.set_xticks(grid, [f"{x:g}" for x in grid])
+        else:
+            ax.set_xticks(grid)
         ax.set_xlabel(x_label)
         ax.grid(True, alpha=0.3)
         ax.set_title(f"({tag})", loc="left")
