@@ -1,4 +1,4 @@
-"""DJRC cost per iteration and per UAV-iteration as the swarm grows, on grid and random layouts.
+"""DJRC (or DJRC+) cost per iteration and per UAV-iteration as the swarm grows, on grid and random layouts.
 
 ``grid``: targets on a jittered grid (spacing 80 m, jitter +-10 m, so
 neighbours are at least 60 m apart) in a square area sized to fit them.
@@ -14,7 +14,10 @@ its start with the reason).
 Usage::
 
     .venv/bin/python benchmarks/bench_djrc.py [--sizes 100 1000 10000 100000] [--iterations 40]
-        [--layout grid random] [--dense]
+        [--layout grid random] [--dense] [--method djrc+]
+
+DJRC+'s one-off FBS start (a fixed handful of candidates, O(M) each) is part of
+``setup()`` and not timed, like DJRC's start layout.
 """
 
 from __future__ import annotations
@@ -29,6 +32,9 @@ import numpy as np
 from uavjrc import Params, Scenario, solve
 from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.solvers.djrc import DJRC, DjrcOptions
+from uavjrc.solvers.djrc_plus import DjrcPlus, DjrcPlusOptions
+
+SOLVERS = {"djrc": (DJRC, DjrcOptions), "djrc+": (DjrcPlus, DjrcPlusOptions)}
 
 SPACING_M = 80.0
 JITTER_M = 10.0
@@ -55,13 +61,12 @@ def random_scenario(m: int, seed: int = 0) -> Scenario:
 LAYOUTS = {"grid": grid_scenario, "random": random_scenario}
 
 
-def time_iterations(m: int, iterations: int, repeat: int, layout: str = "grid") -> float:
-    """Best wall time of ``iterations`` DJRC iterations at M = m [s per iteration]."""
+def time_iterations(m: int, iterations: int, repeat: int, layout: str = "grid", method: str = "djrc") -> float:
+    """Best wall time of ``iterations`` iterations of ``method`` at M = m [s per iteration]."""
     best = math.inf
+    cls, options = SOLVERS[method]
     for _ in range(repeat):
-        solver = DJRC(
-            LAYOUTS[layout](m), DjrcOptions(max_iter=iterations + 1, history="totals"), FixedProbabilityChannel()
-        )
+        solver = cls(LAYOUTS[layout](m), options(max_iter=iterations + 1, history="totals"), FixedProbabilityChannel())
         solver.setup()
         start = time.perf_counter()
         for _ in range(iterations):
@@ -78,20 +83,22 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--layout", nargs="+", choices=sorted(LAYOUTS), default=["grid", "random"])
     parser.add_argument("--dense", action="store_true", help="also solve 10^5 random targets in the default area")
+    parser.add_argument("--method", choices=sorted(SOLVERS), default="djrc")
     args = parser.parse_args()
     for layout in args.layout:
         rows = []
         for m in args.sizes:
-            t = time_iterations(m, args.iterations, args.repeat, layout)
+            t = time_iterations(m, args.iterations, args.repeat, layout, args.method)
             rows.append((m, t))
             print(
-                f"{layout:>6} M = {m:>7}: {t * 1e3:9.3f} ms per iteration, {t / m * 1e6:7.3f} us per UAV-iteration",
+                f"{args.method} {layout:>6} M = {m:>7}: {t * 1e3:9.3f} ms per iteration, "
+                f"{t / m * 1e6:7.3f} us per UAV-iteration",
                 flush=True,
             )
         report_scaling(rows)
     if args.dense:
         start = time.perf_counter()
-        result = solve(Scenario.random(100_000, 0), "djrc", max_iter=args.iterations)
+        result = solve(Scenario.random(100_000, 0), args.method, max_iter=args.iterations)
         print(
             f" dense M =  100000 (default area): solve() {time.perf_counter() - start:.3f} s, "
             f"{result.status} after {result.iterations} iterations: {result.message[:60]}..."

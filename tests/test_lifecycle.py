@@ -27,7 +27,8 @@ def test_callback_sees_the_state_after_every_iteration(method):
     assert [it.iteration for it in seen] == list(range(1, len(seen) + 1))
     assert all(it.method == method and it.uavs.shape == (4, 3) for it in seen)
     if method == "optimal":  # one iteration per start: as is, polished (and perhaps polished again)
-        assert len(seen) == len({c["start"].split("+")[0] for c in r.info["candidates"]})
+        solver = f"+{r.options['nlp_solver']}"  # a polished candidate's label is its start's plus the solver
+        assert len(seen) == len({c["start"].removesuffix(solver) for c in r.info["candidates"]})
         assert seen[-1].state[-1].objective == r.info["candidates"][-1]["objective"]
     else:
         assert len(seen) == r.iterations

@@ -32,7 +32,14 @@ from uavjrc.experiments.tasks import code_fingerprint, execute
 #: The compared methods that are installed (DJRC always; FROC/ORFC once they exist).
 METHODS = [m for m in ("djrc", "froc", "orfc") if m in methods()]
 #: A tiny grid: 2 + 2 points, 2 seeds, N = 4 on the power sweep to keep it fast.
-SMALL = {"seeds": 2, "methods": METHODS, "targets": [2, 4], "powers_w": [20.0, 30.0], "power_n_targets": 4}
+SMALL = {
+    "seeds": 2,
+    "methods": METHODS,
+    "targets": [2, 4],
+    "powers_w": [20.0, 30.0],
+    "power_n_targets": 4,
+    "only": ["fig2", "fig3", "fig4", "fig5"],  # the noise sweep (N = 10) has its own test
+}
 OUTPUTS = (
     "fig2_trajectories.png",
     "fig2_trajectories.html",
@@ -141,6 +148,7 @@ def test_with_the_optimum_gaps_are_filled(tmp_path: Path) -> None:
         targets=[2],
         powers_w=[30.0],
         power_n_targets=2,
+        only=["fig2", "fig3", "fig4", "fig5"],
     )
     table = Table.from_csv_text((tmp_path / "fig4.csv").read_text())
     assert "optimal" in table.methods()
@@ -279,8 +287,8 @@ def test_config_defaults_and_grid() -> None:
     assert make_config(quick=True, seeds=3, include_optimal=True).include_optimal
     assert full.targets == tuple(range(2, 21, 2)) and full.powers_w == tuple(float(p) for p in range(5, 51, 5))
     tasks = full.tasks()
-    # 10 + 10 points sharing (N=10, p=30 W): 19 distinct points
-    assert len(tasks) == 19 * 100 and len({t.key for t in tasks}) == len(tasks)
+    # 10 + 10 points sharing (N=10, p=30 W): 19 distinct points; the noise sweep adds 3 levels (Table I's is shared)
+    assert len(tasks) == (19 + 3) * 100 and len({t.key for t in tasks}) == len(tasks)
     assert all(("optimal" in t.methods) == (t.n_targets <= 20) for t in tasks)  # every N of Fig. 4
     for bad in ({"seeds": 0}, {"targets": [0]}, {"powers_w": [-1.0]}, {"methods": []}, {"methods": ["optimal"]}):
         with pytest.raises(InputError):
@@ -436,7 +444,7 @@ def test_trends_that_go_the_wrong_way_fail() -> None:
     assert all(c.verdict == FAILS for c in claims[3].checks)
     # DJRC: 12.01 dB at N = 2 and 32.01 dB at N = 6, i.e. 9.00 and 24.23 dB per UAV
     assert claims[3].checks[0].text.startswith("DJRC")
-    assert claims[3].checks[0].note == "per UAV, η_t/N goes 9.00 → 24.23 dB"
+    assert "per UAV, η_t/N rises by 15.23 dB from N = 2 to N = 6" in claims[3].checks[0].note
 
 
 def test_rate_min_and_common_feasibility_enter_the_verdicts() -> None:

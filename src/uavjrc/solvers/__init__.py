@@ -23,7 +23,7 @@ from ..scenario import Scenario
 from .common import Callback, SolverOptions, Style, WarmStart
 
 _REGISTRY: dict[str, type[Solver]] = {}
-_BUILTIN_MODULES = ("djrc", "froc", "orfc", "optimal")
+_BUILTIN_MODULES = ("djrc", "froc", "orfc", "optimal", "djrc_plus")
 
 
 class Solver(Protocol):
@@ -127,7 +127,7 @@ def solve(
     ----------
     scenario : Scenario
         Targets and parameters.
-    method : {'djrc', 'froc', 'orfc', 'optimal'} or any registered name
+    method : {'djrc', 'djrc+', 'froc', 'orfc', 'optimal'} or any registered name
         The algorithm.
     channel : str, mapping or ChannelModel, optional
         UAV-FBS channel model; overrides the scenario's (``scenario.channel``,

@@ -11,6 +11,11 @@ the default, and any other objective drops in unchanged. The step rule:
 :class:`BacktrackingStep` (the default) walks along the gradient direction a
 distance capped in metres and halves it until the objective rises, which works at any
 scale of the rate without tuning alpha.
+
+The function ascended is a strategy object too: any :class:`FbsObjective`
+(``value`` and ``value_and_grad`` of the FBS position, built from the UAVs'
+state). :class:`SumRate` is P2 and the default; the fair objectives live in
+:mod:`uavjrc.solvers.fbs_objectives`.
 """
 
 from __future__ import annotations

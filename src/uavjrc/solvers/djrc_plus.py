@@ -1,0 +1,651 @@
+"""DJRC+, a distributed planner that meets every UAV's rate wherever it can (docs/djrc_plus.md).
+
+It keeps DJRC's information model and machinery (start layout, neighbour
+sensing, the undo of simultaneous moves that end too close, the FBS ascent)
+and changes the two decisions:
+
+* **UAV best response** (:func:`best_response`). From its own state and the
+  FBS broadcast, each UAV solves its own small problem exactly: maximise its
+  radar SNR eta_m over its position and gamma subject to r_m >= R_min (times a
+  small margin) at the broadcast interference. For a fixed received power the
+  least gamma is ``a d_mh^2``, so the UAV maximises
+  ``(1 - a d_mh^2) / d_mn^4``: its optimum lies in the vertical plane through
+  its target and the FBS, either on the target-FBS line (closed form) or on
+  one of the height bounds d_g and H_FBS - d_h (one cubic, bisected). Every
+  UAV then transmits exactly the power R_min needs, so a satisfied UAV gives
+  its slack back to the radar and stops interfering more than it must.
+* **A feasibility-seeking FBS** (``fbs_objective="sensing"``, see
+  :mod:`uavjrc.solvers.fbs_objectives`): the FBS maximises the radar SNR the
+  UAVs would have at R_min, with a barrier that keeps each one inside its
+  radar range, instead of the sum rate.
+
+Every iteration: the FBS updates from what it measures, broadcasts, every UAV
+best-responds at once (a move that would end closer than d_g to a neighbour
+is shortened, then undone, as in DJRC). Row m of :func:`best_response`
+depends on row m, the broadcast and the neighbour sensing only, so the step is
+O(M) numpy plus k-d tree queries, with no loop over UAVs. The answer is the
+best feasible iterate (audited as every answer is).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field
+
+from .. import model
+from ..channel import ChannelModel
+from ..evaluation import FEASIBILITY_RTOL
+from ..params import Params
+from ..result import SolveResult
+from ..scenario import Scenario
+from . import register
+from .common import FbsOptions, Style
+from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, UavState, measure, undo_close_moves
+from .fbs import FbsBounds, optimise_fbs
+from .fbs_objectives import DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, common_power_w
+
+Array = NDArray[np.float64]
+#: Rounds of the smallest-enclosing-circle approximation of the FBS start candidates.
+ENCLOSING_ROUNDS = 64
+#: Sensing rounds within one iteration for UAVs whose simultaneous move had to be undone.
+RETRY_ROUNDS = 3
+#: A move is pushed this fraction beyond d_g from the neighbour it would hit, against rounding.
+CLEARANCE_SLACK = 1e-6
+
+
+class DjrcPlusOptions(FbsOptions):
+    """DJRC+ options (defaults chosen here, see docs/djrc_plus.md)."""
+
+    max_iter: int = Field(200, ge=0, description="most outer iterations")
+    rate_margin: float = Field(1e-3, ge=0, lt=1, description="UAVs aim at SINR (1 + this) times the R_min SINR")
+    damping: float = Field(1.0, gt=0, le=1, description="share of the way to its best position a UAV moves")
+    settle_m: float = Field(0.01, gt=0, description="stop when no UAV and not the FBS moved more than this [m]")
+    patience: int = Field(10, ge=1, description="stop when the best feasible objective has not risen for this long")
+    stall_rtol: float = Field(1e-6, ge=0, description="a rise smaller than this share does not count")
+    fbs_start: Literal["predicted", "centroid"] = Field(
+        "predicted", description="FBS start: the best predicted candidate, or eq. (15)'s target centroid"
+    )
+    fbs_starts: int = Field(
+        8, ge=0, description="FBS start candidates above the most central targets, besides eq. (15)'s centroid"
+    )
+    fbs_polish: int = Field(4, ge=1, description="how many of the best-scored FBS starts are improved")
+    fbs_start_steps: int = Field(20, ge=0, description="ascent steps of the predicted objective per FBS start")
+    fbs_objective: FbsObjectiveName = Field(
+        "sensing", description="what the FBS maximises: sensing (default), sum_rate (P2), max_min_rate, least_power"
+    )
+    history: Literal["auto", "full", "totals"] = Field(
+        "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
+    )
+    progress: bool = Field(False, description="show a progress bar on a terminal (stderr)")
+
+
+@dataclass(frozen=True)
+class BestResponse:
+    """Outcome of :func:`best_response` (rows as in :class:`~uavjrc.solvers.djrc.UavState`).
+
+    ``position`` is where each UAV goes, ``gamma`` the power split it then
+    uses, ``target_position`` its unconstrained best position, ``need_w`` the
+    received power it aims at [W], ``short`` marks UAVs that cannot meet
+    R_min inside their radar range there.
+    """
+
+    position: Array
+    gamma: Array
+    target_position: Array
+    need_w: Array
+    moved: NDArray[np.bool_]
+    short: NDArray[np.bool_]
+
+
+class ProximitySensor(KdTreeSensor):
+    """DJRC's neighbour sensing, plus where the nearest sensed neighbour is.
+
+    ``ids`` names the UAV at each of ``positions`` (default: its row), so a
+    sensor may hold part of the swarm.
+    """
+
+    def __init__(self, positions: Array, ids: NDArray[np.intp] | None = None):
+        super().__init__(positions)
+        self._positions = positions
+        self._ids = np.arange(len(positions)) if ids is None else ids
+
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        return self.nearest(points, owners, radius)[0]
+
+    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+        """Distance [m] and position (M, 3) of the nearest other UAV within ``radius`` (inf / nan beyond)."""
+        where = np.full((len(points), 3), np.nan)
+        if self._tree.n == 0 or len(points) == 0:
+            return np.full(len(points), np.inf), where
+        dist, idx = self._tree.query(points, k=min(2, self._tree.n), distance_upper_bound=radius)
+        dist, idx = dist.reshape(len(points), -1), idx.reshape(len(points), -1)
+        found = np.isfinite(dist)
+        who = np.where(found, self._ids[np.minimum(idx, self._tree.n - 1)], -1)
+        mine = who == owners[:, None]
+        dist = np.where(mine, np.inf, dist)
+        pick = np.argmin(dist, axis=1)
+        rows = np.arange(len(points))
+        d = dist[rows, pick]
+        hit = np.isfinite(d)
+        where[hit] = self._positions[np.minimum(idx[rows, pick], self._tree.n - 1)[hit]]
+        return d, where
+
+
+class UnionSensor:
+    """Sensing of two groups of UAVs at once (the nearest neighbour in either)."""
+
+    def __init__(self, first: ProximitySensor, second: ProximitySensor):
+        self.sensors = (first, second)
+
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        return self.nearest(points, owners, radius)[0]
+
+    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+        (d1, w1), (d2, w2) = (s.nearest(points, owners, radius) for s in self.sensors)
+        second = d2 < d1
+        return np.where(second, d2, d1), np.where(second[:, None], w2, w1)
+
+
+# --- the UAV's own problem ----------------------------------------------------------------
+
+
+def _on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array) -> Array:
+    """Best horizontal offset x in [0, X] from the target at height c (closed form).
+
+    Maximises ``(1 - a ((X - x)^2 + e^2)) / (x^2 + c^2)^2`` (e = Z - c). The
+    derivative has the sign of ``a P(x)`` with the monic cubic
+    ``P = x^3 - 3 X x^2 + (2 X^2 + 2 e^2 - c^2 - 2 / a) x + X c^2``. P(0) > 0
+    and, whenever gamma < 1 is possible below the FBS (a e^2 < 1), P(X) < 0,
+    so P has three real roots (one below 0, one in (0, X), one above X) and
+    the maximiser is the middle one, from the trigonometric formula.
+    """
+    e2 = (z_fbs - height) ** 2
+    c2 = height**2
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        linear = 2.0 * x_fbs**2 + 2.0 * e2 - c2 - 2.0 / a
+        # x = t + X turns P into t^3 + p t + q.
+        p = linear - 3.0 * x_fbs**2
+        q = -2.0 * x_fbs**3 + x_fbs * linear + x_fbs * c2
+        radius = 2.0 * np.sqrt(np.maximum(-p / 3.0, 0.0))
+        cosine = np.clip(1.5 * q / p * np.sqrt(-3.0 / p), -1.0, 1.0)
+        middle = radius * np.cos(np.arccos(cosine) / 3.0 - 2.0 * np.pi / 3.0) + x_fbs  # k = 1: the middle root
+    return np.clip(np.where((a > 0) & np.isfinite(middle), middle, 0.0), 0.0, x_fbs)
+
+
+def bisect_on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array, steps: int = 60) -> Array:
+    """The same maximiser as :func:`_on_height` by bisection on the sign of the derivative (a cross-check)."""
+    e2 = (z_fbs - height) ** 2
+    c2 = height**2
+    lo, hi = np.zeros_like(a), x_fbs.copy()
+    for _ in range(steps):  # bisection steps, every UAV at once
+        mid = 0.5 * (lo + hi)
+        up = a * (x_fbs - mid) * (mid * mid + c2) - 2.0 * mid * (1.0 - a * ((x_fbs - mid) ** 2 + e2)) > 0
+        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def best_position(state: UavState, fbs: Array, a: Array, params: Params) -> Array:
+    """Each UAV's position maximising ``(1 - a d_mh^2) / d_mn^4`` at height d_g.
+
+    UAVs fly at d_g, the lowest height the optimum allows (a higher UAV is
+    farther from its target and, because the FBS must fly d_h above the
+    highest UAV, lifts the FBS away from everyone). At a fixed height the
+    maximiser lies on the horizontal line from above the target towards
+    the FBS (both distances shrink towards it), where one cubic is bisected.
+    """
+    offset = fbs[:2] - state.target
+    x_fbs = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        direction = np.where(x_fbs[:, None] > 0, offset / x_fbs[:, None], np.array([1.0, 0.0]))
+    height = np.full(len(a), params.d_g_m)
+    x = _on_height(a, x_fbs, np.full(len(a), float(fbs[2])), height)
+    return np.column_stack([state.target + x[:, None] * direction, height])
+
+
+def radar_score(
+    points: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel
+) -> Array:
+    """eta_m a UAV would have at ``points`` with the least gamma that gives received power ``need_w`` there."""
+    gamma = need_w / (params.full_power_received_w * channel.gain(points - fbs, params))
+    return model.radar_snr(gamma, model.target_distance(points, state.target), state.rcs, params)
+
+
+def _gamma_for(position: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel):
+    """Least gamma giving received power ``need_w`` at ``position``, capped by C1 and [0, 1]."""
+    gain = channel.gain(position - fbs, params)
+    gamma = need_w / (params.full_power_received_w * gain)
+    dist = model.target_distance(position, state.target)
+    # C1: (1 - gamma) K sigma p_t / d^4 >= eta_min  <=>  gamma <= 1 - eta_min d^4 / (K sigma p_t)
+    full = model.radar_snr(np.zeros(len(dist)), dist, state.rcs, params)
+    cap = np.clip(1.0 - params.snr_min / full, 0.0, 1.0)
+    return np.minimum(gamma, cap), gamma > cap * (1 + FEASIBILITY_RTOL)
+
+
+def best_response(
+    state: UavState,
+    broadcast: Broadcast,
+    sensor: ProximitySensor,
+    params: Params,
+    channel: ChannelModel,
+    rate_margin: float,
+    damping: float,
+) -> BestResponse:
+    """Every UAV's best response to the broadcast, row-wise (row m sees row m, the broadcast, its sensing).
+
+    The UAV aims at the received power ``Psi (1 + rate_margin) (I_m + N)``,
+    with I_m the broadcast total minus its own contribution; fits the channel
+    locally as ``h = kappa / d^2`` (exact for the paper's channel); moves
+    ``damping`` of the way to its best position -- pushed off the nearest
+    neighbour, or half way, or not at all, where the sensing finds another
+    UAV closer than d_g -- and takes the least gamma that gives that power
+    there with the true channel.
+    """
+    fbs = broadcast.fbs
+    gain_now = channel.gain(state.position - fbs, params)
+    received = state.gamma * params.full_power_received_w * gain_now
+    interference = np.maximum(broadcast.total_received_w - received, 0.0)
+    need = params.sinr_min * (1.0 + rate_margin) * (interference + params.comm_noise_w)
+    kappa = gain_now * model.row_norm(state.position - fbs) ** 2  # h * d^2: the local free-space constant
+    a = need / (params.full_power_received_w * kappa)
+    best = best_position(state, fbs, a, params)
+    # Hopeless: the best position lies beyond even the full-power radar range (C1 cannot hold there for
+    # any gamma). Such a UAV holds, radar at full power, instead of chasing the FBS (and crowding every
+    # other hopeless UAV onto the ring around it where R_min is reachable).
+    reach = model.radar_range(np.zeros(len(a)), state.rcs, params)
+    hopeless = model.target_distance(best, state.target) > reach
+    best[hopeless] = state.position[hopeless]
+
+    def score(points: Array, rows: NDArray[np.intp]) -> Array:
+        return radar_score(points, fbs, need[rows], _rows(state, rows), params, channel)
+
+    position = _clear_move(state, state.position + damping * (best - state.position), sensor, params, score)
+    gamma, short = _gamma_for(position, fbs, need, state, params, channel)
+    gamma[hopeless] = 0.0
+    short |= hopeless
+    moved = np.any(position != state.position, axis=1)
+    return BestResponse(position, gamma, best, need, moved, short)
+
+
+def _clear_move(
+    state: UavState,
+    wanted: Array,
+    sensor: ProximitySensor,
+    params: Params,
+    score: Callable[[Array, NDArray[np.intp]], Array],
+) -> Array:
+    """Where each UAV goes towards ``wanted`` keeping d_g from every sensed neighbour's current position.
+
+    A UAV whose wanted point is free goes there. A blocked one scores a
+    fixed set of alternatives -- pushed off its nearest neighbour, one or two
+    d_g along or across its way, half way, or staying -- with ``score(points,
+    rows)`` and takes the best free one (staying is always free: C3 holds now).
+    """
+    d_g = params.d_g_m
+    position = wanted.copy()
+    blocked = np.any(wanted != state.position, axis=1)  # a UAV that stays is clear: C3 holds now
+    blocked[blocked] = sensor.clearance(wanted[blocked], state.ids[blocked], d_g) < d_g
+    if not blocked.any():
+        return position
+    rows = np.flatnonzero(blocked)
+    here, goal, ids = state.position[rows], wanted[rows], state.ids[rows]
+    _, neighbour = sensor.nearest(goal, ids, d_g)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        away = (goal - neighbour) / model.row_norm(goal - neighbour)[:, None]
+        way = goal - here
+        way[:, 2] = 0.0
+        along = way / model.row_norm(way)[:, None]
+    across = np.column_stack([-along[:, 1], along[:, 0], np.zeros(len(rows))])
+    reach = d_g * (1.0 + CLEARANCE_SLACK)
+    options = [neighbour + reach * away, 0.5 * (here + goal)]
+    options += [goal + k * reach * d for k in (-2, -1, 1, 2) for d in (along, across)]
+    choice, best = here.copy(), score(here, rows)
+    for candidate in options:  # a fixed set of alternatives, each vectorised over the blocked UAVs
+        candidate = _in_bounds(candidate, here[:, 2], params)
+        ok = np.all(np.isfinite(candidate), axis=1)
+        value = np.full(len(rows), -np.inf)
+        value[ok] = score(candidate[ok], rows[ok])
+        ok &= value > best
+        ok[ok] = sensor.clearance(candidate[ok], ids[ok], d_g) >= d_g
+        choice[ok], best[ok] = candidate[ok], value[ok]
+    position[rows] = choice
+    return position
+
+
+def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
+    """Points clipped to the area; heights outside [d_g, current] reset to the current height."""
+    out = points.copy()
+    out[:, 0] = np.clip(out[:, 0], params.x_min_m, params.x_max_m)
+    out[:, 1] = np.clip(out[:, 1], params.y_min_m, params.y_max_m)
+    bad = (out[:, 2] < params.d_g_m) | (out[:, 2] > np.maximum(heights, params.d_g_m))
+    out[bad, 2] = heights[bad]
+    return out
+
+
+# --- where the FBS starts ----------------------------------------------------------------
+
+
+def predicted_snr(state: UavState, fbs: Array, params: Params, channel: ChannelModel) -> Array:
+    """Radar SNR every UAV would reach by its best response to an FBS at ``fbs``, all at the common power P*.
+
+    What the FBS can predict from the mission alone: with every received
+    power at P* (each UAV exactly at R_min), UAV m's best response is
+    :func:`best_position` with ``a = P* / (p_t g^T g_h^R kappa_m)``.
+    """
+    need = common_power_w(len(state.gamma), params)
+    kappa = channel.gain(state.position - fbs, params) * model.row_norm(state.position - fbs) ** 2
+    a = need / (params.full_power_received_w * kappa)
+    best = best_position(state, fbs, a, params)
+    gamma = need / (params.full_power_received_w * channel.gain(best - fbs, params))
+    return model.radar_snr(gamma, model.target_distance(best, state.target), state.rcs, params)
+
+
+def enclosing_centre(points: Array, rounds: int = ENCLOSING_ROUNDS) -> Array:
+    """Approximate centre of the smallest circle around ``points`` (M, 2) [m] (Badoiu-Clarkson).
+
+    Each round steps 1/(k+1) of the way towards the farthest point: O(M) per
+    round, within about R / sqrt(rounds) of the true centre.
+    """
+    centre = points.mean(axis=0)
+    for k in range(1, rounds + 1):  # fixed rounds, each one O(M) reduction
+        far = points[np.argmax(np.einsum("ij,ij->i", points - centre, points - centre))]
+        centre = centre + (far - centre) / (k + 1)
+    return centre
+
+
+def fbs_candidates(state: UavState, fbs: Array, count: int) -> Array:
+    """FBS start candidates at the height of ``fbs``.
+
+    Eq. (15)'s centroid ``fbs``; the centre of the smallest circle around the
+    targets (where the farthest targets are equally far, the shape of the
+    optimum when radar range binds); and the points above the ``count``
+    targets nearest the centroid (the optimum often serves one target from
+    right above it).
+    """
+    order = np.argsort(model.row_norm(np.column_stack([state.target - fbs[:2], np.zeros(len(state.target))])))
+    hubs = state.target[order[:count]]
+    ground = np.vstack([fbs[None, :2], enclosing_centre(state.target)[None, :], hubs])
+    return np.column_stack([ground, np.full(len(ground), fbs[2])])
+
+
+class PredictedSensing:
+    """The ``sensing`` objective at the UAVs' predicted best responses: what the FBS expects to get.
+
+    For an FBS at L every UAV is placed where :func:`best_position` puts it
+    at the common power P*; the value is :class:`~uavjrc.solvers.fbs_objectives.Sensing`
+    there. Each UAV maximises its own radar SNR, so (envelope theorem) the
+    gradient is Sensing's gradient with the UAVs held at those positions.
+    """
+
+    def __init__(self, state: UavState, fbs: Array, params: Params, channel: ChannelModel):
+        self.state = state
+        self.need_w = common_power_w(len(state.gamma), params)
+        kappa = channel.gain(state.position - fbs, params) * model.row_norm(state.position - fbs) ** 2
+        self.a = self.need_w / (params.full_power_received_w * kappa)
+        self.view = FbsView(state.position, state.gamma, fbs, state.target, state.rcs, state.weights())
+        dist = model.target_distance(state.position, state.target)
+        self.scale = float(self.view.weights @ model.radar_snr(np.zeros(len(dist)), dist, state.rcs, params))
+        self.params = params
+        self.channel = channel
+        self.evaluations = 0
+
+    def _at(self, fbs: Array) -> Sensing:
+        where = best_position(self.state, fbs, self.a, self.params)
+        return Sensing.at(where, self.need_w, self.view, self.params, self.channel, self.scale)
+
+    def value(self, fbs: Array) -> float:
+        self.evaluations += 1
+        return self._at(fbs).value(fbs)
+
+    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+        self.evaluations += 1
+        return self._at(fbs).value_and_grad(fbs)
+
+
+def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> Array:
+    """Where the FBS starts: the best of eq. (15)'s centroid and points above the most central targets.
+
+    Every candidate (at the lowest FBS height the UAVs' start allows) is
+    scored by :class:`PredictedSensing`; the ``fbs_polish`` best are improved
+    by a short ascent of it, and the highest predicted value wins.
+    O((candidates + polish x steps) M).
+    """
+    floor = FbsBounds.for_uavs(state.position, params).lo[2]
+    candidates = fbs_candidates(state, fbs, options.fbs_starts)
+    candidates[:, 2] = floor
+    scores = [PredictedSensing(state, c, params, channel).value(c) for c in candidates]  # a fixed handful
+    best, best_value = fbs, -np.inf
+    for k in np.argsort(scores)[::-1][: options.fbs_polish]:  # the few most promising, each O(steps M)
+        out = optimise_fbs(
+            candidates[k],
+            state.position,
+            state.gamma,
+            params,
+            channel,
+            max_steps=options.fbs_start_steps,
+            rule=options.step_rule(),
+            tol=options.fbs_tol * DIMENSIONLESS_TOL,
+            objective=PredictedSensing(state, candidates[k], params, channel),
+        )
+        if out.value > best_value:
+            best, best_value = out.fbs, out.value
+    return best
+
+
+# --- the swarm ----------------------------------------------------------------------------
+
+
+def _rows(u: UavState, rows: NDArray[np.intp]) -> UavState:
+    """The UAVs ``rows`` only (their own rows of every array)."""
+    weight = None if u.weight is None else u.weight[rows]
+    return UavState(u.position[rows], u.gamma[rows], u.target[rows], u.rcs[rows], u.ids[rows], weight)
+
+
+def _retry(
+    u: UavState,
+    rows: NDArray[np.intp],
+    best: Array,
+    positions: Array,
+    moved: NDArray[np.bool_],
+    sensor: ProximitySensor,
+    fbs: Array,
+    need_w: Array,
+    params: Params,
+    channel: ChannelModel,
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """A second sensing round for the UAVs ``rows`` whose simultaneous move was undone.
+
+    They sense the swarm where it now is -- the UAVs that stayed, through
+    the iteration's ``sensor`` (which also still shows where the movers were:
+    a conservative reading), and the movers at their new positions -- and
+    move towards the same best positions (as in :func:`best_response`, row-wise).
+    """
+    mine = replace(_rows(u, rows), position=positions[rows])
+    movers = np.flatnonzero(moved)
+    around = UnionSensor(sensor, ProximitySensor(positions[movers], u.ids[movers]))
+
+    def score(points: Array, sub: NDArray[np.intp]) -> Array:
+        return radar_score(points, fbs, need_w[sub], _rows(mine, sub), params, channel)
+
+    where = _clear_move(mine, best, around, params, score)
+    gamma, short = _gamma_for(where, fbs, need_w, mine, params, channel)
+    return where, gamma, short
+
+
+@dataclass(frozen=True)
+class PlusStep:
+    """One DJRC+ iteration's outcome: the new state, how far things moved [m], the largest relative gamma change."""
+
+    state: SwarmState
+    uav_move_m: float
+    fbs_move_m: float
+    gamma_change: float = 0.0
+
+    def settled(self, settle_m: float, rate_margin: float) -> bool:
+        """Nothing moved more than ``settle_m`` and no power split changed by a tenth of the margin."""
+        return max(self.uav_move_m, self.fbs_move_m) < settle_m and self.gamma_change < 0.1 * rate_margin
+
+
+def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusStep:
+    """One DJRC+ iteration: FBS update from its measurements, broadcast, simultaneous best responses."""
+    u = state.uavs
+    view = FbsView(u.position, u.gamma, state.fbs, u.target, u.rcs, u.weights())
+    objective, tol = options.objective(view, params, channel)
+    # The UAVs answer the start first: the FBS's view of them is only first-order right once they sit at
+    # their best responses to where it is (then their own re-optimisation does not change the gradient).
+    fbs = optimise_fbs(
+        state.fbs,
+        u.position,
+        u.gamma,
+        params,
+        channel,
+        max_steps=options.fbs_steps if state.iteration > 0 else 0,
+        tol=tol,
+        rule=options.step_rule(),
+        trial_m=state.fbs_trial_m,
+        objective=objective,
+    )
+    moved_fbs = replace(state, fbs=fbs.fbs)
+    broadcast = measure(moved_fbs, params, channel)
+    sensor = ProximitySensor(u.position)
+    reply = best_response(u, broadcast, sensor, params, channel, options.rate_margin, options.damping)
+    position, gamma, short = reply.position, reply.gamma, reply.short
+    undo = undo_close_moves(position, reply.moved, params.d_g_m)
+    for _ in range(RETRY_ROUNDS):  # a few sensing rounds for the UAVs whose move was undone
+        if not undo.any():
+            break
+        position = np.where(undo[:, None], u.position, position)
+        rows = np.flatnonzero(undo)
+        moved = reply.moved & ~undo
+        retry = _retry(
+            u, rows, reply.target_position[rows], position, moved, sensor, fbs.fbs, reply.need_w[rows], params, channel
+        )
+        position[rows], gamma[rows], short[rows] = retry
+        undo = np.zeros(len(undo), dtype=bool)
+        undo[rows] = undo_close_moves(position, np.isin(np.arange(len(undo)), rows), params.d_g_m)[rows]
+    if undo.any():
+        rows = np.flatnonzero(undo)
+        position[rows] = u.position[rows]
+        gamma[rows], short[rows] = _gamma_for(
+            position[rows], fbs.fbs, reply.need_w[rows], _rows(u, rows), params, channel
+        )
+    moved = np.any(position != u.position, axis=1)
+    short_rows = np.flatnonzero(short)
+    new = SwarmState(
+        replace(u, position=position, gamma=gamma),
+        fbs.fbs,
+        state.iteration + 1,
+        len(short_rows),
+        tuple(int(k) for k in short_rows[:50]),
+        int(np.count_nonzero(moved)),
+        fbs.trial_m,
+    )
+    uav_move = float(np.max(model.row_norm(position - u.position))) if len(position) else 0.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        change = np.where(gamma > 0, np.abs(gamma - u.gamma) / gamma, np.abs(gamma - u.gamma))
+    gamma_change = float(np.max(change)) if len(change) else 0.0
+    return PlusStep(new, uav_move, float(np.linalg.norm(fbs.fbs - state.fbs)), gamma_change)
+
+
+@register
+class DjrcPlus(DJRC):
+    """DJRC+: UAV best responses and a feasibility-seeking FBS (see the module notes).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    options : DjrcPlusOptions
+    channel : ChannelModel
+    """
+
+    name = "djrc+"
+    Options = DjrcPlusOptions
+    label = "DJRC+"
+    style = Style("C3", "P")
+    options: DjrcPlusOptions
+
+    def __init__(self, scenario: Scenario, options: DjrcPlusOptions, channel: ChannelModel, **kwargs: Any):
+        super().__init__(scenario, options, channel, **kwargs)
+        self._best: tuple[float, SwarmState] | None = None
+        self._improved_at = 0
+        self._most_satisfied = (-1, 0)
+
+    def setup(self) -> None:
+        """DJRC's start (positions, gamma = 0, eq. 15), then the FBS picks the best predicted start."""
+        super().setup()
+        assert self.state is not None
+        if self.options.fbs_start == "centroid":
+            return
+        fbs = choose_start(self.state.uavs, self.state.fbs, self.params, self.channel, self.options)
+        self.state = replace(self.state, fbs=fbs)
+
+    def next(self) -> None:
+        """One iteration, then stop when the swarm settles or stalls (feasible or not), or at T_m."""
+        assert self.state is not None
+        if self.state.iteration >= self.options.max_iter:
+            self.status = "max_iter"
+            self.message = f"T_m = {self.options.max_iter} iterations reached before the swarm settled" + (
+                "; the best feasible iterate is returned" if self._best else f"; {self._unsatisfied()} UAVs below R_min"
+            )
+            return
+        step = plus_step(self.state, self.params, self.channel, self.options)
+        self.state = step.state
+        self._record()
+        self._keep_best()
+        if step.settled(self.options.settle_m, self.options.rate_margin) or self._stalled():
+            self._settled()
+
+    def _stalled(self) -> bool:
+        """No better feasible iterate (by more than ``stall_rtol``) for ``patience`` iterations; without
+        one, no more UAVs meeting R_min for three times as long."""
+        it, o = self.state.iteration, self.options
+        if self._best is not None:
+            return it - self._improved_at >= o.patience
+        if self._last.n_satisfied > self._most_satisfied[0]:
+            self._most_satisfied = (self._last.n_satisfied, it)
+        return it - self._most_satisfied[1] >= 3 * o.patience
+
+    def _settled(self) -> None:
+        if self._best is not None:
+            self.status = "converged"
+            self.message = (
+                f"the swarm settled after {self.state.iteration} iterations; the best feasible iterate is returned"
+            )
+        else:
+            self.status = "infeasible"
+            self.message = (
+                f"the swarm settled after {self.state.iteration} iterations with {self.state.n_stuck} UAVs that "
+                f"cannot meet R_min within their radar range (UAVs {list(self.state.stuck)[:10]}); "
+                "raise p_total_w, lower rate_min_bps, or spread the targets"
+            )
+
+    def _keep_best(self) -> None:
+        if not self._last.feasible:
+            return
+        u = self.state.uavs
+        snr = model.radar_snr(u.gamma, model.target_distance(u.position, u.target), u.rcs, self.params)
+        value = float(u.weights() @ snr)
+        if self._best is None or value > self._best[0] * (1.0 + self.options.stall_rtol):
+            self._improved_at = self.state.iteration
+        if self._best is None or value > self._best[0]:
+            self._best = (value, self.state)
+
+    def result(self) -> SolveResult:
+        if self._best is not None:
+            self.state = self._best[1]
+        return super().result()
+
+
+__all__ = [
+    "BestResponse",
+    "DjrcPlus",
+    "DjrcPlusOptions",
+    "ProximitySensor",
+    "best_position",
+    "best_response",
+    "plus_step",
+]
