@@ -286,7 +286,8 @@ class Optimal(LifecycleSolver):
     style = Style("k", "*", "--")
     reference = True
     resource_advice = (
-        "the optimum is a dense-NLP reference for small swarms (the paper's N <= 10); use djrc, froc or orfc"
+        "the optimum is a centralised NLP reference for small swarms (up to 100 UAVs in the gap study); "
+        "use djrc+, djrc, froc or orfc"
     )
 
     @classmethod
@@ -297,7 +298,8 @@ class Optimal(LifecycleSolver):
         n(n+1)/2 + 3 r n + 8 n^2 + O(n + r) floats (scipy's ``_slsqp_py``),
         its copy of the constraint normals r n more, and the Jacobian this
         module builds (and caches) 2 r n; r counts the C3 rows of the pairs
-        watched at the start. Another NLP backend replaces this estimate.
+        watched at the start. It bounds IPOPT's need too: the interference sum couples every rate
+        constraint to every UAV, so its Hessian is dense, (3M + 3)^2 / 2 floats before MUMPS' fill-in.
         """
         p, m = scenario.params, scenario.n_targets
         n = (3 if options.formulation == "reduced" else 4) * m + 3
