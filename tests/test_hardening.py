@@ -398,6 +398,31 @@ def test_sigterm_during_a_write_leaves_no_temp_file(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
+def test_sigterm_inside_ipopt_stops_the_optimum(tmp_path: Path) -> None:
+    """casadi swallows the exception a SIGTERM handler raises inside IPOPT; the run must still stop."""
+    script = textwrap.dedent(
+        """
+        import os, signal, sys
+        import uavjrc.solvers.nlp_ipopt as nlp
+        real = nlp.IpoptNlp.solve
+        def solve_then_term(self, x0):
+            signal.setitimer(signal.ITIMER_REAL, 0.002)  # SIGALRM, then SIGTERM from inside IPOPT
+            return real(self, x0)
+        signal.signal(signal.SIGALRM, lambda *_: os.kill(os.getpid(), signal.SIGTERM))
+        nlp.IpoptNlp.solve = solve_then_term
+        from uavjrc.cli import main
+        sys.exit(main(["solve", "s.toml", "--method", "optimal", "--out", "r.json"]))
+        """
+    )
+    assert main(["scenario", "random", "--targets", "60", "--seed", "1", "--out", str(tmp_path / "s.toml")]) == 0
+    started = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 143, proc.stderr
+    assert "uavjrc: terminated" in proc.stderr and "Traceback" not in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]  # no result, no temporary file
+    assert time.perf_counter() - started < 60
+
+
 def test_no_arguments_prints_the_help(capsys: pytest.CaptureFixture[str]) -> None:
     code, out, err = run(capsys)
     assert (code, err) == (0, "")

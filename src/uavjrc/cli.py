@@ -297,11 +297,12 @@ def scenario_import(path: str, out: str, origin: str | None, margin_m: float) ->
     """Make a scenario from a GeoJSON FeatureCollection of Points or a CSV with lat and lon."""
     from .geo import import_targets, parse_latlon
 
+    _check_out(out, path)
     where = parse_latlon(origin, "--origin") if origin is not None else None
     sc = import_targets(path, where, margin_m)
     _write(out, sc.to_toml())
     p = sc.params
-    click.echo(
+    _echo(
         f"wrote {out}: {sc.n_targets} targets, origin {sc.geo.lat_deg:.7f}, {sc.geo.lon_deg:.7f}, "
         f"area {p.x_max_m - p.x_min_m:.0f} m x {p.y_max_m - p.y_min_m:.0f} m"
         + (", geofence from the Polygon" if sc.geo.geofence_deg is not None else "")
@@ -314,15 +315,10 @@ def _load_result(path: str, need_origin: bool) -> Any:
     from .result import SolveResult
 
     data = _read_json(path)
-    if need_origin and "origin" not in data:
-        raise InputError(
-            "has no origin, so its metres cannot be placed on a map; solve a scenario made by "
-            "'uavjrc scenario import' (or one with an [origin] table)",
-            path,
-            "origin",
-        )
     try:
         result = SolveResult.from_dict(data, source=path)
+    except InputError:
+        raise
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"is not a result JSON ({exc})", path) from None
     if need_origin:
@@ -340,18 +336,23 @@ def export_cmd(path: str, fmt: str, out: str, launch: str | None) -> None:
     from . import export
     from .geo import parse_latlon
 
+    if fmt in export.MISSION_FORMATS:
+        if _same_file(Path(out), Path(path)):
+            raise InputError(f"is the input file {path}; write the plans into a folder", out, "--out")
+    else:
+        _check_out(out, path)
     home = parse_latlon(launch, "--launch") if launch is not None else None
     result = _load_result(path, need_origin=True)
     if fmt in export.MISSION_FORMATS:
         files = export.to_mission(result, fmt, home, path)
         export.write_files(out, files)
-        click.echo(f"wrote {len(files)} {fmt} plans into {out}: {', '.join(files)}")
+        _echo(f"wrote {len(files)} {fmt} plans into {out}: {', '.join(files)}")
         return
     if home is not None:
         raise InputError("applies to the qgc and wpl formats only", "--launch")
     text = json.dumps(export.to_geojson(result, path), indent=1) + "\n" if fmt == "geojson" else export.to_kml(result)
     _write(out, text)
-    click.echo(f"wrote {out}")
+    _echo(f"wrote {out}")
 
 
 @cli.command("view")
@@ -361,9 +362,10 @@ def view_cmd(path: str, out: str) -> None:
     """Write an interactive 3-D view of a result as one self-contained HTML page."""
     from .view import view_html
 
+    _check_out(out, path)
     result = _load_result(path, need_origin=False)
     _write(out, view_html(result))
-    click.echo(f"wrote {out}")
+    _echo(f"wrote {out}")
 
 
 @cli.command("solve")
@@ -578,7 +580,13 @@ class _Terminated(SystemExit):
     """SIGTERM as an exception, so that ``finally`` blocks remove temporary files."""
 
 
+#: The SIGTERM received, if any: a library that catches the exception (IPOPT in casadi) turns it into
+#: KeyboardInterrupt, which ``main`` then still reports as a termination.
+_received: list[int] = []
+
+
 def _on_sigterm(signum: int, frame: Any) -> None:
+    _received.append(signum)
     raise _Terminated(128 + signum)
 
 
@@ -609,7 +617,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _Terminated as exc:
         _echo("uavjrc: terminated", err=True)
         return int(exc.code or 143)
-    except click.exceptions.Abort:
+    except (click.exceptions.Abort, KeyboardInterrupt):
+        if _received:
+            _echo("uavjrc: terminated", err=True)
+            return 128 + _received[-1]
         click.echo("uavjrc: aborted", err=True)
         return 130
     except click.exceptions.Exit as exc:

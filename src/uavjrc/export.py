@@ -95,6 +95,9 @@ def geo_deployment(result: SolveResult, source: str | None = None) -> GeoDeploym
     frame = require_geo(result, source)
     dep, ev, p = result.deployment, result.evaluation, result.params
     m = len(dep.uavs)
+    frame.check_range(
+        np.vstack([dep.uavs[:, :2], dep.fbs[None, :2]]), source, [*(f"uavs[{k}]" for k in range(m)), "fbs"]
+    )
     ground = frame.to_geodetic(np.vstack([dep.targets, dep.uavs[:, :2], dep.fbs[None, :2]]))
     if frame.geofence_deg is not None:
         area = frame.geofence_deg
@@ -311,12 +314,30 @@ def flights(g: GeoDeployment, launch: tuple[float, float] | None = None) -> list
     ]
 
 
+#: The constraints of the flight box: a vehicle sent outside them would leave the area or the ground.
+BOX_CONSTRAINTS = ("C5", "C6", "C7")
+
+
+def require_flyable(result: SolveResult, source: str | None = None) -> None:
+    """Refuse a plan for any vehicle outside the flight area or its heights (C5-C7, as the audit judges).
+
+    A map (GeoJSON, KML) may show such a deployment; a flight plan must not send a drone there.
+    """
+    for v in result.evaluation.violations:
+        if v.constraint in BOX_CONSTRAINTS:
+            where = "fbs" if v.uav is None else f"uavs[{v.uav}]"
+            raise InputError(
+                f"is outside the flight area ({v.constraint}: {v.detail}); no plan is written", source, where
+            )
+
+
 def to_mission(
     result: SolveResult, format: str = "qgc", launch: tuple[float, float] | None = None, source: str | None = None
 ) -> dict[str, str]:
     """One plan per vehicle as ``{file name: text}``: ``uav-0.plan``, …, ``fbs.plan`` (or ``.waypoints``)."""
     if format not in MISSION_FORMATS:
         raise InputError(f"unknown mission format {format!r}; choose {' or '.join(MISSION_FORMATS)}", "--format")
+    require_flyable(result, source)
     g = geo_deployment(result, source)
     plans = flights(g, launch)
     if format == "wpl":

@@ -28,6 +28,7 @@ import pymap3d
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError
+from .numeric import MAX_INTEGER_DIGITS, finite_float
 from .util import read_text
 
 if TYPE_CHECKING:
@@ -179,9 +180,14 @@ def check_latlon(lat: Array, lon: Array, source: str | None, field: str) -> None
 
 
 def _number(value: Any, source: str | None, field: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InputError(f"must be a finite number, got {value!r}", source, field)
-    return float(value)
+    return finite_float(value, source, field)
+
+
+def _json_int(text: str) -> int:
+    """A JSON integer literal, refusing one too long for any float before Python parses it."""
+    if len(text.lstrip("-")) > MAX_INTEGER_DIGITS:
+        raise ValueError(f"a {len(text.lstrip('-'))}-digit integer is too large for a 64-bit float")
+    return int(text)
 
 
 def _vertex_array(vertices: Any, source: str | None, field: str) -> Array:
@@ -239,7 +245,7 @@ def read_targets(path: str | Path) -> GeoTargets:
 
 def _read_geojson(text: str, source: str) -> GeoTargets:
     try:
-        data = json.loads(text, parse_constant=_refuse_constant)
+        data = json.loads(text, parse_constant=_refuse_constant, parse_int=_json_int)
     except json.JSONDecodeError as exc:
         raise InputError(f"invalid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})", source) from None
     except (RecursionError, ValueError) as exc:

@@ -165,6 +165,10 @@ class IpoptNlp:
         scale = 1.0 / total if total > 0 and math.isfinite(total) else 1.0 / self.s_ref
         sol = self.solver(x0=x0, p=scale, lbx=self.lb, ubx=self.ub, lbg=0.0, ubg=np.inf)
         stats = self.solver.stats()
+        if stats.get("return_status") in ("User_Requested_Stop", "NonIpopt_Exception_Thrown"):
+            # casadi swallows an exception a signal handler raised inside IPOPT (Ctrl-C, SIGTERM) and
+            # returns; passing it on stops the multi-start, as the signal meant
+            raise KeyboardInterrupt("IPOPT was interrupted")
         x = np.clip(np.asarray(sol["x"]).ravel(), self.lb, self.ub)
         return x, stats
 
