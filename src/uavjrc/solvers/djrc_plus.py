@@ -81,7 +81,6 @@ class DjrcPlusOptions(FbsOptions):
     history: Literal["auto", "full", "totals"] = Field(
         "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
     )
-    progress: bool = Field(False, description="show a progress bar on a terminal (stderr)")
 
 
 @dataclass(frozen=True)
