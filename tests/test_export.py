@@ -208,3 +208,33 @@ def test_evaluated_result_keeps_the_frame_and_still_exports(solved, capsys) -> N
     for key in ("origin", "geofence", "target_names"):
         assert evaluated[key] == original[key]
     assert run(capsys, "export", folder / "e.json", "--format", "geojson", "--out", folder / "e.geojson")[0] == 0
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ((0, 2, -5.0), "uavs[0]: is outside the flight area (C7"),
+        ((0, 0, 1e5), "uavs[0]: is outside the flight area (C5"),
+    ],
+)
+def test_no_plan_for_a_vehicle_outside_the_flight_area(solved, change, field, tmp_path: Path, capsys) -> None:
+    folder, _ = solved
+    data = json.loads((folder / "r.json").read_text())
+    row, axis, value = change
+    data["uavs"][row][axis] = value
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    for fmt in ("qgc", "wpl"):
+        code, _, err = run(capsys, "export", tmp_path / "bad.json", "--format", fmt, "--out", tmp_path / fmt)
+        assert code == 2 and field in err and len(err.splitlines()) == 1
+        assert not (tmp_path / fmt).exists()
+
+
+@pytest.mark.parametrize("command", [["export", "--format", "geojson"], ["export", "--format", "kml"], ["view"]])
+def test_out_may_not_replace_the_input(solved, command, tmp_path: Path, capsys) -> None:
+    folder, _ = solved
+    target = tmp_path / "r.json"
+    target.write_text((folder / "r.json").read_text())
+    before = target.read_bytes()
+    code, _, err = run(capsys, command[0], target, *command[1:], "--out", target)
+    assert code == 2 and "--out: is the input file" in err
+    assert target.read_bytes() == before

@@ -203,3 +203,24 @@ def test_toml_origin_errors_name_the_field(tmp_path: Path, capsys) -> None:
     path.write_text("[origin]\nlat_deg = 10.0\nlon_deg = 3.0\n\n[[targets]]\nname = 7\nx = 1.0\ny = 2.0\n")
     code, _, err = run(capsys, "scenario", "check", path)
     assert code == 2 and "targets[0].name: must be a string" in err
+
+
+def test_import_may_not_replace_its_input(tmp_path: Path, capsys) -> None:
+    source = tmp_path / "v.csv"
+    source.write_text("lat,lon\n42.63,13.29\n42.64,13.30\n")
+    code, _, err = run(capsys, "scenario", "import", source, "--out", source)
+    assert code == 2 and "--out: is the input file" in err
+    assert source.read_text().startswith("lat,lon")
+
+
+@pytest.mark.parametrize("digits", [401, 5000])
+def test_huge_integer_coordinate_is_refused(digits: int, tmp_path: Path, capsys) -> None:
+    huge = "1" * digits
+    text = (
+        '{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {}, '
+        f'"geometry": {{"type": "Point", "coordinates": [13.0, {huge}]}}}}]}}'
+    )
+    (tmp_path / "big.geojson").write_text(text)
+    code, _, err = run(capsys, "scenario", "import", tmp_path / "big.geojson", "--out", tmp_path / "s.toml")
+    assert code == 2 and f"a {digits}-digit integer is too large" in err and "Traceback" not in err
+    assert not (tmp_path / "s.toml").exists()
