@@ -80,3 +80,11 @@ def test_random_rollout_is_fast():
             env.reset()
         env.step({a: env.action_space(a).sample() for a in env.agents})
     assert time.perf_counter() - started < 1.0
+
+
+def test_env_takes_the_scenario_channel() -> None:
+    base = Scenario.random(4, 0)
+    suburban = Scenario(base.targets, base.params, channel={"name": "elevation", "environment": "suburban"})
+    env = parallel_env(suburban)
+    assert (env.channel.name, env.channel.a, env.channel.b) == ("elevation", 4.88, 0.43)
+    assert parallel_env(suburban, channel="fixed").channel.name == "fixed"

@@ -112,7 +112,7 @@ class SwarmEnv(ParallelEnv):
             raise ValueError(f"actions must be 'discrete' or 'continuous', got {actions!r}")
         self.scenario = scenario
         self.params = scenario.params
-        self.channel = make_channel(channel)
+        self.channel = scenario.channel if channel is None else make_channel(channel)
         self.options = DjrcOptions.parse(options)
         self.config = StepConfig(self.options.step_gamma, self.options.step_move_m, self.options.move)
         self.continuous = actions == "continuous"
