@@ -46,7 +46,7 @@ from ..scenario import Scenario
 from . import register
 from .common import FbsOptions, Style
 from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, UavState, measure, undo_close_moves
-from .fbs import FbsBounds, optimise_fbs
+from .fbs import FbsBounds, FbsOutcome, optimise_fbs
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, common_power_w
 
 Array = NDArray[np.float64]
@@ -215,8 +215,18 @@ def radar_score(
     return model.radar_snr(gamma, model.target_distance(points, state.target), state.rcs, params)
 
 
-def _gamma_for(position: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel):
-    """Least gamma giving received power ``need_w`` at ``position``, capped by C1 and [0, 1]."""
+def least_gamma(
+    position: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel
+) -> tuple[Array, NDArray[np.bool_]]:
+    """Least gamma giving received power ``need_w`` [W] at ``position`` (M, 3) [m], capped by C1 and [0, 1].
+
+    Returns
+    -------
+    gamma : ndarray (M,)
+        The power split each UAV uses there.
+    short : ndarray (M,) of bool
+        UAVs whose C1 cap is below what R_min needs there.
+    """
     gain = channel.gain(position - fbs, params)
     gamma = need_w / (params.full_power_received_w * gain)
     dist = model.target_distance(position, state.target)
@@ -264,7 +274,7 @@ def best_response(
         return radar_score(points, fbs, need[rows], _rows(state, rows), params, channel)
 
     position = _clear_move(state, state.position + damping * (best - state.position), sensor, params, score)
-    gamma, short = _gamma_for(position, fbs, need, state, params, channel)
+    gamma, short = least_gamma(position, fbs, need, state, params, channel)
     gamma[hopeless] = 0.0
     short |= hopeless
     moved = np.any(position != state.position, axis=1)
@@ -462,17 +472,55 @@ def _retry(
     They sense the swarm where it now is -- the UAVs that stayed, through
     the iteration's ``sensor`` (which also still shows where the movers were:
     a conservative reading), and the movers at their new positions -- and
-    move towards the same best positions (as in :func:`best_response`, row-wise).
+    move towards the same best positions (:func:`retry_response`, row-wise).
     """
     mine = replace(_rows(u, rows), position=positions[rows])
     movers = np.flatnonzero(moved)
     around = UnionSensor(sensor, ProximitySensor(positions[movers], u.ids[movers]))
+    return retry_response(mine, best, around, fbs, need_w, params, channel)
+
+
+def retry_response(
+    mine: UavState,
+    best: Array,
+    around: ProximitySensor | UnionSensor,
+    fbs: Array,
+    need_w: Array,
+    params: Params,
+    channel: ChannelModel,
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """The retry of UAVs whose move was undone, row-wise (row m sees row m, the broadcast and its sensing).
+
+    Parameters
+    ----------
+    mine : UavState
+        The retrying UAVs, at the positions they went back to [m].
+    best : ndarray (K, 3)
+        Their best positions of this iteration (``BestResponse.target_position``) [m].
+    around : ProximitySensor or UnionSensor
+        What they sense: every UAV where the iteration began, and the movers that kept their move.
+    fbs : ndarray (3,)
+        The broadcast FBS position [m].
+    need_w : ndarray (K,)
+        The received power each aims at (``BestResponse.need_w``) [W].
+    params, channel
+        The system.
+
+    Returns
+    -------
+    position : ndarray (K, 3)
+        Where each goes [m] (its current position if no alternative is free and better).
+    gamma : ndarray (K,)
+        Its power split there.
+    short : ndarray (K,) of bool
+        Whether it cannot meet R_min there inside its radar range.
+    """
 
     def score(points: Array, sub: NDArray[np.intp]) -> Array:
         return radar_score(points, fbs, need_w[sub], _rows(mine, sub), params, channel)
 
     where = _clear_move(mine, best, around, params, score)
-    gamma, short = _gamma_for(where, fbs, need_w, mine, params, channel)
+    gamma, short = least_gamma(where, fbs, need_w, mine, params, channel)
     return where, gamma, short
 
 
@@ -490,14 +538,21 @@ class PlusStep:
         return max(self.uav_move_m, self.fbs_move_m) < settle_m and self.gamma_change < 0.1 * rate_margin
 
 
-def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusStep:
-    """One DJRC+ iteration: FBS update from its measurements, broadcast, simultaneous best responses."""
+def fbs_update(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> FbsOutcome:
+    """The FBS side of one DJRC+ iteration: its ascent of ``options.fbs_objective`` from what it knows.
+
+    ``state`` is what the FBS knows at the start of the iteration (the UAVs'
+    positions [m], power splits, targets, RCS and weights, its own position
+    [m], the iteration number and its step-rule state ``fbs_trial_m`` [m]).
+    At iteration 0 the FBS does not move: the UAVs answer the start first
+    (the FBS's view of them is only first-order right once they sit at their
+    best responses to where it is; then their own re-optimisation does not
+    change the gradient).
+    """
     u = state.uavs
     view = FbsView(u.position, u.gamma, state.fbs, u.target, u.rcs, u.weights())
     objective, tol = options.objective(view, params, channel)
-    # The UAVs answer the start first: the FBS's view of them is only first-order right once they sit at
-    # their best responses to where it is (then their own re-optimisation does not change the gradient).
-    fbs = optimise_fbs(
+    return optimise_fbs(
         state.fbs,
         u.position,
         u.gamma,
@@ -509,6 +564,20 @@ def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options:
         trial_m=state.fbs_trial_m,
         objective=objective,
     )
+
+
+def step_change(old_position: Array, old_gamma: Array, position: Array, gamma: Array) -> tuple[float, float]:
+    """The largest UAV move [m] and the largest relative gamma change between two iterates (rows matched)."""
+    uav_move = float(np.max(model.row_norm(position - old_position))) if len(position) else 0.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        change = np.where(gamma > 0, np.abs(gamma - old_gamma) / gamma, np.abs(gamma - old_gamma))
+    return uav_move, float(np.max(change)) if len(change) else 0.0
+
+
+def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusStep:
+    """One DJRC+ iteration: FBS update from its measurements, broadcast, simultaneous best responses."""
+    u = state.uavs
+    fbs = fbs_update(state, params, channel, options)
     moved_fbs = replace(state, fbs=fbs.fbs)
     broadcast = measure(moved_fbs, params, channel)
     sensor = ProximitySensor(u.position)
@@ -530,7 +599,7 @@ def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options:
     if undo.any():
         rows = np.flatnonzero(undo)
         position[rows] = u.position[rows]
-        gamma[rows], short[rows] = _gamma_for(
+        gamma[rows], short[rows] = least_gamma(
             position[rows], fbs.fbs, reply.need_w[rows], _rows(u, rows), params, channel
         )
     moved = np.any(position != u.position, axis=1)
@@ -544,11 +613,48 @@ def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options:
         int(np.count_nonzero(moved)),
         fbs.trial_m,
     )
-    uav_move = float(np.max(model.row_norm(position - u.position))) if len(position) else 0.0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        change = np.where(gamma > 0, np.abs(gamma - u.gamma) / gamma, np.abs(gamma - u.gamma))
-    gamma_change = float(np.max(change)) if len(change) else 0.0
+    uav_move, gamma_change = step_change(u.position, u.gamma, position, gamma)
     return PlusStep(new, uav_move, float(np.linalg.norm(fbs.fbs - state.fbs)), gamma_change)
+
+
+class KeepBest:
+    """DJRC+'s FBS-side stopping state: the best feasible iterate and when the progress stalled.
+
+    Used by :class:`DjrcPlus` and by the distributed runtime's FBS agent, each
+    from what it knows (every UAV's state after an iteration).
+
+    Parameters
+    ----------
+    options : DjrcPlusOptions
+        ``patience`` and ``stall_rtol`` are used.
+    """
+
+    def __init__(self, options: DjrcPlusOptions):
+        self.options = options
+        self.best: tuple[float, Any] | None = None  # (weighted radar SNR, the caller's snapshot)
+        self.improved_at = 0
+        self.most_satisfied = (-1, 0)
+
+    def keep(self, iteration: int, feasible: bool, uavs: UavState, params: Params, snapshot: Any) -> None:
+        """Remember ``snapshot`` if iteration ``iteration`` is feasible and its weighted radar SNR the best so far."""
+        if not feasible:
+            return
+        snr = model.radar_snr(uavs.gamma, model.target_distance(uavs.position, uavs.target), uavs.rcs, params)
+        value = float(uavs.weights() @ snr)
+        if self.best is None or value > self.best[0] * (1.0 + self.options.stall_rtol):
+            self.improved_at = iteration
+        if self.best is None or value > self.best[0]:
+            self.best = (value, snapshot)
+
+    def stalled(self, iteration: int, n_satisfied: int) -> bool:
+        """No better feasible iterate (by more than ``stall_rtol``) for ``patience`` iterations; without
+        one, no more UAVs meeting R_min for three times as long."""
+        o = self.options
+        if self.best is not None:
+            return iteration - self.improved_at >= o.patience
+        if n_satisfied > self.most_satisfied[0]:
+            self.most_satisfied = (n_satisfied, iteration)
+        return iteration - self.most_satisfied[1] >= 3 * o.patience
 
 
 @register
@@ -570,9 +676,7 @@ class DjrcPlus(DJRC):
 
     def __init__(self, scenario: Scenario, options: DjrcPlusOptions, channel: ChannelModel, **kwargs: Any):
         super().__init__(scenario, options, channel, **kwargs)
-        self._best: tuple[float, SwarmState] | None = None
-        self._improved_at = 0
-        self._most_satisfied = (-1, 0)
+        self._rule = KeepBest(options)
 
     def setup(self) -> None:
         """DJRC's start (positions, gamma = 0, eq. 15), then the FBS picks the best predicted start."""
@@ -589,28 +693,22 @@ class DjrcPlus(DJRC):
         if self.state.iteration >= self.options.max_iter:
             self.status = "max_iter"
             self.message = f"T_m = {self.options.max_iter} iterations reached before the swarm settled" + (
-                "; the best feasible iterate is returned" if self._best else f"; {self._unsatisfied()} UAVs below R_min"
+                "; the best feasible iterate is returned"
+                if self._rule.best
+                else f"; {self._unsatisfied()} UAVs below R_min"
             )
             return
         step = plus_step(self.state, self.params, self.channel, self.options)
         self.state = step.state
         self._record()
-        self._keep_best()
-        if step.settled(self.options.settle_m, self.options.rate_margin) or self._stalled():
+        self._rule.keep(self.state.iteration, self._last.feasible, self.state.uavs, self.params, self.state)
+        if step.settled(self.options.settle_m, self.options.rate_margin) or self._rule.stalled(
+            self.state.iteration, self._last.n_satisfied
+        ):
             self._settled()
 
-    def _stalled(self) -> bool:
-        """No better feasible iterate (by more than ``stall_rtol``) for ``patience`` iterations; without
-        one, no more UAVs meeting R_min for three times as long."""
-        it, o = self.state.iteration, self.options
-        if self._best is not None:
-            return it - self._improved_at >= o.patience
-        if self._last.n_satisfied > self._most_satisfied[0]:
-            self._most_satisfied = (self._last.n_satisfied, it)
-        return it - self._most_satisfied[1] >= 3 * o.patience
-
     def _settled(self) -> None:
-        if self._best is not None:
+        if self._rule.best is not None:
             self.status = "converged"
             self.message = (
                 f"the swarm settled after {self.state.iteration} iterations; the best feasible iterate is returned"
@@ -623,20 +721,9 @@ class DjrcPlus(DJRC):
                 "raise p_total_w, lower rate_min_bps, or spread the targets"
             )
 
-    def _keep_best(self) -> None:
-        if not self._last.feasible:
-            return
-        u = self.state.uavs
-        snr = model.radar_snr(u.gamma, model.target_distance(u.position, u.target), u.rcs, self.params)
-        value = float(u.weights() @ snr)
-        if self._best is None or value > self._best[0] * (1.0 + self.options.stall_rtol):
-            self._improved_at = self.state.iteration
-        if self._best is None or value > self._best[0]:
-            self._best = (value, self.state)
-
     def result(self) -> SolveResult:
-        if self._best is not None:
-            self.state = self._best[1]
+        if self._rule.best is not None:
+            self.state = self._rule.best[1]
         return super().result()
 
 
@@ -644,8 +731,13 @@ __all__ = [
     "BestResponse",
     "DjrcPlus",
     "DjrcPlusOptions",
+    "KeepBest",
     "ProximitySensor",
     "best_position",
     "best_response",
+    "fbs_update",
+    "least_gamma",
     "plus_step",
+    "retry_response",
+    "step_change",
 ]
