@@ -30,11 +30,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import model
 from ..params import Params
 from ..result import History
 from ..solvers.djrc import HOLD, MOVE, Broadcast, KdTreeSensor, SwarmState, UavState, totals, undo_close_moves
+from ..solvers.djrc_plus import ProximitySensor, UnionSensor
 from .messages import Message
-from .methods import MethodAdapter
+from .methods import MethodAdapter, RoundOutcome
 from .transport import FBS, SKY, Endpoint, uav_index, uav_name
 
 Array = NDArray[np.float64]
@@ -96,7 +98,7 @@ class _Inbox:
                 msg = await self.ep.receive(left)
                 if msg is None:
                     break
-                if msg.type == reply and msg.fields.get("round", None) == fields.get("round"):
+                if msg.type == reply and all(msg.fields.get(k) == fields.get(k) for k in ("round", "phase")):
                     return msg
                 if msg.type in ("broadcast", "stop"):
                     self.aside.append(msg)
@@ -155,6 +157,7 @@ async def run_uav(
                 return {"uav": uav, "boot": boot, "state": None, "log": [], "stats": ep.stats.as_dict()}
             start = np.array(fix["position"])
         own = UavState(start[None, :].copy(), np.zeros(1), target[None, :].copy(), np.array([rcs]), np.array([uav]))
+        first = own
         log: list[tuple[int, list[float], float]] = []
         report = {"round": 0, "boot": boot, "acted": False, "stuck": False}
         _report(ep, own, report)
@@ -168,6 +171,7 @@ async def run_uav(
                 _report(ep, own, report)  # hello again until the first broadcast comes
                 continue
             if msg.type == "stop":
+                own = _back_to(own, first, log, msg["keep"])
                 break
             if msg.type != "broadcast":
                 continue  # a stray reply of a round already over
@@ -178,7 +182,8 @@ async def run_uav(
             elif r == last_round:
                 _report(ep, own, report)  # the FBS re-sent: our report was lost
             else:
-                own, acted, stuck = await _act(inbox, own, msg, adapter, timing)
+                act = _act_staged if adapter.retry_rounds > 0 else _act
+                own, acted, stuck = await act(inbox, own, msg, adapter, timing)
                 last_round = r
                 report = {"round": r, "boot": boot, "acted": acted, "stuck": stuck}
                 _report(ep, own, report)
@@ -187,6 +192,17 @@ async def run_uav(
         return {"uav": uav, "boot": boot, "state": state, "log": log, "stats": ep.stats.as_dict()}
     finally:
         ep.close()
+
+
+def _back_to(own: UavState, first: UavState, log: list[tuple[int, list[float], float]], keep: int) -> UavState:
+    """The UAV's own state after round ``keep`` (its start before its first logged round); ``own`` if keep < 0."""
+    if keep < 0:
+        return own
+    before = [entry for entry in log if entry[0] <= keep]
+    if not before:
+        return first
+    _, position, gamma = before[-1]
+    return replace(own, position=np.array([position]), gamma=np.array([gamma]))
 
 
 def _report(ep: Endpoint, own: UavState, fields: dict[str, Any]) -> None:
@@ -228,10 +244,136 @@ async def _act(
     return new, acted, bool(decision.stuck[0])
 
 
+class _Recorder:
+    """Wraps a local sensor and records every ball (centre [m], radius [m]) a decision asks about."""
+
+    def __init__(self, sensor: ProximitySensor | UnionSensor):
+        self.sensor = sensor
+        self.balls: list[tuple[Array, float]] = []
+
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        return self.nearest(points, owners, radius)[0]
+
+    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+        self.balls += [(p.copy(), float(radius)) for p in points]
+        return self.sensor.nearest(points, owners, radius)
+
+
+class _LocalSky:
+    """What a UAV has sensed of its neighbours in one phase: the balls it asked about and the UAVs in them."""
+
+    def __init__(self, phase: int):
+        self.phase = phase
+        self.balls: list[tuple[Array, float]] = []
+        self.base: dict[int, list[float]] = {}
+        self.movers: dict[int, list[float]] = {}
+
+    def covers(self, centre: Array, radius: float) -> bool:
+        return any(float(np.linalg.norm(centre - c)) + radius <= r for c, r in self.balls)
+
+    def add(self, centre: Array, radius: float, reply: Message) -> None:
+        self.balls.append((centre, radius))
+        self.base.update({int(row[0]): row[1:] for row in reply["base"]})
+        self.movers.update({int(row[0]): row[1:] for row in reply["movers"]})
+
+    def sensor(self) -> ProximitySensor | UnionSensor:
+        def group(points: dict[int, list[float]]) -> ProximitySensor:
+            ids = np.array(sorted(points), dtype=np.intp)
+            where = np.array([points[i] for i in ids], dtype=float).reshape(len(ids), 3)
+            return ProximitySensor(where, ids)
+
+        base = group(self.base)
+        return base if self.phase == 0 else UnionSensor(base, group(self.movers))
+
+
+#: A UAV asks for neighbours this many times the radius a decision needs, so later queries nearby are covered.
+SENSE_REACH = 2.0
+#: Most sensing exchanges of one phase (each covers every ball the last run of the decision asked about).
+SENSE_EXCHANGES = 16
+
+
+async def _sensed(inbox: _Inbox, own: UavState, r: int, phase: int, run: Callable[[Any], Any], timing: Timing) -> Any:
+    """Run the decision ``run(sensor)`` until every neighbour query it makes is answered from sensed UAVs.
+
+    The decision first runs on what the UAV has sensed (nothing); every ball it
+    asks about that is not inside a sensed one is sensed (``sense`` ->
+    ``nearby``: the UAVs within ``SENSE_REACH`` times its radius), and the
+    decision runs again. When every query falls inside sensed balls, its
+    readings equal those of the whole swarm's k-d tree, so the decision is
+    the one the array program takes. A missing answer counts as a blocked
+    sky: the query ball is then filled with the UAV's own position (never a
+    move there).
+    """
+    local = _LocalSky(phase)
+    for _ in range(SENSE_EXCHANGES):
+        recorder = _Recorder(local.sensor())
+        out = run(recorder)
+        missing = [(c, rad) for c, rad in recorder.balls if not local.covers(c, rad)]
+        if not missing:
+            return out
+        for centre, radius in missing:
+            if local.covers(centre, radius):
+                continue
+            reach = SENSE_REACH * radius
+            reply = await inbox.ask(SKY, "sense", "nearby", timing, round=r, phase=phase, centre=centre, radius=reach)
+            if reply is None:
+                return None
+            local.add(centre, reach, reply)
+    return out
+
+
+async def _act_staged(
+    inbox: _Inbox, own: UavState, msg: Message, adapter: MethodAdapter, timing: Timing
+) -> tuple[UavState, bool, bool]:
+    """DJRC+'s round at one UAV: best response, then up to ``retry_rounds`` retries of an undone move.
+
+    Phase 0: sense, best-respond (:meth:`respond`), tell the sensing service
+    the move (``intent``). If it must yield, phase k = 1, 2, ...: sense the
+    swarm where the round began plus the movers that keep their move,
+    retry (:meth:`retry`), tell it (``reintent``, a move even when it stays).
+    Undone after the last phase (or without an answer): it stays and takes
+    the least gamma there (:meth:`hold`).
+    """
+    r = msg["round"]
+    broadcast = Broadcast(np.array(msg["fbs"]), float(msg["total_received_w"]))
+    ad: Any = adapter
+    reply = await _sensed(inbox, own, r, 0, lambda s: ad.respond(own, broadcast, s), timing)
+    if reply is None:  # no sensing: hold (the safe side of C3) and say so
+        inbox.ep.send(SKY, "intent", round=r, move=False, destination=own.position[0])
+        return own, False, False
+    position, gamma, short = reply.position, reply.gamma, reply.short
+    undone = False
+    if reply.moved[0]:
+        verdict = await inbox.ask(SKY, "intent", "verdict", timing, round=r, move=True, destination=position[0])
+        undone = verdict is None or verdict["yield"] or verdict["late"]
+        late = verdict is None or verdict["late"]
+        phase = 0
+        while undone and not late and phase < adapter.retry_rounds:
+            phase += 1
+            k = phase
+            retry = await _sensed(inbox, own, r, k, lambda s: ad.retry(own, reply, broadcast, s), timing)
+            if retry is None:
+                break
+            position, gamma, short = retry
+            verdict = await inbox.ask(SKY, "reintent", "reverdict", timing, round=r, phase=k, destination=position[0])
+            undone = verdict is None or verdict["yield"] or verdict["late"]
+            late = verdict is None or verdict["late"]
+    else:
+        inbox.ep.send(SKY, "intent", round=r, move=False, destination=own.position[0])
+    if undone:
+        position = own.position
+        gamma, short = ad.hold(own, reply, broadcast)
+    new = replace(own, position=position.copy(), gamma=gamma.copy())
+    acted = bool(np.any(position != own.position)) or bool(np.any(gamma != own.gamma))
+    return new, acted, bool(short[0])
+
+
 # --- sensing service -----------------------------------------------------------------------
 
 
-async def run_sky(ep: Endpoint, positions: Array, params: Params, timing: Timing) -> dict[str, Any]:
+async def run_sky(
+    ep: Endpoint, positions: Array, params: Params, timing: Timing, retry_rounds: int = 0
+) -> dict[str, Any]:
     """The sensing service: the UAVs' true positions, clearance queries and the C3 repair of moves.
 
     A round's moves are settled once every UAV it expects has said what it
@@ -240,9 +382,16 @@ async def run_sky(ep: Endpoint, positions: Array, params: Params, timing: Timing
     :func:`~uavjrc.solvers.djrc.undo_close_moves`. An intent that comes after
     its round was settled is answered ``late`` (the UAV holds). A UAV that
     said nothing for ``dead_after`` rounds is no longer waited for.
+
+    With ``retry_rounds`` > 0 (DJRC+) a round has up to that many retry
+    phases after the first settlement: the UAVs that had to yield sense the
+    swarm where the round began plus the movers that keep their move
+    (``sense`` -> ``nearby``), say where they retry (``reintent``), and the
+    retries are settled among themselves by the same rule (``reverdict``);
+    the moves are committed when the last phase is settled.
     """
     await ep.open()
-    sky = _Sky(ep, positions.copy(), params.d_g_m, timing)
+    sky = _Sky(ep, positions.copy(), params.d_g_m, timing, retry_rounds)
     try:
         while True:
             wait = sky.barrier_left() if sky.open else timing.idle_timeout_s
@@ -261,8 +410,16 @@ async def run_sky(ep: Endpoint, positions: Array, params: Params, timing: Timing
 
 
 class _Sky:
-    def __init__(self, ep: Endpoint, positions: Array, d_g: float, timing: Timing):
+    def __init__(self, ep: Endpoint, positions: Array, d_g: float, timing: Timing, retry_rounds: int = 0):
         self.ep, self.positions, self.d_g, self.timing = ep, positions, d_g, timing
+        self.retry_rounds = retry_rounds
+        self.phase = 0  # the open round's phase: 0 the first moves, k >= 1 the k-th retry
+        self.work = positions.copy()  # the open round's positions so far (committed when it closes)
+        self.movers0 = np.zeros(len(positions), dtype=bool)  # who moved in phase 0
+        self.undo = np.zeros(len(positions), dtype=bool)  # who was undone in the last settled phase
+        self.retrying = np.zeros(len(positions), dtype=bool)  # who is expected in the open retry phase
+        self.retries: dict[int, Array] = {}
+        self.reverdicts: dict[tuple[int, int], bool] = {}
         m = len(positions)
         self.heard = np.zeros(m, dtype=int)  # last round each UAV said something in
         self.round, self.open, self.opened_at = 0, False, 0.0
@@ -294,8 +451,15 @@ class _Sky:
             self.round, self.open, self.opened_at = r, True, time.monotonic()
             self.intents, self.verdicts = {}, {}
             self.said[:] = False
+            self.phase, self.work = 0, self.positions.copy()
+            self.movers0[:], self.undo[:], self.retrying[:] = False, False, False
+            self.retries, self.reverdicts = {}, {}
         self.heard[uav] = max(self.heard[uav], r)
-        if msg.type == "query":
+        if msg.type == "sense":
+            self._sense(uav, msg)
+        elif msg.type == "reintent":
+            self._reintent(uav, msg)
+        elif msg.type == "query":
             distance = self.sensor.clearance(np.array([msg["point"]]), np.array([uav]), msg["radius"])[0]
             self.ep.send(msg.src, "clearance", round=r, distance=float(distance))
         elif msg.type == "intent":
@@ -303,7 +467,7 @@ class _Sky:
 
     def _intent(self, uav: int, msg: Message) -> None:
         r, move = msg["round"], msg["move"]
-        if r < self.round or not self.open:
+        if r < self.round or not self.open or self.phase > 0:
             if move:  # a retry gets the verdict it missed; anything else is too late for its round
                 known = r == self.round and uav in self.verdicts
                 self.ep.send(msg.src, "verdict", round=r, **{"yield": self.verdicts.get(uav, True), "late": not known})
@@ -314,8 +478,85 @@ class _Sky:
         if self.said[expected].all():
             self.settle()
 
+    def _sense(self, uav: int, msg: Message) -> None:
+        """Every UAV within the ball: where the round began, and the movers that keep their move so far."""
+        r, phase = msg["round"], msg["phase"]
+        centre, radius = np.array(msg["centre"]), msg["radius"]
+        movers = self.movers0 & ~self.undo if (r == self.round and phase > 0) else np.zeros_like(self.movers0)
+
+        def inside(points: Array, mask: NDArray[np.bool_]) -> list[list[float]]:
+            near = mask & (model.row_norm(points - centre) <= radius * (1 + 1e-9) + 1e-9)
+            return [[int(i), *points[i].tolist()] for i in np.flatnonzero(near)]
+
+        every = np.ones(len(self.positions), dtype=bool)
+        self.ep.send(
+            msg.src,
+            "nearby",
+            round=r,
+            phase=phase,
+            base=inside(self.positions, every),
+            movers=inside(self.work, movers),
+        )
+
+    def _reintent(self, uav: int, msg: Message) -> None:
+        r, phase = msg["round"], msg["phase"]
+        if r != self.round or not self.open or phase != self.phase or not self.retrying[uav]:
+            known = r == self.round and (phase, uav) in self.reverdicts  # a retry re-sent: the verdict it missed
+            verdict = {"yield": self.reverdicts.get((phase, uav), True), "late": not known}
+            self.ep.send(msg.src, "reverdict", round=r, phase=phase, **verdict)
+            return
+        self.retries[uav] = np.array(msg["destination"])
+        if self.retrying[list(self.retries)].sum() == self.retrying.sum():
+            self.settle()
+
     def settle(self) -> None:
-        """Close the open round: apply DJRC's undo rule to its moves and tell each mover."""
+        """Settle the open round's phase; close the round when no retry phase follows."""
+        if self.phase == 0:
+            self._settle_first()
+        else:
+            self._settle_retry()
+
+    def _next_phase(self, undone: NDArray[np.bool_]) -> None:
+        """Open the next retry phase for the UAVs ``undone``, or commit the round's moves and close it."""
+        self.undo = undone
+        if undone.any() and self.phase < self.retry_rounds:
+            self.phase += 1
+            self.retrying = undone.copy()
+            self.retries = {}
+            self.opened_at = time.monotonic()
+            return
+        self.positions = self.work.copy()
+        self.sensor = KdTreeSensor(self.positions)
+        self.open = False
+        waiting, self.deferred = self.deferred, deque()
+        for msg in waiting:
+            self.handle(msg)
+
+    def _settle_retry(self) -> None:
+        """DJRC+'s retry settlement: the retries are movers among themselves; undone ones go back."""
+        rows = np.flatnonzero(self.retrying)
+        new = self.work.copy()
+        for uav, destination in self.retries.items():
+            new[uav] = destination
+        undo = np.zeros(len(self.positions), dtype=bool)
+        undo[rows] = undo_close_moves(new, self.retrying, self.d_g)[rows]
+        silent = self.retrying.copy()
+        silent[list(self.retries)] = False
+        undo |= silent  # a retry that never came stays where the round began
+        self.work[rows] = np.where(undo[rows, None], self.positions[rows], new[rows])
+        for uav in self.retries:
+            self.reverdicts[(self.phase, uav)] = bool(undo[uav])
+            self.ep.send(
+                uav_name(uav),
+                "reverdict",
+                round=self.round,
+                phase=self.phase,
+                **{"yield": bool(undo[uav]), "late": False},
+            )
+        self._next_phase(undo & ~silent)
+
+    def _settle_first(self) -> None:
+        """Close the first phase: apply DJRC's undo rule to its moves and tell each mover."""
         movers = np.zeros(len(self.positions), dtype=bool)
         new = self.positions.copy()
         for uav, destination in self.intents.items():
@@ -324,15 +565,12 @@ class _Sky:
                 new[uav] = destination
         undo = undo_close_moves(new, movers, self.d_g)
         accepted = movers & ~undo
-        self.positions[accepted] = new[accepted]
-        self.sensor = KdTreeSensor(self.positions)
+        self.work[accepted] = new[accepted]
+        self.movers0 = movers
         for uav in np.flatnonzero(movers):
             self.verdicts[int(uav)] = bool(undo[uav])
             self.ep.send(uav_name(int(uav)), "verdict", round=self.round, **{"yield": bool(undo[uav]), "late": False})
-        self.open = False
-        waiting, self.deferred = self.deferred, deque()
-        for msg in waiting:
-            self.handle(msg)
+        self._next_phase(undo)
 
 
 # --- FBS --------------------------------------------------------------------------------------
@@ -382,6 +620,11 @@ class _Known:
         self.reach_h[uav] = -np.inf
         return uav
 
+    @staticmethod
+    def copy_view(k: _Known) -> _Known:
+        """A copy of the position and gamma knowledge (what :meth:`view` reads)."""
+        return replace(k, position=k.position.copy(), gamma=k.gamma.copy())
+
     def view(self, alive: NDArray[np.bool_]) -> UavState:
         ids = np.flatnonzero(alive)
         return UavState(self.position[ids], self.gamma[ids], self.target[ids], self.rcs[ids], ids)
@@ -410,8 +653,8 @@ async def run_fbs(
         out = await fbs_agent.run(max_iter, on_round or (lambda r: None))
         for _ in range(10):  # the radio may drop a stop; an agent that hears nothing ends itself anyway
             for m in range(n_uavs):
-                ep.send(uav_name(m), "stop")
-        ep.send(SKY, "stop")
+                ep.send(uav_name(m), "stop", keep=out["keep"])
+        ep.send(SKY, "stop", keep=out["keep"])
         await asyncio.sleep(ep.longest_delay_s())  # let delayed stops leave before the socket closes
         out["stats"] = ep.stats.as_dict()
         return out
@@ -444,39 +687,50 @@ class _Fbs:
         k, alive = self.known, self.alive()
         if not alive.any():
             raise RuntimeError("no UAV reported within start_timeout_s")
-        self.fbs = self.adapter.initial_fbs(k.target[alive], k.position[alive, 2])
-        fresh, acted = True, 0
+        self.fbs = self.adapter.initial_fbs(k.view(alive))
+        rules = self.adapter.rules(max_iter)
+        fresh = True
         last = self._record()
         while True:
-            if last.feasible and fresh:
-                status, message = "converged", f"all constraints hold after {self.round} rounds"
+            verdict = rules.before_round(self.round, last, fresh, int(self.alive().sum()))
+            if verdict is not None:
                 break
-            if self.round >= max_iter:
-                status = "max_iter"
-                message = f"T_m = {max_iter} rounds reached with {self._unsatisfied(last)} live UAVs below R_min"
-                break
+            before = _Known.copy_view(k)
+            fbs_before = self.fbs.copy()
             fresh, acted, stuck = await self._round(on_round)
             if not self.alive().any():
-                status, message = "infeasible", f"every UAV lost: none reported for {self.timing.dead_after} rounds"
+                verdict = "infeasible", f"every UAV lost: none reported for {self.timing.dead_after} rounds"
                 break
             last = self._record()
-            if fresh and acted == 0 and not last.feasible:
-                status = "infeasible"
-                message = f"no UAV can act: {self._unsatisfied(last)} live UAVs below R_min, {len(stuck)} stuck"
-                if stuck:
-                    message += f" (UAVs {', '.join(str(s) for s in stuck[:10])})"
+            alive = self.alive()
+            outcome = RoundOutcome(
+                self.round,
+                last,
+                fresh,
+                acted,
+                stuck,
+                before.view(alive),
+                k.view(alive),
+                float(np.linalg.norm(self.fbs - fbs_before)),
+                int(alive.sum()),
+            )
+            verdict = rules.after_round(outcome, self._snapshot())
+            if verdict is not None:
                 break
+        status, message = verdict
         if self.lost:
             names = ", ".join(f"{u} (round {r})" for u, r in sorted(self.lost.items()))
             message += f"; lost UAVs {names}: no report for {self.timing.dead_after} rounds, left out"
         alive = self.alive()
+        kept = rules.kept() or self._snapshot()
         return {
             "status": status,
             "message": message,
-            "iterations": self.round,
-            "fbs": self.fbs.tolist(),
+            "iterations": kept["round"],
+            "keep": kept["round"] if rules.kept() else -1,
+            "fbs": kept["fbs"],
             "alive": alive.tolist(),
-            "view": {"position": k.position.tolist(), "gamma": k.gamma.tolist()},
+            "view": {"position": kept["position"], "gamma": kept["gamma"]},
             "lost": sorted(self.lost),
             "lost_log": self.lost_log,
             "rejoined": self.rejoined,
@@ -485,6 +739,16 @@ class _Fbs:
             "timeouts": self.timeouts,
             "wall_s": time.monotonic() - started,
             "stats": self.ep.stats.as_dict(),
+        }
+
+    def _snapshot(self) -> dict[str, Any]:
+        """The FBS's view now: round, its position [m], every UAV's last known position [m] and gamma."""
+        k = self.known
+        return {
+            "round": self.round,
+            "fbs": self.fbs.tolist(),
+            "position": k.position.tolist(),
+            "gamma": k.gamma.tolist(),
         }
 
     def _unsatisfied(self, last: Any) -> int:
@@ -504,6 +768,8 @@ class _Fbs:
         self.round += 1
         on_round(self.round)
         expected_mask = self.alive()
+        if self.adapter.fbs_first:  # DJRC+: the FBS moves first, from what it knows, then broadcasts
+            self._move_fbs(expected_mask)
         broadcast = self.adapter.broadcast(self.known.view(expected_mask), self.fbs)
         self.known.reach_h = np.maximum(self.known.reach_h, broadcast.fbs[2])
         self.bc = broadcast
@@ -517,9 +783,14 @@ class _Fbs:
         stuck = sorted(u for u, msg in reports.items() if msg["stuck"])
         self._liveness(expected_mask)
         alive = self.alive()
-        if not alive.any():
-            return fresh, acted, stuck
-        fbs, self.trial_m = self.adapter.update_fbs(self.fbs, self.known.view(alive), self.trial_m)
+        if alive.any() and not self.adapter.fbs_first:
+            self._move_fbs(alive)
+        return fresh, acted, stuck
+
+    def _move_fbs(self, alive: NDArray[np.bool_]) -> None:
+        """The adapter's FBS update over the live UAVs, kept above every UAV that may have climbed."""
+        iteration = self.round - 1 if self.adapter.fbs_first else self.round
+        fbs, self.trial_m = self.adapter.update_fbs(self.fbs, self.known.view(alive), self.trial_m, iteration)
         # A UAV whose report is missing may have climbed to (a broadcast FBS height - d_h):
         # never sink below that (with every report in, this bound is the usual one of P2).
         k, p = self.known, self.adapter.params
@@ -529,7 +800,6 @@ class _Fbs:
         if fbs[2] < floor:
             fbs = np.array([fbs[0], fbs[1], floor])
         self.fbs = fbs
-        return fresh, acted, stuck
 
     def _send_broadcast(self, m: int) -> None:
         self.ep.send(

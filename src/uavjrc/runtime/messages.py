@@ -24,9 +24,10 @@ from typing import Any
 
 VERSION = 1
 #: Most bytes of one datagram (the largest message, a report, is about 250).
-MAX_DATAGRAM = 4096
+MAX_DATAGRAM = 16384
 
-# Field kinds: "int", "float", "bool", "vec3", "vec2", "float?" (a float or null for infinity).
+# Field kinds: "int", "float", "bool", "vec3", "vec2", "float?" (a float or null for infinity),
+# "points" (a list of [id, x, y, z]: sensed UAVs and their positions [m]).
 SCHEMA: dict[str, dict[str, str]] = {
     # FBS -> UAV: round r starts; FBS position [m] and total received power [W].
     "broadcast": {"round": "int", "fbs": "vec3", "total_received_w": "float"},
@@ -49,11 +50,19 @@ SCHEMA: dict[str, dict[str, str]] = {
     "intent": {"round": "int", "move": "bool", "destination": "vec3"},
     # sensing service -> mover: must it yield (C3 repair), or was its intent too late for the round.
     "verdict": {"round": "int", "yield": "bool", "late": "bool"},
+    # UAV -> sensing service (djrc+): every UAV within `radius` [m] of `centre` in sensing phase `phase`.
+    "sense": {"round": "int", "phase": "int", "centre": "vec3", "radius": "float"},
+    # sensing service -> UAV: the UAVs there where the round began, and the movers that keep their move.
+    "nearby": {"round": "int", "phase": "int", "base": "points", "movers": "points"},
+    # UAV whose move was undone -> sensing service (djrc+): its retry destination in phase `phase` >= 1.
+    "reintent": {"round": "int", "phase": "int", "destination": "vec3"},
+    # sensing service -> retrying UAV: must it yield again, or was it too late.
+    "reverdict": {"round": "int", "phase": "int", "yield": "bool", "late": "bool"},
     # UAV (re)starting -> sensing service: where am I (the UAV's own GPS fix).
     "locate": {},
     "position": {"position": "vec3"},
-    # FBS -> everyone: the run is over.
-    "stop": {},
+    # FBS -> everyone: the run is over; go back to your state after round `keep` (-1: stay).
+    "stop": {"keep": "int"},
 }
 
 
@@ -75,6 +84,8 @@ def _wire(kind: str, value: Any) -> Any:
         return None if math.isinf(value) else float(value)
     if kind in ("vec3", "vec2"):
         return [float(v) for v in value]
+    if kind == "points":
+        return [[int(row[0]), float(row[1]), float(row[2]), float(row[3])] for row in value]
     if kind == "float":
         return float(value)
     if kind == "int":
@@ -105,6 +116,11 @@ def _valid(kind: str, value: Any) -> bool:
         return value is None or _is_number(value)
     if kind == "bool":
         return isinstance(value, bool)
+    if kind == "points":
+        return isinstance(value, list) and all(
+            isinstance(row, list) and len(row) == 4 and _valid("int", row[0]) and all(_is_number(v) for v in row[1:])
+            for row in value
+        )
     size = 3 if kind == "vec3" else 2
     return isinstance(value, list) and len(value) == size and all(_is_number(v) for v in value)
 
@@ -141,6 +157,10 @@ def json_schema() -> dict[str, Any]:
         "bool": {"type": "boolean"},
         "vec3": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
         "vec2": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
+        "points": {
+            "type": "array",
+            "items": {"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4},
+        },
     }
     envelope = {"v": {"const": VERSION}, "src": {"type": "string"}, "seq": {"type": "integer", "minimum": 0}}
     variants = []

@@ -29,6 +29,7 @@ from ..evaluation import Deployment
 from ..params import pydantic_problem
 from ..result import History, SolveResult
 from ..scenario import Scenario
+from ..solvers.djrc import UavState
 from .agents import Timing, run_fbs, run_sky, run_uav
 from .methods import MethodAdapter, adapter_class
 from .transport import FBS, SKY, Endpoint, LinkFaults, bind_loopback, uav_name
@@ -180,7 +181,8 @@ class _Run:
 
     def _grounded(self, unresolved: list[int], wall_s: float) -> SwarmResult:
         sc, p = self.scenario, self.scenario.params
-        fbs = self.adapter.initial_fbs(sc.targets, self.start[:, 2])
+        hello = UavState(self.start, np.zeros(self.m), sc.targets, sc.rcs, np.arange(self.m))
+        fbs = self.adapter.initial_fbs(hello)
         dep = Deployment(sc.targets, self.start, np.zeros(self.m), fbs, sc.weights, sc.rcs)
         message = (
             f"targets too crowded to start apart: UAVs {', '.join(str(u) for u in unresolved[:10])} cannot be "
@@ -231,7 +233,7 @@ class _Run:
         return run_uav(ep, uav, sc.targets[uav], float(sc.rcs[uav]), start, self.adapter, self.timing, boot)
 
     def sky_coroutine(self) -> Any:
-        return run_sky(self.endpoint(SKY, 1), self.start, self.scenario.params, self.timing)
+        return run_sky(self.endpoint(SKY, 1), self.start, self.scenario.params, self.timing, self.adapter.retry_rounds)
 
     def fbs_coroutine(self, on_round: Any) -> Any:
         o = self.adapter.options
