@@ -112,47 +112,66 @@ def test_messages_round_trip_bit_for_bit_and_reject_bad_ones():
 # --- no faults: the same deployment as solve ----------------------------------------------------
 
 
-@pytest.mark.parametrize("seed", [1, 4])
-def test_no_faults_in_process_same_as_solve(seed):
+@pytest.mark.parametrize(("method", "seed"), [("djrc", 1), ("djrc", 4), ("djrc+", 0), ("djrc+", 10)])
+def test_no_faults_in_process_same_as_solve(method, seed):
     sc = Scenario.random(8, seed)
-    _same_deployment(run_swarm(sc, "djrc", round_timeout_s=10.0), solve(sc, "djrc"))
+    _same_deployment(run_swarm(sc, method, round_timeout_s=10.0), solve(sc, method))
 
 
-def test_no_faults_hundred_agents_same_as_solve():
+def test_djrc_plus_retries_and_keeps_the_best_iterate_as_solve():
+    # Seed 0: two moves are undone and retried; DJRC+ stops at round 5 but keeps round 3.
+    sc = Scenario.random(8, 0)
+    swarm, clean = run_swarm(sc, "djrc+", round_timeout_s=10.0), solve(sc, "djrc+")
+    _same_deployment(swarm, clean)
+    assert swarm.network["retry_phases"] > 0
+    assert (swarm.network["rounds"], swarm.network["kept_round"], swarm.iterations) == (5, 3, 3)
+    assert swarm.network["stale_at_end"] == []  # every UAV went back to its state of the kept round
+    rounds = true_rounds(swarm)
+    np.testing.assert_array_equal(rounds[3].uavs, swarm.deployment.uavs)
+    assert not np.array_equal(rounds[5].uavs, swarm.deployment.uavs)
+
+
+@pytest.mark.parametrize("method", ["djrc", "djrc+"])
+def test_no_faults_hundred_agents_same_as_solve(method):
     sc = Scenario.random(100, 0, WIDE)
-    swarm = run_swarm(sc, "djrc", max_iter=25, round_timeout_s=10.0)
+    swarm = run_swarm(sc, method, max_iter=25, round_timeout_s=10.0)
     assert swarm.network["agents"] == 102 and swarm.network["messages_lost"] == 0
-    _same_deployment(swarm, solve(sc, "djrc", max_iter=25))
+    _same_deployment(swarm, solve(sc, method, max_iter=25))
 
 
-def test_no_faults_processes_same_as_solve():
-    sc = Scenario.random(8, 1)
-    swarm = run_swarm(sc, "djrc", processes=True, round_timeout_s=10.0)
-    assert swarm.network["transport"] == "processes"
-    _same_deployment(swarm, solve(sc, "djrc"))
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", range(20))
-def test_no_faults_sweep_hundred_agents(seed):
-    sc = Scenario.random(100, seed, WIDE)
-    _same_deployment(run_swarm(sc, "djrc", round_timeout_s=10.0), solve(sc, "djrc"))
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", range(20))
-def test_no_faults_sweep_processes(seed):
+@pytest.mark.parametrize(("method", "seed"), [("djrc", 1), ("djrc+", 0)])
+def test_no_faults_processes_same_as_solve(method, seed):
     sc = Scenario.random(8, seed)
-    _same_deployment(run_swarm(sc, "djrc", processes=True, round_timeout_s=10.0), solve(sc, "djrc"))
+    swarm = run_swarm(sc, method, processes=True, round_timeout_s=10.0)
+    assert swarm.network["transport"] == "processes"
+    _same_deployment(swarm, solve(sc, method))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["djrc", "djrc+"])
+@pytest.mark.parametrize("seed", range(20))
+def test_no_faults_sweep_hundred_agents(seed, method):
+    sc = Scenario.random(100, seed, WIDE)
+    _same_deployment(run_swarm(sc, method, round_timeout_s=10.0), solve(sc, method))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["djrc", "djrc+"])
+@pytest.mark.parametrize("seed", range(20))
+def test_no_faults_sweep_processes(seed, method):
+    sc = Scenario.random(8, seed)
+    _same_deployment(run_swarm(sc, method, processes=True, round_timeout_s=10.0), solve(sc, method))
 
 
 # --- message loss ----------------------------------------------------------------------------
 
 
-def _loss_case(seed: int, loss: float, max_iter: int = 1000, area: float = 1000.0, **network) -> None:
+def _loss_case(
+    seed: int, loss: float, max_iter: int = 1000, area: float = 1000.0, method: str = "djrc", **network
+) -> None:
     sc = Scenario.random(8, seed, Params(x_max_m=area, y_max_m=area))
-    clean = solve(sc, "djrc", max_iter=max_iter)
-    lossy = run_swarm(sc, "djrc", loss=loss, seed=seed, max_iter=max_iter, **network)
+    clean = solve(sc, method, max_iter=max_iter)
+    lossy = run_swarm(sc, method, loss=loss, seed=seed, max_iter=max_iter, **network)
     if clean.iterations == 0:  # too crowded to take off apart: as DJRC, no agent starts
         assert (lossy.status, lossy.iterations, lossy.network["messages_sent"]) == ("infeasible", 0, 0)
         return
@@ -162,9 +181,9 @@ def _loss_case(seed: int, loss: float, max_iter: int = 1000, area: float = 1000.
     assert _safety_breaks(lossy) == []
 
 
-@pytest.mark.parametrize(("seed", "loss"), [(1, 0.1), (1, 0.3)])
-def test_loss_ends_feasible_and_breaks_nothing(seed, loss):
-    _loss_case(seed, loss)
+@pytest.mark.parametrize(("method", "seed", "loss"), [("djrc", 1, 0.1), ("djrc", 1, 0.3), ("djrc+", 0, 0.3)])
+def test_loss_ends_feasible_and_breaks_nothing(method, seed, loss):
+    _loss_case(seed, loss, method=method)
 
 
 def test_one_shot_rounds_under_loss_break_nothing():
@@ -178,6 +197,13 @@ def test_one_shot_rounds_under_loss_break_nothing():
 @pytest.mark.parametrize("area", [1000.0, 500.0])  # 500 m: DJRC ends feasible on 11 of the 20 layouts
 def test_loss_sweep(seed, loss, area):
     _loss_case(seed, loss, area=area)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("loss", [0.1, 0.3])
+@pytest.mark.parametrize("seed", range(20))
+def test_loss_sweep_djrc_plus(seed, loss):
+    _loss_case(seed, loss, method="djrc+")
 
 
 def test_delay_with_jitter_reorders_but_ends_as_without():

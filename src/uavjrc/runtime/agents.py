@@ -404,7 +404,7 @@ async def run_sky(
             if msg.type == "stop":
                 break
             sky.handle(msg)
-        return {"positions": sky.positions.tolist(), "stats": ep.stats.as_dict()}
+        return {"positions": sky.positions.tolist(), "retry_phases": sky.retry_phases, "stats": ep.stats.as_dict()}
     finally:
         ep.close()
 
@@ -420,6 +420,7 @@ class _Sky:
         self.retrying = np.zeros(len(positions), dtype=bool)  # who is expected in the open retry phase
         self.retries: dict[int, Array] = {}
         self.reverdicts: dict[tuple[int, int], bool] = {}
+        self.retry_phases = 0  # retry phases opened over the run
         m = len(positions)
         self.heard = np.zeros(m, dtype=int)  # last round each UAV said something in
         self.round, self.open, self.opened_at = 0, False, 0.0
@@ -521,6 +522,7 @@ class _Sky:
         self.undo = undone
         if undone.any() and self.phase < self.retry_rounds:
             self.phase += 1
+            self.retry_phases += 1
             self.retrying = undone.copy()
             self.retries = {}
             self.opened_at = time.monotonic()
@@ -728,6 +730,7 @@ class _Fbs:
             "message": message,
             "iterations": kept["round"],
             "keep": kept["round"] if rules.kept() else -1,
+            "rounds": self.round,
             "fbs": kept["fbs"],
             "alive": alive.tolist(),
             "view": {"position": kept["position"], "gamma": kept["gamma"]},
