@@ -1,4 +1,4 @@
-"""Rounds and objective of distributed DJRC against the message-loss rate (the table of docs/runtime.md).
+"""Rounds and objective of distributed DJRC or DJRC+ against the message-loss rate (the tables of docs/runtime.md).
 
 For each seeded layout ``Scenario.random(M, seed)`` and each loss rate, run
 ``run_swarm(..., loss=P, seed=seed)`` in-process and record whether it ends
@@ -11,6 +11,10 @@ the round) and ``--one-shot`` (each broadcast sent once; a round lasts
     .venv/bin/python benchmarks/runtime_loss.py --seeds 20 --out results/runtime_loss.csv
     .venv/bin/python benchmarks/runtime_loss.py --seeds 20 --area 500 --out results/runtime_loss_500.csv
     .venv/bin/python benchmarks/runtime_loss.py --seeds 20 --one-shot --max-iter 300
+    .venv/bin/python benchmarks/runtime_loss.py --method djrc+ --seeds 20 --out results/runtime_loss_plus.csv
+
+``rounds`` is the number of rounds flown; DJRC+ returns its best feasible
+iterate, whose round is ``kept_round`` (the CSV only).
 """
 
 from __future__ import annotations
@@ -33,7 +37,8 @@ def one_run(seed: int, targets: int, loss: float, args: argparse.Namespace) -> d
     network = {"loss": loss, "seed": seed}
     if args.one_shot:
         network.update(resend=False, round_timeout_s=args.round_timeout, dead_after=args.dead_after)
-    r = run_swarm(sc, "djrc", max_iter=args.max_iter, **network)
+    max_iter = args.max_iter if args.max_iter is not None else (1000 if args.method == "djrc" else 200)
+    r = run_swarm(sc, args.method, max_iter=max_iter, **network)
     breaks = sum(v.constraint in SAFETY for dep in true_rounds(r) for v in evaluate(dep, sc.params).violations)
     n = r.network
     return {
@@ -41,7 +46,8 @@ def one_run(seed: int, targets: int, loss: float, args: argparse.Namespace) -> d
         "loss": loss,
         "status": r.status,
         "feasible": r.feasible,
-        "rounds": r.iterations,
+        "rounds": n["rounds"],
+        "kept_round": r.iterations,
         "eta_total_db": r.eta_total_db,
         "objective": r.objective,
         "messages_sent": n["messages_sent"],
@@ -87,7 +93,8 @@ def main() -> None:
     parser.add_argument("--targets", type=int, default=8)
     parser.add_argument("--area", type=float, default=1000.0, help="side of the square area [m]")
     parser.add_argument("--rates", default="0,0.1,0.3,0.5")
-    parser.add_argument("--max-iter", type=int, default=1000)
+    parser.add_argument("--method", choices=["djrc", "djrc+"], default="djrc")
+    parser.add_argument("--max-iter", type=int, default=None, help="default: 1000 for djrc, 200 (its own) for djrc+")
     parser.add_argument("--one-shot", action="store_true", help="send each broadcast once per round")
     parser.add_argument("--round-timeout", type=float, default=0.05, help="[s], with --one-shot")
     parser.add_argument("--dead-after", type=int, default=10, help="with --one-shot")
@@ -112,7 +119,7 @@ def main() -> None:
             writer.writerows(rows)
     protocol = "one-shot" if args.one_shot else "re-send within the round"
     print(
-        f"M = {args.targets}, area {args.area:g} m, {args.seeds} layouts, protocol: {protocol}, "
+        f"{args.method}, M = {args.targets}, area {args.area:g} m, {args.seeds} layouts, protocol: {protocol}, "
         f"max_iter {args.max_iter}\n"
     )
     print(summarise(rows, rates))
