@@ -146,7 +146,11 @@ class MethodAdapter(Protocol):
         ...
 
     def decide(self, own: UavState, broadcast: Broadcast, sensor: Sensor) -> Decision:
-        """One UAV's decision from its own state, the broadcast and its neighbour sensing."""
+        """One UAV's decision from its own state, the broadcast and its neighbour sensing.
+
+        Only for ``retry_rounds == 0``; an adapter with retry phases has
+        ``respond``, ``retry`` and ``hold`` instead (see :class:`DjrcPlusAdapter`).
+        """
         ...
 
     def broadcast(self, uavs: UavState, fbs: Array) -> Broadcast:
@@ -295,9 +299,6 @@ class DjrcPlusAdapter:
         if self.options.fbs_start == "centroid":
             return fbs
         return choose_start(uavs, fbs, self.params, self.channel, self.options)
-
-    def decide(self, own: UavState, broadcast: Broadcast, sensor: Sensor) -> Decision:
-        raise NotImplementedError("djrc+ uses respond/retry/hold (retry_rounds > 0)")
 
     def respond(self, own: UavState, broadcast: Broadcast, sensor: ProximitySensor) -> BestResponse:
         """The UAV's best response to the broadcast (phase 0)."""
