@@ -300,9 +300,9 @@ async def _sensed(inbox: _Inbox, own: UavState, r: int, phase: int, run: Callabl
     ``nearby``: the UAVs within ``SENSE_REACH`` times its radius), and the
     decision runs again. When every query falls inside sensed balls, its
     readings equal those of the whole swarm's k-d tree, so the decision is
-    the one the array program takes. A missing answer counts as a blocked
-    sky: the query ball is then filled with the UAV's own position (never a
-    move there).
+    the one the array program takes. Without an answer, or if the questions
+    are still not covered after ``SENSE_EXCHANGES`` exchanges, it returns
+    None and the UAV holds (the safe side of C3).
     """
     local = _LocalSky(phase)
     for _ in range(SENSE_EXCHANGES):
@@ -319,7 +319,7 @@ async def _sensed(inbox: _Inbox, own: UavState, r: int, phase: int, run: Callabl
             if reply is None:
                 return None
             local.add(centre, reach, reply)
-    return out
+    return None
 
 
 async def _act_staged(
@@ -352,7 +352,7 @@ async def _act_staged(
             phase += 1
             k = phase
             retry = await _sensed(inbox, own, r, k, lambda s: ad.retry(own, reply, broadcast, s), timing)
-            if retry is None:
+            if retry is None:  # no sensing: stay (the phase settles without it after the barrier)
                 break
             position, gamma, short = retry
             verdict = await inbox.ask(SKY, "reintent", "reverdict", timing, round=r, phase=k, destination=position[0])
