@@ -120,7 +120,7 @@ def main() -> None:
     protocol = "one-shot" if args.one_shot else "re-send within the round"
     print(
         f"{args.method}, M = {args.targets}, area {args.area:g} m, {args.seeds} layouts, protocol: {protocol}, "
-        f"max_iter {args.max_iter}\n"
+        f"max_iter {args.max_iter if args.max_iter is not None else 'the method default'}\n"
     )
     print(summarise(rows, rates))
 
