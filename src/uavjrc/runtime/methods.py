@@ -334,7 +334,8 @@ class PlusRules:
     Stop when nothing moved more than ``settle_m`` and no gamma changed by a
     tenth of the rate margin, or when the best feasible iterate stalled; at
     T_m. The best feasible iterate is kept and returned. Under loss, a stop
-    other than T_m is concluded only in a round in which every report arrived.
+    other than T_m is concluded, and an iterate kept, only in a round in
+    which every report arrived.
 
     Parameters
     ----------
@@ -363,7 +364,8 @@ class PlusRules:
     def after_round(self, outcome: RoundOutcome, snapshot: dict[str, Any]) -> tuple[str, str] | None:
         o, opt = outcome, self.options
         self.short = o.stuck
-        self.keep.keep(o.round, o.last.feasible, o.after, self.params, snapshot)
+        # only a round with every report shows the swarm's true state: only such a round may be kept
+        self.keep.keep(o.round, o.last.feasible and o.fresh, o.after, self.params, snapshot)
         uav_move, gamma_change = step_change(o.before.position, o.before.gamma, o.after.position, o.after.gamma)
         settled = max(uav_move, o.fbs_move_m) < opt.settle_m and gamma_change < 0.1 * opt.rate_margin
         if not (settled or self.keep.stalled(o.round, o.last.n_satisfied)) or not o.fresh:
