@@ -238,6 +238,29 @@ def test_rejoined_uav_is_counted_again():
     assert _safety_breaks(result) == []
 
 
+def test_djrc_plus_killed_uav_process_really_stops_and_the_rest_finish():
+    sc = Scenario.random(8, 2)
+    result = run_swarm(sc, "djrc+", processes=True, kill=((3, 10),), round_timeout_s=0.3)
+    (killed,) = result.network["uavs_killed"]
+    with pytest.raises(ProcessLookupError):
+        os.kill(killed["pid"], 0)
+    assert [e["uav"] for e in result.network["uavs_lost"]] == [3]
+    assert result.info["uav_ids"] == [0, 1, 2, 4, 5, 6, 7] and "lost UAVs 3" in result.message
+    assert result.status == "converged" and result.violations == []
+    assert result.network["kept_round"] > 12 and result.network["stale_at_end"] == []  # kept after the loss
+
+
+def test_djrc_plus_rejoin_forgets_the_old_swarms_best_iterate():
+    # The best iterate before UAV 3 was lost (round 4) is not one of the swarm it rejoined: the
+    # FBS keeps one from after the rejoin, so every UAV can go back to it.
+    sc = Scenario.random(8, 2)
+    result = run_swarm(sc, "djrc+", kill=((3, 5),), rejoin=((3, 12),), round_timeout_s=0.3)
+    assert [e["uav"] for e in result.network["uavs_rejoined"]] == [3]
+    assert result.info["uav_ids"] == list(range(8)) and result.feasible
+    assert result.network["kept_round"] > 12 and result.network["stale_at_end"] == []
+    assert _safety_breaks(result) == []
+
+
 def test_every_uav_lost_ends_by_itself():
     sc = Scenario.random(3, 2)
     started = time.monotonic()

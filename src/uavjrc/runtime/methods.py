@@ -335,7 +335,8 @@ class PlusRules:
     tenth of the rate margin, or when the best feasible iterate stalled; at
     T_m. The best feasible iterate is kept and returned. Under loss, a stop
     other than T_m is concluded, and an iterate kept, only in a round in
-    which every report arrived.
+    which every report arrived; when the FBS counts a UAV lost or back, it
+    forgets the kept iterate (it was one of another swarm) and starts anew.
 
     Parameters
     ----------
@@ -348,8 +349,7 @@ class PlusRules:
     def __init__(self, options: DjrcPlusOptions, params: Params, max_iter: int):
         self.options, self.params, self.max_iter = options, params, max_iter
         self.keep = KeepBest(options)
-        self.n_short = 0
-        self.short: list[int] = []
+        self.ids: NDArray[np.intp] | None = None  # the live UAVs the kept iterate belongs to
 
     def before_round(self, round_: int, last: Totals, fresh: bool, n_uavs: int) -> tuple[str, str] | None:
         if round_ < self.max_iter:
@@ -363,7 +363,9 @@ class PlusRules:
 
     def after_round(self, outcome: RoundOutcome, snapshot: dict[str, Any]) -> tuple[str, str] | None:
         o, opt = outcome, self.options
-        self.short = o.stuck
+        if self.ids is None or not np.array_equal(o.after.ids, self.ids):
+            # A UAV was lost or came back: an iterate of the old swarm is not one of this one.
+            self.keep, self.ids = KeepBest(opt), o.after.ids.copy()
         # only a round with every report shows the swarm's true state: only such a round may be kept
         self.keep.keep(o.round, o.last.feasible and o.fresh, o.after, self.params, snapshot)
         uav_move, gamma_change = step_change(o.before.position, o.before.gamma, o.after.position, o.after.gamma)
