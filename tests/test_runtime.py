@@ -112,47 +112,66 @@ def test_messages_round_trip_bit_for_bit_and_reject_bad_ones():
 # --- no faults: the same deployment as solve ----------------------------------------------------
 
 
-@pytest.mark.parametrize("seed", [1, 4])
-def test_no_faults_in_process_same_as_solve(seed):
+@pytest.mark.parametrize(("method", "seed"), [("djrc", 1), ("djrc", 4), ("djrc+", 0), ("djrc+", 10)])
+def test_no_faults_in_process_same_as_solve(method, seed):
     sc = Scenario.random(8, seed)
-    _same_deployment(run_swarm(sc, "djrc", round_timeout_s=10.0), solve(sc, "djrc"))
+    _same_deployment(run_swarm(sc, method, round_timeout_s=10.0), solve(sc, method))
 
 
-def test_no_faults_hundred_agents_same_as_solve():
+def test_djrc_plus_retries_and_keeps_the_best_iterate_as_solve():
+    # Seed 0: two moves are undone and retried; DJRC+ stops at round 5 but keeps round 3.
+    sc = Scenario.random(8, 0)
+    swarm, clean = run_swarm(sc, "djrc+", round_timeout_s=10.0), solve(sc, "djrc+")
+    _same_deployment(swarm, clean)
+    assert swarm.network["retry_phases"] > 0
+    assert (swarm.network["rounds"], swarm.network["kept_round"], swarm.iterations) == (5, 3, 3)
+    assert swarm.network["stale_at_end"] == []  # every UAV went back to its state of the kept round
+    rounds = true_rounds(swarm)
+    np.testing.assert_array_equal(rounds[3].uavs, swarm.deployment.uavs)
+    assert not np.array_equal(rounds[5].uavs, swarm.deployment.uavs)
+
+
+@pytest.mark.parametrize("method", ["djrc", "djrc+"])
+def test_no_faults_hundred_agents_same_as_solve(method):
     sc = Scenario.random(100, 0, WIDE)
-    swarm = run_swarm(sc, "djrc", max_iter=25, round_timeout_s=10.0)
+    swarm = run_swarm(sc, method, max_iter=25, round_timeout_s=10.0)
     assert swarm.network["agents"] == 102 and swarm.network["messages_lost"] == 0
-    _same_deployment(swarm, solve(sc, "djrc", max_iter=25))
+    _same_deployment(swarm, solve(sc, method, max_iter=25))
 
 
-def test_no_faults_processes_same_as_solve():
-    sc = Scenario.random(8, 1)
-    swarm = run_swarm(sc, "djrc", processes=True, round_timeout_s=10.0)
-    assert swarm.network["transport"] == "processes"
-    _same_deployment(swarm, solve(sc, "djrc"))
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", range(20))
-def test_no_faults_sweep_hundred_agents(seed):
-    sc = Scenario.random(100, seed, WIDE)
-    _same_deployment(run_swarm(sc, "djrc", round_timeout_s=10.0), solve(sc, "djrc"))
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", range(20))
-def test_no_faults_sweep_processes(seed):
+@pytest.mark.parametrize(("method", "seed"), [("djrc", 1), ("djrc+", 0)])
+def test_no_faults_processes_same_as_solve(method, seed):
     sc = Scenario.random(8, seed)
-    _same_deployment(run_swarm(sc, "djrc", processes=True, round_timeout_s=10.0), solve(sc, "djrc"))
+    swarm = run_swarm(sc, method, processes=True, round_timeout_s=10.0)
+    assert swarm.network["transport"] == "processes"
+    _same_deployment(swarm, solve(sc, method))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["djrc", "djrc+"])
+@pytest.mark.parametrize("seed", range(20))
+def test_no_faults_sweep_hundred_agents(seed, method):
+    sc = Scenario.random(100, seed, WIDE)
+    _same_deployment(run_swarm(sc, method, round_timeout_s=10.0), solve(sc, method))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["djrc", "djrc+"])
+@pytest.mark.parametrize("seed", range(20))
+def test_no_faults_sweep_processes(seed, method):
+    sc = Scenario.random(8, seed)
+    _same_deployment(run_swarm(sc, method, processes=True, round_timeout_s=10.0), solve(sc, method))
 
 
 # --- message loss ----------------------------------------------------------------------------
 
 
-def _loss_case(seed: int, loss: float, max_iter: int = 1000, area: float = 1000.0, **network) -> None:
+def _loss_case(
+    seed: int, loss: float, max_iter: int = 1000, area: float = 1000.0, method: str = "djrc", **network
+) -> None:
     sc = Scenario.random(8, seed, Params(x_max_m=area, y_max_m=area))
-    clean = solve(sc, "djrc", max_iter=max_iter)
-    lossy = run_swarm(sc, "djrc", loss=loss, seed=seed, max_iter=max_iter, **network)
+    clean = solve(sc, method, max_iter=max_iter)
+    lossy = run_swarm(sc, method, loss=loss, seed=seed, max_iter=max_iter, **network)
     if clean.iterations == 0:  # too crowded to take off apart: as DJRC, no agent starts
         assert (lossy.status, lossy.iterations, lossy.network["messages_sent"]) == ("infeasible", 0, 0)
         return
@@ -162,9 +181,9 @@ def _loss_case(seed: int, loss: float, max_iter: int = 1000, area: float = 1000.
     assert _safety_breaks(lossy) == []
 
 
-@pytest.mark.parametrize(("seed", "loss"), [(1, 0.1), (1, 0.3)])
-def test_loss_ends_feasible_and_breaks_nothing(seed, loss):
-    _loss_case(seed, loss)
+@pytest.mark.parametrize(("method", "seed", "loss"), [("djrc", 1, 0.1), ("djrc", 1, 0.3), ("djrc+", 0, 0.3)])
+def test_loss_ends_feasible_and_breaks_nothing(method, seed, loss):
+    _loss_case(seed, loss, method=method)
 
 
 def test_one_shot_rounds_under_loss_break_nothing():
@@ -178,6 +197,13 @@ def test_one_shot_rounds_under_loss_break_nothing():
 @pytest.mark.parametrize("area", [1000.0, 500.0])  # 500 m: DJRC ends feasible on 11 of the 20 layouts
 def test_loss_sweep(seed, loss, area):
     _loss_case(seed, loss, area=area)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("loss", [0.1, 0.3])
+@pytest.mark.parametrize("seed", range(20))
+def test_loss_sweep_djrc_plus(seed, loss):
+    _loss_case(seed, loss, method="djrc+")
 
 
 def test_delay_with_jitter_reorders_but_ends_as_without():
@@ -209,6 +235,29 @@ def test_rejoined_uav_is_counted_again():
     result = run_swarm(sc, "djrc", kill=((3, 5),), rejoin=((3, 12),), round_timeout_s=0.3)
     assert [e["uav"] for e in result.network["uavs_rejoined"]] == [3]
     assert result.info["uav_ids"] == list(range(8)) and result.feasible
+    assert _safety_breaks(result) == []
+
+
+def test_djrc_plus_killed_uav_process_really_stops_and_the_rest_finish():
+    sc = Scenario.random(8, 2)
+    result = run_swarm(sc, "djrc+", processes=True, kill=((3, 10),), round_timeout_s=0.3)
+    (killed,) = result.network["uavs_killed"]
+    with pytest.raises(ProcessLookupError):
+        os.kill(killed["pid"], 0)
+    assert [e["uav"] for e in result.network["uavs_lost"]] == [3]
+    assert result.info["uav_ids"] == [0, 1, 2, 4, 5, 6, 7] and "lost UAVs 3" in result.message
+    assert result.status == "converged" and result.violations == []
+    assert result.network["kept_round"] > 12 and result.network["stale_at_end"] == []  # kept after the loss
+
+
+def test_djrc_plus_rejoin_forgets_the_old_swarms_best_iterate():
+    # The best iterate before UAV 3 was lost (round 4) is not one of the swarm it rejoined: the
+    # FBS keeps one from after the rejoin, so every UAV can go back to it.
+    sc = Scenario.random(8, 2)
+    result = run_swarm(sc, "djrc+", kill=((3, 5),), rejoin=((3, 12),), round_timeout_s=0.3)
+    assert [e["uav"] for e in result.network["uavs_rejoined"]] == [3]
+    assert result.info["uav_ids"] == list(range(8)) and result.feasible
+    assert result.network["kept_round"] > 12 and result.network["stale_at_end"] == []
     assert _safety_breaks(result) == []
 
 
