@@ -301,6 +301,27 @@ def test_swarm_command_writes_result_with_network(tmp_path: Path, capsys):
     assert "feasible" in capsys.readouterr().out
 
 
+def test_swarm_takes_the_scenario_channel_and_frame_and_exports(tmp_path: Path, capsys):
+    """The scenario's [channel] and [origin] reach the swarm result as they reach solve's."""
+    example = Path(__file__).resolve().parents[1] / "examples" / "victims.geojson"
+    sc_path, out = tmp_path / "s.toml", tmp_path / "r.json"
+    assert main(["scenario", "import", str(example), "--out", str(sc_path)]) == 0
+    text = sc_path.read_text().replace(
+        '[channel]\nname = "fixed"', '[channel]\nname = "elevation"\nenvironment = "suburban"'
+    )
+    sc_path.write_text(text)
+    assert main(["swarm", str(sc_path), "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["channel"] == {"name": "elevation", "a": 4.88, "b": 0.43}
+    assert data["origin"] and len(data["target_names"]) == len(data["uavs"])
+    from uavjrc import load_scenario
+
+    _same_deployment(run_swarm(load_scenario(sc_path), "djrc", round_timeout_s=10.0), solve(load_scenario(sc_path)))
+    assert main(["export", str(out), "--format", "wpl", "--out", str(tmp_path / "plans")]) == 0
+    assert len(list((tmp_path / "plans").iterdir())) == len(data["uavs"]) + 1
+    capsys.readouterr()
+
+
 @pytest.mark.parametrize(
     ("args", "expected"),
     [
@@ -309,6 +330,7 @@ def test_swarm_command_writes_result_with_network(tmp_path: Path, capsys):
         (["--rejoin", "9@2"], "--rejoin: no UAV 9"),
         (["--method", "froc"], "--method: no distributed runtime"),
         (["--set", "max_iter=x"], "--set: max_iter"),
+        (["--set", "max_iterr=3"], "did you mean 'max_iter'?"),
     ],
 )
 def test_swarm_bad_input_is_one_line(tmp_path: Path, capsys, args, expected):

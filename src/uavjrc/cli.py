@@ -160,6 +160,18 @@ def _write(out: str, text: str) -> None:
         raise InputError(f"cannot write file ({exc.strerror or exc})", out, "--out") from None
 
 
+def check_options(options: dict[str, Any], model: Any, method: str) -> None:
+    """Refuse, before any work, a ``--set`` name that is neither a parameter nor an option of ``method``,
+    or an option value its ``Options`` model rejects."""
+    known = model.model_fields
+    for name in options:
+        if name not in known:
+            close = difflib.get_close_matches(name, [*PARAM_NAMES, *known], n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else f" (options: {', '.join(known)})"
+            raise InputError(f"neither a parameter name nor an option of method {method!r}{hint}", "--set", name)
+    model.parse(options, "--set")
+
+
 def _check_out(out: str | None, *inputs: str) -> None:
     """Refuse, before any work, an ``--out`` that names a folder or one of the input files."""
     if out is None:
@@ -389,13 +401,7 @@ def solve_cmd(path: str, method: str, channel: str | None, out: str | None, sett
         raise InputError(exc.problem, "--method") from None
     _check_out(out, path)
     sc = _load(path, params)
-    known = cls.Options.model_fields
-    for name in options:
-        if name not in known:
-            close = difflib.get_close_matches(name, [*PARAM_NAMES, *known], n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else f" (options: {', '.join(known)})"
-            raise InputError(f"neither a parameter name nor an option of method {method!r}{hint}", "--set", name)
-    cls.Options.parse(options, "--set")  # fail on bad options before any work
+    check_options(options, cls.Options, method)
     from .progress import ProgressBar
 
     with ProgressBar(method, enabled=None if progress else False) as bar:

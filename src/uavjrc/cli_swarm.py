@@ -11,7 +11,17 @@ from typing import Any
 
 import click
 
-from .cli import CHANNEL_OPTION, SET_OPTION, _channel, _load, _result_json, _write, split_settings
+from .cli import (
+    CHANNEL_OPTION,
+    SET_OPTION,
+    _channel,
+    _check_out,
+    _load,
+    _result_json,
+    _write,
+    check_options,
+    split_settings,
+)
 from .errors import InputError
 
 
@@ -61,7 +71,7 @@ def swarm_cmd(
     kill: tuple[str, ...],
     rejoin: tuple[str, ...],
     no_resend: bool,
-    channel: str,
+    channel: str | None,
     out: str | None,
     settings: tuple[str, ...],
     **network: Any,
@@ -70,17 +80,11 @@ def swarm_cmd(
     from .runtime import adapter_class, parse_network, run_swarm
 
     params, options = split_settings(settings)
-    model = _channel(channel)
+    model = _channel(channel) if channel else None  # default: the scenario's [channel]
     cls = adapter_class(method)
-    known = cls.Options.model_fields
-    for name in options:
-        if name not in known:
-            raise InputError(
-                f"neither a parameter name nor an option of method {method!r} (options: {', '.join(known)})",
-                "--set",
-                name,
-            )
-    cls.Options.parse(options, "--set")
+    _check_out(out, path)
+    options.pop("progress", None)  # the runtime draws no bar; accepted as solve accepts it
+    check_options(options, cls.Options, method)
     values = dict(network, processes=processes, resend=not no_resend)
     values["kill"], values["rejoin"] = parse_events(kill, "--kill-uav"), parse_events(rejoin, "--rejoin")
     try:
@@ -88,7 +92,6 @@ def swarm_cmd(
     except InputError as exc:
         raise InputError(exc.problem, _NETWORK_FLAGS.get(exc.field or "", "--" + (exc.field or "network"))) from None
     sc = _load(path, params)
-    options.pop("progress", None)
     result = run_swarm(sc, method, channel=model, network=net, **options)
     text = _result_json(result) if out else ""
     if out:

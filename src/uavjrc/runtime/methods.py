@@ -31,6 +31,7 @@ from ..solvers.djrc import (
     Broadcast,
     Decision,
     DjrcOptions,
+    NeighbourSensor,
     StepConfig,
     SwarmState,
     Totals,
@@ -55,12 +56,6 @@ from ..solvers.djrc_plus import (
 from ..solvers.fbs import optimise_fbs
 
 Array = NDArray[np.float64]
-
-
-class Sensor(Protocol):
-    """What :func:`uavjrc.solvers.djrc.uav_step` asks of neighbour sensing (C3)."""
-
-    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array: ...
 
 
 @dataclass(frozen=True)
@@ -145,7 +140,7 @@ class MethodAdapter(Protocol):
         """The FBS's first position [m] from the UAVs' hellos (targets, start positions, gamma = 0)."""
         ...
 
-    def decide(self, own: UavState, broadcast: Broadcast, sensor: Sensor) -> Decision:
+    def decide(self, own: UavState, broadcast: Broadcast, sensor: NeighbourSensor) -> Decision:
         """One UAV's decision from its own state, the broadcast and its neighbour sensing.
 
         Only for ``retry_rounds == 0``; an adapter with retry phases has
@@ -210,7 +205,7 @@ class DjrcAdapter:
     def initial_fbs(self, uavs: UavState) -> Array:
         return initial_fbs(uavs.target, uavs.position[:, 2], self.params)
 
-    def decide(self, own: UavState, broadcast: Broadcast, sensor: Sensor) -> Decision:
+    def decide(self, own: UavState, broadcast: Broadcast, sensor: NeighbourSensor) -> Decision:
         return uav_step(own, broadcast, sensor, self.params, self.channel, self.config)  # type: ignore[arg-type]
 
     def broadcast(self, uavs: UavState, fbs: Array) -> Broadcast:

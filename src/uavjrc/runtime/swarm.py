@@ -127,7 +127,7 @@ def run_swarm(
     net = parse_network(net_values)
     cls = adapter_class(method)
     opts = cls.Options.parse(options)
-    model = make_channel(channel)
+    model = scenario.channel if channel is None else make_channel(channel)
     adapter = cls(opts, scenario.params, model)
     for events, flag in ((net.kill, "--kill-uav"), (net.rejoin, "--rejoin")):
         for uav, _ in events:
@@ -310,6 +310,8 @@ class _Run:
             channel=self.channel,
         )
         result.network = network
+        result.geo = sc.geo  # so that a swarm result exports like a solved one (uavjrc.export)
+        result.target_names = None if sc.target_names is None else tuple(sc.target_names[k] for k in ids)
         result.trace = self._trace(f["fbs_log"], {m: (r or {}).get("log", []) for m, r in outcome["uavs"].items()})
         return result
 
