@@ -341,3 +341,26 @@ def test_swarm_bad_input_is_one_line(tmp_path: Path, capsys, args, expected):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("uavjrc: error: ") and expected in err
     assert not out.exists()
+
+
+def test_swarm_beyond_the_open_file_limit_is_refused_up_front(tmp_path: Path):
+    import resource
+    import subprocess
+    import sys
+
+    sc = tmp_path / "s.toml"
+    Scenario.random(100, 0, Params(x_max_m=3000.0, y_max_m=3000.0)).save(sc)
+
+    def low_limit() -> None:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (64, resource.getrlimit(resource.RLIMIT_NOFILE)[1]))
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "uavjrc", "swarm", str(sc), "--out", str(tmp_path / "r.json")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        preexec_fn=low_limit,
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.splitlines() == [proc.stderr.strip()] and "(ulimit -n)" in proc.stderr
+    assert not (tmp_path / "r.json").exists()

@@ -91,6 +91,36 @@ class SwarmResult(SolveResult):
         return out
 
 
+#: Descriptors and processes a run needs beyond one socket (and, with processes, one process) per UAV.
+_SPARE_FILES, _SPARE_PROCESSES = 64, 16
+
+
+def check_os_limits(n_uavs: int, processes: bool) -> None:
+    """Refuse, before any socket is bound, a swarm the OS limits cannot hold (``ulimit -n`` and ``-u``).
+
+    Every agent binds one UDP socket (the UAVs, the FBS and the sensing service); with ``processes``
+    each also runs in its own OS process.
+    """
+    import resource
+
+    need = n_uavs + 2 + _SPARE_FILES
+    files, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if files != resource.RLIM_INFINITY and need > files:
+        raise InputError(
+            f"{n_uavs} UAVs need about {need} open sockets, but the limit is {files} (ulimit -n); "
+            "raise it or use fewer UAVs",
+            "swarm",
+        )
+    if processes:
+        procs, _ = resource.getrlimit(resource.RLIMIT_NPROC)
+        if procs != resource.RLIM_INFINITY and n_uavs + 2 + _SPARE_PROCESSES > procs:
+            raise InputError(
+                f"{n_uavs} UAVs in their own processes exceed the process limit {procs} (ulimit -u); "
+                "run them in-process (no --processes) or use fewer UAVs",
+                "--processes",
+            )
+
+
 def run_swarm(
     scenario: Scenario,
     method: str = "djrc",
@@ -125,6 +155,7 @@ def run_swarm(
         if isinstance(net_values.get(name), list | tuple):
             net_values[name] = tuple(tuple(e) if isinstance(e, list | tuple) else e for e in net_values[name])
     net = parse_network(net_values)
+    check_os_limits(scenario.n_targets, net.processes)
     cls = adapter_class(method)
     opts = cls.Options.parse(options)
     model = scenario.channel if channel is None else make_channel(channel)
