@@ -96,3 +96,33 @@ def test_registered_method_appears_in_reproduce(hover, tmp_path):
     fig = sweep_figure(Table.from_csv_text((out / "fig4.csv").read_text()), "n_targets", "N", ["djrc", hover])
     legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert legend == ["DJRC", "Hover"]
+
+
+class _ToPoint:
+    """Toy FBS objective: -|L - c|^2, whose maximum over the FBS box is c clipped to it."""
+
+    def __init__(self, centre: np.ndarray):
+        self.centre = centre
+
+    def value(self, fbs: np.ndarray) -> float:
+        return -float(np.sum((fbs - self.centre) ** 2))
+
+    def value_and_grad(self, fbs: np.ndarray) -> tuple[float, np.ndarray]:
+        return self.value(fbs), -2.0 * (fbs - self.centre)
+
+
+def test_registered_fbs_objective_is_an_option_of_every_fbs_placing_method():
+    from uavjrc import solve
+    from uavjrc.solvers.fbs_objectives import OBJECTIVES, register_objective
+
+    centre = np.array([300.0, 700.0, 95.0])
+    register_objective("to_point", lambda view, params, channel: _ToPoint(centre))
+    try:
+        sc = Scenario.random(4, 0)
+        for method in ("froc", "orfc"):
+            r = solve(sc, method, fbs_objective="to_point", fbs_steps=200, fbs_tol=1e-6)
+            np.testing.assert_allclose(r.fbs, centre, atol=1.0)  # P2 would put it over the UAVs instead
+        with pytest.raises(Exception, match="not a registered FBS objective"):
+            solve(sc, "froc", fbs_objective="to_nowhere")
+    finally:
+        del OBJECTIVES["to_point"]

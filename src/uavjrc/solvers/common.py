@@ -64,7 +64,8 @@ class FbsOptions(SolverOptions):
     fbs_lr: float = Field(1e-3, gt=0, description="alpha of the fixed rule [m^2 s/bit]")
     fbs_max_step_m: float = Field(10.0, gt=0, description="longest FBS step of the backtracking rule [m]")
     fbs_objective: FbsObjectiveName = Field(
-        "sum_rate", description="what the FBS maximises: sum_rate (P2), max_min_rate, least_power or sensing"
+        "sum_rate",
+        description="what the FBS maximises: sum_rate (P2), max_min_rate, least_power, sensing or a registered one",
     )
 
     def step_rule(self) -> StepRule:

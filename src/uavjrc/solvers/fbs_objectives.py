@@ -34,10 +34,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import AfterValidator
 
 from .. import model
 from ..channel import ChannelModel
@@ -45,7 +46,16 @@ from ..params import Params
 from .fbs import FbsObjective, SumRate
 
 Array = NDArray[np.float64]
-FbsObjectiveName = Literal["sum_rate", "max_min_rate", "least_power", "sensing"]
+
+
+def _registered(name: str) -> str:
+    if name not in OBJECTIVES:
+        raise ValueError(f"is not a registered FBS objective; choose one of {', '.join(OBJECTIVES)}")
+    return name
+
+
+#: The ``fbs_objective=`` option: any name in :data:`OBJECTIVES` (see :func:`register_objective`).
+FbsObjectiveName = Annotated[str, AfterValidator(_registered)]
 #: Soft-min temperature of ``max_min_rate`` (per unit of rate margin r_m / R_min).
 SOFTMIN_TEMPERATURE = 4.0
 #: Weight of the C1 barrier of ``sensing`` relative to the (normalised) radar objective;
@@ -262,14 +272,26 @@ OBJECTIVES: dict[str, tuple[Factory, Callable[[Params], float]]] = {
 }
 
 
+def register_objective(name: str, factory: Factory, tol_factor: Callable[[Params], float] = lambda p: 1.0) -> None:
+    """Make ``fbs_objective=name`` available to every method that places the FBS.
+
+    Parameters
+    ----------
+    name : str
+        The option value.
+    factory : callable
+        ``factory(view, params, channel)`` -> an :class:`~uavjrc.solvers.fbs.FbsObjective` for the UAVs in ``view``.
+    tol_factor : callable, optional
+        ``tol_factor(params)`` turns ``fbs_tol`` [bit/s/m] into the objective's gradient unit (1 for bit/s).
+    """
+    OBJECTIVES[name] = (factory, tol_factor)
+
+
 def make_objective(
     name: str, view: FbsView, params: Params, channel: ChannelModel, tol: float
 ) -> tuple[FbsObjective, float]:
     """The objective registered as ``name`` for ``view``, and ``tol`` [bit/s/m] in its gradient unit."""
-    try:
-        factory, tol_factor = OBJECTIVES[name]
-    except KeyError:
-        raise ValueError(f"unknown fbs_objective {name!r}; choose one of {', '.join(OBJECTIVES)}") from None
+    factory, tol_factor = OBJECTIVES[_registered(name)]
     return factory(view, params, channel), tol * tol_factor(params)
 
 
@@ -283,4 +305,5 @@ __all__ = [
     "barrier",
     "common_power_w",
     "make_objective",
+    "register_objective",
 ]
