@@ -20,7 +20,7 @@ from .errors import InputError
 from .numeric import check_coordinates
 from .params import Params
 from .resources import count_close_pairs
-from .system import FEASIBILITY_RTOL, System, close_pairs, meets_rate
+from .system import FEASIBILITY_RTOL, System, close_pairs, meets_rate, separation_limit
 from .validation import as_number_array, normalise_weights
 
 Array = NDArray[np.float64]
@@ -279,7 +279,7 @@ def separation_violations(uavs: Array, d_g: float) -> list[Violation]:
     """
     if len(uavs) < 2:
         return []
-    limit = d_g * (1 - FEASIBILITY_RTOL)
+    limit = separation_limit(d_g)
     nearest, dist = nearest_other(uavs, limit)
     suspects = np.flatnonzero(dist <= limit)  # a superset of every UAV in a close pair
     if len(suspects) < 2:

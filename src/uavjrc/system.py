@@ -42,12 +42,17 @@ def meets_rate(rate_bps: ArrayLike, rate_min_bps: float) -> Mask:
     return np.asarray(rate_bps) >= rate_min_bps * (1.0 - FEASIBILITY_RTOL)
 
 
+def separation_limit(min_distance: float) -> float:
+    """Distance [m] below which two UAVs break C3 (``min_distance`` less the tolerance)."""
+    return min_distance * (1 - FEASIBILITY_RTOL)
+
+
 def close_pairs(positions: Array, min_distance: float) -> tuple[NDArray[np.intp], Array]:
     """Pairs (i < j) closer than ``min_distance`` [m] (C3 with its tolerance), found with a k-d tree in O(M log M).
 
     Returns the pairs sorted by (i, j) and their distances [m].
     """
-    limit = min_distance * (1 - FEASIBILITY_RTOL)
+    limit = separation_limit(min_distance)
     pairs = cKDTree(positions).query_pairs(limit, output_type="ndarray")
     if len(pairs) == 0:
         return pairs.reshape(0, 2), np.empty(0)
@@ -133,7 +138,7 @@ class System:
 
     def separated(self, distance: ArrayLike) -> Mask:
         """C3 for one distance per row: at least d_g (within the tolerance)."""
-        return np.asarray(distance) >= self.params.d_g_m * (1 - FEASIBILITY_RTOL)
+        return np.asarray(distance) >= separation_limit(self.params.d_g_m)
 
     def fbs_floor(self, uav_heights: ArrayLike) -> float:
         """Lowest allowed FBS height: max_m H_m + d_h, capped at H_max [m]."""

@@ -20,7 +20,7 @@ from ..params import Params, pydantic_problem
 from ..resources import history_bytes, linear_bytes
 from ..result import FULL_HISTORY_MAX_UAVS, History, SolveResult
 from ..scenario import Scenario
-from ..system import FEASIBILITY_RTOL, System, close_pairs, fbs_floor
+from ..system import System, close_pairs, fbs_floor, separation_limit
 from .fbs import FbsObjective, StepRule, make_rule
 from .fbs_objectives import FbsObjectiveName, FbsView, make_objective
 
@@ -313,7 +313,7 @@ def has_lower_neighbour(points: Array, min_distance: float) -> NDArray[np.bool_]
     out[:] = True
     out[first] = False
     first.sort()
-    limit = min_distance * (1 - FEASIBILITY_RTOL)
+    limit = separation_limit(min_distance)
     near = cKDTree(points[first]).sparse_distance_matrix(cKDTree(points), limit, output_type="ndarray")
     rep, other = first[near["i"]], near["j"].astype(np.intp)
     lower = other < rep

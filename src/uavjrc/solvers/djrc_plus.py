@@ -39,10 +39,10 @@ from pydantic import Field
 
 from .. import model
 from ..channel import ChannelModel
-from ..evaluation import FEASIBILITY_RTOL
 from ..params import Params
 from ..result import SolveResult
 from ..scenario import Scenario
+from ..system import FEASIBILITY_RTOL
 from . import register
 from .common import FbsOptions, Style
 from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, UavState, measure, undo_close_moves
