@@ -13,7 +13,7 @@ from .evaluation import Deployment, Evaluation, Violation, evaluate
 from .params import PARAM_NAMES, Params, make_params
 from .result import History, SolveResult
 from .scenario import Scenario, load_scenario
-from .solvers import methods, register, solve
+from .solvers import methods, register, solve, solve_batch
 
 __version__ = "0.1.0"
 
@@ -37,4 +37,5 @@ __all__ = [
     "methods",
     "register",
     "solve",
+    "solve_batch",
 ]

@@ -12,7 +12,8 @@ does all three and returns a :class:`~uavjrc.result.SolveResult`.
 from __future__ import annotations
 
 import importlib
-from collections.abc import Mapping
+import time
+from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
 from ..channel import ChannelModel, make_channel
@@ -164,6 +165,72 @@ def solve(
     return result
 
 
+def solve_batch(
+    scenarios: Sequence[Scenario],
+    method: str = "djrc",
+    *,
+    channel: str | Mapping[str, Any] | ChannelModel | None = None,
+    **options: Any,
+) -> list[SolveResult]:
+    """Plan many independent layouts with one method: the answers of ``[solve(s, method) for s in scenarios]``.
+
+    A method whose class offers ``run_batch(scenarios, options, channel)``
+    solves each group of layouts with the same number of targets, parameters
+    and channel as one vectorised problem (a leading layout axis); its
+    answers are bit-for-bit those of :func:`solve` (``tests/test_batch.py``),
+    only faster. Other methods are solved one by one. Each result's
+    ``elapsed_s`` is its group's wall time shared equally.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        The layouts; they need not share a size or parameters.
+    method : str
+        Any registered method.
+    channel : str, mapping or ChannelModel, optional
+        Overrides every scenario's channel, as in :func:`solve`.
+    **options
+        The method's options, the same for every layout.
+
+    Returns
+    -------
+    list of SolveResult
+        One per scenario, in order.
+    """
+    scenarios = list(scenarios)
+    for scenario in scenarios:
+        if not isinstance(scenario, Scenario):
+            raise TypeError(f"scenarios must be Scenario objects, got {type(scenario).__name__}")
+    cls = solver_class(method)
+    run_batch = getattr(cls, "run_batch", None)
+    if run_batch is None:
+        return [solve(s, method, channel=channel, **options) for s in scenarios]
+    opts = cls.Options.parse(options)
+    models = [s.channel if channel is None else make_channel(channel) for s in scenarios]
+    results: list[SolveResult | None] = [None] * len(scenarios)
+    for group in _groups(scenarios, models):
+        members = [scenarios[i] for i in group]
+        for scenario in members:
+            check_fits(cls, scenario, opts)
+        start = time.perf_counter()
+        answers = run_batch(members, opts, models[group[0]])
+        share = (time.perf_counter() - start) / len(group)
+        for i, answer in zip(group, answers, strict=True):
+            answer.elapsed_s = share
+            answer.geo, answer.target_names = scenarios[i].geo, scenarios[i].target_names
+            results[i] = answer
+    return results  # type: ignore[return-value]
+
+
+def _groups(scenarios: Sequence[Scenario], models: Sequence[ChannelModel]) -> list[list[int]]:
+    """Indices of the layouts that can share one vectorised solve: same size, parameters and channel."""
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for i, (scenario, model) in enumerate(zip(scenarios, models, strict=True)):
+        key = (len(scenario.targets), scenario.params.model_dump_json(), repr(model))
+        groups.setdefault(key, []).append(i)
+    return list(groups.values())
+
+
 __all__ = [
     "Solver",
     "compared_methods",
@@ -173,5 +240,6 @@ __all__ = [
     "reference_methods",
     "register",
     "solve",
+    "solve_batch",
     "solver_class",
 ]
