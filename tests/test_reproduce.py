@@ -20,7 +20,7 @@ import pytest
 from uavjrc import InputError, Scenario, methods, solve
 from uavjrc.cli import main
 from uavjrc.experiments import reproduce as reproduce_module
-from uavjrc.experiments.definitions import ConvergenceTask, Sweep, Task, make_config
+from uavjrc.experiments.definitions import Batch, ConvergenceTask, Sweep, Task, batched, make_config
 from uavjrc.experiments.engine import JobError, run_jobs
 from uavjrc.experiments.report import FAILS, HOLDS, PARTLY, UNTESTED, SweepData, evaluate_claims
 from uavjrc.experiments.reproduce import reproduce
@@ -178,7 +178,7 @@ def test_resume_recomputes_only_missing_or_broken_parts(
     calls: list[str] = []
 
     def counting(job):
-        calls.append(job.key)
+        calls.extend(t.key for t in getattr(job, "tasks", (job,)))  # a batch runs several layouts
         return execute(job)
 
     monkeypatch.setattr(reproduce_module, "execute", counting)
@@ -269,9 +269,9 @@ def test_kill_9_and_resume_ends_like_an_uninterrupted_run(tmp_path: Path) -> Non
     n_before = len(list((killed / "parts").glob("n*.json")))
     assert 8 <= n_before < 100, "the run must be killed part-way"
     assert not (killed / "report.md").exists()
+    n_resumed = n_before + (killed / "parts" / "convergence.json").exists()  # before the rerun writes it
     rerun = subprocess.run(_cli(killed, 1), capture_output=True, text=True, timeout=120)
     assert rerun.returncode == 0, rerun.stderr
-    n_resumed = n_before + (killed / "parts" / "convergence.json").exists()
     assert f"{n_resumed} resumed" in rerun.stdout, (n_before, rerun.stdout)
     subprocess.run(_cli(clean, 1), check=True, capture_output=True, timeout=120)
     assert deterministic_files(killed) == deterministic_files(clean)
@@ -301,6 +301,30 @@ def test_tasks_are_pure_apart_from_timing() -> None:
     strip = [{k: v for k, v in r.items() if k != "elapsed_s"} for r in a["rows"]]
     assert strip == [{k: v for k, v in r.items() if k != "elapsed_s"} for r in b["rows"]]
     assert part_problem(a, task, code_fingerprint()) is None
+
+
+def _untimed(payload: dict) -> dict:
+    return {**payload, "rows": [{k: v for k, v in r.items() if k != "elapsed_s"} for r in payload["rows"]]}
+
+
+def test_a_batch_gives_each_layout_the_part_it_gives_alone() -> None:
+    tasks = [Task(4, 25.0, seed, (*METHODS, "djrc+", "optimal")) for seed in range(3)]
+    together = execute(Batch(tuple(tasks)))["parts"]
+    assert [_untimed(p) for p in together] == [_untimed(execute(t)) for t in tasks]
+
+
+def test_batches_hold_one_point_each_in_order() -> None:
+    tasks = [Task(n, 30.0, s, ("djrc",)) for s in range(5) for n in (2, 4)]
+    batches = batched(tasks, size=2)
+    assert [[t.key for t in b.tasks] for b in batches] == [
+        ["n02-p30-s0000", "n02-p30-s0001"],
+        ["n02-p30-s0002", "n02-p30-s0003"],
+        ["n02-p30-s0004"],
+        ["n04-p30-s0000", "n04-p30-s0001"],
+        ["n04-p30-s0002", "n04-p30-s0003"],
+        ["n04-p30-s0004"],
+    ]
+    assert batches[0].key == "n02-p30-s0000..s0001"
 
 
 def test_part_validation_rejects_wrong_or_damaged_parts() -> None:

@@ -158,6 +158,43 @@ class ConvergenceTask:
         return {"kind": "convergence", "method": self.method}
 
 
+#: Layouts of one scenario point solved together by :func:`uavjrc.solve_batch` (one vectorised solve
+#: per method). Any size gives the same numbers (the batched answers are bit-for-bit those of
+#: ``solve``); 50 amortises numpy's per-call cost while leaving every core several batches.
+BATCH_LAYOUTS = 50
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Tasks of one scenario point (same N, p_t, delta_0 and methods) run as one job.
+
+    Only the execution is grouped: each task keeps its own key, part and rows,
+    so a resumed run may batch the remaining tasks differently and still
+    write the same CSVs.
+    """
+
+    tasks: tuple[Task, ...]
+
+    @property
+    def key(self) -> str:
+        """E.g. ``n10-p30-s0000..s0049`` (first and last task)."""
+        first, last = self.tasks[0], self.tasks[-1]
+        return f"{first.key}..s{last.seed:04d}"
+
+    @property
+    def cost(self) -> float:
+        """Rough run time [s], the sum of its tasks'."""
+        return sum(task.cost for task in self.tasks)
+
+
+def batched(tasks: Sequence[Task], size: int = BATCH_LAYOUTS) -> list[Batch]:
+    """Group ``tasks`` by scenario point, in their order, into batches of at most ``size``."""
+    groups: dict[tuple[Any, ...], list[Task]] = {}
+    for task in tasks:
+        groups.setdefault((task.n_targets, task.p_total_w, task.noise_psd_w_per_hz, task.methods), []).append(task)
+    return [Batch(tuple(group[i : i + size])) for group in groups.values() for i in range(0, len(group), size)]
+
+
 Job = Task | ConvergenceTask
 
 

@@ -33,7 +33,7 @@ from .assemble import (
     sweep_rows,
     trajectory_rows,
 )
-from .definitions import POWER_SWEEP_TARGETS, Job, RunConfig, make_config
+from .definitions import POWER_SWEEP_TARGETS, Batch, ConvergenceTask, Job, RunConfig, Task, batched, make_config
 from .engine import Engine, open_engine, progress_bar
 from .figures import sweep_figure
 from .markdown import FIGURES, render_report
@@ -160,11 +160,14 @@ def _compute(
     scheduler: str | None,
     progress: bool | None,
 ) -> None:
-    """Run every job without a valid part, longest first, storing each answer as it arrives."""
-    todo = sorted((j for j in jobs if j.key not in done), key=lambda j: -j.cost)  # stable: ties keep grid order
+    """Run every job without a valid part, in batches of one point, longest first, storing each answer as it arrives."""
+    pending = [j for j in jobs if j.key not in done]
+    work: list[Job | Batch] = [j for j in pending if isinstance(j, ConvergenceTask)]
+    work += batched([j for j in pending if isinstance(j, Task)])
+    work.sort(key=lambda j: -j.cost)  # stable: ties keep grid order
     bar = progress_bar(len(jobs), len(done), "reproduce", progress)
 
-    def on_result(job: Job, payload: dict[str, Any]) -> None:
+    def store_part(job: Job, payload: dict[str, Any]) -> None:
         problem = part_problem(payload, job, code)
         if problem is not None:
             raise InputError(
@@ -175,8 +178,18 @@ def _compute(
         done[job.key] = payload
         bar.update()
 
+    def on_result(job: Job | Batch, payload: dict[str, Any]) -> None:
+        if not isinstance(job, Batch):
+            store_part(job, payload)
+            return
+        parts = payload.get("parts")
+        if not isinstance(parts, list) or len(parts) != len(job.tasks):
+            raise InputError(f"a worker's answer to {job.key} does not hold one part per layout", scheduler or "worker")
+        for task, part in zip(job.tasks, parts, strict=True):
+            store_part(task, part)
+
     with bar:
-        engine.run(execute, todo, on_result, key=lambda j: j.key)
+        engine.run(execute, work, on_result, key=lambda j: j.key)
 
 
 def output_names(config: RunConfig) -> list[str]:

@@ -24,9 +24,9 @@ import numpy as np
 from ..channel import make_channel
 from ..result import SolveResult
 from ..scenario import Scenario
-from ..solvers import solve
+from ..solvers import solve, solve_batch
 from ..solvers.optimal import Optimal
-from .definitions import ConvergenceTask, Job, Task
+from .definitions import Batch, ConvergenceTask, Job, Task
 
 #: Modules that only present or schedule results; editing them cannot change a number.
 _PRESENTATION = {"cli.py", "__main__.py", "plotting.py", "progress.py"}
@@ -83,29 +83,48 @@ def method_row(result: SolveResult, elapsed_s: float) -> dict[str, Any]:
 
 def run_task(task: Task) -> dict[str, Any]:
     """Solve layout ``seed`` at the task's point with each of its methods (default options)."""
-    base = Scenario.random(task.n_targets, task.seed)
-    scenario = base.with_params(**task.scenario_params)
-    rows, results = [], {}
-    for method in task.methods:
-        start = time.perf_counter()
-        results[method] = result = _solve(scenario, method, results)
-        rows.append(method_row(result, time.perf_counter() - start))
-    return {"task": task.to_dict(), "code": code_fingerprint(), "rows": rows}
+    return run_batch(Batch((task,)))["parts"][0]
 
 
-def _solve(scenario: Scenario, method: str, done: dict[str, SolveResult]) -> SolveResult:
-    """``solve(scenario, method)``; the optimum reuses the answers ``done`` as its seed starts.
+def run_batch(batch: Batch) -> dict[str, Any]:
+    """Solve every layout of ``batch`` with each method: the heuristics batched, the optimum layout by layout.
+
+    Returns ``{"kind": "batch", "parts": [payload, ...]}``, one payload per
+    task, each exactly what that task alone would give (apart from
+    ``elapsed_s``, which for a batched method is the batch's time shared equally).
+    """
+    tasks = batch.tasks
+    scenarios = [Scenario.random(t.n_targets, t.seed).with_params(**t.scenario_params) for t in tasks]
+    results: list[dict[str, SolveResult]] = [{} for _ in tasks]
+    for method in tasks[0].methods:
+        if method == Optimal.name:
+            answers = [_timed_optimum(s, done) for s, done in zip(scenarios, results, strict=True)]
+        else:
+            answers = solve_batch(scenarios, method)
+        for done, answer in zip(results, answers, strict=True):
+            done[method] = answer
+    code = code_fingerprint()
+    parts = [
+        {"task": t.to_dict(), "code": code, "rows": [method_row(r, r.elapsed_s) for r in done.values()]}
+        for t, done in zip(tasks, results, strict=True)
+    ]
+    return {"kind": "batch", "parts": parts}
+
+
+def _timed_optimum(scenario: Scenario, done: dict[str, SolveResult]) -> SolveResult:
+    """The optimum seeded with the answers ``done``; its ``elapsed_s`` is the wall time of this call.
 
     The seed methods are deterministic, so reusing their answers gives the
     optimum they would give if run again, without the repeated work (its
     ``elapsed_s`` then excludes them: they have rows of their own).
     """
-    if method != Optimal.name:
-        return solve(scenario, method)
+    start = time.perf_counter()
     opts = Optimal.Options.parse({})
     warm = {m: done[m] for m in opts.seed_methods if m in done}
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # as solve() does
-        return Optimal(scenario, opts, make_channel(None), warm_starts=warm).run()
+        result = Optimal(scenario, opts, make_channel(None), warm_starts=warm).run()
+    result.elapsed_s = time.perf_counter() - start
+    return result
 
 
 def run_convergence(task: ConvergenceTask) -> dict[str, Any]:
@@ -114,8 +133,10 @@ def run_convergence(task: ConvergenceTask) -> dict[str, Any]:
     return {"task": task.to_dict(), "code": code_fingerprint(), "result": result.to_dict()}
 
 
-def execute(job: Job) -> dict[str, Any]:
+def execute(job: Job | Batch) -> dict[str, Any]:
     """Run any job; the one function every engine maps over the jobs."""
     if isinstance(job, ConvergenceTask):
         return run_convergence(job)
+    if isinstance(job, Batch):
+        return run_batch(job)
     return run_task(job)
