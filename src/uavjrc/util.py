@@ -25,12 +25,16 @@ def _umask() -> int:
     return mask
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
+def atomic_write_bytes(path: Path, data: bytes, *, sync: bool = True) -> None:
     """Write ``data`` to ``path`` so that readers see the old file or the whole new one.
 
-    The data goes to a temporary file in the same folder, is flushed to disk,
-    given the usual permissions (0666 less the umask, not mkstemp's 0600) and
-    renamed over ``path`` (an atomic operation on POSIX). The folder must exist.
+    The data goes to a temporary file in the same folder, is flushed to disk
+    (unless ``sync`` is false), given the usual permissions (0666 less the
+    umask, not mkstemp's 0600) and renamed over ``path`` (an atomic operation
+    on POSIX). The rename alone makes the write atomic for a killed process;
+    the flush guards against a power loss, and can be skipped for a file whose
+    reader checks its own integrity (a reproduction part, which carries a
+    checksum). The folder must exist.
     """
     path = Path(path)
     try:
@@ -40,8 +44,9 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if sync:
+                fh.flush()
+                os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except OSError as exc:
@@ -67,6 +72,6 @@ def _short_name(name: str) -> str:
     return name if len(encoded) <= _TEMP_STEM_BYTES else os.fsdecode(encoded[:_TEMP_STEM_BYTES])
 
 
-def atomic_write_text(path: Path, text: str) -> None:
+def atomic_write_text(path: Path, text: str, *, sync: bool = True) -> None:
     """:func:`atomic_write_bytes` for UTF-8 text."""
-    atomic_write_bytes(Path(path), text.encode("utf-8"))
+    atomic_write_bytes(Path(path), text.encode("utf-8"), sync=sync)

@@ -148,10 +148,10 @@ class RunStore:
         return self.parts / f"{job.key}.json"
 
     def save(self, job: Job, payload: dict[str, Any]) -> None:
-        """Store a finished job atomically."""
+        """Store a finished job atomically (not flushed to disk one by one: a torn part fails its checksum)."""
         record = {"format": PART_FORMAT, "config_id": self._config_id, **payload}
         record["checksum"] = checksum(record)
-        atomic_write_text(self.part_path(job), dumps(record) + "\n")
+        atomic_write_text(self.part_path(job), dumps(record) + "\n", sync=False)
 
     def load(self, jobs: Sequence[Job], code: str) -> tuple[dict[str, dict[str, Any]], int]:
         """Read every valid part of ``jobs``; delete invalid ones so they are recomputed.
