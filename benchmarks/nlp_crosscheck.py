@@ -9,9 +9,19 @@ largest shortfall of IPOPT below SLSQP [dB], the median times and their ratio.
 ``--no-slsqp`` times IPOPT alone (for M = 50, 100, where SLSQP takes minutes),
 and then also times the three seed methods, since the whole optimum includes them.
 
+``--reproduction`` instead times the optimum on a sample of the full reproduction's layouts,
+exactly as ``experiments/tasks.py`` runs it (default options, the four heuristics' answers as
+ready warm starts, whose time does not count): Fig. 4's N = 2, 4, ..., 20 at Table I's power,
+Fig. 5's N = 10 at 5, 25 and 50 W and the noise sweep's N = 10 at its lowest noise level, ``--seeds``
+layouts each. Printed per point: mean and median wall time and CPU time
+(``time.process_time``) per layout [s], and an estimate of the optimum's total CPU time over the
+full run (100 layouts per point; Fig. 5's ten powers and the noise sweep's three extra levels
+taken at the mean of the sampled ones).
+
 Usage::
 
     .venv/bin/python benchmarks/nlp_crosscheck.py --targets 20 --seeds 10 [--no-slsqp] [--area-scale]
+    .venv/bin/python benchmarks/nlp_crosscheck.py --reproduction --seeds 20
 """
 
 from __future__ import annotations
@@ -21,14 +31,52 @@ import math
 import statistics
 import time
 
+import numpy as np
+
 from gap_study import density_params
 from uavjrc import Scenario, solve
 from uavjrc.channel import make_channel
+from uavjrc.experiments.definitions import NOISE_LEVELS, PAPER_POWERS_W, PAPER_TARGETS
 from uavjrc.solvers.optimal import Optimal, OptimalOptions, seed_method_names
 
 
 def db(value: float) -> float:
     return 10.0 * math.log10(value) if value > 0 else -math.inf
+
+
+def reproduction_sample(seeds: int) -> None:
+    """Time the optimum as ``experiments/tasks.py`` runs it on a sample of the reproduction's layouts."""
+    points = [(f"fig4 N={n}", n, {}) for n in PAPER_TARGETS]
+    points += [(f"fig5 N=10 p={p:g} W", 10, {"p_total_w": p}) for p in (5.0, 25.0, 50.0)]
+    points.append((f"noise N=10 d0={NOISE_LEVELS[-1]:g}", 10, {"noise_psd_w_per_hz": NOISE_LEVELS[-1]}))
+    print(
+        "| point | mean wall s | median wall s | mean CPU s | median CPU s | max CPU s | starts polished | feasible |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    cpu_mean = {}
+    for label, n, changes in points:
+        wall, cpu, polished, feasible = [], [], [], 0
+        for seed in range(seeds):
+            sc = Scenario.random(n, seed).with_params(**changes) if changes else Scenario.random(n, seed)
+            warm = {m: solve(sc, m) for m in seed_method_names()}
+            t0, c0 = time.perf_counter(), time.process_time()
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # as solve() does
+                res = Optimal(sc, OptimalOptions.parse({}), make_channel(None), warm_starts=warm).run()
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+            polished.append(res.info["starts_polished"])
+            feasible += bool(res.feasible)
+        cpu_mean[label] = statistics.mean(cpu)
+        print(
+            f"| {label} | {statistics.mean(wall):.3f} | {statistics.median(wall):.3f} | {cpu_mean[label]:.3f} | "
+            f"{statistics.median(cpu):.3f} | {max(cpu):.2f} | {statistics.mean(polished):.1f} | {feasible}/{seeds} |",
+            flush=True,
+        )
+    fig4 = sum(v for k, v in cpu_mean.items() if k.startswith("fig4"))
+    fig5 = statistics.mean(v for k, v in cpu_mean.items() if k.startswith("fig5"))
+    noise = cpu_mean[next(k for k in cpu_mean if k.startswith("noise"))]
+    total = 100 * (fig4 + (len(PAPER_POWERS_W) - 1) * fig5 + (len(NOISE_LEVELS) - 1) * noise)
+    print(f"\n- estimated optimum CPU time over the full reproduction (100 layouts per point): {total:.0f} s")
 
 
 def main() -> None:
@@ -37,7 +85,11 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--no-slsqp", action="store_true", help="time IPOPT only")
     parser.add_argument("--area-scale", action="store_true", help="grow the area so target density is N=10 per km^2")
+    parser.add_argument("--reproduction", action="store_true", help="time a sample of the full reproduction's layouts")
     args = parser.parse_args()
+    if args.reproduction:
+        reproduction_sample(args.seeds)
+        return
     solvers = ("ipopt",) if args.no_slsqp else ("ipopt", "slsqp")
     params = density_params(args.targets) if args.area_scale else None
     times: dict[str, list[float]] = {s: [] for s in solvers}

@@ -9,6 +9,7 @@ import pytest
 
 from uavjrc import Params, Scenario, evaluate, solve
 from uavjrc.channel import ElevationAngleChannel, FixedProbabilityChannel
+from uavjrc.solvers import nlp_ipopt
 from uavjrc.solvers.nlp import ReducedProblem
 from uavjrc.solvers.nlp_ipopt import IpoptNlp, broken_pairs, neighbour_pairs
 from uavjrc.solvers.optimal import infeasibility_certificate, link_reach_m, random_starts
@@ -22,15 +23,16 @@ def test_casadi_model_matches_the_numpy_model(channel):
     st = random_starts(sc, 1, 5)[0]
     x = pr.encode(st.uavs, st.gamma, st.fbs)
     pairs = np.column_stack(np.triu_indices(6, 1))
-    nlp = IpoptNlp(pr, pairs, 10)
-    g = np.asarray(nlp.solver.get_function("nlp_g")(x, 1.0)).ravel()
+    nlp = IpoptNlp(channel, 6, pairs, 10)
+    par = nlp.parameters(pr, x)
+    g = np.asarray(nlp.solver.get_function("nlp_g")(x, par)).ravel()
     expected = pr.constraints(x)  # C1 (M), C3 (pairs), FBS margin (M)
     m, k = 6, len(pairs)
     np.testing.assert_allclose(g[:m], expected[:m], rtol=1e-6, atol=1e-9)  # C1
     np.testing.assert_allclose(g[m : 2 * m], expected[m + k :], rtol=1e-12, atol=1e-12)  # FBS margin
     np.testing.assert_allclose(g[2 * m :], expected[m : m + k], rtol=1e-12, atol=1e-12)  # C3
     eta = pr._terms(x)[4]  # (1 - gamma*) radar_a / d^4 per UAV, negative where gamma* > 1
-    assert float(nlp.total(x)) == pytest.approx(float(pr.weights @ eta), rel=1e-9)
+    assert float(nlp.total(x, par)) == pytest.approx(float(pr.weights @ eta), rel=1e-9)
 
 
 def test_neighbour_pairs_are_the_kd_tree_pairs_of_any_layout():
@@ -91,3 +93,21 @@ def test_far_apart_targets_are_proven_infeasible_without_an_nlp_run():
     assert not any(c["polished"] for c in r.info["candidates"])
     near = Scenario(np.array([[500.0, 500.0], [1900.0, 500.0]]), big)  # 1.4 km: the test cannot tell
     assert infeasibility_certificate(ReducedProblem(near, FixedProbabilityChannel())) is None
+
+
+def _answer(scenario):
+    d = solve(scenario, "optimal").to_dict()
+    d.pop("elapsed_s", None)
+    return d
+
+
+def test_a_cached_solver_gives_the_answers_of_a_fresh_one():
+    """Solvers are shared across layouts (every number a parameter): the answer must not depend on what ran before."""
+    a, b = Scenario.random(3, 1), Scenario.random(3, 2).with_params(p_total_w=20.0)
+    nlp_ipopt._CACHE.clear()
+    fresh = _answer(b)
+    used_by_b = set(nlp_ipopt._CACHE)
+    nlp_ipopt._CACHE.clear()
+    _answer(a)
+    assert used_by_b <= set(nlp_ipopt._CACHE)  # every solver b needs was built (and used) for a
+    assert _answer(b) == fresh

@@ -27,6 +27,7 @@ Every answer is audited afterwards by :func:`uavjrc.evaluation.evaluate`
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,7 +39,6 @@ from scipy.spatial import cKDTree
 from ..channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
 from ..errors import InputError
 from ..evaluation import close_pairs
-from ..params import Params
 from .nlp import ReducedProblem
 
 Array = NDArray[np.float64]
@@ -58,13 +58,31 @@ IPOPT_OPTIONS: dict[str, Any] = {
     "constr_viol_tol": 1e-9,
     "acceptable_tol": 1e-7,
     "acceptable_constr_viol_tol": 1e-9,
-    "mu_strategy": "adaptive",
+    # monotone barrier from 1e-4: the starts are good points, and the adaptive oracle's extra
+    # solves cost more per iteration than its fewer iterations save (-20 % CPU at M = 10-20)
+    "mu_strategy": "monotone",
+    "mu_init": 1e-4,
     "linear_solver": "mumps",
+}
+#: Settings of a lazy re-solve: it starts from the last answer and its multipliers (a new C3 row's
+#: multiplier is 0), so the barrier starts small instead of at IPOPT's default 0.1.
+WARM_OPTIONS: dict[str, Any] = {
+    "warm_start_init_point": "yes",
+    "mu_init": 1e-6,
+    "warm_start_bound_push": 1e-9,
+    "warm_start_bound_frac": 1e-9,
+    "warm_start_slack_bound_push": 1e-9,
+    "warm_start_slack_bound_frac": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
 }
 
 
-def symbolic_gain(channel: ChannelModel, delta: ca.SX, params: Params) -> ca.SX:
-    """The channel gain h (1, M) for offsets ``delta`` (3, M) [m] as a casadi expression.
+def symbolic_gamma(channel: ChannelModel, delta: ca.SX, consts: ca.SX) -> ca.SX:
+    """The least power split gamma* = P* / (p_t g^T g_h^R h) (1, M) for offsets ``delta`` (3, M) [m].
+
+    ``consts`` are the channel entries of :func:`layout_constants` (symbols, so that one solver
+    serves every layout of the same shape): ``g0`` = P* K0 / (p_t g^T g_h^R), then mu_LoS, mu_NLoS,
+    a and b (used by the elevation channel only).
 
     Raises
     ------
@@ -72,18 +90,44 @@ def symbolic_gain(channel: ChannelModel, delta: ca.SX, params: Params) -> ca.SX:
         For a channel model with no symbolic form here (use ``nlp_solver=slsqp``).
     """
     d2 = ca.sum1(delta**2)
+    g0 = consts[0]
     if isinstance(channel, FixedProbabilityChannel):
-        return 1.0 / (params.k0 * channel.attenuation(params) * d2)
+        return g0 * consts[1] * d2  # consts[1] is the channel's fixed attenuation
     if isinstance(channel, ElevationAngleChannel):
+        mu_los, mu_nlos, a, b = consts[1], consts[2], consts[3], consts[4]
         dz = ca.fabs(delta[2, :])
         horiz = ca.sqrt(delta[0, :] ** 2 + delta[1, :] ** 2 + ELEVATION_SMOOTHING_M**2)
         theta = ca.atan2(dz, horiz) * (180.0 / math.pi)
-        xi = 1.0 / (1.0 + channel.a * ca.exp(-channel.b * (theta - channel.a)))
-        atten = xi * params.mu_los + (1.0 - xi) * params.mu_nlos
-        return 1.0 / (params.k0 * d2 * atten)
+        xi = 1.0 / (1.0 + a * ca.exp(-b * (theta - a)))
+        return g0 * d2 * (xi * mu_los + (1.0 - xi) * mu_nlos)
     raise InputError(
         f"channel {channel.name!r} has no symbolic form for IPOPT; use --set nlp_solver=slsqp", None, "nlp_solver"
     )
+
+
+#: Scalars of :func:`layout_constants` ahead of the per-UAV columns.
+N_SCALARS = 10
+
+
+def layout_constants(problem: ReducedProblem) -> Array:
+    """Every number of one layout the IPOPT model needs, as one parameter vector.
+
+    Layout: ``[H_max, eta_min', d_h', d_g', g0, c1, c2, c3, c4, unused, ground (3M, UAV-major),
+    radar_a (M), w (M)]`` -- primes are tightened by the margin, ``c1..c4`` the channel's entries
+    of :func:`symbolic_gamma`. Passing them at solve time (instead of building them into the
+    expressions) lets one compiled solver serve every layout with the same M, channel type and
+    C3 pairs.
+    """
+    pr, p, ch = problem, problem.params, problem.channel
+    g0 = pr.target_power * p.k0 / pr.comm_a
+    if isinstance(ch, FixedProbabilityChannel):
+        chan = [ch.attenuation(p), 0.0, 0.0, 0.0]
+    elif isinstance(ch, ElevationAngleChannel):
+        chan = [p.mu_los, p.mu_nlos, ch.a, ch.b]
+    else:
+        chan = [0.0] * 4  # symbolic_gamma refuses the model when the solver is built
+    head = [pr.scale, pr.snr_min, pr.d_h, pr.d_g, g0, *chan, 0.0]
+    return np.concatenate([head, pr.ground.ravel(), pr.radar_a, pr.weights])
 
 
 def neighbour_pairs(points: list[Array], radius: float, most: int = NEIGHBOURS_PER_UAV) -> Pairs:
@@ -116,61 +160,110 @@ def broken_pairs(problem: ReducedProblem, x: Array) -> Pairs:
 
 
 class IpoptNlp:
-    """One casadi/IPOPT solver of the reduced problem with C3 rows for ``pairs`` only.
+    """One casadi/IPOPT solver of the reduced problem with C3 rows for ``pairs`` only, for any layout.
+
+    The solver depends on the layout's *shape* only (channel type, M, the C3 pairs, the
+    iteration limit); every number of the layout is a parameter (:func:`layout_constants`) and
+    the box is passed at solve time, so :func:`cached_nlp` builds it once per shape and process.
+    Building (casadi's symbolic Jacobian and Hessian, IPOPT's set-up) costs 7-60 ms at M = 10-50,
+    as much as a solve at M = 10.
 
     Parameters
     ----------
-    problem : ReducedProblem
-        Constants, bounds and scaling (its own C3 pairs are ignored).
+    channel : ChannelModel
+        Its type selects the symbolic gain (its numbers are parameters).
+    m : int
+        Number of UAVs.
     pairs : ndarray (K, 2)
         The UAV pairs that get a C3 row.
     max_iter : int
         Most IPOPT iterations.
+    warm : bool
+        Start from given multipliers with :data:`WARM_OPTIONS` (a lazy re-solve).
     """
 
-    def __init__(self, problem: ReducedProblem, pairs: Pairs, max_iter: int):
-        pr, m = problem, problem.m
+    def __init__(self, channel: ChannelModel, m: int, pairs: Pairs, max_iter: int, warm: bool = False):
         self.pairs = pairs
-        x = ca.SX.sym("x", pr.n)
-        q = ca.reshape(x[: 3 * m], 3, m) * pr.scale  # column k is UAV k [m]
-        fbs = x[3 * m :] * pr.scale
-        h = symbolic_gain(pr.channel, q - ca.repmat(fbs, 1, m), pr.params)
-        gamma = pr.target_power / (pr.comm_a * h)
-        offset = q - ca.DM(pr.ground.T)
-        d2 = ca.sum1(offset**2)
-        radar_a = ca.DM(pr.radar_a).T
+        x = ca.SX.sym("x", 3 * m + 3)
+        # p = [objective scale, layout_constants(problem)]: see that function for the layout
+        par = ca.SX.sym("p", 1 + N_SCALARS + 5 * m)
+        ell, snr_min, d_h, d_g = par[1], par[2], par[3], par[4]
+        ground = ca.reshape(par[1 + N_SCALARS : 1 + N_SCALARS + 3 * m], 3, m)
+        radar_a = par[1 + N_SCALARS + 3 * m : 1 + N_SCALARS + 4 * m].T
+        weights = par[1 + N_SCALARS + 4 * m :].T
+        q = ca.reshape(x[: 3 * m], 3, m) * ell  # column k is UAV k [m]
+        fbs = x[3 * m :] * ell
+        gamma = symbolic_gamma(channel, q - ca.repmat(fbs, 1, m), par[5:10])
+        d2 = ca.sum1((q - ground) ** 2)
         eta = (1.0 - gamma) * radar_a / d2**2
-        weights = ca.DM(pr.weights).T
-        self.s_ref = float(pr.weights @ pr.radar_a) / pr.params.d_g_m**4
-        self.total = ca.Function("total", [x], [ca.sum2(weights * eta)])
-        scale = ca.SX.sym("scale")  # 1 / (sum w eta at the start), so that the objective starts at -1
-        objective = -ca.sum2(weights * eta) * scale
-        c1 = 1.0 - gamma - pr.snr_min * d2**2 / radar_a
-        c4 = (fbs[2] - q[2, :] - pr.d_h) / pr.scale
+        self.total = ca.Function("total", [x, par], [ca.sum2(weights * eta)])
+        # par[0] = 1 / (sum w eta at the start), so that the objective starts at -1
+        objective = -ca.sum2(weights * eta) * par[0]
+        c1 = 1.0 - gamma - snr_min * d2**2 / radar_a
+        c4 = (fbs[2] - q[2, :] - d_h) / ell
         rows = [c1.T, c4.T]
         if len(pairs):
             gap = q[:, pairs[:, 0].tolist()] - q[:, pairs[:, 1].tolist()]
-            rows.append(((ca.sum1(gap**2) - pr.d_g**2) / pr.d_g**2).T)
+            rows.append(((ca.sum1(gap**2) - d_g**2) / d_g**2).T)
         g = ca.vertcat(*rows)
         self.n_con = g.shape[0]
-        options = {"ipopt": {**IPOPT_OPTIONS, "max_iter": max_iter}, "print_time": False, "error_on_fail": False}
-        self.solver = ca.nlpsol("p_reduced", "ipopt", {"x": x, "p": scale, "f": objective, "g": g}, options)
-        b = pr.bounds()
-        self.lb, self.ub = b.lb, b.ub
+        ipopt = {**IPOPT_OPTIONS, **(WARM_OPTIONS if warm else {}), "max_iter": max_iter}
+        options = {"ipopt": ipopt, "print_time": False, "error_on_fail": False}
+        self.solver = ca.nlpsol("p_reduced", "ipopt", {"x": x, "p": par, "f": objective, "g": g}, options)
 
-    def solve(self, x0: Array) -> tuple[Array, dict[str, Any]]:
-        """IPOPT from ``x0`` (clipped to the box); the answer (clipped to the box) and IPOPT's statistics."""
-        x0 = np.clip(x0, self.lb, self.ub)
-        total = float(self.total(x0))
-        scale = 1.0 / total if total > 0 and math.isfinite(total) else 1.0 / self.s_ref
-        sol = self.solver(x0=x0, p=scale, lbx=self.lb, ubx=self.ub, lbg=0.0, ubg=np.inf)
+    def parameters(self, problem: ReducedProblem, x0: Array) -> Array:
+        """The parameter vector for ``problem`` started at ``x0``: objective scale, then its constants.
+
+        The scale is 1 / (sum w eta at x0), or 1 / S_ref with S_ref = sum w A / d_g^4 (the best
+        value any UAV could reach, straight above its target at d_g) where that sum is not positive.
+        """
+        consts = layout_constants(problem)
+        total = float(self.total(x0, np.concatenate([[1.0], consts])))
+        s_ref = float(problem.weights @ problem.radar_a) / problem.params.d_g_m**4
+        scale = 1.0 / total if total > 0 and math.isfinite(total) else 1.0 / s_ref
+        return np.concatenate([[scale], consts])
+
+    def solve(
+        self, problem: ReducedProblem, x0: Array, multipliers: tuple[Array, Array] | None = None
+    ) -> tuple[Array, dict[str, Any], tuple[Array, Array]]:
+        """IPOPT on ``problem`` from ``x0`` (clipped to the box) and, for a warm solver, ``multipliers``.
+
+        Returns the answer (clipped), IPOPT's statistics and the multipliers (of the rows, of the box).
+        """
+        b = problem.bounds()
+        x0 = np.clip(x0, b.lb, b.ub)
+        warm = {} if multipliers is None else {"lam_g0": multipliers[0], "lam_x0": multipliers[1]}
+        args = {"x0": x0, "p": self.parameters(problem, x0), "lbx": b.lb, "ubx": b.ub, "lbg": 0.0, "ubg": np.inf}
+        sol = self.solver(**args, **warm)
         stats = self.solver.stats()
         if stats.get("return_status") in ("User_Requested_Stop", "NonIpopt_Exception_Thrown"):
             # casadi swallows an exception a signal handler raised inside IPOPT (Ctrl-C, SIGTERM) and
             # returns; passing it on stops the multi-start, as the signal meant
             raise KeyboardInterrupt("IPOPT was interrupted")
-        x = np.clip(np.asarray(sol["x"]).ravel(), self.lb, self.ub)
-        return x, stats
+        x = np.clip(np.asarray(sol["x"]).ravel(), b.lb, b.ub)
+        return x, stats, (np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel())
+
+
+#: Most solvers :func:`cached_nlp` keeps per process (least recently used dropped first).
+CACHE_SIZE = 256
+_CACHE: OrderedDict[tuple[Any, ...], IpoptNlp] = OrderedDict()
+
+
+def cached_nlp(channel: ChannelModel, m: int, pairs: Pairs, max_iter: int, warm: bool = False) -> IpoptNlp:
+    """The solver of this shape, built on first use and kept for every later layout of the process.
+
+    A cached solver gives bit-for-bit the answers of a fresh one: IPOPT starts afresh on every
+    call (no warm start), and every number of the layout is a parameter.
+    """
+    key = (type(channel), m, np.ascontiguousarray(pairs, dtype=np.int64).tobytes(), max_iter, warm)
+    nlp = _CACHE.get(key)
+    if nlp is None:
+        nlp = _CACHE[key] = IpoptNlp(channel, m, pairs, max_iter, warm)
+        if len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    else:
+        _CACHE.move_to_end(key)
+    return nlp
 
 
 @dataclass(frozen=True)
@@ -203,7 +296,7 @@ class IpoptPolisher:
     ``neighbour_radius_m`` of each other in the start layout or at their
     targets -- plus every pair an earlier answer broke. A pair that breaks C3
     in an answer joins for good, and the start is solved again from its
-    answer. Solvers are cached by their pair set.
+    answer. Solvers come from :func:`cached_nlp`: one per pair set (and M), kept across layouts.
 
     Parameters
     ----------
@@ -222,34 +315,48 @@ class IpoptPolisher:
         self.radius = neighbour_radius_m
         self.max_rounds = max_rounds
         self.learned: Pairs = np.empty((0, 2), dtype=np.intp)  # pairs some answer broke
-        self._solvers: dict[bytes, IpoptNlp] = {}
 
-    def nlp(self, pairs: Pairs, max_iter: int) -> IpoptNlp:
+    def nlp(self, pairs: Pairs, max_iter: int, warm: bool = False) -> IpoptNlp:
         """The (cached) solver with C3 rows for ``pairs`` and at most ``max_iter`` iterations."""
-        key = np.ascontiguousarray(pairs, dtype=np.int64).tobytes() + max_iter.to_bytes(8, "little")
-        if key not in self._solvers:
-            self._solvers[key] = IpoptNlp(self.problem, pairs, max_iter)
-        return self._solvers[key]
+        return cached_nlp(self.problem.channel, self.problem.m, pairs, max_iter, warm)
 
     def polish(self, x0: Array, max_iter: int | None = None) -> tuple[Array, LazyOutcome]:
         """Solve from ``x0``; while the answer breaks C3 for a pair without a row, add it and solve again.
 
-        ``max_iter`` (default: the polisher's) bounds the IPOPT iterations of each solve.
+        ``max_iter`` (default: the polisher's) bounds the IPOPT iterations of each solve. A re-solve
+        starts warm (:data:`WARM_OPTIONS`) from the last answer and multipliers, the new rows' at 0:
+        the answer already met every other row, so a cold start (barrier 0.1) would redo the whole
+        path -- 2-7 re-solves per start at M = 20-50 made half of all iterations.
         """
         pr = self.problem
         pairs = _union(neighbour_pairs([pr.positions(x0)[0], pr.ground], self.radius), self.learned)
-        x, iterations, rounds, added = x0, 0, 0, 0
+        x, iterations, rounds, added, lam = x0, 0, 0, 0, None
         while True:
-            x, stats = self.nlp(pairs, max_iter or self.max_iter).solve(x)
+            x, stats, lam = self.nlp(pairs, max_iter or self.max_iter, lam is not None).solve(pr, x, lam)
             iterations, rounds = iterations + int(stats.get("iter_count", 0)), rounds + 1
             new = _missing(broken_pairs(pr, x), pairs)
             # Pairs broken by a failed solve (iteration limit, local infeasibility) say little; stop there.
             if len(new) == 0 or rounds >= self.max_rounds or stats.get("return_status") not in SOLVED:
                 break
-            pairs, self.learned = _union(pairs, new), _union(self.learned, new)
+            grown = _union(pairs, new)
+            lam = (_expand_rows(lam[0], pr.m, pairs, grown), lam[1])
+            pairs, self.learned = grown, _union(self.learned, new)
             added += len(new)
         status, success = str(stats.get("return_status", "")), bool(stats.get("success", False))
         return x, LazyOutcome(status, success, iterations, rounds, len(pairs), added)
+
+
+def _expand_rows(lam_g: Array, m: int, old: Pairs, new: Pairs) -> Array:
+    """Row multipliers for C3 pairs ``new`` (a superset of ``old``): old rows keep theirs, new rows get 0.
+
+    Rows are C1 (M), the FBS margin (M), then one C3 row per pair in the order of the pair list.
+    """
+    out = np.zeros(2 * m + len(new))
+    out[: 2 * m] = lam_g[: 2 * m]
+    if len(old):
+        where = np.searchsorted(new[:, 0] * m + new[:, 1], old[:, 0] * m + old[:, 1])
+        out[2 * m + where] = lam_g[2 * m :]
+    return out
 
 
 def _union(a: Pairs, b: Pairs) -> Pairs:
@@ -267,4 +374,13 @@ def _missing(candidates: Pairs, present: Pairs) -> Pairs:
     return candidates[~np.isin(keys, have)]
 
 
-__all__ = ["IpoptNlp", "IpoptPolisher", "LazyOutcome", "broken_pairs", "neighbour_pairs", "symbolic_gain"]
+__all__ = [
+    "IpoptNlp",
+    "IpoptPolisher",
+    "LazyOutcome",
+    "broken_pairs",
+    "cached_nlp",
+    "layout_constants",
+    "neighbour_pairs",
+    "symbolic_gamma",
+]

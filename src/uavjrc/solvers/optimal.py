@@ -72,8 +72,12 @@ NEAR_FEASIBLE = 1e-2
 WATCH_D_G = 4.0
 #: ... and take in any pair an answer brings closer than this many d_g (then SLSQP runs again).
 NEAR_D_G = 2.0
-#: Default patience of the IPOPT multi-start (starts in a row without a better answer before stopping).
+#: Default patience of the IPOPT multi-start (starts in a row without a better answer before stopping) ...
 IPOPT_PATIENCE = 6
+#: ... and from this many UAVs on, a shorter one, with the random starts moved ahead of the hub starts:
+#: there a random start finds a better optimum more often than a hub start (docs/optimal.md).
+LARGE_M = 10
+IPOPT_PATIENCE_LARGE = 3
 #: A start must raise the best objective by more than this fraction to count as an improvement.
 IMPROVE_RTOL = 1e-6
 #: Most SLSQP runs per start for that.
@@ -106,8 +110,8 @@ class OptimalOptions(SolverOptions):
     patience: int | None = Field(
         None,
         ge=0,
-        description="stop after this many starts in a row gave no better answer (0: every start; "
-        f"default {IPOPT_PATIENCE} with IPOPT, 0 with SLSQP)",
+        description="stop after this many starts in a row gave no better answer (0: every start; default with "
+        f"IPOPT {IPOPT_PATIENCE}, or {IPOPT_PATIENCE_LARGE} from M = {LARGE_M} on; 0 with SLSQP)",
     )
     lazy_rounds: int = Field(10, ge=1, description="IPOPT: most solves per start while broken C3 pairs are added")
     margin: float = Field(1e-7, ge=0, lt=1e-3, description="relative tightening of C1, C2, C3 and the FBS margin")
@@ -342,7 +346,10 @@ class Optimal(LifecycleSolver):
         return FullProblem(sc, ch, o.margin), FullProblem(sc, ch, strict_margin)
 
     def starts(self) -> list[Start]:
-        """The warm start, the seed methods' answers, the hub starts, then the seeded random starts."""
+        """The warm start, the seed methods' answers, the hub starts, then the seeded random starts.
+
+        With IPOPT's short patience (:meth:`large`) the random starts come before the hub starts.
+        """
         o, out = self.options, []
         if self.warm_start is not None:
             w = self.warm_start
@@ -350,7 +357,12 @@ class Optimal(LifecycleSolver):
         for method in o.seed_methods:
             res = self.warm_starts.get(method) or solve(self.scenario, method, channel=self.channel)
             out.append(Start(method, res.uavs.copy(), res.gamma.copy(), res.fbs.copy()))
-        return out + hub_starts(self.scenario, o.hub_starts) + random_starts(self.scenario, o.starts, o.seed)
+        hubs, rand = hub_starts(self.scenario, o.hub_starts), random_starts(self.scenario, o.starts, o.seed)
+        return out + (rand + hubs if self.large() else hubs + rand)
+
+    def large(self) -> bool:
+        """Whether the IPOPT multi-start runs its large-M schedule (patience 3, random starts first)."""
+        return self.options.nlp_solver == "ipopt" and self.scenario.n_targets >= LARGE_M
 
     def polish(
         self, start: Start, problem: Problem | None = None, max_iter: int | None = None
@@ -464,7 +476,8 @@ class Optimal(LifecycleSolver):
         self.certificate = infeasibility_certificate(ReducedProblem(self.scenario, self.channel)) if reduced else None
         patience = self.options.patience
         if patience is None:
-            patience = IPOPT_PATIENCE if self.options.nlp_solver == "ipopt" else 0
+            patience = 0 if self.options.nlp_solver == "slsqp" else IPOPT_PATIENCE
+            patience = IPOPT_PATIENCE_LARGE if self.large() else patience
         self.patience, self._best, self._idle, self._patience_out = patience, -math.inf, 0, False
 
     def has_next(self) -> bool:
@@ -483,7 +496,9 @@ class Optimal(LifecycleSolver):
         if self.certificate is not None:  # provably no feasible point: no NLP runs
             self.candidates.append(self.audit(start, {"polished": False}))
             return
-        with single_blas_thread():
+        # threadpoolctl's library scan costs ~1.5 ms a call, and IPOPT's MUMPS does not use it
+        blas = single_blas_thread() if self.options.nlp_solver == "slsqp" else contextlib.nullcontext()
+        with blas:
             self.candidates += self.candidates_from(start)
         top = max((c.objective for c in self.candidates if c.feasible), default=-math.inf)
         best = self._best
