@@ -15,7 +15,7 @@ Sparsity, and why the objective is not ``-log(sum w eta)``:
   maximises sum w eta all the same (log is increasing), so IPOPT minimises
   ``-sum w eta / S_ref`` with the constant scale ``S_ref = sum w A / d_g^4``
   (the best value any UAV could reach, straight above its target at d_g).
-* C3 rows exist only for *neighbour* pairs, found with a k-d tree
+* C3 rows exist only for *neighbour* pairs (targets close together), found with a k-d tree
   (:func:`neighbour_pairs`); :class:`IpoptPolisher` checks every pair of
   the answer and adds any pair that breaks C3 (lazy constraints), then
   solves again from there, so the answer is exact.
@@ -292,9 +292,9 @@ class LazyOutcome:
 class IpoptPolisher:
     """IPOPT on the reduced problem with lazy C3 rows, shared by every start of one optimum.
 
-    A start's C3 rows are its neighbour pairs -- those within
-    ``neighbour_radius_m`` of each other in the start layout or at their
-    targets -- plus every pair an earlier answer broke. A pair that breaks C3
+    A start's C3 rows are the layout's neighbour pairs -- targets within
+    ``neighbour_radius_m`` of each other -- plus every pair an earlier answer
+    broke. A pair that breaks C3
     in an answer joins for good, and the start is solved again from its
     answer. Solvers come from :func:`cached_nlp`: one per pair set (and M), kept across layouts.
 
@@ -315,6 +315,10 @@ class IpoptPolisher:
         self.radius = neighbour_radius_m
         self.max_rounds = max_rounds
         self.learned: Pairs = np.empty((0, 2), dtype=np.intp)  # pairs some answer broke
+        # The rows every start begins with: neighbours at the targets, not in the start layout. One
+        # pair set for all starts of a layout means one solver (not one per start), and fewer rows
+        # mean cheaper iterations; a pair a start brings close that an answer breaks joins lazily.
+        self.base = neighbour_pairs([problem.ground], neighbour_radius_m)
 
     def nlp(self, pairs: Pairs, max_iter: int, warm: bool = False) -> IpoptNlp:
         """The (cached) solver with C3 rows for ``pairs`` and at most ``max_iter`` iterations."""
@@ -329,7 +333,7 @@ class IpoptPolisher:
         path -- 2-7 re-solves per start at M = 20-50 made half of all iterations.
         """
         pr = self.problem
-        pairs = _union(neighbour_pairs([pr.positions(x0)[0], pr.ground], self.radius), self.learned)
+        pairs = _union(self.base, self.learned)
         x, iterations, rounds, added, lam = x0, 0, 0, 0, None
         while True:
             x, stats, lam = self.nlp(pairs, max_iter or self.max_iter, lam is not None).solve(pr, x, lam)

@@ -76,7 +76,7 @@ NEAR_D_G = 2.0
 IPOPT_PATIENCE = 6
 #: ... and from this many UAVs on, a shorter one, with the random starts moved ahead of the hub starts:
 #: there a random start finds a better optimum more often than a hub start (docs/optimal.md).
-LARGE_M = 10
+LARGE_M = 11
 IPOPT_PATIENCE_LARGE = 3
 #: A start must raise the best objective by more than this fraction to count as an improvement.
 IMPROVE_RTOL = 1e-6
@@ -105,7 +105,7 @@ class OptimalOptions(SolverOptions):
         "ipopt", description="NLP solver: IPOPT with sparse exact derivatives (reduced form), or SLSQP (cross-check)"
     )
     neighbour_d_g: float = Field(
-        2.0, gt=0, description="IPOPT: pairs within this many d_g at the start get a C3 row; others join lazily"
+        2.0, gt=0, description="IPOPT: UAVs whose targets are within this many d_g get a C3 row; others join lazily"
     )
     patience: int | None = Field(
         None,
