@@ -55,7 +55,7 @@ def reproduction_sample(seeds: int) -> None:
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     cpu_mean = {}
     for label, n, changes in points:
-        wall, cpu, polished, feasible = [], [], [], 0
+        wall, cpu, polished, feasible, beaten = [], [], [], 0, 0
         for seed in range(seeds):
             sc = Scenario.random(n, seed).with_params(**changes) if changes else Scenario.random(n, seed)
             warm = {m: solve(sc, m) for m in seed_method_names()}
@@ -66,10 +66,14 @@ def reproduction_sample(seeds: int) -> None:
             cpu.append(time.process_time() - c0)
             polished.append(res.info["starts_polished"])
             feasible += bool(res.feasible)
+            # the heuristics' answers are starts, audited as they are: none may beat the optimum
+            best_heuristic = max((r.objective for r in warm.values() if r.feasible), default=-math.inf)
+            beaten += best_heuristic > (res.objective if res.feasible else -math.inf)
         cpu_mean[label] = statistics.mean(cpu)
         print(
             f"| {label} | {statistics.mean(wall):.3f} | {statistics.median(wall):.3f} | {cpu_mean[label]:.3f} | "
-            f"{statistics.median(cpu):.3f} | {max(cpu):.2f} | {statistics.mean(polished):.1f} | {feasible}/{seeds} |",
+            f"{statistics.median(cpu):.3f} | {max(cpu):.2f} | {statistics.mean(polished):.1f} | {feasible}/{seeds} | "
+            f"{beaten} |",
             flush=True,
         )
     fig4 = sum(v for k, v in cpu_mean.items() if k.startswith("fig4"))

@@ -58,10 +58,9 @@ IPOPT_OPTIONS: dict[str, Any] = {
     "constr_viol_tol": 1e-9,
     "acceptable_tol": 1e-7,
     "acceptable_constr_viol_tol": 1e-9,
-    # monotone barrier from 1e-4: the starts are good points, and the adaptive oracle's extra
-    # solves cost more per iteration than its fewer iterations save (-20 % CPU at M = 10-20)
-    "mu_strategy": "monotone",
-    "mu_init": 1e-4,
+    # adaptive, not monotone: monotone from mu_init = 1e-4 cost ~20 % less CPU at M = 10-20 but found
+    # feasible points on 2 of 5 layouts at M = 50 where adaptive found 4 (docs/optimal.md)
+    "mu_strategy": "adaptive",
     "linear_solver": "mumps",
 }
 #: Settings of a lazy re-solve: it starts from the last answer and its multipliers (a new C3 row's
