@@ -4,7 +4,7 @@ For each seed, ``Scenario.random(targets, seed)`` is solved by DJRC, ORFC and
 FROC once; then the optimum runs with ``nlp_solver=ipopt`` (the default) and
 with ``nlp_solver=slsqp``, both warm-started from those answers, interleaved
 so that both see the same machine load. Printed as markdown: per layout the
-objective 10 log10(sum w eta) [dB] of each and the time of each [s]; then the
+objective 10 log10(sum w eta) [dB] of each and the wall time of each [s]; then the
 largest shortfall of IPOPT below SLSQP [dB], the median times and their ratio.
 ``--no-slsqp`` times IPOPT alone (for M = 50, 100, where SLSQP takes minutes),
 and then also times the three seed methods, since the whole optimum includes them.
@@ -97,6 +97,7 @@ def main() -> None:
     solvers = ("ipopt",) if args.no_slsqp else ("ipopt", "slsqp")
     params = density_params(args.targets) if args.area_scale else None
     times: dict[str, list[float]] = {s: [] for s in solvers}
+    cpu: dict[str, list[float]] = {s: [] for s in solvers}  # time.process_time: robust to a shared machine
     seed_times: list[float] = []
     shortfall, rows = [], []
     feasible = dict.fromkeys(solvers, 0)
@@ -107,9 +108,10 @@ def main() -> None:
         seed_times.append(time.perf_counter() - t0)
         out = {}
         for nlp in solvers:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             res = Optimal(sc, OptimalOptions.parse({"nlp_solver": nlp}), make_channel(None), warm).run()
             times[nlp].append(time.perf_counter() - t0)
+            cpu[nlp].append(time.process_time() - c0)
             out[nlp] = res
         obj = {k: db(r.objective) if r.feasible else None for k, r in out.items()}
         for k in solvers:
@@ -129,6 +131,7 @@ def main() -> None:
         print(
             f"- {k}: median {statistics.median(times[k]):.2f} s per layout warm-started, "
             f"{statistics.median(whole):.2f} s with the seed methods; max {max(times[k]):.2f} s; "
+            f"CPU median {statistics.median(cpu[k]):.2f} s, max {max(cpu[k]):.2f} s; "
             f"feasible {feasible[k]}/{args.seeds}"
         )
     if not args.no_slsqp:

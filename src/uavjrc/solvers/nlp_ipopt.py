@@ -105,13 +105,13 @@ def symbolic_gamma(channel: ChannelModel, delta: ca.SX, consts: ca.SX) -> ca.SX:
 
 
 #: Scalars of :func:`layout_constants` ahead of the per-UAV columns.
-N_SCALARS = 10
+N_SCALARS = 9
 
 
 def layout_constants(problem: ReducedProblem) -> Array:
     """Every number of one layout the IPOPT model needs, as one parameter vector.
 
-    Layout: ``[H_max, eta_min', d_h', d_g', g0, c1, c2, c3, c4, unused, ground (3M, UAV-major),
+    Layout: ``[H_max, eta_min', d_h', d_g', g0, c1, c2, c3, c4, ground (3M, UAV-major),
     radar_a (M), w (M)]`` -- primes are tightened by the margin, ``c1..c4`` the channel's entries
     of :func:`symbolic_gamma`. Passing them at solve time (instead of building them into the
     expressions) lets one compiled solver serve every layout with the same M, channel type and
@@ -125,7 +125,7 @@ def layout_constants(problem: ReducedProblem) -> Array:
         chan = [p.mu_los, p.mu_nlos, ch.a, ch.b]
     else:
         chan = [0.0] * 4  # symbolic_gamma refuses the model when the solver is built
-    head = [pr.scale, pr.snr_min, pr.d_h, pr.d_g, g0, *chan, 0.0]
+    head = [pr.scale, pr.snr_min, pr.d_h, pr.d_g, g0, *chan]
     return np.concatenate([head, pr.ground.ravel(), pr.radar_a, pr.weights])
 
 
@@ -251,8 +251,9 @@ _CACHE: OrderedDict[tuple[Any, ...], IpoptNlp] = OrderedDict()
 def cached_nlp(channel: ChannelModel, m: int, pairs: Pairs, max_iter: int, warm: bool = False) -> IpoptNlp:
     """The solver of this shape, built on first use and kept for every later layout of the process.
 
-    A cached solver gives bit-for-bit the answers of a fresh one: IPOPT starts afresh on every
-    call (no warm start), and every number of the layout is a parameter.
+    A cached solver gives bit-for-bit the answers of a fresh one: IPOPT keeps no state between
+    calls (a warm solver starts from the multipliers it is given), and every number of the layout
+    is a parameter.
     """
     key = (type(channel), m, np.ascontiguousarray(pairs, dtype=np.int64).tobytes(), max_iter, warm)
     nlp = _CACHE.get(key)
@@ -329,7 +330,7 @@ class IpoptPolisher:
         ``max_iter`` (default: the polisher's) bounds the IPOPT iterations of each solve. A re-solve
         starts warm (:data:`WARM_OPTIONS`) from the last answer and multipliers, the new rows' at 0:
         the answer already met every other row, so a cold start (barrier 0.1) would redo the whole
-        path -- 2-7 re-solves per start at M = 20-50 made half of all iterations.
+        path (warm re-solves save 5 % of all iterations at M = 20).
         """
         pr = self.problem
         pairs = _union(self.base, self.learned)
