@@ -49,10 +49,11 @@ def reproduction_sample(seeds: int) -> None:
     points = [(f"fig4 N={n}", n, {}) for n in PAPER_TARGETS]
     points += [(f"fig5 N=10 p={p:g} W", 10, {"p_total_w": p}) for p in (5.0, 25.0, 50.0)]
     points.append((f"noise N=10 d0={NOISE_LEVELS[-1]:g}", 10, {"noise_psd_w_per_hz": NOISE_LEVELS[-1]}))
-    print(
+    head = (
         "| point | mean wall s | median wall s | mean CPU s | median CPU s | max CPU s | starts polished | feasible |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print(head + " beaten by a heuristic |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     cpu_mean = {}
     for label, n, changes in points:
         wall, cpu, polished, feasible, beaten = [], [], [], 0, 0

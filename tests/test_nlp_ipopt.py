@@ -12,7 +12,7 @@ from uavjrc.channel import ElevationAngleChannel, FixedProbabilityChannel
 from uavjrc.solvers import nlp_ipopt
 from uavjrc.solvers.nlp import ReducedProblem
 from uavjrc.solvers.nlp_ipopt import IpoptNlp, broken_pairs, neighbour_pairs
-from uavjrc.solvers.optimal import infeasibility_certificate, link_reach_m, random_starts
+from uavjrc.solvers.optimal import Optimal, infeasibility_certificate, link_reach_m, random_starts
 
 
 @pytest.mark.parametrize("channel", [FixedProbabilityChannel(), ElevationAngleChannel()], ids=["fixed", "elevation"])
@@ -111,3 +111,22 @@ def test_a_cached_solver_gives_the_answers_of_a_fresh_one():
     _answer(a)
     assert used_by_b <= set(nlp_ipopt._CACHE)  # every solver b needs was built (and used) for a
     assert _answer(b) == fresh
+
+
+@pytest.mark.parametrize(("m", "first", "patience"), [(10, "hub", 6), (11, "random", 3)])
+def test_above_ten_uavs_the_random_starts_come_first_with_patience_3(m, first, patience):
+    """The measured schedule (docs/optimal.md): up to M = 10 hubs first and patience 6; beyond, random first, 3."""
+
+    def optimum(**options):
+        opts = Optimal.Options.parse({"seed_methods": "", **options})
+        return Optimal(Scenario.random(m, 0), opts, FixedProbabilityChannel())
+
+    opt = optimum()
+    labels = [s.label for s in opt.starts()]
+    assert labels[0].startswith(first) and len(labels) == 8 + 2
+    opt.setup()
+    assert opt.patience == patience
+    slsqp = optimum(nlp_solver="slsqp")  # the cross-check keeps the old order and polishes every start
+    assert slsqp.starts()[0].label.startswith("hub")
+    slsqp.setup()
+    assert slsqp.patience == 0
