@@ -405,9 +405,9 @@ def test_sigterm_inside_ipopt_stops_the_optimum(tmp_path: Path) -> None:
         import os, signal, sys
         import uavjrc.solvers.nlp_ipopt as nlp
         real = nlp.IpoptNlp.solve
-        def solve_then_term(self, x0):
+        def solve_then_term(self, *args):
             signal.setitimer(signal.ITIMER_REAL, 0.002)  # SIGALRM, then SIGTERM from inside IPOPT
-            return real(self, x0)
+            return real(self, *args)
         signal.signal(signal.SIGALRM, lambda *_: os.kill(os.getpid(), signal.SIGTERM))
         nlp.IpoptNlp.solve = solve_then_term
         from uavjrc.cli import main
