@@ -74,8 +74,9 @@ WATCH_D_G = 4.0
 NEAR_D_G = 2.0
 #: Default patience of the IPOPT multi-start (starts in a row without a better answer before stopping) ...
 IPOPT_PATIENCE = 6
-#: ... and from this many UAVs on, a shorter one, with the random starts moved ahead of the hub starts:
-#: there a random start finds a better optimum more often than a hub start (docs/optimal.md).
+#: ... and from this many UAVs on, a shorter one for the hub starts, with the random starts moved ahead
+#: of them and always polished: there a random start finds a better optimum more often than a hub start
+#: (docs/optimal.md).
 LARGE_M = 11
 IPOPT_PATIENCE_LARGE = 3
 #: A start must raise the best objective by more than this fraction to count as an improvement.
@@ -479,6 +480,10 @@ class Optimal(LifecycleSolver):
             patience = 0 if self.options.nlp_solver == "slsqp" else IPOPT_PATIENCE
             patience = IPOPT_PATIENCE_LARGE if self.large() else patience
         self.patience, self._best, self._idle, self._patience_out = patience, -math.inf, 0, False
+        # the large-M schedule always polishes the starts ahead of the hubs (warm, seeds, random)
+        self._always = (
+            len(self.start_list) - min(self.options.hub_starts, self.scenario.n_targets) if self.large() else 0
+        )
 
     def has_next(self) -> bool:
         return not self._patience_out and self.done < len(self.start_list)
@@ -489,7 +494,9 @@ class Optimal(LifecycleSolver):
         With a patience of P > 0, polishing stops once P starts in a row have
         not raised the best audited feasible objective by more than
         ``IMPROVE_RTOL``: IPOPT lands on the same point from most starts, so
-        the rest would mostly repeat it. 0 polishes every start.
+        the rest would mostly repeat it. 0 polishes every start. In the
+        large-M schedule (:meth:`large`) every start before the hub starts
+        (the seed methods' answers and the random starts) is polished first.
         """
         start = self.start_list[self.done]
         self.done += 1
@@ -504,7 +511,7 @@ class Optimal(LifecycleSolver):
         best = self._best
         improved = top > best + IMPROVE_RTOL * abs(best) if math.isfinite(best) else math.isfinite(top)
         self._best, self._idle = (top, 0) if improved else (best, self._idle + 1)
-        self._patience_out = bool(self.patience) and self._idle >= self.patience
+        self._patience_out = bool(self.patience) and self._idle >= self.patience and self.done >= self._always
 
     def iterate(self) -> Iterate:
         """The best candidate so far (feasible ones first), after ``done`` starts."""
