@@ -72,8 +72,13 @@ NEAR_FEASIBLE = 1e-2
 WATCH_D_G = 4.0
 #: ... and take in any pair an answer brings closer than this many d_g (then SLSQP runs again).
 NEAR_D_G = 2.0
-#: Default patience of the IPOPT multi-start (starts in a row without a better answer before stopping).
+#: Default patience of the IPOPT multi-start (starts in a row without a better answer before stopping) ...
 IPOPT_PATIENCE = 6
+#: ... and from this many UAVs on, a shorter one for the hub starts, with the random starts moved ahead
+#: of them and always polished: there a random start finds a better optimum more often than a hub start
+#: (docs/optimal.md).
+LARGE_M = 11
+IPOPT_PATIENCE_LARGE = 3
 #: A start must raise the best objective by more than this fraction to count as an improvement.
 IMPROVE_RTOL = 1e-6
 #: Most SLSQP runs per start for that.
@@ -101,13 +106,13 @@ class OptimalOptions(SolverOptions):
         "ipopt", description="NLP solver: IPOPT with sparse exact derivatives (reduced form), or SLSQP (cross-check)"
     )
     neighbour_d_g: float = Field(
-        2.0, gt=0, description="IPOPT: pairs within this many d_g at the start get a C3 row; others join lazily"
+        2.0, gt=0, description="IPOPT: UAVs whose targets are within this many d_g get a C3 row; others join lazily"
     )
     patience: int | None = Field(
         None,
         ge=0,
-        description="stop after this many starts in a row gave no better answer (0: every start; "
-        f"default {IPOPT_PATIENCE} with IPOPT, 0 with SLSQP)",
+        description="stop after this many starts in a row gave no better answer (0: every start; default with "
+        f"IPOPT {IPOPT_PATIENCE}, or {IPOPT_PATIENCE_LARGE} from M = {LARGE_M} on; 0 with SLSQP)",
     )
     lazy_rounds: int = Field(10, ge=1, description="IPOPT: most solves per start while broken C3 pairs are added")
     margin: float = Field(1e-7, ge=0, lt=1e-3, description="relative tightening of C1, C2, C3 and the FBS margin")
@@ -342,7 +347,10 @@ class Optimal(LifecycleSolver):
         return FullProblem(sc, ch, o.margin), FullProblem(sc, ch, strict_margin)
 
     def starts(self) -> list[Start]:
-        """The warm start, the seed methods' answers, the hub starts, then the seeded random starts."""
+        """The warm start, the seed methods' answers, the hub starts, then the seeded random starts.
+
+        With IPOPT's short patience (:meth:`large`) the random starts come before the hub starts.
+        """
         o, out = self.options, []
         if self.warm_start is not None:
             w = self.warm_start
@@ -350,7 +358,12 @@ class Optimal(LifecycleSolver):
         for method in o.seed_methods:
             res = self.warm_starts.get(method) or solve(self.scenario, method, channel=self.channel)
             out.append(Start(method, res.uavs.copy(), res.gamma.copy(), res.fbs.copy()))
-        return out + hub_starts(self.scenario, o.hub_starts) + random_starts(self.scenario, o.starts, o.seed)
+        hubs, rand = hub_starts(self.scenario, o.hub_starts), random_starts(self.scenario, o.starts, o.seed)
+        return out + (rand + hubs if self.large() else hubs + rand)
+
+    def large(self) -> bool:
+        """Whether the IPOPT multi-start runs its large-M schedule (patience 3, random starts first)."""
+        return self.options.nlp_solver == "ipopt" and self.scenario.n_targets >= LARGE_M
 
     def polish(
         self, start: Start, problem: Problem | None = None, max_iter: int | None = None
@@ -464,8 +477,13 @@ class Optimal(LifecycleSolver):
         self.certificate = infeasibility_certificate(ReducedProblem(self.scenario, self.channel)) if reduced else None
         patience = self.options.patience
         if patience is None:
-            patience = IPOPT_PATIENCE if self.options.nlp_solver == "ipopt" else 0
+            patience = 0 if self.options.nlp_solver == "slsqp" else IPOPT_PATIENCE
+            patience = IPOPT_PATIENCE_LARGE if self.large() else patience
         self.patience, self._best, self._idle, self._patience_out = patience, -math.inf, 0, False
+        # the large-M schedule always polishes the starts ahead of the hubs (warm, seeds, random)
+        self._always = (
+            len(self.start_list) - min(self.options.hub_starts, self.scenario.n_targets) if self.large() else 0
+        )
 
     def has_next(self) -> bool:
         return not self._patience_out and self.done < len(self.start_list)
@@ -476,20 +494,24 @@ class Optimal(LifecycleSolver):
         With a patience of P > 0, polishing stops once P starts in a row have
         not raised the best audited feasible objective by more than
         ``IMPROVE_RTOL``: IPOPT lands on the same point from most starts, so
-        the rest would mostly repeat it. 0 polishes every start.
+        the rest would mostly repeat it. 0 polishes every start. In the
+        large-M schedule (:meth:`large`) every start before the hub starts
+        (the seed methods' answers and the random starts) is polished first.
         """
         start = self.start_list[self.done]
         self.done += 1
         if self.certificate is not None:  # provably no feasible point: no NLP runs
             self.candidates.append(self.audit(start, {"polished": False}))
             return
-        with single_blas_thread():
+        # threadpoolctl's library scan costs ~1.5 ms a call, and IPOPT's MUMPS does not use it
+        blas = single_blas_thread() if self.options.nlp_solver == "slsqp" else contextlib.nullcontext()
+        with blas:
             self.candidates += self.candidates_from(start)
         top = max((c.objective for c in self.candidates if c.feasible), default=-math.inf)
         best = self._best
         improved = top > best + IMPROVE_RTOL * abs(best) if math.isfinite(best) else math.isfinite(top)
         self._best, self._idle = (top, 0) if improved else (best, self._idle + 1)
-        self._patience_out = bool(self.patience) and self._idle >= self.patience
+        self._patience_out = bool(self.patience) and self._idle >= self.patience and self.done >= self._always
 
     def iterate(self) -> Iterate:
         """The best candidate so far (feasible ones first), after ``done`` starts."""
