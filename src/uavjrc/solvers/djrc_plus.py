@@ -42,10 +42,10 @@ from ..channel import ChannelModel
 from ..params import Params
 from ..result import SolveResult
 from ..scenario import Scenario
-from ..system import FEASIBILITY_RTOL
+from ..system import FEASIBILITY_RTOL, System, separation_limit
 from . import register
 from .common import FbsOptions, Style
-from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, UavState, measure, undo_close_moves
+from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, Totals, UavState, measure, totals, undo_close_moves
 from .fbs import FbsBounds, FbsOutcome, optimise_fbs
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, common_power_w
 
@@ -150,6 +150,75 @@ class UnionSensor:
         return np.where(second, d2, d1), np.where(second[:, None], w2, w1)
 
 
+class LayoutSensor:
+    """Neighbour sensing within each layout of a batch, by brute force over the layout's M UAVs.
+
+    Rows ``l M .. l M + M - 1`` of ``positions`` (L M, 3) [m] are layout l's
+    UAVs, and a UAV's id is its row; ``present`` (L M,) marks the UAVs that
+    can be sensed (default all). The readings are those of a
+    :class:`ProximitySensor` of each layout alone: the k-d tree's squared
+    distance ``(dx^2 + dy^2) + dz^2`` in its order, a neighbour sensed when
+    that is below ``radius^2``, its distance the square root (a test checks
+    them bit for bit). O(queries x M): for the small M of a batch.
+    """
+
+    def __init__(self, positions: Array, m: int, present: NDArray[np.bool_] | None = None):
+        self.m = m
+        self._positions = positions.reshape(-1, m, 3)
+        self._present = np.ones(self._positions.shape[:2], dtype=bool) if present is None else present.reshape(-1, m)
+
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        return self.nearest(points, owners, radius)[0]
+
+    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+        """Distance [m] and position (n, 3) of the nearest other UAV of the owner's layout within ``radius``."""
+        layout, rows = owners // self.m, np.arange(len(points))
+        others = self._positions[layout]  # (n, M, 3): the owner's layout
+        diff = points[:, None, :] - others
+        d2 = (diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1]) + diff[..., 2] * diff[..., 2]
+        seen = self._present[layout] & (d2 < radius * radius)
+        seen[rows, owners % self.m] = False
+        d2 = np.where(seen, d2, np.inf)
+        pick = np.argmin(d2, axis=1) if self.m else np.zeros(len(points), dtype=np.intp)
+        near = d2[rows, pick]
+        where = np.full((len(points), 3), np.nan)
+        hit = np.isfinite(near)
+        where[hit] = others[rows, pick][hit]
+        return np.sqrt(near), where
+
+
+class Layouts:
+    """How L layouts of ``m`` UAVs each, in rows (UAV ids = rows), sense each other and repair C3: within each layout.
+
+    The batch counterpart of :class:`OneSwarm`, bit for bit (brute force over
+    each layout, so for small M).
+    """
+
+    def __init__(self, m: int, d_g: float):
+        self.m = m
+        self.d_g = d_g
+
+    def sensor(self, positions: Array, ids: NDArray[np.intp], present: NDArray[np.bool_] | None = None) -> LayoutSensor:
+        """Sensing of the UAVs at ``positions`` (L M, 3) [m] marked ``present`` (default all), within each layout."""
+        return LayoutSensor(positions, self.m, present)
+
+    def undo(self, position: Array, movers: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """:func:`~uavjrc.solvers.djrc.undo_close_moves` within every layout.
+
+        The same pairs as :func:`~uavjrc.system.close_pairs` finds (its k-d
+        tree's test ``(dx^2 + dy^2) + dz^2 <= limit^2``, then
+        ``row_norm < limit``); of each pair of movers the larger index goes back.
+        """
+        p, mv = position.reshape(-1, self.m, 3), movers.reshape(-1, self.m)
+        limit = separation_limit(self.d_g)
+        diff = p[:, :, None, :] - p[:, None, :, :]  # (L, i, j, 3): q_i - q_j
+        d2 = (diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1]) + diff[..., 2] * diff[..., 2]
+        dist = model.row_norm(diff.reshape(-1, 3)).reshape(d2.shape)
+        close = (d2 <= limit * limit) & (dist < limit) & mv[:, :, None] & mv[:, None, :]
+        close &= np.triu(np.ones((self.m, self.m), dtype=bool), 1)  # pairs i < j
+        return close.any(axis=1).reshape(-1)  # j, the larger index, goes back
+
+
 # --- the UAV's own problem ----------------------------------------------------------------
 
 
@@ -191,18 +260,20 @@ def bisect_on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array, steps:
 def best_position(state: UavState, fbs: Array, a: Array, params: Params) -> Array:
     """Each UAV's position maximising ``(1 - a d_mh^2) / d_mn^4`` at height d_g.
 
+    ``fbs`` is the FBS position (3,) [m], or one per row (M, 3) (a batch of layouts).
+
     UAVs fly at d_g, the lowest height the optimum allows (a higher UAV is
     farther from its target and, because the FBS must fly d_h above the
     highest UAV, lifts the FBS away from everyone). At a fixed height the
     maximiser lies on the horizontal line from above the target towards
     the FBS (both distances shrink towards it), where one cubic is bisected.
     """
-    offset = fbs[:2] - state.target
+    offset = fbs[..., :2] - state.target
     x_fbs = np.sqrt(np.einsum("ij,ij->i", offset, offset))
     with np.errstate(invalid="ignore", divide="ignore"):
         direction = np.where(x_fbs[:, None] > 0, offset / x_fbs[:, None], np.array([1.0, 0.0]))
     height = np.full(len(a), params.d_g_m)
-    x = _on_height(a, x_fbs, np.full(len(a), float(fbs[2])), height)
+    x = _on_height(a, x_fbs, np.broadcast_to(fbs[..., 2], a.shape), height)
     return np.column_stack([state.target + x[:, None] * direction, height])
 
 
@@ -270,7 +341,7 @@ def best_response(
     best[hopeless] = state.position[hopeless]
 
     def score(points: Array, rows: NDArray[np.intp]) -> Array:
-        return radar_score(points, fbs, need[rows], _rows(state, rows), params, channel)
+        return radar_score(points, _of_rows(fbs, rows), need[rows], _rows(state, rows), params, channel)
 
     position = _clear_move(state, state.position + damping * (best - state.position), sensor, params, score)
     gamma, short = least_gamma(position, fbs, need, state, params, channel)
@@ -454,31 +525,6 @@ def _rows(u: UavState, rows: NDArray[np.intp]) -> UavState:
     return UavState(u.position[rows], u.gamma[rows], u.target[rows], u.rcs[rows], u.ids[rows], weight)
 
 
-def _retry(
-    u: UavState,
-    rows: NDArray[np.intp],
-    best: Array,
-    positions: Array,
-    moved: NDArray[np.bool_],
-    sensor: ProximitySensor,
-    fbs: Array,
-    need_w: Array,
-    params: Params,
-    channel: ChannelModel,
-) -> tuple[Array, Array, NDArray[np.bool_]]:
-    """A second sensing round for the UAVs ``rows`` whose simultaneous move was undone.
-
-    They sense the swarm where it now is -- the UAVs that stayed, through
-    the iteration's ``sensor`` (which also still shows where the movers were:
-    a conservative reading), and the movers at their new positions -- and
-    move towards the same best positions (:func:`retry_response`, row-wise).
-    """
-    mine = replace(_rows(u, rows), position=positions[rows])
-    movers = np.flatnonzero(moved)
-    around = UnionSensor(sensor, ProximitySensor(positions[movers], u.ids[movers]))
-    return retry_response(mine, best, around, fbs, need_w, params, channel)
-
-
 def retry_response(
     mine: UavState,
     best: Array,
@@ -516,7 +562,7 @@ def retry_response(
     """
 
     def score(points: Array, sub: NDArray[np.intp]) -> Array:
-        return radar_score(points, fbs, need_w[sub], _rows(mine, sub), params, channel)
+        return radar_score(points, _of_rows(fbs, sub), need_w[sub], _rows(mine, sub), params, channel)
 
     where = _clear_move(mine, best, around, params, score)
     gamma, short = least_gamma(where, fbs, need_w, mine, params, channel)
@@ -567,40 +613,108 @@ def fbs_update(state: SwarmState, params: Params, channel: ChannelModel, options
 
 def step_change(old_position: Array, old_gamma: Array, position: Array, gamma: Array) -> tuple[float, float]:
     """The largest UAV move [m] and the largest relative gamma change between two iterates (rows matched)."""
-    uav_move = float(np.max(model.row_norm(position - old_position))) if len(position) else 0.0
+    if not len(position):
+        return 0.0, 0.0
+    move, change = _layout_changes(old_position, old_gamma, position, gamma, len(position))
+    return float(move[0]), float(change[0])
+
+
+def _layout_changes(
+    old_position: Array, old_gamma: Array, position: Array, gamma: Array, m: int
+) -> tuple[Array, Array]:
+    """:func:`step_change` of every layout of ``m`` rows: largest move [m] and relative gamma change, each (L,)."""
+    move = model.row_norm(position - old_position).reshape(-1, m)
     with np.errstate(invalid="ignore", divide="ignore"):
         change = np.where(gamma > 0, np.abs(gamma - old_gamma) / gamma, np.abs(gamma - old_gamma))
-    return uav_move, float(np.max(change)) if len(change) else 0.0
+    return np.max(move, axis=1), np.max(change.reshape(-1, m), axis=1)
+
+
+class OneSwarm:
+    """How one swarm senses its UAVs and repairs C3: k-d trees over all of it (any M)."""
+
+    def __init__(self, d_g: float):
+        self.d_g = d_g
+
+    def sensor(
+        self, positions: Array, ids: NDArray[np.intp], present: NDArray[np.bool_] | None = None
+    ) -> ProximitySensor:
+        """Sensing of the UAVs at ``positions`` (those marked ``present``, default all)."""
+        if present is None:
+            return ProximitySensor(positions)
+        return ProximitySensor(positions[present], ids[present])
+
+    def undo(self, position: Array, movers: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """DJRC's :func:`~uavjrc.solvers.djrc.undo_close_moves`."""
+        return undo_close_moves(position, movers, self.d_g)
+
+
+def respond(
+    u: UavState,
+    broadcast: Broadcast,
+    swarm: OneSwarm | Layouts,
+    params: Params,
+    channel: ChannelModel,
+    options: DjrcPlusOptions,
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """The UAV side of one iteration: simultaneous best responses, the C3 repair and the retry rounds.
+
+    ``swarm`` says how the UAVs sense each other and which simultaneous
+    moves are undone: one swarm (:class:`OneSwarm`), or many layouts in
+    rows (:class:`Layouts`, with ``broadcast.fbs`` and
+    ``broadcast.total_received_w`` given per row). The UAVs whose move was
+    undone get :data:`RETRY_ROUNDS` more sensing rounds: they sense the
+    swarm where it now is -- the UAVs that stayed, through the iteration's
+    sensor (which also still shows where the movers were: a conservative
+    reading), and the movers at their new positions -- and move towards
+    the same best positions (:func:`retry_response`, row-wise).
+
+    Returns
+    -------
+    position : ndarray (M, 3)
+        Where each UAV ends the iteration [m].
+    gamma : ndarray (M,)
+        Its power split there.
+    short : ndarray (M,) of bool
+        Whether it cannot meet R_min there inside its radar range.
+    """
+    fbs = broadcast.fbs
+    sensor = swarm.sensor(u.position, u.ids)
+    reply = best_response(u, broadcast, sensor, params, channel, options.rate_margin, options.damping)
+    position, gamma, short = reply.position, reply.gamma, reply.short
+    undo = swarm.undo(position, reply.moved)
+    for _ in range(RETRY_ROUNDS):  # a few sensing rounds for the UAVs whose move was undone
+        if not undo.any():
+            break
+        position = np.where(undo[:, None], u.position, position)
+        rows = np.flatnonzero(undo)
+        around = UnionSensor(sensor, swarm.sensor(position, u.ids, reply.moved & ~undo))
+        mine = replace(_rows(u, rows), position=position[rows])
+        best, need = reply.target_position[rows], reply.need_w[rows]
+        position[rows], gamma[rows], short[rows] = retry_response(
+            mine, best, around, _of_rows(fbs, rows), need, params, channel
+        )
+        undo = np.zeros(len(undo), dtype=bool)
+        undo[rows] = swarm.undo(position, np.isin(np.arange(len(undo)), rows))[rows]
+    if undo.any():
+        rows = np.flatnonzero(undo)
+        position[rows] = u.position[rows]
+        gamma[rows], short[rows] = least_gamma(
+            position[rows], _of_rows(fbs, rows), reply.need_w[rows], _rows(u, rows), params, channel
+        )
+    return position, gamma, short
+
+
+def _of_rows(fbs: Array, rows: NDArray[np.intp]) -> Array:
+    """The FBS position of UAVs ``rows``: the one (3,) of a swarm, or their rows of a per-row (M, 3)."""
+    return fbs if fbs.ndim == 1 else fbs[rows]
 
 
 def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusStep:
     """One DJRC+ iteration: FBS update from its measurements, broadcast, simultaneous best responses."""
     u = state.uavs
     fbs = fbs_update(state, params, channel, options)
-    moved_fbs = replace(state, fbs=fbs.fbs)
-    broadcast = measure(moved_fbs, params, channel)
-    sensor = ProximitySensor(u.position)
-    reply = best_response(u, broadcast, sensor, params, channel, options.rate_margin, options.damping)
-    position, gamma, short = reply.position, reply.gamma, reply.short
-    undo = undo_close_moves(position, reply.moved, params.d_g_m)
-    for _ in range(RETRY_ROUNDS):  # a few sensing rounds for the UAVs whose move was undone
-        if not undo.any():
-            break
-        position = np.where(undo[:, None], u.position, position)
-        rows = np.flatnonzero(undo)
-        moved = reply.moved & ~undo
-        retry = _retry(
-            u, rows, reply.target_position[rows], position, moved, sensor, fbs.fbs, reply.need_w[rows], params, channel
-        )
-        position[rows], gamma[rows], short[rows] = retry
-        undo = np.zeros(len(undo), dtype=bool)
-        undo[rows] = undo_close_moves(position, np.isin(np.arange(len(undo)), rows), params.d_g_m)[rows]
-    if undo.any():
-        rows = np.flatnonzero(undo)
-        position[rows] = u.position[rows]
-        gamma[rows], short[rows] = least_gamma(
-            position[rows], fbs.fbs, reply.need_w[rows], _rows(u, rows), params, channel
-        )
+    broadcast = measure(replace(state, fbs=fbs.fbs), params, channel)
+    position, gamma, short = respond(u, broadcast, OneSwarm(params.d_g_m), params, channel, options)
     moved = np.any(position != u.position, axis=1)
     short_rows = np.flatnonzero(short)
     new = SwarmState(
@@ -639,7 +753,10 @@ class KeepBest:
         if not feasible:
             return
         snr = model.radar_snr(uavs.gamma, model.target_distance(uavs.position, uavs.target), uavs.rcs, params)
-        value = float(uavs.weights() @ snr)
+        self.keep_value(iteration, float(uavs.weights() @ snr), snapshot)
+
+    def keep_value(self, iteration: int, value: float, snapshot: Any) -> None:
+        """:meth:`keep` of a feasible iterate whose weighted radar SNR ``value`` is known."""
         if self.best is None or value > self.best[0] * (1.0 + self.options.stall_rtol):
             self.improved_at = iteration
         if self.best is None or value > self.best[0]:
@@ -654,6 +771,109 @@ class KeepBest:
         if n_satisfied > self.most_satisfied[0]:
             self.most_satisfied = (n_satisfied, iteration)
         return iteration - self.most_satisfied[1] >= 3 * o.patience
+
+
+# --- many layouts at once ----------------------------------------------------------------
+
+#: Largest swarm that :meth:`DjrcPlus.run_batch` runs in lockstep (its sensing is brute force
+#: within each layout, O(M^2)); larger swarms are solved one by one.
+BATCH_MAX_UAVS = 64
+
+
+@dataclass(frozen=True)
+class LayoutIterate:
+    """One batched iteration of one layout: its :class:`PlusStep`, its totals and its weighted radar SNR."""
+
+    step: PlusStep
+    totals: Totals
+    value: float
+
+
+def _stacked(states: list[SwarmState]) -> UavState:
+    """The UAVs of equally sized layouts as one swarm of L M rows (ids: rows; weights explicit)."""
+    m = len(states[0].uavs.gamma)
+    n = m * len(states)
+    return UavState(
+        np.concatenate([s.uavs.position for s in states]),
+        np.concatenate([s.uavs.gamma for s in states]),
+        np.concatenate([s.uavs.target for s in states]),
+        np.concatenate([s.uavs.rcs for s in states]),
+        np.arange(n),
+        np.concatenate([s.uavs.weights() for s in states]),
+    )
+
+
+def _per_layout_dot(x: Array, y: Array) -> Array:
+    """``x[l] @ y[l]`` for every layout row of (L, M) arrays, with the same BLAS dot (bits) as one layout's ``@``."""
+    return np.matmul(x[:, None, :], y[:, :, None])[:, 0, 0]
+
+
+def _layout_totals(u: UavState, fbs_rows: Array, m: int, params: Params, channel: ChannelModel) -> list[Totals]:
+    """:func:`~uavjrc.solvers.djrc.totals` of every layout of ``m`` rows of ``u`` (FBS per row), bit for bit."""
+    system = System(params, channel)
+    received = model.received_power(u.gamma, channel.gain(u.position - fbs_rows, params), params)
+    total = np.repeat(received.reshape(-1, m).sum(axis=1), m)  # each layout's np.sum, per row
+    rate = model.rate_from_sinr(model.sinr_from_received(received, total, params), params)
+    dist = model.target_distance(u.position, u.target)
+    snr = system.radar_snr(u.gamma, dist, u.rcs)
+    ok_rate = system.meets_rate(rate)
+    in_range = system.in_radar_range(dist, system.radar_range(u.gamma, u.rcs))
+    margin = system.fbs_margin(fbs_rows.T, u.position)  # fbs_rows.T[2]: each row's FBS height
+    feasible = (ok_rate & in_range & margin).reshape(-1, m).all(axis=1)
+    eta, rate_t, n_ok = snr.reshape(-1, m).sum(axis=1), rate.reshape(-1, m).sum(axis=1), ok_rate.reshape(-1, m)
+    return [
+        Totals(float(e), float(r), int(k), bool(f))
+        for e, r, k, f in zip(eta, rate_t, n_ok.sum(axis=1), feasible, strict=True)
+    ]
+
+
+def plus_step_layouts(
+    states: list[SwarmState], params: Params, channel: ChannelModel, options: DjrcPlusOptions
+) -> list[LayoutIterate]:
+    """One DJRC+ iteration of many layouts of M UAVs at once: ``[plus_step(s) for s in states]``, bit for bit.
+
+    The layouts' UAVs are the rows of one array (L M, ...); every UAV-side
+    operation is row-wise, broadcast values are repeated per row, and every
+    per-layout reduction (sums, maxima, dot products) is taken in the same
+    form as one layout's, so each layout gets the bits it would get alone.
+    Also returns each layout's totals and weighted radar SNR (for
+    :class:`KeepBest`), computed for all at once.
+    """
+    m = len(states[0].uavs.gamma)
+    u = _stacked(states)
+    # TODO(g1 M1): one batched FBS ascent; until then each layout's ascent is run here in turn.
+    ascents = [fbs_update(s, params, channel, options) for s in states]
+    fbs = np.array([a.fbs for a in ascents])
+    fbs_rows = np.repeat(fbs, m, axis=0)
+    unit = params.full_power_received_w
+    total = (u.gamma * unit * channel.gain(u.position - fbs_rows, params)).reshape(-1, m).sum(axis=1)
+    broadcast = Broadcast(fbs_rows, np.repeat(total, m))  # djrc.measure, per layout, given per row
+    position, gamma, short = respond(u, broadcast, Layouts(m, params.d_g_m), params, channel, options)
+    after = replace(u, position=position, gamma=gamma)
+    uav_move, gamma_change = _layout_changes(u.position, u.gamma, position, gamma, m)
+    shift = fbs - np.array([s.fbs for s in states])
+    fbs_move = np.sqrt(_per_layout_dot(shift, shift))  # np.linalg.norm of one layout's shift
+    moved = np.any(position != u.position, axis=1).reshape(-1, m).sum(axis=1)
+    short = short.reshape(-1, m)
+    n_short = short.sum(axis=1)
+    snr = model.radar_snr(gamma, model.target_distance(position, after.target), after.rcs, params)
+    value = _per_layout_dot(after.weight.reshape(-1, m), snr.reshape(-1, m))
+    out = []
+    layout_totals = _layout_totals(after, fbs_rows, m, params, channel)
+    for k, (s, ascent, last) in enumerate(zip(states, ascents, layout_totals, strict=True)):
+        rows = np.flatnonzero(short[k]) if n_short[k] else ()
+        new = SwarmState(
+            replace(s.uavs, position=position[k * m : (k + 1) * m], gamma=gamma[k * m : (k + 1) * m]),
+            fbs[k],
+            s.iteration + 1,
+            int(n_short[k]),
+            tuple(int(i) for i in rows[:50]),
+            int(moved[k]),
+            ascent.trial_m,
+        )
+        step = PlusStep(new, float(uav_move[k]), float(fbs_move[k]), float(gamma_change[k]))
+        out.append(LayoutIterate(step, last, float(value[k])))
+    return out
 
 
 @register
@@ -688,23 +908,48 @@ class DjrcPlus(DJRC):
 
     def next(self) -> None:
         """One iteration, then stop when the swarm settles or stalls (feasible or not), or at T_m."""
-        assert self.state is not None
-        if self.state.iteration >= self.options.max_iter:
-            self.status = "max_iter"
-            self.message = f"T_m = {self.options.max_iter} iterations reached before the swarm settled" + (
-                "; the best feasible iterate is returned"
-                if self._rule.best
-                else f"; {self._unsatisfied()} UAVs below R_min"
-            )
+        if self._at_limit():
             return
-        step = plus_step(self.state, self.params, self.channel, self.options)
+        self._advance(plus_step(self.state, self.params, self.channel, self.options))
+
+    def _at_limit(self) -> bool:
+        """Whether T_m is reached (then the run ends with ``max_iter``)."""
+        assert self.state is not None
+        if self.state.iteration < self.options.max_iter:
+            return False
+        self.status = "max_iter"
+        self.message = f"T_m = {self.options.max_iter} iterations reached before the swarm settled" + (
+            "; the best feasible iterate is returned"
+            if self._rule.best
+            else f"; {self._unsatisfied()} UAVs below R_min"
+        )
+        return True
+
+    def _advance(self, step: PlusStep, last: Totals | None = None, value: float | None = None) -> None:
+        """Take iteration ``step``: record it, keep it if best, stop when settled or stalled.
+
+        ``last`` and ``value`` (its :class:`~uavjrc.solvers.djrc.Totals` and weighted radar SNR)
+        are given by a batch, which computes them for all its layouts at once.
+        """
         self.state = step.state
-        self._record()
-        self._rule.keep(self.state.iteration, self._last.feasible, self.state.uavs, self.params, self.state)
+        self._record(last)
+        if value is None:
+            self._rule.keep(self.state.iteration, self._last.feasible, self.state.uavs, self.params, self.state)
+        elif self._last.feasible:
+            self._rule.keep_value(self.state.iteration, value, self.state)
         if step.settled(self.options.settle_m, self.options.rate_margin) or self._rule.stalled(
             self.state.iteration, self._last.n_satisfied
         ):
             self._settled()
+
+    def _record(self, last: Totals | None = None) -> None:
+        """Record the iterate (its totals computed here unless given)."""
+        assert self.state is not None
+        self._last = totals(self.state, self.params, self.channel) if last is None else last
+        u = self.state.uavs
+        self.history.record(
+            self._last.eta_total, self._last.rate_total_bps, self._last.n_satisfied, u.position, u.gamma, self.state.fbs
+        )
 
     def _settled(self) -> None:
         if self._rule.best is not None:
@@ -719,6 +964,32 @@ class DjrcPlus(DJRC):
                 f"cannot meet R_min within their radar range (UAVs {list(self.state.stuck)[:10]}); "
                 "raise p_total_w, lower rate_min_bps, or spread the targets"
             )
+
+    @classmethod
+    def run_batch(cls, scenarios: list[Scenario], options: DjrcPlusOptions, channel: ChannelModel) -> list[SolveResult]:
+        """Solve layouts of one size and parameters in lockstep: the answers of ``solve(s, "djrc+")``, bit for bit.
+
+        Every layout starts as :meth:`setup` starts it; then all layouts
+        still running take each iteration together (:func:`plus_step_layouts`),
+        and a layout that has stopped is left as it is. Swarms above
+        :data:`BATCH_MAX_UAVS` UAVs are solved one by one.
+        """
+        solvers = [cls(s, options, channel) for s in scenarios]
+        if not solvers or len(scenarios[0].targets) > BATCH_MAX_UAVS:
+            return [s.run() for s in solvers]
+        # The errstate of LifecycleSolver.run: trial steps may overflow harmlessly (every answer is audited).
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            for solver in solvers:
+                solver.setup()  # TODO(g1 M1): the FBS start of all layouts at once
+            running = [s for s in solvers if s.has_next()]
+            while running:
+                due = [s for s in running if not s._at_limit()]
+                if due:
+                    steps = plus_step_layouts([s.state for s in due], due[0].params, channel, options)
+                    for solver, it in zip(due, steps, strict=True):
+                        solver._advance(it.step, it.totals, it.value)
+                running = [s for s in running if s.has_next()]
+            return [s.result() for s in solvers]
 
     def result(self) -> SolveResult:
         if self._rule.best is not None:
