@@ -22,9 +22,21 @@ from .params import Params
 Array = NDArray[np.float64]
 
 
+def squared_norm(delta: Array) -> Array:
+    """Squared Euclidean norm of each row of ``delta`` (..., 3) -> (...); leading axes are layouts.
+
+    ``einsum`` over the last axis gives each row the bits of the one-layout call.
+    """
+    return np.einsum("...j,...j->...", delta, delta)
+
+
 @runtime_checkable
 class ChannelModel(Protocol):
-    """Interface every channel model implements."""
+    """Interface every channel model implements.
+
+    Offsets may carry leading axes (a batch of layouts, (L, M, 3)); a model
+    maps them row by row, so that each layout's gains are bit-for-bit its own.
+    """
 
     name: str
 
@@ -57,12 +69,12 @@ class FixedProbabilityChannel:
         return 1.0 / (params.k0 * self.attenuation(params))
 
     def gain(self, delta: Array, params: Params) -> Array:
-        return self._scale(params) / np.einsum("ij,ij->i", delta, delta)
+        return self._scale(params) / squared_norm(delta)
 
     def gain_grad(self, delta: Array, params: Params) -> tuple[Array, Array]:
-        d2 = np.einsum("ij,ij->i", delta, delta)
+        d2 = squared_norm(delta)
         h = self._scale(params) / d2
-        return h, (-2.0 * h / d2)[:, None] * delta
+        return h, (-2.0 * h / d2)[..., None] * delta
 
 
 @dataclass(frozen=True)
@@ -98,18 +110,18 @@ class ElevationAngleChannel:
 
     def _los(self, delta: Array) -> tuple[Array, Array, Array]:
         """LoS probability, d^2, and d(theta_deg)/d(delta)."""
-        d2 = np.einsum("ij,ij->i", delta, delta)
-        dz = np.abs(delta[:, 2])
+        d2 = squared_norm(delta)
+        dz = np.abs(delta[..., 2])
         horiz = np.sqrt(np.maximum(d2 - dz * dz, 0.0))
         theta = np.degrees(np.arctan2(dz, horiz))
         xi = 1.0 / (1.0 + self.a * np.exp(-self.b * (theta - self.a)))
         # theta = atan2(|dz|, rho): d theta / d delta = (-dz * rho_hat, rho) / d^2 in the
         # horizontal and vertical directions; rho_hat undefined straight overhead (set 0).
         with np.errstate(invalid="ignore", divide="ignore"):
-            rho_hat = np.where(horiz[:, None] > 0, delta[:, :2] / horiz[:, None], 0.0)
+            rho_hat = np.where(horiz[..., None] > 0, delta[..., :2] / horiz[..., None], 0.0)
         dtheta = np.empty_like(delta)
-        dtheta[:, :2] = -(dz / d2)[:, None] * rho_hat
-        dtheta[:, 2] = np.sign(delta[:, 2]) * horiz / d2
+        dtheta[..., :2] = -(dz / d2)[..., None] * rho_hat
+        dtheta[..., 2] = np.sign(delta[..., 2]) * horiz / d2
         return xi, d2, np.degrees(1.0) * dtheta
 
     def gain(self, delta: Array, params: Params) -> Array:
@@ -122,8 +134,8 @@ class ElevationAngleChannel:
         atten = xi * params.mu_los + (1.0 - xi) * params.mu_nlos
         h = 1.0 / (params.k0 * d2 * atten)
         dxi = self.b * xi * (1.0 - xi)
-        datten = (params.mu_los - params.mu_nlos) * dxi[:, None] * dtheta
-        grad = -h[:, None] * (2.0 * delta / d2[:, None] + datten / atten[:, None])
+        datten = (params.mu_los - params.mu_nlos) * dxi[..., None] * dtheta
+        grad = -h[..., None] * (2.0 * delta / d2[..., None] + datten / atten[..., None])
         return h, grad
 
 

@@ -1,8 +1,11 @@
 """The system model of SPEC section 2 as vectorised numpy functions.
 
-Arrays have a leading axis over UAVs: positions ``(M, 3)`` in metres,
-power split factors ``gamma`` ``(M,)`` in [0, 1]. Equation numbers are the
-paper's.
+Arrays have an axis over UAVs: positions ``(M, 3)`` in metres,
+power split factors ``gamma`` ``(M,)`` in [0, 1]. Any axes before it are
+independent layouts (a batch, e.g. ``(L, M, 3)``): every sum over UAVs is
+an ``axis=-1`` reduction and every product with a matrix a stacked
+``matmul``, so each layout gets bit-for-bit the figures it gets alone.
+Equation numbers are the paper's.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .channel import ChannelModel, FixedProbabilityChannel
+from .channel import ChannelModel, FixedProbabilityChannel, squared_norm
 from .params import Params
 
 Array = NDArray[np.float64]
@@ -20,8 +23,8 @@ PAPER_CHANNEL = FixedProbabilityChannel()
 
 
 def row_norm(vectors: Array) -> Array:
-    """Euclidean norm of each row of ``vectors`` (M, k)."""
-    return np.sqrt(np.einsum("ij,ij->i", vectors, vectors))
+    """Euclidean norm of each row of ``vectors`` (..., M, k)."""
+    return np.sqrt(squared_norm(vectors))
 
 
 def radar_power(gamma: ArrayLike, params: Params) -> Array:
@@ -44,10 +47,10 @@ def radar_constant(rcs: ArrayLike, params: Params) -> Array:
 def target_distance(uavs: Array, targets: Array) -> Array:
     """d_mn of eq. (2): 3-D distance from each UAV to its ground target [m].
 
-    ``targets`` may be ``(M, 2)`` ground coordinates or ``(M, 3)`` with z = 0.
+    ``targets`` may be ``(..., M, 2)`` ground coordinates or ``(..., M, 3)`` with z = 0.
     """
     offset = uavs.copy()
-    offset[:, :2] -= targets[:, :2]
+    offset[..., :2] -= targets[..., :2]
     return row_norm(offset)
 
 
@@ -63,8 +66,8 @@ def radar_range(gamma: ArrayLike, rcs: ArrayLike, params: Params) -> Array:
 
 
 def channel_gain(uavs: Array, fbs: ArrayLike, params: Params, channel: ChannelModel = PAPER_CHANNEL) -> Array:
-    """Average channel power gain h_m between each UAV and the FBS, eq. (5)."""
-    return channel.gain(uavs - np.asarray(fbs, dtype=float), params)
+    """Average channel power gain h_m between each UAV (..., M, 3) and the FBS (..., 3), eq. (5)."""
+    return channel.gain(uavs - np.asarray(fbs, dtype=float)[..., None, :], params)
 
 
 def received_power(gamma: ArrayLike, gain: ArrayLike, params: Params) -> Array:
@@ -83,8 +86,8 @@ def sinr_from_received(received: Array, total_received: float | Array, params: P
 
 
 def sinr(received: Array, params: Params) -> Array:
-    """SINR of eq. (6) for every UAV from the vector of received powers [W]."""
-    return sinr_from_received(received, received.sum(), params)
+    """SINR of eq. (6) for every UAV from the vector of received powers (..., M) [W]."""
+    return sinr_from_received(received, received.sum(axis=-1, keepdims=True), params)
 
 
 def rate_from_sinr(sinr_values: ArrayLike, params: Params) -> Array:
@@ -106,37 +109,53 @@ def rates(
 
 def sum_rate_and_grad(
     received_unit: Array, delta: Array, params: Params, channel: ChannelModel = PAPER_CHANNEL
-) -> tuple[float, Array]:
+) -> tuple[float | Array, Array]:
     """Sum rate R_t [bit/s] and its exact gradient with respect to the FBS position [bit/s/m].
 
     Parameters
     ----------
-    received_unit : ndarray (M,)
+    received_unit : ndarray (..., M)
         ``p^c g^T g_h^R`` per UAV [W], the received power per unit channel gain.
-    delta : ndarray (M, 3)
+    delta : ndarray (..., M, 3)
         UAV minus FBS positions [m].
     params : Params
     channel : ChannelModel
+
+    Returns
+    -------
+    float or ndarray (...)
+        R_t (a float for one layout).
+    ndarray (..., 3)
+        Its gradient.
     """
     h, dh_ddelta = channel.gain_grad(delta, params)
     s = received_unit * h
-    total = s.sum()
+    total = s.sum(axis=-1, keepdims=True)
     denom = total - s + params.comm_noise_w  # interference + noise, per UAV
     scale = params.bandwidth_comm_hz / math.log(2.0)
     # d S_u / d L = -received_unit_u dh_u/d delta_u (the gain depends on q - L only).
-    ds = -(received_unit[:, None] * dh_ddelta)
-    dtotal = ds.sum(axis=0)
+    ds = -(received_unit[..., None] * dh_ddelta)
+    dtotal = ds.sum(axis=-2)
     inv_denom = 1.0 / denom
     # r_m = scale [log(total + N) - log(denom_m)], so the sum's gradient needs only
     # three O(M) reductions: M dtotal / (total + N) - sum_m (dtotal - ds_m) / denom_m.
-    grad = len(s) * dtotal / (total + params.comm_noise_w) - dtotal * inv_denom.sum() + inv_denom @ ds
-    return float(scale * np.log1p(s * inv_denom).sum()), scale * grad
+    m = s.shape[-1]
+    grad = m * dtotal / (total + params.comm_noise_w) - dtotal * inv_denom.sum(axis=-1, keepdims=True)
+    grad = grad + (inv_denom[..., None, :] @ ds)[..., 0, :]  # stacked matmul: the bits of the 1-D ``@``
+    return scalar(scale * np.log1p(s * inv_denom).sum(axis=-1)), scale * grad
 
 
-def sum_rate(received_unit: Array, delta: Array, params: Params, channel: ChannelModel = PAPER_CHANNEL) -> float:
-    """Sum rate R_t [bit/s] for UAV-minus-FBS offsets ``delta`` (value only, for line searches)."""
+def sum_rate(
+    received_unit: Array, delta: Array, params: Params, channel: ChannelModel = PAPER_CHANNEL
+) -> float | Array:
+    """Sum rate R_t [bit/s] for UAV-minus-FBS offsets ``delta`` (..., M, 3) (value only, for line searches)."""
     s = received_unit * channel.gain(delta, params)
-    total = s.sum()
+    total = s.sum(axis=-1, keepdims=True)
     denom = total - s + params.comm_noise_w
     scale = params.bandwidth_comm_hz / math.log(2.0)
-    return float(scale * np.log1p(s / denom).sum())
+    return scalar(scale * np.log1p(s / denom).sum(axis=-1))
+
+
+def scalar(x: Array) -> float | Array:
+    """A float for one layout (0-d), the array for a batch."""
+    return float(x) if np.ndim(x) == 0 else x

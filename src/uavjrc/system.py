@@ -62,9 +62,15 @@ def close_pairs(positions: Array, min_distance: float) -> tuple[NDArray[np.intp]
     return pairs[keep][order], dist[keep][order]
 
 
-def fbs_floor(uav_heights: ArrayLike, params: Params) -> float:
-    """Lowest allowed FBS height: max_m H_m + d_h, capped at H_max [m]."""
-    return min(float(np.max(uav_heights)) + params.d_h_m, params.h_max_m)
+def fbs_floor(uav_heights: ArrayLike, params: Params) -> float | Array:
+    """Lowest allowed FBS height: max_m H_m + d_h, capped at H_max [m].
+
+    ``uav_heights`` (M,) gives a float; (L, M), one floor per layout (L,).
+    """
+    heights = np.asarray(uav_heights)
+    if heights.ndim < 2:
+        return min(float(np.max(heights)) + params.d_h_m, params.h_max_m)
+    return np.minimum(np.max(heights, axis=-1) + params.d_h_m, params.h_max_m)
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,15 @@ the same projected ascent as P2 (:func:`~uavjrc.solvers.fbs.optimise_fbs`).
 Information: the FBS hears each UAV's position (reported) and received power
 (measured); it knows the mission (targets, their RCS and weights), as eq. (15)
 already assumes when it starts above the target centroid.
+
+Batches: built from a :class:`FbsView` whose arrays lead with a layout axis
+(L, M, ...), each objective is a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`
+(values (L,), gradients (L, 3), ``take(rows)``) whose row l is bit-for-bit
+layout l's objective alone: sums over UAVs are ``axis=-1`` reductions, dot
+products stacked ``matmul`` (:func:`~uavjrc.solvers.fbs.dot`,
+:func:`~uavjrc.solvers.fbs.vecmat`), and the one scalar ``math.log`` of the
+soft minimum stays ``math.log`` per layout (numpy's ``log`` may differ from it
+in the last bit).
 """
 
 from __future__ import annotations
@@ -43,7 +52,7 @@ from pydantic import AfterValidator
 from .. import model
 from ..channel import ChannelModel
 from ..params import Params
-from .fbs import FbsObjective, SumRate
+from .fbs import FbsObjective, LayoutRows, SumRate, dot, vecmat
 
 Array = NDArray[np.float64]
 
@@ -72,6 +81,8 @@ DIMENSIONLESS_TOL = 1e-6
 @dataclass(frozen=True)
 class FbsView:
     """What the FBS knows when it places itself; row m is UAV m.
+
+    Every array may lead with a layout axis (L,) for a batch of layouts.
 
     Attributes
     ----------
@@ -102,8 +113,10 @@ def _full_power_unit(params: Params) -> float:
     return params.p_total_w * params.gain_uav_tx * params.gain_fbs_rx
 
 
-class MaxMinRate:
+class MaxMinRate(LayoutRows):
     """Soft minimum of the rate margins r_m / R_min (dimensionless), maximised."""
+
+    per_layout = ("uavs", "unit")
 
     def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
         self.uavs = view.uavs
@@ -113,32 +126,35 @@ class MaxMinRate:
         self.scale = params.bandwidth_comm_hz / math.log(2.0) / (params.rate_min_bps or 1.0)
         self.evaluations = 0
 
-    def _margins(self, h: Array) -> tuple[Array, Array, float]:
+    def _margins(self, h: Array) -> tuple[Array, Array, Array]:
         s = self.unit * h
-        total = float(s.sum())
+        total = s.sum(axis=-1, keepdims=True)
         denom = total - s + self.params.comm_noise_w
         return self.scale * np.log1p(s / denom), denom, total
 
-    def _softmin(self, margins: Array) -> tuple[float, Array]:
-        low = float(margins.min())
+    def _softmin(self, margins: Array) -> tuple[float | Array, Array]:
+        low = margins.min(axis=-1, keepdims=True)
         expo = np.exp(-SOFTMIN_TEMPERATURE * (margins - low))
-        return low - math.log(float(expo.sum())) / SOFTMIN_TEMPERATURE, expo / expo.sum()
+        esum = expo.sum(axis=-1, keepdims=True)
+        log_sum = np.array([math.log(v) for v in esum.ravel()]).reshape(esum.shape)  # math.log: see the notes
+        return model.scalar((low - log_sum / SOFTMIN_TEMPERATURE)[..., 0]), expo / esum
 
-    def value(self, fbs: Array) -> float:
+    def value(self, fbs: Array) -> float | Array:
         self.evaluations += 1
-        margins, _, _ = self._margins(self.channel.gain(self.uavs - fbs, self.params))
+        margins, _, _ = self._margins(self.channel.gain(self.uavs - fbs[..., None, :], self.params))
         return self._softmin(margins)[0]
 
-    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+    def value_and_grad(self, fbs: Array) -> tuple[float | Array, Array]:
         self.evaluations += 1
-        h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs, self.params)
+        h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs[..., None, :], self.params)
         margins, denom, total = self._margins(h)
         value, share = self._softmin(margins)
-        ds = -(self.unit[:, None] * dh_ddelta)  # d S_m / d L
-        dtotal = ds.sum(axis=0)
+        ds = -(self.unit[..., None] * dh_ddelta)  # d S_m / d L
+        dtotal = ds.sum(axis=-2)
         weight = share / denom
         # r_m = scale [log(total + N) - log(denom_m)]: three O(M) reductions, as for P2.
-        grad = share.sum() * dtotal / (total + self.params.comm_noise_w) - dtotal * weight.sum() + weight @ ds
+        grad = share.sum(axis=-1, keepdims=True) * dtotal / (total + self.params.comm_noise_w)
+        grad = grad - dtotal * weight.sum(axis=-1, keepdims=True) + vecmat(weight, ds)
         return value, self.scale * grad
 
 
@@ -153,26 +169,29 @@ def common_power_w(m: int, params: Params) -> float:
     return psi * noise / room if room > 0 else psi * noise
 
 
-class LeastPower:
+class LeastPower(LayoutRows):
     """Minus the mean gamma the UAVs need for R_min at the common received power P*."""
+
+    per_layout = ("uavs",)
 
     def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
         self.uavs = view.uavs
-        self.need = common_power_w(len(view.uavs), params) / _full_power_unit(params)
+        self.need = common_power_w(view.uavs.shape[-2], params) / _full_power_unit(params)
         self.params = params
         self.channel = channel
         self.evaluations = 0
 
-    def value(self, fbs: Array) -> float:
+    def value(self, fbs: Array) -> float | Array:
         self.evaluations += 1
-        return -self.need * float(np.mean(1.0 / self.channel.gain(self.uavs - fbs, self.params)))
+        gain = self.channel.gain(self.uavs - fbs[..., None, :], self.params)
+        return model.scalar(-self.need * np.mean(1.0 / gain, axis=-1))
 
-    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+    def value_and_grad(self, fbs: Array) -> tuple[float | Array, Array]:
         self.evaluations += 1
-        h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs, self.params)
+        h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs[..., None, :], self.params)
         # d(1/h)/dL = dh/d delta / h^2 (delta = q - L).
-        grad = -self.need * np.mean(dh_ddelta / (h * h)[:, None], axis=0)
-        return -self.need * float(np.mean(1.0 / h)), grad
+        grad = -self.need * np.mean(dh_ddelta / (h * h)[..., None], axis=-2)
+        return model.scalar(-self.need * np.mean(1.0 / h, axis=-1)), grad
 
 
 def barrier(slack: Array) -> tuple[Array, Array]:
@@ -188,7 +207,7 @@ def barrier(slack: Array) -> tuple[Array, Array]:
     return value, slope
 
 
-class Sensing:
+class Sensing(LayoutRows):
     """Weighted radar SNR at the least comms power for R_min, with a C1 barrier (dimensionless).
 
     UAV m keeps its position q_m and would transmit the received power
@@ -200,9 +219,11 @@ class Sensing:
     extended log barrier of :func:`barrier`.
     """
 
+    per_layout = ("uavs", "need", "full_snr", "scale", "weights")
+
     def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
-        received = model.received_power(view.gamma, channel.gain(view.uavs - view.fbs, params), params)
-        need_w = params.sinr_min * (received.sum() - received + params.comm_noise_w)
+        received = model.received_power(view.gamma, model.channel_gain(view.uavs, view.fbs, params, channel), params)
+        need_w = params.sinr_min * (received.sum(axis=-1, keepdims=True) - received + params.comm_noise_w)
         self._setup(view.uavs, need_w, view.targets, view.rcs, view.weights, params, channel)
 
     @classmethod
@@ -213,9 +234,10 @@ class Sensing:
         view: FbsView,
         params: Params,
         channel: ChannelModel,
-        scale: float | None = None,
+        scale: float | Array | None = None,
     ) -> Sensing:
-        """The objective for UAVs at ``uavs`` that need received power ``need_w`` [W] (``scale``: fixed F)."""
+        """The objective for UAVs at ``uavs`` that need received power ``need_w`` [W] (``scale``: fixed F,
+        one per layout for a batch)."""
         self = cls.__new__(cls)
         self._setup(uavs, need_w, view.targets, view.rcs, view.weights, params, channel, scale)
         return self
@@ -229,37 +251,37 @@ class Sensing:
         weights: Array,
         params: Params,
         channel: ChannelModel,
-        scale: float | None = None,
+        scale: float | Array | None = None,
     ) -> None:
         self.uavs = uavs
         self.need = np.asarray(need_w, dtype=float) / _full_power_unit(params)
         dist = model.target_distance(uavs, targets)
-        self.full_snr = model.radar_snr(np.zeros(len(dist)), dist, rcs, params)  # eta at gamma = 0
-        self.scale = float(np.sum(weights * self.full_snr)) if scale is None else scale
-        self.weights = weights / self.scale
-        self.barrier_weight = BARRIER_WEIGHT / len(dist)
+        self.full_snr = model.radar_snr(np.zeros(dist.shape), dist, rcs, params)  # eta at gamma = 0
+        self.scale = model.scalar(np.sum(weights * self.full_snr, axis=-1)) if scale is None else scale
+        self.weights = weights / np.asarray(self.scale)[..., None]
+        self.barrier_weight = BARRIER_WEIGHT / dist.shape[-1]
         self.snr_min = params.snr_min
         self.params = params
         self.channel = channel
         self.evaluations = 0
 
-    def _value(self, h: Array) -> tuple[float, Array]:
+    def _value(self, h: Array) -> tuple[float | Array, Array]:
         snr = (1.0 - self.need / h) * self.full_snr
         value, slope = barrier(snr / self.snr_min - 1.0)
-        total = float(self.weights @ snr + self.barrier_weight * value.sum())
+        total = model.scalar(dot(self.weights, snr) + self.barrier_weight * value.sum(axis=-1))
         return total, self.weights + self.barrier_weight * slope / self.snr_min  # d value / d eta_m
 
-    def value(self, fbs: Array) -> float:
+    def value(self, fbs: Array) -> float | Array:
         self.evaluations += 1
-        return self._value(self.channel.gain(self.uavs - fbs, self.params))[0]
+        return self._value(self.channel.gain(self.uavs - fbs[..., None, :], self.params))[0]
 
-    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+    def value_and_grad(self, fbs: Array) -> tuple[float | Array, Array]:
         self.evaluations += 1
-        h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs, self.params)
+        h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs[..., None, :], self.params)
         value, d_snr = self._value(h)
         # eta_m = (1 - need_m / h_m) eta0_m, so d eta_m / dL = -eta0_m need_m / h_m^2 dh_m/d delta (delta = q - L).
-        d_snr_dl = -(self.full_snr * self.need / (h * h))[:, None] * dh_ddelta
-        return value, d_snr @ d_snr_dl
+        d_snr_dl = -(self.full_snr * self.need / (h * h))[..., None] * dh_ddelta
+        return value, vecmat(d_snr, d_snr_dl)
 
 
 Factory = Callable[[FbsView, Params, ChannelModel], FbsObjective]
