@@ -47,13 +47,45 @@ def separation_limit(min_distance: float) -> float:
     return min_distance * (1 - FEASIBILITY_RTOL)
 
 
-def close_pairs(positions: Array, min_distance: float) -> tuple[NDArray[np.intp], Array]:
+#: Distance [m] between the layouts of a batch along the k-d trees' fourth axis
+#: (:func:`layout_coordinates`); a power of two, so that layout times gap is exact.
+LAYOUT_GAP_M = 2.0**40
+
+
+def layout_coordinates(points: Array, layout: NDArray[np.intp]) -> Array:
+    """Points (n, 3) [m] of several independent layouts as (n, 4): layout ``layout[i]`` at ``layout * LAYOUT_GAP_M``.
+
+    One k-d tree of these finds each layout's neighbours only, for any search
+    radius below :data:`LAYOUT_GAP_M` (points of different layouts are at least
+    that far apart), with the same distances, to the bit, as a tree of that
+    layout alone: the fourth coordinates of a same-layout pair are equal, so
+    their difference adds an exact zero to the squared distance after the
+    three others.
+    """
+    return np.column_stack([points, layout * LAYOUT_GAP_M])
+
+
+def check_layout_radius(radius: float) -> None:
+    """Refuse a neighbour search of a batch whose radius [m] could reach from one layout to another."""
+    if not radius < LAYOUT_GAP_M:
+        raise ValueError(f"a neighbour radius of {radius:g} m is too large to keep the layouts of a batch apart")
+
+
+def close_pairs(
+    positions: Array, min_distance: float, layout: NDArray[np.intp] | None = None
+) -> tuple[NDArray[np.intp], Array]:
     """Pairs (i < j) closer than ``min_distance`` [m] (C3 with its tolerance), found with a k-d tree in O(M log M).
 
-    Returns the pairs sorted by (i, j) and their distances [m].
+    With ``layout`` (n,), the points of several independent layouts and pairs
+    within a layout only (see :func:`layout_coordinates`). Returns the pairs
+    sorted by (i, j) and their distances [m].
     """
     limit = separation_limit(min_distance)
-    pairs = cKDTree(positions).query_pairs(limit, output_type="ndarray")
+    points = positions
+    if layout is not None:
+        check_layout_radius(limit)
+        points = layout_coordinates(positions, layout)
+    pairs = cKDTree(points).query_pairs(limit, output_type="ndarray")
     if len(pairs) == 0:
         return pairs.reshape(0, 2), np.empty(0)
     dist = model.row_norm(positions[pairs[:, 0]] - positions[pairs[:, 1]])
@@ -153,7 +185,7 @@ class System:
     def fbs_margin(self, fbs: ArrayLike, uavs: Array) -> Mask:
         """The FBS margin per UAV: H_h - H_m >= d_h (within the tolerance)."""
         p = self.params
-        return np.asarray(fbs)[2] - uavs[:, 2] >= p.d_h_m - FEASIBILITY_RTOL * p.h_max_m
+        return np.asarray(fbs)[..., 2, None] - uavs[..., 2] >= p.d_h_m - FEASIBILITY_RTOL * p.h_max_m
 
     def box(self) -> tuple[Array, Array]:
         """Lower and upper corners (x, y, H) of the allowed flight box (C5-C7) [m]."""
@@ -169,13 +201,13 @@ class System:
         lo, hi = self.box()
         slack = FEASIBILITY_RTOL * (hi - lo)
         below = points < lo - slack
-        below[:, 2] = points[:, 2] <= lo[2]
+        below[..., 2] = points[..., 2] <= lo[2]
         return below, points > hi + slack
 
     def inside_box(self, points: Array) -> Mask:
-        """Rows of ``points`` (n, 3) inside the box (C5-C7)."""
+        """Rows of ``points`` (..., n, 3) inside the box (C5-C7)."""
         below, above = self.outside_box(points)
-        return ~(below | above).any(axis=1)
+        return ~(below | above).any(axis=-1)
 
     def gamma_valid(self, gamma: ArrayLike) -> Mask:
         """C8 per UAV: gamma in [0, 1] (within the tolerance)."""
@@ -190,4 +222,13 @@ class System:
         return evaluate_system(deployment, self)
 
 
-__all__ = ["FEASIBILITY_RTOL", "System", "close_pairs", "fbs_floor", "meets_rate"]
+__all__ = [
+    "FEASIBILITY_RTOL",
+    "LAYOUT_GAP_M",
+    "System",
+    "check_layout_radius",
+    "close_pairs",
+    "fbs_floor",
+    "layout_coordinates",
+    "meets_rate",
+]

@@ -19,6 +19,14 @@ The algorithm is split the way it would run in the air:
 * :class:`DJRC` drives it, pymoo style: ``while has_next(): next()``.
 
 Every step is O(M) numpy work plus O(M log M) k-d tree queries.
+
+Batches: every array may lead with a layout axis, (L, M, ...) for L
+independent layouts of M UAVs each (:meth:`DJRC.run_batch`). Nothing mixes
+layouts: the FBS's sums are per-layout reductions, the neighbour sensing and
+the C3 repair search one k-d tree in which layouts lie far apart
+(:func:`uavjrc.system.layout_coordinates`), and the FBS update is the
+batched ascent (:func:`~uavjrc.solvers.fbs.optimise_fbs_batch`). So each
+layout gets, bit for bit, the iterations it gets alone.
 """
 
 from __future__ import annotations
@@ -38,10 +46,10 @@ from ..evaluation import Deployment
 from ..params import Params
 from ..result import SolveResult
 from ..scenario import Scenario
-from ..system import System, close_pairs
+from ..system import System, check_layout_radius, close_pairs, layout_coordinates
 from . import register
 from .common import FbsOptions, Iterate, IterativeSolver, Style, initial_fbs, start_positions
-from .fbs import optimise_fbs
+from .fbs import FbsOutcome, optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import FbsView
 
 Array = NDArray[np.float64]
@@ -69,6 +77,9 @@ class DjrcOptions(FbsOptions):
 class UavState:
     """Each UAV's own state; row m belongs to UAV m.
 
+    For a batch of L layouts every array leads with the layout axis (L, M, ...)
+    and ``ids`` numbers the UAVs of all layouts together (row-major, 0 .. L M - 1).
+
     Attributes
     ----------
     position : ndarray (M, 3)
@@ -95,8 +106,15 @@ class UavState:
 
     def weights(self) -> Array:
         """The objective weights, uniform when none were given."""
-        m = len(self.gamma)
-        return np.full(m, 1.0 / m) if self.weight is None else self.weight
+        m = self.gamma.shape[-1]
+        return np.full(self.gamma.shape, 1.0 / m) if self.weight is None else self.weight
+
+    def take(self, rows: NDArray[np.intp]) -> UavState:
+        """Layouts ``rows`` of a batch, their UAVs renumbered 0 .. len(rows) M - 1."""
+        weight = None if self.weight is None else self.weight[rows]
+        m = self.gamma.shape[-1]
+        ids = np.arange(len(rows) * m).reshape(len(rows), m)
+        return UavState(self.position[rows], self.gamma[rows], self.target[rows], self.rcs[rows], ids, weight)
 
 
 @dataclass(frozen=True)
@@ -105,15 +123,15 @@ class Broadcast:
 
     Attributes
     ----------
-    fbs : ndarray (3,)
-        FBS position L^h [m].
-    total_received_w : float
+    fbs : ndarray (3,) or (L, 3)
+        FBS position L^h [m] (one per layout for a batch).
+    total_received_w : float or ndarray (L,)
         Sum over UAVs of p^c g^T g_h^R h at the FBS [W]; a UAV subtracts its
         own contribution to get its interference.
     """
 
     fbs: Array
-    total_received_w: float
+    total_received_w: float | Array
 
 
 @runtime_checkable
@@ -130,10 +148,21 @@ class NeighbourSensor(Protocol):
 
 
 class KdTreeSensor:
-    """:class:`NeighbourSensor` of a whole swarm in one process, via a k-d tree of its positions (M, 3) [m]."""
+    """:class:`NeighbourSensor` of a whole swarm in one process, via a k-d tree of its positions (M, 3) [m].
+
+    Positions (L, M, 3) are L independent swarms (a batch): owners are then
+    numbered row-major over all of them and each point senses its owner's
+    swarm only (:func:`uavjrc.system.layout_coordinates`).
+    """
 
     def __init__(self, positions: Array):
-        self._tree = cKDTree(positions)
+        self._m = positions.shape[-2]
+        self._batch = positions.ndim == 3
+        if self._batch:
+            flat = positions.reshape(-1, 3)
+            self._tree = cKDTree(layout_coordinates(flat, np.arange(len(flat)) // self._m))
+        else:
+            self._tree = cKDTree(positions)
 
     def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
         """Distance from each point to the nearest UAV other than its owner [m].
@@ -143,6 +172,9 @@ class KdTreeSensor:
         """
         if self._tree.n < 2:
             return np.full(len(points), np.inf)
+        if self._batch:
+            check_layout_radius(radius)
+            points = layout_coordinates(points, owners // self._m)
         dist, idx = self._tree.query(points, k=2, distance_upper_bound=radius)
         return np.where(idx[:, 0] == owners, dist[:, 1], dist[:, 0])
 
@@ -185,19 +217,29 @@ def _reward(rate_now: Array, rate_new: Array, snr_now: Array, snr_new: Array) ->
     return gain - (snr_now - snr_new) / snr_now
 
 
+def _ground(target: Array) -> Array:
+    """Targets (..., M, 2) as ground points (..., M, 3) [m]."""
+    return np.concatenate([target, np.zeros((*target.shape[:-1], 1))], axis=-1)
+
+
+def _per_layout(value: float | Array) -> Array:
+    """A per-layout figure (a float, or (L,) for a batch) broadcast against (..., M) rows."""
+    return np.asarray(value)[..., None]
+
+
 def _move_towards(state: UavState, fbs: Array, config: StepConfig, params: Params) -> Array:
     """Action a2's destination: Delta_r towards the FBS, height kept d_h below it."""
-    offset = fbs - state.position
+    offset = fbs[..., None, :] - state.position
     dist = model.row_norm(offset)
     with np.errstate(invalid="ignore", divide="ignore"):
-        new = state.position + config.step_move_m * offset / dist[:, None]
+        new = state.position + config.step_move_m * offset / dist[..., None]
     if config.move == "sphere":
         # Same step, then onto the sphere around the target grown by exactly Delta_r.
-        ground = np.column_stack([state.target, np.zeros(len(state.target))])
+        ground = _ground(state.target)
         radius = model.row_norm(state.position - ground) + config.step_move_m
         radial = new - ground
-        new = ground + radial * (radius / model.row_norm(radial))[:, None]
-    new[:, 2] = np.minimum(new[:, 2], fbs[2] - params.d_h_m)
+        new = ground + radial * (radius / model.row_norm(radial))[..., None]
+    new[..., 2] = np.minimum(new[..., 2], fbs[..., 2, None] - params.d_h_m)
     return new
 
 
@@ -220,10 +262,10 @@ def uav_step(
     """
     unit_power = params.full_power_received_w
     fbs = broadcast.fbs
-    ground = np.column_stack([state.target, np.zeros(len(state.target))])
-    gain_now = channel.gain(state.position - fbs, params)
+    ground = _ground(state.target)
+    gain_now = channel.gain(state.position - fbs[..., None, :], params)
     received = state.gamma * unit_power * gain_now
-    interference_noise = np.maximum(broadcast.total_received_w - received, 0.0) + params.comm_noise_w
+    interference_noise = np.maximum(_per_layout(broadcast.total_received_w) - received, 0.0) + params.comm_noise_w
     rate_now = model.rate_from_sinr(received / interference_noise, params)
     dist_now = model.row_norm(state.position - ground)
     snr_now = model.radar_snr(state.gamma, dist_now, state.rcs, params)
@@ -240,7 +282,7 @@ def uav_step(
     # a2: move towards the FBS
     pos_a2 = _move_towards(state, fbs, config, params)
     dist_a2 = model.row_norm(pos_a2 - ground)
-    received_a2 = state.gamma * unit_power * channel.gain(pos_a2 - fbs, params)
+    received_a2 = state.gamma * unit_power * channel.gain(pos_a2 - fbs[..., None, :], params)
     rate_a2 = model.rate_from_sinr(received_a2 / interference_noise, params)
     snr_a2 = model.radar_snr(state.gamma, dist_a2, state.rcs, params)
     moved = model.row_norm(pos_a2 - state.position)
@@ -257,7 +299,7 @@ def uav_step(
     return Decision(
         action=action,
         gamma=np.where(action == RAISE_GAMMA, gamma_a1, state.gamma),
-        position=np.where((action == MOVE)[:, None], pos_a2, state.position),
+        position=np.where((action == MOVE)[..., None], pos_a2, state.position),
         reward_a1=reward_a1,
         reward_a2=reward_a2,
         rate_bps=rate_now,
@@ -272,14 +314,16 @@ def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArr
     position, so a breach can only be between two destinations. For every
     such pair the mover with the larger index goes back: its old position is
     at least d_g from every destination and every current position, so one
-    pass restores C3.
+    pass restores C3. For a batch (movers (L, M), destinations (L, M, 3)) only
+    pairs within a layout count.
     """
     index = np.flatnonzero(movers)
-    undo = np.zeros(len(movers), dtype=bool)
+    undo = np.zeros(movers.shape, dtype=bool)
     if len(index) < 2:
         return undo
-    pairs, _ = close_pairs(new[index], d_g)
-    undo[index[pairs.max(axis=1)]] = True
+    layout = index // movers.shape[-1] if movers.ndim == 2 else None
+    pairs, _ = close_pairs(new.reshape(-1, 3)[index], d_g, layout)
+    undo.reshape(-1)[index[pairs.max(axis=1)]] = True
     return undo
 
 
@@ -288,22 +332,57 @@ def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArr
 
 @dataclass(frozen=True)
 class SwarmState:
-    """Everything that changes between iterations (diffrax style: passed in, returned)."""
+    """Everything that changes between iterations (diffrax style: passed in, returned).
+
+    For a batch of layouts (``uavs`` with a layout axis) ``fbs`` is (L, 3),
+    ``n_stuck``, ``n_acted`` and ``fbs_trial_m`` are (L,) and ``stuck`` is the
+    (L, M) mask of stuck UAVs; ``iteration`` is shared (the layouts of a batch
+    advance in lockstep).
+    """
 
     uavs: UavState
     fbs: Array
     iteration: int
-    n_stuck: int = 0
-    stuck: tuple[int, ...] = ()
-    n_acted: int = 0
-    fbs_trial_m: float = float("inf")
+    n_stuck: int | NDArray[np.intp] = 0
+    stuck: tuple[int, ...] | NDArray[np.bool_] = ()
+    n_acted: int | NDArray[np.intp] = 0
+    fbs_trial_m: float | Array = float("inf")
+
+    def take(self, rows: NDArray[np.intp]) -> SwarmState:
+        """Layouts ``rows`` of a batch."""
+        return SwarmState(
+            self.uavs.take(rows),
+            self.fbs[rows],
+            self.iteration,
+            np.asarray(self.n_stuck)[rows],
+            np.asarray(self.stuck)[rows],
+            np.asarray(self.n_acted)[rows],
+            np.asarray(self.fbs_trial_m)[rows],
+        )
+
+    def layout(self, row: int) -> SwarmState:
+        """Layout ``row`` of a batch as the state of one swarm (what :func:`swarm_step` would have made of it)."""
+        u = self.uavs
+        weight = None if u.weight is None else u.weight[row]
+        uavs = UavState(u.position[row], u.gamma[row], u.target[row], u.rcs[row], np.arange(u.gamma.shape[-1]), weight)
+        stuck = np.flatnonzero(np.asarray(self.stuck)[row])
+        return SwarmState(
+            uavs,
+            self.fbs[row],
+            self.iteration,
+            int(np.asarray(self.n_stuck)[row]),
+            tuple(int(k) for k in stuck[:50]),
+            int(np.asarray(self.n_acted)[row]),
+            float(np.asarray(self.fbs_trial_m)[row]),
+        )
 
 
 def measure(state: SwarmState, params: Params, channel: ChannelModel) -> Broadcast:
-    """What the FBS measures and broadcasts: its position and the total received power."""
+    """What the FBS measures and broadcasts: its position and the total received power (one per layout)."""
     u = state.uavs
     unit = params.full_power_received_w
-    total = float(np.sum(u.gamma * unit * channel.gain(u.position - state.fbs, params)))
+    gain = channel.gain(u.position - state.fbs[..., None, :], params)
+    total = model.scalar(np.sum(u.gamma * unit * gain, axis=-1))
     return Broadcast(fbs=state.fbs.copy(), total_received_w=total)
 
 
@@ -330,11 +409,13 @@ def apply(state: SwarmState, decision: Decision, system: System, options: DjrcOp
     params = system.params
     movers = decision.action == MOVE
     undo = undo_close_moves(decision.position, movers, params.d_g_m)
-    position = np.where(undo[:, None], state.uavs.position, decision.position)
+    position = np.where(undo[..., None], state.uavs.position, decision.position)
     uavs = replace(state.uavs, position=position, gamma=decision.gamma)
     view = FbsView(position, decision.gamma, state.fbs, uavs.target, uavs.rcs, uavs.weights())
     objective, tol = options.objective(view, params, system.channel)
-    fbs = optimise_fbs(
+    batch = state.fbs.ndim == 2
+    ascend = optimise_fbs_batch if batch else optimise_fbs
+    fbs: FbsOutcome = ascend(
         state.fbs,
         position,
         decision.gamma,
@@ -346,10 +427,13 @@ def apply(state: SwarmState, decision: Decision, system: System, options: DjrcOp
         trial_m=state.fbs_trial_m,
         objective=objective,
     )
+    acted = np.count_nonzero(decision.action != HOLD, axis=-1) - np.count_nonzero(undo, axis=-1)
+    if batch:
+        n_stuck = np.count_nonzero(decision.stuck, axis=-1)
+        return SwarmState(uavs, fbs.fbs, state.iteration + 1, n_stuck, decision.stuck, acted, fbs.trial_m)
     stuck = np.flatnonzero(decision.stuck)
-    acted = int(np.count_nonzero(decision.action != HOLD) - np.count_nonzero(undo))
     return SwarmState(
-        uavs, fbs.fbs, state.iteration + 1, len(stuck), tuple(int(k) for k in stuck[:50]), acted, fbs.trial_m
+        uavs, fbs.fbs, state.iteration + 1, len(stuck), tuple(int(k) for k in stuck[:50]), int(acted), fbs.trial_m
     )
 
 
@@ -362,12 +446,35 @@ def swarm_step(state: SwarmState, params: Params, channel: ChannelModel, options
 
 @dataclass(frozen=True)
 class Totals:
-    """Figures checked after each iteration (vectorised, no per-UAV Python)."""
+    """Figures checked after each iteration (vectorised, no per-UAV Python); (L,) arrays for a batch."""
 
-    eta_total: float
-    rate_total_bps: float
-    n_satisfied: int
-    feasible: bool
+    eta_total: float | Array
+    rate_total_bps: float | Array
+    n_satisfied: int | NDArray[np.intp]
+    feasible: bool | NDArray[np.bool_]
+
+    def take(self, rows: NDArray[np.intp]) -> Totals:
+        """Layouts ``rows`` of a batch."""
+        return Totals(self.eta_total[rows], self.rate_total_bps[rows], self.n_satisfied[rows], self.feasible[rows])  # type: ignore[index]
+
+    def layout(self, row: int) -> Totals:
+        """Layout ``row`` of a batch, as :func:`totals` gives it for one swarm."""
+        return Totals(
+            float(self.eta_total[row]),  # type: ignore[index]
+            float(self.rate_total_bps[row]),  # type: ignore[index]
+            int(self.n_satisfied[row]),  # type: ignore[index]
+            bool(self.feasible[row]),  # type: ignore[index]
+        )
+
+    @classmethod
+    def stack(cls, rows: list[Totals]) -> Totals:
+        """The totals of one-swarm runs as those of a batch."""
+        return cls(
+            np.array([t.eta_total for t in rows], dtype=float),
+            np.array([t.rate_total_bps for t in rows], dtype=float),
+            np.array([t.n_satisfied for t in rows], dtype=np.intp),
+            np.array([t.feasible for t in rows], dtype=bool),
+        )
 
 
 def totals(state: SwarmState, params: Params, channel: ChannelModel) -> Totals:
@@ -382,8 +489,11 @@ def totals(state: SwarmState, params: Params, channel: ChannelModel) -> Totals:
     snr = system.radar_snr(u.gamma, dist, u.rcs)
     ok_rate = system.meets_rate(rate)
     in_range = system.in_radar_range(dist, system.radar_range(u.gamma, u.rcs))
-    feasible = bool(ok_rate.all() and in_range.all() and system.fbs_margin(state.fbs, u.position).all())
-    return Totals(float(snr.sum()), float(rate.sum()), int(ok_rate.sum()), feasible)
+    feasible = ok_rate.all(axis=-1) & in_range.all(axis=-1) & system.fbs_margin(state.fbs, u.position).all(axis=-1)
+    eta, rate_total, n_ok = snr.sum(axis=-1), rate.sum(axis=-1), np.count_nonzero(ok_rate, axis=-1)
+    if state.fbs.ndim == 2:
+        return Totals(eta, rate_total, n_ok, feasible)
+    return Totals(float(eta), float(rate_total), int(n_ok), bool(feasible))
 
 
 @register
@@ -438,21 +548,66 @@ class DJRC(IterativeSolver):
     def next(self) -> None:
         """One iteration, then the stopping rules of SPEC 3.7."""
         assert self.state is not None
-        if self._last.feasible:
-            self.status, self.message = "converged", f"all constraints hold after {self.state.iteration} iterations"
+        if self._stop_before_step():
             return
-        if self.state.iteration >= self.options.max_iter:
+        self.state = swarm_step(self.state, self.params, self.channel, self.options)
+        self._record()
+        self._stop_after_step()
+
+    # --- the stopping rules (SPEC 3.7); the tests take a batch's (L,) figures too ----------
+    @staticmethod
+    def _done(last: Totals) -> Any:
+        """Converged: every constraint holds."""
+        return last.feasible
+
+    def _out_of_iterations(self, state: SwarmState) -> bool:
+        return state.iteration >= self.options.max_iter
+
+    @staticmethod
+    def _blocked(state: SwarmState, last: Totals) -> Any:
+        """Infeasible: no UAV acted in the last iteration and a constraint still fails."""
+        return (state.n_acted == 0) & ~np.asarray(last.feasible)
+
+    def _stop_before_step(self) -> bool:
+        """Set the status if the run ends before another step (converged or out of iterations)."""
+        assert self.state is not None
+        if self._done(self._last):
+            self.status, self.message = "converged", f"all constraints hold after {self.state.iteration} iterations"
+        elif self._out_of_iterations(self.state):
             self.status = "max_iter"
             self.message = (
                 f"T_m = {self.options.max_iter} iterations reached with {self._unsatisfied()} UAVs "
                 "below R_min; raise max_iter or step sizes"
             )
-            return
-        self.state = swarm_step(self.state, self.params, self.channel, self.options)
-        self._record()
-        if self.state.n_acted == 0 and not self._last.feasible:
+        return self.status is not None
+
+    def _stop_after_step(self) -> None:
+        """Set the status if the step just taken shows the swarm cannot go on."""
+        assert self.state is not None
+        if self._blocked(self.state, self._last):
             self.status = "infeasible"
             self.message = self._stuck_message()
+
+    # --- many layouts in lockstep ------------------------------------------------------
+    @classmethod
+    def run_batch(cls, scenarios: list[Scenario], options: DjrcOptions, channel: ChannelModel) -> list[SolveResult]:
+        """Solve layouts of one size and one Params as one batch: the answers of ``run()`` for each, bit for bit.
+
+        Every layout is set up on its own (:meth:`setup`); then all that are
+        still running advance together, one :func:`swarm_step` of (L, M, ...)
+        arrays per iteration. A layout that stops (converged, infeasible or
+        out of iterations) leaves the batch with its state, its status and
+        its message exactly as :meth:`next` would have left them.
+        """
+        if cls.next is not DJRC.next:  # a subclass with an iteration of its own: one layout at a time
+            return [cls(scenario, options, channel).run() for scenario in scenarios]
+        # the errstate of LifecycleSolver.run
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            solvers = [cls(scenario, options, channel) for scenario in scenarios]
+            for solver in solvers:
+                solver.setup()
+            _Lockstep(solvers).run()
+            return [solver.result() for solver in solvers]
 
     def iterate(self) -> Iterate:
         assert self.state is not None
@@ -521,6 +676,98 @@ class DJRC(IterativeSolver):
             f"no UAV can act: {unsatisfied} UAVs below R_min block each other's moves towards the FBS "
             f"({s.n_stuck} stuck: UAVs {_names(list(s.stuck))}); lower d_g_m or spread the targets"
         )
+
+
+class _Lockstep:
+    """The layouts of :meth:`DJRC.run_batch` that are still running, as one batched :class:`SwarmState`.
+
+    ``rows`` maps the batch's rows to the solvers; the history of every
+    iteration is kept as (rows, arrays) and handed to each solver's
+    :class:`~uavjrc.result.History` when the batch ends.
+    """
+
+    def __init__(self, solvers: list[DJRC]):
+        self.solvers = solvers
+        self.rows = np.array([k for k, s in enumerate(solvers) if s.has_next()], dtype=np.intp)
+        self.record: list[tuple[NDArray[np.intp], SwarmState, Totals]] = []
+        if len(self.rows):
+            self.state = _stack([solvers[k].state for k in self.rows])  # type: ignore[misc]
+            self.last = Totals.stack([solvers[k]._last for k in self.rows])
+
+    def run(self) -> None:
+        lead = self.solvers[0] if self.solvers else None
+        while len(self.rows):
+            assert lead is not None
+            self._finish(lead._done(self.last), "_stop_before_step")
+            if len(self.rows) and lead._out_of_iterations(self.state):
+                self._finish(np.ones(len(self.rows), dtype=bool), "_stop_before_step")
+            if not len(self.rows):
+                break
+            self.state = swarm_step(self.state, lead.params, lead.channel, lead.options)
+            self.last = totals(self.state, lead.params, lead.channel)
+            self.record.append((self.rows, self.state, self.last))
+            self._finish(lead._blocked(self.state, self.last), "_stop_after_step")
+        self._histories()
+
+    def _finish(self, stop: NDArray[np.bool_], rule: str) -> None:
+        """Hand the layouts ``stop`` back to their solvers, which then set their status by ``rule``."""
+        for row in np.flatnonzero(stop):
+            solver = self.solvers[self.rows[row]]
+            solver.state, solver._last = self.state.layout(int(row)), self.last.layout(int(row))
+            getattr(solver, rule)()
+            assert solver.status is not None, "the batch's stopping test disagrees with the solver's"
+        keep = np.flatnonzero(~np.asarray(stop))
+        if len(keep) < len(self.rows):
+            self.rows, self.state, self.last = self.rows[keep], self.state.take(keep), self.last.take(keep)
+
+    def _histories(self) -> None:
+        """Append every iteration of the batch to the history of each layout that took it."""
+        if not self.record:
+            return
+        n = len(self.solvers)
+        shape = (len(self.record), n)
+        eta, rate, n_ok = np.zeros(shape), np.zeros(shape), np.zeros(shape, dtype=np.intp)
+        full = self.solvers[0].history.mode == "full"
+        if full:
+            m = self.solvers[0].scenario.n_targets
+            pos, gamma, fbs = np.zeros((*shape, m, 3)), np.zeros((*shape, m)), np.zeros((*shape, 3))
+        for t, (rows, state, last) in enumerate(self.record):
+            eta[t, rows], rate[t, rows], n_ok[t, rows] = last.eta_total, last.rate_total_bps, last.n_satisfied
+            if full:
+                pos[t, rows], gamma[t, rows], fbs[t, rows] = state.uavs.position, state.uavs.gamma, state.fbs
+        for k, solver in enumerate(self.solvers):
+            assert solver.state is not None
+            steps, history = solver.state.iteration, solver.history
+            history.eta_total.extend(eta[:steps, k].tolist())
+            history.rate_total_bps.extend(rate[:steps, k].tolist())
+            history.n_satisfied.extend(n_ok[:steps, k].tolist())
+            if full:
+                history.uavs.extend(pos[:steps, k].copy())
+                history.gamma.extend(gamma[:steps, k].copy())
+                history.fbs.extend(fbs[:steps, k].copy())
+
+
+def _stack(states: list[SwarmState]) -> SwarmState:
+    """One-swarm start states (iteration 0) of equally many UAVs as one batch."""
+    m = states[0].uavs.gamma.shape[-1]
+    uavs = UavState(
+        np.stack([s.uavs.position for s in states]),
+        np.stack([s.uavs.gamma for s in states]),
+        np.stack([s.uavs.target for s in states]),
+        np.stack([s.uavs.rcs for s in states]),
+        np.arange(len(states) * m).reshape(len(states), m),
+        np.stack([s.uavs.weights() for s in states]),
+    )
+    zeros = np.zeros(len(states), dtype=np.intp)
+    return SwarmState(
+        uavs,
+        np.stack([s.fbs for s in states]),
+        states[0].iteration,
+        zeros,
+        np.zeros((len(states), m), dtype=bool),
+        zeros,
+        np.array([s.fbs_trial_m for s in states], dtype=float),
+    )
 
 
 def _names(indices: list[int], most: int = 10) -> str:
