@@ -42,11 +42,11 @@ from ..channel import ChannelModel
 from ..params import Params
 from ..result import SolveResult
 from ..scenario import Scenario
-from ..system import FEASIBILITY_RTOL, System, separation_limit
+from ..system import FEASIBILITY_RTOL, check_layout_radius, layout_coordinates
 from . import register
 from .common import FbsOptions, Style
 from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, Totals, UavState, measure, totals, undo_close_moves
-from .fbs import FbsBounds, FbsOutcome, optimise_fbs
+from .fbs import FbsBounds, FbsOutcome, LayoutRows, dot, norm, optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, common_power_w
 
 Array = NDArray[np.float64]
@@ -105,13 +105,19 @@ class ProximitySensor(KdTreeSensor):
     """DJRC's neighbour sensing, plus where the nearest sensed neighbour is.
 
     ``ids`` names the UAV at each of ``positions`` (default: its row), so a
-    sensor may hold part of the swarm.
+    sensor may hold part of the swarm. With ``layout_size`` the UAVs are those
+    of several independent layouts of that many UAVs each, numbered row-major
+    over all of them (UAV ``id`` in layout ``id // layout_size``), and each
+    point senses its owner's layout only: one k-d tree in which the layouts lie
+    far apart (:func:`~uavjrc.system.layout_coordinates`), with the distances,
+    to the bit, of a tree of each layout alone.
     """
 
-    def __init__(self, positions: Array, ids: NDArray[np.intp] | None = None):
-        super().__init__(positions)
+    def __init__(self, positions: Array, ids: NDArray[np.intp] | None = None, layout_size: int | None = None):
         self._positions = positions
         self._ids = np.arange(len(positions)) if ids is None else ids
+        self._layout_size = layout_size
+        super().__init__(positions if layout_size is None else layout_coordinates(positions, self._ids // layout_size))
 
     def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
         return self.nearest(points, owners, radius)[0]
@@ -121,6 +127,9 @@ class ProximitySensor(KdTreeSensor):
         where = np.full((len(points), 3), np.nan)
         if self._tree.n == 0 or len(points) == 0:
             return np.full(len(points), np.inf), where
+        if self._layout_size is not None:
+            check_layout_radius(radius)
+            points = layout_coordinates(points, owners // self._layout_size)
         dist, idx = self._tree.query(points, k=min(2, self._tree.n), distance_upper_bound=radius)
         dist, idx = dist.reshape(len(points), -1), idx.reshape(len(points), -1)
         found = np.isfinite(dist)
@@ -148,75 +157,6 @@ class UnionSensor:
         (d1, w1), (d2, w2) = (s.nearest(points, owners, radius) for s in self.sensors)
         second = d2 < d1
         return np.where(second, d2, d1), np.where(second[:, None], w2, w1)
-
-
-class LayoutSensor:
-    """Neighbour sensing within each layout of a batch, by brute force over the layout's M UAVs.
-
-    Rows ``l M .. l M + M - 1`` of ``positions`` (L M, 3) [m] are layout l's
-    UAVs, and a UAV's id is its row; ``present`` (L M,) marks the UAVs that
-    can be sensed (default all). The readings are those of a
-    :class:`ProximitySensor` of each layout alone: the k-d tree's squared
-    distance ``(dx^2 + dy^2) + dz^2`` in its order, a neighbour sensed when
-    that is below ``radius^2``, its distance the square root (a test checks
-    them bit for bit). O(queries x M): for the small M of a batch.
-    """
-
-    def __init__(self, positions: Array, m: int, present: NDArray[np.bool_] | None = None):
-        self.m = m
-        self._positions = positions.reshape(-1, m, 3)
-        self._present = np.ones(self._positions.shape[:2], dtype=bool) if present is None else present.reshape(-1, m)
-
-    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
-        return self.nearest(points, owners, radius)[0]
-
-    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
-        """Distance [m] and position (n, 3) of the nearest other UAV of the owner's layout within ``radius``."""
-        layout, rows = owners // self.m, np.arange(len(points))
-        others = self._positions[layout]  # (n, M, 3): the owner's layout
-        diff = points[:, None, :] - others
-        d2 = (diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1]) + diff[..., 2] * diff[..., 2]
-        seen = self._present[layout] & (d2 < radius * radius)
-        seen[rows, owners % self.m] = False
-        d2 = np.where(seen, d2, np.inf)
-        pick = np.argmin(d2, axis=1) if self.m else np.zeros(len(points), dtype=np.intp)
-        near = d2[rows, pick]
-        where = np.full((len(points), 3), np.nan)
-        hit = np.isfinite(near)
-        where[hit] = others[rows, pick][hit]
-        return np.sqrt(near), where
-
-
-class Layouts:
-    """How L layouts of ``m`` UAVs each, in rows (UAV ids = rows), sense each other and repair C3: within each layout.
-
-    The batch counterpart of :class:`OneSwarm`, bit for bit (brute force over
-    each layout, so for small M).
-    """
-
-    def __init__(self, m: int, d_g: float):
-        self.m = m
-        self.d_g = d_g
-
-    def sensor(self, positions: Array, ids: NDArray[np.intp], present: NDArray[np.bool_] | None = None) -> LayoutSensor:
-        """Sensing of the UAVs at ``positions`` (L M, 3) [m] marked ``present`` (default all), within each layout."""
-        return LayoutSensor(positions, self.m, present)
-
-    def undo(self, position: Array, movers: NDArray[np.bool_]) -> NDArray[np.bool_]:
-        """:func:`~uavjrc.solvers.djrc.undo_close_moves` within every layout.
-
-        The same pairs as :func:`~uavjrc.system.close_pairs` finds (its k-d
-        tree's test ``(dx^2 + dy^2) + dz^2 <= limit^2``, then
-        ``row_norm < limit``); of each pair of movers the larger index goes back.
-        """
-        p, mv = position.reshape(-1, self.m, 3), movers.reshape(-1, self.m)
-        limit = separation_limit(self.d_g)
-        diff = p[:, :, None, :] - p[:, None, :, :]  # (L, i, j, 3): q_i - q_j
-        d2 = (diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1]) + diff[..., 2] * diff[..., 2]
-        dist = model.row_norm(diff.reshape(-1, 3)).reshape(d2.shape)
-        close = (d2 <= limit * limit) & (dist < limit) & mv[:, :, None] & mv[:, None, :]
-        close &= np.triu(np.ones((self.m, self.m), dtype=bool), 1)  # pairs i < j
-        return close.any(axis=1).reshape(-1)  # j, the larger index, goes back
 
 
 # --- the UAV's own problem ----------------------------------------------------------------
@@ -268,13 +208,18 @@ def best_position(state: UavState, fbs: Array, a: Array, params: Params) -> Arra
     maximiser lies on the horizontal line from above the target towards
     the FBS (both distances shrink towards it), where one cubic is bisected.
     """
-    offset = fbs[..., :2] - state.target
+    return _best_on_ground(state.target, fbs, a, params)
+
+
+def _best_on_ground(target: Array, fbs: Array, a: Array, params: Params) -> Array:
+    """:func:`best_position` for UAVs of targets ``target`` (M, 2) [m], the FBS (3,) or per row (M, 3) [m]."""
+    offset = fbs[..., :2] - target
     x_fbs = np.sqrt(np.einsum("ij,ij->i", offset, offset))
     with np.errstate(invalid="ignore", divide="ignore"):
         direction = np.where(x_fbs[:, None] > 0, offset / x_fbs[:, None], np.array([1.0, 0.0]))
     height = np.full(len(a), params.d_g_m)
     x = _on_height(a, x_fbs, np.broadcast_to(fbs[..., 2], a.shape), height)
-    return np.column_stack([state.target + x[:, None] * direction, height])
+    return np.column_stack([target + x[:, None] * direction, height])
 
 
 def radar_score(
@@ -383,16 +328,20 @@ def _clear_move(
     reach = d_g * (1.0 + CLEARANCE_SLACK)
     options = [neighbour + reach * away, 0.5 * (here + goal)]
     options += [goal + k * reach * d for k in (-2, -1, 1, 2) for d in (along, across)]
-    choice, best = here.copy(), score(here, rows)
-    for candidate in options:  # a fixed set of alternatives, each vectorised over the blocked UAVs
-        candidate = _in_bounds(candidate, here[:, 2], params)
-        ok = np.all(np.isfinite(candidate), axis=1)
-        value = np.full(len(rows), -np.inf)
-        value[ok] = score(candidate[ok], rows[ok])
-        ok &= value > best
-        ok[ok] = sensor.clearance(candidate[ok], ids[ok], d_g) >= d_g
-        choice[ok], best[ok] = candidate[ok], value[ok]
-    position[rows] = choice
+    n_options = len(options)
+    # Every alternative of every blocked UAV at once (option-major); a scan of the options in order
+    # that keeps a free one when it beats the best so far ends at the first free maximum above staying.
+    candidate = _in_bounds(np.concatenate(options), np.tile(here[:, 2], n_options), params)
+    owner = np.tile(rows, n_options)
+    ok = np.all(np.isfinite(candidate), axis=1)
+    value = np.full(len(candidate), -np.inf)
+    value[ok] = score(candidate[ok], owner[ok])
+    ok &= value > np.tile(score(here, rows), n_options)
+    ok[ok] = sensor.clearance(candidate[ok], state.ids[owner[ok]], d_g) >= d_g
+    value = np.where(ok, value, -np.inf).reshape(n_options, len(rows))
+    pick, column = np.argmax(value, axis=0), np.arange(len(rows))
+    moves = value[pick, column] > -np.inf
+    position[rows] = np.where(moves[:, None], candidate.reshape(n_options, len(rows), 3)[pick, column], here)
     return position
 
 
@@ -409,36 +358,25 @@ def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
 # --- where the FBS starts ----------------------------------------------------------------
 
 
-def predicted_snr(state: UavState, fbs: Array, params: Params, channel: ChannelModel) -> Array:
-    """Radar SNR every UAV would reach by its best response to an FBS at ``fbs``, all at the common power P*.
-
-    What the FBS can predict from the mission alone: with every received
-    power at P* (each UAV exactly at R_min), UAV m's best response is
-    :func:`best_position` with ``a = P* / (p_t g^T g_h^R kappa_m)``.
-    """
-    need = common_power_w(len(state.gamma), params)
-    kappa = channel.gain(state.position - fbs, params) * model.row_norm(state.position - fbs) ** 2
-    a = need / (params.full_power_received_w * kappa)
-    best = best_position(state, fbs, a, params)
-    gamma = need / (params.full_power_received_w * channel.gain(best - fbs, params))
-    return model.radar_snr(gamma, model.target_distance(best, state.target), state.rcs, params)
-
-
 def enclosing_centre(points: Array, rounds: int = ENCLOSING_ROUNDS) -> Array:
-    """Approximate centre of the smallest circle around ``points`` (M, 2) [m] (Badoiu-Clarkson).
+    """Approximate centre of the smallest circle around ``points`` (..., M, 2) [m] (Badoiu-Clarkson).
 
     Each round steps 1/(k+1) of the way towards the farthest point: O(M) per
-    round, within about R / sqrt(rounds) of the true centre.
+    round, within about R / sqrt(rounds) of the true centre. A leading
+    layout axis gives one centre per layout, each with the bits it has alone.
     """
-    centre = points.mean(axis=0)
+    centre = points.mean(axis=-2)
+    flat = points.reshape(-1, 2)
     for k in range(1, rounds + 1):  # fixed rounds, each one O(M) reduction
-        far = points[np.argmax(np.einsum("ij,ij->i", points - centre, points - centre))]
+        offset = flat - np.repeat(centre.reshape(-1, 2), points.shape[-2], axis=0)
+        far_index = np.argmax(np.einsum("ij,ij->i", offset, offset).reshape(points.shape[:-1]), axis=-1)
+        far = np.take_along_axis(points, far_index[..., None, None], axis=-2)[..., 0, :]
         centre = centre + (far - centre) / (k + 1)
     return centre
 
 
-def fbs_candidates(state: UavState, fbs: Array, count: int) -> Array:
-    """FBS start candidates at the height of ``fbs``.
+def fbs_candidates(targets: Array, fbs: Array, count: int) -> Array:
+    """FBS start candidates (..., C, 3) at the height of ``fbs`` (..., 3) [m], for ``targets`` (..., M, 2) [m].
 
     Eq. (15)'s centroid ``fbs``; the centre of the smallest circle around the
     targets (where the farthest targets are equally far, the shape of the
@@ -446,42 +384,53 @@ def fbs_candidates(state: UavState, fbs: Array, count: int) -> Array:
     targets nearest the centroid (the optimum often serves one target from
     right above it).
     """
-    order = np.argsort(model.row_norm(np.column_stack([state.target - fbs[:2], np.zeros(len(state.target))])))
-    hubs = state.target[order[:count]]
-    ground = np.vstack([fbs[None, :2], enclosing_centre(state.target)[None, :], hubs])
-    return np.column_stack([ground, np.full(len(ground), fbs[2])])
+    offset = (targets - fbs[..., None, :2]).reshape(-1, 2)
+    distance = model.row_norm(np.column_stack([offset, np.zeros(len(offset))])).reshape(targets.shape[:-1])
+    order = np.argsort(distance, axis=-1)[..., :count]
+    hubs = np.take_along_axis(targets, order[..., None], axis=-2)
+    ground = np.concatenate([fbs[..., None, :2], enclosing_centre(targets)[..., None, :], hubs], axis=-2)
+    height = np.broadcast_to(fbs[..., None, 2:], (*ground.shape[:-1], 1))
+    return np.concatenate([ground, height], axis=-1)
 
 
-class PredictedSensing:
+class PredictedSensing(LayoutRows):
     """The ``sensing`` objective at the UAVs' predicted best responses: what the FBS expects to get.
 
     For an FBS at L every UAV is placed where :func:`best_position` puts it
     at the common power P*; the value is :class:`~uavjrc.solvers.fbs_objectives.Sensing`
     there. Each UAV maximises its own radar SNR, so (envelope theorem) the
     gradient is Sensing's gradient with the UAVs held at those positions.
+    ``state``'s arrays and ``fbs`` may lead with a layout axis (L, M, ...) and
+    (L, 3) (``state.weight`` given): a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`.
     """
 
+    per_layout = ("position", "gamma", "target", "rcs", "weights", "a", "scale")
+
     def __init__(self, state: UavState, fbs: Array, params: Params, channel: ChannelModel):
-        self.state = state
-        self.need_w = common_power_w(len(state.gamma), params)
-        kappa = channel.gain(state.position - fbs, params) * model.row_norm(state.position - fbs) ** 2
+        self.position, self.gamma, self.target, self.rcs = state.position, state.gamma, state.target, state.rcs
+        self.weights = state.weights()
+        self.need_w = common_power_w(state.position.shape[-2], params)
+        delta = state.position - fbs[..., None, :]
+        kappa = channel.gain(delta, params) * model.row_norm(delta) ** 2
         self.a = self.need_w / (params.full_power_received_w * kappa)
-        self.view = FbsView(state.position, state.gamma, fbs, state.target, state.rcs, state.weights())
         dist = model.target_distance(state.position, state.target)
-        self.scale = float(self.view.weights @ model.radar_snr(np.zeros(len(dist)), dist, state.rcs, params))
+        self.scale = model.scalar(dot(self.weights, model.radar_snr(np.zeros(dist.shape), dist, state.rcs, params)))
         self.params = params
         self.channel = channel
         self.evaluations = 0
 
     def _at(self, fbs: Array) -> Sensing:
-        where = best_position(self.state, fbs, self.a, self.params)
-        return Sensing.at(where, self.need_w, self.view, self.params, self.channel, self.scale)
+        m = self.position.shape[-2]
+        fbs_rows = np.repeat(fbs.reshape(-1, 3), m, axis=0)  # every UAV row with its layout's FBS
+        where = _best_on_ground(self.target.reshape(-1, 2), fbs_rows, self.a.reshape(-1), self.params)
+        view = FbsView(self.position, self.gamma, fbs, self.target, self.rcs, self.weights)
+        return Sensing.at(where.reshape(self.position.shape), self.need_w, view, self.params, self.channel, self.scale)
 
-    def value(self, fbs: Array) -> float:
+    def value(self, fbs: Array) -> float | Array:
         self.evaluations += 1
         return self._at(fbs).value(fbs)
 
-    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+    def value_and_grad(self, fbs: Array) -> tuple[float | Array, Array]:
         self.evaluations += 1
         return self._at(fbs).value_and_grad(fbs)
 
@@ -491,29 +440,47 @@ def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelMo
 
     Every candidate (at the lowest FBS height the UAVs' start allows) is
     scored by :class:`PredictedSensing`; the ``fbs_polish`` best are improved
-    by a short ascent of it, and the highest predicted value wins.
-    O((candidates + polish x steps) M).
+    by a short ascent of it, and the highest predicted value wins (the first
+    of equals, in order of score). O((candidates + polish x steps) M).
+    ``state``'s arrays and ``fbs`` may lead with a layout axis (L, M, ...)
+    and (L, 3): every layout's candidates are scored, and polished, in one
+    batch, each with the bits it gets alone.
     """
-    floor = FbsBounds.for_uavs(state.position, params).lo[2]
-    candidates = fbs_candidates(state, fbs, options.fbs_starts)
-    candidates[:, 2] = floor
-    scores = [PredictedSensing(state, c, params, channel).value(c) for c in candidates]  # a fixed handful
-    best, best_value = fbs, -np.inf
-    for k in np.argsort(scores)[::-1][: options.fbs_polish]:  # the few most promising, each O(steps M)
-        out = optimise_fbs(
-            candidates[k],
-            state.position,
-            state.gamma,
-            params,
-            channel,
-            max_steps=options.fbs_start_steps,
-            rule=options.step_rule(),
-            tol=options.fbs_tol * DIMENSIONLESS_TOL,
-            objective=PredictedSensing(state, candidates[k], params, channel),
-        )
-        if out.value > best_value:
-            best, best_value = out.fbs, out.value
-    return best
+    if state.position.ndim == 2:
+        layouts = UavState(*(x[None] for x in (state.position, state.gamma, state.target, state.rcs, state.ids)))
+        return choose_start(replace(layouts, weight=state.weights()[None]), fbs[None], params, channel, options)[0]
+    floor = FbsBounds.for_uavs(state.position, params).lo[:, 2]
+    candidates = fbs_candidates(state.target, fbs, options.fbs_starts)  # (L, C, 3): a fixed handful each
+    candidates[..., 2] = floor[:, None]
+    n_layouts, n_candidates = candidates.shape[:2]
+    repeated = UavState(
+        *(
+            np.repeat(x, n_candidates, axis=0)
+            for x in (state.position, state.gamma, state.target, state.rcs, state.ids)
+        ),
+        np.repeat(state.weights(), n_candidates, axis=0),
+    )
+    starts = candidates.reshape(-1, 3)
+    predicted = PredictedSensing(repeated, starts, params, channel)  # one problem per candidate
+    scores = predicted.value(starts).reshape(n_layouts, n_candidates)
+    order = np.argsort(scores, axis=1)[:, ::-1][:, : options.fbs_polish]  # the few most promising, O(steps M) each
+    chosen = (np.arange(n_layouts)[:, None] * n_candidates + order).reshape(-1)
+    out = optimise_fbs_batch(
+        starts[chosen],
+        repeated.position[chosen],
+        repeated.gamma[chosen],
+        params,
+        channel,
+        max_steps=options.fbs_start_steps,
+        rule=options.step_rule(),
+        tol=options.fbs_tol * DIMENSIONLESS_TOL,
+        objective=predicted.take(chosen),
+    )
+    value = out.value.reshape(order.shape)
+    value = np.where(np.isnan(value), -np.inf, value)  # a NaN never wins
+    rows, pick = np.arange(n_layouts), np.argmax(value, axis=1)
+    won = value[rows, pick] > -np.inf
+    return np.where(won[:, None], out.fbs.reshape(*order.shape, 3)[rows, pick], fbs)
 
 
 # --- the swarm ----------------------------------------------------------------------------
@@ -629,29 +596,37 @@ def _layout_changes(
     return np.max(move, axis=1), np.max(change.reshape(-1, m), axis=1)
 
 
-class OneSwarm:
-    """How one swarm senses its UAVs and repairs C3: k-d trees over all of it (any M)."""
+class Swarms:
+    """How UAVs in rows sense each other and which simultaneous moves are undone, within each swarm.
 
-    def __init__(self, d_g: float):
+    One swarm (``layout_size`` None), or independent layouts of ``layout_size``
+    UAVs each, in rows (UAV ids = rows): a batch, each layout seeing only itself.
+    """
+
+    def __init__(self, d_g: float, layout_size: int | None = None):
         self.d_g = d_g
+        self.layout_size = layout_size
 
     def sensor(
         self, positions: Array, ids: NDArray[np.intp], present: NDArray[np.bool_] | None = None
     ) -> ProximitySensor:
         """Sensing of the UAVs at ``positions`` (those marked ``present``, default all)."""
         if present is None:
-            return ProximitySensor(positions)
-        return ProximitySensor(positions[present], ids[present])
+            return ProximitySensor(positions, None if self.layout_size is None else ids, self.layout_size)
+        return ProximitySensor(positions[present], ids[present], self.layout_size)
 
     def undo(self, position: Array, movers: NDArray[np.bool_]) -> NDArray[np.bool_]:
-        """DJRC's :func:`~uavjrc.solvers.djrc.undo_close_moves`."""
-        return undo_close_moves(position, movers, self.d_g)
+        """DJRC's :func:`~uavjrc.solvers.djrc.undo_close_moves`, within each layout."""
+        m = self.layout_size
+        if m is None:
+            return undo_close_moves(position, movers, self.d_g)
+        return undo_close_moves(position.reshape(-1, m, 3), movers.reshape(-1, m), self.d_g).reshape(-1)
 
 
 def respond(
     u: UavState,
     broadcast: Broadcast,
-    swarm: OneSwarm | Layouts,
+    swarm: Swarms,
     params: Params,
     channel: ChannelModel,
     options: DjrcPlusOptions,
@@ -659,9 +634,8 @@ def respond(
     """The UAV side of one iteration: simultaneous best responses, the C3 repair and the retry rounds.
 
     ``swarm`` says how the UAVs sense each other and which simultaneous
-    moves are undone: one swarm (:class:`OneSwarm`), or many layouts in
-    rows (:class:`Layouts`, with ``broadcast.fbs`` and
-    ``broadcast.total_received_w`` given per row). The UAVs whose move was
+    moves are undone (:class:`Swarms`): for many layouts in rows,
+    ``broadcast.fbs`` and ``broadcast.total_received_w`` are given per row. The UAVs whose move was
     undone get :data:`RETRY_ROUNDS` more sensing rounds: they sense the
     swarm where it now is -- the UAVs that stayed, through the iteration's
     sensor (which also still shows where the movers were: a conservative
@@ -714,7 +688,7 @@ def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options:
     u = state.uavs
     fbs = fbs_update(state, params, channel, options)
     broadcast = measure(replace(state, fbs=fbs.fbs), params, channel)
-    position, gamma, short = respond(u, broadcast, OneSwarm(params.d_g_m), params, channel, options)
+    position, gamma, short = respond(u, broadcast, Swarms(params.d_g_m), params, channel, options)
     moved = np.any(position != u.position, axis=1)
     short_rows = np.flatnonzero(short)
     new = SwarmState(
@@ -753,7 +727,7 @@ class KeepBest:
         if not feasible:
             return
         snr = model.radar_snr(uavs.gamma, model.target_distance(uavs.position, uavs.target), uavs.rcs, params)
-        self.keep_value(iteration, float(uavs.weights() @ snr), snapshot)
+        self.keep_value(iteration, float(dot(uavs.weights(), snr)), snapshot)
 
     def keep_value(self, iteration: int, value: float, snapshot: Any) -> None:
         """:meth:`keep` of a feasible iterate whose weighted radar SNR ``value`` is known."""
@@ -775,10 +749,6 @@ class KeepBest:
 
 # --- many layouts at once ----------------------------------------------------------------
 
-#: Largest swarm that :meth:`DjrcPlus.run_batch` runs in lockstep (its sensing is brute force
-#: within each layout, O(M^2)); larger swarms are solved one by one.
-BATCH_MAX_UAVS = 64
-
 
 @dataclass(frozen=True)
 class LayoutIterate:
@@ -792,39 +762,41 @@ class LayoutIterate:
 def _stacked(states: list[SwarmState]) -> UavState:
     """The UAVs of equally sized layouts as one swarm of L M rows (ids: rows; weights explicit)."""
     m = len(states[0].uavs.gamma)
-    n = m * len(states)
     return UavState(
         np.concatenate([s.uavs.position for s in states]),
         np.concatenate([s.uavs.gamma for s in states]),
         np.concatenate([s.uavs.target for s in states]),
         np.concatenate([s.uavs.rcs for s in states]),
-        np.arange(n),
+        np.arange(m * len(states)),
         np.concatenate([s.uavs.weights() for s in states]),
     )
 
 
-def _per_layout_dot(x: Array, y: Array) -> Array:
-    """``x[l] @ y[l]`` for every layout row of (L, M) arrays, with the same BLAS dot (bits) as one layout's ``@``."""
-    return np.matmul(x[:, None, :], y[:, :, None])[:, 0, 0]
+def _layout_axis(u: UavState, m: int) -> UavState:
+    """The rows of :func:`_stacked` with a leading layout axis (L, M, ...) (views): DJRC's batch form."""
+    assert u.weight is not None
+    return UavState(*(x.reshape(-1, m, *x.shape[1:]) for x in (u.position, u.gamma, u.target, u.rcs, u.ids, u.weight)))
 
 
-def _layout_totals(u: UavState, fbs_rows: Array, m: int, params: Params, channel: ChannelModel) -> list[Totals]:
-    """:func:`~uavjrc.solvers.djrc.totals` of every layout of ``m`` rows of ``u`` (FBS per row), bit for bit."""
-    system = System(params, channel)
-    received = model.received_power(u.gamma, channel.gain(u.position - fbs_rows, params), params)
-    total = np.repeat(received.reshape(-1, m).sum(axis=1), m)  # each layout's np.sum, per row
-    rate = model.rate_from_sinr(model.sinr_from_received(received, total, params), params)
-    dist = model.target_distance(u.position, u.target)
-    snr = system.radar_snr(u.gamma, dist, u.rcs)
-    ok_rate = system.meets_rate(rate)
-    in_range = system.in_radar_range(dist, system.radar_range(u.gamma, u.rcs))
-    margin = system.fbs_margin(fbs_rows.T, u.position)  # fbs_rows.T[2]: each row's FBS height
-    feasible = (ok_rate & in_range & margin).reshape(-1, m).all(axis=1)
-    eta, rate_t, n_ok = snr.reshape(-1, m).sum(axis=1), rate.reshape(-1, m).sum(axis=1), ok_rate.reshape(-1, m)
-    return [
-        Totals(float(e), float(r), int(k), bool(f))
-        for e, r, k, f in zip(eta, rate_t, n_ok.sum(axis=1), feasible, strict=True)
-    ]
+def _fbs_update_layouts(
+    layouts: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions
+) -> FbsOutcome:
+    """:func:`fbs_update` of a batch (``layouts`` in DJRC's batch form) as one batched ascent: fields (L, ...)."""
+    u = layouts.uavs
+    view = FbsView(u.position, u.gamma, layouts.fbs, u.target, u.rcs, u.weights())
+    objective, tol = options.objective(view, params, channel)
+    return optimise_fbs_batch(
+        layouts.fbs,
+        u.position,
+        u.gamma,
+        params,
+        channel,
+        max_steps=options.fbs_steps if layouts.iteration > 0 else 0,  # lockstep: one iteration count
+        tol=tol,
+        rule=options.step_rule(),
+        trial_m=layouts.fbs_trial_m,
+        objective=objective,
+    )
 
 
 def plus_step_layouts(
@@ -832,47 +804,47 @@ def plus_step_layouts(
 ) -> list[LayoutIterate]:
     """One DJRC+ iteration of many layouts of M UAVs at once: ``[plus_step(s) for s in states]``, bit for bit.
 
-    The layouts' UAVs are the rows of one array (L M, ...); every UAV-side
-    operation is row-wise, broadcast values are repeated per row, and every
-    per-layout reduction (sums, maxima, dot products) is taken in the same
-    form as one layout's, so each layout gets the bits it would get alone.
-    Also returns each layout's totals and weighted radar SNR (for
-    :class:`KeepBest`), computed for all at once.
+    The FBS side (ascent, measurement, totals) runs on DJRC's batch form
+    (L, M, ...); the UAV side (:func:`respond`) on the layouts' UAVs as the
+    rows of one swarm (L M, ...), every operation row-wise, the broadcast
+    repeated per row, the sensing and the undo of moves within each layout
+    (:class:`Swarms`). Every per-layout reduction is taken in the same form
+    as one layout's, so each layout gets the bits it would get alone. Also
+    returns each layout's totals and weighted radar SNR (for :class:`KeepBest`).
     """
     m = len(states[0].uavs.gamma)
     u = _stacked(states)
-    # TODO(g1 M1): one batched FBS ascent; until then each layout's ascent is run here in turn.
-    ascents = [fbs_update(s, params, channel, options) for s in states]
-    fbs = np.array([a.fbs for a in ascents])
-    fbs_rows = np.repeat(fbs, m, axis=0)
-    unit = params.full_power_received_w
-    total = (u.gamma * unit * channel.gain(u.position - fbs_rows, params)).reshape(-1, m).sum(axis=1)
-    broadcast = Broadcast(fbs_rows, np.repeat(total, m))  # djrc.measure, per layout, given per row
-    position, gamma, short = respond(u, broadcast, Layouts(m, params.d_g_m), params, channel, options)
-    after = replace(u, position=position, gamma=gamma)
+    trial = np.array([s.fbs_trial_m for s in states])
+    before = SwarmState(_layout_axis(u, m), np.array([s.fbs for s in states]), states[0].iteration, fbs_trial_m=trial)
+    ascent = _fbs_update_layouts(before, params, channel, options)
+    heard = measure(replace(before, fbs=ascent.fbs), params, channel)
+    broadcast = Broadcast(np.repeat(heard.fbs, m, axis=0), np.repeat(heard.total_received_w, m))
+    position, gamma, short = respond(u, broadcast, Swarms(params.d_g_m, m), params, channel, options)
     uav_move, gamma_change = _layout_changes(u.position, u.gamma, position, gamma, m)
-    shift = fbs - np.array([s.fbs for s in states])
-    fbs_move = np.sqrt(_per_layout_dot(shift, shift))  # np.linalg.norm of one layout's shift
+    fbs_move = norm(ascent.fbs - before.fbs)  # np.linalg.norm of each layout's shift
     moved = np.any(position != u.position, axis=1).reshape(-1, m).sum(axis=1)
     short = short.reshape(-1, m)
     n_short = short.sum(axis=1)
-    snr = model.radar_snr(gamma, model.target_distance(position, after.target), after.rcs, params)
-    value = _per_layout_dot(after.weight.reshape(-1, m), snr.reshape(-1, m))
+    after = SwarmState(_layout_axis(replace(u, position=position, gamma=gamma), m), ascent.fbs, before.iteration + 1)
+    last = totals(after, params, channel)
+    snr = model.radar_snr(
+        after.uavs.gamma, model.target_distance(after.uavs.position, after.uavs.target), after.uavs.rcs, params
+    )
+    value = dot(after.uavs.weights(), snr)  # KeepBest's weights @ snr, per layout
     out = []
-    layout_totals = _layout_totals(after, fbs_rows, m, params, channel)
-    for k, (s, ascent, last) in enumerate(zip(states, ascents, layout_totals, strict=True)):
+    for k, s in enumerate(states):
         rows = np.flatnonzero(short[k]) if n_short[k] else ()
         new = SwarmState(
-            replace(s.uavs, position=position[k * m : (k + 1) * m], gamma=gamma[k * m : (k + 1) * m]),
-            fbs[k],
+            replace(s.uavs, position=after.uavs.position[k], gamma=after.uavs.gamma[k]),
+            ascent.fbs[k],
             s.iteration + 1,
             int(n_short[k]),
             tuple(int(i) for i in rows[:50]),
             int(moved[k]),
-            ascent.trial_m,
+            float(ascent.trial_m[k]),
         )
         step = PlusStep(new, float(uav_move[k]), float(fbs_move[k]), float(gamma_change[k]))
-        out.append(LayoutIterate(step, last, float(value[k])))
+        out.append(LayoutIterate(step, last.layout(k), float(value[k])))
     return out
 
 
@@ -971,16 +943,26 @@ class DjrcPlus(DJRC):
 
         Every layout starts as :meth:`setup` starts it; then all layouts
         still running take each iteration together (:func:`plus_step_layouts`),
-        and a layout that has stopped is left as it is. Swarms above
-        :data:`BATCH_MAX_UAVS` UAVs are solved one by one.
+        and a layout that has stopped is left as it is.
         """
         solvers = [cls(s, options, channel) for s in scenarios]
-        if not solvers or len(scenarios[0].targets) > BATCH_MAX_UAVS:
-            return [s.run() for s in solvers]
+        if not solvers:
+            return []
         # The errstate of LifecycleSolver.run: trial steps may overflow harmlessly (every answer is audited).
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             for solver in solvers:
-                solver.setup()  # TODO(g1 M1): the FBS start of all layouts at once
+                DJRC.setup(solver)  # the start layout and eq. (15), layout by layout (once)
+            if options.fbs_start != "centroid":
+                u = _stacked([s.state for s in solvers])
+                starts = choose_start(
+                    _layout_axis(u, len(scenarios[0].targets)),
+                    np.array([s.state.fbs for s in solvers]),
+                    solvers[0].params,
+                    channel,
+                    options,
+                )
+                for solver, fbs in zip(solvers, starts, strict=True):
+                    solver.state = replace(solver.state, fbs=fbs)
             running = [s for s in solvers if s.has_next()]
             while running:
                 due = [s for s in running if not s._at_limit()]
