@@ -559,12 +559,14 @@ def fbs_update(state: SwarmState, params: Params, channel: ChannelModel, options
     At iteration 0 the FBS does not move: the UAVs answer the start first
     (the FBS's view of them is only first-order right once they sit at their
     best responses to where it is; then their own re-optimisation does not
-    change the gradient).
+    change the gradient). ``state`` may be DJRC's batch form (arrays (L, M, ...),
+    FBS (L, 3)): then every layout's ascent runs as one batch (fields (L, ...)).
     """
     u = state.uavs
     view = FbsView(u.position, u.gamma, state.fbs, u.target, u.rcs, u.weights())
     objective, tol = options.objective(view, params, channel)
-    return optimise_fbs(
+    ascend = optimise_fbs_batch if state.fbs.ndim == 2 else optimise_fbs
+    return ascend(
         state.fbs,
         u.position,
         u.gamma,
@@ -778,27 +780,6 @@ def _layout_axis(u: UavState, m: int) -> UavState:
     return UavState(*(x.reshape(-1, m, *x.shape[1:]) for x in (u.position, u.gamma, u.target, u.rcs, u.ids, u.weight)))
 
 
-def _fbs_update_layouts(
-    layouts: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions
-) -> FbsOutcome:
-    """:func:`fbs_update` of a batch (``layouts`` in DJRC's batch form) as one batched ascent: fields (L, ...)."""
-    u = layouts.uavs
-    view = FbsView(u.position, u.gamma, layouts.fbs, u.target, u.rcs, u.weights())
-    objective, tol = options.objective(view, params, channel)
-    return optimise_fbs_batch(
-        layouts.fbs,
-        u.position,
-        u.gamma,
-        params,
-        channel,
-        max_steps=options.fbs_steps if layouts.iteration > 0 else 0,  # lockstep: one iteration count
-        tol=tol,
-        rule=options.step_rule(),
-        trial_m=layouts.fbs_trial_m,
-        objective=objective,
-    )
-
-
 def plus_step_layouts(
     states: list[SwarmState], params: Params, channel: ChannelModel, options: DjrcPlusOptions
 ) -> list[LayoutIterate]:
@@ -816,7 +797,7 @@ def plus_step_layouts(
     u = _stacked(states)
     trial = np.array([s.fbs_trial_m for s in states])
     before = SwarmState(_layout_axis(u, m), np.array([s.fbs for s in states]), states[0].iteration, fbs_trial_m=trial)
-    ascent = _fbs_update_layouts(before, params, channel, options)
+    ascent = fbs_update(before, params, channel, options)
     heard = measure(replace(before, fbs=ascent.fbs), params, channel)
     broadcast = Broadcast(np.repeat(heard.fbs, m, axis=0), np.repeat(heard.total_received_w, m))
     position, gamma, short = respond(u, broadcast, Swarms(params.d_g_m, m), params, channel, options)
