@@ -199,7 +199,7 @@ class _OneLayout:
 
 @dataclass
 class Ascent:
-    """State of the ascent of L layouts, passed from step to step.
+    """State of the ascent of L layouts, updated in place row by row as each layout steps.
 
     Attributes: point (L, 3) [m], objective (L,), projected gradient (L, 3), next trial length (L,) [m].
     """
@@ -209,28 +209,25 @@ class Ascent:
     grad: Array
     trial_m: Array
 
-    def take(self, rows: Rows) -> Ascent:
-        return Ascent(self.point[rows], self.value[rows], self.grad[rows], self.trial_m[rows])
-
-    def put(self, rows: Rows, other: Ascent) -> None:
-        """Write ``other`` (the state of layouts ``rows``) back into this one."""
-        self.point[rows], self.value[rows], self.grad[rows], self.trial_m[rows] = (
-            other.point,
-            other.value,
-            other.grad,
-            other.trial_m,
-        )
-
 
 def _rows(f: BatchFbsObjective, rows: Rows, n: int) -> BatchFbsObjective:
     return f if len(rows) == n else f.take(rows)
 
 
 class StepRule(Protocol):
-    """One ascent step ``state -> state`` of L layouts (leading axis); a layout whose point is
-    returned unchanged has no step that improves it."""
+    """How the ascent of L layouts (leading axis) moves: ``ascend`` runs every layout to its stop.
 
-    def step(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent: ...
+    A layout stops when its projected gradient norm falls below ``tol``, when
+    no step improves its objective, or after ``max_steps`` steps; each layout
+    stops on its own, and a stopped layout is no longer evaluated.
+    """
+
+    def ascend(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent: ...
+
+
+def _going(state: Ascent, rows: Rows, tol: float) -> NDArray[np.bool_]:
+    """Which of the layouts ``rows`` go on: projected gradient norm at least ``tol``."""
+    return norm(state.grad[rows]) >= tol
 
 
 @dataclass(frozen=True)
@@ -239,10 +236,20 @@ class FixedStep:
 
     alpha: float = 1e-3
 
-    def step(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent:
-        new = bounds.project(state.point + self.alpha * state.grad)
-        value, grad = f.value_and_grad(new)
-        return Ascent(new, value, bounds.projected_gradient(new, grad), state.trial_m.copy())
+    def ascend(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent:
+        n = len(state.point)
+        live = np.arange(n)
+        for _ in range(max_steps):
+            live = live[_going(state, live, tol)]
+            if len(live) == 0:
+                break
+            start = state.point[live]
+            new = bounds.take(live).project(start + self.alpha * state.grad[live])
+            value, grad = _rows(f, live, n).value_and_grad(new)
+            state.point[live], state.value[live] = new, value
+            state.grad[live] = bounds.take(live).projected_gradient(new, grad)
+            live = live[np.any(new != start, axis=-1)]  # a layout the projection holds in place has stopped
+        return state
 
 
 @dataclass(frozen=True)
@@ -250,38 +257,57 @@ class BacktrackingStep:
     """Move along the gradient at most ``max_step_m``; halve until the objective rises (Armijo).
 
     The trial length starts at twice the last accepted one (capped), so a
-    warm-started FBS near its optimum spends few evaluations. Returns the
-    unchanged point when no step of at least ``min_step_m`` improves the
-    objective. Each layout of a batch halves its own length; a layout leaves
-    the line search as soon as it accepts or runs out of length.
+    warm-started FBS near its optimum spends few evaluations. A layout stops
+    when no step of at least ``min_step_m`` improves the objective.
+
+    In a batch every layout runs its own sequence of trials: each round
+    evaluates one trial point of every layout still going, whether that is
+    its first trial of a step or its third halving, so a round costs one
+    evaluation however the layouts' line searches differ.
     """
 
     max_step_m: float = 10.0
     min_step_m: float = 0.01
     armijo: float = 1e-4
 
-    def step(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent:
+    def ascend(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent:
         n = len(state.point)
-        direction = state.grad / norm(state.grad)[:, None]
-        length = np.minimum(state.trial_m, self.max_step_m)
-        out = Ascent(state.point.copy(), state.value.copy(), state.grad.copy(), np.full(n, self.min_step_m))
-        search = np.flatnonzero(length >= self.min_step_m)
-        while len(search):
-            start = state.point[search]
-            new = bounds.take(search).project(start + length[search, None] * direction[search])
-            value = _rows(f, search, n).value(new)
-            rise = value - state.value[search]
-            ok = (rise > 0) & (rise >= self.armijo * dot(state.grad[search], new - start))
-            won = search[ok]
+        direction, length, steps = np.zeros((n, 3)), np.zeros(n), np.zeros(n, dtype=np.intp)
+        searching = np.zeros(n, dtype=bool)
+        first = np.arange(n)[_going(state, np.arange(n), tol)] if max_steps > 0 else np.arange(0)
+        self._begin(state, first, direction, length, searching)
+        while searching.any():
+            live = np.flatnonzero(searching)
+            short = ~(length[live] >= self.min_step_m)  # no step left to try (or NaN): the layout has stopped
+            state.trial_m[live[short]] = self.min_step_m
+            searching[live[short]] = False
+            live = live[~short]
+            if len(live) == 0:
+                break
+            start = state.point[live]
+            new = bounds.take(live).project(start + length[live, None] * direction[live])
+            value = _rows(f, live, n).value(new)
+            rise = value - state.value[live]
+            ok = (rise > 0) & (rise >= self.armijo * dot(state.grad[live], new - start))
+            length[live[~ok]] *= 0.5
+            won = live[ok]
             if len(won):
                 _, grad = _rows(f, won, n).value_and_grad(new[ok])
-                rows = Ascent(new[ok], value[ok], bounds.take(won).projected_gradient(new[ok], grad), length[won])
-                rows.trial_m = np.minimum(2 * rows.trial_m, self.max_step_m)
-                out.put(won, rows)
-            search = search[~ok]
-            length[search] *= 0.5
-            search = search[length[search] >= self.min_step_m]
-        return out
+                state.point[won], state.value[won] = new[ok], value[ok]
+                state.grad[won] = bounds.take(won).projected_gradient(new[ok], grad)
+                state.trial_m[won] = np.minimum(2 * length[won], self.max_step_m)
+                steps[won] += 1
+                searching[won] = False
+                going = won[steps[won] < max_steps]
+                self._begin(state, going[_going(state, going, tol)], direction, length, searching)
+        return state
+
+    def _begin(self, state: Ascent, rows: Rows, direction: Array, length: Array, searching: NDArray[np.bool_]) -> None:
+        """Start a step of layouts ``rows``: the gradient direction, the first trial length [m]."""
+        grad = state.grad[rows]
+        direction[rows] = grad / norm(grad)[:, None]
+        length[rows] = np.minimum(state.trial_m[rows], self.max_step_m)
+        searching[rows] = True
 
 
 @dataclass(frozen=True)
@@ -348,22 +374,12 @@ def _ascend(
     tol: float,
     rule: StepRule | None,
 ) -> Ascent:
-    """The projected ascent of L layouts, each stopping on its own (the one definition of the algorithm)."""
-    rule = rule or BacktrackingStep()
+    """The projected ascent of L layouts from ``fbs`` (L, 3), each stopping on its own."""
     point = bounds.project(fbs)
     value, grad = f.value_and_grad(point)
     trial = np.where(trial_m == 0, np.inf, trial_m)  # `trial_m or inf` of the one-layout call
     state = Ascent(point, value, bounds.projected_gradient(point, grad), trial)
-    live = np.arange(len(point))
-    for _ in range(max_steps):
-        live = live[norm(state.grad[live]) >= tol]
-        if len(live) == 0:
-            break
-        before = state.take(live)
-        after = rule.step(_rows(f, live, len(point)), bounds.take(live), before)
-        state.put(live, after)
-        live = live[np.any(after.point != before.point, axis=-1)]
-    return state
+    return (rule or BacktrackingStep()).ascend(f, bounds, state, max_steps, tol)
 
 
 def optimise_fbs(
