@@ -927,8 +927,8 @@ class DjrcPlus(DJRC):
         and a layout that has stopped is left as it is.
         """
         solvers = [cls(s, options, channel) for s in scenarios]
-        if not solvers:
-            return []
+        if len(solvers) < 2:  # nothing to share: the one-swarm path (same answer, less overhead)
+            return [s.run() for s in solvers]
         # The errstate of LifecycleSolver.run: trial steps may overflow harmlessly (every answer is audited).
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             for solver in solvers:
