@@ -313,12 +313,13 @@ def _clear_move(
     d_g = params.d_g_m
     position = wanted.copy()
     blocked = np.any(wanted != state.position, axis=1)  # a UAV that stays is clear: C3 holds now
-    blocked[blocked] = sensor.clearance(wanted[blocked], state.ids[blocked], d_g) < d_g
+    distance, neighbour = sensor.nearest(wanted[blocked], state.ids[blocked], d_g)
+    blocked[blocked] = distance < d_g
     if not blocked.any():
         return position
+    neighbour = neighbour[distance < d_g]
     rows = np.flatnonzero(blocked)
-    here, goal, ids = state.position[rows], wanted[rows], state.ids[rows]
-    _, neighbour = sensor.nearest(goal, ids, d_g)
+    here, goal = state.position[rows], wanted[rows]
     with np.errstate(invalid="ignore", divide="ignore"):
         away = (goal - neighbour) / model.row_norm(goal - neighbour)[:, None]
         way = goal - here
