@@ -22,6 +22,33 @@ Array = NDArray[np.float64]
 PAPER_CHANNEL = FixedProbabilityChannel()
 
 
+_VECDOT = getattr(np, "vecdot", None)  # numpy >= 2.0
+_VECMAT = getattr(np, "vecmat", None)  # numpy >= 2.2
+
+
+def dot(a: Array, b: Array) -> Array:
+    """``a @ b`` over the last axis, row by row for leading axes: the bits of the 1-D ``a @ b``.
+
+    ``np.vecdot`` (or a stacked ``matmul`` of (1, k) by (k, 1) slices) runs the
+    same BLAS dot on each row as the 1-D product.
+    """
+    if _VECDOT is not None:
+        return _VECDOT(a, b)
+    return (a[..., None, :] @ b[..., :, None])[..., 0, 0]
+
+
+def vecmat(w: Array, a: Array) -> Array:
+    """``w @ a`` for weights (..., M) and rows (..., M, k), row by row: the bits of the 1-D ``w @ a``."""
+    if _VECMAT is not None:
+        return _VECMAT(w, a)
+    return (w[..., None, :] @ a)[..., 0, :]
+
+
+def norm(v: Array) -> Array:
+    """Euclidean norm over the last axis, the bits of ``np.linalg.norm`` of each 1-D row."""
+    return np.sqrt(dot(v, v))
+
+
 def row_norm(vectors: Array) -> Array:
     """Euclidean norm of each row of ``vectors`` (..., M, k)."""
     return np.sqrt(squared_norm(vectors))
@@ -141,7 +168,7 @@ def sum_rate_and_grad(
     # three O(M) reductions: M dtotal / (total + N) - sum_m (dtotal - ds_m) / denom_m.
     m = s.shape[-1]
     grad = m * dtotal / (total + params.comm_noise_w) - dtotal * inv_denom.sum(axis=-1, keepdims=True)
-    grad = grad + (inv_denom[..., None, :] @ ds)[..., 0, :]  # stacked matmul: the bits of the 1-D ``@``
+    grad = grad + vecmat(inv_denom, ds)
     return scalar(scale * np.log1p(s * inv_denom).sum(axis=-1)), scale * grad
 
 
@@ -158,4 +185,4 @@ def sum_rate(
 
 def scalar(x: Array) -> float | Array:
     """A float for one layout (0-d), the array for a batch."""
-    return float(x) if np.ndim(x) == 0 else x
+    return float(x) if x.ndim == 0 else x

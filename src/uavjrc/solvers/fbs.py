@@ -16,52 +16,38 @@ The fair objectives live in :mod:`uavjrc.solvers.fbs_objectives`.
 
 Batches
 -------
-The ascent is written once, for a leading axis of L independent layouts
-(:func:`optimise_fbs_batch`); :func:`optimise_fbs` is the batch of one. Each
-layout keeps its own step length and stops on its own; a layout that has
-stopped (or whose line search has accepted) drops out of the arrays
-evaluated next, so every layout takes exactly the steps, and gets exactly
-the bits, that it would alone. The objectives of this package accept
-leading axes (:class:`BatchFbsObjective`): every sum over UAVs is an
-``axis=-1`` (or ``axis=-2``) reduction of a C-contiguous array and every dot
-product a stacked ``matmul``, which numpy evaluates row by row with the same
-kernels as the one-layout ``sum`` and ``@``.
+:func:`optimise_fbs_batch` places the FBS of L independent layouts at once
+(a leading layout axis). Each rule defines its step logic once (trial point,
+acceptance test, next trial length) and schedules it two ways: ``step``, one
+step of one layout, looped over by :func:`optimise_fbs`; and ``ascend``, in
+which every layout of a batch runs its own sequence of trials, stops on its
+own and then drops out of the arrays evaluated next. So every layout takes
+exactly the steps, and gets exactly the bits, that it gets alone (the
+one-layout loop stays as lean as before, which matters at small M). The
+objectives of this package accept leading axes (:class:`BatchFbsObjective`):
+every sum over UAVs is an ``axis=-1`` (or ``axis=-2``) reduction of a
+C-contiguous array and every dot product ``np.vecdot`` or a stacked
+``matmul``, which numpy evaluates row by row with the same kernels (BLAS
+included) as the one-layout ``sum`` and ``@``.
 """
 
 from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .. import model
 from ..channel import ChannelModel
+from ..model import dot, norm
 from ..params import Params
 from ..system import fbs_floor
 
 Array = NDArray[np.float64]
 Rows = NDArray[np.intp]
-
-
-def dot(a: Array, b: Array) -> Array:
-    """``a @ b`` over the last axis, row by row for leading axes (...,): the bits of the 1-D ``a @ b``.
-
-    A stacked ``matmul`` of (1, k) by (k, 1) slices calls the same BLAS dot as the 1-D product.
-    """
-    return (a[..., None, :] @ b[..., :, None])[..., 0, 0]
-
-
-def vecmat(w: Array, a: Array) -> Array:
-    """``w @ a`` for weights (..., M) and rows (..., M, k), row by row: the bits of the 1-D ``w @ a``."""
-    return (w[..., None, :] @ a)[..., 0, :]
-
-
-def norm(v: Array) -> Array:
-    """Euclidean norm over the last axis, the bits of ``np.linalg.norm`` of each 1-D row."""
-    return np.sqrt(dot(v, v))
 
 
 @dataclass(frozen=True)
@@ -180,54 +166,43 @@ class SumRate(LayoutRows):
         return model.sum_rate_and_grad(self.received_unit, self.uavs - fbs[..., None, :], self.params, self.channel)
 
 
-class _OneLayout:
-    """A one-layout :class:`FbsObjective` seen as a batch of one, the form the ascent works in."""
-
-    def __init__(self, f: FbsObjective):
-        self.f = f
-
-    def value(self, fbs: Array) -> Array:
-        return np.array([self.f.value(fbs[0])], dtype=float)
-
-    def value_and_grad(self, fbs: Array) -> tuple[Array, Array]:
-        value, grad = self.f.value_and_grad(fbs[0])
-        return np.array([value], dtype=float), np.asarray(grad, dtype=float)[None]
-
-    def take(self, rows: Rows) -> _OneLayout:
-        return self  # the ascent only asks for rows of a batch of one when it is [0]
-
-
 @dataclass
 class Ascent:
-    """State of the ascent of L layouts, updated in place row by row as each layout steps.
+    """State of the ascent: point [m], objective, projected gradient, next trial length [m].
 
-    Attributes: point (L, 3) [m], objective (L,), projected gradient (L, 3), next trial length (L,) [m].
+    For one layout (3,), a float, (3,) and a float; for a batch of L layouts
+    (L, 3), (L,), (L, 3) and (L,), updated in place row by row as each layout steps.
     """
 
     point: Array
-    value: Array
+    value: Any
     grad: Array
-    trial_m: Array
+    trial_m: Any
 
 
 def _rows(f: BatchFbsObjective, rows: Rows, n: int) -> BatchFbsObjective:
     return f if len(rows) == n else f.take(rows)
 
 
-class StepRule(Protocol):
-    """How the ascent of L layouts (leading axis) moves: ``ascend`` runs every layout to its stop.
+def _going(grad: Array, tol: float) -> Any:
+    """Whether the ascent goes on: projected gradient norm at least ``tol`` (per layout of a batch)."""
+    return norm(grad) >= tol
 
-    A layout stops when its projected gradient norm falls below ``tol``, when
-    no step improves its objective, or after ``max_steps`` steps; each layout
-    stops on its own, and a stopped layout is no longer evaluated.
+
+class StepRule(Protocol):
+    """How the ascent moves. The step logic (trial point, acceptance, next trial length) is
+    defined once per rule and scheduled two ways: ``step`` is one step of one layout
+    (:func:`optimise_fbs` loops over it), ``ascend`` runs L layouts to their stops at
+    once (:func:`optimise_fbs_batch`), each layout taking exactly the steps it takes alone.
+
+    A layout stops when its projected gradient norm falls below ``tol``, when no
+    step improves its objective, or after ``max_steps`` steps; a stopped layout
+    of a batch is no longer evaluated.
     """
 
+    def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent: ...
+
     def ascend(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent: ...
-
-
-def _going(state: Ascent, rows: Rows, tol: float) -> NDArray[np.bool_]:
-    """Which of the layouts ``rows`` go on: projected gradient norm at least ``tol``."""
-    return norm(state.grad[rows]) >= tol
 
 
 @dataclass(frozen=True)
@@ -236,15 +211,23 @@ class FixedStep:
 
     alpha: float = 1e-3
 
+    def _trial(self, bounds: FbsBounds, point: Array, grad: Array) -> Array:
+        return bounds.project(point + self.alpha * grad)
+
+    def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent:
+        new = self._trial(bounds, state.point, state.grad)
+        value, grad = f.value_and_grad(new)
+        return Ascent(new, value, bounds.projected_gradient(new, grad), state.trial_m)
+
     def ascend(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent:
         n = len(state.point)
         live = np.arange(n)
         for _ in range(max_steps):
-            live = live[_going(state, live, tol)]
+            live = live[_going(state.grad[live], tol)]
             if len(live) == 0:
                 break
             start = state.point[live]
-            new = bounds.take(live).project(start + self.alpha * state.grad[live])
+            new = self._trial(bounds.take(live), start, state.grad[live])
             value, grad = _rows(f, live, n).value_and_grad(new)
             state.point[live], state.value[live] = new, value
             state.grad[live] = bounds.take(live).projected_gradient(new, grad)
@@ -260,54 +243,140 @@ class BacktrackingStep:
     warm-started FBS near its optimum spends few evaluations. A layout stops
     when no step of at least ``min_step_m`` improves the objective.
 
-    In a batch every layout runs its own sequence of trials: each round
-    evaluates one trial point of every layout still going, whether that is
-    its first trial of a step or its third halving, so a round costs one
-    evaluation however the layouts' line searches differ.
+    In a batch (:meth:`ascend`) every layout runs its own sequence of trials:
+    each round evaluates one trial point of every layout still going, whether
+    that is its first trial of a step or its third halving, so a round costs
+    one evaluation however the layouts' line searches differ.
     """
 
     max_step_m: float = 10.0
     min_step_m: float = 0.01
     armijo: float = 1e-4
 
+    # --- the step logic, shared by step() and ascend() -------------------------------
+    def _first_length(self, trial_m: Any) -> Any:
+        return np.minimum(trial_m, self.max_step_m)
+
+    def _has_length(self, length: Any) -> Any:
+        return length >= self.min_step_m
+
+    @staticmethod
+    def _trial(bounds: FbsBounds, point: Array, direction: Array, length: Any) -> Array:
+        """``length`` is a float for one layout, (L, 1) for a batch."""
+        return bounds.project(point + length * direction)
+
+    def _improves(self, rise: Any, grad: Array, moved: Array) -> Any:
+        return (rise > 0) & (rise >= self.armijo * dot(grad, moved))
+
+    def _next_trial(self, length: Any) -> Any:
+        return np.minimum(2 * length, self.max_step_m)
+
+    # --- one step of one layout --------------------------------------------------------
+    def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent:
+        direction = state.grad / norm(state.grad)
+        length = self._first_length(state.trial_m)
+        while self._has_length(length):
+            new = self._trial(bounds, state.point, direction, length)
+            value = f.value(new)
+            if self._improves(value - state.value, state.grad, new - state.point):
+                _, grad = f.value_and_grad(new)
+                return Ascent(new, value, bounds.projected_gradient(new, grad), self._next_trial(length))
+            length = 0.5 * length
+        return Ascent(state.point, state.value, state.grad, self.min_step_m)
+
+    # --- L layouts to their stops ---------------------------------------------------------
     def ascend(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent:
-        n = len(state.point)
-        direction, length, steps = np.zeros((n, 3)), np.zeros(n), np.zeros(n, dtype=np.intp)
-        searching = np.zeros(n, dtype=bool)
-        first = np.arange(n)[_going(state, np.arange(n), tol)] if max_steps > 0 else np.arange(0)
-        self._begin(state, first, direction, length, searching)
-        while searching.any():
-            live = np.flatnonzero(searching)
-            short = ~(length[live] >= self.min_step_m)  # no step left to try (or NaN): the layout has stopped
-            state.trial_m[live[short]] = self.min_step_m
-            searching[live[short]] = False
-            live = live[~short]
-            if len(live) == 0:
-                break
-            start = state.point[live]
-            new = bounds.take(live).project(start + length[live, None] * direction[live])
-            value = _rows(f, live, n).value(new)
-            rise = value - state.value[live]
-            ok = (rise > 0) & (rise >= self.armijo * dot(state.grad[live], new - start))
-            length[live[~ok]] *= 0.5
-            won = live[ok]
-            if len(won):
-                _, grad = _rows(f, won, n).value_and_grad(new[ok])
-                state.point[won], state.value[won] = new[ok], value[ok]
-                state.grad[won] = bounds.take(won).projected_gradient(new[ok], grad)
-                state.trial_m[won] = np.minimum(2 * length[won], self.max_step_m)
-                steps[won] += 1
-                searching[won] = False
-                going = won[steps[won] < max_steps]
-                self._begin(state, going[_going(state, going, tol)], direction, length, searching)
+        everyone = np.arange(len(state.point))
+        go = _LineSearch(f, bounds, state, everyone[_going(state.grad, tol)] if max_steps > 0 else everyone[:0])
+        go.begin(slice(None), norm(go.grad), self)
+        self._stop_short(go)  # a caller's first trial may already be too short
+        while go.size:
+            new = self._trial(go.bounds, go.point, go.direction, go.length[:, None])
+            value = go.f.value(new)
+            ok = self._improves(value - go.value, go.grad, new - go.point)
+            accepted = np.count_nonzero(ok)
+            if accepted == 0:
+                go.length = 0.5 * go.length
+                self._stop_short(go)
+                continue
+            every = accepted == go.size
+            won = slice(None) if every else np.flatnonzero(ok)
+            size = go.accept(won, new[won], value[won], self._next_trial(go.length[won]))
+            ahead = (go.steps[won] < max_steps) & (size >= tol)
+            if every and ahead.all():  # the common case: every layout took a step and goes on
+                go.begin(won, size, self)
+                continue
+            if every:
+                go.begin(ahead, size[ahead], self)
+                go.leave(~ahead)
+                continue
+            # A step begun after an accepted one is at least min(2 min_step_m, max_step_m) long,
+            # so only the halved rows can run out of length.
+            go.begin(won[ahead], size[ahead], self)
+            go.length = np.where(ok, go.length, 0.5 * go.length)
+            stop = np.zeros(go.size, dtype=bool)
+            stop[won[~ahead]] = True
+            short = ~self._has_length(go.length)
+            go.trial_m[short] = self.min_step_m
+            go.leave(stop | short)
         return state
 
-    def _begin(self, state: Ascent, rows: Rows, direction: Array, length: Array, searching: NDArray[np.bool_]) -> None:
-        """Start a step of layouts ``rows``: the gradient direction, the first trial length [m]."""
-        grad = state.grad[rows]
-        direction[rows] = grad / norm(grad)[:, None]
-        length[rows] = np.minimum(state.trial_m[rows], self.max_step_m)
-        searching[rows] = True
+    def _stop_short(self, go: _LineSearch) -> None:
+        """Layouts whose trial length fell below ``min_step_m`` (or is NaN) have no improving step: they stop."""
+        short = ~self._has_length(go.length)
+        go.trial_m[short] = self.min_step_m
+        go.leave(short)
+
+
+class _LineSearch:
+    """The layouts of a batch still ascending (compacted: row k is layout ``rows[k]`` of ``state``).
+
+    Holds each layout's point, objective, gradient and trial length as in
+    :class:`Ascent`, plus its step direction, current trial length [m] and
+    steps taken; a layout that stops is written back to ``state`` and dropped.
+    """
+
+    def __init__(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent, rows: Rows):
+        self.state, self.rows = state, rows
+        everyone = len(rows) == len(state.point)
+        self.f, self.bounds = (f, bounds) if everyone else (f.take(rows), bounds.take(rows))
+        self.point, self.value = state.point[rows], state.value[rows]
+        self.grad, self.trial_m = state.grad[rows], state.trial_m[rows]
+        self.direction, self.length = np.zeros_like(self.point), np.zeros(len(rows))
+        self.steps = np.zeros(len(rows), dtype=np.intp)
+
+    @property
+    def size(self) -> int:
+        return len(self.rows)
+
+    def begin(self, which: Rows | NDArray[np.bool_] | slice, grad_norm: Array, rule: BacktrackingStep) -> None:
+        """Start a step of rows ``which`` (gradient norms ``grad_norm``) as :meth:`BacktrackingStep.step` does."""
+        self.direction[which] = self.grad[which] / grad_norm[:, None]
+        self.length[which] = rule._first_length(self.trial_m[which])
+
+    def accept(self, which: Rows | slice, new: Array, value: Array, trial_m: Array) -> Array:
+        """Rows ``which`` move to ``new`` (their objective ``value`` there): one step taken.
+
+        Returns their new projected gradients' norms.
+        """
+        every = isinstance(which, slice)
+        _, grad = (self.f if every else self.f.take(which)).value_and_grad(new)
+        grad = (self.bounds if every else self.bounds.take(which)).projected_gradient(new, grad)
+        self.point[which], self.value[which], self.grad[which], self.trial_m[which] = new, value, grad, trial_m
+        self.steps[which] += 1
+        return norm(grad)
+
+    def leave(self, stop: NDArray[np.bool_]) -> None:
+        """Rows ``stop`` have stopped: write them back to the state and drop them."""
+        if not stop.any():
+            return
+        out = self.rows[stop]
+        self.state.point[out], self.state.value[out] = self.point[stop], self.value[stop]
+        self.state.grad[out], self.state.trial_m[out] = self.grad[stop], self.trial_m[stop]
+        keep = np.flatnonzero(~stop)
+        self.rows, self.f, self.bounds = self.rows[keep], self.f.take(keep), self.bounds.take(keep)
+        for name in ("point", "value", "grad", "trial_m", "direction", "length", "steps"):
+            setattr(self, name, getattr(self, name)[keep])
 
 
 @dataclass(frozen=True)
@@ -402,14 +471,24 @@ def optimise_fbs(
     objective, or after ``max_steps`` steps (T_F). ``trial_m`` is the first
     trial step length of the backtracking rule (callers that warm-start
     pass back :attr:`FbsOutcome.trial_m`). ``objective`` must be built from
-    the same ``uavs`` (and ``gamma``); they also set the FBS floor. It runs
-    as a batch of one layout (:func:`optimise_fbs_batch`).
+    the same ``uavs`` (and ``gamma``); they also set the FBS floor.
+    :func:`optimise_fbs_batch` does the same for many layouts at once.
     """
+    rule = rule or BacktrackingStep()
+    bounds = FbsBounds.for_uavs(uavs, params)
     f = objective if objective is not None else SumRate(uavs, gamma, params, channel)
-    bounds = FbsBounds.for_uavs(uavs[None], params)
-    point = np.asarray(fbs, dtype=float)[None]
-    state = _ascend(_OneLayout(f), bounds, point, np.array([trial_m or np.inf]), max_steps, tol, rule)
-    return FbsOutcome(state.point[0], float(state.value[0]), float(state.trial_m[0]))
+    point = bounds.project(np.asarray(fbs, dtype=float))
+    value, grad = f.value_and_grad(point)
+    state = Ascent(point, value, bounds.projected_gradient(point, grad), trial_m or np.inf)
+    steps = 0
+    while steps < max_steps and _going(state.grad, tol):
+        new = rule.step(f, bounds, state)
+        steps += 1
+        moved = not np.array_equal(new.point, state.point)
+        state = new
+        if not moved:
+            break
+    return FbsOutcome(state.point, float(state.value), float(state.trial_m))
 
 
 def make_rule(name: str, lr: float, max_step_m: float) -> StepRule:
@@ -432,10 +511,7 @@ __all__ = [
     "LayoutRows",
     "StepRule",
     "SumRate",
-    "dot",
     "make_rule",
-    "norm",
     "optimise_fbs",
     "optimise_fbs_batch",
-    "vecmat",
 ]
