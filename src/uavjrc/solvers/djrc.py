@@ -427,13 +427,14 @@ def apply(state: SwarmState, decision: Decision, system: System, options: DjrcOp
         trial_m=state.fbs_trial_m,
         objective=objective,
     )
-    acted = np.count_nonzero(decision.action != HOLD, axis=-1) - np.count_nonzero(undo, axis=-1)
     if batch:
+        acted = np.count_nonzero(decision.action != HOLD, axis=-1) - np.count_nonzero(undo, axis=-1)
         n_stuck = np.count_nonzero(decision.stuck, axis=-1)
         return SwarmState(uavs, fbs.fbs, state.iteration + 1, n_stuck, decision.stuck, acted, fbs.trial_m)
     stuck = np.flatnonzero(decision.stuck)
+    acted = int(np.count_nonzero(decision.action != HOLD) - np.count_nonzero(undo))
     return SwarmState(
-        uavs, fbs.fbs, state.iteration + 1, len(stuck), tuple(int(k) for k in stuck[:50]), int(acted), fbs.trial_m
+        uavs, fbs.fbs, state.iteration + 1, len(stuck), tuple(int(k) for k in stuck[:50]), acted, fbs.trial_m
     )
 
 
@@ -489,11 +490,11 @@ def totals(state: SwarmState, params: Params, channel: ChannelModel) -> Totals:
     snr = system.radar_snr(u.gamma, dist, u.rcs)
     ok_rate = system.meets_rate(rate)
     in_range = system.in_radar_range(dist, system.radar_range(u.gamma, u.rcs))
+    if state.fbs.ndim == 1:  # one swarm: plain numbers, and the FBS margin only when it can matter
+        feasible = bool(ok_rate.all() and in_range.all() and system.fbs_margin(state.fbs, u.position).all())
+        return Totals(float(snr.sum()), float(rate.sum()), int(ok_rate.sum()), feasible)
     feasible = ok_rate.all(axis=-1) & in_range.all(axis=-1) & system.fbs_margin(state.fbs, u.position).all(axis=-1)
-    eta, rate_total, n_ok = snr.sum(axis=-1), rate.sum(axis=-1), np.count_nonzero(ok_rate, axis=-1)
-    if state.fbs.ndim == 2:
-        return Totals(eta, rate_total, n_ok, feasible)
-    return Totals(float(eta), float(rate_total), int(n_ok), bool(feasible))
+    return Totals(snr.sum(axis=-1), rate.sum(axis=-1), np.count_nonzero(ok_rate, axis=-1), feasible)
 
 
 @register
