@@ -429,26 +429,18 @@ def optimise_fbs_batch(
         With fields (L, 3), (L,) and (L,).
     """
     f = objective if objective is not None else SumRate(uavs, gamma, params, channel)
+    bounds = FbsBounds.for_uavs(uavs, params)
     trial = np.full(len(fbs), np.inf) if trial_m is None else np.asarray(trial_m, dtype=float)
-    state = _ascend(f, FbsBounds.for_uavs(uavs, params), np.asarray(fbs, dtype=float), trial, max_steps, tol, rule)
+    state = _start(f, bounds, fbs, np.where(trial == 0, np.inf, trial))  # `trial_m or inf`, per layout
+    state = (rule or BacktrackingStep()).ascend(f, bounds, state, max_steps, tol)
     return FbsOutcome(state.point, state.value, state.trial_m)
 
 
-def _ascend(
-    f: BatchFbsObjective,
-    bounds: FbsBounds,
-    fbs: Array,
-    trial_m: Array,
-    max_steps: int,
-    tol: float,
-    rule: StepRule | None,
-) -> Ascent:
-    """The projected ascent of L layouts from ``fbs`` (L, 3), each stopping on its own."""
-    point = bounds.project(fbs)
+def _start(f: FbsObjective | BatchFbsObjective, bounds: FbsBounds, fbs: Array, trial_m: Any) -> Ascent:
+    """The ascent's first state: the start projected into the box, its objective and projected gradient."""
+    point = bounds.project(np.asarray(fbs, dtype=float))
     value, grad = f.value_and_grad(point)
-    trial = np.where(trial_m == 0, np.inf, trial_m)  # `trial_m or inf` of the one-layout call
-    state = Ascent(point, value, bounds.projected_gradient(point, grad), trial)
-    return (rule or BacktrackingStep()).ascend(f, bounds, state, max_steps, tol)
+    return Ascent(point, value, bounds.projected_gradient(point, grad), trial_m)
 
 
 def optimise_fbs(
@@ -477,9 +469,7 @@ def optimise_fbs(
     rule = rule or BacktrackingStep()
     bounds = FbsBounds.for_uavs(uavs, params)
     f = objective if objective is not None else SumRate(uavs, gamma, params, channel)
-    point = bounds.project(np.asarray(fbs, dtype=float))
-    value, grad = f.value_and_grad(point)
-    state = Ascent(point, value, bounds.projected_gradient(point, grad), trial_m or np.inf)
+    state = _start(f, bounds, fbs, trial_m or np.inf)
     steps = 0
     while steps < max_steps and _going(state.grad, tol):
         new = rule.step(f, bounds, state)
