@@ -103,3 +103,26 @@ def test_batch_repair_round_pairs_within_layouts() -> None:
     batch = undo_close_moves(new, movers, 10.0)
     alone = np.stack([undo_close_moves(n, m, 10.0) for n, m in zip(new, movers, strict=True)])
     assert np.array_equal(batch, alone) and alone.any() and not alone.all()
+
+
+def test_unbatched_objective_and_channel_run_one_by_one(monkeypatch) -> None:
+    """A registered objective or a channel that does not declare batch support is solved layout by layout."""
+    from uavjrc.channel import FixedProbabilityChannel
+    from uavjrc.solvers import djrc
+    from uavjrc.solvers.fbs import SumRate
+    from uavjrc.solvers.fbs_objectives import BATCHED, OBJECTIVES, register_objective
+
+    class OneLayoutChannel(FixedProbabilityChannel):
+        batched = False
+
+    lockstep = []
+    monkeypatch.setattr(djrc._Lockstep, "run", lambda self: lockstep.append(self) or None)
+    register_objective("plain_sum_rate", lambda v, p, c: SumRate(v.uavs, v.gamma, p, c))
+    try:
+        layouts = [Scenario.random(4, seed) for seed in range(3)]
+        assert "plain_sum_rate" not in BATCHED
+        _same_as_one_by_one(layouts, fbs_objective="plain_sum_rate")
+        _same_as_one_by_one(layouts, channel=OneLayoutChannel())
+        assert lockstep == []  # never batched
+    finally:
+        del OBJECTIVES["plain_sum_rate"]

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, is_dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,8 +34,10 @@ def squared_norm(delta: Array) -> Array:
 class ChannelModel(Protocol):
     """Interface every channel model implements.
 
-    Offsets may carry leading axes (a batch of layouts, (L, M, 3)); a model
-    maps them row by row, so that each layout's gains are bit-for-bit its own.
+    A model that sets the class attribute ``batched = True`` also maps offsets
+    with leading axes (a batch of layouts, (L, M, 3)) row by row, each layout's
+    gains bit-for-bit its own; batched solves batch only such models (the
+    built-in ones) and run any other layout by layout.
     """
 
     name: str
@@ -58,6 +60,7 @@ class FixedProbabilityChannel:
     they need not sum to one, as in the paper).
     """
 
+    batched: ClassVar[bool] = True  # maps (L, M, 3) offsets row by row
     name: str = "fixed"
 
     @staticmethod
@@ -96,6 +99,7 @@ class ElevationAngleChannel:
 
     a: float = 9.61
     b: float = 0.16
+    batched: ClassVar[bool] = True  # maps (L, M, 3) offsets row by row
     name: str = "elevation"
 
     @classmethod

@@ -50,7 +50,7 @@ from ..system import System, check_layout_radius, close_pairs, layout_coordinate
 from . import register
 from .common import FbsOptions, Iterate, IterativeSolver, Style, initial_fbs, start_positions
 from .fbs import FbsOutcome, optimise_fbs, optimise_fbs_batch
-from .fbs_objectives import FbsView
+from .fbs_objectives import BATCHED, FbsView
 
 Array = NDArray[np.float64]
 HOLD, RAISE_GAMMA, MOVE = 0, 1, 2  # a1 = RAISE_GAMMA, a2 = MOVE
@@ -591,6 +591,13 @@ class DJRC(IterativeSolver):
 
     # --- many layouts in lockstep ------------------------------------------------------
     @classmethod
+    def _batches(cls, options: DjrcOptions, channel: ChannelModel) -> bool:
+        """Whether :meth:`run_batch` can run layouts in lockstep: DJRC's own iteration (not a
+        subclass's), a batch-capable FBS objective and channel; otherwise it runs them one by one."""
+        own_iteration = cls.next is DJRC.next
+        return own_iteration and options.fbs_objective in BATCHED and getattr(channel, "batched", False)
+
+    @classmethod
     def run_batch(cls, scenarios: list[Scenario], options: DjrcOptions, channel: ChannelModel) -> list[SolveResult]:
         """Solve layouts of one size and one Params as one batch: the answers of ``run()`` for each, bit for bit.
 
@@ -600,7 +607,7 @@ class DJRC(IterativeSolver):
         out of iterations) leaves the batch with its state, its status and
         its message exactly as :meth:`next` would have left them.
         """
-        if cls.next is not DJRC.next:  # a subclass with an iteration of its own: one layout at a time
+        if not cls._batches(options, channel):
             return [cls(scenario, options, channel).run() for scenario in scenarios]
         # the errstate of LifecycleSolver.run
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):

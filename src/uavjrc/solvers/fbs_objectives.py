@@ -295,7 +295,14 @@ OBJECTIVES: dict[str, tuple[Factory, Callable[[Params], float]]] = {
 }
 
 
-def register_objective(name: str, factory: Factory, tol_factor: Callable[[Params], float] = lambda p: 1.0) -> None:
+#: The objectives whose factories also take a batched :class:`FbsView` (a leading layout axis) and
+#: give a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`; a batched solve of any other runs layout by layout.
+BATCHED: set[str] = {"sum_rate", "max_min_rate", "least_power", "sensing"}
+
+
+def register_objective(
+    name: str, factory: Factory, tol_factor: Callable[[Params], float] = lambda p: 1.0, *, batched: bool = False
+) -> None:
     """Make ``fbs_objective=name`` available to every method that places the FBS.
 
     Parameters
@@ -306,8 +313,16 @@ def register_objective(name: str, factory: Factory, tol_factor: Callable[[Params
         ``factory(view, params, channel)`` -> an :class:`~uavjrc.solvers.fbs.FbsObjective` for the UAVs in ``view``.
     tol_factor : callable, optional
         ``tol_factor(params)`` turns ``fbs_tol`` [bit/s/m] into the objective's gradient unit (1 for bit/s).
+    batched : bool, optional
+        Whether ``factory`` also takes a batched view and gives a
+        :class:`~uavjrc.solvers.fbs.BatchFbsObjective` whose rows are bit-for-bit the
+        one-layout objectives (see the module notes); only then do batched solves batch it.
     """
     OBJECTIVES[name] = (factory, tol_factor)
+    if batched:
+        BATCHED.add(name)
+    else:
+        BATCHED.discard(name)
 
 
 def make_objective(
@@ -319,6 +334,7 @@ def make_objective(
 
 
 __all__ = [
+    "BATCHED",
     "OBJECTIVES",
     "FbsObjectiveName",
     "FbsView",
