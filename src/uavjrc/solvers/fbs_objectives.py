@@ -32,8 +32,8 @@ Batches: built from a :class:`FbsView` whose arrays lead with a layout axis
 (L, M, ...), each objective is a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`
 (values (L,), gradients (L, 3), ``take(rows)``) whose row l is bit-for-bit
 layout l's objective alone: sums over UAVs are ``axis=-1`` reductions, dot
-products stacked ``matmul`` (:func:`~uavjrc.solvers.fbs.dot`,
-:func:`~uavjrc.solvers.fbs.vecmat`), and the one scalar ``math.log`` of the
+products stacked ``matmul`` (:func:`~uavjrc.model.dot`,
+:func:`~uavjrc.model.vecmat`), and the one scalar ``math.log`` of the
 soft minimum stays ``math.log`` per layout (numpy's ``log`` may differ from it
 in the last bit).
 """
@@ -51,8 +51,9 @@ from pydantic import AfterValidator
 
 from .. import model
 from ..channel import ChannelModel
+from ..model import dot, vecmat
 from ..params import Params
-from .fbs import FbsObjective, LayoutRows, SumRate, dot, vecmat
+from .fbs import FbsObjective, LayoutRows, SumRate
 
 Array = NDArray[np.float64]
 
@@ -294,7 +295,14 @@ OBJECTIVES: dict[str, tuple[Factory, Callable[[Params], float]]] = {
 }
 
 
-def register_objective(name: str, factory: Factory, tol_factor: Callable[[Params], float] = lambda p: 1.0) -> None:
+#: The objectives whose factories also take a batched :class:`FbsView` (a leading layout axis) and
+#: give a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`; a batched solve of any other runs layout by layout.
+BATCHED: set[str] = {"sum_rate", "max_min_rate", "least_power", "sensing"}
+
+
+def register_objective(
+    name: str, factory: Factory, tol_factor: Callable[[Params], float] = lambda p: 1.0, *, batched: bool = False
+) -> None:
     """Make ``fbs_objective=name`` available to every method that places the FBS.
 
     Parameters
@@ -305,8 +313,16 @@ def register_objective(name: str, factory: Factory, tol_factor: Callable[[Params
         ``factory(view, params, channel)`` -> an :class:`~uavjrc.solvers.fbs.FbsObjective` for the UAVs in ``view``.
     tol_factor : callable, optional
         ``tol_factor(params)`` turns ``fbs_tol`` [bit/s/m] into the objective's gradient unit (1 for bit/s).
+    batched : bool, optional
+        Whether ``factory`` also takes a batched view and gives a
+        :class:`~uavjrc.solvers.fbs.BatchFbsObjective` whose rows are bit-for-bit the
+        one-layout objectives (see the module notes); only then do batched solves batch it.
     """
     OBJECTIVES[name] = (factory, tol_factor)
+    if batched:
+        BATCHED.add(name)
+    else:
+        BATCHED.discard(name)
 
 
 def make_objective(
@@ -318,6 +334,7 @@ def make_objective(
 
 
 __all__ = [
+    "BATCHED",
     "OBJECTIVES",
     "FbsObjectiveName",
     "FbsView",
