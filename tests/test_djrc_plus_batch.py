@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from uavjrc import Scenario, solve, solve_batch
+from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.solvers.djrc import undo_close_moves
 from uavjrc.solvers.djrc_plus import ProximitySensor, Swarms
+from uavjrc.solvers.fbs_objectives import OBJECTIVES, register_objective
 
 
 def _without_time(result) -> dict:
@@ -74,6 +76,35 @@ def test_batch_with_weights_rcs_and_another_channel():
     batch = solve_batch(layouts[:3], "djrc+", channel="elevation")
     for scenario, result in zip(layouts[:3], batch, strict=True):
         assert _without_time(result) == _without_time(solve(scenario, "djrc+", channel="elevation"))
+
+
+class _OneLayoutChannel:
+    """eq. (5) written for one layout's offsets (M, 3) only, as a third-party model may be (no ``batched``)."""
+
+    name = "one_layout"
+
+    def gain(self, delta, params):
+        return FixedProbabilityChannel().gain(delta, params) + 0.0 * np.einsum("ij,ij->i", delta, delta)
+
+    def gain_grad(self, delta, params):
+        np.einsum("ij,ij->i", delta, delta)  # fails on (L, M, 3)
+        return FixedProbabilityChannel().gain_grad(delta, params)
+
+
+def test_channels_and_objectives_that_map_one_layout_only():
+    # djrc+ still solves with them (its FBS start scores candidates layout by layout), and a batch of
+    # them is solved one by one: the same answers as the paper's channel / the sensing objective.
+    layouts = [Scenario.random(5, s) for s in range(3)]
+    one = solve(layouts[0], "djrc+", channel=_OneLayoutChannel())
+    assert _without_time(one) | {"channel": None} == _without_time(solve(layouts[0], "djrc+")) | {"channel": None}
+    batch = solve_batch(layouts, "djrc+", channel=_OneLayoutChannel())
+    for scenario, result in zip(layouts, batch, strict=True):
+        assert _without_time(result) == _without_time(solve(scenario, "djrc+", channel=_OneLayoutChannel()))
+    register_objective("plain_sensing", OBJECTIVES["sensing"][0], OBJECTIVES["sensing"][1])
+    try:
+        _assert_batch_is_solve(layouts, fbs_objective="plain_sensing")
+    finally:
+        del OBJECTIVES["plain_sensing"]
 
 
 def test_batch_of_single_uavs():

@@ -39,6 +39,7 @@ from pydantic import Field
 
 from .. import model
 from ..channel import ChannelModel
+from ..model import dot, norm
 from ..params import Params
 from ..result import SolveResult
 from ..scenario import Scenario
@@ -46,8 +47,8 @@ from ..system import FEASIBILITY_RTOL, check_layout_radius, layout_coordinates
 from . import register
 from .common import FbsOptions, Style
 from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, Totals, UavState, measure, totals, undo_close_moves
-from .fbs import FbsBounds, FbsOutcome, LayoutRows, dot, norm, optimise_fbs, optimise_fbs_batch
-from .fbs_objectives import DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, common_power_w
+from .fbs import FbsBounds, FbsOutcome, LayoutRows, optimise_fbs, optimise_fbs_batch
+from .fbs_objectives import BATCHED, DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, common_power_w
 
 Array = NDArray[np.float64]
 #: Rounds of the smallest-enclosing-circle approximation of the FBS start candidates.
@@ -436,6 +437,34 @@ class PredictedSensing(LayoutRows):
         return self._at(fbs).value_and_grad(fbs)
 
 
+class _LayoutByLayout:
+    """A channel model that maps only one layout's offsets (M, 3), seen as a batched one: layout by layout.
+
+    For models without ``batched = True`` (see :class:`~uavjrc.channel.ChannelModel`), where a
+    batch of FBS start candidates needs gains of offsets (L, M, 3): each layout's gains are then
+    the model's own, computed alone.
+    """
+
+    batched = True
+
+    def __init__(self, channel: ChannelModel):
+        self.channel = channel
+        self.name = channel.name
+
+    def gain(self, delta: Array, params: Params) -> Array:
+        if delta.ndim < 3:
+            return self.channel.gain(delta, params)
+        layouts = delta.reshape(-1, *delta.shape[-2:])
+        return np.stack([self.channel.gain(d, params) for d in layouts]).reshape(delta.shape[:-1])
+
+    def gain_grad(self, delta: Array, params: Params) -> tuple[Array, Array]:
+        if delta.ndim < 3:
+            return self.channel.gain_grad(delta, params)
+        parts = [self.channel.gain_grad(d, params) for d in delta.reshape(-1, *delta.shape[-2:])]
+        gain = np.stack([h for h, _ in parts]).reshape(delta.shape[:-1])
+        return gain, np.stack([g for _, g in parts]).reshape(delta.shape)
+
+
 def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> Array:
     """Where the FBS starts: the best of eq. (15)'s centroid and points above the most central targets.
 
@@ -447,6 +476,8 @@ def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelMo
     and (L, 3): every layout's candidates are scored, and polished, in one
     batch, each with the bits it gets alone.
     """
+    if not getattr(channel, "batched", False):
+        channel = _LayoutByLayout(channel)
     if state.position.ndim == 2:
         layouts = UavState(*(x[None] for x in (state.position, state.gamma, state.target, state.rcs, state.ids)))
         return choose_start(replace(layouts, weight=state.weights()[None]), fbs[None], params, channel, options)[0]
@@ -925,10 +956,13 @@ class DjrcPlus(DJRC):
 
         Every layout starts as :meth:`setup` starts it; then all layouts
         still running take each iteration together (:func:`plus_step_layouts`),
-        and a layout that has stopped is left as it is.
+        and a layout that has stopped is left as it is. An FBS objective or
+        a channel model that is not batch-capable (``fbs_objectives.BATCHED``,
+        ``ChannelModel.batched``) runs the layouts one by one.
         """
         solvers = [cls(s, options, channel) for s in scenarios]
-        if len(solvers) < 2:  # nothing to share: the one-swarm path (same answer, less overhead)
+        batched = options.fbs_objective in BATCHED and getattr(channel, "batched", False)
+        if len(solvers) < 2 or not batched:  # nothing to share, or parts that map one layout only
             return [s.run() for s in solvers]
         # The errstate of LifecycleSolver.run: trial steps may overflow harmlessly (every answer is audited).
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
