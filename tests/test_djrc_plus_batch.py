@@ -5,17 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from test_batch import _without_time
 from uavjrc import Scenario, solve, solve_batch
 from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.solvers.djrc import undo_close_moves
 from uavjrc.solvers.djrc_plus import ProximitySensor, Swarms
 from uavjrc.solvers.fbs_objectives import OBJECTIVES, register_objective
-
-
-def _without_time(result) -> dict:
-    data = result.to_dict()
-    data.pop("elapsed_s")
-    return data
 
 
 def _assert_batch_is_solve(layouts: list[Scenario], **options) -> list:
