@@ -254,8 +254,10 @@ class BacktrackingStep:
     armijo: float = 1e-4
 
     # --- the step logic, shared by step() and ascend() -------------------------------
+    # (one layout's figures are floats, a batch's arrays: the builtin ``min`` is the same
+    # minimum as ``np.minimum`` at a tenth of the cost on floats)
     def _first_length(self, trial_m: Any) -> Any:
-        return np.minimum(trial_m, self.max_step_m)
+        return min(trial_m, self.max_step_m) if isinstance(trial_m, float) else np.minimum(trial_m, self.max_step_m)
 
     def _has_length(self, length: Any) -> Any:
         return length >= self.min_step_m
@@ -269,7 +271,8 @@ class BacktrackingStep:
         return (rise > 0) & (rise >= self.armijo * dot(grad, moved))
 
     def _next_trial(self, length: Any) -> Any:
-        return np.minimum(2 * length, self.max_step_m)
+        twice = 2 * length
+        return min(twice, self.max_step_m) if isinstance(twice, float) else np.minimum(twice, self.max_step_m)
 
     # --- one step of one layout --------------------------------------------------------
     def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent:
