@@ -729,30 +729,34 @@ class _Lockstep:
             self.rows, self.state, self.last = self.rows[keep], self.state.take(keep), self.last.take(keep)
 
     def _histories(self) -> None:
-        """Append every iteration of the batch to the history of each layout that took it."""
+        """Append every iteration of the batch to the history of each layout that took it.
+
+        The iterations' arrays are regrouped by layout (a stable sort keeps each
+        layout's iterations in order), so memory stays that of the histories themselves.
+        """
         if not self.record:
             return
-        n = len(self.solvers)
-        shape = (len(self.record), n)
-        eta, rate, n_ok = np.zeros(shape), np.zeros(shape), np.zeros(shape, dtype=np.intp)
-        full = self.solvers[0].history.mode == "full"
-        if full:
-            m = self.solvers[0].scenario.n_targets
-            pos, gamma, fbs = np.zeros((*shape, m, 3)), np.zeros((*shape, m)), np.zeros((*shape, 3))
-        for t, (rows, state, last) in enumerate(self.record):
-            eta[t, rows], rate[t, rows], n_ok[t, rows] = last.eta_total, last.rate_total_bps, last.n_satisfied
-            if full:
-                pos[t, rows], gamma[t, rows], fbs[t, rows] = state.uavs.position, state.uavs.gamma, state.fbs
+        rows = np.concatenate([rows for rows, _, _ in self.record])
+        order = np.argsort(rows, kind="stable")
+        split = np.cumsum(np.bincount(rows, minlength=len(self.solvers)))[:-1]
+
+        def per_layout(field) -> list[Array]:
+            return np.split(np.concatenate([field(state, last) for _, state, last in self.record])[order], split)
+
+        columns = {
+            "eta_total": per_layout(lambda state, last: last.eta_total),
+            "rate_total_bps": per_layout(lambda state, last: last.rate_total_bps),
+            "n_satisfied": per_layout(lambda state, last: last.n_satisfied),
+        }
+        if self.solvers[0].history.mode == "full":
+            columns["uavs"] = per_layout(lambda state, last: state.uavs.position)
+            columns["gamma"] = per_layout(lambda state, last: state.uavs.gamma)
+            columns["fbs"] = per_layout(lambda state, last: state.fbs)
         for k, solver in enumerate(self.solvers):
-            assert solver.state is not None
-            steps, history = solver.state.iteration, solver.history
-            history.eta_total.extend(eta[:steps, k].tolist())
-            history.rate_total_bps.extend(rate[:steps, k].tolist())
-            history.n_satisfied.extend(n_ok[:steps, k].tolist())
-            if full:
-                history.uavs.extend(pos[:steps, k].copy())
-                history.gamma.extend(gamma[:steps, k].copy())
-                history.fbs.extend(fbs[:steps, k].copy())
+            assert solver.state is not None and len(columns["eta_total"][k]) == solver.state.iteration
+            for name, blocks in columns.items():
+                entries = blocks[k] if name in ("uavs", "gamma", "fbs") else blocks[k].tolist()
+                getattr(solver.history, name).extend(entries)
 
 
 def _stack(states: list[SwarmState]) -> SwarmState:
