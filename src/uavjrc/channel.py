@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, is_dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,9 +22,23 @@ from .params import Params
 Array = NDArray[np.float64]
 
 
+def squared_norm(delta: Array) -> Array:
+    """Squared Euclidean norm of each row of ``delta`` (..., 3) -> (...); leading axes are layouts.
+
+    ``einsum`` over the last axis gives each row the bits of the one-layout call.
+    """
+    return np.einsum("...j,...j->...", delta, delta)
+
+
 @runtime_checkable
 class ChannelModel(Protocol):
-    """Interface every channel model implements."""
+    """Interface every channel model implements.
+
+    A model that sets the class attribute ``batched = True`` also maps offsets
+    with leading axes (a batch of layouts, (L, M, 3)) row by row, each layout's
+    gains bit-for-bit its own; batched solves batch only such models (the
+    built-in ones) and run any other layout by layout.
+    """
 
     name: str
 
@@ -46,6 +60,7 @@ class FixedProbabilityChannel:
     they need not sum to one, as in the paper).
     """
 
+    batched: ClassVar[bool] = True  # maps (L, M, 3) offsets row by row
     name: str = "fixed"
 
     @staticmethod
@@ -57,12 +72,12 @@ class FixedProbabilityChannel:
         return 1.0 / (params.k0 * self.attenuation(params))
 
     def gain(self, delta: Array, params: Params) -> Array:
-        return self._scale(params) / np.einsum("ij,ij->i", delta, delta)
+        return self._scale(params) / squared_norm(delta)
 
     def gain_grad(self, delta: Array, params: Params) -> tuple[Array, Array]:
-        d2 = np.einsum("ij,ij->i", delta, delta)
+        d2 = squared_norm(delta)
         h = self._scale(params) / d2
-        return h, (-2.0 * h / d2)[:, None] * delta
+        return h, (-2.0 * h / d2)[..., None] * delta
 
 
 @dataclass(frozen=True)
@@ -84,6 +99,7 @@ class ElevationAngleChannel:
 
     a: float = 9.61
     b: float = 0.16
+    batched: ClassVar[bool] = True  # maps (L, M, 3) offsets row by row
     name: str = "elevation"
 
     @classmethod
@@ -98,18 +114,18 @@ class ElevationAngleChannel:
 
     def _los(self, delta: Array) -> tuple[Array, Array, Array]:
         """LoS probability, d^2, and d(theta_deg)/d(delta)."""
-        d2 = np.einsum("ij,ij->i", delta, delta)
-        dz = np.abs(delta[:, 2])
+        d2 = squared_norm(delta)
+        dz = np.abs(delta[..., 2])
         horiz = np.sqrt(np.maximum(d2 - dz * dz, 0.0))
         theta = np.degrees(np.arctan2(dz, horiz))
         xi = 1.0 / (1.0 + self.a * np.exp(-self.b * (theta - self.a)))
         # theta = atan2(|dz|, rho): d theta / d delta = (-dz * rho_hat, rho) / d^2 in the
         # horizontal and vertical directions; rho_hat undefined straight overhead (set 0).
         with np.errstate(invalid="ignore", divide="ignore"):
-            rho_hat = np.where(horiz[:, None] > 0, delta[:, :2] / horiz[:, None], 0.0)
+            rho_hat = np.where(horiz[..., None] > 0, delta[..., :2] / horiz[..., None], 0.0)
         dtheta = np.empty_like(delta)
-        dtheta[:, :2] = -(dz / d2)[:, None] * rho_hat
-        dtheta[:, 2] = np.sign(delta[:, 2]) * horiz / d2
+        dtheta[..., :2] = -(dz / d2)[..., None] * rho_hat
+        dtheta[..., 2] = np.sign(delta[..., 2]) * horiz / d2
         return xi, d2, np.degrees(1.0) * dtheta
 
     def gain(self, delta: Array, params: Params) -> Array:
@@ -122,8 +138,8 @@ class ElevationAngleChannel:
         atten = xi * params.mu_los + (1.0 - xi) * params.mu_nlos
         h = 1.0 / (params.k0 * d2 * atten)
         dxi = self.b * xi * (1.0 - xi)
-        datten = (params.mu_los - params.mu_nlos) * dxi[:, None] * dtheta
-        grad = -h[:, None] * (2.0 * delta / d2[:, None] + datten / atten[:, None])
+        datten = (params.mu_los - params.mu_nlos) * dxi[..., None] * dtheta
+        grad = -h[..., None] * (2.0 * delta / d2[..., None] + datten / atten[..., None])
         return h, grad
 
 

@@ -39,15 +39,16 @@ from pydantic import Field
 
 from .. import model
 from ..channel import ChannelModel
+from ..model import dot, norm
 from ..params import Params
 from ..result import SolveResult
 from ..scenario import Scenario
-from ..system import FEASIBILITY_RTOL
+from ..system import FEASIBILITY_RTOL, check_layout_radius, layout_coordinates
 from . import register
 from .common import FbsOptions, Style
-from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, UavState, measure, undo_close_moves
-from .fbs import FbsBounds, FbsOutcome, optimise_fbs
-from .fbs_objectives import DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, common_power_w
+from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, Totals, UavState, measure, totals, undo_close_moves
+from .fbs import FbsBounds, FbsOutcome, LayoutRows, optimise_fbs, optimise_fbs_batch
+from .fbs_objectives import BATCHED, DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, common_power_w
 
 Array = NDArray[np.float64]
 #: Rounds of the smallest-enclosing-circle approximation of the FBS start candidates.
@@ -105,13 +106,19 @@ class ProximitySensor(KdTreeSensor):
     """DJRC's neighbour sensing, plus where the nearest sensed neighbour is.
 
     ``ids`` names the UAV at each of ``positions`` (default: its row), so a
-    sensor may hold part of the swarm.
+    sensor may hold part of the swarm. With ``layout_size`` the UAVs are those
+    of several independent layouts of that many UAVs each, numbered row-major
+    over all of them (UAV ``id`` in layout ``id // layout_size``), and each
+    point senses its owner's layout only: one k-d tree in which the layouts lie
+    far apart (:func:`~uavjrc.system.layout_coordinates`), with the distances,
+    to the bit, of a tree of each layout alone.
     """
 
-    def __init__(self, positions: Array, ids: NDArray[np.intp] | None = None):
-        super().__init__(positions)
+    def __init__(self, positions: Array, ids: NDArray[np.intp] | None = None, layout_size: int | None = None):
         self._positions = positions
         self._ids = np.arange(len(positions)) if ids is None else ids
+        self._layout_size = layout_size
+        super().__init__(positions if layout_size is None else layout_coordinates(positions, self._ids // layout_size))
 
     def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
         return self.nearest(points, owners, radius)[0]
@@ -121,6 +128,9 @@ class ProximitySensor(KdTreeSensor):
         where = np.full((len(points), 3), np.nan)
         if self._tree.n == 0 or len(points) == 0:
             return np.full(len(points), np.inf), where
+        if self._layout_size is not None:
+            check_layout_radius(radius)
+            points = layout_coordinates(points, owners // self._layout_size)
         dist, idx = self._tree.query(points, k=min(2, self._tree.n), distance_upper_bound=radius)
         dist, idx = dist.reshape(len(points), -1), idx.reshape(len(points), -1)
         found = np.isfinite(dist)
@@ -191,19 +201,26 @@ def bisect_on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array, steps:
 def best_position(state: UavState, fbs: Array, a: Array, params: Params) -> Array:
     """Each UAV's position maximising ``(1 - a d_mh^2) / d_mn^4`` at height d_g.
 
+    ``fbs`` is the FBS position (3,) [m], or one per row (M, 3) (a batch of layouts).
+
     UAVs fly at d_g, the lowest height the optimum allows (a higher UAV is
     farther from its target and, because the FBS must fly d_h above the
     highest UAV, lifts the FBS away from everyone). At a fixed height the
     maximiser lies on the horizontal line from above the target towards
     the FBS (both distances shrink towards it), where one cubic is bisected.
     """
-    offset = fbs[:2] - state.target
+    return _best_on_ground(state.target, fbs, a, params)
+
+
+def _best_on_ground(target: Array, fbs: Array, a: Array, params: Params) -> Array:
+    """:func:`best_position` for UAVs of targets ``target`` (M, 2) [m], the FBS (3,) or per row (M, 3) [m]."""
+    offset = fbs[..., :2] - target
     x_fbs = np.sqrt(np.einsum("ij,ij->i", offset, offset))
     with np.errstate(invalid="ignore", divide="ignore"):
         direction = np.where(x_fbs[:, None] > 0, offset / x_fbs[:, None], np.array([1.0, 0.0]))
     height = np.full(len(a), params.d_g_m)
-    x = _on_height(a, x_fbs, np.full(len(a), float(fbs[2])), height)
-    return np.column_stack([state.target + x[:, None] * direction, height])
+    x = _on_height(a, x_fbs, np.broadcast_to(fbs[..., 2], a.shape), height)
+    return np.column_stack([target + x[:, None] * direction, height])
 
 
 def radar_score(
@@ -270,7 +287,7 @@ def best_response(
     best[hopeless] = state.position[hopeless]
 
     def score(points: Array, rows: NDArray[np.intp]) -> Array:
-        return radar_score(points, fbs, need[rows], _rows(state, rows), params, channel)
+        return radar_score(points, _of_rows(fbs, rows), need[rows], _rows(state, rows), params, channel)
 
     position = _clear_move(state, state.position + damping * (best - state.position), sensor, params, score)
     gamma, short = least_gamma(position, fbs, need, state, params, channel)
@@ -297,12 +314,13 @@ def _clear_move(
     d_g = params.d_g_m
     position = wanted.copy()
     blocked = np.any(wanted != state.position, axis=1)  # a UAV that stays is clear: C3 holds now
-    blocked[blocked] = sensor.clearance(wanted[blocked], state.ids[blocked], d_g) < d_g
+    distance, neighbour = sensor.nearest(wanted[blocked], state.ids[blocked], d_g)
+    blocked[blocked] = distance < d_g
     if not blocked.any():
         return position
+    neighbour = neighbour[distance < d_g]
     rows = np.flatnonzero(blocked)
-    here, goal, ids = state.position[rows], wanted[rows], state.ids[rows]
-    _, neighbour = sensor.nearest(goal, ids, d_g)
+    here, goal = state.position[rows], wanted[rows]
     with np.errstate(invalid="ignore", divide="ignore"):
         away = (goal - neighbour) / model.row_norm(goal - neighbour)[:, None]
         way = goal - here
@@ -312,16 +330,20 @@ def _clear_move(
     reach = d_g * (1.0 + CLEARANCE_SLACK)
     options = [neighbour + reach * away, 0.5 * (here + goal)]
     options += [goal + k * reach * d for k in (-2, -1, 1, 2) for d in (along, across)]
-    choice, best = here.copy(), score(here, rows)
-    for candidate in options:  # a fixed set of alternatives, each vectorised over the blocked UAVs
-        candidate = _in_bounds(candidate, here[:, 2], params)
-        ok = np.all(np.isfinite(candidate), axis=1)
-        value = np.full(len(rows), -np.inf)
-        value[ok] = score(candidate[ok], rows[ok])
-        ok &= value > best
-        ok[ok] = sensor.clearance(candidate[ok], ids[ok], d_g) >= d_g
-        choice[ok], best[ok] = candidate[ok], value[ok]
-    position[rows] = choice
+    n_options = len(options)
+    # Every alternative of every blocked UAV at once (option-major); a scan of the options in order
+    # that keeps a free one when it beats the best so far ends at the first free maximum above staying.
+    candidate = _in_bounds(np.concatenate(options), np.tile(here[:, 2], n_options), params)
+    owner = np.tile(rows, n_options)
+    ok = np.all(np.isfinite(candidate), axis=1)
+    value = np.full(len(candidate), -np.inf)
+    value[ok] = score(candidate[ok], owner[ok])
+    ok &= value > np.tile(score(here, rows), n_options)
+    ok[ok] = sensor.clearance(candidate[ok], state.ids[owner[ok]], d_g) >= d_g
+    value = np.where(ok, value, -np.inf).reshape(n_options, len(rows))
+    pick, column = np.argmax(value, axis=0), np.arange(len(rows))
+    moves = value[pick, column] > -np.inf
+    position[rows] = np.where(moves[:, None], candidate.reshape(n_options, len(rows), 3)[pick, column], here)
     return position
 
 
@@ -338,36 +360,25 @@ def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
 # --- where the FBS starts ----------------------------------------------------------------
 
 
-def predicted_snr(state: UavState, fbs: Array, params: Params, channel: ChannelModel) -> Array:
-    """Radar SNR every UAV would reach by its best response to an FBS at ``fbs``, all at the common power P*.
-
-    What the FBS can predict from the mission alone: with every received
-    power at P* (each UAV exactly at R_min), UAV m's best response is
-    :func:`best_position` with ``a = P* / (p_t g^T g_h^R kappa_m)``.
-    """
-    need = common_power_w(len(state.gamma), params)
-    kappa = channel.gain(state.position - fbs, params) * model.row_norm(state.position - fbs) ** 2
-    a = need / (params.full_power_received_w * kappa)
-    best = best_position(state, fbs, a, params)
-    gamma = need / (params.full_power_received_w * channel.gain(best - fbs, params))
-    return model.radar_snr(gamma, model.target_distance(best, state.target), state.rcs, params)
-
-
 def enclosing_centre(points: Array, rounds: int = ENCLOSING_ROUNDS) -> Array:
-    """Approximate centre of the smallest circle around ``points`` (M, 2) [m] (Badoiu-Clarkson).
+    """Approximate centre of the smallest circle around ``points`` (..., M, 2) [m] (Badoiu-Clarkson).
 
     Each round steps 1/(k+1) of the way towards the farthest point: O(M) per
-    round, within about R / sqrt(rounds) of the true centre.
+    round, within about R / sqrt(rounds) of the true centre. A leading
+    layout axis gives one centre per layout, each with the bits it has alone.
     """
-    centre = points.mean(axis=0)
+    centre = points.mean(axis=-2)
+    flat = points.reshape(-1, 2)
     for k in range(1, rounds + 1):  # fixed rounds, each one O(M) reduction
-        far = points[np.argmax(np.einsum("ij,ij->i", points - centre, points - centre))]
+        offset = flat - np.repeat(centre.reshape(-1, 2), points.shape[-2], axis=0)
+        far_index = np.argmax(np.einsum("ij,ij->i", offset, offset).reshape(points.shape[:-1]), axis=-1)
+        far = np.take_along_axis(points, far_index[..., None, None], axis=-2)[..., 0, :]
         centre = centre + (far - centre) / (k + 1)
     return centre
 
 
-def fbs_candidates(state: UavState, fbs: Array, count: int) -> Array:
-    """FBS start candidates at the height of ``fbs``.
+def fbs_candidates(targets: Array, fbs: Array, count: int) -> Array:
+    """FBS start candidates (..., C, 3) at the height of ``fbs`` (..., 3) [m], for ``targets`` (..., M, 2) [m].
 
     Eq. (15)'s centroid ``fbs``; the centre of the smallest circle around the
     targets (where the farthest targets are equally far, the shape of the
@@ -375,44 +386,83 @@ def fbs_candidates(state: UavState, fbs: Array, count: int) -> Array:
     targets nearest the centroid (the optimum often serves one target from
     right above it).
     """
-    order = np.argsort(model.row_norm(np.column_stack([state.target - fbs[:2], np.zeros(len(state.target))])))
-    hubs = state.target[order[:count]]
-    ground = np.vstack([fbs[None, :2], enclosing_centre(state.target)[None, :], hubs])
-    return np.column_stack([ground, np.full(len(ground), fbs[2])])
+    offset = (targets - fbs[..., None, :2]).reshape(-1, 2)
+    distance = model.row_norm(np.column_stack([offset, np.zeros(len(offset))])).reshape(targets.shape[:-1])
+    order = np.argsort(distance, axis=-1)[..., :count]
+    hubs = np.take_along_axis(targets, order[..., None], axis=-2)
+    ground = np.concatenate([fbs[..., None, :2], enclosing_centre(targets)[..., None, :], hubs], axis=-2)
+    height = np.broadcast_to(fbs[..., None, 2:], (*ground.shape[:-1], 1))
+    return np.concatenate([ground, height], axis=-1)
 
 
-class PredictedSensing:
+class PredictedSensing(LayoutRows):
     """The ``sensing`` objective at the UAVs' predicted best responses: what the FBS expects to get.
 
     For an FBS at L every UAV is placed where :func:`best_position` puts it
     at the common power P*; the value is :class:`~uavjrc.solvers.fbs_objectives.Sensing`
     there. Each UAV maximises its own radar SNR, so (envelope theorem) the
     gradient is Sensing's gradient with the UAVs held at those positions.
+    ``state``'s arrays and ``fbs`` may lead with a layout axis (L, M, ...) and
+    (L, 3) (``state.weight`` given): a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`.
     """
 
+    per_layout = ("position", "gamma", "target", "rcs", "weights", "a", "scale")
+
     def __init__(self, state: UavState, fbs: Array, params: Params, channel: ChannelModel):
-        self.state = state
-        self.need_w = common_power_w(len(state.gamma), params)
-        kappa = channel.gain(state.position - fbs, params) * model.row_norm(state.position - fbs) ** 2
+        self.position, self.gamma, self.target, self.rcs = state.position, state.gamma, state.target, state.rcs
+        self.weights = state.weights()
+        self.need_w = common_power_w(state.position.shape[-2], params)
+        delta = state.position - fbs[..., None, :]
+        kappa = channel.gain(delta, params) * model.row_norm(delta) ** 2
         self.a = self.need_w / (params.full_power_received_w * kappa)
-        self.view = FbsView(state.position, state.gamma, fbs, state.target, state.rcs, state.weights())
         dist = model.target_distance(state.position, state.target)
-        self.scale = float(self.view.weights @ model.radar_snr(np.zeros(len(dist)), dist, state.rcs, params))
+        self.scale = model.scalar(dot(self.weights, model.radar_snr(np.zeros(dist.shape), dist, state.rcs, params)))
         self.params = params
         self.channel = channel
         self.evaluations = 0
 
     def _at(self, fbs: Array) -> Sensing:
-        where = best_position(self.state, fbs, self.a, self.params)
-        return Sensing.at(where, self.need_w, self.view, self.params, self.channel, self.scale)
+        m = self.position.shape[-2]
+        fbs_rows = np.repeat(fbs.reshape(-1, 3), m, axis=0)  # every UAV row with its layout's FBS
+        where = _best_on_ground(self.target.reshape(-1, 2), fbs_rows, self.a.reshape(-1), self.params)
+        view = FbsView(self.position, self.gamma, fbs, self.target, self.rcs, self.weights)
+        return Sensing.at(where.reshape(self.position.shape), self.need_w, view, self.params, self.channel, self.scale)
 
-    def value(self, fbs: Array) -> float:
+    def value(self, fbs: Array) -> float | Array:
         self.evaluations += 1
         return self._at(fbs).value(fbs)
 
-    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
+    def value_and_grad(self, fbs: Array) -> tuple[float | Array, Array]:
         self.evaluations += 1
         return self._at(fbs).value_and_grad(fbs)
+
+
+class _LayoutByLayout:
+    """A channel model that maps only one layout's offsets (M, 3), seen as a batched one: layout by layout.
+
+    For models without ``batched = True`` (see :class:`~uavjrc.channel.ChannelModel`), where a
+    batch of FBS start candidates needs gains of offsets (L, M, 3): each layout's gains are then
+    the model's own, computed alone.
+    """
+
+    batched = True
+
+    def __init__(self, channel: ChannelModel):
+        self.channel = channel
+        self.name = channel.name
+
+    def gain(self, delta: Array, params: Params) -> Array:
+        if delta.ndim < 3:
+            return self.channel.gain(delta, params)
+        layouts = delta.reshape(-1, *delta.shape[-2:])
+        return np.stack([self.channel.gain(d, params) for d in layouts]).reshape(delta.shape[:-1])
+
+    def gain_grad(self, delta: Array, params: Params) -> tuple[Array, Array]:
+        if delta.ndim < 3:
+            return self.channel.gain_grad(delta, params)
+        parts = [self.channel.gain_grad(d, params) for d in delta.reshape(-1, *delta.shape[-2:])]
+        gain = np.stack([h for h, _ in parts]).reshape(delta.shape[:-1])
+        return gain, np.stack([g for _, g in parts]).reshape(delta.shape)
 
 
 def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> Array:
@@ -420,29 +470,49 @@ def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelMo
 
     Every candidate (at the lowest FBS height the UAVs' start allows) is
     scored by :class:`PredictedSensing`; the ``fbs_polish`` best are improved
-    by a short ascent of it, and the highest predicted value wins.
-    O((candidates + polish x steps) M).
+    by a short ascent of it, and the highest predicted value wins (the first
+    of equals, in order of score). O((candidates + polish x steps) M).
+    ``state``'s arrays and ``fbs`` may lead with a layout axis (L, M, ...)
+    and (L, 3): every layout's candidates are scored, and polished, in one
+    batch, each with the bits it gets alone.
     """
-    floor = FbsBounds.for_uavs(state.position, params).lo[2]
-    candidates = fbs_candidates(state, fbs, options.fbs_starts)
-    candidates[:, 2] = floor
-    scores = [PredictedSensing(state, c, params, channel).value(c) for c in candidates]  # a fixed handful
-    best, best_value = fbs, -np.inf
-    for k in np.argsort(scores)[::-1][: options.fbs_polish]:  # the few most promising, each O(steps M)
-        out = optimise_fbs(
-            candidates[k],
-            state.position,
-            state.gamma,
-            params,
-            channel,
-            max_steps=options.fbs_start_steps,
-            rule=options.step_rule(),
-            tol=options.fbs_tol * DIMENSIONLESS_TOL,
-            objective=PredictedSensing(state, candidates[k], params, channel),
-        )
-        if out.value > best_value:
-            best, best_value = out.fbs, out.value
-    return best
+    if not getattr(channel, "batched", False):
+        channel = _LayoutByLayout(channel)
+    if state.position.ndim == 2:
+        layouts = UavState(*(x[None] for x in (state.position, state.gamma, state.target, state.rcs, state.ids)))
+        return choose_start(replace(layouts, weight=state.weights()[None]), fbs[None], params, channel, options)[0]
+    floor = FbsBounds.for_uavs(state.position, params).lo[:, 2]
+    candidates = fbs_candidates(state.target, fbs, options.fbs_starts)  # (L, C, 3): a fixed handful each
+    candidates[..., 2] = floor[:, None]
+    n_layouts, n_candidates = candidates.shape[:2]
+    repeated = UavState(
+        *(
+            np.repeat(x, n_candidates, axis=0)
+            for x in (state.position, state.gamma, state.target, state.rcs, state.ids)
+        ),
+        np.repeat(state.weights(), n_candidates, axis=0),
+    )
+    starts = candidates.reshape(-1, 3)
+    predicted = PredictedSensing(repeated, starts, params, channel)  # one problem per candidate
+    scores = predicted.value(starts).reshape(n_layouts, n_candidates)
+    order = np.argsort(scores, axis=1)[:, ::-1][:, : options.fbs_polish]  # the few most promising, O(steps M) each
+    chosen = (np.arange(n_layouts)[:, None] * n_candidates + order).reshape(-1)
+    out = optimise_fbs_batch(
+        starts[chosen],
+        repeated.position[chosen],
+        repeated.gamma[chosen],
+        params,
+        channel,
+        max_steps=options.fbs_start_steps,
+        rule=options.step_rule(),
+        tol=options.fbs_tol * DIMENSIONLESS_TOL,
+        objective=predicted.take(chosen),
+    )
+    value = out.value.reshape(order.shape)
+    value = np.where(np.isnan(value), -np.inf, value)  # a NaN never wins
+    rows, pick = np.arange(n_layouts), np.argmax(value, axis=1)
+    won = value[rows, pick] > -np.inf
+    return np.where(won[:, None], out.fbs.reshape(*order.shape, 3)[rows, pick], fbs)
 
 
 # --- the swarm ----------------------------------------------------------------------------
@@ -452,31 +522,6 @@ def _rows(u: UavState, rows: NDArray[np.intp]) -> UavState:
     """The UAVs ``rows`` only (their own rows of every array)."""
     weight = None if u.weight is None else u.weight[rows]
     return UavState(u.position[rows], u.gamma[rows], u.target[rows], u.rcs[rows], u.ids[rows], weight)
-
-
-def _retry(
-    u: UavState,
-    rows: NDArray[np.intp],
-    best: Array,
-    positions: Array,
-    moved: NDArray[np.bool_],
-    sensor: ProximitySensor,
-    fbs: Array,
-    need_w: Array,
-    params: Params,
-    channel: ChannelModel,
-) -> tuple[Array, Array, NDArray[np.bool_]]:
-    """A second sensing round for the UAVs ``rows`` whose simultaneous move was undone.
-
-    They sense the swarm where it now is -- the UAVs that stayed, through
-    the iteration's ``sensor`` (which also still shows where the movers were:
-    a conservative reading), and the movers at their new positions -- and
-    move towards the same best positions (:func:`retry_response`, row-wise).
-    """
-    mine = replace(_rows(u, rows), position=positions[rows])
-    movers = np.flatnonzero(moved)
-    around = UnionSensor(sensor, ProximitySensor(positions[movers], u.ids[movers]))
-    return retry_response(mine, best, around, fbs, need_w, params, channel)
 
 
 def retry_response(
@@ -516,7 +561,7 @@ def retry_response(
     """
 
     def score(points: Array, sub: NDArray[np.intp]) -> Array:
-        return radar_score(points, fbs, need_w[sub], _rows(mine, sub), params, channel)
+        return radar_score(points, _of_rows(fbs, sub), need_w[sub], _rows(mine, sub), params, channel)
 
     where = _clear_move(mine, best, around, params, score)
     gamma, short = least_gamma(where, fbs, need_w, mine, params, channel)
@@ -546,12 +591,14 @@ def fbs_update(state: SwarmState, params: Params, channel: ChannelModel, options
     At iteration 0 the FBS does not move: the UAVs answer the start first
     (the FBS's view of them is only first-order right once they sit at their
     best responses to where it is; then their own re-optimisation does not
-    change the gradient).
+    change the gradient). ``state`` may be DJRC's batch form (arrays (L, M, ...),
+    FBS (L, 3)): then every layout's ascent runs as one batch (fields (L, ...)).
     """
     u = state.uavs
     view = FbsView(u.position, u.gamma, state.fbs, u.target, u.rcs, u.weights())
     objective, tol = options.objective(view, params, channel)
-    return optimise_fbs(
+    ascend = optimise_fbs_batch if state.fbs.ndim == 2 else optimise_fbs
+    return ascend(
         state.fbs,
         u.position,
         u.gamma,
@@ -567,40 +614,115 @@ def fbs_update(state: SwarmState, params: Params, channel: ChannelModel, options
 
 def step_change(old_position: Array, old_gamma: Array, position: Array, gamma: Array) -> tuple[float, float]:
     """The largest UAV move [m] and the largest relative gamma change between two iterates (rows matched)."""
-    uav_move = float(np.max(model.row_norm(position - old_position))) if len(position) else 0.0
+    if not len(position):
+        return 0.0, 0.0
+    move, change = _layout_changes(old_position, old_gamma, position, gamma, len(position))
+    return float(move[0]), float(change[0])
+
+
+def _layout_changes(
+    old_position: Array, old_gamma: Array, position: Array, gamma: Array, m: int
+) -> tuple[Array, Array]:
+    """:func:`step_change` of every layout of ``m`` rows: largest move [m] and relative gamma change, each (L,)."""
+    move = model.row_norm(position - old_position).reshape(-1, m)
     with np.errstate(invalid="ignore", divide="ignore"):
         change = np.where(gamma > 0, np.abs(gamma - old_gamma) / gamma, np.abs(gamma - old_gamma))
-    return uav_move, float(np.max(change)) if len(change) else 0.0
+    return np.max(move, axis=1), np.max(change.reshape(-1, m), axis=1)
+
+
+class Swarms:
+    """How UAVs in rows sense each other and which simultaneous moves are undone, within each swarm.
+
+    One swarm (``layout_size`` None), or independent layouts of ``layout_size``
+    UAVs each, in rows (UAV ids = rows): a batch, each layout seeing only itself.
+    """
+
+    def __init__(self, d_g: float, layout_size: int | None = None):
+        self.d_g = d_g
+        self.layout_size = layout_size
+
+    def sensor(
+        self, positions: Array, ids: NDArray[np.intp], present: NDArray[np.bool_] | None = None
+    ) -> ProximitySensor:
+        """Sensing of the UAVs at ``positions`` (those marked ``present``, default all)."""
+        if present is None:
+            return ProximitySensor(positions, None if self.layout_size is None else ids, self.layout_size)
+        return ProximitySensor(positions[present], ids[present], self.layout_size)
+
+    def undo(self, position: Array, movers: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """DJRC's :func:`~uavjrc.solvers.djrc.undo_close_moves`, within each layout."""
+        m = self.layout_size
+        if m is None:
+            return undo_close_moves(position, movers, self.d_g)
+        return undo_close_moves(position.reshape(-1, m, 3), movers.reshape(-1, m), self.d_g).reshape(-1)
+
+
+def respond(
+    u: UavState,
+    broadcast: Broadcast,
+    swarm: Swarms,
+    params: Params,
+    channel: ChannelModel,
+    options: DjrcPlusOptions,
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """The UAV side of one iteration: simultaneous best responses, the C3 repair and the retry rounds.
+
+    ``swarm`` says how the UAVs sense each other and which simultaneous
+    moves are undone (:class:`Swarms`): for many layouts in rows,
+    ``broadcast.fbs`` and ``broadcast.total_received_w`` are given per row. The UAVs whose move was
+    undone get :data:`RETRY_ROUNDS` more sensing rounds: they sense the
+    swarm where it now is -- the UAVs that stayed, through the iteration's
+    sensor (which also still shows where the movers were: a conservative
+    reading), and the movers at their new positions -- and move towards
+    the same best positions (:func:`retry_response`, row-wise).
+
+    Returns
+    -------
+    position : ndarray (M, 3)
+        Where each UAV ends the iteration [m].
+    gamma : ndarray (M,)
+        Its power split there.
+    short : ndarray (M,) of bool
+        Whether it cannot meet R_min there inside its radar range.
+    """
+    fbs = broadcast.fbs
+    sensor = swarm.sensor(u.position, u.ids)
+    reply = best_response(u, broadcast, sensor, params, channel, options.rate_margin, options.damping)
+    position, gamma, short = reply.position, reply.gamma, reply.short
+    undo = swarm.undo(position, reply.moved)
+    for _ in range(RETRY_ROUNDS):  # a few sensing rounds for the UAVs whose move was undone
+        if not undo.any():
+            break
+        position = np.where(undo[:, None], u.position, position)
+        rows = np.flatnonzero(undo)
+        around = UnionSensor(sensor, swarm.sensor(position, u.ids, reply.moved & ~undo))
+        mine = replace(_rows(u, rows), position=position[rows])
+        best, need = reply.target_position[rows], reply.need_w[rows]
+        position[rows], gamma[rows], short[rows] = retry_response(
+            mine, best, around, _of_rows(fbs, rows), need, params, channel
+        )
+        undo = np.zeros(len(undo), dtype=bool)
+        undo[rows] = swarm.undo(position, np.isin(np.arange(len(undo)), rows))[rows]
+    if undo.any():
+        rows = np.flatnonzero(undo)
+        position[rows] = u.position[rows]
+        gamma[rows], short[rows] = least_gamma(
+            position[rows], _of_rows(fbs, rows), reply.need_w[rows], _rows(u, rows), params, channel
+        )
+    return position, gamma, short
+
+
+def _of_rows(fbs: Array, rows: NDArray[np.intp]) -> Array:
+    """The FBS position of UAVs ``rows``: the one (3,) of a swarm, or their rows of a per-row (M, 3)."""
+    return fbs if fbs.ndim == 1 else fbs[rows]
 
 
 def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusStep:
     """One DJRC+ iteration: FBS update from its measurements, broadcast, simultaneous best responses."""
     u = state.uavs
     fbs = fbs_update(state, params, channel, options)
-    moved_fbs = replace(state, fbs=fbs.fbs)
-    broadcast = measure(moved_fbs, params, channel)
-    sensor = ProximitySensor(u.position)
-    reply = best_response(u, broadcast, sensor, params, channel, options.rate_margin, options.damping)
-    position, gamma, short = reply.position, reply.gamma, reply.short
-    undo = undo_close_moves(position, reply.moved, params.d_g_m)
-    for _ in range(RETRY_ROUNDS):  # a few sensing rounds for the UAVs whose move was undone
-        if not undo.any():
-            break
-        position = np.where(undo[:, None], u.position, position)
-        rows = np.flatnonzero(undo)
-        moved = reply.moved & ~undo
-        retry = _retry(
-            u, rows, reply.target_position[rows], position, moved, sensor, fbs.fbs, reply.need_w[rows], params, channel
-        )
-        position[rows], gamma[rows], short[rows] = retry
-        undo = np.zeros(len(undo), dtype=bool)
-        undo[rows] = undo_close_moves(position, np.isin(np.arange(len(undo)), rows), params.d_g_m)[rows]
-    if undo.any():
-        rows = np.flatnonzero(undo)
-        position[rows] = u.position[rows]
-        gamma[rows], short[rows] = least_gamma(
-            position[rows], fbs.fbs, reply.need_w[rows], _rows(u, rows), params, channel
-        )
+    broadcast = measure(replace(state, fbs=fbs.fbs), params, channel)
+    position, gamma, short = respond(u, broadcast, Swarms(params.d_g_m), params, channel, options)
     moved = np.any(position != u.position, axis=1)
     short_rows = np.flatnonzero(short)
     new = SwarmState(
@@ -639,7 +761,10 @@ class KeepBest:
         if not feasible:
             return
         snr = model.radar_snr(uavs.gamma, model.target_distance(uavs.position, uavs.target), uavs.rcs, params)
-        value = float(uavs.weights() @ snr)
+        self.keep_value(iteration, float(dot(uavs.weights(), snr)), snapshot)
+
+    def keep_value(self, iteration: int, value: float, snapshot: Any) -> None:
+        """:meth:`keep` of a feasible iterate whose weighted radar SNR ``value`` is known."""
         if self.best is None or value > self.best[0] * (1.0 + self.options.stall_rtol):
             self.improved_at = iteration
         if self.best is None or value > self.best[0]:
@@ -654,6 +779,86 @@ class KeepBest:
         if n_satisfied > self.most_satisfied[0]:
             self.most_satisfied = (n_satisfied, iteration)
         return iteration - self.most_satisfied[1] >= 3 * o.patience
+
+
+# --- many layouts at once ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LayoutIterate:
+    """One batched iteration of one layout: its :class:`PlusStep`, its totals and its weighted radar SNR."""
+
+    step: PlusStep
+    totals: Totals
+    value: float
+
+
+def _stacked(states: list[SwarmState]) -> UavState:
+    """The UAVs of equally sized layouts as one swarm of L M rows (ids: rows; weights explicit)."""
+    m = len(states[0].uavs.gamma)
+    return UavState(
+        np.concatenate([s.uavs.position for s in states]),
+        np.concatenate([s.uavs.gamma for s in states]),
+        np.concatenate([s.uavs.target for s in states]),
+        np.concatenate([s.uavs.rcs for s in states]),
+        np.arange(m * len(states)),
+        np.concatenate([s.uavs.weights() for s in states]),
+    )
+
+
+def _layout_axis(u: UavState, m: int) -> UavState:
+    """The rows of :func:`_stacked` with a leading layout axis (L, M, ...) (views): DJRC's batch form."""
+    assert u.weight is not None
+    return UavState(*(x.reshape(-1, m, *x.shape[1:]) for x in (u.position, u.gamma, u.target, u.rcs, u.ids, u.weight)))
+
+
+def plus_step_layouts(
+    states: list[SwarmState], params: Params, channel: ChannelModel, options: DjrcPlusOptions
+) -> list[LayoutIterate]:
+    """One DJRC+ iteration of many layouts of M UAVs at once: ``[plus_step(s) for s in states]``, bit for bit.
+
+    The FBS side (ascent, measurement, totals) runs on DJRC's batch form
+    (L, M, ...); the UAV side (:func:`respond`) on the layouts' UAVs as the
+    rows of one swarm (L M, ...), every operation row-wise, the broadcast
+    repeated per row, the sensing and the undo of moves within each layout
+    (:class:`Swarms`). Every per-layout reduction is taken in the same form
+    as one layout's, so each layout gets the bits it would get alone. Also
+    returns each layout's totals and weighted radar SNR (for :class:`KeepBest`).
+    """
+    m = len(states[0].uavs.gamma)
+    u = _stacked(states)
+    trial = np.array([s.fbs_trial_m for s in states])
+    before = SwarmState(_layout_axis(u, m), np.array([s.fbs for s in states]), states[0].iteration, fbs_trial_m=trial)
+    ascent = fbs_update(before, params, channel, options)
+    heard = measure(replace(before, fbs=ascent.fbs), params, channel)
+    broadcast = Broadcast(np.repeat(heard.fbs, m, axis=0), np.repeat(heard.total_received_w, m))
+    position, gamma, short = respond(u, broadcast, Swarms(params.d_g_m, m), params, channel, options)
+    uav_move, gamma_change = _layout_changes(u.position, u.gamma, position, gamma, m)
+    fbs_move = norm(ascent.fbs - before.fbs)  # np.linalg.norm of each layout's shift
+    moved = np.any(position != u.position, axis=1).reshape(-1, m).sum(axis=1)
+    short = short.reshape(-1, m)
+    n_short = short.sum(axis=1)
+    after = SwarmState(_layout_axis(replace(u, position=position, gamma=gamma), m), ascent.fbs, before.iteration + 1)
+    last = totals(after, params, channel)
+    snr = model.radar_snr(
+        after.uavs.gamma, model.target_distance(after.uavs.position, after.uavs.target), after.uavs.rcs, params
+    )
+    value = dot(after.uavs.weights(), snr)  # KeepBest's weights @ snr, per layout
+    out = []
+    for k, s in enumerate(states):
+        rows = np.flatnonzero(short[k]) if n_short[k] else ()
+        new = SwarmState(
+            replace(s.uavs, position=after.uavs.position[k], gamma=after.uavs.gamma[k]),
+            ascent.fbs[k],
+            s.iteration + 1,
+            int(n_short[k]),
+            tuple(int(i) for i in rows[:50]),
+            int(moved[k]),
+            float(ascent.trial_m[k]),
+        )
+        step = PlusStep(new, float(uav_move[k]), float(fbs_move[k]), float(gamma_change[k]))
+        out.append(LayoutIterate(step, last.layout(k), float(value[k])))
+    return out
 
 
 @register
@@ -688,23 +893,48 @@ class DjrcPlus(DJRC):
 
     def next(self) -> None:
         """One iteration, then stop when the swarm settles or stalls (feasible or not), or at T_m."""
-        assert self.state is not None
-        if self.state.iteration >= self.options.max_iter:
-            self.status = "max_iter"
-            self.message = f"T_m = {self.options.max_iter} iterations reached before the swarm settled" + (
-                "; the best feasible iterate is returned"
-                if self._rule.best
-                else f"; {self._unsatisfied()} UAVs below R_min"
-            )
+        if self._at_limit():
             return
-        step = plus_step(self.state, self.params, self.channel, self.options)
+        self._advance(plus_step(self.state, self.params, self.channel, self.options))
+
+    def _at_limit(self) -> bool:
+        """Whether T_m is reached (then the run ends with ``max_iter``)."""
+        assert self.state is not None
+        if self.state.iteration < self.options.max_iter:
+            return False
+        self.status = "max_iter"
+        self.message = f"T_m = {self.options.max_iter} iterations reached before the swarm settled" + (
+            "; the best feasible iterate is returned"
+            if self._rule.best
+            else f"; {self._unsatisfied()} UAVs below R_min"
+        )
+        return True
+
+    def _advance(self, step: PlusStep, last: Totals | None = None, value: float | None = None) -> None:
+        """Take iteration ``step``: record it, keep it if best, stop when settled or stalled.
+
+        ``last`` and ``value`` (its :class:`~uavjrc.solvers.djrc.Totals` and weighted radar SNR)
+        are given by a batch, which computes them for all its layouts at once.
+        """
         self.state = step.state
-        self._record()
-        self._rule.keep(self.state.iteration, self._last.feasible, self.state.uavs, self.params, self.state)
+        self._record(last)
+        if value is None:
+            self._rule.keep(self.state.iteration, self._last.feasible, self.state.uavs, self.params, self.state)
+        elif self._last.feasible:
+            self._rule.keep_value(self.state.iteration, value, self.state)
         if step.settled(self.options.settle_m, self.options.rate_margin) or self._rule.stalled(
             self.state.iteration, self._last.n_satisfied
         ):
             self._settled()
+
+    def _record(self, last: Totals | None = None) -> None:
+        """Record the iterate (its totals computed here unless given)."""
+        assert self.state is not None
+        self._last = totals(self.state, self.params, self.channel) if last is None else last
+        u = self.state.uavs
+        self.history.record(
+            self._last.eta_total, self._last.rate_total_bps, self._last.n_satisfied, u.position, u.gamma, self.state.fbs
+        )
 
     def _settled(self) -> None:
         if self._rule.best is not None:
@@ -719,6 +949,45 @@ class DjrcPlus(DJRC):
                 f"cannot meet R_min within their radar range (UAVs {list(self.state.stuck)[:10]}); "
                 "raise p_total_w, lower rate_min_bps, or spread the targets"
             )
+
+    @classmethod
+    def run_batch(cls, scenarios: list[Scenario], options: DjrcPlusOptions, channel: ChannelModel) -> list[SolveResult]:
+        """Solve layouts of one size and parameters in lockstep: the answers of ``solve(s, "djrc+")``, bit for bit.
+
+        Every layout starts as :meth:`setup` starts it; then all layouts
+        still running take each iteration together (:func:`plus_step_layouts`),
+        and a layout that has stopped is left as it is. An FBS objective or
+        a channel model that is not batch-capable (``fbs_objectives.BATCHED``,
+        ``ChannelModel.batched``) runs the layouts one by one.
+        """
+        solvers = [cls(s, options, channel) for s in scenarios]
+        batched = options.fbs_objective in BATCHED and getattr(channel, "batched", False)
+        if len(solvers) < 2 or not batched:  # nothing to share, or parts that map one layout only
+            return [s.run() for s in solvers]
+        # The errstate of LifecycleSolver.run: trial steps may overflow harmlessly (every answer is audited).
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            for solver in solvers:
+                DJRC.setup(solver)  # the start layout and eq. (15), layout by layout (once)
+            if options.fbs_start != "centroid":
+                u = _stacked([s.state for s in solvers])
+                starts = choose_start(
+                    _layout_axis(u, len(scenarios[0].targets)),
+                    np.array([s.state.fbs for s in solvers]),
+                    solvers[0].params,
+                    channel,
+                    options,
+                )
+                for solver, fbs in zip(solvers, starts, strict=True):
+                    solver.state = replace(solver.state, fbs=fbs)
+            running = [s for s in solvers if s.has_next()]
+            while running:
+                due = [s for s in running if not s._at_limit()]
+                if due:
+                    steps = plus_step_layouts([s.state for s in due], due[0].params, channel, options)
+                    for solver, it in zip(due, steps, strict=True):
+                        solver._advance(it.step, it.totals, it.value)
+                running = [s for s in running if s.has_next()]
+            return [s.result() for s in solvers]
 
     def result(self) -> SolveResult:
         if self._rule.best is not None:
