@@ -97,15 +97,45 @@ def check_pair_memory(n_pairs: int, method: str, advice: str) -> None:
         )
 
 
+def all_pairs_fit(n_points: int) -> bool:
+    """Whether even all ``n_points (n_points - 1) / 2`` pairs would fit in the memory limit.
+
+    Then no pair listing among ``n_points`` points can be refused, and
+    :func:`check_close_pair_memory` need not count (about 3,000 points at the default limit).
+    """
+    return BYTES_PER_PAIR * (n_points * (n_points - 1) // 2) <= memory_limit()
+
+
+def check_close_pair_memory(points: np.ndarray, radius: float, method: str, advice: str) -> None:
+    """:func:`check_pair_memory` for the pairs of ``points`` closer than ``radius`` [m].
+
+    Counts them (:func:`count_close_pairs`) only where :func:`all_pairs_fit`
+    cannot rule a refusal out, so the check costs nothing for small swarms.
+    """
+    if not all_pairs_fit(len(points)):
+        check_pair_memory(count_close_pairs(points, radius), method, advice)
+
+
+#: Up to this many points :func:`count_close_pairs` compares every pair directly (faster than a tree).
+DIRECT_COUNT_MAX = 64
+
+
 def count_close_pairs(points: np.ndarray, radius: float) -> int:
     """Number of point pairs closer than ``radius`` [m], counted without listing them.
 
     A dual-tree count (``cKDTree.count_neighbors``): it counts whole subtrees
     at once, so it stays fast and O(M) in memory even where the pairs number
-    in the billions.
+    in the billions. Up to :data:`DIRECT_COUNT_MAX` points every pair is
+    compared directly, the same count (squared distance at most
+    ``radius**2``, as the tree counts) at a fraction of the call overhead.
     """
-    if len(points) < 2:
+    m = len(points)
+    if m < 2:
         return 0
+    if m <= DIRECT_COUNT_MAX:
+        i, j = np.triu_indices(m, 1)
+        diff = points[i] - points[j]
+        return int(np.count_nonzero(np.einsum("ij,ij->i", diff, diff) <= radius * radius))
     # Coincident points merged and weighted by their number: a k-d tree cannot split equal points.
     uniq, counts = np.unique(points, axis=0, return_counts=True)
     tree = cKDTree(uniq)

@@ -24,6 +24,7 @@ the ORFC point (a rate threshold) a bisection.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -36,10 +37,10 @@ from .. import model
 from ..channel import ChannelModel
 from ..evaluation import Deployment
 from ..params import Params
-from ..resources import check_pair_memory, count_close_pairs
+from ..resources import all_pairs_fit, check_close_pair_memory
 from ..result import SolveResult, summarise_violations
 from ..scenario import Scenario
-from ..system import close_pairs
+from ..system import close_pairs, separation_limit
 from .common import FbsOptions, Iterate, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs
 from .fbs_objectives import FbsView
@@ -49,52 +50,72 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class FbsPath:
-    """The straight, height-capped paths of all UAVs towards one FBS position.
+    """The straight, height-capped paths of UAVs towards the FBS; row m is one UAV.
+
+    The rows may belong to several layouts (a batch): each row then has its
+    own FBS. Everything here is row-wise, so a row gets the same bits
+    whatever else is in the batch.
 
     Attributes
     ----------
     start : ndarray (M, 3)
         Path starts p0 [m].
-    fbs : ndarray (3,)
-        FBS position L [m].
+    fbs : ndarray (3,) or (M, 3)
+        FBS position L [m], one for all rows or one per row.
     cap : ndarray (M,)
         Height cap z_L - d_h [m], never below the start height (so a path
         never descends).
     knee : ndarray (M,)
         Path parameter where the rising segment reaches the cap, in [0, 1].
+    direction : ndarray (M, 3)
+        d q / d s on the rising segment [m]: the full offset to the FBS.
+    level_start : ndarray (M, 3)
+        The knee point q(knee) [m], where the level segment starts.
+    level_direction : ndarray (M, 3)
+        d q / d s on the level segment [m] (the direction without its height).
     """
 
     start: Array
     fbs: Array
     cap: Array
     knee: Array
+    direction: Array
+    level_start: Array
+    level_direction: Array
 
     @classmethod
     def towards(cls, start: Array, fbs: Array, params: Params) -> FbsPath:
-        """Paths from ``start`` (M, 3) towards ``fbs`` (3,), capped d_h below the FBS height."""
+        """Paths from ``start`` (M, 3) towards ``fbs`` ((3,) or one per row (M, 3)), capped d_h below it."""
         fbs = np.asarray(fbs, dtype=float)
         z0 = start[:, 2]
-        cap = np.maximum(fbs[2] - params.d_h_m, z0)
-        rise = fbs[2] - z0
+        fbs_z = fbs[..., 2]
+        cap = np.maximum(fbs_z - params.d_h_m, z0)
+        rise = fbs_z - z0
         with np.errstate(divide="ignore", invalid="ignore"):
             knee = np.where(rise > 0, np.clip((cap - z0) / rise, 0.0, 1.0), 1.0)
-        return cls(start, fbs, cap, knee)
+        direction = fbs - start if fbs.ndim == 2 else fbs[None, :] - start
+        level_start = _capped(start + knee[:, None] * direction, cap)
+        level_direction = direction.copy()
+        level_direction[:, 2] = 0.0
+        return cls(start, fbs, cap, knee, direction, level_start, level_direction)
 
     def take(self, rows: NDArray[np.intp]) -> FbsPath:
         """The paths of the UAVs ``rows`` only."""
-        return FbsPath(self.start[rows], self.fbs, self.cap[rows], self.knee[rows])
-
-    @property
-    def direction(self) -> Array:
-        """d q / d s on the rising segment, (M, 3) [m]: the full offset to the FBS."""
-        return self.fbs[None, :] - self.start
+        fbs = self.fbs[rows] if self.fbs.ndim == 2 else self.fbs
+        return FbsPath(
+            self.start[rows],
+            fbs,
+            self.cap[rows],
+            self.knee[rows],
+            self.direction[rows],
+            self.level_start[rows],
+            self.level_direction[rows],
+        )
 
     def points(self, s: Array) -> Array:
         """Positions q_m(s_m) (M, 3) [m] for path parameters ``s`` (M,) in [0, 1]."""
         s = np.asarray(s, dtype=float)
-        q = self.start + s[:, None] * self.direction
-        q[:, 2] = np.minimum(q[:, 2], self.cap)
-        return q
+        return _capped(self.start + s[:, None] * self.direction, self.cap)
 
     def exit_sphere(self, centres: Array, radius: Array) -> Array:
         """Path parameter where each path leaves the sphere of ``radius`` (M,) [m] around ``centres`` (M, 3).
@@ -117,11 +138,8 @@ class FbsPath:
         of the level segment's line (``nan`` where a line misses the ball),
         not clipped to the segments: ``(rise_in, rise_out, level_in, level_out)``.
         """
-        d = self.direction
-        rise_in, rise_out = _roots(self.start - centres, d, radius)
-        level_dir = d.copy()
-        level_dir[:, 2] = 0.0
-        level_in, level_out = _roots(self.points(self.knee) - centres, level_dir, radius)
+        rise_in, rise_out = _roots(self.start - centres, self.direction, radius)
+        level_in, level_out = _roots(self.level_start - centres, self.level_direction, radius)
         return rise_in, rise_out, self.knee + level_in, self.knee + level_out
 
     def back_off(self, s: Array, centres: Array, radius: float) -> Array:
@@ -136,6 +154,12 @@ class FbsPath:
         _, rise_out, _, level_out = self.ball_interval(centres, radius)
         exit_ = np.where((s < self.knee) & (rise_out < self.knee), rise_out, level_out)
         return np.clip(np.where(np.isnan(exit_), 1.0, exit_), s, 1.0)
+
+
+def _capped(q: Array, cap: Array) -> Array:
+    """``q`` (M, 3) with its height clipped to ``cap`` (M,) [m], in place."""
+    q[:, 2] = np.minimum(q[:, 2], cap)
+    return q
 
 
 def _roots(offset: Array, direction: Array, radius: float | Array) -> tuple[Array, Array]:
@@ -163,11 +187,20 @@ def _roots(offset: Array, direction: Array, radius: float | Array) -> tuple[Arra
 
 @dataclass(frozen=True)
 class Separation:
-    """Outcome of :func:`separate`: new path parameters, who yielded, pairs left too close."""
+    """Outcome of :func:`separate`: new path parameters, who yielded, pairs left too close.
+
+    ``unresolved`` lists rows (UAV indices, counted over the whole batch when
+    there are several layouts), in increasing order.
+    """
 
     s: Array
     yielded: NDArray[np.bool_]
     unresolved: list[int]
+
+
+#: Up to this many UAVs per layout the C3 repair compares every pair directly (no k-d tree), which
+#: finds the same pairs at a fraction of the call overhead, and for a whole batch in one go.
+DIRECT_PAIRS_MAX = 64
 
 
 def separate(
@@ -179,6 +212,7 @@ def separate(
     max_rounds: int | None = None,
     method: str = "path",
     advice: str = "set separate=false",
+    layouts: int = 1,
 ) -> Separation:
     """Restore C3 by letting UAVs yield along their own paths.
 
@@ -194,7 +228,7 @@ def separate(
     Parameters
     ----------
     path : FbsPath
-    s : ndarray (M,)
+    s : ndarray (L M,)
         Path parameters before the repair.
     d_g : float
         Separation [m].
@@ -204,23 +238,36 @@ def separate(
         Most rounds (default 4 M + 10); each round is vectorised over pairs.
     method, advice : str
         Who is repairing and what to do instead, for the refusal of a round whose
-        pairs (counted first, see :func:`uavjrc.resources.check_pair_memory`) would
-        not fit in memory; where UAVs meet in one point there are O(M^2).
+        pairs (counted first, see :func:`uavjrc.resources.check_close_pair_memory`)
+        would not fit in memory; where UAVs meet in one point there are O(M^2).
+    layouts : int
+        The rows are this many layouts of M UAVs each, one after the other
+        (a batch); pairs are only sought within a layout, and each layout's
+        rounds end as they would alone.
     """
     s = np.array(s, dtype=float)
+    m = len(s) // layouts
     yielded = np.zeros(len(s), dtype=bool)
-    for _ in range(max_rounds or 4 * len(s) + 10):  # rounds of pairwise settling, each over all pairs at once
+    unresolved: list[NDArray[np.intp]] = []
+    todo = np.arange(layouts)  # layouts whose rounds go on
+    for _ in range(max_rounds or 4 * m + 10):  # rounds of pairwise settling, each over all pairs at once
         q = path.points(s)
-        check_pair_memory(count_close_pairs(q, d_g), method, advice)
-        pairs, _ = close_pairs(q, d_g)
-        if len(pairs) == 0:
-            return Separation(s, yielded, [])
+        pairs = _layout_pairs(q, m, todo, d_g, method, advice)
         room = s < 1.0 if forward else s > 0.0
         low, high = pairs[:, 0], pairs[:, 1]
         mover = np.where(room[high], high, low)
         other = np.where(room[high], low, high)
         able = room[mover]
-        if not able.any():
+        # A layout ends when it has no pair left, or (unresolved) none of its pairs can yield.
+        has_pair = np.zeros(layouts, dtype=bool)
+        has_pair[low // m] = True
+        can_move = np.zeros(layouts, dtype=bool)
+        can_move[low[able] // m] = True
+        stuck = has_pair & ~can_move
+        if stuck.any():
+            unresolved.append(pairs[stuck[low // m]])
+        todo = np.flatnonzero(can_move)
+        if len(todo) == 0:
             break
         mover, other = mover[able], other[able]
         sub = path.take(mover)
@@ -231,8 +278,40 @@ def separate(
             target = sub.back_off(s[mover], q[other], d_g)
             np.minimum.at(s, mover, target)
         yielded[mover] = True
-    pairs, _ = close_pairs(path.points(s), d_g)
-    return Separation(s, yielded, np.unique(pairs).tolist())
+    else:
+        unresolved.append(_layout_pairs(path.points(s), m, todo, d_g, method, advice))
+    left = np.unique(np.concatenate(unresolved)) if unresolved else np.empty(0, dtype=np.intp)
+    return Separation(s, yielded, left.tolist())
+
+
+def _layout_pairs(
+    q: Array, m: int, layouts: NDArray[np.intp], d_g: float, method: str, advice: str
+) -> NDArray[np.intp]:
+    """Row pairs (i < j) closer than ``d_g`` [m] (C3) within each of ``layouts`` (blocks of ``m`` rows of ``q``).
+
+    Each layout's memory need is checked before its pairs are listed. Up to
+    :data:`DIRECT_PAIRS_MAX` UAVs every pair is compared at once (the same
+    pairs as :func:`~uavjrc.system.close_pairs`: the distances of its filter
+    below :func:`~uavjrc.system.separation_limit`); beyond, one k-d tree per layout.
+    """
+    if len(layouts) == 0:
+        return np.empty((0, 2), dtype=np.intp)
+    if not all_pairs_fit(m):
+        for k in layouts:
+            check_close_pair_memory(q[k * m : (k + 1) * m], d_g, method, advice)
+    if m > DIRECT_PAIRS_MAX:
+        return np.concatenate([close_pairs(q[k * m : (k + 1) * m], d_g)[0] + k * m for k in layouts])
+    i, j = _upper_pairs(m)
+    base = (layouts * m)[:, None]
+    i, j = (base + i).ravel(), (base + j).ravel()
+    close = model.row_norm(q[i] - q[j]) < separation_limit(d_g)
+    return np.column_stack([i[close], j[close]])
+
+
+@functools.lru_cache(maxsize=64)
+def _upper_pairs(m: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Every index pair (i < j) of ``m`` items, sorted by (i, j)."""
+    return np.triu_indices(m, 1)
 
 
 @dataclass
