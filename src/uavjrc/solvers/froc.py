@@ -26,7 +26,7 @@ from ..resources import BYTES_PER_PAIR, count_close_pairs
 from ..scenario import Scenario
 from . import register
 from .common import Style, initial_fbs, start_positions
-from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
+from .path import FbsPath, Layouts, PathBaseline, PathOptions, Placement, names, separate
 
 
 class FrocOptions(PathOptions):
@@ -64,29 +64,48 @@ class FROC(PathBaseline):
 
     def unseparated(self, start: np.ndarray, fbs: np.ndarray) -> tuple[FbsPath, np.ndarray, np.ndarray, np.ndarray]:
         """The placement before the C3 repair: paths, path parameters, capped and out-of-range UAVs."""
-        path = FbsPath.towards(start, fbs, self.params)
-        reach = model.radar_range(self.gamma, self.scenario.rcs, self.params)
-        s_exit = path.exit_sphere(self.ground, reach)
+        return self._unseparated(Layouts.of([self], [start], [fbs]))
+
+    def _unseparated(self, rows: Layouts) -> tuple[FbsPath, np.ndarray, np.ndarray, np.ndarray]:
+        path = FbsPath.towards(rows.start, rows.fbs, self.params)
+        reach = model.radar_range(rows.gamma, rows.rcs, self.params)
+        s_exit = path.exit_sphere(rows.ground, reach)
         capped = s_exit > 1.0
         # The start already beyond the radar range (gamma_fixed near 1): stay there; the audit reports C1.
-        out_of_range = model.row_norm(start - self.ground) > reach
+        out_of_range = model.row_norm(rows.start - rows.ground) > reach
         return path, np.where(capped, 1.0, s_exit), capped, out_of_range
 
-    def place(self, start: np.ndarray, fbs: np.ndarray) -> Placement:
+    def place_layouts(self, rows: Layouts) -> list[Placement]:
         """Every UAV where its path leaves the sphere of radius R_m around its target (closed form)."""
-        path, s, capped, out_of_range = self.unseparated(start, fbs)
-        yielded, unseparated = np.zeros(len(s), dtype=bool), []
+        path, s, capped, out_of_range = self._unseparated(rows)
+        yielded, unseparated = np.zeros(len(s), dtype=bool), [[] for _ in range(rows.count)]
         if self.options.separate:
             # Yield towards the start: the radar range keeps holding, only comms is lost.
-            sep = separate(path, s, self.params.d_g_m, forward=False, method=self.name, advice=self.resource_advice)
-            s, yielded, unseparated = sep.s, sep.yielded, sep.unresolved
-        info = {
-            "capped_uavs": _indices(capped),
-            "yielded_uavs": _indices(yielded),
-            "unseparated_uavs": unseparated,
-            "out_of_range_uavs": _indices(out_of_range),
-        }
-        return Placement(s, path.points(s), True, info)
+            sep = separate(
+                path,
+                s,
+                self.params.d_g_m,
+                forward=False,
+                method=self.name,
+                advice=self.resource_advice,
+                layouts=rows.count,
+            )
+            s, yielded, unseparated = sep.s, sep.yielded, rows.group(sep.unresolved)
+        positions = path.points(s)
+        return [
+            Placement(
+                s_k, q_k, True, {"capped_uavs": c, "yielded_uavs": y, "unseparated_uavs": u, "out_of_range_uavs": o}
+            )
+            for s_k, q_k, c, y, u, o in zip(
+                rows.split(s),
+                rows.split(positions),
+                rows.indices(capped),
+                rows.indices(yielded),
+                unseparated,
+                rows.indices(out_of_range),
+                strict=True,
+            )
+        ]
 
     def _notes(self, placement: Placement, unresolved: list[int]) -> str:
         notes = super()._notes(placement, unresolved)
@@ -101,10 +120,6 @@ class FROC(PathBaseline):
                 "(lower gamma_fixed)"
             )
         return notes
-
-
-def _indices(mask: np.ndarray) -> list[int]:
-    return [int(k) for k in np.flatnonzero(mask)]
 
 
 __all__ = ["FROC", "FrocOptions"]

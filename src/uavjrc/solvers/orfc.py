@@ -36,7 +36,7 @@ from ..channel import ChannelModel, FixedProbabilityChannel
 from ..params import Params
 from . import register
 from .common import Style
-from .path import FbsPath, PathBaseline, PathOptions, Placement, names, separate
+from .path import FbsPath, Layouts, PathBaseline, PathOptions, Placement, names, separate
 
 Array = NDArray[np.float64]
 #: Aim this fraction above R_min, so the audit's own arithmetic never finds a moved UAV a rounding error short.
@@ -70,37 +70,67 @@ class ORFC(PathBaseline):
     # crowd is known only as they run, so every C3 repair round counts its pairs before listing them and
     # refuses beyond the limit (see :func:`~uavjrc.solvers.path.separate`).
 
-    def place(self, start: Array, fbs: Array) -> Placement:
-        """Jacobi sweeps of the rate bisection from s = 0 to their fixed point."""
-        p = self.params
-        path = FbsPath.towards(start, fbs, p)
-        unit = model.received_power(self.gamma, 1.0, p)  # received power per unit channel gain [W]
+    def place_layouts(self, rows: Layouts) -> list[Placement]:
+        """Jacobi sweeps of the rate bisection from s = 0 to their fixed point, each layout to its own.
+
+        A layout's sweeps stop when its own path parameters settle; the
+        others sweep on without it (its rows are left out), so each layout
+        gets the sweeps, and the bits, it would get alone.
+        """
+        p, m = self.params, rows.m
+        path = FbsPath.towards(rows.start, rows.fbs, p)
+        unit = model.received_power(rows.gamma, 1.0, p)  # received power per unit channel gain [W]
         psi = math.expm1(p.rate_min_bps * (1.0 + RATE_MARGIN) / p.bandwidth_comm_hz * math.log(2.0))
-        s = np.zeros(len(start))
-        converged, unseparated = False, []
+        s, required = np.zeros(len(unit)), np.zeros(len(unit))
+        unreachable = np.zeros(len(unit), dtype=bool)
+        converged = np.zeros(rows.count, dtype=bool)
+        unseparated: list[list[int]] = [[] for _ in range(rows.count)]
+        going = np.arange(rows.count)  # layouts still sweeping
         for _ in range(self.options.sweeps):  # sweeps of the whole swarm, not a loop over UAVs
-            received = unit * self.channel.gain(path.points(s) - fbs, p)
-            need = psi * (received.sum() - received + p.comm_noise_w)
-            required, unreachable = smallest_rate_point(path, unit, need, p, self.channel)
+            idx = (going[:, None] * m + np.arange(m)).ravel() if len(going) < rows.count else np.arange(len(s))
+            sub, sub_unit, sub_s = path.take(idx), unit[idx], s[idx]
+            received = sub_unit * self.channel.gain(sub.points(sub_s) - sub.fbs, p)
+            # Each layout's total received power, a per-row sum of a C-contiguous (L, M) array (as 1-D sums).
+            total = np.repeat(received.reshape(-1, m).sum(axis=1), m)
+            need = psi * (total - received + p.comm_noise_w)
+            required[idx], unreachable[idx] = smallest_rate_point(sub, sub_unit, need, p, self.channel)
             # The required s only grows from sweep to sweep; max() keeps yields of earlier sweeps monotone too.
-            new_s = np.maximum(required, s)
+            new_s = np.maximum(required[idx], sub_s)
             if self.options.separate:
                 # Yield towards the FBS: the rate keeps holding, only the radar suffers.
-                sep = separate(path, new_s, p.d_g_m, forward=True, method=self.name, advice=self.resource_advice)
-                new_s, unseparated = sep.s, sep.unresolved
-            step = float(np.max(np.abs(new_s - s)))
-            s = new_s
-            if step <= self.options.sweep_tol:
-                converged = True
+                sep = separate(
+                    sub, new_s, p.d_g_m, forward=True, method=self.name, advice=self.resource_advice, layouts=len(going)
+                )
+                new_s = sep.s
+                for k, left in zip(going, Layouts.group_rows(sep.unresolved, len(going), m), strict=True):
+                    unseparated[k] = left
+            step = np.max(np.abs(new_s - sub_s).reshape(-1, m), axis=1)
+            s[idx] = new_s
+            settled = step <= self.options.sweep_tol
+            converged[going[settled]] = True
+            going = going[~settled]
+            if len(going) == 0:
                 break
         yielded = s > required + self.options.sweep_tol
-        info = {
-            "unreachable_uavs": _indices(unreachable),
-            "moved_uavs": _indices((s > 0) & ~yielded & ~unreachable),
-            "yielded_uavs": _indices(yielded),
-            "unseparated_uavs": unseparated,
-        }
-        return Placement(s, path.points(s), converged, info)
+        moved = (s > 0) & ~yielded & ~unreachable
+        return [
+            Placement(
+                s_k,
+                q_k,
+                bool(ok),
+                {"unreachable_uavs": u, "moved_uavs": mv, "yielded_uavs": y, "unseparated_uavs": left},
+            )
+            for s_k, q_k, ok, u, mv, y, left in zip(
+                rows.split(s),
+                rows.split(path.points(s)),
+                converged,
+                rows.indices(unreachable),
+                rows.indices(moved),
+                rows.indices(yielded),
+                unseparated,
+                strict=True,
+            )
+        ]
 
     def _notes(self, placement: Placement, unresolved: list[int]) -> str:
         notes = super()._notes(placement, unresolved)
@@ -154,14 +184,14 @@ def smallest_rate_point(
         # S_TOL past the root: the feasible side, as the bisection's upper bracket end would be.
         entry = np.minimum(_ball_entry(path.take(rows), unit[rows] * gain_at_1m / need[rows]) + S_TOL, 1.0)
         sub = path.take(rows)
-        ok = unit[rows] * channel.gain(sub.points(entry) - fbs, p) >= need[rows]
+        ok = unit[rows] * channel.gain(sub.points(entry) - sub.fbs, p) >= need[rows]
         s[rows[ok]] = entry[ok]
         rows = rows[~ok]
     sub, sub_unit, sub_need = path.take(rows), unit[rows], need[rows]
     lo, hi = np.zeros(len(rows)), np.ones(len(rows))
     while len(rows) and float(np.max(hi - lo)) > S_TOL:  # bisection steps, all UAVs at once
         mid = 0.5 * (lo + hi)
-        ok = sub_unit * channel.gain(sub.points(mid) - fbs, p) >= sub_need
+        ok = sub_unit * channel.gain(sub.points(mid) - sub.fbs, p) >= sub_need
         hi = np.where(ok, mid, hi)
         lo = np.where(ok, lo, mid)
     s[rows] = hi
@@ -175,10 +205,6 @@ def _ball_entry(path: FbsPath, radius_sq: Array) -> Array:
     rise_in, _, level_in, _ = path.ball_interval(centres, np.sqrt(radius_sq))
     entry = np.where(rise_in <= path.knee, rise_in, level_in)
     return np.clip(np.nan_to_num(entry, nan=1.0), 0.0, 1.0)
-
-
-def _indices(mask: NDArray[np.bool_]) -> list[int]:
-    return [int(k) for k in np.flatnonzero(mask)]
 
 
 __all__ = ["ORFC", "OrfcOptions", "smallest_rate_point"]

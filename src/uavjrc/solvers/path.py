@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -373,10 +374,77 @@ class Placement:
     info: dict[str, list[int]]
 
 
+@dataclass(frozen=True)
+class Layouts:
+    """Row data of one or more layouts of M UAVs each, stacked layout after layout (a batch).
+
+    Attributes
+    ----------
+    start : ndarray (L M, 3)
+        Path starts [m].
+    fbs : ndarray (L M, 3)
+        Each row's FBS position [m] (its layout's).
+    gamma, rcs : ndarray (L M,)
+        Power splits and target RCS [m^2].
+    ground : ndarray (L M, 3)
+        Targets on the ground (z = 0) [m].
+    count : int
+        Number of layouts L.
+    """
+
+    start: Array
+    fbs: Array
+    gamma: Array
+    rcs: Array
+    ground: Array
+    count: int
+
+    @classmethod
+    def of(cls, solvers: Sequence[PathBaseline], starts: Sequence[Array], fbs: Sequence[Array]) -> Layouts:
+        """The rows of ``solvers`` (the same M) with paths from ``starts`` towards ``fbs``, one per layout."""
+        m = len(starts[0])
+        return cls(
+            np.concatenate(starts),
+            np.repeat(np.stack(fbs), m, axis=0),
+            np.concatenate([s.gamma for s in solvers]),
+            np.concatenate([s.scenario.rcs for s in solvers]),
+            np.concatenate([s.ground for s in solvers]),
+            len(solvers),
+        )
+
+    @property
+    def m(self) -> int:
+        """UAVs per layout."""
+        return len(self.start) // self.count
+
+    def split(self, values: NDArray[Any]) -> list[NDArray[Any]]:
+        """Per-row ``values`` (L M, ...) as one array per layout."""
+        return list(values.reshape(self.count, self.m, *values.shape[1:]))
+
+    def indices(self, mask: NDArray[np.bool_]) -> list[list[int]]:
+        """Per-row ``mask`` as each layout's list of its UAV indices where it holds."""
+        return self.group(np.flatnonzero(mask))
+
+    def group(self, rows: Sequence[int] | NDArray[np.intp]) -> list[list[int]]:
+        """Increasing row indices as each layout's list of its UAV indices."""
+        return self.group_rows(rows, self.count, self.m)
+
+    @staticmethod
+    def group_rows(rows: Sequence[int] | NDArray[np.intp], count: int, m: int) -> list[list[int]]:
+        """Increasing row indices of ``count`` layouts of ``m`` rows as each layout's list of its UAV indices."""
+        out: list[list[int]] = [[] for _ in range(count)]
+        if len(rows):
+            rows = np.asarray(rows, dtype=np.intp)
+            for layout, local in zip((rows // m).tolist(), (rows % m).tolist(), strict=True):
+                out[layout].append(local)
+        return out
+
+
 class PathBaseline(IterativeSolver):
     """Driver shared by FROC and ORFC: alternate UAV placement on the paths and P2.
 
-    Subclasses set ``name`` and ``Options`` and implement :meth:`place`.
+    Subclasses set ``name`` and ``Options`` and implement :meth:`place_layouts`
+    (any number of layouts at once, see :class:`Layouts`; :meth:`run_batch` uses it).
     The loop (:meth:`setup`, then :meth:`next` while :meth:`has_next`):
     start layout, FBS by eq. (15), a first placement; then repeatedly
     update the FBS by P2 and place every UAV on its path to the new FBS,
@@ -404,13 +472,53 @@ class PathBaseline(IterativeSolver):
         self.gamma = np.full(m, options.gamma_fixed)
         self.ground = np.column_stack([scenario.targets, np.zeros(m)])
 
-    def place(self, start: Array, fbs: Array) -> Placement:  # pragma: no cover - abstract
-        """Put every UAV on its path towards ``fbs``."""
+    def place_layouts(self, rows: Layouts) -> list[Placement]:  # pragma: no cover - abstract
+        """Put every UAV of every layout on its path towards its layout's FBS, one placement per layout.
+
+        Each layout's placement must be bit for bit what it would be alone
+        (the rows are processed row-wise, with per-layout reductions).
+        """
         raise NotImplementedError
+
+    def place(self, start: Array, fbs: Array) -> Placement:
+        """Put every UAV on its path from ``start`` towards ``fbs``."""
+        return self.place_layouts(Layouts.of([self], [start], [fbs]))[0]
+
+    @classmethod
+    def run_batch(cls, scenarios: Sequence[Scenario], options: PathOptions, channel: ChannelModel) -> list[SolveResult]:
+        """The answers of :meth:`run` for layouts of the same size and parameters, placed together.
+
+        The lifecycle of every layout is the one of :meth:`run` (no
+        callback); the placements of all layouts still alternating are one
+        vectorised :meth:`place_layouts` per iteration, the FBS updates one
+        per layout. Bit for bit the answers of ``solve`` (``tests/test_batch.py``).
+        """
+        solvers = [cls(scenario, options, channel) for scenario in scenarios]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # as run() does
+            for solver in solvers:
+                solver._begin()
+            _place_together(solvers)
+            for solver in solvers:
+                solver.damping = FbsDamping()
+            going = [solver for solver in solvers if solver.has_next()]
+            while going:
+                for solver in going:
+                    solver._move_fbs()
+                _place_together(going)
+                for solver in going:
+                    solver._settle()
+                going = [solver for solver in going if solver.has_next()]
+            return [solver.result() for solver in solvers]
 
     # --- the lifecycle: alternate placement and P2 to a fixed point ---------------------
     def setup(self) -> None:
         """Start layout, FBS by eq. (15) (or the ``warm_start``'s FBS) and a first placement."""
+        self._begin()
+        self.placement = self.place(self.start, self.fbs)
+        self.damping = FbsDamping()
+
+    def _begin(self) -> None:
+        """Everything of :meth:`setup` before the first placement."""
         self._started = time.perf_counter()
         p = self.params
         self.start, self.unresolved = start_positions(self.scenario.targets, p)
@@ -420,23 +528,29 @@ class PathBaseline(IterativeSolver):
             self.fbs = initial_fbs(self.scenario.targets, self.start[:, 2], p)
         self._record(self.start, self.fbs)
         self.iterations, self.fixed_point = 0, False
-        self.placement = self.place(self.start, self.fbs)
-        self.damping = FbsDamping()
 
     def has_next(self) -> bool:
         return not self.fixed_point and self.iterations < self.options.max_iter
 
     def next(self) -> None:
         """One alternation: the FBS update (P2), then every UAV placed for the new FBS."""
-        new_fbs = self.damping.step(self.fbs, self._update_fbs(self.fbs, self.placement.positions))
-        moved = float(np.linalg.norm(new_fbs - self.fbs))
-        self.fbs = new_fbs
+        self._move_fbs()
         # Placement always follows the FBS update, so the answer has the UAVs exactly where the
         # rule wants them for the final FBS (and the FBS margin holds by construction).
         self.placement = self.place(self.start, self.fbs)
+        self._settle()
+
+    def _move_fbs(self) -> None:
+        """The FBS update of :meth:`next` (P2, damped)."""
+        new_fbs = self.damping.step(self.fbs, self._update_fbs(self.fbs, self.placement.positions))
+        self._moved = float(np.linalg.norm(new_fbs - self.fbs))
+        self.fbs = new_fbs
+
+    def _settle(self) -> None:
+        """The end of :meth:`next`, after the placement: count, record, test for the fixed point."""
         self.iterations += 1
         self._record(self.placement.positions, self.fbs)
-        self.fixed_point = moved < self.options.fbs_move_tol_m and self.placement.converged
+        self.fixed_point = self._moved < self.options.fbs_move_tol_m and self.placement.converged
 
     def iterate(self) -> Iterate:
         eta, rate, n_ok = self._last
@@ -541,10 +655,27 @@ class PathBaseline(IterativeSolver):
         return "; change gamma_fixed, p_total_w or rate_min_bps, or spread the targets"
 
 
+def _place_together(solvers: Sequence[PathBaseline]) -> None:
+    """Set every solver's ``placement`` for its current FBS, all layouts in one vectorised placement."""
+    rows = Layouts.of(solvers, [s.start for s in solvers], [s.fbs for s in solvers])
+    for solver, placement in zip(solvers, solvers[0].place_layouts(rows), strict=True):
+        solver.placement = placement
+
+
 def names(indices: list[int], most: int = 10) -> str:
     """UAV indices as short text: ``'1, 4, 7'`` (``'and N more'`` past ``most``)."""
     shown = ", ".join(str(k) for k in indices[:most])
     return shown + (f" and {len(indices) - most} more" if len(indices) > most else "")
 
 
-__all__ = ["FbsDamping", "FbsPath", "PathBaseline", "PathOptions", "Placement", "Separation", "names", "separate"]
+__all__ = [
+    "FbsDamping",
+    "FbsPath",
+    "Layouts",
+    "PathBaseline",
+    "PathOptions",
+    "Placement",
+    "Separation",
+    "names",
+    "separate",
+]
