@@ -26,6 +26,7 @@ R_min exactly are ``info["moved_uavs"]``.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,7 +37,7 @@ from ..channel import ChannelModel, FixedProbabilityChannel
 from ..params import Params
 from . import register
 from .common import Style
-from .path import FbsPath, Layouts, PathBaseline, PathOptions, Placement, names, separate
+from .path import Ball, FbsPath, Layouts, PathBaseline, PathOptions, Placement, names, separate
 
 Array = NDArray[np.float64]
 #: Aim this fraction above R_min, so the audit's own arithmetic never finds a moved UAV a rounding error short.
@@ -85,21 +86,31 @@ class ORFC(PathBaseline):
         unreachable = np.zeros(len(unit), dtype=bool)
         converged = np.zeros(rows.count, dtype=bool)
         unseparated: list[list[int]] = [[] for _ in range(rows.count)]
+        rates = RatePath.of(path, unit, p, self.channel)
         going = np.arange(rows.count)  # layouts still sweeping
         for _ in range(self.options.sweeps):  # sweeps of the whole swarm, not a loop over UAVs
-            idx = (going[:, None] * m + np.arange(m)).ravel() if len(going) < rows.count else np.arange(len(s))
-            sub, sub_unit, sub_s = path.take(idx), unit[idx], s[idx]
-            received = sub_unit * self.channel.gain(sub.points(sub_s) - sub.fbs, p)
+            if len(going) < rows.count:
+                idx = (going[:, None] * m + np.arange(m)).ravel()
+                sub, sub_s = rates.take(idx), s[idx]
+            else:  # all layouts still sweep (always so for one layout)
+                idx, sub, sub_s = slice(None), rates, s
+            received = sub.received(sub_s)
             # Each layout's total received power, a per-row sum of a C-contiguous (L, M) array (as 1-D sums).
             total = np.repeat(received.reshape(-1, m).sum(axis=1), m)
             need = psi * (total - received + p.comm_noise_w)
-            required[idx], unreachable[idx] = smallest_rate_point(sub, sub_unit, need, p, self.channel)
+            required[idx], unreachable[idx] = sub.smallest(need)
             # The required s only grows from sweep to sweep; max() keeps yields of earlier sweeps monotone too.
             new_s = np.maximum(required[idx], sub_s)
             if self.options.separate:
                 # Yield towards the FBS: the rate keeps holding, only the radar suffers.
                 sep = separate(
-                    sub, new_s, p.d_g_m, forward=True, method=self.name, advice=self.resource_advice, layouts=len(going)
+                    sub.path,
+                    new_s,
+                    p.d_g_m,
+                    forward=True,
+                    method=self.name,
+                    advice=self.resource_advice,
+                    layouts=len(going),
                 )
                 new_s = sep.s
                 for k, left in zip(going, Layouts.group_rows(sep.unresolved, len(going), m), strict=True):
@@ -152,7 +163,8 @@ def smallest_rate_point(
     Vectorised bisection on s in [0, 1] (the received power grows along the
     path); returns the upper, feasible end of each bracket. UAVs that meet
     ``need`` at the start get 0; those that miss it at the path end get 1 and
-    are flagged unreachable.
+    are flagged unreachable. (:class:`RatePath` keeps what does not change
+    from sweep to sweep.)
 
     Parameters
     ----------
@@ -171,40 +183,93 @@ def smallest_rate_point(
         Path parameters.
     unreachable : ndarray of bool (M,)
     """
-    fbs, p = path.fbs, params
-    m = len(need)
-    ok_start = unit * channel.gain(path.points(np.zeros(m)) - fbs, p) >= need
-    ok_end = unit * channel.gain(path.points(np.ones(m)) - fbs, p) >= need
-    rows = np.flatnonzero(~ok_start & ok_end)
-    s = np.where(ok_start, 0.0, 1.0)
-    if isinstance(channel, FixedProbabilityChannel) and len(rows):
-        # h = c / |q - L|^2: the rate point is where the path enters the ball of radius
-        # sqrt(unit c / need) around the FBS (closed form); rows a rounding error short are bisected.
-        gain_at_1m = channel.gain(np.eye(1, 3), p)[0]  # c [m^2 * 1/m^2]
-        # S_TOL past the root: the feasible side, as the bisection's upper bracket end would be.
-        entry = np.minimum(_ball_entry(path.take(rows), unit[rows] * gain_at_1m / need[rows]) + S_TOL, 1.0)
-        sub = path.take(rows)
-        ok = unit[rows] * channel.gain(sub.points(entry) - sub.fbs, p) >= need[rows]
-        s[rows[ok]] = entry[ok]
-        rows = rows[~ok]
-    sub, sub_unit, sub_need = path.take(rows), unit[rows], need[rows]
-    lo, hi = np.zeros(len(rows)), np.ones(len(rows))
-    while len(rows) and float(np.max(hi - lo)) > S_TOL:  # bisection steps, all UAVs at once
-        mid = 0.5 * (lo + hi)
-        ok = sub_unit * channel.gain(sub.points(mid) - sub.fbs, p) >= sub_need
-        hi = np.where(ok, mid, hi)
-        lo = np.where(ok, lo, mid)
-    s[rows] = hi
-    return s, ~ok_start & ~ok_end
+    return RatePath.of(path, unit, params, channel).smallest(need)
 
 
-def _ball_entry(path: FbsPath, radius_sq: Array) -> Array:
-    """Path parameter where each path (its start outside, its end inside) enters the ball of
-    squared radius ``radius_sq`` [m^2] around the FBS; the distance to the FBS falls monotonically."""
-    centres = np.broadcast_to(path.fbs, path.start.shape)
-    rise_in, _, level_in, _ = path.ball_interval(centres, np.sqrt(radius_sq))
-    entry = np.where(rise_in <= path.knee, rise_in, level_in)
-    return np.clip(np.nan_to_num(entry, nan=1.0), 0.0, 1.0)
+@dataclass(frozen=True)
+class RatePath:
+    """The paths of :func:`smallest_rate_point` with what stays fixed while the FBS does.
+
+    Attributes
+    ----------
+    path : FbsPath
+    unit : ndarray (M,)
+        Received power per unit channel gain [W].
+    at_start, at_end : ndarray (M,)
+        Received power at the path start and end [W].
+    ball : Ball or None
+        The paths' distance to the FBS (:meth:`FbsPath.ball`), for the closed
+        form of the paper's channel; ``None`` under any other channel (bisection only).
+    params : Params
+    channel : ChannelModel
+    """
+
+    path: FbsPath
+    unit: Array
+    at_start: Array
+    at_end: Array
+    ball: Ball | None
+    params: Params
+    channel: ChannelModel
+
+    @classmethod
+    def of(cls, path: FbsPath, unit: Array, params: Params, channel: ChannelModel) -> RatePath:
+        m = len(unit)
+        at_start = unit * channel.gain(path.points(np.zeros(m)) - path.fbs, params)
+        at_end = unit * channel.gain(path.points(np.ones(m)) - path.fbs, params)
+        closed = isinstance(channel, FixedProbabilityChannel)
+        ball = path.ball(np.broadcast_to(path.fbs, path.start.shape)) if closed else None
+        return cls(path, unit, at_start, at_end, ball, params, channel)
+
+    def take(self, rows: NDArray[np.intp]) -> RatePath:
+        """The paths ``rows`` only."""
+        ball = None if self.ball is None else self.ball.take(rows)
+        return RatePath(
+            self.path.take(rows),
+            self.unit[rows],
+            self.at_start[rows],
+            self.at_end[rows],
+            ball,
+            self.params,
+            self.channel,
+        )
+
+    def received(self, s: Array) -> Array:
+        """Received power [W] at path parameters ``s``."""
+        return self.unit * self.channel.gain(self.path.points(s) - self.path.fbs, self.params)
+
+    def smallest(self, need: Array) -> tuple[Array, NDArray[np.bool_]]:
+        """:func:`smallest_rate_point` for ``need`` (M,) [W]."""
+        ok_start, ok_end = self.at_start >= need, self.at_end >= need
+        rows = np.flatnonzero(~ok_start & ok_end)
+        s = np.where(ok_start, 0.0, 1.0)
+        if self.ball is not None and len(rows):
+            # h = c / |q - L|^2: the rate point is where the path enters the ball of radius
+            # sqrt(unit c / need) around the FBS (closed form); rows a rounding error short are bisected.
+            gain_at_1m = self.channel.gain(np.eye(1, 3), self.params)[0]  # c [m^2 * 1/m^2]
+            sub = self.take(rows)
+            # S_TOL past the root: the feasible side, as the bisection's upper bracket end would be.
+            entry = np.minimum(sub._ball_entry(sub.unit * gain_at_1m / need[rows]) + S_TOL, 1.0)
+            ok = sub.received(entry) >= need[rows]
+            s[rows[ok]] = entry[ok]
+            rows = rows[~ok]
+        sub, sub_need = self.take(rows), need[rows]
+        lo, hi = np.zeros(len(rows)), np.ones(len(rows))
+        while len(rows) and float(np.max(hi - lo)) > S_TOL:  # bisection steps, all UAVs at once
+            mid = 0.5 * (lo + hi)
+            ok = sub.received(mid) >= sub_need
+            hi = np.where(ok, mid, hi)
+            lo = np.where(ok, lo, mid)
+        s[rows] = hi
+        return s, ~ok_start & ~ok_end
+
+    def _ball_entry(self, radius_sq: Array) -> Array:
+        """Path parameter where each path (its start outside, its end inside) enters the ball of
+        squared radius ``radius_sq`` [m^2] around the FBS; the distance to the FBS falls monotonically."""
+        assert self.ball is not None
+        rise_in, _, level_in, _ = self.path.interval(self.ball, np.sqrt(radius_sq))
+        entry = np.where(rise_in <= self.path.knee, rise_in, level_in)
+        return np.clip(np.nan_to_num(entry, nan=1.0), 0.0, 1.0)
 
 
-__all__ = ["ORFC", "OrfcOptions", "smallest_rate_point"]
+__all__ = ["ORFC", "OrfcOptions", "RatePath", "smallest_rate_point"]

@@ -139,8 +139,19 @@ class FbsPath:
         of the level segment's line (``nan`` where a line misses the ball),
         not clipped to the segments: ``(rise_in, rise_out, level_in, level_out)``.
         """
-        rise_in, rise_out = _roots(self.start - centres, self.direction, radius)
-        level_in, level_out = _roots(self.level_start - centres, self.level_direction, radius)
+        return self.interval(self.ball(centres), radius)
+
+    def ball(self, centres: Array) -> Ball:
+        """The coefficients of both segments' distance to ``centres`` (M, 3) [m], for :meth:`interval`."""
+        return Ball(
+            _coefficients(self.start - centres, self.direction),
+            _coefficients(self.level_start - centres, self.level_direction),
+        )
+
+    def interval(self, ball: Ball, radius: float | Array) -> tuple[Array, Array, Array, Array]:
+        """:meth:`ball_interval` from the coefficients ``ball`` of :meth:`ball` (reused while the centres stay)."""
+        rise_in, rise_out = _quadratic_roots(*ball.rise, radius)
+        level_in, level_out = _quadratic_roots(*ball.level, radius)
         return rise_in, rise_out, self.knee + level_in, self.knee + level_out
 
     def back_off(self, s: Array, centres: Array, radius: float) -> Array:
@@ -163,15 +174,43 @@ def _capped(q: Array, cap: Array) -> Array:
     return q
 
 
+Coefficients = tuple[Array, Array, Array]
+
+
+@dataclass(frozen=True)
+class Ball:
+    """Per-row coefficients ``(a, b, |offset|^2)`` of ``|offset + s direction|^2 = a s^2 + b s + |offset|^2``
+    along the rising and the level segment of each path, for fixed centres (see :meth:`FbsPath.ball`)."""
+
+    rise: Coefficients
+    level: Coefficients
+
+    def take(self, rows: NDArray[np.intp]) -> Ball:
+        """The coefficients of the rows ``rows`` only."""
+        return Ball(tuple(c[rows] for c in self.rise), tuple(c[rows] for c in self.level))  # type: ignore[arg-type]
+
+
+def _coefficients(offset: Array, direction: Array) -> Coefficients:
+    """``(|direction|^2, 2 offset . direction, |offset|^2)`` per row."""
+    return (
+        np.einsum("ij,ij->i", direction, direction),
+        2.0 * np.einsum("ij,ij->i", offset, direction),
+        np.einsum("ij,ij->i", offset, offset),
+    )
+
+
 def _roots(offset: Array, direction: Array, radius: float | Array) -> tuple[Array, Array]:
     """Both roots (smaller, larger) of |offset + s direction|^2 = radius^2, per row.
 
     ``(-inf, inf)`` where the direction is zero and the point is inside,
     ``nan`` where there is no real root.
     """
-    a = np.einsum("ij,ij->i", direction, direction)
-    b = 2.0 * np.einsum("ij,ij->i", offset, direction)
-    c = np.einsum("ij,ij->i", offset, offset) - np.asarray(radius) ** 2
+    return _quadratic_roots(*_coefficients(offset, direction), radius)
+
+
+def _quadratic_roots(a: Array, b: Array, offset_sq: Array, radius: float | Array) -> tuple[Array, Array]:
+    """:func:`_roots` from the coefficients of :func:`_coefficients`."""
+    c = offset_sq - np.asarray(radius) ** 2
     disc = b * b - 4.0 * a * c
     with np.errstate(divide="ignore", invalid="ignore"):
         sq = np.sqrt(disc)
@@ -180,10 +219,13 @@ def _roots(offset: Array, direction: Array, radius: float | Array) -> tuple[Arra
         r1, r2 = q / a, c / q
         lo, hi = np.fmin(r1, r2), np.fmax(r1, r2)
     still = a <= 0
-    lo = np.where(still, np.where(c <= 0, -np.inf, np.nan), lo)
-    hi = np.where(still, np.where(c <= 0, np.inf, np.nan), hi)
+    if still.any():  # a path of no length (its start below the FBS)
+        lo = np.where(still, np.where(c <= 0, -np.inf, np.nan), lo)
+        hi = np.where(still, np.where(c <= 0, np.inf, np.nan), hi)
     miss = disc < 0
-    return np.where(miss, np.nan, lo), np.where(miss, np.nan, hi)
+    if miss.any():
+        lo, hi = np.where(miss, np.nan, lo), np.where(miss, np.nan, hi)
+    return lo, hi
 
 
 @dataclass(frozen=True)
@@ -251,9 +293,12 @@ def separate(
     yielded = np.zeros(len(s), dtype=bool)
     unresolved: list[NDArray[np.intp]] = []
     todo = np.arange(layouts)  # layouts whose rounds go on
+    counted = not all_pairs_fit(m)  # count each round's pairs before listing them (only for large swarms)
     for _ in range(max_rounds or 4 * m + 10):  # rounds of pairwise settling, each over all pairs at once
         q = path.points(s)
-        pairs = _layout_pairs(q, m, todo, d_g, method, advice)
+        pairs = _layout_pairs(q, m, todo, d_g, counted, method, advice)
+        if len(pairs) == 0:
+            break
         room = s < 1.0 if forward else s > 0.0
         low, high = pairs[:, 0], pairs[:, 1]
         mover = np.where(room[high], high, low)
@@ -280,24 +325,25 @@ def separate(
             np.minimum.at(s, mover, target)
         yielded[mover] = True
     else:
-        unresolved.append(_layout_pairs(path.points(s), m, todo, d_g, method, advice))
+        unresolved.append(_layout_pairs(path.points(s), m, todo, d_g, counted, method, advice))
     left = np.unique(np.concatenate(unresolved)) if unresolved else np.empty(0, dtype=np.intp)
     return Separation(s, yielded, left.tolist())
 
 
 def _layout_pairs(
-    q: Array, m: int, layouts: NDArray[np.intp], d_g: float, method: str, advice: str
+    q: Array, m: int, layouts: NDArray[np.intp], d_g: float, counted: bool, method: str, advice: str
 ) -> NDArray[np.intp]:
     """Row pairs (i < j) closer than ``d_g`` [m] (C3) within each of ``layouts`` (blocks of ``m`` rows of ``q``).
 
-    Each layout's memory need is checked before its pairs are listed. Up to
+    With ``counted``, each layout's memory need is checked before its pairs
+    are listed (:func:`~uavjrc.resources.check_close_pair_memory`). Up to
     :data:`DIRECT_PAIRS_MAX` UAVs every pair is compared at once (the same
     pairs as :func:`~uavjrc.system.close_pairs`: the distances of its filter
     below :func:`~uavjrc.system.separation_limit`); beyond, one k-d tree per layout.
     """
     if len(layouts) == 0:
         return np.empty((0, 2), dtype=np.intp)
-    if not all_pairs_fit(m):
+    if counted:
         for k in layouts:
             check_close_pair_memory(q[k * m : (k + 1) * m], d_g, method, advice)
     if m > DIRECT_PAIRS_MAX:
