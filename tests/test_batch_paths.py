@@ -124,7 +124,7 @@ def test_direct_pair_search_finds_the_k_d_tree_pairs() -> None:
         q = rng.uniform(0, 150, (3 * m, 3))
         if trial % 2:  # a grid: duplicates and pairs exactly d_g apart
             q = np.round(q / 20.0) * 20.0
-        found = _layout_pairs(q, m, np.array([0, 2]), 20.0, False, "test", "")
+        found = np.column_stack(_layout_pairs(q, m, np.array([0, 2]), 20.0, False, "test", ""))
         expected = np.concatenate([close_pairs(q[k * m : (k + 1) * m], 20.0)[0] + k * m for k in (0, 2)])
         np.testing.assert_array_equal(found, expected.reshape(-1, 2))
 

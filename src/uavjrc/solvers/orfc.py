@@ -246,13 +246,15 @@ class RatePath:
         if self.ball is not None and len(rows):
             # h = c / |q - L|^2: the rate point is where the path enters the ball of radius
             # sqrt(unit c / need) around the FBS (closed form); rows a rounding error short are bisected.
+            # Computed for every row (row-wise, so the same bits) and kept where it applies.
             gain_at_1m = self.channel.gain(np.eye(1, 3), self.params)[0]  # c [m^2 * 1/m^2]
-            sub = self.take(rows)
             # S_TOL past the root: the feasible side, as the bisection's upper bracket end would be.
-            entry = np.minimum(sub._ball_entry(sub.unit * gain_at_1m / need[rows]) + S_TOL, 1.0)
-            ok = sub.received(entry) >= need[rows]
-            s[rows[ok]] = entry[ok]
+            entry = np.minimum(self._ball_entry(self.unit * gain_at_1m / need) + S_TOL, 1.0)
+            ok = (self.received(entry) >= need)[rows]
+            s[rows[ok]] = entry[rows[ok]]
             rows = rows[~ok]
+            if len(rows) == 0:
+                return s, ~ok_start & ~ok_end
         sub, sub_need = self.take(rows), need[rows]
         lo, hi = np.zeros(len(rows)), np.ones(len(rows))
         while len(rows) and float(np.max(hi - lo)) > S_TOL:  # bisection steps, all UAVs at once

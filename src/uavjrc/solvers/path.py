@@ -68,21 +68,20 @@ class FbsPath:
         never descends).
     knee : ndarray (M,)
         Path parameter where the rising segment reaches the cap, in [0, 1].
-    direction : ndarray (M, 3)
-        d q / d s on the rising segment [m]: the full offset to the FBS.
-    level_start : ndarray (M, 3)
-        The knee point q(knee) [m], where the level segment starts.
-    level_direction : ndarray (M, 3)
-        d q / d s on the level segment [m] (the direction without its height).
+    segment_start : ndarray (2, M, 3)
+        Where each path's rising and level segment starts [m]: the path
+        start and the knee point q(knee).
+    segment_direction : ndarray (2, M, 3)
+        d q / d s on the rising segment (the full offset to the FBS) and on
+        the level one (the same without its height) [m].
     """
 
     start: Array
     fbs: Array
     cap: Array
     knee: Array
-    direction: Array
-    level_start: Array
-    level_direction: Array
+    segment_start: Array
+    segment_direction: Array
 
     @classmethod
     def towards(cls, start: Array, fbs: Array, params: Params) -> FbsPath:
@@ -94,11 +93,13 @@ class FbsPath:
         rise = fbs_z - z0
         with np.errstate(divide="ignore", invalid="ignore"):
             knee = np.where(rise > 0, np.clip((cap - z0) / rise, 0.0, 1.0), 1.0)
-        direction = fbs - start if fbs.ndim == 2 else fbs[None, :] - start
-        level_start = _capped(start + knee[:, None] * direction, cap)
-        level_direction = direction.copy()
-        level_direction[:, 2] = 0.0
-        return cls(start, fbs, cap, knee, direction, level_start, level_direction)
+        segment_direction = np.empty((2, *start.shape))
+        direction = segment_direction[0]
+        np.subtract(fbs, start, out=direction)
+        segment_direction[1] = direction
+        segment_direction[1, :, 2] = 0.0
+        segment_start = np.stack([start, _capped(start + knee[:, None] * direction, cap)])
+        return cls(start, fbs, cap, knee, segment_start, segment_direction)
 
     def take(self, rows: NDArray[np.intp]) -> FbsPath:
         """The paths of the UAVs ``rows`` only."""
@@ -108,10 +109,14 @@ class FbsPath:
             fbs,
             self.cap[rows],
             self.knee[rows],
-            self.direction[rows],
-            self.level_start[rows],
-            self.level_direction[rows],
+            self.segment_start[:, rows],
+            self.segment_direction[:, rows],
         )
+
+    @property
+    def direction(self) -> Array:
+        """d q / d s on the rising segment, (M, 3) [m]: the full offset to the FBS."""
+        return self.segment_direction[0]
 
     def points(self, s: Array) -> Array:
         """Positions q_m(s_m) (M, 3) [m] for path parameters ``s`` (M,) in [0, 1]."""
@@ -143,16 +148,12 @@ class FbsPath:
 
     def ball(self, centres: Array) -> Ball:
         """The coefficients of both segments' distance to ``centres`` (M, 3) [m], for :meth:`interval`."""
-        return Ball(
-            _coefficients(self.start - centres, self.direction),
-            _coefficients(self.level_start - centres, self.level_direction),
-        )
+        return Ball(*_coefficients(self.segment_start - centres, self.segment_direction))
 
     def interval(self, ball: Ball, radius: float | Array) -> tuple[Array, Array, Array, Array]:
         """:meth:`ball_interval` from the coefficients ``ball`` of :meth:`ball` (reused while the centres stay)."""
-        rise_in, rise_out = _quadratic_roots(*ball.rise, radius)
-        level_in, level_out = _quadratic_roots(*ball.level, radius)
-        return rise_in, rise_out, self.knee + level_in, self.knee + level_out
+        lo, hi = _quadratic_roots(ball.a, ball.b, ball.offset_sq, radius)  # rising and level segment at once
+        return lo[0], hi[0], self.knee + lo[1], self.knee + hi[1]
 
     def back_off(self, s: Array, centres: Array, radius: float) -> Array:
         """Largest s' <= s (>= 0) where each path is outside the ball around ``centres``; s inside it."""
@@ -174,42 +175,35 @@ def _capped(q: Array, cap: Array) -> Array:
     return q
 
 
-Coefficients = tuple[Array, Array, Array]
-
-
 @dataclass(frozen=True)
 class Ball:
-    """Per-row coefficients ``(a, b, |offset|^2)`` of ``|offset + s direction|^2 = a s^2 + b s + |offset|^2``
-    along the rising and the level segment of each path, for fixed centres (see :meth:`FbsPath.ball`)."""
+    """Coefficients of ``|offset + s direction|^2 = a s^2 + b s + offset_sq`` per segment and row, (2, M) each:
+    the distance of each path's rising (row 0) and level (row 1) segment to fixed centres (:meth:`FbsPath.ball`)."""
 
-    rise: Coefficients
-    level: Coefficients
+    a: Array
+    b: Array
+    offset_sq: Array
 
     def take(self, rows: NDArray[np.intp]) -> Ball:
         """The coefficients of the rows ``rows`` only."""
-        return Ball(tuple(c[rows] for c in self.rise), tuple(c[rows] for c in self.level))  # type: ignore[arg-type]
+        return Ball(self.a[:, rows], self.b[:, rows], self.offset_sq[:, rows])
 
 
-def _coefficients(offset: Array, direction: Array) -> Coefficients:
-    """``(|direction|^2, 2 offset . direction, |offset|^2)`` per row."""
+def _coefficients(offset: Array, direction: Array) -> tuple[Array, Array, Array]:
+    """``(|direction|^2, 2 offset . direction, |offset|^2)`` over the last axis."""
     return (
-        np.einsum("ij,ij->i", direction, direction),
-        2.0 * np.einsum("ij,ij->i", offset, direction),
-        np.einsum("ij,ij->i", offset, offset),
+        np.einsum("...j,...j->...", direction, direction),
+        2.0 * np.einsum("...j,...j->...", offset, direction),
+        np.einsum("...j,...j->...", offset, offset),
     )
 
 
-def _roots(offset: Array, direction: Array, radius: float | Array) -> tuple[Array, Array]:
-    """Both roots (smaller, larger) of |offset + s direction|^2 = radius^2, per row.
-
-    ``(-inf, inf)`` where the direction is zero and the point is inside,
-    ``nan`` where there is no real root.
-    """
-    return _quadratic_roots(*_coefficients(offset, direction), radius)
-
-
 def _quadratic_roots(a: Array, b: Array, offset_sq: Array, radius: float | Array) -> tuple[Array, Array]:
-    """:func:`_roots` from the coefficients of :func:`_coefficients`."""
+    """Both roots (smaller, larger) of ``a s^2 + b s + offset_sq = radius^2``, elementwise.
+
+    ``(-inf, inf)`` where ``a = 0`` (a path of no length) and the point is
+    inside, ``nan`` where there is no real root.
+    """
     c = offset_sq - np.asarray(radius) ** 2
     disc = b * b - 4.0 * a * c
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -296,11 +290,10 @@ def separate(
     counted = not all_pairs_fit(m)  # count each round's pairs before listing them (only for large swarms)
     for _ in range(max_rounds or 4 * m + 10):  # rounds of pairwise settling, each over all pairs at once
         q = path.points(s)
-        pairs = _layout_pairs(q, m, todo, d_g, counted, method, advice)
-        if len(pairs) == 0:
+        low, high = _layout_pairs(q, m, todo, d_g, counted, method, advice)
+        if len(low) == 0:
             break
         room = s < 1.0 if forward else s > 0.0
-        low, high = pairs[:, 0], pairs[:, 1]
         mover = np.where(room[high], high, low)
         other = np.where(room[high], low, high)
         able = room[mover]
@@ -311,7 +304,8 @@ def separate(
         can_move[low[able] // m] = True
         stuck = has_pair & ~can_move
         if stuck.any():
-            unresolved.append(pairs[stuck[low // m]])
+            in_stuck = stuck[low // m]
+            unresolved += [low[in_stuck], high[in_stuck]]
         todo = np.flatnonzero(can_move)
         if len(todo) == 0:
             break
@@ -325,15 +319,15 @@ def separate(
             np.minimum.at(s, mover, target)
         yielded[mover] = True
     else:
-        unresolved.append(_layout_pairs(path.points(s), m, todo, d_g, counted, method, advice))
+        unresolved += _layout_pairs(path.points(s), m, todo, d_g, counted, method, advice)
     left = np.unique(np.concatenate(unresolved)) if unresolved else np.empty(0, dtype=np.intp)
     return Separation(s, yielded, left.tolist())
 
 
 def _layout_pairs(
     q: Array, m: int, layouts: NDArray[np.intp], d_g: float, counted: bool, method: str, advice: str
-) -> NDArray[np.intp]:
-    """Row pairs (i < j) closer than ``d_g`` [m] (C3) within each of ``layouts`` (blocks of ``m`` rows of ``q``).
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Row pairs (i, j), i < j, closer than ``d_g`` [m] (C3) within each of ``layouts`` (blocks of ``m`` rows of ``q``).
 
     With ``counted``, each layout's memory need is checked before its pairs
     are listed (:func:`~uavjrc.resources.check_close_pair_memory`). Up to
@@ -342,17 +336,19 @@ def _layout_pairs(
     below :func:`~uavjrc.system.separation_limit`); beyond, one k-d tree per layout.
     """
     if len(layouts) == 0:
-        return np.empty((0, 2), dtype=np.intp)
+        return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp)
     if counted:
         for k in layouts:
             check_close_pair_memory(q[k * m : (k + 1) * m], d_g, method, advice)
     if m > DIRECT_PAIRS_MAX:
-        return np.concatenate([close_pairs(q[k * m : (k + 1) * m], d_g)[0] + k * m for k in layouts])
+        pairs = np.concatenate([close_pairs(q[k * m : (k + 1) * m], d_g)[0] + k * m for k in layouts])
+        return pairs[:, 0], pairs[:, 1]
     i, j = _upper_pairs(m)
-    base = (layouts * m)[:, None]
-    i, j = (base + i).ravel(), (base + j).ravel()
+    if len(layouts) > 1 or layouts[0] != 0:
+        base = (layouts * m)[:, None]
+        i, j = (base + i).ravel(), (base + j).ravel()
     close = model.row_norm(q[i] - q[j]) < separation_limit(d_g)
-    return np.column_stack([i[close], j[close]])
+    return i[close], j[close]
 
 
 @functools.lru_cache(maxsize=64)
