@@ -200,6 +200,8 @@ class RatePath:
     ball : Ball or None
         The paths' distance to the FBS (:meth:`FbsPath.ball`), for the closed
         form of the paper's channel; ``None`` under any other channel (bisection only).
+    gain_at_1m : float
+        The paper's channel gain at 1 m, c in h = c / d^2 (nan under any other channel).
     params : Params
     channel : ChannelModel
     """
@@ -209,6 +211,7 @@ class RatePath:
     at_start: Array
     at_end: Array
     ball: Ball | None
+    gain_at_1m: float
     params: Params
     channel: ChannelModel
 
@@ -219,7 +222,8 @@ class RatePath:
         at_end = unit * channel.gain(path.points(np.ones(m)) - path.fbs, params)
         closed = isinstance(channel, FixedProbabilityChannel)
         ball = path.ball(np.broadcast_to(path.fbs, path.start.shape)) if closed else None
-        return cls(path, unit, at_start, at_end, ball, params, channel)
+        gain_at_1m = float(channel.gain(np.eye(1, 3), params)[0]) if closed else math.nan  # c [m^2 * 1/m^2]
+        return cls(path, unit, at_start, at_end, ball, gain_at_1m, params, channel)
 
     def take(self, rows: NDArray[np.intp]) -> RatePath:
         """The paths ``rows`` only."""
@@ -230,6 +234,7 @@ class RatePath:
             self.at_start[rows],
             self.at_end[rows],
             ball,
+            self.gain_at_1m,
             self.params,
             self.channel,
         )
@@ -247,9 +252,8 @@ class RatePath:
             # h = c / |q - L|^2: the rate point is where the path enters the ball of radius
             # sqrt(unit c / need) around the FBS (closed form); rows a rounding error short are bisected.
             # Computed for every row (row-wise, so the same bits) and kept where it applies.
-            gain_at_1m = self.channel.gain(np.eye(1, 3), self.params)[0]  # c [m^2 * 1/m^2]
             # S_TOL past the root: the feasible side, as the bisection's upper bracket end would be.
-            entry = np.minimum(self._ball_entry(self.unit * gain_at_1m / need) + S_TOL, 1.0)
+            entry = np.minimum(self._ball_entry(self.unit * self.gain_at_1m / need) + S_TOL, 1.0)
             ok = (self.received(entry) >= need)[rows]
             s[rows[ok]] = entry[rows[ok]]
             rows = rows[~ok]
@@ -271,7 +275,8 @@ class RatePath:
         assert self.ball is not None
         rise_in, _, level_in, _ = self.path.interval(self.ball, np.sqrt(radius_sq))
         entry = np.where(rise_in <= self.path.knee, rise_in, level_in)
-        return np.clip(np.nan_to_num(entry, nan=1.0), 0.0, 1.0)
+        # nan (no entry) -> 1; the clip takes +-inf to the path ends as nan_to_num's +-1.8e308 would.
+        return np.clip(np.where(np.isnan(entry), 1.0, entry), 0.0, 1.0)
 
 
 __all__ = ["ORFC", "OrfcOptions", "RatePath", "smallest_rate_point"]
