@@ -43,7 +43,7 @@ from ..result import SolveResult, summarise_violations
 from ..scenario import Scenario
 from ..system import close_pairs, separation_limit
 from .common import FbsOptions, Iterate, IterativeSolver, initial_fbs, start_positions
-from .fbs import optimise_fbs
+from .fbs import optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import FbsView
 
 Array = NDArray[np.float64]
@@ -532,8 +532,9 @@ class PathBaseline(IterativeSolver):
 
         The lifecycle of every layout is the one of :meth:`run` (no
         callback); the placements of all layouts still alternating are one
-        vectorised :meth:`place_layouts` per iteration, the FBS updates one
-        per layout. Bit for bit the answers of ``solve`` (``tests/test_batch.py``).
+        vectorised :meth:`place_layouts` per iteration, and so are their FBS
+        updates (:func:`~uavjrc.solvers.fbs.optimise_fbs_batch`). Bit for bit
+        the answers of ``solve`` (``tests/test_batch.py``, ``tests/test_batch_paths.py``).
         """
         solvers = [cls(scenario, options, channel) for scenario in scenarios]
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # as run() does
@@ -544,8 +545,8 @@ class PathBaseline(IterativeSolver):
                 solver.damping = FbsDamping()
             going = [solver for solver in solvers if solver.has_next()]
             while going:
-                for solver in going:
-                    solver._move_fbs()
+                for solver, proposal in zip(going, _fbs_proposals(going), strict=True):
+                    solver._move_fbs(proposal)
                 _place_together(going)
                 for solver in going:
                     solver._settle()
@@ -582,9 +583,11 @@ class PathBaseline(IterativeSolver):
         self.placement = self.place(self.start, self.fbs)
         self._settle()
 
-    def _move_fbs(self) -> None:
-        """The FBS update of :meth:`next` (P2, damped)."""
-        new_fbs = self.damping.step(self.fbs, self._update_fbs(self.fbs, self.placement.positions))
+    def _move_fbs(self, proposal: Array | None = None) -> None:
+        """The FBS update of :meth:`next`: P2's ``proposal`` (computed here if not given), damped."""
+        if proposal is None:
+            proposal = self._update_fbs(self.fbs, self.placement.positions)
+        new_fbs = self.damping.step(self.fbs, proposal)
         self._moved = float(np.linalg.norm(new_fbs - self.fbs))
         self.fbs = new_fbs
 
@@ -695,6 +698,27 @@ class PathBaseline(IterativeSolver):
 
     def _advice(self) -> str:
         return "; change gamma_fixed, p_total_w or rate_min_bps, or spread the targets"
+
+
+def _fbs_proposals(solvers: Sequence[PathBaseline]) -> Array:
+    """P2's proposal (L, 3) [m] for every solver's FBS, one batched ascent (as :meth:`PathBaseline._update_fbs`)."""
+    first = solvers[0]
+    o, params, channel = first.options, first.params, first.channel
+    uavs = np.stack([s.placement.positions for s in solvers])
+    gamma = np.stack([s.gamma for s in solvers])
+    fbs = np.stack([s.fbs for s in solvers])
+    view = FbsView(
+        uavs,
+        gamma,
+        fbs,
+        np.stack([s.scenario.targets for s in solvers]),
+        np.stack([s.scenario.rcs for s in solvers]),
+        np.stack([s.scenario.weights for s in solvers]),
+    )
+    objective, tol = o.objective(view, params, channel)
+    return optimise_fbs_batch(
+        fbs, uavs, gamma, params, channel, max_steps=o.fbs_steps, tol=tol, rule=o.step_rule(), objective=objective
+    ).fbs
 
 
 def _place_together(solvers: Sequence[PathBaseline]) -> None:
