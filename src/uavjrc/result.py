@@ -140,15 +140,18 @@ class SolveResult:
         options: dict[str, Any] | None = None,
         info: dict[str, Any] | None = None,
         channel: ChannelModel = PAPER_CHANNEL,
+        evaluation: Evaluation | None = None,
     ) -> SolveResult:
         """Audit ``deployment`` and assemble the result.
 
         A ``converged`` status whose deployment fails the audit is turned into
         ``infeasible``, so that a result never claims feasibility it lacks.
+        ``evaluation`` is the audit ``evaluate(deployment, params, channel)``
+        when the caller already made it (to word its verdict), so it is not made twice.
         """
         if status not in STATUSES:
             raise ValueError(f"unknown status {status!r}")
-        ev = evaluate(deployment, params, channel)
+        ev = evaluate(deployment, params, channel) if evaluation is None else evaluation
         if status == "converged" and not ev.feasible:
             status = "infeasible"
             message = f"{message}; but the final audit finds {summarise_violations(ev.violations)}"

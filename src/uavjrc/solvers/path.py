@@ -36,7 +36,7 @@ from pydantic import Field
 
 from .. import model
 from ..channel import ChannelModel
-from ..evaluation import Deployment
+from ..evaluation import Deployment, Evaluation
 from ..params import Params
 from ..resources import all_pairs_fit, check_close_pair_memory
 from ..result import SolveResult, summarise_violations
@@ -616,7 +616,8 @@ class PathBaseline(IterativeSolver):
         """The last placement and FBS, audited."""
         p, opts, sc, placement = self.params, self.options, self.scenario, self.placement
         dep = Deployment(sc.targets, placement.positions, self.gamma, self.fbs, sc.weights, sc.rcs)
-        status, message = self._verdict(dep, self.fixed_point, self.iterations, self.unresolved, placement)
+        ev = self.system.evaluate(dep)  # the audit, once: for the verdict's words and for the result
+        status, message = self._verdict(ev, self.fixed_point, self.iterations, self.unresolved, placement)
         damping = self.damping
         if damping.reversals:
             message += (
@@ -641,6 +642,7 @@ class PathBaseline(IterativeSolver):
             options=opts.model_dump(),
             info=info,
             channel=self.channel,
+            evaluation=ev,
         )
 
     # --- helpers ----------------------------------------------------------------------
@@ -669,9 +671,9 @@ class PathBaseline(IterativeSolver):
         self.history.record(*self._last, uavs, self.gamma, fbs)
 
     def _verdict(
-        self, dep: Deployment, fixed_point: bool, iterations: int, unresolved: list[int], placement: Placement
+        self, ev: Evaluation, fixed_point: bool, iterations: int, unresolved: list[int], placement: Placement
     ) -> tuple[str, str]:
-        ev = self.system.evaluate(dep)
+        """Status and message from the audit ``ev`` of the answer."""
         notes = self._notes(placement, unresolved)
         if not fixed_point:
             return "max_iter", (
