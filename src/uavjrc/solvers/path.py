@@ -540,6 +540,7 @@ class PathBaseline(IterativeSolver):
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # as run() does
             for solver in solvers:
                 solver._begin()
+            _record_together(solvers, [s.start for s in solvers])
             _place_together(solvers)
             for solver in solvers:
                 solver.damping = FbsDamping()
@@ -548,6 +549,7 @@ class PathBaseline(IterativeSolver):
                 for solver, proposal in zip(going, _fbs_proposals(going), strict=True):
                     solver._move_fbs(proposal)
                 _place_together(going)
+                _record_together(going, [s.placement.positions for s in going])
                 for solver in going:
                     solver._settle()
                 going = [solver for solver in going if solver.has_next()]
@@ -557,11 +559,12 @@ class PathBaseline(IterativeSolver):
     def setup(self) -> None:
         """Start layout, FBS by eq. (15) (or the ``warm_start``'s FBS) and a first placement."""
         self._begin()
+        self._record(self.start)
         self.placement = self.place(self.start, self.fbs)
         self.damping = FbsDamping()
 
     def _begin(self) -> None:
-        """Everything of :meth:`setup` before the first placement."""
+        """Everything of :meth:`setup` before the first record and placement."""
         self._started = time.perf_counter()
         p = self.params
         self.start, self.unresolved = start_positions(self.scenario.targets, p)
@@ -569,7 +572,6 @@ class PathBaseline(IterativeSolver):
             self.fbs = self.warm_start.fbs.copy()
         else:
             self.fbs = initial_fbs(self.scenario.targets, self.start[:, 2], p)
-        self._record(self.start, self.fbs)
         self.iterations, self.fixed_point = 0, False
 
     def has_next(self) -> bool:
@@ -581,6 +583,7 @@ class PathBaseline(IterativeSolver):
         # Placement always follows the FBS update, so the answer has the UAVs exactly where the
         # rule wants them for the final FBS (and the FBS margin holds by construction).
         self.placement = self.place(self.start, self.fbs)
+        self._record(self.placement.positions)
         self._settle()
 
     def _move_fbs(self, proposal: Array | None = None) -> None:
@@ -592,9 +595,8 @@ class PathBaseline(IterativeSolver):
         self.fbs = new_fbs
 
     def _settle(self) -> None:
-        """The end of :meth:`next`, after the placement: count, record, test for the fixed point."""
+        """The end of :meth:`next`, after the placement and its record: count, test for the fixed point."""
         self.iterations += 1
-        self._record(self.placement.positions, self.fbs)
         self.fixed_point = self._moved < self.options.fbs_move_tol_m and self.placement.converged
 
     def iterate(self) -> Iterate:
@@ -662,13 +664,9 @@ class PathBaseline(IterativeSolver):
             objective=objective,
         ).fbs
 
-    def _record(self, uavs: Array, fbs: Array) -> None:
-        system = self.system
-        rate = system.rates(uavs, self.gamma, fbs)
-        snr = system.radar_snr(self.gamma, model.target_distance(uavs, self.ground), self.scenario.rcs)
-        n_ok = int(np.count_nonzero(system.meets_rate(rate)))
-        self._last = (float(snr.sum()), float(rate.sum()), n_ok)
-        self.history.record(*self._last, uavs, self.gamma, fbs)
+    def _record(self, uavs: Array) -> None:
+        """Add the UAVs ``uavs`` (M, 3) [m] and the current FBS to the history (and to :meth:`iterate`)."""
+        _record_together([self], [uavs])
 
     def _verdict(
         self, ev: Evaluation, fixed_point: bool, iterations: int, unresolved: list[int], placement: Placement
@@ -721,6 +719,21 @@ def _fbs_proposals(solvers: Sequence[PathBaseline]) -> Array:
     return optimise_fbs_batch(
         fbs, uavs, gamma, params, channel, max_steps=o.fbs_steps, tol=tol, rule=o.step_rule(), objective=objective
     ).fbs
+
+
+def _record_together(solvers: Sequence[PathBaseline], uavs: Sequence[Array]) -> None:
+    """Record every solver's state (UAVs ``uavs``, its current FBS): totals of (L, M) arrays,
+    per-layout reductions over C-contiguous rows (the bits of one layout's 1-D sums)."""
+    first = solvers[0]
+    q, fbs = np.stack(uavs), np.stack([s.fbs for s in solvers])
+    gamma = np.stack([s.gamma for s in solvers])
+    rate = first.system.rates(q, gamma, fbs)
+    distance = model.target_distance(q, np.stack([s.ground for s in solvers]))
+    snr = first.system.radar_snr(gamma, distance, np.stack([s.scenario.rcs for s in solvers]))
+    eta, total, n_ok = snr.sum(axis=-1), rate.sum(axis=-1), np.count_nonzero(first.system.meets_rate(rate), axis=-1)
+    for k, solver in enumerate(solvers):
+        solver._last = (float(eta[k]), float(total[k]), int(n_ok[k]))
+        solver.history.record(*solver._last, q[k], solver.gamma, solver.fbs)
 
 
 def _place_together(solvers: Sequence[PathBaseline]) -> None:
