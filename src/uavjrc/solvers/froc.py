@@ -22,7 +22,7 @@ import numpy as np
 
 from .. import model
 from ..channel import make_channel
-from ..resources import BYTES_PER_PAIR, count_close_pairs
+from ..resources import BYTES_PER_PAIR, count_close_pairs, memory_limit
 from ..scenario import Scenario
 from . import register
 from .common import Style, initial_fbs, start_positions
@@ -53,9 +53,16 @@ class FROC(PathBaseline):
 
         The pairs are counted (not listed) on the first placement, before
         any repair: where many UAVs meet below the FBS they number O(M^2).
+        Where even all M (M - 1) / 2 pairs would fit in the memory limit (up
+        to about 3,000 UAVs) that bound is the estimate, without placing the
+        swarm: the run is then never refused, counted or not.
         """
         need = super().estimate_bytes(scenario, options)
         if options.separate:
+            m = scenario.n_targets
+            bound = need + BYTES_PER_PAIR * (m * (m - 1) // 2)
+            if bound <= memory_limit():
+                return bound
             solver = cls(scenario, options, make_channel(None))
             start, _ = start_positions(scenario.targets, scenario.params)
             path, s, _, _ = solver.unseparated(start, initial_fbs(scenario.targets, start[:, 2], scenario.params))
