@@ -8,6 +8,8 @@ answer it gets alone (``tests/test_batch.py`` checks the plain case).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -139,3 +141,27 @@ def test_direct_pair_count_is_the_k_d_tree_count() -> None:
         tree = cKDTree(q)
         expected = (tree.count_neighbors(tree, 20.0) - m) // 2  # ordered pairs within 20 m, less (i, i)
         assert count_close_pairs(q, 20.0) == expected
+
+
+@dataclass(frozen=True)
+class _RowsOnlyChannel:
+    """A user's channel that maps only (M, 3) offsets (h = 1 / (K0 d^2 loss)), as a registered model may."""
+
+    loss: float = 2.0
+    name: str = "rows_only"
+
+    def gain(self, delta: np.ndarray, params) -> np.ndarray:
+        return 1.0 / (params.k0 * self.loss * np.einsum("ij,ij->i", delta, delta))
+
+    def gain_grad(self, delta: np.ndarray, params) -> tuple[np.ndarray, np.ndarray]:
+        h = self.gain(delta, params)
+        return h, (-2.0 * h / np.einsum("ij,ij->i", delta, delta))[:, None] * delta
+
+
+@pytest.mark.parametrize("method", PATH_METHODS)
+def test_batch_under_a_channel_that_maps_only_rows(method: str) -> None:
+    channel = _RowsOnlyChannel()
+    layouts = [Scenario.random(5, seed) for seed in range(3)]
+    batch = solve_batch(layouts, method, channel=channel)
+    for scenario, result in zip(layouts, batch, strict=True):
+        assert _without_time(result) == _without_time(solve(scenario, method, channel=channel))

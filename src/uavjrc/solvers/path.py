@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from pydantic import Field
 
 from .. import model
-from ..channel import ChannelModel
+from ..channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
 from ..evaluation import Deployment, Evaluation
 from ..params import Params
 from ..resources import all_pairs_fit, check_close_pair_memory
@@ -535,6 +535,8 @@ class PathBaseline(IterativeSolver):
         vectorised :meth:`place_layouts` per iteration, and so are their FBS
         updates (:func:`~uavjrc.solvers.fbs.optimise_fbs_batch`). Bit for bit
         the answers of ``solve`` (``tests/test_batch.py``, ``tests/test_batch_paths.py``).
+        A layout whose C3 repair round would not fit in memory raises the
+        :class:`~uavjrc.errors.InputError` ``solve`` raises for it, for the whole batch.
         """
         solvers = [cls(scenario, options, channel) for scenario in scenarios]
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # as run() does
@@ -700,10 +702,17 @@ class PathBaseline(IterativeSolver):
         return "; change gamma_fixed, p_total_w or rate_min_bps, or spread the targets"
 
 
+#: Channel models known to map offsets with leading (layout) axes row by row, as the batched FBS
+#: ascent asks; under any other (a registered model may map only (M, 3) offsets) each layout ascends alone.
+BATCH_CHANNELS = (FixedProbabilityChannel, ElevationAngleChannel)
+
+
 def _fbs_proposals(solvers: Sequence[PathBaseline]) -> Array:
     """P2's proposal (L, 3) [m] for every solver's FBS, one batched ascent (as :meth:`PathBaseline._update_fbs`)."""
     first = solvers[0]
     o, params, channel = first.options, first.params, first.channel
+    if type(channel) not in BATCH_CHANNELS:
+        return np.stack([s._update_fbs(s.fbs, s.placement.positions) for s in solvers])
     uavs = np.stack([s.placement.positions for s in solvers])
     gamma = np.stack([s.gamma for s in solvers])
     fbs = np.stack([s.fbs for s in solvers])
@@ -725,9 +734,12 @@ def _record_together(solvers: Sequence[PathBaseline], uavs: Sequence[Array]) -> 
     """Record every solver's state (UAVs ``uavs``, its current FBS): totals of (L, M) arrays,
     per-layout reductions over C-contiguous rows (the bits of one layout's 1-D sums)."""
     first = solvers[0]
+    p = first.params
     q, fbs = np.stack(uavs), np.stack([s.fbs for s in solvers])
     gamma = np.stack([s.gamma for s in solvers])
-    rate = first.system.rates(q, gamma, fbs)
+    # model.rates, with the channel asked for (L M, 3) rows: a model needs to map only (M, 3) offsets.
+    gain = first.channel.gain((q - fbs[:, None, :]).reshape(-1, 3), p).reshape(gamma.shape)
+    rate = model.rate_from_sinr(model.sinr(model.received_power(gamma, gain, p), p), p)
     distance = model.target_distance(q, np.stack([s.ground for s in solvers]))
     snr = first.system.radar_snr(gamma, distance, np.stack([s.scenario.rcs for s in solvers]))
     eta, total, n_ok = snr.sum(axis=-1), rate.sum(axis=-1), np.count_nonzero(first.system.meets_rate(rate), axis=-1)
