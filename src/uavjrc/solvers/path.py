@@ -344,11 +344,27 @@ def _layout_pairs(
         pairs = np.concatenate([close_pairs(q[k * m : (k + 1) * m], d_g)[0] + k * m for k in layouts])
         return pairs[:, 0], pairs[:, 1]
     i, j = _upper_pairs(m)
-    if len(layouts) > 1 or layouts[0] != 0:
-        base = (layouts * m)[:, None]
-        i, j = (base + i).ravel(), (base + j).ravel()
-    close = model.row_norm(q[i] - q[j]) < separation_limit(d_g)
-    return i[close], j[close]
+    if len(layouts) == 1 and layouts[0] == 0:
+        close = model.row_norm(q[i] - q[j]) < separation_limit(d_g)
+        return i[close], j[close]
+    # At most about 2^20 pairs at a time (~60 MB of offsets), however many layouts the batch has.
+    step = max(1, DIRECT_PAIRS_CHUNK // len(i))
+    found = [_direct_pairs(q, m, layouts[k : k + step], i, j, d_g) for k in range(0, len(layouts), step)]
+    return np.concatenate([f[0] for f in found]), np.concatenate([f[1] for f in found])
+
+
+#: Most pairs the direct search of :func:`_layout_pairs` compares at once.
+DIRECT_PAIRS_CHUNK = 2**20
+
+
+def _direct_pairs(
+    q: Array, m: int, layouts: NDArray[np.intp], i: NDArray[np.intp], j: NDArray[np.intp], d_g: float
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """The close pairs among the pairs (``i``, ``j``) of every layout of ``layouts`` (rows of ``q``)."""
+    base = (layouts * m)[:, None]
+    rows_i, rows_j = (base + i).ravel(), (base + j).ravel()
+    close = model.row_norm(q[rows_i] - q[rows_j]) < separation_limit(d_g)
+    return rows_i[close], rows_j[close]
 
 
 @functools.lru_cache(maxsize=64)
