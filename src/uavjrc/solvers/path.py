@@ -490,12 +490,11 @@ class Layouts:
     @staticmethod
     def group_rows(rows: Sequence[int] | NDArray[np.intp], count: int, m: int) -> list[list[int]]:
         """Increasing row indices of ``count`` layouts of ``m`` rows as each layout's list of its UAV indices."""
-        out: list[list[int]] = [[] for _ in range(count)]
-        if len(rows):
-            rows = np.asarray(rows, dtype=np.intp)
-            for layout, local in zip((rows // m).tolist(), (rows % m).tolist(), strict=True):
-                out[layout].append(local)
-        return out
+        if len(rows) == 0:
+            return [[] for _ in range(count)]
+        rows = np.asarray(rows, dtype=np.intp)
+        ends = np.searchsorted(rows, np.arange(count + 1) * m).tolist()  # each layout's slice of ``rows``
+        return [(rows[ends[k] : ends[k + 1]] - k * m).tolist() for k in range(count)]
 
 
 class PathBaseline(IterativeSolver):
