@@ -24,7 +24,9 @@ the ORFC point (a rate threshold) a bisection.
 
 from __future__ import annotations
 
+import functools
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -33,15 +35,15 @@ from numpy.typing import NDArray
 from pydantic import Field
 
 from .. import model
-from ..channel import ChannelModel
-from ..evaluation import Deployment
+from ..channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
+from ..evaluation import Deployment, Evaluation
 from ..params import Params
-from ..resources import check_pair_memory, count_close_pairs
+from ..resources import all_pairs_fit, check_close_pair_memory
 from ..result import SolveResult, summarise_violations
 from ..scenario import Scenario
-from ..system import close_pairs
+from ..system import close_pairs, separation_limit
 from .common import FbsOptions, Iterate, IterativeSolver, initial_fbs, start_positions
-from .fbs import optimise_fbs
+from .fbs import optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import FbsView
 
 Array = NDArray[np.float64]
@@ -49,52 +51,77 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class FbsPath:
-    """The straight, height-capped paths of all UAVs towards one FBS position.
+    """The straight, height-capped paths of UAVs towards the FBS; row m is one UAV.
+
+    The rows may belong to several layouts (a batch): each row then has its
+    own FBS. Everything here is row-wise, so a row gets the same bits
+    whatever else is in the batch.
 
     Attributes
     ----------
     start : ndarray (M, 3)
         Path starts p0 [m].
-    fbs : ndarray (3,)
-        FBS position L [m].
+    fbs : ndarray (3,) or (M, 3)
+        FBS position L [m], one for all rows or one per row.
     cap : ndarray (M,)
         Height cap z_L - d_h [m], never below the start height (so a path
         never descends).
     knee : ndarray (M,)
         Path parameter where the rising segment reaches the cap, in [0, 1].
+    segment_start : ndarray (2, M, 3)
+        Where each path's rising and level segment starts [m]: the path
+        start and the knee point q(knee).
+    segment_direction : ndarray (2, M, 3)
+        d q / d s on the rising segment (the full offset to the FBS) and on
+        the level one (the same without its height) [m].
     """
 
     start: Array
     fbs: Array
     cap: Array
     knee: Array
+    segment_start: Array
+    segment_direction: Array
 
     @classmethod
     def towards(cls, start: Array, fbs: Array, params: Params) -> FbsPath:
-        """Paths from ``start`` (M, 3) towards ``fbs`` (3,), capped d_h below the FBS height."""
+        """Paths from ``start`` (M, 3) towards ``fbs`` ((3,) or one per row (M, 3)), capped d_h below it."""
         fbs = np.asarray(fbs, dtype=float)
         z0 = start[:, 2]
-        cap = np.maximum(fbs[2] - params.d_h_m, z0)
-        rise = fbs[2] - z0
+        fbs_z = fbs[..., 2]
+        cap = np.maximum(fbs_z - params.d_h_m, z0)
+        rise = fbs_z - z0
         with np.errstate(divide="ignore", invalid="ignore"):
             knee = np.where(rise > 0, np.clip((cap - z0) / rise, 0.0, 1.0), 1.0)
-        return cls(start, fbs, cap, knee)
+        segment_direction = np.empty((2, *start.shape))
+        direction = segment_direction[0]
+        np.subtract(fbs, start, out=direction)
+        segment_direction[1] = direction
+        segment_direction[1, :, 2] = 0.0
+        segment_start = np.stack([start, _capped(start + knee[:, None] * direction, cap)])
+        return cls(start, fbs, cap, knee, segment_start, segment_direction)
 
     def take(self, rows: NDArray[np.intp]) -> FbsPath:
         """The paths of the UAVs ``rows`` only."""
-        return FbsPath(self.start[rows], self.fbs, self.cap[rows], self.knee[rows])
+        fbs = self.fbs[rows] if self.fbs.ndim == 2 else self.fbs
+        return FbsPath(
+            self.start[rows],
+            fbs,
+            self.cap[rows],
+            self.knee[rows],
+            self.segment_start[:, rows],
+            self.segment_direction[:, rows],
+        )
 
     @property
     def direction(self) -> Array:
         """d q / d s on the rising segment, (M, 3) [m]: the full offset to the FBS."""
-        return self.fbs[None, :] - self.start
+        return self.segment_direction[0]
 
     def points(self, s: Array) -> Array:
         """Positions q_m(s_m) (M, 3) [m] for path parameters ``s`` (M,) in [0, 1]."""
         s = np.asarray(s, dtype=float)
-        q = self.start + s[:, None] * self.direction
-        q[:, 2] = np.minimum(q[:, 2], self.cap)
-        return q
+        return _capped(self.start + s[:, None] * self.direction, self.cap)
 
     def exit_sphere(self, centres: Array, radius: Array) -> Array:
         """Path parameter where each path leaves the sphere of ``radius`` (M,) [m] around ``centres`` (M, 3).
@@ -117,12 +144,16 @@ class FbsPath:
         of the level segment's line (``nan`` where a line misses the ball),
         not clipped to the segments: ``(rise_in, rise_out, level_in, level_out)``.
         """
-        d = self.direction
-        rise_in, rise_out = _roots(self.start - centres, d, radius)
-        level_dir = d.copy()
-        level_dir[:, 2] = 0.0
-        level_in, level_out = _roots(self.points(self.knee) - centres, level_dir, radius)
-        return rise_in, rise_out, self.knee + level_in, self.knee + level_out
+        return self.interval(self.ball(centres), radius)
+
+    def ball(self, centres: Array) -> Ball:
+        """The coefficients of both segments' distance to ``centres`` (M, 3) [m], for :meth:`interval`."""
+        return Ball(*_coefficients(self.segment_start - centres, self.segment_direction))
+
+    def interval(self, ball: Ball, radius: float | Array) -> tuple[Array, Array, Array, Array]:
+        """:meth:`ball_interval` from the coefficients ``ball`` of :meth:`ball` (reused while the centres stay)."""
+        lo, hi = _quadratic_roots(ball.a, ball.b, ball.offset_sq, radius)  # rising and level segment at once
+        return lo[0], hi[0], self.knee + lo[1], self.knee + hi[1]
 
     def back_off(self, s: Array, centres: Array, radius: float) -> Array:
         """Largest s' <= s (>= 0) where each path is outside the ball around ``centres``; s inside it."""
@@ -138,15 +169,42 @@ class FbsPath:
         return np.clip(np.where(np.isnan(exit_), 1.0, exit_), s, 1.0)
 
 
-def _roots(offset: Array, direction: Array, radius: float | Array) -> tuple[Array, Array]:
-    """Both roots (smaller, larger) of |offset + s direction|^2 = radius^2, per row.
+def _capped(q: Array, cap: Array) -> Array:
+    """``q`` (M, 3) with its height clipped to ``cap`` (M,) [m], in place."""
+    q[:, 2] = np.minimum(q[:, 2], cap)
+    return q
 
-    ``(-inf, inf)`` where the direction is zero and the point is inside,
-    ``nan`` where there is no real root.
+
+@dataclass(frozen=True)
+class Ball:
+    """Coefficients of ``|offset + s direction|^2 = a s^2 + b s + offset_sq`` per segment and row, (2, M) each:
+    the distance of each path's rising (row 0) and level (row 1) segment to fixed centres (:meth:`FbsPath.ball`)."""
+
+    a: Array
+    b: Array
+    offset_sq: Array
+
+    def take(self, rows: NDArray[np.intp]) -> Ball:
+        """The coefficients of the rows ``rows`` only."""
+        return Ball(self.a[:, rows], self.b[:, rows], self.offset_sq[:, rows])
+
+
+def _coefficients(offset: Array, direction: Array) -> tuple[Array, Array, Array]:
+    """``(|direction|^2, 2 offset . direction, |offset|^2)`` over the last axis."""
+    return (
+        np.einsum("...j,...j->...", direction, direction),
+        2.0 * np.einsum("...j,...j->...", offset, direction),
+        np.einsum("...j,...j->...", offset, offset),
+    )
+
+
+def _quadratic_roots(a: Array, b: Array, offset_sq: Array, radius: float | Array) -> tuple[Array, Array]:
+    """Both roots (smaller, larger) of ``a s^2 + b s + offset_sq = radius^2``, elementwise.
+
+    ``(-inf, inf)`` where ``a = 0`` (a path of no length) and the point is
+    inside, ``nan`` where there is no real root.
     """
-    a = np.einsum("ij,ij->i", direction, direction)
-    b = 2.0 * np.einsum("ij,ij->i", offset, direction)
-    c = np.einsum("ij,ij->i", offset, offset) - np.asarray(radius) ** 2
+    c = offset_sq - np.asarray(radius) ** 2
     disc = b * b - 4.0 * a * c
     with np.errstate(divide="ignore", invalid="ignore"):
         sq = np.sqrt(disc)
@@ -155,19 +213,31 @@ def _roots(offset: Array, direction: Array, radius: float | Array) -> tuple[Arra
         r1, r2 = q / a, c / q
         lo, hi = np.fmin(r1, r2), np.fmax(r1, r2)
     still = a <= 0
-    lo = np.where(still, np.where(c <= 0, -np.inf, np.nan), lo)
-    hi = np.where(still, np.where(c <= 0, np.inf, np.nan), hi)
+    if still.any():  # a path of no length (its start below the FBS)
+        lo = np.where(still, np.where(c <= 0, -np.inf, np.nan), lo)
+        hi = np.where(still, np.where(c <= 0, np.inf, np.nan), hi)
     miss = disc < 0
-    return np.where(miss, np.nan, lo), np.where(miss, np.nan, hi)
+    if miss.any():
+        lo, hi = np.where(miss, np.nan, lo), np.where(miss, np.nan, hi)
+    return lo, hi
 
 
 @dataclass(frozen=True)
 class Separation:
-    """Outcome of :func:`separate`: new path parameters, who yielded, pairs left too close."""
+    """Outcome of :func:`separate`: new path parameters, who yielded, pairs left too close.
+
+    ``unresolved`` lists rows (UAV indices, counted over the whole batch when
+    there are several layouts), in increasing order.
+    """
 
     s: Array
     yielded: NDArray[np.bool_]
     unresolved: list[int]
+
+
+#: Up to this many UAVs per layout the C3 repair compares every pair directly (no k-d tree), which
+#: finds the same pairs at a fraction of the call overhead, and for a whole batch in one go.
+DIRECT_PAIRS_MAX = 64
 
 
 def separate(
@@ -179,6 +249,7 @@ def separate(
     max_rounds: int | None = None,
     method: str = "path",
     advice: str = "set separate=false",
+    layouts: int = 1,
 ) -> Separation:
     """Restore C3 by letting UAVs yield along their own paths.
 
@@ -194,7 +265,7 @@ def separate(
     Parameters
     ----------
     path : FbsPath
-    s : ndarray (M,)
+    s : ndarray (L M,)
         Path parameters before the repair.
     d_g : float
         Separation [m].
@@ -204,23 +275,39 @@ def separate(
         Most rounds (default 4 M + 10); each round is vectorised over pairs.
     method, advice : str
         Who is repairing and what to do instead, for the refusal of a round whose
-        pairs (counted first, see :func:`uavjrc.resources.check_pair_memory`) would
-        not fit in memory; where UAVs meet in one point there are O(M^2).
+        pairs (counted first, see :func:`uavjrc.resources.check_close_pair_memory`)
+        would not fit in memory; where UAVs meet in one point there are O(M^2).
+    layouts : int
+        The rows are this many layouts of M UAVs each, one after the other
+        (a batch); pairs are only sought within a layout, and each layout's
+        rounds end as they would alone.
     """
     s = np.array(s, dtype=float)
+    m = len(s) // layouts
     yielded = np.zeros(len(s), dtype=bool)
-    for _ in range(max_rounds or 4 * len(s) + 10):  # rounds of pairwise settling, each over all pairs at once
+    unresolved: list[NDArray[np.intp]] = []
+    todo = np.arange(layouts)  # layouts whose rounds go on
+    counted = not all_pairs_fit(m)  # count each round's pairs before listing them (only for large swarms)
+    for _ in range(max_rounds or 4 * m + 10):  # rounds of pairwise settling, each over all pairs at once
         q = path.points(s)
-        check_pair_memory(count_close_pairs(q, d_g), method, advice)
-        pairs, _ = close_pairs(q, d_g)
-        if len(pairs) == 0:
-            return Separation(s, yielded, [])
+        low, high = _layout_pairs(q, m, todo, d_g, counted, method, advice)
+        if len(low) == 0:
+            break
         room = s < 1.0 if forward else s > 0.0
-        low, high = pairs[:, 0], pairs[:, 1]
         mover = np.where(room[high], high, low)
         other = np.where(room[high], low, high)
         able = room[mover]
-        if not able.any():
+        # A layout ends when it has no pair left, or (unresolved) none of its pairs can yield.
+        has_pair = np.zeros(layouts, dtype=bool)
+        has_pair[low // m] = True
+        can_move = np.zeros(layouts, dtype=bool)
+        can_move[low[able] // m] = True
+        stuck = has_pair & ~can_move
+        if stuck.any():
+            in_stuck = stuck[low // m]
+            unresolved += [low[in_stuck], high[in_stuck]]
+        todo = np.flatnonzero(can_move)
+        if len(todo) == 0:
             break
         mover, other = mover[able], other[able]
         sub = path.take(mover)
@@ -231,8 +318,59 @@ def separate(
             target = sub.back_off(s[mover], q[other], d_g)
             np.minimum.at(s, mover, target)
         yielded[mover] = True
-    pairs, _ = close_pairs(path.points(s), d_g)
-    return Separation(s, yielded, np.unique(pairs).tolist())
+    else:
+        unresolved += _layout_pairs(path.points(s), m, todo, d_g, counted, method, advice)
+    left = np.unique(np.concatenate(unresolved)) if unresolved else np.empty(0, dtype=np.intp)
+    return Separation(s, yielded, left.tolist())
+
+
+def _layout_pairs(
+    q: Array, m: int, layouts: NDArray[np.intp], d_g: float, counted: bool, method: str, advice: str
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Row pairs (i, j), i < j, closer than ``d_g`` [m] (C3) within each of ``layouts`` (blocks of ``m`` rows of ``q``).
+
+    With ``counted``, each layout's memory need is checked before its pairs
+    are listed (:func:`~uavjrc.resources.check_close_pair_memory`). Up to
+    :data:`DIRECT_PAIRS_MAX` UAVs every pair is compared at once (the same
+    pairs as :func:`~uavjrc.system.close_pairs`: the distances of its filter
+    below :func:`~uavjrc.system.separation_limit`); beyond, one k-d tree per layout.
+    """
+    if len(layouts) == 0:
+        return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp)
+    if counted:
+        for k in layouts:
+            check_close_pair_memory(q[k * m : (k + 1) * m], d_g, method, advice)
+    if m > DIRECT_PAIRS_MAX:
+        pairs = np.concatenate([close_pairs(q[k * m : (k + 1) * m], d_g)[0] + k * m for k in layouts])
+        return pairs[:, 0], pairs[:, 1]
+    i, j = _upper_pairs(m)
+    if len(layouts) == 1 and layouts[0] == 0:
+        close = model.row_norm(q[i] - q[j]) < separation_limit(d_g)
+        return i[close], j[close]
+    # At most about 2^20 pairs at a time (~60 MB of offsets), however many layouts the batch has.
+    step = max(1, DIRECT_PAIRS_CHUNK // len(i))
+    found = [_direct_pairs(q, m, layouts[k : k + step], i, j, d_g) for k in range(0, len(layouts), step)]
+    return np.concatenate([f[0] for f in found]), np.concatenate([f[1] for f in found])
+
+
+#: Most pairs the direct search of :func:`_layout_pairs` compares at once.
+DIRECT_PAIRS_CHUNK = 2**20
+
+
+def _direct_pairs(
+    q: Array, m: int, layouts: NDArray[np.intp], i: NDArray[np.intp], j: NDArray[np.intp], d_g: float
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """The close pairs among the pairs (``i``, ``j``) of every layout of ``layouts`` (rows of ``q``)."""
+    base = (layouts * m)[:, None]
+    rows_i, rows_j = (base + i).ravel(), (base + j).ravel()
+    close = model.row_norm(q[rows_i] - q[rows_j]) < separation_limit(d_g)
+    return rows_i[close], rows_j[close]
+
+
+@functools.lru_cache(maxsize=64)
+def _upper_pairs(m: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Every index pair (i < j) of ``m`` items, sorted by (i, j)."""
+    return np.triu_indices(m, 1)
 
 
 @dataclass
@@ -294,10 +432,76 @@ class Placement:
     info: dict[str, list[int]]
 
 
+@dataclass(frozen=True)
+class Layouts:
+    """Row data of one or more layouts of M UAVs each, stacked layout after layout (a batch).
+
+    Attributes
+    ----------
+    start : ndarray (L M, 3)
+        Path starts [m].
+    fbs : ndarray (L M, 3)
+        Each row's FBS position [m] (its layout's).
+    gamma, rcs : ndarray (L M,)
+        Power splits and target RCS [m^2].
+    ground : ndarray (L M, 3)
+        Targets on the ground (z = 0) [m].
+    count : int
+        Number of layouts L.
+    """
+
+    start: Array
+    fbs: Array
+    gamma: Array
+    rcs: Array
+    ground: Array
+    count: int
+
+    @classmethod
+    def of(cls, solvers: Sequence[PathBaseline], starts: Sequence[Array], fbs: Sequence[Array]) -> Layouts:
+        """The rows of ``solvers`` (the same M) with paths from ``starts`` towards ``fbs``, one per layout."""
+        m = len(starts[0])
+        return cls(
+            np.concatenate(starts),
+            np.repeat(np.stack(fbs), m, axis=0),
+            np.concatenate([s.gamma for s in solvers]),
+            np.concatenate([s.scenario.rcs for s in solvers]),
+            np.concatenate([s.ground for s in solvers]),
+            len(solvers),
+        )
+
+    @property
+    def m(self) -> int:
+        """UAVs per layout."""
+        return len(self.start) // self.count
+
+    def split(self, values: NDArray[Any]) -> list[NDArray[Any]]:
+        """Per-row ``values`` (L M, ...) as one array per layout."""
+        return list(values.reshape(self.count, self.m, *values.shape[1:]))
+
+    def indices(self, mask: NDArray[np.bool_]) -> list[list[int]]:
+        """Per-row ``mask`` as each layout's list of its UAV indices where it holds."""
+        return self.group(np.flatnonzero(mask))
+
+    def group(self, rows: Sequence[int] | NDArray[np.intp]) -> list[list[int]]:
+        """Increasing row indices as each layout's list of its UAV indices."""
+        return self.group_rows(rows, self.count, self.m)
+
+    @staticmethod
+    def group_rows(rows: Sequence[int] | NDArray[np.intp], count: int, m: int) -> list[list[int]]:
+        """Increasing row indices of ``count`` layouts of ``m`` rows as each layout's list of its UAV indices."""
+        if len(rows) == 0:
+            return [[] for _ in range(count)]
+        rows = np.asarray(rows, dtype=np.intp)
+        ends = np.searchsorted(rows, np.arange(count + 1) * m).tolist()  # each layout's slice of ``rows``
+        return [(rows[ends[k] : ends[k + 1]] - k * m).tolist() for k in range(count)]
+
+
 class PathBaseline(IterativeSolver):
     """Driver shared by FROC and ORFC: alternate UAV placement on the paths and P2.
 
-    Subclasses set ``name`` and ``Options`` and implement :meth:`place`.
+    Subclasses set ``name`` and ``Options`` and implement :meth:`place_layouts`
+    (any number of layouts at once, see :class:`Layouts`; :meth:`run_batch` uses it).
     The loop (:meth:`setup`, then :meth:`next` while :meth:`has_next`):
     start layout, FBS by eq. (15), a first placement; then repeatedly
     update the FBS by P2 and place every UAV on its path to the new FBS,
@@ -325,13 +529,59 @@ class PathBaseline(IterativeSolver):
         self.gamma = np.full(m, options.gamma_fixed)
         self.ground = np.column_stack([scenario.targets, np.zeros(m)])
 
-    def place(self, start: Array, fbs: Array) -> Placement:  # pragma: no cover - abstract
-        """Put every UAV on its path towards ``fbs``."""
+    def place_layouts(self, rows: Layouts) -> list[Placement]:  # pragma: no cover - abstract
+        """Put every UAV of every layout on its path towards its layout's FBS, one placement per layout.
+
+        Each layout's placement must be bit for bit what it would be alone
+        (the rows are processed row-wise, with per-layout reductions).
+        """
         raise NotImplementedError
+
+    def place(self, start: Array, fbs: Array) -> Placement:
+        """Put every UAV on its path from ``start`` towards ``fbs``."""
+        return self.place_layouts(Layouts.of([self], [start], [fbs]))[0]
+
+    @classmethod
+    def run_batch(cls, scenarios: Sequence[Scenario], options: PathOptions, channel: ChannelModel) -> list[SolveResult]:
+        """The answers of :meth:`run` for layouts of the same size and parameters, placed together.
+
+        The lifecycle of every layout is the one of :meth:`run` (no
+        callback); the placements of all layouts still alternating are one
+        vectorised :meth:`place_layouts` per iteration, and so are their FBS
+        updates (:func:`~uavjrc.solvers.fbs.optimise_fbs_batch`). Bit for bit
+        the answers of ``solve`` (``tests/test_batch.py``, ``tests/test_batch_paths.py``).
+        A layout whose C3 repair round would not fit in memory raises the
+        :class:`~uavjrc.errors.InputError` ``solve`` raises for it, for the whole batch.
+        """
+        solvers = [cls(scenario, options, channel) for scenario in scenarios]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # as run() does
+            for solver in solvers:
+                solver._begin()
+            _record_together(solvers, [s.start for s in solvers])
+            _place_together(solvers)
+            for solver in solvers:
+                solver.damping = FbsDamping()
+            going = [solver for solver in solvers if solver.has_next()]
+            while going:
+                for solver, proposal in zip(going, _fbs_proposals(going), strict=True):
+                    solver._move_fbs(proposal)
+                _place_together(going)
+                _record_together(going, [s.placement.positions for s in going])
+                for solver in going:
+                    solver._settle()
+                going = [solver for solver in going if solver.has_next()]
+            return [solver.result() for solver in solvers]
 
     # --- the lifecycle: alternate placement and P2 to a fixed point ---------------------
     def setup(self) -> None:
         """Start layout, FBS by eq. (15) (or the ``warm_start``'s FBS) and a first placement."""
+        self._begin()
+        self._record(self.start)
+        self.placement = self.place(self.start, self.fbs)
+        self.damping = FbsDamping()
+
+    def _begin(self) -> None:
+        """Everything of :meth:`setup` before the first record and placement."""
         self._started = time.perf_counter()
         p = self.params
         self.start, self.unresolved = start_positions(self.scenario.targets, p)
@@ -339,25 +589,32 @@ class PathBaseline(IterativeSolver):
             self.fbs = self.warm_start.fbs.copy()
         else:
             self.fbs = initial_fbs(self.scenario.targets, self.start[:, 2], p)
-        self._record(self.start, self.fbs)
         self.iterations, self.fixed_point = 0, False
-        self.placement = self.place(self.start, self.fbs)
-        self.damping = FbsDamping()
 
     def has_next(self) -> bool:
         return not self.fixed_point and self.iterations < self.options.max_iter
 
     def next(self) -> None:
         """One alternation: the FBS update (P2), then every UAV placed for the new FBS."""
-        new_fbs = self.damping.step(self.fbs, self._update_fbs(self.fbs, self.placement.positions))
-        moved = float(np.linalg.norm(new_fbs - self.fbs))
-        self.fbs = new_fbs
+        self._move_fbs()
         # Placement always follows the FBS update, so the answer has the UAVs exactly where the
         # rule wants them for the final FBS (and the FBS margin holds by construction).
         self.placement = self.place(self.start, self.fbs)
+        self._record(self.placement.positions)
+        self._settle()
+
+    def _move_fbs(self, proposal: Array | None = None) -> None:
+        """The FBS update of :meth:`next`: P2's ``proposal`` (computed here if not given), damped."""
+        if proposal is None:
+            proposal = self._update_fbs(self.fbs, self.placement.positions)
+        new_fbs = self.damping.step(self.fbs, proposal)
+        self._moved = float(np.linalg.norm(new_fbs - self.fbs))
+        self.fbs = new_fbs
+
+    def _settle(self) -> None:
+        """The end of :meth:`next`, after the placement and its record: count, test for the fixed point."""
         self.iterations += 1
-        self._record(self.placement.positions, self.fbs)
-        self.fixed_point = moved < self.options.fbs_move_tol_m and self.placement.converged
+        self.fixed_point = self._moved < self.options.fbs_move_tol_m and self.placement.converged
 
     def iterate(self) -> Iterate:
         eta, rate, n_ok = self._last
@@ -378,7 +635,8 @@ class PathBaseline(IterativeSolver):
         """The last placement and FBS, audited."""
         p, opts, sc, placement = self.params, self.options, self.scenario, self.placement
         dep = Deployment(sc.targets, placement.positions, self.gamma, self.fbs, sc.weights, sc.rcs)
-        status, message = self._verdict(dep, self.fixed_point, self.iterations, self.unresolved, placement)
+        ev = self.system.evaluate(dep)  # the audit, once: for the verdict's words and for the result
+        status, message = self._verdict(ev, self.fixed_point, self.iterations, self.unresolved, placement)
         damping = self.damping
         if damping.reversals:
             message += (
@@ -403,6 +661,7 @@ class PathBaseline(IterativeSolver):
             options=opts.model_dump(),
             info=info,
             channel=self.channel,
+            evaluation=ev,
         )
 
     # --- helpers ----------------------------------------------------------------------
@@ -422,18 +681,14 @@ class PathBaseline(IterativeSolver):
             objective=objective,
         ).fbs
 
-    def _record(self, uavs: Array, fbs: Array) -> None:
-        system = self.system
-        rate = system.rates(uavs, self.gamma, fbs)
-        snr = system.radar_snr(self.gamma, model.target_distance(uavs, self.ground), self.scenario.rcs)
-        n_ok = int(np.count_nonzero(system.meets_rate(rate)))
-        self._last = (float(snr.sum()), float(rate.sum()), n_ok)
-        self.history.record(*self._last, uavs, self.gamma, fbs)
+    def _record(self, uavs: Array) -> None:
+        """Add the UAVs ``uavs`` (M, 3) [m] and the current FBS to the history (and to :meth:`iterate`)."""
+        _record_together([self], [uavs])
 
     def _verdict(
-        self, dep: Deployment, fixed_point: bool, iterations: int, unresolved: list[int], placement: Placement
+        self, ev: Evaluation, fixed_point: bool, iterations: int, unresolved: list[int], placement: Placement
     ) -> tuple[str, str]:
-        ev = self.system.evaluate(dep)
+        """Status and message from the audit ``ev`` of the answer."""
         notes = self._notes(placement, unresolved)
         if not fixed_point:
             return "max_iter", (
@@ -462,10 +717,73 @@ class PathBaseline(IterativeSolver):
         return "; change gamma_fixed, p_total_w or rate_min_bps, or spread the targets"
 
 
+#: Channel models known to map offsets with leading (layout) axes row by row, as the batched FBS
+#: ascent asks; under any other (a registered model may map only (M, 3) offsets) each layout ascends alone.
+BATCH_CHANNELS = (FixedProbabilityChannel, ElevationAngleChannel)
+
+
+def _fbs_proposals(solvers: Sequence[PathBaseline]) -> Array:
+    """P2's proposal (L, 3) [m] for every solver's FBS, one batched ascent (as :meth:`PathBaseline._update_fbs`)."""
+    first = solvers[0]
+    o, params, channel = first.options, first.params, first.channel
+    if type(channel) not in BATCH_CHANNELS:
+        return np.stack([s._update_fbs(s.fbs, s.placement.positions) for s in solvers])
+    uavs = np.stack([s.placement.positions for s in solvers])
+    gamma = np.stack([s.gamma for s in solvers])
+    fbs = np.stack([s.fbs for s in solvers])
+    view = FbsView(
+        uavs,
+        gamma,
+        fbs,
+        np.stack([s.scenario.targets for s in solvers]),
+        np.stack([s.scenario.rcs for s in solvers]),
+        np.stack([s.scenario.weights for s in solvers]),
+    )
+    objective, tol = o.objective(view, params, channel)
+    return optimise_fbs_batch(
+        fbs, uavs, gamma, params, channel, max_steps=o.fbs_steps, tol=tol, rule=o.step_rule(), objective=objective
+    ).fbs
+
+
+def _record_together(solvers: Sequence[PathBaseline], uavs: Sequence[Array]) -> None:
+    """Record every solver's state (UAVs ``uavs``, its current FBS): totals of (L, M) arrays,
+    per-layout reductions over C-contiguous rows (the bits of one layout's 1-D sums)."""
+    first = solvers[0]
+    p = first.params
+    q, fbs = np.stack(uavs), np.stack([s.fbs for s in solvers])
+    gamma = np.stack([s.gamma for s in solvers])
+    # model.rates, with the channel asked for (L M, 3) rows: a model needs to map only (M, 3) offsets.
+    gain = first.channel.gain((q - fbs[:, None, :]).reshape(-1, 3), p).reshape(gamma.shape)
+    rate = model.rate_from_sinr(model.sinr(model.received_power(gamma, gain, p), p), p)
+    distance = model.target_distance(q, np.stack([s.ground for s in solvers]))
+    snr = first.system.radar_snr(gamma, distance, np.stack([s.scenario.rcs for s in solvers]))
+    eta, total, n_ok = snr.sum(axis=-1), rate.sum(axis=-1), np.count_nonzero(first.system.meets_rate(rate), axis=-1)
+    for k, solver in enumerate(solvers):
+        solver._last = (float(eta[k]), float(total[k]), int(n_ok[k]))
+        solver.history.record(*solver._last, q[k], solver.gamma, solver.fbs)
+
+
+def _place_together(solvers: Sequence[PathBaseline]) -> None:
+    """Set every solver's ``placement`` for its current FBS, all layouts in one vectorised placement."""
+    rows = Layouts.of(solvers, [s.start for s in solvers], [s.fbs for s in solvers])
+    for solver, placement in zip(solvers, solvers[0].place_layouts(rows), strict=True):
+        solver.placement = placement
+
+
 def names(indices: list[int], most: int = 10) -> str:
     """UAV indices as short text: ``'1, 4, 7'`` (``'and N more'`` past ``most``)."""
     shown = ", ".join(str(k) for k in indices[:most])
     return shown + (f" and {len(indices) - most} more" if len(indices) > most else "")
 
 
-__all__ = ["FbsDamping", "FbsPath", "PathBaseline", "PathOptions", "Placement", "Separation", "names", "separate"]
+__all__ = [
+    "FbsDamping",
+    "FbsPath",
+    "Layouts",
+    "PathBaseline",
+    "PathOptions",
+    "Placement",
+    "Separation",
+    "names",
+    "separate",
+]
