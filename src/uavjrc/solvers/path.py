@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from pydantic import Field
 
 from .. import model
-from ..channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
+from ..channel import ChannelModel
 from ..evaluation import Deployment, Evaluation
 from ..params import Params
 from ..resources import all_pairs_fit, check_close_pair_memory
@@ -44,7 +44,7 @@ from ..scenario import Scenario
 from ..system import close_pairs, separation_limit
 from .common import FbsOptions, Iterate, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs, optimise_fbs_batch
-from .fbs_objectives import FbsView
+from .fbs_objectives import BATCHED, FbsView
 
 Array = NDArray[np.float64]
 
@@ -717,16 +717,15 @@ class PathBaseline(IterativeSolver):
         return "; change gamma_fixed, p_total_w or rate_min_bps, or spread the targets"
 
 
-#: Channel models known to map offsets with leading (layout) axes row by row, as the batched FBS
-#: ascent asks; under any other (a registered model may map only (M, 3) offsets) each layout ascends alone.
-BATCH_CHANNELS = (FixedProbabilityChannel, ElevationAngleChannel)
-
-
 def _fbs_proposals(solvers: Sequence[PathBaseline]) -> Array:
-    """P2's proposal (L, 3) [m] for every solver's FBS, one batched ascent (as :meth:`PathBaseline._update_fbs`)."""
+    """P2's proposal (L, 3) [m] for every solver's FBS, one batched ascent (as :meth:`PathBaseline._update_fbs`).
+
+    Batched only for an objective in :data:`~uavjrc.solvers.fbs_objectives.BATCHED` under a channel
+    with ``batched = True`` (a registered model may map only (M, 3) offsets); else layout by layout.
+    """
     first = solvers[0]
     o, params, channel = first.options, first.params, first.channel
-    if type(channel) not in BATCH_CHANNELS:
+    if o.fbs_objective not in BATCHED or not getattr(channel, "batched", False):
         return np.stack([s._update_fbs(s.fbs, s.placement.positions) for s in solvers])
     uavs = np.stack([s.placement.positions for s in solvers])
     gamma = np.stack([s.gamma for s in solvers])
