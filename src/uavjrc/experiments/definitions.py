@@ -160,8 +160,12 @@ class ConvergenceTask:
 
 #: Layouts of one scenario point solved together by :func:`uavjrc.solve_batch` (one vectorised solve
 #: per method). Any size gives the same numbers (the batched answers are bit-for-bit those of
-#: ``solve``); 50 amortises numpy's per-call cost while leaving every core several batches.
-BATCH_LAYOUTS = 50
+#: ``solve``). A whole point (100 layouts) was fastest: 25 s for the full run without the optimum
+#: against 30-34 s with 50 (docs/reproduce.md).
+BATCH_LAYOUTS = 100
+#: With the optimum, which runs layout by layout for about 0.1-1 s each, smaller batches keep both
+#: cores busy to the end and the progress bar moving.
+OPTIMAL_BATCH_LAYOUTS = 20
 
 
 @dataclass(frozen=True)
@@ -187,12 +191,19 @@ class Batch:
         return sum(task.cost for task in self.tasks)
 
 
-def batched(tasks: Sequence[Task], size: int = BATCH_LAYOUTS) -> list[Batch]:
-    """Group ``tasks`` by scenario point, in their order, into batches of at most ``size``."""
+def batched(tasks: Sequence[Task], size: int | None = None) -> list[Batch]:
+    """Group ``tasks`` by scenario point, in their order, into batches of at most ``size`` layouts.
+
+    ``size`` defaults to :data:`BATCH_LAYOUTS`, or :data:`OPTIMAL_BATCH_LAYOUTS` for tasks with the optimum.
+    """
     groups: dict[tuple[Any, ...], list[Task]] = {}
     for task in tasks:
         groups.setdefault((task.n_targets, task.p_total_w, task.noise_psd_w_per_hz, task.methods), []).append(task)
-    return [Batch(tuple(group[i : i + size])) for group in groups.values() for i in range(0, len(group), size)]
+    batches = []
+    for group in groups.values():
+        step = size or (OPTIMAL_BATCH_LAYOUTS if OPTIMAL in group[0].methods else BATCH_LAYOUTS)
+        batches += [Batch(tuple(group[i : i + step])) for i in range(0, len(group), step)]
+    return batches
 
 
 Job = Task | ConvergenceTask
