@@ -27,7 +27,7 @@ from uavjrc.experiments.reproduce import reproduce
 from uavjrc.experiments.stats import mean_ci, summarise, wilson_interval
 from uavjrc.experiments.storage import part_problem
 from uavjrc.experiments.table import SWEEP_COLUMNS, Table, to_csv_text
-from uavjrc.experiments.tasks import code_fingerprint, execute
+from uavjrc.experiments.tasks import code_fingerprint, execute, method_row
 
 #: The compared methods that are installed (DJRC always; FROC/ORFC once they exist).
 METHODS = [m for m in ("djrc", "froc", "orfc") if m in methods()]
@@ -307,10 +307,15 @@ def _untimed(payload: dict) -> dict:
     return {**payload, "rows": [{k: v for k, v in r.items() if k != "elapsed_s"} for r in payload["rows"]]}
 
 
-def test_a_batch_gives_each_layout_the_part_it_gives_alone() -> None:
-    tasks = [Task(4, 25.0, seed, (*METHODS, "djrc+", "optimal")) for seed in range(3)]
+def test_a_batch_gives_each_layout_the_rows_of_plain_solves() -> None:
+    methods_run = (*METHODS, "djrc+", "optimal")
+    tasks = [Task(4, 25.0, seed, methods_run) for seed in range(3)]
     together = execute(Batch(tuple(tasks)))["parts"]
-    assert [_untimed(p) for p in together] == [_untimed(execute(t)) for t in tasks]
+    for task, part in zip(tasks, together, strict=True):
+        scenario = Scenario.random(4, task.seed).with_params(p_total_w=25.0)
+        alone = [method_row(solve(scenario, m), 0.0) for m in methods_run]  # the optimum solves its seeds again
+        assert _untimed(part)["rows"] == _untimed({"rows": alone})["rows"]
+        assert part["task"] == task.to_dict()
 
 
 def test_batches_hold_one_point_each_in_order() -> None:

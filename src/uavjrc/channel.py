@@ -37,7 +37,9 @@ class ChannelModel(Protocol):
     A model that sets the class attribute ``batched = True`` also maps offsets
     with leading axes (a batch of layouts, (L, M, 3)) row by row, each layout's
     gains bit-for-bit its own; batched solves batch only such models (the
-    built-in ones) and run any other layout by layout.
+    built-in ones) and run any other layout by layout. The flag is read from
+    the model's own class (:func:`maps_batches`), never inherited: a subclass
+    that redefines ``gain`` for (M, 3) offsets only must not be fed batches.
     """
 
     name: str
@@ -49,6 +51,11 @@ class ChannelModel(Protocol):
     def gain_grad(self, delta: Array, params: Params) -> tuple[Array, Array]:
         """Gain (M,) and its gradient d h / d delta (M, 3) [1/m]."""
         ...
+
+
+def maps_batches(channel: ChannelModel) -> bool:
+    """Whether ``channel``'s own class declares ``batched = True`` (inherited flags do not count)."""
+    return bool(vars(type(channel)).get("batched", False))
 
 
 @dataclass(frozen=True)

@@ -116,8 +116,10 @@ def check_close_pair_memory(points: np.ndarray, radius: float, method: str, advi
         check_pair_memory(count_close_pairs(points, radius), method, advice)
 
 
-#: Up to this many points :func:`count_close_pairs` compares every pair directly (faster than a tree).
-DIRECT_COUNT_MAX = 64
+#: Up to this many points every pair is compared directly instead of through a k-d tree (the same
+#: pairs, at a fraction of the call overhead): in :func:`count_close_pairs` and the C3 repair of
+#: :mod:`uavjrc.solvers.path`.
+DIRECT_PAIRS_MAX = 64
 
 
 def count_close_pairs(points: np.ndarray, radius: float) -> int:
@@ -125,14 +127,14 @@ def count_close_pairs(points: np.ndarray, radius: float) -> int:
 
     A dual-tree count (``cKDTree.count_neighbors``): it counts whole subtrees
     at once, so it stays fast and O(M) in memory even where the pairs number
-    in the billions. Up to :data:`DIRECT_COUNT_MAX` points every pair is
+    in the billions. Up to :data:`DIRECT_PAIRS_MAX` points every pair is
     compared directly, the same count (squared distance at most
     ``radius**2``, as the tree counts) at a fraction of the call overhead.
     """
     m = len(points)
     if m < 2:
         return 0
-    if m <= DIRECT_COUNT_MAX:
+    if m <= DIRECT_PAIRS_MAX:
         i, j = np.triu_indices(m, 1)
         diff = points[i] - points[j]
         return int(np.count_nonzero(np.einsum("ij,ij->i", diff, diff) <= radius * radius))

@@ -167,8 +167,8 @@ def _compute(
     work.sort(key=lambda j: -j.cost)  # stable: ties keep grid order
     bar = progress_bar(len(jobs), len(done), "reproduce", progress)
 
-    def store_part(job: Job, payload: dict[str, Any]) -> None:
-        problem = part_problem(payload, job, code)
+    def store_part(job: Job, payload: Any) -> None:
+        problem = part_problem(payload, job, code) if isinstance(payload, dict) else "is not a JSON object"
         if problem is not None:
             raise InputError(
                 f"a worker's answer to {job.key} {problem}; install the same uavjrc, numpy and scipy on every worker",
@@ -178,11 +178,11 @@ def _compute(
         done[job.key] = payload
         bar.update()
 
-    def on_result(job: Job | Batch, payload: dict[str, Any]) -> None:
+    def on_result(job: Job | Batch, payload: Any) -> None:
         if not isinstance(job, Batch):
             store_part(job, payload)
             return
-        parts = payload.get("parts")
+        parts = payload.get("parts") if isinstance(payload, dict) else None
         if not isinstance(parts, list) or len(parts) != len(job.tasks):
             raise InputError(f"a worker's answer to {job.key} does not hold one part per layout", scheduler or "worker")
         for task, part in zip(job.tasks, parts, strict=True):
@@ -270,7 +270,9 @@ def timing_report(sweeps: Sequence[SweepData]) -> str:
     lines = [
         "# Solve times",
         "",
-        "Wall time of each `solve()` call [s] on the worker that ran it (varies between runs and machines).",
+        "Wall time per layout [s] on the worker that ran it (varies between runs and machines). A method solved "
+        "in batches (`solve_batch`: every built-in one but the optimum) shares its batch's time equally among "
+        "the batch's layouts, so its per-layout median and maximum are batch averages; the totals are exact.",
         "",
         "| sweep | point | method | mean [s] | median [s] | max [s] | total [s] |",
         "|---|---|---|---|---|---|---|",

@@ -18,7 +18,7 @@ from typing import Any, Protocol
 
 from ..channel import ChannelModel, make_channel
 from ..errors import InputError
-from ..resources import check_fits
+from ..resources import check_fits, memory_limit
 from ..result import SolveResult
 from ..scenario import Scenario
 from .common import Callback, SolverOptions, Style, WarmStart
@@ -178,8 +178,12 @@ def solve_batch(
     solves each group of layouts with the same number of targets, parameters
     and channel as one vectorised problem (a leading layout axis); its
     answers are bit-for-bit those of :func:`solve` (``tests/test_batch.py``),
-    only faster. Other methods are solved one by one. Each result's
-    ``elapsed_s`` is its group's wall time shared equally.
+    only faster. Other methods, and a subclass that changes the lifecycle
+    (``setup``, ``has_next``, ``next``) of a class with ``run_batch`` without
+    offering its own, are solved one by one. A group is split so that the
+    memory estimates of its layouts together stay within the limit
+    (:mod:`uavjrc.resources`). Each result's ``elapsed_s`` is its group's
+    wall time shared equally.
 
     Parameters
     ----------
@@ -197,21 +201,21 @@ def solve_batch(
     list of SolveResult
         One per scenario, in order.
     """
+    if isinstance(scenarios, Scenario):
+        raise TypeError("scenarios must be a sequence of Scenario objects; for one layout call solve(scenario)")
     scenarios = list(scenarios)
     for scenario in scenarios:
         if not isinstance(scenario, Scenario):
             raise TypeError(f"scenarios must be Scenario objects, got {type(scenario).__name__}")
     cls = solver_class(method)
-    run_batch = getattr(cls, "run_batch", None)
+    run_batch = _batch_runner(cls)
     if run_batch is None:
         return [solve(s, method, channel=channel, **options) for s in scenarios]
     opts = cls.Options.parse(options)
     models = [s.channel if channel is None else make_channel(channel) for s in scenarios]
     results: list[SolveResult | None] = [None] * len(scenarios)
-    for group in _groups(scenarios, models):
+    for group in _groups(scenarios, models, cls, opts):
         members = [scenarios[i] for i in group]
-        for scenario in members:
-            check_fits(cls, scenario, opts)
         start = time.perf_counter()
         answers = run_batch(members, opts, models[group[0]])
         share = (time.perf_counter() - start) / len(group)
@@ -222,13 +226,42 @@ def solve_batch(
     return results  # type: ignore[return-value]
 
 
-def _groups(scenarios: Sequence[Scenario], models: Sequence[ChannelModel]) -> list[list[int]]:
-    """Indices of the layouts that can share one vectorised solve: same size, parameters and channel."""
+_LIFECYCLE = ("setup", "has_next", "next")
+
+
+def _batch_runner(cls: type[Solver]) -> Any:
+    """``cls.run_batch``, unless a class below the one defining it changes the lifecycle (its batch would skip that)."""
+    owner = next((k for k in cls.__mro__ if "run_batch" in vars(k)), None)
+    if owner is None:
+        return None
+    below = cls.__mro__[: cls.__mro__.index(owner)]
+    if any(name in vars(k) for k in below for name in _LIFECYCLE):
+        return None
+    return cls.run_batch
+
+
+def _groups(
+    scenarios: Sequence[Scenario], models: Sequence[ChannelModel], cls: type[Solver], options: SolverOptions
+) -> list[list[int]]:
+    """Indices of the layouts that can share one vectorised solve: same size, parameters and channel.
+
+    Every layout is checked against the memory limit first (as :func:`solve`
+    does), and a group is cut where its layouts' estimates together would exceed it.
+    """
     groups: dict[tuple[Any, ...], list[int]] = {}
     for i, (scenario, model) in enumerate(zip(scenarios, models, strict=True)):
+        check_fits(cls, scenario, options)
         key = (len(scenario.targets), scenario.params.model_dump_json(), repr(model))
         groups.setdefault(key, []).append(i)
-    return list(groups.values())
+    estimate = getattr(cls, "estimate_bytes", None)
+    if estimate is None:
+        return list(groups.values())
+    limit, cut = memory_limit(), []
+    for group in groups.values():
+        each = max(1, int(estimate(scenarios[group[0]], options)))  # same size and parameters in a group
+        step = max(1, limit // each)
+        cut += [group[k : k + step] for k in range(0, len(group), step)]
+    return cut
 
 
 __all__ = [

@@ -50,7 +50,7 @@ from ..system import System, check_layout_radius, close_pairs, layout_coordinate
 from . import register
 from .common import FbsOptions, Iterate, IterativeSolver, Style, initial_fbs, start_positions
 from .fbs import FbsOutcome, optimise_fbs, optimise_fbs_batch
-from .fbs_objectives import BATCHED, FbsView
+from .fbs_objectives import FbsView, batch_capable
 
 Array = NDArray[np.float64]
 HOLD, RAISE_GAMMA, MOVE = 0, 1, 2  # a1 = RAISE_GAMMA, a2 = MOVE
@@ -595,7 +595,7 @@ class DJRC(IterativeSolver):
         """Whether :meth:`run_batch` can run layouts in lockstep: DJRC's own iteration (not a
         subclass's), a batch-capable FBS objective and channel; otherwise it runs them one by one."""
         own_iteration = cls.next is DJRC.next
-        return own_iteration and options.fbs_objective in BATCHED and getattr(channel, "batched", False)
+        return own_iteration and batch_capable(options.fbs_objective, channel)
 
     @classmethod
     def run_batch(cls, scenarios: list[Scenario], options: DjrcOptions, channel: ChannelModel) -> list[SolveResult]:
@@ -697,7 +697,9 @@ class _Lockstep:
     def __init__(self, solvers: list[DJRC]):
         self.solvers = solvers
         self.rows = np.array([k for k, s in enumerate(solvers) if s.has_next()], dtype=np.intp)
-        self.record: list[tuple[NDArray[np.intp], SwarmState, Totals]] = []
+        # Whole states are kept only for a full history; ``history="totals"`` keeps memory O(L M).
+        self.full = bool(solvers) and solvers[0].history.mode == "full"
+        self.record: list[tuple[NDArray[np.intp], SwarmState | None, Totals]] = []
         if len(self.rows):
             self.state = _stack([solvers[k].state for k in self.rows])  # type: ignore[misc]
             self.last = Totals.stack([solvers[k]._last for k in self.rows])
@@ -713,7 +715,7 @@ class _Lockstep:
                 break
             self.state = swarm_step(self.state, lead.params, lead.channel, lead.options)
             self.last = totals(self.state, lead.params, lead.channel)
-            self.record.append((self.rows, self.state, self.last))
+            self.record.append((self.rows, self.state if self.full else None, self.last))
             self._finish(lead._blocked(self.state, self.last), "_stop_after_step")
         self._histories()
 
@@ -748,7 +750,7 @@ class _Lockstep:
             "rate_total_bps": per_layout(lambda state, last: last.rate_total_bps),
             "n_satisfied": per_layout(lambda state, last: last.n_satisfied),
         }
-        if self.solvers[0].history.mode == "full":
+        if self.full:
             columns["uavs"] = per_layout(lambda state, last: state.uavs.position)
             columns["gamma"] = per_layout(lambda state, last: state.uavs.gamma)
             columns["fbs"] = per_layout(lambda state, last: state.fbs)

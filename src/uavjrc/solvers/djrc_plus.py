@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from pydantic import Field
 
 from .. import model
-from ..channel import ChannelModel
+from ..channel import ChannelModel, maps_batches
 from ..model import dot, norm
 from ..params import Params
 from ..result import SolveResult
@@ -48,7 +48,7 @@ from . import register
 from .common import FbsOptions, Style
 from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, Totals, UavState, measure, totals, undo_close_moves
 from .fbs import FbsBounds, FbsOutcome, LayoutRows, optimise_fbs, optimise_fbs_batch
-from .fbs_objectives import BATCHED, DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, common_power_w
+from .fbs_objectives import DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, batch_capable, common_power_w
 
 Array = NDArray[np.float64]
 #: Rounds of the smallest-enclosing-circle approximation of the FBS start candidates.
@@ -476,7 +476,7 @@ def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelMo
     and (L, 3): every layout's candidates are scored, and polished, in one
     batch, each with the bits it gets alone.
     """
-    if not getattr(channel, "batched", False):
+    if not maps_batches(channel):
         channel = _LayoutByLayout(channel)
     if state.position.ndim == 2:
         layouts = UavState(*(x[None] for x in (state.position, state.gamma, state.target, state.rcs, state.ids)))
@@ -961,7 +961,7 @@ class DjrcPlus(DJRC):
         ``ChannelModel.batched``) runs the layouts one by one.
         """
         solvers = [cls(s, options, channel) for s in scenarios]
-        batched = options.fbs_objective in BATCHED and getattr(channel, "batched", False)
+        batched = batch_capable(options.fbs_objective, channel)
         if len(solvers) < 2 or not batched:  # nothing to share, or parts that map one layout only
             return [s.run() for s in solvers]
         # The errstate of LifecycleSolver.run: trial steps may overflow harmlessly (every answer is audited).

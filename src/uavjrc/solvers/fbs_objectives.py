@@ -50,7 +50,7 @@ from numpy.typing import NDArray
 from pydantic import AfterValidator
 
 from .. import model
-from ..channel import ChannelModel
+from ..channel import ChannelModel, maps_batches
 from ..model import dot, vecmat
 from ..params import Params
 from .fbs import FbsObjective, LayoutRows, SumRate
@@ -300,6 +300,14 @@ OBJECTIVES: dict[str, tuple[Factory, Callable[[Params], float]]] = {
 BATCHED: set[str] = {"sum_rate", "max_min_rate", "least_power", "sensing"}
 
 
+def batch_capable(objective: str, channel: ChannelModel) -> bool:
+    """Whether layouts may share one batched FBS ascent: a batch-capable objective under a batch-capable channel.
+
+    The one test every batched solver asks (DJRC, DJRC+, FROC, ORFC); otherwise they run layout by layout.
+    """
+    return objective in BATCHED and maps_batches(channel)
+
+
 def register_objective(
     name: str, factory: Factory, tol_factor: Callable[[Params], float] = lambda p: 1.0, *, batched: bool = False
 ) -> None:
@@ -342,6 +350,7 @@ __all__ = [
     "MaxMinRate",
     "Sensing",
     "barrier",
+    "batch_capable",
     "common_power_w",
     "make_objective",
     "register_objective",

@@ -27,6 +27,7 @@ Every answer is audited afterwards by :func:`uavjrc.evaluation.evaluate`
 from __future__ import annotations
 
 import math
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
@@ -209,6 +210,9 @@ class IpoptNlp:
         ipopt = {**IPOPT_OPTIONS, **(WARM_OPTIONS if warm else {}), "max_iter": max_iter}
         options = {"ipopt": ipopt, "print_time": False, "error_on_fail": False}
         self.solver = ca.nlpsol("p_reduced", "ipopt", {"x": x, "p": par, "f": objective, "g": g}, options)
+        # A cached solver may be shared by threads (a Dask worker runs tasks in threads): one call
+        # and the statistics it leaves must not interleave with another's.
+        self._lock = threading.Lock()
 
     def parameters(self, problem: ReducedProblem, x0: Array) -> Array:
         """The parameter vector for ``problem`` started at ``x0``: objective scale, then its constants.
@@ -233,8 +237,9 @@ class IpoptNlp:
         x0 = np.clip(x0, b.lb, b.ub)
         warm = {} if multipliers is None else {"lam_g0": multipliers[0], "lam_x0": multipliers[1]}
         args = {"x0": x0, "p": self.parameters(problem, x0), "lbx": b.lb, "ubx": b.ub, "lbg": 0.0, "ubg": np.inf}
-        sol = self.solver(**args, **warm)
-        stats = self.solver.stats()
+        with self._lock:
+            sol = self.solver(**args, **warm)
+            stats = self.solver.stats()
         if stats.get("return_status") in ("User_Requested_Stop", "NonIpopt_Exception_Thrown"):
             # casadi swallows an exception a signal handler raised inside IPOPT (Ctrl-C, SIGTERM) and
             # returns; passing it on stops the multi-start, as the signal meant
@@ -243,9 +248,12 @@ class IpoptNlp:
         return x, stats, (np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel())
 
 
-#: Most solvers :func:`cached_nlp` keeps per process (least recently used dropped first).
-CACHE_SIZE = 256
+#: Most solvers :func:`cached_nlp` keeps per process (least recently used dropped first). One
+#: solver holds 2.5-3.7 MB (measured at M = 20-100), so the cache stays near 100 MB; a layout's
+#: starts share their solvers, and layouts share them when their pair sets agree.
+CACHE_SIZE = 32
 _CACHE: OrderedDict[tuple[Any, ...], IpoptNlp] = OrderedDict()
+_CACHE_LOCK = threading.Lock()
 
 
 def cached_nlp(channel: ChannelModel, m: int, pairs: Pairs, max_iter: int, warm: bool = False) -> IpoptNlp:
@@ -256,14 +264,15 @@ def cached_nlp(channel: ChannelModel, m: int, pairs: Pairs, max_iter: int, warm:
     is a parameter.
     """
     key = (type(channel), m, np.ascontiguousarray(pairs, dtype=np.int64).tobytes(), max_iter, warm)
-    nlp = _CACHE.get(key)
-    if nlp is None:
-        nlp = _CACHE[key] = IpoptNlp(channel, m, pairs, max_iter, warm)
-        if len(_CACHE) > CACHE_SIZE:
-            _CACHE.popitem(last=False)
-    else:
-        _CACHE.move_to_end(key)
-    return nlp
+    with _CACHE_LOCK:
+        nlp = _CACHE.get(key)
+        if nlp is None:
+            nlp = _CACHE[key] = IpoptNlp(channel, m, pairs, max_iter, warm)
+            if len(_CACHE) > CACHE_SIZE:
+                _CACHE.popitem(last=False)
+        else:
+            _CACHE.move_to_end(key)
+        return nlp
 
 
 @dataclass(frozen=True)

@@ -38,13 +38,13 @@ from .. import model
 from ..channel import ChannelModel
 from ..evaluation import Deployment, Evaluation
 from ..params import Params
-from ..resources import all_pairs_fit, check_close_pair_memory
+from ..resources import DIRECT_PAIRS_MAX, all_pairs_fit, check_close_pair_memory
 from ..result import SolveResult, summarise_violations
 from ..scenario import Scenario
 from ..system import close_pairs, separation_limit
 from .common import FbsOptions, Iterate, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs, optimise_fbs_batch
-from .fbs_objectives import BATCHED, FbsView
+from .fbs_objectives import FbsView, batch_capable
 
 Array = NDArray[np.float64]
 
@@ -235,11 +235,6 @@ class Separation:
     unresolved: list[int]
 
 
-#: Up to this many UAVs per layout the C3 repair compares every pair directly (no k-d tree), which
-#: finds the same pairs at a fraction of the call overhead, and for a whole batch in one go.
-DIRECT_PAIRS_MAX = 64
-
-
 def separate(
     path: FbsPath,
     s: Array,
@@ -344,6 +339,8 @@ def _layout_pairs(
         pairs = np.concatenate([close_pairs(q[k * m : (k + 1) * m], d_g)[0] + k * m for k in layouts])
         return pairs[:, 0], pairs[:, 1]
     i, j = _upper_pairs(m)
+    if len(i) == 0:  # one UAV per layout: no pairs
+        return i, j
     if len(layouts) == 1 and layouts[0] == 0:
         close = model.row_norm(q[i] - q[j]) < separation_limit(d_g)
         return i[close], j[close]
@@ -725,7 +722,7 @@ def _fbs_proposals(solvers: Sequence[PathBaseline]) -> Array:
     """
     first = solvers[0]
     o, params, channel = first.options, first.params, first.channel
-    if o.fbs_objective not in BATCHED or not getattr(channel, "batched", False):
+    if not batch_capable(o.fbs_objective, channel):
         return np.stack([s._update_fbs(s.fbs, s.placement.positions) for s in solvers])
     uavs = np.stack([s.placement.positions for s in solvers])
     gamma = np.stack([s.gamma for s in solvers])
