@@ -509,8 +509,9 @@ def test_summary_statistics_follow_the_basis() -> None:
 
 @pytest.mark.slow
 def test_quick_cli_run_end_to_end(tmp_path: Path) -> None:
-    if not {"djrc", "froc", "orfc"} <= set(methods()):
-        pytest.skip("needs djrc, froc and orfc")
+    compared = ("djrc", "froc", "orfc", "djrc+")  # definitions.BASE_METHODS
+    if not set(compared) <= set(methods()):
+        pytest.skip("needs djrc, froc, orfc and djrc+")
     run = subprocess.run(
         [sys.executable, "-m", "uavjrc", "reproduce", "--quick", "--out", str(tmp_path)],
         capture_output=True,
@@ -521,7 +522,7 @@ def test_quick_cli_run_end_to_end(tmp_path: Path) -> None:
     for name in OUTPUTS:
         assert (tmp_path / name).exists(), name
     table = Table.from_csv_text((tmp_path / "fig4.csv").read_text())
-    assert len(table) == 3 * 10 * 10 and "optimal" not in table.methods()
+    assert len(table) == len(compared) * 10 * 10 and "optimal" not in table.methods()
 
 
 @pytest.mark.slow
