@@ -19,6 +19,15 @@ def _without_time(result) -> dict:
     return data
 
 
+def assert_batch_is_solve(layouts: list[Scenario], method: str, **options) -> list:
+    """``solve_batch(layouts, method)`` and check it against ``solve`` layout by layout (bar ``elapsed_s``)."""
+    batch = solve_batch(layouts, method, **options)
+    assert len(batch) == len(layouts)
+    for k, (scenario, result) in enumerate(zip(layouts, batch, strict=True)):
+        assert _without_time(result) == _without_time(solve(scenario, method, **options)), f"layout {k}"
+    return batch
+
+
 def _mixed_layouts() -> list[Scenario]:
     """Two sizes and two powers interleaved, so the groups are split and put back in order."""
     out = []
@@ -33,11 +42,8 @@ BATCHED = [m for m in methods() if hasattr(solver_class(m), "run_batch")]
 
 @pytest.mark.parametrize("method", BATCHED)
 def test_batch_equals_one_by_one(method: str) -> None:
-    layouts = _mixed_layouts()
-    batch = solve_batch(layouts, method)
-    assert [r.method for r in batch] == [method] * len(layouts)
-    for scenario, result in zip(layouts, batch, strict=True):
-        assert _without_time(result) == _without_time(solve(scenario, method))
+    batch = assert_batch_is_solve(_mixed_layouts(), method)
+    assert [r.method for r in batch] == [method] * len(batch)
 
 
 def test_batch_rejects_a_non_scenario() -> None:

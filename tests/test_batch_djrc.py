@@ -13,21 +13,13 @@ import collections
 import numpy as np
 import pytest
 
-from uavjrc import Params, Scenario, solve, solve_batch
+from test_batch import assert_batch_is_solve
+from uavjrc import Params, Scenario
 from uavjrc.solvers.djrc import KdTreeSensor, undo_close_moves
 
 
-def _without_time(result) -> dict:
-    data = result.to_dict()
-    data.pop("elapsed_s")
-    return data
-
-
 def _same_as_one_by_one(layouts: list[Scenario], **options) -> list:
-    batch = solve_batch(layouts, "djrc", **options)
-    for scenario, result in zip(layouts, batch, strict=True):
-        assert _without_time(result) == _without_time(solve(scenario, "djrc", **options))
-    return batch
+    return assert_batch_is_solve(layouts, "djrc", **options)
 
 
 def _crowded(n: int, params: Params, seed: int) -> Scenario:

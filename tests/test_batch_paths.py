@@ -14,26 +14,14 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from test_batch import _without_time, assert_batch_is_solve
 from uavjrc import Scenario, solve, solve_batch
 from uavjrc.errors import InputError
-from uavjrc.resources import count_close_pairs
-from uavjrc.solvers.path import DIRECT_PAIRS_MAX, _layout_pairs
+from uavjrc.resources import DIRECT_PAIRS_MAX, count_close_pairs
+from uavjrc.solvers.path import _layout_pairs
 from uavjrc.system import close_pairs
 
 PATH_METHODS = ["froc", "orfc"]
-
-
-def _without_time(result) -> dict:
-    data = result.to_dict()
-    data.pop("elapsed_s")
-    return data
-
-
-def _assert_batch_is_solve(layouts: list[Scenario], method: str, **options) -> list:
-    batch = solve_batch(layouts, method, **options)
-    for scenario, result in zip(layouts, batch, strict=True):
-        assert _without_time(result) == _without_time(solve(scenario, method, **options))
-    return batch
 
 
 def _crowded(n: int, side_m: float, seed: int, **params) -> Scenario:
@@ -47,7 +35,7 @@ def test_orfc_batch_mixes_damped_oscillations_with_quick_fixed_points() -> None:
     layouts = [Scenario.random(n, s) for n, s in [(4, 1), (4, 2), (4, 4), (4, 7)]]
     layouts += [Scenario.random(6, s) for s in (2, 3, 4, 7, 11)]
     layouts += [Scenario.random(8, s) for s in (0, 1, 5, 8, 10)]
-    batch = _assert_batch_is_solve(layouts, "orfc")
+    batch = assert_batch_is_solve(layouts, "orfc")
     damping = [r.info["fbs_damping"] for r in batch]
     assert min(damping) < 0.01 and max(damping) == 1.0
     assert len({r.iterations for r in batch}) >= 4  # very different stopping iterations in one group
@@ -60,7 +48,7 @@ def test_orfc_batch_mixes_damped_oscillations_with_quick_fixed_points() -> None:
 def test_batch_with_c3_repair_rounds(method: str, n: int) -> None:
     # Crowded and spread layouts of the same size in one group: many repair rounds next to none.
     layouts = [_crowded(n, side, seed) for seed, side in enumerate([20.0, 40.0, 80.0, 150.0, 600.0])]
-    batch = _assert_batch_is_solve(layouts, method)
+    batch = assert_batch_is_solve(layouts, method)
     if n > 2 or method == "froc":  # two ORFC UAVs stop short of each other on their own
         assert any(r.info["yielded_uavs"] for r in batch)
 
@@ -68,7 +56,7 @@ def test_batch_with_c3_repair_rounds(method: str, n: int) -> None:
 def test_froc_batch_with_unseparated_uavs() -> None:
     # So crowded that the start needs layers and some pairs cannot be separated along their paths.
     layouts = [_crowded(12, side, seed) for seed, side in enumerate([5.0, 10.0, 30.0, 300.0])]
-    batch = _assert_batch_is_solve(layouts, "froc")
+    batch = assert_batch_is_solve(layouts, "froc")
     assert any(r.info["unseparated_uavs"] for r in batch)
     assert any(not r.info["unseparated_uavs"] for r in batch)
 
@@ -76,7 +64,7 @@ def test_froc_batch_with_unseparated_uavs() -> None:
 @pytest.mark.parametrize("method", PATH_METHODS)
 def test_batch_beyond_the_direct_pair_search(method: str) -> None:
     n = DIRECT_PAIRS_MAX + 6  # pairs found by one k-d tree per layout
-    _assert_batch_is_solve([_crowded(n, 300.0, seed) for seed in range(2)], method)
+    assert_batch_is_solve([_crowded(n, 300.0, seed) for seed in range(2)], method)
 
 
 @pytest.mark.parametrize("method", PATH_METHODS)
@@ -86,10 +74,10 @@ def test_batch_across_powers_noise_and_options(method: str) -> None:
         layouts.append(Scenario.random(10, seed).with_params(p_total_w=5.0))  # infeasible
         layouts.append(Scenario.random(10, seed).with_params(noise_psd_w_per_hz=0.5e-13))
         layouts.append(Scenario.random(10, seed))
-    batch = _assert_batch_is_solve(layouts, method)
+    batch = assert_batch_is_solve(layouts, method)
     assert "infeasible" in {r.status for r in batch}
-    _assert_batch_is_solve(layouts[:4], method, separate=False)
-    _assert_batch_is_solve(layouts[:4], method, fbs_objective="sensing", max_iter=5)
+    assert_batch_is_solve(layouts[:4], method, separate=False)
+    assert_batch_is_solve(layouts[:4], method, fbs_objective="sensing", max_iter=5)
 
 
 def test_orfc_batch_under_the_elevation_channel_bisects() -> None:
@@ -109,7 +97,7 @@ def test_batch_counts_pairs_before_listing_them_under_a_low_memory_limit(
     monkeypatch.setenv("UAVJRC_MEMORY_LIMIT", "12K")
     monkeypatch.setattr("uavjrc.resources.check_fits", lambda *args: None)
     monkeypatch.setattr("uavjrc.solvers.check_fits", lambda *args: None)
-    _assert_batch_is_solve(layouts, method)
+    assert_batch_is_solve(layouts, method)
     # At 1 kB a round of 3 close pairs cannot be listed: alone and in the batch the same refusal.
     monkeypatch.setenv("UAVJRC_MEMORY_LIMIT", "1K")
     with pytest.raises(InputError, match=r"its C3 repair would list \d+ UAV pairs") as alone:
@@ -172,7 +160,7 @@ def test_direct_pair_search_in_chunks_of_layouts(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setattr("uavjrc.solvers.path.DIRECT_PAIRS_CHUNK", 50)  # 8 UAVs: 28 pairs, one layout a chunk
     layouts = [_crowded(8, side, seed) for seed, side in enumerate([10.0, 40.0, 80.0, 300.0])]
     for method in PATH_METHODS:
-        _assert_batch_is_solve(layouts, method)
+        assert_batch_is_solve(layouts, method)
     q = np.random.default_rng(5).uniform(0, 100, (5 * 8, 3))
     chunked = np.column_stack(_layout_pairs(q, 8, np.arange(5), 40.0, False, "test", ""))
     monkeypatch.setattr("uavjrc.solvers.path.DIRECT_PAIRS_CHUNK", 2**20)

@@ -591,13 +591,6 @@ class DJRC(IterativeSolver):
 
     # --- many layouts in lockstep ------------------------------------------------------
     @classmethod
-    def _batches(cls, options: DjrcOptions, channel: ChannelModel) -> bool:
-        """Whether :meth:`run_batch` can run layouts in lockstep: DJRC's own iteration (not a
-        subclass's), a batch-capable FBS objective and channel; otherwise it runs them one by one."""
-        own_iteration = cls.next is DJRC.next
-        return own_iteration and batch_capable(options.fbs_objective, channel)
-
-    @classmethod
     def run_batch(cls, scenarios: list[Scenario], options: DjrcOptions, channel: ChannelModel) -> list[SolveResult]:
         """Solve layouts of one size and one Params as one batch: the answers of ``run()`` for each, bit for bit.
 
@@ -605,9 +598,12 @@ class DJRC(IterativeSolver):
         still running advance together, one :func:`swarm_step` of (L, M, ...)
         arrays per iteration. A layout that stops (converged, infeasible or
         out of iterations) leaves the batch with its state, its status and
-        its message exactly as :meth:`next` would have left them.
+        its message exactly as :meth:`next` would have left them. An FBS
+        objective or channel that is not batch-capable runs layout by layout
+        (:func:`~uavjrc.solvers.fbs_objectives.batch_capable`; a subclass that
+        changes the iteration is kept out of here by :func:`uavjrc.solve_batch`).
         """
-        if not cls._batches(options, channel):
+        if not batch_capable(options.fbs_objective, channel):
             return [cls(scenario, options, channel).run() for scenario in scenarios]
         # the errstate of LifecycleSolver.run
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
