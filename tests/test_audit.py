@@ -1,6 +1,6 @@
 """Every solver's ``feasible`` flag against the independent scalar audit of tests/test_model.py.
 
-``reference`` re-derives every figure and constraint from the SPEC equations with
+``reference`` re-derives every figure and constraint from the equations of docs/reference.md §2 with
 plain ``math`` loops, sharing no code with ``uavjrc.evaluate``, so a solver whose
 flag disagreed with its own deployment would be caught here.
 """

@@ -30,7 +30,7 @@ EX = {
     "gamma": [0.3, 0.5],
     "fbs": [400.0, 500.0, 80.0],
 }
-EX_SNR = [3010.337018, 20998.444601]  # SPEC section 2 worked example
+EX_SNR = [3010.337018, 20998.444601]  # docs/reference.md §2 worked example
 EX_RATE = [11346.423117, 32775.370092]
 T2 = "[[targets]]\nx = 100.0\ny = 200.0\n\n[[targets]]\nx = 600.0\ny = 300.0\n"
 RESULT_KEYS = {

@@ -44,7 +44,7 @@ def audit(result) -> bool:
     return independent_verdict(result)
 
 
-# --- hand computations for one UAV (SPEC section 2 written out with math) ------------------
+# --- hand computations for one UAV (docs/reference.md §2 written out with math) ------------------
 
 
 def hand_rate(gamma: float, uav, fbs, interference_w: float) -> float:

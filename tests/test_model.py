@@ -1,6 +1,6 @@
-"""The system model of SPEC section 2 against the worked example and an independent implementation.
+"""The system model of docs/reference.md §2 against the worked example and an independent implementation.
 
-The reference implementation below is written from the SPEC equations with
+The reference implementation below is written from the equations of docs/reference.md §2 with
 plain :mod:`math` and scalar loops; it shares nothing with :mod:`uavjrc.model`
 except the parameter values it reads and the documented constraint tolerance
 :data:`uavjrc.evaluation.FEASIBILITY_RTOL`.
@@ -25,7 +25,7 @@ ELEVATION_A, ELEVATION_B = 9.61, 0.16  # documented defaults of ElevationAngleCh
 
 
 def ref_constants(p: dict[str, float]) -> tuple[float, float, float, float]:
-    """Lambda, Gamma, K0 and the fixed-probability attenuation sum, straight from SPEC section 2."""
+    """Lambda, Gamma, K0 and the fixed-probability attenuation sum, straight from docs/reference.md §2."""
     lam = p["light_speed_m_per_s"] / p["carrier_hz"]
     noise = p["boltzmann_j_per_k"] * p["noise_temp_k"] * 10.0 ** (p["noise_figure_db"] / 10.0) * p["probing_loss"]
     k0 = (4.0 * math.pi * p["carrier_hz"] / p["light_speed_m_per_s"]) ** 2
@@ -151,7 +151,7 @@ def violation_map(ev: Any) -> dict[tuple[str, int | None, int | None], tuple[flo
     return {(v.constraint, v.uav, v.other): (v.value, v.limit) for v in ev.violations}
 
 
-# --- the worked example of SPEC section 2 -----------------------------------------------
+# --- the worked example of docs/reference.md §2 -----------------------------------------------
 
 EX_TARGETS = [[100.0, 200.0, 0.0], [600.0, 300.0, 0.0]]
 EX_UAVS = [[130.0, 240.0, 50.0], [600.0, 300.0, 40.0]]
@@ -186,7 +186,7 @@ def test_example_distances(example: Any) -> None:
 def test_example_radar(example: Any) -> None:
     assert_sig(example.radar_snr, [3010.337, 20998.44])
     assert_sig(example.radar_range_m, [523.7678, 481.5116])
-    # SPEC's own figures at the precision it prints them.
+    # The reference's own figures at the precision it prints them.
     assert example.radar_snr == pytest.approx([3010.337, 20998.445], abs=6e-4)
     assert example.radar_range_m == pytest.approx([523.768, 481.512], abs=6e-4)
     assert example.eta_total == pytest.approx(3010.337018 + 20998.444601, rel=1e-9)

@@ -1,4 +1,4 @@
-"""Scaling laws and monotonicity of the model (SPEC section 2), checked with hypothesis."""
+"""Scaling laws and monotonicity of the model (docs/reference.md §2), checked with hypothesis."""
 
 from __future__ import annotations
 

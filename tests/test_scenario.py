@@ -1,4 +1,4 @@
-"""Scenario files (TOML), random scenarios, result JSON and ``--set`` overrides (SPEC section 5)."""
+"""Scenario files (TOML), random scenarios, result JSON and ``--set`` overrides (docs/reference.md §5)."""
 
 from __future__ import annotations
 
@@ -180,7 +180,7 @@ def test_result_json_round_trip_worked_example(tmp_path: Path) -> None:
     assert json.loads(text) == data
     back = SolveResult.from_dict(data)
     assert_same_result(back, res)
-    # SPEC section 5 keys, with the worked example's figures.
+    # docs/reference.md §5 keys, with the worked example's figures.
     spec_keys = {"method", "status", "feasible", "iterations", "objective", "eta_total", "rate_total_bps", "params"}
     spec_keys |= {"targets", "weights", "uavs", "gamma", "fbs", "radar_snr", "rate_bps", "violations", "history"}
     assert spec_keys | {"elapsed_s"} <= set(data)
@@ -266,7 +266,7 @@ def test_bad_overrides_are_blamed_on_set(tmp_path: Path, overrides: dict[str, An
 
 
 def test_parameter_table_lists_every_name_with_its_default() -> None:
-    """docs/parameters.md has one row per SPEC section 1 name, with the default that Params uses."""
+    """docs/parameters.md has one row per docs/reference.md §1 name, with the default that Params uses."""
     doc = Path(__file__).resolve().parents[1] / "docs" / "parameters.md"
     rows = {}
     for line in doc.read_text(encoding="utf-8").splitlines():

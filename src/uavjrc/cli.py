@@ -1,4 +1,4 @@
-"""The ``uavjrc`` command line (SPEC section 5).
+"""The ``uavjrc`` command line (docs/reference.md §5).
 
 Bad input of any kind ends with exit status 2 and one line on stderr naming
 the file, the field and what is wrong; output files are written atomically
@@ -221,7 +221,7 @@ SET_OPTION = click.option(
     "settings",
     multiple=True,
     metavar="NAME=VALUE",
-    help="Override a parameter (SPEC section 1 names) or a solver option; repeatable.",
+    help="Override a parameter (docs/reference.md §1 names) or a solver option; repeatable.",
 )
 
 

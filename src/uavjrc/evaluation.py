@@ -129,7 +129,7 @@ class Violation:
 
 @dataclass(frozen=True)
 class Evaluation:
-    """Every figure of a deployment (SPEC section 2), per UAV and in total.
+    """Every figure of a deployment (docs/reference.md §2), per UAV and in total.
 
     Per-UAV arrays have shape (M,). SNRs are linear, distances in metres,
     rates in bit/s.

@@ -1,4 +1,4 @@
-"""The system model of SPEC section 2 as vectorised numpy functions.
+"""The system model of docs/reference.md §2 as vectorised numpy functions.
 
 Arrays have an axis over UAVs: positions ``(M, 3)`` in metres,
 power split factors ``gamma`` ``(M,)`` in [0, 1]. Any axes before it are

@@ -1,4 +1,4 @@
-"""The parameter set of SPEC section 1: one validated, immutable object.
+"""The parameter set of docs/reference.md §1: one validated, immutable object.
 
 Every name here is used verbatim in scenario files, ``--set name=value``
 overrides and result JSON. SI units; gains and probabilities are linear.
@@ -22,7 +22,7 @@ _PROB = {"ge": 0.0, "le": 1.0}
 
 
 class Params(BaseModel):
-    """System parameters with the paper's defaults (Table I) and SPEC assumptions.
+    """System parameters with the paper's defaults (Table I) and the assumptions of docs/reference.md §1.
 
     Attributes are in SI units: metres, watts, hertz, kelvin, bit/s.
     ``snr_min_db`` and ``noise_figure_db`` are in dB; everything else linear.
@@ -121,7 +121,7 @@ class Params(BaseModel):
             )
         return self
 
-    # --- derived constants (SPEC section 2) -------------------------------------------
+    # --- derived constants (docs/reference.md §2) -------------------------------------------
     @property
     def wavelength_m(self) -> float:
         """Carrier wavelength lambda = C / f_c [m]."""

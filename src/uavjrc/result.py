@@ -24,7 +24,7 @@ from .util import atomic_write_text
 Array = NDArray[np.float64]
 STATUSES = ("converged", "infeasible", "max_iter")
 HISTORY_MODES = ("full", "totals")
-#: Above this many UAVs the default history keeps totals only (SPEC 3.9).
+#: Above this many UAVs the default history keeps totals only (docs/reference.md §3.9).
 FULL_HISTORY_MAX_UAVS = 1000
 
 
@@ -59,7 +59,7 @@ class History:
 
     @classmethod
     def for_swarm(cls, mode: str, n_uavs: int) -> History:
-        """An empty history; ``auto`` is ``full`` up to 1000 UAVs and ``totals`` above (SPEC 3.9)."""
+        """An empty history; ``auto`` is ``full`` up to 1000 UAVs and ``totals`` above (docs/reference.md §3.9)."""
         if mode == "auto":
             mode = "full" if n_uavs <= FULL_HISTORY_MAX_UAVS else "totals"
         if mode not in HISTORY_MODES:
@@ -214,7 +214,7 @@ class SolveResult:
 
     # --- export ------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """The result JSON of SPEC section 5."""
+        """The result JSON of docs/reference.md §5."""
         dep, ev = self.deployment, self.evaluation
         return {
             "method": self.method,

@@ -1,4 +1,4 @@
-"""Scenarios: the ground targets and the parameters, with the TOML format of SPEC section 5."""
+"""Scenarios: the ground targets and the parameters, with the TOML format of docs/reference.md §5."""
 
 from __future__ import annotations
 
@@ -148,7 +148,7 @@ class Scenario:
 
     # --- TOML ---------------------------------------------------------------------
     def to_toml(self) -> str:
-        """The scenario in the TOML format of SPEC section 5 (all parameters written).
+        """The scenario in the TOML format of docs/reference.md §5 (all parameters written).
 
         A target's ``weight`` is written only when the weights differ, and its
         ``rcs_m2`` only when it differs from ``params.rcs_m2``, so that a later

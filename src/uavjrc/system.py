@@ -112,7 +112,7 @@ class System:
     Parameters
     ----------
     params : Params
-        System parameters (SPEC section 1).
+        System parameters (docs/reference.md §1).
     channel : ChannelModel
         UAV-FBS channel model; the paper's fixed-probability model by default.
     """

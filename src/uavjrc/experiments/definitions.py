@@ -1,4 +1,4 @@
-"""What the paper's evaluation computes (SPEC section 6): the grid, the seeds and the tasks.
+"""What the paper's evaluation computes (docs/reference.md §6): the grid, the seeds and the tasks.
 
 This layer only *describes* work. A :class:`RunConfig` fixes everything that
 determines the numbers (seeds, grids, methods); :meth:`RunConfig.jobs` turns

@@ -62,7 +62,7 @@ def reproduce(
     fresh: bool = False,
     only: Sequence[str] | None = None,
 ) -> str:
-    """Run (or resume) the evaluation of SPEC section 6 and write figures, tables and report.
+    """Run (or resume) the evaluation of docs/reference.md §6 and write figures, tables and report.
 
     Parameters
     ----------

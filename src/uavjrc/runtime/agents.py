@@ -643,7 +643,7 @@ async def run_fbs(
 ) -> dict[str, Any]:
     """The FBS agent: round 0 collects every UAV's hello, then rounds until a stopping rule holds.
 
-    The stopping rules are DJRC's (SPEC 3.7), judged on what the FBS knows,
+    The stopping rules are DJRC's (docs/reference.md §3.7), judged on what the FBS knows,
     with one addition for a lossy link: ``converged`` and ``infeasible`` are
     only concluded in a round in which every live UAV's report arrived (so
     the FBS's view is the swarm's true state). Returns the status, the FBS's

@@ -231,7 +231,7 @@ class DjrcAdapter:
 
 
 class DjrcRules:
-    """DJRC's stopping rules (SPEC 3.7); ``converged`` and ``infeasible`` only in a round with every report.
+    """DJRC's stopping rules (docs/reference.md §3.7); ``converged`` and ``infeasible`` need a round with every report.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""DJRC, the paper's Algorithm 1, with the decisions of SPEC section 3.
+"""DJRC, the paper's Algorithm 1, with the decisions of docs/reference.md §3.
 
 The algorithm is split the way it would run in the air:
 
@@ -251,7 +251,7 @@ def uav_step(
     channel: ChannelModel,
     config: StepConfig,
 ) -> Decision:
-    """Every UAV decides its action from its own state and the broadcast (SPEC 3.2-3.5).
+    """Every UAV decides its action from its own state and the broadcast (docs/reference.md §3.2-3.5).
 
     Only UAVs below R_min act. Each scores a1 (gamma += Delta_gamma) and a2
     (move Delta_r towards the FBS) with reward (19), computing its would-be
@@ -547,7 +547,7 @@ class DJRC(IterativeSolver):
         return self.status is None
 
     def next(self) -> None:
-        """One iteration, then the stopping rules of SPEC 3.7."""
+        """One iteration, then the stopping rules of docs/reference.md §3.7."""
         assert self.state is not None
         if self._stop_before_step():
             return
@@ -555,7 +555,7 @@ class DJRC(IterativeSolver):
         self._record()
         self._stop_after_step()
 
-    # --- the stopping rules (SPEC 3.7); the tests take a batch's (L,) figures too ----------
+    # --- the stopping rules (docs/reference.md §3.7); the tests take a batch's (L,) figures too ----------
     @staticmethod
     def _done(last: Totals) -> Any:
         """Converged: every constraint holds."""

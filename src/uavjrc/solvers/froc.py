@@ -1,4 +1,4 @@
-"""FROC, Fixed Radar Optimised Communications: the comms-first baseline (SPEC section 4).
+"""FROC, Fixed Radar Optimised Communications: the comms-first baseline (docs/reference.md §4).
 
 Every UAV keeps the fixed power split ``gamma_fixed`` and sits on its path
 towards the FBS (see :mod:`uavjrc.solvers.path`) as far along as its radar

@@ -1,6 +1,6 @@
 """A centralised reference for problem P: every UAV position, power split and the FBS at once.
 
-Problem P (SPEC section 2) is solved as one smooth nonlinear programme by
+Problem P (docs/reference.md §2) is solved as one smooth nonlinear programme by
 scipy's SLSQP with exact analytic gradients and Jacobians; the formulations
 are in :mod:`uavjrc.solvers.nlp`:
 

@@ -1,4 +1,4 @@
-"""ORFC, Optimised Radar Fixed Communications: the radar-first baseline (SPEC section 4).
+"""ORFC, Optimised Radar Fixed Communications: the radar-first baseline (docs/reference.md §4).
 
 Every UAV keeps the fixed power split ``gamma_fixed`` and sits on its path
 towards the FBS (see :mod:`uavjrc.solvers.path`) at the point closest to its

@@ -1,4 +1,4 @@
-"""The three bugs of issue 8, each pinned by a test that failed before the fix."""
+"""Regressions: the channel survives the result JSON; registered methods are valid optimum starts."""
 
 from __future__ import annotations
 
