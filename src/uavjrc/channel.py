@@ -17,6 +17,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from .errors import InputError
 from .params import Params
 
 Array = NDArray[np.float64]
@@ -108,6 +109,14 @@ class ElevationAngleChannel:
     b: float = 0.16
     batched: ClassVar[bool] = True  # maps (L, M, 3) offsets row by row
     name: str = "elevation"
+    #: Allowed (low, high] of each parameter. Both are positive in every fitted environment
+    #: (a 4.88-27.23, b 0.08-0.43): a <= 0 or b <= 0 makes xi_LoS fall with elevation or leave
+    #: [0, 1] (negative gains and rates). The upper ends keep exp(b (a - theta)) finite for
+    #: theta in [0, 90] degrees: b * max(a, 90) <= 500 < 709.
+    RANGES: ClassVar[dict[str, tuple[float, float]]] = {"a": (0.0, 100.0), "b": (0.0, 5.0)}
+
+    def __post_init__(self) -> None:
+        check_parameters(self)
 
     @classmethod
     def for_environment(cls, environment: str) -> ElevationAngleChannel:
@@ -148,6 +157,28 @@ class ElevationAngleChannel:
         datten = (params.mu_los - params.mu_nlos) * dxi[..., None] * dtheta
         grad = -h[..., None] * (2.0 * delta / d2[..., None] + datten / atten[..., None])
         return h, grad
+
+
+def check_parameters(channel: Any) -> None:
+    """Refuse a channel parameter that is not a finite number in its class's ``RANGES`` (low, high].
+
+    Raises
+    ------
+    InputError
+        Field ``channel.<name>`` (an :class:`InputError` is a ``ValueError``).
+    """
+    ranges = getattr(type(channel), "RANGES", {})
+    for f in fields(channel):
+        if f.name == "name":
+            continue
+        value = getattr(channel, f.name)
+        where = f"channel.{f.name}"
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise InputError(f"must be a finite number, got {value!r}", None, where)
+        if f.name in ranges:
+            low, high = ranges[f.name]
+            if not low < value <= high:
+                raise InputError(f"must be greater than {low:g} and at most {high:g}, got {value!r}", None, where)
 
 
 #: S-curve parameters (a, b) per environment, Al-Hourani, Kandeepan and Lardner (2014), Table I.
@@ -202,8 +233,10 @@ def _from_table(table: Mapping[str, Any]) -> ChannelModel:
             allowed = ", ".join(sorted(known)) or "none"
             raise ValueError(f"unknown parameter {key!r} of channel {name!r} (parameters: {allowed})")
         if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise ValueError(f"channel parameter {key} must be a finite number, got {value!r}")
-    return cls(**{k: float(v) for k, v in values.items()})
+            raise InputError(f"must be a finite number, got {value!r}", None, f"channel.{key}")
+    model = cls(**{k: float(v) for k, v in values.items()})
+    check_parameters(model)  # also for registered models without a __post_init__ of their own
+    return model
 
 
 def _channel_class(name: str) -> type:

@@ -156,6 +156,8 @@ def _write(out: str, text: str) -> None:
 
     try:
         atomic_write_text(Path(out), text)
+    except InputError as exc:  # a FIFO, device or socket that appeared since _check_out
+        raise InputError(exc.problem, out, "--out") from None
     except OSError as exc:
         raise InputError(f"cannot write file ({exc.strerror or exc})", out, "--out") from None
 
@@ -173,11 +175,15 @@ def check_options(options: dict[str, Any], model: Any, method: str) -> None:
 
 
 def _check_out(out: str | None, *inputs: str) -> None:
-    """Refuse, before any work, an ``--out`` that names a folder or one of the input files."""
+    """Refuse, before any work, an ``--out`` that names a folder, one of the input files, or an
+    existing FIFO, device or socket (an output is a regular file or a new name)."""
+    from .util import check_output_file
+
     if out is None:
         return
     if out.endswith(("/", os.sep)) or Path(out).is_dir():
         raise InputError("is a folder; give the name of the file to write", out, "--out")
+    check_output_file(out, "--out")
     for given in inputs:
         if _same_file(Path(out), Path(given)):
             raise InputError(f"is the input file {given}; write the output to another file", out, "--out")
@@ -356,6 +362,8 @@ def export_cmd(path: str, fmt: str, out: str, launch: str | None) -> None:
     home = parse_latlon(launch, "--launch") if launch is not None else None
     result = _load_result(path, need_origin=True)
     if fmt in export.MISSION_FORMATS:
+        if home is not None:
+            result.geo.check_point_inside(*home, result.params, "--launch", "the launch point")
         files = export.to_mission(result, fmt, home, path)
         export.write_files(out, files)
         _echo(f"wrote {len(files)} {fmt} plans into {out}: {', '.join(files)}")

@@ -46,6 +46,15 @@ DEFAULT_MARGIN_M = 200.0
 #: height error by (d/R)^2 < 1e-4, so three reach well below a micrometre at 50 km.
 _GROUND_PASSES = 3
 _PROPERTIES = ("weight", "rcs_m2", "name")
+#: Smallest area a geofence may enclose [m^2]: below it the ring is a line or a point
+#: (collinear or repeated vertices), and no UAV fits inside.
+MIN_FENCE_AREA_M2 = 1.0
+#: Most vertices a geofence may have: the self-intersection test compares every pair of edges.
+MAX_FENCE_VERTICES = 10_000
+#: How far a geofence vertex may lie outside the result's box [m] (the ENU round trip's rounding).
+FENCE_BOX_TOLERANCE_M = 1e-6
+#: Edges compared per block in the self-intersection test (bounds its memory to a few MB per array).
+_PAIRS_PER_BLOCK = 1 << 18
 
 
 @dataclass(frozen=True, eq=False)  # identity equality: an array field has no single truth value
@@ -69,10 +78,13 @@ class GeoFrame:
         check_latlon(np.array([self.lat_deg]), np.array([self.lon_deg]), None, "origin")
         if self.geofence_deg is not None:
             fence = np.asarray(self.geofence_deg, dtype=float)
-            if fence.ndim != 2 or fence.shape[1] != 2 or len(fence) < 3:
-                raise InputError(f"needs at least 3 [lat, lon] vertices, got shape {fence.shape}", None, "geofence")
-            check_latlon(fence[:, 0], fence[:, 1], None, "geofence.polygon_deg")
+            if fence.ndim != 2 or fence.shape[1] != 2 or not 3 <= len(fence) <= MAX_FENCE_VERTICES:
+                raise InputError(
+                    f"needs 3 to {MAX_FENCE_VERTICES} [lat, lon] vertices, got shape {fence.shape}", None, "geofence"
+                )
+            check_latlon(fence[:, 0], fence[:, 1], None, "geofence")
             object.__setattr__(self, "geofence_deg", fence)
+            check_fence(fence[:, 1], self.fence_enu())
 
     # --- conversions ---------------------------------------------------------------
     def to_enu(self, lat_deg: ArrayLike, lon_deg: ArrayLike) -> Array:
@@ -117,6 +129,50 @@ class GeoFrame:
                 f"{field}[{k}]" if isinstance(field, str) else field[k],
             )
 
+    def check_within_box(self, params: Any, source: str | None) -> None:
+        """Refuse a geofence with a vertex outside the box ``params`` gives the solvers
+        (the area they plan in; a fence beyond it promises room the plan never uses)."""
+        fence = self.fence_enu()
+        if fence is None:
+            return
+        lo = np.array([params.x_min_m, params.y_min_m]) - FENCE_BOX_TOLERANCE_M
+        hi = np.array([params.x_max_m, params.y_max_m]) + FENCE_BOX_TOLERANCE_M
+        out = np.flatnonzero(~np.all((fence >= lo) & (fence <= hi), axis=1))
+        if out.size:
+            k = int(out[0])
+            x, y = fence[k]
+            raise InputError(
+                f"vertex at ({x:.2f}, {y:.2f}) m lies outside the area "
+                f"[{params.x_min_m:g}, {params.x_max_m:g}] x [{params.y_min_m:g}, {params.y_max_m:g}] m "
+                "of params; the fence must lie within the box the deployment was planned in",
+                source,
+                f"geofence[{k}]",
+            )
+
+    def area_enu(self, params: Any) -> Array:
+        """The area of the plans in local metres: the geofence, else the box of ``params`` (K, 2)."""
+        fence = self.fence_enu()
+        if fence is not None:
+            return fence
+        x0, x1, y0, y1 = params.x_min_m, params.x_max_m, params.y_min_m, params.y_max_m
+        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+
+    def check_point_inside(self, lat_deg: float, lon_deg: float, params: Any, source: str, what: str) -> None:
+        """Refuse a ground point (e.g. the launch point) outside the area of the plans, saying how far out it is."""
+        from matplotlib.path import Path as PolygonPath
+
+        area = self.area_enu(params)
+        xy = self.to_enu([lat_deg], [lon_deg]).reshape(1, 2)
+        if PolygonPath(area).contains_points(xy, radius=1e-6)[0] or _on_boundary(xy[0], area):
+            return
+        gap = _distance_to_ring(xy[0], area)
+        kind = "geofence" if self.geofence_deg is not None else "area (the box of params, the plans' fence)"
+        raise InputError(
+            f"{what} {lat_deg!r}, {lon_deg!r} lies {gap:.1f} m outside the {kind}; every vehicle would "
+            "start in breach of its inclusion fence: launch inside the area",
+            source,
+        )
+
     # --- files ---------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """``{"origin": {...}}`` plus ``"geofence"`` ([[lat, lon], ...]) when there is one."""
@@ -152,19 +208,144 @@ class GeoFrame:
         try:
             return cls(values[0], values[1], fence)
         except InputError as exc:
-            field = fence_field if (exc.field or "").startswith("geofence") else exc.field
-            raise InputError(exc.problem, source, field) from None
+            raise InputError(exc.problem, source, rename_fence_field(exc.field, fence_field)) from None
+
+
+def rename_fence_field(field: str | None, fence_field: str) -> str | None:
+    """``geofence[3]`` -> ``fence_field[3]``: a fence error under the name the file gives the fence."""
+    if field is None or not field.startswith("geofence"):
+        return field
+    return fence_field + field.removeprefix("geofence")
+
+
+def check_fence(lon_deg: Array, ring: Array) -> None:
+    """The one check of a fence (an open ring): not across the antimeridian, enclosing area, simple.
+
+    Parameters
+    ----------
+    lon_deg : ndarray (K,)
+        The vertices' longitudes [deg].
+    ring : ndarray (K, 2)
+        The same vertices in local metres.
+
+    Raises
+    ------
+    InputError
+        Field ``geofence[k]`` (``k`` the first vertex of the offending edge) or ``geofence``.
+    """
+    jump = np.abs(np.diff(np.append(lon_deg, lon_deg[0])))
+    across = np.flatnonzero(jump > 180.0)
+    if across.size:
+        k = int(across[0])
+        raise InputError(
+            f"the edge from vertex {k} crosses the antimeridian (180 degrees of longitude); uavjrc does not "
+            "split areas there: choose an area on one side, or give the targets alone (the box then comes "
+            "from --margin-m)",
+            None,
+            f"geofence[{k}]",
+        )
+    nxt = np.roll(ring, -1, axis=0)
+    same = np.flatnonzero(np.all(ring == nxt, axis=1))
+    if same.size:
+        k = int(same[0])
+        raise InputError(f"vertex {(k + 1) % len(ring)} repeats vertex {k}", None, f"geofence[{k}]")
+    area = 0.5 * abs(float(np.sum(ring[:, 0] * nxt[:, 1] - nxt[:, 0] * ring[:, 1])))
+    if area < MIN_FENCE_AREA_M2:
+        raise InputError(
+            f"encloses no area ({area:.3g} m^2, under {MIN_FENCE_AREA_M2:g} m^2): its vertices lie on a line",
+            None,
+            "geofence",
+        )
+    crossing = _first_crossing(ring)
+    if crossing is not None:
+        i, j = crossing
+        raise InputError(
+            f"crosses itself: the edge from vertex {i} meets the edge from vertex {j}; "
+            "give the ring's vertices in order around the area",
+            None,
+            f"geofence[{i}]",
+        )
+
+
+def _orient(a: Array, b: Array, c: Array, eps: float) -> Array:
+    """Sign (-1, 0, 1) of the turn a -> b -> c; 0 within ``eps`` [m^2] (collinear)."""
+    cross = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+    return np.where(np.abs(cross) <= eps, 0, np.sign(cross))
+
+
+def _within_box(a: Array, b: Array, p: Array) -> Array:
+    """Whether ``p`` lies in the bounding box of segment a-b (for a collinear p: on the segment)."""
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    return np.all((p >= lo) & (p <= hi), axis=-1)
+
+
+def _first_crossing(ring: Array) -> tuple[int, int] | None:
+    """The first pair of edges (i < j) of the ring that meet, other than neighbours at their shared vertex."""
+    k = len(ring)
+    start, end = ring, np.roll(ring, -1, axis=0)
+    scale = float(np.ptp(ring, axis=0).max()) or 1.0
+    eps = 1e-12 * scale * scale
+    # neighbours i, i+1 share vertex i+1; they overlap only where the ring turns back on itself (a spike)
+    after = np.roll(end, -1, axis=0)
+    spike = (_orient(start, end, after, eps) == 0) & (np.sum((end - start) * (after - end), axis=1) < 0)
+    if spike.any():
+        i = int(np.flatnonzero(spike)[0])
+        return i, (i + 1) % k
+    rows = max(1, _PAIRS_PER_BLOCK // k)
+    j = np.arange(k)
+    for first in range(0, k, rows):
+        i = np.arange(first, min(first + rows, k))[:, None]
+        # non-neighbouring pairs i < j only: j >= i + 2, and not the closing pair (0, k-1)
+        mask = (j[None, :] >= i + 2) & ~((i == 0) & (j[None, :] == k - 1))
+        if not mask.any():
+            continue
+        p1, p2 = start[i], end[i]
+        q1, q2 = start[None, :], end[None, :]
+        d1, d2 = _orient(q1, q2, p1, eps), _orient(q1, q2, p2, eps)
+        d3, d4 = _orient(p1, p2, q1, eps), _orient(p1, p2, q2, eps)
+        meet = ((d1 * d2 < 0) & (d3 * d4 < 0)) | (
+            ((d1 == 0) & _within_box(q1, q2, p1))
+            | ((d2 == 0) & _within_box(q1, q2, p2))
+            | ((d3 == 0) & _within_box(p1, p2, q1))
+            | ((d4 == 0) & _within_box(p1, p2, q2))
+        )
+        hit = np.argwhere(meet & mask)
+        if hit.size:
+            a, b = hit[0]
+            return int(first + a), int(b)
+    return None
+
+
+def _on_boundary(p: Array, ring: Array) -> bool:
+    return _distance_to_ring(p, ring) <= 1e-6
+
+
+def _distance_to_ring(p: Array, ring: Array) -> float:
+    """Distance [m] from point ``p`` to the nearest edge of the closed ``ring``."""
+    a, b = ring, np.roll(ring, -1, axis=0)
+    ab = b - a
+    t = np.clip(np.sum((p - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-300), 0.0, 1.0)
+    return float(np.min(np.hypot(*(a + t[:, None] * ab - p).T)))
 
 
 def frame_from_json(
-    data: Mapping[str, Any], source: str | None = None
+    data: Mapping[str, Any], source: str | None = None, n_targets: int | None = None
 ) -> tuple[GeoFrame | None, tuple[str, ...] | None]:
-    """The ``origin``/``geofence`` frame and the ``target_names`` of a result JSON (each ``None`` if absent)."""
+    """The ``origin``/``geofence`` frame and the ``target_names`` of a result JSON (each ``None`` if absent).
+
+    With ``n_targets``, ``target_names`` must hold exactly one name per target.
+    """
+    if "geofence" in data and "origin" not in data:
+        raise InputError("needs an origin ({lat_deg, lon_deg}) to place it", source, "geofence")
     frame = GeoFrame.from_parts(data["origin"], data.get("geofence"), source, "geofence") if "origin" in data else None
     names = data.get("target_names")
     if names is not None:
         if not isinstance(names, list) or not all(isinstance(v, str) for v in names):
             raise InputError("must be a list of strings", source, "target_names")
+        if n_targets is not None and len(names) != n_targets:
+            raise InputError(
+                f"holds {len(names)} names for {n_targets} targets; give one name per target", source, "target_names"
+            )
         names = tuple(names)
     return frame, names
 
@@ -221,6 +402,8 @@ class GeoTargets:
         The area as an open ring of (lat, lon) vertices [deg].
     labels : tuple of str
         Where each target is in the file, for errors (``features[3]``, ``row 5``).
+    polygon_label : str
+        Where the Polygon's ring is in the file (``features[0].geometry.coordinates[0]``), for errors.
     """
 
     lat_deg: Array
@@ -230,6 +413,7 @@ class GeoTargets:
     names: tuple[str, ...]
     polygon_deg: Array | None
     labels: tuple[str, ...]
+    polygon_label: str = "geofence"
 
 
 def read_targets(path: str | Path) -> GeoTargets:
@@ -259,7 +443,7 @@ def _read_geojson(text: str, source: str) -> GeoTargets:
     points: list[list[float]] = []
     props: list[tuple[float, float, str]] = []
     labels: list[str] = []
-    polygon = None
+    polygon, polygon_label = None, "geofence"
     for k, feature in enumerate(features):
         where = f"features[{k}]"
         geometry = feature.get("geometry") if isinstance(feature, dict) else None
@@ -275,13 +459,16 @@ def _read_geojson(text: str, source: str) -> GeoTargets:
             if polygon is not None:
                 raise InputError("a second Polygon; give the area as one Polygon", source, where)
             polygon = _polygon(coords, source, f"{where}.geometry.coordinates")
+            polygon_label = f"{where}.geometry.coordinates[0]"
         else:
             raise InputError(f"must be a Point (a target) or a Polygon (the area), got {kind!r}", source, where)
     if not points:
         raise InputError("holds no Point feature (each target is a Point)", source, "features")
     xy = np.array(points)
     weight, rcs, names = zip(*props, strict=True)
-    return GeoTargets(xy[:, 1], xy[:, 0], np.array(weight), np.array(rcs), names, polygon, tuple(labels))
+    return GeoTargets(
+        xy[:, 1], xy[:, 0], np.array(weight), np.array(rcs), names, polygon, tuple(labels), polygon_label
+    )
 
 
 def _refuse_constant(name: str) -> float:
@@ -337,13 +524,20 @@ def _target_values(values: Mapping[str, Any], k: int, source: str, where: str) -
 
 def _read_csv(text: str, source: str) -> GeoTargets:
     reader = csv.DictReader(io.StringIO(text))
-    header = {(h or "").strip().lower(): h for h in reader.fieldnames or []}
+    header = _csv_header(reader.fieldnames or [], source)
     for key in ("lat", "lon"):
         if key not in header:
             raise InputError(f"needs a {key!r} column (columns: lat, lon, optional weight, rcs_m2, name)", source, key)
     lat, lon, props, labels = [], [], [], []
     for k, row in enumerate(reader):
         where = f"row {k + 2}"  # line number in the file, the header being line 1
+        if any(cell.strip() for cell in row.get(None) or ()):  # csv keys cells beyond the header by None
+            raise InputError(
+                f"has {len(reader.fieldnames or []) + len(row[None])} cells for {len(reader.fieldnames or [])} "
+                "columns in the header",
+                source,
+                where,
+            )
         cells = {key: (row.get(header[key]) or "").strip() for key in ("lat", "lon", *_PROPERTIES) if key in header}
         numbers: dict[str, Any] = {}
         for key, cell in cells.items():
@@ -367,6 +561,23 @@ def _read_csv(text: str, source: str) -> GeoTargets:
         raise InputError("holds no target rows (a header with lat and lon, then one row per target)", source)
     weight, rcs, names = zip(*props, strict=True)
     return GeoTargets(np.array(lat), np.array(lon), np.array(weight), np.array(rcs), names, None, tuple(labels))
+
+
+def _csv_header(names: Sequence[str], source: str) -> dict[str, str]:
+    """Column name (trimmed, lower case) -> the header's own spelling; a name given twice is refused,
+    since which of the two columns holds the value would be a guess."""
+    header: dict[str, str] = {}
+    for k, raw in enumerate(names):
+        key = (raw or "").strip().lower()
+        if key in header and key:  # unnamed columns (trailing commas) are ignored anyway
+            first = list(header).index(key) + 1
+            raise InputError(
+                f"column {key!r} appears twice in the header (columns {first} and {k + 1}); keep one",
+                source,
+                "header",
+            )
+        header[key] = raw
+    return header
 
 
 def centroid(lat_deg: Array, lon_deg: Array) -> tuple[float, float]:
@@ -424,7 +635,10 @@ def import_targets(
         raise InputError(f"must be a positive number of metres up to {MAX_RANGE_M:g}, got {margin_m!r}", "--margin-m")
     found = read_targets(path)
     lat0, lon0 = origin if origin is not None else centroid(found.lat_deg, found.lon_deg)
-    frame = GeoFrame(lat0, lon0, found.polygon_deg)
+    try:
+        frame = GeoFrame(lat0, lon0, found.polygon_deg)
+    except InputError as exc:  # the Polygon's checks, named by where the ring is in the file
+        raise InputError(exc.problem, source, rename_fence_field(exc.field, found.polygon_label)) from None
     xy = frame.to_enu(found.lat_deg, found.lon_deg)
     frame.check_range(xy, source, found.labels)
     fence = frame.fence_enu()

@@ -16,18 +16,16 @@ variable ``UAVJRC_MEMORY_LIMIT`` (bytes, or a number with ``K``, ``M``,
 from __future__ import annotations
 
 import os
-import re
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import InputError
+from .util import parse_size
 
 DEFAULT_LIMIT_BYTES = 2 * 2**30
 LIMIT_ENV = "UAVJRC_MEMORY_LIMIT"
-_UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
-_SIZE = re.compile(r"\s*(\d+(?:\.\d+)?)\s*([KMGT]?)(?:I?B)?\s*", re.IGNORECASE)
 #: Memory per UAV of the O(M) state every iterative method keeps (positions, powers, trial
 #: moves, k-d trees, the audit) [bytes]. Measured at M = 1e5 above the imports' 76 MB of peak
 #: RSS: DJRC 0.8 kB (20 grid iterations), FROC without its repair 1.4 kB.
@@ -42,10 +40,7 @@ def memory_limit() -> int:
     text = os.environ.get(LIMIT_ENV)
     if not text:
         return DEFAULT_LIMIT_BYTES
-    match = _SIZE.fullmatch(text)
-    if match is None:
-        raise InputError(f"must be a size such as 4GiB or 500M, got {text[:40]!r}", LIMIT_ENV)
-    return int(float(match.group(1)) * _UNITS[match.group(2).upper()])
+    return parse_size(text, LIMIT_ENV)
 
 
 def format_bytes(n: float) -> str:

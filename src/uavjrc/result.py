@@ -283,6 +283,8 @@ class SolveResult:
         if channel is None:
             try:
                 channel = make_channel(data.get("channel"))
+            except InputError as exc:
+                raise InputError(exc.problem, source, exc.field) from None
             except (TypeError, ValueError) as exc:
                 raise InputError(str(exc).removeprefix("channel "), source, "channel") from None
         raw_params = data.get("params")
@@ -311,7 +313,9 @@ class SolveResult:
             history = History.from_dict(data.get("history"))
         except (TypeError, ValueError, AttributeError):  # keys other than the four are optional
             history = History(mode="totals")
-        geo, names = frame_from_json(data, source)
+        geo, names = frame_from_json(data, source, len(dep.targets))
+        if geo is not None:
+            geo.check_within_box(params, source)
         return cls(
             method if isinstance(method, str) else "unknown",
             _status_of(data.get("status"), ev.feasible),

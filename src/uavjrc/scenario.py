@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from . import model
 from .channel import ChannelModel, FixedProbabilityChannel, channel_to_dict, make_channel
 from .errors import InputError
-from .geo import GeoFrame
+from .geo import GeoFrame, rename_fence_field
 from .numeric import finite_float, short_repr
 from .params import _BOXES, Params, make_params
 from .util import atomic_write_text, read_text
@@ -75,6 +75,8 @@ class Scenario:
         object.__setattr__(self, "rcs", r)
         try:  # a name or a [channel] table is accepted as well as a model
             object.__setattr__(self, "channel", make_channel(self.channel))
+        except InputError:  # a parameter out of range names its field (channel.a)
+            raise
         except ValueError as exc:
             raise InputError(str(exc), None, "channel") from None
         if self.target_names is not None:
@@ -85,6 +87,10 @@ class Scenario:
         self._check()
         if self.geo is not None:
             self.geo.check_range(self.targets, None, "targets")
+            try:
+                self.geo.check_within_box(self.params, None)
+            except InputError as exc:  # named as in the TOML file
+                raise InputError(exc.problem, None, rename_fence_field(exc.field, "geofence.polygon_deg")) from None
 
     def _check(self) -> None:
         p = self.params
@@ -239,6 +245,8 @@ def _parse_channel(table: Any, source: str | None) -> ChannelModel:
         raise InputError("must be a table with name and the model's parameters", source, "channel")
     try:
         return make_channel(table)
+    except InputError as exc:
+        raise InputError(exc.problem, source, exc.field) from None
     except ValueError as exc:
         raise InputError(str(exc), source, "channel") from None
 

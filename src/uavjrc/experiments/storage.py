@@ -2,9 +2,16 @@
 
 Layout of the output folder::
 
+    manifest.json        every name a run may write here: the folder is reproduce's own
     config.json          what determines the numbers (seeds, grids, methods, code)
     parts/<key>.json     one finished job each, written atomically as it finishes
     .lock                held (flock) while a run uses the folder
+
+A run uses a folder that is new, empty, or holds a ``manifest.json`` listing
+every name in it (and the temporary files of those names); anything else
+holds files reproduce did not write, and is refused before anything is
+deleted or overwritten. The manifest is written (with the names this run may
+write) before anything else.
 
 Every write is temp file + ``os.replace``, so a reader sees the old file or
 the whole new one, never half of one, even after ``kill -9``. Temporary files
@@ -29,13 +36,18 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..util import atomic_write_text
+from ..util import atomic_write_text, read_text
 from .definitions import ConvergenceTask, Job, Task
 
 PART_FORMAT = 1
 CONFIG_FILE = "config.json"
 PARTS_DIR = "parts"
 LOCK_FILE = ".lock"
+MANIFEST_FILE = "manifest.json"
+MANIFEST_FORMAT = 1
+_MANIFEST_WRITER = "uavjrc reproduce"
+#: Largest state file (manifest, configuration) read back [bytes]; a part is capped at the input limit.
+_STATE_LIMIT_BYTES = 16 * 2**20
 _ROW_TYPES: dict[str, tuple[type, ...]] = {
     "method": (str,),
     "status": (str,),
@@ -93,6 +105,7 @@ class RunStore:
         """
         if self.root.exists() and not self.root.is_dir():
             raise InputError("exists and is not a folder", str(self.root))
+        self._claim()
         self.parts.mkdir(parents=True, exist_ok=True)
         with _locked(self.root / LOCK_FILE):
             if fresh:
@@ -101,6 +114,59 @@ class RunStore:
             self._config_id = config_id(config)
             self._remove_temp_files()
             yield self
+
+    # --- ownership -----------------------------------------------------------------
+    def own_names(self) -> set[str]:
+        """Every name this run may create in the folder (the manifest's content)."""
+        return {MANIFEST_FILE, CONFIG_FILE, PARTS_DIR, LOCK_FILE, *self.outputs}
+
+    def _claim(self) -> None:
+        """Refuse a folder holding names no manifest lists; then record this run's names in the manifest.
+
+        Raises
+        ------
+        InputError
+            Naming the folder and the first foreign names, before anything is deleted or written.
+        """
+        listed: set[str] = set()
+        if self.root.is_dir():
+            listed = self._read_manifest()
+            foreign = sorted(n for n in (p.name for p in self.root.iterdir()) if not _listed(n, listed | {MANIFEST_FILE}))
+            if foreign:
+                shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+                raise InputError(
+                    f"holds files that uavjrc reproduce did not write ({shown}); it writes only into a new or "
+                    f"empty folder or one of its own (with its {MANIFEST_FILE}), so that it never deletes or "
+                    "overwrites other files: use another --out",
+                    str(self.root),
+                    "--out",
+                )
+        else:
+            self.root.mkdir(parents=True)
+        names = sorted(listed | self.own_names())
+        if names != sorted(listed):
+            record = {"format": MANIFEST_FORMAT, "written_by": _MANIFEST_WRITER, "files": names}
+            atomic_write_text(self.root / MANIFEST_FILE, dumps(record) + "\n")
+
+    def _read_manifest(self) -> set[str]:
+        """The names the folder's manifest lists (none when there is no manifest)."""
+        path = self.root / MANIFEST_FILE
+        if not path.exists() and not path.is_symlink():
+            return set()
+        data = read_state(path)
+        files = data.get("files") if isinstance(data, dict) else None
+        if (
+            not isinstance(data, dict)
+            or data.get("written_by") != _MANIFEST_WRITER
+            or not isinstance(files, list)
+            or not all(isinstance(n, str) and n and "/" not in n for n in files)
+        ):
+            raise InputError(
+                f"is not the manifest of uavjrc reproduce (an object with written_by {_MANIFEST_WRITER!r} and "
+                "files, a list of names); this folder is not one of its runs: use another --out",
+                str(path),
+            )
+        return set(files)
 
     def _check_config(self, config: dict[str, Any]) -> None:
         path = self.root / CONFIG_FILE
@@ -114,10 +180,7 @@ class RunStore:
             self._remove_outputs()  # left by a run whose config.json is gone: they would disagree
             atomic_write_text(path, dumps(config) + "\n")
             return
-        try:
-            recorded = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError(f"unreadable run configuration ({exc})", str(path)) from None
+        recorded = read_state(path)
         if recorded != config:
             raise InputError(
                 f"this folder holds a run with a different configuration ({describe_difference(recorded, config)}); "
@@ -188,13 +251,37 @@ class RunStore:
     def _read_part(path: Path) -> dict[str, Any] | None:
         """The part's record if it is strict JSON (no NaN) and matches its checksum, else ``None``."""
         try:
-            data = json.loads(path.read_text(encoding="utf-8"), parse_constant=_non_finite)
-        except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+            data = json.loads(read_text(path), parse_constant=_non_finite)
+        except (ValueError, RecursionError):  # InputError (unreadable, over the input limit) is a ValueError
             return None
         if not isinstance(data, dict):
             return None
         stored = data.pop("checksum", None)
         return data if stored == checksum(data) else None
+
+
+def _listed(name: str, listed: set[str]) -> bool:
+    """Whether ``name`` is in the manifest, or the temporary file of a name that is (``.fig4.csv.k3j9x2.tmp``)."""
+    if name in listed:
+        return True
+    stem = name[1:].removesuffix(".tmp").rpartition(".")[0] if name.startswith(".") and name.endswith(".tmp") else ""
+    return stem in listed
+
+
+def read_state(path: Path) -> Any:
+    """A state file of the folder (manifest, configuration) as JSON: a regular file of at most 16 MiB.
+
+    Raises
+    ------
+    InputError
+        Naming the file when it is not a regular file, too large, or not JSON.
+    """
+    if not path.is_file():
+        raise InputError("is not a regular file; this folder is not a run of uavjrc reproduce", str(path))
+    try:
+        return json.loads(read_text(path, limit=_STATE_LIMIT_BYTES))
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise InputError(f"unreadable ({exc})", str(path)) from None
 
 
 def checksum(record: dict[str, Any]) -> str:
