@@ -363,7 +363,7 @@ def export_cmd(path: str, fmt: str, out: str, launch: str | None) -> None:
     result = _load_result(path, need_origin=True)
     if fmt in export.MISSION_FORMATS:
         if home is not None:
-            result.geo.check_point_inside(*home, result.params, "--launch", "the launch point")
+            result.geo.check_point_inside(*home, result.params, "--launch", "launch point")
         files = export.to_mission(result, fmt, home, path)
         export.write_files(out, files)
         _echo(f"wrote {len(files)} {fmt} plans into {out}: {', '.join(files)}")

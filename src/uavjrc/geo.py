@@ -158,19 +158,24 @@ class GeoFrame:
         return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
 
     def check_point_inside(self, lat_deg: float, lon_deg: float, params: Any, source: str, what: str) -> None:
-        """Refuse a ground point (e.g. the launch point) outside the area of the plans, saying how far out it is."""
+        """Refuse a ground point (e.g. the launch point) outside the area of the plans, saying how far out it is.
+
+        A point beyond :data:`MAX_RANGE_M` is refused as by :meth:`check_range`, field ``what``.
+        """
         from matplotlib.path import Path as PolygonPath
 
         area = self.area_enu(params)
         xy = self.to_enu([lat_deg], [lon_deg]).reshape(1, 2)
+        self.check_range(xy, source, [what])
         if PolygonPath(area).contains_points(xy, radius=1e-6)[0] or _on_boundary(xy[0], area):
             return
         gap = _distance_to_ring(xy[0], area)
         kind = "geofence" if self.geofence_deg is not None else "area (the box of params, the plans' fence)"
         raise InputError(
-            f"{what} {lat_deg!r}, {lon_deg!r} lies {gap:.1f} m outside the {kind}; every vehicle would "
+            f"{lat_deg!r}, {lon_deg!r} lies {gap:.1f} m outside the {kind}; every vehicle would "
             "start in breach of its inclusion fence: launch inside the area",
             source,
+            what,
         )
 
     # --- files ---------------------------------------------------------------------
@@ -466,9 +471,7 @@ def _read_geojson(text: str, source: str) -> GeoTargets:
         raise InputError("holds no Point feature (each target is a Point)", source, "features")
     xy = np.array(points)
     weight, rcs, names = zip(*props, strict=True)
-    return GeoTargets(
-        xy[:, 1], xy[:, 0], np.array(weight), np.array(rcs), names, polygon, tuple(labels), polygon_label
-    )
+    return GeoTargets(xy[:, 1], xy[:, 0], np.array(weight), np.array(rcs), names, polygon, tuple(labels), polygon_label)
 
 
 def _refuse_constant(name: str) -> float:

@@ -70,7 +70,7 @@ def read_bytes(path: str | Path, limit: int | None = None) -> bytes:
     try:
         mode = os.fstat(fd)
         if stat.S_ISDIR(mode.st_mode):
-            raise InputError("is a folder, not a file", source)
+            raise InputError("cannot read file (it is a folder)", source)
         if stat.S_ISREG(mode.st_mode) and mode.st_size > limit:
             raise _too_large(source, limit, f"{_mib(mode.st_size)}")
         chunks, total = [], 0

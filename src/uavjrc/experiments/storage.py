@@ -131,7 +131,8 @@ class RunStore:
         listed: set[str] = set()
         if self.root.is_dir():
             listed = self._read_manifest()
-            foreign = sorted(n for n in (p.name for p in self.root.iterdir()) if not _listed(n, listed | {MANIFEST_FILE}))
+            allowed = listed | {MANIFEST_FILE}  # and a manifest's temporary file left by a killed first write
+            foreign = sorted(n for n in (p.name for p in self.root.iterdir()) if not _listed(n, allowed))
             if foreign:
                 shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
                 raise InputError(
