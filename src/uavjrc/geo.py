@@ -46,13 +46,17 @@ DEFAULT_MARGIN_M = 200.0
 #: height error by (d/R)^2 < 1e-4, so three reach well below a micrometre at 50 km.
 _GROUND_PASSES = 3
 _PROPERTIES = ("weight", "rcs_m2", "name")
-#: Smallest area a geofence may enclose [m^2]: below it the ring is a line or a point
-#: (collinear or repeated vertices), and no UAV fits inside.
-MIN_FENCE_AREA_M2 = 1.0
+#: Narrowest a geofence may be [m], as its mean width 2 A / P (area A, perimeter P; a long
+#: strip of width w has 2 A / P ~ w). Below it the ring is a line (collinear vertices, even
+#: ones that a parallel of latitude bends by millimetres in the local frame) and no UAV fits.
+MIN_FENCE_WIDTH_M = 1.0
 #: Most vertices a geofence may have: the self-intersection test compares every pair of edges.
 MAX_FENCE_VERTICES = 10_000
 #: How far a geofence vertex may lie outside the result's box [m] (the ENU round trip's rounding).
 FENCE_BOX_TOLERANCE_M = 1e-6
+#: Distance [m] within which a vertex counts as touching another edge of its fence: far below any
+#: real fence's detail, far above the local frame's rounding.
+FENCE_TOUCH_M = 1e-2
 #: Edges compared per block in the self-intersection test (bounds its memory to a few MB per array).
 _PAIRS_PER_BLOCK = 1 << 18
 
@@ -255,9 +259,11 @@ def check_fence(lon_deg: Array, ring: Array) -> None:
         k = int(same[0])
         raise InputError(f"vertex {(k + 1) % len(ring)} repeats vertex {k}", None, f"geofence[{k}]")
     area = 0.5 * abs(float(np.sum(ring[:, 0] * nxt[:, 1] - nxt[:, 0] * ring[:, 1])))
-    if area < MIN_FENCE_AREA_M2:
+    width = 2.0 * area / float(np.sum(np.hypot(*(nxt - ring).T)))
+    if width < MIN_FENCE_WIDTH_M:
         raise InputError(
-            f"encloses no area ({area:.3g} m^2, under {MIN_FENCE_AREA_M2:g} m^2): its vertices lie on a line",
+            f"encloses no area: it is {width:.3g} m wide on average (2 x area / perimeter), under "
+            f"{MIN_FENCE_WIDTH_M:g} m; its vertices lie on a line",
             None,
             "geofence",
         )
@@ -272,15 +278,16 @@ def check_fence(lon_deg: Array, ring: Array) -> None:
         )
 
 
-def _orient(a: Array, b: Array, c: Array, eps: float) -> Array:
-    """Sign (-1, 0, 1) of the turn a -> b -> c; 0 within ``eps`` [m^2] (collinear)."""
+def _orient(a: Array, b: Array, c: Array) -> Array:
+    """Sign (-1, 0, 1) of the turn a -> b -> c; 0 when c is within :data:`FENCE_TOUCH_M` of the line a-b."""
     cross = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
-    return np.where(np.abs(cross) <= eps, 0, np.sign(cross))
+    length = np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1])  # |cross| / length: c's distance from a-b
+    return np.where(np.abs(cross) <= FENCE_TOUCH_M * length, 0, np.sign(cross))
 
 
 def _within_box(a: Array, b: Array, p: Array) -> Array:
     """Whether ``p`` lies in the bounding box of segment a-b (for a collinear p: on the segment)."""
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    lo, hi = np.minimum(a, b) - FENCE_TOUCH_M, np.maximum(a, b) + FENCE_TOUCH_M
     return np.all((p >= lo) & (p <= hi), axis=-1)
 
 
@@ -288,11 +295,9 @@ def _first_crossing(ring: Array) -> tuple[int, int] | None:
     """The first pair of edges (i < j) of the ring that meet, other than neighbours at their shared vertex."""
     k = len(ring)
     start, end = ring, np.roll(ring, -1, axis=0)
-    scale = float(np.ptp(ring, axis=0).max()) or 1.0
-    eps = 1e-12 * scale * scale
     # neighbours i, i+1 share vertex i+1; they overlap only where the ring turns back on itself (a spike)
     after = np.roll(end, -1, axis=0)
-    spike = (_orient(start, end, after, eps) == 0) & (np.sum((end - start) * (after - end), axis=1) < 0)
+    spike = (_orient(start, end, after) == 0) & (np.sum((end - start) * (after - end), axis=1) < 0)
     if spike.any():
         i = int(np.flatnonzero(spike)[0])
         return i, (i + 1) % k
@@ -306,8 +311,8 @@ def _first_crossing(ring: Array) -> tuple[int, int] | None:
             continue
         p1, p2 = start[i], end[i]
         q1, q2 = start[None, :], end[None, :]
-        d1, d2 = _orient(q1, q2, p1, eps), _orient(q1, q2, p2, eps)
-        d3, d4 = _orient(p1, p2, q1, eps), _orient(p1, p2, q2, eps)
+        d1, d2 = _orient(q1, q2, p1), _orient(q1, q2, p2)
+        d3, d4 = _orient(p1, p2, q1), _orient(p1, p2, q2)
         meet = ((d1 * d2 < 0) & (d3 * d4 < 0)) | (
             ((d1 == 0) & _within_box(q1, q2, p1))
             | ((d2 == 0) & _within_box(q1, q2, p2))
