@@ -23,7 +23,7 @@ import pytest
 from uavjrc import InputError, Scenario
 from uavjrc.channel import ElevationAngleChannel, make_channel
 from uavjrc.cli import main
-from uavjrc.geo import MIN_FENCE_WIDTH_M, GeoFrame
+from uavjrc.geo import GeoFrame
 from uavjrc.params import Params
 from uavjrc.util import atomic_write_text, read_text
 
@@ -376,6 +376,8 @@ def test_fence_checks_accept_simple_rings_of_any_shape() -> None:
 
 
 def test_a_fence_just_wider_than_the_floor_is_accepted_and_just_narrower_is_refused() -> None:
+    from uavjrc.geo import MIN_FENCE_WIDTH_M
+
     for width, ok in ((1.01 * MIN_FENCE_WIDTH_M, True), (0.99 * MIN_FENCE_WIDTH_M, False)):
         # a right isosceles triangle of legs L: area L^2 / 2, perimeter (2 + sqrt 2) L, so 2 A / P = L / (2 + sqrt 2)
         leg = width * (2.0 + np.sqrt(2.0))
@@ -506,6 +508,20 @@ def test_every_allowed_elevation_channel_gives_positive_finite_gains() -> None:
             base = 1.0 / (params.k0 * 300.0**2)
             assert np.all(h <= base / min(params.mu_los, params.mu_nlos) * (1 + 1e-12))
             assert np.all(h >= base / max(params.mu_los, params.mu_nlos) * (1 - 1e-12))
+
+
+@pytest.mark.parametrize("where", ["toml", "set"])
+def test_both_los_probabilities_zero_are_refused_not_a_division_by_zero(
+    work: Path, capsys: pytest.CaptureFixture[str], where: str
+) -> None:
+    if where == "toml":
+        (work / "p.toml").write_text(f'name = "t"\n[params]\nlos_prob = 0.0\nnlos_prob = 0.0\n{T2}')
+        argv = ["solve", "p.toml", "--out", "o.json"]
+    else:
+        argv = ["solve", "s.toml", "--set", "los_prob=0", "--set", "nlos_prob=0", "--out", "o.json"]
+    line = refused_untouched(work, capsys, *argv)
+    assert "los_prob and nlos_prob are both 0, so eq. (5)'s attenuation" in line
+    assert line.startswith("uavjrc: error: p.toml: " if where == "toml" else "uavjrc: error: --set: ")
 
 
 # --- reproduce --out: only its own folder ------------------------------------------------------------

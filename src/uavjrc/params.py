@@ -93,6 +93,12 @@ class Params(BaseModel):
                 f"d_g_m + d_h_m ({self.d_g_m + self.d_h_m:g}) must not exceed h_max_m ({self.h_max_m:g}): "
                 "UAVs start at d_g and the FBS flies d_h above them"
             )
+        if self.los_prob * self.mu_los + self.nlos_prob * self.mu_nlos <= 0:
+            # eq. (5)'s bracket, the fixed channel's attenuation: zero would be an infinite channel gain
+            raise ValueError(
+                "los_prob and nlos_prob are both 0, so eq. (5)'s attenuation los_prob * mu_los + "
+                "nlos_prob * mu_nlos is 0 (an infinite channel gain); give one of them a positive probability"
+            )
         names = (
             "wavelength_m",
             "radar_noise_j",
