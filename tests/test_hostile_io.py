@@ -261,9 +261,20 @@ def test_a_scenario_from_a_pipe_is_read(work: Path) -> None:
 def test_sigterm_ends_a_read_that_waits_for_a_fifo(work: Path) -> None:
     os.mkfifo(work / "in.toml")
     proc = cli_subprocess(["solve", "in.toml", "--out", "o.json"], {}, work)
-    time.sleep(3.0)  # the interpreter is up and blocked opening the FIFO
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
+    deadline, writer = time.monotonic() + 60, None
+    while writer is None and time.monotonic() < deadline:
+        try:  # succeeds once the reader has the FIFO open; then it waits for data that never comes
+            writer = os.open(work / "in.toml", os.O_WRONLY | os.O_NONBLOCK)
+        except OSError:
+            time.sleep(0.05)
+    assert writer is not None
+    try:
+        os.write(writer, b'name = "half a scenario"\n')
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        os.close(writer)
     assert proc.returncode == 128 + signal.SIGTERM and err == "uavjrc: terminated\n", err
     assert not (work / "o.json").exists()
 
@@ -418,6 +429,23 @@ def test_a_scenario_geofence_outside_its_box_is_refused(work: Path, capsys: pyte
     (work / "f.toml").write_text(f'name = "t"\n{origin}{T2}')
     line = refused_untouched(work, capsys, "solve", "f.toml", "--out", "o.json")
     assert line.startswith("uavjrc: error: f.toml: geofence.polygon_deg[0]: vertex at (-500.00, 10.00) m"), line
+
+
+#: A fence inside the box that leaves out the first target (100, 200).
+EAST = [[300.0, 10.0], [990.0, 10.0], [990.0, 990.0], [300.0, 990.0]]
+
+
+def test_a_result_target_outside_its_geofence_is_refused(work: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (work / "g.json").write_text(json.dumps({**EX, "geofence": fence_deg(EAST)}))
+    line = refused_untouched(work, capsys, "export", "g.json", "--format", "geojson", "--out", "o.geojson")
+    assert line == "uavjrc: error: g.json: targets[0]: lies outside the geofence (the Polygon that gives the area)"
+
+
+def test_a_scenario_target_outside_its_geofence_is_refused(work: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    origin = f"[origin]\nlat_deg = {ORIGIN[0]}\nlon_deg = {ORIGIN[1]}\n[geofence]\npolygon_deg = {fence_deg(EAST)}\n"
+    (work / "f.toml").write_text(f'name = "t"\n{origin}{T2}')
+    line = refused_untouched(work, capsys, "solve", "f.toml", "--out", "o.json")
+    assert line == "uavjrc: error: f.toml: targets[0]: lies outside the geofence (the Polygon that gives the area)"
 
 
 @pytest.mark.parametrize("with_fence", [True, False])

@@ -133,6 +133,12 @@ class GeoFrame:
                 f"{field}[{k}]" if isinstance(field, str) else field[k],
             )
 
+    def check_targets(self, xy: Array, source: str | None, labels: Sequence[str] | str) -> None:
+        """Refuse targets (local metres) outside the geofence, if there is one."""
+        fence = self.fence_enu()
+        if fence is not None:
+            _check_inside(xy, fence, source, labels)
+
     def check_within_box(self, params: Any, source: str | None) -> None:
         """Refuse a geofence with a vertex outside the box ``params`` gives the solvers
         (the area they plan in; a fence beyond it promises room the plan never uses)."""
@@ -166,12 +172,10 @@ class GeoFrame:
 
         A point beyond :data:`MAX_RANGE_M` is refused as by :meth:`check_range`, field ``what``.
         """
-        from matplotlib.path import Path as PolygonPath
-
         area = self.area_enu(params)
         xy = self.to_enu([lat_deg], [lon_deg]).reshape(1, 2)
         self.check_range(xy, source, [what])
-        if PolygonPath(area).contains_points(xy, radius=1e-6)[0] or _on_boundary(xy[0], area):
+        if inside_ring(xy, area)[0]:
             return
         gap = _distance_to_ring(xy[0], area)
         kind = "geofence" if self.geofence_deg is not None else "area (the box of params, the plans' fence)"
@@ -324,10 +328,6 @@ def _first_crossing(ring: Array) -> tuple[int, int] | None:
             a, b = hit[0]
             return int(first + a), int(b)
     return None
-
-
-def _on_boundary(p: Array, ring: Array) -> bool:
-    return _distance_to_ring(p, ring) <= 1e-6
 
 
 def _distance_to_ring(p: Array, ring: Array) -> float:
@@ -652,7 +652,7 @@ def import_targets(
     fence = frame.fence_enu()
     if fence is not None:
         frame.check_range(fence, source, "geofence")
-        _check_inside(xy, fence, source, found.labels)
+        frame.check_targets(xy, source, found.labels)
         lo, hi = fence.min(axis=0), fence.max(axis=0)
     else:
         lo, hi = xy.min(axis=0) - margin_m, xy.max(axis=0) + margin_m
@@ -665,14 +665,24 @@ def import_targets(
         raise exc.with_source(source) from None
 
 
-def _check_inside(xy: Array, fence: Array, source: str, labels: Sequence[str]) -> None:
-    """Every target inside the Polygon (the solvers only know its bounding box)."""
+def inside_ring(xy: Array, ring: Array) -> Array:
+    """Which points (N, 2) lie inside the closed ``ring`` (K, 2) or within :data:`FENCE_TOUCH_M` of its edges."""
     from matplotlib.path import Path as PolygonPath
 
-    inside = PolygonPath(fence).contains_points(xy, radius=1e-6)
-    if not inside.all():
-        k = int(np.flatnonzero(~inside)[0])
-        raise InputError("lies outside the Polygon that gives the area", source, labels[k])
+    inside = PolygonPath(ring).contains_points(xy)
+    for k in np.flatnonzero(~inside):  # the few points outside: on the boundary, within the tolerance?
+        inside[k] = _distance_to_ring(xy[k], ring) <= FENCE_TOUCH_M
+    return inside
+
+
+def _check_inside(xy: Array, fence: Array, source: str | None, labels: Sequence[str] | str) -> None:
+    """Every target inside the fence (the solvers only know its bounding box); ``labels`` as for
+    :meth:`GeoFrame.check_range`."""
+    outside = np.flatnonzero(~inside_ring(xy, fence))
+    if outside.size:
+        k = int(outside[0])
+        where = f"{labels}[{k}]" if isinstance(labels, str) else labels[k]
+        raise InputError("lies outside the geofence (the Polygon that gives the area)", source, where)
 
 
 __all__ = [

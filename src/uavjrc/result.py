@@ -301,8 +301,11 @@ class SolveResult:
             data.get("rcs_m2"),
             source=source,
         )
-        try:  # the scenario checks: targets inside the area
-            Scenario(dep.targets, params, dep.weights, dep.rcs)
+        geo, names = frame_from_json(data, source, len(dep.targets))
+        if geo is not None:
+            geo.check_within_box(params, source)
+        try:  # the scenario checks: targets inside the area and the geofence
+            Scenario(dep.targets, params, dep.weights, dep.rcs, geo=geo)
         except InputError as exc:
             raise exc.with_source(source or "result") from None
         with np.errstate(all="ignore"):
@@ -313,9 +316,6 @@ class SolveResult:
             history = History.from_dict(data.get("history"))
         except (TypeError, ValueError, AttributeError):  # keys other than the four are optional
             history = History(mode="totals")
-        geo, names = frame_from_json(data, source, len(dep.targets))
-        if geo is not None:
-            geo.check_within_box(params, source)
         return cls(
             method if isinstance(method, str) else "unknown",
             _status_of(data.get("status"), ev.feasible),

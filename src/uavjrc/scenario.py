@@ -87,6 +87,7 @@ class Scenario:
         self._check()
         if self.geo is not None:
             self.geo.check_range(self.targets, None, "targets")
+            self.geo.check_targets(self.targets, None, "targets")
             try:
                 self.geo.check_within_box(self.params, None)
             except InputError as exc:  # named as in the TOML file
