@@ -386,6 +386,65 @@ def test_fence_checks_accept_simple_rings_of_any_shape() -> None:
         assert frame.fence_enu() is not None
 
 
+def _edges_meet(ring: np.ndarray, i: int, j: int) -> bool:
+    """Edges i and j of a closed ring meet (within 1 cm): the plain segment test, one pair at a time."""
+    (ax, ay), (bx, by) = ring[i], ring[(i + 1) % len(ring)]
+    (cx, cy), (dx, dy) = ring[j], ring[(j + 1) % len(ring)]
+
+    def side(px: float, py: float, qx: float, qy: float, rx: float, ry: float) -> int:
+        cross = (qx - px) * (ry - py) - (qy - py) * (rx - px)
+        return 0 if abs(cross) <= 1e-2 * np.hypot(qx - px, qy - py) else (1 if cross > 0 else -1)
+
+    def on(px: float, py: float, qx: float, qy: float, rx: float, ry: float) -> bool:
+        return min(px, qx) - 1e-2 <= rx <= max(px, qx) + 1e-2 and min(py, qy) - 1e-2 <= ry <= max(py, qy) + 1e-2
+
+    s1, s2 = side(cx, cy, dx, dy, ax, ay), side(cx, cy, dx, dy, bx, by)
+    s3, s4 = side(ax, ay, bx, by, cx, cy), side(ax, ay, bx, by, dx, dy)
+    if s1 * s2 < 0 and s3 * s4 < 0:
+        return True
+    return (
+        (s1 == 0 and on(cx, cy, dx, dy, ax, ay))
+        or (s2 == 0 and on(cx, cy, dx, dy, bx, by))
+        or (s3 == 0 and on(ax, ay, bx, by, cx, cy))
+        or (s4 == 0 and on(ax, ay, bx, by, dx, dy))
+    )
+
+
+def test_the_crossing_sweep_finds_the_pair_a_test_of_every_pair_finds() -> None:
+    from uavjrc.geo import _first_crossing
+
+    rng = np.random.default_rng(7)
+    crossed = 0
+    for _ in range(200):
+        k = int(rng.integers(4, 30))
+        ring = rng.uniform(0.0, 100.0, (k, 2))
+        if rng.random() < 0.3:  # on a 10 m grid: collinear and touching edges
+            ring = np.round(ring / 10.0) * 10.0
+        if len(np.unique(ring, axis=0)) < k:
+            continue
+        pairs = [(i, j) for i in range(k) for j in range(i + 2, k) if not (i == 0 and j == k - 1)]
+        expected = next(((i, j) for i, j in pairs if _edges_meet(ring, i, j)), None)
+        got = _first_crossing(ring)
+        if got is not None and got[1] == (got[0] + 1) % k:
+            continue  # a spike: neighbours doubling back, found before the pairs
+        assert got == expected, (ring.tolist(), got, expected)
+        crossed += expected is not None
+    assert crossed > 100  # most random rings cross themselves; the rest are simple
+
+
+def test_a_ten_thousand_vertex_fence_is_checked_quickly() -> None:
+    angle = np.linspace(0.0, 2 * np.pi, 10_000, endpoint=False)
+    radius = 1500.0 + 300.0 * np.sin(7 * angle)
+    local = np.column_stack([radius * np.cos(angle), radius * np.sin(angle)])
+    fence = GeoFrame(*ORIGIN).to_geodetic(local)
+    start = time.perf_counter()
+    GeoFrame(*ORIGIN, fence)
+    assert time.perf_counter() - start < 5.0  # 0.01 s on a loaded machine: the sweep lists O(k) pairs
+    local[5000] = local[10]  # now vertex 5000 sits on vertex 10: the ring touches itself
+    with pytest.raises(InputError, match=r"crosses itself: the edge from vertex 9 meets the edge from vertex 4999"):
+        GeoFrame(*ORIGIN, GeoFrame(*ORIGIN).to_geodetic(local))
+
+
 def test_a_fence_just_wider_than_the_floor_is_accepted_and_just_narrower_is_refused() -> None:
     from uavjrc.geo import MIN_FENCE_WIDTH_M
 

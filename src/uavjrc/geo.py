@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -305,16 +306,23 @@ def _first_crossing(ring: Array) -> tuple[int, int] | None:
     if spike.any():
         i = int(np.flatnonzero(spike)[0])
         return i, (i + 1) % k
-    rows = max(1, _PAIRS_PER_BLOCK // k)
-    j = np.arange(k)
-    for first in range(0, k, rows):
-        i = np.arange(first, min(first + rows, k))[:, None]
-        # non-neighbouring pairs i < j only: j >= i + 2, and not the closing pair (0, k-1)
-        mask = (j[None, :] >= i + 2) & ~((i == 0) & (j[None, :] == k - 1))
-        if not mask.any():
-            continue
-        p1, p2 = start[i], end[i]
-        q1, q2 = start[None, :], end[None, :]
+    lo = np.minimum(start, end) - FENCE_TOUCH_M
+    hi = np.maximum(start, end) + FENCE_TOUCH_M
+    # Sweep along x: with the edges sorted by their lowest x, edge r's x-range overlaps exactly the
+    # edges r+1 .. ends[r]-1 after it, so only those pairs (O(k) for a fence of any real shape) are listed.
+    order = np.argsort(lo[:, 0], kind="stable")
+    ends = np.searchsorted(lo[order, 0], hi[order, 0], side="right")
+    counts = np.maximum(ends - np.arange(1, k + 1), 0)
+    found: list[tuple[int, int]] = []
+    for rows in _blocks(counts, _PAIRS_PER_BLOCK):
+        n = counts[rows]
+        r = np.repeat(rows, n)
+        s = r + 1 + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+        a, b = np.minimum(order[r], order[s]), np.maximum(order[r], order[s])
+        keep = (b - a >= 2) & ~((a == 0) & (b == k - 1))  # not neighbours, which share a vertex
+        keep &= (lo[a, 1] <= hi[b, 1]) & (lo[b, 1] <= hi[a, 1])
+        a, b = a[keep], b[keep]
+        p1, p2, q1, q2 = start[a], end[a], start[b], end[b]
         d1, d2 = _orient(q1, q2, p1), _orient(q1, q2, p2)
         d3, d4 = _orient(p1, p2, q1), _orient(p1, p2, q2)
         meet = ((d1 * d2 < 0) & (d3 * d4 < 0)) | (
@@ -323,11 +331,15 @@ def _first_crossing(ring: Array) -> tuple[int, int] | None:
             | ((d3 == 0) & _within_box(p1, p2, q1))
             | ((d4 == 0) & _within_box(p1, p2, q2))
         )
-        hit = np.argwhere(meet & mask)
-        if hit.size:
-            a, b = hit[0]
-            return int(first + a), int(b)
-    return None
+        found += zip(a[meet].tolist(), b[meet].tolist(), strict=True)
+    return min(found) if found else None
+
+
+def _blocks(counts: NDArray[np.int_], most: int) -> list[NDArray[np.int_]]:
+    """Split the rows 0..len(counts)-1 into consecutive runs of at most ``most`` pairs (a row alone may exceed it)."""
+    bounds = np.searchsorted(np.cumsum(counts), np.arange(most, int(counts.sum()) + most, most), side="right")
+    edges = np.unique(np.concatenate([[0], np.minimum(np.maximum(bounds, 1), len(counts)), [len(counts)]]))
+    return [np.arange(lo, hi) for lo, hi in itertools.pairwise(edges) if hi > lo]
 
 
 def _distance_to_ring(p: Array, ring: Array) -> float:
