@@ -84,7 +84,8 @@ def test_bad_channel_table_is_one_line_exit_2(tmp_path, capsys, table, problem):
     out = tmp_path / "r.json"
     assert main(["solve", str(path), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith(f"uavjrc: error: {path}: channel: ") and problem in err[0]
+    # the field is the table, or the parameter in it (channel.a)
+    assert len(err) == 1 and err[0].startswith(f"uavjrc: error: {path}: channel") and problem in err[0]
     assert not out.exists()
 
 
