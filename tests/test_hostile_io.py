@@ -648,6 +648,25 @@ def test_reproduce_resumes_and_starts_fresh_in_its_own_folder_only(
     assert "holds files that uavjrc reproduce did not write (notes.txt)" in line
 
 
+def test_reproduce_adopts_its_folder_from_before_the_manifest(work: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*REPRO, "--out", "run"]) == 0
+    (work / "run" / "manifest.json").unlink()  # as an older uavjrc left it: config.json, parts, outputs
+    capsys.readouterr()
+    assert main([*REPRO, "--out", "run"]) == 0
+    assert "(0 computed" in capsys.readouterr().out
+    assert json.loads((work / "run" / "manifest.json").read_text())["written_by"] == "uavjrc reproduce"
+
+
+def test_reproduce_refuses_a_folder_whose_config_is_not_a_run_record(
+    work: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (work / "odd").mkdir()
+    (work / "odd" / "config.json").write_text(json.dumps({"theme": "dark"}))
+    (work / "odd" / "report.md").write_text("# my notes\n")
+    line = refused_untouched(work, capsys, *REPRO, "--out", "odd", "--fresh")
+    assert "holds files that uavjrc reproduce did not write (config.json, report.md)" in line
+
+
 def test_reproduce_refuses_a_folder_whose_manifest_is_not_its_own(
     work: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -145,15 +145,17 @@ class RunStore:
         else:
             self.root.mkdir(parents=True)
         names = sorted(listed | self.own_names())
-        if names != sorted(listed):
+        if names != sorted(listed) or not (self.root / MANIFEST_FILE).is_file():
             record = {"format": MANIFEST_FORMAT, "written_by": _MANIFEST_WRITER, "files": names}
             atomic_write_text(self.root / MANIFEST_FILE, dumps(record) + "\n")
 
     def _read_manifest(self) -> set[str]:
-        """The names the folder's manifest lists (none when there is no manifest)."""
+        """The names the folder's manifest lists: none without a manifest, except in a run folder
+        written before manifests existed (its ``config.json`` a run record), which is adopted."""
         path = self.root / MANIFEST_FILE
         if not path.exists() and not path.is_symlink():
-            return set()
+            config = self.root / CONFIG_FILE
+            return self.own_names() if config.is_file() and _is_run_record(read_state(config)) else set()
         data = read_state(path)
         files = data.get("files") if isinstance(data, dict) else None
         if (
@@ -259,6 +261,17 @@ class RunStore:
             return None
         stored = data.pop("checksum", None)
         return data if stored == checksum(data) else None
+
+
+def _is_run_record(data: Any) -> bool:
+    """Whether parsed ``config.json`` is a record reproduce writes: format, run and a code fingerprint."""
+    return (
+        isinstance(data, dict)
+        and set(data) == {"format", "run", "code"}
+        and isinstance(data["run"], dict)
+        and isinstance(data["code"], str)
+        and len(data["code"]) == 64
+    )
 
 
 def _listed(name: str, listed: set[str]) -> bool:
