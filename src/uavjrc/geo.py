@@ -51,7 +51,8 @@ _PROPERTIES = ("weight", "rcs_m2", "name")
 #: strip of width w has 2 A / P ~ w). Below it the ring is a line (collinear vertices, even
 #: ones that a parallel of latitude bends by millimetres in the local frame) and no UAV fits.
 MIN_FENCE_WIDTH_M = 1.0
-#: Most vertices a geofence may have: the self-intersection test compares every pair of edges.
+#: Most vertices a geofence may have: it bounds the self-intersection sweep's worst case (a ring
+#: whose edges all overlap in x makes it compare every pair).
 MAX_FENCE_VERTICES = 10_000
 #: How far a geofence vertex may lie outside the result's box [m] (the ENU round trip's rounding).
 FENCE_BOX_TOLERANCE_M = 1e-6
@@ -178,7 +179,7 @@ class GeoFrame:
         self.check_range(xy, source, [what])
         if inside_ring(xy, area)[0]:
             return
-        gap = _distance_to_ring(xy[0], area)
+        gap = float(_distance_to_ring(xy[0], area))
         kind = "geofence" if self.geofence_deg is not None else "area (the box of params, the plans' fence)"
         raise InputError(
             f"{lat_deg!r}, {lon_deg!r} lies {gap:.1f} m outside the {kind}; every vehicle would "
@@ -342,12 +343,13 @@ def _blocks(counts: NDArray[np.int_], most: int) -> list[NDArray[np.int_]]:
     return [np.arange(lo, hi) for lo, hi in itertools.pairwise(edges) if hi > lo]
 
 
-def _distance_to_ring(p: Array, ring: Array) -> float:
-    """Distance [m] from point ``p`` to the nearest edge of the closed ``ring``."""
-    a, b = ring, np.roll(ring, -1, axis=0)
-    ab = b - a
-    t = np.clip(np.sum((p - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-300), 0.0, 1.0)
-    return float(np.min(np.hypot(*(a + t[:, None] * ab - p).T)))
+def _distance_to_ring(points: Array, ring: Array) -> Array:
+    """Distance [m] from each point (..., 2) to the nearest edge of the closed ``ring`` (K, 2), shape (...)."""
+    p = np.asarray(points, dtype=float)[..., None, :]
+    a, ab = ring, np.roll(ring, -1, axis=0) - ring
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
+    gap = a + t[..., None] * ab - p
+    return np.min(np.hypot(gap[..., 0], gap[..., 1]), axis=-1)
 
 
 def frame_from_json(
@@ -682,8 +684,11 @@ def inside_ring(xy: Array, ring: Array) -> Array:
     from matplotlib.path import Path as PolygonPath
 
     inside = PolygonPath(ring).contains_points(xy)
-    for k in np.flatnonzero(~inside):  # the few points outside: on the boundary, within the tolerance?
-        inside[k] = _distance_to_ring(xy[k], ring) <= FENCE_TOUCH_M
+    near = np.flatnonzero(~inside)  # outside, or on the boundary within the tolerance?
+    rows = max(1, _PAIRS_PER_BLOCK // len(ring))
+    for first in range(0, near.size, rows):
+        chunk = near[first : first + rows]
+        inside[chunk] = _distance_to_ring(xy[chunk], ring) <= FENCE_TOUCH_M
     return inside
 
 

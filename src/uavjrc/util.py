@@ -123,10 +123,8 @@ def output_problem(path: str | Path) -> str | None:
     """
     try:
         mode = os.stat(path).st_mode
-    except (FileNotFoundError, NotADirectoryError):
+    except OSError:  # absent (a new name), or a problem the write itself will name
         return None
-    except OSError:
-        return None  # the write itself will name the OS error
     if stat.S_ISREG(mode):
         return None
     kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
