@@ -154,8 +154,7 @@ class RunStore:
         written before manifests existed (its ``config.json`` a run record), which is adopted."""
         path = self.root / MANIFEST_FILE
         if not path.exists() and not path.is_symlink():
-            config = self.root / CONFIG_FILE
-            return self.own_names() if config.is_file() and _is_run_record(read_state(config)) else set()
+            return self.own_names() if _is_run_record(self.root / CONFIG_FILE) else set()
         data = read_state(path)
         files = data.get("files") if isinstance(data, dict) else None
         if (
@@ -263,8 +262,12 @@ class RunStore:
         return data if stored == checksum(data) else None
 
 
-def _is_run_record(data: Any) -> bool:
-    """Whether parsed ``config.json`` is a record reproduce writes: format, run and a code fingerprint."""
+def _is_run_record(path: Path) -> bool:
+    """Whether ``path`` (a ``config.json``) holds a record reproduce writes: format, run and a code fingerprint."""
+    try:
+        data = read_state(path) if path.is_file() else None
+    except InputError:  # not JSON, too large: not one of reproduce's
+        return False
     return (
         isinstance(data, dict)
         and set(data) == {"format", "run", "code"}
