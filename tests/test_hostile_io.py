@@ -172,14 +172,22 @@ def test_the_atomic_writer_still_replaces_a_regular_file(work: Path) -> None:
 # --- the one reader: bounded, interruptible ------------------------------------------------------
 
 
-def cli_subprocess(args: list[str], env: dict[str, str], cwd: Path, **kw: Any) -> subprocess.Popen[str]:
-    """The CLI in a child process capped at 3 GiB of address space (a reader without a bound dies there)."""
+#: The CLI's entry point in a child process, saying "up" on stderr once it runs (the SIGTERM handler is
+#: installed right after, before any input is read).
+_ANNOUNCED_CLI = "import sys; from uavjrc.cli import main; print('up', file=sys.stderr, flush=True); sys.exit(main())"
+
+
+def cli_subprocess(
+    args: list[str], env: dict[str, str], cwd: Path, *, announce: bool = False, gib: int = 3, **kw: Any
+) -> subprocess.Popen[str]:
+    """The CLI in a child process capped at ``gib`` GiB of address space (a reader without a bound dies there)."""
 
     def cap() -> None:
-        resource.setrlimit(resource.RLIMIT_AS, (3 * 2**30, 3 * 2**30))
+        resource.setrlimit(resource.RLIMIT_AS, (gib * 2**30, gib * 2**30))
 
+    entry = ["-c", _ANNOUNCED_CLI] if announce else ["-m", "uavjrc"]
     return subprocess.Popen(
-        [sys.executable, "-m", "uavjrc", *args],
+        [sys.executable, *entry, *args],
         cwd=cwd,
         env={**os.environ, **env},
         stdout=subprocess.PIPE,
@@ -256,6 +264,25 @@ def test_a_scenario_from_a_pipe_is_read(work: Path) -> None:
     out, err = proc.communicate(f'name = "piped"\n{T2}', timeout=120)
     assert proc.returncode == 0 and err == "", err
     assert "valid scenario 'piped' with 2 targets" in out
+
+
+def test_sigterm_ends_an_endless_read_at_once(work: Path) -> None:
+    # The limit far away (4 GiB), so that only SIGTERM can end the read of /dev/zero early: a single
+    # read() of the whole device never returned to Python to run the handler (35 s and 6 GiB here).
+    args = ["export", "/dev/zero", "--format", "geojson", "--out", "z.geojson"]
+    proc = cli_subprocess(args, {"UAVJRC_INPUT_LIMIT": "4GiB"}, work, announce=True, gib=6)
+    try:
+        assert proc.stderr is not None and proc.stderr.readline() == "up\n"
+        time.sleep(0.3)
+        sent = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+        waited = time.monotonic() - sent
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + signal.SIGTERM and err == "uavjrc: terminated\n", (proc.returncode, err)
+    assert waited < 10.0  # 0.7 s measured under load; one 1 MiB chunk at most before the handler runs
+    assert not (work / "z.geojson").exists()
 
 
 def test_sigterm_ends_a_read_that_waits_for_a_fifo(work: Path) -> None:
