@@ -213,6 +213,7 @@ def test_a_stream_that_never_ends_stops_at_the_input_limit(work: Path) -> None:
     assert not (work / "z.geojson").exists()
 
 
+@pytest.mark.slow  # a few seconds: 256 MiB read, or two reproductions
 def test_the_default_input_limit_stops_dev_zero(work: Path) -> None:
     proc = cli_subprocess(["scenario", "check", "/dev/zero"], {}, work)
     try:
@@ -675,6 +676,7 @@ def test_reproduce_resumes_and_starts_fresh_in_its_own_folder_only(
     assert "holds files that uavjrc reproduce did not write (notes.txt)" in line
 
 
+@pytest.mark.slow  # a few seconds: 256 MiB read, or two reproductions
 def test_reproduce_adopts_its_folder_from_before_the_manifest(work: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main([*REPRO, "--out", "run"]) == 0
     (work / "run" / "manifest.json").unlink()  # as an older uavjrc left it: config.json, parts, outputs
