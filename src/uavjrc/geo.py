@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -46,6 +47,20 @@ DEFAULT_MARGIN_M = 200.0
 #: height error by (d/R)^2 < 1e-4, so three reach well below a micrometre at 50 km.
 _GROUND_PASSES = 3
 _PROPERTIES = ("weight", "rcs_m2", "name")
+#: Narrowest a geofence may be [m], as its mean width 2 A / P (area A, perimeter P; a long
+#: strip of width w has 2 A / P ~ w). Below it the ring is a line (collinear vertices, even
+#: ones that a parallel of latitude bends by millimetres in the local frame) and no UAV fits.
+MIN_FENCE_WIDTH_M = 1.0
+#: Most vertices a geofence may have: it bounds the self-intersection sweep's worst case (a ring
+#: whose edges all overlap in x makes it compare every pair).
+MAX_FENCE_VERTICES = 10_000
+#: How far a geofence vertex may lie outside the result's box [m] (the ENU round trip's rounding).
+FENCE_BOX_TOLERANCE_M = 1e-6
+#: Distance [m] within which a vertex counts as touching another edge of its fence: far below any
+#: real fence's detail, far above the local frame's rounding.
+FENCE_TOUCH_M = 1e-2
+#: Edges compared per block in the self-intersection test (bounds its memory to a few MB per array).
+_PAIRS_PER_BLOCK = 1 << 18
 
 
 @dataclass(frozen=True, eq=False)  # identity equality: an array field has no single truth value
@@ -69,10 +84,13 @@ class GeoFrame:
         check_latlon(np.array([self.lat_deg]), np.array([self.lon_deg]), None, "origin")
         if self.geofence_deg is not None:
             fence = np.asarray(self.geofence_deg, dtype=float)
-            if fence.ndim != 2 or fence.shape[1] != 2 or len(fence) < 3:
-                raise InputError(f"needs at least 3 [lat, lon] vertices, got shape {fence.shape}", None, "geofence")
-            check_latlon(fence[:, 0], fence[:, 1], None, "geofence.polygon_deg")
+            if fence.ndim != 2 or fence.shape[1] != 2 or not 3 <= len(fence) <= MAX_FENCE_VERTICES:
+                raise InputError(
+                    f"needs 3 to {MAX_FENCE_VERTICES} [lat, lon] vertices, got shape {fence.shape}", None, "geofence"
+                )
+            check_latlon(fence[:, 0], fence[:, 1], None, "geofence")
             object.__setattr__(self, "geofence_deg", fence)
+            check_fence(fence[:, 1], self.fence_enu())
 
     # --- conversions ---------------------------------------------------------------
     def to_enu(self, lat_deg: ArrayLike, lon_deg: ArrayLike) -> Array:
@@ -117,6 +135,59 @@ class GeoFrame:
                 f"{field}[{k}]" if isinstance(field, str) else field[k],
             )
 
+    def check_targets(self, xy: Array, source: str | None, labels: Sequence[str] | str) -> None:
+        """Refuse targets (local metres) outside the geofence, if there is one."""
+        fence = self.fence_enu()
+        if fence is not None:
+            _check_inside(xy, fence, source, labels)
+
+    def check_within_box(self, params: Any, source: str | None) -> None:
+        """Refuse a geofence with a vertex outside the box ``params`` gives the solvers
+        (the area they plan in; a fence beyond it promises room the plan never uses)."""
+        fence = self.fence_enu()
+        if fence is None:
+            return
+        lo = np.array([params.x_min_m, params.y_min_m]) - FENCE_BOX_TOLERANCE_M
+        hi = np.array([params.x_max_m, params.y_max_m]) + FENCE_BOX_TOLERANCE_M
+        out = np.flatnonzero(~np.all((fence >= lo) & (fence <= hi), axis=1))
+        if out.size:
+            k = int(out[0])
+            x, y = fence[k]
+            raise InputError(
+                f"vertex at ({x:.2f}, {y:.2f}) m lies outside the area "
+                f"[{params.x_min_m:g}, {params.x_max_m:g}] x [{params.y_min_m:g}, {params.y_max_m:g}] m "
+                "of params; the fence must lie within the box the deployment was planned in",
+                source,
+                f"geofence[{k}]",
+            )
+
+    def area_enu(self, params: Any) -> Array:
+        """The area of the plans in local metres: the geofence, else the box of ``params`` (K, 2)."""
+        fence = self.fence_enu()
+        if fence is not None:
+            return fence
+        x0, x1, y0, y1 = params.x_min_m, params.x_max_m, params.y_min_m, params.y_max_m
+        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+
+    def check_point_inside(self, lat_deg: float, lon_deg: float, params: Any, source: str, what: str) -> None:
+        """Refuse a ground point (e.g. the launch point) outside the area of the plans, saying how far out it is.
+
+        A point beyond :data:`MAX_RANGE_M` is refused as by :meth:`check_range`, field ``what``.
+        """
+        area = self.area_enu(params)
+        xy = self.to_enu([lat_deg], [lon_deg]).reshape(1, 2)
+        self.check_range(xy, source, [what])
+        if inside_ring(xy, area)[0]:
+            return
+        gap = float(_distance_to_ring(xy[0], area))
+        kind = "geofence" if self.geofence_deg is not None else "area (the box of params, the plans' fence)"
+        raise InputError(
+            f"{lat_deg!r}, {lon_deg!r} lies {gap:.1f} m outside the {kind}; every vehicle would "
+            "start in breach of its inclusion fence: launch inside the area",
+            source,
+            what,
+        )
+
     # --- files ---------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """``{"origin": {...}}`` plus ``"geofence"`` ([[lat, lon], ...]) when there is one."""
@@ -152,19 +223,153 @@ class GeoFrame:
         try:
             return cls(values[0], values[1], fence)
         except InputError as exc:
-            field = fence_field if (exc.field or "").startswith("geofence") else exc.field
-            raise InputError(exc.problem, source, field) from None
+            raise InputError(exc.problem, source, rename_fence_field(exc.field, fence_field)) from None
+
+
+def rename_fence_field(field: str | None, fence_field: str) -> str | None:
+    """``geofence[3]`` -> ``fence_field[3]``: a fence error under the name the file gives the fence."""
+    if field is None or not field.startswith("geofence"):
+        return field
+    return fence_field + field.removeprefix("geofence")
+
+
+def check_fence(lon_deg: Array, ring: Array) -> None:
+    """The one check of a fence (an open ring): not across the antimeridian, enclosing area, simple.
+
+    Parameters
+    ----------
+    lon_deg : ndarray (K,)
+        The vertices' longitudes [deg].
+    ring : ndarray (K, 2)
+        The same vertices in local metres.
+
+    Raises
+    ------
+    InputError
+        Field ``geofence[k]`` (``k`` the first vertex of the offending edge) or ``geofence``.
+    """
+    jump = np.abs(np.diff(np.append(lon_deg, lon_deg[0])))
+    across = np.flatnonzero(jump > 180.0)
+    if across.size:
+        k = int(across[0])
+        raise InputError(
+            f"the edge from vertex {k} crosses the antimeridian (180 degrees of longitude); uavjrc does not "
+            "split areas there: choose an area on one side, or give the targets alone (the box then comes "
+            "from --margin-m)",
+            None,
+            f"geofence[{k}]",
+        )
+    nxt = np.roll(ring, -1, axis=0)
+    same = np.flatnonzero(np.all(ring == nxt, axis=1))
+    if same.size:
+        k = int(same[0])
+        raise InputError(f"vertex {(k + 1) % len(ring)} repeats vertex {k}", None, f"geofence[{k}]")
+    area = 0.5 * abs(float(np.sum(ring[:, 0] * nxt[:, 1] - nxt[:, 0] * ring[:, 1])))
+    width = 2.0 * area / float(np.sum(np.hypot(*(nxt - ring).T)))
+    if width < MIN_FENCE_WIDTH_M:
+        raise InputError(
+            f"encloses no area: it is {width:.3g} m wide on average (2 x area / perimeter), under "
+            f"{MIN_FENCE_WIDTH_M:g} m; its vertices lie on a line",
+            None,
+            "geofence",
+        )
+    crossing = _first_crossing(ring)
+    if crossing is not None:
+        i, j = crossing
+        raise InputError(
+            f"crosses itself: the edge from vertex {i} meets the edge from vertex {j}; "
+            "give the ring's vertices in order around the area",
+            None,
+            f"geofence[{i}]",
+        )
+
+
+def _orient(a: Array, b: Array, c: Array) -> Array:
+    """Sign (-1, 0, 1) of the turn a -> b -> c; 0 when c is within :data:`FENCE_TOUCH_M` of the line a-b."""
+    cross = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+    length = np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1])  # |cross| / length: c's distance from a-b
+    return np.where(np.abs(cross) <= FENCE_TOUCH_M * length, 0, np.sign(cross))
+
+
+def _within_box(a: Array, b: Array, p: Array) -> Array:
+    """Whether ``p`` lies in the bounding box of segment a-b (for a collinear p: on the segment)."""
+    lo, hi = np.minimum(a, b) - FENCE_TOUCH_M, np.maximum(a, b) + FENCE_TOUCH_M
+    return np.all((p >= lo) & (p <= hi), axis=-1)
+
+
+def _first_crossing(ring: Array) -> tuple[int, int] | None:
+    """The first pair of edges (i < j) of the ring that meet, other than neighbours at their shared vertex."""
+    k = len(ring)
+    start, end = ring, np.roll(ring, -1, axis=0)
+    # neighbours i, i+1 share vertex i+1; they overlap only where the ring turns back on itself (a spike)
+    after = np.roll(end, -1, axis=0)
+    spike = (_orient(start, end, after) == 0) & (np.sum((end - start) * (after - end), axis=1) < 0)
+    if spike.any():
+        i = int(np.flatnonzero(spike)[0])
+        return i, (i + 1) % k
+    lo = np.minimum(start, end) - FENCE_TOUCH_M
+    hi = np.maximum(start, end) + FENCE_TOUCH_M
+    # Sweep along x: with the edges sorted by their lowest x, edge r's x-range overlaps exactly the
+    # edges r+1 .. ends[r]-1 after it, so only those pairs (O(k) for a fence of any real shape) are listed.
+    order = np.argsort(lo[:, 0], kind="stable")
+    ends = np.searchsorted(lo[order, 0], hi[order, 0], side="right")
+    counts = np.maximum(ends - np.arange(1, k + 1), 0)
+    found: list[tuple[int, int]] = []
+    for rows in _blocks(counts, _PAIRS_PER_BLOCK):
+        n = counts[rows]
+        r = np.repeat(rows, n)
+        s = r + 1 + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+        a, b = np.minimum(order[r], order[s]), np.maximum(order[r], order[s])
+        keep = (b - a >= 2) & ~((a == 0) & (b == k - 1))  # not neighbours, which share a vertex
+        keep &= (lo[a, 1] <= hi[b, 1]) & (lo[b, 1] <= hi[a, 1])
+        a, b = a[keep], b[keep]
+        p1, p2, q1, q2 = start[a], end[a], start[b], end[b]
+        d1, d2 = _orient(q1, q2, p1), _orient(q1, q2, p2)
+        d3, d4 = _orient(p1, p2, q1), _orient(p1, p2, q2)
+        meet = ((d1 * d2 < 0) & (d3 * d4 < 0)) | (
+            ((d1 == 0) & _within_box(q1, q2, p1))
+            | ((d2 == 0) & _within_box(q1, q2, p2))
+            | ((d3 == 0) & _within_box(p1, p2, q1))
+            | ((d4 == 0) & _within_box(p1, p2, q2))
+        )
+        found += zip(a[meet].tolist(), b[meet].tolist(), strict=True)
+    return min(found) if found else None
+
+
+def _blocks(counts: NDArray[np.int_], most: int) -> list[NDArray[np.int_]]:
+    """Split the rows 0..len(counts)-1 into consecutive runs of at most ``most`` pairs (a row alone may exceed it)."""
+    bounds = np.searchsorted(np.cumsum(counts), np.arange(most, int(counts.sum()) + most, most), side="right")
+    edges = np.unique(np.concatenate([[0], np.minimum(np.maximum(bounds, 1), len(counts)), [len(counts)]]))
+    return [np.arange(lo, hi) for lo, hi in itertools.pairwise(edges) if hi > lo]
+
+
+def _distance_to_ring(points: Array, ring: Array) -> Array:
+    """Distance [m] from each point (..., 2) to the nearest edge of the closed ``ring`` (K, 2), shape (...)."""
+    p = np.asarray(points, dtype=float)[..., None, :]
+    a, ab = ring, np.roll(ring, -1, axis=0) - ring
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
+    gap = a + t[..., None] * ab - p
+    return np.min(np.hypot(gap[..., 0], gap[..., 1]), axis=-1)
 
 
 def frame_from_json(
-    data: Mapping[str, Any], source: str | None = None
+    data: Mapping[str, Any], source: str | None = None, n_targets: int | None = None
 ) -> tuple[GeoFrame | None, tuple[str, ...] | None]:
-    """The ``origin``/``geofence`` frame and the ``target_names`` of a result JSON (each ``None`` if absent)."""
+    """The ``origin``/``geofence`` frame and the ``target_names`` of a result JSON (each ``None`` if absent).
+
+    With ``n_targets``, ``target_names`` must hold exactly one name per target.
+    """
+    if "geofence" in data and "origin" not in data:
+        raise InputError("needs an origin ({lat_deg, lon_deg}) to place it", source, "geofence")
     frame = GeoFrame.from_parts(data["origin"], data.get("geofence"), source, "geofence") if "origin" in data else None
     names = data.get("target_names")
     if names is not None:
         if not isinstance(names, list) or not all(isinstance(v, str) for v in names):
             raise InputError("must be a list of strings", source, "target_names")
+        if n_targets is not None and len(names) != n_targets:
+            raise InputError(
+                f"holds {len(names)} names for {n_targets} targets; give one name per target", source, "target_names"
+            )
         names = tuple(names)
     return frame, names
 
@@ -221,6 +426,8 @@ class GeoTargets:
         The area as an open ring of (lat, lon) vertices [deg].
     labels : tuple of str
         Where each target is in the file, for errors (``features[3]``, ``row 5``).
+    polygon_label : str
+        Where the Polygon's ring is in the file (``features[0].geometry.coordinates[0]``), for errors.
     """
 
     lat_deg: Array
@@ -230,6 +437,7 @@ class GeoTargets:
     names: tuple[str, ...]
     polygon_deg: Array | None
     labels: tuple[str, ...]
+    polygon_label: str = "geofence"
 
 
 def read_targets(path: str | Path) -> GeoTargets:
@@ -259,7 +467,7 @@ def _read_geojson(text: str, source: str) -> GeoTargets:
     points: list[list[float]] = []
     props: list[tuple[float, float, str]] = []
     labels: list[str] = []
-    polygon = None
+    polygon, polygon_label = None, "geofence"
     for k, feature in enumerate(features):
         where = f"features[{k}]"
         geometry = feature.get("geometry") if isinstance(feature, dict) else None
@@ -275,13 +483,14 @@ def _read_geojson(text: str, source: str) -> GeoTargets:
             if polygon is not None:
                 raise InputError("a second Polygon; give the area as one Polygon", source, where)
             polygon = _polygon(coords, source, f"{where}.geometry.coordinates")
+            polygon_label = f"{where}.geometry.coordinates[0]"
         else:
             raise InputError(f"must be a Point (a target) or a Polygon (the area), got {kind!r}", source, where)
     if not points:
         raise InputError("holds no Point feature (each target is a Point)", source, "features")
     xy = np.array(points)
     weight, rcs, names = zip(*props, strict=True)
-    return GeoTargets(xy[:, 1], xy[:, 0], np.array(weight), np.array(rcs), names, polygon, tuple(labels))
+    return GeoTargets(xy[:, 1], xy[:, 0], np.array(weight), np.array(rcs), names, polygon, tuple(labels), polygon_label)
 
 
 def _refuse_constant(name: str) -> float:
@@ -337,13 +546,20 @@ def _target_values(values: Mapping[str, Any], k: int, source: str, where: str) -
 
 def _read_csv(text: str, source: str) -> GeoTargets:
     reader = csv.DictReader(io.StringIO(text))
-    header = {(h or "").strip().lower(): h for h in reader.fieldnames or []}
+    header = _csv_header(reader.fieldnames or [], source)
     for key in ("lat", "lon"):
         if key not in header:
             raise InputError(f"needs a {key!r} column (columns: lat, lon, optional weight, rcs_m2, name)", source, key)
     lat, lon, props, labels = [], [], [], []
     for k, row in enumerate(reader):
         where = f"row {k + 2}"  # line number in the file, the header being line 1
+        if any(cell.strip() for cell in row.get(None) or ()):  # csv keys cells beyond the header by None
+            raise InputError(
+                f"has {len(reader.fieldnames or []) + len(row[None])} cells for {len(reader.fieldnames or [])} "
+                "columns in the header",
+                source,
+                where,
+            )
         cells = {key: (row.get(header[key]) or "").strip() for key in ("lat", "lon", *_PROPERTIES) if key in header}
         numbers: dict[str, Any] = {}
         for key, cell in cells.items():
@@ -367,6 +583,23 @@ def _read_csv(text: str, source: str) -> GeoTargets:
         raise InputError("holds no target rows (a header with lat and lon, then one row per target)", source)
     weight, rcs, names = zip(*props, strict=True)
     return GeoTargets(np.array(lat), np.array(lon), np.array(weight), np.array(rcs), names, None, tuple(labels))
+
+
+def _csv_header(names: Sequence[str], source: str) -> dict[str, str]:
+    """Column name (trimmed, lower case) -> the header's own spelling; a name given twice is refused,
+    since which of the two columns holds the value would be a guess."""
+    header: dict[str, str] = {}
+    for k, raw in enumerate(names):
+        key = (raw or "").strip().lower()
+        if key in header and key:  # unnamed columns (trailing commas) are ignored anyway
+            first = list(header).index(key) + 1
+            raise InputError(
+                f"column {key!r} appears twice in the header (columns {first} and {k + 1}); keep one",
+                source,
+                "header",
+            )
+        header[key] = raw
+    return header
 
 
 def centroid(lat_deg: Array, lon_deg: Array) -> tuple[float, float]:
@@ -424,13 +657,16 @@ def import_targets(
         raise InputError(f"must be a positive number of metres up to {MAX_RANGE_M:g}, got {margin_m!r}", "--margin-m")
     found = read_targets(path)
     lat0, lon0 = origin if origin is not None else centroid(found.lat_deg, found.lon_deg)
-    frame = GeoFrame(lat0, lon0, found.polygon_deg)
+    try:
+        frame = GeoFrame(lat0, lon0, found.polygon_deg)
+    except InputError as exc:  # the Polygon's checks, named by where the ring is in the file
+        raise InputError(exc.problem, source, rename_fence_field(exc.field, found.polygon_label)) from None
     xy = frame.to_enu(found.lat_deg, found.lon_deg)
     frame.check_range(xy, source, found.labels)
     fence = frame.fence_enu()
     if fence is not None:
         frame.check_range(fence, source, "geofence")
-        _check_inside(xy, fence, source, found.labels)
+        frame.check_targets(xy, source, found.labels)
         lo, hi = fence.min(axis=0), fence.max(axis=0)
     else:
         lo, hi = xy.min(axis=0) - margin_m, xy.max(axis=0) + margin_m
@@ -443,14 +679,27 @@ def import_targets(
         raise exc.with_source(source) from None
 
 
-def _check_inside(xy: Array, fence: Array, source: str, labels: Sequence[str]) -> None:
-    """Every target inside the Polygon (the solvers only know its bounding box)."""
+def inside_ring(xy: Array, ring: Array) -> Array:
+    """Which points (N, 2) lie inside the closed ``ring`` (K, 2) or within :data:`FENCE_TOUCH_M` of its edges."""
     from matplotlib.path import Path as PolygonPath
 
-    inside = PolygonPath(fence).contains_points(xy, radius=1e-6)
-    if not inside.all():
-        k = int(np.flatnonzero(~inside)[0])
-        raise InputError("lies outside the Polygon that gives the area", source, labels[k])
+    inside = PolygonPath(ring).contains_points(xy)
+    near = np.flatnonzero(~inside)  # outside, or on the boundary within the tolerance?
+    rows = max(1, _PAIRS_PER_BLOCK // len(ring))
+    for first in range(0, near.size, rows):
+        chunk = near[first : first + rows]
+        inside[chunk] = _distance_to_ring(xy[chunk], ring) <= FENCE_TOUCH_M
+    return inside
+
+
+def _check_inside(xy: Array, fence: Array, source: str | None, labels: Sequence[str] | str) -> None:
+    """Every target inside the fence (the solvers only know its bounding box); ``labels`` as for
+    :meth:`GeoFrame.check_range`."""
+    outside = np.flatnonzero(~inside_ring(xy, fence))
+    if outside.size:
+        k = int(outside[0])
+        where = f"{labels}[{k}]" if isinstance(labels, str) else labels[k]
+        raise InputError("lies outside the geofence (the Polygon that gives the area)", source, where)
 
 
 __all__ = [
