@@ -1,0 +1,524 @@
+"""The mission planner: from a result's stations to deconflicted sorties and back.
+
+1. **Outbound, longest first.** Every vehicle (the UAVs and the FBS) is ordered
+   by its fastest direct flight from its best pad, longest first. In that order
+   each takes the pad that lets it arrive first; it takes off when the pad's
+   previous vehicle is ``separation_m`` away from the pad, climbs vertically to
+   ``takeoff_height_m`` and flies one straight leg at the speed limits. A
+   candidate whose path comes closer than the separation to a vehicle already
+   planned (in flight or on station) tries detours through a point beside or
+   above the straight leg, then a later takeoff, until the exact check passes.
+2. **Returns, landings serialised.** Each vehicle's natural landing is where
+   its energy runs out to its reserve with no waiting. In the order of natural
+   landings, each gets the earliest landing slot at or after it where its pad
+   is clear (the previous vehicle has touched down before it starts its
+   vertical descent) and its return path is clear of every other vehicle. A
+   vehicle whose slot is later than its natural landing holds on station with
+   its payload off, and stops its service early by what the holding costs:
+   at ``leave_station_s`` what is left is exactly its hold, its return and its
+   reserve.
+3. **Proof.** The whole mission passes :func:`check_separation` (continuous,
+   every pair) before it is returned; otherwise planning fails.
+
+The time to full service is reported beside a lower bound (:func:`makespan_lower_bound`).
+See docs/mission.md.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InputError
+from .mission import Mission, VehiclePlan
+from .separation import _velocities, check_separation, pair_minima, stack_paths
+from .sites import LaunchSite, check_sites, default_sites
+from .vehicle import VehicleParams
+
+if TYPE_CHECKING:
+    from ..result import SolveResult
+
+Array = NDArray[np.float64]
+#: Planning keeps this relative margin above separation_m, so that rounding never decides the proof.
+PLAN_MARGIN = 1e-3
+#: Step of a ground delay or a later landing slot when the exact check finds a conflict [s].
+DELAY_STEP_S = 0.25
+#: Longest ground delay or landing delay searched before planning gives up [s].
+MAX_DELAY_S = 3600.0
+#: Time that stands for "still on station" while later vehicles are planned [s].
+_HORIZON_S = 1e7
+#: Detour offsets beside or above the straight leg's midpoint, in separations.
+_DETOURS = (1.5, 3.0)
+
+
+@dataclass
+class _Craft:
+    """One vehicle while it is being planned."""
+
+    index: int
+    name: str
+    role: str
+    target: int | None
+    target_name: str | None
+    station: Array
+    vp: VehicleParams
+
+
+@dataclass(frozen=True)
+class _Pad:
+    site: int
+    index: int
+    xy: Array
+
+
+# --- kinematics and energy -----------------------------------------------------------
+
+
+def leg_path(start_t: float, points: Sequence[Array], vp: VehicleParams) -> Array:
+    """Waypoints [t, x, y, z] through ``points`` at the fastest constant velocity each leg allows.
+
+    Zero-length legs are dropped, so times increase strictly.
+    """
+    pts = np.asarray(points, dtype=float)
+    d = np.diff(pts, axis=0)
+    dt = vp.leg_time_s(np.hypot(d[:, 0], d[:, 1]), d[:, 2])
+    keep = np.concatenate([[True], dt > 1e-12])
+    t = start_t + np.concatenate([[0.0], np.cumsum(dt)])
+    return np.column_stack([t, pts])[keep]
+
+
+def path_energy_wh(waypoints: Array, vp: VehicleParams, on_s: float = 0.0, leave_s: float = 0.0) -> float:
+    """Energy of a path [Wh]: each leg at P(V_h) plus climb power, plus the payload from ``on_s`` to ``leave_s``."""
+    d = np.diff(np.asarray(waypoints, dtype=float), axis=0)
+    if len(d) == 0:
+        return vp.payload_power_w * (leave_s - on_s) / 3600.0
+    dt = d[:, 0]
+    power = vp.flight_power_w(np.hypot(d[:, 1], d[:, 2]) / dt, d[:, 3] / dt)
+    return float(np.dot(power, dt) + vp.payload_power_w * (leave_s - on_s)) / 3600.0
+
+
+def _escape_time(path: Array, centre: Array, radius: float) -> float:
+    """First time the path is at least ``radius`` from ``centre`` [s] (its end if never)."""
+    for k in range(len(path) - 1):  # a handful of legs: the first one or two decide
+        t0, t1 = path[k, 0], path[k + 1, 0]
+        p0 = path[k, 1:] - centre
+        v = (path[k + 1, 1:] - path[k, 1:]) / (t1 - t0)
+        a, b, c = v @ v, 2.0 * p0 @ v, p0 @ p0 - radius * radius
+        if c >= 0:
+            return float(t0)
+        if a > 0:  # c < 0: one root ahead
+            tau = (-b + math.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
+            if tau <= t1 - t0:
+                return float(t0 + tau)
+    return float(path[-1, 0])
+
+
+def _detours(a: Array, b: Array, sep: float, z_lo: float, z_hi: float) -> list[list[Array]]:
+    """Via-point lists from ``a`` to ``b``: straight first, then beside or above/below the midpoint."""
+    out: list[list[Array]] = [[]]
+    mid = 0.5 * (a + b)
+    dxy = b[:2] - a[:2]
+    norm = float(np.hypot(*dxy))
+    side = np.array([-dxy[1], dxy[0], 0.0]) / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
+    for k in _DETOURS:
+        for sign in (1.0, -1.0):
+            out.append([mid + sign * k * sep * side])
+            z = min(max(mid[2] + sign * k * sep, z_lo), z_hi)
+            if abs(z - mid[2]) > 1e-9:
+                out.append([np.array([mid[0], mid[1], z])])
+    return out
+
+
+# --- the exact check against what is planned -----------------------------------------
+
+
+class _Airspace:
+    """Paths already planned, stacked for the vectorised check of one candidate against all."""
+
+    def __init__(self, n: int, sep: float) -> None:
+        self.paths: list[Array | None] = [None] * n
+        self.sep = sep
+        self._stack: tuple[Array, Array, Array, Array] | None = None
+
+    def set(self, i: int, path: Array | None) -> None:
+        self.paths[i] = path
+        self._stack = None
+
+    def _stacked(self) -> tuple[Array, Array, Array, Array]:
+        if self._stack is None:
+            idx = np.array([i for i, p in enumerate(self.paths) if p is not None], dtype=int)
+            if idx.size:
+                t, p = stack_paths([self.paths[i] for i in idx])
+                self._stack = (idx, t, p, _velocities(t, p))
+            else:
+                self._stack = (idx, np.empty((0, 1)), np.empty((0, 1, 3)), np.empty((0, 1, 3)))
+        return self._stack
+
+    def clear(self, i: int, path: Array) -> bool:
+        """True when ``path`` (vehicle ``i``) keeps the planning separation from every other planned path."""
+        idx, t, p, v = self._stacked()
+        keep = idx != i
+        if not keep.any():
+            return True
+        t, p, v = t[keep], p[keep], v[keep]
+        k = max(t.shape[1], len(path))
+        t, p, v = _pad_to(t, p, v, k)
+        tc, pc = stack_paths([path])
+        tc, pc, vc = _pad_to(tc, pc, _velocities(tc, pc), k)
+        n = len(t)
+        dist, _ = pair_minima(np.repeat(tc, n, 0), np.repeat(pc, n, 0), np.repeat(vc, n, 0), t, p, v)
+        return bool(np.all(dist >= self.sep))
+
+
+def _pad_to(t: Array, p: Array, v: Array, k: int) -> tuple[Array, Array, Array]:
+    extra = k - t.shape[1]
+    if extra <= 0:
+        return t, p, v
+    return (
+        np.concatenate([t, np.repeat(t[:, -1:], extra, 1)], 1),
+        np.concatenate([p, np.repeat(p[:, -1:], extra, 1)], 1),
+        np.concatenate([v, np.zeros((len(v), extra, 3))], 1),
+    )
+
+
+# --- the lower bound -------------------------------------------------------------------
+
+
+def makespan_lower_bound(direct_s: Array, n_pads: int, spacing_s: float) -> float:
+    """Least possible time to full service [s].
+
+    Parameters
+    ----------
+    direct_s : ndarray (V,)
+        Each vehicle's fastest direct flight from its best pad [s] (vertical
+        takeoff, then one straight leg at the speed limits): no plan gets it on
+        station sooner after its takeoff.
+    n_pads : int
+        Pads over all sites.
+    spacing_s : float
+        Least spacing of two takeoffs from one pad [s]: the fastest time any
+        vehicle needs to get ``separation_m`` away from the pad.
+
+    Notes
+    -----
+    Pad ``q``'s ``i``-th takeoff is at ``i * spacing_s`` or later, so over all
+    pads the ``k``-th takeoff (0-based, in time order) is at
+    ``r_k = floor(k / n_pads) * spacing_s`` or later. Each vehicle is on station
+    no sooner than its takeoff plus its direct time, so the makespan is at
+    least ``min over orders of max_k (r_k + p_order(k))``, and pairing the
+    earliest release with the longest flight (longest first) attains that
+    minimum: swapping two vehicles that break this order never lowers the
+    maximum.
+    """
+    p = np.sort(np.asarray(direct_s, dtype=float))[::-1]
+    release = (np.arange(len(p)) // max(n_pads, 1)) * spacing_s
+    return float(np.max(release + p))
+
+
+# --- planning ------------------------------------------------------------------------
+
+
+def plan_mission(
+    result: SolveResult,
+    launch: Sequence[LaunchSite] | None = None,
+    vehicle: VehicleParams | None = None,
+    fbs_vehicle: VehicleParams | None = None,
+    source: str | None = None,
+) -> Mission:
+    """Plan the flights of a result's UAVs and FBS from the launch sites to their stations and back.
+
+    Parameters
+    ----------
+    result : SolveResult
+        Stations (``uavs``, ``fbs``), area, origin and geofence; its
+        ``vehicle``, ``fbs_vehicle`` and ``launch`` unless given here.
+    launch : sequence of LaunchSite, optional
+        Sites replacing the result's.
+    vehicle, fbs_vehicle : VehicleParams, optional
+        Airframes replacing the result's.
+    source : str, optional
+        The result's file, for error messages.
+
+    Returns
+    -------
+    Mission
+        Deconflicted and proved by :func:`check_separation`.
+
+    Raises
+    ------
+    InputError
+        A site outside the box or the geofence; a vehicle that cannot reach
+        its station and come back with its reserve (named, with the shortfall
+        in Wh); a mission that cannot be deconflicted within the search limits.
+    """
+    started = time.perf_counter()
+    vp = vehicle or getattr(result, "vehicle", None) or VehicleParams()
+    fvp = fbs_vehicle or getattr(result, "fbs_vehicle", None) or vp
+    geo = getattr(result, "geo", None)
+    sites = tuple(launch) if launch is not None else (getattr(result, "launch", None) or default_sites(geo))
+    sep = max(vp.separation_m, fvp.separation_m)
+    spacing = sep * (1.0 + PLAN_MARGIN)
+    fence = geo.fence_enu() if geo is not None else None
+    check_sites(sites, result.params, fence, spacing, source)
+    crafts = _crafts(result, vp, fvp)
+    pads = [_Pad(s, q, xy) for s, site in enumerate(sites) for q, xy in enumerate(site.pad_positions(spacing))]
+    direct = _direct_times(crafts, pads)
+    _check_reach(crafts, pads, direct, source)
+    air = _Airspace(len(crafts), spacing)
+    outbound = _plan_outbound(crafts, pads, direct, air, spacing, result.params.h_max_m)
+    plans = _plan_returns(crafts, pads, outbound, air, spacing, result.params.h_max_m)
+    vehicles = [_vehicle_plan(c, sites, pads, outbound[c.index], plans[c.index]) for c in crafts]
+    report = check_separation([v.waypoints for v in vehicles], sep)
+    if not report.ok:  # the search above keeps the margin; this is the proof, never expected to fail
+        c = report.conflicts[0]
+        raise InputError(
+            f"{vehicles[c.first].name} and {vehicles[c.second].name} come {c.distance_m:.3f} m apart "
+            f"at t = {c.time_s:.2f} s; no mission written",
+            source,
+            "mission",
+        )
+    bound = makespan_lower_bound(direct.min(axis=1), len(pads), min(vp.pad_escape_s, fvp.pad_escape_s))
+    summary = _summary(vehicles, crafts, bound, report, time.perf_counter() - started)
+    return Mission(
+        vehicles,
+        summary,
+        vp,
+        fvp,
+        sites,
+        geo.to_dict()["origin"] if geo is not None else None,
+        _geofence(result),
+        np.column_stack([result.deployment.targets, np.zeros(len(result.deployment.targets))]),
+        list(_target_names(result)),
+        result.params.model_dump(),
+    )
+
+
+def _target_names(result: SolveResult) -> Sequence[str]:
+    names = getattr(result, "target_names", None)
+    return names if names is not None else [f"target-{k}" for k in range(len(result.deployment.targets))]
+
+
+def _crafts(result: SolveResult, vp: VehicleParams, fvp: VehicleParams) -> list[_Craft]:
+    names = _target_names(result)
+    crafts = [
+        _Craft(m, f"uav-{m}", "uav", m, names[m], np.asarray(result.uavs[m], dtype=float), vp)
+        for m in range(len(result.uavs))
+    ]
+    crafts.append(_Craft(len(crafts), "fbs", "fbs", None, None, np.asarray(result.fbs, dtype=float), fvp))
+    return crafts
+
+
+def _direct_times(crafts: list[_Craft], pads: list[_Pad]) -> Array:
+    """Fastest direct flight of each vehicle from each pad [s], shape (V, pads)."""
+    pad_xy = np.array([p.xy for p in pads])
+    out = np.empty((len(crafts), len(pads)))
+    for role_vp in {id(c.vp): c.vp for c in crafts}.values():  # one vectorised pass per airframe type
+        rows = np.array([c.index for c in crafts if c.vp is role_vp])
+        st = np.array([crafts[i].station for i in rows])
+        dxy = np.hypot(st[:, None, 0] - pad_xy[None, :, 0], st[:, None, 1] - pad_xy[None, :, 1])
+        out[rows] = role_vp.direct_time_s(dxy, st[:, 2:3])
+    return out
+
+
+def _check_reach(crafts: list[_Craft], pads: list[_Pad], direct: Array, source: str | None) -> None:
+    """Refuse a vehicle that cannot fly to its station and back from its best pad with its reserve."""
+    for c in crafts:  # a refusal names one vehicle; the energy per pad is vectorised
+        vp, best = c.vp, pads[int(np.argmin(direct[c.index]))]
+        start = np.array([*best.xy, 0.0])
+        top = np.array([*best.xy, vp.takeoff_height_m])
+        out = leg_path(0.0, [start, top, c.station], vp)
+        back = leg_path(0.0, [c.station, top, start], vp)
+        need = path_energy_wh(out, vp) + path_energy_wh(back, vp)
+        if need > vp.usable_wh:
+            raise InputError(
+                f"{c.name} cannot reach its station ({c.station[0]:.1f}, {c.station[1]:.1f}, {c.station[2]:.1f}) m "
+                f"and return with its reserve: the round trip needs {need:.2f} Wh of the {vp.usable_wh:.2f} Wh usable "
+                f"(short by {need - vp.usable_wh:.2f} Wh)",
+                source,
+                c.name,
+            )
+
+
+def _plan_outbound(
+    crafts: list[_Craft], pads: list[_Pad], direct: Array, air: _Airspace, spacing: float, h_max: float
+) -> dict[int, Array]:
+    """Takeoff, climb and transit of every vehicle, longest first; each one's path ends on arrival."""
+    order = sorted(range(len(crafts)), key=lambda i: (-float(direct[i].min()), i))
+    ready = np.zeros(len(pads))
+    outbound: dict[int, Array] = {}
+    for i in order:
+        c = crafts[i]
+        path, q = _first_clear_outbound(c, pads, direct[i], ready, air, spacing, h_max)
+        outbound[i] = path
+        ready[q] = _escape_time(path, np.array([*pads[q].xy, 0.0]), spacing)
+        air.set(i, np.vstack([path, [_HORIZON_S, *c.station]]))
+    return outbound
+
+
+def _first_clear_outbound(
+    c: _Craft, pads: list[_Pad], direct: Array, ready: Array, air: _Airspace, spacing: float, h_max: float
+) -> tuple[Array, int]:
+    vp = c.vp
+    h0 = vp.takeoff_height_m
+    heap = [(float(ready[q] + direct[q]), q, 0) for q in range(len(pads))]
+    heapq.heapify(heap)
+    max_steps = int(MAX_DELAY_S / DELAY_STEP_S)
+    while heap:
+        _, q, j = heapq.heappop(heap)
+        start_t = float(ready[q] + j * DELAY_STEP_S)
+        pad = np.array([*pads[q].xy, 0.0])
+        top = np.array([*pads[q].xy, h0])
+        candidates = [
+            leg_path(start_t, [pad, top, *via, c.station], vp)
+            for via in _detours(top, c.station, spacing, h0, max(h_max, c.station[2]))
+        ]
+        for path in sorted(candidates, key=lambda p: p[-1, 0]):
+            if air.clear(c.index, path):
+                return path, q
+        if j < max_steps:
+            heapq.heappush(heap, (start_t + DELAY_STEP_S + float(direct[q]), q, j + 1))
+    raise InputError(f"{c.name}: no conflict-free takeoff within {MAX_DELAY_S:g} s", None, c.name)
+
+
+@dataclass
+class _Return:
+    path: Array  # the whole sortie
+    leave_s: float
+    hold_s: float
+
+
+def _plan_returns(
+    crafts: list[_Craft], pads: list[_Pad], outbound: dict[int, Array], air: _Airspace, spacing: float, h_max: float
+) -> dict[int, _Return]:
+    """Every vehicle's service and return, landings serialised backwards from the last natural one."""
+    pad_of = {i: _pad_index(pads, outbound[i]) for i in outbound}
+    options = {c.index: _return_options(c, pads[pad_of[c.index]], spacing, h_max) for c in crafts}
+    natural = {c.index: _natural_landing(c, outbound[c.index], options[c.index][0]) for c in crafts}
+    for c in crafts:  # no vehicle serves past its natural leave time, so none holds its station longer
+        leave = natural[c.index] - options[c.index][0][0][-1, 0]
+        air.set(c.index, np.vstack([outbound[c.index], [leave, *c.station]]))
+    cap = np.full(len(pads), np.inf)  # latest touchdown each pad allows: the next lander's descent start
+    plans: dict[int, _Return] = {}
+    for i in sorted(natural, key=lambda k: (-natural[k], k)):
+        c = crafts[i]
+        q = pad_of[i]
+        plan = _first_clear_return(c, outbound[i], options[i], min(natural[i], cap[q]), air)
+        plans[i] = plan
+        cap[q] = plan.path[-1, 0] - c.vp.landing_s()
+        air.set(i, plan.path)
+    return plans
+
+
+def _natural_landing(c: _Craft, out: Array, option: tuple[Array, float]) -> float:
+    """Touchdown [s] when the vehicle serves until what is left is its return plus its reserve."""
+    rel, e_ret = option
+    serve = (c.vp.usable_wh - path_energy_wh(out, c.vp) - e_ret) * 3600.0 / c.vp.station_power_w
+    return float(out[-1, 0]) + serve + float(rel[-1, 0])
+
+
+def _pad_index(pads: list[_Pad], path: Array) -> int:
+    d = [float(np.hypot(*(p.xy - path[0, 1:3]))) for p in pads]
+    return int(np.argmin(d))
+
+
+def _return_options(c: _Craft, pad: _Pad, spacing: float, h_max: float) -> list[tuple[Array, float]]:
+    """Return paths relative to their start (t = 0 at the station), with their energy [Wh], fastest first."""
+    vp = c.vp
+    top = np.array([*pad.xy, vp.takeoff_height_m])
+    ground = np.array([*pad.xy, 0.0])
+    out = []
+    for via in _detours(c.station, top, spacing, vp.takeoff_height_m, max(h_max, c.station[2])):
+        rel = leg_path(0.0, [c.station, *via, top, ground], vp)
+        out.append((rel, path_energy_wh(rel, vp)))
+    first = out[0]
+    return [first, *sorted(out[1:], key=lambda o: o[0][-1, 0])]
+
+
+def _first_clear_return(
+    c: _Craft, out: Array, options: list[tuple[Array, float]], latest: float, air: _Airspace
+) -> _Return:
+    """The latest touchdown at or before ``latest`` whose return is clear; the vehicle serves until it must go.
+
+    A return that its energy cannot pay for so late is skipped; an earlier
+    touchdown leaves the station earlier and lands with more than the reserve.
+    """
+    vp = c.vp
+    on = float(out[-1, 0])
+    e_out = path_energy_wh(out, vp)
+    for j in range(int(MAX_DELAY_S / DELAY_STEP_S) + 1):
+        land = latest - j * DELAY_STEP_S
+        for rel, e_ret in options:
+            r = float(rel[-1, 0])
+            leave = land - r
+            if leave < on:
+                continue
+            if e_out + vp.station_power_w * (leave - on) / 3600.0 + e_ret > vp.usable_wh * (1 + 1e-12):
+                continue  # this return cannot be paid for if the vehicle serves that long
+            path = np.vstack([out, [[leave, *c.station]], np.column_stack([rel[1:, 0] + leave, rel[1:, 1:]])])
+            if air.clear(c.index, path):
+                return _Return(path, leave, 0.0)
+    raise InputError(f"{c.name}: no conflict-free landing slot within {MAX_DELAY_S:g} s", None, c.name)
+
+
+def _vehicle_plan(c: _Craft, sites: Sequence[LaunchSite], pads: list[_Pad], out: Array, ret: _Return) -> VehiclePlan:
+    pad = pads[_pad_index(pads, out)]
+    on = float(out[-1, 0])
+    energy = path_energy_wh(ret.path, c.vp, on, ret.leave_s)
+    return VehiclePlan(
+        c.name,
+        c.role,
+        c.target,
+        c.target_name,
+        sites[pad.site].name,
+        pad.index,
+        c.station.copy(),
+        ret.path,
+        on,
+        ret.leave_s,
+        energy,
+        c.vp.battery_wh - energy,
+        ret.hold_s,
+    )
+
+
+def _summary(vehicles: list[VehiclePlan], crafts: list[_Craft], bound: float, report: Any, elapsed: float) -> dict:
+    full = max(v.on_station_s for v in vehicles)
+    used = np.array([v.energy_wh / c.vp.usable_wh for v, c in zip(vehicles, crafts, strict=True)])
+    return {
+        "time_to_full_service_s": full,
+        "makespan_lower_bound_s": bound,
+        "bound_ratio": full / bound,
+        "min_separation_m": report.min_distance_m,
+        "min_separation_pair": [vehicles[k].name for k in report.pair] if report.pair else None,
+        "min_separation_time_s": report.time_s,
+        "separation_m": report.separation_m,
+        "pairs_checked": report.n_pairs,
+        "service_until_s": min(v.leave_station_s for v in vehicles),
+        "landed_s": max(v.landed_s for v in vehicles),
+        "fleet": len(vehicles),
+        "energy_used_fraction_median": float(np.median(used)),
+        "energy_used_fraction_min": float(used.min()),
+        "hold_s_total": float(sum(v.hold_s for v in vehicles)),
+        "planning_s": elapsed,
+    }
+
+
+def _geofence(result: SolveResult) -> dict[str, Any]:
+    p = result.params
+    geo = getattr(result, "geo", None)
+    fence = geo.fence_enu() if geo is not None else None
+    return {
+        "box_m": [p.x_min_m, p.x_max_m, p.y_min_m, p.y_max_m],
+        "polygon_m": fence.tolist() if fence is not None else None,
+        "polygon_deg": geo.geofence_deg.tolist() if geo is not None and geo.geofence_deg is not None else None,
+    }
+
+
+__all__ = ["DELAY_STEP_S", "PLAN_MARGIN", "leg_path", "makespan_lower_bound", "path_energy_wh", "plan_mission"]
