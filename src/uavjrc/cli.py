@@ -63,7 +63,7 @@ def split_settings(settings: Sequence[str]) -> tuple[dict[str, Any], dict[str, A
         name = name.strip()
         if not sep or not name:
             raise InputError(f"expected name=value, got {item!r}", "--set")
-        if name in PARAM_NAMES:
+        if name in PARAM_NAMES or name.startswith(("vehicle.", "fbs_vehicle.")):  # the scenario's tables
             number = parse_value(value, name)
             if isinstance(number, bool) or not isinstance(number, int | float):
                 raise InputError(f"must be a number, got {short_repr(value)}", "--set", name)
@@ -378,6 +378,32 @@ def view_cmd(path: str, out: str) -> None:
     result = _load_result(path, need_origin=False)
     _write(out, view_html(result))
     _echo(f"wrote {out}")
+
+
+@cli.command("mission")
+@click.argument("path", type=str)
+@click.option("--out", type=click.Path(dir_okay=False), required=True, help="Mission JSON to write.")
+@click.option(
+    "--launch",
+    "launches",
+    multiple=True,
+    metavar="LAT,LON[xPADS]",
+    help="A launch site [deg] with PADS pads (default 1); repeatable; replaces the result's sites.",
+)
+@click.option("--set", "settings", multiple=True, metavar="vehicle.KEY=VALUE", help="Override a vehicle key.")
+def mission_cmd(path: str, out: str, launches: tuple[str, ...], settings: tuple[str, ...]) -> None:
+    """Plan the flights of a result's UAVs and FBS from the launch sites to their stations and back."""
+    from .flight.cli import plan_from_cli
+
+    _check_out(out, path)
+    params, options = split_settings(settings)
+    if options or any(not k.startswith(("vehicle.", "fbs_vehicle.")) for k in params):
+        name = sorted([*options, *(k for k in params if "." not in k)])[0]
+        raise InputError("mission takes only vehicle.KEY and fbs_vehicle.KEY", "--set", name)
+    result = _load_result(path, need_origin=bool(launches))
+    mission = plan_from_cli(result, launches, params, path)
+    _write(out, mission.to_json() + "\n")
+    _echo(f"wrote {out}: " + mission.summary_line())
 
 
 @cli.command("solve")

@@ -16,6 +16,8 @@ from numpy.typing import NDArray
 from .channel import ChannelModel, channel_to_dict, make_channel
 from .errors import InputError
 from .evaluation import Deployment, Evaluation, Violation, evaluate
+from .flight.sites import LaunchSite, default_sites, parse_sites
+from .flight.vehicle import VehicleParams, make_vehicle
 from .geo import GeoFrame, frame_from_json
 from .model import PAPER_CHANNEL
 from .params import Params
@@ -123,6 +125,10 @@ class SolveResult:
     #: Origin and geofence of the scenario's local frame, when it has one (:mod:`uavjrc.geo`).
     geo: GeoFrame | None = None
     target_names: tuple[str, ...] | None = None
+    #: The airframes and launch sites of the scenario, for its mission (:mod:`uavjrc.flight`).
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    fbs_vehicle: VehicleParams | None = None
+    launch: tuple[LaunchSite, ...] | None = None
 
     # --- construction -------------------------------------------------------------
     @classmethod
@@ -246,6 +252,9 @@ class SolveResult:
             "info": finite_json(self.info),
             **(self.geo.to_dict() if self.geo is not None else {}),
             **({"target_names": list(self.target_names)} if self.target_names is not None else {}),
+            "vehicle": self.vehicle.model_dump(),
+            "fbs_vehicle": (self.fbs_vehicle or self.vehicle).model_dump(),
+            "launch": [s.to_dict() for s in (self.launch or default_sites(self.geo))],
         }
 
     def to_json(self, path: str | Path | None = None) -> str:
@@ -312,6 +321,9 @@ class SolveResult:
         except (TypeError, ValueError, AttributeError):  # keys other than the four are optional
             history = History(mode="totals")
         geo, names = frame_from_json(data, source)
+        vehicle = make_vehicle(data.get("vehicle"), source, "vehicle")
+        fbs_vehicle = make_vehicle(data.get("fbs_vehicle"), source, "fbs_vehicle", vehicle)
+        launch = parse_sites(data.get("launch"), geo, source)
         return cls(
             method if isinstance(method, str) else "unknown",
             _status_of(data.get("status"), ev.feasible),
@@ -327,6 +339,9 @@ class SolveResult:
             channel,
             geo,
             names,
+            vehicle,
+            fbs_vehicle,
+            launch,
         )
 
     def table(self) -> list[dict[str, float]]:
@@ -383,6 +398,12 @@ class SolveResult:
         from . import export
 
         return export.to_mission(self, format, launch)
+
+    def plan_mission(self, launch: Any = None) -> Any:
+        """The flyable mission of this deployment (a :class:`~uavjrc.flight.Mission`); see :mod:`uavjrc.flight`."""
+        from .flight import plan_mission
+
+        return plan_mission(self, launch)
 
     def view(self, path: str | Path | None = None) -> str:
         """A self-contained interactive HTML page (written to ``path`` if given); see :mod:`uavjrc.view`."""

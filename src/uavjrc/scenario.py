@@ -15,6 +15,8 @@ from numpy.typing import NDArray
 from . import model
 from .channel import ChannelModel, FixedProbabilityChannel, channel_to_dict, make_channel
 from .errors import InputError
+from .flight.sites import LaunchSite, check_sites, parse_sites
+from .flight.vehicle import VehicleParams, make_vehicle, vehicle_changes
 from .geo import GeoFrame
 from .numeric import finite_float, short_repr
 from .params import _BOXES, Params, make_params
@@ -47,6 +49,11 @@ class Scenario:
         Where the local frame is on the Earth (origin, geofence); see :mod:`uavjrc.geo`.
     target_names : tuple of str, optional
         One label per target, carried into results and exports.
+    vehicle, fbs_vehicle : VehicleParams
+        The UAVs' and the FBS's airframe (``[vehicle]``, ``[fbs_vehicle]``); the
+        FBS takes the UAVs' values unless given. See docs/mission.md.
+    launch : tuple of LaunchSite
+        The launch sites (``[[launch]]``); one site with one pad at the origin by default.
     """
 
     targets: Array
@@ -57,6 +64,9 @@ class Scenario:
     channel: ChannelModel = field(default_factory=FixedProbabilityChannel)
     geo: GeoFrame | None = None
     target_names: tuple[str, ...] | None = None
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    fbs_vehicle: VehicleParams | None = None
+    launch: tuple[LaunchSite, ...] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.params, Params):
@@ -85,6 +95,27 @@ class Scenario:
         self._check()
         if self.geo is not None:
             self.geo.check_range(self.targets, None, "targets")
+        self._resolve_flight()
+
+    def _resolve_flight(self) -> None:
+        """Resolve the FBS airframe and the launch sites, refusing a given site outside the box or the geofence."""
+        from .flight.planner import PLAN_MARGIN
+
+        for name in ("vehicle", "fbs_vehicle"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, VehicleParams):
+                raise InputError(f"must be a VehicleParams object, got {type(value).__name__}", None, name)
+        if self.fbs_vehicle is None:
+            object.__setattr__(self, "fbs_vehicle", self.vehicle)
+        if self.launch is None:  # the default site at the origin is checked when a mission is planned
+            object.__setattr__(self, "launch", parse_sites(None, self.geo, None))
+            return
+        sites = tuple(self.launch)
+        if not sites or not all(isinstance(s, LaunchSite) for s in sites):
+            raise InputError("must be one or more LaunchSite objects", None, "launch")
+        object.__setattr__(self, "launch", sites)
+        spacing = max(self.vehicle.separation_m, self.fbs_vehicle.separation_m) * (1.0 + PLAN_MARGIN)
+        check_sites(sites, self.params, self.geo.fence_enu() if self.geo is not None else None, spacing, None)
 
     def _check(self) -> None:
         p = self.params
@@ -111,6 +142,16 @@ class Scenario:
             box = f"[{p.x_min_m:g}, {p.x_max_m:g}] x [{p.y_min_m:g}, {p.y_max_m:g}] m"
             where = f"({float(x[k])!r}, {float(y[k])!r})"  # repr: 1000.0000000001 must not read as 1000
             raise InputError(f"{where} lies outside the area {box}", None, f"targets[{k}]")
+
+    def _sites_valid(self) -> bool:
+        from .flight.planner import PLAN_MARGIN
+
+        spacing = max(self.vehicle.separation_m, self.fbs_vehicle.separation_m) * (1.0 + PLAN_MARGIN)
+        try:
+            check_sites(self.launch, self.params, self.geo.fence_enu() if self.geo is not None else None, spacing, None)
+        except InputError:
+            return False
+        return True
 
     @property
     def n_targets(self) -> int:
@@ -159,6 +200,13 @@ class Scenario:
         lines += ["", "[channel]"] + [_toml_pair(k, v) for k, v in channel_to_dict(self.channel).items()]
         if self.geo is not None:
             lines += ["", *self.geo.toml_lines()]
+        lines += ["", "[vehicle]"] + [f"{k} = {_toml_float(v)}" for k, v in self.vehicle.model_dump().items()]
+        fbs = vehicle_changes(self.fbs_vehicle, self.vehicle)
+        if fbs:
+            lines += ["", "[fbs_vehicle]"] + [f"{k} = {_toml_float(v)}" for k, v in fbs.items()]
+        if self._sites_valid():  # the default site at an origin outside the box is left out, as read
+            for site in self.launch:
+                lines += ["", *site.toml_lines()]
         # omitted weights read back as equal ones: omit them only when that is exact
         equal_weights = np.array_equal(self.weights, normalise_weights(np.ones(self.n_targets), self.n_targets))
         names = self.target_names or (None,) * self.n_targets
@@ -202,11 +250,10 @@ def scenario_from_mapping(
     An error caused by an override is attributed to ``--set``, any other to
     ``source``.
     """
-    unknown = set(data) - {"name", "params", "targets", "channel", "origin", "geofence"}
+    tables = ("name", "params", "channel", "origin", "geofence", "vehicle", "fbs_vehicle", "launch", "targets")
+    unknown = set(data) - set(tables)
     if unknown:
-        raise InputError(
-            "unknown key (expected name, params, channel, origin, geofence, targets)", source, sorted(unknown)[0]
-        )
+        raise InputError(f"unknown key (expected {', '.join(tables)})", source, sorted(unknown)[0])
     name = data.get("name", Path(source).stem if source else "scenario")
     if not isinstance(name, str):
         raise InputError(f"must be a string, got {name!r}", source, "name")
@@ -215,6 +262,7 @@ def scenario_from_mapping(
         raise InputError("must be a table of parameter names and values", source, "params")
     make_params(raw_params, source)  # the file on its own first, so its errors name the file
     overrides = dict(overrides or {})
+    flight = {k: overrides.pop(k) for k in list(overrides) if k.startswith(FLIGHT_PREFIXES)}
     try:
         params = make_params({**raw_params, **overrides}, source)
     except InputError as exc:
@@ -227,10 +275,40 @@ def scenario_from_mapping(
     channel = _parse_channel(data.get("channel", {}), source)
     geo = _parse_geo(data, source)
     names = _parse_names(targets, source)
+    vehicle, fbs_vehicle = _parse_vehicles(data, flight, source)
+    launch = parse_sites(data["launch"], geo, source) if "launch" in data else None
     try:
-        return Scenario(xy, params, weights, rcs, name, channel, geo, names)
+        return Scenario(xy, params, weights, rcs, name, channel, geo, names, vehicle, fbs_vehicle, launch)
     except InputError as exc:
         raise exc.with_source(source or "scenario") from None
+
+
+#: ``--set`` names with these prefixes address the ``[vehicle]`` and ``[fbs_vehicle]`` tables.
+FLIGHT_PREFIXES = ("vehicle.", "fbs_vehicle.")
+
+
+def _parse_vehicles(
+    data: Mapping[str, Any], overrides: Mapping[str, Any], source: str | None
+) -> tuple[VehicleParams, VehicleParams]:
+    """``[vehicle]`` and ``[fbs_vehicle]`` (unset FBS keys take the vehicle's), then ``--set vehicle.KEY=...``."""
+    tables = {}
+    for name in ("vehicle", "fbs_vehicle"):
+        table = data.get(name, {})
+        if not isinstance(table, Mapping):
+            raise InputError(f"must be a table of {name} keys and values", source, name)
+        tables[name] = dict(table)
+    vehicle = make_vehicle(tables["vehicle"], source, "vehicle")
+    make_vehicle(tables["fbs_vehicle"], source, "fbs_vehicle", vehicle)
+    extra = {"vehicle": {}, "fbs_vehicle": {}}
+    for key, value in overrides.items():
+        table, _, name = key.partition(".")
+        extra[table][name] = value
+    try:
+        vehicle = make_vehicle({**tables["vehicle"], **extra["vehicle"]}, "--set", "vehicle")
+        fbs = make_vehicle({**tables["fbs_vehicle"], **extra["fbs_vehicle"]}, "--set", "fbs_vehicle", vehicle)
+    except InputError as exc:
+        raise InputError(exc.problem, "--set", exc.field) from None
+    return vehicle, fbs
 
 
 def _parse_channel(table: Any, source: str | None) -> ChannelModel:

@@ -61,13 +61,9 @@ class VehiclePlan:
         ``[t_s, x_m, y_m, z_m]`` rows, times strictly increasing, from takeoff
         (z = 0 on the pad) to touchdown.
     on_station_s, leave_station_s : float
-        Service starts and ends [s]. After ``leave_station_s`` the vehicle may
-        hold on station with its payload off (``hold_s``) until its landing
-        slot allows it to return.
+        Arrival at the station and start of the return [s]; the vehicle serves in between.
     energy_wh, reserve_wh : float
         Energy used by the sortie and left at touchdown [Wh].
-    hold_s : float
-        Hover at the station with the payload off, after service, before the return [s].
     """
 
     name: str
@@ -82,7 +78,6 @@ class VehiclePlan:
     leave_station_s: float
     energy_wh: float
     reserve_wh: float
-    hold_s: float = 0.0
 
     @property
     def takeoff_s(self) -> float:
@@ -93,11 +88,6 @@ class VehiclePlan:
     def landed_s(self) -> float:
         """Touchdown time [s] (the last waypoint)."""
         return float(self.waypoints[-1, 0])
-
-    @property
-    def depart_station_s(self) -> float:
-        """When the return flight starts [s]: ``leave_station_s + hold_s``."""
-        return self.leave_station_s + self.hold_s
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -111,7 +101,6 @@ class VehiclePlan:
             "waypoints": self.waypoints.tolist(),
             "on_station_s": self.on_station_s,
             "leave_station_s": self.leave_station_s,
-            "hold_s": self.hold_s,
             "energy_wh": self.energy_wh,
             "reserve_wh": self.reserve_wh,
         }
@@ -167,6 +156,15 @@ class Mission:
             if s.name == name:
                 return s
         raise KeyError(name)
+
+    def summary_line(self) -> str:
+        """One line: the fleet, time to full service against its bound, least separation, service end."""
+        s = self.summary
+        return (
+            f"{s['fleet']} vehicles, full service at {s['time_to_full_service_s']:.1f} s "
+            f"(lower bound {s['makespan_lower_bound_s']:.1f} s), least separation {s['min_separation_m']:.2f} m, "
+            f"first leaves its station at {s['service_until_s']:.1f} s"
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """The mission JSON (docs/mission.md)."""
@@ -319,7 +317,7 @@ def _vehicle_from(entry: Any, k: int, source: str | None) -> VehiclePlan:
     if wp[0, 3] != 0 or wp[-1, 3] != 0:
         raise InputError("must start and end on the pad (z = 0)", source, f"{where}.waypoints")
     numbers = {}
-    for key in ("on_station_s", "leave_station_s", "hold_s", "energy_wh", "reserve_wh"):
+    for key in ("on_station_s", "leave_station_s", "energy_wh", "reserve_wh"):
         value = entry.get(key, 0.0)
         if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
             raise InputError(f"must be a finite number, got {value!r}", source, f"{where}.{key}")
@@ -339,7 +337,6 @@ def _vehicle_from(entry: Any, k: int, source: str | None) -> VehiclePlan:
         numbers["leave_station_s"],
         numbers["energy_wh"],
         numbers["reserve_wh"],
-        numbers["hold_s"],
     )
 
 

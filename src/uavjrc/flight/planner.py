@@ -9,14 +9,13 @@
    planned (in flight or on station) tries detours through a point beside or
    above the straight leg, then a later takeoff, until the exact check passes.
 2. **Returns, landings serialised.** Each vehicle's natural landing is where
-   its energy runs out to its reserve with no waiting. In the order of natural
-   landings, each gets the earliest landing slot at or after it where its pad
-   is clear (the previous vehicle has touched down before it starts its
-   vertical descent) and its return path is clear of every other vehicle. A
-   vehicle whose slot is later than its natural landing holds on station with
-   its payload off, and stops its service early by what the holding costs:
-   at ``leave_station_s`` what is left is exactly its hold, its return and its
-   reserve.
+   it serves until what is left is its return plus its reserve. From the last
+   natural landing backwards, each vehicle gets the latest touchdown at or
+   before its natural one where its pad is free (no takeoff waiting, no other
+   vertical landing under way) and its return path is clear of every other
+   vehicle. A vehicle whose slot comes earlier leaves its station that much
+   earlier and lands with more than its reserve: waiting for a later slot
+   would cost more service (docs/mission.md, "Landings").
 3. **Proof.** The whole mission passes :func:`check_separation` (continuous,
    every pair) before it is returned; otherwise planning fails.
 
@@ -38,7 +37,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from .mission import Mission, VehiclePlan
-from .separation import _velocities, check_separation, pair_minima, stack_paths
+from .separation import SEPARATION_RTOL, _velocities, check_separation, pair_minima, stack_paths
 from .sites import LaunchSite, check_sites, default_sites
 from .vehicle import VehicleParams
 
@@ -46,8 +45,8 @@ if TYPE_CHECKING:
     from ..result import SolveResult
 
 Array = NDArray[np.float64]
-#: Planning keeps this relative margin above separation_m, so that rounding never decides the proof.
-PLAN_MARGIN = 1e-3
+#: Pads of a site stand this much more than separation_m apart (relative), so neighbours may climb together.
+PLAN_MARGIN = 1e-6
 #: Step of a ground delay or a later landing slot when the exact check finds a conflict [s].
 DELAY_STEP_S = 0.25
 #: Longest ground delay or landing delay searched before planning gives up [s].
@@ -120,20 +119,48 @@ def _escape_time(path: Array, centre: Array, radius: float) -> float:
     return float(path[-1, 0])
 
 
-def _detours(a: Array, b: Array, sep: float, z_lo: float, z_hi: float) -> list[list[Array]]:
-    """Via-point lists from ``a`` to ``b``: straight first, then beside or above/below the midpoint."""
+def _detours(
+    a: Array, b: Array, sep: float, z_lo: float, z_hi: float, vp: VehicleParams, layer: float
+) -> list[list[Array]]:
+    """Via-point lists from ``a`` to ``b``: straight first, then through a low layer, then beside or above.
+
+    The low layer (height ``layer``) runs below the stations: the vehicle
+    changes height at its end nearest the station (``a`` for a return, ``b``
+    for an outbound flight) as steeply as its limits allow, and flies level
+    the rest of the way. The other detours pass ``1.5`` or ``3`` separations
+    beside, above or below a point at 20, 50 or 80 % of the straight leg.
+    """
     out: list[list[Array]] = [[]]
-    mid = 0.5 * (a + b)
     dxy = b[:2] - a[:2]
     norm = float(np.hypot(*dxy))
-    side = np.array([-dxy[1], dxy[0], 0.0]) / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
-    for k in _DETOURS:
-        for sign in (1.0, -1.0):
-            out.append([mid + sign * k * sep * side])
-            z = min(max(mid[2] + sign * k * sep, z_lo), z_hi)
-            if abs(z - mid[2]) > 1e-9:
-                out.append([np.array([mid[0], mid[1], z])])
+    unit = dxy / norm if norm > 1e-9 else np.array([1.0, 0.0])
+    high = a if a[2] >= b[2] else b
+    if high[2] > layer + 1e-9:
+        towards = unit if high is a else -unit
+        rate = vp.descent_speed_m_per_s if high is a else vp.climb_speed_m_per_s
+        run = (high[2] - layer) / rate * vp.cruise_speed_m_per_s
+        steep = [np.array([*(high[:2] + towards * min(run, norm)), layer])] if run < norm else []
+        column = [np.array([*high[:2], layer])]
+        for via in (steep, column):
+            if via:
+                out.append(via if high is a else via[::-1])
+    side = np.array([-unit[1], unit[0], 0.0])
+    for f in (0.5, 0.2, 0.8):
+        point = a + f * (b - a)
+        for k in _DETOURS:
+            for sign in (1.0, -1.0):
+                out.append([point + sign * k * sep * side])
+                z = min(max(point[2] + sign * k * sep, z_lo), z_hi)
+                if k == _DETOURS[0] and abs(z - point[2]) > 1e-9:
+                    out.append([np.array([point[0], point[1], z])])
     return out
+
+
+def _offsets(limit: float) -> Array:
+    """Delays tried after a conflict [s]: fine steps for 10 s, then 10 % longer each time."""
+    fine = np.arange(0.0, 10.0, DELAY_STEP_S)
+    coarse = 10.0 * 1.1 ** np.arange(1, 200)
+    return np.concatenate([fine, coarse[coarse <= limit]])
 
 
 # --- the exact check against what is planned -----------------------------------------
@@ -174,7 +201,7 @@ class _Airspace:
         tc, pc, vc = _pad_to(tc, pc, _velocities(tc, pc), k)
         n = len(t)
         dist, _ = pair_minima(np.repeat(tc, n, 0), np.repeat(pc, n, 0), np.repeat(vc, n, 0), t, p, v)
-        return bool(np.all(dist >= self.sep))
+        return bool(np.all(dist >= self.sep * (1.0 - SEPARATION_RTOL)))
 
 
 def _pad_to(t: Array, p: Array, v: Array, k: int) -> tuple[Array, Array, Array]:
@@ -271,9 +298,13 @@ def plan_mission(
     pads = [_Pad(s, q, xy) for s, site in enumerate(sites) for q, xy in enumerate(site.pad_positions(spacing))]
     direct = _direct_times(crafts, pads)
     _check_reach(crafts, pads, direct, source)
-    air = _Airspace(len(crafts), spacing)
-    outbound = _plan_outbound(crafts, pads, direct, air, spacing, result.params.h_max_m)
-    plans = _plan_returns(crafts, pads, outbound, air, spacing, result.params.h_max_m)
+    _check_stations(crafts, sep, source)
+    air = _Airspace(len(crafts), sep)
+    try:
+        outbound, ready = _plan_outbound(crafts, pads, direct, air, sep, result.params.h_max_m)
+        plans = _plan_returns(crafts, pads, outbound, air, sep, result.params.h_max_m, ready)
+    except InputError as exc:
+        raise exc.with_source(source) if source else exc from None
     vehicles = [_vehicle_plan(c, sites, pads, outbound[c.index], plans[c.index]) for c in crafts]
     report = check_separation([v.waypoints for v in vehicles], sep)
     if not report.ok:  # the search above keeps the margin; this is the proof, never expected to fail
@@ -346,10 +377,27 @@ def _check_reach(crafts: list[_Craft], pads: list[_Pad], direct: Array, source: 
             )
 
 
+def _check_stations(crafts: list[_Craft], sep: float, source: str | None) -> None:
+    """Refuse stations closer than the separation: no schedule can keep two such vehicles apart."""
+    st = np.array([c.station for c in crafts])
+    i, j = np.triu_indices(len(st), k=1)
+    d = np.linalg.norm(st[i] - st[j], axis=1)
+    bad = np.flatnonzero(d < sep * (1.0 - SEPARATION_RTOL))
+    if bad.size:
+        k = int(bad[np.argmin(d[bad])])
+        a, b = crafts[i[k]].name, crafts[j[k]].name
+        raise InputError(
+            f"the stations of {a} and {b} are {d[k]:.3f} m apart, less than separation_m = {sep:g}", source, "uavs"
+        )
+
+
 def _plan_outbound(
     crafts: list[_Craft], pads: list[_Pad], direct: Array, air: _Airspace, spacing: float, h_max: float
-) -> dict[int, Array]:
-    """Takeoff, climb and transit of every vehicle, longest first; each one's path ends on arrival."""
+) -> tuple[dict[int, Array], Array]:
+    """Takeoff, climb and transit of every vehicle, longest first; each one's path ends on arrival.
+
+    Also returns when each pad is free after its last takeoff [s].
+    """
     order = sorted(range(len(crafts)), key=lambda i: (-float(direct[i].min()), i))
     ready = np.zeros(len(pads))
     outbound: dict[int, Array] = {}
@@ -359,7 +407,7 @@ def _plan_outbound(
         outbound[i] = path
         ready[q] = _escape_time(path, np.array([*pads[q].xy, 0.0]), spacing)
         air.set(i, np.vstack([path, [_HORIZON_S, *c.station]]))
-    return outbound
+    return outbound, ready
 
 
 def _first_clear_outbound(
@@ -369,49 +417,58 @@ def _first_clear_outbound(
     h0 = vp.takeoff_height_m
     heap = [(float(ready[q] + direct[q]), q, 0) for q in range(len(pads))]
     heapq.heapify(heap)
-    max_steps = int(MAX_DELAY_S / DELAY_STEP_S)
+    delays = _offsets(MAX_DELAY_S)
     while heap:
         _, q, j = heapq.heappop(heap)
-        start_t = float(ready[q] + j * DELAY_STEP_S)
+        start_t = float(ready[q] + delays[j])
         pad = np.array([*pads[q].xy, 0.0])
         top = np.array([*pads[q].xy, h0])
         candidates = [
             leg_path(start_t, [pad, top, *via, c.station], vp)
-            for via in _detours(top, c.station, spacing, h0, max(h_max, c.station[2]))
+            for via in _detours(top, c.station, spacing, h0, max(h_max, c.station[2]), vp, _layer(vp, spacing))
         ]
         for path in sorted(candidates, key=lambda p: p[-1, 0]):
             if air.clear(c.index, path):
                 return path, q
-        if j < max_steps:
-            heapq.heappush(heap, (start_t + DELAY_STEP_S + float(direct[q]), q, j + 1))
-    raise InputError(f"{c.name}: no conflict-free takeoff within {MAX_DELAY_S:g} s", None, c.name)
+        if j + 1 < len(delays):
+            heapq.heappush(heap, (float(ready[q] + delays[j + 1] + direct[q]), q, j + 1))
+    raise InputError(f"no conflict-free takeoff within {MAX_DELAY_S:g} s", None, c.name)
 
 
 @dataclass
 class _Return:
     path: Array  # the whole sortie
     leave_s: float
-    hold_s: float
 
 
 def _plan_returns(
-    crafts: list[_Craft], pads: list[_Pad], outbound: dict[int, Array], air: _Airspace, spacing: float, h_max: float
+    crafts: list[_Craft],
+    pads: list[_Pad],
+    outbound: dict[int, Array],
+    air: _Airspace,
+    spacing: float,
+    h_max: float,
+    ready: Array,
 ) -> dict[int, _Return]:
-    """Every vehicle's service and return, landings serialised backwards from the last natural one."""
+    """Every vehicle's service and return, landings serialised backwards from the last natural one.
+
+    A pad is busy until its last takeoff has left (vehicles wait on it) and
+    then for each vertical landing, from its descent's start to touchdown.
+    """
     pad_of = {i: _pad_index(pads, outbound[i]) for i in outbound}
     options = {c.index: _return_options(c, pads[pad_of[c.index]], spacing, h_max) for c in crafts}
     natural = {c.index: _natural_landing(c, outbound[c.index], options[c.index][0]) for c in crafts}
     for c in crafts:  # no vehicle serves past its natural leave time, so none holds its station longer
         leave = natural[c.index] - options[c.index][0][0][-1, 0]
         air.set(c.index, np.vstack([outbound[c.index], [leave, *c.station]]))
-    cap = np.full(len(pads), np.inf)  # latest touchdown each pad allows: the next lander's descent start
+    busy: list[list[tuple[float, float]]] = [[(-np.inf, float(r))] for r in ready]
     plans: dict[int, _Return] = {}
     for i in sorted(natural, key=lambda k: (-natural[k], k)):
         c = crafts[i]
         q = pad_of[i]
-        plan = _first_clear_return(c, outbound[i], options[i], min(natural[i], cap[q]), air)
+        plan = _first_clear_return(c, outbound[i], options[i], natural[i], busy[q], air)
         plans[i] = plan
-        cap[q] = plan.path[-1, 0] - c.vp.landing_s()
+        busy[q].append((float(plan.path[-1, 0]) - c.vp.landing_s(), float(plan.path[-1, 0])))
         air.set(i, plan.path)
     return plans
 
@@ -421,6 +478,11 @@ def _natural_landing(c: _Craft, out: Array, option: tuple[Array, float]) -> floa
     rel, e_ret = option
     serve = (c.vp.usable_wh - path_energy_wh(out, c.vp) - e_ret) * 3600.0 / c.vp.station_power_w
     return float(out[-1, 0]) + serve + float(rel[-1, 0])
+
+
+def _layer(vp: VehicleParams, spacing: float) -> float:
+    """Height of the low transit layer [m]: one and a half separations above the takeoff height."""
+    return vp.takeoff_height_m + 1.5 * spacing
 
 
 def _pad_index(pads: list[_Pad], path: Array) -> int:
@@ -434,7 +496,8 @@ def _return_options(c: _Craft, pad: _Pad, spacing: float, h_max: float) -> list[
     top = np.array([*pad.xy, vp.takeoff_height_m])
     ground = np.array([*pad.xy, 0.0])
     out = []
-    for via in _detours(c.station, top, spacing, vp.takeoff_height_m, max(h_max, c.station[2])):
+    z_hi = max(h_max, c.station[2])
+    for via in _detours(c.station, top, spacing, vp.takeoff_height_m, z_hi, vp, _layer(vp, spacing)):
         rel = leg_path(0.0, [c.station, *via, top, ground], vp)
         out.append((rel, path_energy_wh(rel, vp)))
     first = out[0]
@@ -442,29 +505,43 @@ def _return_options(c: _Craft, pad: _Pad, spacing: float, h_max: float) -> list[
 
 
 def _first_clear_return(
-    c: _Craft, out: Array, options: list[tuple[Array, float]], latest: float, air: _Airspace
+    c: _Craft,
+    out: Array,
+    options: list[tuple[Array, float]],
+    latest: float,
+    busy: list[tuple[float, float]],
+    air: _Airspace,
 ) -> _Return:
-    """The latest touchdown at or before ``latest`` whose return is clear; the vehicle serves until it must go.
+    """The latest touchdown at or before ``latest`` with the pad free and the return clear.
 
-    A return that its energy cannot pay for so late is skipped; an earlier
-    touchdown leaves the station earlier and lands with more than the reserve.
+    The vehicle serves until it must go; a touchdown before ``latest`` leaves the
+    station earlier and lands with more than the reserve. Candidates: ``latest``
+    and just before each later landing's descent, then small steps earlier.
     """
     vp = c.vp
     on = float(out[-1, 0])
     e_out = path_energy_wh(out, vp)
-    for j in range(int(MAX_DELAY_S / DELAY_STEP_S) + 1):
-        land = latest - j * DELAY_STEP_S
+    descent = vp.landing_s()
+    bases = [latest, *(start for start, _ in busy if start <= latest)]
+    candidates = sorted({b - d for b in bases for d in _offsets(MAX_DELAY_S) if b - d >= on}, reverse=True)
+    for land in candidates:
+        if any(land > start and land - descent < end for start, end in busy):
+            continue  # the pad is taken (a takeoff waiting, or another landing under way)
         for rel, e_ret in options:
-            r = float(rel[-1, 0])
-            leave = land - r
+            leave = land - float(rel[-1, 0])
             if leave < on:
                 continue
             if e_out + vp.station_power_w * (leave - on) / 3600.0 + e_ret > vp.usable_wh * (1 + 1e-12):
                 continue  # this return cannot be paid for if the vehicle serves that long
             path = np.vstack([out, [[leave, *c.station]], np.column_stack([rel[1:, 0] + leave, rel[1:, 1:]])])
             if air.clear(c.index, path):
-                return _Return(path, leave, 0.0)
-    raise InputError(f"{c.name}: no conflict-free landing slot within {MAX_DELAY_S:g} s", None, c.name)
+                return _Return(path, leave)
+    raise InputError(
+        f"no landing slot on its pad between its arrival on station at {on:.1f} s and {latest:.1f} s, "
+        "when its energy runs out to the reserve (more pads or sites, or a larger battery)",
+        None,
+        c.name,
+    )
 
 
 def _vehicle_plan(c: _Craft, sites: Sequence[LaunchSite], pads: list[_Pad], out: Array, ret: _Return) -> VehiclePlan:
@@ -484,7 +561,6 @@ def _vehicle_plan(c: _Craft, sites: Sequence[LaunchSite], pads: list[_Pad], out:
         ret.leave_s,
         energy,
         c.vp.battery_wh - energy,
-        ret.hold_s,
     )
 
 
@@ -500,12 +576,11 @@ def _summary(vehicles: list[VehiclePlan], crafts: list[_Craft], bound: float, re
         "min_separation_time_s": report.time_s,
         "separation_m": report.separation_m,
         "pairs_checked": report.n_pairs,
-        "service_until_s": min(v.leave_station_s for v in vehicles),
+        "service_until_s": float(min(v.leave_station_s for v in vehicles)),
         "landed_s": max(v.landed_s for v in vehicles),
         "fleet": len(vehicles),
         "energy_used_fraction_median": float(np.median(used)),
         "energy_used_fraction_min": float(used.min()),
-        "hold_s_total": float(sum(v.hold_s for v in vehicles)),
         "planning_s": elapsed,
     }
 

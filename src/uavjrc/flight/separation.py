@@ -19,6 +19,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
+#: Relative rounding allowed below the separation: a pair exactly ``separation_m`` apart passes.
+SEPARATION_RTOL = 1e-9
 #: Pairs evaluated per numpy block: bounds the (pairs x intervals x legs) temporaries.
 _BLOCK_PAIRS = 4096
 
@@ -47,7 +49,8 @@ class SeparationReport:
     separation_m : float
         The limit checked against [m].
     conflicts : list of Conflict
-        Every pair whose least distance is below the limit, closest first.
+        Every pair whose least distance is below the limit (less a relative
+        rounding of :data:`SEPARATION_RTOL`), closest first.
     n_pairs : int
         Pairs checked.
     """
@@ -167,7 +170,7 @@ def check_separation(
     for s in range(0, len(i), _BLOCK_PAIRS):
         a, b = i[s : s + _BLOCK_PAIRS], j[s : s + _BLOCK_PAIRS]
         dist[s : s + _BLOCK_PAIRS], when[s : s + _BLOCK_PAIRS] = pair_minima(t[a], p[a], v[a], t[b], p[b], v[b])
-    bad = np.flatnonzero(dist < separation_m)
+    bad = np.flatnonzero(dist < separation_m * (1.0 - SEPARATION_RTOL))
     bad = bad[np.argsort(dist[bad])]
     conflicts = [Conflict(int(i[c]), int(j[c]), float(dist[c]), float(when[c])) for c in bad]
     if len(dist) == 0 or not np.isfinite(dist).any():
@@ -178,4 +181,4 @@ def check_separation(
     )
 
 
-__all__ = ["Conflict", "SeparationReport", "check_separation", "pair_minima", "stack_paths"]
+__all__ = ["SEPARATION_RTOL", "Conflict", "SeparationReport", "check_separation", "pair_minima", "stack_paths"]

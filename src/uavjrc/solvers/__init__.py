@@ -162,6 +162,7 @@ def solve(
     solver = cls(scenario, opts, model, warm_start=warm_start)
     result = solver.run(callback)
     result.geo, result.target_names = scenario.geo, scenario.target_names  # for exports (uavjrc.export)
+    result.vehicle, result.fbs_vehicle, result.launch = scenario.vehicle, scenario.fbs_vehicle, scenario.launch
     return result
 
 
@@ -222,6 +223,8 @@ def solve_batch(
         for i, answer in zip(group, answers, strict=True):
             answer.elapsed_s = share
             answer.geo, answer.target_names = scenarios[i].geo, scenarios[i].target_names
+            answer.vehicle, answer.fbs_vehicle = scenarios[i].vehicle, scenarios[i].fbs_vehicle
+            answer.launch = scenarios[i].launch
             results[i] = answer
     return results  # type: ignore[return-value]
 
