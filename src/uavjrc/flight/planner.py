@@ -25,10 +25,9 @@ See docs/mission.md.
 
 from __future__ import annotations
 
-import heapq
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -119,6 +118,45 @@ def _escape_time(path: Array, centre: Array, radius: float) -> float:
     return float(path[-1, 0])
 
 
+def _climb_out(path: Array, vp: VehicleParams, sep: float) -> float:
+    """Earliest takeoff [s] of the next vehicle on the pad of ``path``: it climbs straight up at the climb speed.
+
+    Both climb at the same speed while ``path`` rises vertically, so the gap
+    stays ``climb * dt``. Once it leaves with horizontal speed a and climb rate
+    b < climb, the vertical gap closes at ``c = climb - b`` while the horizontal one
+    opens at a: the least distance is ``climb * dt * a / sqrt(a^2 + c^2)``, so
+    ``dt >= sep * sqrt(1 + (c / a)^2) / climb``. (Assumes the follower climbs at
+    the same speed; the exact check confirms every takeoff.)
+    """
+    w = vp.climb_speed_m_per_s
+    if len(path) < 3:
+        return float(path[0, 0] + sep / w)
+    d = path[2] - path[1]
+    a = float(np.hypot(d[1], d[2])) / d[0]
+    c = max(w - d[3] / d[0], 0.0)
+    factor = math.sqrt(1.0 + (c / a) ** 2) if a > 0 else 1.0
+    return float(path[0, 0] + sep * factor / w)
+
+
+def _approach_gap(path: Array, vp: VehicleParams, sep: float) -> float:
+    """Time [s] the previous vehicle on the pad must have touched down before ``path`` starts its vertical landing.
+
+    The previous vehicle descends the column at ``descent``; ``path`` comes in on
+    its last leg with horizontal speed a and descent rate b. With the previous
+    touchdown G before, their least distance is ``(h0 + descent G) a / sqrt(a^2 + c^2)``
+    with ``c = descent - b``, so ``G >= (sep sqrt(1 + (c / a)^2) - h0) / descent``.
+    """
+    vd, h0 = vp.descent_speed_m_per_s, vp.takeoff_height_m
+    if len(path) < 3:
+        return 0.0
+    d = path[-2] - path[-3]
+    a = float(np.hypot(d[1], d[2])) / d[0]
+    b = max(-d[3] / d[0], 0.0)
+    c = max(vd - b, 0.0)
+    need = sep * math.sqrt(1.0 + (c / a) ** 2) if a > 0 else sep * vd / b if b > 0 else sep
+    return max(0.0, (need - h0) / vd)
+
+
 def _detours(
     a: Array, b: Array, sep: float, z_lo: float, z_hi: float, vp: VehicleParams, layer: float
 ) -> list[list[Array]]:
@@ -156,6 +194,24 @@ def _detours(
     return out
 
 
+def _shift(path: Array, dt: float) -> Array:
+    """``path`` with its times moved by ``dt`` [s]."""
+    return path + np.array([dt, 0.0, 0.0, 0.0])
+
+
+def _detours_at(point: Array, a: Array, b: Array, sep: float, z_lo: float, z_hi: float) -> list[list[Array]]:
+    """Via points beside, above and below ``point``, where the straight leg from ``a`` to ``b`` meets a conflict."""
+    dxy = b[:2] - a[:2]
+    norm = float(np.hypot(*dxy))
+    side = np.array([-dxy[1], dxy[0], 0.0]) / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
+    out = [[point + sign * k * sep * side] for k in _DETOURS for sign in (1.0, -1.0)]
+    for sign in (1.0, -1.0):
+        z = min(max(point[2] + sign * _DETOURS[0] * sep, z_lo), z_hi)
+        if abs(z - point[2]) > 1e-9:
+            out.append([np.array([point[0], point[1], z])])
+    return out
+
+
 def _offsets(limit: float) -> Array:
     """Delays tried after a conflict [s]: fine steps for 10 s, then 10 % longer each time."""
     fine = np.arange(0.0, 10.0, DELAY_STEP_S)
@@ -188,20 +244,61 @@ class _Airspace:
                 self._stack = (idx, np.empty((0, 1)), np.empty((0, 1, 3)), np.empty((0, 1, 3)))
         return self._stack
 
-    def clear(self, i: int, path: Array) -> bool:
-        """True when ``path`` (vehicle ``i``) keeps the planning separation from every other planned path."""
+    def first_clear(self, i: int, count: int, build: Callable[[int], Array]) -> int | None:
+        """The first of ``count`` candidate paths (``build(k)`` makes the k-th) of vehicle ``i`` that keeps the
+        separation from every other path, or ``None``.
+
+        Candidates go to the vectorised check in chunks of growing size (1, 8, 32, ...):
+        the first usually passes, and a long search costs few numpy calls.
+        """
+        done, size = 0, 1
+        while done < count:
+            chunk = [build(k) for k in range(done, min(done + size, count))]
+            hits = np.flatnonzero(self._clear_all(i, chunk))
+            if hits.size:
+                return done + int(hits[0])
+            done += len(chunk)
+            size = 8 if size == 1 else min(4 * size, 128)
+        return None
+
+    def conflict_point(self, i: int, path: Array) -> Array | None:
+        """Where on ``path`` (vehicle ``i``) it comes closest to a vehicle it conflicts with, or ``None``."""
         idx, t, p, v = self._stacked()
         keep = idx != i
         if not keep.any():
-            return True
+            return None
         t, p, v = t[keep], p[keep], v[keep]
-        k = max(t.shape[1], len(path))
-        t, p, v = _pad_to(t, p, v, k)
         tc, pc = stack_paths([path])
+        k = max(t.shape[1], tc.shape[1])
+        t, p, v = _pad_to(t, p, v, k)
         tc, pc, vc = _pad_to(tc, pc, _velocities(tc, pc), k)
         n = len(t)
-        dist, _ = pair_minima(np.repeat(tc, n, 0), np.repeat(pc, n, 0), np.repeat(vc, n, 0), t, p, v)
-        return bool(np.all(dist >= self.sep * (1.0 - SEPARATION_RTOL)))
+        dist, when = pair_minima(np.repeat(tc, n, 0), np.repeat(pc, n, 0), np.repeat(vc, n, 0), t, p, v)
+        worst = int(np.argmin(dist))
+        if dist[worst] >= self.sep * (1.0 - SEPARATION_RTOL):
+            return None
+        return np.array([np.interp(when[worst], path[:, 0], path[:, c]) for c in (1, 2, 3)])
+
+    def _clear_all(self, i: int, candidates: Sequence[Array]) -> Array:
+        idx, t, p, v = self._stacked()
+        keep = idx != i
+        if not candidates or not keep.any():
+            return np.ones(len(candidates), dtype=bool)
+        t, p, v = t[keep], p[keep], v[keep]
+        tc, pc = stack_paths(candidates)
+        k = max(t.shape[1], tc.shape[1])
+        t, p, v = _pad_to(t, p, v, k)
+        tc, pc, vc = _pad_to(tc, pc, _velocities(tc, pc), k)
+        n, m = len(t), len(tc)
+        dist, _ = pair_minima(
+            np.repeat(tc, n, 0),
+            np.repeat(pc, n, 0),
+            np.repeat(vc, n, 0),
+            np.tile(t, (m, 1)),
+            np.tile(p, (m, 1, 1)),
+            np.tile(v, (m, 1, 1)),
+        )
+        return np.all(dist.reshape(m, n) >= self.sep * (1.0 - SEPARATION_RTOL), axis=1)
 
 
 def _pad_to(t: Array, p: Array, v: Array, k: int) -> tuple[Array, Array, Array]:
@@ -405,7 +502,7 @@ def _plan_outbound(
         c = crafts[i]
         path, q = _first_clear_outbound(c, pads, direct[i], ready, air, spacing, h_max)
         outbound[i] = path
-        ready[q] = _escape_time(path, np.array([*pads[q].xy, 0.0]), spacing)
+        ready[q] = max(_escape_time(path, np.array([*pads[q].xy, 0.0]), spacing), _climb_out(path, c.vp, spacing))
         air.set(i, np.vstack([path, [_HORIZON_S, *c.station]]))
     return outbound, ready
 
@@ -413,26 +510,36 @@ def _plan_outbound(
 def _first_clear_outbound(
     c: _Craft, pads: list[_Pad], direct: Array, ready: Array, air: _Airspace, spacing: float, h_max: float
 ) -> tuple[Array, int]:
+    """The earliest-arriving clear outbound path over every pad, detour and takeoff delay."""
     vp = c.vp
     h0 = vp.takeoff_height_m
-    heap = [(float(ready[q] + direct[q]), q, 0) for q in range(len(pads))]
-    heapq.heapify(heap)
+    layer, z_hi = _layer(vp, spacing), max(h_max, c.station[2])
+    shapes, keys = [], []
     delays = _offsets(MAX_DELAY_S)
-    while heap:
-        _, q, j = heapq.heappop(heap)
-        start_t = float(ready[q] + delays[j])
-        pad = np.array([*pads[q].xy, 0.0])
-        top = np.array([*pads[q].xy, h0])
-        candidates = [
-            leg_path(start_t, [pad, top, *via, c.station], vp)
-            for via in _detours(top, c.station, spacing, h0, max(h_max, c.station[2]), vp, _layer(vp, spacing))
-        ]
-        for path in sorted(candidates, key=lambda p: p[-1, 0]):
-            if air.clear(c.index, path):
-                return path, q
-        if j + 1 < len(delays):
-            heapq.heappush(heap, (float(ready[q] + delays[j + 1] + direct[q]), q, j + 1))
-    raise InputError(f"no conflict-free takeoff within {MAX_DELAY_S:g} s", None, c.name)
+    for q, pad in enumerate(pads):  # every detour once per pad, from takeoff at t = 0
+        top = np.array([*pad.xy, h0])
+        vias = _detours(top, c.station, spacing, h0, z_hi, vp, layer)
+        straight = np.vstack([_shift(leg_path(0.0, [np.array([*pad.xy, 0.0]), top, c.station], vp), ready[q])])
+        point = air.conflict_point(c.index, np.vstack([straight, [_HORIZON_S, *c.station]]))
+        if point is not None and point[2] > h0:  # a conflict on the transit: detour right there too
+            vias += _detours_at(point, top, c.station, spacing, h0, z_hi)
+        for via in vias:
+            shape = leg_path(0.0, [np.array([*pad.xy, 0.0]), top, *via, c.station], vp)
+            keys.append(np.column_stack([ready[q] + delays + shape[-1, 0], np.full(len(delays), len(shapes))]))
+            shapes.append((q, ready[q], shape))
+    # (arrival, shape) of every candidate, earliest arrival first; ties keep the straight leg first
+    order = np.vstack(keys)
+    order = order[np.lexsort((order[:, 1], order[:, 0]))]
+
+    def build(k: int) -> Array:
+        shape = shapes[int(order[k, 1])][2]
+        start_t = order[k, 0] - shape[-1, 0]
+        return np.vstack([_shift(shape, start_t), [_HORIZON_S, *c.station]])
+
+    hit = air.first_clear(c.index, len(order), build)
+    if hit is None:
+        raise InputError(f"no conflict-free takeoff within {MAX_DELAY_S:g} s", None, c.name)
+    return build(hit)[:-1], shapes[int(order[hit, 1])][0]
 
 
 @dataclass
@@ -468,7 +575,8 @@ def _plan_returns(
         q = pad_of[i]
         plan = _first_clear_return(c, outbound[i], options[i], natural[i], busy[q], air)
         plans[i] = plan
-        busy[q].append((float(plan.path[-1, 0]) - c.vp.landing_s(), float(plan.path[-1, 0])))
+        touchdown = float(plan.path[-1, 0])
+        busy[q].append((touchdown - c.vp.landing_s() - _approach_gap(plan.path, c.vp, spacing), touchdown))
         air.set(i, plan.path)
     return plans
 
@@ -522,20 +630,42 @@ def _first_clear_return(
     on = float(out[-1, 0])
     e_out = path_energy_wh(out, vp)
     descent = vp.landing_s()
-    bases = [latest, *(start for start, _ in busy if start <= latest)]
-    candidates = sorted({b - d for b in bases for d in _offsets(MAX_DELAY_S) if b - d >= on}, reverse=True)
-    for land in candidates:
-        if any(land > start and land - descent < end for start, end in busy):
-            continue  # the pad is taken (a takeoff waiting, or another landing under way)
-        for rel, e_ret in options:
-            leave = land - float(rel[-1, 0])
-            if leave < on:
-                continue
-            if e_out + vp.station_power_w * (leave - on) / 3600.0 + e_ret > vp.usable_wh * (1 + 1e-12):
-                continue  # this return cannot be paid for if the vehicle serves that long
-            path = np.vstack([out, [[leave, *c.station]], np.column_stack([rel[1:, 0] + leave, rel[1:, 1:]])])
-            if air.clear(c.index, path):
-                return _Return(path, leave)
+    starts, ends = np.array(busy).T
+    bases = np.concatenate([[latest], starts[starts <= latest]])
+    lands = np.unique((bases[:, None] - _offsets(MAX_DELAY_S)[None, :]).ravel())[::-1]
+    lands = lands[lands >= on]
+    taken = ((lands[:, None] > starts) & (lands[:, None] - descent < ends)).any(axis=1)
+    options = list(options)
+    if (~taken).any():  # a conflict on the straight return at the latest free slot: detour right there too
+        rel = options[0][0]
+        first = np.vstack(
+            [[[lands[~taken][0] - rel[-1, 0], *c.station]], _shift(rel[1:], lands[~taken][0] - rel[-1, 0])]
+        )
+        point = air.conflict_point(c.index, first)
+        if point is not None and point[2] > vp.takeoff_height_m:
+            top, ground = rel[-2, 1:], rel[-1, 1:]
+            for via in _detours_at(point, c.station, top, air.sep, vp.takeoff_height_m, max(c.station[2], point[2])):
+                shape = leg_path(0.0, [c.station, *via, top, ground], vp)
+                options.append((shape, path_energy_wh(shape, vp)))
+    rel_t = np.array([float(rel[-1, 0]) for rel, _ in options])
+    e_ret = np.array([e for _, e in options])
+    # (touchdown, option) pairs, latest touchdown first, the straight return first at each
+    land = np.repeat(lands[~taken], len(options))
+    option = np.tile(np.arange(len(options)), int((~taken).sum()))
+    leave = land - rel_t[option]
+    paid = (leave >= on) & (
+        e_out + vp.station_power_w * (leave - on) / 3600.0 + e_ret[option] <= vp.usable_wh * (1 + 1e-12)
+    )
+    land, option, leave = land[paid], option[paid], leave[paid]
+    latest_leave_first = np.lexsort((option, -leave))  # service lost is what counts; the straight return on ties
+    land, option, leave = land[latest_leave_first], option[latest_leave_first], leave[latest_leave_first]
+
+    def build(k: int) -> Array:
+        return np.vstack([[[leave[k], *c.station]], _shift(options[option[k]][0][1:], leave[k])])
+
+    hit = air.first_clear(c.index, len(land), build)
+    if hit is not None:
+        return _Return(np.vstack([out, build(hit)]), float(leave[hit]))
     raise InputError(
         f"no landing slot on its pad between its arrival on station at {on:.1f} s and {latest:.1f} s, "
         "when its energy runs out to the reserve (more pads or sites, or a larger battery)",

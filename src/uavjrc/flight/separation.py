@@ -98,33 +98,35 @@ def pair_minima(ta: Array, pa: Array, va: Array, tb: Array, pb: Array, vb: Array
     ``t*`` (P, K) times, ``p*`` (P, K, 3) positions, ``v*`` (P, K, 3) leg velocities,
     as :func:`stack_paths` and :func:`_velocities` make them (both sides padded to one K).
     """
+    n, k = ta.shape
     lo = np.maximum(ta[:, 0], tb[:, 0])
     hi = np.minimum(ta[:, -1], tb[:, -1])
-    cuts = np.sort(np.concatenate([ta, tb], axis=1), axis=1)
-    cuts = np.clip(cuts, lo[:, None], hi[:, None])
-    start, end = cuts[:, :-1], cuts[:, 1:]
-    mid = 0.5 * (start + end)  # strictly inside each interval, so the leg is unambiguous
-    k = ta.shape[1]
-
-    def state(t: Array, p: Array, v: Array) -> tuple[Array, Array]:
-        leg = np.clip((t[:, None, :] <= mid[:, :, None]).sum(axis=2) - 1, 0, k - 1)  # (P, I)
-        rows = np.arange(len(t))[:, None]
-        tk, pk, vk = t[rows, leg], p[rows, leg], v[rows, leg]
-        return pk + vk * (start - tk)[..., None], vk
-
-    xa, wa = state(ta, pa, va)
-    xb, wb = state(tb, pb, vb)
-    r0, dv = xa - xb, wa - wb
+    times = np.concatenate([ta, tb], axis=1)
+    order = np.argsort(times, axis=1, kind="stable")
+    cuts = np.take_along_axis(times, order, axis=1)
+    # the leg of each side that holds interval m: its waypoints among the first m + 1 cuts, less one
+    from_a = order < k
+    leg_a = np.minimum(np.cumsum(from_a, axis=1)[:, :-1] - 1, k - 1)
+    leg_b = np.minimum(np.cumsum(~from_a, axis=1)[:, :-1] - 1, k - 1)
+    start = np.clip(cuts[:, :-1], lo[:, None], hi[:, None])
+    end = np.clip(cuts[:, 1:], lo[:, None], hi[:, None])
+    # intervals that miss the common time keep their legs only outside it: leave them out
+    inside = (cuts[:, 1:] >= lo[:, None]) & (cuts[:, :-1] <= hi[:, None]) & (hi >= lo)[:, None]
+    leg_a, leg_b = np.maximum(leg_a, 0), np.maximum(leg_b, 0)
+    rows = np.arange(n)[:, None]
+    xa = pa[rows, leg_a] + va[rows, leg_a] * (start - ta[rows, leg_a])[..., None]
+    xb = pb[rows, leg_b] + vb[rows, leg_b] * (start - tb[rows, leg_b])[..., None]
+    r0, dv = xa - xb, va[rows, leg_a] - vb[rows, leg_b]
     dv2 = np.einsum("pij,pij->pi", dv, dv)
     with np.errstate(divide="ignore", invalid="ignore"):
         s = np.where(dv2 > 0, -np.einsum("pij,pij->pi", r0, dv) / dv2, 0.0)
     s = np.clip(s, 0.0, end - start)
     closest = r0 + dv * s[..., None]
-    d2 = np.einsum("pij,pij->pi", closest, closest)
-    d2 = np.where((hi >= lo)[:, None], d2, np.inf)
+    d2 = np.where(inside, np.einsum("pij,pij->pi", closest, closest), np.inf)
     best = np.argmin(d2, axis=1)
-    rows = np.arange(len(ta))
-    return np.sqrt(d2[rows, best]), np.where(hi >= lo, start[rows, best] + s[rows, best], np.nan)
+    r = np.arange(n)
+    found = np.isfinite(d2[r, best])
+    return np.sqrt(d2[r, best]), np.where(found, start[r, best] + s[r, best], np.nan)
 
 
 def check_separation(
