@@ -212,7 +212,14 @@ class Mission:
                 raise InputError("missing", source, key)
         vehicle = make_vehicle(data["vehicle"], source, "vehicle")
         fbs_vehicle = make_vehicle(data["fbs_vehicle"], source, "fbs_vehicle")
-        launch = parse_sites(data["launch"], None, source)
+        origin = data.get("origin")
+        frame = None
+        if origin is not None:
+            from ..geo import GeoFrame
+
+            frame = GeoFrame.from_parts(origin, None, source, "geofence")
+            origin = {"lat_deg": frame.lat_deg, "lon_deg": frame.lon_deg}
+        launch = parse_sites(data["launch"], frame, source)
         raw = data["vehicles"]
         if not isinstance(raw, list) or not raw:
             raise InputError("must be a non-empty list of vehicles", source, "vehicles")
@@ -236,12 +243,6 @@ class Mission:
         names_t = data.get("target_names") or [f"target-{k}" for k in range(len(targets))]
         if not isinstance(names_t, list) or not all(isinstance(n, str) for n in names_t):
             raise InputError("must be a list of strings", source, "target_names")
-        origin = data.get("origin")
-        if origin is not None:
-            from ..geo import GeoFrame
-
-            GeoFrame.from_parts(origin, None, source, "geofence")
-            origin = {"lat_deg": float(origin["lat_deg"]), "lon_deg": float(origin["lon_deg"])}
         geofence = data.get("geofence") or {}
         if not isinstance(geofence, Mapping):
             raise InputError("must be an object with box_m, polygon_m, polygon_deg", source, "geofence")

@@ -466,7 +466,7 @@ def _check_reach(crafts: list[_Craft], pads: list[_Pad], direct: Array, source: 
         need = path_energy_wh(out, vp) + path_energy_wh(back, vp)
         if need > vp.usable_wh:
             raise InputError(
-                f"{c.name} cannot reach its station ({c.station[0]:.1f}, {c.station[1]:.1f}, {c.station[2]:.1f}) m "
+                f"cannot reach its station ({c.station[0]:.1f}, {c.station[1]:.1f}, {c.station[2]:.1f}) m "
                 f"and return with its reserve: the round trip needs {need:.2f} Wh of the {vp.usable_wh:.2f} Wh usable "
                 f"(short by {need - vp.usable_wh:.2f} Wh)",
                 source,
