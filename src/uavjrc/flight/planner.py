@@ -263,42 +263,61 @@ class _Airspace:
 
     def conflict_point(self, i: int, path: Array) -> Array | None:
         """Where on ``path`` (vehicle ``i``) it comes closest to a vehicle it conflicts with, or ``None``."""
-        idx, t, p, v = self._stacked()
-        keep = idx != i
-        if not keep.any():
+        pairs = self._pair_distances(i, [path])
+        if pairs is None:
             return None
-        t, p, v = t[keep], p[keep], v[keep]
-        tc, pc = stack_paths([path])
-        k = max(t.shape[1], tc.shape[1])
-        t, p, v = _pad_to(t, p, v, k)
-        tc, pc, vc = _pad_to(tc, pc, _velocities(tc, pc), k)
-        n = len(t)
-        dist, when = pair_minima(np.repeat(tc, n, 0), np.repeat(pc, n, 0), np.repeat(vc, n, 0), t, p, v)
-        worst = int(np.argmin(dist))
-        if dist[worst] >= self.sep * (1.0 - SEPARATION_RTOL):
+        _, dist, when = pairs
+        worst = int(np.argmin(dist)) if dist.size else -1
+        if worst < 0 or dist[worst] >= self.sep * (1.0 - SEPARATION_RTOL):
             return None
         return np.array([np.interp(when[worst], path[:, 0], path[:, c]) for c in (1, 2, 3)])
 
     def _clear_all(self, i: int, candidates: Sequence[Array]) -> Array:
+        ok = np.ones(len(candidates), dtype=bool)
+        pairs = self._pair_distances(i, candidates)
+        if pairs is not None:
+            cand, dist, _ = pairs
+            ok[cand[dist < self.sep * (1.0 - SEPARATION_RTOL)]] = False
+        return ok
+
+    def _pair_distances(self, i: int, candidates: Sequence[Array]) -> tuple[Array, Array, Array] | None:
+        """Least distance (and when) of each candidate to each other path that can come within the separation.
+
+        Broad phase first: every other path is cut to the candidates' time span,
+        and a pair whose bounding boxes stay the separation apart cannot conflict.
+        Returns (candidate index, distance, time) per remaining pair.
+        """
         idx, t, p, v = self._stacked()
         keep = idx != i
         if not candidates or not keep.any():
-            return np.ones(len(candidates), dtype=bool)
-        t, p, v = t[keep], p[keep], v[keep]
+            return None
         tc, pc = stack_paths(candidates)
+        t, p, v = _window(t[keep], p[keep], v[keep], float(tc[:, 0].min()), float(tc[:, -1].max()))
+        lo_o, hi_o = p.min(axis=1), p.max(axis=1)
+        lo_c, hi_c = pc.min(axis=1), pc.max(axis=1)
+        gap = np.maximum(0.0, np.maximum(lo_o[None] - hi_c[:, None], lo_c[:, None] - hi_o[None]))
+        near = np.einsum("cnk,cnk->cn", gap, gap) < self.sep**2
+        overlap = (t[None, :, 0] <= tc[:, None, -1]) & (tc[:, None, 0] <= t[None, :, -1])
+        cand, other = np.nonzero(near & overlap)
+        if cand.size == 0:
+            return cand, np.empty(0), np.empty(0)
         k = max(t.shape[1], tc.shape[1])
         t, p, v = _pad_to(t, p, v, k)
         tc, pc, vc = _pad_to(tc, pc, _velocities(tc, pc), k)
-        n, m = len(t), len(tc)
-        dist, _ = pair_minima(
-            np.repeat(tc, n, 0),
-            np.repeat(pc, n, 0),
-            np.repeat(vc, n, 0),
-            np.tile(t, (m, 1)),
-            np.tile(p, (m, 1, 1)),
-            np.tile(v, (m, 1, 1)),
-        )
-        return np.all(dist.reshape(m, n) >= self.sep * (1.0 - SEPARATION_RTOL), axis=1)
+        dist, when = pair_minima(tc[cand], pc[cand], vc[cand], t[other], p[other], v[other])
+        return cand, dist, when
+
+
+def _window(t: Array, p: Array, v: Array, t0: float, t1: float) -> tuple[Array, Array, Array]:
+    """Stacked paths cut to the waypoints that bracket [t0, t1] (the last one repeated where a path is shorter)."""
+    k = t.shape[1]
+    first = np.clip((t <= t0).sum(axis=1) - 1, 0, k - 1)
+    last = np.maximum(np.minimum((t < t1).sum(axis=1), k - 1), first)
+    width = int((last - first).max()) + 1
+    cols = np.minimum(first[:, None] + np.arange(width), last[:, None])
+    rows = np.arange(len(t))[:, None]
+    v = np.where((cols < last[:, None])[..., None], v[rows, cols], 0.0)
+    return t[rows, cols], p[rows, cols], v
 
 
 def _pad_to(t: Array, p: Array, v: Array, k: int) -> tuple[Array, Array, Array]:
@@ -612,6 +631,24 @@ def _return_options(c: _Craft, pad: _Pad, spacing: float, h_max: float) -> list[
     return [first, *sorted(out[1:], key=lambda o: o[0][-1, 0])]
 
 
+#: Spans below the latest touchdown searched in turn [s]: most vehicles land within the first.
+_LANDING_SPANS = (30.0, 300.0, MAX_DELAY_S)
+
+
+def _free_landings(latest: float, on: float, busy: list[tuple[float, float]], descent: float, span: tuple) -> Array:
+    """Touchdowns in ``(latest - span[1], latest - span[0]]`` where the pad is free, latest first.
+
+    Candidates: ``latest`` and just before each other landing's descent, then
+    the delays of :func:`_offsets` below them.
+    """
+    starts, ends = np.array(busy).T
+    bases = np.concatenate([[latest], starts[(starts <= latest) & (starts > latest - span[1])]])
+    lands = np.unique((bases[:, None] - _offsets(span[1])[None, :]).ravel())[::-1]
+    lands = lands[(lands >= on) & (lands <= latest - span[0]) & (lands > latest - span[1])]
+    taken = ((lands[:, None] > starts) & (lands[:, None] - descent < ends)).any(axis=1)
+    return lands[~taken]
+
+
 def _first_clear_return(
     c: _Craft,
     out: Array,
@@ -620,58 +657,58 @@ def _first_clear_return(
     busy: list[tuple[float, float]],
     air: _Airspace,
 ) -> _Return:
-    """The latest touchdown at or before ``latest`` with the pad free and the return clear.
+    """The latest leave time whose return the energy pays for, lands on a free pad at or before ``latest``
+    and keeps clear of every other vehicle.
 
     The vehicle serves until it must go; a touchdown before ``latest`` leaves the
-    station earlier and lands with more than the reserve. Candidates: ``latest``
-    and just before each later landing's descent, then small steps earlier.
+    station earlier and lands with more than the reserve.
     """
     vp = c.vp
     on = float(out[-1, 0])
     e_out = path_energy_wh(out, vp)
-    descent = vp.landing_s()
-    starts, ends = np.array(busy).T
-    bases = np.concatenate([[latest], starts[starts <= latest]])
-    lands = np.unique((bases[:, None] - _offsets(MAX_DELAY_S)[None, :]).ravel())[::-1]
-    lands = lands[lands >= on]
-    taken = ((lands[:, None] > starts) & (lands[:, None] - descent < ends)).any(axis=1)
     options = list(options)
-    if (~taken).any():  # a conflict on the straight return at the latest free slot: detour right there too
-        rel = options[0][0]
-        first = np.vstack(
-            [[[lands[~taken][0] - rel[-1, 0], *c.station]], _shift(rel[1:], lands[~taken][0] - rel[-1, 0])]
-        )
-        point = air.conflict_point(c.index, first)
-        if point is not None and point[2] > vp.takeoff_height_m:
-            top, ground = rel[-2, 1:], rel[-1, 1:]
-            for via in _detours_at(point, c.station, top, air.sep, vp.takeoff_height_m, max(c.station[2], point[2])):
-                shape = leg_path(0.0, [c.station, *via, top, ground], vp)
-                options.append((shape, path_energy_wh(shape, vp)))
-    rel_t = np.array([float(rel[-1, 0]) for rel, _ in options])
-    e_ret = np.array([e for _, e in options])
-    # (touchdown, option) pairs, latest touchdown first, the straight return first at each
-    land = np.repeat(lands[~taken], len(options))
-    option = np.tile(np.arange(len(options)), int((~taken).sum()))
-    leave = land - rel_t[option]
-    paid = (leave >= on) & (
-        e_out + vp.station_power_w * (leave - on) / 3600.0 + e_ret[option] <= vp.usable_wh * (1 + 1e-12)
-    )
-    land, option, leave = land[paid], option[paid], leave[paid]
-    latest_leave_first = np.lexsort((option, -leave))  # service lost is what counts; the straight return on ties
-    land, option, leave = land[latest_leave_first], option[latest_leave_first], leave[latest_leave_first]
+    for lo, hi in zip((0.0, *_LANDING_SPANS[:-1]), _LANDING_SPANS, strict=True):
+        lands = _free_landings(latest, on, busy, vp.landing_s(), (lo, hi))
+        if lands.size == 0:
+            continue
+        if lo == 0.0:
+            options += _return_detours_at_conflict(c, options[0][0], float(lands[0]), air)
+        rel_t = np.array([float(rel[-1, 0]) for rel, _ in options])
+        e_ret = np.array([e for _, e in options])
+        option = np.tile(np.arange(len(options)), len(lands))
+        leave = np.repeat(lands, len(options)) - rel_t[option]
+        paid = (leave >= on) & (e_out + vp.station_power_w * (leave - on) / 3600.0 + e_ret[option] <= vp.usable_wh)
+        option, leave = option[paid], leave[paid]
+        order = np.lexsort((option, -leave))  # the service lost is what counts; the straight return on ties
+        option, leave = option[order], leave[order]
 
-    def build(k: int) -> Array:
-        return np.vstack([[[leave[k], *c.station]], _shift(options[option[k]][0][1:], leave[k])])
+        def build(k: int, option: Array = option, leave: Array = leave, options: list = options) -> Array:
+            return np.vstack([[[leave[k], *c.station]], _shift(options[option[k]][0][1:], leave[k])])
 
-    hit = air.first_clear(c.index, len(land), build)
-    if hit is not None:
-        return _Return(np.vstack([out, build(hit)]), float(leave[hit]))
+        hit = air.first_clear(c.index, len(leave), build)
+        if hit is not None:
+            return _Return(np.vstack([out, build(hit)]), float(leave[hit]))
     raise InputError(
         f"no landing slot on its pad between its arrival on station at {on:.1f} s and {latest:.1f} s, "
         "when its energy runs out to the reserve (more pads or sites, or a larger battery)",
         None,
         c.name,
     )
+
+
+def _return_detours_at_conflict(c: _Craft, straight: Array, land: float, air: _Airspace) -> list[tuple[Array, float]]:
+    """Returns through points beside, above and below where the straight return, landing at ``land``, conflicts."""
+    vp = c.vp
+    leave = land - straight[-1, 0]
+    point = air.conflict_point(c.index, np.vstack([[[leave, *c.station]], _shift(straight[1:], leave)]))
+    if point is None or point[2] <= vp.takeoff_height_m:
+        return []
+    top, ground = straight[-2, 1:], straight[-1, 1:]
+    out = []
+    for via in _detours_at(point, c.station, top, air.sep, vp.takeoff_height_m, max(c.station[2], point[2])):
+        shape = leg_path(0.0, [c.station, *via, top, ground], vp)
+        out.append((shape, path_energy_wh(shape, vp)))
+    return out
 
 
 def _vehicle_plan(c: _Craft, sites: Sequence[LaunchSite], pads: list[_Pad], out: Array, ret: _Return) -> VehiclePlan:
