@@ -335,34 +335,78 @@ def _pad_to(t: Array, p: Array, v: Array, k: int) -> tuple[Array, Array, Array]:
 
 
 def makespan_lower_bound(direct_s: Array, n_pads: int, spacing_s: float) -> float:
-    """Least possible time to full service [s].
+    """Least possible time to full service [s]; see :func:`pad_assignment`.
+
+    ``direct_s`` is (V,) (each vehicle's fastest flight from its best pad, every
+    pad taken as that good) or (V, pads) (from each pad).
+    """
+    return pad_assignment(np.asarray(direct_s, dtype=float), n_pads, spacing_s)[0]
+
+
+def pad_assignment(direct_s: Array, n_pads: int, spacing_s: float) -> tuple[float, Array, Array]:
+    """The least makespan over assignments of vehicles to pad takeoff slots, and one assignment attaining it.
 
     Parameters
     ----------
-    direct_s : ndarray (V,)
-        Each vehicle's fastest direct flight from its best pad [s] (vertical
-        takeoff, then one straight leg at the speed limits): no plan gets it on
-        station sooner after its takeoff.
+    direct_s : ndarray (V,) or (V, n_pads)
+        Fastest direct flight of each vehicle from each pad [s] (vertical takeoff,
+        then one straight leg at the speed limits): no plan gets the vehicle on
+        station sooner after its takeoff. A (V,) array is the same from every pad.
     n_pads : int
         Pads over all sites.
     spacing_s : float
         Least spacing of two takeoffs from one pad [s]: the fastest time any
         vehicle needs to get ``separation_m`` away from the pad.
 
+    Returns
+    -------
+    bound : float
+        ``min over assignments max_j (k_j * spacing_s + direct_s[j, q_j])`` [s].
+    pad, slot : ndarray (V,)
+        The pad ``q_j`` and slot ``k_j`` of each vehicle in an assignment that attains it.
+
     Notes
     -----
-    Pad ``q``'s ``i``-th takeoff is at ``i * spacing_s`` or later, so over all
-    pads the ``k``-th takeoff (0-based, in time order) is at
-    ``r_k = floor(k / n_pads) * spacing_s`` or later. Each vehicle is on station
-    no sooner than its takeoff plus its direct time, so the makespan is at
-    least ``min over orders of max_k (r_k + p_order(k))``, and pairing the
-    earliest release with the longest flight (longest first) attains that
-    minimum: swapping two vehicles that break this order never lowers the
-    maximum.
+    Why it is a lower bound: pad ``q``'s ``k``-th takeoff (0-based) is at
+    ``k * spacing_s`` or later, and a vehicle taking off from ``q`` at ``t`` is
+    on station at ``t + direct_s[j, q]`` or later; any plan is therefore one such
+    assignment, and full service waits for its latest arrival. With one pad the
+    minimum is the longest-first order (pairing the earliest slot with the
+    longest flight: swapping two vehicles that break this order never lowers the
+    maximum). With several pads the minimum is found exactly: a makespan ``T`` is
+    attainable when every vehicle can be matched to its own (pad, slot) with
+    ``k * spacing_s + direct_s[j, q] <= T`` (a bipartite matching); ``T`` is
+    searched by bisection over the finitely many values ``k * spacing_s + direct_s[j, q]``.
     """
-    p = np.sort(np.asarray(direct_s, dtype=float))[::-1]
-    release = (np.arange(len(p)) // max(n_pads, 1)) * spacing_s
-    return float(np.max(release + p))
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+
+    p = np.asarray(direct_s, dtype=float)
+    if p.ndim == 1:
+        p = np.repeat(p[:, None], n_pads, axis=1)
+    v, q = p.shape
+    slots = np.arange(v) * spacing_s  # no pad needs more than V slots
+    arrive = p[:, :, None] + slots[None, None, :]  # (V, pads, slots)
+    values = np.unique(arrive)
+
+    def matching(limit: float) -> Array:
+        graph = csr_matrix((arrive <= limit).reshape(v, q * v))
+        return maximum_bipartite_matching(graph, perm_type="column")
+
+    lo, hi = 0, len(values) - 1  # values[hi] is attainable: every vehicle alone on its own slot
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if (matching(values[mid]) >= 0).all():
+            hi = mid
+        else:
+            lo = mid + 1
+    match = matching(values[lo])
+    pad, slot = match // v, match % v
+    # slots of one pad in the order longest first, numbered 0, 1, ... (this never raises an arrival above the bound)
+    for k in range(q):
+        on = np.flatnonzero(pad == k)
+        slot[on[np.argsort(-p[on, k], kind="stable")]] = np.arange(len(on))
+    return float(values[lo]), pad, slot
 
 
 # --- planning ------------------------------------------------------------------------
@@ -417,7 +461,8 @@ def plan_mission(
     _check_stations(crafts, sep, source)
     air = _Airspace(len(crafts), sep)
     try:
-        outbound, ready = _plan_outbound(crafts, pads, direct, air, sep, result.params.h_max_m)
+        _, pad_of, slot = pad_assignment(direct, len(pads), min(vp.pad_escape_s, fvp.pad_escape_s))
+        outbound, ready = _plan_outbound(crafts, pads, direct, air, sep, result.params.h_max_m, pad_of, slot)
         plans = _plan_returns(crafts, pads, outbound, air, sep, result.params.h_max_m, ready)
     except InputError as exc:
         raise exc.with_source(source) if source else exc from None
@@ -431,7 +476,7 @@ def plan_mission(
             source,
             "mission",
         )
-    bound = makespan_lower_bound(direct.min(axis=1), len(pads), min(vp.pad_escape_s, fvp.pad_escape_s))
+    bound = makespan_lower_bound(direct, len(pads), min(vp.pad_escape_s, fvp.pad_escape_s))
     summary = _summary(vehicles, crafts, bound, report, time.perf_counter() - started)
     return Mission(
         vehicles,
@@ -508,18 +553,25 @@ def _check_stations(crafts: list[_Craft], sep: float, source: str | None) -> Non
 
 
 def _plan_outbound(
-    crafts: list[_Craft], pads: list[_Pad], direct: Array, air: _Airspace, spacing: float, h_max: float
+    crafts: list[_Craft],
+    pads: list[_Pad],
+    direct: Array,
+    air: _Airspace,
+    spacing: float,
+    h_max: float,
+    pad_of: Array,
+    slot: Array,
 ) -> tuple[dict[int, Array], Array]:
-    """Takeoff, climb and transit of every vehicle, longest first; each one's path ends on arrival.
+    """Takeoff, climb and transit of every vehicle from its pad in its slot order; each path ends on arrival.
 
     Also returns when each pad is free after its last takeoff [s].
     """
-    order = sorted(range(len(crafts)), key=lambda i: (-float(direct[i].min()), i))
+    order = sorted(range(len(crafts)), key=lambda i: (int(slot[i]), -float(direct[i, pad_of[i]]), i))
     ready = np.zeros(len(pads))
     outbound: dict[int, Array] = {}
     for i in order:
         c = crafts[i]
-        path, q = _first_clear_outbound(c, pads, direct[i], ready, air, spacing, h_max)
+        path, q = _first_clear_outbound(c, pads, direct[i], ready, air, spacing, h_max, int(pad_of[i]))
         outbound[i] = path
         ready[q] = max(_escape_time(path, np.array([*pads[q].xy, 0.0]), spacing), _climb_out(path, c.vp, spacing))
         air.set(i, np.vstack([path, [_HORIZON_S, *c.station]]))
@@ -527,25 +579,25 @@ def _plan_outbound(
 
 
 def _first_clear_outbound(
-    c: _Craft, pads: list[_Pad], direct: Array, ready: Array, air: _Airspace, spacing: float, h_max: float
+    c: _Craft, pads: list[_Pad], direct: Array, ready: Array, air: _Airspace, spacing: float, h_max: float, pad: int
 ) -> tuple[Array, int]:
-    """The earliest-arriving clear outbound path over every pad, detour and takeoff delay."""
+    """The earliest-arriving clear outbound path from ``pad`` over every detour and takeoff delay."""
     vp = c.vp
     h0 = vp.takeoff_height_m
     layer, z_hi = _layer(vp, spacing), max(h_max, c.station[2])
     shapes, keys = [], []
     delays = _offsets(MAX_DELAY_S)
-    for q, pad in enumerate(pads):  # every detour once per pad, from takeoff at t = 0
-        top = np.array([*pad.xy, h0])
-        vias = _detours(top, c.station, spacing, h0, z_hi, vp, layer)
-        straight = np.vstack([_shift(leg_path(0.0, [np.array([*pad.xy, 0.0]), top, c.station], vp), ready[q])])
-        point = air.conflict_point(c.index, np.vstack([straight, [_HORIZON_S, *c.station]]))
-        if point is not None and point[2] > h0:  # a conflict on the transit: detour right there too
-            vias += _detours_at(point, top, c.station, spacing, h0, z_hi)
-        for via in vias:
-            shape = leg_path(0.0, [np.array([*pad.xy, 0.0]), top, *via, c.station], vp)
-            keys.append(np.column_stack([ready[q] + delays + shape[-1, 0], np.full(len(delays), len(shapes))]))
-            shapes.append((q, ready[q], shape))
+    q = pad
+    ground, top = np.array([*pads[q].xy, 0.0]), np.array([*pads[q].xy, h0])
+    vias = _detours(top, c.station, spacing, h0, z_hi, vp, layer)
+    straight = _shift(leg_path(0.0, [ground, top, c.station], vp), ready[q])
+    point = air.conflict_point(c.index, np.vstack([straight, [_HORIZON_S, *c.station]]))
+    if point is not None and point[2] > h0:  # a conflict on the transit: detour right there too
+        vias += _detours_at(point, top, c.station, spacing, h0, z_hi)
+    for via in vias:  # every detour once, from takeoff at t = 0
+        shape = leg_path(0.0, [ground, top, *via, c.station], vp)
+        keys.append(np.column_stack([ready[q] + delays + shape[-1, 0], np.full(len(delays), len(shapes))]))
+        shapes.append((q, ready[q], shape))
     # (arrival, shape) of every candidate, earliest arrival first; ties keep the straight leg first
     order = np.vstack(keys)
     order = order[np.lexsort((order[:, 1], order[:, 0]))]
