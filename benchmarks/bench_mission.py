@@ -2,8 +2,9 @@
 
 The stations come from ``solve(Scenario.random(M, seed), "djrc+")``; only
 ``plan_mission`` (which ends with the full pairwise check) and a second,
-standalone ``check_separation`` of the finished mission are timed. The best of
-``--repeat`` runs is reported per size, with the mission's figures.
+standalone ``check_separation`` of the finished mission are timed, in wall time
+and in the process's CPU time (the better guide on a loaded machine). The best
+of ``--repeat`` runs is reported per size, with the mission's figures.
 
 Usage::
 
@@ -27,22 +28,26 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    print(f"{'uavs':>5} {'seed':>5} {'plan_s':>8} {'check_s':>8} {'full_s':>8} {'bound_s':>8} {'ratio':>6} {'sep_m':>7}")
+    print(
+        f"{'uavs':>5} {'seed':>5} {'plan_s':>8} {'plan_cpu_s':>10} {'check_s':>8} {'full_s':>8} {'bound_s':>8} "
+        f"{'ratio':>6} {'sep_m':>7}"
+    )
     for m in args.sizes:
         for seed in args.seeds:
             result = solve(Scenario.random(m, seed), "djrc+")
-            plan_s = check_s = float("inf")
+            plan_s = plan_cpu = check_s = float("inf")
             for _ in range(args.repeat):
-                start = time.perf_counter()
+                start, cpu = time.perf_counter(), time.process_time()
                 mission = plan_mission(result)
                 plan_s = min(plan_s, time.perf_counter() - start)
+                plan_cpu = min(plan_cpu, time.process_time() - cpu)
                 start = time.perf_counter()
                 report = check_separation(mission)
                 check_s = min(check_s, time.perf_counter() - start)
             s = mission.summary
             print(
-                f"{m:>5} {seed:>5} {plan_s:>8.3f} {check_s:>8.4f} {s['time_to_full_service_s']:>8.1f} "
-                f"{s['makespan_lower_bound_s']:>8.1f} {s['bound_ratio']:>6.3f} {report.min_distance_m:>7.3f}"
+                f"{m:>5} {seed:>5} {plan_s:>8.3f} {plan_cpu:>10.3f} {check_s:>8.4f} "
+                f"{s['time_to_full_service_s']:>8.1f} {s['makespan_lower_bound_s']:>8.1f} {s['bound_ratio']:>6.3f} {report.min_distance_m:>7.3f}"
             )
 
 
