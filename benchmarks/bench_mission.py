@@ -47,7 +47,8 @@ def main() -> None:
             s = mission.summary
             print(
                 f"{m:>5} {seed:>5} {plan_s:>8.3f} {plan_cpu:>10.3f} {check_s:>8.4f} "
-                f"{s['time_to_full_service_s']:>8.1f} {s['makespan_lower_bound_s']:>8.1f} {s['bound_ratio']:>6.3f} {report.min_distance_m:>7.3f}"
+                f"{s['time_to_full_service_s']:>8.1f} {s['makespan_lower_bound_s']:>8.1f} "
+                f"{s['bound_ratio']:>6.3f} {report.min_distance_m:>7.3f}"
             )
 
 
