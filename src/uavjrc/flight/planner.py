@@ -261,16 +261,19 @@ class _Airspace:
             size = 8 if size == 1 else min(4 * size, 128)
         return None
 
-    def conflict_point(self, i: int, path: Array) -> Array | None:
-        """Where on ``path`` (vehicle ``i``) it comes closest to a vehicle it conflicts with, or ``None``."""
+    def conflict_point(self, i: int, path: Array, above_m: float) -> Array | None:
+        """Where on ``path`` (vehicle ``i``) it comes closest to a vehicle it conflicts with, higher than
+        ``above_m`` (conflicts at the pad are a matter of timing, not of a detour); ``None`` if nowhere."""
         pairs = self._pair_distances(i, [path])
         if pairs is None:
             return None
         _, dist, when = pairs
-        worst = int(np.argmin(dist)) if dist.size else -1
-        if worst < 0 or dist[worst] >= self.sep * (1.0 - SEPARATION_RTOL):
+        points = np.column_stack([np.interp(when, path[:, 0], path[:, c]) for c in (1, 2, 3)]) if dist.size else None
+        bad = np.flatnonzero(dist < self.sep * (1.0 - SEPARATION_RTOL))
+        bad = bad[points[bad, 2] > above_m] if bad.size else bad
+        if bad.size == 0:
             return None
-        return np.array([np.interp(when[worst], path[:, 0], path[:, c]) for c in (1, 2, 3)])
+        return points[bad[np.argmin(dist[bad])]]
 
     def _clear_all(self, i: int, candidates: Sequence[Array]) -> Array:
         ok = np.ones(len(candidates), dtype=bool)
@@ -591,8 +594,8 @@ def _first_clear_outbound(
     ground, top = np.array([*pads[q].xy, 0.0]), np.array([*pads[q].xy, h0])
     vias = _detours(top, c.station, spacing, h0, z_hi, vp, layer)
     straight = _shift(leg_path(0.0, [ground, top, c.station], vp), ready[q])
-    point = air.conflict_point(c.index, np.vstack([straight, [_HORIZON_S, *c.station]]))
-    if point is not None and point[2] > h0:  # a conflict on the transit: detour right there too
+    point = air.conflict_point(c.index, np.vstack([straight, [_HORIZON_S, *c.station]]), h0)
+    if point is not None:  # a conflict on the transit: detour right there too
         vias += _detours_at(point, top, c.station, spacing, h0, z_hi)
     for via in vias:  # every detour once, from takeoff at t = 0
         shape = leg_path(0.0, [ground, top, *via, c.station], vp)
@@ -718,13 +721,14 @@ def _first_clear_return(
     vp = c.vp
     on = float(out[-1, 0])
     e_out = path_energy_wh(out, vp)
-    options = list(options)
+    options, detoured = list(options), False
     for lo, hi in zip((0.0, *_LANDING_SPANS[:-1]), _LANDING_SPANS, strict=True):
         lands = _free_landings(latest, on, busy, vp.landing_s(), (lo, hi))
         if lands.size == 0:
             continue
-        if lo == 0.0:
+        if not detoured:  # at the latest free slot, a conflict on the straight return gets detours there
             options += _return_detours_at_conflict(c, options[0][0], float(lands[0]), air)
+            detoured = True
         rel_t = np.array([float(rel[-1, 0]) for rel, _ in options])
         e_ret = np.array([e for _, e in options])
         option = np.tile(np.arange(len(options)), len(lands))
@@ -752,8 +756,10 @@ def _return_detours_at_conflict(c: _Craft, straight: Array, land: float, air: _A
     """Returns through points beside, above and below where the straight return, landing at ``land``, conflicts."""
     vp = c.vp
     leave = land - straight[-1, 0]
-    point = air.conflict_point(c.index, np.vstack([[[leave, *c.station]], _shift(straight[1:], leave)]))
-    if point is None or point[2] <= vp.takeoff_height_m:
+    point = air.conflict_point(
+        c.index, np.vstack([[[leave, *c.station]], _shift(straight[1:], leave)]), vp.takeoff_height_m
+    )
+    if point is None:
         return []
     top, ground = straight[-2, 1:], straight[-1, 1:]
     out = []
