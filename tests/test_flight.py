@@ -27,6 +27,7 @@ from uavjrc.flight import (
     plan_mission,
 )
 from uavjrc.flight.mission import speed_excess
+from uavjrc.flight.planner import pad_assignment
 
 
 def zeng_power(v: float, p0=79.86, pi=88.63, utip=120.0, v0=4.03, d0=0.6, rho=1.225, s=0.05, a=0.503) -> float:
@@ -202,6 +203,20 @@ def test_lower_bound_pairs_earliest_release_with_longest_flight() -> None:
     p = np.array([5.0, 9.0, 2.0, 6.0])
     brute = min(max(k * 3.0 + p[o[k]] for k in range(4)) for o in itertools.permutations(range(4)))
     assert makespan_lower_bound(p, 1, 3.0) == brute
+    # pads that differ (two sites): brute force over every split, each pad longest first
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        flights = rng.uniform(1.0, 20.0, (6, 2))
+        best = math.inf
+        for split in itertools.product((0, 1), repeat=6):
+            worst = 0.0
+            for q in (0, 1):
+                on = sorted((flights[j, q] for j in range(6) if split[j] == q), reverse=True)
+                worst = max([worst, *(k * 2.5 + f for k, f in enumerate(on))])
+            best = min(best, worst)
+        bound, pad, slot = pad_assignment(flights, 2, 2.5)
+        assert bound == pytest.approx(best, rel=1e-12)
+        assert max(slot[j] * 2.5 + flights[j, pad[j]] for j in range(6)) == pytest.approx(bound, rel=1e-12)
 
 
 def test_refusals_name_the_site_or_the_vehicle_and_the_shortfall() -> None:
