@@ -1,19 +1,25 @@
-"""Export a deployment to maps and flight plans: GeoJSON, KML, QGroundControl and MAVLink files.
+"""Export deployments and missions to maps: GeoJSON (RFC 7946) and KML 2.2.
 
 Every format needs the scenario's origin (:class:`uavjrc.geo.GeoFrame`), which
-:func:`uavjrc.geo.import_targets` sets and the result JSON carries. Horizontal
-positions become latitude and longitude through the local ENU frame; heights
-stay metres above the take-off point (flat ground, see docs/geography.md):
+:func:`uavjrc.geo.import_targets` sets and results and missions carry.
+Horizontal positions become latitude and longitude through the local ENU
+frame. Heights are metres above the launch site's ground (flat ground, see
+docs/geography.md); the formats differ in how they say so (docs/formats.md):
 
-- GeoJSON (RFC 7946): targets, UAV hover points and the FBS as Point features
-  with their figures, each UAV-target and UAV-FBS link as a LineString, the
-  area as a Polygon. A position's third number is the height above take-off.
-- KML 2.2: the same, heights ``relativeToGround``.
-- ``qgc``: one QGroundControl ``.plan`` file per vehicle (plan format version 1,
-  mission version 2), home at the launch point, takeoff, waypoint at the hover
-  point, loiter unlimited, and the area as an inclusion geofence.
-- ``wpl``: one ``QGC WPL 110`` text file per vehicle with the same mission items
-  (home first, as the format requires). The format has no fence section.
+- GeoJSON (RFC 7946): positions are ``[longitude, latitude]`` only, because
+  RFC 7946's third number is the height above the WGS84 *ellipsoid* and a
+  site's altitude is known above mean sea level, not above the ellipsoid.
+  Heights are properties: ``height_m`` (above the launch site's ground) and
+  ``alt_amsl_m``; a path's per-vertex ``t_s`` and ``height_m`` are arrays.
+  Polygon exteriors are counter-clockwise.
+- KML 2.2: ``absolute`` altitudes (above mean sea level) = the launch site's
+  ``alt_amsl_m`` + the height above it, which is what the flight plans fly
+  (relative altitude over a home at ``alt_amsl_m``). Ground points are
+  ``clampToGround``. A mission's paths are ``gx:Track`` with one ``when`` per
+  waypoint, so Google Earth's time slider plays the mission. The document
+  validates against the OGC KML 2.2 schema and Google's ``kml22gx.xsd``.
+
+The flight plans (``qgc``, ``wpl``) and the manifest are in :mod:`uavjrc.plans`.
 """
 
 from __future__ import annotations
@@ -21,48 +27,49 @@ from __future__ import annotations
 import json
 import math
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
+from datetime import UTC, datetime, timedelta
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
+from .escape import json_strings, xml_text
 from .geo import GeoFrame
-from .util import atomic_write_text
 
 if TYPE_CHECKING:
     from .result import SolveResult
 
 Array = NDArray[np.float64]
-FORMATS = ("geojson", "kml", "qgc", "wpl")
+FORMATS = ("geojson", "kml", "qgc", "wpl", "manifest")
 MISSION_FORMATS = ("qgc", "wpl")
-
-# MAVLink numbers (common.xml) used by the mission files.
-MAV_CMD_NAV_WAYPOINT = 16
-MAV_CMD_NAV_LOITER_UNLIM = 17
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_FRAME_GLOBAL = 0
-MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
-MAV_AUTOPILOT_PX4 = 12
-MAV_TYPE_QUADROTOR = 2
-#: QGroundControl's AltitudeMode for heights relative to home.
-QGC_ALTITUDE_RELATIVE = 1
+MAP_FORMATS = ("geojson", "kml")
+MISSION_SCHEMA = "uavjrc.mission/1"
 KML_NS = "http://www.opengis.net/kml/2.2"
+GX_NS = "http://www.google.com/kml/ext/2.2"
+#: Mission time zero in the KML tracks when no start time is given (a fixed, documented epoch).
+DEFAULT_START = datetime(2000, 1, 1, tzinfo=UTC)
 
 
 def require_geo(result: SolveResult, source: str | None = None) -> GeoFrame:
     """The result's frame, or an :class:`InputError` saying how to get one."""
     if result.geo is None:
-        raise InputError(
-            "has no origin, so its metres cannot be placed on a map; make the scenario with "
-            "'uavjrc scenario import' or give it an [origin] table (lat_deg, lon_deg)",
-            source,
-            "origin",
-        )
+        raise _no_origin(source)
     return result.geo
+
+
+def _no_origin(source: str | None) -> InputError:
+    return InputError(
+        "has no origin, so its metres cannot be placed on a map; make the scenario with "
+        "'uavjrc scenario import' or give it an [origin] table (lat_deg, lon_deg)",
+        source,
+        "origin",
+    )
+
+
+# --- a deployment (a result) in degrees ------------------------------------------
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,13 +88,19 @@ class GeoDeployment:
     area_deg: Array
     target_names: tuple[str, ...]
     uav_names: tuple[str, ...]
-    figures: list[dict[str, float]]
-    fbs_figures: dict[str, float]
+    figures: list[dict[str, float | None]]
+    fbs_figures: dict[str, float | None]
 
     @property
     def vehicle_names(self) -> tuple[str, ...]:
         """Every UAV, then the FBS."""
         return (*self.uav_names, "fbs")
+
+
+def box_ring(params: Any) -> Array:
+    """The area box's corners (4, 2) in local metres, counter-clockwise from (x_min, y_min)."""
+    p = params
+    return np.array([[p.x_min_m, p.y_min_m], [p.x_max_m, p.y_min_m], [p.x_max_m, p.y_max_m], [p.x_min_m, p.y_max_m]])
 
 
 def geo_deployment(result: SolveResult, source: str | None = None) -> GeoDeployment:
@@ -99,12 +112,7 @@ def geo_deployment(result: SolveResult, source: str | None = None) -> GeoDeploym
         np.vstack([dep.uavs[:, :2], dep.fbs[None, :2]]), source, [*(f"uavs[{k}]" for k in range(m)), "fbs"]
     )
     ground = frame.to_geodetic(np.vstack([dep.targets, dep.uavs[:, :2], dep.fbs[None, :2]]))
-    if frame.geofence_deg is not None:
-        area = frame.geofence_deg
-    else:
-        box = np.array([[p.x_min_m, p.y_min_m], [p.x_max_m, p.y_min_m], [p.x_max_m, p.y_max_m], [p.x_min_m, p.y_max_m]])
-        area = frame.to_geodetic(box)
-    width = len(str(max(m - 1, 0)))
+    area = frame.geofence_deg if frame.geofence_deg is not None else frame.to_geodetic(box_ring(p))
     names = result.target_names or tuple(f"target-{k}" for k in range(m))
     margin = ev.rate_bps - p.rate_min_bps
     with np.errstate(divide="ignore"):
@@ -126,19 +134,19 @@ def geo_deployment(result: SolveResult, source: str | None = None) -> GeoDeploym
     fbs_figures = {
         "height_m": float(dep.fbs[2]),
         "rate_total_bps": _finite(ev.rate_total_bps),
-        "rate_min_bps": p.rate_min_bps,
-        "n_rate_satisfied": ev.n_rate_satisfied,
+        "rate_min_bps": float(p.rate_min_bps),
+        "n_rate_satisfied": float(ev.n_rate_satisfied),
     }
     return GeoDeployment(
         frame,
         ground[:m],
         ground[m : 2 * m],
-        dep.uavs[:, 2].copy(),
+        dep.uavs[:, 2].astype(float),
         ground[2 * m],
         float(dep.fbs[2]),
-        area,
+        np.asarray(area, dtype=float),
         tuple(names),
-        tuple(f"uav-{i:0{width}d}" for i in range(m)),
+        tuple(f"uav-{i}" for i in range(m)),
         figures,
         fbs_figures,
     )
@@ -149,42 +157,239 @@ def _finite(value: Any) -> float | None:
     return number if math.isfinite(number) else None
 
 
+# --- a mission in degrees ----------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class GeoVehicle:
+    """One vehicle of a mission on the map.
+
+    ``track_deg`` is (K, 2) latitude/longitude of its waypoints [deg]; ``times_s``
+    and ``heights_m`` (above its site's ground) are (K,); ``ground_amsl_m`` is its
+    launch site's ground altitude above mean sea level [m].
+    """
+
+    name: str
+    role: str
+    target: int | None
+    target_name: str | None
+    launch: str
+    pad: int
+    times_s: Array
+    track_deg: Array
+    heights_m: Array
+    station_deg: Array
+    station_height_m: float
+    on_station_s: float
+    leave_station_s: float
+    energy_wh: float
+    reserve_wh: float
+    ground_amsl_m: float
+    waypoints_m: Array
+
+
+@dataclass(frozen=True, eq=False)
+class GeoMission:
+    """A mission (``uavjrc.mission/1``) converted to degrees for the writers."""
+
+    frame: GeoFrame
+    area_deg: Array
+    targets_deg: Array
+    target_names: tuple[str, ...]
+    sites: tuple[dict[str, Any], ...]
+    vehicles: tuple[GeoVehicle, ...]
+    takeoff_height_m: dict[str, float]
+    summary: dict[str, Any]
+
+
+def is_mission(data: Mapping[str, Any]) -> bool:
+    """Whether a parsed JSON document is a mission (by its ``schema``)."""
+    return data.get("schema") == MISSION_SCHEMA
+
+
+def geo_mission(mission: Mapping[str, Any], source: str | None = None) -> GeoMission:
+    """Convert a mission's dict (``Mission.to_dict()``) to degrees; it must have an origin."""
+    if mission.get("origin") is None:
+        raise _no_origin(source)
+    frame = GeoFrame.from_parts(mission["origin"], None, source, "geofence")
+    area_deg = _area_deg(mission, frame, source)
+    vehicles = mission["vehicles"]
+    sites = tuple(_site_deg(s, frame) for s in mission["launch"])
+    alt = {s["name"]: float(s.get("alt_amsl_m", 0.0)) for s in sites}
+    wps = [np.asarray(v["waypoints"], dtype=float).reshape(-1, 4) for v in vehicles]
+    stations = np.array([v["station"] for v in vehicles], dtype=float).reshape(-1, 3)
+    targets = np.asarray(mission.get("targets", []), dtype=float).reshape(-1, 3)[:, :2]
+    # one conversion for every point of every vehicle (stations and targets too)
+    stacked = np.vstack([*(w[:, 1:3] for w in wps), stations[:, :2], targets])
+    frame.check_range(stacked, source, "vehicles")
+    ground = frame.to_geodetic(stacked)
+    cuts = np.cumsum([len(w) for w in wps])[:-1] if wps else []
+    tracks = np.split(ground[: sum(len(w) for w in wps)], cuts) if wps else []
+    n_wp = sum(len(w) for w in wps)
+    station_deg = ground[n_wp : n_wp + len(vehicles)]
+    out = []
+    for k, (v, w, track) in enumerate(zip(vehicles, wps, tracks, strict=True)):
+        out.append(
+            GeoVehicle(
+                name=str(v["name"]),
+                role=str(v["role"]),
+                target=v.get("target"),
+                target_name=v.get("target_name"),
+                launch=str(v["launch"]),
+                pad=int(v["pad"]),
+                times_s=w[:, 0].copy(),
+                track_deg=track,
+                heights_m=w[:, 3].copy(),
+                station_deg=station_deg[k],
+                station_height_m=float(stations[k, 2]),
+                on_station_s=float(v["on_station_s"]),
+                leave_station_s=float(v["leave_station_s"]),
+                energy_wh=float(v["energy_wh"]),
+                reserve_wh=float(v["reserve_wh"]),
+                ground_amsl_m=alt.get(str(v["launch"]), 0.0),
+                waypoints_m=w,
+            )
+        )
+    names = mission.get("target_names") or [f"target-{k}" for k in range(len(targets))]
+    takeoff = {
+        "uav": float((mission.get("vehicle") or {}).get("takeoff_height_m", 10.0)),
+        "fbs": float((mission.get("fbs_vehicle") or mission.get("vehicle") or {}).get("takeoff_height_m", 10.0)),
+    }
+    return GeoMission(
+        frame,
+        area_deg,
+        ground[n_wp + len(vehicles) :],
+        tuple(str(n) for n in names),
+        sites,
+        tuple(out),
+        takeoff,
+        dict(mission.get("summary") or {}),
+    )
+
+
+def _area_deg(mission: Mapping[str, Any], frame: GeoFrame, source: str | None) -> Array:
+    """The mission's geofence as (K, 2) latitude/longitude [deg]."""
+    fence = mission.get("geofence")
+    if isinstance(fence, Mapping):
+        for key in ("polygon_deg", "lat_lon_deg", "deg"):
+            if fence.get(key) is not None:
+                return np.asarray(fence[key], dtype=float).reshape(-1, 2)
+        for key in ("polygon_m", "xy_m", "local_m", "m"):
+            if fence.get(key) is not None:
+                return frame.to_geodetic(np.asarray(fence[key], dtype=float).reshape(-1, 2))
+    elif fence is not None:
+        return np.asarray(fence, dtype=float).reshape(-1, 2)
+    params = mission.get("params") or {}
+    try:
+        lo_x, hi_x, lo_y, hi_y = (float(params[k]) for k in ("x_min_m", "x_max_m", "y_min_m", "y_max_m"))
+    except KeyError:
+        raise InputError("missing (a mission needs its geofence or params with the box)", source, "geofence") from None
+    box = np.array([[lo_x, lo_y], [hi_x, lo_y], [hi_x, hi_y], [lo_x, hi_y]])
+    return frame.to_geodetic(box)
+
+
+def _site_deg(site: Mapping[str, Any], frame: GeoFrame) -> dict[str, Any]:
+    out = dict(site)
+    if out.get("lat_deg") is None:
+        lat, lon = frame.to_geodetic(np.array([[float(site["x_m"]), float(site["y_m"])]]))[0]
+        out |= {"lat_deg": float(lat), "lon_deg": float(lon)}
+    out.setdefault("alt_amsl_m", 0.0)
+    out.setdefault("pads", 1)
+    return out
+
+
 # --- GeoJSON -----------------------------------------------------------------------
+
+#: How the GeoJSON documents say what their heights are.
+GEOJSON_HEIGHTS = (
+    "positions are [longitude, latitude] (WGS84); heights are properties: height_m above the launch "
+    "site's ground (flat ground) and alt_amsl_m above mean sea level (the site's alt_amsl_m + height_m)"
+)
 
 
 def to_geojson(result: SolveResult, source: str | None = None) -> dict[str, Any]:
-    """The deployment as a GeoJSON FeatureCollection (RFC 7946), ready for ``json.dumps``."""
+    """The deployment as a GeoJSON FeatureCollection (RFC 7946), ready for :func:`geojson_text`."""
     g = geo_deployment(result, source)
     features: list[dict[str, Any]] = []
     for k, ((lat, lon), name) in enumerate(zip(g.targets_deg.tolist(), g.target_names, strict=True)):
         props = {"kind": "target", "index": k, "name": name, "weight": g.figures[k]["weight"]}
         props["rcs_m2"] = g.figures[k]["rcs_m2"]
         features.append(_feature("Point", [lon, lat], props))
-    fbs_position = [g.fbs_deg[1], g.fbs_deg[0], g.fbs_height_m]
-    for m, ((lat, lon), h, name) in enumerate(zip(g.uavs_deg.tolist(), g.heights_m, g.uav_names, strict=True)):
-        uav_position = [lon, lat, float(h)]
+    fbs_position = [float(g.fbs_deg[1]), float(g.fbs_deg[0])]
+    for m, ((lat, lon), h, name) in enumerate(zip(g.uavs_deg.tolist(), g.heights_m.tolist(), g.uav_names, strict=True)):
         figs = g.figures[m]
-        features.append(_feature("Point", uav_position, {"kind": "uav", "index": m, "name": name, **figs}))
+        features.append(_feature("Point", [lon, lat], {"kind": "uav", "index": m, "name": name, **figs}))
         t_lat, t_lon = g.targets_deg[m].tolist()
         radar = {"kind": "radar_link", "uav": m, "target": m, "distance_m": figs["target_distance_m"]}
-        radar.update(radar_range_m=figs["radar_range_m"], in_range=_in_range(figs))
-        features.append(_feature("LineString", [uav_position, [t_lon, t_lat, 0.0]], radar))
+        radar.update(radar_range_m=figs["radar_range_m"], in_range=_in_range(figs), height_m=[h, 0.0])
+        features.append(_feature("LineString", [[lon, lat], [t_lon, t_lat]], radar))
         comm = {"kind": "comm_link", "uav": m, "rate_bps": figs["rate_bps"], "rate_margin_bps": figs["rate_margin_bps"]}
-        features.append(_feature("LineString", [uav_position, fbs_position], comm))
+        comm["height_m"] = [h, g.fbs_height_m]
+        features.append(_feature("LineString", [[lon, lat], fbs_position], comm))
     features.append(_feature("Point", fbs_position, {"kind": "fbs", "name": "fbs", **g.fbs_figures}))
-    ring = [[lon, lat] for lat, lon in g.area_deg.tolist()]
-    features.append(_feature("Polygon", [[*ring, ring[0]]], {"kind": "area"}))
+    features.append(_feature("Polygon", [ccw_ring(g.area_deg)], {"kind": "area"}))
     return {
         "type": "FeatureCollection",
         "name": result.method,
         "properties": {
             "origin": {"lat_deg": g.frame.lat_deg, "lon_deg": g.frame.lon_deg},
-            "heights": "metres above the take-off point (flat ground)",
+            "heights": GEOJSON_HEIGHTS,
             "method": result.method,
             "feasible": result.feasible,
         },
         "features": features,
     }
+
+
+def mission_geojson(mission: Mapping[str, Any], source: str | None = None) -> dict[str, Any]:
+    """A mission as a GeoJSON FeatureCollection (RFC 7946): area, targets, sites, stations and paths."""
+    g = geo_mission(mission, source)
+    features = [_feature("Polygon", [ccw_ring(g.area_deg)], {"kind": "area"})]
+    for k, ((lat, lon), name) in enumerate(zip(g.targets_deg.tolist(), g.target_names, strict=True)):
+        features.append(_feature("Point", [lon, lat], {"kind": "target", "index": k, "name": name}))
+    for s in g.sites:
+        props = {"kind": "launch", "name": s["name"], "pads": s["pads"], "alt_amsl_m": s["alt_amsl_m"]}
+        features.append(_feature("Point", [s["lon_deg"], s["lat_deg"]], props))
+    for v in g.vehicles:
+        common = {"vehicle": v.name, "role": v.role, "target": v.target, "target_name": v.target_name}
+        station = {"kind": "station", "name": v.name, **common, "height_m": v.station_height_m}
+        station |= {"alt_amsl_m": v.ground_amsl_m + v.station_height_m, "on_station_s": v.on_station_s}
+        station |= {"leave_station_s": v.leave_station_s, "energy_wh": v.energy_wh, "reserve_wh": v.reserve_wh}
+        features.append(_feature("Point", v.station_deg[::-1].tolist(), station))
+        path = {"kind": "path", "name": v.name, **common, "launch": v.launch, "pad": v.pad}
+        path |= {"t_s": v.times_s.tolist(), "height_m": v.heights_m.tolist()}
+        path["alt_amsl_m"] = (v.ground_amsl_m + v.heights_m).tolist()
+        features.append(_feature("LineString", v.track_deg[:, ::-1].tolist(), path))
+    return {
+        "type": "FeatureCollection",
+        "name": "mission",
+        "properties": {
+            "schema": MISSION_SCHEMA,
+            "origin": {"lat_deg": g.frame.lat_deg, "lon_deg": g.frame.lon_deg},
+            "heights": GEOJSON_HEIGHTS,
+            "summary": g.summary,
+        },
+        "features": features,
+    }
+
+
+def geojson_text(document: Mapping[str, Any]) -> str:
+    """A GeoJSON document as UTF-8-safe JSON text (every string through :func:`uavjrc.escape.json_text`)."""
+    return json.dumps(json_strings(document), indent=1, ensure_ascii=False, allow_nan=False) + "\n"
+
+
+def ccw_ring(ring_deg: Array) -> list[list[float]]:
+    """A closed ``[lon, lat]`` ring from open (lat, lon) vertices, counter-clockwise (RFC 7946 exterior).
+
+    The winding is the sign of the shoelace area in (longitude, latitude).
+    """
+    lonlat = np.asarray(ring_deg, dtype=float)[:, ::-1]
+    x, y = lonlat[:, 0], lonlat[:, 1]
+    signed = float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    if signed < 0:
+        lonlat = lonlat[::-1]
+    closed = np.vstack([lonlat, lonlat[:1]])
+    return closed.tolist()
 
 
 def _in_range(figures: Mapping[str, float | None]) -> bool:
@@ -199,49 +404,110 @@ def _feature(kind: str, coordinates: Any, properties: dict[str, Any]) -> dict[st
 # --- KML ---------------------------------------------------------------------------
 
 #: KML colours are aabbggrr; the same hues as the HTML view.
-_KML_STYLES = {"target": "ff2828dc", "uav": "ffd6641e", "fbs": "ff3caa14", "radar": "ff999999", "comm": "ff00a5ff"}
+_KML_STYLES = {
+    "target": "ff2828dc",
+    "uav": "ffd6641e",
+    "fbs": "ff3caa14",
+    "launch": "ff000000",
+    "radar": "ff999999",
+    "comm": "ff00a5ff",
+    "area": "ff3c3c3c",
+}
 
 
-def to_kml(result: SolveResult, source: str | None = None) -> str:
-    """The deployment as a KML 2.2 document (heights ``relativeToGround``)."""
+def to_kml(result: SolveResult, source: str | None = None, ground_amsl_m: float = 0.0) -> str:
+    """The deployment as a KML 2.2 document; heights ``absolute`` = ``ground_amsl_m`` + height above take-off."""
     g = geo_deployment(result, source)
+    root, doc = _kml_document(f"uavjrc {result.method} deployment")
+    _kml_area(doc, g.area_deg)
+    _kml_targets(doc, g.targets_deg, g.target_names)
+    uavs, links = _folder(doc, "UAVs"), _folder(doc, "Links")
+    fbs = (float(g.fbs_deg[1]), float(g.fbs_deg[0]), ground_amsl_m + g.fbs_height_m)
+    for m, ((lat, lon), h) in enumerate(zip(g.uavs_deg.tolist(), g.heights_m.tolist(), strict=True)):
+        here = (lon, lat, ground_amsl_m + h)
+        _point(_placemark(uavs, g.uav_names[m], "uav", g.figures[m]), here, "absolute")
+        t_lat, t_lon = g.targets_deg[m].tolist()
+        _line(_placemark(links, f"{g.uav_names[m]} radar", "radar", {}), [here, (t_lon, t_lat, ground_amsl_m)])
+        comm = {"rate_margin_bps": g.figures[m]["rate_margin_bps"]}
+        _line(_placemark(links, f"{g.uav_names[m]} to fbs", "comm", comm), [here, fbs])
+    _point(_placemark(_folder(doc, "FBS"), "fbs", "fbs", g.fbs_figures), fbs, "absolute")
+    return _kml_text(root)
+
+
+def mission_kml(mission: Mapping[str, Any], source: str | None = None, start: datetime | None = None) -> str:
+    """A mission as KML 2.2: area, targets, sites, stations, links and one ``gx:Track`` per vehicle.
+
+    ``start`` is the wall-clock time of mission time 0 (default :data:`DEFAULT_START`).
+    """
+    g = geo_mission(mission, source)
+    start = start or DEFAULT_START
+    root, doc = _kml_document("uavjrc mission")
+    _kml_area(doc, g.area_deg)
+    _kml_targets(doc, g.targets_deg, g.target_names)
+    sites = _folder(doc, "Launch sites")
+    for s in g.sites:
+        data = {"pads": s["pads"], "alt_amsl_m": s["alt_amsl_m"]}
+        _point(_placemark(sites, s["name"], "launch", data), (s["lon_deg"], s["lat_deg"], 0.0), "clampToGround")
+    stations, links, tracks = _folder(doc, "Stations"), _folder(doc, "Links"), _folder(doc, "Paths")
+    fbs = next((v for v in g.vehicles if v.role == "fbs"), None)
+    for v in g.vehicles:
+        style = "fbs" if v.role == "fbs" else "uav"
+        here = (*v.station_deg[::-1].tolist(), v.ground_amsl_m + v.station_height_m)
+        data = {"target_name": v.target_name, "on_station_s": v.on_station_s, "leave_station_s": v.leave_station_s}
+        data |= {"height_m": v.station_height_m, "energy_wh": v.energy_wh, "reserve_wh": v.reserve_wh}
+        _point(_placemark(stations, v.name, style, data), here, "absolute")
+        if v.role != "fbs" and v.target is not None and 0 <= v.target < len(g.targets_deg):
+            t_lat, t_lon = g.targets_deg[v.target].tolist()
+            _line(_placemark(links, f"{v.name} radar", "radar", {}), [here, (t_lon, t_lat, v.ground_amsl_m)])
+            if fbs is not None:
+                there = (*fbs.station_deg[::-1].tolist(), fbs.ground_amsl_m + fbs.station_height_m)
+                _line(_placemark(links, f"{v.name} to fbs", "comm", {}), [here, there])
+        mark = _placemark(tracks, f"{v.name} path", style, {"launch": v.launch, "pad": v.pad})
+        _track(mark, v, start)
+    return _kml_text(root)
+
+
+def _kml_document(name: str) -> tuple[ET.Element, ET.Element]:
     ET.register_namespace("", KML_NS)
+    ET.register_namespace("gx", GX_NS)
     root = ET.Element(f"{{{KML_NS}}}kml")
     doc = _sub(root, "Document")
-    _sub(doc, "name", f"uavjrc {result.method} deployment")
-    for style, colour in _KML_STYLES.items():
+    _sub(doc, "name", name)
+    for style, colour in _KML_STYLES.items():  # shared styles come before any feature (KML 2.2 schema order)
         st = _sub(doc, "Style", id=style)
         _sub(_sub(st, "IconStyle"), "color", colour)
         line = _sub(st, "LineStyle")
         _sub(line, "color", colour)
         _sub(line, "width", "2")
-    area = _placemark(_folder(doc, "Area"), "area", None, {})
-    ring = [(lon, lat, 0.0) for lat, lon in g.area_deg.tolist()]
-    boundary = _sub(_sub(_sub(area, "Polygon"), "outerBoundaryIs"), "LinearRing")
-    _sub(boundary, "coordinates", _kml_coords([*ring, ring[0]]))
-    _sub(_sub(_sub(area, "Style"), "PolyStyle"), "fill", "0")
-    targets = _folder(doc, "Targets")
-    for k, (lat, lon) in enumerate(g.targets_deg.tolist()):
-        mark = _placemark(targets, g.target_names[k], "target", {"weight": g.figures[k]["weight"]})
-        _point(mark, (lon, lat, 0.0))
-    uavs, links = _folder(doc, "UAVs"), _folder(doc, "Links")
-    fbs = (g.fbs_deg[1], g.fbs_deg[0], g.fbs_height_m)
-    for m, ((lat, lon), h) in enumerate(zip(g.uavs_deg.tolist(), g.heights_m.tolist(), strict=True)):
-        here = (lon, lat, h)
-        _point(_placemark(uavs, g.uav_names[m], "uav", g.figures[m]), here)
-        target = (*g.targets_deg[m, ::-1].tolist(), 0.0)
-        _line(_placemark(links, f"{g.uav_names[m]} radar", "radar", {}), [here, target])
-        comm = {"rate_margin_bps": g.figures[m]["rate_margin_bps"]}
-        _line(_placemark(links, f"{g.uav_names[m]} to fbs", "comm", comm), [here, fbs])
-    _point(_placemark(_folder(doc, "FBS"), "fbs", "fbs", g.fbs_figures), fbs)
+        if style == "area":
+            _sub(_sub(st, "PolyStyle"), "fill", "0")
+    return root, doc
+
+
+def _kml_area(doc: ET.Element, area_deg: Array) -> None:
+    area = _placemark(_folder(doc, "Area"), "area", "area", {})
+    ring = [(lon, lat, 0.0) for lon, lat in ccw_ring(area_deg)]
+    polygon = _sub(area, "Polygon")
+    _sub(polygon, "altitudeMode", "clampToGround")
+    _sub(_sub(_sub(polygon, "outerBoundaryIs"), "LinearRing"), "coordinates", _kml_coords(ring))
+
+
+def _kml_targets(doc: ET.Element, targets_deg: Array, names: Sequence[str]) -> None:
+    folder = _folder(doc, "Targets")
+    for k, (lat, lon) in enumerate(targets_deg.tolist()):
+        _point(_placemark(folder, names[k], "target", {"index": k}), (lon, lat, 0.0), "clampToGround")
+
+
+def _kml_text(root: ET.Element) -> str:
     ET.indent(root)
     return ET.tostring(root, encoding="unicode", xml_declaration=True) + "\n"
 
 
-def _sub(parent: ET.Element, tag: str, text: str | None = None, **attrib: str) -> ET.Element:
-    el = ET.SubElement(parent, f"{{{KML_NS}}}{tag}", attrib)
+def _sub(parent: ET.Element, tag: str, text: str | None = None, ns: str = KML_NS, **attrib: str) -> ET.Element:
+    """A child element; every text and attribute value passes :func:`uavjrc.escape.xml_text`."""
+    el = ET.SubElement(parent, f"{{{ns}}}{tag}", {k: xml_text(v) for k, v in attrib.items()})
     if text is not None:
-        el.text = text
+        el.text = xml_text(text)
     return el
 
 
@@ -259,170 +525,70 @@ def _placemark(parent: ET.Element, name: str, style: str | None, data: Mapping[s
     if data:
         extended = _sub(mark, "ExtendedData")
         for key, value in data.items():
-            _sub(_sub(extended, "Data", name=key), "value", "" if value is None else repr(value))
+            _sub(_sub(extended, "Data", name=key), "value", _kml_value(value))
     return mark
 
 
-def _point(mark: ET.Element, position: tuple[float, float, float]) -> None:
+def _kml_value(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool | str):
+        return str(value)
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    return repr(float(value))
+
+
+def _point(mark: ET.Element, position: tuple[float, float, float], mode: str) -> None:
     point = _sub(mark, "Point")
-    _sub(point, "altitudeMode", "relativeToGround")
+    _sub(point, "altitudeMode", mode)
     _sub(point, "coordinates", _kml_coords([position]))
 
 
 def _line(mark: ET.Element, positions: list[tuple[float, float, float]]) -> None:
     line = _sub(mark, "LineString")
-    _sub(line, "altitudeMode", "relativeToGround")
+    _sub(line, "altitudeMode", "absolute")
     _sub(line, "coordinates", _kml_coords(positions))
 
 
-def _kml_coords(positions: list[tuple[float, float, float]]) -> str:
-    return " ".join(f"{lon!r},{lat!r},{float(h)!r}" for lon, lat, h in positions)
+def _track(mark: ET.Element, v: GeoVehicle, start: datetime) -> None:
+    """A ``gx:Track``: one ``when`` and one ``gx:coord`` (lon lat alt, absolute) per waypoint."""
+    track = _sub(mark, "Track", ns=GX_NS)
+    _sub(track, "altitudeMode", "absolute")
+    for t in v.times_s.tolist():
+        _sub(track, "when", _iso(start + timedelta(seconds=t)))
+    alt = v.ground_amsl_m + v.heights_m
+    for (lat, lon), a in zip(v.track_deg.tolist(), alt.tolist(), strict=True):
+        _sub(track, "coord", f"{float(lon)!r} {float(lat)!r} {float(a)!r}", ns=GX_NS)
 
 
-# --- mission files -----------------------------------------------------------------
+def _iso(moment: datetime) -> str:
+    return moment.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
 
 
-@dataclass(frozen=True)
-class Flight:
-    """One vehicle's plan: home (launch point), hover point [deg] and height above home [m]."""
-
-    name: str
-    home_deg: tuple[float, float]
-    hover_deg: tuple[float, float]
-    height_m: float
-
-    def items(self) -> list[tuple[int, int, float, float, float]]:
-        """(command, frame, lat, lon, alt) of takeoff, waypoint and loiter-unlimited."""
-        lat, lon = self.hover_deg
-        rel = MAV_FRAME_GLOBAL_RELATIVE_ALT
-        return [
-            (MAV_CMD_NAV_TAKEOFF, rel, *self.home_deg, self.height_m),
-            (MAV_CMD_NAV_WAYPOINT, rel, lat, lon, self.height_m),
-            (MAV_CMD_NAV_LOITER_UNLIM, rel, lat, lon, self.height_m),
-        ]
-
-
-def flights(g: GeoDeployment, launch: tuple[float, float] | None = None) -> list[Flight]:
-    """Every UAV's flight, then the FBS's, all from ``launch`` (default: the origin) [deg]."""
-    home = launch if launch is not None else (g.frame.lat_deg, g.frame.lon_deg)
-    home = (float(home[0]), float(home[1]))
-    g.frame.check_range(g.frame.to_enu([home[0]], [home[1]]), "--launch", ["launch point"])
-    hover = [*g.uavs_deg.tolist(), g.fbs_deg.tolist()]
-    heights = [*g.heights_m.tolist(), g.fbs_height_m]
-    return [
-        Flight(name, home, (lat, lon), h) for name, (lat, lon), h in zip(g.vehicle_names, hover, heights, strict=True)
-    ]
-
-
-#: The constraints of the flight box: a vehicle sent outside them would leave the area or the ground.
-BOX_CONSTRAINTS = ("C5", "C6", "C7")
-
-
-def require_flyable(result: SolveResult, source: str | None = None) -> None:
-    """Refuse a plan for any vehicle outside the flight area or its heights (C5-C7, as the audit judges).
-
-    A map (GeoJSON, KML) may show such a deployment; a flight plan must not send a drone there.
-    """
-    for v in result.evaluation.violations:
-        if v.constraint in BOX_CONSTRAINTS:
-            where = "fbs" if v.uav is None else f"uavs[{v.uav}]"
-            raise InputError(
-                f"is outside the flight area ({v.constraint}: {v.detail}); no plan is written", source, where
-            )
-
-
-def to_mission(
-    result: SolveResult, format: str = "qgc", launch: tuple[float, float] | None = None, source: str | None = None
-) -> dict[str, str]:
-    """One plan per vehicle as ``{file name: text}``: ``uav-0.plan``, …, ``fbs.plan`` (or ``.waypoints``)."""
-    if format not in MISSION_FORMATS:
-        raise InputError(f"unknown mission format {format!r}; choose {' or '.join(MISSION_FORMATS)}", "--format")
-    require_flyable(result, source)
-    g = geo_deployment(result, source)
-    plans = flights(g, launch)
-    if format == "wpl":
-        return {f"{f.name}.waypoints": wpl_text(f) for f in plans}
-    return {f"{f.name}.plan": json.dumps(qgc_plan(f, g.area_deg), indent=2) + "\n" for f in plans}
-
-
-def qgc_plan(flight: Flight, fence_deg: Array) -> dict[str, Any]:
-    """A QGroundControl plan (``fileType`` Plan, version 1) for one vehicle with an inclusion fence."""
-    items = [
-        {
-            "type": "SimpleItem",
-            "autoContinue": True,
-            "command": command,
-            "doJumpId": k + 1,
-            "frame": frame,
-            "params": [0, 0, 0, None, lat, lon, alt],
-            "Altitude": alt,
-            "AltitudeMode": QGC_ALTITUDE_RELATIVE,
-            "AMSLAltAboveTerrain": None,
-        }
-        for k, (command, frame, lat, lon, alt) in enumerate(flight.items())
-    ]
-    return {
-        "fileType": "Plan",
-        "version": 1,
-        "groundStation": "uavjrc",
-        "mission": {
-            "version": 2,
-            "firmwareType": MAV_AUTOPILOT_PX4,
-            "vehicleType": MAV_TYPE_QUADROTOR,
-            "cruiseSpeed": 15,
-            "hoverSpeed": 5,
-            "globalPlanAltitudeMode": QGC_ALTITUDE_RELATIVE,
-            # home altitude AMSL is unknown on flat ground; mission heights are relative to it
-            "plannedHomePosition": [*flight.home_deg, 0],
-            "items": items,
-        },
-        "geoFence": {
-            "version": 2,
-            "circles": [],
-            "polygons": [{"inclusion": True, "version": 1, "polygon": fence_deg.tolist()}],
-        },
-        "rallyPoints": {"version": 2, "points": []},
-    }
-
-
-def wpl_text(flight: Flight) -> str:
-    """The ``QGC WPL 110`` file: home (item 0, absolute frame), then the plan's items.
-
-    Columns: seq, current, frame, command, param1-4, latitude, longitude, altitude, autocontinue.
-    """
-    rows = [(MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, *flight.home_deg, 0.0), *flight.items()]
-    lines = ["QGC WPL 110"]
-    for seq, (command, frame, lat, lon, alt) in enumerate(rows):
-        current = 1 if seq == 0 else 0
-        lines.append(f"{seq}\t{current}\t{frame}\t{command}\t0\t0\t0\t0\t{lat:.10f}\t{lon:.10f}\t{alt:.4f}\t1")
-    return "\n".join(lines) + "\n"
-
-
-def write_files(folder: str | Path, files: Mapping[str, str]) -> list[Path]:
-    """Write ``files`` into ``folder`` (created if needed), each atomically."""
-    folder = Path(folder)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        paths = [folder / name for name in files]
-        for path, text in zip(paths, files.values(), strict=True):
-            atomic_write_text(path, text)
-    except OSError as exc:
-        raise InputError(f"cannot write the plans ({exc.strerror or exc})", str(folder), "--out") from None
-    return paths
+def _kml_coords(positions: Sequence[Sequence[float]]) -> str:
+    """``lon,lat,alt`` tuples separated by spaces, every number a plain float (never a numpy repr)."""
+    return " ".join(",".join(repr(float(c)) for c in p) for p in positions)
 
 
 __all__ = [
+    "DEFAULT_START",
     "FORMATS",
+    "MAP_FORMATS",
     "MISSION_FORMATS",
-    "Flight",
+    "MISSION_SCHEMA",
     "GeoDeployment",
-    "flights",
+    "GeoMission",
+    "GeoVehicle",
+    "box_ring",
+    "ccw_ring",
     "geo_deployment",
-    "qgc_plan",
+    "geo_mission",
+    "geojson_text",
+    "is_mission",
+    "mission_geojson",
+    "mission_kml",
     "require_geo",
     "to_geojson",
     "to_kml",
-    "to_mission",
-    "wpl_text",
-    "write_files",
 ]
