@@ -338,45 +338,107 @@ def _load_result(path: str, need_origin: bool) -> Any:
     return result
 
 
+def _mission_of(path: str, launch: Sequence[str]) -> dict[str, Any]:
+    """The mission of ``path`` as a dict: a mission JSON as it is, or a result JSON planned first."""
+    from .export import is_mission
+
+    data = _read_json(path)
+    if is_mission(data):
+        from .flight import load_mission
+
+        if launch:
+            raise InputError(
+                "applies to a result; a mission keeps its sites (plan it again with 'uavjrc mission')", "--launch"
+            )
+        return load_mission(path).to_dict()
+    from .flight import plan_mission
+
+    result = _load_result(path, need_origin=True)
+    sites = _launch_sites(launch, result) if launch else None
+    return plan_mission(result, sites).to_dict()
+
+
+def _launch_sites(launch: Sequence[str], result: Any) -> Any:
+    """``--launch LAT,LON[xPADS]`` options as launch sites (the ``mission`` command's parser)."""
+    from .flight import parse_launch_options
+
+    return parse_launch_options(launch, result)
+
+
 @cli.command("export")
 @click.argument("path", type=str)
-@click.option("--format", "fmt", type=click.Choice(["geojson", "kml", "qgc", "wpl"]), required=True)
-@click.option("--out", type=click.Path(), required=True, help="File (geojson, kml) or folder (qgc, wpl) to write.")
-@click.option("--launch", default=None, metavar="LAT,LON", help="Launch (home) point of every vehicle [deg].")
-def export_cmd(path: str, fmt: str, out: str, launch: str | None) -> None:
-    """Export a result to a map (geojson, kml) or one flight plan per vehicle (qgc, wpl)."""
-    from . import export
-    from .geo import parse_latlon
+@click.option("--format", "fmt", type=click.Choice(["geojson", "kml", "qgc", "wpl", "manifest"]), required=True)
+@click.option(
+    "--firmware", type=click.Choice(["px4", "ardupilot"]), default=None, help="qgc, wpl: the autopilot [px4]."
+)
+@click.option(
+    "--out", type=click.Path(), required=True, help="File (geojson, kml, manifest) or folder (qgc, wpl) to write."
+)
+@click.option("--launch", multiple=True, metavar="LAT,LON[xPADS]", help="Result only: launch sites replacing its own.")
+@click.option("--start", default=None, metavar="ISO8601", help="kml: UTC time of mission time 0 [2000-01-01T00:00Z].")
+def export_cmd(path: str, fmt: str, firmware: str | None, out: str, launch: tuple[str, ...], start: str | None) -> None:
+    """Export a mission (or a result, planned first) to maps, flight plans or the manifest.
+
+    geojson, kml and manifest write one file; qgc and wpl one plan per vehicle into the folder OUT.
+    """
+    from . import export, plans
 
     if fmt in export.MISSION_FORMATS:
         if _same_file(Path(out), Path(path)):
             raise InputError(f"is the input file {path}; write the plans into a folder", out, "--out")
     else:
         _check_out(out, path)
-    home = parse_latlon(launch, "--launch") if launch is not None else None
-    result = _load_result(path, need_origin=True)
+        if firmware is not None:
+            raise InputError("applies to the qgc and wpl formats only", "--firmware")
+    if start is not None and fmt != "kml":
+        raise InputError("applies to the kml format only", "--start")
+    when = _start_time(start) if start is not None else None
+    mission = _mission_of(path, launch)
     if fmt in export.MISSION_FORMATS:
-        files = export.to_mission(result, fmt, home, path)
-        export.write_files(out, files)
+        files = plans.mission_plans(mission, fmt, firmware or "px4", path)
+        stale = plans.write_plan_set(out, files)
         _echo(f"wrote {len(files)} {fmt} plans into {out}: {', '.join(files)}")
+        if stale:
+            _echo(f"removed {len(stale)} stale plans of an earlier export from {out}: {', '.join(stale)}")
         return
-    if home is not None:
-        raise InputError("applies to the qgc and wpl formats only", "--launch")
-    text = json.dumps(export.to_geojson(result, path), indent=1) + "\n" if fmt == "geojson" else export.to_kml(result)
+    if fmt == "manifest":
+        text = plans.manifest_csv(mission, path)
+    elif fmt == "geojson":
+        text = export.geojson_text(export.mission_geojson(mission, path))
+    else:
+        text = export.mission_kml(mission, path, when)
     _write(out, text)
     _echo(f"wrote {out}")
+
+
+def _start_time(text: str) -> Any:
+    """``--start`` as an aware UTC datetime (a time without a zone is taken as UTC)."""
+    from datetime import UTC, datetime
+
+    try:
+        moment = datetime.fromisoformat(text)
+    except ValueError:
+        raise InputError(f"expected an ISO 8601 time such as 2026-05-01T08:00:00Z, got {text!r}", "--start") from None
+    return moment.replace(tzinfo=UTC) if moment.tzinfo is None else moment.astimezone(UTC)
 
 
 @cli.command("view")
 @click.argument("path", type=str)
 @click.option("--out", type=click.Path(dir_okay=False), required=True, help="HTML page to write.")
 def view_cmd(path: str, out: str) -> None:
-    """Write an interactive 3-D view of a result as one self-contained HTML page."""
-    from .view import view_html
+    """Write an interactive view of a result (3-D) or a mission (map with a time slider) as one offline page."""
+    from .export import is_mission
 
     _check_out(out, path)
-    result = _load_result(path, need_origin=False)
-    _write(out, view_html(result))
+    if is_mission(_read_json(path)):
+        from .flight import load_mission
+        from .view import mission_view_html
+
+        _write(out, mission_view_html(load_mission(path).to_dict()))
+    else:
+        from .view import view_html
+
+        _write(out, view_html(_load_result(path, need_origin=False)))
     _echo(f"wrote {out}")
 
 

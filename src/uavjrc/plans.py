@@ -126,7 +126,9 @@ def mission_items(v: GeoVehicle, victim_deg: tuple[float, float] | None) -> list
     for i in range(1, last):
         if np.isfinite(speeds[i - 1]) and (current is None or abs(speeds[i - 1] - current) > SPEED_TOL_M_PER_S):
             current = float(speeds[i - 1])
-            items.append(Item(MAV_CMD_DO_CHANGE_SPEED, MAV_FRAME_MISSION, (SPEED_TYPE_GROUND, current, -1.0, 0.0), 0, 0, 0))
+            items.append(
+                Item(MAV_CMD_DO_CHANGE_SPEED, MAV_FRAME_MISSION, (SPEED_TYPE_GROUND, current, -1.0, 0.0), 0, 0, 0)
+            )
         hold = float(leave[i] - arrive[i])
         if i == station:
             if victim_deg is not None:
@@ -208,7 +210,9 @@ def wpl_text(g: GeoMission, v: GeoVehicle) -> str:
     lines = ["QGC WPL 110"]
     for seq, it in enumerate([home, *mission_items(v, _victim(g, v))]):
         params = "\t".join(f"{p:.6f}" for p in it.params)
-        row = f"{seq}\t{int(seq == 0)}\t{it.frame}\t{it.command}\t{params}\t{it.lat:.10f}\t{it.lon:.10f}\t{it.alt:.4f}\t1"
+        row = (
+            f"{seq}\t{int(seq == 0)}\t{it.frame}\t{it.command}\t{params}\t{it.lat:.10f}\t{it.lon:.10f}\t{it.alt:.4f}\t1"
+        )
         lines.append(row)
     return "\n".join(lines) + "\n"
 

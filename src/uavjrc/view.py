@@ -12,11 +12,13 @@ The plotly.js library is embedded, so the page loads nothing from the network.
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .escape import html_text
 from .util import atomic_write_text
 
 if TYPE_CHECKING:
@@ -66,7 +68,7 @@ def ground_circles(uavs: Array, radar_range_m: Array) -> tuple[Array, Array, Arr
 def uav_hover_text(result: SolveResult) -> list[str]:
     """One HTML hover label per UAV with its figures."""
     dep, ev, p = result.deployment, result.evaluation, result.params
-    names = result.target_names or tuple(f"target-{k}" for k in range(len(dep.uavs)))
+    names = [html_text(n) for n in result.target_names or (f"target-{k}" for k in range(len(dep.uavs)))]
     with np.errstate(divide="ignore"):
         snr_db = 10.0 * np.log10(ev.radar_snr)
     rows = zip(dep.uavs, dep.gamma, snr_db, ev.radar_range_m, ev.target_distance_m, ev.rate_bps, names, strict=True)
@@ -113,7 +115,7 @@ def figure(result: SolveResult) -> go.Figure:
             },
         )
     )
-    names = result.target_names or tuple(f"target-{k}" for k in range(m))
+    names = [html_text(n) for n in result.target_names or (f"target-{k}" for k in range(m))]
     traces.append(_markers(targets, TARGET_COLOUR, "targets", "diamond", 7, [f"<b>{n}</b>" for n in names]))
     uav_trace = len(traces)
     traces.append(_markers(dep.uavs, UAV_COLOUR, "UAVs", "circle", 7, uav_hover_text(result)))
@@ -183,7 +185,9 @@ def _layout(fig: go.Figure, result: SolveResult) -> None:
     if result.geo is not None:
         where = f", origin {result.geo.lat_deg:.6f}°, {result.geo.lon_deg:.6f}° (x east, y north)"
     fig.update_layout(
-        title={"text": f"{result.method}: η_t {result.eta_total_db:.2f} dB, feasible {result.feasible}{where}"},
+        title={
+            "text": f"{html_text(result.method)}: η_t {result.eta_total_db:.2f} dB, feasible {result.feasible}{where}"
+        },
         height=760,
         margin={"l": 0, "r": 0, "t": 50, "b": 0},
         legend={"x": 0.0, "y": 0.95},
@@ -232,6 +236,269 @@ def _add_slider(fig: go.Figure, result: SolveResult, uav_trace: int) -> None:
     )
 
 
+# --- a mission: a top-down map with a time slider --------------------------------------
+
+#: Colours of the mission map (launch sites black; paths pale versions of the vehicles' colours).
+LAUNCH_COLOUR = (0, 0, 0)
+UAV_PATH_COLOUR = "rgb(160,170,230)"
+FBS_PATH_COLOUR = "rgb(150,210,160)"
+MISSION_FRAMES = 121
+#: Trace indices of the moving vehicles in :func:`mission_figure` (the slider's frames update them).
+MOVING_TRACES = (6, 7)
+
+
+def positions_at(waypoints: list[Array], times_s: Array) -> Array:
+    """Every vehicle's (x, y, z) at each time, shape (V, F, 3), flying straight between waypoints.
+
+    ``waypoints[v]`` is (K_v, 4) rows of (t_s, x_m, y_m, z_m) with non-decreasing t.
+    Before its first waypoint a vehicle is at it (on its pad), after its last at that one.
+    """
+    width = max(len(w) for w in waypoints)
+    padded = np.stack([np.vstack([w, np.repeat(w[-1:], width - len(w), axis=0)]) for w in waypoints])
+    t = padded[:, :, 0]  # (V, W)
+    idx = np.clip((t[:, None, :] <= times_s[None, :, None]).sum(axis=-1) - 1, 0, width - 2)  # (V, F)
+    t0 = np.take_along_axis(t, idx, axis=1)
+    t1 = np.take_along_axis(t, idx + 1, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(t1 > t0, (times_s[None, :] - t0) / (t1 - t0), 1.0)
+    frac = np.clip(frac, 0.0, 1.0)[..., None]
+    p0 = np.take_along_axis(padded[:, :, 1:], idx[..., None], axis=1)
+    p1 = np.take_along_axis(padded[:, :, 1:], idx[..., None] + 1, axis=1)
+    return p0 + frac * (p1 - p0)
+
+
+def frame_times(mission: dict[str, Any]) -> Array:
+    """The slider's times [s]: :data:`MISSION_FRAMES` evenly from 0 to the last touchdown."""
+    end = max(float(v["waypoints"][-1][0]) for v in mission["vehicles"])
+    return np.linspace(0.0, end, MISSION_FRAMES)
+
+
+def scale_bar_m(span_m: float) -> float:
+    """A round scale-bar length (1, 2 or 5 × 10^k m) near a fifth of ``span_m``."""
+    target = max(span_m / 5.0, 1e-9)
+    power = 10.0 ** np.floor(np.log10(target))
+    return float(max(c * power for c in (1.0, 2.0, 5.0) if c * power <= target))
+
+
+def mission_figure(mission: dict[str, Any]) -> go.Figure:
+    """A top-down map of a mission (x east, y north, north up), its paths and a time slider."""
+    import plotly.graph_objects as go
+
+    vehicles = mission["vehicles"]
+    wps = [np.asarray(v["waypoints"], dtype=float).reshape(-1, 4) for v in vehicles]
+    names = [html_text(str(v["name"])) for v in vehicles]
+    is_fbs = np.array([v["role"] == "fbs" for v in vehicles])
+    area = _mission_area(mission)
+    ring = np.vstack([area, area[:1]])
+    targets = np.asarray(mission.get("targets") or np.zeros((0, 3)), dtype=float).reshape(-1, 3)
+    target_names = [
+        html_text(str(n)) for n in mission.get("target_names") or (f"target-{k}" for k in range(len(targets)))
+    ]
+    sites = mission["launch"]
+    stations = np.array([v["station"] for v in vehicles], dtype=float).reshape(-1, 3)
+    times = frame_times(mission)
+    where = positions_at(wps, times)  # (V, F, 3)
+
+    def path_trace(mask: Array, colour: str, label: str) -> Any:
+        pts = [np.vstack([w[:, 1:3], [[np.nan, np.nan]]]) for w, keep in zip(wps, mask, strict=True) if keep]
+        xy = np.vstack(pts) if pts else np.zeros((0, 2))
+        return go.Scatter(x=xy[:, 0], y=xy[:, 1], mode="lines", name=label, hoverinfo="skip", line={"color": colour})
+
+    def station_text(k: int) -> str:
+        v = vehicles[k]
+        target = f" → {html_text(str(v['target_name']))}" if v.get("target_name") else ""
+        return (
+            f"<b>{names[k]}</b>{target}<br>station height {stations[k, 2]:.1f} m<br>"
+            f"on station {float(v['on_station_s']):.0f} s … {float(v['leave_station_s']):.0f} s<br>"
+            f"energy {float(v['energy_wh']):.1f} Wh, reserve {float(v['reserve_wh']):.1f} Wh"
+        )
+
+    uav, fbs = ~is_fbs, is_fbs
+    traces = [
+        go.Scatter(x=ring[:, 0], y=ring[:, 1], mode="lines", name="area", line={"color": "rgb(60,60,60)"}),
+        path_trace(uav, UAV_PATH_COLOUR, "UAV paths"),
+        path_trace(fbs, FBS_PATH_COLOUR, "FBS path"),
+        _points2d(targets[:, :2], TARGET_COLOUR, "victims", "diamond", 10, [f"<b>{n}</b>" for n in target_names]),
+        _points2d(
+            np.array([[float(s["x_m"]), float(s["y_m"])] for s in sites]).reshape(-1, 2),
+            LAUNCH_COLOUR,
+            "launch sites",
+            "triangle-up",
+            13,
+            [f"<b>{html_text(str(s['name']))}</b><br>{int(s.get('pads', 1))} pads" for s in sites],
+        ),
+        _points2d(
+            stations[:, :2],
+            (90, 90, 90),
+            "stations",
+            "circle-open",
+            11,
+            [station_text(k) for k in range(len(vehicles))],
+        ),
+        _moving(where[uav, -1], UAV_COLOUR, "UAVs", "circle", [n for n, f in zip(names, is_fbs, strict=True) if not f]),
+        _moving(where[fbs, -1], FBS_COLOUR, "FBS", "square", [n for n, f in zip(names, is_fbs, strict=True) if f]),
+    ]
+    fig = go.Figure(traces)
+    fig.frames = [
+        go.Frame(
+            name=f"{t:.0f}",
+            traces=list(MOVING_TRACES),
+            data=[
+                go.Scatter(x=where[uav, k, 0], y=where[uav, k, 1], customdata=where[uav, k, 2]),
+                go.Scatter(x=where[fbs, k, 0], y=where[fbs, k, 1], customdata=where[fbs, k, 2]),
+            ],
+        )
+        for k, t in enumerate(times.tolist())
+    ]
+    _mission_layout(fig, mission, ring, times)
+    return fig
+
+
+def _mission_area(mission: dict[str, Any]) -> Array:
+    """The geofence (or the box) in local metres, an open ring (K, 2)."""
+    from .export import box_ring
+    from .geo import GeoFrame
+
+    fence = mission.get("geofence")
+    if isinstance(fence, dict):
+        for key in ("polygon_m", "xy_m", "local_m", "m"):
+            if fence.get(key) is not None:
+                return np.asarray(fence[key], dtype=float).reshape(-1, 2)
+        fence = next((fence[k] for k in ("polygon_deg", "lat_lon_deg", "deg") if fence.get(k) is not None), None)
+    if fence is not None and mission.get("origin") is not None:
+        frame = GeoFrame.from_parts(mission["origin"], None, None, "geofence")
+        deg = np.asarray(fence, dtype=float).reshape(-1, 2)
+        return frame.to_enu(deg[:, 0], deg[:, 1])
+    p = mission.get("params") or {}
+
+    box = {
+        k: float(p.get(k, d)) for k, d in (("x_min_m", 0.0), ("x_max_m", 1000.0), ("y_min_m", 0.0), ("y_max_m", 1000.0))
+    }
+    return box_ring(SimpleNamespace(**box))
+
+
+def _points2d(xy: Array, colour: tuple[int, int, int], name: str, symbol: str, size: int, text: list[str]) -> Any:
+    import plotly.graph_objects as go
+
+    return go.Scatter(
+        x=xy[:, 0],
+        y=xy[:, 1],
+        mode="markers",
+        name=name,
+        text=text,
+        hovertemplate="%{text}<extra></extra>",
+        marker={"color": _rgb(colour), "size": size, "symbol": symbol},
+    )
+
+
+def _moving(xyz: Array, colour: tuple[int, int, int], name: str, symbol: str, labels: list[str]) -> Any:
+    import plotly.graph_objects as go
+
+    return go.Scatter(
+        x=xyz[:, 0],
+        y=xyz[:, 1],
+        customdata=xyz[:, 2],
+        mode="markers+text",
+        name=name,
+        text=labels,
+        textposition="top center",
+        hovertemplate="<b>%{text}</b><br>height %{customdata:.1f} m<extra></extra>",
+        marker={"color": _rgb(colour), "size": 11, "symbol": symbol, "line": {"width": 0}},
+    )
+
+
+def _mission_layout(fig: go.Figure, mission: dict[str, Any], ring: Array, times: Array) -> None:
+    """North up (equal axes, y north), a north arrow, a scale bar, a title and the time slider."""
+    lo, hi = np.nanmin(ring, axis=0), np.nanmax(ring, axis=0)
+    span = float(max(hi - lo))
+    pad = 0.06 * span
+    bar = scale_bar_m(float(hi[0] - lo[0]))
+    x0, y0 = float(lo[0]), float(lo[1]) - 0.6 * pad
+    summary = mission.get("summary") or {}
+    n_uav = sum(v["role"] != "fbs" for v in mission["vehicles"])
+    origin = mission.get("origin")
+    where = f", origin {origin['lat_deg']:.6f}°, {origin['lon_deg']:.6f}°" if origin else ""
+    full = summary.get("time_to_full_service_s")
+    full_text = f"; full service at {float(full):.0f} s" if full is not None else ""
+    title = f"uavjrc mission: {n_uav} UAVs + FBS from {len(mission['launch'])} site(s){full_text}{where}"
+    animate = {"mode": "immediate", "frame": {"duration": 0, "redraw": False}, "transition": {"duration": 0}}
+    fig.update_layout(
+        title={"text": title},
+        height=800,
+        margin={"l": 60, "r": 20, "t": 60, "b": 40},
+        plot_bgcolor="white",
+        xaxis={"title": {"text": "x east [m]"}, "range": [lo[0] - pad, hi[0] + pad], "showgrid": False},
+        yaxis={
+            "title": {"text": "y north [m]"},
+            "range": [lo[1] - pad, hi[1] + pad],
+            "scaleanchor": "x",  # one metre is as long east as north: the map is not stretched
+            "scaleratio": 1,
+            "showgrid": False,
+        },
+        legend={"x": 1.0, "y": 0.5, "xanchor": "right"},
+        shapes=[{"type": "line", "x0": x0, "x1": x0 + bar, "y0": y0, "y1": y0, "line": {"color": "black", "width": 4}}],
+        annotations=[
+            {"x": x0 + bar / 2, "y": y0, "text": f"{bar:g} m", "showarrow": False, "yshift": 12},
+            {
+                "x": 0.97,
+                "y": 0.97,
+                "xref": "paper",
+                "yref": "paper",
+                "ax": 0,
+                "ay": 60,
+                "text": "<b>N</b>",
+                "showarrow": True,
+                "arrowhead": 2,
+                "arrowsize": 1.5,
+                "arrowwidth": 3,
+                "yshift": 8,
+                "font": {"size": 18},
+            },
+        ],
+        sliders=[
+            {
+                "active": 0,
+                "currentvalue": {"prefix": "t = ", "suffix": " s"},
+                "pad": {"t": 30},
+                "x": 0.12,
+                "len": 0.88,
+                "steps": [
+                    {"label": f"{t:.0f}", "method": "animate", "args": [[f"{t:.0f}"], animate]} for t in times.tolist()
+                ],
+            }
+        ],
+        updatemenus=[
+            {
+                "type": "buttons",
+                "showactive": False,
+                "x": 0.0,
+                "y": -0.05,
+                "xanchor": "left",
+                "yanchor": "top",
+                "direction": "left",
+                "pad": {"t": 40},
+                "buttons": [
+                    {
+                        "label": "play",
+                        "method": "animate",
+                        "args": [None, {**animate, "fromcurrent": True, "frame": {"duration": 80, "redraw": False}}],
+                    },
+                    {"label": "pause", "method": "animate", "args": [[None], animate]},
+                ],
+            }
+        ],
+    )
+    fig.data[MOVING_TRACES[0]].update(x=fig.frames[0].data[0].x, y=fig.frames[0].data[0].y)
+    fig.data[MOVING_TRACES[1]].update(x=fig.frames[0].data[1].x, y=fig.frames[0].data[1].y)
+
+
+def mission_view_html(mission: dict[str, Any]) -> str:
+    """The mission page as HTML text, with plotly.js embedded (no network access)."""
+    return mission_figure(mission).to_html(
+        include_plotlyjs=True, full_html=True, include_mathjax=False, auto_play=False, config={"displaylogo": False}
+    )
+
+
 def view_html(result: SolveResult) -> str:
     """The page as HTML text, with plotly.js embedded (no network access)."""
     return figure(result).to_html(
@@ -251,4 +518,19 @@ def write_view(result: SolveResult, path: str | Path | None = None) -> str:
     return html
 
 
-__all__ = ["FBS_COLOUR", "TARGET_COLOUR", "UAV_COLOUR", "figure", "ground_circles", "view_html", "write_view"]
+__all__ = [
+    "FBS_COLOUR",
+    "LAUNCH_COLOUR",
+    "MOVING_TRACES",
+    "TARGET_COLOUR",
+    "UAV_COLOUR",
+    "figure",
+    "frame_times",
+    "ground_circles",
+    "mission_figure",
+    "mission_view_html",
+    "positions_at",
+    "scale_bar_m",
+    "view_html",
+    "write_view",
+]

@@ -28,7 +28,8 @@ ARDUPILOT_SYSTEM_ID = 2
 
 
 def _items(items: list) -> list[dict]:
-    return [{k: getattr(it, k) for k in ("seq", "frame", "command", "x", "y", "z", "mission_type")} for it in items]
+    keys = ("seq", "frame", "command", "param1", "param2", "x", "y", "z", "mission_type")
+    return [{k: getattr(it, k) for k in keys} for it in items]
 
 
 def _import(system: object, paths: list[str]) -> list[dict]:
@@ -36,7 +37,13 @@ def _import(system: object, paths: list[str]) -> list[dict]:
     out = []
     for path in paths:
         data = importer.import_qgroundcontrol_mission(path)
-        out.append({"mission": _items(data.mission_items), "fence": _items(data.geofence_items)})
+        out.append(
+            {
+                "mission": _items(data.mission_items),
+                "fence": _items(data.geofence_items),
+                "rally": _items(data.rally_items),
+            }
+        )
     return out
 
 
