@@ -187,9 +187,16 @@ def _toml_pair(key: str, value: Any) -> str:
 
 
 def _toml_str(text: str) -> str:
-    """A TOML basic string: quote, backslash and control characters escaped, the rest verbatim."""
+    """A TOML basic string: quote, backslash and control characters escaped, the rest verbatim.
+
+    A lone surrogate (not a character, so not encodable as UTF-8) becomes U+FFFD, as in every
+    writer (:func:`uavjrc.escape.json_text`).
+    """
+    from .escape import json_text
+
     escaped = "".join(
-        f"\\u{ord(ch):04X}" if ord(ch) < 0x20 or ord(ch) == 0x7F else "\\" + ch if ch in '"\\' else ch for ch in text
+        f"\\u{ord(ch):04X}" if ord(ch) < 0x20 or ord(ch) == 0x7F else "\\" + ch if ch in '"\\' else ch
+        for ch in json_text(text)
     )
     return f'"{escaped}"'
 
