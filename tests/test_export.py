@@ -1,7 +1,15 @@
-"""Mission and map exports, checked with real loaders: pymavlink for WPL, MAVSDK for QGroundControl plans."""
+"""Mission and map exports, checked with real clients.
+
+MAVSDK's mission-raw importer (PX4 and ArduPilot) for ``.plan``, pymavlink for WPL,
+the OGC KML 2.2 schema (with Google's gx extension) and GDAL's ogrinfo for KML, and
+an RFC 7946 check written here for GeoJSON. The numbers they are compared with come
+from a mission built by hand (tests/clients/hand_mission.py) and pymap3d.
+"""
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import subprocess
 import sys
@@ -10,21 +18,49 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pymap3d
 import pytest
 from pymavlink import mavwp
 
+from clients.formats import kml_schema_errors, ogr_features, rfc7946_problems
+from clients.hand_mission import ALT_AMSL_M, ORIGIN, hand_mission
 from uavjrc import Scenario, solve
 from uavjrc.cli import main
-from uavjrc.geo import import_targets
+from uavjrc.export import mission_geojson, mission_kml
+from uavjrc.plans import mission_plans
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "victims.geojson"
 MAVSDK_IMPORT = Path(__file__).parent / "clients" / "mavsdk_import.py"
-LAUNCH = (42.6250, 13.2860)
-# MAVLink numbers from common.xml, spelled out here so the test does not lean on the exporter's constants
-TAKEOFF, WAYPOINT, LOITER_UNLIM, FENCE_VERTEX_INCLUSION = 22, 16, 17, 5001
+# MAVLink numbers from common.xml, spelled out so the test does not lean on the exporter's constants
+WAYPOINT, LOITER_TIME, LAND, TAKEOFF, CHANGE_SPEED, ROI = 16, 19, 21, 22, 178, 195
+FENCE_VERTEX_INCLUSION, RALLY_POINT = 5001, 5100
 FRAME_RELATIVE_ALT = 3
-ARDUPILOT, GENERIC = 2, 3  # mavsdk.Autopilot values
+PX4_GENERIC, ARDUPILOT = 3, 2  # mavsdk.Autopilot values
+#: The hand mission's items, worked out by hand from its legs (command, param1, param2).
+EXPECTED = {
+    "uav-0": [
+        (TAKEOFF, 0, 0),
+        (CHANGE_SPEED, 1, 10.0),
+        (WAYPOINT, 0, 0),
+        (CHANGE_SPEED, 1, 6.0),
+        (ROI, 0, 0),
+        (LOITER_TIME, 600.0, 0),
+        (WAYPOINT, 20.0, 0),  # holds 20 s on station with its payload off
+        (CHANGE_SPEED, 1, 8.0),
+        (WAYPOINT, 0, 0),
+        (LAND, 0, 0),
+    ],
+    "fbs": [
+        (TAKEOFF, 0, 0),
+        (WAYPOINT, 5.0, 0),  # waits 5 s above its pad
+        (CHANGE_SPEED, 1, 7.0),
+        (LOITER_TIME, 500.0, 0),
+        (CHANGE_SPEED, 1, 4.0),
+        (WAYPOINT, 0, 0),
+        (LAND, 0, 0),
+    ],
+}
 
 
 def run(capsys: pytest.CaptureFixture[str], *args: Any) -> tuple[int, str, str]:
@@ -33,9 +69,189 @@ def run(capsys: pytest.CaptureFixture[str], *args: Any) -> tuple[int, str, str]:
     return code, out, err
 
 
+def geodetic(xy: Any) -> np.ndarray:
+    """(lat, lon) [deg] of local ENU ground points, by pymap3d on the ellipsoid (independent of uavjrc.geo)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    up = np.zeros(len(xy))
+    for _ in range(4):  # move along the origin's vertical until the point is on the ellipsoid
+        _, _, h = pymap3d.enu2geodetic(xy[:, 0], xy[:, 1], up, ORIGIN["lat_deg"], ORIGIN["lon_deg"], 0.0)
+        up = up - h
+    lat, lon, _ = pymap3d.enu2geodetic(xy[:, 0], xy[:, 1], up, ORIGIN["lat_deg"], ORIGIN["lon_deg"], 0.0)
+    return np.column_stack([lat, lon])
+
+
+@pytest.fixture(scope="module")
+def mission(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    folder = tmp_path_factory.mktemp("mission")
+    data = hand_mission()
+    (folder / "m.json").write_text(json.dumps(data))
+    return folder, data
+
+
+def test_items_follow_the_documented_order(mission) -> None:
+    _, data = mission
+    for name, text in mission_plans(data, "qgc").items():
+        items = json.loads(text)["mission"]["items"]
+        got = [(it["command"], it["params"][0], it["params"][1]) for it in items]
+        np.testing.assert_allclose(got, EXPECTED[Path(name).stem], atol=1e-9)
+        roi = [it for it in items if it["command"] == ROI]
+        if roi:  # pointed at the victim, on the ground
+            target = geodetic([data["targets"][0][:2]])[0]
+            assert roi[0]["params"][4:] == pytest.approx([*target, 0.0], abs=1e-9)
+
+
+@pytest.mark.parametrize("firmware", ["px4", "ardupilot"])
+def test_plans_load_in_mavsdk_for_both_autopilots(mission, firmware: str, tmp_path: Path, capsys) -> None:
+    folder, data = mission
+    out = tmp_path / "plans"
+    args = ("export", folder / "m.json", "--format", "qgc", "--firmware", firmware, "--out", out)
+    assert run(capsys, *args)[0] == 0
+    plans = sorted(out.glob("*.plan"))
+    assert sorted(p.name for p in plans) == ["fbs.plan", "uav-0.plan"]
+    for p in plans:
+        assert json.loads(p.read_text())["mission"]["firmwareType"] == {"px4": 12, "ardupilot": 3}[firmware]
+    proc = subprocess.run(
+        [sys.executable, str(MAVSDK_IMPORT), *map(str, plans)], capture_output=True, text=True, timeout=90, check=True
+    )
+    found = json.loads(proc.stdout)
+    assert set(found["autopilots"]) == {PX4_GENERIC, ARDUPILOT}
+    fence = np.round(geodetic(data["geofence"]["polygon_m"]) * 1e7)
+    site = np.round(geodetic([[0.0, 0.0]])[0] * 1e7)
+    for k, plan in enumerate(plans):
+        expected = EXPECTED[plan.stem]
+        v = next(v for v in data["vehicles"] if v["name"] == plan.stem)
+        pad = np.round(geodetic([v["waypoints"][0][1:3]])[0] * 1e7)
+        generic, ardupilot = found[str(PX4_GENERIC)][k], found[str(ARDUPILOT)][k]
+        home, *flight = ardupilot["mission"]  # ArduPilot's importer puts the planned home first
+        for items in (generic["mission"], flight):
+            assert len(items) == len(expected)
+            np.testing.assert_allclose([(it["command"], it["param1"]) for it in items], [e[:2] for e in expected])
+            land = items[-1]
+            np.testing.assert_array_equal([land["x"], land["y"]], pad)
+        assert [home["x"], home["y"]] == pad.tolist() and home["z"] == pytest.approx(ALT_AMSL_M)
+        for imported in (generic, ardupilot):
+            assert [f["command"] for f in imported["fence"]] == [FENCE_VERTEX_INCLUSION] * len(fence)
+            np.testing.assert_array_equal([(f["x"], f["y"]) for f in imported["fence"]], fence)
+            assert [(r["command"], r["x"], r["y"]) for r in imported["rally"]] == [(RALLY_POINT, *site.tolist())]
+
+
+def test_wpl_files_load_in_pymavlink(mission, tmp_path: Path, capsys) -> None:
+    folder, data = mission
+    out = tmp_path / "wpl"
+    assert run(capsys, "export", folder / "m.json", "--format", "wpl", "--out", out)[0] == 0
+    for v in data["vehicles"]:
+        loader = mavwp.MAVWPLoader()
+        expected = EXPECTED[v["name"]]
+        assert loader.load(str(out / f"{v['name']}.waypoints")) == 1 + len(expected)  # home first
+        home, *items = [loader.wp(i) for i in range(loader.count())]
+        np.testing.assert_allclose([(w.command, w.param1, w.param2) for w in items], expected, atol=1e-6)
+        pad = geodetic([v["waypoints"][0][1:3]])[0]
+        assert (home.x, home.y, home.z) == pytest.approx((*pad, ALT_AMSL_M), abs=1e-9)
+        assert home.current == 1 and home.frame == 0
+        loiter = next(w for w in items if w.command == LOITER_TIME)
+        station = geodetic([v["station"][:2]])[0]
+        assert (loiter.x, loiter.y, loiter.z) == pytest.approx((*station, v["station"][2]), abs=1e-9)
+        assert loiter.frame == FRAME_RELATIVE_ALT
+
+
+def test_kml_is_valid_kml_22_and_gdal_puts_every_placemark_where_the_mission_does(mission, capsys) -> None:
+    folder, data = mission
+    out = folder / "m.kml"
+    assert run(capsys, "export", folder / "m.json", "--format", "kml", "--out", out)[0] == 0
+    assert kml_schema_errors(out) == []
+    features = ogr_features(out)
+    by_name = {f["fields"]["Name"]: f for f in features}
+    for v in data["vehicles"]:
+        lat, lon = geodetic([v["station"][:2]])[0]
+        station = by_name[v["name"]]
+        assert station["kind"] == "POINT" and station["fields"]["altitudeMode"] == "absolute"
+        np.testing.assert_allclose(station["coords"][0], [lon, lat, ALT_AMSL_M + v["station"][2]], atol=1e-9)
+        path = by_name[f"{v['name']} path"]
+        wp = np.asarray(v["waypoints"])
+        track = np.asarray(path["coords"])
+        assert path["kind"] == "LINESTRING" and len(track) == len(wp)
+        np.testing.assert_allclose(track[:, [1, 0]], geodetic(wp[:, 1:3]), atol=1e-9)
+        np.testing.assert_allclose(track[:, 2], ALT_AMSL_M + wp[:, 3], atol=1e-9)
+    lat, lon = geodetic([data["targets"][0][:2]])[0]
+    np.testing.assert_allclose(by_name["school yard"]["coords"][0][:2], [lon, lat], atol=1e-9)
+    np.testing.assert_allclose(by_name["pad-a"]["coords"][0][:2], geodetic([[0.0, 0.0]])[0][::-1], atol=1e-9)
+
+
+def test_kml_tracks_carry_one_time_per_waypoint(mission) -> None:
+    _, data = mission
+    root = ET.fromstring(mission_kml(data))
+    ns = {"k": "http://www.opengis.net/kml/2.2", "gx": "http://www.google.com/kml/ext/2.2"}
+    tracks = root.findall(".//gx:Track", ns)
+    assert len(tracks) == len(data["vehicles"])
+    for track, v in zip(tracks, data["vehicles"], strict=True):
+        whens = [np.datetime64(w.text.rstrip("Z")) for w in track.findall("k:when", ns)]
+        seconds = (np.array(whens) - np.datetime64("2000-01-01T00:00:00")) / np.timedelta64(1, "ms") / 1e3
+        np.testing.assert_allclose(seconds, np.asarray(v["waypoints"])[:, 0], atol=1e-3)
+        assert len(track.findall("gx:coord", ns)) == len(whens)
+
+
+def test_geojson_passes_rfc_7946_with_a_clockwise_fence(mission) -> None:
+    _, data = mission
+    fence = np.asarray(data["geofence"]["polygon_m"])
+    x, y = fence[:, 0], fence[:, 1]
+    assert np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0  # the input winds clockwise
+    doc = mission_geojson(data)
+    assert rfc7946_problems(doc) == []
+    kinds = [f["properties"]["kind"] for f in doc["features"]]
+    assert kinds.count("path") == kinds.count("station") == 2 and kinds.count("launch") == 1
+    for f in doc["features"]:
+        if f["properties"]["kind"] == "path":
+            v = next(v for v in data["vehicles"] if v["name"] == f["properties"]["vehicle"])
+            wp = np.asarray(v["waypoints"])
+            np.testing.assert_allclose(np.asarray(f["geometry"]["coordinates"])[:, ::-1], geodetic(wp[:, 1:3]))
+            assert f["properties"]["t_s"] == wp[:, 0].tolist() and f["properties"]["height_m"] == wp[:, 3].tolist()
+            np.testing.assert_allclose(f["properties"]["alt_amsl_m"], ALT_AMSL_M + wp[:, 3])
+
+
+def test_manifest_has_the_columns_and_one_row_per_vehicle(mission, capsys) -> None:
+    folder, data = mission
+    assert run(capsys, "export", folder / "m.json", "--format", "manifest", "--out", folder / "m.csv")[0] == 0
+    rows = list(csv.DictReader(io.StringIO((folder / "m.csv").read_text())))
+    assert list(rows[0]) == [
+        "vehicle",
+        "role",
+        "target_name",
+        "launch",
+        "pad",
+        "takeoff_s",
+        "on_station_s",
+        "leave_station_s",
+        "landed_s",
+        "station_lat_deg",
+        "station_lon_deg",
+        "station_height_m",
+        "energy_wh",
+        "reserve_wh",
+    ]
+    assert [r["vehicle"] for r in rows] == ["uav-0", "fbs"]
+    for row, v in zip(rows, data["vehicles"], strict=True):
+        wp = np.asarray(v["waypoints"])
+        assert float(row["takeoff_s"]) == wp[0, 0] and float(row["landed_s"]) == wp[-1, 0]
+        assert float(row["on_station_s"]) == v["on_station_s"] and float(row["leave_station_s"]) == v["leave_station_s"]
+        lat, lon = geodetic([v["station"][:2]])[0]
+        assert (float(row["station_lat_deg"]), float(row["station_lon_deg"])) == pytest.approx((lat, lon), abs=1e-12)
+        assert float(row["station_height_m"]) == v["station"][2] and float(row["reserve_wh"]) == v["reserve_wh"]
+        assert row["target_name"] == (v["target_name"] or "") and row["pad"] == str(v["pad"])
+
+
+@pytest.mark.parametrize("name", ["../evil", ".hidden", "a/b", "", "uav 0"])
+def test_a_vehicle_name_that_is_no_plain_file_name_is_refused(name: str) -> None:
+    data = hand_mission()
+    data["vehicles"][0]["name"] = name
+    with pytest.raises(ValueError, match="cannot name a plan file"):
+        mission_plans(data, "qgc")
+
+
+# --- a deployment (a result), in Python --------------------------------------------------
+
+
 @pytest.fixture(scope="module")
 def solved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any]:
-    """The README path on the shipped example: import, solve, and the result JSON."""
     folder = tmp_path_factory.mktemp("export")
     assert main(["scenario", "import", str(EXAMPLE), "--out", str(folder / "s.toml")]) == 0
     assert main(["solve", str(folder / "s.toml"), "--out", str(folder / "r.json")]) == 0
@@ -44,143 +260,48 @@ def solved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any]:
     return folder, SolveResult.from_dict(json.loads((folder / "r.json").read_text()))
 
 
-def hover_points(result: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Expected (lat, lon) [deg] and heights [m] of every UAV, then the FBS."""
+def test_deployment_kml_is_valid_and_gdal_puts_the_fbs_and_every_uav_in_place(solved) -> None:
+    folder, result = solved
+    (folder / "r.kml").write_text(result.to_kml())
+    assert kml_schema_errors(folder / "r.kml") == []
+    by_name = {f["fields"]["Name"]: f for f in ogr_features(folder / "r.kml")}
     points = np.vstack([result.uavs, result.fbs[None, :]])
-    return result.geo.to_geodetic(points[:, :2]), points[:, 2]
-
-
-def test_wpl_files_load_in_pymavlink_with_the_hover_points(solved, capsys) -> None:
-    folder, result = solved
-    out = folder / "wpl"
-    code, _, _ = run(capsys, "export", folder / "r.json", "--format", "wpl", "--out", out, "--launch", "42.625,13.286")
-    assert code == 0
-    latlon, heights = hover_points(result)
     names = [f"uav-{m}" for m in range(len(result.uavs))] + ["fbs"]
-    assert sorted(p.name for p in out.iterdir()) == sorted(f"{n}.waypoints" for n in names)
+    lonlat = geodetic(points[:, :2])[:, ::-1]
     for k, name in enumerate(names):
-        loader = mavwp.MAVWPLoader()
-        assert loader.load(str(out / f"{name}.waypoints")) == 4  # home, takeoff, waypoint, loiter
-        items = [loader.wp(i) for i in range(loader.count())]
-        assert [w.command for w in items] == [WAYPOINT, TAKEOFF, WAYPOINT, LOITER_UNLIM]
-        home, takeoff, hover, loiter = items
-        assert abs(home.x - LAUNCH[0]) < 1e-7 and abs(home.y - LAUNCH[1]) < 1e-7 and home.current == 1
-        for w in (hover, loiter):
-            assert abs(w.x - latlon[k, 0]) < 1e-7 and abs(w.y - latlon[k, 1]) < 1e-7
-            assert w.frame == FRAME_RELATIVE_ALT and abs(w.z - heights[k]) < 1e-3
-        assert abs(takeoff.z - heights[k]) < 1e-3
+        np.testing.assert_allclose(by_name[name]["coords"][0], [*lonlat[k], points[k, 2]], atol=1e-9)
+        if name != "fbs":  # both ends of the links too
+            link = np.asarray(by_name[f"{name} to fbs"]["coords"])
+            np.testing.assert_allclose(link, [[*lonlat[k], points[k, 2]], [*lonlat[-1], points[-1, 2]]], atol=1e-9)
+    assert "np.float64" not in (folder / "r.kml").read_text()
 
 
-def test_qgc_plans_load_in_mavsdk_with_items_fence_and_home(solved, capsys) -> None:
-    folder, result = solved
-    out = folder / "plans"
-    assert run(capsys, "export", folder / "r.json", "--format", "qgc", "--out", out)[0] == 0
-    plans = sorted(out.glob("*.plan"))
-    assert len(plans) == len(result.uavs) + 1
-    proc = subprocess.run(
-        [sys.executable, str(MAVSDK_IMPORT), *map(str, plans)], capture_output=True, text=True, timeout=60, check=True
-    )
-    found = json.loads(proc.stdout)
-    assert set(found["autopilots"]) == {GENERIC, ARDUPILOT}
-    latlon, heights = hover_points(result)
-    by_name = {p.stem: k for k, p in enumerate(plans)}
-    order = [by_name[f"uav-{m}"] for m in range(len(result.uavs))] + [by_name["fbs"]]
-    fence = np.round(result.geo.geofence_deg * 1e7)
-    origin = np.round(np.array([result.geo.lat_deg, result.geo.lon_deg]) * 1e7)
-    for k, plan in enumerate(order):
-        generic, ardupilot = found[str(GENERIC)][plan], found[str(ARDUPILOT)][plan]
-        for imported in (generic, ardupilot):
-            vertices = [(v["x"], v["y"]) for v in imported["fence"]]
-            assert [v["command"] for v in imported["fence"]] == [FENCE_VERTEX_INCLUSION] * len(fence)
-            np.testing.assert_array_equal(vertices, fence)
-        # ArduPilot's importer puts the planned home first; the generic one keeps only the flight items
-        home, *flight = ardupilot["mission"]
-        assert [it["command"] for it in generic["mission"]] == [TAKEOFF, WAYPOINT, LOITER_UNLIM]
-        assert [it["command"] for it in flight] == [TAKEOFF, WAYPOINT, LOITER_UNLIM]
-        np.testing.assert_array_equal([home["x"], home["y"]], origin)
-        for item in flight[1:]:
-            assert abs(item["x"] - latlon[k, 0] * 1e7) <= 0.5 and abs(item["y"] - latlon[k, 1] * 1e7) <= 0.5
-            assert item["frame"] == FRAME_RELATIVE_ALT and abs(item["z"] - heights[k]) < 1e-3
-
-
-def test_plan_follows_the_documented_qgc_structure(solved) -> None:
-    """The keys QGroundControl's plan reader requires (docs: 'Plan File Format')."""
+def test_deployment_geojson_passes_rfc_7946_with_heights_as_properties(solved) -> None:
     _, result = solved
-    files = result.to_mission(format="qgc", launch=LAUNCH)
-    plan = json.loads(files["fbs.plan"])
-    assert (plan["fileType"], plan["version"]) == ("Plan", 1)
-    assert plan["mission"]["version"] == 2 and plan["mission"]["plannedHomePosition"] == [*LAUNCH, 0]
-    for item in plan["mission"]["items"]:
-        assert item["type"] == "SimpleItem" and len(item["params"]) == 7
-    assert plan["geoFence"]["polygons"][0]["inclusion"] is True
-    assert plan["rallyPoints"] == {"version": 2, "points": []}
-
-
-def test_kml_holds_every_vehicle_relative_to_ground(solved) -> None:
-    _, result = solved
-    root = ET.fromstring(result.to_kml())
-    ns = {"k": "http://www.opengis.net/kml/2.2"}
-    marks = root.findall(".//k:Placemark", ns)
-    names = [m.findtext("k:name", namespaces=ns) for m in marks]
-    m = len(result.uavs)
-    assert names.count("fbs") == 1 and sum(n.startswith("uav-") and " " not in n for n in names) == m
-    for target in result.target_names:
-        assert target in names
-    points = root.findall(".//k:Point", ns)
-    assert all(p.findtext("k:altitudeMode", namespaces=ns) == "relativeToGround" for p in points)
-    latlon, heights = hover_points(result)
-    uav0 = next(mk for mk in marks if mk.findtext("k:name", namespaces=ns) == "uav-0")
-    lon, lat, h = map(float, uav0.findtext(".//k:coordinates", namespaces=ns).split(","))
-    assert (lat, lon) == pytest.approx(tuple(latlon[0]), abs=1e-12) and h == pytest.approx(heights[0])
-
-
-def test_geojson_links_and_area(solved) -> None:
-    _, result = solved
-    data = result.to_geojson()
-    kinds = [f["properties"]["kind"] for f in data["features"]]
-    m = len(result.uavs)
-    assert kinds.count("uav") == m and kinds.count("radar_link") == m and kinds.count("comm_link") == m
-    assert kinds.count("fbs") == 1 and kinds.count("area") == 1
-    uav = next(f for f in data["features"] if f["properties"]["kind"] == "uav")
+    doc = result.to_geojson()
+    assert rfc7946_problems(doc) == []
+    uav = next(f for f in doc["features"] if f["properties"]["kind"] == "uav")
+    assert len(uav["geometry"]["coordinates"]) == 2 and uav["properties"]["height_m"] == result.uavs[0, 2]
     row = result.table()[0]
     for key in ("gamma", "rate_bps", "radar_snr_db", "radar_range_m"):
         assert uav["properties"][key] == pytest.approx(row[key], rel=1e-12)
-    ring = next(f for f in data["features"] if f["properties"]["kind"] == "area")["geometry"]["coordinates"][0]
-    assert ring[0] == ring[-1] and len(ring) == len(result.geo.geofence_deg) + 1
-
-
-def test_box_area_becomes_the_fence_without_a_polygon(tmp_path: Path) -> None:
-    path = tmp_path / "v.csv"
-    path.write_text("lat,lon\n47.3769,8.5417\n47.3790,8.5450\n")
-    result = solve(import_targets(path, margin_m=100.0), "djrc")
-    plan = json.loads(result.to_mission("qgc")["uav-0.plan"])
-    fence = np.array(plan["geoFence"]["polygons"][0]["polygon"])
-    local = result.geo.to_enu(fence[:, 0], fence[:, 1])
-    p = result.params
-    np.testing.assert_allclose(
-        local,
-        [[p.x_min_m, p.y_min_m], [p.x_max_m, p.y_min_m], [p.x_max_m, p.y_max_m], [p.x_min_m, p.y_max_m]],
-        atol=1e-6,
-    )
 
 
 def test_export_without_origin_exits_2_with_one_line(tmp_path: Path, capsys) -> None:
     solve(Scenario.demo(), "djrc").to_json(tmp_path / "r.json")
-    for fmt in ("geojson", "kml", "qgc", "wpl"):
+    for fmt in ("geojson", "kml", "qgc", "wpl", "manifest"):
         out = tmp_path / f"out-{fmt}"
         code, _, err = run(capsys, "export", tmp_path / "r.json", "--format", fmt, "--out", out)
         assert code == 2 and err.count("\n") == 1
         assert err.startswith(f"uavjrc: error: {tmp_path / 'r.json'}: origin: has no origin")
         assert not out.exists()
-    with pytest.raises(ValueError, match="has no origin"):
-        solve(Scenario.demo(), "djrc").to_geojson()
 
 
 @pytest.mark.parametrize(
     ("content", "expected"),
     [("", "invalid JSON"), ("[1]", "must hold a JSON object"), ('{"origin": {"lat_deg": 1}}', "missing")],
 )
-def test_export_bad_result_file(content: str, expected: str, tmp_path: Path, capsys) -> None:
+def test_export_bad_input_file(content: str, expected: str, tmp_path: Path, capsys) -> None:
     path = tmp_path / "r.json"
     path.write_text(content)
     code, _, err = run(capsys, "export", path, "--format", "kml", "--out", tmp_path / "r.kml")
@@ -188,52 +309,24 @@ def test_export_bad_result_file(content: str, expected: str, tmp_path: Path, cap
     assert not (tmp_path / "r.kml").exists()
 
 
-def test_launch_point_far_from_the_origin_is_refused(solved, capsys) -> None:
-    import pymap3d
-
-    folder, result = solved
-    out = folder / "far-plans"
-    code, _, err = run(capsys, "export", folder / "r.json", "--format", "qgc", "--out", out, "--launch", "45.0,13.29")
-    east, north, _ = pymap3d.geodetic2enu(45.0, 13.29, 0.0, result.geo.lat_deg, result.geo.lon_deg, 0.0)
-    expected = f"--launch: launch point: lies {np.hypot(east, north) / 1e3:.1f} km from the origin"
-    assert code == 2 and err.count("\n") == 1 and expected in err
-    assert not out.exists()
-
-
-def test_evaluated_result_keeps_the_frame_and_still_exports(solved, capsys) -> None:
-    folder, _ = solved
-    assert run(capsys, "evaluate", folder / "r.json", "--out", folder / "e.json")[0] == 0
-    evaluated = json.loads((folder / "e.json").read_text())
-    original = json.loads((folder / "r.json").read_text())
-    for key in ("origin", "geofence", "target_names"):
-        assert evaluated[key] == original[key]
-    assert run(capsys, "export", folder / "e.json", "--format", "geojson", "--out", folder / "e.geojson")[0] == 0
-
-
-@pytest.mark.parametrize(
-    ("change", "field"),
-    [
-        ((0, 2, -5.0), "uavs[0]: is outside the flight area (C7"),
-        ((0, 0, 1e5), "uavs[0]: is outside the flight area (C5"),
-    ],
-)
-def test_no_plan_for_a_vehicle_outside_the_flight_area(solved, change, field, tmp_path: Path, capsys) -> None:
-    folder, _ = solved
-    data = json.loads((folder / "r.json").read_text())
-    row, axis, value = change
-    data["uavs"][row][axis] = value
-    (tmp_path / "bad.json").write_text(json.dumps(data))
-    for fmt in ("qgc", "wpl"):
-        code, _, err = run(capsys, "export", tmp_path / "bad.json", "--format", fmt, "--out", tmp_path / fmt)
-        assert code == 2 and field in err and len(err.splitlines()) == 1
-        assert not (tmp_path / fmt).exists()
+def test_options_of_other_formats_are_refused(mission, tmp_path: Path, capsys) -> None:
+    folder, _ = mission
+    for args, field in (
+        (("--format", "kml", "--firmware", "px4"), "--firmware"),
+        (("--format", "qgc", "--start", "2026-01-01T00:00:00Z"), "--start"),
+        (("--format", "kml", "--start", "yesterday"), "--start"),
+        (("--format", "qgc", "--launch", "42.6,13.29"), "--launch"),
+    ):
+        code, _, err = run(capsys, "export", folder / "m.json", *args, "--out", tmp_path / "x")
+        assert code == 2 and err.count("\n") == 1 and f"error: {field}" in err, err
+        assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.parametrize("command", [["export", "--format", "geojson"], ["export", "--format", "kml"], ["view"]])
-def test_out_may_not_replace_the_input(solved, command, tmp_path: Path, capsys) -> None:
-    folder, _ = solved
-    target = tmp_path / "r.json"
-    target.write_text((folder / "r.json").read_text())
+def test_out_may_not_replace_the_input(mission, command, tmp_path: Path, capsys) -> None:
+    folder, _ = mission
+    target = tmp_path / "m.json"
+    target.write_text((folder / "m.json").read_text())
     before = target.read_bytes()
     code, _, err = run(capsys, command[0], target, *command[1:], "--out", target)
     assert code == 2 and "--out: is the input file" in err

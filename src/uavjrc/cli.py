@@ -359,10 +359,18 @@ def _mission_of(path: str, launch: Sequence[str]) -> dict[str, Any]:
 
 
 def _launch_sites(launch: Sequence[str], result: Any) -> Any:
-    """``--launch LAT,LON[xPADS]`` options as launch sites (the ``mission`` command's parser)."""
-    from .flight import parse_launch_options
+    """``--launch LAT,LON[xPADS]`` options as launch sites (``pads`` 1 unless given)."""
+    from .flight import parse_sites
+    from .geo import parse_latlon
 
-    return parse_launch_options(launch, result)
+    entries = []
+    for k, text in enumerate(launch):
+        where, _, pads = text.partition("x")
+        lat, lon = parse_latlon(where, "--launch")
+        if pads and not pads.strip().isdigit():
+            raise InputError(f"expected LAT,LON or LAT,LONxPADS, got {text!r}", "--launch")
+        entries.append({"name": f"launch-{k}", "lat_deg": lat, "lon_deg": lon, "pads": int(pads or 1)})
+    return parse_sites(entries, result.geo, "--launch", "launch")
 
 
 @cli.command("export")

@@ -268,24 +268,27 @@ def geo_mission(mission: Mapping[str, Any], source: str | None = None) -> GeoMis
 
 
 def _area_deg(mission: Mapping[str, Any], frame: GeoFrame, source: str | None) -> Array:
-    """The mission's geofence as (K, 2) latitude/longitude [deg]."""
-    fence = mission.get("geofence")
-    if isinstance(fence, Mapping):
-        for key in ("polygon_deg", "lat_lon_deg", "deg"):
-            if fence.get(key) is not None:
-                return np.asarray(fence[key], dtype=float).reshape(-1, 2)
-        for key in ("polygon_m", "xy_m", "local_m", "m"):
-            if fence.get(key) is not None:
-                return frame.to_geodetic(np.asarray(fence[key], dtype=float).reshape(-1, 2))
-    elif fence is not None:
-        return np.asarray(fence, dtype=float).reshape(-1, 2)
-    params = mission.get("params") or {}
+    """The mission's geofence as (K, 2) latitude/longitude [deg]: its polygon, else its box."""
+    fence = mission.get("geofence") or {}
+    if fence.get("polygon_deg") is not None:
+        return np.asarray(fence["polygon_deg"], dtype=float).reshape(-1, 2)
+    return frame.to_geodetic(mission_area_m(mission, source))
+
+
+def mission_area_m(mission: Mapping[str, Any], source: str | None = None) -> Array:
+    """The mission's geofence in local metres, an open ring (K, 2): its polygon, else its box."""
+    fence = mission.get("geofence") or {}
+    if fence.get("polygon_m") is not None:
+        return np.asarray(fence["polygon_m"], dtype=float).reshape(-1, 2)
+    box = fence.get("box_m")
+    if box is None:
+        p = mission.get("params") or {}
+        box = [p.get(k) for k in ("x_min_m", "x_max_m", "y_min_m", "y_max_m")]
     try:
-        lo_x, hi_x, lo_y, hi_y = (float(params[k]) for k in ("x_min_m", "x_max_m", "y_min_m", "y_max_m"))
-    except KeyError:
-        raise InputError("missing (a mission needs its geofence or params with the box)", source, "geofence") from None
-    box = np.array([[lo_x, lo_y], [hi_x, lo_y], [hi_x, hi_y], [lo_x, hi_y]])
-    return frame.to_geodetic(box)
+        x0, x1, y0, y1 = (float(v) for v in box)
+    except (TypeError, ValueError):
+        raise InputError("missing (a mission needs geofence.box_m or geofence.polygon_m)", source, "geofence") from None
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
 
 
 def _site_deg(site: Mapping[str, Any], frame: GeoFrame) -> dict[str, Any]:
@@ -586,6 +589,7 @@ __all__ = [
     "geo_mission",
     "geojson_text",
     "is_mission",
+    "mission_area_m",
     "mission_geojson",
     "mission_kml",
     "require_geo",

@@ -10,7 +10,9 @@ with the mission items in this order (MAVLink common.xml numbers):
    waits there;
 3. ``DO_SET_ROI_LOCATION`` (195) at the victim (UAVs only), then
    ``NAV_LOITER_TIME`` (19) at the station for ``leave_station_s −
-   on_station_s`` seconds;
+   on_station_s`` seconds, then, where the vehicle holds on station with its
+   payload off until its landing slot (``hold_s``), a ``NAV_WAYPOINT`` there
+   with that hold;
 4. the return waypoints as in 2, down to the point above the pad;
 5. ``NAV_LAND`` (21) at the pad.
 
@@ -66,6 +68,8 @@ PLAN_SUFFIX = {"qgc": ".plan", "wpl": ".waypoints"}
 #: Speeds closer than this are the same speed [m/s]; positions closer than this are one point [m].
 SPEED_TOL_M_PER_S = 1e-3
 POINT_TOL_M = 1e-6
+#: A wait shorter than this is no wait [s].
+HOLD_TOL_S = 1e-6
 MANIFEST_COLUMNS = (
     "vehicle",
     "role",
@@ -135,7 +139,10 @@ def mission_items(v: GeoVehicle, victim_deg: tuple[float, float] | None) -> list
                 items.append(Item(MAV_CMD_DO_SET_ROI_LOCATION, rel, (0.0, 0.0, 0.0, 0.0), *victim_deg, 0.0))
             loiter = v.leave_station_s - v.on_station_s
             items.append(Item(MAV_CMD_NAV_LOITER_TIME, rel, (loiter, 0.0, 0.0, 0.0), lat[i], lon[i], float(z[i])))
-        elif i > 1 or hold > 0:  # the point above the pad after takeoff is the takeoff itself unless it waits
+            if hold - loiter > HOLD_TOL_S:  # payload off, waiting for its landing slot
+                extra = (hold - loiter, 0.0, 0.0, 0.0)
+                items.append(Item(MAV_CMD_NAV_WAYPOINT, rel, extra, lat[i], lon[i], float(z[i])))
+        elif i > 1 or hold > HOLD_TOL_S:  # the point above the pad after takeoff is the takeoff itself unless it waits
             items.append(Item(MAV_CMD_NAV_WAYPOINT, rel, (hold, 0.0, 0.0, 0.0), lat[i], lon[i], float(z[i])))
     items.append(Item(MAV_CMD_NAV_LAND, rel, (0.0, 0.0, 0.0, 0.0), lat[last], lon[last], 0.0))
     return items

@@ -12,13 +12,13 @@ The plotly.js library is embedded, so the page loads nothing from the network.
 from __future__ import annotations
 
 from pathlib import Path
-from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .escape import html_text
+from .export import mission_area_m
 from .util import atomic_write_text
 
 if TYPE_CHECKING:
@@ -288,7 +288,7 @@ def mission_figure(mission: dict[str, Any]) -> go.Figure:
     wps = [np.asarray(v["waypoints"], dtype=float).reshape(-1, 4) for v in vehicles]
     names = [html_text(str(v["name"])) for v in vehicles]
     is_fbs = np.array([v["role"] == "fbs" for v in vehicles])
-    area = _mission_area(mission)
+    area = mission_area_m(mission)
     ring = np.vstack([area, area[:1]])
     targets = np.asarray(mission.get("targets") or np.zeros((0, 3)), dtype=float).reshape(-1, 3)
     target_names = [
@@ -352,29 +352,6 @@ def mission_figure(mission: dict[str, Any]) -> go.Figure:
     ]
     _mission_layout(fig, mission, ring, times)
     return fig
-
-
-def _mission_area(mission: dict[str, Any]) -> Array:
-    """The geofence (or the box) in local metres, an open ring (K, 2)."""
-    from .export import box_ring
-    from .geo import GeoFrame
-
-    fence = mission.get("geofence")
-    if isinstance(fence, dict):
-        for key in ("polygon_m", "xy_m", "local_m", "m"):
-            if fence.get(key) is not None:
-                return np.asarray(fence[key], dtype=float).reshape(-1, 2)
-        fence = next((fence[k] for k in ("polygon_deg", "lat_lon_deg", "deg") if fence.get(k) is not None), None)
-    if fence is not None and mission.get("origin") is not None:
-        frame = GeoFrame.from_parts(mission["origin"], None, None, "geofence")
-        deg = np.asarray(fence, dtype=float).reshape(-1, 2)
-        return frame.to_enu(deg[:, 0], deg[:, 1])
-    p = mission.get("params") or {}
-
-    box = {
-        k: float(p.get(k, d)) for k, d in (("x_min_m", 0.0), ("x_max_m", 1000.0), ("y_min_m", 0.0), ("y_max_m", 1000.0))
-    }
-    return box_ring(SimpleNamespace(**box))
 
 
 def _points2d(xy: Array, colour: tuple[int, int, int], name: str, symbol: str, size: int, text: list[str]) -> Any:
