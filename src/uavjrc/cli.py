@@ -351,26 +351,10 @@ def _mission_of(path: str, launch: Sequence[str]) -> dict[str, Any]:
                 "applies to a result; a mission keeps its sites (plan it again with 'uavjrc mission')", "--launch"
             )
         return load_mission(path).to_dict()
-    from .flight import plan_mission
+    from .flight.cli import plan_from_cli
 
     result = _load_result(path, need_origin=True)
-    sites = _launch_sites(launch, result) if launch else None
-    return plan_mission(result, sites).to_dict()
-
-
-def _launch_sites(launch: Sequence[str], result: Any) -> Any:
-    """``--launch LAT,LON[xPADS]`` options as launch sites (``pads`` 1 unless given)."""
-    from .flight import parse_sites
-    from .geo import parse_latlon
-
-    entries = []
-    for k, text in enumerate(launch):
-        where, _, pads = text.partition("x")
-        lat, lon = parse_latlon(where, "--launch")
-        if pads and not pads.strip().isdigit():
-            raise InputError(f"expected LAT,LON or LAT,LONxPADS, got {text!r}", "--launch")
-        entries.append({"name": f"launch-{k}", "lat_deg": lat, "lon_deg": lon, "pads": int(pads or 1)})
-    return parse_sites(entries, result.geo, "--launch", "launch")
+    return plan_from_cli(result, launch, {}, path).to_dict()
 
 
 @cli.command("export")

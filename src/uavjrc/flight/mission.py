@@ -212,7 +212,10 @@ class Mission:
                 raise InputError("missing", source, key)
         vehicle = make_vehicle(data["vehicle"], source, "vehicle")
         fbs_vehicle = make_vehicle(data["fbs_vehicle"], source, "fbs_vehicle")
-        launch = parse_sites(data["launch"], None, source)
+        from ..geo import GeoFrame
+
+        frame = GeoFrame.from_parts(data["origin"], None, source, "geofence") if data.get("origin") else None
+        launch = parse_sites(data["launch"], frame, source)  # geographic sites need the frame
         raw = data["vehicles"]
         if not isinstance(raw, list) or not raw:
             raise InputError("must be a non-empty list of vehicles", source, "vehicles")
