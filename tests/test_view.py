@@ -138,3 +138,144 @@ def test_view_of_a_result_without_origin_and_bad_input(tmp_path: Path, capsys) -
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "bad.json: targets: missing" in err
     assert not (tmp_path / "bad.html").exists()
+
+
+# --- the mission view: a map with a time slider ----------------------------------------------
+
+#: Injected into a copy of the page: drag the slider's rail at FRACTION like a mouse would, then
+#: write what the page shows into <pre id="report"> (read back with --dump-dom).
+SLIDER_DRIVER = """
+<pre id="report">not run</pre>
+<script>
+window.addEventListener("load", function () {
+  var gd = document.querySelector(".js-plotly-plot");
+  function pixels(trace) {
+    return Array.from(gd.querySelectorAll(".scatterlayer .trace")[trace].querySelectorAll("path.point"))
+      .map(function (p) { return p.getAttribute("transform"); });
+  }
+  setTimeout(function () {
+    var before = pixels(TRACE);
+    var rail = gd.querySelector(".slider-rail-touch-rect");
+    var box = rail.getBoundingClientRect();
+    var at = {bubbles: true, cancelable: true, view: window, clientX: box.left + box.width * FRACTION,
+              clientY: box.top + box.height / 2, button: 0, buttons: 1};
+    gd.on("plotly_animated", function () {
+      document.getElementById("report").textContent = JSON.stringify({
+        active: gd._fullLayout.sliders[0].active,
+        x: Array.from(gd._fullData[TRACE].x), y: Array.from(gd._fullData[TRACE].y),
+        before: before, after: pixels(TRACE),
+        label: Array.from(gd.querySelectorAll("text")).map(function (t) { return t.textContent; })
+          .find(function (s) { return s.indexOf("t = ") === 0; })
+      });
+    });
+    rail.dispatchEvent(new MouseEvent("mousedown", at));
+    gd.dispatchEvent(new MouseEvent("mouseup", at));
+  }, 1000);
+});
+</script>
+"""
+
+
+@pytest.fixture(scope="module")
+def mission_page(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    """m.html made by the README's commands: import, solve, mission, view."""
+    folder = tmp_path_factory.mktemp("mission-view")
+    assert main(["scenario", "import", str(EXAMPLE), "--out", str(folder / "s.toml")]) == 0
+    assert main(["solve", str(folder / "s.toml"), "--out", str(folder / "r.json")]) == 0
+    assert main(["mission", str(folder / "r.json"), "--out", str(folder / "m.json")]) == 0
+    assert main(["view", str(folder / "m.json"), "--out", str(folder / "m.html")]) == 0
+    return folder / "m.html", json.loads((folder / "m.json").read_text())
+
+
+def _interp(waypoints: list, t: float) -> np.ndarray:
+    """(x, y, z) of one vehicle at time t by np.interp per axis (independent of uavjrc.view.positions_at)."""
+    w = np.asarray(waypoints)
+    return np.array([np.interp(t, w[:, 0], w[:, k]) for k in (1, 2, 3)])
+
+
+def test_positions_at_interpolates_every_vehicle_like_np_interp() -> None:
+    from uavjrc.view import positions_at
+
+    rng = np.random.default_rng(3)
+    paths = []
+    for n in (2, 5, 9):
+        t = np.cumsum(rng.uniform(0.5, 20.0, n)) + rng.uniform(0, 50)
+        paths.append(np.column_stack([t, rng.uniform(-500, 500, (n, 3))]))
+    times = np.linspace(-10.0, 300.0, 97)
+    got = positions_at(paths, times)
+    want = np.array([[_interp(p, t) for t in times] for p in paths])
+    np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_mission_page_is_offline_and_shows_sites_paths_arrow_scale_and_title(mission_page) -> None:
+    from uavjrc.view import MOVING_TRACES, mission_figure, scale_bar_m
+
+    page, mission = mission_page
+    parser = _Links()
+    parser.feed(page.read_text(encoding="utf-8"))
+    assert parser.urls == [] and "link" not in parser.tags
+    fig = mission_figure(mission)
+    names = [t.name for t in fig.data]
+    for name in ("area", "UAV paths", "FBS path", "victims", "launch sites", "stations", "UAVs", "FBS"):
+        assert name in names
+    assert [names[k] for k in MOVING_TRACES] == ["UAVs", "FBS"]
+    sites = fig.data[names.index("launch sites")]
+    assert [sites.x[0], sites.y[0]] == [mission["launch"][0]["x_m"], mission["launch"][0]["y_m"]]
+    paths = fig.data[names.index("UAV paths")]
+    n_uav = sum(v["role"] == "uav" for v in mission["vehicles"])
+    assert int(np.isnan(np.asarray(paths.x, dtype=float)).sum()) == n_uav  # one path each
+    assert fig.layout.yaxis.scaleanchor == "x" and fig.layout.yaxis.scaleratio == 1  # north up, not stretched
+    assert any(a.text == "<b>N</b>" and a.showarrow and a.ay > 0 for a in fig.layout.annotations)
+    bar = fig.layout.shapes[0]
+    assert bar.x1 - bar.x0 == scale_bar_m(mission["geofence"]["box_m"][1] - mission["geofence"]["box_m"][0])
+    assert any(a.text == f"{bar.x1 - bar.x0:g} m" for a in fig.layout.annotations)
+    assert "uavjrc mission" in fig.layout.title.text and f"{n_uav} UAVs" in fig.layout.title.text
+
+
+def test_scale_bar_is_a_round_length() -> None:
+    from uavjrc.view import scale_bar_m
+
+    assert [scale_bar_m(s) for s in (1000.0, 1300.0, 600.0, 49.0, 20_000.0)] == [200.0, 200.0, 100.0, 5.0, 2000.0]
+
+
+def test_real_chromium_drives_the_slider_and_the_vehicles_move(mission_page, tmp_path: Path) -> None:
+    from uavjrc.view import MOVING_TRACES, frame_times
+
+    page, mission = mission_page
+    fraction = 0.4
+    html = page.read_text(encoding="utf-8")
+    driver = SLIDER_DRIVER.replace("TRACE", str(MOVING_TRACES[0])).replace("FRACTION", str(fraction))
+    driven = tmp_path / "driven.html"
+    driven.write_text(html.replace("</body>", driver + "</body>"), encoding="utf-8")
+    cmd = [_chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom", driven.as_uri()]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=90, check=True)
+    parser = _Report()
+    parser.feed(proc.stdout)
+    report = json.loads(parser.text)
+    times = frame_times(mission)
+    k = report["active"]
+    assert abs(k - fraction * (len(times) - 1)) <= 3  # the step under the mouse, not the first or last
+    assert report["label"].strip() == f"t = {times[k]:.0f} s"
+    uavs = [v for v in mission["vehicles"] if v["role"] == "uav"]
+    want = np.array([_interp(v["waypoints"], times[k]) for v in uavs])
+    np.testing.assert_allclose(np.column_stack([report["x"], report["y"]]), want[:, :2], atol=1e-6)
+    assert report["after"] != report["before"] and len(report["after"]) == len(uavs)  # the markers moved on screen
+
+
+class _Report(HTMLParser):
+    """The text of <pre id="report"> in a dumped DOM."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.inside = False
+        self.text = ""
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self.inside = tag == "pre" and ("id", "report") in attrs
+
+    def handle_endtag(self, tag: str) -> None:
+        self.inside = False
+
+    def handle_data(self, data: str) -> None:
+        if self.inside:
+            self.text += data

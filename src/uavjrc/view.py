@@ -344,8 +344,13 @@ def mission_figure(mission: dict[str, Any]) -> go.Figure:
             name=f"{t:.0f}",
             traces=list(MOVING_TRACES),
             data=[
-                go.Scatter(x=where[uav, k, 0], y=where[uav, k, 1], customdata=where[uav, k, 2]),
-                go.Scatter(x=where[fbs, k, 0], y=where[fbs, k, 1], customdata=where[fbs, k, 2]),
+                # plain lists: plotly would ship numpy arrays as base64 typed arrays, unreadable in the page
+                go.Scatter(
+                    x=where[uav, k, 0].tolist(), y=where[uav, k, 1].tolist(), customdata=where[uav, k, 2].tolist()
+                ),
+                go.Scatter(
+                    x=where[fbs, k, 0].tolist(), y=where[fbs, k, 1].tolist(), customdata=where[fbs, k, 2].tolist()
+                ),
             ],
         )
         for k, t in enumerate(times.tolist())
