@@ -331,3 +331,95 @@ def test_out_may_not_replace_the_input(mission, command, tmp_path: Path, capsys)
     code, _, err = run(capsys, command[0], target, *command[1:], "--out", target)
     assert code == 2 and "--out: is the input file" in err
     assert target.read_bytes() == before
+
+
+# --- a planned mission (the planner's, not the hand-built one) -----------------------------
+
+
+def _check_plan_against_mission(items: list[dict], v: dict, victim: np.ndarray) -> None:
+    """The items of one plan against its vehicle's waypoints, by the documented rules (module docstring)."""
+    wp = np.asarray(v["waypoints"])
+    latlon = geodetic(wp[:, 1:3])
+    commands = [it["command"] for it in items]
+    assert commands[0] == TAKEOFF and commands[-1] == LAND and commands.count(LOITER_TIME) == 1
+    takeoff, land = items[0]["params"], items[-1]["params"]
+    assert takeoff[4:6] == pytest.approx(latlon[0], abs=1e-9) and takeoff[6] == pytest.approx(wp[1, 3])
+    assert land[4:6] == pytest.approx(latlon[-1], abs=1e-9) and land[6] == 0
+    loiter = items[commands.index(LOITER_TIME)]["params"]
+    assert loiter[0] == pytest.approx(v["leave_station_s"] - v["on_station_s"])
+    station = geodetic([v["station"][:2]])[0]
+    assert loiter[4:7] == pytest.approx([*station, v["station"][2]], abs=1e-9)
+    if v["role"] == "uav":
+        roi = items[commands.index(LOITER_TIME) - 1]["params"]
+        assert items[commands.index(LOITER_TIME) - 1]["command"] == ROI
+        assert roi[4:7] == pytest.approx([*victim, 0.0], abs=1e-9)
+    # every positioned item is a waypoint of the path, in the path's order
+    rows = [k for k, it in enumerate(items) if it["command"] in (WAYPOINT, LOITER_TIME)]
+    cursor = 0
+    for k in rows:
+        p = items[k]["params"]
+        near = np.flatnonzero(
+            (np.abs(latlon[:, 0] - p[4]) < 1e-9)
+            & (np.abs(latlon[:, 1] - p[5]) < 1e-9)
+            & (np.abs(wp[:, 3] - p[6]) < 1e-6)
+        )
+        later = near[near >= cursor]
+        assert later.size, f"item {k} is not a later waypoint of {v['name']}"
+        cursor = int(later[0])
+    # every speed set is the horizontal speed of one of the path's legs
+    dt = np.diff(wp[:, 0])
+    legs = np.hypot(*np.diff(wp[:, 1:3], axis=0).T) / dt
+    for it in items:
+        if it["command"] == CHANGE_SPEED:
+            assert np.min(np.abs(legs - it["params"][1])) < 1e-6
+
+
+def test_a_result_is_planned_first_and_its_plans_load_in_mavsdk(solved, capsys) -> None:
+    folder, result = solved
+    assert run(capsys, "mission", folder / "r.json", "--out", folder / "m.json")[0] == 0
+    mission = json.loads((folder / "m.json").read_text())
+    from_result, from_mission = folder / "plans-r", folder / "plans-m"
+    assert run(capsys, "export", folder / "r.json", "--format", "qgc", "--out", from_result)[0] == 0
+    assert run(capsys, "export", folder / "m.json", "--format", "qgc", "--out", from_mission)[0] == 0
+    plans = sorted(from_mission.glob("*.plan"))
+    assert [p.name for p in sorted(from_result.glob("*.plan"))] == [p.name for p in plans]
+    for p in plans:
+        assert (from_result / p.name).read_text() == p.read_text()
+    targets = geodetic(np.asarray(mission["targets"])[:, :2])
+    counts = {}
+    for p in plans:
+        v = next(v for v in mission["vehicles"] if v["name"] == p.stem)
+        items = json.loads(p.read_text())["mission"]["items"]
+        _check_plan_against_mission(items, v, targets[v["target"]] if v["target"] is not None else None)
+        counts[p.stem] = len(items)
+    proc = subprocess.run(
+        [sys.executable, str(MAVSDK_IMPORT), *map(str, plans)], capture_output=True, text=True, timeout=90, check=True
+    )
+    found = json.loads(proc.stdout)
+    for k, p in enumerate(plans):
+        assert len(found[str(PX4_GENERIC)][k]["mission"]) == counts[p.stem]
+        assert len(found[str(ARDUPILOT)][k]["mission"]) == counts[p.stem] + 1  # with home
+    assert len(result.uavs) + 1 == len(plans)
+
+
+def test_three_sites_give_three_rally_points_and_homes_at_each_vehicles_pad(solved, tmp_path: Path, capsys) -> None:
+    folder, result = solved
+    lo, hi = result.geo.geofence_deg.min(axis=0), result.geo.geofence_deg.max(axis=0)
+    mid = (lo + hi) / 2
+    sites = [
+        f"{mid[0] + d[0] * (hi[0] - lo[0]) * 0.3},{mid[1] + d[1] * (hi[1] - lo[1]) * 0.3}x2"
+        for d in ((-1, 0), (1, 0.5), (0.2, -0.8))
+    ]
+    args = ["export", folder / "r.json", "--format", "qgc", "--out", tmp_path / "p"]
+    for s in sites:
+        args += ["--launch", s]
+    code, _, err = run(capsys, *args)
+    assert code == 0, err
+    for p in (tmp_path / "p").glob("*.plan"):
+        plan = json.loads(p.read_text())
+        rally = np.asarray(plan["rallyPoints"]["points"])[:, :2]
+        assert len(rally) == 3
+        home = plan["mission"]["plannedHomePosition"]
+        takeoff = plan["mission"]["items"][0]["params"]
+        assert home[:2] == pytest.approx(takeoff[4:6], abs=1e-12) and home[2] == 0.0
+        assert np.min(np.hypot(*(rally - np.array(home[:2])).T)) < 1e-3  # its pad is at one of the sites

@@ -238,6 +238,7 @@ def test_scale_bar_is_a_round_length() -> None:
     assert [scale_bar_m(s) for s in (1000.0, 1300.0, 600.0, 49.0, 20_000.0)] == [200.0, 200.0, 100.0, 5.0, 2000.0]
 
 
+@pytest.mark.slow  # about 30 s of headless Chromium on a loaded machine
 def test_real_chromium_drives_the_slider_and_the_vehicles_move(mission_page, tmp_path: Path) -> None:
     from uavjrc.view import MOVING_TRACES, frame_times
 

@@ -418,9 +418,15 @@ _KML_STYLES = {
 }
 
 
-def to_kml(result: SolveResult, source: str | None = None, ground_amsl_m: float = 0.0) -> str:
-    """The deployment as a KML 2.2 document; heights ``absolute`` = ``ground_amsl_m`` + height above take-off."""
+def to_kml(result: SolveResult, source: str | None = None, ground_amsl_m: float | None = None) -> str:
+    """The deployment as a KML 2.2 document; heights ``absolute`` = ``ground_amsl_m`` + height above take-off.
+
+    ``ground_amsl_m`` defaults to the ``alt_amsl_m`` of the result's first launch site (0 without one).
+    """
     g = geo_deployment(result, source)
+    if ground_amsl_m is None:
+        sites = getattr(result, "launch", None)
+        ground_amsl_m = float(sites[0].alt_amsl_m) if sites else 0.0
     root, doc = _kml_document(f"uavjrc {result.method} deployment")
     _kml_area(doc, g.area_deg)
     _kml_targets(doc, g.targets_deg, g.target_names)

@@ -393,11 +393,16 @@ class SolveResult:
 
         return export.to_kml(self)
 
-    def to_mission(self, format: str = "qgc", launch: tuple[float, float] | None = None) -> dict[str, str]:
-        """One flight plan per vehicle, ``{file name: text}``, as ``qgc`` or ``wpl``; see :mod:`uavjrc.export`."""
-        from . import export
+    def to_mission(self, format: str = "qgc", launch: Any = None, firmware: str = "px4") -> dict[str, str]:
+        """One flight plan per vehicle, ``{file name: text}``, as ``qgc`` or ``wpl``, of the planned mission.
 
-        return export.to_mission(self, format, launch)
+        The mission is planned first (:func:`uavjrc.flight.plan_mission`, from ``launch``, a
+        sequence of :class:`~uavjrc.flight.LaunchSite`, or the result's own sites); see :mod:`uavjrc.plans`.
+        """
+        from .flight import plan_mission
+        from .plans import mission_plans
+
+        return mission_plans(plan_mission(self, launch).to_dict(), format, firmware)
 
     def plan_mission(self, launch: Any = None) -> Any:
         """The flyable mission of this deployment (a :class:`~uavjrc.flight.Mission`); see :mod:`uavjrc.flight`."""
