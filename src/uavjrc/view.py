@@ -280,8 +280,11 @@ def scale_bar_m(span_m: float) -> float:
     return float(max(c * power for c in (1.0, 2.0, 5.0) if c * power <= target))
 
 
-def mission_figure(mission: dict[str, Any]) -> go.Figure:
-    """A top-down map of a mission (x east, y north, north up), its paths and a time slider."""
+def mission_figure(mission: dict[str, Any], at_s: float = 0.0) -> go.Figure:
+    """A top-down map of a mission (x east, y north, north up), its paths and a time slider.
+
+    The page opens with the vehicles where they are at ``at_s`` [s] (the nearest slider step).
+    """
     import plotly.graph_objects as go
 
     vehicles = mission["vehicles"]
@@ -355,7 +358,7 @@ def mission_figure(mission: dict[str, Any]) -> go.Figure:
         )
         for k, t in enumerate(times.tolist())
     ]
-    _mission_layout(fig, mission, ring, times)
+    _mission_layout(fig, mission, ring, times, int(np.argmin(np.abs(times - at_s))))
     return fig
 
 
@@ -389,7 +392,7 @@ def _moving(xyz: Array, colour: tuple[int, int, int], name: str, symbol: str, la
     )
 
 
-def _mission_layout(fig: go.Figure, mission: dict[str, Any], ring: Array, times: Array) -> None:
+def _mission_layout(fig: go.Figure, mission: dict[str, Any], ring: Array, times: Array, first: int) -> None:
     """North up (equal axes, y north), a north arrow, a scale bar, a title and the time slider."""
     lo, hi = np.nanmin(ring, axis=0), np.nanmax(ring, axis=0)
     span = float(max(hi - lo))
@@ -439,7 +442,7 @@ def _mission_layout(fig: go.Figure, mission: dict[str, Any], ring: Array, times:
         ],
         sliders=[
             {
-                "active": 0,
+                "active": first,
                 "currentvalue": {"prefix": "t = ", "suffix": " s"},
                 "pad": {"t": 30},
                 "x": 0.12,
@@ -470,13 +473,13 @@ def _mission_layout(fig: go.Figure, mission: dict[str, Any], ring: Array, times:
             }
         ],
     )
-    fig.data[MOVING_TRACES[0]].update(x=fig.frames[0].data[0].x, y=fig.frames[0].data[0].y)
-    fig.data[MOVING_TRACES[1]].update(x=fig.frames[0].data[1].x, y=fig.frames[0].data[1].y)
+    for trace, shown in zip(MOVING_TRACES, fig.frames[first].data, strict=True):
+        fig.data[trace].update(x=shown.x, y=shown.y, customdata=shown.customdata)
 
 
-def mission_view_html(mission: dict[str, Any]) -> str:
-    """The mission page as HTML text, with plotly.js embedded (no network access)."""
-    return mission_figure(mission).to_html(
+def mission_view_html(mission: dict[str, Any], at_s: float = 0.0) -> str:
+    """The mission page as HTML text, with plotly.js embedded (no network access); see :func:`mission_figure`."""
+    return mission_figure(mission, at_s).to_html(
         include_plotlyjs=True, full_html=True, include_mathjax=False, auto_play=False, config={"displaylogo": False}
     )
 
