@@ -423,3 +423,23 @@ def test_three_sites_give_three_rally_points_and_homes_at_each_vehicles_pad(solv
         takeoff = plan["mission"]["items"][0]["params"]
         assert home[:2] == pytest.approx(takeoff[4:6], abs=1e-12) and home[2] == 0.0
         assert np.min(np.hypot(*(rally - np.array(home[:2])).T)) < 1e-3  # its pad is at one of the sites
+
+
+def test_planned_mission_maps_are_valid_and_gdal_finds_every_station(solved, tmp_path: Path, capsys) -> None:
+    folder, _ = solved
+    args = ["mission", folder / "r.json", "--out", tmp_path / "m.json", "--launch", "42.6262,13.2870x2"]
+    assert run(capsys, *args, "--launch", "42.6318,13.2965x2")[0] == 0
+    mission = json.loads((tmp_path / "m.json").read_text())
+    assert run(capsys, "export", tmp_path / "m.json", "--format", "kml", "--out", tmp_path / "m.kml")[0] == 0
+    assert run(capsys, "export", tmp_path / "m.json", "--format", "geojson", "--out", tmp_path / "m.geojson")[0] == 0
+    assert kml_schema_errors(tmp_path / "m.kml") == []
+    assert rfc7946_problems(json.loads((tmp_path / "m.geojson").read_text())) == []
+    by_name = {f["fields"]["Name"]: f for f in ogr_features(tmp_path / "m.kml")}
+    alt = {s["name"]: s["alt_amsl_m"] for s in mission["launch"]}
+    for v in mission["vehicles"]:
+        lat, lon = geodetic([v["station"][:2]])[0]
+        expected = [lon, lat, alt[v["launch"]] + v["station"][2]]
+        np.testing.assert_allclose(by_name[v["name"]]["coords"][0], expected, atol=1e-9)
+        assert len(by_name[f"{v['name']} path"]["coords"]) == len(v["waypoints"])
+    for s in mission["launch"]:
+        np.testing.assert_allclose(by_name[s["name"]]["coords"][0][:2], [s["lon_deg"], s["lat_deg"]], atol=1e-9)
