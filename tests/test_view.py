@@ -280,3 +280,21 @@ class _Report(HTMLParser):
     def handle_data(self, data: str) -> None:
         if self.inside:
             self.text += data
+
+
+def test_mission_view_shows_markup_in_names_as_text() -> None:
+    from clients.hand_mission import hand_mission
+    from uavjrc.view import mission_figure
+
+    mission = hand_mission()
+    hostile = "<a href='https://attacker.example/'>x</a>"
+    mission["target_names"] = [hostile]
+    mission["vehicles"][0]["target_name"] = hostile
+    mission["launch"][0]["name"] = hostile
+    for v in mission["vehicles"]:
+        v["launch"] = hostile
+    fig = mission_figure(mission)
+    texts = [t for trace in fig.data for t in (trace.text or ()) if isinstance(t, str)] + [str(fig.layout.title.text)]
+    shown = [t for t in texts if "attacker.example" in t]
+    assert len(shown) >= 3  # the victim, the site and the UAV's station
+    assert all("<a" not in t and "&lt;a href=&#x27;https://attacker.example/&#x27;&gt;x&lt;/a&gt;" in t for t in shown)
