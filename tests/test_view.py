@@ -153,9 +153,10 @@ window.addEventListener("load", function () {
     return Array.from(gd.querySelectorAll(".scatterlayer .trace")[trace].querySelectorAll("path.point"))
       .map(function (p) { return p.getAttribute("transform"); });
   }
-  setTimeout(function () {
+  function drive() {
+    var rail = gd && gd.querySelector(".slider-rail-touch-rect");
+    if (!rail || !gd._fullLayout || pixels(TRACE).length === 0) { setTimeout(drive, 200); return; }  // not drawn yet
     var before = pixels(TRACE);
-    var rail = gd.querySelector(".slider-rail-touch-rect");
     var box = rail.getBoundingClientRect();
     var at = {bubbles: true, cancelable: true, view: window, clientX: box.left + box.width * FRACTION,
               clientY: box.top + box.height / 2, button: 0, buttons: 1};
@@ -170,7 +171,8 @@ window.addEventListener("load", function () {
     });
     rail.dispatchEvent(new MouseEvent("mousedown", at));
     gd.dispatchEvent(new MouseEvent("mouseup", at));
-  }, 1000);
+  }
+  setTimeout(drive, 500);
 });
 </script>
 """
@@ -248,10 +250,14 @@ def test_real_chromium_drives_the_slider_and_the_vehicles_move(mission_page, tmp
     driver = SLIDER_DRIVER.replace("TRACE", str(MOVING_TRACES[0])).replace("FRACTION", str(fraction))
     driven = tmp_path / "driven.html"
     driven.write_text(html.replace("</body>", driver + "</body>"), encoding="utf-8")
-    cmd = [_chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom", driven.as_uri()]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=90, check=True)
+    flags = [f for f in CHROMIUM_FLAGS if not f.startswith("--virtual-time-budget")]
+    cmd = [_chromium(), *flags, "--virtual-time-budget=30000", f"--user-data-dir={tmp_path / 'profile'}"]
+    proc = subprocess.run(
+        [*cmd, "--dump-dom", driven.as_uri()], capture_output=True, text=True, timeout=120, check=True
+    )
     parser = _Report()
     parser.feed(proc.stdout)
+    assert parser.text.startswith("{"), f"the page did not report: {parser.text!r}"
     report = json.loads(parser.text)
     times = frame_times(mission)
     k = report["active"]
