@@ -263,42 +263,61 @@ class _Airspace:
 
     def conflict_point(self, i: int, path: Array) -> Array | None:
         """Where on ``path`` (vehicle ``i``) it comes closest to a vehicle it conflicts with, or ``None``."""
-        idx, t, p, v = self._stacked()
-        keep = idx != i
-        if not keep.any():
+        pairs = self._pair_distances(i, [path])
+        if pairs is None:
             return None
-        t, p, v = t[keep], p[keep], v[keep]
-        tc, pc = stack_paths([path])
-        k = max(t.shape[1], tc.shape[1])
-        t, p, v = _pad_to(t, p, v, k)
-        tc, pc, vc = _pad_to(tc, pc, _velocities(tc, pc), k)
-        n = len(t)
-        dist, when = pair_minima(np.repeat(tc, n, 0), np.repeat(pc, n, 0), np.repeat(vc, n, 0), t, p, v)
-        worst = int(np.argmin(dist))
-        if dist[worst] >= self.sep * (1.0 - SEPARATION_RTOL):
+        _, dist, when = pairs
+        worst = int(np.argmin(dist)) if dist.size else -1
+        if worst < 0 or dist[worst] >= self.sep * (1.0 - SEPARATION_RTOL):
             return None
         return np.array([np.interp(when[worst], path[:, 0], path[:, c]) for c in (1, 2, 3)])
 
     def _clear_all(self, i: int, candidates: Sequence[Array]) -> Array:
+        ok = np.ones(len(candidates), dtype=bool)
+        pairs = self._pair_distances(i, candidates)
+        if pairs is not None:
+            cand, dist, _ = pairs
+            ok[cand[dist < self.sep * (1.0 - SEPARATION_RTOL)]] = False
+        return ok
+
+    def _pair_distances(self, i: int, candidates: Sequence[Array]) -> tuple[Array, Array, Array] | None:
+        """Least distance (and when) of each candidate to each other path that can come within the separation.
+
+        Broad phase first: every other path is cut to the candidates' time span,
+        and a pair whose bounding boxes stay the separation apart cannot conflict.
+        Returns (candidate index, distance, time) per remaining pair.
+        """
         idx, t, p, v = self._stacked()
         keep = idx != i
         if not candidates or not keep.any():
-            return np.ones(len(candidates), dtype=bool)
-        t, p, v = t[keep], p[keep], v[keep]
+            return None
         tc, pc = stack_paths(candidates)
+        t, p, v = _window(t[keep], p[keep], v[keep], float(tc[:, 0].min()), float(tc[:, -1].max()))
+        lo_o, hi_o = p.min(axis=1), p.max(axis=1)
+        lo_c, hi_c = pc.min(axis=1), pc.max(axis=1)
+        gap = np.maximum(0.0, np.maximum(lo_o[None] - hi_c[:, None], lo_c[:, None] - hi_o[None]))
+        near = np.einsum("cnk,cnk->cn", gap, gap) < self.sep**2
+        overlap = (t[None, :, 0] <= tc[:, None, -1]) & (tc[:, None, 0] <= t[None, :, -1])
+        cand, other = np.nonzero(near & overlap)
+        if cand.size == 0:
+            return cand, np.empty(0), np.empty(0)
         k = max(t.shape[1], tc.shape[1])
         t, p, v = _pad_to(t, p, v, k)
         tc, pc, vc = _pad_to(tc, pc, _velocities(tc, pc), k)
-        n, m = len(t), len(tc)
-        dist, _ = pair_minima(
-            np.repeat(tc, n, 0),
-            np.repeat(pc, n, 0),
-            np.repeat(vc, n, 0),
-            np.tile(t, (m, 1)),
-            np.tile(p, (m, 1, 1)),
-            np.tile(v, (m, 1, 1)),
-        )
-        return np.all(dist.reshape(m, n) >= self.sep * (1.0 - SEPARATION_RTOL), axis=1)
+        dist, when = pair_minima(tc[cand], pc[cand], vc[cand], t[other], p[other], v[other])
+        return cand, dist, when
+
+
+def _window(t: Array, p: Array, v: Array, t0: float, t1: float) -> tuple[Array, Array, Array]:
+    """Stacked paths cut to the waypoints that bracket [t0, t1] (the last one repeated where a path is shorter)."""
+    k = t.shape[1]
+    first = np.clip((t <= t0).sum(axis=1) - 1, 0, k - 1)
+    last = np.maximum(np.minimum((t < t1).sum(axis=1), k - 1), first)
+    width = int((last - first).max()) + 1
+    cols = np.minimum(first[:, None] + np.arange(width), last[:, None])
+    rows = np.arange(len(t))[:, None]
+    v = np.where((cols < last[:, None])[..., None], v[rows, cols], 0.0)
+    return t[rows, cols], p[rows, cols], v
 
 
 def _pad_to(t: Array, p: Array, v: Array, k: int) -> tuple[Array, Array, Array]:
@@ -316,34 +335,78 @@ def _pad_to(t: Array, p: Array, v: Array, k: int) -> tuple[Array, Array, Array]:
 
 
 def makespan_lower_bound(direct_s: Array, n_pads: int, spacing_s: float) -> float:
-    """Least possible time to full service [s].
+    """Least possible time to full service [s]; see :func:`pad_assignment`.
+
+    ``direct_s`` is (V,) (each vehicle's fastest flight from its best pad, every
+    pad taken as that good) or (V, pads) (from each pad).
+    """
+    return pad_assignment(np.asarray(direct_s, dtype=float), n_pads, spacing_s)[0]
+
+
+def pad_assignment(direct_s: Array, n_pads: int, spacing_s: float) -> tuple[float, Array, Array]:
+    """The least makespan over assignments of vehicles to pad takeoff slots, and one assignment attaining it.
 
     Parameters
     ----------
-    direct_s : ndarray (V,)
-        Each vehicle's fastest direct flight from its best pad [s] (vertical
-        takeoff, then one straight leg at the speed limits): no plan gets it on
-        station sooner after its takeoff.
+    direct_s : ndarray (V,) or (V, n_pads)
+        Fastest direct flight of each vehicle from each pad [s] (vertical takeoff,
+        then one straight leg at the speed limits): no plan gets the vehicle on
+        station sooner after its takeoff. A (V,) array is the same from every pad.
     n_pads : int
         Pads over all sites.
     spacing_s : float
         Least spacing of two takeoffs from one pad [s]: the fastest time any
         vehicle needs to get ``separation_m`` away from the pad.
 
+    Returns
+    -------
+    bound : float
+        ``min over assignments max_j (k_j * spacing_s + direct_s[j, q_j])`` [s].
+    pad, slot : ndarray (V,)
+        The pad ``q_j`` and slot ``k_j`` of each vehicle in an assignment that attains it.
+
     Notes
     -----
-    Pad ``q``'s ``i``-th takeoff is at ``i * spacing_s`` or later, so over all
-    pads the ``k``-th takeoff (0-based, in time order) is at
-    ``r_k = floor(k / n_pads) * spacing_s`` or later. Each vehicle is on station
-    no sooner than its takeoff plus its direct time, so the makespan is at
-    least ``min over orders of max_k (r_k + p_order(k))``, and pairing the
-    earliest release with the longest flight (longest first) attains that
-    minimum: swapping two vehicles that break this order never lowers the
-    maximum.
+    Why it is a lower bound: pad ``q``'s ``k``-th takeoff (0-based) is at
+    ``k * spacing_s`` or later, and a vehicle taking off from ``q`` at ``t`` is
+    on station at ``t + direct_s[j, q]`` or later; any plan is therefore one such
+    assignment, and full service waits for its latest arrival. With one pad the
+    minimum is the longest-first order (pairing the earliest slot with the
+    longest flight: swapping two vehicles that break this order never lowers the
+    maximum). With several pads the minimum is found exactly: a makespan ``T`` is
+    attainable when every vehicle can be matched to its own (pad, slot) with
+    ``k * spacing_s + direct_s[j, q] <= T`` (a bipartite matching); ``T`` is
+    searched by bisection over the finitely many values ``k * spacing_s + direct_s[j, q]``.
     """
-    p = np.sort(np.asarray(direct_s, dtype=float))[::-1]
-    release = (np.arange(len(p)) // max(n_pads, 1)) * spacing_s
-    return float(np.max(release + p))
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+
+    p = np.asarray(direct_s, dtype=float)
+    if p.ndim == 1:
+        p = np.repeat(p[:, None], n_pads, axis=1)
+    v, q = p.shape
+    slots = np.arange(v) * spacing_s  # no pad needs more than V slots
+    arrive = p[:, :, None] + slots[None, None, :]  # (V, pads, slots)
+    values = np.unique(arrive)
+
+    def matching(limit: float) -> Array:
+        graph = csr_matrix((arrive <= limit).reshape(v, q * v))
+        return maximum_bipartite_matching(graph, perm_type="column")
+
+    lo, hi = 0, len(values) - 1  # values[hi] is attainable: every vehicle alone on its own slot
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if (matching(values[mid]) >= 0).all():
+            hi = mid
+        else:
+            lo = mid + 1
+    match = matching(values[lo])
+    pad, slot = match // v, match % v
+    # slots of one pad in the order longest first, numbered 0, 1, ... (this never raises an arrival above the bound)
+    for k in range(q):
+        on = np.flatnonzero(pad == k)
+        slot[on[np.argsort(-p[on, k], kind="stable")]] = np.arange(len(on))
+    return float(values[lo]), pad, slot
 
 
 # --- planning ------------------------------------------------------------------------
@@ -398,7 +461,8 @@ def plan_mission(
     _check_stations(crafts, sep, source)
     air = _Airspace(len(crafts), sep)
     try:
-        outbound, ready = _plan_outbound(crafts, pads, direct, air, sep, result.params.h_max_m)
+        _, pad_of, slot = pad_assignment(direct, len(pads), min(vp.pad_escape_s, fvp.pad_escape_s))
+        outbound, ready = _plan_outbound(crafts, pads, direct, air, sep, result.params.h_max_m, pad_of, slot)
         plans = _plan_returns(crafts, pads, outbound, air, sep, result.params.h_max_m, ready)
     except InputError as exc:
         raise exc.with_source(source) if source else exc from None
@@ -412,7 +476,7 @@ def plan_mission(
             source,
             "mission",
         )
-    bound = makespan_lower_bound(direct.min(axis=1), len(pads), min(vp.pad_escape_s, fvp.pad_escape_s))
+    bound = makespan_lower_bound(direct, len(pads), min(vp.pad_escape_s, fvp.pad_escape_s))
     summary = _summary(vehicles, crafts, bound, report, time.perf_counter() - started)
     return Mission(
         vehicles,
@@ -466,7 +530,7 @@ def _check_reach(crafts: list[_Craft], pads: list[_Pad], direct: Array, source: 
         need = path_energy_wh(out, vp) + path_energy_wh(back, vp)
         if need > vp.usable_wh:
             raise InputError(
-                f"{c.name} cannot reach its station ({c.station[0]:.1f}, {c.station[1]:.1f}, {c.station[2]:.1f}) m "
+                f"cannot reach its station ({c.station[0]:.1f}, {c.station[1]:.1f}, {c.station[2]:.1f}) m "
                 f"and return with its reserve: the round trip needs {need:.2f} Wh of the {vp.usable_wh:.2f} Wh usable "
                 f"(short by {need - vp.usable_wh:.2f} Wh)",
                 source,
@@ -489,18 +553,25 @@ def _check_stations(crafts: list[_Craft], sep: float, source: str | None) -> Non
 
 
 def _plan_outbound(
-    crafts: list[_Craft], pads: list[_Pad], direct: Array, air: _Airspace, spacing: float, h_max: float
+    crafts: list[_Craft],
+    pads: list[_Pad],
+    direct: Array,
+    air: _Airspace,
+    spacing: float,
+    h_max: float,
+    pad_of: Array,
+    slot: Array,
 ) -> tuple[dict[int, Array], Array]:
-    """Takeoff, climb and transit of every vehicle, longest first; each one's path ends on arrival.
+    """Takeoff, climb and transit of every vehicle from its pad in its slot order; each path ends on arrival.
 
     Also returns when each pad is free after its last takeoff [s].
     """
-    order = sorted(range(len(crafts)), key=lambda i: (-float(direct[i].min()), i))
+    order = sorted(range(len(crafts)), key=lambda i: (int(slot[i]), -float(direct[i, pad_of[i]]), i))
     ready = np.zeros(len(pads))
     outbound: dict[int, Array] = {}
     for i in order:
         c = crafts[i]
-        path, q = _first_clear_outbound(c, pads, direct[i], ready, air, spacing, h_max)
+        path, q = _first_clear_outbound(c, pads, direct[i], ready, air, spacing, h_max, int(pad_of[i]))
         outbound[i] = path
         ready[q] = max(_escape_time(path, np.array([*pads[q].xy, 0.0]), spacing), _climb_out(path, c.vp, spacing))
         air.set(i, np.vstack([path, [_HORIZON_S, *c.station]]))
@@ -508,25 +579,25 @@ def _plan_outbound(
 
 
 def _first_clear_outbound(
-    c: _Craft, pads: list[_Pad], direct: Array, ready: Array, air: _Airspace, spacing: float, h_max: float
+    c: _Craft, pads: list[_Pad], direct: Array, ready: Array, air: _Airspace, spacing: float, h_max: float, pad: int
 ) -> tuple[Array, int]:
-    """The earliest-arriving clear outbound path over every pad, detour and takeoff delay."""
+    """The earliest-arriving clear outbound path from ``pad`` over every detour and takeoff delay."""
     vp = c.vp
     h0 = vp.takeoff_height_m
     layer, z_hi = _layer(vp, spacing), max(h_max, c.station[2])
     shapes, keys = [], []
     delays = _offsets(MAX_DELAY_S)
-    for q, pad in enumerate(pads):  # every detour once per pad, from takeoff at t = 0
-        top = np.array([*pad.xy, h0])
-        vias = _detours(top, c.station, spacing, h0, z_hi, vp, layer)
-        straight = np.vstack([_shift(leg_path(0.0, [np.array([*pad.xy, 0.0]), top, c.station], vp), ready[q])])
-        point = air.conflict_point(c.index, np.vstack([straight, [_HORIZON_S, *c.station]]))
-        if point is not None and point[2] > h0:  # a conflict on the transit: detour right there too
-            vias += _detours_at(point, top, c.station, spacing, h0, z_hi)
-        for via in vias:
-            shape = leg_path(0.0, [np.array([*pad.xy, 0.0]), top, *via, c.station], vp)
-            keys.append(np.column_stack([ready[q] + delays + shape[-1, 0], np.full(len(delays), len(shapes))]))
-            shapes.append((q, ready[q], shape))
+    q = pad
+    ground, top = np.array([*pads[q].xy, 0.0]), np.array([*pads[q].xy, h0])
+    vias = _detours(top, c.station, spacing, h0, z_hi, vp, layer)
+    straight = _shift(leg_path(0.0, [ground, top, c.station], vp), ready[q])
+    point = air.conflict_point(c.index, np.vstack([straight, [_HORIZON_S, *c.station]]))
+    if point is not None and point[2] > h0:  # a conflict on the transit: detour right there too
+        vias += _detours_at(point, top, c.station, spacing, h0, z_hi)
+    for via in vias:  # every detour once, from takeoff at t = 0
+        shape = leg_path(0.0, [ground, top, *via, c.station], vp)
+        keys.append(np.column_stack([ready[q] + delays + shape[-1, 0], np.full(len(delays), len(shapes))]))
+        shapes.append((q, ready[q], shape))
     # (arrival, shape) of every candidate, earliest arrival first; ties keep the straight leg first
     order = np.vstack(keys)
     order = order[np.lexsort((order[:, 1], order[:, 0]))]
@@ -612,6 +683,24 @@ def _return_options(c: _Craft, pad: _Pad, spacing: float, h_max: float) -> list[
     return [first, *sorted(out[1:], key=lambda o: o[0][-1, 0])]
 
 
+#: Spans below the latest touchdown searched in turn [s]: most vehicles land within the first.
+_LANDING_SPANS = (30.0, 300.0, MAX_DELAY_S)
+
+
+def _free_landings(latest: float, on: float, busy: list[tuple[float, float]], descent: float, span: tuple) -> Array:
+    """Touchdowns in ``(latest - span[1], latest - span[0]]`` where the pad is free, latest first.
+
+    Candidates: ``latest`` and just before each other landing's descent, then
+    the delays of :func:`_offsets` below them.
+    """
+    starts, ends = np.array(busy).T
+    bases = np.concatenate([[latest], starts[(starts <= latest) & (starts > latest - span[1])]])
+    lands = np.unique((bases[:, None] - _offsets(span[1])[None, :]).ravel())[::-1]
+    lands = lands[(lands >= on) & (lands <= latest - span[0]) & (lands > latest - span[1])]
+    taken = ((lands[:, None] > starts) & (lands[:, None] - descent < ends)).any(axis=1)
+    return lands[~taken]
+
+
 def _first_clear_return(
     c: _Craft,
     out: Array,
@@ -620,58 +709,58 @@ def _first_clear_return(
     busy: list[tuple[float, float]],
     air: _Airspace,
 ) -> _Return:
-    """The latest touchdown at or before ``latest`` with the pad free and the return clear.
+    """The latest leave time whose return the energy pays for, lands on a free pad at or before ``latest``
+    and keeps clear of every other vehicle.
 
     The vehicle serves until it must go; a touchdown before ``latest`` leaves the
-    station earlier and lands with more than the reserve. Candidates: ``latest``
-    and just before each later landing's descent, then small steps earlier.
+    station earlier and lands with more than the reserve.
     """
     vp = c.vp
     on = float(out[-1, 0])
     e_out = path_energy_wh(out, vp)
-    descent = vp.landing_s()
-    starts, ends = np.array(busy).T
-    bases = np.concatenate([[latest], starts[starts <= latest]])
-    lands = np.unique((bases[:, None] - _offsets(MAX_DELAY_S)[None, :]).ravel())[::-1]
-    lands = lands[lands >= on]
-    taken = ((lands[:, None] > starts) & (lands[:, None] - descent < ends)).any(axis=1)
     options = list(options)
-    if (~taken).any():  # a conflict on the straight return at the latest free slot: detour right there too
-        rel = options[0][0]
-        first = np.vstack(
-            [[[lands[~taken][0] - rel[-1, 0], *c.station]], _shift(rel[1:], lands[~taken][0] - rel[-1, 0])]
-        )
-        point = air.conflict_point(c.index, first)
-        if point is not None and point[2] > vp.takeoff_height_m:
-            top, ground = rel[-2, 1:], rel[-1, 1:]
-            for via in _detours_at(point, c.station, top, air.sep, vp.takeoff_height_m, max(c.station[2], point[2])):
-                shape = leg_path(0.0, [c.station, *via, top, ground], vp)
-                options.append((shape, path_energy_wh(shape, vp)))
-    rel_t = np.array([float(rel[-1, 0]) for rel, _ in options])
-    e_ret = np.array([e for _, e in options])
-    # (touchdown, option) pairs, latest touchdown first, the straight return first at each
-    land = np.repeat(lands[~taken], len(options))
-    option = np.tile(np.arange(len(options)), int((~taken).sum()))
-    leave = land - rel_t[option]
-    paid = (leave >= on) & (
-        e_out + vp.station_power_w * (leave - on) / 3600.0 + e_ret[option] <= vp.usable_wh * (1 + 1e-12)
-    )
-    land, option, leave = land[paid], option[paid], leave[paid]
-    latest_leave_first = np.lexsort((option, -leave))  # service lost is what counts; the straight return on ties
-    land, option, leave = land[latest_leave_first], option[latest_leave_first], leave[latest_leave_first]
+    for lo, hi in zip((0.0, *_LANDING_SPANS[:-1]), _LANDING_SPANS, strict=True):
+        lands = _free_landings(latest, on, busy, vp.landing_s(), (lo, hi))
+        if lands.size == 0:
+            continue
+        if lo == 0.0:
+            options += _return_detours_at_conflict(c, options[0][0], float(lands[0]), air)
+        rel_t = np.array([float(rel[-1, 0]) for rel, _ in options])
+        e_ret = np.array([e for _, e in options])
+        option = np.tile(np.arange(len(options)), len(lands))
+        leave = np.repeat(lands, len(options)) - rel_t[option]
+        paid = (leave >= on) & (e_out + vp.station_power_w * (leave - on) / 3600.0 + e_ret[option] <= vp.usable_wh)
+        option, leave = option[paid], leave[paid]
+        order = np.lexsort((option, -leave))  # the service lost is what counts; the straight return on ties
+        option, leave = option[order], leave[order]
 
-    def build(k: int) -> Array:
-        return np.vstack([[[leave[k], *c.station]], _shift(options[option[k]][0][1:], leave[k])])
+        def build(k: int, option: Array = option, leave: Array = leave, options: list = options) -> Array:
+            return np.vstack([[[leave[k], *c.station]], _shift(options[option[k]][0][1:], leave[k])])
 
-    hit = air.first_clear(c.index, len(land), build)
-    if hit is not None:
-        return _Return(np.vstack([out, build(hit)]), float(leave[hit]))
+        hit = air.first_clear(c.index, len(leave), build)
+        if hit is not None:
+            return _Return(np.vstack([out, build(hit)]), float(leave[hit]))
     raise InputError(
         f"no landing slot on its pad between its arrival on station at {on:.1f} s and {latest:.1f} s, "
         "when its energy runs out to the reserve (more pads or sites, or a larger battery)",
         None,
         c.name,
     )
+
+
+def _return_detours_at_conflict(c: _Craft, straight: Array, land: float, air: _Airspace) -> list[tuple[Array, float]]:
+    """Returns through points beside, above and below where the straight return, landing at ``land``, conflicts."""
+    vp = c.vp
+    leave = land - straight[-1, 0]
+    point = air.conflict_point(c.index, np.vstack([[[leave, *c.station]], _shift(straight[1:], leave)]))
+    if point is None or point[2] <= vp.takeoff_height_m:
+        return []
+    top, ground = straight[-2, 1:], straight[-1, 1:]
+    out = []
+    for via in _detours_at(point, c.station, top, air.sep, vp.takeoff_height_m, max(c.station[2], point[2])):
+        shape = leg_path(0.0, [c.station, *via, top, ground], vp)
+        out.append((shape, path_energy_wh(shape, vp)))
+    return out
 
 
 def _vehicle_plan(c: _Craft, sites: Sequence[LaunchSite], pads: list[_Pad], out: Array, ret: _Return) -> VehiclePlan:
