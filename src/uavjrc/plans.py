@@ -142,7 +142,8 @@ def mission_items(v: GeoVehicle, victim_deg: tuple[float, float] | None) -> list
             if hold - loiter > HOLD_TOL_S:  # payload off, waiting for its landing slot
                 extra = (hold - loiter, 0.0, 0.0, 0.0)
                 items.append(Item(MAV_CMD_NAV_WAYPOINT, rel, extra, lat[i], lon[i], float(z[i])))
-        elif i > 1 or hold > HOLD_TOL_S:  # the point above the pad after takeoff is the takeoff itself unless it waits
+        elif i > 1 or hold > HOLD_TOL_S or horizontal[0] > POINT_TOL_M:
+            # the point straight above the pad is the takeoff itself, unless the path waits there
             items.append(Item(MAV_CMD_NAV_WAYPOINT, rel, (hold, 0.0, 0.0, 0.0), lat[i], lon[i], float(z[i])))
     items.append(Item(MAV_CMD_NAV_LAND, rel, (0.0, 0.0, 0.0, 0.0), lat[last], lon[last], 0.0))
     return items
