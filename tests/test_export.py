@@ -443,3 +443,13 @@ def test_planned_mission_maps_are_valid_and_gdal_finds_every_station(solved, tmp
         assert len(by_name[f"{v['name']} path"]["coords"]) == len(v["waypoints"])
     for s in mission["launch"]:
         np.testing.assert_allclose(by_name[s["name"]]["coords"][0][:2], [s["lon_deg"], s["lat_deg"]], atol=1e-9)
+
+
+def test_a_first_leg_that_is_not_straight_up_keeps_its_waypoint() -> None:
+    data = hand_mission()
+    wp = data["vehicles"][0]["waypoints"]
+    wp[1][1] += 3.0  # the climb ends 3 m east of the pad (0.75 m/s over its 4 s)
+    items = json.loads(mission_plans(data, "qgc")["uav-0.plan"])["mission"]["items"]
+    assert [it["command"] for it in items[:3]] == [TAKEOFF, CHANGE_SPEED, WAYPOINT]
+    assert items[1]["params"][1] == pytest.approx(0.75)
+    assert items[2]["params"][4:6] == pytest.approx(geodetic([wp[1][1:3]])[0], abs=1e-12)
