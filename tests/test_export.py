@@ -453,3 +453,11 @@ def test_a_first_leg_that_is_not_straight_up_keeps_its_waypoint() -> None:
     assert [it["command"] for it in items[:3]] == [TAKEOFF, CHANGE_SPEED, WAYPOINT]
     assert items[1]["params"][1] == pytest.approx(0.75)
     assert items[2]["params"][4:6] == pytest.approx(geodetic([wp[1][1:3]])[0], abs=1e-12)
+
+
+def test_a_launch_site_outside_the_fence_writes_no_plan(solved, tmp_path: Path, capsys) -> None:
+    folder, _ = solved
+    out = tmp_path / "plans"
+    code, _, err = run(capsys, "export", folder / "r.json", "--format", "qgc", "--out", out, "--launch", "42.70,13.29")
+    assert code == 2 and err.count("\n") == 1 and err.startswith("uavjrc: error: --launch: 42.70,13.29: ")
+    assert not out.exists()
