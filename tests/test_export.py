@@ -263,7 +263,7 @@ def solved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any]:
 def test_deployment_kml_is_valid_and_gdal_puts_the_fbs_and_every_uav_in_place(solved) -> None:
     folder, result = solved
     (folder / "r.kml").write_text(result.to_kml())
-    assert kml_schema_errors(folder / "r.kml") == []
+    assert kml_schema_errors(folder / "r.kml", "ogckml22.xsd") == []  # no gx element: plain OGC KML 2.2
     by_name = {f["fields"]["Name"]: f for f in ogr_features(folder / "r.kml")}
     points = np.vstack([result.uavs, result.fbs[None, :]])
     names = [f"uav-{m}" for m in range(len(result.uavs))] + ["fbs"]

@@ -20,19 +20,20 @@ SCHEMAS = Path(__file__).resolve().parents[1] / "schemas"
 
 
 @cache
-def kml_schema() -> Any:
-    """OGC KML 2.2 with Google's gx extensions (kml22gx.xsd imports ogckml22.xsd, which imports Atom and xAL)."""
+def kml_schema(name: str = "kml22gx.xsd") -> Any:
+    """OGC KML 2.2 (``ogckml22.xsd``, which imports Atom and xAL), or with Google's gx extensions
+    (``kml22gx.xsd``, which imports ogckml22.xsd)."""
     from lxml import etree
 
-    return etree.XMLSchema(etree.parse(str(SCHEMAS / "kml22gx.xsd")))
+    return etree.XMLSchema(etree.parse(str(SCHEMAS / name)))
 
 
-def kml_schema_errors(path: Path) -> list[str]:
+def kml_schema_errors(path: Path, schema_name: str = "kml22gx.xsd") -> list[str]:
     """Every schema error of the KML file (empty when it is valid); a file that is not XML fails to parse."""
     from lxml import etree
 
     doc = etree.parse(str(path), etree.XMLParser(resolve_entities=False, no_network=True))
-    schema = kml_schema()
+    schema = kml_schema(schema_name)
     schema.validate(doc)
     return [f"line {e.line}: {e.message}" for e in schema.error_log]
 
