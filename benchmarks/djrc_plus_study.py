@@ -2,13 +2,19 @@
 
 The optimum is slow (about 2 s per layout at N = 10), so its answers are read
 from JSON-lines files ``opt_n{N}.jsonl`` in ``--cache`` (one object per seed
-with ``seed``, ``feasible`` and ``objective``), written by
-``--fill-cache`` or any earlier run; missing seeds are solved and appended.
+with ``seed``, ``feasible`` and ``objective``), written by any earlier run;
+missing seeds are solved and appended. ``--layouts clustered`` uses the
+clustered layouts of :mod:`uavjrc.layouts` (cache ``opt_clustered_n{N}.jsonl``).
+
+``--save F`` writes the method's per-layout answers (JSON lines); ``--before F``
+reads such a file from an earlier run (e.g. of the code before a change) and
+prints a side-by-side table, before and after, on the same layouts and the
+same cached optimum.
 
 Usage::
 
     .venv/bin/python benchmarks/djrc_plus_study.py --n 10 --seeds 100 --cache /tmp/opt \\
-        [--method djrc+] [--set fbs_objective=sum_rate ...]
+        [--layouts clustered] [--method djrc+] [--set fbs_objective=sum_rate ...] [--save F] [--before F]
 """
 
 from __future__ import annotations
@@ -23,12 +29,19 @@ from typing import Any
 import numpy as np
 
 from uavjrc import Scenario
+from uavjrc.layouts import LAYOUTS, layout_scenario
 from uavjrc.solvers import solve
 
 
-def optimum(cache: Path, n: int, seed: int, extra: dict[str, Any]) -> dict[str, Any]:
+def layout(kind: str, n: int, seed: int, extra: dict[str, Any]) -> Scenario:
+    """Layout ``seed`` of ``kind`` with N = ``n`` and the parameters ``extra``."""
+    return layout_scenario(kind, n, seed).with_params(**extra)
+
+
+def optimum(cache: Path, n: int, seed: int, extra: dict[str, Any], kind: str = "uniform") -> dict[str, Any]:
     """The optimum's answer for layout ``seed`` at N = ``n``, from the cache or freshly solved."""
-    stem = f"opt_n{n}" + "".join(f"_{k}{v}" for k, v in sorted(extra.items()))
+    prefix = "opt" if kind == "uniform" else f"opt_{kind}"
+    stem = f"{prefix}_n{n}" + "".join(f"_{k}{v}" for k, v in sorted(extra.items()))
     path = cache / f"{stem}.jsonl"
     if path.exists():
         for line in path.read_text().splitlines():
@@ -36,7 +49,7 @@ def optimum(cache: Path, n: int, seed: int, extra: dict[str, Any]) -> dict[str, 
             if rec["seed"] == seed:
                 return rec
     start = time.perf_counter()
-    r = solve(Scenario.random(n, seed).with_params(**extra), "optimal")
+    r = solve(layout(kind, n, seed, extra), "optimal")
     rec = {
         "n": n,
         "seed": seed,
@@ -74,16 +87,20 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, required=True)
     parser.add_argument("--set", nargs="*", default=[], help="solver options name=value")
     parser.add_argument("--param", nargs="*", default=[], help="scenario parameters name=value")
+    parser.add_argument("--layouts", choices=LAYOUTS, default="uniform", help="layout kind (uavjrc.layouts)")
+    parser.add_argument("--save", type=Path, help="write the method's per-layout answers here (JSON lines)")
+    parser.add_argument("--before", type=Path, help="a --save file of an earlier run: print before/after")
     parser.add_argument("--verbose", action="store_true")
     args = parser.parse_args()
     options, extra = parse_set(args.set), parse_set(args.param)
     n_opt = n_both = n_mine = 0
-    gaps, times, opt_times, misses = [], [], [], []
+    gaps, times, opt_times, misses, saved = [], [], [], [], []
     for seed in range(args.first, args.first + args.seeds):
-        ref = optimum(args.cache, args.n, seed, extra)
+        ref = optimum(args.cache, args.n, seed, extra, args.layouts)
         start = time.perf_counter()
-        r = solve(Scenario.random(args.n, seed).with_params(**extra), args.method, **options)
+        r = solve(layout(args.layouts, args.n, seed, extra), args.method, **options)
         times.append(time.perf_counter() - start)
+        saved.append({"seed": seed, "feasible": bool(r.feasible), "objective": float(r.objective), "opt": ref})
         opt_times.append(ref.get("elapsed_s", math.nan))
         n_opt += ref["feasible"]
         n_mine += r.feasible
@@ -109,6 +126,39 @@ def main() -> None:
     if g.size:
         print(f"  gap [dB]: mean {g.mean():.3f}, median {np.median(g):.3f}, max {g.max():.3f}, min {g.min():.3f}")
     print(f"  median time {np.median(times):.4f} s (optimum {np.nanmedian(opt_times):.3f} s); misses {misses}")
+    if args.save:
+        args.save.write_text("".join(json.dumps(rec) + "\n" for rec in saved))
+    if args.before:
+        print(before_after([json.loads(x) for x in args.before.read_text().splitlines()], saved))
+
+
+def gap_of(rec: dict[str, Any]) -> float | None:
+    """The gap [dB] of a saved answer to its optimum, when both are feasible."""
+    if not (rec["feasible"] and rec["opt"]["feasible"]):
+        return None
+    return 10 * math.log10(rec["opt"]["objective"] / rec["objective"])
+
+
+def before_after(before: list[dict[str, Any]], after: list[dict[str, Any]]) -> str:
+    """Markdown: per side, feasible where the optimum is, mean and largest gap; then the layouts that changed."""
+    old = {rec["seed"]: rec for rec in before}
+    pairs = [(old[rec["seed"]], rec) for rec in after if rec["seed"] in old]
+    lines = ["| | feasible where the optimum is | mean gap dB | largest gap dB |", "|---|---|---|---|"]
+    for label, side in (("before", 0), ("after", 1)):
+        recs = [pair[side] for pair in pairs]
+        n_opt = sum(rec["opt"]["feasible"] for rec in recs)
+        gaps = [g for g in map(gap_of, recs) if g is not None]
+        mean = f"{np.mean(gaps):.3f}" if gaps else ""
+        top = f"{np.max(gaps):.3f}" if gaps else ""
+        lines.append(f"| {label} | {len(gaps)}/{n_opt} | {mean} | {top} |")
+    changed = [(a["seed"], gap_of(a), gap_of(b)) for a, b in pairs if gap_of(a) != gap_of(b)]
+    lines.append("")
+    lines += [
+        f"seed {s}: {'inf' if g0 is None else f'{g0:.3f}'} -> {'inf' if g1 is None else f'{g1:.3f}'}"
+        for s, g0, g1 in changed
+        if g0 is None or g1 is None or abs(g0 - g1) > 0.005
+    ]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

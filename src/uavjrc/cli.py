@@ -247,11 +247,19 @@ def scenario() -> None:
 @click.option("--targets", "n_targets", type=int, required=True, help="Number of targets N (= UAVs M).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed (numpy PCG64).")
 @click.option("--out", type=click.Path(dir_okay=False), required=True, help="Scenario TOML to write.")
+@click.option(
+    "--layouts",
+    "kind",
+    default="uniform",
+    show_default=True,
+    help="uniform (the paper's) or clustered (two victims 5-40 m apart; docs/reproduce.md).",
+)
 @SET_OPTION
-def scenario_random(n_targets: int, seed: int, out: str, settings: tuple[str, ...]) -> None:
-    """Targets uniform in the area, reproducible for a seed."""
+def scenario_random(n_targets: int, seed: int, out: str, kind: str, settings: tuple[str, ...]) -> None:
+    """Targets uniform in the area (or clustered), reproducible for a seed."""
+    from .layouts import check_layout, layout_scenario
     from .params import make_params
-    from .scenario import Scenario, blame_override
+    from .scenario import blame_override
 
     params, options = split_settings(settings)
     _no_options(options)
@@ -262,14 +270,17 @@ def scenario_random(n_targets: int, seed: int, out: str, settings: tuple[str, ..
         )
     if seed < 0:
         raise InputError(f"must be a non-negative integer, got {seed}", "--seed")
+    check_layout(kind, "--layouts")
+    if kind != "uniform" and n_targets < 2:
+        raise InputError(f"{kind} layouts need at least 2 targets, got {n_targets}", "--targets")
     _check_out(out)
     try:
         chosen = make_params(params)
     except InputError as exc:
         raise blame_override(exc, params) from None
-    sc = Scenario.random(n_targets, seed, chosen)
+    sc = layout_scenario(kind, n_targets, seed, chosen)
     _write(out, sc.to_toml())
-    _echo(f"wrote {out}: {n_targets} targets, seed {seed}")
+    _echo(f"wrote {out}: {n_targets} targets, seed {seed}" + ("" if kind == "uniform" else f", {kind}"))
 
 
 @scenario.command("check")
@@ -533,6 +544,12 @@ def _number_list(text: str | None, kind: type, option: str) -> list[Any] | None:
 @click.option(
     "--only", default=None, help="Compute and write only these parts, comma-separated: fig2,fig3,fig4,fig5,noise."
 )
+@click.option(
+    "--layouts",
+    default="uniform",
+    show_default=True,
+    help="Target layouts: uniform (the paper's) or clustered (two victims 5-40 m apart; docs/reproduce.md).",
+)
 def reproduce_cmd(
     out_dir: str,
     quick: bool,
@@ -545,6 +562,7 @@ def reproduce_cmd(
     powers_grid: str | None,
     fresh: bool,
     only: str | None,
+    layouts: str,
 ) -> None:
     """Reproduce the paper's evaluation, figures 2 to 6 and a report, into a folder.
 
@@ -570,6 +588,7 @@ def reproduce_cmd(
             powers_w=_number_list(powers_grid, float, "--powers"),
             fresh=fresh,
             only=_number_list(only, str, "--only"),
+            layouts=layouts,
         )
     except OSError as exc:  # a folder that cannot be made or written: read-only, under /proc, below a file
         where = exc.filename if isinstance(exc.filename, str) else out_dir

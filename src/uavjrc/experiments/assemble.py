@@ -42,7 +42,7 @@ def sweep_rows(config: RunConfig, sweep: Sweep, done: dict[str, dict[str, Any]])
     rows = []
     for n, p in sweep.points:
         for seed in range(config.seeds):
-            task = Task(n, p, seed, config.methods_at(n))
+            task = config.task(n, p, seed)
             rows += task_rows(task, done[task.key])
     order = {m: i for i, m in enumerate(config.all_methods)}
     point_index = {pt: i for i, pt in enumerate(sweep.points)}

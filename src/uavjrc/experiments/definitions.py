@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from ..errors import InputError
+from ..layouts import check_layout
 from ..params import Params
 
 #: Fig. 4: number of targets N = M (the paper sweeps 2 to 20).
@@ -98,6 +99,8 @@ class Task:
         Methods to run, in the order their rows are stored.
     noise_psd_w_per_hz : float, optional
         delta_0 [W/Hz] if not Table I's (the noise sweep); ``None`` keeps the default.
+    layouts : str
+        Layout kind of :mod:`uavjrc.layouts`: ``uniform`` (the paper's) or ``clustered``.
     """
 
     n_targets: int
@@ -105,12 +108,15 @@ class Task:
     seed: int
     methods: tuple[str, ...]
     noise_psd_w_per_hz: float | None = None
+    layouts: str = "uniform"
 
     @property
     def key(self) -> str:
-        """File-name-safe identity, e.g. ``n10-p30-s0007`` (``n10-p30-s0007-d5e-12`` off Table I's noise)."""
+        """File-name-safe identity, e.g. ``n10-p30-s0007`` (``n10-p30-s0007-d5e-12`` off Table I's noise,
+        ``n10-p30-s0007-clustered`` for a clustered layout)."""
         base = f"n{self.n_targets:02d}-p{self.p_total_w:g}-s{self.seed:04d}"
-        return base if self.noise_psd_w_per_hz is None else f"{base}-d{self.noise_psd_w_per_hz:g}"
+        base = base if self.noise_psd_w_per_hz is None else f"{base}-d{self.noise_psd_w_per_hz:g}"
+        return base if self.layouts == "uniform" else f"{base}-{self.layouts}"
 
     @property
     def scenario_params(self) -> dict[str, float]:
@@ -139,6 +145,8 @@ class Task:
         }
         if self.noise_psd_w_per_hz is not None:
             data["noise_psd_w_per_hz"] = self.noise_psd_w_per_hz
+        if self.layouts != "uniform":
+            data["layouts"] = self.layouts
         return data
 
 
@@ -198,7 +206,8 @@ def batched(tasks: Sequence[Task], size: int | None = None) -> list[Batch]:
     """
     groups: dict[tuple[Any, ...], list[Task]] = {}
     for task in tasks:
-        groups.setdefault((task.n_targets, task.p_total_w, task.noise_psd_w_per_hz, task.methods), []).append(task)
+        point = (task.n_targets, task.p_total_w, task.noise_psd_w_per_hz, task.layouts, task.methods)
+        groups.setdefault(point, []).append(task)
     batches = []
     for group in groups.values():
         step = size or (OPTIMAL_BATCH_LAYOUTS if OPTIMAL in group[0].methods else BATCH_LAYOUTS)
@@ -237,6 +246,8 @@ class RunConfig:
         N held fixed along the noise sweep.
     parts : tuple of str
         Which of :data:`PARTS` the run computes and writes.
+    layouts : str
+        Layout kind of every sweep (:mod:`uavjrc.layouts`): ``uniform`` (the paper's) or ``clustered``.
     """
 
     seeds: int
@@ -250,6 +261,7 @@ class RunConfig:
     noise_levels: tuple[float, ...] = NOISE_LEVELS
     noise_n_targets: int = NOISE_N_TARGETS
     parts: tuple[str, ...] = PARTS
+    layouts: str = "uniform"
 
     @property
     def default_power_w(self) -> float:
@@ -299,12 +311,17 @@ class RunConfig:
     def noise_task(self, level: float, seed: int) -> Task:
         """The noise-sweep task at delta_0 = ``level`` [W/Hz]; at Table I's value it is Fig. 4's task."""
         noise = None if level == Params().noise_psd_w_per_hz else level
-        return Task(self.noise_n_targets, self.default_power_w, seed, self.methods_at(self.noise_n_targets), noise)
+        methods = self.methods_at(self.noise_n_targets)
+        return Task(self.noise_n_targets, self.default_power_w, seed, methods, noise, self.layouts)
+
+    def task(self, n_targets: int, p_total_w: float, seed: int) -> Task:
+        """The task of layout ``seed`` at the sweep point (``n_targets``, ``p_total_w`` [W])."""
+        return Task(n_targets, p_total_w, seed, self.methods_at(n_targets), layouts=self.layouts)
 
     def tasks(self) -> list[Task]:
         """Every (point, seed) task of the chosen sweeps, each once, in a fixed order."""
         points = sorted({pt for sweep in self.chosen_sweeps() for pt in sweep.points})
-        tasks = [Task(n, p, s, self.methods_at(n)) for n, p in points for s in range(self.seeds)]
+        tasks = [self.task(n, p, s) for n, p in points for s in range(self.seeds)]
         if "noise" in self.parts:
             tasks += [self.noise_task(level, s) for level in self.noise_levels for s in range(self.seeds)]
         return list({t.key: t for t in tasks}.values())
@@ -316,6 +333,8 @@ class RunConfig:
 
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
+        if self.layouts == "uniform":  # the paper's layouts: the record of runs made before the choice existed
+            del data["layouts"]
         return {k: list(v) if isinstance(v, tuple) else v for k, v in data.items()}
 
 
@@ -329,6 +348,7 @@ def make_config(
     powers_w: Sequence[float] | None = None,
     power_n_targets: int = POWER_SWEEP_TARGETS,
     only: Sequence[str] | None = None,
+    layouts: str = "uniform",
 ) -> RunConfig:
     """Resolve the user's choices into a :class:`RunConfig` (raises :class:`InputError`).
 
@@ -350,6 +370,8 @@ def make_config(
         N held fixed along Fig. 5 (the paper's 10).
     only : sequence of str, optional
         Compute and write only these of :data:`PARTS` (default: all).
+    layouts : str
+        ``uniform`` (the paper's layouts, the default) or ``clustered`` (:mod:`uavjrc.layouts`).
     """
     parts = tuple(dict.fromkeys(only)) if only is not None else PARTS
     unknown = [part for part in parts if part not in PARTS]
@@ -370,4 +392,8 @@ def make_config(
     if isinstance(power_n_targets, bool) or not isinstance(power_n_targets, int) or power_n_targets < 1:
         raise InputError(f"must be a whole number >= 1, got {power_n_targets!r}", "power_n_targets")
     optimal = (not quick) if include_optimal is None else bool(include_optimal)
-    return RunConfig(n_seeds, bool(quick), optimal, names, grid_n, grid_p, power_n_targets, parts=parts)
+    kind = check_layout(layouts, "--layouts")
+    fewest = min(*grid_n, power_n_targets)
+    if kind != "uniform" and fewest < 2:
+        raise InputError(f"{kind} layouts need at least 2 targets, got {fewest}", "--targets")
+    return RunConfig(n_seeds, bool(quick), optimal, names, grid_n, grid_p, power_n_targets, parts=parts, layouts=kind)

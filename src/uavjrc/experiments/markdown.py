@@ -12,8 +12,10 @@ from typing import Any
 
 import numpy as np
 
+from ..params import Params
 from ..solvers import method_label
 from .definitions import OPTIMAL, RunConfig
+from .fairness import fairness_section
 from .report import COMPARED, Claim, SweepData, point_verdicts, verdict_table
 from .stats import mean_ci, summarise
 from .table import Table
@@ -24,6 +26,7 @@ FIGURES = {
     "targets": "fig4_targets.png",
     "power": "fig5_power.png",
     "noise": "fig6_noise.png",
+    "fairness": "fig4_fairness.png",
 }
 MAX_LISTED = 12
 
@@ -59,6 +62,7 @@ def render_report(
         parts.append(_convergence(convergence, convergence_info))
     if targets is not None:
         parts.append(_sweep_section(targets, "Fig. 4: number of targets", FIGURES["targets"]))
+        parts.append(fairness_section(targets.table, "n_targets", "N", FIGURES["fairness"], Params().snr_min_db))
     if power is not None:
         parts.append(_sweep_section(power, "Fig. 5: power per UAV", FIGURES["power"]))
     if noise is not None:
@@ -105,7 +109,7 @@ def _header(config: RunConfig) -> str:
     )
     return (
         "# Reproduction of the paper's evaluation (Figs. 2–5)\n\n"
-        f"Every point averages **{config.seeds} random layouts** (`Scenario.random(N, seed)`, "
+        f"Every point averages **{config.seeds} random layouts** ({_layouts_text(config)}, "
         f"seeds 0–{config.seeds - 1}, "
         f"the same seeds at every point), solved by {methods} and {optimum}, all with default options and the "
         f"parameters of Table I. Fig. 4 sweeps N = M ∈ {{{', '.join(map(str, config.targets))}}} at "
@@ -115,6 +119,12 @@ def _header(config: RunConfig) -> str:
         "The numbers below are computed from `fig4.csv` and `fig5.csv` (one row per method, point and seed); "
         "`fig2.csv` and `fig3.csv` hold the convergence run. Run times are in `timing.md`."
     )
+
+
+def _layouts_text(config: RunConfig) -> str:
+    if config.layouts == "uniform":
+        return "`Scenario.random(N, seed)`"
+    return f"`layout_scenario('{config.layouts}', N, seed)`, {config.layouts} layouts (docs/reproduce.md)"
 
 
 def _verdicts(claims: Sequence[Claim]) -> str:

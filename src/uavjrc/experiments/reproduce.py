@@ -35,6 +35,7 @@ from .assemble import (
 )
 from .definitions import POWER_SWEEP_TARGETS, Batch, ConvergenceTask, Job, RunConfig, Task, batched, make_config
 from .engine import Engine, open_engine, progress_bar
+from .fairness import fairness_figure
 from .figures import sweep_figure
 from .markdown import FIGURES, render_report
 from .report import Claim, SweepData, evaluate_claims, verdict_table
@@ -61,6 +62,7 @@ def reproduce(
     progress: bool | None = None,
     fresh: bool = False,
     only: Sequence[str] | None = None,
+    layouts: str = "uniform",
 ) -> str:
     """Run (or resume) the evaluation of SPEC section 6 and write figures, tables and report.
 
@@ -90,6 +92,8 @@ def reproduce(
         Discard the parts already in ``out_dir`` (e.g. of another configuration or older code) and start again.
     only : sequence of str, optional
         Compute and write only these parts: ``fig2``, ``fig3``, ``fig4``, ``fig5``, ``noise`` (default: all).
+    layouts : str
+        ``uniform`` (the paper's layouts, the default) or ``clustered`` (:mod:`uavjrc.layouts`).
 
     Returns
     -------
@@ -111,6 +115,7 @@ def reproduce(
         powers_w=powers_w,
         power_n_targets=power_n_targets,
         only=only,
+        layouts=layouts,
     )
     _check_methods(config)
     code = code_fingerprint()
@@ -259,6 +264,10 @@ def _write_figures(root: Path, config: RunConfig, conv: SolveResult | None, swee
             Params().rate_min_bps,
             log_x=data.sweep.name == "noise",
         )
+        if data.sweep.name == "targets":
+            figures[FIGURES["fairness"]] = fairness_figure(
+                data.table, data.sweep.x_column, data.sweep.x_label, config.all_methods, full_title
+            )
     for name, fig in figures.items():
         atomic_write_bytes(root / name, plotting.save_png(fig))
     if conv is not None and "fig2" in config.parts:  # the same run, to explore in a browser

@@ -42,6 +42,7 @@ _ROW_TYPES: dict[str, tuple[type, ...]] = {
     "feasible": (bool,),
     "iterations": (int,),
     "eta_total_db": (float,),
+    "min_snr_db": (float,),
     "rate_total_bps": (float,),
     "objective": (float,),
     "n_rate_satisfied": (int,),
@@ -255,7 +256,10 @@ def _rows_problem(rows: Any, task: Task) -> str | None:
         finite = ("rate_total_bps", "objective", "elapsed_s")
         if not all(math.isfinite(row[name]) for name in finite) or row["elapsed_s"] < 0 or row["objective"] < 0:
             return "has an impossible value"
-        if math.isnan(row["eta_total_db"]) or row["eta_total_db"] == math.inf or row["iterations"] < 0:
+        if (
+            any(math.isnan(row[k]) or row[k] == math.inf for k in ("eta_total_db", "min_snr_db"))
+            or row["iterations"] < 0
+        ):
             return "has an impossible value"
     return None
 

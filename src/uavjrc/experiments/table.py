@@ -27,6 +27,7 @@ SWEEP_COLUMNS: dict[str, type] = {
     "feasible": bool,
     "iterations": int,
     "eta_total_db": float,
+    "min_snr_db": float,
     "rate_total_bps": float,
     "objective": float,
     "n_rate_satisfied": int,

@@ -22,7 +22,8 @@ from typing import Any
 import numpy as np
 
 from ..channel import make_channel
-from ..result import SolveResult
+from ..layouts import layout_scenario
+from ..result import SolveResult, to_db
 from ..scenario import Scenario
 from ..solvers import solve, solve_batch
 from ..solvers.optimal import Optimal
@@ -74,11 +75,17 @@ def method_row(result: SolveResult, elapsed_s: float) -> dict[str, Any]:
         "feasible": bool(result.feasible),
         "iterations": int(result.iterations),
         "eta_total_db": float(result.eta_total_db),
+        "min_snr_db": least_snr_db(result),
         "rate_total_bps": float(result.rate_total_bps),
         "objective": float(result.objective),
         "n_rate_satisfied": int(result.evaluation.n_rate_satisfied),
         "elapsed_s": float(elapsed_s),
     }
+
+
+def least_snr_db(result: SolveResult) -> float:
+    """The least per-victim radar SNR 10 log10(min_m eta_m) [dB] of an answer (the fairness view)."""
+    return to_db(float(np.min(result.evaluation.radar_snr)))
 
 
 def run_task(task: Task) -> dict[str, Any]:
@@ -94,7 +101,7 @@ def run_batch(batch: Batch) -> dict[str, Any]:
     ``elapsed_s``, which for a batched method is the batch's time shared equally).
     """
     tasks = batch.tasks
-    scenarios = [Scenario.random(t.n_targets, t.seed).with_params(**t.scenario_params) for t in tasks]
+    scenarios = [layout_scenario(t.layouts, t.n_targets, t.seed).with_params(**t.scenario_params) for t in tasks]
     results: list[dict[str, SolveResult]] = [{} for _ in tasks]
     for method in tasks[0].methods:
         if method == Optimal.name:

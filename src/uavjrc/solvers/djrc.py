@@ -527,7 +527,7 @@ class DJRC(IterativeSolver):
             positions, gamma, fbs = self.warm_start.uavs, self.warm_start.gamma, self.warm_start.fbs
             unresolved = sorted({int(k) for k in self.system.close_pairs(positions)[0].ravel()})
         else:
-            positions, unresolved = start_positions(sc.targets, p)
+            positions, unresolved = self.start_layout()
             gamma, fbs = np.zeros(sc.n_targets), initial_fbs(sc.targets, positions[:, 2], p)
         uavs = UavState(positions, gamma, sc.targets, sc.rcs, np.arange(sc.n_targets), sc.weights)
         self.state = SwarmState(uavs, fbs, 0)
@@ -542,6 +542,10 @@ class DJRC(IterativeSolver):
                 f"separated by d_g = {p.d_g_m:g} m below H_max - d_h = {p.h_max_m - p.d_h_m:g} m; "
                 "spread the targets, lower d_g or raise h_max_m"
             )
+
+    def start_layout(self) -> tuple[Array, list[int]]:
+        """Start positions [m] and the UAVs left in breach of C3: Algorithm 1 line 1 (:func:`start_positions`)."""
+        return start_positions(self.scenario.targets, self.params)
 
     def has_next(self) -> bool:
         return self.status is None

@@ -43,9 +43,9 @@ from ..model import dot, norm
 from ..params import Params
 from ..result import SolveResult
 from ..scenario import Scenario
-from ..system import FEASIBILITY_RTOL, check_layout_radius, layout_coordinates
+from ..system import FEASIBILITY_RTOL, check_layout_radius, close_pairs, layout_coordinates
 from . import register
-from .common import FbsOptions, Style
+from .common import FbsOptions, Style, start_positions
 from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, Totals, UavState, measure, totals, undo_close_moves
 from .fbs import FbsBounds, FbsOutcome, LayoutRows, optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, batch_capable, common_power_w
@@ -57,6 +57,8 @@ ENCLOSING_ROUNDS = 64
 RETRY_ROUNDS = 3
 #: A move is pushed this fraction beyond d_g from the neighbour it would hit, against rounding.
 CLEARANCE_SLACK = 1e-6
+#: Rounds of the start's spreading of crowded targets (each O(M log M)); what is left is layered as in DJRC.
+SPREAD_ROUNDS = 50
 
 
 class DjrcPlusOptions(FbsOptions):
@@ -81,6 +83,10 @@ class DjrcPlusOptions(FbsOptions):
     )
     history: Literal["auto", "full", "totals"] = Field(
         "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
+    )
+    start: Literal["spread", "layers"] = Field(
+        "spread",
+        description="UAVs of targets closer than d_g start pushed apart at height d_g (spread) or stacked as in DJRC",
     )
 
 
@@ -357,7 +363,38 @@ def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
     return out
 
 
-# --- where the FBS starts ----------------------------------------------------------------
+# --- where the UAVs and the FBS start ---------------------------------------------------
+
+
+def spread_start(targets: Array, params: Params, rounds: int = SPREAD_ROUNDS) -> tuple[Array, list[int]]:
+    """Start positions (M, 3) [m] at height d_g, UAVs of targets closer than d_g pushed apart horizontally.
+
+    Each round, every pair closer than d_g is pushed apart along its line,
+    each UAV by half the shortfall (a pair of coincident targets along x),
+    and the points are clipped to the area: a lone pair ends d_g apart about
+    its midpoint, the split the optimum makes between two victims of equal
+    weight (DJRC's stacked start gave the upper UAV the whole way, 0.1-0.4 dB
+    on clustered layouts; docs/djrc_plus.md). Pairs still too close after
+    ``rounds`` rounds are layered as DJRC layers them (:func:`start_positions`);
+    the UAVs that even that cannot separate are returned. O(rounds M log M).
+    """
+    xy = targets.astype(float).copy()
+    reach = params.d_g_m * (1.0 + 10 * CLEARANCE_SLACK)
+    lo, hi = np.array([params.x_min_m, params.y_min_m]), np.array([params.x_max_m, params.y_max_m])
+    for _ in range(rounds):  # a fixed handful of vectorised rounds
+        pairs, dist = close_pairs(xy, params.d_g_m)
+        if not len(pairs):
+            break
+        i, j = pairs.T
+        with np.errstate(invalid="ignore", divide="ignore"):
+            unit = (xy[i] - xy[j]) / dist[:, None]
+        unit[dist == 0] = (1.0, 0.0)
+        push = 0.5 * (reach - dist)[:, None] * unit
+        shift = np.zeros_like(xy)
+        np.add.at(shift, i, push)
+        np.add.at(shift, j, -push)
+        xy = np.clip(xy + shift, lo, hi)
+    return start_positions(xy, params)
 
 
 def enclosing_centre(points: Array, rounds: int = ENCLOSING_ROUNDS) -> Array:
@@ -881,6 +918,12 @@ class DjrcPlus(DJRC):
     def __init__(self, scenario: Scenario, options: DjrcPlusOptions, channel: ChannelModel, **kwargs: Any):
         super().__init__(scenario, options, channel, **kwargs)
         self._rule = KeepBest(options)
+
+    def start_layout(self) -> tuple[Array, list[int]]:
+        """Start positions [m] and the UAVs left in breach of C3 (option ``start``: :func:`spread_start`)."""
+        if self.options.start == "layers":
+            return super().start_layout()
+        return spread_start(self.scenario.targets, self.params)
 
     def setup(self) -> None:
         """DJRC's start (positions, gamma = 0, eq. 15), then the FBS picks the best predicted start."""
