@@ -204,6 +204,8 @@ def fairness_figure(table: Table, x_column: str, x_label: str, methods: Sequence
             ax_min.fill_between(
                 xs_a[ok], (mean_a - half_a)[ok], (mean_a + half_a)[ok], color=style["color"], alpha=0.18, lw=0
             )
+    grid = np.unique(table[x_column]).astype(float)
+    ax_min.set_xticks(grid)
     ax_min.set_xlabel(x_label)
     ax_min.set_ylabel("mean least per-victim radar SNR [dB]")
     ax_min.set_title("(a) the least-served victim (dashed: feasible layouts)", loc="left", fontsize="medium")
@@ -232,11 +234,12 @@ def _pair_panel(ax: object, table: Table, x_column: str, x_label: str, methods: 
     ax.axvline(0.0, color="0.5", lw=0.8)
     ax.axhline(0.0, color="0.5", lw=0.8)
     ax.set_xlabel(f"least victim SNR: optimum − {method_label(other)} [dB]")
-    ax.set_ylabel(f"η_t: optimum − {method_label(other)} [dB]")
+    ax.set_ylabel(f"$\\eta_t$: optimum − {method_label(other)} [dB]")
     ax.set_title("(b) per layout: left of 0, the optimum serves its weakest victim worse", loc="left",
                  fontsize="medium")  # fmt: skip
     ax.grid(True, alpha=0.3)
-    ax.figure.colorbar(dots, ax=ax, label=x_label)
+    bar = ax.figure.colorbar(dots, ax=ax, label=x_label)
+    bar.set_ticks(np.unique(table[x_column][i]).astype(float))
 
 
 __all__ = ["FairnessRow", "Sacrifice", "fairness_figure", "fairness_rows", "fairness_section", "sacrifices"]

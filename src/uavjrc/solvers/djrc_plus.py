@@ -57,6 +57,8 @@ ENCLOSING_ROUNDS = 64
 RETRY_ROUNDS = 3
 #: A move is pushed this fraction beyond d_g from the neighbour it would hit, against rounding.
 CLEARANCE_SLACK = 1e-6
+#: Turns [rad] of the pushed-off point round the blocking neighbour that a blocked UAV also scores.
+SLIDE_ANGLES = tuple(np.deg2rad(a) for a in (-60.0, -30.0, 30.0, 60.0))
 #: Rounds of the start's spreading of crowded targets (each O(M log M)); what is left is layered as in DJRC.
 SPREAD_ROUNDS = 50
 
@@ -229,12 +231,31 @@ def _best_on_ground(target: Array, fbs: Array, a: Array, params: Params) -> Arra
     return np.column_stack([target + x[:, None] * direction, height])
 
 
+def within_reach(position: Array, target: Array, reach: Array) -> Array:
+    """``position`` (K, 3) [m], or where the line from it to above the target crosses the range ``reach`` [m].
+
+    A UAV outside its full-power radar range (pushed out, or left behind by the FBS) comes back to the
+    edge instead of holding where no gamma can hold C1.
+    """
+    offset = position[:, :2] - target
+    flat = model.row_norm(np.column_stack([offset, np.zeros(len(offset))]))
+    ground = np.sqrt(np.maximum(reach**2 - position[:, 2] ** 2, 0.0)) * (1.0 - 10 * CLEARANCE_SLACK)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shrink = np.where(flat > ground, ground / flat, 1.0)
+    return np.column_stack([target + offset * shrink[:, None], position[:, 2]])
+
+
 def radar_score(
     points: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel
 ) -> Array:
-    """eta_m a UAV would have at ``points`` with the least gamma that gives received power ``need_w`` there."""
+    """eta_m a UAV would have at ``points`` with the least gamma that gives received power ``need_w`` there.
+
+    -inf beyond the full-power radar range, where no gamma holds C1: a UAV never chooses such a point.
+    """
     gamma = need_w / (params.full_power_received_w * channel.gain(points - fbs, params))
-    return model.radar_snr(gamma, model.target_distance(points, state.target), state.rcs, params)
+    dist = model.target_distance(points, state.target)
+    snr = model.radar_snr(gamma, dist, state.rcs, params)
+    return np.where(dist <= model.radar_range(np.zeros(len(dist)), state.rcs, params), snr, -np.inf)
 
 
 def least_gamma(
@@ -290,7 +311,7 @@ def best_response(
     # other hopeless UAV onto the ring around it where R_min is reachable).
     reach = model.radar_range(np.zeros(len(a)), state.rcs, params)
     hopeless = model.target_distance(best, state.target) > reach
-    best[hopeless] = state.position[hopeless]
+    best[hopeless] = within_reach(state.position[hopeless], state.target[hopeless], reach[hopeless])
 
     def score(points: Array, rows: NDArray[np.intp]) -> Array:
         return radar_score(points, _of_rows(fbs, rows), need[rows], _rows(state, rows), params, channel)
@@ -336,6 +357,8 @@ def _clear_move(
     reach = d_g * (1.0 + CLEARANCE_SLACK)
     options = [neighbour + reach * away, 0.5 * (here + goal)]
     options += [goal + k * reach * d for k in (-2, -1, 1, 2) for d in (along, across)]
+    # Sliding round the neighbour: its contact circle turned either way from the pushed-off point.
+    options += [neighbour + reach * _turned(away, angle) for angle in SLIDE_ANGLES]
     n_options = len(options)
     # Every alternative of every blocked UAV at once (option-major); a scan of the options in order
     # that keeps a free one when it beats the best so far ends at the first free maximum above staying.
@@ -351,6 +374,14 @@ def _clear_move(
     moves = value[pick, column] > -np.inf
     position[rows] = np.where(moves[:, None], candidate.reshape(n_options, len(rows), 3)[pick, column], here)
     return position
+
+
+def _turned(vectors: Array, angle: float) -> Array:
+    """``vectors`` (K, 3) turned by ``angle`` [rad] about the vertical."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.column_stack(
+        [c * vectors[:, 0] - s * vectors[:, 1], s * vectors[:, 0] + c * vectors[:, 1], vectors[:, 2]]
+    )
 
 
 def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
