@@ -9,21 +9,51 @@ compare alike. Prints Markdown.
 
 Usage::
 
-    .venv/bin/python benchmarks/compare_runs.py BEFORE_DIR AFTER_DIR [--method djrc+] [--csv fig4.csv]
+    .venv/bin/python benchmarks/compare_runs.py BEFORE_DIR AFTER_DIR [MORE_AFTER_DIRS] [--method djrc+] [--csv fig4.csv]
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 from pathlib import Path
 
 
+def part_rows(folder: Path, p_total_w: float = 30.0) -> list[dict[str, str]]:
+    """Fig. 4's rows (p_t = ``p_total_w`` [W], Table I's noise) from the part files of a run still under way.
+
+    Gaps as the CSV has them: 10 log10(objective_optimal / objective) where both are feasible.
+    """
+    rows = []
+    for path in sorted((folder / "parts").glob("n*.json")):
+        part = json.loads(path.read_text())
+        task = part["task"]
+        if task.get("noise_psd_w_per_hz") is not None or task["p_total_w"] != p_total_w:
+            continue
+        opt = next((r for r in part["rows"] if r["method"] == "optimal"), None)
+        for r in part["rows"]:
+            gap = ""
+            if opt and opt["feasible"] and r["feasible"] and opt["objective"] > 0 and r["objective"] > 0:
+                gap = repr(10 * math.log10(opt["objective"] / r["objective"]))
+            rows.append(
+                {"method": r["method"], "n_targets": str(task["n_targets"]), "seed": str(task["seed"]),
+                 "feasible": str(r["feasible"]), "gap_db": gap}
+            )  # fmt: skip
+    return rows
+
+
 def point_figures(path: Path, method: str, column: str) -> dict[float, dict[str, float]]:
-    """Per value of ``column``: optimum-feasible layouts, method feasible among them, mean and largest gap [dB]."""
-    with path.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    """Per value of ``column``: optimum-feasible layouts, method feasible among them, mean and largest gap [dB].
+
+    Reads the CSV ``path``, or, where a run has not written it yet, Fig. 4's rows from its ``parts/``.
+    """
+    if path.exists():
+        with path.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    else:
+        rows = part_rows(path.parent)
     optimum = {(r[column], r["seed"]): r["feasible"] == "True" for r in rows if r["method"] == "optimal"}
     out: dict[float, dict[str, float]] = {}
     for r in rows:
@@ -51,14 +81,17 @@ def cells(figures: dict[str, float] | None) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("before", type=Path)
-    parser.add_argument("after", type=Path)
+    parser.add_argument("after", type=Path, nargs="+", help="one folder, or several covering different points")
     parser.add_argument("--method", default="djrc+")
     parser.add_argument("--csv", default="fig4.csv", help="sweep table in both folders")
     parser.add_argument("--column", default="n_targets", help="the swept column")
     args = parser.parse_args()
     before = point_figures(args.before / args.csv, args.method, args.column)
-    after = point_figures(args.after / args.csv, args.method, args.column)
-    print(f"{args.method} in {args.csv}: before = {args.before}, after = {args.after}\n")
+    after: dict[float, dict[str, float]] = {}
+    for folder in args.after:  # later folders fill the points the earlier ones lack
+        for x, figures in point_figures(folder / args.csv, args.method, args.column).items():
+            after.setdefault(x, figures)
+    print(f"{args.method} in {args.csv}: before = {args.before}, after = {', '.join(map(str, args.after))}\n")
     print(
         f"| {args.column} | before: feasible where the optimum is | before: mean gap dB | before: largest gap dB "
         "| after: feasible where the optimum is | after: mean gap dB | after: largest gap dB | mean gap change dB |"

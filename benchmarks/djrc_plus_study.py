@@ -139,10 +139,23 @@ def gap_of(rec: dict[str, Any]) -> float | None:
     return 10 * math.log10(rec["opt"]["objective"] / rec["objective"])
 
 
+def best_optimum(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    """The better of two optimum answers for one layout (feasible first, then the higher objective)."""
+    return max(a, b, key=lambda rec: (rec["feasible"], rec["objective"]))
+
+
 def before_after(before: list[dict[str, Any]], after: list[dict[str, Any]]) -> str:
-    """Markdown: per side, feasible where the optimum is, mean and largest gap; then the layouts that changed."""
+    """Markdown: per side, feasible where the optimum is, mean and largest gap; then the layouts that changed.
+
+    Both sides are measured against the same optimum: the better of the two runs' optimum answers (the
+    optimum starts from the method's answer, so a changed method can change the optimum it gets).
+    """
     old = {rec["seed"]: rec for rec in before}
-    pairs = [(old[rec["seed"]], rec) for rec in after if rec["seed"] in old]
+    pairs = []
+    for rec in after:
+        if rec["seed"] in old:
+            ref = best_optimum(old[rec["seed"]]["opt"], rec["opt"])
+            pairs.append(({**old[rec["seed"]], "opt": ref}, {**rec, "opt": ref}))
     lines = ["| | feasible where the optimum is | mean gap dB | largest gap dB |", "|---|---|---|---|"]
     for label, side in (("before", 0), ("after", 1)):
         recs = [pair[side] for pair in pairs]

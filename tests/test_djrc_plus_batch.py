@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from test_batch import _without_time
-from uavjrc import Scenario, solve, solve_batch
+from uavjrc import Params, Scenario, solve, solve_batch
 from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.solvers.djrc import undo_close_moves
 from uavjrc.solvers.djrc_plus import ProximitySensor, Swarms
@@ -21,15 +21,16 @@ def _assert_batch_is_solve(layouts: list[Scenario], **options) -> list:
 
 
 def _crowded(n: int, seed: int) -> Scenario:
-    """Targets within a few metres of each other: too crowded to start apart (infeasible at the start)."""
+    """Targets within a few metres of each other in a 20 m x 20 m area: no room to spread them d_g apart,
+    and beyond two layers too crowded to start apart (infeasible at the start)."""
     rng = np.random.default_rng(seed)
-    return Scenario(500.0 + rng.uniform(0.0, 5.0, (n, 2)))
+    return Scenario(500.0 + rng.uniform(0.0, 5.0, (n, 2)), Params(x_min_m=490, x_max_m=510, y_min_m=490, y_max_m=510))
 
 
 def test_batch_mixes_sizes_stopping_times_and_infeasible_starts():
     # N = 2 and N = 20 in one call; crowded layouts stop at their start while the others run on.
     layouts = [Scenario.random(2, s) for s in range(3)]
-    layouts += [Scenario.random(20, s) for s in (0, 15, 3)] + [_crowded(20, 1)]
+    layouts += [Scenario.random(20, s) for s in (0, 1, 3)] + [_crowded(20, 1)]
     layouts.insert(1, _crowded(2, 0))
     batch = _assert_batch_is_solve(layouts)
     assert {r.status for r in batch} >= {"converged", "infeasible"}

@@ -50,6 +50,7 @@ from ..solvers.djrc_plus import (
     choose_start,
     fbs_update,
     least_gamma,
+    plus_start,
     retry_response,
     step_change,
 )
@@ -287,7 +288,7 @@ class DjrcPlusAdapter:
         self.channel = channel
 
     def start(self, scenario: Scenario) -> tuple[Array, list[int]]:
-        return start_positions(scenario.targets, self.params)
+        return plus_start(scenario.targets, self.params, self.options)
 
     def initial_fbs(self, uavs: UavState) -> Array:
         fbs = initial_fbs(uavs.target, uavs.position[:, 2], self.params)

@@ -463,6 +463,14 @@ def fbs_candidates(targets: Array, fbs: Array, count: int) -> Array:
     return np.concatenate([ground, height], axis=-1)
 
 
+def plus_start(targets: Array, params: Params, options: DjrcPlusOptions) -> tuple[Array, list[int]]:
+    """DJRC+'s start positions [m] and the UAVs left in breach of C3: option ``start``
+    (:func:`spread_start`, or DJRC's layers :func:`~uavjrc.solvers.common.start_positions`)."""
+    if options.start == "layers":
+        return start_positions(targets, params)
+    return spread_start(targets, params)
+
+
 class PredictedSensing(LayoutRows):
     """The ``sensing`` objective at the UAVs' predicted best responses: what the FBS expects to get.
 
@@ -951,10 +959,8 @@ class DjrcPlus(DJRC):
         self._rule = KeepBest(options)
 
     def start_layout(self) -> tuple[Array, list[int]]:
-        """Start positions [m] and the UAVs left in breach of C3 (option ``start``: :func:`spread_start`)."""
-        if self.options.start == "layers":
-            return super().start_layout()
-        return spread_start(self.scenario.targets, self.params)
+        """Start positions [m] and the UAVs left in breach of C3 (:func:`plus_start`)."""
+        return plus_start(self.scenario.targets, self.params, self.options)
 
     def setup(self) -> None:
         """DJRC's start (positions, gamma = 0, eq. 15), then the FBS picks the best predicted start."""
@@ -1079,7 +1085,9 @@ __all__ = [
     "best_response",
     "fbs_update",
     "least_gamma",
+    "plus_start",
     "plus_step",
     "retry_response",
+    "spread_start",
     "step_change",
 ]

@@ -1,0 +1,188 @@
+"""Clustered layouts, DJRC+'s start and moves near a cluster, and the fairness view (issue 22)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from uavjrc import Params, Scenario, solve
+from uavjrc.cli import main
+from uavjrc.errors import InputError
+from uavjrc.experiments.definitions import RunConfig, Task, make_config
+from uavjrc.experiments.fairness import fairness_rows, sacrifices
+from uavjrc.experiments.table import Table
+from uavjrc.experiments.tasks import least_snr_db, method_row
+from uavjrc.layouts import CLUSTER_DISTANCE_M, layout_scenario
+from uavjrc.model import radar_range
+from uavjrc.scenario import load_scenario
+from uavjrc.solvers.djrc import UavState
+from uavjrc.solvers.djrc_plus import radar_score, spread_start, within_reach
+from uavjrc.system import close_pairs
+
+P = Params()
+
+
+def _pair_distances(xy: np.ndarray) -> np.ndarray:
+    d = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1))
+    return d[np.triu_indices(len(xy), 1)]
+
+
+# --- the layouts -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [2, 8, 20])
+def test_clustered_is_the_uniform_layout_with_one_target_moved_near_another(n):
+    for seed in range(20):
+        uniform = Scenario.random(n, seed).targets
+        clustered = layout_scenario("clustered", n, seed).targets
+        moved = np.flatnonzero(np.any(clustered != uniform, axis=1))
+        assert len(moved) == 1
+        j = moved[0]
+        to_others = np.hypot(*(clustered - clustered[j]).T)
+        to_others[j] = np.inf
+        low, high = CLUSTER_DISTANCE_M
+        assert np.any((to_others >= low - 1e-9) & (to_others < high))  # the forced pair, below d_g
+        assert np.all((clustered >= 0) & (clustered <= 1000))
+
+
+def test_clustered_layouts_are_seeded_and_uniform_ones_are_the_papers():
+    a, b = layout_scenario("clustered", 10, 3), layout_scenario("clustered", 10, 3)
+    np.testing.assert_array_equal(a.targets, b.targets)
+    assert not np.array_equal(a.targets, layout_scenario("clustered", 10, 4).targets)
+    np.testing.assert_array_equal(layout_scenario("uniform", 10, 3).targets, Scenario.random(10, 3).targets)
+
+
+def test_clustered_needs_two_targets_and_a_known_kind():
+    with pytest.raises(InputError, match="at least 2 targets"):
+        layout_scenario("clustered", 1, 0)
+    with pytest.raises(InputError, match="choose uniform or clustered"):
+        layout_scenario("grid", 5, 0)
+
+
+def test_scenario_random_writes_clustered_layouts(tmp_path, capsys):
+    out = tmp_path / "c.toml"
+    assert (
+        main(["scenario", "random", "--targets", "6", "--seed", "2", "--layouts", "clustered", "--out", str(out)]) == 0
+    )
+    np.testing.assert_array_equal(load_scenario(out).targets, layout_scenario("clustered", 6, 2).targets)
+    capsys.readouterr()
+    bad = tmp_path / "b.toml"
+    assert main(["scenario", "random", "--targets", "6", "--layouts", "grid", "--out", str(bad)]) == 2
+    assert capsys.readouterr().err.splitlines() == ["uavjrc: error: --layouts: choose uniform or clustered, got 'grid'"]
+    assert not bad.exists()
+
+
+def test_reproduce_tasks_carry_the_layout_kind_and_uniform_stays_as_before():
+    uniform, clustered = make_config(quick=True), make_config(quick=True, layouts="clustered")
+    assert "layouts" not in uniform.to_dict() and clustered.to_dict()["layouts"] == "clustered"
+    assert uniform.tasks()[0].key == "n02-p30-s0000" and "layouts" not in uniform.tasks()[0].to_dict()
+    task = clustered.tasks()[0]
+    assert task.key == "n02-p30-s0000-clustered" and task.to_dict()["layouts"] == "clustered"
+    with pytest.raises(InputError, match="--layouts"):
+        make_config(layouts="grid")
+    assert isinstance(uniform, RunConfig) and Task(2, 30.0, 0, ("djrc",)).layouts == "uniform"
+
+
+# --- DJRC+'s start and moves -----------------------------------------------------------------
+
+
+def test_spread_start_splits_a_close_pair_about_its_midpoint():
+    targets = np.array([[500.0, 500.0], [520.0, 500.0], [100.0, 900.0]])
+    start, unresolved = spread_start(targets, P)
+    assert unresolved == []
+    np.testing.assert_allclose(start[:, 2], P.d_g_m)  # nobody raised: the FBS may fly low
+    np.testing.assert_allclose(start[:2, :2].mean(axis=0), [510.0, 500.0])
+    np.testing.assert_allclose(start[:2, 0], [490.0, 530.0], atol=1e-3)  # 10 m each: half the 20 m shortfall
+    np.testing.assert_array_equal(start[2, :2], targets[2])  # a lone target keeps its place
+    assert close_pairs(start, P.d_g_m)[0].size == 0
+
+
+def test_spread_start_separates_a_crowd_and_coincident_targets():
+    rng = np.random.default_rng(1)
+    crowd = np.vstack([500 + rng.uniform(-15, 15, (5, 2)), [[200.0, 200.0], [200.0, 200.0]]])
+    start, unresolved = spread_start(crowd, P)
+    assert unresolved == []
+    assert close_pairs(start, P.d_g_m)[0].size == 0
+    assert np.all(_pair_distances(start[:, :2]) >= P.d_g_m * (1 - 1e-9))
+
+
+def test_djrc_plus_shares_the_push_between_two_close_victims():
+    sc = Scenario(np.array([[480.0, 500.0], [500.0, 500.0], [700.0, 300.0], [300.0, 700.0]]))
+    r = solve(sc, "djrc+")
+    offsets = np.hypot(*(r.deployment.uavs[:2, :2] - sc.targets[:2]).T)
+    assert r.feasible
+    assert abs(offsets[0] - offsets[1]) < 0.25 * offsets.sum()  # neither UAV takes the whole 20 m
+    layered = solve(sc, "djrc+", start="layers")
+    assert r.objective >= layered.objective * (1 - 1e-9)
+
+
+def test_within_reach_brings_a_uav_back_to_its_radar_range():
+    reach = radar_range(np.zeros(2), np.ones(2), P)
+    target = np.array([[0.0, 0.0], [0.0, 0.0]])
+    position = np.array([[700.0, 0.0, 40.0], [100.0, 0.0, 40.0]])
+    back = within_reach(position, target, reach)
+    np.testing.assert_allclose(np.hypot(back[0, 0], back[0, 2]), reach[0], rtol=1e-4)
+    assert back[0, 0] < reach[0] and back[0, 1] == 0.0
+    np.testing.assert_array_equal(back[1], position[1])
+
+
+def test_a_point_beyond_the_full_power_range_never_scores():
+    reach = float(radar_range(np.zeros(1), np.ones(1), P)[0])
+    state = UavState(np.array([[0.0, 0.0, 40.0]] * 2), np.zeros(2), np.zeros((2, 2)), np.ones(2), np.arange(2))
+    points = np.array([[0.5 * reach, 0.0, 40.0], [1.01 * reach, 0.0, 40.0]])
+    score = radar_score(points, np.array([reach, 0.0, 100.0]), np.full(2, 1e-15), state, P, Scenario.demo().channel)
+    assert np.isfinite(score[0]) and score[1] == -np.inf
+
+
+# --- the fairness view -------------------------------------------------------------------------
+
+
+def test_least_snr_column_is_the_weakest_victims_radar_snr():
+    r = solve(Scenario.random(4, 0), "froc")
+    assert least_snr_db(r) == pytest.approx(10 * math.log10(min(r.evaluation.radar_snr)), abs=1e-12)
+    assert method_row(r, 0.1)["min_snr_db"] == least_snr_db(r)
+
+
+def _table(rows):
+    base = {"p_total_w": 30.0, "status": "converged", "iterations": 1, "rate_total_bps": 1e6, "objective": 1.0}
+    base |= {"n_rate_satisfied": 2, "gap_db": None, "elapsed_s": 0.1}
+    return Table.from_rows([base | row for row in rows])
+
+
+def test_fairness_counts_victims_at_the_edge_and_the_sacrifices_of_the_sum_optimum():
+    rows = []
+    # layout 0: the optimum leaves a victim at 0.4 dB (edge), djrc+ serves everyone at >= 9 dB
+    rows += [{"method": "djrc+", "n_targets": 2, "seed": 0, "feasible": True, "eta_total_db": 40.0, "min_snr_db": 9.0}]
+    rows += [
+        {"method": "optimal", "n_targets": 2, "seed": 0, "feasible": True, "eta_total_db": 50.0, "min_snr_db": 0.4}
+    ]
+    # layout 1: both at the edge; nobody is sacrificed
+    rows += [{"method": "djrc+", "n_targets": 2, "seed": 1, "feasible": True, "eta_total_db": 45.0, "min_snr_db": 0.2}]
+    rows += [
+        {"method": "optimal", "n_targets": 2, "seed": 1, "feasible": True, "eta_total_db": 45.1, "min_snr_db": 0.1}
+    ]
+    # layout 2: djrc+ infeasible: it cannot show a sacrifice
+    rows += [
+        {"method": "djrc+", "n_targets": 2, "seed": 2, "feasible": False, "eta_total_db": 45.0, "min_snr_db": 20.0}
+    ]
+    rows += [
+        {"method": "optimal", "n_targets": 2, "seed": 2, "feasible": True, "eta_total_db": 46.0, "min_snr_db": 0.0}
+    ]
+    table = _table(rows)
+    by = {r.method: r for r in fairness_rows(table, "n_targets", 0.0)}
+    assert (by["optimal"].at_edge, by["djrc+"].at_edge) == (3, 1)
+    assert by["djrc+"].min_snr_db[0] == pytest.approx((9.0 + 0.2 + 20.0) / 3)
+    found = sacrifices(table, "n_targets", 0.0)
+    assert [(s.seed, s.method, s.optimum_min_db, s.method_min_db) for s in found] == [(0, "djrc+", 0.4, 9.0)]
+
+
+def test_swarm_runtime_starts_clustered_victims_as_solve_does():
+    from uavjrc.runtime import run_swarm
+
+    sc = layout_scenario("clustered", 6, 2)  # one pair of victims closer than d_g
+    assert close_pairs(np.column_stack([sc.targets, np.zeros(6)]), P.d_g_m)[0].size > 0
+    swarm, clean = run_swarm(sc, "djrc+", round_timeout_s=10.0), solve(sc, "djrc+")
+    np.testing.assert_allclose(swarm.deployment.uavs, clean.deployment.uavs, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(swarm.deployment.fbs, clean.deployment.fbs, rtol=0, atol=1e-9)
