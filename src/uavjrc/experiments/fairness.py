@@ -225,8 +225,9 @@ def _pair_panel(ax: object, table: Table, x_column: str, x_label: str, methods: 
     feasible, least, eta = table["feasible"], table["min_snr_db"], table["eta_total_db"]
     pairs = [(i, j) for i, j in pairs if feasible[i] and feasible[j] and np.isfinite(least[i] + least[j])]
     if not pairs:
-        ax.text(0.5, 0.5, "no layout where the optimum and\na compared method are both feasible", ha="center",
-                va="center", transform=ax.transAxes)  # fmt: skip
+        text = "no layout where the optimum and\na compared method are both feasible" if optimum else (
+            "the optimum did not run\n(--no-optimal, or --quick without --optimal)")  # fmt: skip
+        ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes)
         ax.set_axis_off()
         return
     i, j = (np.array(v) for v in zip(*pairs, strict=True))
