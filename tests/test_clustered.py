@@ -186,3 +186,19 @@ def test_swarm_runtime_starts_clustered_victims_as_solve_does():
     swarm, clean = run_swarm(sc, "djrc+", round_timeout_s=10.0), solve(sc, "djrc+")
     np.testing.assert_allclose(swarm.deployment.uavs, clean.deployment.uavs, rtol=0, atol=1e-9)
     np.testing.assert_allclose(swarm.deployment.fbs, clean.deployment.fbs, rtol=0, atol=1e-9)
+
+
+def test_reproduce_solves_the_clustered_layouts(tmp_path):
+    from uavjrc.experiments.reproduce import reproduce
+
+    out = tmp_path / "run"
+    reproduce(out, seeds=2, targets=[4], only=["fig4"], methods=["djrc+"], include_optimal=False, workers=1,
+              progress=False, layouts="clustered")  # fmt: skip
+    rows = Table.from_csv_text((out / "fig4.csv").read_text())
+    for seed in (0, 1):
+        answer = solve(layout_scenario("clustered", 4, seed), "djrc+")
+        at = rows["seed"] == seed
+        assert rows["objective"][at][0] == answer.objective
+        assert rows["min_snr_db"][at][0] == least_snr_db(answer)
+    assert (out / "fig4_fairness.png").stat().st_size > 0
+    assert "Fairness: the least-served victim" in (out / "report.md").read_text()
