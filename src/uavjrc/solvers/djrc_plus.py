@@ -43,9 +43,9 @@ from ..model import dot, norm
 from ..params import Params
 from ..result import SolveResult
 from ..scenario import Scenario
-from ..system import FEASIBILITY_RTOL, check_layout_radius, layout_coordinates
+from ..system import FEASIBILITY_RTOL, check_layout_radius, close_pairs, layout_coordinates
 from . import register
-from .common import FbsOptions, Style
+from .common import FbsOptions, Style, start_positions
 from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, Totals, UavState, measure, totals, undo_close_moves
 from .fbs import FbsBounds, FbsOutcome, LayoutRows, optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsObjectiveName, FbsView, Sensing, batch_capable, common_power_w
@@ -57,6 +57,10 @@ ENCLOSING_ROUNDS = 64
 RETRY_ROUNDS = 3
 #: A move is pushed this fraction beyond d_g from the neighbour it would hit, against rounding.
 CLEARANCE_SLACK = 1e-6
+#: Turns [rad] of the pushed-off point round the blocking neighbour that a blocked UAV also scores.
+SLIDE_ANGLES = tuple(np.deg2rad(a) for a in (-60.0, -30.0, 30.0, 60.0))
+#: Rounds of the start's spreading of crowded targets (each O(M log M)); what is left is layered as in DJRC.
+SPREAD_ROUNDS = 50
 
 
 class DjrcPlusOptions(FbsOptions):
@@ -81,6 +85,10 @@ class DjrcPlusOptions(FbsOptions):
     )
     history: Literal["auto", "full", "totals"] = Field(
         "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
+    )
+    start: Literal["spread", "layers"] = Field(
+        "spread",
+        description="UAVs of targets closer than d_g start pushed apart at height d_g (spread) or stacked as in DJRC",
     )
 
 
@@ -223,12 +231,31 @@ def _best_on_ground(target: Array, fbs: Array, a: Array, params: Params) -> Arra
     return np.column_stack([target + x[:, None] * direction, height])
 
 
+def within_reach(position: Array, target: Array, reach: Array) -> Array:
+    """``position`` (K, 3) [m], or where the line from it to above the target crosses the range ``reach`` [m].
+
+    A UAV outside its full-power radar range (pushed out, or left behind by the FBS) comes back to the
+    edge instead of holding where no gamma can hold C1.
+    """
+    offset = position[:, :2] - target
+    flat = model.row_norm(np.column_stack([offset, np.zeros(len(offset))]))
+    ground = np.sqrt(np.maximum(reach**2 - position[:, 2] ** 2, 0.0)) * (1.0 - 10 * CLEARANCE_SLACK)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shrink = np.where(flat > ground, ground / flat, 1.0)
+    return np.column_stack([target + offset * shrink[:, None], position[:, 2]])
+
+
 def radar_score(
     points: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel
 ) -> Array:
-    """eta_m a UAV would have at ``points`` with the least gamma that gives received power ``need_w`` there."""
+    """eta_m a UAV would have at ``points`` with the least gamma that gives received power ``need_w`` there.
+
+    -inf beyond the full-power radar range, where no gamma holds C1: a UAV never chooses such a point.
+    """
     gamma = need_w / (params.full_power_received_w * channel.gain(points - fbs, params))
-    return model.radar_snr(gamma, model.target_distance(points, state.target), state.rcs, params)
+    dist = model.target_distance(points, state.target)
+    snr = model.radar_snr(gamma, dist, state.rcs, params)
+    return np.where(dist <= model.radar_range(np.zeros(len(dist)), state.rcs, params), snr, -np.inf)
 
 
 def least_gamma(
@@ -284,7 +311,7 @@ def best_response(
     # other hopeless UAV onto the ring around it where R_min is reachable).
     reach = model.radar_range(np.zeros(len(a)), state.rcs, params)
     hopeless = model.target_distance(best, state.target) > reach
-    best[hopeless] = state.position[hopeless]
+    best[hopeless] = within_reach(state.position[hopeless], state.target[hopeless], reach[hopeless])
 
     def score(points: Array, rows: NDArray[np.intp]) -> Array:
         return radar_score(points, _of_rows(fbs, rows), need[rows], _rows(state, rows), params, channel)
@@ -330,6 +357,8 @@ def _clear_move(
     reach = d_g * (1.0 + CLEARANCE_SLACK)
     options = [neighbour + reach * away, 0.5 * (here + goal)]
     options += [goal + k * reach * d for k in (-2, -1, 1, 2) for d in (along, across)]
+    # Sliding round the neighbour: its contact circle turned either way from the pushed-off point.
+    options += [neighbour + reach * _turned(away, angle) for angle in SLIDE_ANGLES]
     n_options = len(options)
     # Every alternative of every blocked UAV at once (option-major); a scan of the options in order
     # that keeps a free one when it beats the best so far ends at the first free maximum above staying.
@@ -347,6 +376,14 @@ def _clear_move(
     return position
 
 
+def _turned(vectors: Array, angle: float) -> Array:
+    """``vectors`` (K, 3) turned by ``angle`` [rad] about the vertical."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.column_stack(
+        [c * vectors[:, 0] - s * vectors[:, 1], s * vectors[:, 0] + c * vectors[:, 1], vectors[:, 2]]
+    )
+
+
 def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
     """Points clipped to the area; heights outside [d_g, current] reset to the current height."""
     out = points.copy()
@@ -357,7 +394,38 @@ def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
     return out
 
 
-# --- where the FBS starts ----------------------------------------------------------------
+# --- where the UAVs and the FBS start ---------------------------------------------------
+
+
+def spread_start(targets: Array, params: Params, rounds: int = SPREAD_ROUNDS) -> tuple[Array, list[int]]:
+    """Start positions (M, 3) [m] at height d_g, UAVs of targets closer than d_g pushed apart horizontally.
+
+    Each round, every pair closer than d_g is pushed apart along its line,
+    each UAV by half the shortfall (a pair of coincident targets along x),
+    and the points are clipped to the area: a lone pair ends d_g apart about
+    its midpoint, the split the optimum makes between two victims of equal
+    weight (DJRC's stacked start gave the upper UAV the whole way, 0.1-0.4 dB
+    on clustered layouts; docs/djrc_plus.md). Pairs still too close after
+    ``rounds`` rounds are layered as DJRC layers them (:func:`start_positions`);
+    the UAVs that even that cannot separate are returned. O(rounds M log M).
+    """
+    xy = targets.astype(float).copy()
+    reach = params.d_g_m * (1.0 + 10 * CLEARANCE_SLACK)
+    lo, hi = np.array([params.x_min_m, params.y_min_m]), np.array([params.x_max_m, params.y_max_m])
+    for _ in range(rounds):  # a fixed handful of vectorised rounds
+        pairs, dist = close_pairs(xy, params.d_g_m)
+        if not len(pairs):
+            break
+        i, j = pairs.T
+        with np.errstate(invalid="ignore", divide="ignore"):
+            unit = (xy[i] - xy[j]) / dist[:, None]
+        unit[dist == 0] = (1.0, 0.0)
+        push = 0.5 * (reach - dist)[:, None] * unit
+        shift = np.zeros_like(xy)
+        np.add.at(shift, i, push)
+        np.add.at(shift, j, -push)
+        xy = np.clip(xy + shift, lo, hi)
+    return start_positions(xy, params)
 
 
 def enclosing_centre(points: Array, rounds: int = ENCLOSING_ROUNDS) -> Array:
@@ -393,6 +461,14 @@ def fbs_candidates(targets: Array, fbs: Array, count: int) -> Array:
     ground = np.concatenate([fbs[..., None, :2], enclosing_centre(targets)[..., None, :], hubs], axis=-2)
     height = np.broadcast_to(fbs[..., None, 2:], (*ground.shape[:-1], 1))
     return np.concatenate([ground, height], axis=-1)
+
+
+def plus_start(targets: Array, params: Params, options: DjrcPlusOptions) -> tuple[Array, list[int]]:
+    """DJRC+'s start positions [m] and the UAVs left in breach of C3: option ``start``
+    (:func:`spread_start`, or DJRC's layers :func:`~uavjrc.solvers.common.start_positions`)."""
+    if options.start == "layers":
+        return start_positions(targets, params)
+    return spread_start(targets, params)
 
 
 class PredictedSensing(LayoutRows):
@@ -882,6 +958,10 @@ class DjrcPlus(DJRC):
         super().__init__(scenario, options, channel, **kwargs)
         self._rule = KeepBest(options)
 
+    def start_layout(self) -> tuple[Array, list[int]]:
+        """Start positions [m] and the UAVs left in breach of C3 (:func:`plus_start`)."""
+        return plus_start(self.scenario.targets, self.params, self.options)
+
     def setup(self) -> None:
         """DJRC's start (positions, gamma = 0, eq. 15), then the FBS picks the best predicted start."""
         super().setup()
@@ -1005,7 +1085,9 @@ __all__ = [
     "best_response",
     "fbs_update",
     "least_gamma",
+    "plus_start",
     "plus_step",
     "retry_response",
+    "spread_start",
     "step_change",
 ]
