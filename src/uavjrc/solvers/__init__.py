@@ -22,6 +22,7 @@ from ..resources import check_fits, memory_limit
 from ..result import SolveResult
 from ..scenario import Scenario
 from .common import Callback, SolverOptions, Style, WarmStart
+from .warm import adapt_warm_start
 
 _REGISTRY: dict[str, type[Solver]] = {}
 _BUILTIN_MODULES = ("djrc", "froc", "orfc", "optimal", "djrc_plus")
@@ -140,7 +141,10 @@ def solve(
     warm_start : SolveResult or Deployment, optional
         A deployment to start from, for methods that can use one (DJRC
         starts the swarm there, FROC/ORFC take its FBS, the optimum adds it
-        as a start).
+        as a start). An earlier result for a different set of targets is
+        adapted first (:func:`~uavjrc.solvers.warm.adapt_warm_start`): shared
+        targets keep their stations, new ones start cold; if that start ends
+        infeasible, the cold start is tried as well.
     **options
         The method's options (see each solver's ``Options``), e.g. ``max_iter``.
 
@@ -159,10 +163,32 @@ def solve(
     opts = cls.Options.parse(options)
     model = scenario.channel if channel is None else make_channel(channel)
     check_fits(cls, scenario, opts)  # refuse, before any work, a run that cannot fit in memory
-    solver = cls(scenario, opts, model, warm_start=warm_start)
-    result = solver.run(callback)
+    start = None if warm_start is None else adapt_warm_start(scenario, warm_start)
+    result = cls(scenario, opts, model, warm_start=start).run(callback)
+    if start is not warm_start:
+        result = _better_of(result, cls(scenario, opts, model).run(callback))
     result.geo, result.target_names = scenario.geo, scenario.target_names  # for exports (uavjrc.export)
     return result
+
+
+#: Across a changed target set, the cold answer replaces the warm one only when it is better
+#: by more than this [dB]: an operation prefers stations that stay where they are.
+WARM_SLACK_DB = 0.1
+
+
+def _better_of(warm: SolveResult, cold: SolveResult) -> SolveResult:
+    """The warm-started answer, unless the cold one is feasible and it is not, or beats it by > WARM_SLACK_DB.
+
+    An earlier answer for other targets is a hint, not a promise: its
+    stations may hold the swarm in a worse local optimum than the cold
+    start finds (docs/operations.md, "Warm start").
+    """
+    if not cold.feasible:
+        return warm
+    if warm.feasible and cold.evaluation.eta_total_db <= warm.evaluation.eta_total_db + WARM_SLACK_DB:
+        return warm
+    cold.info["warm_start"] = "cold start kept: the adapted warm start ended infeasible or worse"
+    return cold
 
 
 def solve_batch(

@@ -1,0 +1,183 @@
+"""Sortie paths: piecewise-constant-velocity 4-D paths, their energy, and their closest approach.
+
+A path is an array (K, 4) of waypoints ``[t_s, x_m, y_m, z_m]`` flown at
+constant velocity between consecutive points (the missions' convention):
+z is the height above the launch site's ground. Every leg built here is
+purely vertical or purely horizontal, so its speed is within the vehicle's
+limits by construction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+GRAVITY_M_PER_S2 = 9.81
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """What a sortie planner needs of a vehicle type (the missions' ``[vehicle]`` keys; SPEC defaults).
+
+    Attributes are in SI units: speeds [m/s], heights and distances [m],
+    energies [Wh], powers [W], times [s].
+    """
+
+    cruise_speed_m_per_s: float = 10.0
+    climb_speed_m_per_s: float = 3.0
+    descent_speed_m_per_s: float = 2.0
+    takeoff_height_m: float = 10.0
+    separation_m: float = 10.0
+    battery_wh: float = 100.0
+    reserve_fraction: float = 0.2
+    mass_kg: float = 2.0
+    payload_power_w: float = 60.0
+    blade_power_w: float = 79.86
+    induced_power_w: float = 88.63
+    tip_speed_m_per_s: float = 120.0
+    induced_velocity_m_per_s: float = 4.03
+    fuselage_drag_ratio: float = 0.6
+    air_density_kg_per_m3: float = 1.225
+    rotor_solidity: float = 0.05
+    rotor_disc_area_m2: float = 0.503
+    turnaround_s: float = 300.0
+
+    @classmethod
+    def from_any(cls, vehicle: object) -> Airframe:
+        """An :class:`Airframe` from any object or mapping carrying (some of) these keys."""
+        names = cls.__dataclass_fields__
+        if isinstance(vehicle, dict):
+            values = {k: float(v) for k, v in vehicle.items() if k in names}
+        else:
+            values = {k: float(getattr(vehicle, k)) for k in names if hasattr(vehicle, k)}
+        return cls(**values)
+
+    @property
+    def usable_wh(self) -> float:
+        """Energy a sortie may spend: battery_wh (1 - reserve_fraction) [Wh]."""
+        return self.battery_wh * (1.0 - self.reserve_fraction)
+
+    def level_power_w(self, speed: Array | float) -> Array:
+        """Rotary-wing level-flight power P(V) [W] (Zeng, Xu, Zhang 2019, eq. 12) at horizontal speed V [m/s]."""
+        v = np.asarray(speed, dtype=float)
+        v0 = self.induced_velocity_m_per_s
+        blade = self.blade_power_w * (1 + 3 * v**2 / self.tip_speed_m_per_s**2)
+        induced = self.induced_power_w * np.sqrt(np.sqrt(1 + v**4 / (4 * v0**4)) - v**2 / (2 * v0**2))
+        parasite = 0.5 * self.fuselage_drag_ratio * self.air_density_kg_per_m3 * self.rotor_solidity
+        return blade + induced + parasite * self.rotor_disc_area_m2 * v**3
+
+    def station_power_w(self) -> float:
+        """Power while on station: hover plus the payload [W]."""
+        return float(self.level_power_w(0.0)) + self.payload_power_w
+
+
+def leg_energy_wh(waypoints: Array, airframe: Airframe, on_station: tuple[float, float] | None = None) -> Array:
+    """Energy of each leg of ``waypoints`` (K, 4) [Wh]: level power at its horizontal speed, plus climb.
+
+    Within ``on_station`` (start, end) [s] the payload draws too (the
+    station is a hover leg, so it lies between two waypoints).
+    """
+    dt = np.diff(waypoints[:, 0])
+    step = np.diff(waypoints[:, 1:], axis=0)
+    safe = np.where(dt > 0, dt, 1.0)
+    horizontal = np.linalg.norm(step[:, :2], axis=1) / safe
+    climb = np.clip(step[:, 2] / safe, 0.0, None)
+    power = airframe.level_power_w(horizontal) + airframe.mass_kg * GRAVITY_M_PER_S2 * climb
+    if on_station is not None:
+        lo = np.clip(waypoints[:-1, 0], on_station[0], on_station[1])
+        hi = np.clip(waypoints[1:, 0], on_station[0], on_station[1])
+        power = power + airframe.payload_power_w * (hi - lo) / safe
+    return np.where(dt > 0, power * dt, 0.0) / 3600.0
+
+
+class PathBuilder:
+    """Appends vertical, horizontal and hover legs to a path starting at ``start`` (t, x, y, z)."""
+
+    def __init__(self, start: tuple[float, float, float, float], airframe: Airframe):
+        self.points = [np.asarray(start, dtype=float)]
+        self.airframe = airframe
+
+    @property
+    def last(self) -> Array:
+        return self.points[-1]
+
+    def vertical(self, z: float) -> PathBuilder:
+        """Climb or descend to height ``z`` [m] at the vertical speed limit."""
+        t, x, y, z0 = self.last
+        if z != z0:
+            speed = self.airframe.climb_speed_m_per_s if z > z0 else self.airframe.descent_speed_m_per_s
+            self.points.append(np.array([t + abs(z - z0) / speed, x, y, z]))
+        return self
+
+    def horizontal(self, x: float, y: float) -> PathBuilder:
+        """Fly level to (x, y) [m] at the cruise speed."""
+        t, x0, y0, z = self.last
+        d = float(np.hypot(x - x0, y - y0))
+        if d > 0:
+            self.points.append(np.array([t + d / self.airframe.cruise_speed_m_per_s, x, y, z]))
+        return self
+
+    def hover_until(self, t: float) -> PathBuilder:
+        """Hold the position until time ``t`` [s] (nothing if already later)."""
+        if t > self.last[0]:
+            self.points.append(np.array([t, *self.last[1:]]))
+        return self
+
+    def array(self) -> Array:
+        return np.array(self.points)
+
+
+def position_at(waypoints: Array, t: Array | float) -> Array:
+    """Positions (..., 3) [m] on ``waypoints`` at times ``t`` [s] (clamped to the path's ends)."""
+    times = np.atleast_1d(np.asarray(t, dtype=float))
+    out = np.stack([np.interp(times, waypoints[:, 0], waypoints[:, k]) for k in (1, 2, 3)], axis=-1)
+    return out if np.ndim(t) else out[0]
+
+
+def cut_at(waypoints: Array, t: float) -> Array:
+    """The part of ``waypoints`` up to time ``t`` [s] (the last point interpolated at ``t``)."""
+    keep = waypoints[waypoints[:, 0] < t]
+    return np.vstack([keep, [[t, *position_at(waypoints, t)]]])
+
+
+def closest_approach(path: Array, others: list[Array]) -> tuple[float, int, float]:
+    """Least 3-D distance between ``path`` and any of ``others`` while both are airborne.
+
+    Exact for constant-velocity legs: on every interval between the union
+    of breakpoints both move linearly, so their offset is linear in time and
+    its least norm is found in closed form. A vehicle is airborne from its
+    first to its last waypoint.
+
+    Returns
+    -------
+    distance : float
+        The least distance [m] (inf when no other path overlaps in time).
+    index : int
+        Which of ``others`` comes closest (-1 when none overlaps).
+    t_s : float
+        When [s].
+    """
+    best = (np.inf, -1, np.nan)
+    t0, t1 = path[0, 0], path[-1, 0]
+    for k, other in enumerate(others):
+        lo, hi = max(t0, other[0, 0]), min(t1, other[-1, 0])
+        if lo >= hi:
+            continue
+        grid = np.unique(np.concatenate([[lo, hi], path[:, 0], other[:, 0]]))
+        grid = grid[(grid >= lo) & (grid <= hi)]
+        rel = position_at(path, grid) - position_at(other, grid)
+        a, d = rel[:-1], np.diff(rel, axis=0)
+        dd = np.einsum("ij,ij->i", d, d)
+        s = np.clip(-np.einsum("ij,ij->i", a, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+        dist = np.linalg.norm(a + s[:, None] * d, axis=1)
+        j = int(np.argmin(dist))
+        if dist[j] < best[0]:
+            best = (float(dist[j]), k, float(grid[j] + s[j] * (grid[j + 1] - grid[j])))
+    return best
+
+
+__all__ = ["Airframe", "PathBuilder", "closest_approach", "cut_at", "leg_energy_wh", "position_at"]
