@@ -287,6 +287,9 @@ def summarise(sim: Simulation, samples: list[dict[str, Any]], search: dict[str, 
     fbs = sum(a.role == "fbs" for a in sim.airframes.values())
     elapsed = [r.elapsed_s for r in sim.replans]
     bound = lower_bound(sim)
+    from ..flight import check_separation  # the missions' continuous check, over every sortie at once
+
+    report = check_separation([x.waypoints for x in sim.sorties], sim.sep - 1e-6) if len(sim.sorties) > 1 else None
     out: dict[str, Any] = {
         "served_fraction": float(np.mean(fractions)) if fractions else 1.0,
         **wait_figures(sim, samples),
@@ -302,6 +305,8 @@ def summarise(sim: Simulation, samples: list[dict[str, Any]], search: dict[str, 
         "replan_max_s": float(np.max(elapsed)) if elapsed else 0.0,
         "waited_for_airframe_s": float(sim.waited_s),
         "lost": sorted({s.vehicle for s in sim.sorties if s.lost}),
+        "min_separation_m": None if report is None or not np.isfinite(report.min_distance_m) else report.min_distance_m,
+        "separation_conflicts": 0 if report is None else len(report.conflicts),
     }
     if search is not None:
         out["fleet_search"] = {k: v for k, v in search.items() if k != "tried"} | {

@@ -44,7 +44,7 @@ SEPARATION_TOL_M = 1e-6
 SAME_STATION_M = 1e-6
 
 
-@dataclass
+@dataclass(eq=False)  # a sortie is itself: compared by identity
 class Sortie:
     """One flight of one airframe (the missions' vehicle entry plus ``vehicle``, ``gamma``, ``lost``)."""
 
@@ -76,7 +76,7 @@ class Sortie:
         return float(self.waypoints[-1, 0])
 
 
-@dataclass
+@dataclass(eq=False)
 class AirframeState:
     name: str
     role: str
@@ -247,12 +247,12 @@ class Simulation:
         outgoing = {key: self.active.pop(key) for key in fresh if key in self.active}
         for key in fresh:
             station, gamma = wanted[key]
-            sortie = self._dispatch(t, key, station, gamma, switch + self._move_in_s(key), list(outgoing.values()))
+            sortie = self._dispatch(t, key, station, gamma, switch + self._move_in_s(key), outgoing.get(key))
             if sortie is not None:
                 self.active[key] = sortie
         for key, old in outgoing.items():
-            new = self.active.get(key)
-            self._leave(old, switch if new is None else new.on_station_s - self._move_in_s(key), prefer=None)
+            if key not in self.active:  # no new sortie: the old one stays until it must leave
+                self.active[key] = old
         self._retune(switch + self._move_in_s("fbs"), wanted)
 
     def _cancel_relief(self, t: float, key: str) -> None:
@@ -414,7 +414,7 @@ class Simulation:
         return a
 
     def _dispatch(
-        self, t: float, key: str, station: Array, gamma: float | None, on_s: float, exclude: Sequence[Sortie] = ()
+        self, t: float, key: str, station: Array, gamma: float | None, on_s: float, partner: Sortie | None = None
     ) -> Sortie | None:
         """Fly a new sortie from ``t`` to ``station``, on station at ``on_s`` or as soon after as it can.
 
@@ -449,9 +449,37 @@ class Simulation:
                 leave = arrive + stay
                 back = self._departure(role, pad, station, leave, direction).array()
                 path = np.vstack([before, back])
-                if self._clear(path, exclude=exclude):
-                    return self._commit(frame, role, key, station, gamma, pad, path, arrive, leave, direction)
+                handover = None
+                if partner is not None and not partner.lost and partner.leave_station_s > arrive - move_in:
+                    handover = self._departure_path(partner, max(t, arrive - move_in), direction)
+                exclude = () if handover is None else (partner,)
+                if not self._clear(path, exclude=exclude):
+                    continue
+                if handover is not None and not self._clear(handover, exclude=exclude, extra=[path]):
+                    continue
+                if handover is not None:
+                    self._set_departure(partner, handover, max(t, arrive - move_in))
+                return self._commit(frame, role, key, station, gamma, pad, path, arrive, leave, direction)
         return None
+
+    def _departure_path(self, s: Sortie, t: float, direction: int) -> Array | None:
+        """``s``'s path leaving its station at ``t`` towards the side opposite ``direction`` (None: too late)."""
+        t = max(t, s.on_station_s)
+        if t > s.leave_station_s:
+            return None
+        pad = LaunchPad(s.launch, s.pad, s.pad_xy)
+        path = np.vstack([cut_at(s.waypoints, t), self._departure(s.role, pad, s.station, t, direction).array()[1:]])
+        frame = self.airframes[s.vehicle]
+        later = [x.takeoff_s for x in frame.sorties if x.takeoff_s > s.takeoff_s]
+        if later and path[-1, 0] > min(later) - self.kinds[s.role].turnaround_s:
+            return None
+        return path
+
+    def _set_departure(self, s: Sortie, path: Array, t: float) -> None:
+        s.waypoints, s.leave_station_s = path, max(t, s.on_station_s)
+        self._account(s)
+        frame = self.airframes[s.vehicle]
+        frame.ready_s = max(x.landed_s for x in frame.sorties) + self.kinds[s.role].turnaround_s
 
     def _commit(self, frame, role, key, station, gamma, pad, path, arrive, leave, direction) -> Sortie:
         s = Sortie(
@@ -481,15 +509,15 @@ class Simulation:
         s.energy_wh = float(leg_energy_wh(s.waypoints, a, (s.on_station_s, s.leave_station_s)).sum())
         s.reserve_wh = a.battery_wh - s.energy_wh
 
-    def _clear(self, path: Array, exclude: Sequence[Sortie]) -> bool:
-        """Whether ``path`` keeps more than the separation from every committed sortie but ``exclude``."""
+    def _clear(self, path: Array, exclude: Sequence[Sortie], extra: Sequence[Array] = ()) -> bool:
+        """Whether ``path`` keeps the separation from every committed sortie but ``exclude`` (and ``extra`` paths)."""
         t0, t1 = path[0, 0], path[-1, 0]
         others = [
             s.waypoints
             for s in self.sorties
             if s.waypoints[0, 0] < t1 and s.waypoints[-1, 0] > t0 and not any(s is x for x in exclude)
         ]
-        return closest_approach(path, others)[0] >= self.sep - SEPARATION_TOL_M
+        return closest_approach(path, [*others, *extra])[0] >= self.sep - SEPARATION_TOL_M
 
     def _leave(self, s: Sortie, t: float, prefer: int | None = None) -> None:
         """Sortie ``s`` leaves its station at ``t`` (or a little later if its way home is not clear yet).
@@ -530,12 +558,11 @@ class Simulation:
         if self.active.get(key) is not s or s.lost:
             return
         handover = s.leave_station_s
-        relief = self._dispatch(t, key, s.station, self._gamma_at(s, handover), handover + self._move_in_s(key), [s])
+        relief = self._dispatch(t, key, s.station, self._gamma_at(s, handover), handover + self._move_in_s(key), s)
         if relief is None:
             return
         self.active[key] = relief
         relief.relieves = s
-        self._leave(s, min(handover, relief.on_station_s - self._move_in_s(key)), prefer=relief.hold_dir)
 
     def _fault(self, t: float, name: str) -> None:
         frame = self.airframes.get(name)
