@@ -167,6 +167,7 @@ class Simulation:
         self.result: SolveResult | None = None
         self.waited_s = 0.0  # total time sorties waited for a UAV airframe (fleet sizing)
         self.faults: list[tuple[float, str, list[str]]] = []
+        self.unplanned: list[tuple[float, str, str]] = []  # sorties no candidate path could fly: (t, station, why)
         self._queue: list[tuple[float, int, int, str, Any]] = []
         self._seq = 0
 
@@ -245,9 +246,13 @@ class Simulation:
         moved = [k for k in changed if k in self.active and self._reposition(self.active[k], switch, wanted[k][0])]
         fresh = [k for k in changed if k not in moved]
         outgoing = {key: self.active.pop(key) for key in fresh if key in self.active}
-        for key in fresh:
+        # Nothing served yet: every sortie goes on station as soon as it can (the FBS first, as
+        # nothing is served without it); otherwise the new plan takes over at one instant.
+        asap = not self.active and not outgoing
+        for key in sorted(fresh, key=lambda k: k != "fbs"):
             station, gamma = wanted[key]
-            sortie = self._dispatch(t, key, station, gamma, switch + self._move_in_s(key), outgoing.get(key))
+            on_s = t if asap else switch + self._move_in_s(key)
+            sortie = self._dispatch(t, key, station, gamma, on_s, outgoing.get(key))
             if sortie is not None:
                 self.active[key] = sortie
         for key, old in outgoing.items():
@@ -431,6 +436,7 @@ class Simulation:
         wanted_t0 = max(t, on_s - move_in - HOLD_SLACK_S - transit)
         frame, ready = self._next_airframe(role, wanted_t0)
         if frame is None or not np.isfinite(ready):
+            self.unplanned.append((t, key, "no airframe left"))
             return None
         self.waited_s += max(0.0, ready - wanted_t0)
         pad = self._pad_of(role, int(frame.name.split("-")[1]))
@@ -453,13 +459,44 @@ class Simulation:
                 if partner is not None and not partner.lost and partner.leave_station_s > arrive - move_in:
                     handover = self._departure_path(partner, max(t, arrive - move_in), direction)
                 exclude = () if handover is None else (partner,)
-                if not self._clear(path, exclude=exclude):
+                reroute = self._clear_or_reroute(path, exclude)
+                if reroute is None:
                     continue
                 if handover is not None and not self._clear(handover, exclude=exclude, extra=[path]):
                     continue
+                for other, way in reroute:
+                    self._set_departure(other, way, other.leave_station_s)
                 if handover is not None:
                     self._set_departure(partner, handover, max(t, arrive - move_in))
                 return self._commit(frame, role, key, station, gamma, pad, path, arrive, leave, direction)
+        self.unplanned.append((t, key, "no clear path"))
+        return None
+
+    def _clear_or_reroute(self, path: Array, exclude: Sequence[Sortie]) -> list[tuple[Sortie, Array]] | None:
+        """Whether ``path`` is clear, possibly once one sortie's way home takes another side.
+
+        A sortie's way home is planned when it is sent, long before it is
+        flown; when that is all that blocks a new path, the other exits are
+        tried for it. Returns the changes to make (empty: clear as it is),
+        or None.
+        """
+        if self._clear(path, exclude):
+            return []
+        t0, t1 = path[0, 0], path[-1, 0]
+        others = [
+            s for s in self.sorties
+            if s.waypoints[0, 0] < t1 and s.waypoints[-1, 0] > t0 and not any(s is x for x in exclude)
+        ]
+        d, k, when = closest_approach(path, [o.waypoints for o in others])
+        blocker = others[k]
+        if blocker.lost or when < blocker.leave_station_s:
+            return None
+        for direction in range(len(DIRECTIONS)):
+            way = self._departure_path(blocker, blocker.leave_station_s, direction)
+            if way is None:
+                continue
+            if self._clear(path, [*exclude, blocker], extra=[way]) and self._clear(way, [blocker], extra=[path]):
+                return [(blocker, way)]
         return None
 
     def _departure_path(self, s: Sortie, t: float, direction: int) -> Array | None:
