@@ -9,14 +9,13 @@
    planned (in flight or on station) tries detours through a point beside or
    above the straight leg, then a later takeoff, until the exact check passes.
 2. **Returns, landings serialised.** Each vehicle's natural landing is where
-   its energy runs out to its reserve with no waiting. In the order of natural
-   landings, each gets the earliest landing slot at or after it where its pad
-   is clear (the previous vehicle has touched down before it starts its
-   vertical descent) and its return path is clear of every other vehicle. A
-   vehicle whose slot is later than its natural landing holds on station with
-   its payload off, and stops its service early by what the holding costs:
-   at ``leave_station_s`` what is left is exactly its hold, its return and its
-   reserve.
+   it serves until what is left is its return plus its reserve. From the last
+   natural landing backwards, each vehicle gets the latest touchdown at or
+   before its natural one where its pad is free (no takeoff waiting, no other
+   vertical landing under way) and its return path is clear of every other
+   vehicle. A vehicle whose slot comes earlier leaves its station that much
+   earlier and lands with more than its reserve: waiting for a later slot
+   would cost more service (docs/mission.md, "Landings").
 3. **Proof.** The whole mission passes :func:`check_separation` (continuous,
    every pair) before it is returned; otherwise planning fails.
 
@@ -26,10 +25,9 @@ See docs/mission.md.
 
 from __future__ import annotations
 
-import heapq
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -38,7 +36,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from .mission import Mission, VehiclePlan
-from .separation import _velocities, check_separation, pair_minima, stack_paths
+from .separation import SEPARATION_RTOL, _velocities, check_separation, pair_minima, stack_paths
 from .sites import LaunchSite, check_sites, default_sites
 from .vehicle import VehicleParams
 
@@ -46,8 +44,8 @@ if TYPE_CHECKING:
     from ..result import SolveResult
 
 Array = NDArray[np.float64]
-#: Planning keeps this relative margin above separation_m, so that rounding never decides the proof.
-PLAN_MARGIN = 1e-3
+#: Pads of a site stand this much more than separation_m apart (relative), so neighbours may climb together.
+PLAN_MARGIN = 1e-6
 #: Step of a ground delay or a later landing slot when the exact check finds a conflict [s].
 DELAY_STEP_S = 0.25
 #: Longest ground delay or landing delay searched before planning gives up [s].
@@ -120,20 +118,105 @@ def _escape_time(path: Array, centre: Array, radius: float) -> float:
     return float(path[-1, 0])
 
 
-def _detours(a: Array, b: Array, sep: float, z_lo: float, z_hi: float) -> list[list[Array]]:
-    """Via-point lists from ``a`` to ``b``: straight first, then beside or above/below the midpoint."""
+def _climb_out(path: Array, vp: VehicleParams, sep: float) -> float:
+    """Earliest takeoff [s] of the next vehicle on the pad of ``path``: it climbs straight up at the climb speed.
+
+    Both climb at the same speed while ``path`` rises vertically, so the gap
+    stays ``climb * dt``. Once it leaves with horizontal speed a and climb rate
+    b < climb, the vertical gap closes at ``c = climb - b`` while the horizontal one
+    opens at a: the least distance is ``climb * dt * a / sqrt(a^2 + c^2)``, so
+    ``dt >= sep * sqrt(1 + (c / a)^2) / climb``. (Assumes the follower climbs at
+    the same speed; the exact check confirms every takeoff.)
+    """
+    w = vp.climb_speed_m_per_s
+    if len(path) < 3:
+        return float(path[0, 0] + sep / w)
+    d = path[2] - path[1]
+    a = float(np.hypot(d[1], d[2])) / d[0]
+    c = max(w - d[3] / d[0], 0.0)
+    factor = math.sqrt(1.0 + (c / a) ** 2) if a > 0 else 1.0
+    return float(path[0, 0] + sep * factor / w)
+
+
+def _approach_gap(path: Array, vp: VehicleParams, sep: float) -> float:
+    """Time [s] the previous vehicle on the pad must have touched down before ``path`` starts its vertical landing.
+
+    The previous vehicle descends the column at ``descent``; ``path`` comes in on
+    its last leg with horizontal speed a and descent rate b. With the previous
+    touchdown G before, their least distance is ``(h0 + descent G) a / sqrt(a^2 + c^2)``
+    with ``c = descent - b``, so ``G >= (sep sqrt(1 + (c / a)^2) - h0) / descent``.
+    """
+    vd, h0 = vp.descent_speed_m_per_s, vp.takeoff_height_m
+    if len(path) < 3:
+        return 0.0
+    d = path[-2] - path[-3]
+    a = float(np.hypot(d[1], d[2])) / d[0]
+    b = max(-d[3] / d[0], 0.0)
+    c = max(vd - b, 0.0)
+    need = sep * math.sqrt(1.0 + (c / a) ** 2) if a > 0 else sep * vd / b if b > 0 else sep
+    return max(0.0, (need - h0) / vd)
+
+
+def _detours(
+    a: Array, b: Array, sep: float, z_lo: float, z_hi: float, vp: VehicleParams, layer: float
+) -> list[list[Array]]:
+    """Via-point lists from ``a`` to ``b``: straight first, then through a low layer, then beside or above.
+
+    The low layer (height ``layer``) runs below the stations: the vehicle
+    changes height at its end nearest the station (``a`` for a return, ``b``
+    for an outbound flight) as steeply as its limits allow, and flies level
+    the rest of the way. The other detours pass ``1.5`` or ``3`` separations
+    beside, above or below a point at 20, 50 or 80 % of the straight leg.
+    """
     out: list[list[Array]] = [[]]
-    mid = 0.5 * (a + b)
+    dxy = b[:2] - a[:2]
+    norm = float(np.hypot(*dxy))
+    unit = dxy / norm if norm > 1e-9 else np.array([1.0, 0.0])
+    high = a if a[2] >= b[2] else b
+    if high[2] > layer + 1e-9:
+        towards = unit if high is a else -unit
+        rate = vp.descent_speed_m_per_s if high is a else vp.climb_speed_m_per_s
+        run = (high[2] - layer) / rate * vp.cruise_speed_m_per_s
+        steep = [np.array([*(high[:2] + towards * min(run, norm)), layer])] if run < norm else []
+        column = [np.array([*high[:2], layer])]
+        for via in (steep, column):
+            if via:
+                out.append(via if high is a else via[::-1])
+    side = np.array([-unit[1], unit[0], 0.0])
+    for f in (0.5, 0.2, 0.8):
+        point = a + f * (b - a)
+        for k in _DETOURS:
+            for sign in (1.0, -1.0):
+                out.append([point + sign * k * sep * side])
+                z = min(max(point[2] + sign * k * sep, z_lo), z_hi)
+                if k == _DETOURS[0] and abs(z - point[2]) > 1e-9:
+                    out.append([np.array([point[0], point[1], z])])
+    return out
+
+
+def _shift(path: Array, dt: float) -> Array:
+    """``path`` with its times moved by ``dt`` [s]."""
+    return path + np.array([dt, 0.0, 0.0, 0.0])
+
+
+def _detours_at(point: Array, a: Array, b: Array, sep: float, z_lo: float, z_hi: float) -> list[list[Array]]:
+    """Via points beside, above and below ``point``, where the straight leg from ``a`` to ``b`` meets a conflict."""
     dxy = b[:2] - a[:2]
     norm = float(np.hypot(*dxy))
     side = np.array([-dxy[1], dxy[0], 0.0]) / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
-    for k in _DETOURS:
-        for sign in (1.0, -1.0):
-            out.append([mid + sign * k * sep * side])
-            z = min(max(mid[2] + sign * k * sep, z_lo), z_hi)
-            if abs(z - mid[2]) > 1e-9:
-                out.append([np.array([mid[0], mid[1], z])])
+    out = [[point + sign * k * sep * side] for k in _DETOURS for sign in (1.0, -1.0)]
+    for sign in (1.0, -1.0):
+        z = min(max(point[2] + sign * _DETOURS[0] * sep, z_lo), z_hi)
+        if abs(z - point[2]) > 1e-9:
+            out.append([np.array([point[0], point[1], z])])
     return out
+
+
+def _offsets(limit: float) -> Array:
+    """Delays tried after a conflict [s]: fine steps for 10 s, then 10 % longer each time."""
+    fine = np.arange(0.0, 10.0, DELAY_STEP_S)
+    coarse = 10.0 * 1.1 ** np.arange(1, 200)
+    return np.concatenate([fine, coarse[coarse <= limit]])
 
 
 # --- the exact check against what is planned -----------------------------------------
@@ -161,20 +244,61 @@ class _Airspace:
                 self._stack = (idx, np.empty((0, 1)), np.empty((0, 1, 3)), np.empty((0, 1, 3)))
         return self._stack
 
-    def clear(self, i: int, path: Array) -> bool:
-        """True when ``path`` (vehicle ``i``) keeps the planning separation from every other planned path."""
+    def first_clear(self, i: int, count: int, build: Callable[[int], Array]) -> int | None:
+        """The first of ``count`` candidate paths (``build(k)`` makes the k-th) of vehicle ``i`` that keeps the
+        separation from every other path, or ``None``.
+
+        Candidates go to the vectorised check in chunks of growing size (1, 8, 32, ...):
+        the first usually passes, and a long search costs few numpy calls.
+        """
+        done, size = 0, 1
+        while done < count:
+            chunk = [build(k) for k in range(done, min(done + size, count))]
+            hits = np.flatnonzero(self._clear_all(i, chunk))
+            if hits.size:
+                return done + int(hits[0])
+            done += len(chunk)
+            size = 8 if size == 1 else min(4 * size, 128)
+        return None
+
+    def conflict_point(self, i: int, path: Array) -> Array | None:
+        """Where on ``path`` (vehicle ``i``) it comes closest to a vehicle it conflicts with, or ``None``."""
         idx, t, p, v = self._stacked()
         keep = idx != i
         if not keep.any():
-            return True
+            return None
         t, p, v = t[keep], p[keep], v[keep]
-        k = max(t.shape[1], len(path))
-        t, p, v = _pad_to(t, p, v, k)
         tc, pc = stack_paths([path])
+        k = max(t.shape[1], tc.shape[1])
+        t, p, v = _pad_to(t, p, v, k)
         tc, pc, vc = _pad_to(tc, pc, _velocities(tc, pc), k)
         n = len(t)
-        dist, _ = pair_minima(np.repeat(tc, n, 0), np.repeat(pc, n, 0), np.repeat(vc, n, 0), t, p, v)
-        return bool(np.all(dist >= self.sep))
+        dist, when = pair_minima(np.repeat(tc, n, 0), np.repeat(pc, n, 0), np.repeat(vc, n, 0), t, p, v)
+        worst = int(np.argmin(dist))
+        if dist[worst] >= self.sep * (1.0 - SEPARATION_RTOL):
+            return None
+        return np.array([np.interp(when[worst], path[:, 0], path[:, c]) for c in (1, 2, 3)])
+
+    def _clear_all(self, i: int, candidates: Sequence[Array]) -> Array:
+        idx, t, p, v = self._stacked()
+        keep = idx != i
+        if not candidates or not keep.any():
+            return np.ones(len(candidates), dtype=bool)
+        t, p, v = t[keep], p[keep], v[keep]
+        tc, pc = stack_paths(candidates)
+        k = max(t.shape[1], tc.shape[1])
+        t, p, v = _pad_to(t, p, v, k)
+        tc, pc, vc = _pad_to(tc, pc, _velocities(tc, pc), k)
+        n, m = len(t), len(tc)
+        dist, _ = pair_minima(
+            np.repeat(tc, n, 0),
+            np.repeat(pc, n, 0),
+            np.repeat(vc, n, 0),
+            np.tile(t, (m, 1)),
+            np.tile(p, (m, 1, 1)),
+            np.tile(v, (m, 1, 1)),
+        )
+        return np.all(dist.reshape(m, n) >= self.sep * (1.0 - SEPARATION_RTOL), axis=1)
 
 
 def _pad_to(t: Array, p: Array, v: Array, k: int) -> tuple[Array, Array, Array]:
@@ -271,9 +395,13 @@ def plan_mission(
     pads = [_Pad(s, q, xy) for s, site in enumerate(sites) for q, xy in enumerate(site.pad_positions(spacing))]
     direct = _direct_times(crafts, pads)
     _check_reach(crafts, pads, direct, source)
-    air = _Airspace(len(crafts), spacing)
-    outbound = _plan_outbound(crafts, pads, direct, air, spacing, result.params.h_max_m)
-    plans = _plan_returns(crafts, pads, outbound, air, spacing, result.params.h_max_m)
+    _check_stations(crafts, sep, source)
+    air = _Airspace(len(crafts), sep)
+    try:
+        outbound, ready = _plan_outbound(crafts, pads, direct, air, sep, result.params.h_max_m)
+        plans = _plan_returns(crafts, pads, outbound, air, sep, result.params.h_max_m, ready)
+    except InputError as exc:
+        raise exc.with_source(source) if source else exc from None
     vehicles = [_vehicle_plan(c, sites, pads, outbound[c.index], plans[c.index]) for c in crafts]
     report = check_separation([v.waypoints for v in vehicles], sep)
     if not report.ok:  # the search above keeps the margin; this is the proof, never expected to fail
@@ -346,10 +474,27 @@ def _check_reach(crafts: list[_Craft], pads: list[_Pad], direct: Array, source: 
             )
 
 
+def _check_stations(crafts: list[_Craft], sep: float, source: str | None) -> None:
+    """Refuse stations closer than the separation: no schedule can keep two such vehicles apart."""
+    st = np.array([c.station for c in crafts])
+    i, j = np.triu_indices(len(st), k=1)
+    d = np.linalg.norm(st[i] - st[j], axis=1)
+    bad = np.flatnonzero(d < sep * (1.0 - SEPARATION_RTOL))
+    if bad.size:
+        k = int(bad[np.argmin(d[bad])])
+        a, b = crafts[i[k]].name, crafts[j[k]].name
+        raise InputError(
+            f"the stations of {a} and {b} are {d[k]:.3f} m apart, less than separation_m = {sep:g}", source, "uavs"
+        )
+
+
 def _plan_outbound(
     crafts: list[_Craft], pads: list[_Pad], direct: Array, air: _Airspace, spacing: float, h_max: float
-) -> dict[int, Array]:
-    """Takeoff, climb and transit of every vehicle, longest first; each one's path ends on arrival."""
+) -> tuple[dict[int, Array], Array]:
+    """Takeoff, climb and transit of every vehicle, longest first; each one's path ends on arrival.
+
+    Also returns when each pad is free after its last takeoff [s].
+    """
     order = sorted(range(len(crafts)), key=lambda i: (-float(direct[i].min()), i))
     ready = np.zeros(len(pads))
     outbound: dict[int, Array] = {}
@@ -357,61 +502,81 @@ def _plan_outbound(
         c = crafts[i]
         path, q = _first_clear_outbound(c, pads, direct[i], ready, air, spacing, h_max)
         outbound[i] = path
-        ready[q] = _escape_time(path, np.array([*pads[q].xy, 0.0]), spacing)
+        ready[q] = max(_escape_time(path, np.array([*pads[q].xy, 0.0]), spacing), _climb_out(path, c.vp, spacing))
         air.set(i, np.vstack([path, [_HORIZON_S, *c.station]]))
-    return outbound
+    return outbound, ready
 
 
 def _first_clear_outbound(
     c: _Craft, pads: list[_Pad], direct: Array, ready: Array, air: _Airspace, spacing: float, h_max: float
 ) -> tuple[Array, int]:
+    """The earliest-arriving clear outbound path over every pad, detour and takeoff delay."""
     vp = c.vp
     h0 = vp.takeoff_height_m
-    heap = [(float(ready[q] + direct[q]), q, 0) for q in range(len(pads))]
-    heapq.heapify(heap)
-    max_steps = int(MAX_DELAY_S / DELAY_STEP_S)
-    while heap:
-        _, q, j = heapq.heappop(heap)
-        start_t = float(ready[q] + j * DELAY_STEP_S)
-        pad = np.array([*pads[q].xy, 0.0])
-        top = np.array([*pads[q].xy, h0])
-        candidates = [
-            leg_path(start_t, [pad, top, *via, c.station], vp)
-            for via in _detours(top, c.station, spacing, h0, max(h_max, c.station[2]))
-        ]
-        for path in sorted(candidates, key=lambda p: p[-1, 0]):
-            if air.clear(c.index, path):
-                return path, q
-        if j < max_steps:
-            heapq.heappush(heap, (start_t + DELAY_STEP_S + float(direct[q]), q, j + 1))
-    raise InputError(f"{c.name}: no conflict-free takeoff within {MAX_DELAY_S:g} s", None, c.name)
+    layer, z_hi = _layer(vp, spacing), max(h_max, c.station[2])
+    shapes, keys = [], []
+    delays = _offsets(MAX_DELAY_S)
+    for q, pad in enumerate(pads):  # every detour once per pad, from takeoff at t = 0
+        top = np.array([*pad.xy, h0])
+        vias = _detours(top, c.station, spacing, h0, z_hi, vp, layer)
+        straight = np.vstack([_shift(leg_path(0.0, [np.array([*pad.xy, 0.0]), top, c.station], vp), ready[q])])
+        point = air.conflict_point(c.index, np.vstack([straight, [_HORIZON_S, *c.station]]))
+        if point is not None and point[2] > h0:  # a conflict on the transit: detour right there too
+            vias += _detours_at(point, top, c.station, spacing, h0, z_hi)
+        for via in vias:
+            shape = leg_path(0.0, [np.array([*pad.xy, 0.0]), top, *via, c.station], vp)
+            keys.append(np.column_stack([ready[q] + delays + shape[-1, 0], np.full(len(delays), len(shapes))]))
+            shapes.append((q, ready[q], shape))
+    # (arrival, shape) of every candidate, earliest arrival first; ties keep the straight leg first
+    order = np.vstack(keys)
+    order = order[np.lexsort((order[:, 1], order[:, 0]))]
+
+    def build(k: int) -> Array:
+        shape = shapes[int(order[k, 1])][2]
+        start_t = order[k, 0] - shape[-1, 0]
+        return np.vstack([_shift(shape, start_t), [_HORIZON_S, *c.station]])
+
+    hit = air.first_clear(c.index, len(order), build)
+    if hit is None:
+        raise InputError(f"no conflict-free takeoff within {MAX_DELAY_S:g} s", None, c.name)
+    return build(hit)[:-1], shapes[int(order[hit, 1])][0]
 
 
 @dataclass
 class _Return:
     path: Array  # the whole sortie
     leave_s: float
-    hold_s: float
 
 
 def _plan_returns(
-    crafts: list[_Craft], pads: list[_Pad], outbound: dict[int, Array], air: _Airspace, spacing: float, h_max: float
+    crafts: list[_Craft],
+    pads: list[_Pad],
+    outbound: dict[int, Array],
+    air: _Airspace,
+    spacing: float,
+    h_max: float,
+    ready: Array,
 ) -> dict[int, _Return]:
-    """Every vehicle's service and return, landings serialised backwards from the last natural one."""
+    """Every vehicle's service and return, landings serialised backwards from the last natural one.
+
+    A pad is busy until its last takeoff has left (vehicles wait on it) and
+    then for each vertical landing, from its descent's start to touchdown.
+    """
     pad_of = {i: _pad_index(pads, outbound[i]) for i in outbound}
     options = {c.index: _return_options(c, pads[pad_of[c.index]], spacing, h_max) for c in crafts}
     natural = {c.index: _natural_landing(c, outbound[c.index], options[c.index][0]) for c in crafts}
     for c in crafts:  # no vehicle serves past its natural leave time, so none holds its station longer
         leave = natural[c.index] - options[c.index][0][0][-1, 0]
         air.set(c.index, np.vstack([outbound[c.index], [leave, *c.station]]))
-    cap = np.full(len(pads), np.inf)  # latest touchdown each pad allows: the next lander's descent start
+    busy: list[list[tuple[float, float]]] = [[(-np.inf, float(r))] for r in ready]
     plans: dict[int, _Return] = {}
     for i in sorted(natural, key=lambda k: (-natural[k], k)):
         c = crafts[i]
         q = pad_of[i]
-        plan = _first_clear_return(c, outbound[i], options[i], min(natural[i], cap[q]), air)
+        plan = _first_clear_return(c, outbound[i], options[i], natural[i], busy[q], air)
         plans[i] = plan
-        cap[q] = plan.path[-1, 0] - c.vp.landing_s()
+        touchdown = float(plan.path[-1, 0])
+        busy[q].append((touchdown - c.vp.landing_s() - _approach_gap(plan.path, c.vp, spacing), touchdown))
         air.set(i, plan.path)
     return plans
 
@@ -421,6 +586,11 @@ def _natural_landing(c: _Craft, out: Array, option: tuple[Array, float]) -> floa
     rel, e_ret = option
     serve = (c.vp.usable_wh - path_energy_wh(out, c.vp) - e_ret) * 3600.0 / c.vp.station_power_w
     return float(out[-1, 0]) + serve + float(rel[-1, 0])
+
+
+def _layer(vp: VehicleParams, spacing: float) -> float:
+    """Height of the low transit layer [m]: one and a half separations above the takeoff height."""
+    return vp.takeoff_height_m + 1.5 * spacing
 
 
 def _pad_index(pads: list[_Pad], path: Array) -> int:
@@ -434,7 +604,8 @@ def _return_options(c: _Craft, pad: _Pad, spacing: float, h_max: float) -> list[
     top = np.array([*pad.xy, vp.takeoff_height_m])
     ground = np.array([*pad.xy, 0.0])
     out = []
-    for via in _detours(c.station, top, spacing, vp.takeoff_height_m, max(h_max, c.station[2])):
+    z_hi = max(h_max, c.station[2])
+    for via in _detours(c.station, top, spacing, vp.takeoff_height_m, z_hi, vp, _layer(vp, spacing)):
         rel = leg_path(0.0, [c.station, *via, top, ground], vp)
         out.append((rel, path_energy_wh(rel, vp)))
     first = out[0]
@@ -442,29 +613,65 @@ def _return_options(c: _Craft, pad: _Pad, spacing: float, h_max: float) -> list[
 
 
 def _first_clear_return(
-    c: _Craft, out: Array, options: list[tuple[Array, float]], latest: float, air: _Airspace
+    c: _Craft,
+    out: Array,
+    options: list[tuple[Array, float]],
+    latest: float,
+    busy: list[tuple[float, float]],
+    air: _Airspace,
 ) -> _Return:
-    """The latest touchdown at or before ``latest`` whose return is clear; the vehicle serves until it must go.
+    """The latest touchdown at or before ``latest`` with the pad free and the return clear.
 
-    A return that its energy cannot pay for so late is skipped; an earlier
-    touchdown leaves the station earlier and lands with more than the reserve.
+    The vehicle serves until it must go; a touchdown before ``latest`` leaves the
+    station earlier and lands with more than the reserve. Candidates: ``latest``
+    and just before each later landing's descent, then small steps earlier.
     """
     vp = c.vp
     on = float(out[-1, 0])
     e_out = path_energy_wh(out, vp)
-    for j in range(int(MAX_DELAY_S / DELAY_STEP_S) + 1):
-        land = latest - j * DELAY_STEP_S
-        for rel, e_ret in options:
-            r = float(rel[-1, 0])
-            leave = land - r
-            if leave < on:
-                continue
-            if e_out + vp.station_power_w * (leave - on) / 3600.0 + e_ret > vp.usable_wh * (1 + 1e-12):
-                continue  # this return cannot be paid for if the vehicle serves that long
-            path = np.vstack([out, [[leave, *c.station]], np.column_stack([rel[1:, 0] + leave, rel[1:, 1:]])])
-            if air.clear(c.index, path):
-                return _Return(path, leave, 0.0)
-    raise InputError(f"{c.name}: no conflict-free landing slot within {MAX_DELAY_S:g} s", None, c.name)
+    descent = vp.landing_s()
+    starts, ends = np.array(busy).T
+    bases = np.concatenate([[latest], starts[starts <= latest]])
+    lands = np.unique((bases[:, None] - _offsets(MAX_DELAY_S)[None, :]).ravel())[::-1]
+    lands = lands[lands >= on]
+    taken = ((lands[:, None] > starts) & (lands[:, None] - descent < ends)).any(axis=1)
+    options = list(options)
+    if (~taken).any():  # a conflict on the straight return at the latest free slot: detour right there too
+        rel = options[0][0]
+        first = np.vstack(
+            [[[lands[~taken][0] - rel[-1, 0], *c.station]], _shift(rel[1:], lands[~taken][0] - rel[-1, 0])]
+        )
+        point = air.conflict_point(c.index, first)
+        if point is not None and point[2] > vp.takeoff_height_m:
+            top, ground = rel[-2, 1:], rel[-1, 1:]
+            for via in _detours_at(point, c.station, top, air.sep, vp.takeoff_height_m, max(c.station[2], point[2])):
+                shape = leg_path(0.0, [c.station, *via, top, ground], vp)
+                options.append((shape, path_energy_wh(shape, vp)))
+    rel_t = np.array([float(rel[-1, 0]) for rel, _ in options])
+    e_ret = np.array([e for _, e in options])
+    # (touchdown, option) pairs, latest touchdown first, the straight return first at each
+    land = np.repeat(lands[~taken], len(options))
+    option = np.tile(np.arange(len(options)), int((~taken).sum()))
+    leave = land - rel_t[option]
+    paid = (leave >= on) & (
+        e_out + vp.station_power_w * (leave - on) / 3600.0 + e_ret[option] <= vp.usable_wh * (1 + 1e-12)
+    )
+    land, option, leave = land[paid], option[paid], leave[paid]
+    latest_leave_first = np.lexsort((option, -leave))  # service lost is what counts; the straight return on ties
+    land, option, leave = land[latest_leave_first], option[latest_leave_first], leave[latest_leave_first]
+
+    def build(k: int) -> Array:
+        return np.vstack([[[leave[k], *c.station]], _shift(options[option[k]][0][1:], leave[k])])
+
+    hit = air.first_clear(c.index, len(land), build)
+    if hit is not None:
+        return _Return(np.vstack([out, build(hit)]), float(leave[hit]))
+    raise InputError(
+        f"no landing slot on its pad between its arrival on station at {on:.1f} s and {latest:.1f} s, "
+        "when its energy runs out to the reserve (more pads or sites, or a larger battery)",
+        None,
+        c.name,
+    )
 
 
 def _vehicle_plan(c: _Craft, sites: Sequence[LaunchSite], pads: list[_Pad], out: Array, ret: _Return) -> VehiclePlan:
@@ -484,7 +691,6 @@ def _vehicle_plan(c: _Craft, sites: Sequence[LaunchSite], pads: list[_Pad], out:
         ret.leave_s,
         energy,
         c.vp.battery_wh - energy,
-        ret.hold_s,
     )
 
 
@@ -500,12 +706,11 @@ def _summary(vehicles: list[VehiclePlan], crafts: list[_Craft], bound: float, re
         "min_separation_time_s": report.time_s,
         "separation_m": report.separation_m,
         "pairs_checked": report.n_pairs,
-        "service_until_s": min(v.leave_station_s for v in vehicles),
+        "service_until_s": float(min(v.leave_station_s for v in vehicles)),
         "landed_s": max(v.landed_s for v in vehicles),
         "fleet": len(vehicles),
         "energy_used_fraction_median": float(np.median(used)),
         "energy_used_fraction_min": float(used.min()),
-        "hold_s_total": float(sum(v.hold_s for v in vehicles)),
         "planning_s": elapsed,
     }
 

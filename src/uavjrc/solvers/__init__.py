@@ -168,6 +168,7 @@ def solve(
     if start is not warm_start:
         result = _better_of(result, cls(scenario, opts, model).run(callback))
     result.geo, result.target_names = scenario.geo, scenario.target_names  # for exports (uavjrc.export)
+    result.vehicle, result.fbs_vehicle, result.launch = scenario.vehicle, scenario.fbs_vehicle, scenario.launch
     return result
 
 
@@ -248,6 +249,8 @@ def solve_batch(
         for i, answer in zip(group, answers, strict=True):
             answer.elapsed_s = share
             answer.geo, answer.target_names = scenarios[i].geo, scenarios[i].target_names
+            answer.vehicle, answer.fbs_vehicle = scenarios[i].vehicle, scenarios[i].fbs_vehicle
+            answer.launch = scenarios[i].launch
             results[i] = answer
     return results  # type: ignore[return-value]
 
