@@ -663,10 +663,7 @@ def operate_cmd(
         raise InputError("is a file; give a folder", out, "--out")
     sc = _load(path, params)
     events = load_events(events_path, sc, duration_s, size if isinstance(size, int) else None)
-    vehicle = getattr(sc, "vehicle", None)
-    fbs_vehicle = getattr(sc, "fbs_vehicle", None)
-    op = operate(sc, events, duration_s, method=method, fleet=size, sample_s=sample_s, vehicle=vehicle,
-                 fbs_vehicle=fbs_vehicle, options=options)
+    op = operate(sc, events, duration_s, method=method, fleet=size, sample_s=sample_s, options=options)
     try:
         write_operation(op, out)
     except OSError as exc:

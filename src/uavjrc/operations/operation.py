@@ -15,9 +15,10 @@ from ..result import SolveResult
 from ..scenario import Scenario
 from ..system import System
 from .events import VEHICLE_NAME, Event, check_events
-from .paths import Airframe, leg_energy_wh
+from .paths import leg_energy_wh
 from .served import served_at
-from .simulate import LaunchPad, Simulation, Sortie, default_pads
+from ..flight.planner import PLAN_MARGIN
+from .simulate import Simulation, Sortie, launch_pads
 
 SCHEMA = "uavjrc.operation/1"
 
@@ -54,8 +55,8 @@ class Operation:
             },
             "summary": self.summary,
             "params": sim.scenario.params.model_dump(),
-            "vehicle": sim.kinds["uav"].__dict__,
-            "fbs_vehicle": sim.kinds["fbs"].__dict__,
+            "vehicle": sim.kinds["uav"].model_dump(),
+            "fbs_vehicle": sim.kinds["fbs"].model_dump(),
             "launch": [{"name": p.site, "pad": p.index, "x_m": float(p.xy[0]), "y_m": float(p.xy[1])} for p in sim.pads],
         }
 
@@ -161,7 +162,7 @@ def lower_bound(sim: Simulation) -> float:
             out = sim._outbound("uav", pad, 0.0, station, 0).horizontal(*station[:2]).array()
             back = sim._departure("uav", pad, station, 0.0, 0).array()
             spent = leg_energy_wh(out, a).sum() + sim._departure_wh("uav", pad, station)
-            stay = (a.usable_wh - spent) * 3600 / a.station_power_w()
+            stay = (a.usable_wh - spent) * 3600 / a.station_power_w
             cycle = out[-1, 0] + stay + back[-1, 0] + a.turnaround_s
             need += cycle / stay
         best = max(best, need)
@@ -215,10 +216,10 @@ def operate(
         victim served (``auto``), or as many as needed (``None``).
     sample_s : float
         Sampling period of the service [s].
-    vehicle, fbs_vehicle : object or mapping, optional
-        Vehicle types (the ``[vehicle]``, ``[fbs_vehicle]`` keys plus ``turnaround_s``).
-    launch : sequence, optional
-        Launch sites with ``name``, ``x_m``, ``y_m``, ``pads``.
+    vehicle, fbs_vehicle : VehicleParams, optional
+        Vehicle types; the scenario's (``[vehicle]``, ``[fbs_vehicle]``) by default.
+    launch : sequence of LaunchSite, optional
+        Launch sites; the scenario's (``[[launch]]``) by default.
     options : dict, optional
         The method's options.
 
@@ -234,9 +235,10 @@ def operate(
     if fixed is not None and fixed < 1:
         raise InputError(f"needs at least one UAV airframe, got {fixed}", "--fleet")
     events = check_events(events, scenario, duration_s, fixed)
-    uav = Airframe.from_any(vehicle or {})
-    fbs = Airframe.from_any({**uav.__dict__, **(_as_dict(fbs_vehicle))})
-    pads = default_pads(uav, launch)
+    uav = scenario.vehicle if vehicle is None else vehicle
+    fbs = scenario.fbs_vehicle if fbs_vehicle is None else fbs_vehicle
+    sites = scenario.launch if launch is None else tuple(launch)
+    pads = launch_pads(sites, max(uav.separation_m, fbs.separation_m) * (1 + PLAN_MARGIN))
     planner = make_planner(method, options or {})
 
     def run(n: int | None) -> Simulation:
@@ -248,14 +250,6 @@ def operate(
         sim, search = run(fixed), None
     samples = sample_service(sim, sample_s)
     return Operation(sim, samples, summarise(sim, samples, search), sample_s)
-
-
-def _as_dict(value: Any) -> dict[str, Any]:
-    if value is None:
-        return {}
-    if isinstance(value, dict):
-        return dict(value)
-    return {k: getattr(value, k) for k in Airframe.__dataclass_fields__ if hasattr(value, k)}
 
 
 def size_fleet(run: Callable[[int | None], Simulation], events: Sequence[Event]) -> tuple[Simulation, dict[str, Any]]:

@@ -9,73 +9,14 @@ limits by construction.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 
+from ..flight import VehicleParams
+
 Array = NDArray[np.float64]
 
-GRAVITY_M_PER_S2 = 9.81
-
-
-@dataclass(frozen=True)
-class Airframe:
-    """What a sortie planner needs of a vehicle type (the missions' ``[vehicle]`` keys; SPEC defaults).
-
-    Attributes are in SI units: speeds [m/s], heights and distances [m],
-    energies [Wh], powers [W], times [s].
-    """
-
-    cruise_speed_m_per_s: float = 10.0
-    climb_speed_m_per_s: float = 3.0
-    descent_speed_m_per_s: float = 2.0
-    takeoff_height_m: float = 10.0
-    separation_m: float = 10.0
-    battery_wh: float = 100.0
-    reserve_fraction: float = 0.2
-    mass_kg: float = 2.0
-    payload_power_w: float = 60.0
-    blade_power_w: float = 79.86
-    induced_power_w: float = 88.63
-    tip_speed_m_per_s: float = 120.0
-    induced_velocity_m_per_s: float = 4.03
-    fuselage_drag_ratio: float = 0.6
-    air_density_kg_per_m3: float = 1.225
-    rotor_solidity: float = 0.05
-    rotor_disc_area_m2: float = 0.503
-    turnaround_s: float = 300.0
-
-    @classmethod
-    def from_any(cls, vehicle: object) -> Airframe:
-        """An :class:`Airframe` from any object or mapping carrying (some of) these keys."""
-        names = cls.__dataclass_fields__
-        if isinstance(vehicle, dict):
-            values = {k: float(v) for k, v in vehicle.items() if k in names}
-        else:
-            values = {k: float(getattr(vehicle, k)) for k in names if hasattr(vehicle, k)}
-        return cls(**values)
-
-    @property
-    def usable_wh(self) -> float:
-        """Energy a sortie may spend: battery_wh (1 - reserve_fraction) [Wh]."""
-        return self.battery_wh * (1.0 - self.reserve_fraction)
-
-    def level_power_w(self, speed: Array | float) -> Array:
-        """Rotary-wing level-flight power P(V) [W] (Zeng, Xu, Zhang 2019, eq. 12) at horizontal speed V [m/s]."""
-        v = np.asarray(speed, dtype=float)
-        v0 = self.induced_velocity_m_per_s
-        blade = self.blade_power_w * (1 + 3 * v**2 / self.tip_speed_m_per_s**2)
-        induced = self.induced_power_w * np.sqrt(np.sqrt(1 + v**4 / (4 * v0**4)) - v**2 / (2 * v0**2))
-        parasite = 0.5 * self.fuselage_drag_ratio * self.air_density_kg_per_m3 * self.rotor_solidity
-        return blade + induced + parasite * self.rotor_disc_area_m2 * v**3
-
-    def station_power_w(self) -> float:
-        """Power while on station: hover plus the payload [W]."""
-        return float(self.level_power_w(0.0)) + self.payload_power_w
-
-
-def leg_energy_wh(waypoints: Array, airframe: Airframe, on_station: tuple[float, float] | None = None) -> Array:
+def leg_energy_wh(waypoints: Array, airframe: VehicleParams, on_station: tuple[float, float] | None = None) -> Array:
     """Energy of each leg of ``waypoints`` (K, 4) [Wh]: level power at its horizontal speed, plus climb.
 
     Within ``on_station`` (start, end) [s] the payload draws too (the
@@ -85,8 +26,7 @@ def leg_energy_wh(waypoints: Array, airframe: Airframe, on_station: tuple[float,
     step = np.diff(waypoints[:, 1:], axis=0)
     safe = np.where(dt > 0, dt, 1.0)
     horizontal = np.linalg.norm(step[:, :2], axis=1) / safe
-    climb = np.clip(step[:, 2] / safe, 0.0, None)
-    power = airframe.level_power_w(horizontal) + airframe.mass_kg * GRAVITY_M_PER_S2 * climb
+    power = airframe.flight_power_w(horizontal, step[:, 2] / safe)
     if on_station is not None:
         lo = np.clip(waypoints[:-1, 0], on_station[0], on_station[1])
         hi = np.clip(waypoints[1:, 0], on_station[0], on_station[1])
@@ -97,7 +37,7 @@ def leg_energy_wh(waypoints: Array, airframe: Airframe, on_station: tuple[float,
 class PathBuilder:
     """Appends vertical, horizontal and hover legs to a path starting at ``start`` (t, x, y, z)."""
 
-    def __init__(self, start: tuple[float, float, float, float], airframe: Airframe):
+    def __init__(self, start: tuple[float, float, float, float], airframe: VehicleParams):
         self.points = [np.asarray(start, dtype=float)]
         self.airframe = airframe
 
@@ -180,4 +120,4 @@ def closest_approach(path: Array, others: list[Array]) -> tuple[float, int, floa
     return best
 
 
-__all__ = ["Airframe", "PathBuilder", "closest_approach", "cut_at", "leg_energy_wh", "position_at"]
+__all__ = ["PathBuilder", "closest_approach", "cut_at", "leg_energy_wh", "position_at"]

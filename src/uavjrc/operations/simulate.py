@@ -26,7 +26,8 @@ from ..result import SolveResult
 from ..scenario import Scenario
 from ..system import System
 from .events import Event
-from .paths import Airframe, PathBuilder, closest_approach, cut_at, leg_energy_wh
+from ..flight import VehicleParams
+from .paths import PathBuilder, closest_approach, cut_at, leg_energy_wh
 
 Array = NDArray[np.float64]
 
@@ -107,17 +108,13 @@ class LaunchPad:
     xy: Array
 
 
-def default_pads(airframe: Airframe, sites: Sequence[Any] | None = None) -> list[LaunchPad]:
-    """The pads of the launch sites (default: one site with one pad at the origin)."""
-    if not sites:
-        return [LaunchPad("site-0", 0, np.zeros(2))]
-    pads = []
-    for site in sites:
-        xy = np.array([float(site.x_m), float(site.y_m)])
-        for k in range(int(getattr(site, "pads", 1))):
-            # Pads stand 1.5 separations apart along the east axis (as the missions place them).
-            pads.append(LaunchPad(str(site.name), k, xy + np.array([1.5 * airframe.separation_m * k, 0.0])))
-    return pads
+def launch_pads(sites: Sequence[Any], spacing_m: float) -> list[LaunchPad]:
+    """Every pad of the launch sites (the missions' row of pads ``spacing_m`` apart)."""
+    return [
+        LaunchPad(str(site.name), k, np.asarray(xy, dtype=float))
+        for site in sites
+        for k, xy in enumerate(site.pad_positions(spacing_m))
+    ]
 
 
 class Simulation:
@@ -131,7 +128,7 @@ class Simulation:
         Checked events (:func:`~uavjrc.operations.events.check_events`).
     duration_s : float
         Length of the operation [s].
-    airframe, fbs_airframe : Airframe
+    airframe, fbs_airframe : VehicleParams
         The UAV and FBS vehicle types.
     fleet : int or None
         UAV airframes available (``None``: as many as needed).
@@ -145,8 +142,8 @@ class Simulation:
         scenario: Scenario,
         events: Sequence[Event],
         duration_s: float,
-        airframe: Airframe,
-        fbs_airframe: Airframe,
+        airframe: VehicleParams,
+        fbs_airframe: VehicleParams,
         fleet: int | None,
         planner: Callable[[Scenario, SolveResult | None], tuple[SolveResult, float]],
         pads: list[LaunchPad],
@@ -222,6 +219,9 @@ class Simulation:
             channel=self.scenario.channel,
             geo=self.scenario.geo,
             target_names=names,
+            vehicle=self.scenario.vehicle,
+            fbs_vehicle=self.scenario.fbs_vehicle,
+            launch=self.scenario.launch,
         )
         result, elapsed = self.planner(sc, self.result)
         self.result = result
@@ -290,7 +290,7 @@ class Simulation:
         head = np.vstack([cut_at(s.waypoints, t), [[t + duration, *station]]])
         pad = LaunchPad(s.launch, s.pad, s.pad_xy)
         spent = float(leg_energy_wh(head, a, (s.on_station_s, t + duration)).sum())
-        stay = (a.usable_wh - spent - self._departure_wh(s.role, pad, station)) * 3600 / a.station_power_w()
+        stay = (a.usable_wh - spent - self._departure_wh(s.role, pad, station)) * 3600 / a.station_power_w
         leave = min(s.leave_station_s, t + duration + stay)
         if leave <= t + duration:
             return False
@@ -449,7 +449,7 @@ class Simulation:
                 before = b.array()
                 arrive = float(before[-1, 0])
                 spent = float(leg_energy_wh(before, a).sum())
-                stay = (a.usable_wh - spent - self._departure_wh(role, pad, station)) * 3600 / a.station_power_w()
+                stay = (a.usable_wh - spent - self._departure_wh(role, pad, station)) * 3600 / a.station_power_w
                 if stay <= 0:
                     continue
                 leave = arrive + stay
@@ -630,4 +630,4 @@ class Simulation:
             self._leave(self.active.pop(key), t)
 
 
-__all__ = ["DIRECTIONS", "LaunchPad", "Replan", "Simulation", "Sortie", "default_pads"]
+__all__ = ["DIRECTIONS", "LaunchPad", "Replan", "Simulation", "Sortie", "launch_pads"]
