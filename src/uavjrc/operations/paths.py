@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..flight import VehicleParams
+from ..flight import VehicleParams, check_separation
 
 Array = NDArray[np.float64]
 
@@ -87,10 +87,8 @@ def cut_at(waypoints: Array, t: float) -> Array:
 def closest_approach(path: Array, others: list[Array]) -> tuple[float, int, float]:
     """Least 3-D distance between ``path`` and any of ``others`` while both are airborne.
 
-    Exact for constant-velocity legs: on every interval between the union
-    of breakpoints both move linearly, so their offset is linear in time and
-    its least norm is found in closed form. A vehicle is airborne from its
-    first to its last waypoint.
+    The missions' exact continuous check (:func:`uavjrc.flight.check_separation`)
+    on the pairs (path, other) only.
 
     Returns
     -------
@@ -101,23 +99,13 @@ def closest_approach(path: Array, others: list[Array]) -> tuple[float, int, floa
     t_s : float
         When [s].
     """
-    best = (np.inf, -1, np.nan)
-    t0, t1 = path[0, 0], path[-1, 0]
-    for k, other in enumerate(others):
-        lo, hi = max(t0, other[0, 0]), min(t1, other[-1, 0])
-        if lo >= hi:
-            continue
-        grid = np.unique(np.concatenate([[lo, hi], path[:, 0], other[:, 0]]))
-        grid = grid[(grid >= lo) & (grid <= hi)]
-        rel = position_at(path, grid) - position_at(other, grid)
-        a, d = rel[:-1], np.diff(rel, axis=0)
-        dd = np.einsum("ij,ij->i", d, d)
-        s = np.clip(-np.einsum("ij,ij->i", a, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-        dist = np.linalg.norm(a + s[:, None] * d, axis=1)
-        j = int(np.argmin(dist))
-        if dist[j] < best[0]:
-            best = (float(dist[j]), k, float(grid[j] + s[j] * (grid[j + 1] - grid[j])))
-    return best
+    if not others:
+        return np.inf, -1, np.nan
+    pairs = np.column_stack([np.zeros(len(others), dtype=int), np.arange(1, len(others) + 1)])
+    report = check_separation([path, *others], 0.0, pairs)
+    if report.pair is None:
+        return np.inf, -1, np.nan
+    return report.min_distance_m, report.pair[1] - 1, float(report.time_s)
 
 
 __all__ = ["PathBuilder", "closest_approach", "cut_at", "leg_energy_wh", "position_at"]

@@ -1,0 +1,66 @@
+"""operation.html in a real headless Chromium, offline: the test drags the time slider."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uavjrc import Scenario
+from uavjrc.operations import Event, operate
+from uavjrc.operations.report import SERVED_COLOUR, WAITING_COLOUR, operation_html
+
+from test_view import CHROMIUM_FLAGS, _chromium
+
+# Press the slider's rail at its right end, release it, then report the victims' colours.
+DRIVE = """
+<script>
+window.addEventListener("load", () => setTimeout(() => {
+  const gd = document.querySelector(".plotly-graph-div");
+  const before = JSON.stringify(gd.data[3].marker.color);
+  const rail = document.querySelector(".slider-rail-touch-rect").getBoundingClientRect();
+  const at = {clientX: rail.right - 2, clientY: rail.top + rail.height / 2, bubbles: true, view: window};
+  document.querySelector(".slider-rail-touch-rect").dispatchEvent(new MouseEvent("mousedown", at));
+  window.dispatchEvent(new MouseEvent("mouseup", at));
+  setTimeout(() => {
+    const report = {before: JSON.parse(before), after: gd.data[3].marker.color, names: gd.data[3].text,
+                    active: gd.layout.sliders[0].active};
+    document.body.setAttribute("data-report", JSON.stringify(report));
+  }, 500);
+}, 500));
+</script>
+"""
+
+
+@pytest.fixture(scope="module")
+def page(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    sc = Scenario(Scenario.random(3, 4).targets, target_names=("a", "b", "c"))
+    op = operate(sc, [Event(600.0, "victim", "d", (800.0, 800.0))], 1200.0, sample_s=20.0)
+    html = operation_html(op).replace("</body>", DRIVE + "</body>")
+    path = tmp_path_factory.mktemp("opview") / "operation.html"
+    path.write_text(html)
+    return path, op
+
+
+def test_page_is_offline(page) -> None:
+    path, _ = page
+    assert not re.search(r"<script[^>]+src=\"?https?:", path.read_text())
+
+
+def test_chromium_slider_moves_to_the_last_sample(page, tmp_path: Path) -> None:
+    path, op = page
+    cmd = [_chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom", path.as_uri()]
+    dom = subprocess.run(cmd, capture_output=True, timeout=90, check=True, text=True).stdout
+    found = re.search(r'data-report="([^"]*)"', dom)
+    assert found, "the page script did not run"
+    report = json.loads(found.group(1).replace("&quot;", '"'))
+    first, last = op.samples[0], op.samples[-1]
+    # At t = 0 nobody is served yet; at the last sample the four victims, as the samples say.
+    assert report["before"] == [WAITING_COLOUR] * len(first["known"])
+    expect = [SERVED_COLOUR if n in last["served"] else WAITING_COLOUR for n in last["known"]]
+    assert report["names"] == last["known"] and report["after"] == expect
+    assert report["active"] == int(np.unique(np.linspace(0, len(op.samples) - 1, len(op.samples))).size) - 1
