@@ -609,17 +609,23 @@ class Simulation:
         s = frame.flying_at(t)
         hit: list[str] = []
         if s is not None:
+            serving = s.on_station_s <= t < s.leave_station_s
             s.waypoints = cut_at(s.waypoints, t)
             s.lost = True
             s.on_station_s, s.leave_station_s = min(s.on_station_s, t), min(s.leave_station_s, t)
             self._account(s)
             key = s.target_name if s.role == "uav" else "fbs"
-            if self.active.get(key) is s:
+            current = self.active.get(key)
+            relieved = serving and current is not None and current.relieves is s
+            if current is s or relieved:
                 hit = [key]
                 start = time.perf_counter()
-                again = self._dispatch(t, key, s.station, self._gamma_at(s, t), t)
-                if again is not None:
-                    self.active[key] = again
+                if relieved:  # a relief not yet in the air is called off; one in the air carries on
+                    self._cancel_relief(t, key)
+                if self.active.get(key) is s:
+                    again = self._dispatch(t, key, s.station, self._gamma_at(s, t), t)
+                    if again is not None:
+                        self.active[key] = again
                 self.replans.append(Replan(t, f"vehicle_fault:{name}", time.perf_counter() - start, "re-served", 1))
         if not hit:
             self.replans.append(Replan(t, f"vehicle_fault:{name}", 0.0, "no station lost", 0))
