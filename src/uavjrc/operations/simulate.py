@@ -34,7 +34,9 @@ Array = NDArray[np.float64]
 #: Eight horizontal directions for a sortie's holding point and its exit from the station.
 DIRECTIONS = np.array([[np.cos(a), np.sin(a)] for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)])
 #: Time shifts tried, in order, when a planned path comes too close to another [s].
-SHIFTS_S = (0.0, -10.0, -20.0, -40.0, -60.0, 10.0, 20.0, 40.0, 60.0, 90.0, 120.0, 180.0, 240.0)
+SHIFTS_S = (0.0, -10.0, -20.0, -40.0, -60.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, 90.0, 120.0, 180.0, 240.0, 300.0)
+#: A station no sortie could be planned for is tried again this much later [s].
+RETRY_S = 30.0
 #: Relief is planned this long before the handover [s] (more than any transit here).
 RELIEF_LEAD_S = 300.0
 #: Slack between a relief's arrival at its holding point and the handover [s].
@@ -160,7 +162,8 @@ class Simulation:
         self.active: dict[str, Sortie] = {}  # station key (victim name or "fbs") -> the sortie serving it next
         self.victims: dict[str, Array] = {}
         self.replans: list[Replan] = []
-        self.plans: list[list[Array]] = []  # the UAV stations of every re-plan (the fleet bound)
+        self.plans: list[list[Array]] = []
+        self.wanted: dict[str, tuple[Array, float | None]] = {}  # the stations flown now, by key  # the UAV stations of every re-plan (the fleet bound)
         self.result: SolveResult | None = None
         self.waited_s = 0.0  # total time sorties waited for a UAV airframe (fleet sizing)
         self.faults: list[tuple[float, str, list[str]]] = []
@@ -184,6 +187,8 @@ class Simulation:
                 self._on_event(t, payload)
             elif kind == "relief":
                 self._on_relief(t, payload)
+            elif kind == "retry":
+                self._on_retry(t, payload)
         self._close(self.duration_s)
         return self
 
@@ -210,6 +215,7 @@ class Simulation:
             for key in list(self.active):
                 self._leave(self.active.pop(key), t)
             self.result = None
+            self.wanted = {}
             self.replans.append(Replan(t, trigger, 0.0, "no victims"))
             return
         names = tuple(self.victims)
@@ -229,6 +235,7 @@ class Simulation:
         uavs, gamma, fbs = self._steady(sc, result)
         wanted: dict[str, tuple[Array, float | None]] = {n: (uavs[k], float(gamma[k])) for k, n in enumerate(names)}
         wanted["fbs"] = (fbs, None)
+        self.wanted = wanted
         switch = None
         changed = []
         for key, (station, _) in wanted.items():
@@ -437,13 +444,16 @@ class Simulation:
         frame, ready = self._next_airframe(role, wanted_t0)
         if frame is None or not np.isfinite(ready):
             self.unplanned.append((t, key, "no airframe left"))
+            self._push(t + RETRY_S, 2, "retry", key)
             return None
         self.waited_s += max(0.0, ready - wanted_t0)
         pad = self._pad_of(role, int(frame.name.split("-")[1]))
         for shift in SHIFTS_S:
             for direction in range(len(DIRECTIONS)):
                 b = self._outbound(role, pad, 0.0, station, direction)
-                t0 = max(ready, on_s - move_in - HOLD_SLACK_S - b.last[0] + shift)
+                t0 = max(ready, on_s - move_in - HOLD_SLACK_S - b.last[0]) + shift
+                if t0 < ready:
+                    continue
                 b = self._outbound(role, pad, t0, station, direction)
                 b.hover_until(max(on_s - move_in, b.last[0])).horizontal(*station[:2])
                 before = b.array()
@@ -470,6 +480,7 @@ class Simulation:
                     self._set_departure(partner, handover, max(t, arrive - move_in))
                 return self._commit(frame, role, key, station, gamma, pad, path, arrive, leave, direction)
         self.unplanned.append((t, key, "no clear path"))
+        self._push(t + RETRY_S, 2, "retry", key)
         return None
 
     def _clear_or_reroute(self, path: Array, exclude: Sequence[Sortie]) -> list[tuple[Sortie, Array]] | None:
@@ -600,6 +611,21 @@ class Simulation:
             return
         self.active[key] = relief
         relief.relieves = s
+
+    def _on_retry(self, t: float, key: str) -> None:
+        """Try again to serve a station whose sortie could not be planned (if it still needs one)."""
+        if key not in self.wanted:
+            return
+        current = self.active.get(key)
+        if current is not None and not current.lost and current.leave_station_s > t + RELIEF_LEAD_S:
+            return
+        if current is not None and not current.lost and current.leave_station_s > t:
+            self._on_relief(t, current)
+            return
+        station, gamma = self.wanted[key]
+        again = self._dispatch(t, key, station, gamma, t)
+        if again is not None:
+            self.active[key] = again
 
     def _fault(self, t: float, name: str) -> None:
         frame = self.airframes.get(name)
