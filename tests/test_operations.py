@@ -17,26 +17,37 @@ from uavjrc.solvers import solve
 DURATION_S = 7200.0
 
 
-def fixture_operation() -> tuple[Scenario, list[Event]]:
-    """Six victims at the start, eight found later, two rescued, one UAV failing on station."""
+def fixture_operation(
+    n_start: int = 6, n_found: int = 8, every_s: float = 800.0, rescued: tuple[float, float] = (2500.0, 5000.0)
+) -> tuple[Scenario, list[Event]]:
+    """``n_start`` victims at the start, ``n_found`` found later, two rescued (the done-when fixture by default)."""
     rng = np.random.default_rng(7)
-    base = Scenario.random(6, 11)
-    sc = Scenario(base.targets, params=base.params, target_names=tuple(f"v{k}" for k in range(6)))
-    events = [Event(400.0 + 800.0 * k, "victim", f"n{k}", tuple(rng.uniform(100, 900, 2))) for k in range(8)]
-    events += [Event(2500.0, "rescued", "v1"), Event(5000.0, "rescued", "n2")]
+    base = Scenario.random(n_start, 11)
+    sc = Scenario(base.targets, params=base.params, target_names=tuple(f"v{k}" for k in range(n_start)))
+    events = [Event(400.0 + every_s * k, "victim", f"n{k}", tuple(rng.uniform(100, 900, 2))) for k in range(n_found)]
+    events += [Event(rescued[0], "rescued", "v1"), Event(rescued[1], "rescued", "n2")]
     return sc, events
 
 
-@pytest.fixture(scope="module")
-def operation():
-    sc, events = fixture_operation()
-    # The fault: the airframe on station for v0 at 3000 s (found by the same deterministic run).
-    first = operate(sc, events, DURATION_S)
-    at = 3000.0
+#: The two-hour operation of the done-when (slow), and a 40-minute one for every run.
+CASES = {
+    "two_hour": ({}, DURATION_S, 3000.0),
+    "short": ({"n_start": 3, "n_found": 3, "every_s": 500.0, "rescued": (1000.0, 2000.0)}, 2400.0, 1500.0),
+}
+
+
+@pytest.fixture(
+    scope="module", params=[pytest.param("two_hour", marks=pytest.mark.slow), "short"]
+)
+def operation(request):
+    spec, duration, at = CASES[request.param]
+    sc, events = fixture_operation(**spec)
+    # The fault: the airframe on station for v0 at ``at`` (found by the same deterministic run).
+    first = operate(sc, events, duration)
     on = [s for s in first.sorties if s.target_name == "v0" and s.on_station_s <= at < s.leave_station_s]
     victim_vehicle = on[0].vehicle
-    op = operate(sc, [*events, Event(at, "vehicle_fault", victim_vehicle)], DURATION_S)
-    return op, op.to_dict(), victim_vehicle
+    op = operate(sc, [*events, Event(at, "vehicle_fault", victim_vehicle)], duration)
+    return op, op.to_dict(), victim_vehicle, at
 
 
 # --- an independent recomputation of "served" from the paper's equations (docs/model) ----------
@@ -86,19 +97,23 @@ def independent_served(doc: dict, t: float) -> set[str]:
 
 
 def test_no_false_served_sample(operation):
-    op, doc, _ = operation
+    op, doc, *_ = operation
     false = [(s["t_s"], n) for s in doc["samples"] for n in set(s["served"]) - independent_served(doc, s["t_s"])]
     missed = [(s["t_s"], n) for s in doc["samples"] for n in independent_served(doc, s["t_s"]) - set(s["served"])]
     assert false == [] and missed == []
 
 
 def test_service_figures(operation):
-    op, doc, _ = operation
-    assert doc["summary"]["served_fraction"] >= 0.95
+    op, doc, *_ = operation
+    # Two hours: the done-when's 0.95. Forty minutes: the first deployment (about 100 s from one
+    # pad) and three new victims' first links weigh three times as much.
+    least = 0.95 if doc["duration_s"] == DURATION_S else 0.90
+    assert doc["summary"]["served_fraction"] >= least
+    assert doc["summary"]["separation_conflicts"] == 0
 
 
 def test_new_victims_served_within_300_s(operation):
-    _, doc, _ = operation
+    _, doc, *_ = operation
     for name, v in doc["victims"].items():
         if v["known_s"] > 0:
             first = next(s["t_s"] for s in doc["samples"] if name in s["served"] and s["t_s"] >= v["known_s"])
@@ -106,15 +121,17 @@ def test_new_victims_served_within_300_s(operation):
 
 
 def test_failed_vehicle_victim_served_again(operation):
-    _, doc, vehicle = operation
+    _, doc, vehicle, at = operation
     lost = [s for s in doc["sorties"] if s["lost"]]
     assert [s["vehicle"] for s in lost] == [vehicle]
-    again = next(s["t_s"] for s in doc["samples"] if s["t_s"] >= 3000 and "v0" in s["served"])
-    assert again - 3000 <= 300
+    assert lost[0]["waypoints"][-1][0] == at  # its path stops at the fault
+    again = next(s["t_s"] for s in doc["samples"] if s["t_s"] >= at and "v0" in s["served"])
+    assert again - at <= 300
+    assert doc["summary"]["recovery_s"] == again - at
 
 
 def test_flights_are_safe_and_within_energy(operation):
-    op, doc, _ = operation
+    op, doc, *_ = operation
     from uavjrc.flight import check_separation
 
     sep = doc["vehicle"]["separation_m"]

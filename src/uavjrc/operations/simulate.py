@@ -648,8 +648,9 @@ class Simulation:
                 start = time.perf_counter()
                 if relieved:  # a relief not yet in the air is called off; one in the air carries on
                     self._cancel_relief(t, key)
-                if self.active.get(key) is s:
-                    again = self._dispatch(t, key, s.station, self._gamma_at(s, t), t)
+                if self.active.get(key) is s:  # the station as now planned (a re-plan may be taking over)
+                    station, gamma = self.wanted.get(key, (s.station, self._gamma_at(s, t)))
+                    again = self._dispatch(t, key, station, gamma, t)
                     if again is not None:
                         self.active[key] = again
                 self.replans.append(Replan(t, f"vehicle_fault:{name}", time.perf_counter() - start, "re-served", 1))
