@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 
@@ -36,9 +37,7 @@ CASES = {
 }
 
 
-@pytest.fixture(
-    scope="module", params=[pytest.param("two_hour", marks=pytest.mark.slow), "short"]
-)
+@pytest.fixture(scope="module", params=[pytest.param("two_hour", marks=pytest.mark.slow), "short"])
 def operation(request):
     spec, duration, at = CASES[request.param]
     sc, events = fixture_operation(**spec)
@@ -90,21 +89,28 @@ def independent_served(doc: dict, t: float) -> set[str]:
             d = np.linalg.norm(q[k] - [v["x_m"], v["y_m"], 0.0])
             pr = (1 - g[k]) * p["p_total_w"]
             eta_min = 10 ** (p["snr_min_db"] / 10)
-            reach = (pr * p["gain_uav_tx"] * p["gain_uav_rx"] * lam**2 * p["rcs_m2"] / ((4 * math.pi) ** 3 * big_gamma * p["bandwidth_radar_hz"] * eta_min)) ** 0.25
+            reach = (
+                pr
+                * p["gain_uav_tx"]
+                * p["gain_uav_rx"]
+                * lam**2
+                * p["rcs_m2"]
+                / ((4 * math.pi) ** 3 * big_gamma * p["bandwidth_radar_hz"] * eta_min)
+            ) ** 0.25
             if known and d <= reach * (1 + 1e-9) and rate[k] >= p["rate_min_bps"] * (1 - 1e-9):
                 out.add(s["target_name"])
     return out
 
 
 def test_no_false_served_sample(operation):
-    op, doc, *_ = operation
+    _, doc, *_ = operation
     false = [(s["t_s"], n) for s in doc["samples"] for n in set(s["served"]) - independent_served(doc, s["t_s"])]
     missed = [(s["t_s"], n) for s in doc["samples"] for n in independent_served(doc, s["t_s"]) - set(s["served"])]
     assert false == [] and missed == []
 
 
 def test_service_figures(operation):
-    op, doc, *_ = operation
+    _, doc, *_ = operation
     # Two hours: the done-when's 0.95. Forty minutes: the first deployment (about 100 s from one
     # pad) and three new victims' first links weigh three times as much.
     least = 0.95 if doc["duration_s"] == DURATION_S else 0.90
@@ -131,7 +137,7 @@ def test_failed_vehicle_victim_served_again(operation):
 
 
 def test_flights_are_safe_and_within_energy(operation):
-    op, doc, *_ = operation
+    _, doc, *_ = operation
     from uavjrc.flight import check_separation
 
     sep = doc["vehicle"]["separation_m"]
@@ -146,7 +152,7 @@ def test_flights_are_safe_and_within_energy(operation):
     turnaround = doc["vehicle"]["turnaround_s"]
     for flights in by_vehicle.values():
         flights.sort(key=lambda s: s["waypoints"][0][0])
-        for a, b in zip(flights, flights[1:], strict=False):
+        for a, b in itertools.pairwise(flights):
             assert not a["lost"]
             assert b["waypoints"][0][0] >= a["waypoints"][-1][0] + turnaround - 1e-6
 

@@ -10,11 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from test_view import CHROMIUM_FLAGS, _chromium
 from uavjrc import Scenario
 from uavjrc.operations import Event, operate
 from uavjrc.operations.report import SERVED_COLOUR, WAITING_COLOUR, operation_html
-
-from test_view import CHROMIUM_FLAGS, _chromium
 
 # Press the slider's rail at its right end, release it, then report the victims' colours.
 DRIVE = """

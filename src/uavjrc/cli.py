@@ -629,15 +629,28 @@ cli.add_command(swarm_cmd)
 
 @cli.command("operate")
 @click.argument("path", type=str)
-@click.option("--events", "events_path", required=True, help="Events: CSV (time_s, kind, name, x_m, y_m or lat_deg, lon_deg) or GeoJSON.")
+@click.option(
+    "--events",
+    "events_path",
+    required=True,
+    help="Events: CSV (time_s, kind, name, x_m, y_m or lat_deg, lon_deg) or GeoJSON.",
+)
 @click.option("--duration-s", type=float, required=True, help="Length of the operation [s].")
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="Folder to write the outputs into.")
 @click.option("--method", default="djrc+", show_default=True, help="Re-planning method.")
-@click.option("--fleet", default=None, help="UAV airframes: a number, or auto for the fewest that keep every victim served.")
+@click.option(
+    "--fleet", default=None, help="UAV airframes: a number, or auto for the fewest that keep every victim served."
+)
 @click.option("--sample-s", type=float, default=10.0, show_default=True, help="Sampling period of the service [s].")
 @SET_OPTION
 def operate_cmd(
-    path: str, events_path: str, duration_s: float, out: str, method: str, fleet: str | None, sample_s: float,
+    path: str,
+    events_path: str,
+    duration_s: float,
+    out: str,
+    method: str,
+    fleet: str | None,
+    sample_s: float,
     settings: tuple[str, ...],
 ) -> None:
     """Simulate an operation over time: victims appear, batteries run down, vehicles fail (docs/operations.md)."""

@@ -11,13 +11,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..flight.planner import PLAN_MARGIN
 from ..result import SolveResult
 from ..scenario import Scenario
 from ..system import System
 from .events import VEHICLE_NAME, Event, check_events
 from .paths import leg_energy_wh
 from .served import served_at
-from ..flight.planner import PLAN_MARGIN
 from .simulate import Simulation, Sortie, launch_pads
 
 SCHEMA = "uavjrc.operation/1"
@@ -57,7 +57,9 @@ class Operation:
             "params": sim.scenario.params.model_dump(),
             "vehicle": sim.kinds["uav"].model_dump(),
             "fbs_vehicle": sim.kinds["fbs"].model_dump(),
-            "launch": [{"name": p.site, "pad": p.index, "x_m": float(p.xy[0]), "y_m": float(p.xy[1])} for p in sim.pads],
+            "launch": [
+                {"name": p.site, "pad": p.index, "x_m": float(p.xy[0]), "y_m": float(p.xy[1])} for p in sim.pads
+            ],
         }
 
 
@@ -169,7 +171,9 @@ def lower_bound(sim: Simulation) -> float:
     return best
 
 
-def make_planner(method: str, options: dict[str, Any]) -> Callable[[Scenario, SolveResult | None], tuple[SolveResult, float]]:
+def make_planner(
+    method: str, options: dict[str, Any]
+) -> Callable[[Scenario, SolveResult | None], tuple[SolveResult, float]]:
     """A cached re-planner: the same victims after the same earlier plan give the same stations."""
     from ..solvers import solve
 
@@ -255,7 +259,9 @@ def operate(
 def size_fleet(run: Callable[[int | None], Simulation], events: Sequence[Event]) -> tuple[Simulation, dict[str, Any]]:
     """The fewest UAV airframes with which no sortie waits for one (bisection; the open fleet bounds it above)."""
     open_sim = run(None)
-    lo = max([1, *(int(m.group(2)) + 1 for e in events if (m := VEHICLE_NAME.fullmatch(e.name)) and m.group(1) == "uav")])
+    lo = max(
+        [1, *(int(m.group(2)) + 1 for e in events if (m := VEHICLE_NAME.fullmatch(e.name)) and m.group(1) == "uav")]
+    )
     bound = lower_bound(open_sim)
     lo = max(lo, math.ceil(bound - 1e-9))
     hi = max(lo, sum(a.role == "uav" for a in open_sim.airframes.values()))

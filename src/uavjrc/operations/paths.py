@@ -16,6 +16,7 @@ from ..flight import VehicleParams, check_separation
 
 Array = NDArray[np.float64]
 
+
 def leg_energy_wh(waypoints: Array, airframe: VehicleParams, on_station: tuple[float, float] | None = None) -> Array:
     """Energy of each leg of ``waypoints`` (K, 4) [Wh]: level power at its horizontal speed, plus climb.
 

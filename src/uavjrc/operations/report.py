@@ -87,13 +87,29 @@ def operation_html(op: Operation) -> str:
         ys = [victims[n]["y_m"] for n in names]
         sorties, pos = _positions(doc, t)
         pos_a = np.array(pos).reshape(-1, 3)
-        text = [f"{s['vehicle']} ({s['target_name'] or 'FBS'}) z={p[2]:.0f} m" for s, p in zip(sorties, pos, strict=True)]
+        text = [
+            f"{s['vehicle']} ({s['target_name'] or 'FBS'}) z={p[2]:.0f} m" for s, p in zip(sorties, pos, strict=True)
+        ]
         symbols = ["diamond" if s["role"] == "fbs" else "circle" for s in sorties]
         return [
-            go.Scatter(x=xs, y=ys, mode="markers+text", text=names, textposition="top center",
-                       marker={"color": colours, "size": 11, "symbol": "x"}, name="victims (green: served)"),
-            go.Scatter(x=pos_a[:, 0], y=pos_a[:, 1], mode="markers", text=text, hoverinfo="text",
-                       marker={"color": "rgb(30,100,214)", "size": 9, "symbol": symbols}, name="vehicles"),
+            go.Scatter(
+                x=xs,
+                y=ys,
+                mode="markers+text",
+                text=names,
+                textposition="top center",
+                marker={"color": colours, "size": 11, "symbol": "x"},
+                name="victims (green: served)",
+            ),
+            go.Scatter(
+                x=pos_a[:, 0],
+                y=pos_a[:, 1],
+                mode="markers",
+                text=text,
+                hoverinfo="text",
+                marker={"color": "rgb(30,100,214)", "size": 9, "symbol": symbols},
+                name="vehicles",
+            ),
         ]
 
     paths_x: list[float | None] = []
@@ -104,13 +120,29 @@ def operation_html(op: Operation) -> str:
         paths_y += [*w[:, 2].tolist(), None]
     p = doc["params"]
     base = [
-        go.Scatter(x=paths_x, y=paths_y, mode="lines", line={"color": "rgba(120,120,120,0.25)", "width": 1},
-                   name="sortie paths", hoverinfo="skip"),
-        go.Scatter(x=[p["x_min_m"], p["x_max_m"], p["x_max_m"], p["x_min_m"], p["x_min_m"]],
-                   y=[p["y_min_m"], p["y_min_m"], p["y_max_m"], p["y_max_m"], p["y_min_m"]],
-                   mode="lines", line={"color": "black", "width": 1}, name="area", hoverinfo="skip"),
-        go.Scatter(x=[pad["x_m"] for pad in doc["launch"]], y=[pad["y_m"] for pad in doc["launch"]],
-                   mode="markers", marker={"symbol": "square", "size": 10, "color": "black"}, name="launch pads"),
+        go.Scatter(
+            x=paths_x,
+            y=paths_y,
+            mode="lines",
+            line={"color": "rgba(120,120,120,0.25)", "width": 1},
+            name="sortie paths",
+            hoverinfo="skip",
+        ),
+        go.Scatter(
+            x=[p["x_min_m"], p["x_max_m"], p["x_max_m"], p["x_min_m"], p["x_min_m"]],
+            y=[p["y_min_m"], p["y_min_m"], p["y_max_m"], p["y_max_m"], p["y_min_m"]],
+            mode="lines",
+            line={"color": "black", "width": 1},
+            name="area",
+            hoverinfo="skip",
+        ),
+        go.Scatter(
+            x=[pad["x_m"] for pad in doc["launch"]],
+            y=[pad["y_m"] for pad in doc["launch"]],
+            mode="markers",
+            marker={"symbol": "square", "size": 10, "color": "black"},
+            name="launch pads",
+        ),
     ]
     fig = go.Figure(data=base + frame_data(int(times[0])))
     fig.frames = [go.Frame(name=str(k), data=frame_data(int(k)), traces=[3, 4]) for k in times.tolist()]
@@ -119,15 +151,20 @@ def operation_html(op: Operation) -> str:
         title=f"Operation: {len(doc['sorties'])} sorties, served fraction {op.summary['served_fraction']:.3f}",
         xaxis={"title": "east [m]", "scaleanchor": "y"},
         yaxis={"title": "north [m] (north up)"},
-        sliders=[{
-            "active": 0,
-            "currentvalue": {"prefix": "t = ", "suffix": " s"},
-            "steps": [{"label": f"{op.samples[k]['t_s']:.0f}", "method": "animate", "args": [[str(k)], animate]}
-                      for k in times.tolist()],
-        }],
+        sliders=[
+            {
+                "active": 0,
+                "currentvalue": {"prefix": "t = ", "suffix": " s"},
+                "steps": [
+                    {"label": f"{op.samples[k]['t_s']:.0f}", "method": "animate", "args": [[str(k)], animate]}
+                    for k in times.tolist()
+                ],
+            }
+        ],
     )
-    return fig.to_html(include_plotlyjs=True, full_html=True, include_mathjax=False, auto_play=False,
-                       config={"displaylogo": False})
+    return fig.to_html(
+        include_plotlyjs=True, full_html=True, include_mathjax=False, auto_play=False, config={"displaylogo": False}
+    )
 
 
 def sortie_plans(op: Operation) -> dict[str, str]:
@@ -141,7 +178,9 @@ def sortie_plans(op: Operation) -> dict[str, str]:
     files = {}
     for k, s in enumerate(op.sorties):
         home, hover = geo.to_geodetic(np.array([s.pad_xy, s.station[:2]]))
-        flight = Flight(s.vehicle, (float(home[0]), float(home[1])), (float(hover[0]), float(hover[1])), float(s.station[2]))
+        flight = Flight(
+            s.vehicle, (float(home[0]), float(home[1])), (float(hover[0]), float(hover[1])), float(s.station[2])
+        )
         files[f"sortie-{k:03d}-{s.vehicle}.plan"] = json.dumps(qgc_plan(flight, fence), indent=1) + "\n"
     return files
 

@@ -22,11 +22,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..evaluation import Deployment
+from ..flight import VehicleParams
 from ..result import SolveResult
 from ..scenario import Scenario
 from ..system import System
 from .events import Event
-from ..flight import VehicleParams
 from .paths import PathBuilder, closest_approach, cut_at, leg_energy_wh
 
 Array = NDArray[np.float64]
@@ -163,7 +163,9 @@ class Simulation:
         self.victims: dict[str, Array] = {}
         self.replans: list[Replan] = []
         self.plans: list[list[Array]] = []
-        self.wanted: dict[str, tuple[Array, float | None]] = {}  # the stations flown now, by key  # the UAV stations of every re-plan (the fleet bound)
+        self.wanted: dict[
+            str, tuple[Array, float | None]
+        ] = {}  # the stations flown now, by key  # the UAV stations of every re-plan (the fleet bound)
         self.result: SolveResult | None = None
         self.waited_s = 0.0  # total time sorties waited for a UAV airframe (fleet sizing)
         self.faults: list[tuple[float, str, list[str]]] = []
@@ -308,7 +310,12 @@ class Simulation:
             back = self._departure(s.role, pad, station, leave, direction).array()
             path = np.vstack([head, back])
             if path[-1, 0] <= deadline and self._clear(path, exclude=(s,)):
-                s.waypoints, s.station, s.leave_station_s, s.hold_dir = path, np.asarray(station, float), leave, direction
+                s.waypoints, s.station, s.leave_station_s, s.hold_dir = (
+                    path,
+                    np.asarray(station, float),
+                    leave,
+                    direction,
+                )
                 s.repositions.append((t, t + duration, *[float(v) for v in station]))
                 self._account(s)
                 frame.ready_s = max(x.landed_s for x in frame.sorties) + a.turnaround_s
@@ -495,10 +502,11 @@ class Simulation:
             return []
         t0, t1 = path[0, 0], path[-1, 0]
         others = [
-            s for s in self.sorties
+            s
+            for s in self.sorties
             if s.waypoints[0, 0] < t1 and s.waypoints[-1, 0] > t0 and not any(s is x for x in exclude)
         ]
-        d, k, when = closest_approach(path, [o.waypoints for o in others])
+        _, k, when = closest_approach(path, [o.waypoints for o in others])
         blocker = others[k]
         if blocker.lost or when < blocker.leave_station_s:
             return None
