@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -76,8 +78,12 @@ def test_warm_start_from_a_converged_answer():
 
 def test_warm_start_must_fit_the_scenario():
     first = solve(Scenario.random(3, 1), "froc")
+    bare = SimpleNamespace(uavs=first.uavs, gamma=first.gamma, fbs=first.fbs)  # says nothing of its targets
     with pytest.raises(InputError, match="warm_start: uavs: must be 4 rows"):
-        solve(Scenario.random(4, 1), "djrc", warm_start=first)
+        solve(Scenario.random(4, 1), "djrc", warm_start=bare)
+    # A result for other targets is adapted (docs/operations.md): its shared targets keep their stations.
+    more = Scenario(np.vstack([first.deployment.targets, [[900.0, 900.0]]]))
+    assert solve(more, "djrc", warm_start=first).deployment.targets.shape == (4, 2)
     with pytest.raises(InputError, match="warm_start"):
         solve(Scenario.random(3, 1), "djrc", warm_start="nothing")
 

@@ -14,6 +14,7 @@ from uavjrc.cli import main
 from uavjrc.operations import Event, operate
 from uavjrc.operations.events import load_events
 from uavjrc.solvers import solve
+from uavjrc.solvers.warm import adapt_warm_start
 
 DURATION_S = 7200.0
 
@@ -163,6 +164,14 @@ def test_warm_start_across_changed_targets_keeps_shared_stations():
     s20 = Scenario(big.targets[:20], params=big.params, target_names=names[:20])
     s21 = Scenario(big.targets, params=big.params, target_names=names)
     r20 = solve(s20, "djrc+")
+    # Shuffled: matched by name, the shared targets start at their earlier stations, the new one cold.
+    order = np.random.default_rng(0).permutation(21)
+    shuffled = Scenario(big.targets[order], params=big.params, target_names=tuple(names[k] for k in order))
+    start = adapt_warm_start(shuffled, r20)
+    for row, k in enumerate(order):
+        expect = r20.uavs[k] if k < 20 else [*big.targets[20], big.params.d_g_m]
+        assert np.allclose(start.uavs[row], expect) or k == 20
+    assert np.allclose(start.fbs, r20.fbs)
     warm = solve(s21, "djrc+", warm_start=r20)
     cold = solve(s21, "djrc+")
     assert warm.feasible or not cold.feasible
