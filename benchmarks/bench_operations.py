@@ -5,7 +5,8 @@ new victim, recovery after the fault, false "served" samples by the tests'
 independent recomputation, separation conflicts over all sorties (the
 missions' continuous check), sorties beyond their usable energy, airframes
 flying within their turnaround or after they were lost, and (``--fleet-auto``)
-the fleet found beside its lower bound. ``--found 9`` makes 15 victims (the
+the fleet found beside its lower bound (without the fault: which airframe
+flies when depends on the fleet). ``--found 9`` makes 15 victims (the
 performance case).
 
     .venv/bin/python benchmarks/bench_operations.py [--runs 10] [--found 8] [--fleet-auto]
@@ -84,10 +85,11 @@ def main() -> None:
     ratios = []
     for seed in range(args.runs):
         sc, events = random_operation(seed, args.found)
-        first = operate(sc, events, DURATION_S)
-        at = 3000.0 + 100 * seed
-        on = [s for s in first.sorties if s.role == "uav" and s.on_station_s <= at < s.leave_station_s]
-        events = [*events, Event(at, "vehicle_fault", on[0].vehicle)] if on else events
+        if not args.fleet_auto:  # the airframe on station at the fault time (the same run, deterministic)
+            first = operate(sc, events, DURATION_S)
+            at = 3000.0 + 100 * seed
+            on = [s for s in first.sorties if s.role == "uav" and s.on_station_s <= at < s.leave_station_s]
+            events = [*events, Event(at, "vehicle_fault", on[0].vehicle)] if on else events
         start = time.perf_counter()
         op = operate(sc, events, DURATION_S, fleet="auto" if args.fleet_auto else None)
         wall = time.perf_counter() - start

@@ -249,35 +249,47 @@ def operate(
         return Simulation(scenario, events, duration_s, uav, fbs, n, planner, pads).run()
 
     if fleet == "auto":
-        sim, search = size_fleet(run, events)
+        sim, search = size_fleet(run, events, sample_s)
     else:
         sim, search = run(fixed), None
     samples = sample_service(sim, sample_s)
     return Operation(sim, samples, summarise(sim, samples, search), sample_s)
 
 
-def size_fleet(run: Callable[[int | None], Simulation], events: Sequence[Event]) -> tuple[Simulation, dict[str, Any]]:
-    """The fewest UAV airframes with which no sortie waits for one (bisection; the open fleet bounds it above)."""
+def size_fleet(
+    run: Callable[[int | None], Simulation], events: Sequence[Event], sample_s: float
+) -> tuple[Simulation, dict[str, Any]]:
+    """The fewest UAV airframes that serve as well as an unlimited fleet (bisection).
+
+    "As well": a served fraction within 0.001 and no longer wait than with
+    as many airframes as needed (the open fleet, whose count bounds the
+    search above; the lower bound and any faulted ``uav-K`` bound it below).
+    """
     open_sim = run(None)
-    lo = max(
-        [1, *(int(m.group(2)) + 1 for e in events if (m := VEHICLE_NAME.fullmatch(e.name)) and m.group(1) == "uav")]
-    )
+    goal = _service(open_sim, sample_s)
+    faulted = [int(m.group(2)) + 1 for e in events if (m := VEHICLE_NAME.fullmatch(e.name)) and m.group(1) == "uav"]
     bound = lower_bound(open_sim)
-    lo = max(lo, math.ceil(bound - 1e-9))
+    lo = max(1, *faulted, math.ceil(bound - 1e-9))
     hi = max(lo, sum(a.role == "uav" for a in open_sim.airframes.values()))
-    best = run(hi)
-    tried = {hi: best.waited_s}
+    best, tried = None, {}
     while lo < hi:
         mid = (lo + hi) // 2
         sim = run(mid)
-        tried[mid] = sim.waited_s
-        if sim.waited_s <= 1e-9:
+        fraction, wait = _service(sim, sample_s)
+        tried[mid] = {"served_fraction": fraction, "max_wait_s": wait}
+        if fraction >= goal[0] - 0.001 and wait <= goal[1] + 1e-9:
             hi, best = mid, sim
         else:
             lo = mid + 1
-    if hi not in tried or best.fleet != hi:
+    if best is None or best.fleet != hi:
         best = run(hi)
     return best, {"fleet_found": hi, "lower_bound": bound, "ratio": hi / bound if bound > 0 else None, "tried": tried}
+
+
+def _service(sim: Simulation, sample_s: float) -> tuple[float, float]:
+    samples = sample_service(sim, sample_s)
+    fractions = [len(s["served"]) / len(s["known"]) for s in samples if s["known"]]
+    return (float(np.mean(fractions)) if fractions else 1.0), wait_figures(sim, samples)["max_wait_s"]
 
 
 def summarise(sim: Simulation, samples: list[dict[str, Any]], search: dict[str, Any] | None) -> dict[str, Any]:
