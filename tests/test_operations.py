@@ -214,3 +214,20 @@ def test_operate_command_writes_outputs(tmp_path):
     assert (out / "coverage.png").read_bytes()[:4] == b"\x89PNG"
     assert "plotly" in (out / "operation.html").read_text()
     assert load_events(ev, Scenario.random(3, 2), 900.0) == []
+
+
+@pytest.mark.slow
+def test_fleet_auto_is_the_fewest_that_serve_as_well_and_above_the_bound():
+    sc = Scenario(Scenario.random(2, 3).targets, target_names=("a", "b"))
+    events = [Event(300.0, "victim", "c", (700.0, 300.0))]
+    auto = operate(sc, events, 2400.0, fleet="auto")
+    found = auto.summary["fleet_search"]
+    n = found["fleet_found"]
+    assert auto.summary["fleet_uav"] == n >= math.ceil(found["lower_bound"] - 1e-9)
+    open_fleet = operate(sc, events, 2400.0)
+    assert n <= open_fleet.summary["fleet_uav"]
+    assert auto.summary["served_fraction"] >= open_fleet.summary["served_fraction"] - 0.001
+    if n > max(1, math.ceil(found["lower_bound"] - 1e-9)):
+        fewer = operate(sc, events, 2400.0, fleet=n - 1).summary
+        worse_fraction = fewer["served_fraction"] < open_fleet.summary["served_fraction"] - 0.001
+        assert worse_fraction or fewer["max_wait_s"] > open_fleet.summary["max_wait_s"]
