@@ -21,15 +21,17 @@ DRIVE = """
 window.addEventListener("load", () => setTimeout(() => {
   const gd = document.querySelector(".plotly-graph-div");
   const before = JSON.stringify(gd.data[3].marker.color);
+  const report = () => document.body.setAttribute("data-report", JSON.stringify({
+    before: JSON.parse(before), after: gd.data[3].marker.color, names: gd.data[3].text,
+    active: gd.layout.sliders[0].active}));
+  let tries = 0;  // wait until the slider's frame is drawn (the trace's names change), at most 4 s
+  const poll = () => (gd.data[3].text.length !== JSON.parse(before).length || ++tries > 40) ? report()
+    : setTimeout(poll, 100);
   const rail = document.querySelector(".slider-rail-touch-rect").getBoundingClientRect();
   const at = {clientX: rail.right - 2, clientY: rail.top + rail.height / 2, bubbles: true, view: window};
   document.querySelector(".slider-rail-touch-rect").dispatchEvent(new MouseEvent("mousedown", at));
   window.dispatchEvent(new MouseEvent("mouseup", at));
-  setTimeout(() => {
-    const report = {before: JSON.parse(before), after: gd.data[3].marker.color, names: gd.data[3].text,
-                    active: gd.layout.sliders[0].active};
-    document.body.setAttribute("data-report", JSON.stringify(report));
-  }, 500);
+  setTimeout(poll, 100);
 }, 500));
 </script>
 """
