@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -231,3 +232,26 @@ def test_fleet_auto_is_the_fewest_that_serve_as_well_and_above_the_bound():
         fewer = operate(sc, events, 2400.0, fleet=n - 1).summary
         worse_fraction = fewer["served_fraction"] < open_fleet.summary["served_fraction"] - 0.001
         assert worse_fraction or fewer["max_wait_s"] > open_fleet.summary["max_wait_s"]
+
+
+def test_every_sortie_of_a_geographic_operation_has_its_own_flight_plan(tmp_path):
+    """plans/ holds one QGC plan per sortie, with that sortie's loiter time, takeoff first and landing last."""
+    root = Path(__file__).resolve().parents[1]
+    sc = tmp_path / "s.toml"
+    assert main(["scenario", "import", str(root / "examples" / "victims.geojson"), "--out", str(sc)]) == 0
+    ev = tmp_path / "e.geojson"
+    ev.write_text(json.dumps({"type": "FeatureCollection", "features": []}))
+    out = tmp_path / "out"
+    assert main(["operate", str(sc), "--events", str(ev), "--duration-s", "900", "--out", str(out)]) == 0
+    # plan K belongs to sorties[K] of operation.json; lost sorties have none
+    sorties = {k: s for k, s in enumerate(json.loads((out / "operation.json").read_text())["sorties"]) if not s["lost"]}
+    plans = sorted((out / "plans").glob("*.plan"))
+    assert [p.name for p in plans] == sorted(f"sortie-{k:03d}-{s['vehicle']}.plan" for k, s in sorties.items())
+    for k, s in sorties.items():
+        items = json.loads((out / "plans" / f"sortie-{k:03d}-{s['vehicle']}.plan").read_text())["mission"]["items"]
+        commands = [i["command"] for i in items]
+        assert commands[0] == 22 and commands[-1] == 21
+        loiter = [i for i in items if i["command"] == 19]
+        assert len(loiter) == 1
+        assert loiter[0]["params"][0] == pytest.approx(s["leave_station_s"] - s["on_station_s"], abs=1e-6)
+        assert (195 in commands) == (s["role"] == "uav")

@@ -488,7 +488,7 @@ def plan_mission(
         fvp,
         sites,
         geo.to_dict()["origin"] if geo is not None else None,
-        _geofence(result),
+        mission_geofence(result),
         np.column_stack([result.deployment.targets, np.zeros(len(result.deployment.targets))]),
         list(_target_names(result)),
         result.params.model_dump(),
@@ -810,7 +810,8 @@ def _summary(vehicles: list[VehiclePlan], crafts: list[_Craft], bound: float, re
     }
 
 
-def _geofence(result: SolveResult) -> dict[str, Any]:
+def mission_geofence(result: Any) -> dict[str, Any]:
+    """The mission's ``geofence`` entry of anything with ``params`` and ``geo`` (a result or a scenario)."""
     p = result.params
     geo = getattr(result, "geo", None)
     fence = geo.fence_enu() if geo is not None else None
@@ -821,4 +822,12 @@ def _geofence(result: SolveResult) -> dict[str, Any]:
     }
 
 
-__all__ = ["DELAY_STEP_S", "PLAN_MARGIN", "leg_path", "makespan_lower_bound", "path_energy_wh", "plan_mission"]
+__all__ = [
+    "DELAY_STEP_S",
+    "PLAN_MARGIN",
+    "leg_path",
+    "makespan_lower_bound",
+    "mission_geofence",
+    "path_energy_wh",
+    "plan_mission",
+]

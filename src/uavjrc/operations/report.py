@@ -13,6 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from ..flight.mission import SCHEMA as MISSION_SCHEMA
+from ..flight.planner import mission_geofence
+from ..plans import mission_plans
 from ..util import atomic_write_bytes, atomic_write_text
 from .operation import Operation
 
@@ -168,21 +171,36 @@ def operation_html(op: Operation) -> str:
 
 
 def sortie_plans(op: Operation) -> dict[str, str]:
-    """One QGroundControl plan per sortie (file name -> JSON text), from the exporter's public code."""
-    geo = op.simulation.scenario.geo
-    if geo is None:
-        return {}
-    from ..export import Flight, qgc_plan
+    """One QGroundControl plan per sortie (file name -> JSON text), written by the missions' exporter.
 
-    fence = geo.geofence_deg if geo.geofence_deg is not None else np.empty((0, 2))
-    files = {}
-    for k, s in enumerate(op.sorties):
-        home, hover = geo.to_geodetic(np.array([s.pad_xy, s.station[:2]]))
-        flight = Flight(
-            s.vehicle, (float(home[0]), float(home[1])), (float(hover[0]), float(hover[1])), float(s.station[2])
-        )
-        files[f"sortie-{k:03d}-{s.vehicle}.plan"] = json.dumps(qgc_plan(flight, fence), indent=1) + "\n"
-    return files
+    The sorties become the vehicles of one mission document, named ``sortie-K-AIRFRAME`` in
+    takeoff order, so each plan holds the sortie's own path, loiter time and landing. A lost
+    sortie's path stops at the fault, so it has no plan; an operation without an origin has none.
+    """
+    scenario = op.simulation.scenario
+    if scenario.geo is None:
+        return {}
+    doc = op.to_dict()
+    names = list(doc["victims"])  # every victim of the operation, so that each UAV's plan points at its own
+    index = {name: k for k, name in enumerate(names)}
+    vehicles = [
+        {**s, "name": f"sortie-{k:03d}-{s['vehicle']}", "target": index.get(s["target_name"])}
+        for k, s in enumerate(doc["sorties"])
+        if not s["lost"]
+    ]
+    mission = {
+        "schema": MISSION_SCHEMA,
+        "vehicles": vehicles,
+        "vehicle": doc["vehicle"],
+        "fbs_vehicle": doc["fbs_vehicle"],
+        "launch": [site.to_dict() for site in scenario.launch],
+        "origin": scenario.geo.to_dict()["origin"],
+        "geofence": mission_geofence(scenario),
+        "targets": [[v["x_m"], v["y_m"], 0.0] for v in doc["victims"].values()],
+        "target_names": names,
+        "params": doc["params"],
+    }
+    return mission_plans(mission, "qgc", "px4")
 
 
 def write_operation(op: Operation, folder: str | Path) -> list[Path]:
@@ -192,10 +210,7 @@ def write_operation(op: Operation, folder: str | Path) -> list[Path]:
         "coverage.png": coverage_png(op),
         "operation.html": operation_html(op).encode(),
     }
-    try:
-        plans = sortie_plans(op)
-    except (ImportError, TypeError, AttributeError):  # the exporter's API is being rewritten (docs/operations.md)
-        plans = {}
+    plans = sortie_plans(op)
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     written = []
