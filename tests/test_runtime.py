@@ -16,7 +16,7 @@ from uavjrc import Params, Scenario, evaluate, solve
 from uavjrc.cli import main
 from uavjrc.runtime import json_schema, run_swarm, true_rounds
 from uavjrc.runtime import transport as transport_module
-from uavjrc.runtime.messages import SCHEMA, decode, encode
+from uavjrc.runtime.messages import SCHEMA, Bounds, Signer, Verifier, tag
 
 WIDE = Params(x_max_m=3000.0, y_max_m=3000.0)  # room for 100 UAVs to take off apart
 SAFETY = {"C1", "C3", "C5", "C6", "C7", "C8", "FBS_MARGIN"}  # every constraint but the goal C2
@@ -93,17 +93,28 @@ def _safety_breaks(result) -> list[tuple[int, str]]:
 
 
 def test_messages_round_trip_bit_for_bit_and_reject_bad_ones():
+    key = b"k" * 32
+    bounds = Bounds.for_area((0.0, 1000.0), (0.0, 1000.0), 100.0, 4, 50, 1.0)
     x = 0.1 + 0.2  # not representable in a short decimal
-    data = encode("broadcast", "fbs", 7, round=3, fbs=[x, 1 / 3, 95.0], total_received_w=np.float64(2e-13))
-    msg = decode(data)
-    assert (msg.type, msg.src, msg.seq, msg["round"]) == ("broadcast", "fbs", 7, 3)
+    fbs = Signer(key, "fbs")
+    data = fbs.seal("uav/2", 0, "broadcast", {"round": 3, "fbs": [x, 1 / 3, 95.0], "total_received_w": 2e-13})
+    uav = Verifier(key, "uav/2", 0, bounds)
+    msg = uav.accept(data)
+    assert (msg.type, msg.src, msg.seq, msg.inc, msg["round"]) == ("broadcast", "fbs", 0, 0, 3)
     assert msg["fbs"] == [x, 1 / 3, 95.0] and msg["total_received_w"] == 2e-13
-    body = json.loads(data)
-    assert decode(json.dumps({**body, "v": 2}).encode()) is None  # another version
-    assert decode(json.dumps({**body, "round": "3"}).encode()) is None  # wrong kind
-    assert decode(json.dumps({**body, "extra": 1}).encode()) is None  # unknown field
-    assert decode(b"\xff not json") is None
-    inf = decode(encode("clearance", "sky", 0, round=1, distance=float("inf")))
+    body = json.loads(data[:-32])
+
+    def sealed(**change) -> bytes:
+        text = json.dumps({**body, "seq": body["seq"] + 1 + len(uav.rejected), **change}).encode()
+        return text + tag(key, text)
+
+    assert uav.accept(sealed(v=1)) is None  # another version
+    assert uav.accept(sealed(round="3")) is None  # wrong kind
+    assert uav.accept(sealed(extra=1)) is None  # unknown field
+    assert uav.accept(b"\xff not json" + bytes(32)) is None  # no tag
+    assert uav.rejected == {"malformed": 2, "range": 1, "tag": 1}
+    sky = Signer(key, "sky")
+    inf = Verifier(key, "uav/1", 0, bounds).accept(sky.seal("uav/1", 0, "clearance", {"round": 1, "distance": np.inf}))
     assert inf["distance"] == float("inf")
     schema = json_schema()
     assert {v["properties"]["type"]["const"] for v in schema["oneOf"]} == set(SCHEMA)
@@ -143,7 +154,7 @@ def test_no_faults_hundred_agents_same_as_solve(method):
 def test_no_faults_processes_same_as_solve(method, seed):
     sc = Scenario.random(8, seed)
     swarm = run_swarm(sc, method, processes=True, round_timeout_s=10.0)
-    assert swarm.network["transport"] == "processes"
+    assert (swarm.network["transport"], swarm.network["mode"]) == ("udp", "processes")
     _same_deployment(swarm, solve(sc, method))
 
 
@@ -278,7 +289,7 @@ def test_sockets_are_bound_to_loopback_only(monkeypatch):
         bound.append(sock.getsockname())
         return sock
 
-    monkeypatch.setattr("uavjrc.runtime.swarm.bind_loopback", spy)
+    monkeypatch.setattr("uavjrc.runtime.transport.bind_loopback", spy)
     run_swarm(Scenario.random(3, 0), "djrc", max_iter=5)
     assert len(bound) == 5 and {host for host, _ in bound} == {"127.0.0.1"}
 

@@ -136,6 +136,7 @@ async def run_uav(
     uav: int,
     target: Array,
     rcs: float,
+    weight: float,
     start: Array | None,
     adapter: MethodAdapter,
     timing: Timing,
@@ -156,7 +157,9 @@ async def run_uav(
             if fix is None:
                 return {"uav": uav, "boot": boot, "state": None, "log": [], "stats": ep.stats.as_dict()}
             start = np.array(fix["position"])
-        own = UavState(start[None, :].copy(), np.zeros(1), target[None, :].copy(), np.array([rcs]), np.array([uav]))
+        own = UavState(
+            start[None, :].copy(), np.zeros(1), target[None, :].copy(), np.array([rcs]), np.array([uav]), np.array([weight])
+        )
         first = own
         log: list[tuple[int, list[float], float]] = []
         report = {"round": 0, "boot": boot, "acted": False, "stuck": False}
@@ -213,6 +216,7 @@ def _report(ep: Endpoint, own: UavState, fields: dict[str, Any]) -> None:
         gamma=own.gamma[0],
         target=own.target[0],
         rcs_m2=own.rcs[0],
+        weight=own.weights()[0],
         **fields,
     )
 
@@ -435,13 +439,18 @@ class _Sky:
 
     def handle(self, msg: Message) -> None:
         uav = uav_index(msg.src)
-        if uav is None or not 0 <= uav < len(self.positions):
+        if uav is None:
             return
         if msg.type == "locate":
             self.ep.send(msg.src, "position", position=self.positions[uav])
             return
         r = msg.fields.get("round")
         if r is None:
+            return
+        if r > self.round + self.timing.dead_after + 2:
+            # A round can run ahead of the sensing service's only while every UAV misses its broadcast,
+            # and the FBS gives up on UAVs after dead_after silent rounds: beyond that, refuse it.
+            self.ep.reject("round")
             return
         if r > self.round and self.open:
             # Datagrams from different senders may overtake each other; a later round waits
@@ -586,6 +595,7 @@ class _Known:
     gamma: Array
     target: Array
     rcs: Array
+    weight: Array  # each target's objective weight, as its UAV reports it
     heard: NDArray[np.bool_]
     key: NDArray[np.int64]  # (M, 2): (boot, round) of the last report used
     last_heard: NDArray[np.int64]  # FBS round in which the last report arrived
@@ -598,6 +608,7 @@ class _Known:
             np.zeros(m),
             np.zeros((m, 2)),
             np.ones(m),
+            np.full(m, 1.0 / m),
             np.zeros(m, dtype=bool),
             np.full((m, 2), -1, dtype=np.int64),
             np.full(m, -(10**9), dtype=np.int64),
@@ -607,7 +618,7 @@ class _Known:
     def take(self, msg: Message, now_round: int) -> int | None:
         """Use a report if it is newer than what is known; the UAV's index."""
         uav = uav_index(msg.src)
-        if uav is None or not 0 <= uav < len(self.gamma):
+        if uav is None:
             return None
         self.last_heard[uav] = now_round
         key = (msg["boot"], msg["round"])
@@ -618,6 +629,7 @@ class _Known:
         self.gamma[uav] = msg["gamma"]
         self.target[uav] = msg["target"]
         self.rcs[uav] = msg["rcs_m2"]
+        self.weight[uav] = msg["weight"]
         self.heard[uav] = True
         self.reach_h[uav] = -np.inf
         return uav
@@ -629,7 +641,7 @@ class _Known:
 
     def view(self, alive: NDArray[np.bool_]) -> UavState:
         ids = np.flatnonzero(alive)
-        return UavState(self.position[ids], self.gamma[ids], self.target[ids], self.rcs[ids], ids)
+        return UavState(self.position[ids], self.gamma[ids], self.target[ids], self.rcs[ids], ids, self.weight[ids])
 
 
 async def run_fbs(
@@ -835,6 +847,9 @@ class _Fbs:
                 next_resend = now + interval
             msg = await self.ep.receive(min(deadline, next_resend if resend else deadline) - now)
             if msg is None or msg.type != "report":
+                continue
+            if msg["round"] > self.round:  # authentic but from a round not yet broadcast: refuse it
+                self.ep.reject("round")
                 continue
             next_resend = max(next_resend, time.monotonic() + self.timing.resend_s)  # still coming in: be patient
             if msg["round"] < self.round and msg["round"] > 0:

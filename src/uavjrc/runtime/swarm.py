@@ -15,10 +15,11 @@ import asyncio
 import multiprocessing
 import os
 import queue
+import secrets
 import signal
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -31,8 +32,17 @@ from ..result import History, SolveResult
 from ..scenario import Scenario
 from ..solvers.djrc import UavState
 from .agents import Timing, run_fbs, run_sky, run_uav
+from .messages import REASONS, Bounds
 from .methods import MethodAdapter, adapter_class
-from .transport import FBS, SKY, Endpoint, LinkFaults, bind_loopback, uav_name
+from .transport import FBS, SKY, Endpoint, LinkFaults, transport_plan, uav_name
+
+#: Field ranges are the area widened by this many metres (a UAV never leaves the area itself).
+AREA_MARGIN_M = 1.0
+
+
+def make_key() -> bytes | None:
+    """A fresh 256-bit key for one run (kept in memory only; forked agents inherit it)."""
+    return secrets.token_bytes(32)
 
 
 class NetworkOptions(BaseModel):
@@ -55,6 +65,11 @@ class NetworkOptions(BaseModel):
     resend: bool = Field(
         True, description="re-send an unanswered broadcast within the round (False: one shot per round)"
     )
+    transport: Literal["udp", "zenoh"] = Field("udp", description="what carries the messages")
+    listen: tuple[str, ...] = Field(
+        (), description="zenoh endpoints to listen on (default: one tcp/127.0.0.1 port per process)"
+    )
+    connect: tuple[str, ...] = Field((), description="zenoh endpoints of other machines' agents to connect to")
 
     def faults(self) -> LinkFaults:
         jitter = self.delay_ms / 2 if self.jitter_ms is None else min(self.jitter_ms, self.delay_ms)
@@ -160,12 +175,33 @@ def run_swarm(
     opts = cls.Options.parse(options)
     model = scenario.channel if channel is None else make_channel(channel)
     adapter = cls(opts, scenario.params, model)
-    for events, flag in ((net.kill, "--kill-uav"), (net.rejoin, "--rejoin")):
-        for uav, _ in events:
-            if not 0 <= uav < scenario.n_targets:
-                raise InputError(f"no UAV {uav} (the scenario has UAVs 0 to {scenario.n_targets - 1})", flag)
+    check_events(net, scenario.n_targets)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         return _Run(scenario, adapter, net, model).go()
+
+
+def check_events(net: NetworkOptions, n_uavs: int) -> None:
+    """Refuse kills and rejoins that contradict each other or name no UAV of the scenario.
+
+    Per UAV, its events in round order must alternate: a kill, then a rejoin
+    at a later round, then perhaps a kill again, and so on.
+    """
+    for events, flag in ((net.kill, "--kill-uav"), (net.rejoin, "--rejoin")):
+        for uav, _ in events:
+            if not 0 <= uav < n_uavs:
+                raise InputError(f"no UAV {uav} (the scenario has UAVs 0 to {n_uavs - 1})", flag)
+    for uav in sorted({u for u, _ in (*net.kill, *net.rejoin)}):
+        events = sorted([(r, "kill") for u, r in net.kill if u == uav] + [(r, "rejoin") for u, r in net.rejoin if u == uav])
+        state, last = "flying", 0
+        for round_, what in events:
+            if round_ == last:
+                raise InputError(f"UAV {uav} has two events at round {round_}", "--kill-uav/--rejoin")
+            if what == "rejoin" and state != "killed":
+                when = "before it is killed" if any(r > round_ for u, r in net.kill if u == uav) else "never killed"
+                raise InputError(f"UAV {uav} rejoins at round {round_} but is {when}: add --kill-uav", "--rejoin")
+            if what == "kill" and state == "killed":
+                raise InputError(f"UAV {uav} is killed again at round {round_} without a rejoin between", "--kill-uav")
+            state, last = ("killed" if what == "kill" else "flying"), round_
 
 
 def parse_network(values: dict[str, Any], source: str = "network") -> NetworkOptions:
@@ -189,6 +225,16 @@ class _Run:
         self.killed: list[dict[str, int]] = []
         self.restarted: list[dict[str, int]] = []
         self.boots = [0] * self.m
+        self.key = make_key()
+        p = scenario.params
+        self.bounds = Bounds.for_area(
+            (p.x_min_m, p.x_max_m),
+            (p.y_min_m, p.y_max_m),
+            p.h_max_m,
+            self.m,
+            adapter.options.max_iter + 1,
+            AREA_MARGIN_M,
+        )
 
     def limit_s(self) -> float:
         """A bound on the whole run [s]: start, every round at its time-out, and the shutdown."""
@@ -201,13 +247,11 @@ class _Run:
         if unresolved:  # as DJRC: the swarm cannot take off apart, so no agent starts
             return self._grounded(unresolved, time.perf_counter() - started)
         names = [FBS, SKY, *(uav_name(m) for m in range(self.m))]
-        self.socks = {name: bind_loopback() for name in names}
-        self.book = {name: s.getsockname() for name, s in self.socks.items()}
+        self.plan = transport_plan(self.net.transport)(names, self.net, self.key)
         try:
             outcome = _Processes(self).run() if self.net.processes else asyncio.run(self._in_process())
         finally:
-            for s in self.socks.values():
-                s.close()
+            self.plan.close()
         return self._result(outcome, time.perf_counter() - started)
 
     def _grounded(self, unresolved: list[int], wall_s: float) -> SwarmResult:
@@ -231,6 +275,9 @@ class _Run:
             channel=self.channel,
         )
         result.network = {
+            "transport": self.net.transport,
+            "rejected": {},
+            "messages_rejected": 0,
             "rounds": 0,
             "messages_sent": 0,
             "messages_lost": 0,
@@ -254,14 +301,15 @@ class _Run:
         }
 
     # --- agents ------------------------------------------------------------------------
-    def endpoint(self, name: str, stream: int) -> Endpoint:
-        return Endpoint(name, self.socks[name], self.book, self.faults, stream)
+    def endpoint(self, name: str, stream: int, inc: int = 0) -> Endpoint:
+        return Endpoint(name, self.plan.transport(name), self.faults, stream, self.key, self.bounds, inc)
 
     def uav_coroutine(self, uav: int, boot: int) -> Any:
         start = self.start[uav] if boot == 0 else None
-        ep = self.endpoint(uav_name(uav), 2 + uav + boot * self.m)
+        ep = self.endpoint(uav_name(uav), 2 + uav + boot * self.m, boot)
         sc = self.scenario
-        return run_uav(ep, uav, sc.targets[uav], float(sc.rcs[uav]), start, self.adapter, self.timing, boot)
+        weight = float(sc.weights[uav])
+        return run_uav(ep, uav, sc.targets[uav], float(sc.rcs[uav]), weight, start, self.adapter, self.timing, boot)
 
     def sky_coroutine(self) -> Any:
         return run_sky(self.endpoint(SKY, 1), self.start, self.scenario.params, self.timing, self.adapter.retry_rounds)
@@ -309,7 +357,10 @@ class _Run:
 
     def _result(self, outcome: dict[str, Any], wall_s: float) -> SwarmResult:
         f, sc = outcome["fbs"], self.scenario
+        # Flying at the end: counted alive by the FBS and with an agent that ended by itself (a killed
+        # agent left no record; one that never got its position fix has no state).
         alive = np.array(f["alive"], dtype=bool)
+        alive &= np.array([bool((outcome["uavs"].get(m) or {}).get("state")) for m in range(self.m)])
         position = np.array(f["view"]["position"])
         gamma = np.array(f["view"]["gamma"])
         stale = []
@@ -321,16 +372,20 @@ class _Run:
             if not (np.array_equal(own_p, position[m]) and own_g == gamma[m]):
                 stale.append(m)
             position[m], gamma[m] = own_p, own_g  # the UAV's own state is the truth
-        ids = np.flatnonzero(alive) if alive.any() else np.arange(self.m)  # all lost: the last known swarm
+        ids = np.flatnonzero(alive)
+        message = f["message"]
+        if not alive.any():  # a deployment needs a UAV: the last known swarm, said to be no longer flying
+            ids = np.arange(self.m)
+            message += "; no UAV is flying at the end: the deployment is every UAV's last known state"
         dep = Deployment.build(
             sc.targets[ids], position[ids], gamma[ids], np.array(f["fbs"]), sc.params, sc.weights[ids], sc.rcs[ids]
         )
-        network = self._network(outcome, wall_s, ids, stale)
+        network = self._network(outcome, wall_s, np.flatnonzero(alive), stale)
         info = {"uav_ids": ids.tolist(), "lost_uavs": f["lost"]}
         result = SwarmResult.build(
             self.adapter.name,
-            f["status"],
-            f["message"],
+            f["status"] if alive.any() else "infeasible",
+            message,
             f["iterations"],
             dep,
             sc.params,
@@ -350,18 +405,22 @@ class _Run:
         stats = [outcome["fbs"]["stats"], (outcome["sky"] or {}).get("stats", {})]
         stats += [(r or {}).get("stats", {}) for r in outcome["uavs"].values()]
         stats += outcome.get("extra_stats", [])
-        total = {k: sum(s.get(k, 0) for s in stats) for k in ("sent", "lost", "received", "invalid", "late")}
+        total = {k: sum(s.get(k, 0) for s in stats) for k in ("sent", "lost", "received", "late")}
+        rejected = {reason: sum(s.get("rejected", {}).get(reason, 0) for s in stats) for reason in REASONS}
         f = outcome["fbs"]
         n = self.net
         return {
-            "transport": "processes" if n.processes else "asyncio",
-            "host": "127.0.0.1",
+            "transport": n.transport,
+            "mode": "processes" if n.processes else "asyncio",
+            **self.plan.describe(),
             "agents": self.m + 2,
             "messages_sent": total["sent"],
             "messages_lost": total["lost"],
             "messages_late": total["late"],
-            "messages_invalid": total["invalid"],
             "messages_received": total["received"],
+            "messages_rejected": sum(rejected.values()),
+            "rejected": {reason: k for reason, k in rejected.items() if k},
+            "signed": self.key is not None,
             "rounds": f["rounds"],
             "kept_round": f["keep"] if f["keep"] >= 0 else None,
             "retry_phases": (outcome["sky"] or {}).get("retry_phases", 0),

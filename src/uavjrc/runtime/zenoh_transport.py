@@ -1,0 +1,178 @@
+"""Eclipse Zenoh as the runtime's transport: peer to peer, loopback endpoints unless told otherwise.
+
+Each agent subscribes to the key expression ``uavjrc/<run>/<agent name>``
+and publishes a datagram to agent ``d`` on ``uavjrc/<run>/<d>``. ``<run>`` is
+derived from the run's key (its HMAC over a fixed label), so that launchers
+on two machines that share the key meet on the same expressions, and two
+runs on one Zenoh network do not hear each other.
+
+Sessions are in peer mode with multicast scouting off. One session serves
+every agent of a process: in one process, that session listens on
+``tcp/127.0.0.1`` (a free port); with ``--processes`` each agent process has
+its own session listening on a port of 127.0.0.1 that the launcher chose,
+connected to the FBS's session, and Zenoh's gossip connects the peers to
+each other. ``listen`` and ``connect`` endpoints (e.g. ``tcp/0.0.0.0:7447``,
+``tcp/10.0.0.2:7447``) let agents on other machines join (docs/runtime.md).
+Zenoh gives no source address: a datagram's sender is known from its tag.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import hmac
+import json
+import os
+import socket
+import threading
+from typing import Any
+
+import zenoh
+
+from .messages import FBS
+from .transport import LOOPBACK, register_transport
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((LOOPBACK, 0))
+        return int(s.getsockname()[1])
+
+
+def run_prefix(key: bytes | None) -> str:
+    """The key-expression prefix of a run: ``uavjrc/<16 hex digits from the run's key>``."""
+    label = hmac.digest(key or b"unsigned", b"uavjrc zenoh run", hashlib.sha256)
+    return f"uavjrc/{label[:8].hex()}"
+
+
+def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
+    """A peer-mode configuration with multicast scouting off and the given endpoints."""
+    config = zenoh.Config()
+    config.insert_json5("mode", '"peer"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps(listen))
+    config.insert_json5("connect/endpoints", json.dumps(connect))
+    return config
+
+
+class ZenohTransport:
+    """One agent's subscription and publishers on its process's Zenoh session."""
+
+    def __init__(self, name: str, plan: ZenohPlan):
+        self.name, self._plan = name, plan
+        self._session: Any = None
+        self._sub: Any = None
+        self._pubs: dict[str, Any] = {}
+        self._queue: asyncio.Queue[tuple[bytes, Any]] = asyncio.Queue()
+
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        queue = self._queue
+
+        def deliver(sample: Any) -> None:  # on a Zenoh thread
+            data = bytes(sample.payload.to_bytes())
+            try:
+                loop.call_soon_threadsafe(queue.put_nowait, (data, None))
+            except RuntimeError:  # the agent's loop is closed: nobody listens any more
+                pass
+
+        self._session = self._plan.acquire(self.name)
+        self._sub = self._session.declare_subscriber(self._plan.expression(self.name), deliver)
+
+    def send(self, dest: str, data: bytes) -> None:
+        if self._session is None:
+            return
+        pub = self._pubs.get(dest)
+        if pub is None:
+            pub = self._session.declare_publisher(
+                self._plan.expression(dest), congestion_control=zenoh.CongestionControl.BLOCK, express=True
+            )
+            self._pubs[dest] = pub
+        pub.put(data)
+
+    async def receive(self, timeout: float) -> tuple[bytes, Any] | None:
+        try:
+            return await asyncio.wait_for(self._queue.get(), max(timeout, 0.0))
+        except TimeoutError:
+            return None
+
+    def check_source(self, src: str, origin: Any) -> bool:
+        return True  # Zenoh names no source address; the tag names the sender
+
+    def close(self) -> None:
+        if self._session is None:
+            return
+        for pub in self._pubs.values():
+            pub.undeclare()
+        self._sub.undeclare()
+        self._pubs, self._session = {}, None
+        self._plan.release()
+
+
+@register_transport("zenoh")
+class ZenohPlan:
+    """Zenoh for one run: the endpoints of every process's session, and the sessions of this process.
+
+    Parameters
+    ----------
+    names : list of str
+        Every agent of the run.
+    net : NetworkOptions
+        ``listen`` / ``connect`` endpoints for agents on other machines, and
+        ``processes`` (one session per agent process).
+    key : bytes or None
+        The run's key, from which the key-expression prefix is derived.
+    """
+
+    def __init__(self, names: list[str], net: Any, key: bytes | None = None):
+        self.processes = net.processes
+        self.listen, self.connect = list(net.listen), list(net.connect)
+        self.prefix = run_prefix(key)
+        # with processes, the FBS's session listens on a loopback port chosen here, every other agent's on
+        # a free loopback port, and connects to the FBS's; gossip connects the others to each other
+        self.fbs_port = _free_port() if self.processes else 0
+        self._lock = threading.Lock()
+        self._session: Any = None
+        self._pid = 0
+        self._users = 0
+
+    def expression(self, name: str) -> str:
+        return f"{self.prefix}/{name}"
+
+    def _endpoints(self, name: str) -> tuple[list[str], list[str]]:
+        if not self.processes:
+            return self.listen or [f"tcp/{LOOPBACK}:0"], self.connect
+        hub = f"tcp/{LOOPBACK}:{self.fbs_port}"
+        if name == FBS:
+            return [hub, *self.listen], self.connect
+        return [f"tcp/{LOOPBACK}:0"], [hub, *self.connect]
+
+    def transport(self, name: str) -> ZenohTransport:
+        """Agent ``name``'s transport (its session opens in the process that runs the agent)."""
+        return ZenohTransport(name, self)
+
+    def acquire(self, name: str) -> Any:
+        """This process's session, opened on first use (a forked child opens its own)."""
+        with self._lock:
+            if self._session is None or self._pid != os.getpid():
+                listen, connect = self._endpoints(name)
+                self._session, self._pid, self._users = zenoh.open(session_config(listen, connect)), os.getpid(), 0
+            self._users += 1
+            return self._session
+
+    def release(self) -> None:
+        """One agent of this process is done; the last one closes the session."""
+        with self._lock:
+            self._users -= 1
+            if self._users == 0 and self._session is not None and self._pid == os.getpid():
+                self._session.close()
+                self._session = None
+
+    def describe(self) -> dict[str, Any]:
+        return {"host": LOOPBACK, "listen": self.listen, "connect": self.connect, "key_expr": self.prefix + "/*"}
+
+    def close(self) -> None:
+        with self._lock:
+            if self._session is not None and self._pid == os.getpid():
+                self._session.close()
+            self._session = None
