@@ -57,18 +57,17 @@ def _body(text: bytes) -> dict[str, Any] | None:
     return body if isinstance(body, dict) else None
 
 
-def forged_bodies(src_of: dict[str, str], dst: str) -> list[dict[str, Any]]:
-    """Hostile messages to agent ``dst``, each claiming to come from the agent that may send it."""
-    big = 10**400
+def forged_bodies(src_of: dict[str, str], dst: str) -> list[tuple[str, dict[str, Any]]]:
+    """Hostile messages to agent ``dst`` by family, each claiming to come from the agent that may send it."""
     fields = {
         "broadcast": {"round": 10**6, "fbs": [500.0, 500.0, 99.0], "total_received_w": 1e-9},
         "report": {
             "round": 1,
             "boot": 10**9,
-            "position": [1e300, -5.0, 50.0],
-            "gamma": -5.0,
+            "position": [600.0, 600.0, 60.0],
+            "gamma": 0.9,
             "target": [100.0, 100.0],
-            "rcs_m2": -1.0,
+            "rcs_m2": 1.0,
             "weight": 0.5,
             "acted": True,
             "stuck": False,
@@ -85,15 +84,22 @@ def forged_bodies(src_of: dict[str, str], dst: str) -> list[dict[str, Any]]:
         "position": {"position": [0.0, 0.0, 1e300]},
         "stop": {"keep": -1},
     }
+    family = {"stop": "stop", "report": "report", "broadcast": "broadcast", "intent": "intent_locate"}
+    family.update(locate="intent_locate", query="intent_locate", sense="intent_locate", reintent="intent_locate")
+    hostile = [
+        ("ranges", {**fields["report"], "boot": 0, "round": 2, "position": [1e300, -5.0, 50.0]}),
+        ("ranges", {**fields["report"], "boot": 0, "round": 2, "gamma": -5.0}),
+        ("ranges", {**fields["report"], "boot": 0, "round": 2, "rcs_m2": -1.0}),
+    ]
     out = []
     for kind in TYPES:
         src = src_of.get(kind, "fbs")
-        for seq in (0, 10**9, big):
-            body = {"v": 1, "type": kind, "src": src, "seq": seq, **fields[kind]}
-            out.append(body)
-            out.append({**body, "v": 2, "inc": 0, "dst": dst, "dst_inc": 0})
-    moved = {**fields["report"], "position": [600.0, 600.0, 60.0], "gamma": 0.9, "rcs_m2": 1.0, "boot": 10**9}
-    out.append({"v": 1, "type": "report", "src": "uav/0", "seq": 10**9, **moved})
+        cases = [(family.get(kind, "replies"), fields[kind])] + (hostile if kind == "report" else [])
+        for name, values in cases:
+            for seq, fam in ((0, name), (10**9, name), (10**400, "bigint")):
+                body = {"v": 1, "type": kind, "src": src, "seq": seq, **values}
+                out.append((fam, body))
+                out.append((fam, {**body, "v": 2, "inc": 0, "dst": dst, "dst_inc": 0}))
     return out
 
 
@@ -106,12 +112,17 @@ class Attacker(threading.Thread):
         ``udp`` or ``zenoh``.
     pids : callable
         Returns the process ids of the swarm (this one, and its agent processes).
+    families : set of str, optional
+        Only these: ``garbage``, ``oversized``, ``replay`` and the forged families ``stop``,
+        ``report``, ``broadcast``, ``intent_locate``, ``replies``, ``ranges``, ``bigint``
+        (default: all).
     bursts : int
         How many bursts to send (one every 0.3 s, from the first captured datagrams on).
     """
 
-    def __init__(self, transport: str, pids: Any, bursts: int = 3, seed: int = 0):
+    def __init__(self, transport: str, pids: Any, bursts: int = 3, seed: int = 0, families: set[str] | None = None):
         super().__init__(daemon=True)
+        self.families = families
         self.transport, self.pids, self.bursts = transport, pids, bursts
         self.done = threading.Event()
         self.rng = random.Random(seed)
@@ -144,12 +155,14 @@ class Attacker(threading.Thread):
             "locate": "uav/0",
         }
         src_of.update(dict.fromkeys(("clearance", "verdict", "nearby", "reverdict", "position"), "sky"))
+        want = self.families
         out = [("garbage", self.rng.randbytes(self.rng.randint(1, 1500))) for _ in range(5)]
-        for body in forged_bodies(src_of, dst):
+        for family, body in forged_bodies(src_of, dst):
             text = json.dumps(body).encode()
-            out.append(("forged", text if body["v"] == 1 else text + self.rng.randbytes(32)))
+            if want is None or family in want:
+                out.append(("forged", text if body["v"] == 1 else text + self.rng.randbytes(32)))
         out.append(("oversized", b"{" + b" " * 20_000 + b"}"))
-        return out
+        return [(kind, data) for kind, data in out if want is None or kind == "forged" or kind in want]
 
     # --- UDP -------------------------------------------------------------------------------
     def _udp(self) -> None:
@@ -170,7 +183,8 @@ class Attacker(threading.Thread):
                     for kind, data in self._payloads(name):
                         out.sendto(data, address)
                         self.sent[kind] += 1
-                for data, source, dest in self.captured[-20:]:
+                replays = self.captured[-20:] if self.families is None or "replay" in self.families else []
+                for data, source, dest in replays:
                     out.sendto(data, dest)
                     self.sent["replay"] += 1
                     raw.sendto(_udp_packet(data, source, dest), (dest[0], 0))
@@ -239,23 +253,33 @@ class Attacker(threading.Thread):
                 self.captured.append((data, ("", 0), ("", 0)))
 
         sub = session.declare_subscriber("uavjrc/**", capture)
+        pubs: dict[str, Any] = {}
+
+        def put(expr: str, data: bytes) -> None:
+            if expr not in pubs:
+                pubs[expr] = session.declare_publisher(expr, congestion_control=zenoh.CongestionControl.BLOCK)
+                time.sleep(0.2)  # let the route to the subscriber settle, or the first datagrams go nowhere
+            pubs[expr].put(data)
+
         bursts = 0
         try:
             while not self._halt.is_set() and bursts < self.bursts:
                 time.sleep(0.1)
                 with lock:
                     agents, captured = dict(self.agents), self.captured[-20:]
+                    if self.families is not None and "replay" not in self.families:
+                        captured = []
                     self.captured.clear()
                 if len(agents) < 3:
                     continue
                 bursts += 1
                 for expr in agents:
                     for kind, data in self._payloads(expr.split("/", 2)[2]):
-                        session.put(expr, data)
+                        put(expr, data)
                         self.sent[kind] += 1
                 for data, _, _ in captured:
                     for expr in agents:
-                        session.put(expr, data)
+                        put(expr, data)
                         self.sent["replay"] += 1
         finally:
             self.done.set()

@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from swarm_attacker import Attacker, listening_addresses
 
+from swarm_attacker import Attacker, listening_addresses
 from uavjrc import Scenario
 from uavjrc.cli import main
 from uavjrc.runtime import run_swarm
-from uavjrc.runtime.messages import SCHEMA, Bounds, Signer, Verifier, tag
+from uavjrc.runtime.messages import SCHEMA, Bounds, Verifier, tag
 
 KEY = bytes(range(32))
 BOUNDS = Bounds.for_area((0.0, 1000.0), (0.0, 1000.0), 100.0, 8, 200, 1.0)
@@ -93,18 +93,30 @@ def test_attack_with_processes_changes_nothing(transport, capfd):
 # --- each finding of the hostile round on its own (main accepted every one of these) ------------
 
 
-def _forge(body: dict) -> bytes:
-    """What an attacker without the key can send: the JSON, unsigned (v1) or with a made-up tag (v2)."""
-    return json.dumps(body).encode()
+@pytest.fixture(scope="module")
+def clean_run():
+    return run_swarm(Scenario.random(8, 0), "djrc")
 
 
-def test_forged_stop_report_broadcast_do_not_change_the_run(capfd):
-    sc = Scenario.random(8, 0)
-    clean = run_swarm(sc, "djrc")
-    attacked, attacker = _attacked(sc, "udp", False)
-    _same(attacked, clean)  # no stop at round 9, no UAV moved by a forged report, no stale broadcasts
-    assert attacked.status == clean.status and "every UAV lost" not in attacked.message
-    assert "Traceback" not in capfd.readouterr().err  # the 400-digit integers print nothing
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "family", ["stop", "report", "broadcast", "intent_locate", "replies", "ranges", "bigint", "garbage", "replay"]
+)
+def test_each_attack_alone_changes_nothing(family, clean_run, capfd):
+    # main: a forged stop ended the run at round 9 "every UAV lost", a report of boot 10^9 moved a UAV for
+    # good, a broadcast of round 10^6 made the real ones stale, intents/locates and replies changed the run,
+    # 1e300 / gamma -5 / negative RCS were taken, a 400-digit integer printed a traceback per datagram
+    attacker = Attacker("udp", _pids, families={family})
+    attacker.start()
+    try:
+        attacked = run_swarm(Scenario.random(8, 0), "djrc")
+    finally:
+        attacker.stop()
+    assert attacker.error is None and attacker.done.is_set()
+    assert sum(attacker.sent.values()) > 0
+    _same(attacked, clean_run)
+    assert attacked.network["messages_rejected"] >= sum(attacker.sent.values())
+    assert "Traceback" not in capfd.readouterr().err
 
 
 # --- the checks themselves, with the real key (what a buggy or future agent might send) ----------
@@ -203,9 +215,7 @@ _FIELD = {
     "power": st.floats(-1, 1) | st.floats(allow_nan=False),
     "length": st.floats(-10, 5000) | st.none(),
     "length?": st.floats(-10, 5000) | st.none(),
-    "points": st.lists(
-        st.lists(st.integers(-1, 9) | st.floats(-50, 1100), min_size=3, max_size=5), max_size=10
-    ),
+    "points": st.lists(st.lists(st.integers(-1, 9) | st.floats(-50, 1100), min_size=3, max_size=5), max_size=10),
 }
 _NAMES = st.sampled_from(["fbs", "sky", "uav/0", "uav/7", "uav/8", "uav/-1", "x"])
 

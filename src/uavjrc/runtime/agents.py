@@ -158,7 +158,12 @@ async def run_uav(
                 return {"uav": uav, "boot": boot, "state": None, "log": [], "stats": ep.stats.as_dict()}
             start = np.array(fix["position"])
         own = UavState(
-            start[None, :].copy(), np.zeros(1), target[None, :].copy(), np.array([rcs]), np.array([uav]), np.array([weight])
+            start[None, :].copy(),
+            np.zeros(1),
+            target[None, :].copy(),
+            np.array([rcs]),
+            np.array([uav]),
+            np.array([weight]),
         )
         first = own
         log: list[tuple[int, list[float], float]] = []

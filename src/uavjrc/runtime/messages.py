@@ -190,9 +190,13 @@ class Bounds:
             }[kind]
             return _is_int(value) and low <= value <= high
         if kind == "pos":
-            return _is_vector(value, 3) and all(lo <= v <= hi for v, lo, hi in zip(value, self.low, self.high))
+            return _is_vector(value, 3) and all(
+                lo <= v <= hi for v, lo, hi in zip(value, self.low, self.high, strict=False)
+            )
         if kind == "xy":
-            return _is_vector(value, 2) and all(lo <= v <= hi for v, lo, hi in zip(value, self.low, self.high))
+            return _is_vector(value, 2) and all(
+                lo <= v <= hi for v, lo, hi in zip(value, self.low, self.high, strict=False)
+            )
         if kind == "length?" and value is None:
             return True
         if not _is_number(value):
@@ -387,7 +391,7 @@ class Verifier:
             return None, "malformed"
         b = self.bounds
         envelope = (body["inc"], body["seq"], body["dst_inc"])
-        if not all(_is_int(v) and 0 <= v for v in envelope):
+        if not all(_is_int(v) and v >= 0 for v in envelope):
             return None, "malformed"
         if not (b.knows(src) and body["inc"] <= b.max_boot and body["dst_inc"] <= b.max_boot):
             return None, "range"

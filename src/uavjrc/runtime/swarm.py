@@ -191,7 +191,9 @@ def check_events(net: NetworkOptions, n_uavs: int) -> None:
             if not 0 <= uav < n_uavs:
                 raise InputError(f"no UAV {uav} (the scenario has UAVs 0 to {n_uavs - 1})", flag)
     for uav in sorted({u for u, _ in (*net.kill, *net.rejoin)}):
-        events = sorted([(r, "kill") for u, r in net.kill if u == uav] + [(r, "rejoin") for u, r in net.rejoin if u == uav])
+        events = sorted(
+            [(r, "kill") for u, r in net.kill if u == uav] + [(r, "rejoin") for u, r in net.rejoin if u == uav]
+        )
         state, last = "flying", 0
         for round_, what in events:
             if round_ == last:

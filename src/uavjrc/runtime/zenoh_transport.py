@@ -19,6 +19,7 @@ Zenoh gives no source address: a datagram's sender is known from its tag.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import hashlib
 import hmac
 import json
@@ -71,10 +72,8 @@ class ZenohTransport:
 
         def deliver(sample: Any) -> None:  # on a Zenoh thread
             data = bytes(sample.payload.to_bytes())
-            try:
+            with contextlib.suppress(RuntimeError):  # the agent's loop is closed: nobody listens any more
                 loop.call_soon_threadsafe(queue.put_nowait, (data, None))
-            except RuntimeError:  # the agent's loop is closed: nobody listens any more
-                pass
 
         self._session = self._plan.acquire(self.name)
         self._sub = self._session.declare_subscriber(self._plan.expression(self.name), deliver)
