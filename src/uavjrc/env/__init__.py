@@ -55,12 +55,12 @@ from ..solvers.djrc import (
     UavState,
     _move_towards,
     _reward,
+    fbs_ascent,
     measure,
     totals,
     uav_step,
     undo_close_moves,
 )
-from ..solvers.fbs import optimise_fbs
 from ..system import System
 
 Array = NDArray[np.float64]
@@ -150,7 +150,7 @@ class SwarmEnv(ParallelEnv):
         """The paper's start (Algorithm 1 lines 1-2); ``seed`` seeds the spaces' samplers."""
         sc = self.scenario
         positions, _ = start_positions(sc.targets, self.params)
-        uavs = UavState(positions, np.zeros(sc.n_targets), sc.targets, sc.rcs, np.arange(sc.n_targets))
+        uavs = UavState(positions, np.zeros(sc.n_targets), sc.targets, sc.rcs, np.arange(sc.n_targets), sc.weights)
         self.state = SwarmState(uavs, initial_fbs(sc.targets, positions[:, 2], self.params), 0)
         self.trial_m = float("inf")
         self.steps = 0
@@ -200,17 +200,7 @@ class SwarmEnv(ParallelEnv):
         undo = undo_close_moves(position, moved, p.d_g_m)
         position = np.where(undo[:, None], u.position, position)
         uavs = replace(u, position=position, gamma=gamma)
-        fbs = optimise_fbs(
-            self.state.fbs,
-            position,
-            gamma,
-            p,
-            self.channel,
-            max_steps=self.options.fbs_steps,
-            tol=self.options.fbs_tol,
-            rule=self.options.step_rule(),
-            trial_m=self.trial_m,
-        )
+        fbs = fbs_ascent(uavs, self.state.fbs, self.trial_m, p, self.channel, self.options)
         self.trial_m = fbs.trial_m
         self.state = SwarmState(uavs, fbs.fbs, self.state.iteration + 1)
         self.steps += 1

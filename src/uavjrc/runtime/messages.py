@@ -197,18 +197,6 @@ class Bounds:
             return _is_vector(value, 2) and all(
                 lo <= v <= hi for v, lo, hi in zip(value, self.low, self.high, strict=False)
             )
-        if kind == "length?" and value is None:
-            return True
-        if not _is_number(value):
-            return False
-        if kind in ("gamma", "weight"):
-            return 0.0 <= value <= 1.0
-        if kind == "rcs":
-            return 0.0 < value <= 1e6
-        if kind in ("length", "length?"):
-            return 0.0 <= value <= self.max_length_m
-        if kind == "power":
-            return 0.0 <= value <= 1e6
         if kind == "points":
             return (
                 isinstance(value, list)
@@ -222,6 +210,18 @@ class Bounds:
                     for row in value
                 )
             )
+        if kind == "length?" and value is None:
+            return True
+        if not _is_number(value):
+            return False
+        if kind in ("gamma", "weight"):
+            return 0.0 <= value <= 1.0
+        if kind == "rcs":
+            return 0.0 < value <= 1e6
+        if kind in ("length", "length?"):
+            return 0.0 <= value <= self.max_length_m
+        if kind == "power":
+            return 0.0 <= value <= 1e6
         raise ValueError(f"unknown field kind {kind!r}")
 
 

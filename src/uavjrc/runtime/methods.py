@@ -36,6 +36,7 @@ from ..solvers.djrc import (
     SwarmState,
     Totals,
     UavState,
+    fbs_ascent,
     measure,
     uav_step,
 )
@@ -53,7 +54,6 @@ from ..solvers.djrc_plus import (
     retry_response,
     step_change,
 )
-from ..solvers.fbs import optimise_fbs
 
 Array = NDArray[np.float64]
 
@@ -212,18 +212,7 @@ class DjrcAdapter:
         return measure(SwarmState(uavs, fbs, 0), self.params, self.channel)
 
     def update_fbs(self, fbs: Array, uavs: UavState, trial_m: float, iteration: int) -> tuple[Array, float]:
-        o = self.options
-        out = optimise_fbs(
-            fbs,
-            uavs.position,
-            uavs.gamma,
-            self.params,
-            self.channel,
-            max_steps=o.fbs_steps,
-            tol=o.fbs_tol,
-            rule=o.step_rule(),
-            trial_m=trial_m,
-        )
+        out = fbs_ascent(uavs, fbs, trial_m, self.params, self.channel, self.options)
         return out.fbs, out.trial_m
 
     def rules(self, max_iter: int) -> StopRules:

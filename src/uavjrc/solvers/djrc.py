@@ -404,6 +404,32 @@ def decide(state: SwarmState, observation: Observation, system: System, config: 
     return uav_step(state.uavs, observation.broadcast, observation.sensor, system.params, system.channel, config)
 
 
+def fbs_ascent(
+    uavs: UavState, fbs: Array, trial_m: Any, params: Params, channel: ChannelModel, options: FbsOptions
+) -> FbsOutcome:
+    """DJRC's FBS update (P2, or the objective ``options.fbs_objective``) over the UAVs as they now are.
+
+    The one place the FBS ascent is called with its objective, by the solver
+    (one layout or a batch: ``fbs`` (3,) or (L, 3)), the runtime's FBS and the
+    PettingZoo env. ``trial_m`` is the step rule's state [m] from the last call.
+    """
+    view = FbsView(uavs.position, uavs.gamma, fbs, uavs.target, uavs.rcs, uavs.weights())
+    objective, tol = options.objective(view, params, channel)
+    ascend = optimise_fbs_batch if fbs.ndim == 2 else optimise_fbs
+    return ascend(
+        fbs,
+        uavs.position,
+        uavs.gamma,
+        params,
+        channel,
+        max_steps=options.fbs_steps,
+        tol=tol,
+        rule=options.step_rule(),
+        trial_m=trial_m,
+        objective=objective,
+    )
+
+
 def apply(state: SwarmState, decision: Decision, system: System, options: DjrcOptions) -> SwarmState:
     """Phase 3: the moves, the explicit C3 repair round (:func:`undo_close_moves`), then the FBS update (P2)."""
     params = system.params
@@ -411,23 +437,8 @@ def apply(state: SwarmState, decision: Decision, system: System, options: DjrcOp
     undo = undo_close_moves(decision.position, movers, params.d_g_m)
     position = np.where(undo[..., None], state.uavs.position, decision.position)
     uavs = replace(state.uavs, position=position, gamma=decision.gamma)
-    view = FbsView(position, decision.gamma, state.fbs, uavs.target, uavs.rcs, uavs.weights())
-    objective, tol = options.objective(view, params, system.channel)
-    batch = state.fbs.ndim == 2
-    ascend = optimise_fbs_batch if batch else optimise_fbs
-    fbs: FbsOutcome = ascend(
-        state.fbs,
-        position,
-        decision.gamma,
-        params,
-        system.channel,
-        max_steps=options.fbs_steps,
-        tol=tol,
-        rule=options.step_rule(),
-        trial_m=state.fbs_trial_m,
-        objective=objective,
-    )
-    if batch:
+    fbs = fbs_ascent(uavs, state.fbs, state.fbs_trial_m, params, system.channel, options)
+    if state.fbs.ndim == 2:
         acted = np.count_nonzero(decision.action != HOLD, axis=-1) - np.count_nonzero(undo, axis=-1)
         n_stuck = np.count_nonzero(decision.stuck, axis=-1)
         return SwarmState(uavs, fbs.fbs, state.iteration + 1, n_stuck, decision.stuck, acted, fbs.trial_m)
