@@ -38,6 +38,18 @@ def parse_events(values: tuple[str, ...], option: str) -> tuple[tuple[int, int],
     return tuple(events)
 
 
+def read_key() -> bytes:
+    """The run's key from standard input: 64 hex digits (e.g. from ``openssl rand -hex 32``)."""
+    text = click.get_text_stream("stdin").readline(200).strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != 32:
+        raise InputError("expected 64 hex digits (a 32-byte key) on standard input", "--key-stdin")
+    return key
+
+
 _NETWORK_FLAGS = {
     "loss": "--loss",
     "delay_ms": "--delay-ms",
@@ -45,6 +57,8 @@ _NETWORK_FLAGS = {
     "seed": "--seed",
     "round_timeout_s": "--round-timeout",
     "dead_after": "--dead-after",
+    "transport": "--transport",
+    "agents": "--agents",
 }
 
 
@@ -61,6 +75,17 @@ _NETWORK_FLAGS = {
 @click.option("--round-timeout", "round_timeout_s", type=float, default=2.0, show_default=True, help="[s]")
 @click.option("--dead-after", type=int, default=3, show_default=True, help="Rounds without report: UAV lost.")
 @click.option("--no-resend", is_flag=True, help="Send each broadcast once per round (no re-sending).")
+@click.option("--transport", type=click.Choice(["udp", "zenoh"]), default="udp", show_default=True, help="Carrier.")
+@click.option("--listen", multiple=True, metavar="ENDPOINT", help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447.")
+@click.option("--connect", multiple=True, metavar="ENDPOINT", help="Zenoh endpoint of another machine's agents.")
+@click.option(
+    "--agents",
+    type=click.Choice(["all", "fbs", "uavs"]),
+    default="all",
+    show_default=True,
+    help="Agents run here: all, or the FBS and sensing service / the UAVs (the others on another machine).",
+)
+@click.option("--key-stdin", is_flag=True, help="Read the run's key (64 hex digits) from standard input.")
 @CHANNEL_OPTION
 @click.option("--out", type=click.Path(dir_okay=False), help="Result JSON (with a network section) to write.")
 @SET_OPTION
@@ -71,13 +96,16 @@ def swarm_cmd(
     kill: tuple[str, ...],
     rejoin: tuple[str, ...],
     no_resend: bool,
+    listen: tuple[str, ...],
+    connect: tuple[str, ...],
+    key_stdin: bool,
     channel: str | None,
     out: str | None,
     settings: tuple[str, ...],
     **network: Any,
 ) -> None:
-    """Run METHOD with one agent per UAV and the FBS, over loopback UDP, with injected faults."""
-    from .runtime import adapter_class, parse_network, run_swarm
+    """Run METHOD with one agent per UAV and the FBS, over loopback UDP or Zenoh, with injected faults."""
+    from .runtime import adapter_class, parse_network, run_swarm, run_uav_agents
 
     params, options = split_settings(settings)
     model = _channel(channel) if channel else None  # default: the scenario's [channel]
@@ -85,14 +113,21 @@ def swarm_cmd(
     _check_out(out, path)
     options.pop("progress", None)  # the runtime draws no bar; accepted as solve accepts it
     check_options(options, cls.Options, method)
-    values = dict(network, processes=processes, resend=not no_resend)
+    values = dict(network, processes=processes, resend=not no_resend, listen=listen, connect=connect)
     values["kill"], values["rejoin"] = parse_events(kill, "--kill-uav"), parse_events(rejoin, "--rejoin")
     try:
         net = parse_network(values)
     except InputError as exc:
         raise InputError(exc.problem, _NETWORK_FLAGS.get(exc.field or "", "--" + (exc.field or "network"))) from None
+    key = read_key() if key_stdin else None
     sc = _load(path, params)
-    result = run_swarm(sc, method, channel=model, network=net, **options)
+    if net.agents == "uavs":
+        records = run_uav_agents(sc, method, key=key, network=net, channel=model, **options)  # type: ignore[arg-type]
+        ended = sum(1 for r in records.values() if r and r.get("state"))
+        rejected = sum(sum((r or {}).get("stats", {}).get("rejected", {}).values()) for r in records.values())
+        click.echo(f"uav agents  {ended} of {len(records)} ended by the FBS's stop or by silence; {rejected} rejected")
+        return
+    result = run_swarm(sc, method, channel=model, network=net, key=key, **options)
     text = _result_json(result) if out else ""
     if out:
         _write(out, text)
@@ -100,6 +135,6 @@ def swarm_cmd(
     click.echo(result.summary())
     click.echo(
         f"network     {n['rounds']} rounds, {n['messages_sent']} messages sent, {n['messages_lost']} lost, "
-        f"{n['messages_late']} late, {n['wall_s']:.2f} s; UAVs lost {[e['uav'] for e in n.get('uavs_lost', [])]}, "
+        f"{n['messages_late']} late, {n['messages_rejected']} rejected, {n['wall_s']:.2f} s; UAVs lost {[e['uav'] for e in n.get('uavs_lost', [])]}, "
         f"rejoined {[e['uav'] for e in n.get('uavs_rejoined', [])]}"
     )

@@ -66,6 +66,9 @@ class NetworkOptions(BaseModel):
         True, description="re-send an unanswered broadcast within the round (False: one shot per round)"
     )
     transport: Literal["udp", "zenoh"] = Field("udp", description="what carries the messages")
+    agents: Literal["all", "fbs", "uavs"] = Field(
+        "all", description="which agents run here: all, or the FBS and sensing service / the UAVs (zenoh, 2 machines)"
+    )
     listen: tuple[str, ...] = Field(
         (), description="zenoh endpoints to listen on (default: one tcp/127.0.0.1 port per process)"
     )
@@ -142,6 +145,7 @@ def run_swarm(
     *,
     channel: str | ChannelModel | None = None,
     network: NetworkOptions | dict[str, Any] | None = None,
+    key: bytes | None = None,
     **options: Any,
 ) -> SwarmResult:
     """Run ``method`` as a distributed system: one agent per UAV, the FBS and a sensing service.
@@ -155,6 +159,10 @@ def run_swarm(
     network : NetworkOptions or dict, optional
         Transport, faults and time-outs; its field names may also be passed
         as keyword arguments (``loss=0.1, processes=True``).
+    key : bytes, optional
+        The run's 32-byte key. Default: a fresh one made here. Launchers on
+        two machines (``agents`` ``fbs`` here and ``uavs`` there, see
+        :func:`run_uav_agents`) must share one.
     **options
         The method's options, as for :func:`uavjrc.solve` (e.g. ``max_iter``).
 
@@ -176,8 +184,47 @@ def run_swarm(
     model = scenario.channel if channel is None else make_channel(channel)
     adapter = cls(opts, scenario.params, model)
     check_events(net, scenario.n_targets)
+    check_split(net, key)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        return _Run(scenario, adapter, net, model).go()
+        return _Run(scenario, adapter, net, model, key).go()
+
+
+def run_uav_agents(
+    scenario: Scenario,
+    method: str,
+    *,
+    key: bytes,
+    network: NetworkOptions | dict[str, Any],
+    channel: str | ChannelModel | None = None,
+    **options: Any,
+) -> dict[int, Any]:
+    """Run only the UAV agents of a swarm whose FBS runs elsewhere (``agents="uavs"``, Zenoh).
+
+    Returns each UAV agent's record: its final state (position [m], gamma,
+    last round), its log and its link counters (``rejected`` among them).
+    """
+    net = parse_network({**dict(network.model_dump() if isinstance(network, NetworkOptions) else network)})
+    net = net.model_copy(update={"agents": "uavs"})
+    check_split(net, key)
+    cls = adapter_class(method)
+    model = scenario.channel if channel is None else make_channel(channel)
+    run = _Run(scenario, cls(cls.Options.parse(options), scenario.params, model), net, model, key)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return run.go_uavs()
+
+
+def check_split(net: NetworkOptions, key: bytes | None) -> None:
+    """A run split over machines needs Zenoh, a shared key, and every agent of one kind in one process."""
+    if net.agents == "all":
+        return
+    if net.transport != "zenoh":
+        raise InputError("agents on two machines need --transport zenoh (udp is loopback only)", "--agents")
+    if key is None or len(key) != 32:
+        raise InputError(
+            "agents on two machines need the run's shared 32-byte key: give it with --key-stdin", "--agents"
+        )
+    if net.processes or net.kill or net.rejoin:
+        raise InputError("--processes, --kill-uav and --rejoin need every agent in this launcher", "--agents")
 
 
 def check_events(net: NetworkOptions, n_uavs: int) -> None:
@@ -219,7 +266,9 @@ def parse_network(values: dict[str, Any], source: str = "network") -> NetworkOpt
 class _Run:
     """One run: the plan, the sockets, the agents, the outcome."""
 
-    def __init__(self, scenario: Scenario, adapter: MethodAdapter, net: NetworkOptions, channel: ChannelModel):
+    def __init__(
+        self, scenario: Scenario, adapter: MethodAdapter, net: NetworkOptions, channel: ChannelModel, key: bytes | None
+    ):
         self.scenario, self.adapter, self.net, self.channel = scenario, adapter, net, channel
         self.timing = net.timing()
         self.faults = net.faults()
@@ -227,7 +276,7 @@ class _Run:
         self.killed: list[dict[str, int]] = []
         self.restarted: list[dict[str, int]] = []
         self.boots = [0] * self.m
-        self.key = make_key()
+        self.key = make_key() if key is None else key
         p = scenario.params
         self.bounds = Bounds.for_area(
             (p.x_min_m, p.x_max_m),
@@ -242,6 +291,18 @@ class _Run:
         """A bound on the whole run [s]: start, every round at its time-out, and the shutdown."""
         t = self.timing
         return t.start_timeout_s + (self.adapter.options.max_iter + 2) * (t.round_timeout_s + t.resend_s) + 30.0
+
+    def go_uavs(self) -> dict[int, Any]:
+        """Only the UAV agents (the FBS runs on another machine): their records."""
+        self.start, unresolved = self.adapter.start(self.scenario)
+        if unresolved:
+            raise InputError(f"targets too crowded to start apart (UAVs {unresolved[:10]})", "swarm")
+        names = [FBS, SKY, *(uav_name(m) for m in range(self.m))]
+        self.plan = transport_plan(self.net.transport)(names, self.net, self.key)
+        try:
+            return asyncio.run(self._in_process())["uavs"]
+        finally:
+            self.plan.close()
 
     def go(self) -> SwarmResult:
         started = time.perf_counter()
@@ -342,12 +403,21 @@ class _Run:
                     uavs[u] = asyncio.create_task(self.uav_coroutine(u, self.boots[u]))
                     self.restarted.append({"uav": u, "round": r})
 
-        sky = asyncio.create_task(self.sky_coroutine())
-        for m in range(self.m):
-            uavs[m] = asyncio.create_task(self.uav_coroutine(m, 0))
-        fbs = asyncio.create_task(self.fbs_coroutine(on_round))
+        here = self.net.agents
+        if here == "uavs":  # the FBS and the sensing service run on another machine
+            fbs = sky = asyncio.create_task(asyncio.sleep(0))
+        else:
+            sky = asyncio.create_task(self.sky_coroutine())
+            fbs = asyncio.create_task(self.fbs_coroutine(on_round))
+        if here != "fbs":
+            for m in range(self.m):
+                uavs[m] = asyncio.create_task(self.uav_coroutine(m, 0))
         try:
-            fbs_out = await asyncio.wait_for(fbs, self.limit_s())
+            if here == "uavs":
+                await asyncio.wait(list(uavs.values()), timeout=self.limit_s())
+                fbs_out = None
+            else:
+                fbs_out = await asyncio.wait_for(fbs, self.limit_s())
             rest = [sky, *uavs.values()]
             await asyncio.wait(rest, timeout=self.timing.idle_timeout_s + 5)
         finally:
@@ -355,14 +425,15 @@ class _Run:
                 task.cancel()
             await asyncio.gather(fbs, sky, *uavs.values(), *finished, return_exceptions=True)
         records = {m: _task_result(t) for m, t in uavs.items()}
-        return {"fbs": fbs_out, "sky": _task_result(sky), "uavs": records}
+        return {"fbs": fbs_out, "sky": _task_result(sky) if here != "uavs" else None, "uavs": records}
 
     def _result(self, outcome: dict[str, Any], wall_s: float) -> SwarmResult:
         f, sc = outcome["fbs"], self.scenario
         # Flying at the end: counted alive by the FBS and with an agent that ended by itself (a killed
         # agent left no record; one that never got its position fix has no state).
         alive = np.array(f["alive"], dtype=bool)
-        alive &= np.array([bool((outcome["uavs"].get(m) or {}).get("state")) for m in range(self.m)])
+        if self.net.agents == "all":  # (UAVs on another machine leave no record here)
+            alive &= np.array([bool((outcome["uavs"].get(m) or {}).get("state")) for m in range(self.m)])
         position = np.array(f["view"]["position"])
         gamma = np.array(f["view"]["gamma"])
         stale = []
@@ -582,4 +653,4 @@ class _Processes:
             q.join_thread()
 
 
-__all__ = ["NetworkOptions", "SwarmResult", "parse_network", "run_swarm", "true_rounds"]
+__all__ = ["NetworkOptions", "SwarmResult", "parse_network", "run_swarm", "run_uav_agents", "true_rounds"]
