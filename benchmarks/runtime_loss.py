@@ -34,7 +34,7 @@ SAFETY = {"C1", "C3", "C5", "C6", "C7", "C8", "FBS_MARGIN"}
 
 def one_run(seed: int, targets: int, loss: float, args: argparse.Namespace) -> dict:
     sc = Scenario.random(targets, seed, Params(x_max_m=args.area, y_max_m=args.area))
-    network = {"loss": loss, "seed": seed}
+    network = {"loss": loss, "seed": seed, "transport": args.transport}
     if args.one_shot:
         network.update(resend=False, round_timeout_s=args.round_timeout, dead_after=args.dead_after)
     max_iter = args.max_iter if args.max_iter is not None else (1000 if args.method == "djrc" else 200)
@@ -98,6 +98,7 @@ def main() -> None:
     parser.add_argument("--one-shot", action="store_true", help="send each broadcast once per round")
     parser.add_argument("--round-timeout", type=float, default=0.05, help="[s], with --one-shot")
     parser.add_argument("--dead-after", type=int, default=10, help="with --one-shot")
+    parser.add_argument("--transport", choices=["udp", "zenoh"], default="udp")
     parser.add_argument("--out", type=Path, default=None, help="CSV of every run")
     args = parser.parse_args()
     rates = [float(x) for x in args.rates.split(",")]
@@ -119,7 +120,8 @@ def main() -> None:
             writer.writerows(rows)
     protocol = "one-shot" if args.one_shot else "re-send within the round"
     print(
-        f"{args.method}, M = {args.targets}, area {args.area:g} m, {args.seeds} layouts, protocol: {protocol}, "
+        f"{args.method} over {args.transport}, M = {args.targets}, area {args.area:g} m, {args.seeds} layouts, "
+        f"protocol: {protocol}, "
         f"max_iter {args.max_iter if args.max_iter is not None else 'the method default'}\n"
     )
     print(summarise(rows, rates))
