@@ -82,7 +82,7 @@ def main() -> None:
     p = sc.params
     bounds = Bounds.for_area((p.x_min_m, p.x_max_m), (p.y_min_m, p.y_max_m), p.h_max_m, args.targets, 1000, 1.0)
     tags = tag_cost_s(messages, bounds)
-    print(f"{args.method} over {args.transport}, M = {args.targets}, at most {args.max_iter} rounds, {messages} messages")
+    print(f"{args.method} over {args.transport}, M = {args.targets}, <= {args.max_iter} rounds, {messages} messages")
     print(f"signed   median {on:.3f} s  runs {', '.join(f'{w:.3f}' for w in walls[True])}")
     print(f"unsigned median {off:.3f} s  runs {', '.join(f'{w:.3f}' for w in walls[False])}")
     print(f"wall time signed / unsigned: {on / off:.3f} ({(on - off) / on:+.1%} of the signed run)")
