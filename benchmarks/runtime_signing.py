@@ -51,14 +51,19 @@ def tag_cost_s(n_messages: int, bounds: Bounds) -> float:
         "stuck": False,
     }
 
+    batch = min(n_messages, 2000)
+
     def run(key: bytes | None) -> float:
         signer, verifier = Signer(key, "uav/3"), Verifier(key, "fbs", 0, bounds)
         t0 = time.perf_counter()
-        for _ in range(n_messages):
+        for _ in range(batch):
             assert verifier.accept(signer.seal("fbs", 0, "report", fields)) is not None
         return time.perf_counter() - t0
 
-    return max(run(b"k" * 32) - run(None), 0.0)
+    # the fastest of several interleaved batches of each: on a loaded machine, the least disturbed
+    signed = min(run(b"k" * 32) for _ in range(7))
+    unsigned = min(run(None) for _ in range(7))
+    return max(signed - unsigned, 0.0) * n_messages / batch
 
 
 def main() -> None:

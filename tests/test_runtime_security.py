@@ -73,7 +73,7 @@ def _check_attack(transport: str, processes: bool, capfd) -> None:
         assert rejected.get("replay", 0) + rejected.get("receiver", 0) >= sent["replay"]
     assert attacked.network["messages_received"] == pytest.approx(clean.network["messages_received"], rel=0.5)
     assert "Traceback" not in capfd.readouterr().err
-    assert attacked_s <= 1.5 * clean_s + 1.0, (attacked_s, clean_s)
+    assert attacked_s <= 1.5 * clean_s + 0.5, (attacked_s, clean_s)
 
 
 def test_attack_on_udp_in_one_process_changes_nothing(capfd):

@@ -135,6 +135,7 @@ def swarm_cmd(
     click.echo(result.summary())
     click.echo(
         f"network     {n['rounds']} rounds, {n['messages_sent']} messages sent, {n['messages_lost']} lost, "
-        f"{n['messages_late']} late, {n['messages_rejected']} rejected, {n['wall_s']:.2f} s; UAVs lost {[e['uav'] for e in n.get('uavs_lost', [])]}, "
+        f"{n['messages_late']} late, {n['messages_rejected']} rejected, {n['wall_s']:.2f} s; "
+        f"UAVs lost {[e['uav'] for e in n.get('uavs_lost', [])]}, "
         f"rejoined {[e['uav'] for e in n.get('uavs_rejoined', [])]}"
     )
