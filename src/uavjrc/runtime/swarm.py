@@ -555,6 +555,24 @@ def _task_result(task: asyncio.Task) -> Any:
 # --- one OS process per agent ------------------------------------------------------------
 
 
+@dataclass
+class _Agent:
+    """A picklable agent factory: which agent of ``run`` to start (for processes made by a fork server)."""
+
+    run: Any
+    kind: str  # "fbs", "sky" or "uav"
+    uav: int = 0
+    boot: int = 0
+    on_round: Any = None
+
+    def __call__(self) -> Any:
+        if self.kind == FBS:
+            return self.run.fbs_coroutine(self.on_round)
+        if self.kind == SKY:
+            return self.run.sky_coroutine()
+        return self.run.uav_coroutine(self.uav, self.boot)
+
+
 def _child(coroutine_factory: Any, name: str, results: Any) -> None:
     """Body of an agent process: run the agent, send its record home."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the launcher ends its children itself
@@ -567,7 +585,9 @@ class _Processes:
 
     def __init__(self, run: _Run):
         self.run_ = run
-        self.ctx = multiprocessing.get_context("fork")
+        # Zenoh's runtime does not survive a fork once it has run in this process: its agents start
+        # from a fork server (a fresh interpreter); UDP's inherit the launcher's sockets by fork.
+        self.ctx = multiprocessing.get_context("forkserver" if run.net.transport == "zenoh" else "fork")
         self.results = self.ctx.Queue()
         self.control = self.ctx.Queue()
         self.procs: dict[str, Any] = {}
@@ -581,10 +601,10 @@ class _Processes:
     def run(self) -> dict[str, Any]:
         r = self.run_
         control = self.control
-        self._spawn(SKY, r.sky_coroutine)
+        self._spawn(SKY, _Agent(r, SKY))
         for m in range(r.m):
-            self._spawn(uav_name(m), lambda m=m: r.uav_coroutine(m, 0))
-        self._spawn(FBS, lambda: r.fbs_coroutine(control.put))
+            self._spawn(uav_name(m), _Agent(r, "uav", m, 0))
+        self._spawn(FBS, _Agent(r, FBS, on_round=control.put))
         records: dict[str, Any] = {}
         deadline = time.monotonic() + r.limit_s()
         try:
@@ -639,7 +659,7 @@ class _Processes:
                     self.retired.append(self.procs[name])
                     r.boots[u] += 1
                     boot = r.boots[u]
-                    self._spawn(name, lambda u=u, boot=boot: r.uav_coroutine(u, boot))
+                    self._spawn(name, _Agent(r, "uav", u, boot))
                     r.restarted.append({"uav": u, "round": round_, "pid": self.procs[name].pid})
 
     def _stop_all(self) -> None:

@@ -135,6 +135,15 @@ class ZenohPlan:
         self._pid = 0
         self._users = 0
 
+    def __getstate__(self) -> dict[str, Any]:  # sent to agent processes: the endpoints, not this process's session
+        state = dict(self.__dict__)
+        state.update(_lock=None, _session=None, _pid=0, _users=0)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
     def expression(self, name: str) -> str:
         return f"{self.prefix}/{name}"
 
