@@ -51,7 +51,7 @@ def _attacked(sc: Scenario, transport: str, processes: bool, **options):
     return result, attacker
 
 
-def _check_attack(transport: str, processes: bool, capfd) -> None:
+def _check_attack(transport: str, processes: bool, capfd, slower: float = 1.5) -> None:
     sc = Scenario.random(8, 0)
     t0 = time.monotonic()
     clean = run_swarm(sc, "djrc", transport=transport, processes=processes)
@@ -73,15 +73,23 @@ def _check_attack(transport: str, processes: bool, capfd) -> None:
         assert rejected.get("replay", 0) + rejected.get("receiver", 0) >= sent["replay"]
     assert attacked.network["messages_received"] == pytest.approx(clean.network["messages_received"], rel=0.5)
     assert "Traceback" not in capfd.readouterr().err
-    assert attacked_s <= 1.5 * clean_s + 0.5, (attacked_s, clean_s)
+    assert attacked_s <= slower * clean_s + 0.5, (attacked_s, clean_s)
 
 
+# The default suite runs beside other tests on a shared machine: its time bound is looser (x2.5); the
+# slow tests check the x1.5 of docs/runtime.md.
 def test_attack_on_udp_in_one_process_changes_nothing(capfd):
-    _check_attack("udp", False, capfd)
+    _check_attack("udp", False, capfd, slower=2.5)
 
 
 def test_attack_on_zenoh_in_one_process_changes_nothing(capfd):
-    _check_attack("zenoh", False, capfd)
+    _check_attack("zenoh", False, capfd, slower=2.5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("transport", ["udp", "zenoh"])
+def test_attack_in_one_process_within_one_and_a_half_times(transport, capfd):
+    _check_attack(transport, False, capfd)
 
 
 @pytest.mark.slow
