@@ -9,11 +9,11 @@ must show in ``network.rejected``.
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import time
 
 import numpy as np
+import psutil
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -29,7 +29,8 @@ BOUNDS = Bounds.for_area((0.0, 1000.0), (0.0, 1000.0), 100.0, 8, 200, 1.0)
 
 
 def _pids() -> list[int]:
-    return [os.getpid(), *(p.pid for p in multiprocessing.active_children())]
+    """This process and every process below it (agent processes, and the fork server's children)."""
+    return [os.getpid(), *(p.pid for p in psutil.Process().children(recursive=True))]
 
 
 def _same(a, b) -> None:
