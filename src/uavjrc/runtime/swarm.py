@@ -588,6 +588,8 @@ class _Processes:
         # Zenoh's runtime does not survive a fork once it has run in this process: its agents start
         # from a fork server (a fresh interpreter); UDP's inherit the launcher's sockets by fork.
         self.ctx = multiprocessing.get_context("forkserver" if run.net.transport == "zenoh" else "fork")
+        if run.net.transport == "zenoh":  # the server imports the runtime once; each agent forks from it
+            self.ctx.set_forkserver_preload(["uavjrc.runtime.swarm", "uavjrc.runtime.zenoh_transport"])
         self.results = self.ctx.Queue()
         self.control = self.ctx.Queue()
         self.procs: dict[str, Any] = {}
