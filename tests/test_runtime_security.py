@@ -78,13 +78,9 @@ def _check_attack(transport: str, processes: bool, capfd, slower: float = 1.5) -
 
 
 # The default suite runs beside other tests on a shared machine: its time bound is looser (x2.5); the
-# slow tests check the x1.5 of docs/runtime.md.
+# slow tests check the x1.5 of docs/runtime.md, for udp and zenoh, in one process and with processes.
 def test_attack_on_udp_in_one_process_changes_nothing(capfd):
     _check_attack("udp", False, capfd, slower=2.5)
-
-
-def test_attack_on_zenoh_in_one_process_changes_nothing(capfd):
-    _check_attack("zenoh", False, capfd, slower=2.5)
 
 
 @pytest.mark.slow
@@ -327,7 +323,8 @@ def test_a_killed_uav_is_not_listed_as_flying():
     assert result.deployment.uavs.shape[0] == 3  # the totals count the three UAVs that fly
 
 
-def test_no_socket_listens_beyond_loopback_with_zenoh():
+@pytest.mark.parametrize("processes", [False, pytest.param(True, marks=pytest.mark.slow)])
+def test_no_socket_listens_beyond_loopback_with_zenoh(processes):
     seen: list[tuple[str, str]] = []
 
     class Watch(Attacker):
@@ -339,8 +336,7 @@ def test_no_socket_listens_beyond_loopback_with_zenoh():
     watch = Watch("zenoh", _pids)
     watch.start()
     try:
-        run_swarm(Scenario.random(4, 0), "djrc", transport="zenoh", max_iter=20)
-        run_swarm(Scenario.random(4, 0), "djrc", transport="zenoh", processes=True, max_iter=20)
+        run_swarm(Scenario.random(4, 0), "djrc", transport="zenoh", processes=processes, max_iter=20)
     finally:
         watch.stop()
     tcp = {addr for proto, addr in seen if proto.startswith("tcp")}

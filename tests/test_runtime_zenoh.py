@@ -24,7 +24,7 @@ def _same(swarm, ref) -> None:
     np.testing.assert_allclose(swarm.fbs, ref.fbs, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("method", ["djrc", "djrc+"])
+@pytest.mark.parametrize("method", ["djrc", pytest.param("djrc+", marks=pytest.mark.slow)])
 def test_zenoh_gives_what_solve_gives(method):
     sc = Scenario.random(8, 1)
     swarm = run_swarm(sc, method, transport="zenoh")
