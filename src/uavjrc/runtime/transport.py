@@ -26,7 +26,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .messages import FBS, MAX_DATAGRAM, SKY, Bounds, Message, Signer, Verifier, uav_index, uav_name
+from .messages import FBS, SKY, Bounds, Message, Signer, Verifier, uav_index, uav_name
 
 LOOPBACK = "127.0.0.1"
 
@@ -41,7 +41,6 @@ __all__ = [
     "UdpTransport",
     "bind_loopback",
     "register_transport",
-    "transport_names",
     "uav_index",
     "uav_name",
 ]
@@ -89,11 +88,6 @@ def transport_plan(name: str) -> Any:
     if name == "zenoh" and name not in _TRANSPORTS:
         from . import zenoh_transport  # noqa: F401  (registers itself)
     return _TRANSPORTS[name]
-
-
-def transport_names() -> list[str]:
-    """The transports ``--transport`` accepts."""
-    return ["udp", "zenoh"]
 
 
 def bind_loopback() -> socket.socket:
@@ -289,9 +283,6 @@ class Endpoint:
                 return message
 
     def _verified(self, data: bytes, origin: Any) -> Message | None:
-        if len(data) > MAX_DATAGRAM:
-            self.verifier.reject("oversized")
-            return None
         message = self.verifier.accept(data, lambda src: self.transport.check_source(src, origin))
         if message is None:
             return None
