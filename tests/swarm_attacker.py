@@ -362,3 +362,51 @@ def _udp_packet(data: bytes, source: tuple[str, int], dest: tuple[str, int]) -> 
     udp = struct.pack("!HHHH", source[1], dest[1], length, _checksum(pseudo + udp + data)) + data
     ip = struct.pack("!BBHHHBBH4s4s", 0x45, 0, 20 + length, 0, 0, 64, socket.IPPROTO_UDP, 0, src, dst)
     return ip + udp
+
+
+def _attack_main(transport: str, target: int, bursts: int, families: set[str] | None, out: Any) -> None:
+    """Body of the attacker's own process: attack the swarm of process ``target`` and its descendants."""
+    import psutil
+
+    def pids() -> list[int]:
+        try:
+            below = psutil.Process(target).children(recursive=True)
+        except psutil.Error:
+            return []
+        return [target, *(p.pid for p in below if p.pid != os.getpid())]
+
+    attacker = Attacker(transport, pids, bursts=bursts, families=families)
+    attacker.run()
+    out.put((attacker.sent, attacker.done.is_set(), None if attacker.error is None else repr(attacker.error)))
+
+
+class AttackerProcess:
+    """The attacker as a process of its own (a fresh interpreter), as a local attacker is."""
+
+    def __init__(self, transport: str, bursts: int = 3, families: set[str] | None = None):
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        self.queue = ctx.Queue()
+        args = (transport, os.getpid(), bursts, families, self.queue)
+        self.proc = ctx.Process(target=_attack_main, args=args, daemon=True, name="uavjrc-test-attacker")
+        self.sent: dict[str, int] = {}
+        self.done = False
+        self.error: str | None = None
+
+    def start(self) -> None:
+        self.proc.start()
+
+    def stop(self, timeout_s: float = 30.0) -> None:
+        """Collect what it sent (it ends by itself after its bursts); end it if it has not."""
+        import queue
+
+        try:
+            self.sent, self.done, self.error = self.queue.get(timeout=timeout_s)
+        except queue.Empty:
+            self.error = "the attacker sent no report"
+        self.proc.join(5)
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join(5)
+        self.queue.close()
