@@ -18,7 +18,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_attacker import Attacker, AttackerProcess, listening_addresses
+from swarm_attacker import Attacker, listening_addresses
 from uavjrc import Scenario
 from uavjrc.cli import main
 from uavjrc.runtime import run_swarm
@@ -41,14 +41,14 @@ def _same(a, b) -> None:
 
 
 def _attacked(sc: Scenario, transport: str, processes: bool, **options):
-    attacker = AttackerProcess(transport)
+    attacker = Attacker(transport, _pids)
     attacker.start()
     try:
         result = run_swarm(sc, "djrc", transport=transport, processes=processes, **options)
     finally:
         attacker.stop()
     assert attacker.error is None, attacker.error
-    assert attacker.done and result.network["rounds"] > 20  # the attack ended while the swarm flew
+    assert attacker.done.is_set() and result.network["rounds"] > 20  # the attack ended while the swarm flew
     return result, attacker
 
 
@@ -74,6 +74,7 @@ def _check_attack(transport: str, processes: bool, capfd, slower: float = 1.5) -
         assert rejected.get("replay", 0) + rejected.get("receiver", 0) >= sent["replay"]
     assert attacked.network["messages_received"] == pytest.approx(clean.network["messages_received"], rel=0.5)
     assert "Traceback" not in capfd.readouterr().err
+    print(f"{transport} processes={processes}: clean {clean_s:.2f} s, attacked {attacked_s:.2f} s")
     assert attacked_s <= slower * clean_s + 0.5, (attacked_s, clean_s)
 
 
@@ -87,8 +88,8 @@ def test_attack_on_udp_in_one_process_changes_nothing(capfd):
 @pytest.mark.parametrize(("transport", "slower"), [("udp", 1.5), ("zenoh", 4.0)])
 def test_attack_in_one_process_within_one_and_a_half_times(transport, slower, capfd):
     # zenoh in one process: a clean run sends nothing over a socket (every subscriber is local); the
-    # attacker's subscription to uavjrc/** makes the session send every message to it over TCP, which
-    # costs x2 to x3.3 (docs/runtime.md: not within x1.5; with --processes it is)
+    # attacker's subscription to uavjrc/** makes the session send every message to it over TCP, and its
+    # callbacks share this interpreter: measured x1.4 to x2 (docs/runtime.md; with --processes, x1.5 holds)
     _check_attack(transport, False, capfd, slower=slower)
 
 
@@ -114,13 +115,13 @@ def test_each_attack_alone_changes_nothing(family, clean_run, capfd):
     # main: a forged stop ended the run at round 9 "every UAV lost", a report of boot 10^9 moved a UAV for
     # good, a broadcast of round 10^6 made the real ones stale, intents/locates and replies changed the run,
     # 1e300 / gamma -5 / negative RCS were taken, a 400-digit integer printed a traceback per datagram
-    attacker = AttackerProcess("udp", families={family})
+    attacker = Attacker("udp", _pids, families={family})
     attacker.start()
     try:
         attacked = run_swarm(Scenario.random(8, 0), "djrc")
     finally:
         attacker.stop()
-    assert attacker.error is None and attacker.done
+    assert attacker.error is None and attacker.done.is_set()
     assert sum(attacker.sent.values()) > 0
     _same(attacked, clean_run)
     assert attacked.network["messages_rejected"] >= sum(attacker.sent.values())
