@@ -15,10 +15,11 @@ import asyncio
 import multiprocessing
 import os
 import queue
+import secrets
 import signal
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -31,8 +32,17 @@ from ..result import History, SolveResult
 from ..scenario import Scenario
 from ..solvers.djrc import UavState
 from .agents import Timing, run_fbs, run_sky, run_uav
+from .messages import REASONS, Bounds
 from .methods import MethodAdapter, adapter_class
-from .transport import FBS, SKY, Endpoint, LinkFaults, bind_loopback, uav_name
+from .transport import FBS, SKY, Endpoint, LinkFaults, transport_plan, uav_name
+
+#: Field ranges are the area widened by this many metres (a UAV never leaves the area itself).
+AREA_MARGIN_M = 1.0
+
+
+def make_key() -> bytes | None:
+    """A fresh 256-bit key for one run (kept in memory only; forked agents inherit it)."""
+    return secrets.token_bytes(32)
 
 
 class NetworkOptions(BaseModel):
@@ -55,6 +65,14 @@ class NetworkOptions(BaseModel):
     resend: bool = Field(
         True, description="re-send an unanswered broadcast within the round (False: one shot per round)"
     )
+    transport: Literal["udp", "zenoh"] = Field("udp", description="what carries the messages")
+    agents: Literal["all", "fbs", "uavs"] = Field(
+        "all", description="which agents run here: all, or the FBS and sensing service / the UAVs (zenoh, 2 machines)"
+    )
+    listen: tuple[str, ...] = Field(
+        (), description="zenoh endpoints to listen on (default: one tcp/127.0.0.1 port per process)"
+    )
+    connect: tuple[str, ...] = Field((), description="zenoh endpoints of other machines' agents to connect to")
 
     def faults(self) -> LinkFaults:
         jitter = self.delay_ms / 2 if self.jitter_ms is None else min(self.jitter_ms, self.delay_ms)
@@ -127,6 +145,7 @@ def run_swarm(
     *,
     channel: str | ChannelModel | None = None,
     network: NetworkOptions | dict[str, Any] | None = None,
+    key: bytes | None = None,
     **options: Any,
 ) -> SwarmResult:
     """Run ``method`` as a distributed system: one agent per UAV, the FBS and a sensing service.
@@ -140,6 +159,10 @@ def run_swarm(
     network : NetworkOptions or dict, optional
         Transport, faults and time-outs; its field names may also be passed
         as keyword arguments (``loss=0.1, processes=True``).
+    key : bytes, optional
+        The run's 32-byte key. Default: a fresh one made here. Launchers on
+        two machines (``agents`` ``fbs`` here and ``uavs`` there, see
+        :func:`run_uav_agents`) must share one.
     **options
         The method's options, as for :func:`uavjrc.solve` (e.g. ``max_iter``).
 
@@ -160,12 +183,74 @@ def run_swarm(
     opts = cls.Options.parse(options)
     model = scenario.channel if channel is None else make_channel(channel)
     adapter = cls(opts, scenario.params, model)
+    check_events(net, scenario.n_targets)
+    check_split(net, key)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return _Run(scenario, adapter, net, model, key).go()
+
+
+def run_uav_agents(
+    scenario: Scenario,
+    method: str,
+    *,
+    key: bytes,
+    network: NetworkOptions | dict[str, Any],
+    channel: str | ChannelModel | None = None,
+    **options: Any,
+) -> dict[int, Any]:
+    """Run only the UAV agents of a swarm whose FBS runs elsewhere (``agents="uavs"``, Zenoh).
+
+    Returns each UAV agent's record: its final state (position [m], gamma,
+    last round), its log and its link counters (``rejected`` among them).
+    """
+    net = parse_network({**dict(network.model_dump() if isinstance(network, NetworkOptions) else network)})
+    net = net.model_copy(update={"agents": "uavs"})
+    check_split(net, key)
+    cls = adapter_class(method)
+    model = scenario.channel if channel is None else make_channel(channel)
+    run = _Run(scenario, cls(cls.Options.parse(options), scenario.params, model), net, model, key)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return run.go_uavs()
+
+
+def check_split(net: NetworkOptions, key: bytes | None) -> None:
+    """A run split over machines needs Zenoh, a shared key, and every agent of one kind in one process."""
+    if net.agents == "all":
+        return
+    if net.transport != "zenoh":
+        raise InputError("agents on two machines need --transport zenoh (udp is loopback only)", "--agents")
+    if key is None or len(key) != 32:
+        raise InputError(
+            "agents on two machines need the run's shared 32-byte key: give it with --key-stdin", "--agents"
+        )
+    if net.processes or net.kill or net.rejoin:
+        raise InputError("--processes, --kill-uav and --rejoin need every agent in this launcher", "--agents")
+
+
+def check_events(net: NetworkOptions, n_uavs: int) -> None:
+    """Refuse kills and rejoins that contradict each other or name no UAV of the scenario.
+
+    Per UAV, its events in round order must alternate: a kill, then a rejoin
+    at a later round, then perhaps a kill again, and so on.
+    """
     for events, flag in ((net.kill, "--kill-uav"), (net.rejoin, "--rejoin")):
         for uav, _ in events:
-            if not 0 <= uav < scenario.n_targets:
-                raise InputError(f"no UAV {uav} (the scenario has UAVs 0 to {scenario.n_targets - 1})", flag)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        return _Run(scenario, adapter, net, model).go()
+            if not 0 <= uav < n_uavs:
+                raise InputError(f"no UAV {uav} (the scenario has UAVs 0 to {n_uavs - 1})", flag)
+    for uav in sorted({u for u, _ in (*net.kill, *net.rejoin)}):
+        events = sorted(
+            [(r, "kill") for u, r in net.kill if u == uav] + [(r, "rejoin") for u, r in net.rejoin if u == uav]
+        )
+        state, last = "flying", 0
+        for round_, what in events:
+            if round_ == last:
+                raise InputError(f"UAV {uav} has two events at round {round_}", "--kill-uav/--rejoin")
+            if what == "rejoin" and state != "killed":
+                when = "before it is killed" if any(r > round_ for u, r in net.kill if u == uav) else "never killed"
+                raise InputError(f"UAV {uav} rejoins at round {round_} but is {when}: add --kill-uav", "--rejoin")
+            if what == "kill" and state == "killed":
+                raise InputError(f"UAV {uav} is killed again at round {round_} without a rejoin between", "--kill-uav")
+            state, last = ("killed" if what == "kill" else "flying"), round_
 
 
 def parse_network(values: dict[str, Any], source: str = "network") -> NetworkOptions:
@@ -181,7 +266,9 @@ def parse_network(values: dict[str, Any], source: str = "network") -> NetworkOpt
 class _Run:
     """One run: the plan, the sockets, the agents, the outcome."""
 
-    def __init__(self, scenario: Scenario, adapter: MethodAdapter, net: NetworkOptions, channel: ChannelModel):
+    def __init__(
+        self, scenario: Scenario, adapter: MethodAdapter, net: NetworkOptions, channel: ChannelModel, key: bytes | None
+    ):
         self.scenario, self.adapter, self.net, self.channel = scenario, adapter, net, channel
         self.timing = net.timing()
         self.faults = net.faults()
@@ -189,11 +276,33 @@ class _Run:
         self.killed: list[dict[str, int]] = []
         self.restarted: list[dict[str, int]] = []
         self.boots = [0] * self.m
+        self.key = make_key() if key is None else key
+        p = scenario.params
+        self.bounds = Bounds.for_area(
+            (p.x_min_m, p.x_max_m),
+            (p.y_min_m, p.y_max_m),
+            p.h_max_m,
+            self.m,
+            adapter.options.max_iter + 1,
+            AREA_MARGIN_M,
+        )
 
     def limit_s(self) -> float:
         """A bound on the whole run [s]: start, every round at its time-out, and the shutdown."""
         t = self.timing
         return t.start_timeout_s + (self.adapter.options.max_iter + 2) * (t.round_timeout_s + t.resend_s) + 30.0
+
+    def go_uavs(self) -> dict[int, Any]:
+        """Only the UAV agents (the FBS runs on another machine): their records."""
+        self.start, unresolved = self.adapter.start(self.scenario)
+        if unresolved:
+            raise InputError(f"targets too crowded to start apart (UAVs {unresolved[:10]})", "swarm")
+        names = [FBS, SKY, *(uav_name(m) for m in range(self.m))]
+        self.plan = transport_plan(self.net.transport)(names, self.net, self.key)
+        try:
+            return asyncio.run(self._in_process())["uavs"]
+        finally:
+            self.plan.close()
 
     def go(self) -> SwarmResult:
         started = time.perf_counter()
@@ -201,13 +310,11 @@ class _Run:
         if unresolved:  # as DJRC: the swarm cannot take off apart, so no agent starts
             return self._grounded(unresolved, time.perf_counter() - started)
         names = [FBS, SKY, *(uav_name(m) for m in range(self.m))]
-        self.socks = {name: bind_loopback() for name in names}
-        self.book = {name: s.getsockname() for name, s in self.socks.items()}
+        self.plan = transport_plan(self.net.transport)(names, self.net, self.key)
         try:
             outcome = _Processes(self).run() if self.net.processes else asyncio.run(self._in_process())
         finally:
-            for s in self.socks.values():
-                s.close()
+            self.plan.close()
         return self._result(outcome, time.perf_counter() - started)
 
     def _grounded(self, unresolved: list[int], wall_s: float) -> SwarmResult:
@@ -231,6 +338,9 @@ class _Run:
             channel=self.channel,
         )
         result.network = {
+            "transport": self.net.transport,
+            "rejected": {},
+            "messages_rejected": 0,
             "rounds": 0,
             "messages_sent": 0,
             "messages_lost": 0,
@@ -254,14 +364,15 @@ class _Run:
         }
 
     # --- agents ------------------------------------------------------------------------
-    def endpoint(self, name: str, stream: int) -> Endpoint:
-        return Endpoint(name, self.socks[name], self.book, self.faults, stream)
+    def endpoint(self, name: str, stream: int, inc: int = 0) -> Endpoint:
+        return Endpoint(name, self.plan.transport(name), self.faults, stream, self.key, self.bounds, inc)
 
     def uav_coroutine(self, uav: int, boot: int) -> Any:
         start = self.start[uav] if boot == 0 else None
-        ep = self.endpoint(uav_name(uav), 2 + uav + boot * self.m)
+        ep = self.endpoint(uav_name(uav), 2 + uav + boot * self.m, boot)
         sc = self.scenario
-        return run_uav(ep, uav, sc.targets[uav], float(sc.rcs[uav]), start, self.adapter, self.timing, boot)
+        weight = float(sc.weights[uav])
+        return run_uav(ep, uav, sc.targets[uav], float(sc.rcs[uav]), weight, start, self.adapter, self.timing, boot)
 
     def sky_coroutine(self) -> Any:
         return run_sky(self.endpoint(SKY, 1), self.start, self.scenario.params, self.timing, self.adapter.retry_rounds)
@@ -292,12 +403,21 @@ class _Run:
                     uavs[u] = asyncio.create_task(self.uav_coroutine(u, self.boots[u]))
                     self.restarted.append({"uav": u, "round": r})
 
-        sky = asyncio.create_task(self.sky_coroutine())
-        for m in range(self.m):
-            uavs[m] = asyncio.create_task(self.uav_coroutine(m, 0))
-        fbs = asyncio.create_task(self.fbs_coroutine(on_round))
+        here = self.net.agents
+        if here == "uavs":  # the FBS and the sensing service run on another machine
+            fbs = sky = asyncio.create_task(asyncio.sleep(0))
+        else:
+            sky = asyncio.create_task(self.sky_coroutine())
+            fbs = asyncio.create_task(self.fbs_coroutine(on_round))
+        if here != "fbs":
+            for m in range(self.m):
+                uavs[m] = asyncio.create_task(self.uav_coroutine(m, 0))
         try:
-            fbs_out = await asyncio.wait_for(fbs, self.limit_s())
+            if here == "uavs":
+                await asyncio.wait(list(uavs.values()), timeout=self.limit_s())
+                fbs_out = None
+            else:
+                fbs_out = await asyncio.wait_for(fbs, self.limit_s())
             rest = [sky, *uavs.values()]
             await asyncio.wait(rest, timeout=self.timing.idle_timeout_s + 5)
         finally:
@@ -305,11 +425,15 @@ class _Run:
                 task.cancel()
             await asyncio.gather(fbs, sky, *uavs.values(), *finished, return_exceptions=True)
         records = {m: _task_result(t) for m, t in uavs.items()}
-        return {"fbs": fbs_out, "sky": _task_result(sky), "uavs": records}
+        return {"fbs": fbs_out, "sky": _task_result(sky) if here != "uavs" else None, "uavs": records}
 
     def _result(self, outcome: dict[str, Any], wall_s: float) -> SwarmResult:
         f, sc = outcome["fbs"], self.scenario
+        # Flying at the end: counted alive by the FBS and with an agent that ended by itself (a killed
+        # agent left no record; one that never got its position fix has no state).
         alive = np.array(f["alive"], dtype=bool)
+        if self.net.agents == "all":  # (UAVs on another machine leave no record here)
+            alive &= np.array([bool((outcome["uavs"].get(m) or {}).get("state")) for m in range(self.m)])
         position = np.array(f["view"]["position"])
         gamma = np.array(f["view"]["gamma"])
         stale = []
@@ -321,16 +445,20 @@ class _Run:
             if not (np.array_equal(own_p, position[m]) and own_g == gamma[m]):
                 stale.append(m)
             position[m], gamma[m] = own_p, own_g  # the UAV's own state is the truth
-        ids = np.flatnonzero(alive) if alive.any() else np.arange(self.m)  # all lost: the last known swarm
+        ids = np.flatnonzero(alive)
+        message = f["message"]
+        if not alive.any():  # a deployment needs a UAV: the last known swarm, said to be no longer flying
+            ids = np.arange(self.m)
+            message += "; no UAV is flying at the end: the deployment is every UAV's last known state"
         dep = Deployment.build(
             sc.targets[ids], position[ids], gamma[ids], np.array(f["fbs"]), sc.params, sc.weights[ids], sc.rcs[ids]
         )
-        network = self._network(outcome, wall_s, ids, stale)
+        network = self._network(outcome, wall_s, np.flatnonzero(alive), stale)
         info = {"uav_ids": ids.tolist(), "lost_uavs": f["lost"]}
         result = SwarmResult.build(
             self.adapter.name,
-            f["status"],
-            f["message"],
+            f["status"] if alive.any() else "infeasible",
+            message,
             f["iterations"],
             dep,
             sc.params,
@@ -350,18 +478,22 @@ class _Run:
         stats = [outcome["fbs"]["stats"], (outcome["sky"] or {}).get("stats", {})]
         stats += [(r or {}).get("stats", {}) for r in outcome["uavs"].values()]
         stats += outcome.get("extra_stats", [])
-        total = {k: sum(s.get(k, 0) for s in stats) for k in ("sent", "lost", "received", "invalid", "late")}
+        total = {k: sum(s.get(k, 0) for s in stats) for k in ("sent", "lost", "received", "late")}
+        rejected = {reason: sum(s.get("rejected", {}).get(reason, 0) for s in stats) for reason in REASONS}
         f = outcome["fbs"]
         n = self.net
         return {
-            "transport": "processes" if n.processes else "asyncio",
-            "host": "127.0.0.1",
+            "transport": n.transport,
+            "mode": "processes" if n.processes else "asyncio",
+            **self.plan.describe(),
             "agents": self.m + 2,
             "messages_sent": total["sent"],
             "messages_lost": total["lost"],
             "messages_late": total["late"],
-            "messages_invalid": total["invalid"],
             "messages_received": total["received"],
+            "messages_rejected": sum(rejected.values()),
+            "rejected": {reason: k for reason, k in rejected.items() if k},
+            "signed": self.key is not None,
             "rounds": f["rounds"],
             "kept_round": f["keep"] if f["keep"] >= 0 else None,
             "retry_phases": (outcome["sky"] or {}).get("retry_phases", 0),
@@ -423,6 +555,24 @@ def _task_result(task: asyncio.Task) -> Any:
 # --- one OS process per agent ------------------------------------------------------------
 
 
+@dataclass
+class _Agent:
+    """A picklable agent factory: which agent of ``run`` to start (for processes made by a fork server)."""
+
+    run: Any
+    kind: str  # "fbs", "sky" or "uav"
+    uav: int = 0
+    boot: int = 0
+    on_round: Any = None
+
+    def __call__(self) -> Any:
+        if self.kind == FBS:
+            return self.run.fbs_coroutine(self.on_round)
+        if self.kind == SKY:
+            return self.run.sky_coroutine()
+        return self.run.uav_coroutine(self.uav, self.boot)
+
+
 def _child(coroutine_factory: Any, name: str, results: Any) -> None:
     """Body of an agent process: run the agent, send its record home."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the launcher ends its children itself
@@ -435,7 +585,11 @@ class _Processes:
 
     def __init__(self, run: _Run):
         self.run_ = run
-        self.ctx = multiprocessing.get_context("fork")
+        # Zenoh's runtime does not survive a fork once it has run in this process: its agents start
+        # from a fork server (a fresh interpreter); UDP's inherit the launcher's sockets by fork.
+        self.ctx = multiprocessing.get_context("forkserver" if run.net.transport == "zenoh" else "fork")
+        if run.net.transport == "zenoh":  # the server imports the runtime once; each agent forks from it
+            self.ctx.set_forkserver_preload(["uavjrc.runtime.swarm", "uavjrc.runtime.zenoh_transport"])
         self.results = self.ctx.Queue()
         self.control = self.ctx.Queue()
         self.procs: dict[str, Any] = {}
@@ -449,10 +603,10 @@ class _Processes:
     def run(self) -> dict[str, Any]:
         r = self.run_
         control = self.control
-        self._spawn(SKY, r.sky_coroutine)
+        self._spawn(SKY, _Agent(r, SKY))
         for m in range(r.m):
-            self._spawn(uav_name(m), lambda m=m: r.uav_coroutine(m, 0))
-        self._spawn(FBS, lambda: r.fbs_coroutine(control.put))
+            self._spawn(uav_name(m), _Agent(r, "uav", m, 0))
+        self._spawn(FBS, _Agent(r, FBS, on_round=control.put))
         records: dict[str, Any] = {}
         deadline = time.monotonic() + r.limit_s()
         try:
@@ -507,7 +661,7 @@ class _Processes:
                     self.retired.append(self.procs[name])
                     r.boots[u] += 1
                     boot = r.boots[u]
-                    self._spawn(name, lambda u=u, boot=boot: r.uav_coroutine(u, boot))
+                    self._spawn(name, _Agent(r, "uav", u, boot))
                     r.restarted.append({"uav": u, "round": round_, "pid": self.procs[name].pid})
 
     def _stop_all(self) -> None:
@@ -521,4 +675,4 @@ class _Processes:
             q.join_thread()
 
 
-__all__ = ["NetworkOptions", "SwarmResult", "parse_network", "run_swarm", "true_rounds"]
+__all__ = ["NetworkOptions", "SwarmResult", "parse_network", "run_swarm", "run_uav_agents", "true_rounds"]
