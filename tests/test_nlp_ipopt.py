@@ -9,7 +9,7 @@ import pytest
 
 from uavjrc import Params, Scenario, evaluate, solve
 from uavjrc.channel import ElevationAngleChannel, FixedProbabilityChannel
-from uavjrc.solvers import nlp_ipopt
+from uavjrc.solvers import nlp_ipopt, optimal
 from uavjrc.solvers.nlp import ReducedProblem
 from uavjrc.solvers.nlp_ipopt import IpoptNlp, broken_pairs, neighbour_pairs
 from uavjrc.solvers.optimal import Optimal, infeasibility_certificate, link_reach_m, random_starts
@@ -130,3 +130,24 @@ def test_above_ten_uavs_the_random_starts_come_first_with_patience_3(m, first, p
     assert slsqp.starts()[0].label.startswith("hub")
     slsqp.setup()
     assert slsqp.patience == 0
+
+
+def test_polishing_stops_after_three_starts_that_found_nothing_feasible():
+    """p_t = 10 W, N = 10, seed 1: no start leads anywhere feasible (and no certificate proves it).
+
+    With 5 starts, patience 6 alone polishes all 5 (none ever improves on "nothing"); the hopeless
+    stop ends after INFEASIBLE_PATIENCE = 3 and keeps the least violating candidate.
+    """
+    sc = Scenario.random(10, 1).with_params(p_total_w=10.0)
+    opts = {"seed_methods": "djrc", "starts": 0, "hub_starts": 4}
+
+    def run(**options):
+        return Optimal(sc, Optimal.Options.parse({**opts, **options}), FixedProbabilityChannel()).run()
+
+    quick, patient = run(), run(infeasible_patience=0)
+    assert quick.info["infeasibility_certificate"] is None
+    assert (quick.feasible, patient.feasible) == (False, False)
+    assert quick.info["starts_polished"] == optimal.INFEASIBLE_PATIENCE == 3
+    assert patient.info["starts_polished"] == 5
+    violations = [c["violation"] for c in quick.info["candidates"]]
+    assert quick.info["best_start"] == quick.info["candidates"][int(np.argmin(violations))]["start"]

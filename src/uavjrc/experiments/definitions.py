@@ -163,9 +163,10 @@ class ConvergenceTask:
 #: ``solve``). A whole point (100 layouts) was fastest: 25 s for the full run without the optimum
 #: against 30-34 s with 50 (docs/reproduce.md).
 BATCH_LAYOUTS = 100
-#: With the optimum, which runs layout by layout for about 0.1-1 s each, smaller batches keep both
-#: cores busy to the end and the progress bar moving.
-OPTIMAL_BATCH_LAYOUTS = 20
+#: With the optimum too: the heuristics then solve 100 layouts per vectorised call, as without it
+#: (batches of 20 cost them 103 s of summed solve time in the full run against 44 s with 100), and
+#: the longest points, started first, still leave both cores busy to the end (docs/optimal.md).
+OPTIMAL_BATCH_LAYOUTS = 100
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..solvers import method_label
+from ..solvers.optimal import procedure_note
 from .definitions import OPTIMAL, RunConfig
 from .report import COMPARED, Claim, SweepData, point_verdicts, verdict_table
 from .stats import mean_ci, summarise
@@ -225,6 +226,8 @@ def _gaps(sweeps: Sequence[SweepData]) -> str:
         "Gap = 10·log10(objective_optimum / objective_method) [dB] on layouts where both the method and the "
         "optimum are feasible (a negative gap means the method beat the NLP's best start). Median and mean "
         "with 95 % interval.",
+        "",
+        procedure_note(),
         "",
         "| sweep | point | method | layouts | median gap [dB] | mean gap [dB] |",
         "|---|---|---|---|---|---|",

@@ -79,6 +79,10 @@ IPOPT_PATIENCE = 6
 #: (docs/optimal.md).
 LARGE_M = 11
 IPOPT_PATIENCE_LARGE = 3
+#: With a patience, polishing also stops once this many starts have been polished and none gave a feasible
+#: candidate: on 660 layouts of the reproduction, wherever any start led to a feasible answer, the first
+#: polished start did (docs/optimal.md), and the layouts without one took 19 % of the optimum's time.
+INFEASIBLE_PATIENCE = 3
 #: A start must raise the best objective by more than this fraction to count as an improvement.
 IMPROVE_RTOL = 1e-6
 #: Most SLSQP runs per start for that.
@@ -113,6 +117,11 @@ class OptimalOptions(SolverOptions):
         ge=0,
         description="stop after this many starts in a row gave no better answer (0: every start; default with "
         f"IPOPT {IPOPT_PATIENCE}, or {IPOPT_PATIENCE_LARGE} from M = {LARGE_M} on; 0 with SLSQP)",
+    )
+    infeasible_patience: int = Field(
+        INFEASIBLE_PATIENCE,
+        ge=0,
+        description="with a patience: stop after this many polished starts when none gave a feasible answer (0: never)",
     )
     lazy_rounds: int = Field(10, ge=1, description="IPOPT: most solves per start while broken C3 pairs are added")
     margin: float = Field(1e-7, ge=0, lt=1e-3, description="relative tightening of C1, C2, C3 and the FBS margin")
@@ -184,6 +193,42 @@ def infeasibility_certificate(problem: ReducedProblem) -> str | None:
         f"targets {i} and {j} are {excess[i, j] + radius[i] + radius[j]:.0f} m apart, farther than their radar "
         f"ranges at full power plus twice the longest link that reaches R_min ({radius[i]:.0f} + {radius[j]:.0f} m): "
         "no single FBS position can serve both"
+    )
+
+
+def procedure_note(options: OptimalOptions | None = None) -> str:
+    """How the optimum is obtained with ``options`` (default: the defaults), in one paragraph of Markdown.
+
+    The reproduction's report prints it next to the gaps, so that a reader can judge them: the
+    optimum is a multi-start local solver, and this says which starts and which stop rule.
+    """
+    o = options or OptimalOptions()
+    seeds = ", ".join(o.seed_methods) or "none"
+    if o.nlp_solver == "ipopt":
+        solver = (
+            f"IPOPT (casadi's build, MUMPS, exact sparse derivatives) on the {o.formulation} formulation, "
+            f"at most {o.nlp_max_iter} iterations per solve"
+        )
+        if o.patience is None:
+            rule = (
+                f"up to M = {LARGE_M - 1} the starts are polished in that order until {IPOPT_PATIENCE} in a row "
+                f"have not raised the best feasible objective by more than {IMPROVE_RTOL:g} relative; from M = "
+                f"{LARGE_M} on the random starts come right after the seed methods' answers, all of those are "
+                f"polished, and a patience of {IPOPT_PATIENCE_LARGE} then applies to the hub starts"
+            )
+        if o.patience != 0 and o.infeasible_patience:
+            rule += f"; polishing also stops after {o.infeasible_patience} starts when none gave a feasible answer"
+        else:
+            rule = "every start is polished" if o.patience == 0 else f"patience {o.patience} in the order given"
+    else:
+        solver = f"SLSQP on the {o.formulation} formulation"
+        rule = "every start is polished" if not o.patience else f"patience {o.patience} in the order given"
+    return (
+        f"The optimum is the best audited feasible candidate of a multi-start local NLP solver: {solver}. "
+        f"Starts: the answers of {seeds} (each also a candidate as it is, so the optimum is never below a "
+        f"feasible heuristic answer), {o.hub_starts} hub starts (the FBS above one of the most central targets) "
+        f"and {o.starts} seeded random starts; {rule}. It is a local method, so a gap is a lower bound on the "
+        "distance to the global optimum (docs/optimal.md)."
     )
 
 
@@ -497,6 +542,8 @@ class Optimal(LifecycleSolver):
         the rest would mostly repeat it. 0 polishes every start. In the
         large-M schedule (:meth:`large`) every start before the hub starts
         (the seed methods' answers and the random starts) is polished first.
+        With a patience, polishing also stops after ``infeasible_patience``
+        starts when none of them gave a feasible candidate.
         """
         start = self.start_list[self.done]
         self.done += 1
@@ -511,7 +558,10 @@ class Optimal(LifecycleSolver):
         best = self._best
         improved = top > best + IMPROVE_RTOL * abs(best) if math.isfinite(best) else math.isfinite(top)
         self._best, self._idle = (top, 0) if improved else (best, self._idle + 1)
-        self._patience_out = bool(self.patience) and self._idle >= self.patience and self.done >= self._always
+        patience_out = self._idle >= self.patience and self.done >= self._always
+        # no start has led anywhere feasible: on the layouts measured, later starts did not either
+        hopeless = not math.isfinite(self._best) and 0 < self.options.infeasible_patience <= self.done
+        self._patience_out = bool(self.patience) and (patience_out or hopeless)
 
     def iterate(self) -> Iterate:
         """The best candidate so far (feasible ones first), after ``done`` starts."""
@@ -592,6 +642,7 @@ __all__ = [
     "hub_starts",
     "infeasibility_certificate",
     "link_reach_m",
+    "procedure_note",
     "random_starts",
     "seed_method_names",
     "single_blas_thread",
