@@ -7,14 +7,17 @@ base is feasible the new run is feasible too, the smallest relative objective di
 ``--tol`` relative), and by how much. Exit status 1 when the new optimum is infeasible where the
 base is feasible, or lower than the base by more than ``--tol`` relative on any layout.
 
+``--parts`` reads the per-layout parts instead (each layout once, also while a run is in progress).
+
 Usage::
 
-    .venv/bin/python benchmarks/compare_optimum.py BASE_DIR NEW_DIR [--tol 1e-6]
+    .venv/bin/python benchmarks/compare_optimum.py BASE_DIR NEW_DIR [--tol 1e-6] [--parts]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -42,6 +45,21 @@ def optimum_rows(folder: Path) -> dict[tuple, tuple[bool, float]]:
         keys = zip(*(table[c].tolist() for c in (*point, "seed")), strict=True)
         for key, feasible, objective in zip(keys, table["feasible"], table["objective"], strict=True):
             rows[(figure, *key)] = (bool(feasible), float(objective))
+    return rows
+
+
+def optimum_parts(folder: Path) -> dict[tuple, tuple[bool, float]]:
+    """(task key,) -> (feasible, objective) of the ``optimal`` row of every part stored in ``folder/parts``.
+
+    A run still in progress has parts but no CSVs yet; each layout appears once (a shared point is
+    one part).
+    """
+    rows = {}
+    for path in sorted((folder / "parts").glob("*.json")):
+        part = json.loads(path.read_text())
+        for row in part.get("rows", []):
+            if row["method"] == "optimal":
+                rows[(path.stem,)] = (bool(row["feasible"]), float(row["objective"]))
     return rows
 
 
@@ -86,8 +104,10 @@ def main() -> int:
     ap.add_argument("base", type=Path)
     ap.add_argument("new", type=Path)
     ap.add_argument("--tol", type=float, default=1e-6, help="relative objective tolerance")
+    ap.add_argument("--parts", action="store_true", help="read the stored parts (one per layout), not the CSVs")
     args = ap.parse_args()
-    base, new = optimum_rows(args.base), optimum_rows(args.new)
+    read = optimum_parts if args.parts else optimum_rows
+    base, new = read(args.base), read(args.new)
     if not base or not new:
         print(f"no optimum rows in {args.base if not base else args.new}", file=sys.stderr)
         return 2
