@@ -80,8 +80,9 @@ IPOPT_PATIENCE = 6
 LARGE_M = 11
 IPOPT_PATIENCE_LARGE = 3
 #: With a patience, polishing also stops once this many starts have been polished and none gave a feasible
-#: candidate: on 660 layouts of the reproduction, wherever any start led to a feasible answer, the first
-#: polished start did (docs/optimal.md), and the layouts without one took 19 % of the optimum's time.
+#: candidate: on the 220 layouts studied start by start, wherever any start led to a feasible answer the
+#: first polished start did, and the layouts without one took 19 % of the optimum's time; on all 2 200
+#: layouts of the full reproduction it kept every answer of the patience rule alone (docs/optimal.md).
 INFEASIBLE_PATIENCE = 3
 #: A start must raise the best objective by more than this fraction to count as an improvement.
 IMPROVE_RTOL = 1e-6
