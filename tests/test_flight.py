@@ -221,7 +221,9 @@ def test_lower_bound_pairs_earliest_release_with_longest_flight() -> None:
 
 def test_refusals_name_the_site_or_the_vehicle_and_the_shortfall() -> None:
     r = _result([[800.0, 100.0, 40.0]], [600.0, 800.0, 70.0])
-    with pytest.raises(InputError, match=r"r\.json: launch\[0\]: the site 'far' at \(-5\.00, 0\.00\) m lies outside"):
+    with pytest.raises(
+        InputError, match=r"r\.json: launch\[0\]: the site 'far' at \(-5\.00, 0\.00\) m lies 5\.0 m outside the area"
+    ):
         plan_mission(r, [LaunchSite("far", -5.0, 0.0)], source="r.json")
     with pytest.raises(InputError, match=r"launch\[0\]: pad 1 of the site 'edge'"):
         plan_mission(r, [LaunchSite("edge", 1000.0, 0.0, pads=2)])
@@ -426,7 +428,10 @@ def test_mission_command_plans_refuses_and_takes_overrides(tmp_path: Path, capsy
     # refusals: one line, exit 2, nothing written
     bad = tmp_path / "bad.json"
     cases = [
-        (("--launch", f"{lat + 0.1},{lon}"), rf"--launch: {lat + 0.1},{lon}: the site 'launch-0' .* lies outside"),
+        (
+            ("--launch", f"{lat + 0.1},{lon}"),
+            rf"--launch: {lat + 0.1},{lon}: the site 'launch-0' .* lies [0-9.]+ m outside the geofence",
+        ),
         (("--set", "vehicle.battery_wh=1"), r"r\.json: (uav-\d|fbs): cannot reach its station .* by \d+\.\d\d Wh"),
         (("--set", "max_iter=3"), r"--set: max_iter: mission takes only vehicle\.KEY and fbs_vehicle\.KEY"),
         (("--set", "vehicle.speed=3"), r"--set: vehicle\.speed: unknown key"),

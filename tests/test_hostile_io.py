@@ -505,7 +505,9 @@ def test_a_result_geofence_outside_its_box_is_refused(
 
 
 def test_a_result_geofence_inside_its_box_exports(work: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    (work / "g.json").write_text(json.dumps({**EX, "geofence": fence_deg(INNER)}))
+    # export plans the mission first, so the result's launch site must lie inside the fence too
+    site = [{"name": "pad", "x_m": 500.0, "y_m": 500.0, "pads": 1, "alt_amsl_m": 0.0}]
+    (work / "g.json").write_text(json.dumps({**EX, "geofence": fence_deg(INNER), "launch": site}))
     assert main(["export", "g.json", "--format", "kml", "--out", "o.kml"]) == 0
     assert (work / "o.kml").is_file()
 
@@ -545,8 +547,9 @@ def test_a_launch_point_outside_the_fence_gets_a_clear_message(
     line = refused_untouched(
         work, capsys, "export", "g.json", "--format", "qgc", "--out", "plans", "--launch", f"{lat!r},{lon!r}"
     )
-    gap, kind = ("310.0", "geofence") if with_fence else ("300.0", "area (the box of params")
-    assert line.startswith(f"uavjrc: error: --launch: launch point: {lat!r}, {lon!r} lies {gap} m outside the {kind}")
+    gap, kind = ("310.0", "geofence") if with_fence else ("300.0", "area [0, 1000] x [0, 1000] m")
+    assert line.startswith(f"uavjrc: error: --launch: {lat!r},{lon!r}: the site 'launch-0' at (-300.00, 500.00) m")
+    assert f"lies {gap} m outside the {kind}; " in line
     inside = fence_deg([[500.0, 500.0]])[0]
     assert main(["export", "g.json", "--format", "wpl", "--out", "plans", "--launch", ",".join(map(repr, inside))]) == 0
 

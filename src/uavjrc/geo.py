@@ -169,25 +169,6 @@ class GeoFrame:
         x0, x1, y0, y1 = params.x_min_m, params.x_max_m, params.y_min_m, params.y_max_m
         return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
 
-    def check_point_inside(self, lat_deg: float, lon_deg: float, params: Any, source: str, what: str) -> None:
-        """Refuse a ground point (e.g. the launch point) outside the area of the plans, saying how far out it is.
-
-        A point beyond :data:`MAX_RANGE_M` is refused as by :meth:`check_range`, field ``what``.
-        """
-        area = self.area_enu(params)
-        xy = self.to_enu([lat_deg], [lon_deg]).reshape(1, 2)
-        self.check_range(xy, source, [what])
-        if inside_ring(xy, area)[0]:
-            return
-        gap = float(_distance_to_ring(xy[0], area))
-        kind = "geofence" if self.geofence_deg is not None else "area (the box of params, the plans' fence)"
-        raise InputError(
-            f"{lat_deg!r}, {lon_deg!r} lies {gap:.1f} m outside the {kind}; every vehicle would "
-            "start in breach of its inclusion fence: launch inside the area",
-            source,
-            what,
-        )
-
     # --- files ---------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """``{"origin": {...}}`` plus ``"geofence"`` ([[lat, lon], ...]) when there is one."""
@@ -343,7 +324,7 @@ def _blocks(counts: NDArray[np.int_], most: int) -> list[NDArray[np.int_]]:
     return [np.arange(lo, hi) for lo, hi in itertools.pairwise(edges) if hi > lo]
 
 
-def _distance_to_ring(points: Array, ring: Array) -> Array:
+def distance_to_ring(points: Array, ring: Array) -> Array:
     """Distance [m] from each point (..., 2) to the nearest edge of the closed ``ring`` (K, 2), shape (...)."""
     p = np.asarray(points, dtype=float)[..., None, :]
     a, ab = ring, np.roll(ring, -1, axis=0) - ring
@@ -688,7 +669,7 @@ def inside_ring(xy: Array, ring: Array) -> Array:
     rows = max(1, _PAIRS_PER_BLOCK // len(ring))
     for first in range(0, near.size, rows):
         chunk = near[first : first + rows]
-        inside[chunk] = _distance_to_ring(xy[chunk], ring) <= FENCE_TOUCH_M
+        inside[chunk] = distance_to_ring(xy[chunk], ring) <= FENCE_TOUCH_M
     return inside
 
 

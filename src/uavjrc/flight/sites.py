@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
-from ..geo import GeoFrame, check_latlon
+from ..geo import GeoFrame, check_latlon, distance_to_ring, inside_ring
 from ..numeric import check_coordinate, finite_float
 from ..params import Params
 
@@ -148,32 +148,35 @@ def check_sites(
     source: str | None,
     table: str = "launch",
 ) -> None:
-    """Refuse a site with a pad outside the box or outside the geofence polygon (local metres)."""
-    from matplotlib.path import Path as PolygonPath
+    """Refuse a site with a pad outside the geofence polygon, or outside the box without one (local metres).
 
+    The message says how far out the pad lies, since every vehicle would start in breach of its
+    inclusion fence (a site on an edge, within the fences' touch tolerance, is inside).
+    """
+    box_ring = np.array(
+        [
+            [params.x_min_m, params.y_min_m],
+            [params.x_max_m, params.y_min_m],
+            [params.x_max_m, params.y_max_m],
+            [params.x_min_m, params.y_max_m],
+        ]
+    )
+    box = f"area [{params.x_min_m:g}, {params.x_max_m:g}] x [{params.y_min_m:g}, {params.y_max_m:g}] m"
+    # a geofence lies within the box (checked where it is read), so inside it is inside both
+    rings = [(np.asarray(fence_m, dtype=float), "geofence")] if fence_m is not None else [(box_ring, box)]
     for k, site in enumerate(sites):
         pads = site.pad_positions(spacing_m)
-        x, y = pads[:, 0], pads[:, 1]
-        tol = 1e-6  # metres: a site on the box's edge or a fence vertex is inside
-        outside = (x < params.x_min_m - tol) | (x > params.x_max_m + tol)
-        outside |= (y < params.y_min_m - tol) | (y > params.y_max_m + tol)
-        box = f"[{params.x_min_m:g}, {params.x_max_m:g}] x [{params.y_min_m:g}, {params.y_max_m:g}] m"
-        name = f"{table}[{k}]"
-        if outside.any():
-            i = int(np.flatnonzero(outside)[0])
-            what = "the site" if site.pads == 1 else f"pad {i} of the site"
-            raise InputError(
-                f"{what} {site.name!r} at ({x[i]:.2f}, {y[i]:.2f}) m lies outside the area {box}", source, name
-            )
-        if fence_m is not None:
-            inside = PolygonPath(fence_m).contains_points(pads, radius=1e-6) | PolygonPath(
-                fence_m[::-1]
-            ).contains_points(pads, radius=1e-6)
-            if not inside.all():
-                i = int(np.flatnonzero(~inside)[0])
+        for ring, kind in rings:
+            outside = np.flatnonzero(~inside_ring(pads, ring))
+            if outside.size:
+                i = int(outside[0])
                 what = "the site" if site.pads == 1 else f"pad {i} of the site"
+                gap = float(distance_to_ring(pads[i], ring))
                 raise InputError(
-                    f"{what} {site.name!r} at ({x[i]:.2f}, {y[i]:.2f}) m lies outside the geofence", source, name
+                    f"{what} {site.name!r} at ({pads[i, 0]:.2f}, {pads[i, 1]:.2f}) m lies {gap:.1f} m outside the "
+                    f"{kind}; every vehicle would start in breach of its inclusion fence: launch inside the area",
+                    source,
+                    f"{table}[{k}]",
                 )
 
 
