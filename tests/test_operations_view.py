@@ -15,24 +15,31 @@ from uavjrc import Scenario
 from uavjrc.operations import Event, operate
 from uavjrc.operations.report import SERVED_COLOUR, WAITING_COLOUR, operation_html
 
-# Press the slider's rail at its right end, release it, then report the victims' colours.
+# Press the slider's rail at its right end like a mouse would, once the plot is drawn, then report
+# the victims' colours once that step is drawn.
 DRIVE = """
 <script>
-window.addEventListener("load", () => setTimeout(() => {
-  const gd = document.querySelector(".plotly-graph-div");
-  const before = JSON.stringify(gd.data[3].marker.color);
-  const report = () => document.body.setAttribute("data-report", JSON.stringify({
-    before: JSON.parse(before), after: gd.data[3].marker.color, names: gd.data[3].text,
-    active: gd.layout.sliders[0].active}));
-  let tries = 0;  // wait until the slider's frame is drawn (the trace's names change), at most 4 s
-  const poll = () => (gd.data[3].text.length !== JSON.parse(before).length || ++tries > 40) ? report()
-    : setTimeout(poll, 100);
-  const rail = document.querySelector(".slider-rail-touch-rect").getBoundingClientRect();
-  const at = {clientX: rail.right - 2, clientY: rail.top + rail.height / 2, bubbles: true, view: window};
-  document.querySelector(".slider-rail-touch-rect").dispatchEvent(new MouseEvent("mousedown", at));
-  window.dispatchEvent(new MouseEvent("mouseup", at));
-  setTimeout(poll, 100);
-}, 500));
+window.addEventListener("load", () => {
+  const gd = document.querySelector(".js-plotly-plot");
+  const drive = () => {
+    const rail = gd && gd.querySelector(".slider-rail-touch-rect");
+    if (!rail || !gd._fullLayout || !gd.data[3]) { setTimeout(drive, 200); return; }  // not drawn yet
+    const before = JSON.stringify(gd.data[3].marker.color);
+    const report = () => document.body.setAttribute("data-report", JSON.stringify({
+      before: JSON.parse(before), after: gd.data[3].marker.color, names: gd.data[3].text,
+      active: gd._fullLayout.sliders[0].active}));
+    let tries = 0;  // until the step under the mouse is drawn (the trace's names change), at most 10 s
+    const poll = () => (gd.data[3].text.length !== JSON.parse(before).length || ++tries > 100) ? report()
+      : setTimeout(poll, 100);
+    const box = rail.getBoundingClientRect();
+    const at = {clientX: box.right - 2, clientY: box.top + box.height / 2, bubbles: true, cancelable: true,
+                view: window, button: 0, buttons: 1};
+    rail.dispatchEvent(new MouseEvent("mousedown", at));
+    gd.dispatchEvent(new MouseEvent("mouseup", at));
+    setTimeout(poll, 100);
+  };
+  setTimeout(drive, 500);
+});
 </script>
 """
 
@@ -54,7 +61,9 @@ def test_page_is_offline(page) -> None:
 
 def test_chromium_slider_moves_to_the_last_sample(page, tmp_path: Path) -> None:
     path, op = page
-    cmd = [_chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom", path.as_uri()]
+    flags = [f for f in CHROMIUM_FLAGS if not f.startswith("--virtual-time-budget")]
+    cmd = [_chromium(), *flags, "--virtual-time-budget=30000", f"--user-data-dir={tmp_path / 'profile'}"]
+    cmd += ["--dump-dom", path.as_uri()]
     dom = subprocess.run(cmd, capture_output=True, timeout=90, check=True, text=True).stdout
     found = re.search(r'data-report="([^"]*)"', dom)
     assert found, "the page script did not run"
