@@ -28,14 +28,21 @@ window.addEventListener("load", () => {
     const report = () => document.body.setAttribute("data-report", JSON.stringify({
       before: JSON.parse(before), after: gd.data[3].marker.color, names: gd.data[3].text,
       active: gd._fullLayout.sliders[0].active}));
-    let tries = 0;  // until the step under the mouse is drawn (the trace's names change), at most 10 s
-    const poll = () => (gd.data[3].text.length !== JSON.parse(before).length || ++tries > 100) ? report()
-      : setTimeout(poll, 100);
-    const box = rail.getBoundingClientRect();
-    const at = {clientX: box.right - 2, clientY: box.top + box.height / 2, bubbles: true, cancelable: true,
-                view: window, button: 0, buttons: 1};
-    rail.dispatchEvent(new MouseEvent("mousedown", at));
-    gd.dispatchEvent(new MouseEvent("mouseup", at));
+    let tries = 0;  // until the step under the mouse is drawn (the trace's names change), at most 10 s;
+    // a press that plotly took before its slider was ready is pressed again every second
+    const poll = () => {
+      if (gd.data[3].text.length !== JSON.parse(before).length || ++tries > 100) { report(); return; }
+      if (tries % 10 === 0) press();
+      setTimeout(poll, 100);
+    };
+    const press = () => {
+      const box = rail.getBoundingClientRect();
+      const at = {clientX: box.right - 2, clientY: box.top + box.height / 2, bubbles: true, cancelable: true,
+                  view: window, button: 0, buttons: 1};
+      rail.dispatchEvent(new MouseEvent("mousedown", at));
+      gd.dispatchEvent(new MouseEvent("mouseup", at));
+    };
+    press();
     setTimeout(poll, 100);
   };
   setTimeout(drive, 500);
