@@ -302,6 +302,8 @@ class _Airspace:
         near = np.einsum("cnk,cnk->cn", gap, gap) < self.sep**2
         overlap = (t[None, :, 0] <= tc[:, None, -1]) & (tc[:, None, 0] <= t[None, :, -1])
         cand, other = np.nonzero(near & overlap)
+        keep_pairs = _legs_may_meet(tc[cand], pc[cand], t[other], p[other], self.sep)
+        cand, other = cand[keep_pairs], other[keep_pairs]
         if cand.size == 0:
             return cand, np.empty(0), np.empty(0)
         k = max(t.shape[1], tc.shape[1])
@@ -309,6 +311,18 @@ class _Airspace:
         tc, pc, vc = _pad_to(tc, pc, _velocities(tc, pc), k)
         dist, when = pair_minima(tc[cand], pc[cand], vc[cand], t[other], p[other], v[other])
         return cand, dist, when
+
+
+def _legs_may_meet(ta: Array, pa: Array, tb: Array, pb: Array, sep: float) -> Array:
+    """Which pairs of paths a[i], b[i] have a leg each, flown at overlapping times, whose boxes lie closer than
+    ``sep`` (P,): the finer broad phase. Two vehicles closer than ``sep`` at an instant are on such legs then,
+    so a pair this leaves out cannot conflict."""
+    lo_a, hi_a = np.minimum(pa[:, :-1], pa[:, 1:]), np.maximum(pa[:, :-1], pa[:, 1:])  # (P, Ka - 1, 3)
+    lo_b, hi_b = np.minimum(pb[:, :-1], pb[:, 1:]), np.maximum(pb[:, :-1], pb[:, 1:])
+    gap = np.maximum(0.0, np.maximum(lo_b[:, None] - hi_a[:, :, None], lo_a[:, :, None] - hi_b[:, None]))
+    close = np.einsum("pijk,pijk->pij", gap, gap) < sep**2  # (P, Ka - 1, Kb - 1)
+    same_time = (tb[:, None, :-1] <= ta[:, 1:, None]) & (ta[:, :-1, None] <= tb[:, None, 1:])
+    return np.any(close & same_time, axis=(1, 2))
 
 
 def _window(t: Array, p: Array, v: Array, t0: float, t1: float) -> tuple[Array, Array, Array]:
