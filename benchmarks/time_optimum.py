@@ -4,7 +4,7 @@ For the layouts of ``uavjrc reproduce`` with the optimum (N <= 20; seeds ``--fir
 ``--first-seed + --seeds - 1`` of every point), the heuristics' answers are computed first (batched,
 not timed), then the optimum runs warm-started from them and only it is timed, in CPU time
 (``time.process_time``, less disturbed by other load than wall time). Run it with another
-checkout's interpreter (e.g. ``/work/main/.venv/bin/python``) to time that code on the same layouts.
+checkout's interpreter (e.g. ``../other-checkout/.venv/bin/python``) to time that code on the same layouts.
 
 Usage::
 
