@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from .mission import Mission, VehiclePlan
-from .separation import SEPARATION_RTOL, _velocities, check_separation, pair_minima, stack_paths
+from .separation import SEPARATION_RTOL, _velocities, check_separation, stack_paths
 from .sites import LaunchSite, check_sites, default_sites
 from .vehicle import VehicleParams
 
@@ -302,27 +302,50 @@ class _Airspace:
         near = np.einsum("cnk,cnk->cn", gap, gap) < self.sep**2
         overlap = (t[None, :, 0] <= tc[:, None, -1]) & (tc[:, None, 0] <= t[None, :, -1])
         cand, other = np.nonzero(near & overlap)
-        keep_pairs = _legs_may_meet(tc[cand], pc[cand], t[other], p[other], self.sep)
-        cand, other = cand[keep_pairs], other[keep_pairs]
-        if cand.size == 0:
-            return cand, np.empty(0), np.empty(0)
-        k = max(t.shape[1], tc.shape[1])
-        t, p, v = _pad_to(t, p, v, k)
-        tc, pc, vc = _pad_to(tc, pc, _velocities(tc, pc), k)
-        dist, when = pair_minima(tc[cand], pc[cand], vc[cand], t[other], p[other], v[other])
-        return cand, dist, when
+        dist, when = _leg_pair_minima(tc[cand], pc[cand], t[other], p[other], self.sep)
+        found = np.isfinite(dist)
+        return cand[found], dist[found], when[found]
 
 
-def _legs_may_meet(ta: Array, pa: Array, tb: Array, pb: Array, sep: float) -> Array:
-    """Which pairs of paths a[i], b[i] have a leg each, flown at overlapping times, whose boxes lie closer than
-    ``sep`` (P,): the finer broad phase. Two vehicles closer than ``sep`` at an instant are on such legs then,
-    so a pair this leaves out cannot conflict."""
-    lo_a, hi_a = np.minimum(pa[:, :-1], pa[:, 1:]), np.maximum(pa[:, :-1], pa[:, 1:])  # (P, Ka - 1, 3)
-    lo_b, hi_b = np.minimum(pb[:, :-1], pb[:, 1:]), np.maximum(pb[:, :-1], pb[:, 1:])
-    gap = np.maximum(0.0, np.maximum(lo_b[:, None] - hi_a[:, :, None], lo_a[:, :, None] - hi_b[:, None]))
-    close = np.einsum("pijk,pijk->pij", gap, gap) < sep**2  # (P, Ka - 1, Kb - 1)
-    same_time = (tb[:, None, :-1] <= ta[:, 1:, None]) & (ta[:, :-1, None] <= tb[:, None, 1:])
-    return np.any(close & same_time, axis=(1, 2))
+def _leg_pair_minima(ta: Array, pa: Array, tb: Array, pb: Array, sep: float) -> tuple[Array, Array]:
+    """Least distance [m] and its time [s] of each pair of paths a[i], b[i], exact wherever it is below ``sep``.
+
+    Only the pairs of legs flown at overlapping times whose bounding boxes lie closer than
+    ``sep`` are solved (the closest approach of two constant-velocity legs, in closed form):
+    two vehicles closer than ``sep`` at an instant are on such legs then. A pair with no such
+    legs gets ``inf``. The proof of a finished mission is :func:`check_separation`, which
+    solves every interval of every pair.
+    """
+    # legs flown at overlapping times first (cheap), then the boxes of just those
+    q, i, j = np.nonzero((tb[:, None, :-1] <= ta[:, 1:, None]) & (ta[:, :-1, None] <= tb[:, None, 1:]))
+    a0, a1, b0, b1 = pa[q, i], pa[q, i + 1], pb[q, j], pb[q, j + 1]
+    gap = np.maximum(0.0, np.maximum(np.minimum(b0, b1) - np.maximum(a0, a1), np.minimum(a0, a1) - np.maximum(b0, b1)))
+    close = np.einsum("ij,ij->i", gap, gap) < sep**2
+    q, i, j = q[close], i[close], j[close]
+    dist, when = np.full(len(ta), np.inf), np.full(len(ta), np.nan)
+    if q.size == 0:
+        return dist, when
+    t0, t1 = np.maximum(ta[q, i], tb[q, j]), np.minimum(ta[q, i + 1], tb[q, j + 1])
+    (xa, va), (xb, vb) = _on_leg(ta, pa, q, i, t0), _on_leg(tb, pb, q, j, t0)
+    r0, dv = xa - xb, va - vb
+    dv2 = np.einsum("ij,ij->i", dv, dv)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(dv2 > 0, -np.einsum("ij,ij->i", r0, dv) / dv2, 0.0)
+    s = np.clip(s, 0.0, np.maximum(t1 - t0, 0.0))
+    closest = r0 + dv * s[:, None]
+    d2 = np.einsum("ij,ij->i", closest, closest)
+    order = np.lexsort((d2, q))  # by pair, nearest first
+    first = order[np.r_[True, q[order][1:] != q[order][:-1]]]
+    dist[q[first]], when[q[first]] = np.sqrt(d2[first]), t0[first] + s[first]
+    return dist, when
+
+
+def _on_leg(t: Array, p: Array, q: Array, leg: Array, at: Array) -> tuple[Array, Array]:
+    """Position at time ``at`` [s] and velocity [m/s] of path ``q`` on its leg ``leg`` (vectorised over rows)."""
+    dt = t[q, leg + 1] - t[q, leg]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.where(dt[:, None] > 0, (p[q, leg + 1] - p[q, leg]) / dt[:, None], 0.0)
+    return p[q, leg] + v * (at - t[q, leg])[:, None], v
 
 
 def _window(t: Array, p: Array, v: Array, t0: float, t1: float) -> tuple[Array, Array, Array]:
@@ -335,17 +358,6 @@ def _window(t: Array, p: Array, v: Array, t0: float, t1: float) -> tuple[Array, 
     rows = np.arange(len(t))[:, None]
     v = np.where((cols < last[:, None])[..., None], v[rows, cols], 0.0)
     return t[rows, cols], p[rows, cols], v
-
-
-def _pad_to(t: Array, p: Array, v: Array, k: int) -> tuple[Array, Array, Array]:
-    extra = k - t.shape[1]
-    if extra <= 0:
-        return t, p, v
-    return (
-        np.concatenate([t, np.repeat(t[:, -1:], extra, 1)], 1),
-        np.concatenate([p, np.repeat(p[:, -1:], extra, 1)], 1),
-        np.concatenate([v, np.zeros((len(v), extra, 3))], 1),
-    )
 
 
 # --- the lower bound -------------------------------------------------------------------
