@@ -125,6 +125,32 @@ def test_continuous_check_matches_dense_sampling_on_random_paths() -> None:
         assert sampled - exact < 0.03  # and speeds below 20 m/s move at most 0.02 m between samples
 
 
+def test_planner_leg_pair_search_agrees_with_the_sampled_distance_below_the_separation() -> None:
+    """The planner's sparse search (only legs that overlap in time and lie close) finds every pair closer than
+    the separation, with the distance a dense independent sampling gives, and calls the rest inf or farther."""
+    from uavjrc.flight.planner import _leg_pair_minima
+    from uavjrc.flight.separation import stack_paths
+
+    rng = np.random.default_rng(11)
+    sep, below = 6.0, 0
+    for _ in range(60):
+        k = int(rng.integers(2, 7))
+        pair = []
+        for _ in range(2):
+            t = np.cumsum(rng.uniform(0.1, 3.0, k)) + rng.uniform(-2, 2)
+            pair.append(np.column_stack([t, rng.uniform(0, 20, (k, 3))]))
+        ta, pa = stack_paths(pair[:1])
+        tb, pb = stack_paths(pair[1:])
+        dist, _ = _leg_pair_minima(ta, pa, tb, pb, sep)
+        sampled, _ = sampled_min_distance(pair, dt=1e-3)
+        if sampled < sep - 0.03:
+            below += 1
+            assert dist[0] == pytest.approx(sampled, abs=0.03)
+        else:
+            assert dist[0] >= sep - 0.03 or np.isinf(dist[0])
+    assert below >= 10  # the case that matters was exercised
+
+
 # --- hand-computed mission ---------------------------------------------------------------
 
 
