@@ -157,10 +157,15 @@ window.addEventListener("load", function () {
     var rail = gd && gd.querySelector(".slider-rail-touch-rect");
     if (!rail || !gd._fullLayout || pixels(TRACE).length === 0) { setTimeout(drive, 200); return; }  // not drawn yet
     var before = pixels(TRACE);
+    var start = gd._fullLayout.sliders[0].active, startX = JSON.stringify(gd._fullData[TRACE].x);
     var box = rail.getBoundingClientRect();
     var at = {bubbles: true, cancelable: true, view: window, clientX: box.left + box.width * FRACTION,
               clientY: box.top + box.height / 2, button: 0, buttons: 1};
-    gd.on("plotly_animated", function () {
+    function press() {
+      rail.dispatchEvent(new MouseEvent("mousedown", at));
+      gd.dispatchEvent(new MouseEvent("mouseup", at));
+    }
+    function report() {
       document.getElementById("report").textContent = JSON.stringify({
         active: gd._fullLayout.sliders[0].active,
         x: Array.from(gd._fullData[TRACE].x), y: Array.from(gd._fullData[TRACE].y),
@@ -168,9 +173,22 @@ window.addEventListener("load", function () {
         label: Array.from(gd.querySelectorAll("text")).map(function (t) { return t.textContent; })
           .find(function (s) { return s.indexOf("t = ") === 0; })
       });
-    });
-    rail.dispatchEvent(new MouseEvent("mousedown", at));
-    gd.dispatchEvent(new MouseEvent("mouseup", at));
+    }
+    // until the step under the mouse is drawn and has settled (the markers moved, then stayed for
+    // 1.5 s), at most 20 s; a press that plotly took before its slider was ready is pressed again
+    var tries = 0, last = "", still = 0;
+    function poll() {
+      var state = JSON.stringify([gd._fullLayout.sliders[0].active, pixels(TRACE), gd._fullData[TRACE].x]);
+      var moved = gd._fullLayout.sliders[0].active !== start && JSON.stringify(gd._fullData[TRACE].x) !== startX
+        && JSON.stringify(pixels(TRACE)) !== JSON.stringify(before);
+      still = moved && state === last ? still + 1 : 0;
+      last = state;
+      if (still >= 15 || ++tries > 200) { report(); return; }
+      if (!moved && tries % 10 === 0) { press(); }
+      setTimeout(poll, 100);
+    }
+    press();
+    setTimeout(poll, 100);
   }
   setTimeout(drive, 500);
 });
