@@ -66,7 +66,7 @@ def test_page_is_offline(page) -> None:
     assert not re.search(r"<script[^>]+src=\"?https?:", path.read_text())
 
 
-@pytest.mark.slow  # headless Chromium under a virtual clock: see docs/operations.md
+@pytest.mark.slow  # headless Chromium under a virtual clock does not always advance plotly's animation
 def test_chromium_slider_moves_to_the_last_sample(page, tmp_path: Path) -> None:
     path, op = page
     flags = [f for f in CHROMIUM_FLAGS if not f.startswith("--virtual-time-budget")]
