@@ -35,7 +35,8 @@ window.addEventListener("load", () => {
       if (tries % 10 === 0) press();
       setTimeout(poll, 100);
     };
-    const press = () => {
+    const press = () => {  // the rail anew each time: plotly may have drawn the slider again
+      const rail = gd.querySelector(".slider-rail-touch-rect");
       const box = rail.getBoundingClientRect();
       const at = {clientX: box.right - 2, clientY: box.top + box.height / 2, bubbles: true, cancelable: true,
                   view: window, button: 0, buttons: 1};
@@ -66,7 +67,7 @@ def test_page_is_offline(page) -> None:
     assert not re.search(r"<script[^>]+src=\"?https?:", path.read_text())
 
 
-@pytest.mark.slow  # headless Chromium under a virtual clock does not always advance plotly's animation
+@pytest.mark.slow  # about 7 s of headless Chromium
 def test_chromium_slider_moves_to_the_last_sample(page, tmp_path: Path) -> None:
     path, op = page
     flags = [f for f in CHROMIUM_FLAGS if not f.startswith("--virtual-time-budget")]

@@ -161,7 +161,8 @@ window.addEventListener("load", function () {
     var box = rail.getBoundingClientRect();
     var at = {bubbles: true, cancelable: true, view: window, clientX: box.left + box.width * FRACTION,
               clientY: box.top + box.height / 2, button: 0, buttons: 1};
-    function press() {
+    function press() {  // the rail anew each time: plotly may have drawn the slider again
+      rail = gd.querySelector(".slider-rail-touch-rect");
       rail.dispatchEvent(new MouseEvent("mousedown", at));
       gd.dispatchEvent(new MouseEvent("mouseup", at));
     }
