@@ -255,3 +255,27 @@ def test_every_sortie_of_a_geographic_operation_has_its_own_flight_plan(tmp_path
         assert len(loiter) == 1
         assert loiter[0]["params"][0] == pytest.approx(s["leave_station_s"] - s["on_station_s"], abs=1e-6)
         assert (195 in commands) == (s["role"] == "uav")
+
+
+def test_check_operation_passes_the_fixture_and_names_each_kind_of_breach(operation):
+    """The check run before every operation is written: clean on the fixture, and it catches a collision,
+    an over-energy sortie and a flight within the turnaround when each is planted in the document."""
+    import copy
+
+    from uavjrc.operations.operation import check_operation
+
+    _, doc, *_ = operation
+    assert check_operation(doc) == []
+    bad = copy.deepcopy(doc)
+    bad["sorties"][0]["energy_wh"] = 1e6
+    assert any("Wh usable" in p for p in check_operation(bad))
+    bad = copy.deepcopy(doc)
+    first, second = bad["sorties"][0], bad["sorties"][1]
+    second["waypoints"] = [list(w) for w in first["waypoints"]]  # the same path at the same time
+    assert any("m apart" in p for p in check_operation(bad))
+    bad = copy.deepcopy(doc)
+    flights = sorted(bad["sorties"], key=lambda s: s["waypoints"][0][0])
+    later = next(s for s in flights[1:] if any(f["vehicle"] == s["vehicle"] for f in flights[: flights.index(s)]))
+    shift = later["waypoints"][0][0] - 1.0  # take off 1 s after the operation starts: before the first landing
+    later["waypoints"] = [[w[0] - shift, *w[1:]] for w in later["waypoints"]]
+    assert any("turnaround" in p or "m apart" in p for p in check_operation(bad))

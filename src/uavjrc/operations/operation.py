@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -327,4 +328,43 @@ def summarise(sim: Simulation, samples: list[dict[str, Any]], search: dict[str, 
     return out
 
 
-__all__ = ["SCHEMA", "Operation", "lower_bound", "operate", "sample_service", "sortie_dict"]
+def check_operation(doc: dict[str, Any]) -> list[str]:
+    """What an operation document breaks, checked on the document itself before it is written.
+
+    Three safety claims, each recomputed from the sorties alone: no two airborne vehicles
+    closer than ``separation_m`` at any instant (the missions' continuous check over every
+    sortie), no sortie beyond its airframe's usable energy, and no airframe flying within
+    its turnaround after landing or after it was lost. Returns one line per breach (empty
+    when the operation is safe).
+    """
+    from ..flight import check_separation
+
+    sorties = doc["sorties"]
+    kinds = {"uav": doc["vehicle"], "fbs": doc["fbs_vehicle"]}
+    problems = []
+    sep = min(k["separation_m"] for k in kinds.values())
+    if len(sorties) > 1:
+        report = check_separation([np.asarray(s["waypoints"], dtype=float) for s in sorties], sep * (1 - 1e-9))
+        problems += [
+            f"sorties {c.first} and {c.second} come {c.distance_m:.3f} m apart at {c.time_s:.1f} s"
+            for c in report.conflicts
+        ]
+    for k, s in enumerate(sorties):
+        kind = kinds[s["role"]]
+        usable = kind["battery_wh"] * (1.0 - kind["reserve_fraction"])
+        if s["energy_wh"] > usable * (1 + 1e-9):
+            problems.append(f"sortie {k} ({s['vehicle']}) uses {s['energy_wh']:.2f} Wh of {usable:.2f} Wh usable")
+    flights: dict[str, list[dict[str, Any]]] = {}
+    for s in sorted(sorties, key=lambda s: s["waypoints"][0][0]):
+        flights.setdefault(s["vehicle"], []).append(s)
+    for name, own in flights.items():
+        turnaround = kinds[own[0]["role"]]["turnaround_s"]
+        for a, b in itertools.pairwise(own):
+            if a["lost"]:
+                problems.append(f"{name} flies again at {b['waypoints'][0][0]:.1f} s after it was lost")
+            elif b["waypoints"][0][0] < a["waypoints"][-1][0] + turnaround - 1e-6:
+                problems.append(f"{name} takes off at {b['waypoints'][0][0]:.1f} s, within its turnaround")
+    return problems
+
+
+__all__ = ["SCHEMA", "Operation", "check_operation", "lower_bound", "operate", "sample_service", "sortie_dict"]

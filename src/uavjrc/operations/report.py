@@ -13,11 +13,12 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
 from ..flight.mission import SCHEMA as MISSION_SCHEMA
 from ..flight.planner import mission_geofence
 from ..plans import mission_plans
 from ..util import atomic_write_bytes, atomic_write_text
-from .operation import Operation
+from .operation import Operation, check_operation
 
 #: Frames of the map's time slider (at most).
 MAX_FRAMES = 120
@@ -204,9 +205,15 @@ def sortie_plans(op: Operation) -> dict[str, str]:
 
 
 def write_operation(op: Operation, folder: str | Path) -> list[Path]:
-    """Write every output into ``folder`` (created); returns the paths written."""
+    """Write every output into ``folder`` (created) once :func:`check_operation` passes; returns the paths written."""
+    doc = op.to_dict()
+    problems = check_operation(doc)
+    if problems:  # never write an operation that breaks a safety claim
+        raise InputError(
+            f"the operation is not safe to fly: {problems[0]} ({len(problems)} breach(es))", None, "operation"
+        )
     files: dict[str, bytes] = {
-        "operation.json": (json.dumps(op.to_dict(), indent=1) + "\n").encode(),
+        "operation.json": (json.dumps(doc, indent=1) + "\n").encode(),
         "coverage.png": coverage_png(op),
         "operation.html": operation_html(op).encode(),
     }
