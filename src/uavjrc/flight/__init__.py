@@ -8,8 +8,10 @@
     check_separation(mission).min_distance_m
 """
 
+from .legs import leg_path, path_energy_wh
 from .mission import SCHEMA, Mission, VehiclePlan, load_mission, verify_mission
-from .planner import leg_path, makespan_lower_bound, path_energy_wh, plan_mission
+from .pads import makespan_lower_bound
+from .planner import plan_mission
 from .separation import Conflict, SeparationReport, check_separation
 from .sites import LaunchSite, check_sites, default_sites, parse_sites
 from .vehicle import VEHICLE_KEYS, VehicleParams, make_vehicle

@@ -25,9 +25,8 @@ See docs/mission.md.
 
 from __future__ import annotations
 
-import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -35,8 +34,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
+from .airspace import Airspace
+from .airspace import leg_pair_minima as _leg_pair_minima  # noqa: F401  (its former home; tests/test_flight.py)
+from .legs import approach_gap, climb_out, detours, detours_at, escape_time, leg_path, path_energy_wh, shift_path
 from .mission import Mission, VehiclePlan
-from .separation import SEPARATION_RTOL, _velocities, check_separation, stack_paths
+from .pads import makespan_lower_bound, pad_assignment
+from .separation import SEPARATION_RTOL, check_separation
 from .sites import LaunchSite, check_sites, default_sites
 from .vehicle import VehicleParams
 
@@ -52,8 +55,6 @@ DELAY_STEP_S = 0.25
 MAX_DELAY_S = 3600.0
 #: Time that stands for "still on station" while later vehicles are planned [s].
 _HORIZON_S = 1e7
-#: Detour offsets beside or above the straight leg's midpoint, in separations.
-_DETOURS = (1.5, 3.0)
 
 
 @dataclass
@@ -76,369 +77,11 @@ class _Pad:
     xy: Array
 
 
-# --- kinematics and energy -----------------------------------------------------------
-
-
-def leg_path(start_t: float, points: Sequence[Array], vp: VehicleParams) -> Array:
-    """Waypoints [t, x, y, z] through ``points`` at the fastest constant velocity each leg allows.
-
-    Zero-length legs are dropped, so times increase strictly.
-    """
-    pts = np.asarray(points, dtype=float)
-    d = np.diff(pts, axis=0)
-    dt = vp.leg_time_s(np.hypot(d[:, 0], d[:, 1]), d[:, 2])
-    keep = np.concatenate([[True], dt > 1e-12])
-    t = start_t + np.concatenate([[0.0], np.cumsum(dt)])
-    return np.column_stack([t, pts])[keep]
-
-
-def path_energy_wh(waypoints: Array, vp: VehicleParams, on_s: float = 0.0, leave_s: float = 0.0) -> float:
-    """Energy of a path [Wh]: each leg at P(V_h) plus climb power, plus the payload from ``on_s`` to ``leave_s``."""
-    d = np.diff(np.asarray(waypoints, dtype=float), axis=0)
-    if len(d) == 0:
-        return vp.payload_power_w * (leave_s - on_s) / 3600.0
-    dt = d[:, 0]
-    power = vp.flight_power_w(np.hypot(d[:, 1], d[:, 2]) / dt, d[:, 3] / dt)
-    return float(np.dot(power, dt) + vp.payload_power_w * (leave_s - on_s)) / 3600.0
-
-
-def _escape_time(path: Array, centre: Array, radius: float) -> float:
-    """First time the path is at least ``radius`` from ``centre`` [s] (its end if never)."""
-    for k in range(len(path) - 1):  # a handful of legs: the first one or two decide
-        t0, t1 = path[k, 0], path[k + 1, 0]
-        p0 = path[k, 1:] - centre
-        v = (path[k + 1, 1:] - path[k, 1:]) / (t1 - t0)
-        a, b, c = v @ v, 2.0 * p0 @ v, p0 @ p0 - radius * radius
-        if c >= 0:
-            return float(t0)
-        if a > 0:  # c < 0: one root ahead
-            tau = (-b + math.sqrt(b * b - 4.0 * a * c)) / (2.0 * a)
-            if tau <= t1 - t0:
-                return float(t0 + tau)
-    return float(path[-1, 0])
-
-
-def _climb_out(path: Array, vp: VehicleParams, sep: float) -> float:
-    """Earliest takeoff [s] of the next vehicle on the pad of ``path``: it climbs straight up at the climb speed.
-
-    Both climb at the same speed while ``path`` rises vertically, so the gap
-    stays ``climb * dt``. Once it leaves with horizontal speed a and climb rate
-    b < climb, the vertical gap closes at ``c = climb - b`` while the horizontal one
-    opens at a: the least distance is ``climb * dt * a / sqrt(a^2 + c^2)``, so
-    ``dt >= sep * sqrt(1 + (c / a)^2) / climb``. (Assumes the follower climbs at
-    the same speed; the exact check confirms every takeoff.)
-    """
-    w = vp.climb_speed_m_per_s
-    if len(path) < 3:
-        return float(path[0, 0] + sep / w)
-    d = path[2] - path[1]
-    a = float(np.hypot(d[1], d[2])) / d[0]
-    c = max(w - d[3] / d[0], 0.0)
-    factor = math.sqrt(1.0 + (c / a) ** 2) if a > 0 else 1.0
-    return float(path[0, 0] + sep * factor / w)
-
-
-def _approach_gap(path: Array, vp: VehicleParams, sep: float) -> float:
-    """Time [s] the previous vehicle on the pad must have touched down before ``path`` starts its vertical landing.
-
-    The previous vehicle descends the column at ``descent``; ``path`` comes in on
-    its last leg with horizontal speed a and descent rate b. With the previous
-    touchdown G before, their least distance is ``(h0 + descent G) a / sqrt(a^2 + c^2)``
-    with ``c = descent - b``, so ``G >= (sep sqrt(1 + (c / a)^2) - h0) / descent``.
-    """
-    vd, h0 = vp.descent_speed_m_per_s, vp.takeoff_height_m
-    if len(path) < 3:
-        return 0.0
-    d = path[-2] - path[-3]
-    a = float(np.hypot(d[1], d[2])) / d[0]
-    b = max(-d[3] / d[0], 0.0)
-    c = max(vd - b, 0.0)
-    need = sep * math.sqrt(1.0 + (c / a) ** 2) if a > 0 else sep * vd / b if b > 0 else sep
-    return max(0.0, (need - h0) / vd)
-
-
-def _detours(
-    a: Array, b: Array, sep: float, z_lo: float, z_hi: float, vp: VehicleParams, layer: float
-) -> list[list[Array]]:
-    """Via-point lists from ``a`` to ``b``: straight first, then through a low layer, then beside or above.
-
-    The low layer (height ``layer``) runs below the stations: the vehicle
-    changes height at its end nearest the station (``a`` for a return, ``b``
-    for an outbound flight) as steeply as its limits allow, and flies level
-    the rest of the way. The other detours pass ``1.5`` or ``3`` separations
-    beside, above or below a point at 20, 50 or 80 % of the straight leg.
-    """
-    out: list[list[Array]] = [[]]
-    dxy = b[:2] - a[:2]
-    norm = float(np.hypot(*dxy))
-    unit = dxy / norm if norm > 1e-9 else np.array([1.0, 0.0])
-    high = a if a[2] >= b[2] else b
-    if high[2] > layer + 1e-9:
-        towards = unit if high is a else -unit
-        rate = vp.descent_speed_m_per_s if high is a else vp.climb_speed_m_per_s
-        run = (high[2] - layer) / rate * vp.cruise_speed_m_per_s
-        steep = [np.array([*(high[:2] + towards * min(run, norm)), layer])] if run < norm else []
-        column = [np.array([*high[:2], layer])]
-        for via in (steep, column):
-            if via:
-                out.append(via if high is a else via[::-1])
-    side = np.array([-unit[1], unit[0], 0.0])
-    for f in (0.5, 0.2, 0.8):
-        point = a + f * (b - a)
-        for k in _DETOURS:
-            for sign in (1.0, -1.0):
-                out.append([point + sign * k * sep * side])
-                z = min(max(point[2] + sign * k * sep, z_lo), z_hi)
-                if k == _DETOURS[0] and abs(z - point[2]) > 1e-9:
-                    out.append([np.array([point[0], point[1], z])])
-    return out
-
-
-def _shift(path: Array, dt: float) -> Array:
-    """``path`` with its times moved by ``dt`` [s]."""
-    return path + np.array([dt, 0.0, 0.0, 0.0])
-
-
-def _detours_at(point: Array, a: Array, b: Array, sep: float, z_lo: float, z_hi: float) -> list[list[Array]]:
-    """Via points beside, above and below ``point``, where the straight leg from ``a`` to ``b`` meets a conflict."""
-    dxy = b[:2] - a[:2]
-    norm = float(np.hypot(*dxy))
-    side = np.array([-dxy[1], dxy[0], 0.0]) / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
-    out = [[point + sign * k * sep * side] for k in _DETOURS for sign in (1.0, -1.0)]
-    for sign in (1.0, -1.0):
-        z = min(max(point[2] + sign * _DETOURS[0] * sep, z_lo), z_hi)
-        if abs(z - point[2]) > 1e-9:
-            out.append([np.array([point[0], point[1], z])])
-    return out
-
-
 def _offsets(limit: float) -> Array:
     """Delays tried after a conflict [s]: fine steps for 10 s, then 10 % longer each time."""
     fine = np.arange(0.0, 10.0, DELAY_STEP_S)
     coarse = 10.0 * 1.1 ** np.arange(1, 200)
     return np.concatenate([fine, coarse[coarse <= limit]])
-
-
-# --- the exact check against what is planned -----------------------------------------
-
-
-class _Airspace:
-    """Paths already planned, stacked for the vectorised check of one candidate against all."""
-
-    def __init__(self, n: int, sep: float) -> None:
-        self.paths: list[Array | None] = [None] * n
-        self.sep = sep
-        self._stack: tuple[Array, Array, Array, Array] | None = None
-
-    def set(self, i: int, path: Array | None) -> None:
-        self.paths[i] = path
-        self._stack = None
-
-    def _stacked(self) -> tuple[Array, Array, Array, Array]:
-        if self._stack is None:
-            idx = np.array([i for i, p in enumerate(self.paths) if p is not None], dtype=int)
-            if idx.size:
-                t, p = stack_paths([self.paths[i] for i in idx])
-                self._stack = (idx, t, p, _velocities(t, p))
-            else:
-                self._stack = (idx, np.empty((0, 1)), np.empty((0, 1, 3)), np.empty((0, 1, 3)))
-        return self._stack
-
-    def first_clear(self, i: int, count: int, build: Callable[[int], Array]) -> int | None:
-        """The first of ``count`` candidate paths (``build(k)`` makes the k-th) of vehicle ``i`` that keeps the
-        separation from every other path, or ``None``.
-
-        Candidates go to the vectorised check in chunks of growing size (1, 8, 32, ...):
-        the first usually passes, and a long search costs few numpy calls.
-        """
-        done, size = 0, 1
-        while done < count:
-            chunk = [build(k) for k in range(done, min(done + size, count))]
-            hits = np.flatnonzero(self._clear_all(i, chunk))
-            if hits.size:
-                return done + int(hits[0])
-            done += len(chunk)
-            size = 8 if size == 1 else min(4 * size, 128)
-        return None
-
-    def conflict_point(self, i: int, path: Array, above_m: float) -> Array | None:
-        """Where on ``path`` (vehicle ``i``) it comes closest to a vehicle it conflicts with, higher than
-        ``above_m`` (conflicts at the pad are a matter of timing, not of a detour); ``None`` if nowhere."""
-        pairs = self._pair_distances(i, [path])
-        if pairs is None:
-            return None
-        _, dist, when = pairs
-        points = np.column_stack([np.interp(when, path[:, 0], path[:, c]) for c in (1, 2, 3)]) if dist.size else None
-        bad = np.flatnonzero(dist < self.sep * (1.0 - SEPARATION_RTOL))
-        bad = bad[points[bad, 2] > above_m] if bad.size else bad
-        if bad.size == 0:
-            return None
-        return points[bad[np.argmin(dist[bad])]]
-
-    def _clear_all(self, i: int, candidates: Sequence[Array]) -> Array:
-        ok = np.ones(len(candidates), dtype=bool)
-        pairs = self._pair_distances(i, candidates)
-        if pairs is not None:
-            cand, dist, _ = pairs
-            ok[cand[dist < self.sep * (1.0 - SEPARATION_RTOL)]] = False
-        return ok
-
-    def _pair_distances(self, i: int, candidates: Sequence[Array]) -> tuple[Array, Array, Array] | None:
-        """Least distance (and when) of each candidate to each other path that can come within the separation.
-
-        Broad phase first: every other path is cut to the candidates' time span,
-        and a pair whose bounding boxes stay the separation apart cannot conflict.
-        Returns (candidate index, distance, time) per remaining pair.
-        """
-        idx, t, p, v = self._stacked()
-        keep = idx != i
-        if not candidates or not keep.any():
-            return None
-        tc, pc = stack_paths(candidates)
-        t, p, v = _window(t[keep], p[keep], v[keep], float(tc[:, 0].min()), float(tc[:, -1].max()))
-        lo_o, hi_o = p.min(axis=1), p.max(axis=1)
-        lo_c, hi_c = pc.min(axis=1), pc.max(axis=1)
-        gap = np.maximum(0.0, np.maximum(lo_o[None] - hi_c[:, None], lo_c[:, None] - hi_o[None]))
-        near = np.einsum("cnk,cnk->cn", gap, gap) < self.sep**2
-        overlap = (t[None, :, 0] <= tc[:, None, -1]) & (tc[:, None, 0] <= t[None, :, -1])
-        cand, other = np.nonzero(near & overlap)
-        dist, when = _leg_pair_minima(tc[cand], pc[cand], t[other], p[other], self.sep)
-        found = np.isfinite(dist)
-        return cand[found], dist[found], when[found]
-
-
-def _leg_pair_minima(ta: Array, pa: Array, tb: Array, pb: Array, sep: float) -> tuple[Array, Array]:
-    """Least distance [m] and its time [s] of each pair of paths a[i], b[i], exact wherever it is below ``sep``.
-
-    Only the pairs of legs flown at overlapping times whose bounding boxes lie closer than
-    ``sep`` are solved (the closest approach of two constant-velocity legs, in closed form):
-    two vehicles closer than ``sep`` at an instant are on such legs then. A pair with no such
-    legs gets ``inf``. The proof of a finished mission is :func:`check_separation`, which
-    solves every interval of every pair.
-    """
-    # legs flown at overlapping times first (cheap), then the boxes of just those
-    q, i, j = np.nonzero((tb[:, None, :-1] <= ta[:, 1:, None]) & (ta[:, :-1, None] <= tb[:, None, 1:]))
-    a0, a1, b0, b1 = pa[q, i], pa[q, i + 1], pb[q, j], pb[q, j + 1]
-    gap = np.maximum(0.0, np.maximum(np.minimum(b0, b1) - np.maximum(a0, a1), np.minimum(a0, a1) - np.maximum(b0, b1)))
-    close = np.einsum("ij,ij->i", gap, gap) < sep**2
-    q, i, j = q[close], i[close], j[close]
-    dist, when = np.full(len(ta), np.inf), np.full(len(ta), np.nan)
-    if q.size == 0:
-        return dist, when
-    t0, t1 = np.maximum(ta[q, i], tb[q, j]), np.minimum(ta[q, i + 1], tb[q, j + 1])
-    (xa, va), (xb, vb) = _on_leg(ta, pa, q, i, t0), _on_leg(tb, pb, q, j, t0)
-    r0, dv = xa - xb, va - vb
-    dv2 = np.einsum("ij,ij->i", dv, dv)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(dv2 > 0, -np.einsum("ij,ij->i", r0, dv) / dv2, 0.0)
-    s = np.clip(s, 0.0, np.maximum(t1 - t0, 0.0))
-    closest = r0 + dv * s[:, None]
-    d2 = np.einsum("ij,ij->i", closest, closest)
-    order = np.lexsort((d2, q))  # by pair, nearest first
-    first = order[np.r_[True, q[order][1:] != q[order][:-1]]]
-    dist[q[first]], when[q[first]] = np.sqrt(d2[first]), t0[first] + s[first]
-    return dist, when
-
-
-def _on_leg(t: Array, p: Array, q: Array, leg: Array, at: Array) -> tuple[Array, Array]:
-    """Position at time ``at`` [s] and velocity [m/s] of path ``q`` on its leg ``leg`` (vectorised over rows)."""
-    dt = t[q, leg + 1] - t[q, leg]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v = np.where(dt[:, None] > 0, (p[q, leg + 1] - p[q, leg]) / dt[:, None], 0.0)
-    return p[q, leg] + v * (at - t[q, leg])[:, None], v
-
-
-def _window(t: Array, p: Array, v: Array, t0: float, t1: float) -> tuple[Array, Array, Array]:
-    """Stacked paths cut to the waypoints that bracket [t0, t1] (the last one repeated where a path is shorter)."""
-    k = t.shape[1]
-    first = np.clip((t <= t0).sum(axis=1) - 1, 0, k - 1)
-    last = np.maximum(np.minimum((t < t1).sum(axis=1), k - 1), first)
-    width = int((last - first).max()) + 1
-    cols = np.minimum(first[:, None] + np.arange(width), last[:, None])
-    rows = np.arange(len(t))[:, None]
-    v = np.where((cols < last[:, None])[..., None], v[rows, cols], 0.0)
-    return t[rows, cols], p[rows, cols], v
-
-
-# --- the lower bound -------------------------------------------------------------------
-
-
-def makespan_lower_bound(direct_s: Array, n_pads: int, spacing_s: float) -> float:
-    """Least possible time to full service [s]; see :func:`pad_assignment`.
-
-    ``direct_s`` is (V,) (each vehicle's fastest flight from its best pad, every
-    pad taken as that good) or (V, pads) (from each pad).
-    """
-    return pad_assignment(np.asarray(direct_s, dtype=float), n_pads, spacing_s)[0]
-
-
-def pad_assignment(direct_s: Array, n_pads: int, spacing_s: float) -> tuple[float, Array, Array]:
-    """The least makespan over assignments of vehicles to pad takeoff slots, and one assignment attaining it.
-
-    Parameters
-    ----------
-    direct_s : ndarray (V,) or (V, n_pads)
-        Fastest direct flight of each vehicle from each pad [s] (vertical takeoff,
-        then one straight leg at the speed limits): no plan gets the vehicle on
-        station sooner after its takeoff. A (V,) array is the same from every pad.
-    n_pads : int
-        Pads over all sites.
-    spacing_s : float
-        Least spacing of two takeoffs from one pad [s]: the fastest time any
-        vehicle needs to get ``separation_m`` away from the pad.
-
-    Returns
-    -------
-    bound : float
-        ``min over assignments max_j (k_j * spacing_s + direct_s[j, q_j])`` [s].
-    pad, slot : ndarray (V,)
-        The pad ``q_j`` and slot ``k_j`` of each vehicle in an assignment that attains it.
-
-    Notes
-    -----
-    Why it is a lower bound: pad ``q``'s ``k``-th takeoff (0-based) is at
-    ``k * spacing_s`` or later, and a vehicle taking off from ``q`` at ``t`` is
-    on station at ``t + direct_s[j, q]`` or later; any plan is therefore one such
-    assignment, and full service waits for its latest arrival. With one pad the
-    minimum is the longest-first order (pairing the earliest slot with the
-    longest flight: swapping two vehicles that break this order never lowers the
-    maximum). With several pads the minimum is found exactly: a makespan ``T`` is
-    attainable when every vehicle can be matched to its own (pad, slot) with
-    ``k * spacing_s + direct_s[j, q] <= T`` (a bipartite matching); ``T`` is
-    searched by bisection over the finitely many values ``k * spacing_s + direct_s[j, q]``.
-    """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import maximum_bipartite_matching
-
-    p = np.asarray(direct_s, dtype=float)
-    if p.ndim == 1:
-        p = np.repeat(p[:, None], n_pads, axis=1)
-    v, q = p.shape
-    slots = np.arange(v) * spacing_s  # no pad needs more than V slots
-    arrive = p[:, :, None] + slots[None, None, :]  # (V, pads, slots)
-    values = np.unique(arrive)
-
-    def matching(limit: float) -> Array:
-        graph = csr_matrix((arrive <= limit).reshape(v, q * v))
-        return maximum_bipartite_matching(graph, perm_type="column")
-
-    lo, hi = 0, len(values) - 1  # values[hi] is attainable: every vehicle alone on its own slot
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if (matching(values[mid]) >= 0).all():
-            hi = mid
-        else:
-            lo = mid + 1
-    match = matching(values[lo])
-    pad, slot = match // v, match % v
-    # slots of one pad in the order longest first, numbered 0, 1, ... (this never raises an arrival above the bound)
-    for k in range(q):
-        on = np.flatnonzero(pad == k)
-        slot[on[np.argsort(-p[on, k], kind="stable")]] = np.arange(len(on))
-    return float(values[lo]), pad, slot
-
-
-# --- planning ------------------------------------------------------------------------
 
 
 def plan_mission(
@@ -488,7 +131,7 @@ def plan_mission(
     direct = _direct_times(crafts, pads)
     _check_reach(crafts, pads, direct, source)
     _check_stations(crafts, sep, source)
-    air = _Airspace(len(crafts), sep)
+    air = Airspace(len(crafts), sep)
     try:
         _, pad_of, slot = pad_assignment(direct, len(pads), min(vp.pad_escape_s, fvp.pad_escape_s))
         outbound, ready = _plan_outbound(crafts, pads, direct, air, sep, result.params.h_max_m, pad_of, slot)
@@ -585,7 +228,7 @@ def _plan_outbound(
     crafts: list[_Craft],
     pads: list[_Pad],
     direct: Array,
-    air: _Airspace,
+    air: Airspace,
     spacing: float,
     h_max: float,
     pad_of: Array,
@@ -602,13 +245,13 @@ def _plan_outbound(
         c = crafts[i]
         path, q = _first_clear_outbound(c, pads, direct[i], ready, air, spacing, h_max, int(pad_of[i]))
         outbound[i] = path
-        ready[q] = max(_escape_time(path, np.array([*pads[q].xy, 0.0]), spacing), _climb_out(path, c.vp, spacing))
+        ready[q] = max(escape_time(path, np.array([*pads[q].xy, 0.0]), spacing), climb_out(path, c.vp, spacing))
         air.set(i, np.vstack([path, [_HORIZON_S, *c.station]]))
     return outbound, ready
 
 
 def _first_clear_outbound(
-    c: _Craft, pads: list[_Pad], direct: Array, ready: Array, air: _Airspace, spacing: float, h_max: float, pad: int
+    c: _Craft, pads: list[_Pad], direct: Array, ready: Array, air: Airspace, spacing: float, h_max: float, pad: int
 ) -> tuple[Array, int]:
     """The earliest-arriving clear outbound path from ``pad`` over every detour and takeoff delay."""
     vp = c.vp
@@ -618,11 +261,11 @@ def _first_clear_outbound(
     delays = _offsets(MAX_DELAY_S)
     q = pad
     ground, top = np.array([*pads[q].xy, 0.0]), np.array([*pads[q].xy, h0])
-    vias = _detours(top, c.station, spacing, h0, z_hi, vp, layer)
-    straight = _shift(leg_path(0.0, [ground, top, c.station], vp), ready[q])
+    vias = detours(top, c.station, spacing, h0, z_hi, vp, layer)
+    straight = shift_path(leg_path(0.0, [ground, top, c.station], vp), ready[q])
     point = air.conflict_point(c.index, np.vstack([straight, [_HORIZON_S, *c.station]]), h0)
     if point is not None:  # a conflict on the transit: detour right there too
-        vias += _detours_at(point, top, c.station, spacing, h0, z_hi)
+        vias += detours_at(point, top, c.station, spacing, h0, z_hi)
     for via in vias:  # every detour once, from takeoff at t = 0
         shape = leg_path(0.0, [ground, top, *via, c.station], vp)
         keys.append(np.column_stack([ready[q] + delays + shape[-1, 0], np.full(len(delays), len(shapes))]))
@@ -634,7 +277,7 @@ def _first_clear_outbound(
     def build(k: int) -> Array:
         shape = shapes[int(order[k, 1])][2]
         start_t = order[k, 0] - shape[-1, 0]
-        return np.vstack([_shift(shape, start_t), [_HORIZON_S, *c.station]])
+        return np.vstack([shift_path(shape, start_t), [_HORIZON_S, *c.station]])
 
     hit = air.first_clear(c.index, len(order), build)
     if hit is None:
@@ -652,7 +295,7 @@ def _plan_returns(
     crafts: list[_Craft],
     pads: list[_Pad],
     outbound: dict[int, Array],
-    air: _Airspace,
+    air: Airspace,
     spacing: float,
     h_max: float,
     ready: Array,
@@ -676,7 +319,7 @@ def _plan_returns(
         plan = _first_clear_return(c, outbound[i], options[i], natural[i], busy[q], air)
         plans[i] = plan
         touchdown = float(plan.path[-1, 0])
-        busy[q].append((touchdown - c.vp.landing_s() - _approach_gap(plan.path, c.vp, spacing), touchdown))
+        busy[q].append((touchdown - c.vp.landing_s() - approach_gap(plan.path, c.vp, spacing), touchdown))
         air.set(i, plan.path)
     return plans
 
@@ -705,7 +348,7 @@ def _return_options(c: _Craft, pad: _Pad, spacing: float, h_max: float) -> list[
     ground = np.array([*pad.xy, 0.0])
     out = []
     z_hi = max(h_max, c.station[2])
-    for via in _detours(c.station, top, spacing, vp.takeoff_height_m, z_hi, vp, _layer(vp, spacing)):
+    for via in detours(c.station, top, spacing, vp.takeoff_height_m, z_hi, vp, _layer(vp, spacing)):
         rel = leg_path(0.0, [c.station, *via, top, ground], vp)
         out.append((rel, path_energy_wh(rel, vp)))
     first = out[0]
@@ -736,7 +379,7 @@ def _first_clear_return(
     options: list[tuple[Array, float]],
     latest: float,
     busy: list[tuple[float, float]],
-    air: _Airspace,
+    air: Airspace,
 ) -> _Return:
     """The latest leave time whose return the energy pays for, lands on a free pad at or before ``latest``
     and keeps clear of every other vehicle.
@@ -765,7 +408,7 @@ def _first_clear_return(
         option, leave = option[order], leave[order]
 
         def build(k: int, option: Array = option, leave: Array = leave, options: list = options) -> Array:
-            return np.vstack([[[leave[k], *c.station]], _shift(options[option[k]][0][1:], leave[k])])
+            return np.vstack([[[leave[k], *c.station]], shift_path(options[option[k]][0][1:], leave[k])])
 
         hit = air.first_clear(c.index, len(leave), build)
         if hit is not None:
@@ -778,18 +421,18 @@ def _first_clear_return(
     )
 
 
-def _return_detours_at_conflict(c: _Craft, straight: Array, land: float, air: _Airspace) -> list[tuple[Array, float]]:
+def _return_detours_at_conflict(c: _Craft, straight: Array, land: float, air: Airspace) -> list[tuple[Array, float]]:
     """Returns through points beside, above and below where the straight return, landing at ``land``, conflicts."""
     vp = c.vp
     leave = land - straight[-1, 0]
     point = air.conflict_point(
-        c.index, np.vstack([[[leave, *c.station]], _shift(straight[1:], leave)]), vp.takeoff_height_m
+        c.index, np.vstack([[[leave, *c.station]], shift_path(straight[1:], leave)]), vp.takeoff_height_m
     )
     if point is None:
         return []
     top, ground = straight[-2, 1:], straight[-1, 1:]
     out = []
-    for via in _detours_at(point, c.station, top, air.sep, vp.takeoff_height_m, max(c.station[2], point[2])):
+    for via in detours_at(point, c.station, top, air.sep, vp.takeoff_height_m, max(c.station[2], point[2])):
         shape = leg_path(0.0, [c.station, *via, top, ground], vp)
         out.append((shape, path_energy_wh(shape, vp)))
     return out
