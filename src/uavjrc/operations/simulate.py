@@ -15,7 +15,6 @@ from __future__ import annotations
 import heapq
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -27,12 +26,12 @@ from ..result import SolveResult
 from ..scenario import Scenario
 from ..system import System
 from .events import Event
-from .paths import PathBuilder, closest_approach, cut_at, leg_energy_wh
+from .paths import cut_at, leg_energy_wh
+from .routes import DIRECTIONS, SortieRoutes
+from .sorties import AirframeState, LaunchPad, Replan, Sortie, launch_pads
 
 Array = NDArray[np.float64]
 
-#: Eight horizontal directions for a sortie's holding point and its exit from the station.
-DIRECTIONS = np.array([[np.cos(a), np.sin(a)] for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)])
 #: Time shifts tried, in order, when a planned path comes too close to another [s].
 SHIFTS_S = (0.0, -10.0, -20.0, -40.0, -60.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, 90.0, 120.0, 180.0, 240.0, 300.0)
 #: A station no sortie could be planned for is tried again this much later [s].
@@ -41,85 +40,11 @@ RETRY_S = 30.0
 RELIEF_LEAD_S = 300.0
 #: Slack between a relief's arrival at its holding point and the handover [s].
 HOLD_SLACK_S = 20.0
-#: Two paths exactly the separation apart are separated (the FBS may hover d_h = separation above a UAV) [m].
-SEPARATION_TOL_M = 1e-6
 #: Stations closer than this are the same station: the sortie on it stays [m].
 SAME_STATION_M = 1e-6
 
 
-@dataclass(eq=False)  # a sortie is itself: compared by identity
-class Sortie:
-    """One flight of one airframe (the missions' vehicle entry plus ``vehicle``, ``gamma``, ``lost``)."""
-
-    vehicle: str
-    role: str
-    target_name: str | None
-    station: Array
-    gamma: float | None
-    launch: str
-    pad: int
-    pad_xy: Array
-    waypoints: Array
-    on_station_s: float
-    leave_station_s: float
-    hold_dir: int
-    lost: bool = False
-    relieves: Sortie | None = None
-    gamma_changes: list[tuple[float, float]] = field(default_factory=list)
-    repositions: list[tuple[float, ...]] = field(default_factory=list)
-    energy_wh: float = 0.0
-    reserve_wh: float = 0.0
-
-    @property
-    def takeoff_s(self) -> float:
-        return float(self.waypoints[0, 0])
-
-    @property
-    def landed_s(self) -> float:
-        return float(self.waypoints[-1, 0])
-
-
-@dataclass(eq=False)
-class AirframeState:
-    name: str
-    role: str
-    ready_s: float = 0.0
-    lost: bool = False
-    sorties: list[Sortie] = field(default_factory=list)
-
-    def flying_at(self, t: float) -> Sortie | None:
-        """The sortie in the air at ``t`` [s], if any."""
-        return next((s for s in self.sorties if s.takeoff_s <= t < s.landed_s), None)
-
-
-@dataclass
-class Replan:
-    t_s: float
-    trigger: str
-    elapsed_s: float
-    status: str = ""
-    changed: int = 0
-
-
-@dataclass
-class LaunchPad:
-    """A pad of a launch site in the local frame [m]."""
-
-    site: str
-    index: int
-    xy: Array
-
-
-def launch_pads(sites: Sequence[Any], spacing_m: float) -> list[LaunchPad]:
-    """Every pad of the launch sites (the missions' row of pads ``spacing_m`` apart)."""
-    return [
-        LaunchPad(str(site.name), k, np.asarray(xy, dtype=float))
-        for site in sites
-        for k, xy in enumerate(site.pad_positions(spacing_m))
-    ]
-
-
-class Simulation:
+class Simulation(SortieRoutes):
     """One operation over ``duration_s`` [s]: see the module notes.
 
     Parameters
@@ -375,40 +300,7 @@ class Simulation:
             latest = max(latest, outbound[-1, 0] + HOLD_SLACK_S)
         return latest
 
-    def _move_in_s(self, key: str) -> float:
-        return 2 * self.sep / self.kinds["fbs" if key == "fbs" else "uav"].cruise_speed_m_per_s
-
     # --- sorties -------------------------------------------------------------------------
-    def _pad_of(self, role: str, index: int) -> LaunchPad:
-        return self.pads[index % len(self.pads)]
-
-    def _layers(self, role: str) -> tuple[float, float]:
-        """Outbound and return transit heights [m]: takeoff height, and 1.5 separations above it."""
-        a = self.kinds[role]
-        return a.takeoff_height_m, a.takeoff_height_m + 1.5 * self.sep
-
-    def _outbound(self, role: str, pad: LaunchPad, t0: float, station: Array, direction: int) -> PathBuilder:
-        """Takeoff at ``t0``, transit at the outbound height, climb to the holding point beside ``station``."""
-        a = self.kinds[role]
-        out, _ = self._layers(role)
-        hold = station[:2] + 2 * self.sep * DIRECTIONS[direction]
-        b = PathBuilder((t0, pad.xy[0], pad.xy[1], 0.0), a).vertical(a.takeoff_height_m).vertical(out)
-        return b.horizontal(*hold).vertical(float(station[2]))
-
-    def _departure(self, role: str, pad: LaunchPad, station: Array, t: float, direction: int) -> PathBuilder:
-        """Leave ``station`` at ``t`` away from the holding side, return at the return height, land."""
-        a = self.kinds[role]
-        _, back = self._layers(role)
-        exit_xy = station[:2] - 2 * self.sep * DIRECTIONS[direction]
-        b = PathBuilder((t, *station), a).horizontal(*exit_xy).vertical(back)
-        return b.horizontal(*pad.xy).vertical(0.0)
-
-    def _departure_wh(self, role: str, pad: LaunchPad, station: Array) -> float:
-        """The most any exit direction's return costs [Wh]."""
-        return max(
-            float(leg_energy_wh(self._departure(role, pad, station, 0.0, d).array(), self.kinds[role]).sum())
-            for d in range(len(DIRECTIONS))
-        )
 
     def _next_airframe(self, role: str, need: float) -> tuple[AirframeState | None, float]:
         """The airframe to fly from ``need`` [s] and when it can take off.
@@ -490,53 +382,6 @@ class Simulation:
         self._push(t + RETRY_S, 2, "retry", key)
         return None
 
-    def _clear_or_reroute(self, path: Array, exclude: Sequence[Sortie]) -> list[tuple[Sortie, Array]] | None:
-        """Whether ``path`` is clear, possibly once one sortie's way home takes another side.
-
-        A sortie's way home is planned when it is sent, long before it is
-        flown; when that is all that blocks a new path, the other exits are
-        tried for it. Returns the changes to make (empty: clear as it is),
-        or None.
-        """
-        if self._clear(path, exclude):
-            return []
-        t0, t1 = path[0, 0], path[-1, 0]
-        others = [
-            s
-            for s in self.sorties
-            if s.waypoints[0, 0] < t1 and s.waypoints[-1, 0] > t0 and not any(s is x for x in exclude)
-        ]
-        _, k, when = closest_approach(path, [o.waypoints for o in others])
-        blocker = others[k]
-        if blocker.lost or when < blocker.leave_station_s:
-            return None
-        for direction in range(len(DIRECTIONS)):
-            way = self._departure_path(blocker, blocker.leave_station_s, direction)
-            if way is None:
-                continue
-            if self._clear(path, [*exclude, blocker], extra=[way]) and self._clear(way, [blocker], extra=[path]):
-                return [(blocker, way)]
-        return None
-
-    def _departure_path(self, s: Sortie, t: float, direction: int) -> Array | None:
-        """``s``'s path leaving its station at ``t`` towards the side opposite ``direction`` (None: too late)."""
-        t = max(t, s.on_station_s)
-        if t > s.leave_station_s:
-            return None
-        pad = LaunchPad(s.launch, s.pad, s.pad_xy)
-        path = np.vstack([cut_at(s.waypoints, t), self._departure(s.role, pad, s.station, t, direction).array()[1:]])
-        frame = self.airframes[s.vehicle]
-        later = [x.takeoff_s for x in frame.sorties if x.takeoff_s > s.takeoff_s]
-        if later and path[-1, 0] > min(later) - self.kinds[s.role].turnaround_s:
-            return None
-        return path
-
-    def _set_departure(self, s: Sortie, path: Array, t: float) -> None:
-        s.waypoints, s.leave_station_s = path, max(t, s.on_station_s)
-        self._account(s)
-        frame = self.airframes[s.vehicle]
-        frame.ready_s = max(x.landed_s for x in frame.sorties) + self.kinds[s.role].turnaround_s
-
     def _commit(self, frame, role, key, station, gamma, pad, path, arrive, leave, direction) -> Sortie:
         s = Sortie(
             frame.name,
@@ -559,21 +404,6 @@ class Simulation:
         if leave < self.duration_s:
             self._push(max(arrive, leave - RELIEF_LEAD_S), 1, "relief", s)
         return s
-
-    def _account(self, s: Sortie) -> None:
-        a = self.kinds[s.role]
-        s.energy_wh = float(leg_energy_wh(s.waypoints, a, (s.on_station_s, s.leave_station_s)).sum())
-        s.reserve_wh = a.battery_wh - s.energy_wh
-
-    def _clear(self, path: Array, exclude: Sequence[Sortie], extra: Sequence[Array] = ()) -> bool:
-        """Whether ``path`` keeps the separation from every committed sortie but ``exclude`` (and ``extra`` paths)."""
-        t0, t1 = path[0, 0], path[-1, 0]
-        others = [
-            s.waypoints
-            for s in self.sorties
-            if s.waypoints[0, 0] < t1 and s.waypoints[-1, 0] > t0 and not any(s is x for x in exclude)
-        ]
-        return closest_approach(path, [*others, *extra])[0] >= self.sep - SEPARATION_TOL_M
 
     def _leave(self, s: Sortie, t: float, prefer: int | None = None) -> None:
         """Sortie ``s`` leaves its station at ``t`` (or a little later if its way home is not clear yet).
