@@ -509,7 +509,7 @@ def test_summary_statistics_follow_the_basis() -> None:
 
 @pytest.mark.slow
 def test_quick_cli_run_end_to_end(tmp_path: Path) -> None:
-    compared = ("djrc", "froc", "orfc", "djrc+")  # definitions.BASE_METHODS
+    compared = ("djrc", "froc", "orfc", "djrc+")  # the registry's compared_methods()
     if not set(compared) <= set(methods()):
         pytest.skip("needs djrc, froc, orfc and djrc+")
     run = subprocess.run(

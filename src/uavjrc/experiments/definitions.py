@@ -21,6 +21,7 @@ from typing import Any
 from ..errors import InputError
 from ..layouts import check_layout
 from ..params import Params
+from ..solvers import compared_methods, quick_methods
 
 #: Fig. 4: number of targets N = M (the paper sweeps 2 to 20).
 PAPER_TARGETS: tuple[int, ...] = tuple(range(2, 21, 2))
@@ -32,7 +33,6 @@ POWER_SWEEP_TARGETS = 10
 OPTIMAL_MAX_TARGETS = 20
 DEFAULT_SEEDS = 100
 QUICK_SEEDS = 10
-BASE_METHODS: tuple[str, ...] = ("djrc", "froc", "orfc", "djrc+")
 #: The noise sweep (Fig. 6): comms noise PSD delta_0 [W/Hz], Table I's value first, then 10 to 30 dB lower.
 NOISE_LEVELS: tuple[float, ...] = (0.5e-10, 0.5e-11, 0.5e-12, 0.5e-13)
 #: The noise sweep holds N at 10 and p_t at Table I's value.
@@ -254,7 +254,7 @@ class RunConfig:
     seeds: int
     quick: bool
     include_optimal: bool
-    methods: tuple[str, ...] = BASE_METHODS
+    methods: tuple[str, ...] = field(default_factory=lambda: tuple(compared_methods()))
     targets: tuple[int, ...] = PAPER_TARGETS
     powers_w: tuple[float, ...] = PAPER_POWERS_W
     power_n_targets: int = POWER_SWEEP_TARGETS
@@ -364,7 +364,8 @@ def make_config(
         means yes for a full run and no for ``quick``: the optimum alone
         would exceed the quick run's 60 s budget (see ``docs/reproduce.md``).
     methods : sequence of str, optional
-        The compared methods (default djrc, froc, orfc, djrc+).
+        The compared methods (default: the registry's, :func:`~uavjrc.solvers.compared_methods`, or
+        :func:`~uavjrc.solvers.quick_methods` for ``quick``: djrc, froc, orfc, djrc+).
     targets, powers_w : sequence, optional
         Shrink or change the grids of Fig. 4 (N) and Fig. 5 (p_t [W]).
     power_n_targets : int
@@ -381,7 +382,8 @@ def make_config(
     n_seeds = seeds if seeds is not None else (QUICK_SEEDS if quick else DEFAULT_SEEDS)
     if n_seeds < 1:
         raise InputError(f"must be at least 1, got {n_seeds}", "--seeds")
-    names = tuple(dict.fromkeys(methods if methods is not None else BASE_METHODS))
+    default = quick_methods() if quick else compared_methods()
+    names = tuple(dict.fromkeys(methods if methods is not None else default))
     if not names or OPTIMAL in names:
         raise InputError("name at least one method; the optimum is chosen with --optimal/--no-optimal", "--methods")
     grid_n = tuple(sorted(set(targets if targets is not None else PAPER_TARGETS)))

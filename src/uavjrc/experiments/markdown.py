@@ -17,7 +17,7 @@ from ..solvers import method_label
 from ..solvers.optimal import procedure_note
 from .definitions import OPTIMAL, RunConfig
 from .fairness import fairness_section
-from .report import COMPARED, Claim, SweepData, point_verdicts, verdict_table
+from .report import Claim, SweepData, point_verdicts, verdict_table
 from .stats import mean_ci, summarise
 from .table import Table
 
@@ -259,4 +259,4 @@ def _gap_values(table: Table, column: str, x: float, method: str) -> np.ndarray:
     return gaps[np.isfinite(gaps)]
 
 
-__all__ = ["COMPARED", "FIGURES", "render_report"]
+__all__ = ["FIGURES", "render_report"]

@@ -26,13 +26,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import stats as scipy_stats
 
-from ..solvers import method_label
+from ..solvers import method_label, paper_methods
 from .definitions import OPTIMAL, Sweep
 from .stats import LEVEL, Series, common_feasible_mask, summarise
 from .table import Table
 
-#: The paper's claims compare its three methods.
-COMPARED: tuple[str, ...] = ("djrc", "froc", "orfc")
 HOLDS, PARTLY, FAILS, UNTESTED = "holds", "partly holds", "fails", "not evaluated"
 INCONCLUSIVE = "inconclusive"
 #: Significance level of the trend statistic (two-sided).
@@ -105,7 +103,7 @@ class SweepData:
 
 def _means(data: SweepData, basis: str) -> dict[str, Series]:
     methods = [m for m in data.table.methods() if m != OPTIMAL]
-    compared = [m for m in COMPARED if m in methods]
+    compared = [m for m in paper_methods() if m in methods]
     return {m: summarise(data.table, data.sweep.x_column, m, basis, compared) for m in methods}
 
 
@@ -137,7 +135,7 @@ def comparison_check(
     text: str,
     metric: str,
     holds: Callable[[dict[str, float]], bool],
-    methods: Sequence[str] = COMPARED,
+    methods: Sequence[str] | None = None,
 ) -> Check:
     """Tally ``holds(means)`` over the sweep's points on both bases (see the module notes).
 
@@ -151,9 +149,10 @@ def comparison_check(
         Which mean is compared.
     holds : callable
         Takes ``{method: mean}`` and says whether the statement holds.
-    methods : sequence of str
-        Methods that must all have data at a point for it to count.
+    methods : sequence of str, optional
+        Methods that must all have data at a point for it to count (default: the paper's).
     """
+    methods = paper_methods() if methods is None else methods
     bases = {basis: _means(data, basis) for basis in ("all", "common")}
     passed, total, with_common, failures = 0, 0, 0, []
     for x in _points(data):
@@ -301,7 +300,7 @@ def _trend_samples(data: SweepData, method: str, basis: str) -> tuple[np.ndarray
     table, col = data.table, data.sweep.x_column
     mine = table["method"] == method
     if basis == "common":
-        mine &= common_feasible_mask(table, col, COMPARED)
+        mine &= common_feasible_mask(table, col, paper_methods())
     return table[col][mine].astype(float), table["eta_total_db"][mine].astype(float)
 
 
@@ -335,8 +334,8 @@ def trend_check(data: SweepData, method: str, falling: bool) -> Check:
 
 
 def comparison_claims(sweeps: Sequence[SweepData]) -> list[Claim]:
-    """The paper's three comparisons between methods, checked on each of ``sweeps``."""
-    d, f, o = COMPARED
+    """The paper's three comparisons between its methods (the registry's ``paper`` ones), on each of ``sweeps``."""
+    d, f, o = paper_methods()
     return [
         Claim(
             "DJRC has the highest η_t while meeting R_min",

@@ -7,6 +7,28 @@ names rejected), a ``label`` and a plot ``style``, and is built as
 same lifecycle (:class:`~uavjrc.solvers.common.LifecycleSolver`):
 ``setup()``, ``while has_next(): next()``, ``result()``; ``run(callback)``
 does all three and returns a :class:`~uavjrc.result.SolveResult`.
+
+The registry is the one list of methods: every other list (the CLI's
+choices, the reproduction's methods, the report's comparisons, the
+optimum's starts, the figures' labels and styles) reads it. What a list
+needs to know, a method says in its class (all optional):
+
+``label``, ``style``
+    Name in tables and legends, and look in figures (:func:`method_label`, :func:`method_style`).
+``reference``
+    A centralised yardstick (the optimum), not a compared method (:func:`reference_methods`).
+``compared``
+    In the reproduction's runs and figures by default (default: not ``reference``; :func:`compared_methods`).
+``quick``
+    Also in the quick reproduction (default: ``compared``; :func:`quick_methods`).
+``paper``
+    One of the paper's methods, whose claims the report checks (:func:`paper_methods`; not inherited).
+``optimum_seed``
+    Rank among the optimum's starts (lower first; :func:`optimum_seed_methods`; not inherited);
+    every other registered method but the references comes after them.
+
+Whether a method also runs distributed is the runtime's adapter registry
+(:func:`uavjrc.runtime.runtime_methods`), which sits above this one.
 """
 
 from __future__ import annotations
@@ -70,16 +92,52 @@ def methods() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def _is_reference(cls: type[Solver]) -> bool:
+    return bool(getattr(cls, "reference", False))
+
+
+def _is_compared(cls: type[Solver]) -> bool:
+    return bool(getattr(cls, "compared", not _is_reference(cls)))
+
+
+def _own(cls: type[Solver], fact: str, default: Any) -> Any:
+    """A fact the class itself states: a subclass (DJRC+ of DJRC) is another method and does not inherit it."""
+    return vars(cls).get(fact, default)
+
+
 def compared_methods() -> list[str]:
-    """Registered methods that are compared (not a reference), built-ins first, in registration order."""
+    """Methods the reproduction runs and draws by default (``compared``), built-ins first, in registration order."""
     _load_builtins()
-    return [name for name, cls in _REGISTRY.items() if not getattr(cls, "reference", False)]
+    return [name for name, cls in _REGISTRY.items() if _is_compared(cls)]
+
+
+def quick_methods() -> list[str]:
+    """Compared methods that the quick reproduction runs too (``quick``, default yes), in registration order."""
+    _load_builtins()
+    return [name for name, cls in _REGISTRY.items() if _is_compared(cls) and getattr(cls, "quick", True)]
 
 
 def reference_methods() -> list[str]:
     """Registered centralised yardsticks (the optimum), in registration order."""
     _load_builtins()
-    return [name for name, cls in _REGISTRY.items() if getattr(cls, "reference", False)]
+    return [name for name, cls in _REGISTRY.items() if _is_reference(cls)]
+
+
+def paper_methods() -> list[str]:
+    """The paper's methods (``paper``), whose claims the report checks, in registration order."""
+    _load_builtins()
+    return [name for name, cls in _REGISTRY.items() if _own(cls, "paper", False)]
+
+
+def optimum_seed_methods() -> tuple[str, ...]:
+    """Methods with an ``optimum_seed`` rank, lowest rank first: the optimum's first starts."""
+    _load_builtins()
+    ranked = [
+        (_own(cls, "optimum_seed", None), name)
+        for name, cls in _REGISTRY.items()
+        if _own(cls, "optimum_seed", None) is not None
+    ]
+    return tuple(name for _, name in sorted(ranked))
 
 
 #: Colours for methods that register no style of their own (the built-ins use C0-C2 and black).
@@ -299,6 +357,9 @@ __all__ = [
     "method_label",
     "method_style",
     "methods",
+    "optimum_seed_methods",
+    "paper_methods",
+    "quick_methods",
     "reference_methods",
     "register",
     "solve",

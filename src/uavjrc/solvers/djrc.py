@@ -517,6 +517,7 @@ class DJRC(IterativeSolver):
     Options = DjrcOptions
     label = "DJRC"
     style = Style("C0", "o")
+    paper, optimum_seed = True, 0  # registry facts (uavjrc.solvers): a paper method, the optimum's first start
     resource_advice = "use fewer targets or history=totals"
 
     def __init__(self, scenario: Scenario, options: DjrcOptions, channel: ChannelModel, **kwargs: Any):

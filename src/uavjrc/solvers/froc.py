@@ -41,6 +41,7 @@ class FROC(PathBaseline):
     Options = FrocOptions
     label = "FROC"
     style = Style("C1", "s")
+    paper, optimum_seed = True, 2  # registry facts (uavjrc.solvers)
     resource_advice = (
         "UAVs whose radar outreaches their path all meet below the FBS and every C3 repair round lists their "
         "pairs; set separate=false (C3 is then reported, not repaired), lower gamma_fixed, spread the targets "

@@ -52,7 +52,7 @@ from ..resources import count_close_pairs
 from ..result import History, SolveResult, summarise_violations
 from ..scenario import Scenario
 from ..system import close_pairs, fbs_floor
-from . import methods, register, solve, solver_class
+from . import methods, optimum_seed_methods, register, solve, solver_class
 from .common import Iterate, LifecycleSolver, SolverOptions, Style, start_positions
 from .nlp import FullProblem, ReducedProblem
 from .nlp_ipopt import IpoptPolisher
@@ -65,7 +65,7 @@ except ImportError:  # pragma: no cover - depends on the environment
 Array = NDArray[np.float64]
 Problem = FullProblem | ReducedProblem
 #: The paper's methods, always registered; :func:`seed_method_names` adds any other registered method.
-SEED_METHODS = ("djrc", "orfc", "froc")
+SEED_METHODS = optimum_seed_methods()  # djrc, orfc, froc: their classes' optimum_seed rank
 #: A polished answer violating the scaled constraints by less than this gets a stricter second run.
 NEAR_FEASIBLE = 1e-2
 #: C3 rows start with the pairs closer than this many d_g at the start ...

@@ -61,6 +61,7 @@ class ORFC(PathBaseline):
     Options = OrfcOptions
     label = "ORFC"
     style = Style("C2", "^")
+    paper, optimum_seed = True, 1  # registry facts (uavjrc.solvers)
     options: OrfcOptions
     resource_advice = (
         "UAVs that cannot reach R_min all meet at their path end below the FBS and every C3 repair round lists "
