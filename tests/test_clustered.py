@@ -1,4 +1,4 @@
-"""Clustered layouts, DJRC+'s start and moves near a cluster, and the fairness view (issue 22)."""
+"""Clustered layouts, DJRC+'s start and moves near a cluster, and the fairness view (docs/reproduce.md)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 20's format findings: names escaped for every format, and plan folders written as a set.
+"""Names are escaped for every export format, and plan folders are written as a set.
 
 Every test here drives the command line on a result JSON, as a user would, so it runs
 unchanged against an older checkout (each failed there; see docs/formats.md).

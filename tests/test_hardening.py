@@ -1,7 +1,7 @@
-"""Regression tests of issue 13: every class of bad input that broke gets one clear line.
+"""Bad input of every class gets one clear line: exit status 2, the file, the field, no traceback.
 
-Each test here failed on 6a3f98d (the commit before the fix) and names the
-class of the issue it pins ("What broke" 1-9, the rough edges, scale).
+Each test here failed on 6a3f98d (before the hardening that docs/hardening.md describes)
+and its name says which kind of bad input it pins.
 """
 
 from __future__ import annotations

@@ -126,3 +126,30 @@ def test_registered_fbs_objective_is_an_option_of_every_fbs_placing_method():
             solve(sc, "froc", fbs_objective="to_nowhere")
     finally:
         del OBJECTIVES["to_point"]
+
+
+class SlowHover(Hover):
+    """Toy method that says in its class: compared in the full reproduction, but not in the quick one."""
+
+    name = "slow-hover"
+    label = "Slow hover"
+    quick = False
+
+
+def test_registered_method_joins_the_reproductions_method_lists(hover):
+    from uavjrc.experiments.definitions import make_config
+    from uavjrc.solvers import optimum_seed_methods, paper_methods, quick_methods
+    from uavjrc.solvers.optimal import seed_method_names
+
+    assert make_config().methods == ("djrc", "froc", "orfc", "djrc+", hover)
+    assert make_config(quick=True).methods == ("djrc", "froc", "orfc", "djrc+", hover)
+    register(SlowHover)
+    try:
+        assert SlowHover.name in make_config().methods and SlowHover.name not in make_config(quick=True).methods
+        assert SlowHover.name not in quick_methods()
+    finally:
+        del _REGISTRY[SlowHover.name]
+    # facts a class states are not inherited: Hover's parent states none, DJRC+ (a DJRC) is not the paper's
+    assert paper_methods() == ["djrc", "froc", "orfc"]
+    assert optimum_seed_methods() == ("djrc", "orfc", "froc")
+    assert seed_method_names() == ("djrc", "orfc", "froc", "djrc+", hover)

@@ -100,6 +100,14 @@ def _is_compared(cls: type[Solver]) -> bool:
     return bool(getattr(cls, "compared", not _is_reference(cls)))
 
 
+def _ordered() -> list[tuple[str, type[Solver]]]:
+    """The registry, built-ins first (in their modules' order), then the others in registration order."""
+    _load_builtins()
+    rank = {f"{__name__}.{module}": k for k, module in enumerate(_BUILTIN_MODULES)}
+    items = list(_REGISTRY.items())
+    return sorted(items, key=lambda item: rank.get(item[1].__module__, len(rank)))
+
+
 def _own(cls: type[Solver], fact: str, default: Any) -> Any:
     """A fact the class itself states: a subclass (DJRC+ of DJRC) is another method and does not inherit it."""
     return vars(cls).get(fact, default)
@@ -107,34 +115,29 @@ def _own(cls: type[Solver], fact: str, default: Any) -> Any:
 
 def compared_methods() -> list[str]:
     """Methods the reproduction runs and draws by default (``compared``), built-ins first, in registration order."""
-    _load_builtins()
-    return [name for name, cls in _REGISTRY.items() if _is_compared(cls)]
+    return [name for name, cls in _ordered() if _is_compared(cls)]
 
 
 def quick_methods() -> list[str]:
     """Compared methods that the quick reproduction runs too (``quick``, default yes), in registration order."""
-    _load_builtins()
-    return [name for name, cls in _REGISTRY.items() if _is_compared(cls) and getattr(cls, "quick", True)]
+    return [name for name, cls in _ordered() if _is_compared(cls) and getattr(cls, "quick", True)]
 
 
 def reference_methods() -> list[str]:
     """Registered centralised yardsticks (the optimum), in registration order."""
-    _load_builtins()
-    return [name for name, cls in _REGISTRY.items() if _is_reference(cls)]
+    return [name for name, cls in _ordered() if _is_reference(cls)]
 
 
 def paper_methods() -> list[str]:
     """The paper's methods (``paper``), whose claims the report checks, in registration order."""
-    _load_builtins()
-    return [name for name, cls in _REGISTRY.items() if _own(cls, "paper", False)]
+    return [name for name, cls in _ordered() if _own(cls, "paper", False)]
 
 
 def optimum_seed_methods() -> tuple[str, ...]:
     """Methods with an ``optimum_seed`` rank, lowest rank first: the optimum's first starts."""
-    _load_builtins()
     ranked = [
         (_own(cls, "optimum_seed", None), name)
-        for name, cls in _REGISTRY.items()
+        for name, cls in _ordered()
         if _own(cls, "optimum_seed", None) is not None
     ]
     return tuple(name for _, name in sorted(ranked))
