@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 from uavjrc import Params, Scenario, solve
-from uavjrc.channel import FixedProbabilityChannel
+from uavjrc.core.channel import FixedProbabilityChannel
 from uavjrc.solvers.djrc import DJRC, DjrcOptions
 from uavjrc.solvers.djrc_plus import DjrcPlus, DjrcPlusOptions
 

@@ -4,7 +4,7 @@ The optimum is slow (about 2 s per layout at N = 10), so its answers are read
 from JSON-lines files ``opt_n{N}.jsonl`` in ``--cache`` (one object per seed
 with ``seed``, ``feasible`` and ``objective``), written by any earlier run;
 missing seeds are solved and appended. ``--layouts clustered`` uses the
-clustered layouts of :mod:`uavjrc.layouts` (cache ``opt_clustered_n{N}.jsonl``).
+clustered layouts of :mod:`uavjrc.scenario.layouts` (cache ``opt_clustered_n{N}.jsonl``).
 
 ``--save F`` writes the method's per-layout answers (JSON lines); ``--before F``
 reads such a file from an earlier run (e.g. of the code before a change) and
@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from uavjrc import Scenario
-from uavjrc.layouts import LAYOUTS, layout_scenario
+from uavjrc.scenario.layouts import LAYOUTS, layout_scenario
 from uavjrc.solvers import solve
 
 
@@ -87,7 +87,7 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, required=True)
     parser.add_argument("--set", nargs="*", default=[], help="solver options name=value")
     parser.add_argument("--param", nargs="*", default=[], help="scenario parameters name=value")
-    parser.add_argument("--layouts", choices=LAYOUTS, default="uniform", help="layout kind (uavjrc.layouts)")
+    parser.add_argument("--layouts", choices=LAYOUTS, default="uniform", help="layout kind (uavjrc.scenario.layouts)")
     parser.add_argument("--save", type=Path, help="write the method's per-layout answers here (JSON lines)")
     parser.add_argument("--before", type=Path, help="a --save file of an earlier run: print before/after")
     parser.add_argument("--verbose", action="store_true")

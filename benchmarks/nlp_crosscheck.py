@@ -35,7 +35,7 @@ import numpy as np
 
 from gap_study import density_params
 from uavjrc import Scenario, solve
-from uavjrc.channel import make_channel
+from uavjrc.core.channel import make_channel
 from uavjrc.experiments.definitions import NOISE_LEVELS, PAPER_POWERS_W, PAPER_TARGETS
 from uavjrc.solvers.optimal import Optimal, OptimalOptions, seed_method_names
 

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from uavjrc import Scenario, solve_batch
-from uavjrc.channel import make_channel
+from uavjrc.core.channel import make_channel
 from uavjrc.experiments.definitions import make_config
 from uavjrc.solvers.optimal import Optimal
 

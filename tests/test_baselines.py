@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from test_audit import independent_verdict
-from uavjrc import Scenario, model, solve
-from uavjrc.evaluation import close_pairs
-from uavjrc.params import Params
+from uavjrc import Scenario, solve
+from uavjrc.core import model
+from uavjrc.core.evaluation import close_pairs
+from uavjrc.core.params import Params
 from uavjrc.solvers.path import FbsPath, separate
 
 SEEDS = range(8)

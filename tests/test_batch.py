@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from uavjrc import Scenario, solve, solve_batch
-from uavjrc.channel import FixedProbabilityChannel, maps_batches
+from uavjrc.core.channel import FixedProbabilityChannel, maps_batches
 from uavjrc.solvers import _REGISTRY, methods, solver_class
 from uavjrc.solvers.djrc import DJRC
 

@@ -99,7 +99,7 @@ def test_batch_repair_round_pairs_within_layouts() -> None:
 
 def test_unbatched_objective_and_channel_run_one_by_one(monkeypatch) -> None:
     """A registered objective or a channel that does not declare batch support is solved layout by layout."""
-    from uavjrc.channel import FixedProbabilityChannel
+    from uavjrc.core.channel import FixedProbabilityChannel
     from uavjrc.solvers import djrc
     from uavjrc.solvers.fbs import SumRate
     from uavjrc.solvers.fbs_objectives import BATCHED, OBJECTIVES, register_objective

@@ -16,10 +16,10 @@ from scipy.spatial import cKDTree
 
 from test_batch import _without_time, assert_batch_is_solve
 from uavjrc import Scenario, solve, solve_batch
-from uavjrc.errors import InputError
-from uavjrc.resources import DIRECT_PAIRS_MAX, count_close_pairs
+from uavjrc.core.errors import InputError
+from uavjrc.core.resources import DIRECT_PAIRS_MAX, count_close_pairs
+from uavjrc.core.system import close_pairs
 from uavjrc.solvers.path import _layout_pairs
-from uavjrc.system import close_pairs
 
 PATH_METHODS = ["froc", "orfc"]
 
@@ -95,7 +95,7 @@ def test_batch_counts_pairs_before_listing_them_under_a_low_memory_limit(
     # rounds count first (the branch taken for large swarms at the default limit).
     layouts = [_crowded(8, side, seed) for seed, side in enumerate([10.0, 60.0, 500.0])]
     monkeypatch.setenv("UAVJRC_MEMORY_LIMIT", "12K")
-    monkeypatch.setattr("uavjrc.resources.check_fits", lambda *args: None)
+    monkeypatch.setattr("uavjrc.core.resources.check_fits", lambda *args: None)
     monkeypatch.setattr("uavjrc.solvers.check_fits", lambda *args: None)
     assert_batch_is_solve(layouts, method)
     # At 1 kB a round of 3 close pairs cannot be listed: alone and in the batch the same refusal.

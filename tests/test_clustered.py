@@ -9,17 +9,17 @@ import pytest
 
 from uavjrc import Params, Scenario, solve
 from uavjrc.cli import main
-from uavjrc.errors import InputError
+from uavjrc.core.errors import InputError
+from uavjrc.core.model import radar_range
+from uavjrc.core.system import close_pairs
 from uavjrc.experiments.definitions import RunConfig, Task, make_config
 from uavjrc.experiments.fairness import fairness_rows, sacrifices
 from uavjrc.experiments.table import Table
 from uavjrc.experiments.tasks import least_snr_db, method_row
-from uavjrc.layouts import CLUSTER_DISTANCE_M, layout_scenario
-from uavjrc.model import radar_range
-from uavjrc.scenario import load_scenario
+from uavjrc.scenario.layouts import CLUSTER_DISTANCE_M, layout_scenario
+from uavjrc.scenario.scenario import load_scenario
 from uavjrc.solvers.djrc import UavState
 from uavjrc.solvers.djrc_plus import radar_score, spread_start, within_reach
-from uavjrc.system import close_pairs
 
 P = Params()
 

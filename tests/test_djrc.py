@@ -10,9 +10,10 @@ import pytest
 
 from test_audit import independent_verdict
 from uavjrc import Deployment, Params, Scenario, evaluate, solve
-from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.cli import main
-from uavjrc.evaluation import close_pairs
+from uavjrc.core.channel import FixedProbabilityChannel
+from uavjrc.core.evaluation import close_pairs
+from uavjrc.core.system import System
 from uavjrc.solvers.common import initial_fbs, start_positions
 from uavjrc.solvers.djrc import (
     DJRC,
@@ -32,7 +33,6 @@ from uavjrc.solvers.djrc import (
     undo_close_moves,
 )
 from uavjrc.solvers.fbs import FixedStep, optimise_fbs
-from uavjrc.system import System
 
 CHANNEL = FixedProbabilityChannel()
 P = Params()

@@ -10,8 +10,8 @@ import pytest
 
 from test_audit import independent_verdict
 from uavjrc import Params, Scenario, solve
-from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.cli import main
+from uavjrc.core.channel import FixedProbabilityChannel
 from uavjrc.solvers.djrc import Broadcast, UavState
 from uavjrc.solvers.djrc_plus import (
     DjrcPlus,

@@ -11,8 +11,8 @@ pettingzoo = pytest.importorskip("pettingzoo")
 from pettingzoo.test import parallel_api_test, parallel_seed_test  # noqa: E402
 
 from uavjrc import Scenario, solve  # noqa: E402
+from uavjrc.core.model import rates  # noqa: E402
 from uavjrc.env import OBSERVATION_FIELDS, parallel_env  # noqa: E402
-from uavjrc.model import rates  # noqa: E402
 from uavjrc.solvers.djrc import HOLD, Broadcast, KdTreeSensor, StepConfig, UavState, uav_step  # noqa: E402
 
 

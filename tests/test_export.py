@@ -26,8 +26,8 @@ from clients.formats import kml_schema_errors, ogr_features, rfc7946_problems
 from clients.hand_mission import ALT_AMSL_M, ORIGIN, hand_mission
 from uavjrc import Scenario, solve
 from uavjrc.cli import main
-from uavjrc.export import mission_geojson, mission_kml
-from uavjrc.plans import mission_plans
+from uavjrc.formats.export import mission_geojson, mission_kml
+from uavjrc.formats.plans import mission_plans
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "victims.geojson"
@@ -70,7 +70,7 @@ def run(capsys: pytest.CaptureFixture[str], *args: Any) -> tuple[int, str, str]:
 
 
 def geodetic(xy: Any) -> np.ndarray:
-    """(lat, lon) [deg] of local ENU ground points, by pymap3d on the ellipsoid (independent of uavjrc.geo)."""
+    """(lat, lon) [deg] of local ENU ground points, by pymap3d on the ellipsoid (independent of uavjrc.scenario.geo)."""
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     up = np.zeros(len(xy))
     for _ in range(4):  # move along the origin's vertical until the point is on the ellipsoid
@@ -255,7 +255,7 @@ def solved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any]:
     folder = tmp_path_factory.mktemp("export")
     assert main(["scenario", "import", str(EXAMPLE), "--out", str(folder / "s.toml")]) == 0
     assert main(["solve", str(folder / "s.toml"), "--out", str(folder / "r.json")]) == 0
-    from uavjrc.result import SolveResult
+    from uavjrc.scenario.result import SolveResult
 
     return folder, SolveResult.from_dict(json.loads((folder / "r.json").read_text()))
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from uavjrc import Params
-from uavjrc.channel import ElevationAngleChannel, FixedProbabilityChannel
+from uavjrc.core.channel import ElevationAngleChannel, FixedProbabilityChannel
 from uavjrc.solvers.fbs import BacktrackingStep, FbsBounds, FixedStep, optimise_fbs, optimise_fbs_batch
 from uavjrc.solvers.fbs_objectives import FbsView, make_objective
 

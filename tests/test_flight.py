@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from uavjrc import Scenario, SolveResult, load_scenario, solve
-from uavjrc.errors import InputError
+from uavjrc.core.errors import InputError
 from uavjrc.flight import (
     LaunchSite,
     Mission,

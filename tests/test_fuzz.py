@@ -12,7 +12,7 @@ folder per example. The promise checked for every example:
 * no traceback (any exception escaping ``main`` fails the example);
 * no file left behind on failure (no output, no temporary file).
 
-The API functions must return or raise :class:`~uavjrc.errors.InputError`
+The API functions must return or raise :class:`~uavjrc.core.errors.InputError`
 or ``TypeError`` with a one-line message. The default run does a few hundred
 examples; ``pytest -m slow tests/test_fuzz.py`` does 10,000. Examples that
 once failed are kept in ``tests/.hypothesis-db`` (committed) and replayed
@@ -40,7 +40,7 @@ from hypothesis.database import DirectoryBasedExampleDatabase, ReadOnlyDatabase
 
 from uavjrc import Deployment, InputError, Params, Scenario, SolveResult, evaluate, make_params, solve
 from uavjrc.cli import main
-from uavjrc.params import PARAM_NAMES
+from uavjrc.core.params import PARAM_NAMES
 from uavjrc.solvers import solver_class
 
 DB = DirectoryBasedExampleDatabase(str(Path(__file__).parent / ".hypothesis-db"))

@@ -13,7 +13,7 @@ from pymap3d.vincenty import vdist, vreckon
 
 from uavjrc import load_scenario, solve
 from uavjrc.cli import main
-from uavjrc.geo import MAX_RANGE_M, GeoFrame, import_targets
+from uavjrc.scenario.geo import MAX_RANGE_M, GeoFrame, import_targets
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "victims.geojson"
 
@@ -115,7 +115,7 @@ def test_csv_import_with_origin_and_margin(tmp_path: Path) -> None:
 
 
 def test_solved_result_carries_origin_and_names_through_json() -> None:
-    from uavjrc.result import SolveResult
+    from uavjrc.scenario.result import SolveResult
 
     sc = import_targets(EXAMPLE)
     result = solve(sc, "djrc")

@@ -21,10 +21,10 @@ import pytest
 
 from uavjrc import Deployment, InputError, Params, Scenario, SolveResult, evaluate, make_params, solve
 from uavjrc.cli import main
-from uavjrc.evaluation import MAX_LISTED_PAIRS, Violation, close_pairs, separation_violations
+from uavjrc.core.evaluation import MAX_LISTED_PAIRS, Violation, close_pairs, separation_violations
+from uavjrc.core.resources import count_close_pairs, memory_limit
 from uavjrc.experiments.reproduce import reproduce
-from uavjrc.resources import count_close_pairs, memory_limit
-from uavjrc.result import summarise_violations
+from uavjrc.scenario.result import summarise_violations
 from uavjrc.solvers.common import start_positions
 
 T2 = "[[targets]]\nx = 100.0\ny = 200.0\n\n[[targets]]\nx = 600.0\ny = 300.0\n"
@@ -382,7 +382,7 @@ def test_sigterm_during_a_write_leaves_no_temp_file(tmp_path: Path) -> None:
     script = textwrap.dedent(
         """
         import os, signal, sys
-        import uavjrc.util as util
+        import uavjrc.core.util as util
         real = util.os.fsync
         def fsync_then_term(fd):
             real(fd)

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from uavjrc import InputError, Params, Scenario, solve
-from uavjrc.channel import FixedProbabilityChannel
-from uavjrc.progress import ProgressBar
+from uavjrc.core.channel import FixedProbabilityChannel
+from uavjrc.core.progress import ProgressBar
+from uavjrc.core.system import System
 from uavjrc.solvers import djrc, solver_class
 from uavjrc.solvers.common import initial_fbs, start_positions
 from uavjrc.solvers.fbs import BacktrackingStep, FbsBounds, FbsObjective, FixedStep, SumRate, optimise_fbs
-from uavjrc.system import System
 
 P = Params()
 CHANNEL = FixedProbabilityChannel()

@@ -1,9 +1,9 @@
 """The system model of docs/reference.md §2 against the worked example and an independent implementation.
 
 The reference implementation below is written from the equations of docs/reference.md §2 with
-plain :mod:`math` and scalar loops; it shares nothing with :mod:`uavjrc.model`
+plain :mod:`math` and scalar loops; it shares nothing with :mod:`uavjrc.core.model`
 except the parameter values it reads and the documented constraint tolerance
-:data:`uavjrc.evaluation.FEASIBILITY_RTOL`.
+:data:`uavjrc.core.evaluation.FEASIBILITY_RTOL`.
 """
 
 from __future__ import annotations
@@ -15,8 +15,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from uavjrc import Deployment, ElevationAngleChannel, FixedProbabilityChannel, Params, evaluate, make_params, model
-from uavjrc.evaluation import FEASIBILITY_RTOL
+from uavjrc import Deployment, ElevationAngleChannel, FixedProbabilityChannel, Params, evaluate, make_params
+from uavjrc.core import model
+from uavjrc.core.evaluation import FEASIBILITY_RTOL
 
 ORDER = ("C1", "C2", "C3", "C5", "C6", "C7", "C8", "FBS_MARGIN")
 ELEVATION_A, ELEVATION_B = 9.61, 0.16  # documented defaults of ElevationAngleChannel

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from uavjrc import Params, Scenario, evaluate, solve
-from uavjrc.channel import ElevationAngleChannel, FixedProbabilityChannel
+from uavjrc.core.channel import ElevationAngleChannel, FixedProbabilityChannel
 from uavjrc.solvers import nlp_ipopt, optimal
 from uavjrc.solvers.nlp import ReducedProblem
 from uavjrc.solvers.nlp_ipopt import IpoptNlp, broken_pairs, neighbour_pairs

@@ -12,8 +12,8 @@ import pytest
 
 from test_view import CHROMIUM_FLAGS, _chromium
 from uavjrc import Scenario
+from uavjrc.formats.operation_report import SERVED_COLOUR, WAITING_COLOUR, operation_html
 from uavjrc.operations import Event, operate
-from uavjrc.operations.report import SERVED_COLOUR, WAITING_COLOUR, operation_html
 
 # Press the slider's rail at its right end like a mouse would, once the plot is drawn, then report
 # the victims' colours once that step is drawn.

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from test_audit import independent_verdict
-from uavjrc import InputError, Scenario, model, solve
-from uavjrc.channel import ElevationAngleChannel, FixedProbabilityChannel
+from uavjrc import InputError, Scenario, solve
+from uavjrc.core import model
+from uavjrc.core.channel import ElevationAngleChannel, FixedProbabilityChannel
 from uavjrc.solvers.nlp import FullProblem, ReducedProblem
 from uavjrc.solvers.optimal import Optimal, random_starts
 

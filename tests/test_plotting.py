@@ -12,11 +12,11 @@ import pytest
 from matplotlib.figure import Figure
 
 from uavjrc import Scenario, solve
-from uavjrc.evaluation import Deployment
+from uavjrc.core.evaluation import Deployment
 from uavjrc.experiments.figures import sweep_figure
 from uavjrc.experiments.table import Table
-from uavjrc.plotting import convergence_figure, plot_result, save_png, trajectories_figure
-from uavjrc.result import History, SolveResult
+from uavjrc.formats.plotting import convergence_figure, plot_result, save_png, trajectories_figure
+from uavjrc.scenario.result import History, SolveResult
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from uavjrc import ElevationAngleChannel, FixedProbabilityChannel, Params, Scenario, model
-from uavjrc.evaluation import FEASIBILITY_RTOL, close_pairs, normalise_weights
+from uavjrc import ElevationAngleChannel, FixedProbabilityChannel, Params, Scenario
+from uavjrc.core import model
+from uavjrc.core.evaluation import FEASIBILITY_RTOL, close_pairs, normalise_weights
 
 SETTINGS = settings(max_examples=60, deadline=None)
 PARAMS = Params()

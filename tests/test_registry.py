@@ -11,10 +11,10 @@ from pydantic import Field
 
 from uavjrc import Scenario
 from uavjrc.cli import main
-from uavjrc.evaluation import Deployment
+from uavjrc.core.evaluation import Deployment
 from uavjrc.experiments.figures import sweep_figure
 from uavjrc.experiments.table import Table
-from uavjrc.result import History, SolveResult
+from uavjrc.scenario.result import History, SolveResult
 from uavjrc.solvers import _REGISTRY, compared_methods, method_label, method_style, register
 from uavjrc.solvers.common import Iterate, LifecycleSolver, SolverOptions, Style, initial_fbs, start_positions
 

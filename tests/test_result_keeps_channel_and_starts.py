@@ -7,8 +7,8 @@ import json
 import pytest
 
 from uavjrc import Scenario, SolveResult, evaluate, solve
-from uavjrc.channel import ElevationAngleChannel, make_channel
 from uavjrc.cli import main
+from uavjrc.core.channel import ElevationAngleChannel, make_channel
 from uavjrc.solvers import _REGISTRY, register
 from uavjrc.solvers.froc import FROC
 from uavjrc.solvers.optimal import OptimalOptions

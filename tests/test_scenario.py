@@ -16,8 +16,8 @@ from hypothesis.extra import numpy as hnp
 
 from uavjrc import PARAM_NAMES, Deployment, InputError, Params, Scenario, SolveResult, load_scenario, make_params, solve
 from uavjrc.cli import parse_value, split_settings
-from uavjrc.result import History
-from uavjrc.scenario import scenario_from_mapping
+from uavjrc.scenario.result import History
+from uavjrc.scenario.scenario import scenario_from_mapping
 
 # --- TOML round trip ------------------------------------------------------------------
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from uavjrc import Params, Scenario, load_scenario, solve
-from uavjrc.channel import ElevationAngleChannel, FixedProbabilityChannel
 from uavjrc.cli import main
-from uavjrc.system import FEASIBILITY_RTOL, System
+from uavjrc.core.channel import ElevationAngleChannel, FixedProbabilityChannel
+from uavjrc.core.system import FEASIBILITY_RTOL, System
 
 P = Params()
 
@@ -93,7 +93,7 @@ def test_a_registered_channel_model_works_by_name_in_files(tmp_path):
     """A toy free-space model (h = 1 / (K0 d^2 loss)) registered once is usable from TOML and JSON."""
     from dataclasses import dataclass
 
-    from uavjrc.channel import CHANNELS, register_channel
+    from uavjrc.core.channel import CHANNELS, register_channel
 
     @register_channel
     @dataclass(frozen=True)

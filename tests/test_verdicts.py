@@ -126,7 +126,7 @@ def test_noise_sweep_alone(tmp_path):
 
 
 def test_only_rejects_unknown_parts():
-    from uavjrc.errors import InputError
+    from uavjrc.core.errors import InputError
 
     with pytest.raises(InputError, match="--only"):
         make_config(only=["fig7"])

@@ -14,7 +14,7 @@ import pytest
 
 from uavjrc import Scenario, solve
 from uavjrc.cli import main
-from uavjrc.view import FBS_COLOUR, MAX_FRAMES, TARGET_COLOUR, UAV_COLOUR, figure, ground_circles
+from uavjrc.formats.view import FBS_COLOUR, MAX_FRAMES, TARGET_COLOUR, UAV_COLOUR, figure, ground_circles
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "victims.geojson"
@@ -209,13 +209,13 @@ def mission_page(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 
 
 def _interp(waypoints: list, t: float) -> np.ndarray:
-    """(x, y, z) of one vehicle at time t by np.interp per axis (independent of uavjrc.view.positions_at)."""
+    """(x, y, z) of one vehicle at time t by np.interp per axis (independent of uavjrc.formats.view.positions_at)."""
     w = np.asarray(waypoints)
     return np.array([np.interp(t, w[:, 0], w[:, k]) for k in (1, 2, 3)])
 
 
 def test_positions_at_interpolates_every_vehicle_like_np_interp() -> None:
-    from uavjrc.view import positions_at
+    from uavjrc.formats.view import positions_at
 
     rng = np.random.default_rng(3)
     paths = []
@@ -229,7 +229,7 @@ def test_positions_at_interpolates_every_vehicle_like_np_interp() -> None:
 
 
 def test_mission_page_is_offline_and_shows_sites_paths_arrow_scale_and_title(mission_page) -> None:
-    from uavjrc.view import MOVING_TRACES, mission_figure, scale_bar_m
+    from uavjrc.formats.view import MOVING_TRACES, mission_figure, scale_bar_m
 
     page, mission = mission_page
     parser = _Links()
@@ -254,14 +254,14 @@ def test_mission_page_is_offline_and_shows_sites_paths_arrow_scale_and_title(mis
 
 
 def test_scale_bar_is_a_round_length() -> None:
-    from uavjrc.view import scale_bar_m
+    from uavjrc.formats.view import scale_bar_m
 
     assert [scale_bar_m(s) for s in (1000.0, 1300.0, 600.0, 49.0, 20_000.0)] == [200.0, 200.0, 100.0, 5.0, 2000.0]
 
 
 @pytest.mark.slow  # about 30 s of headless Chromium on a loaded machine
 def test_real_chromium_drives_the_slider_and_the_vehicles_move(mission_page, tmp_path: Path) -> None:
-    from uavjrc.view import MOVING_TRACES, frame_times
+    from uavjrc.formats.view import MOVING_TRACES, frame_times
 
     page, mission = mission_page
     fraction = 0.4
@@ -309,7 +309,7 @@ class _Report(HTMLParser):
 
 def test_mission_view_shows_markup_in_names_as_text() -> None:
     from clients.hand_mission import hand_mission
-    from uavjrc.view import mission_figure
+    from uavjrc.formats.view import mission_figure
 
     mission = hand_mission()
     hostile = "<a href='https://attacker.example/'>x</a>"

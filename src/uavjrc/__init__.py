@@ -7,12 +7,12 @@ baselines FROC and ORFC, and a centralised optimum, behind one entry point::
     result = solve(Scenario.demo(), method="djrc")
 """
 
-from .channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
-from .errors import InputError
-from .evaluation import Deployment, Evaluation, Violation, evaluate
-from .params import PARAM_NAMES, Params, make_params
-from .result import History, SolveResult
-from .scenario import Scenario, load_scenario
+from .core.channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
+from .core.errors import InputError
+from .core.evaluation import Deployment, Evaluation, Violation, evaluate
+from .core.params import PARAM_NAMES, Params, make_params
+from .scenario.result import History, SolveResult
+from .scenario.scenario import Scenario, load_scenario
 from .solvers import methods, register, solve, solve_batch
 
 __version__ = "0.1.0"

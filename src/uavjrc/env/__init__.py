@@ -41,9 +41,10 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
-from .. import model
-from ..channel import ChannelModel, make_channel
-from ..scenario import Scenario
+from ..core import model
+from ..core.channel import ChannelModel, make_channel
+from ..core.system import System
+from ..scenario.scenario import Scenario
 from ..solvers.common import initial_fbs, start_positions
 from ..solvers.djrc import (
     MOVE,
@@ -61,7 +62,6 @@ from ..solvers.djrc import (
     uav_step,
     undo_close_moves,
 )
-from ..system import System
 
 Array = NDArray[np.float64]
 OBSERVATION_FIELDS = (

@@ -23,14 +23,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..channel import ChannelModel, make_channel
-from ..errors import InputError
-from ..resources import check_fits
-from ..result import SolveResult
-from ..scenario import Scenario
+from ..core.channel import ChannelModel, make_channel
+from ..core.errors import InputError
+from ..core.resources import check_fits
+from ..core.util import atomic_write_text
+from ..scenario.result import SolveResult
+from ..scenario.scenario import Scenario
 from ..solvers import compared_methods, reference_methods, solver_class
 from ..solvers.optimal import Optimal
-from ..util import atomic_write_text
 
 CSV_FIELDS = (
     "method",
@@ -67,7 +67,7 @@ class CompareRow:
 class CompareTable:
     """The comparison of methods on one scenario, one :class:`CompareRow` per method in the order asked.
 
-    ``results`` keeps every method's full :class:`~uavjrc.result.SolveResult`.
+    ``results`` keeps every method's full :class:`~uavjrc.scenario.result.SolveResult`.
     """
 
     scenario: str

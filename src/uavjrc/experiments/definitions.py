@@ -18,9 +18,9 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from ..errors import InputError
-from ..layouts import check_layout
-from ..params import Params
+from ..core.errors import InputError
+from ..core.params import Params
+from ..scenario.layouts import check_layout
 
 #: Fig. 4: number of targets N = M (the paper sweeps 2 to 20).
 PAPER_TARGETS: tuple[int, ...] = tuple(range(2, 21, 2))
@@ -100,7 +100,7 @@ class Task:
     noise_psd_w_per_hz : float, optional
         delta_0 [W/Hz] if not Table I's (the noise sweep); ``None`` keeps the default.
     layouts : str
-        Layout kind of :mod:`uavjrc.layouts`: ``uniform`` (the paper's) or ``clustered``.
+        Layout kind of :mod:`uavjrc.scenario.layouts`: ``uniform`` (the paper's) or ``clustered``.
     """
 
     n_targets: int
@@ -248,7 +248,7 @@ class RunConfig:
     parts : tuple of str
         Which of :data:`PARTS` the run computes and writes.
     layouts : str
-        Layout kind of every sweep (:mod:`uavjrc.layouts`): ``uniform`` (the paper's) or ``clustered``.
+        Layout kind of every sweep (:mod:`uavjrc.scenario.layouts`): ``uniform`` (the paper's) or ``clustered``.
     """
 
     seeds: int
@@ -372,7 +372,7 @@ def make_config(
     only : sequence of str, optional
         Compute and write only these of :data:`PARTS` (default: all).
     layouts : str
-        ``uniform`` (the paper's layouts, the default) or ``clustered`` (:mod:`uavjrc.layouts`).
+        ``uniform`` (the paper's layouts, the default) or ``clustered`` (:mod:`uavjrc.scenario.layouts`).
     """
     parts = tuple(dict.fromkeys(only)) if only is not None else PARTS
     unknown = [part for part in parts if part not in PARTS]

@@ -25,7 +25,7 @@ from typing import Any, Protocol, TypeVar
 
 from tqdm import tqdm
 
-from ..errors import InputError
+from ..core.errors import InputError
 
 J = TypeVar("J")
 OnResult = Callable[[Any, Any], None]

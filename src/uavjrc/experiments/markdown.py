@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from ..params import Params
+from ..core.params import Params
 from ..solvers import method_label
 from ..solvers.optimal import procedure_note
 from .definitions import OPTIMAL, RunConfig

@@ -4,7 +4,7 @@ The layers meet here and nowhere else: :mod:`.definitions` says what to
 compute, :mod:`.engine` runs :func:`.tasks.execute` over it, :mod:`.storage`
 keeps each answer as it arrives, :mod:`.assemble` builds the tables,
 :mod:`.report` and :mod:`.markdown` judge the claims, and
-:mod:`uavjrc.plotting` draws the figures.
+:mod:`uavjrc.formats.plotting` draws the figures.
 """
 
 from __future__ import annotations
@@ -17,13 +17,13 @@ from typing import Any
 
 import numpy as np
 
-from .. import plotting
-from ..errors import InputError
-from ..params import Params
-from ..result import SolveResult
+from ..core.errors import InputError
+from ..core.params import Params
+from ..core.util import atomic_write_bytes, atomic_write_text
+from ..formats import plotting
+from ..formats.view import view_html
+from ..scenario.result import SolveResult
 from ..solvers import methods as available_methods
-from ..util import atomic_write_bytes, atomic_write_text
-from ..view import view_html
 from .assemble import (
     CONVERGENCE_COLUMNS,
     TRAJECTORY_COLUMNS,
@@ -43,7 +43,7 @@ from .storage import PART_FORMAT, RunStore, dumps, part_problem
 from .table import NOISE_COLUMNS, SWEEP_COLUMNS, Table, to_csv_text
 from .tasks import code_fingerprint, execute
 
-#: The convergence run of Fig. 2 as an interactive page (uavjrc.view).
+#: The convergence run of Fig. 2 as an interactive page (uavjrc.formats.view).
 TRAJECTORIES_HTML = "fig2_trajectories.html"
 
 
@@ -93,7 +93,7 @@ def reproduce(
     only : sequence of str, optional
         Compute and write only these parts: ``fig2``, ``fig3``, ``fig4``, ``fig5``, ``noise`` (default: all).
     layouts : str
-        ``uniform`` (the paper's layouts, the default) or ``clustered`` (:mod:`uavjrc.layouts`).
+        ``uniform`` (the paper's layouts, the default) or ``clustered`` (:mod:`uavjrc.scenario.layouts`).
 
     Returns
     -------

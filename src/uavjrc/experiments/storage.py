@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from ..util import atomic_write_text, read_text
+from ..core.errors import InputError
+from ..core.util import atomic_write_text, read_text
 from .definitions import ConvergenceTask, Job, Task
 
 PART_FORMAT = 1

@@ -21,16 +21,18 @@ from typing import Any
 
 import numpy as np
 
-from ..channel import make_channel
-from ..layouts import layout_scenario
-from ..result import SolveResult, to_db
-from ..scenario import Scenario
+from ..core.channel import make_channel
+from ..scenario.layouts import layout_scenario
+from ..scenario.result import SolveResult, to_db
+from ..scenario.scenario import Scenario
 from ..solvers import solve, solve_batch
 from ..solvers.optimal import Optimal
 from .definitions import Batch, ConvergenceTask, Job, Task
 
 #: Modules that only present or schedule results; editing them cannot change a number.
-_PRESENTATION = {"cli.py", "__main__.py", "plotting.py", "progress.py"}
+_PRESENTATION = {"__main__.py", "core/progress.py", "formats/plotting.py"}
+#: Packages that only present results (the command line); editing them cannot change a number.
+_PRESENTATION_PACKAGES = {"cli"}
 #: The one experiment module that shapes the numbers (how a task builds its scenario and calls
 #: the solvers); the grid itself is recorded in the configuration, not fingerprinted.
 _EXPERIMENT_CORE = {"tasks.py"}
@@ -48,7 +50,7 @@ def code_fingerprint() -> str:
     digest = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
         rel = path.relative_to(root)
-        if rel.name in _PRESENTATION and len(rel.parts) == 1:
+        if rel.as_posix() in _PRESENTATION or rel.parts[0] in _PRESENTATION_PACKAGES:
             continue
         if rel.parts[0] == "experiments" and rel.name not in _EXPERIMENT_CORE:
             continue

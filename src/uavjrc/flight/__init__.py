@@ -8,11 +8,11 @@
     check_separation(mission).min_distance_m
 """
 
+from ..scenario.sites import LaunchSite, check_sites, default_sites, parse_sites
+from ..scenario.vehicle import VEHICLE_KEYS, VehicleParams, make_vehicle
 from .mission import SCHEMA, Mission, VehiclePlan, load_mission, verify_mission
 from .planner import leg_path, makespan_lower_bound, path_energy_wh, plan_mission
 from .separation import Conflict, SeparationReport, check_separation
-from .sites import LaunchSite, check_sites, default_sites, parse_sites
-from .vehicle import VEHICLE_KEYS, VehicleParams, make_vehicle
 
 __all__ = [
     "SCHEMA",

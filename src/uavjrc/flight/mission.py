@@ -21,12 +21,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError
-from ..numeric import MAX_INTEGER_DIGITS
-from ..util import atomic_write_text, read_text
-from ..validation import as_number_array
-from .sites import LaunchSite, parse_sites
-from .vehicle import VehicleParams, make_vehicle
+from ..core.errors import InputError
+from ..core.numeric import MAX_INTEGER_DIGITS
+from ..core.util import atomic_write_text, read_text
+from ..core.validation import as_number_array
+from ..scenario.sites import LaunchSite, parse_sites
+from ..scenario.vehicle import VehicleParams, make_vehicle
 
 Array = NDArray[np.float64]
 SCHEMA = "uavjrc.mission/1"
@@ -215,7 +215,7 @@ class Mission:
         origin = data.get("origin")
         frame = None
         if origin is not None:
-            from ..geo import GeoFrame
+            from ..scenario.geo import GeoFrame
 
             frame = GeoFrame.from_parts(origin, None, source, "geofence")
             origin = {"lat_deg": frame.lat_deg, "lon_deg": frame.lon_deg}

@@ -34,18 +34,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError
+from ..core.errors import InputError
+from ..scenario.sites import PLAN_MARGIN, LaunchSite, check_sites, default_sites
+from ..scenario.vehicle import VehicleParams
 from .mission import Mission, VehiclePlan
 from .separation import SEPARATION_RTOL, _velocities, check_separation, stack_paths
-from .sites import LaunchSite, check_sites, default_sites
-from .vehicle import VehicleParams
 
 if TYPE_CHECKING:
-    from ..result import SolveResult
+    from ..scenario.result import SolveResult
 
 Array = NDArray[np.float64]
-#: Pads of a site stand this much more than separation_m apart (relative), so neighbours may climb together.
-PLAN_MARGIN = 1e-6
 #: Step of a ground delay or a later landing slot when the exact check finds a conflict [s].
 DELAY_STEP_S = 0.25
 #: Longest ground delay or landing delay searched before planning gives up [s].

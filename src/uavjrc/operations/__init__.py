@@ -1,7 +1,7 @@
 """Operations over time: victims appear, batteries run down, vehicles fail, the service goes on.
 
 :func:`operate` simulates an operation (docs/operations.md); :func:`load_events`
-reads its events; :mod:`uavjrc.operations.report` writes its outputs.
+reads its events; :mod:`uavjrc.formats.operation_report` writes its outputs.
 """
 
 from .events import Event, check_events, load_events

@@ -4,7 +4,7 @@ CSV columns ``time_s, kind, name`` and a position as ``lat_deg, lon_deg``
 (geographic scenarios) or ``x_m, y_m`` (local metres); a ``rescued`` or
 ``vehicle_fault`` row leaves the position empty. GeoJSON: Point features
 with properties ``time_s``, ``kind``, ``name`` (their coordinates are only
-used for victims). Every problem is refused as :class:`~uavjrc.errors.InputError`
+used for victims). Every problem is refused as :class:`~uavjrc.core.errors.InputError`
 naming the file, the row or feature, the field and the problem.
 """
 
@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from ..scenario import Scenario
-from ..util import read_text
+from ..core.errors import InputError
+from ..core.util import read_text
+from ..scenario.scenario import Scenario
 
 KINDS = ("victim", "rescued", "vehicle_fault")
 #: Airframe names an operation flies (docs/operations.md, "Fleet").

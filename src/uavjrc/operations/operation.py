@@ -11,11 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
-from ..flight.planner import PLAN_MARGIN
-from ..result import SolveResult
-from ..scenario import Scenario
-from ..system import System
+from ..core.errors import InputError
+from ..core.system import System
+from ..scenario.result import SolveResult
+from ..scenario.scenario import Scenario
+from ..scenario.sites import PLAN_MARGIN
 from .events import VEHICLE_NAME, Event, check_events
 from .paths import leg_energy_wh
 from .served import served_at

@@ -7,7 +7,7 @@ judged where it is), an FBS is on station, and --
 with every UAV then on station transmitting (their interference counts) --
 C1 holds for the victim (distance within the radar range of eq. 4) and C2
 for that UAV (rate of eq. 7 at least R_min) at some FBS on station. The
-checks are the System's (:class:`uavjrc.system.System`), tolerances included.
+checks are the System's (:class:`uavjrc.core.system.System`), tolerances included.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..system import System
+from ..core.system import System
 from .paths import position_at
 
 Array = NDArray[np.float64]

@@ -21,11 +21,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..evaluation import Deployment
+from ..core.evaluation import Deployment
+from ..core.system import System
 from ..flight import VehicleParams
-from ..result import SolveResult
-from ..scenario import Scenario
-from ..system import System
+from ..scenario.result import SolveResult
+from ..scenario.scenario import Scenario
 from .events import Event
 from .paths import PathBuilder, closest_approach, cut_at, leg_energy_wh
 

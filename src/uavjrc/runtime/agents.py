@@ -30,9 +30,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import model
-from ..params import Params
-from ..result import History
+from ..core import model
+from ..core.params import Params
+from ..scenario.result import History
 from ..solvers.djrc import HOLD, MOVE, Broadcast, KdTreeSensor, SwarmState, UavState, totals, undo_close_moves
 from ..solvers.djrc_plus import ProximitySensor, UnionSensor
 from .messages import Message

@@ -22,10 +22,10 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ..channel import ChannelModel
-from ..errors import InputError
-from ..params import Params
-from ..scenario import Scenario
+from ..core.channel import ChannelModel
+from ..core.errors import InputError
+from ..core.params import Params
+from ..scenario.scenario import Scenario
 from ..solvers.common import SolverOptions, initial_fbs, start_positions
 from ..solvers.djrc import (
     Broadcast,

@@ -24,12 +24,12 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from ..channel import ChannelModel, make_channel
-from ..errors import InputError
-from ..evaluation import Deployment
-from ..params import pydantic_problem
-from ..result import History, SolveResult
-from ..scenario import Scenario
+from ..core.channel import ChannelModel, make_channel
+from ..core.errors import InputError
+from ..core.evaluation import Deployment
+from ..core.params import pydantic_problem
+from ..scenario.result import History, SolveResult
+from ..scenario.scenario import Scenario
 from ..solvers.djrc import UavState
 from .agents import Timing, run_fbs, run_sky, run_uav
 from .messages import REASONS, Bounds
@@ -93,7 +93,7 @@ class NetworkOptions(BaseModel):
 
 @dataclass
 class SwarmResult(SolveResult):
-    """A :class:`~uavjrc.result.SolveResult` of the UAVs still flying, plus what the network did.
+    """A :class:`~uavjrc.scenario.result.SolveResult` of the UAVs still flying, plus what the network did.
 
     ``network`` holds message counts (sent, lost, late, invalid), rounds, wall
     time, and the UAVs lost and rejoined; ``trace`` (not written to JSON) the
@@ -469,7 +469,7 @@ class _Run:
             channel=self.channel,
         )
         result.network = network
-        result.geo = sc.geo  # so that a swarm result exports like a solved one (uavjrc.export)
+        result.geo = sc.geo  # so that a swarm result exports like a solved one (uavjrc.formats.export)
         result.target_names = None if sc.target_names is None else tuple(sc.target_names[k] for k in ids)
         result.trace = self._trace(f["fbs_log"], {m: (r or {}).get("log", []) for m, r in outcome["uavs"].items()})
         return result

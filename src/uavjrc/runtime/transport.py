@@ -309,7 +309,7 @@ class UdpPlan:
 
     def __init__(self, names: list[str], net: Any, key: bytes | None = None):
         if net.listen or net.connect:
-            from ..errors import InputError
+            from ..core.errors import InputError
 
             raise InputError("endpoints are for --transport zenoh; udp is loopback only", "--listen/--connect")
         self.socks = {name: bind_loopback() for name in names}

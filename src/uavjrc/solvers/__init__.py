@@ -6,7 +6,7 @@ names rejected), a ``label`` and a plot ``style``, and is built as
 ``Solver(scenario, options, channel, warm_start=None)``. Every solver has the
 same lifecycle (:class:`~uavjrc.solvers.common.LifecycleSolver`):
 ``setup()``, ``while has_next(): next()``, ``result()``; ``run(callback)``
-does all three and returns a :class:`~uavjrc.result.SolveResult`.
+does all three and returns a :class:`~uavjrc.scenario.result.SolveResult`.
 """
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ import time
 from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
-from ..channel import ChannelModel, make_channel
-from ..errors import InputError
-from ..resources import check_fits, memory_limit
-from ..result import SolveResult
-from ..scenario import Scenario
+from ..core.channel import ChannelModel, make_channel
+from ..core.errors import InputError
+from ..core.resources import check_fits, memory_limit
+from ..scenario.result import SolveResult
+from ..scenario.scenario import Scenario
 from .common import Callback, SolverOptions, Style, WarmStart
 from .warm import adapt_warm_start
 
@@ -137,7 +137,7 @@ def solve(
     callback : callable, optional
         Called as ``callback(iterate)`` after every iteration with the
         state it left (a :class:`~uavjrc.solvers.common.Iterate`); e.g. a
-        :class:`~uavjrc.progress.ProgressBar`.
+        :class:`~uavjrc.core.progress.ProgressBar`.
     warm_start : SolveResult or Deployment, optional
         A deployment to start from, for methods that can use one (DJRC
         starts the swarm there, FROC/ORFC take its FBS, the optimum adds it
@@ -167,7 +167,7 @@ def solve(
     result = cls(scenario, opts, model, warm_start=start).run(callback)
     if start is not warm_start:
         result = _better_of(result, cls(scenario, opts, model).run(callback))
-    result.geo, result.target_names = scenario.geo, scenario.target_names  # for exports (uavjrc.export)
+    result.geo, result.target_names = scenario.geo, scenario.target_names  # for exports (uavjrc.formats.export)
     result.vehicle, result.fbs_vehicle, result.launch = scenario.vehicle, scenario.fbs_vehicle, scenario.launch
     return result
 
@@ -209,7 +209,7 @@ def solve_batch(
     (``setup``, ``has_next``, ``next``) of a class with ``run_batch`` without
     offering its own, are solved one by one. A group is split so that the
     memory estimates of its layouts together stay within the limit
-    (:mod:`uavjrc.resources`). Each result's ``elapsed_s`` is its group's
+    (:mod:`uavjrc.core.resources`). Each result's ``elapsed_s`` is its group's
     wall time shared equally.
 
     Parameters

@@ -11,16 +11,16 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from scipy.spatial import cKDTree
 
-from .. import model
-from ..channel import ChannelModel
-from ..errors import InputError
-from ..evaluation import Deployment
-from ..numeric import plain_scalar
-from ..params import Params, pydantic_problem
-from ..resources import history_bytes, linear_bytes
-from ..result import FULL_HISTORY_MAX_UAVS, History, SolveResult
-from ..scenario import Scenario
-from ..system import System, close_pairs, fbs_floor, separation_limit
+from ..core import model
+from ..core.channel import ChannelModel
+from ..core.errors import InputError
+from ..core.evaluation import Deployment
+from ..core.numeric import plain_scalar
+from ..core.params import Params, pydantic_problem
+from ..core.resources import history_bytes, linear_bytes
+from ..core.system import System, close_pairs, fbs_floor, separation_limit
+from ..scenario.result import FULL_HISTORY_MAX_UAVS, History, SolveResult
+from ..scenario.scenario import Scenario
 from .fbs import FbsObjective, StepRule, make_rule
 from .fbs_objectives import FbsObjectiveName, FbsView, make_objective
 
@@ -120,7 +120,9 @@ Callback = Callable[[Iterate], Any]
 
 
 class WarmStart(Protocol):
-    """A deployment to start from: a :class:`~uavjrc.result.SolveResult` or :class:`~uavjrc.evaluation.Deployment`."""
+    """A deployment to start from: a :class:`~uavjrc.scenario.result.SolveResult` or a
+    :class:`~uavjrc.core.evaluation.Deployment`.
+    """
 
     @property
     def uavs(self) -> Array: ...
@@ -238,7 +240,7 @@ class IterativeSolver(LifecycleSolver):
 
     @classmethod
     def estimate_bytes(cls, scenario: Scenario, options: Any) -> int:
-        """Peak memory of a run [bytes]: O(M) state plus the history (see :mod:`uavjrc.resources`)."""
+        """Peak memory of a run [bytes]: O(M) state plus the history (see :mod:`uavjrc.core.resources`)."""
         m = scenario.n_targets
         return linear_bytes(m) + history_bytes(options.history, m, options.max_iter, FULL_HISTORY_MAX_UAVS)
 
@@ -290,7 +292,7 @@ def start_positions(targets: Array, params: Params) -> tuple[Array, list[int]]:
 def has_lower_neighbour(points: Array, min_distance: float) -> NDArray[np.bool_]:
     """For each point, whether a point of lower index lies closer than ``min_distance`` [m].
 
-    The same verdict as listing :func:`~uavjrc.evaluation.close_pairs` and
+    The same verdict as listing :func:`~uavjrc.core.evaluation.close_pairs` and
     taking the larger index of every pair, without listing the pairs (there
     are O(M^2) of them where points crowd). Points are binned into square
     cells of side 0.7 ``min_distance``, whose diagonal is shorter than

@@ -24,7 +24,7 @@ Batches: every array may lead with a layout axis, (L, M, ...) for L
 independent layouts of M UAVs each (:meth:`DJRC.run_batch`). Nothing mixes
 layouts: the FBS's sums are per-layout reductions, the neighbour sensing and
 the C3 repair search one k-d tree in which layouts lie far apart
-(:func:`uavjrc.system.layout_coordinates`), and the FBS update is the
+(:func:`uavjrc.core.system.layout_coordinates`), and the FBS update is the
 batched ascent (:func:`~uavjrc.solvers.fbs.optimise_fbs_batch`). So each
 layout gets, bit for bit, the iterations it gets alone.
 """
@@ -40,13 +40,13 @@ from numpy.typing import NDArray
 from pydantic import Field
 from scipy.spatial import cKDTree
 
-from .. import model
-from ..channel import ChannelModel
-from ..evaluation import Deployment
-from ..params import Params
-from ..result import SolveResult
-from ..scenario import Scenario
-from ..system import System, check_layout_radius, close_pairs, layout_coordinates
+from ..core import model
+from ..core.channel import ChannelModel
+from ..core.evaluation import Deployment
+from ..core.params import Params
+from ..core.system import System, check_layout_radius, close_pairs, layout_coordinates
+from ..scenario.result import SolveResult
+from ..scenario.scenario import Scenario
 from . import register
 from .common import FbsOptions, Iterate, IterativeSolver, Style, initial_fbs, start_positions
 from .fbs import FbsOutcome, optimise_fbs, optimise_fbs_batch
@@ -152,7 +152,7 @@ class KdTreeSensor:
 
     Positions (L, M, 3) are L independent swarms (a batch): owners are then
     numbered row-major over all of them and each point senses its owner's
-    swarm only (:func:`uavjrc.system.layout_coordinates`).
+    swarm only (:func:`uavjrc.core.system.layout_coordinates`).
     """
 
     def __init__(self, positions: Array):
@@ -493,7 +493,7 @@ def totals(state: SwarmState, params: Params, channel: ChannelModel) -> Totals:
     """eta_t, R_t, UAVs meeting R_min, and whether C1, C2 and the FBS margin hold.
 
     C3 and the box hold by construction of every step; the final result is
-    audited in full by :func:`uavjrc.evaluation.evaluate` regardless.
+    audited in full by :func:`uavjrc.core.evaluation.evaluate` regardless.
     """
     u, system = state.uavs, System(params, channel)
     rate = system.rates(u.position, u.gamma, state.fbs)
@@ -702,7 +702,7 @@ class _Lockstep:
 
     ``rows`` maps the batch's rows to the solvers; the history of every
     iteration is kept as (rows, arrays) and handed to each solver's
-    :class:`~uavjrc.result.History` when the batch ends.
+    :class:`~uavjrc.scenario.result.History` when the batch ends.
     """
 
     def __init__(self, solvers: list[DJRC]):

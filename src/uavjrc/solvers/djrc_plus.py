@@ -37,13 +37,13 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
 
-from .. import model
-from ..channel import ChannelModel, maps_batches
-from ..model import dot, norm
-from ..params import Params
-from ..result import SolveResult
-from ..scenario import Scenario
-from ..system import FEASIBILITY_RTOL, check_layout_radius, close_pairs, layout_coordinates
+from ..core import model
+from ..core.channel import ChannelModel, maps_batches
+from ..core.model import dot, norm
+from ..core.params import Params
+from ..core.system import FEASIBILITY_RTOL, check_layout_radius, close_pairs, layout_coordinates
+from ..scenario.result import SolveResult
+from ..scenario.scenario import Scenario
 from . import register
 from .common import FbsOptions, Style, start_positions
 from .djrc import DJRC, Broadcast, KdTreeSensor, SwarmState, Totals, UavState, measure, totals, undo_close_moves
@@ -118,7 +118,7 @@ class ProximitySensor(KdTreeSensor):
     of several independent layouts of that many UAVs each, numbered row-major
     over all of them (UAV ``id`` in layout ``id // layout_size``), and each
     point senses its owner's layout only: one k-d tree in which the layouts lie
-    far apart (:func:`~uavjrc.system.layout_coordinates`), with the distances,
+    far apart (:func:`~uavjrc.core.system.layout_coordinates`), with the distances,
     to the bit, of a tree of each layout alone.
     """
 
@@ -516,7 +516,7 @@ class PredictedSensing(LayoutRows):
 class _LayoutByLayout:
     """A channel model that maps only one layout's offsets (M, 3), seen as a batched one: layout by layout.
 
-    For models without ``batched = True`` (see :class:`~uavjrc.channel.ChannelModel`), where a
+    For models without ``batched = True`` (see :class:`~uavjrc.core.channel.ChannelModel`), where a
     batch of FBS start candidates needs gains of offsets (L, M, 3): each layout's gains are then
     the model's own, computed alone.
     """

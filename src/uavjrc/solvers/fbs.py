@@ -5,7 +5,7 @@ Projected gradient ascent on the box ``[X_min, X_max] x [Y_min, Y_max] x
 strategy objects. An :class:`FbsObjective` is built from the UAVs' state
 (positions and power splits) and offers ``value(fbs)`` and
 ``value_and_grad(fbs)`` with an exact gradient; :class:`SumRate` (the
-paper's P2, with the gradient of :func:`uavjrc.model.sum_rate_and_grad`) is
+paper's P2, with the gradient of :func:`uavjrc.core.model.sum_rate_and_grad`) is
 the default, and any other objective drops in unchanged. The step rule:
 :class:`FixedStep` is the paper's ``L += alpha grad f``;
 :class:`BacktrackingStep` (the default) walks along the gradient direction a
@@ -40,11 +40,11 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import model
-from ..channel import ChannelModel
-from ..model import dot, norm
-from ..params import Params
-from ..system import fbs_floor
+from ..core import model
+from ..core.channel import ChannelModel
+from ..core.model import dot, norm
+from ..core.params import Params
+from ..core.system import fbs_floor
 
 Array = NDArray[np.float64]
 Rows = NDArray[np.intp]

@@ -32,8 +32,8 @@ Batches: built from a :class:`FbsView` whose arrays lead with a layout axis
 (L, M, ...), each objective is a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`
 (values (L,), gradients (L, 3), ``take(rows)``) whose row l is bit-for-bit
 layout l's objective alone: sums over UAVs are ``axis=-1`` reductions, dot
-products stacked ``matmul`` (:func:`~uavjrc.model.dot`,
-:func:`~uavjrc.model.vecmat`), and the one scalar ``math.log`` of the
+products stacked ``matmul`` (:func:`~uavjrc.core.model.dot`,
+:func:`~uavjrc.core.model.vecmat`), and the one scalar ``math.log`` of the
 soft minimum stays ``math.log`` per layout (numpy's ``log`` may differ from it
 in the last bit).
 """
@@ -49,10 +49,10 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import AfterValidator
 
-from .. import model
-from ..channel import ChannelModel, maps_batches
-from ..model import dot, vecmat
-from ..params import Params
+from ..core import model
+from ..core.channel import ChannelModel, maps_batches
+from ..core.model import dot, vecmat
+from ..core.params import Params
 from .fbs import FbsObjective, LayoutRows, SumRate
 
 Array = NDArray[np.float64]

@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import model
-from ..channel import make_channel
-from ..resources import BYTES_PER_PAIR, count_close_pairs, memory_limit
-from ..scenario import Scenario
+from ..core import model
+from ..core.channel import make_channel
+from ..core.resources import BYTES_PER_PAIR, count_close_pairs, memory_limit
+from ..scenario.scenario import Scenario
 from . import register
 from .common import Style, initial_fbs, start_positions
 from .path import FbsPath, Layouts, PathBaseline, PathOptions, Placement, names, separate

@@ -39,9 +39,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import Bounds
 
-from .. import model
-from ..channel import ChannelModel
-from ..scenario import Scenario
+from ..core import model
+from ..core.channel import ChannelModel
+from ..scenario.scenario import Scenario
 
 Array = NDArray[np.float64]
 #: Upper bound of gamma in the full formulation: C1 needs radar power, and log(1 - gamma) must stay finite.

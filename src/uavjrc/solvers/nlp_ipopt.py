@@ -20,7 +20,7 @@ Sparsity, and why the objective is not ``-log(sum w eta)``:
   the answer and adds any pair that breaks C3 (lazy constraints), then
   solves again from there, so the answer is exact.
 
-Every answer is audited afterwards by :func:`uavjrc.evaluation.evaluate`
+Every answer is audited afterwards by :func:`uavjrc.core.evaluation.evaluate`
 (the caller, :class:`uavjrc.solvers.optimal.Optimal`, does so).
 """
 
@@ -37,9 +37,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from ..channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
-from ..errors import InputError
-from ..evaluation import close_pairs
+from ..core.channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
+from ..core.errors import InputError
+from ..core.evaluation import close_pairs
 from .nlp import ReducedProblem
 
 Array = NDArray[np.float64]

@@ -25,7 +25,7 @@ SLSQP finds local optima, so the solver runs from several starts: the
 answers of DJRC, ORFC and FROC, ``hub_starts`` layouts with the FBS above
 one target each, and ``starts`` seeded random layouts. Each
 start and each polished answer is audited independently by
-:func:`uavjrc.evaluation.evaluate`, and the best feasible one is kept (a
+:func:`uavjrc.core.evaluation.evaluate`, and the best feasible one is kept (a
 feasible start is a candidate too, so the optimum is never worse than a
 feasible baseline). C1, C2, C3 and the FBS margin are tightened by the
 relative ``margin`` so that SLSQP's own tolerance does not fail the audit.
@@ -46,12 +46,12 @@ from numpy.typing import NDArray
 from pydantic import Field, field_validator
 from scipy.optimize import minimize
 
-from ..channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
-from ..evaluation import Deployment
-from ..resources import count_close_pairs
-from ..result import History, SolveResult, summarise_violations
-from ..scenario import Scenario
-from ..system import close_pairs, fbs_floor
+from ..core.channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
+from ..core.evaluation import Deployment
+from ..core.resources import count_close_pairs
+from ..core.system import close_pairs, fbs_floor
+from ..scenario.result import History, SolveResult, summarise_violations
+from ..scenario.scenario import Scenario
 from . import methods, register, solve, solver_class
 from .common import Iterate, LifecycleSolver, SolverOptions, Style, start_positions
 from .nlp import FullProblem, ReducedProblem
@@ -491,7 +491,7 @@ class Optimal(LifecycleSolver):
             )
 
     def audit(self, start: Start, report: dict[str, Any]) -> Candidate:
-        """Independent verdict on a deployment by :func:`uavjrc.evaluation.evaluate`."""
+        """Independent verdict on a deployment by :func:`uavjrc.core.evaluation.evaluate`."""
         ev = self.system.evaluate(self._deployment(start))
         violation = self.plain.violation(self.plain.encode(start.uavs, start.gamma, start.fbs))
         return Candidate(start.label, start, ev.objective, ev.feasible, violation, report)

@@ -32,9 +32,9 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
 
-from .. import model
-from ..channel import ChannelModel, FixedProbabilityChannel
-from ..params import Params
+from ..core import model
+from ..core.channel import ChannelModel, FixedProbabilityChannel
+from ..core.params import Params
 from . import register
 from .common import Style
 from .path import Ball, FbsPath, Layouts, PathBaseline, PathOptions, Placement, names, separate

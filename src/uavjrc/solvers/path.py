@@ -34,14 +34,14 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
 
-from .. import model
-from ..channel import ChannelModel
-from ..evaluation import Deployment, Evaluation
-from ..params import Params
-from ..resources import DIRECT_PAIRS_MAX, all_pairs_fit, check_close_pair_memory
-from ..result import SolveResult, summarise_violations
-from ..scenario import Scenario
-from ..system import close_pairs, separation_limit
+from ..core import model
+from ..core.channel import ChannelModel
+from ..core.evaluation import Deployment, Evaluation
+from ..core.params import Params
+from ..core.resources import DIRECT_PAIRS_MAX, all_pairs_fit, check_close_pair_memory
+from ..core.system import close_pairs, separation_limit
+from ..scenario.result import SolveResult, summarise_violations
+from ..scenario.scenario import Scenario
 from .common import FbsOptions, Iterate, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import FbsView, batch_capable
@@ -270,7 +270,7 @@ def separate(
         Most rounds (default 4 M + 10); each round is vectorised over pairs.
     method, advice : str
         Who is repairing and what to do instead, for the refusal of a round whose
-        pairs (counted first, see :func:`uavjrc.resources.check_close_pair_memory`)
+        pairs (counted first, see :func:`uavjrc.core.resources.check_close_pair_memory`)
         would not fit in memory; where UAVs meet in one point there are O(M^2).
     layouts : int
         The rows are this many layouts of M UAVs each, one after the other
@@ -325,10 +325,10 @@ def _layout_pairs(
     """Row pairs (i, j), i < j, closer than ``d_g`` [m] (C3) within each of ``layouts`` (blocks of ``m`` rows of ``q``).
 
     With ``counted``, each layout's memory need is checked before its pairs
-    are listed (:func:`~uavjrc.resources.check_close_pair_memory`). Up to
+    are listed (:func:`~uavjrc.core.resources.check_close_pair_memory`). Up to
     :data:`DIRECT_PAIRS_MAX` UAVs every pair is compared at once (the same
-    pairs as :func:`~uavjrc.system.close_pairs`: the distances of its filter
-    below :func:`~uavjrc.system.separation_limit`); beyond, one k-d tree per layout.
+    pairs as :func:`~uavjrc.core.system.close_pairs`: the distances of its filter
+    below :func:`~uavjrc.core.system.separation_limit`); beyond, one k-d tree per layout.
     """
     if len(layouts) == 0:
         return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp)
@@ -548,7 +548,7 @@ class PathBaseline(IterativeSolver):
         updates (:func:`~uavjrc.solvers.fbs.optimise_fbs_batch`). Bit for bit
         the answers of ``solve`` (``tests/test_batch.py``, ``tests/test_batch_paths.py``).
         A layout whose C3 repair round would not fit in memory raises the
-        :class:`~uavjrc.errors.InputError` ``solve`` raises for it, for the whole batch.
+        :class:`~uavjrc.core.errors.InputError` ``solve`` raises for it, for the whole batch.
         """
         solvers = [cls(scenario, options, channel) for scenario in scenarios]
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # as run() does

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..evaluation import Deployment
-from ..scenario import Scenario
+from ..core.evaluation import Deployment
+from ..scenario.scenario import Scenario
 
 Array = NDArray[np.float64]
 
@@ -86,7 +86,7 @@ def adapt_warm_start(scenario: Scenario, start: Any) -> Any:
     """``start`` (an earlier result or deployment) as a deployment for ``scenario``'s targets.
 
     Returns ``start`` unchanged when it describes the same targets (or
-    says nothing about them); otherwise a :class:`~uavjrc.evaluation.Deployment`
+    says nothing about them); otherwise a :class:`~uavjrc.core.evaluation.Deployment`
     with the shared targets' earlier stations and power splits, new targets
     placed by :func:`_place_new` and the earlier FBS.
     """

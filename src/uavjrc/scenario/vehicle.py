@@ -22,9 +22,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from ..errors import InputError
-from ..numeric import finite_float
-from ..params import pydantic_problem
+from ..core.errors import InputError
+from ..core.numeric import finite_float
+from ..core.params import pydantic_problem
 
 Array = NDArray[np.float64]
 #: Standard gravity [m/s^2], as the climb-power term of docs/mission.md writes it.

@@ -5,7 +5,7 @@ included; never booleans or strings), that they fit a 64-bit float (a
 401-digit integer does not), and how large a coordinate may be. Every parser
 (TOML, JSON, ``--set``, the Python API) goes through :func:`finite_float`
 or :func:`plain_scalar`, so a bad number is refused the same way wherever it
-comes from: as an :class:`~uavjrc.errors.InputError` naming its source and
+comes from: as an :class:`~uavjrc.core.errors.InputError` naming its source and
 field.
 """
 

@@ -9,7 +9,7 @@ kilometres across (:data:`MAX_RANGE_M`), not terrain. See docs/geography.md.
 
 :func:`import_targets` reads victims' positions from a GeoJSON FeatureCollection
 of Points (with an optional Polygon for the area) or a CSV with ``lat`` and
-``lon`` columns and returns a :class:`~uavjrc.scenario.Scenario`.
+``lon`` columns and returns a :class:`~uavjrc.scenario.scenario.Scenario`.
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ import numpy as np
 import pymap3d
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InputError
-from .numeric import MAX_INTEGER_DIGITS, finite_float
-from .util import read_text
+from ..core.errors import InputError
+from ..core.numeric import MAX_INTEGER_DIGITS, finite_float
+from ..core.util import read_text
 
 if TYPE_CHECKING:
     from .scenario import Scenario
@@ -630,7 +630,7 @@ def import_targets(
         Targets in local metres, the area in ``params``, and ``geo`` (origin
         and fence) and ``target_names`` set.
     """
-    from .params import make_params
+    from ..core.params import make_params
     from .scenario import Scenario
 
     source = str(path)

@@ -1,6 +1,6 @@
 """Input coercion shared by every reader: strict numbers, finite arrays, normalised weights.
 
-Errors are :class:`~uavjrc.errors.InputError` naming the source and the
+Errors are :class:`~uavjrc.core.errors.InputError` naming the source and the
 field (``targets[2]``), so that the command line prints one line.
 """
 

@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 if TYPE_CHECKING:
     from mpl_toolkits.mplot3d.axes3d import Axes3D
 
-    from .result import SolveResult
+    from ..scenario.result import SolveResult
 
 UAV_COLOUR, FBS_COLOUR, TARGET_COLOUR, FAIL_COLOUR = "C0", "C3", "k", "red"
 DPI = 200
@@ -31,7 +31,7 @@ DPI = 200
 def __getattr__(name: str) -> Any:
     """``plotting.sweep_figure``: the old place of :func:`uavjrc.experiments.figures.sweep_figure`."""
     if name == "sweep_figure":
-        from .experiments.figures import sweep_figure
+        from ..experiments.figures import sweep_figure
 
         return sweep_figure
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -12,16 +12,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import model
-from .channel import ChannelModel, FixedProbabilityChannel, channel_to_dict, make_channel
-from .errors import InputError
-from .flight.sites import LaunchSite, check_sites, parse_sites
-from .flight.vehicle import VehicleParams, make_vehicle, vehicle_changes
+from ..core import model
+from ..core.channel import ChannelModel, FixedProbabilityChannel, channel_to_dict, make_channel
+from ..core.errors import InputError
+from ..core.numeric import finite_float, short_repr
+from ..core.params import _BOXES, Params, make_params
+from ..core.util import atomic_write_text, read_text
+from ..core.validation import as_number_array, normalise_weights
 from .geo import GeoFrame, rename_fence_field
-from .numeric import finite_float, short_repr
-from .params import _BOXES, Params, make_params
-from .util import atomic_write_text, read_text
-from .validation import as_number_array, normalise_weights
+from .sites import LaunchSite, check_sites, parse_sites
+from .vehicle import VehicleParams, make_vehicle, vehicle_changes
 
 Array = NDArray[np.float64]
 _TARGET_KEYS = {"x", "y", "weight", "rcs_m2", "name"}
@@ -46,7 +46,7 @@ class Scenario:
     channel : ChannelModel
         UAV-FBS channel model (the scenario's ``[channel]`` table); the paper's by default.
     geo : GeoFrame, optional
-        Where the local frame is on the Earth (origin, geofence); see :mod:`uavjrc.geo`.
+        Where the local frame is on the Earth (origin, geofence); see :mod:`uavjrc.scenario.geo`.
     target_names : tuple of str, optional
         One label per target, carried into results and exports.
     vehicle, fbs_vehicle : VehicleParams
@@ -106,7 +106,7 @@ class Scenario:
 
     def _resolve_flight(self) -> None:
         """Resolve the FBS airframe and the launch sites, refusing a given site outside the box or the geofence."""
-        from .flight.planner import PLAN_MARGIN
+        from .sites import PLAN_MARGIN
 
         for name in ("vehicle", "fbs_vehicle"):
             value = getattr(self, name)
@@ -151,7 +151,7 @@ class Scenario:
             raise InputError(f"{where} lies outside the area {box}", None, f"targets[{k}]")
 
     def _sites_valid(self) -> bool:
-        from .flight.planner import PLAN_MARGIN
+        from .sites import PLAN_MARGIN
 
         spacing = max(self.vehicle.separation_m, self.fbs_vehicle.separation_m) * (1.0 + PLAN_MARGIN)
         try:
@@ -245,9 +245,9 @@ def _toml_str(text: str) -> str:
     """A TOML basic string: quote, backslash and control characters escaped, the rest verbatim.
 
     A lone surrogate (not a character, so not encodable as UTF-8) becomes U+FFFD, as in every
-    writer (:func:`uavjrc.escape.json_text`).
+    writer (:func:`uavjrc.core.escape.json_text`).
     """
-    from .escape import json_text
+    from ..core.escape import json_text
 
     escaped = "".join(
         f"\\u{ord(ch):04X}" if ord(ch) < 0x20 or ord(ch) == 0x7F else "\\" + ch if ch in '"\\' else ch

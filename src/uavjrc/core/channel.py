@@ -64,7 +64,7 @@ class FixedProbabilityChannel:
     """The paper's model, eq. (5): h = K0^-1 d^-2 [xi_LoS mu_LoS + xi_NLoS mu_NLoS]^-1.
 
     The LoS/NLoS probabilities are the fixed numbers ``los_prob`` and
-    ``nlos_prob`` of :class:`~uavjrc.params.Params` (0.95 and 0.5 in Table I;
+    ``nlos_prob`` of :class:`~uavjrc.core.params.Params` (0.95 and 0.5 in Table I;
     they need not sum to one, as in the paper).
     """
 

@@ -13,15 +13,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .channel import ChannelModel, channel_to_dict, make_channel
-from .errors import InputError
-from .evaluation import Deployment, Evaluation, Violation, evaluate
-from .flight.sites import LaunchSite, default_sites, parse_sites
-from .flight.vehicle import VehicleParams, make_vehicle
+from ..core.channel import ChannelModel, channel_to_dict, make_channel
+from ..core.errors import InputError
+from ..core.evaluation import Deployment, Evaluation, Violation, evaluate
+from ..core.model import PAPER_CHANNEL
+from ..core.params import Params
+from ..core.util import atomic_write_text
 from .geo import GeoFrame, frame_from_json
-from .model import PAPER_CHANNEL
-from .params import Params
-from .util import atomic_write_text
+from .sites import LaunchSite, default_sites, parse_sites
+from .vehicle import VehicleParams, make_vehicle
 
 Array = NDArray[np.float64]
 STATUSES = ("converged", "infeasible", "max_iter")
@@ -106,7 +106,7 @@ class SolveResult:
     (``converged``, ``infeasible`` or ``max_iter``), ``success`` is true only
     when it converged with every constraint met, ``message`` says why in
     words, ``iterations`` counts outer iterations. ``feasible`` is the verdict
-    of :func:`uavjrc.evaluation.evaluate` on the final deployment, never the
+    of :func:`uavjrc.core.evaluation.evaluate` on the final deployment, never the
     solver's own claim.
     """
 
@@ -122,7 +122,7 @@ class SolveResult:
     options: dict[str, Any] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
     channel: ChannelModel = PAPER_CHANNEL
-    #: Origin and geofence of the scenario's local frame, when it has one (:mod:`uavjrc.geo`).
+    #: Origin and geofence of the scenario's local frame, when it has one (:mod:`uavjrc.scenario.geo`).
     geo: GeoFrame | None = None
     target_names: tuple[str, ...] | None = None
     #: The airframes and launch sites of the scenario, for its mission (:mod:`uavjrc.flight`).
@@ -283,7 +283,7 @@ class SolveResult:
         InputError
             Naming ``source`` and the field, for any bad or missing value.
         """
-        from .params import make_params  # local: params <- result is the usual direction
+        from ..core.params import make_params  # local: params <- result is the usual direction
         from .scenario import Scenario
 
         for key in ("targets", "uavs", "gamma", "fbs"):
@@ -380,20 +380,20 @@ class SolveResult:
         return buf.getvalue()
 
     def plot(self, ax: Any = None, **kwargs: Any) -> Any:
-        """Plot the deployment (and trajectories, with a full history); see :mod:`uavjrc.plotting`."""
-        from . import plotting
+        """Plot the deployment (and trajectories, with a full history); see :mod:`uavjrc.formats.plotting`."""
+        from ..formats import plotting
 
         return plotting.plot_result(self, ax=ax, **kwargs)
 
     def to_geojson(self) -> dict[str, Any]:
-        """The deployment as a GeoJSON FeatureCollection (needs an origin); see :mod:`uavjrc.export`."""
-        from . import export
+        """The deployment as a GeoJSON FeatureCollection (needs an origin); see :mod:`uavjrc.formats.export`."""
+        from ..formats import export
 
         return export.to_geojson(self)
 
     def to_kml(self) -> str:
-        """The deployment as KML text for Google Earth (needs an origin); see :mod:`uavjrc.export`."""
-        from . import export
+        """The deployment as KML text for Google Earth (needs an origin); see :mod:`uavjrc.formats.export`."""
+        from ..formats import export
 
         return export.to_kml(self)
 
@@ -401,22 +401,22 @@ class SolveResult:
         """One flight plan per vehicle, ``{file name: text}``, as ``qgc`` or ``wpl``, of the planned mission.
 
         The mission is planned first (:func:`uavjrc.flight.plan_mission`, from ``launch``, a
-        sequence of :class:`~uavjrc.flight.LaunchSite`, or the result's own sites); see :mod:`uavjrc.plans`.
+        sequence of :class:`~uavjrc.flight.LaunchSite`, or the result's own sites); see :mod:`uavjrc.formats.plans`.
         """
-        from .flight import plan_mission
-        from .plans import mission_plans
+        from ..flight import plan_mission
+        from ..formats.plans import mission_plans
 
         return mission_plans(plan_mission(self, launch).to_dict(), format, firmware)
 
     def plan_mission(self, launch: Any = None) -> Any:
         """The flyable mission of this deployment (a :class:`~uavjrc.flight.Mission`); see :mod:`uavjrc.flight`."""
-        from .flight import plan_mission
+        from ..flight import plan_mission
 
         return plan_mission(self, launch)
 
     def view(self, path: str | Path | None = None) -> str:
-        """A self-contained interactive HTML page (written to ``path`` if given); see :mod:`uavjrc.view`."""
-        from . import view
+        """A self-contained interactive HTML page (written to ``path`` if given); see :mod:`uavjrc.formats.view`."""
+        from ..formats import view
 
         return view.write_view(self, path)
 

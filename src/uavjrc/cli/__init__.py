@@ -20,9 +20,9 @@ from typing import Any
 
 import click
 
-from .errors import InputError
-from .numeric import MAX_INTEGER_DIGITS, short_repr
-from .params import PARAM_NAMES
+from ..core.errors import InputError
+from ..core.numeric import MAX_INTEGER_DIGITS, short_repr
+from ..core.params import PARAM_NAMES
 
 EXIT_BAD_INPUT = 2
 #: Largest swarm `scenario random` makes: its TOML is about 60 MB and reads back in under a
@@ -37,7 +37,7 @@ _INTEGER = re.compile(r"\s*[+-]?\d+\s*")
 def parse_value(text: str, name: str = "") -> Any:
     """Turn ``--set`` text into a number, a boolean or a string.
 
-    An integer longer than :data:`~uavjrc.numeric.MAX_INTEGER_DIGITS` digits is
+    An integer longer than :data:`~uavjrc.core.numeric.MAX_INTEGER_DIGITS` digits is
     refused (no float holds it; Python would not even parse 4300 digits).
     """
     if _INTEGER.fullmatch(text) and len(text.strip().lstrip("+-")) > MAX_INTEGER_DIGITS:
@@ -74,14 +74,14 @@ def split_settings(settings: Sequence[str]) -> tuple[dict[str, Any], dict[str, A
 
 
 def _load(path: str, params: dict[str, Any]):
-    from .scenario import load_scenario
+    from ..scenario.scenario import load_scenario
 
     return load_scenario(path, params)
 
 
 def _read_json(path: str) -> dict[str, Any]:
     """Parse a JSON object from ``path``; NaN and Infinity (not JSON) are refused by field."""
-    from .util import read_text
+    from ..core.util import read_text
 
     text = read_text(path)
     try:
@@ -108,7 +108,7 @@ class _NonFinite(str):
 
 
 class _HugeInt(_NonFinite):
-    """Marker for an integer literal longer than :data:`~uavjrc.numeric.MAX_INTEGER_DIGITS` digits."""
+    """Marker for an integer literal longer than :data:`~uavjrc.core.numeric.MAX_INTEGER_DIGITS` digits."""
 
 
 def _parse_int(text: str) -> int | _HugeInt:
@@ -134,7 +134,7 @@ def _find_non_finite(value: Any, where: str) -> tuple[str, str] | None:
 
 def _no_options(options: dict[str, Any]) -> None:
     if options:
-        from .params import _unknown_name
+        from ..core.params import _unknown_name
 
         name = sorted(options)[0]
         raise InputError(_unknown_name(name), "--set", name)
@@ -142,7 +142,7 @@ def _no_options(options: dict[str, Any]) -> None:
 
 def _channel(name: str, source: str = "--channel") -> Any:
     """The channel model called ``name`` (InputError naming ``source`` if there is none)."""
-    from .channel import make_channel
+    from ..core.channel import make_channel
 
     try:
         return make_channel(name)
@@ -152,7 +152,7 @@ def _channel(name: str, source: str = "--channel") -> Any:
 
 def _write(out: str, text: str) -> None:
     """Write an output file atomically, turning an OS failure into a one-line error."""
-    from .util import atomic_write_text
+    from ..core.util import atomic_write_text
 
     try:
         atomic_write_text(Path(out), text)
@@ -177,7 +177,7 @@ def check_options(options: dict[str, Any], model: Any, method: str) -> None:
 def _check_out(out: str | None, *inputs: str) -> None:
     """Refuse, before any work, an ``--out`` that names a folder, one of the input files, or an
     existing FIFO, device or socket (an output is a regular file or a new name)."""
-    from .util import check_output_file
+    from ..core.util import check_output_file
 
     if out is None:
         return
@@ -263,9 +263,9 @@ def scenario() -> None:
 @SET_OPTION
 def scenario_random(n_targets: int, seed: int, out: str, kind: str, settings: tuple[str, ...]) -> None:
     """Targets uniform in the area (or clustered), reproducible for a seed."""
-    from .layouts import check_layout, layout_scenario
-    from .params import make_params
-    from .scenario import blame_override
+    from ..core.params import make_params
+    from ..scenario.layouts import check_layout, layout_scenario
+    from ..scenario.scenario import blame_override
 
     params, options = split_settings(settings)
     _no_options(options)
@@ -294,7 +294,7 @@ def scenario_random(n_targets: int, seed: int, out: str, kind: str, settings: tu
 @SET_OPTION
 def scenario_check(path: str, settings: tuple[str, ...]) -> None:
     """Validate a scenario file and print what it holds."""
-    from .params import Params
+    from ..core.params import Params
 
     params, options = split_settings(settings)
     _no_options(options)
@@ -324,7 +324,7 @@ def scenario_check(path: str, settings: tuple[str, ...]) -> None:
 @click.option("--margin-m", type=float, default=200.0, show_default=True, help="Margin around the targets [m].")
 def scenario_import(path: str, out: str, origin: str | None, margin_m: float) -> None:
     """Make a scenario from a GeoJSON FeatureCollection of Points or a CSV with lat and lon."""
-    from .geo import import_targets, parse_latlon
+    from ..scenario.geo import import_targets, parse_latlon
 
     _check_out(out, path)
     where = parse_latlon(origin, "--origin") if origin is not None else None
@@ -340,8 +340,8 @@ def scenario_import(path: str, out: str, origin: str | None, margin_m: float) ->
 
 def _load_result(path: str, need_origin: bool) -> Any:
     """A result JSON as a :class:`SolveResult` (with an origin, when ``need_origin``)."""
-    from .export import require_geo
-    from .result import SolveResult
+    from ..formats.export import require_geo
+    from ..scenario.result import SolveResult
 
     data = _read_json(path)
     try:
@@ -357,18 +357,18 @@ def _load_result(path: str, need_origin: bool) -> Any:
 
 def _mission_of(path: str, launch: Sequence[str]) -> dict[str, Any]:
     """The mission of ``path`` as a dict: a mission JSON as it is, or a result JSON planned first."""
-    from .export import is_mission
+    from ..formats.export import is_mission
 
     data = _read_json(path)
     if is_mission(data):
-        from .flight import load_mission
+        from ..flight import load_mission
 
         if launch:
             raise InputError(
                 "applies to a result; a mission keeps its sites (plan it again with 'uavjrc mission')", "--launch"
             )
         return load_mission(path).to_dict()
-    from .flight.cli import plan_from_cli
+    from .flight import plan_from_cli
 
     result = _load_result(path, need_origin=True)
     return plan_from_cli(result, launch, {}, path).to_dict()
@@ -390,7 +390,7 @@ def export_cmd(path: str, fmt: str, firmware: str | None, out: str, launch: tupl
 
     geojson, kml and manifest write one file; qgc and wpl one plan per vehicle into the folder OUT.
     """
-    from . import export, plans
+    from ..formats import export, plans
 
     if fmt in export.MISSION_FORMATS:
         if _same_file(Path(out), Path(path)):
@@ -436,16 +436,16 @@ def _start_time(text: str) -> Any:
 @click.option("--out", type=click.Path(dir_okay=False), required=True, help="HTML page to write.")
 def view_cmd(path: str, out: str) -> None:
     """Write an interactive view of a result (3-D) or a mission (map with a time slider) as one offline page."""
-    from .export import is_mission
+    from ..formats.export import is_mission
 
     _check_out(out, path)
     if is_mission(_read_json(path)):
-        from .flight import load_mission
-        from .view import mission_view_html
+        from ..flight import load_mission
+        from ..formats.view import mission_view_html
 
         _write(out, mission_view_html(load_mission(path).to_dict()))
     else:
-        from .view import view_html
+        from ..formats.view import view_html
 
         _write(out, view_html(_load_result(path, need_origin=False)))
     _echo(f"wrote {out}")
@@ -464,7 +464,7 @@ def view_cmd(path: str, out: str) -> None:
 @click.option("--set", "settings", multiple=True, metavar="vehicle.KEY=VALUE", help="Override a vehicle key.")
 def mission_cmd(path: str, out: str, launches: tuple[str, ...], settings: tuple[str, ...]) -> None:
     """Plan the flights of a result's UAVs and FBS from the launch sites to their stations and back."""
-    from .flight.cli import plan_from_cli
+    from .flight import plan_from_cli
 
     _check_out(out, path)
     params, options = split_settings(settings)
@@ -485,7 +485,7 @@ def mission_cmd(path: str, out: str, launches: tuple[str, ...], settings: tuple[
 @SET_OPTION
 def solve_cmd(path: str, method: str, channel: str | None, out: str | None, settings: tuple[str, ...]) -> None:
     """Plan a deployment for a scenario and print a summary."""
-    from .solvers import solve, solver_class
+    from ..solvers import solve, solver_class
 
     params, options = split_settings(settings)
     progress = options.pop("progress", True)  # a bar on a terminal only; silent in pipes and CI
@@ -499,7 +499,7 @@ def solve_cmd(path: str, method: str, channel: str | None, out: str | None, sett
     _check_out(out, path)
     sc = _load(path, params)
     check_options(options, cls.Options, method)
-    from .progress import ProgressBar
+    from ..core.progress import ProgressBar
 
     with ProgressBar(method, enabled=None if progress else False) as bar:
         try:
@@ -520,7 +520,7 @@ def evaluate_cmd(path: str, channel: str | None, out: str | None) -> None:
     """Recompute every figure and constraint from targets, uavs, gamma, fbs and params."""
     from dataclasses import replace
 
-    from .result import History, SolveResult
+    from ..scenario.result import History, SolveResult
 
     _check_out(out, path)
     data = _read_json(path)
@@ -573,8 +573,8 @@ def compare_cmd(
     path: str, methods: str | None, channel: str | None, out: str | None, settings: tuple[str, ...]
 ) -> None:
     """Run several methods on one scenario and tabulate them against the optimum."""
-    from .experiments.compare import compare
-    from .solvers import solver_class
+    from ..experiments.compare import compare
+    from ..solvers import solver_class
 
     params, options = split_settings(settings)
     names = None if methods is None else [m.strip() for m in methods.split(",") if m.strip()]
@@ -655,7 +655,7 @@ def reproduce_cmd(
     A run that is interrupted (even killed) resumes where it stopped when
     started again with the same --out and options.
     """
-    from .experiments.reproduce import reproduce
+    from ..experiments.reproduce import reproduce
 
     if seeds is not None and seeds < 1:
         raise InputError(f"must be at least 1, got {seeds}", "--seeds")
@@ -701,7 +701,7 @@ def _on_sigterm(signum: int, frame: Any) -> None:
     raise _Terminated(128 + signum)
 
 
-from .cli_swarm import swarm_cmd  # noqa: E402  (it reuses the helpers above)
+from .swarm import swarm_cmd  # noqa: E402  (it reuses the helpers above)
 
 cli.add_command(swarm_cmd)
 
@@ -733,9 +733,9 @@ def operate_cmd(
     settings: tuple[str, ...],
 ) -> None:
     """Simulate an operation over time: victims appear, batteries run down, vehicles fail (docs/operations.md)."""
-    from .operations import load_events, operate
-    from .operations.report import write_operation
-    from .solvers import solver_class
+    from ..formats.operation_report import write_operation
+    from ..operations import load_events, operate
+    from ..solvers import solver_class
 
     params, options = split_settings(settings)
     try:

@@ -21,8 +21,8 @@ from typing import Literal, get_args
 
 import numpy as np
 
-from .errors import InputError
-from .params import Params
+from ..core.errors import InputError
+from ..core.params import Params
 from .scenario import Scenario
 
 LayoutKind = Literal["uniform", "clustered"]
@@ -37,7 +37,7 @@ CLUSTER_TRIES = 64
 
 
 def check_layout(kind: str, field: str = "layouts") -> LayoutKind:
-    """``kind`` if it names a layout kind; else :class:`~uavjrc.errors.InputError` on ``field``."""
+    """``kind`` if it names a layout kind; else :class:`~uavjrc.core.errors.InputError` on ``field``."""
     if kind not in LAYOUTS:
         raise InputError(f"choose {' or '.join(LAYOUTS)}, got {kind!r}", None, field)
     return kind  # type: ignore[return-value]

@@ -1,7 +1,7 @@
 """Export deployments and missions to maps: GeoJSON (RFC 7946) and KML 2.2.
 
-Every format needs the scenario's origin (:class:`uavjrc.geo.GeoFrame`), which
-:func:`uavjrc.geo.import_targets` sets and results and missions carry.
+Every format needs the scenario's origin (:class:`uavjrc.scenario.geo.GeoFrame`), which
+:func:`uavjrc.scenario.geo.import_targets` sets and results and missions carry.
 Horizontal positions become latitude and longitude through the local ENU
 frame. Heights are metres above the launch site's ground (flat ground, see
 docs/geography.md); the formats differ in how they say so (docs/formats.md):
@@ -19,7 +19,7 @@ docs/geography.md); the formats differ in how they say so (docs/formats.md):
   waypoint, so Google Earth's time slider plays the mission. The document
   validates against the OGC KML 2.2 schema and Google's ``kml22gx.xsd``.
 
-The flight plans (``qgc``, ``wpl``) and the manifest are in :mod:`uavjrc.plans`.
+The flight plans (``qgc``, ``wpl``) and the manifest are in :mod:`uavjrc.formats.plans`.
 """
 
 from __future__ import annotations
@@ -35,12 +35,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import InputError
-from .escape import json_strings, xml_text
-from .geo import GeoFrame
+from ..core.errors import InputError
+from ..core.escape import json_strings, xml_text
+from ..scenario.geo import GeoFrame
 
 if TYPE_CHECKING:
-    from .result import SolveResult
+    from ..scenario.result import SolveResult
 
 Array = NDArray[np.float64]
 FORMATS = ("geojson", "kml", "qgc", "wpl", "manifest")
@@ -377,7 +377,7 @@ def mission_geojson(mission: Mapping[str, Any], source: str | None = None) -> di
 
 
 def geojson_text(document: Mapping[str, Any]) -> str:
-    """A GeoJSON document as UTF-8-safe JSON text (every string through :func:`uavjrc.escape.json_text`)."""
+    """A GeoJSON document as UTF-8-safe JSON text (every string through :func:`uavjrc.core.escape.json_text`)."""
     return json.dumps(json_strings(document), indent=1, ensure_ascii=False, allow_nan=False) + "\n"
 
 
@@ -513,7 +513,7 @@ def _kml_text(root: ET.Element) -> str:
 
 
 def _sub(parent: ET.Element, tag: str, text: str | None = None, ns: str = KML_NS, **attrib: str) -> ET.Element:
-    """A child element; every text and attribute value passes :func:`uavjrc.escape.xml_text`."""
+    """A child element; every text and attribute value passes :func:`uavjrc.core.escape.xml_text`."""
     el = ET.SubElement(parent, f"{{{ns}}}{tag}", {k: xml_text(v) for k, v in attrib.items()})
     if text is not None:
         el.text = xml_text(text)

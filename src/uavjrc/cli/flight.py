@@ -6,12 +6,12 @@ import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from ..errors import InputError
-from ..geo import parse_latlon
-from .mission import Mission
-from .planner import plan_mission
-from .sites import MAX_PADS, LaunchSite, parse_sites
-from .vehicle import make_vehicle
+from ..core.errors import InputError
+from ..flight.mission import Mission
+from ..flight.planner import plan_mission
+from ..scenario.geo import parse_latlon
+from ..scenario.sites import MAX_PADS, LaunchSite, parse_sites
+from ..scenario.vehicle import make_vehicle
 
 _PADS = re.compile(r"^(?P<where>.*?)(?:x(?P<pads>\d+))?$")
 

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 from tqdm import tqdm
 
 if TYPE_CHECKING:
-    from .solvers.common import Iterate
+    from ..solvers.common import Iterate
 
 
 class ProgressBar:

@@ -195,7 +195,7 @@ def evaluate(deployment: Deployment, params: Params, channel: ChannelModel = mod
 
 
 def evaluate_system(deployment: Deployment, system: System) -> Evaluation:
-    """:func:`evaluate` for a :class:`~uavjrc.system.System` (what :meth:`System.evaluate` runs)."""
+    """:func:`evaluate` for a :class:`~uavjrc.core.system.System` (what :meth:`System.evaluate` runs)."""
     dep, params = deployment, system.params
     # Figures use gamma clipped to [0, 1] (C8 is judged on the raw value): outside it a
     # power would be negative and eq. (4) undefined.

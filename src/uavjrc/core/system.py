@@ -1,14 +1,14 @@
 """The system: parameters plus channel model, the one owner of equations (1)-(7) and of every constraint check.
 
-:class:`System` binds a :class:`~uavjrc.params.Params` to a
-:class:`~uavjrc.channel.ChannelModel`. Solvers, the audit
-(:func:`uavjrc.evaluation.evaluate`), the command line and the JSON reader
+:class:`System` binds a :class:`~uavjrc.core.params.Params` to a
+:class:`~uavjrc.core.channel.ChannelModel`. Solvers, the audit
+(:func:`uavjrc.core.evaluation.evaluate`), the command line and the JSON reader
 ask it for figures (radar SNR and range, channel gain, SINR, rate) and for
 verdicts (R_min, C1, C3, the box, the FBS floor and margin), so that each
 tolerance and each limit is written once, here.
 
 The equations themselves are the vectorised functions of
-:mod:`uavjrc.model`; the methods here only bind the parameters and the
+:mod:`uavjrc.core.model`; the methods here only bind the parameters and the
 channel to them. Arrays have a leading axis over UAVs.
 """
 
@@ -216,7 +216,7 @@ class System:
 
     # --- the audit -------------------------------------------------------------------------
     def evaluate(self, deployment: Deployment) -> Evaluation:
-        """Every figure and every constraint verdict of ``deployment`` (see :func:`uavjrc.evaluation.evaluate`)."""
+        """Every figure and every constraint verdict of ``deployment`` (see :func:`uavjrc.core.evaluation.evaluate`)."""
         from .evaluation import evaluate_system  # the audit's data types live there
 
         return evaluate_system(deployment, self)

@@ -42,10 +42,10 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-from .escape import csv_text, file_stem, json_strings
+from ..core.errors import InputError
+from ..core.escape import csv_text, file_stem, json_strings
+from ..core.util import atomic_write_text
 from .export import GeoMission, GeoVehicle, geo_mission
-from .util import atomic_write_text
 
 # MAVLink numbers (common.xml)
 MAV_CMD_NAV_WAYPOINT = 16

@@ -11,7 +11,8 @@ from typing import Any
 
 import click
 
-from .cli import (
+from ..core.errors import InputError
+from . import (
     CHANNEL_OPTION,
     SET_OPTION,
     _channel,
@@ -22,7 +23,6 @@ from .cli import (
     check_options,
     split_settings,
 )
-from .errors import InputError
 
 
 def parse_events(values: tuple[str, ...], option: str) -> tuple[tuple[int, int], ...]:
@@ -105,7 +105,7 @@ def swarm_cmd(
     **network: Any,
 ) -> None:
     """Run METHOD with one agent per UAV and the FBS, over loopback UDP or Zenoh, with injected faults."""
-    from .runtime import adapter_class, parse_network, run_swarm, run_uav_agents
+    from ..runtime import adapter_class, parse_network, run_swarm, run_uav_agents
 
     params, options = split_settings(settings)
     model = _channel(channel) if channel else None  # default: the scenario's [channel]

@@ -13,12 +13,12 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from ..core.errors import InputError
+from ..core.util import atomic_write_bytes, atomic_write_text
 from ..flight.mission import SCHEMA as MISSION_SCHEMA
 from ..flight.planner import mission_geofence
-from ..plans import mission_plans
-from ..util import atomic_write_bytes, atomic_write_text
-from .operation import Operation, check_operation
+from ..operations.operation import Operation, check_operation
+from .plans import mission_plans
 
 #: Frames of the map's time slider (at most).
 MAX_FRAMES = 120

@@ -17,14 +17,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .escape import html_text
+from ..core.escape import html_text
+from ..core.util import atomic_write_text
 from .export import mission_area_m
-from .util import atomic_write_text
 
 if TYPE_CHECKING:
     import plotly.graph_objects as go
 
-    from .result import SolveResult
+    from ..scenario.result import SolveResult
 
 Array = NDArray[np.float64]
 

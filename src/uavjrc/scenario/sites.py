@@ -16,12 +16,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError
-from ..geo import GeoFrame, check_latlon, distance_to_ring, inside_ring
-from ..numeric import check_coordinate, finite_float
-from ..params import Params
+from ..core.errors import InputError
+from ..core.numeric import check_coordinate, finite_float
+from ..core.params import Params
+from .geo import GeoFrame, check_latlon, distance_to_ring, inside_ring
 
 Array = NDArray[np.float64]
+#: Pads of a site stand this much more than separation_m apart (relative), so neighbours may climb together.
+PLAN_MARGIN = 1e-6
 #: Most pads one site may have (a row of 1000 pads is over 10 km long).
 MAX_PADS = 1000
 _KEYS = {"name", "lat_deg", "lon_deg", "x_m", "y_m", "pads", "alt_amsl_m"}
@@ -180,4 +182,4 @@ def check_sites(
                 )
 
 
-__all__ = ["MAX_PADS", "LaunchSite", "check_sites", "default_sites", "parse_sites"]
+__all__ = ["MAX_PADS", "PLAN_MARGIN", "LaunchSite", "check_sites", "default_sites", "parse_sites"]
