@@ -13,7 +13,8 @@ from pymap3d.vincenty import vdist, vreckon
 
 from uavjrc import load_scenario, solve
 from uavjrc.cli import main
-from uavjrc.scenario.geo import MAX_RANGE_M, GeoFrame, import_targets
+from uavjrc.scenario.geo import MAX_RANGE_M, GeoFrame
+from uavjrc.scenario.imports import import_targets
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "victims.geojson"
 

@@ -439,7 +439,7 @@ def _edges_meet(ring: np.ndarray, i: int, j: int) -> bool:
 
 
 def test_the_crossing_sweep_finds_the_pair_a_test_of_every_pair_finds() -> None:
-    from uavjrc.scenario.geo import _first_crossing
+    from uavjrc.scenario.fence import _first_crossing
 
     rng = np.random.default_rng(7)
     crossed = 0
@@ -474,7 +474,7 @@ def test_a_ten_thousand_vertex_fence_is_checked_quickly() -> None:
 
 
 def test_a_fence_just_wider_than_the_floor_is_accepted_and_just_narrower_is_refused() -> None:
-    from uavjrc.scenario.geo import MIN_FENCE_WIDTH_M
+    from uavjrc.scenario.fence import MIN_FENCE_WIDTH_M
 
     for width, ok in ((1.01 * MIN_FENCE_WIDTH_M, True), (0.99 * MIN_FENCE_WIDTH_M, False)):
         # a right isosceles triangle of legs L: area L^2 / 2, perimeter (2 + sqrt 2) L, so 2 A / P = L / (2 + sqrt 2)

@@ -324,7 +324,8 @@ def scenario_check(path: str, settings: tuple[str, ...]) -> None:
 @click.option("--margin-m", type=float, default=200.0, show_default=True, help="Margin around the targets [m].")
 def scenario_import(path: str, out: str, origin: str | None, margin_m: float) -> None:
     """Make a scenario from a GeoJSON FeatureCollection of Points or a CSV with lat and lon."""
-    from ..scenario.geo import import_targets, parse_latlon
+    from ..scenario.geo import parse_latlon
+    from ..scenario.imports import import_targets
 
     _check_out(out, path)
     where = parse_latlon(origin, "--origin") if origin is not None else None

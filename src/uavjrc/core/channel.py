@@ -15,12 +15,10 @@ from dataclasses import dataclass, fields, is_dataclass
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
-from numpy.typing import NDArray
 
 from .errors import InputError
+from .numeric import Array
 from .params import Params
-
-Array = NDArray[np.float64]
 
 
 def squared_norm(delta: Array) -> Array:

@@ -13,12 +13,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from .channel import ChannelModel, FixedProbabilityChannel, squared_norm
+from .numeric import Array
 from .params import Params
 
-Array = NDArray[np.float64]
 PAPER_CHANNEL = FixedProbabilityChannel()
 
 

@@ -15,8 +15,12 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .errors import InputError
+
+#: The package's one array alias: float64 arrays (positions [m], powers, rates, SNRs).
+Array = NDArray[np.float64]
 
 #: Largest |coordinate| of the area [m] (a million km). Beyond it a layout's differences
 #: (d_g, Delta_r) drown in float rounding and squared distances overflow; no real search

@@ -15,7 +15,6 @@ channel to them. Arrays have a leading axis over UAVs.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,12 +22,11 @@ from scipy.spatial import cKDTree
 
 from . import model
 from .channel import ChannelModel, FixedProbabilityChannel
+from .deployment import Deployment, Evaluation, Violation
+from .numeric import Array
 from .params import Params
+from .resources import count_close_pairs
 
-if TYPE_CHECKING:
-    from .evaluation import Deployment, Evaluation
-
-Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
 
 #: Relative tolerance of every constraint check (a figure within this fraction
@@ -217,18 +215,175 @@ class System:
     # --- the audit -------------------------------------------------------------------------
     def evaluate(self, deployment: Deployment) -> Evaluation:
         """Every figure and every constraint verdict of ``deployment`` (see :func:`uavjrc.core.evaluation.evaluate`)."""
-        from .evaluation import evaluate_system  # the audit's data types live there
-
         return evaluate_system(deployment, self)
+
+
+# --- the audit: every figure and every verdict of one deployment ---------------------------
+def evaluate_system(deployment: Deployment, system: System) -> Evaluation:
+    """:func:`evaluate` for a :class:`~uavjrc.core.system.System` (what :meth:`System.evaluate` runs)."""
+    dep, params = deployment, system.params
+    # Figures use gamma clipped to [0, 1] (C8 is judged on the raw value): outside it a
+    # power would be negative and eq. (4) undefined.
+    gamma = np.clip(dep.gamma, 0.0, 1.0)
+    d_target = model.target_distance(dep.uavs, dep.targets)
+    snr = system.radar_snr(gamma, d_target, dep.rcs)
+    rng = system.radar_range(gamma, dep.rcs)
+    h = system.channel_gain(dep.uavs, dep.fbs)
+    psi = system.sinr(system.received_power(gamma, h))
+    rate = system.rate_from_sinr(psi)
+    return Evaluation(
+        radar_snr=snr,
+        radar_range_m=rng,
+        target_distance_m=d_target,
+        fbs_distance_m=model.row_norm(dep.uavs - dep.fbs),
+        channel_gain=h,
+        sinr=psi,
+        rate_bps=rate,
+        objective=float(np.dot(dep.weights, snr)),
+        eta_total=float(snr.sum()),
+        rate_total_bps=float(rate.sum()),
+        rate_min_bps=params.rate_min_bps,
+        rate_met=system.meets_rate(rate),
+        violations=find_violations(dep, system, d_target, rng, rate),
+    )
+
+
+def find_violations(dep: Deployment, system: System, d_target: Array, rng: Array, rate: Array) -> list[Violation]:
+    """List every failed constraint, in the order C1, C2, C3, C5-C8, FBS margin (checks of ``system``)."""
+    params = system.params
+    out: list[Violation] = []
+    for m in np.flatnonzero(~system.in_radar_range(d_target, rng)):
+        out.append(
+            Violation(
+                "C1",
+                int(m),
+                float(d_target[m]),
+                float(rng[m]),
+                f"target distance {d_target[m]:.6g} m exceeds radar range {rng[m]:.6g} m",
+            )
+        )
+    for m in np.flatnonzero(~system.meets_rate(rate)):
+        out.append(
+            Violation(
+                "C2",
+                int(m),
+                float(rate[m]),
+                params.rate_min_bps,
+                f"rate {rate[m]:.6g} bit/s below R_min {params.rate_min_bps:.6g} bit/s",
+            )
+        )
+    out += separation_violations(dep.uavs, params.d_g_m)
+    out += _box_violations(dep, system)
+    for m in np.flatnonzero(~system.gamma_valid(dep.gamma)):
+        limit = 0.0 if dep.gamma[m] < 0 else 1.0
+        out.append(Violation("C8", int(m), float(dep.gamma[m]), limit, f"gamma {dep.gamma[m]:.6g} outside [0, 1]"))
+    gap = dep.fbs[2] - dep.uavs[:, 2]
+    for m in np.flatnonzero(~system.fbs_margin(dep.fbs, dep.uavs)):
+        out.append(
+            Violation(
+                "FBS_MARGIN",
+                int(m),
+                float(gap[m]),
+                params.d_h_m,
+                f"FBS only {gap[m]:.6g} m above this UAV, margin d_h is {params.d_h_m:.6g} m",
+            )
+        )
+    return out
+
+
+#: Up to this many UAV pairs closer than d_g, C3 lists one violation per pair; beyond, one per UAV.
+MAX_LISTED_PAIRS = 10_000
+
+
+def separation_violations(uavs: Array, d_g: float) -> list[Violation]:
+    """C3 violations: every UAV pair closer than ``d_g`` (i < j, ``uav`` i, ``other`` j).
+
+    Where UAVs crowd (more than :data:`MAX_LISTED_PAIRS` pairs; a dense
+    layout has O(M^2)), each UAV in breach is listed once instead, with its
+    nearest neighbour as ``other``, so the audit stays O(M log M). Either
+    way a UAV is in breach exactly when it appears in the list.
+    """
+    if len(uavs) < 2:
+        return []
+    limit = separation_limit(d_g)
+    nearest, dist = nearest_other(uavs, limit)
+    suspects = np.flatnonzero(dist <= limit)  # a superset of every UAV in a close pair
+    if len(suspects) < 2:
+        return []
+    # Every suspect is in a pair, so 2 * MAX_LISTED_PAIRS suspects are too many without counting.
+    if len(suspects) <= 2 * MAX_LISTED_PAIRS and count_close_pairs(uavs[suspects], limit) <= MAX_LISTED_PAIRS:
+        pairs, pair_dist = close_pairs(uavs[suspects], d_g)
+        return [
+            Violation(
+                "C3", int(i), float(d), d_g, f"only {d:.6g} m from UAV {j}, separation d_g is {d_g:.6g} m", int(j)
+            )
+            for (i, j), d in zip(suspects[pairs], pair_dist, strict=True)
+        ]
+    near = model.row_norm(uavs[suspects] - uavs[nearest[suspects]])
+    crowded = near < limit
+    return [
+        Violation("C3", int(i), float(d), d_g, f"only {d:.6g} m from UAV {j} (its nearest), d_g is {d_g:.6g} m", int(j))
+        for i, j, d in zip(suspects[crowded], nearest[suspects][crowded], near[crowded], strict=True)
+    ]
+
+
+def nearest_other(points: Array, radius: float) -> tuple[NDArray[np.intp], Array]:
+    """Each point's nearest other point within ``radius`` and its distance (``inf`` and M where none).
+
+    Coincident points are merged before the k-d tree query: a tree cannot
+    split thousands of equal points (FROC parks every capped UAV on one
+    point), and its query would then cost O(k^2) for k of them.
+    """
+    m = len(points)
+    uniq, first, inverse, counts = np.unique(points, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    dist, idx = cKDTree(uniq).query(uniq, k=2, distance_upper_bound=radius)
+    found = idx[:, 1] < len(uniq)
+    nearest = np.where(found, first[np.minimum(idx[:, 1], len(uniq) - 1)], m)[inverse]
+    distance = dist[:, 1][inverse]
+    # A point sharing its position: the nearest is another of its group, 0 m away.
+    shared = counts[inverse] > 1
+    mate = np.full(len(uniq), m)
+    rest = np.setdiff1d(np.arange(m), first)  # every point but the first of its group
+    mate[inverse[rest]] = rest
+    own_first = first[inverse]
+    nearest = np.where(shared, np.where(own_first == np.arange(m), mate[inverse], own_first), nearest)
+    return nearest, np.where(shared, 0.0, distance)
+
+
+def _box_violations(dep: Deployment, system: System) -> list[Violation]:
+    points = np.vstack([dep.uavs, dep.fbs[None, :]])
+    below, above = system.outside_box(points)
+    lo, hi = system.box()
+    fbs_row = len(dep.uavs)
+    out: list[Violation] = []
+    for axis, (name, label) in enumerate((("C5", "x"), ("C6", "y"), ("C7", "height"))):
+        for m in np.flatnonzero(below[:, axis] | above[:, axis]):
+            who = None if m == fbs_row else int(m)
+            subject = "FBS" if who is None else "UAV"
+            coord = points[m, axis]
+            out.append(
+                Violation(
+                    name,
+                    who,
+                    float(coord),
+                    float(lo[axis] if below[m, axis] else hi[axis]),
+                    f"{subject} {label} {coord:.6g} m outside [{lo[axis]:.6g}, {hi[axis]:.6g}] m",
+                )
+            )
+    return out
 
 
 __all__ = [
     "FEASIBILITY_RTOL",
     "LAYOUT_GAP_M",
+    "MAX_LISTED_PAIRS",
     "System",
     "check_layout_radius",
     "close_pairs",
+    "evaluate_system",
     "fbs_floor",
     "layout_coordinates",
     "meets_rate",
+    "separation_violations",
 ]

@@ -9,12 +9,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from .errors import InputError
-from .numeric import short_repr, too_large
-
-Array = NDArray[np.float64]
+from .numeric import Array, short_repr, too_large
 
 
 def as_number_array(value: ArrayLike, name: str, source: str | None = None) -> Array:

@@ -1,7 +1,7 @@
 """Export deployments and missions to maps: GeoJSON (RFC 7946) and KML 2.2.
 
 Every format needs the scenario's origin (:class:`uavjrc.scenario.geo.GeoFrame`), which
-:func:`uavjrc.scenario.geo.import_targets` sets and results and missions carry.
+:func:`uavjrc.scenario.imports.import_targets` sets and results and missions carry.
 Horizontal positions become latitude and longitude through the local ENU
 frame. Heights are metres above the launch site's ground (flat ground, see
 docs/geography.md); the formats differ in how they say so (docs/formats.md):
@@ -33,16 +33,15 @@ from datetime import UTC, datetime, timedelta
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core.errors import InputError
 from ..core.escape import json_strings, xml_text
+from ..core.numeric import Array
 from ..scenario.geo import GeoFrame
 
 if TYPE_CHECKING:
     from ..scenario.result import SolveResult
 
-Array = NDArray[np.float64]
 FORMATS = ("geojson", "kml", "qgc", "wpl", "manifest")
 MISSION_FORMATS = ("qgc", "wpl")
 MAP_FORMATS = ("geojson", "kml")

@@ -15,9 +15,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core.escape import html_text
+from ..core.numeric import Array
 from ..core.util import atomic_write_text
 from .export import mission_area_m
 
@@ -26,7 +26,6 @@ if TYPE_CHECKING:
 
     from ..scenario.result import SolveResult
 
-Array = NDArray[np.float64]
 
 #: Marker colours (also used by the browser test to find each kind in a screenshot).
 TARGET_COLOUR = (220, 40, 40)

@@ -1,4 +1,4 @@
-"""Geographic scenarios: a local east-north-up frame around an origin, and target import.
+"""The geographic frame: a local east-north-up frame around an origin (latitude, longitude).
 
 The solvers work in metres in a flat box. A :class:`GeoFrame` ties that box to
 the Earth: ``x`` is east and ``y`` north of an origin (latitude, longitude on
@@ -7,60 +7,34 @@ take-off point. The ground is taken as flat: every ground point lies on the
 ellipsoid through the origin, so the frame suits areas a few tens of
 kilometres across (:data:`MAX_RANGE_M`), not terrain. See docs/geography.md.
 
-:func:`import_targets` reads victims' positions from a GeoJSON FeatureCollection
-of Points (with an optional Polygon for the area) or a CSV with ``lat`` and
-``lon`` columns and returns a :class:`~uavjrc.scenario.scenario.Scenario`.
+The geofence's geometry is in :mod:`uavjrc.scenario.fence`; reading victims from
+GeoJSON or CSV into a scenario in :mod:`uavjrc.scenario.imports`.
 """
 
 from __future__ import annotations
 
-import csv
-import io
-import itertools
-import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pymap3d
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from ..core.errors import InputError
-from ..core.numeric import MAX_INTEGER_DIGITS, finite_float
-from ..core.util import read_text
-
-if TYPE_CHECKING:
-    from .scenario import Scenario
-
-Array = NDArray[np.float64]
+from ..core.numeric import MAX_INTEGER_DIGITS, Array, finite_float
+from .fence import MAX_FENCE_VERTICES, _check_inside, check_fence
 
 #: Farthest a target or fence vertex may lie from the origin [m]. Beyond it the
 #: flat-ground frame drifts from the Earth's curvature (the ground drops by
 #: d^2 / 2R, 196 m at 50 km) and one radio model for the whole area makes no sense.
 MAX_RANGE_M = 50_000.0
-#: Default margin around the targets' bounding box when the file has no Polygon [m].
-DEFAULT_MARGIN_M = 200.0
 #: Fixed-point passes that put a ground point back on the ellipsoid; each cuts the
 #: height error by (d/R)^2 < 1e-4, so three reach well below a micrometre at 50 km.
 _GROUND_PASSES = 3
-_PROPERTIES = ("weight", "rcs_m2", "name")
-#: Narrowest a geofence may be [m], as its mean width 2 A / P (area A, perimeter P; a long
-#: strip of width w has 2 A / P ~ w). Below it the ring is a line (collinear vertices, even
-#: ones that a parallel of latitude bends by millimetres in the local frame) and no UAV fits.
-MIN_FENCE_WIDTH_M = 1.0
-#: Most vertices a geofence may have: it bounds the self-intersection sweep's worst case (a ring
-#: whose edges all overlap in x makes it compare every pair).
-MAX_FENCE_VERTICES = 10_000
 #: How far a geofence vertex may lie outside the result's box [m] (the ENU round trip's rounding).
 FENCE_BOX_TOLERANCE_M = 1e-6
-#: Distance [m] within which a vertex counts as touching another edge of its fence: far below any
-#: real fence's detail, far above the local frame's rounding.
-FENCE_TOUCH_M = 1e-2
-#: Edges compared per block in the self-intersection test (bounds its memory to a few MB per array).
-_PAIRS_PER_BLOCK = 1 << 18
 
 
 @dataclass(frozen=True, eq=False)  # identity equality: an array field has no single truth value
@@ -214,125 +188,6 @@ def rename_fence_field(field: str | None, fence_field: str) -> str | None:
     return fence_field + field.removeprefix("geofence")
 
 
-def check_fence(lon_deg: Array, ring: Array) -> None:
-    """The one check of a fence (an open ring): not across the antimeridian, enclosing area, simple.
-
-    Parameters
-    ----------
-    lon_deg : ndarray (K,)
-        The vertices' longitudes [deg].
-    ring : ndarray (K, 2)
-        The same vertices in local metres.
-
-    Raises
-    ------
-    InputError
-        Field ``geofence[k]`` (``k`` the first vertex of the offending edge) or ``geofence``.
-    """
-    jump = np.abs(np.diff(np.append(lon_deg, lon_deg[0])))
-    across = np.flatnonzero(jump > 180.0)
-    if across.size:
-        k = int(across[0])
-        raise InputError(
-            f"the edge from vertex {k} crosses the antimeridian (180 degrees of longitude); uavjrc does not "
-            "split areas there: choose an area on one side, or give the targets alone (the box then comes "
-            "from --margin-m)",
-            None,
-            f"geofence[{k}]",
-        )
-    nxt = np.roll(ring, -1, axis=0)
-    same = np.flatnonzero(np.all(ring == nxt, axis=1))
-    if same.size:
-        k = int(same[0])
-        raise InputError(f"vertex {(k + 1) % len(ring)} repeats vertex {k}", None, f"geofence[{k}]")
-    area = 0.5 * abs(float(np.sum(ring[:, 0] * nxt[:, 1] - nxt[:, 0] * ring[:, 1])))
-    width = 2.0 * area / float(np.sum(np.hypot(*(nxt - ring).T)))
-    if width < MIN_FENCE_WIDTH_M:
-        raise InputError(
-            f"encloses no area: it is {width:.3g} m wide on average (2 x area / perimeter), under "
-            f"{MIN_FENCE_WIDTH_M:g} m; its vertices lie on a line",
-            None,
-            "geofence",
-        )
-    crossing = _first_crossing(ring)
-    if crossing is not None:
-        i, j = crossing
-        raise InputError(
-            f"crosses itself: the edge from vertex {i} meets the edge from vertex {j}; "
-            "give the ring's vertices in order around the area",
-            None,
-            f"geofence[{i}]",
-        )
-
-
-def _orient(a: Array, b: Array, c: Array) -> Array:
-    """Sign (-1, 0, 1) of the turn a -> b -> c; 0 when c is within :data:`FENCE_TOUCH_M` of the line a-b."""
-    cross = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
-    length = np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1])  # |cross| / length: c's distance from a-b
-    return np.where(np.abs(cross) <= FENCE_TOUCH_M * length, 0, np.sign(cross))
-
-
-def _within_box(a: Array, b: Array, p: Array) -> Array:
-    """Whether ``p`` lies in the bounding box of segment a-b (for a collinear p: on the segment)."""
-    lo, hi = np.minimum(a, b) - FENCE_TOUCH_M, np.maximum(a, b) + FENCE_TOUCH_M
-    return np.all((p >= lo) & (p <= hi), axis=-1)
-
-
-def _first_crossing(ring: Array) -> tuple[int, int] | None:
-    """The first pair of edges (i < j) of the ring that meet, other than neighbours at their shared vertex."""
-    k = len(ring)
-    start, end = ring, np.roll(ring, -1, axis=0)
-    # neighbours i, i+1 share vertex i+1; they overlap only where the ring turns back on itself (a spike)
-    after = np.roll(end, -1, axis=0)
-    spike = (_orient(start, end, after) == 0) & (np.sum((end - start) * (after - end), axis=1) < 0)
-    if spike.any():
-        i = int(np.flatnonzero(spike)[0])
-        return i, (i + 1) % k
-    lo = np.minimum(start, end) - FENCE_TOUCH_M
-    hi = np.maximum(start, end) + FENCE_TOUCH_M
-    # Sweep along x: with the edges sorted by their lowest x, edge r's x-range overlaps exactly the
-    # edges r+1 .. ends[r]-1 after it, so only those pairs (O(k) for a fence of any real shape) are listed.
-    order = np.argsort(lo[:, 0], kind="stable")
-    ends = np.searchsorted(lo[order, 0], hi[order, 0], side="right")
-    counts = np.maximum(ends - np.arange(1, k + 1), 0)
-    found: list[tuple[int, int]] = []
-    for rows in _blocks(counts, _PAIRS_PER_BLOCK):
-        n = counts[rows]
-        r = np.repeat(rows, n)
-        s = r + 1 + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
-        a, b = np.minimum(order[r], order[s]), np.maximum(order[r], order[s])
-        keep = (b - a >= 2) & ~((a == 0) & (b == k - 1))  # not neighbours, which share a vertex
-        keep &= (lo[a, 1] <= hi[b, 1]) & (lo[b, 1] <= hi[a, 1])
-        a, b = a[keep], b[keep]
-        p1, p2, q1, q2 = start[a], end[a], start[b], end[b]
-        d1, d2 = _orient(q1, q2, p1), _orient(q1, q2, p2)
-        d3, d4 = _orient(p1, p2, q1), _orient(p1, p2, q2)
-        meet = ((d1 * d2 < 0) & (d3 * d4 < 0)) | (
-            ((d1 == 0) & _within_box(q1, q2, p1))
-            | ((d2 == 0) & _within_box(q1, q2, p2))
-            | ((d3 == 0) & _within_box(p1, p2, q1))
-            | ((d4 == 0) & _within_box(p1, p2, q2))
-        )
-        found += zip(a[meet].tolist(), b[meet].tolist(), strict=True)
-    return min(found) if found else None
-
-
-def _blocks(counts: NDArray[np.int_], most: int) -> list[NDArray[np.int_]]:
-    """Split the rows 0..len(counts)-1 into consecutive runs of at most ``most`` pairs (a row alone may exceed it)."""
-    bounds = np.searchsorted(np.cumsum(counts), np.arange(most, int(counts.sum()) + most, most), side="right")
-    edges = np.unique(np.concatenate([[0], np.minimum(np.maximum(bounds, 1), len(counts)), [len(counts)]]))
-    return [np.arange(lo, hi) for lo, hi in itertools.pairwise(edges) if hi > lo]
-
-
-def distance_to_ring(points: Array, ring: Array) -> Array:
-    """Distance [m] from each point (..., 2) to the nearest edge of the closed ``ring`` (K, 2), shape (...)."""
-    p = np.asarray(points, dtype=float)[..., None, :]
-    a, ab = ring, np.roll(ring, -1, axis=0) - ring
-    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
-    gap = a + t[..., None] * ab - p
-    return np.min(np.hypot(gap[..., 0], gap[..., 1]), axis=-1)
-
-
 def frame_from_json(
     data: Mapping[str, Any], source: str | None = None, n_targets: int | None = None
 ) -> tuple[GeoFrame | None, tuple[str, ...] | None]:
@@ -388,201 +243,6 @@ def _vertex_array(vertices: Any, source: str | None, field: str) -> Array:
     return np.array(rows, dtype=float).reshape(-1, 2)
 
 
-# --- import ------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class GeoTargets:
-    """Targets read from a geographic file, before they are put in a local frame.
-
-    Attributes
-    ----------
-    lat_deg, lon_deg : ndarray (N,)
-        Target positions [deg].
-    weight, rcs_m2 : ndarray (N,)
-        Per-target weight (NaN where not given) and radar cross-section [m^2] (NaN where not given).
-    names : tuple of str
-        One label per target (``target-<k>`` where the file gives none).
-    polygon_deg : ndarray (K, 2), optional
-        The area as an open ring of (lat, lon) vertices [deg].
-    labels : tuple of str
-        Where each target is in the file, for errors (``features[3]``, ``row 5``).
-    polygon_label : str
-        Where the Polygon's ring is in the file (``features[0].geometry.coordinates[0]``), for errors.
-    """
-
-    lat_deg: Array
-    lon_deg: Array
-    weight: Array
-    rcs_m2: Array
-    names: tuple[str, ...]
-    polygon_deg: Array | None
-    labels: tuple[str, ...]
-    polygon_label: str = "geofence"
-
-
-def read_targets(path: str | Path) -> GeoTargets:
-    """Read a ``.geojson``/``.json`` FeatureCollection or a ``.csv`` file of targets."""
-    source = str(path)
-    text = read_text(path, encoding="utf-8-sig")
-    if not text.strip():
-        raise InputError("is empty (expected a GeoJSON FeatureCollection or a CSV with lat and lon)", source)
-    if Path(path).suffix.lower() == ".csv":
-        return _read_csv(text, source)
-    return _read_geojson(text, source)
-
-
-def _read_geojson(text: str, source: str) -> GeoTargets:
-    try:
-        data = json.loads(text, parse_constant=_refuse_constant, parse_int=_json_int)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})", source) from None
-    except (RecursionError, ValueError) as exc:
-        raise InputError(f"invalid JSON ({exc})", source) from None
-    if not isinstance(data, dict) or data.get("type") != "FeatureCollection":
-        kind = data.get("type") if isinstance(data, dict) else type(data).__name__
-        raise InputError(f"must be a GeoJSON FeatureCollection, got {kind!r}", source, "type")
-    features = data.get("features")
-    if not isinstance(features, list):
-        raise InputError("must be a list of Features", source, "features")
-    points: list[list[float]] = []
-    props: list[tuple[float, float, str]] = []
-    labels: list[str] = []
-    polygon, polygon_label = None, "geofence"
-    for k, feature in enumerate(features):
-        where = f"features[{k}]"
-        geometry = feature.get("geometry") if isinstance(feature, dict) else None
-        if not isinstance(feature, dict) or feature.get("type") != "Feature" or not isinstance(geometry, dict):
-            raise InputError("must be a GeoJSON Feature with a geometry", source, where)
-        kind = geometry.get("type")
-        coords = geometry.get("coordinates")
-        if kind == "Point":
-            points.append(_position(coords, source, f"{where}.geometry.coordinates"))
-            props.append(_target_properties(feature.get("properties"), len(points) - 1, source, where))
-            labels.append(where)
-        elif kind == "Polygon":
-            if polygon is not None:
-                raise InputError("a second Polygon; give the area as one Polygon", source, where)
-            polygon = _polygon(coords, source, f"{where}.geometry.coordinates")
-            polygon_label = f"{where}.geometry.coordinates[0]"
-        else:
-            raise InputError(f"must be a Point (a target) or a Polygon (the area), got {kind!r}", source, where)
-    if not points:
-        raise InputError("holds no Point feature (each target is a Point)", source, "features")
-    xy = np.array(points)
-    weight, rcs, names = zip(*props, strict=True)
-    return GeoTargets(xy[:, 1], xy[:, 0], np.array(weight), np.array(rcs), names, polygon, tuple(labels), polygon_label)
-
-
-def _refuse_constant(name: str) -> float:
-    raise ValueError(f"{name} is not a valid JSON number")
-
-
-def _position(coords: Any, source: str, field: str) -> list[float]:
-    """A GeoJSON position ``[lon, lat]`` or ``[lon, lat, alt]`` (altitude ignored), checked."""
-    if not isinstance(coords, list) or len(coords) not in (2, 3):
-        raise InputError(f"must be [longitude, latitude], got {coords!r}", source, field)
-    lon, lat = (_number(v, source, field) for v in coords[:2])
-    check_latlon(np.array([lat]), np.array([lon]), source, field)
-    return [lon, lat]
-
-
-def _polygon(coords: Any, source: str, field: str) -> Array:
-    """The outer ring of a GeoJSON Polygon as open (lat, lon) vertices (holes are not supported)."""
-    if not isinstance(coords, list) or len(coords) != 1 or not isinstance(coords[0], list):
-        raise InputError("must be one linear ring (a Polygon without holes)", source, field)
-    ring = np.array([_position(p, source, f"{field}[0][{i}]") for i, p in enumerate(coords[0])]).reshape(-1, 2)
-    if len(ring) >= 2 and np.array_equal(ring[0], ring[-1]):
-        ring = ring[:-1]
-    if len(ring) < 3:
-        raise InputError("needs at least 3 distinct vertices", source, field)
-    return ring[:, ::-1].copy()
-
-
-def _target_properties(props: Any, k: int, source: str, where: str) -> tuple[float, float, str]:
-    """``weight``, ``rcs_m2`` (NaN where absent) and ``name`` of one target; other properties are ignored."""
-    if props is None:
-        props = {}
-    if not isinstance(props, dict):
-        raise InputError("must be an object", source, f"{where}.properties")
-    return _target_values(props, k, source, f"{where}.properties")
-
-
-def _target_values(values: Mapping[str, Any], k: int, source: str, where: str) -> tuple[float, float, str]:
-    weight = values.get("weight")
-    rcs = values.get("rcs_m2")
-    name = values.get("name")
-    weight = math.nan if weight is None else _number(weight, source, f"{where}.weight")
-    rcs = math.nan if rcs is None else _number(rcs, source, f"{where}.rcs_m2")
-    if weight < 0:
-        raise InputError(f"must not be negative, got {weight!r}", source, f"{where}.weight")
-    if rcs <= 0:
-        raise InputError(f"must be positive, got {rcs!r}", source, f"{where}.rcs_m2")
-    if name is None:
-        name = f"target-{k}"
-    if not isinstance(name, str | int | float) or isinstance(name, bool):
-        raise InputError(f"must be a string, got {name!r}", source, f"{where}.name")
-    return weight, rcs, str(name)
-
-
-def _read_csv(text: str, source: str) -> GeoTargets:
-    reader = csv.DictReader(io.StringIO(text))
-    header = _csv_header(reader.fieldnames or [], source)
-    for key in ("lat", "lon"):
-        if key not in header:
-            raise InputError(f"needs a {key!r} column (columns: lat, lon, optional weight, rcs_m2, name)", source, key)
-    lat, lon, props, labels = [], [], [], []
-    for k, row in enumerate(reader):
-        where = f"row {k + 2}"  # line number in the file, the header being line 1
-        if any(cell.strip() for cell in row.get(None) or ()):  # csv keys cells beyond the header by None
-            raise InputError(
-                f"has {len(reader.fieldnames or []) + len(row[None])} cells for {len(reader.fieldnames or [])} "
-                "columns in the header",
-                source,
-                where,
-            )
-        cells = {key: (row.get(header[key]) or "").strip() for key in ("lat", "lon", *_PROPERTIES) if key in header}
-        numbers: dict[str, Any] = {}
-        for key, cell in cells.items():
-            if key == "name" or not cell:
-                numbers[key] = cell or None
-                continue
-            try:
-                numbers[key] = float(cell)
-            except ValueError:
-                raise InputError(f"must be a number, got {cell!r}", source, f"{where}.{key}") from None
-        for key in ("lat", "lon"):
-            if numbers.get(key) is None:
-                raise InputError("missing (every row needs lat and lon)", source, f"{where}.{key}")
-            _number(numbers[key], source, f"{where}.{key}")
-        check_latlon(np.array([numbers["lat"]]), np.array([numbers["lon"]]), source, where)
-        lat.append(numbers["lat"])
-        lon.append(numbers["lon"])
-        props.append(_target_values(numbers, k, source, where))
-        labels.append(where)
-    if not lat:
-        raise InputError("holds no target rows (a header with lat and lon, then one row per target)", source)
-    weight, rcs, names = zip(*props, strict=True)
-    return GeoTargets(np.array(lat), np.array(lon), np.array(weight), np.array(rcs), names, None, tuple(labels))
-
-
-def _csv_header(names: Sequence[str], source: str) -> dict[str, str]:
-    """Column name (trimmed, lower case) -> the header's own spelling; a name given twice is refused,
-    since which of the two columns holds the value would be a guess."""
-    header: dict[str, str] = {}
-    for k, raw in enumerate(names):
-        key = (raw or "").strip().lower()
-        if key in header and key:  # unnamed columns (trailing commas) are ignored anyway
-            first = list(header).index(key) + 1
-            raise InputError(
-                f"column {key!r} appears twice in the header (columns {first} and {k + 1}); keep one",
-                source,
-                "header",
-            )
-        header[key] = raw
-    return header
-
-
 def centroid(lat_deg: Array, lon_deg: Array) -> tuple[float, float]:
     """The point under the mean of the targets' ECEF positions [deg] (safe across the antimeridian)."""
     x, y, z = pymap3d.geodetic2ecef(lat_deg, lon_deg, 0.0)
@@ -603,95 +263,4 @@ def parse_latlon(text: str, option: str) -> tuple[float, float]:
     return lat, lon
 
 
-def import_targets(
-    path: str | Path,
-    origin: tuple[float, float] | None = None,
-    margin_m: float = DEFAULT_MARGIN_M,
-    name: str | None = None,
-) -> Scenario:
-    """A scenario from a GeoJSON or CSV file of targets (see the module docstring).
-
-    Parameters
-    ----------
-    path : path
-        ``.geojson``/``.json`` FeatureCollection of Points (plus at most one
-        Polygon, the area) or ``.csv`` with ``lat``, ``lon`` and optional
-        ``weight``, ``rcs_m2``, ``name`` columns.
-    origin : (lat_deg, lon_deg), optional
-        Origin of the local frame [deg]; the targets' centroid by default.
-    margin_m : float
-        Margin around the targets' bounding box [m] when there is no Polygon.
-    name : str, optional
-        Scenario name (default: the file's stem).
-
-    Returns
-    -------
-    Scenario
-        Targets in local metres, the area in ``params``, and ``geo`` (origin
-        and fence) and ``target_names`` set.
-    """
-    from ..core.params import make_params
-    from .scenario import Scenario
-
-    source = str(path)
-    if isinstance(margin_m, bool) or not (isinstance(margin_m, int | float) and 0 < margin_m <= MAX_RANGE_M):
-        raise InputError(f"must be a positive number of metres up to {MAX_RANGE_M:g}, got {margin_m!r}", "--margin-m")
-    found = read_targets(path)
-    lat0, lon0 = origin if origin is not None else centroid(found.lat_deg, found.lon_deg)
-    try:
-        frame = GeoFrame(lat0, lon0, found.polygon_deg)
-    except InputError as exc:  # the Polygon's checks, named by where the ring is in the file
-        raise InputError(exc.problem, source, rename_fence_field(exc.field, found.polygon_label)) from None
-    xy = frame.to_enu(found.lat_deg, found.lon_deg)
-    frame.check_range(xy, source, found.labels)
-    fence = frame.fence_enu()
-    if fence is not None:
-        frame.check_range(fence, source, "geofence")
-        frame.check_targets(xy, source, found.labels)
-        lo, hi = fence.min(axis=0), fence.max(axis=0)
-    else:
-        lo, hi = xy.min(axis=0) - margin_m, xy.max(axis=0) + margin_m
-    params = make_params({"x_min_m": lo[0], "x_max_m": hi[0], "y_min_m": lo[1], "y_max_m": hi[1]}, source)
-    rcs = np.where(np.isnan(found.rcs_m2), params.rcs_m2, found.rcs_m2)
-    weight = np.where(np.isnan(found.weight), 1.0, found.weight)
-    try:
-        return Scenario(xy, params, weight, rcs, name or Path(path).stem, geo=frame, target_names=found.names)
-    except InputError as exc:
-        raise exc.with_source(source) from None
-
-
-def inside_ring(xy: Array, ring: Array) -> Array:
-    """Which points (N, 2) lie inside the closed ``ring`` (K, 2) or within :data:`FENCE_TOUCH_M` of its edges."""
-    from matplotlib.path import Path as PolygonPath
-
-    inside = PolygonPath(ring).contains_points(xy)
-    near = np.flatnonzero(~inside)  # outside, or on the boundary within the tolerance?
-    rows = max(1, _PAIRS_PER_BLOCK // len(ring))
-    for first in range(0, near.size, rows):
-        chunk = near[first : first + rows]
-        inside[chunk] = distance_to_ring(xy[chunk], ring) <= FENCE_TOUCH_M
-    return inside
-
-
-def _check_inside(xy: Array, fence: Array, source: str | None, labels: Sequence[str] | str) -> None:
-    """Every target inside the fence (the solvers only know its bounding box); ``labels`` as for
-    :meth:`GeoFrame.check_range`."""
-    outside = np.flatnonzero(~inside_ring(xy, fence))
-    if outside.size:
-        k = int(outside[0])
-        where = f"{labels}[{k}]" if isinstance(labels, str) else labels[k]
-        raise InputError("lies outside the geofence (the Polygon that gives the area)", source, where)
-
-
-__all__ = [
-    "DEFAULT_MARGIN_M",
-    "MAX_RANGE_M",
-    "GeoFrame",
-    "GeoTargets",
-    "centroid",
-    "check_latlon",
-    "frame_from_json",
-    "import_targets",
-    "parse_latlon",
-    "read_targets",
-]
+__all__ = ["MAX_RANGE_M", "GeoFrame", "centroid", "check_latlon", "frame_from_json", "parse_latlon"]

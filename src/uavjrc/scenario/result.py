@@ -11,19 +11,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core.channel import ChannelModel, channel_to_dict, make_channel
 from ..core.errors import InputError
 from ..core.evaluation import Deployment, Evaluation, Violation, evaluate
 from ..core.model import PAPER_CHANNEL
+from ..core.numeric import Array
 from ..core.params import Params
 from ..core.util import atomic_write_text
 from .geo import GeoFrame, frame_from_json
 from .sites import LaunchSite, default_sites, parse_sites
 from .vehicle import VehicleParams, make_vehicle
 
-Array = NDArray[np.float64]
 STATUSES = ("converged", "infeasible", "max_iter")
 HISTORY_MODES = ("full", "totals")
 #: Above this many UAVs the default history keeps totals only (docs/reference.md §3.9).

@@ -10,12 +10,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core import model
 from ..core.channel import ChannelModel, FixedProbabilityChannel, channel_to_dict, make_channel
 from ..core.errors import InputError
-from ..core.numeric import finite_float, short_repr
+from ..core.numeric import Array, finite_float, short_repr
 from ..core.params import _BOXES, Params, make_params
 from ..core.util import atomic_write_text, read_text
 from ..core.validation import as_number_array, normalise_weights
@@ -23,7 +22,6 @@ from .geo import GeoFrame, rename_fence_field
 from .sites import LaunchSite, check_sites, parse_sites
 from .vehicle import VehicleParams, make_vehicle, vehicle_changes
 
-Array = NDArray[np.float64]
 _TARGET_KEYS = {"x", "y", "weight", "rcs_m2", "name"}
 
 

@@ -14,14 +14,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core.errors import InputError
-from ..core.numeric import check_coordinate, finite_float
+from ..core.numeric import Array, check_coordinate, finite_float
 from ..core.params import Params
-from .geo import GeoFrame, check_latlon, distance_to_ring, inside_ring
+from .fence import distance_to_ring, inside_ring
+from .geo import GeoFrame, check_latlon
 
-Array = NDArray[np.float64]
 #: Pads of a site stand this much more than separation_m apart (relative), so neighbours may climb together.
 PLAN_MARGIN = 1e-6
 #: Most pads one site may have (a row of 1000 pads is over 10 km long).

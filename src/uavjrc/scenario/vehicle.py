@@ -19,14 +19,13 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..core.errors import InputError
-from ..core.numeric import finite_float
+from ..core.numeric import Array, finite_float
 from ..core.params import pydantic_problem
 
-Array = NDArray[np.float64]
 #: Standard gravity [m/s^2], as the climb-power term of docs/mission.md writes it.
 GRAVITY_M_PER_S2 = 9.81
 _POS = {"gt": 0.0}
