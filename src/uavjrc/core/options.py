@@ -3,7 +3,7 @@
 Parameters, airframes, solver options and network options are pydantic
 models that share one policy: immutable, unknown names refused, a boolean is
 not a number and a string not a float, NaN and infinities refused. A bad
-value ends as one :class:`~uavjrc.errors.InputError` naming the field
+value ends as one :class:`~uavjrc.core.errors.InputError` naming the field
 (``params.p_total_w``, ``max_iter``), never as pydantic's multi-line report.
 """
 
@@ -14,7 +14,7 @@ from typing import Any, ClassVar, Self
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from ..errors import InputError
+from .errors import InputError
 
 
 def pydantic_problem(err: Mapping[str, Any]) -> str:

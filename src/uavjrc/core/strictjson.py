@@ -5,7 +5,7 @@ JSON as Python's :mod:`json` reads it is looser than the standard: it takes
 seconds for a few thousand digits, and no float holds them) and duplicate
 keys (the last one silently wins). :func:`loads` refuses all three, naming
 the file and the field (``uavs[0][2]``, ``features[3].properties``) in one
-:class:`~uavjrc.errors.InputError`, and turns a syntax error or a document
+:class:`~uavjrc.core.errors.InputError`, and turns a syntax error or a document
 nested too deeply into one as well.
 
 The check costs nothing on valid input: the parser's hooks only mark what
@@ -20,9 +20,9 @@ from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
-from ..numeric import MAX_INTEGER_DIGITS
-from ..util import read_text
+from .errors import InputError
+from .numeric import MAX_INTEGER_DIGITS
+from .util import read_text
 
 #: The non-finite constants of Python's JSON reader (none of them is JSON).
 NON_FINITE = ("NaN", "Infinity", "-Infinity")
@@ -122,7 +122,7 @@ def loads(
 
 
 def read_json(path: str | Path, **options: Any) -> Any:
-    """Read the file at ``path`` (bounded, :func:`~uavjrc.util.read_text`) and parse it with :func:`loads`."""
+    """Read the file at ``path`` (bounded, :func:`~uavjrc.core.util.read_text`) and parse it with :func:`loads`."""
     return loads(read_text(path), str(path), **options)
 
 

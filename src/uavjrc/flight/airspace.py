@@ -11,11 +11,9 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
+from ..core.numeric import Array
 from .separation import SEPARATION_RTOL, _velocities, stack_paths
-
-Array = NDArray[np.float64]
 
 
 class Airspace:

@@ -11,11 +11,10 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
-from .vehicle import VehicleParams
+from ..core.numeric import Array
+from ..scenario.vehicle import VehicleParams
 
-Array = NDArray[np.float64]
 #: Detour offsets beside or above the straight leg's midpoint, in separations.
 DETOURS = (1.5, 3.0)
 

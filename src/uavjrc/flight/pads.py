@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
-Array = NDArray[np.float64]
+from ..core.numeric import Array
 
 
 def makespan_lower_bound(direct_s: Array, n_pads: int, spacing_s: float) -> float:

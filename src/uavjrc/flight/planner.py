@@ -31,24 +31,21 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from ..errors import InputError
+from ..core.errors import InputError
+from ..core.numeric import Array
+from ..scenario.sites import PLAN_MARGIN, LaunchSite, check_sites, default_sites
+from ..scenario.vehicle import VehicleParams
 from .airspace import Airspace
 from .airspace import leg_pair_minima as _leg_pair_minima  # noqa: F401  (its former home; tests/test_flight.py)
 from .legs import approach_gap, climb_out, detours, detours_at, escape_time, leg_path, path_energy_wh, shift_path
 from .mission import Mission, VehiclePlan
 from .pads import makespan_lower_bound, pad_assignment
 from .separation import SEPARATION_RTOL, check_separation
-from .sites import LaunchSite, check_sites, default_sites
-from .vehicle import VehicleParams
 
 if TYPE_CHECKING:
-    from ..result import SolveResult
+    from ..scenario.result import SolveResult
 
-Array = NDArray[np.float64]
-#: Pads of a site stand this much more than separation_m apart (relative), so neighbours may climb together.
-PLAN_MARGIN = 1e-6
 #: Step of a ground delay or a later landing slot when the exact check finds a conflict [s].
 DELAY_STEP_S = 0.25
 #: Longest ground delay or landing delay searched before planning gives up [s].

@@ -12,13 +12,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
+from ..core.numeric import Array
 from ..flight import VehicleParams
 from .paths import PathBuilder, closest_approach, cut_at, leg_energy_wh
 from .sorties import AirframeState, LaunchPad, Sortie
-
-Array = NDArray[np.float64]
 
 #: Eight horizontal directions for a sortie's holding point and its exit from the station.
 DIRECTIONS = np.array([[np.cos(a), np.sin(a)] for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)])

@@ -18,19 +18,17 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from ..evaluation import Deployment
+from ..core.evaluation import Deployment
+from ..core.numeric import Array
+from ..core.system import System
 from ..flight import VehicleParams
-from ..result import SolveResult
-from ..scenario import Scenario
-from ..system import System
+from ..scenario.result import SolveResult
+from ..scenario.scenario import Scenario
 from .events import Event
 from .paths import cut_at, leg_energy_wh
 from .routes import DIRECTIONS, SortieRoutes
 from .sorties import AirframeState, LaunchPad, Replan, Sortie, launch_pads
-
-Array = NDArray[np.float64]
 
 #: Time shifts tried, in order, when a planned path comes too close to another [s].
 SHIFTS_S = (0.0, -10.0, -20.0, -40.0, -60.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, 90.0, 120.0, 180.0, 240.0, 300.0)

@@ -7,9 +7,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-Array = NDArray[np.float64]
+from ..core.numeric import Array
 
 
 @dataclass(eq=False)  # a sortie is itself: compared by identity

@@ -22,10 +22,11 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ..channel import ChannelModel
-from ..errors import InputError
-from ..params import Params
-from ..scenario import Scenario
+from ..core.channel import ChannelModel
+from ..core.errors import InputError
+from ..core.numeric import Array
+from ..core.params import Params
+from ..scenario.scenario import Scenario
 from ..solvers.common import SolverOptions, initial_fbs, start_positions
 from ..solvers.djrc import (
     Broadcast,
@@ -55,8 +56,6 @@ from ..solvers.djrc_plus import (
     retry_response,
     step_change,
 )
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

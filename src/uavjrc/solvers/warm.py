@@ -17,10 +17,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..evaluation import Deployment
-from ..scenario import Scenario
-
-Array = NDArray[np.float64]
+from ..core.evaluation import Deployment
+from ..core.numeric import Array
+from ..scenario.scenario import Scenario
 
 #: Two ground positions closer than this are the same target [m] (when names cannot tell).
 SAME_TARGET_M = 1e-6
@@ -86,7 +85,7 @@ def adapt_warm_start(scenario: Scenario, start: Any) -> Any:
     """``start`` (an earlier result or deployment) as a deployment for ``scenario``'s targets.
 
     Returns ``start`` unchanged when it describes the same targets (or
-    says nothing about them); otherwise a :class:`~uavjrc.evaluation.Deployment`
+    says nothing about them); otherwise a :class:`~uavjrc.core.evaluation.Deployment`
     with the shared targets' earlier stations and power splits, new targets
     placed by :func:`_place_new` and the earlier FBS.
     """

@@ -5,7 +5,7 @@ included; never booleans or strings), that they fit a 64-bit float (a
 401-digit integer does not), and how large a coordinate may be. Every parser
 (TOML, JSON, ``--set``, the Python API) goes through :func:`finite_float`
 or :func:`plain_scalar`, so a bad number is refused the same way wherever it
-comes from: as an :class:`~uavjrc.errors.InputError` naming its source and
+comes from: as an :class:`~uavjrc.core.errors.InputError` naming its source and
 field.
 """
 
@@ -15,8 +15,12 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .errors import InputError
+
+#: The package's one array alias: float64 arrays (positions [m], powers, rates, SNRs).
+Array = NDArray[np.float64]
 
 #: Largest |coordinate| of the area [m] (a million km). Beyond it a layout's differences
 #: (d_g, Delta_r) drown in float rounding and squared distances overflow; no real search

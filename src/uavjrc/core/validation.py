@@ -1,6 +1,6 @@
 """Input coercion shared by every reader: strict numbers, finite arrays, normalised weights.
 
-Errors are :class:`~uavjrc.errors.InputError` naming the source and the
+Errors are :class:`~uavjrc.core.errors.InputError` naming the source and the
 field (``targets[2]``), so that the command line prints one line.
 """
 
@@ -9,12 +9,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from .errors import InputError
-from .numeric import short_repr, too_large
-
-Array = NDArray[np.float64]
+from .numeric import Array, short_repr, too_large
 
 
 def as_number_array(value: ArrayLike, name: str, source: str | None = None) -> Array:
