@@ -153,3 +153,17 @@ def test_registered_method_joins_the_reproductions_method_lists(hover):
     assert paper_methods() == ["djrc", "froc", "orfc"]
     assert optimum_seed_methods() == ("djrc", "orfc", "froc")
     assert seed_method_names() == ("djrc", "orfc", "froc", "djrc+", hover)
+
+
+def test_registered_method_is_a_choice_of_the_command_line(hover, tmp_path, capsys):
+    assert main(["solve", "--help"]) == 0
+    assert "--method[djrc|djrc+|froc|hover|optimal|orfc]" in capsys.readouterr().out.replace(" ", "")
+    assert main(["reproduce", "--help"]) == 0
+    assert "--methods[djrc|froc|orfc|djrc+|hover],..." in capsys.readouterr().out.replace(" ", "")
+    path = tmp_path / "s.toml"
+    Scenario.random(3, 0).save(path)
+    assert main(["solve", str(path), "--method", hover, "--set", "progress=false"]) == 0
+    assert main(["solve", str(path), "--method", "no-such-method"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("uavjrc: error: --method: unknown method 'no-such-method'") and f", {hover}" in err
+    assert err.count("\n") == 1

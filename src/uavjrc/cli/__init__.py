@@ -23,6 +23,8 @@ import click
 from ..core.errors import InputError
 from ..core.numeric import MAX_INTEGER_DIGITS, short_repr
 from ..core.params import PARAM_NAMES
+from ..solvers import compared_methods
+from .choices import method_choice, method_list
 
 EXIT_BAD_INPUT = 2
 #: Largest swarm `scenario random` makes: its TOML is about 60 MB and reads back in under a
@@ -480,7 +482,7 @@ def mission_cmd(path: str, out: str, launches: tuple[str, ...], settings: tuple[
 
 @cli.command("solve")
 @click.argument("path", type=str)
-@click.option("--method", default="djrc", show_default=True, help="A registered method (an unknown name lists them).")
+@click.option("--method", type=method_choice(), default="djrc", show_default=True, help="A registered method.")
 @CHANNEL_OPTION
 @click.option("--out", type=click.Path(dir_okay=False), help="Result JSON to write.")
 @SET_OPTION
@@ -566,7 +568,7 @@ def _evaluation_table(result: Any) -> str:
 
 @cli.command("compare")
 @click.argument("path", type=str)
-@click.option("--methods", default=None, help="Comma-separated methods to run [default: every registered method].")
+@click.option("--methods", type=method_list(), default=None, help="Methods to run [default: every registered method].")
 @CHANNEL_OPTION
 @click.option("--out", type=click.Path(dir_okay=False), help="Write the table as CSV here.")
 @SET_OPTION
@@ -622,7 +624,7 @@ def _number_list(text: str | None, kind: type, option: str) -> list[Any] | None:
     default=None,
     help="Run the centralised optimum where N <= 20 (default: yes, but no with --quick).",
 )
-@click.option("--methods", default=None, help="Compared methods, comma-separated (default djrc,froc,orfc,djrc+).")
+@click.option("--methods", type=method_list(compared_methods), default=None, help="Compared methods [default: all].")
 @click.option("--targets", "targets_grid", default=None, help="Fig. 4 grid of N, comma-separated (default 2,4,...,20).")
 @click.option(
     "--powers", "powers_grid", default=None, help="Fig. 5 grid of p_t [W], comma-separated (default 5,...,50)."
@@ -717,7 +719,7 @@ cli.add_command(swarm_cmd)
 )
 @click.option("--duration-s", type=float, required=True, help="Length of the operation [s].")
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="Folder to write the outputs into.")
-@click.option("--method", default="djrc+", show_default=True, help="Re-planning method.")
+@click.option("--method", type=method_choice(), default="djrc+", show_default=True, help="Re-planning method.")
 @click.option(
     "--fleet", default=None, help="UAV airframes: a number, or auto for the fewest that keep every victim served."
 )

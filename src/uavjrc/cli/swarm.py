@@ -23,6 +23,7 @@ from . import (
     check_options,
     split_settings,
 )
+from .choices import runtime_method_choice
 
 
 def parse_events(values: tuple[str, ...], option: str) -> tuple[tuple[int, int], ...]:
@@ -64,7 +65,7 @@ _NETWORK_FLAGS = {
 
 @click.command("swarm")
 @click.argument("path", type=str)
-@click.option("--method", default="djrc", show_default=True, help="Distributed method (djrc or djrc+).")
+@click.option("--method", type=runtime_method_choice(), default="djrc", show_default=True, help="Distributed method.")
 @click.option("--processes", is_flag=True, help="One OS process per agent (default: asyncio tasks in one process).")
 @click.option("--loss", type=float, default=0.0, show_default=True, help="Probability that a radio message is lost.")
 @click.option("--delay-ms", type=float, default=0.0, show_default=True, help="Mean one-way radio delay [ms].")
