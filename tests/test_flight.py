@@ -349,7 +349,7 @@ def test_mission_json_round_trip_and_strict_loading(tmp_path: Path) -> None:
     with pytest.raises(InputError, match=r"schema: must be 'uavjrc.mission/1'"):
         Mission.from_dict({**data, "schema": "x"}, "m.json")
     (tmp_path / "nan.json").write_text(path.read_text().replace('"fleet": 5', '"fleet": NaN'))
-    with pytest.raises(InputError, match=r"nan\.json: invalid JSON \(NaN is not a valid JSON number\)"):
+    with pytest.raises(InputError, match=r"nan\.json: summary\.fleet: NaN is not a valid JSON number"):
         load_mission(tmp_path / "nan.json")
 
 

@@ -8,7 +8,6 @@ and only once everything has succeeded.
 from __future__ import annotations
 
 import difflib
-import json
 import math
 import os
 import re
@@ -23,6 +22,7 @@ import click
 from ..core.errors import InputError
 from ..core.numeric import MAX_INTEGER_DIGITS, short_repr
 from ..core.params import PARAM_NAMES
+from ..core.strictjson import read_json
 from ..solvers import compared_methods
 from .choices import method_choice, method_list
 
@@ -82,56 +82,11 @@ def _load(path: str, params: dict[str, Any]):
 
 
 def _read_json(path: str) -> dict[str, Any]:
-    """Parse a JSON object from ``path``; NaN and Infinity (not JSON) are refused by field."""
-    from ..core.util import read_text
-
-    text = read_text(path)
-    try:
-        data = json.loads(text, parse_constant=_NonFinite, parse_int=_parse_int)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})", path) from None
-    except RecursionError:
-        raise InputError("invalid JSON (nested too deeply)", path) from None
+    """Parse a JSON object from ``path`` strictly (:func:`~uavjrc.core.strictjson.read_json`)."""
+    data = read_json(path)
     if not isinstance(data, dict):
         raise InputError("must hold a JSON object with targets, uavs, gamma and fbs", path)
-    bad = _find_non_finite(data, "")
-    if bad is not None:
-        where, constant = bad
-        if isinstance(constant, _HugeInt):
-            problem = f"a {len(constant.lstrip('-'))}-digit integer is too large for a 64-bit float"
-        else:
-            problem = f"{constant} is not a valid JSON number (use finite numbers)"
-        raise InputError(problem, path, where or None)
     return data
-
-
-class _NonFinite(str):
-    """Marker for a NaN / Infinity / -Infinity literal met while parsing JSON."""
-
-
-class _HugeInt(_NonFinite):
-    """Marker for an integer literal longer than :data:`~uavjrc.core.numeric.MAX_INTEGER_DIGITS` digits."""
-
-
-def _parse_int(text: str) -> int | _HugeInt:
-    return _HugeInt(text) if len(text.lstrip("-")) > MAX_INTEGER_DIGITS else int(text)
-
-
-def _find_non_finite(value: Any, where: str) -> tuple[str, str] | None:
-    """Path (``uavs[0][2]``) and text of the first NaN/Infinity literal (or huge integer) inside parsed JSON."""
-    if isinstance(value, _NonFinite):
-        return where, value
-    if isinstance(value, dict):
-        items: Any = ((f"{where}.{k}" if where else str(k), v) for k, v in value.items())
-    elif isinstance(value, list):
-        items = ((f"{where}[{k}]", v) for k, v in enumerate(value))
-    else:
-        return None
-    for sub, item in items:
-        bad = _find_non_finite(item, sub)
-        if bad is not None:
-            return bad
-    return None
 
 
 def _no_options(options: dict[str, Any]) -> None:

@@ -11,24 +11,25 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from .errors import InputError
 from .numeric import MIN_LENGTH_M, check_coordinate, finite_float
+from .options import StrictOptions
 
 _POS = {"gt": 0.0}
 _NONNEG = {"ge": 0.0}
 _PROB = {"ge": 0.0, "le": 1.0}
 
 
-class Params(BaseModel):
+class Params(StrictOptions):
     """System parameters with the paper's defaults (Table I) and the assumptions of docs/reference.md §1.
 
     Attributes are in SI units: metres, watts, hertz, kelvin, bit/s.
     ``snr_min_db`` and ``noise_figure_db`` are in dB; everything else linear.
     """
 
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
+    error_prefix, error_field = "params.", "params"
 
     x_min_m: float = Field(0.0, description="Area lower x bound X_min [m]")
     x_max_m: float = Field(1000.0, description="Area upper x bound X_max [m]")
@@ -57,13 +58,6 @@ class Params(BaseModel):
     rate_min_bps: float = Field(0.1e6, description="Minimum UAV data rate R_min [bit/s]", **_NONNEG)
     snr_min_db: float = Field(0.0, description="Minimum radar SNR eta_min [dB]")
     rcs_m2: float = Field(1.0, description="Default target radar cross-section sigma [m^2]", **_POS)
-
-    def __init__(self, **values: Any) -> None:
-        # One line, as InputError, instead of pydantic's multi-line report.
-        try:
-            super().__init__(**values)
-        except ValidationError as exc:
-            raise params_error(exc) from None
 
     @field_validator("x_min_m", "x_max_m", "y_min_m", "y_max_m", "h_max_m", "d_g_m", "d_h_m")
     @classmethod
@@ -180,23 +174,6 @@ PARAM_NAMES: tuple[str, ...] = tuple(Params.model_fields)
 _BOXES = (("x_min_m", "x_max_m"), ("y_min_m", "y_max_m"))
 
 
-def pydantic_problem(err: Mapping[str, Any]) -> str:
-    """One short line from one pydantic error: ``must be greater than 0, got -1.0``.
-
-    Parameters
-    ----------
-    err : mapping
-        One entry of :meth:`pydantic.ValidationError.errors`.
-    """
-    msg = str(err.get("msg", "invalid value")).removeprefix("Value error, ")
-    if msg.startswith("Input should be "):
-        msg = "must be " + msg.removeprefix("Input should be ")
-    value = err.get("input")
-    if err.get("loc") and not isinstance(value, Mapping | list | tuple) and "got" not in msg:
-        msg += f", got {value!r}"
-    return " ".join(msg.split())
-
-
 def _unknown_name(name: str) -> str:
     close = difflib.get_close_matches(name, PARAM_NAMES, n=1)
     hint = f"; did you mean {close[0]!r}?" if close else " (see the parameter table in docs/parameters.md)"
@@ -241,10 +218,3 @@ def make_params(values: Mapping[str, Any] | None = None, source: str | None = No
         return Params(**values)
     except InputError as exc:
         raise exc.with_source(source) if source else exc from None
-
-
-def params_error(exc: ValidationError, source: str | None = None) -> InputError:
-    """The first error of a :class:`Params` validation as one :class:`InputError` (field ``params.<name>``)."""
-    err = exc.errors()[0]
-    loc = ".".join(str(p) for p in err.get("loc", ()))
-    return InputError(pydantic_problem(err), source, f"params.{loc}" if loc else "params")

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import InputError
+from ..core.strictjson import loads
 from ..core.util import atomic_write_text, read_text
 from .definitions import ConvergenceTask, Job, Task
 
@@ -254,7 +255,7 @@ class RunStore:
     def _read_part(path: Path) -> dict[str, Any] | None:
         """The part's record if it is strict JSON (no NaN) and matches its checksum, else ``None``."""
         try:
-            data = json.loads(read_text(path), parse_constant=_non_finite)
+            data = loads(read_text(path), str(path), allow=("-Infinity",))  # eta_total_db may be -inf
         except (ValueError, RecursionError):  # InputError (unreadable, over the input limit) is a ValueError
             return None
         if not isinstance(data, dict):
@@ -296,22 +297,12 @@ def read_state(path: Path) -> Any:
     """
     if not path.is_file():
         raise InputError("is not a regular file; this folder is not a run of uavjrc reproduce", str(path))
-    try:
-        return json.loads(read_text(path, limit=_STATE_LIMIT_BYTES))
-    except (json.JSONDecodeError, RecursionError) as exc:
-        raise InputError(f"unreadable ({exc})", str(path)) from None
+    return loads(read_text(path, limit=_STATE_LIMIT_BYTES), str(path))
 
 
 def checksum(record: dict[str, Any]) -> str:
     """SHA-256 of a part's canonical JSON without its ``checksum`` field."""
     return hashlib.sha256(dumps({k: v for k, v in record.items() if k != "checksum"}).encode()).hexdigest()
-
-
-def _non_finite(constant: str) -> float:
-    # Only eta_total_db may be -inf (every UAV on comms); it is checked per field below.
-    if constant == "-Infinity":
-        return -math.inf
-    raise ValueError(f"{constant} in a part file")
 
 
 def _unlink_file(path: Path) -> None:

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.numeric import MAX_INTEGER_DIGITS, Array
+from ..core.numeric import Array
+from ..core.strictjson import loads
 from ..core.util import atomic_write_text, read_text
 from ..core.validation import as_number_array
 from ..scenario.sites import LaunchSite, parse_sites
@@ -388,20 +389,7 @@ def load_mission(path: str | Path, verify: bool = True) -> Mission:
     source = str(path)
     text = read_text(path)
 
-    def refuse(name: str) -> float:
-        raise ValueError(f"{name} is not a valid JSON number")
-
-    def parse_int(text: str) -> int:
-        if len(text.lstrip("-")) > MAX_INTEGER_DIGITS:
-            raise ValueError(f"a {len(text.lstrip('-'))}-digit integer is too large for a 64-bit float")
-        return int(text)
-
-    try:
-        data = json.loads(text, parse_constant=refuse, parse_int=parse_int)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})", source) from None
-    except (RecursionError, ValueError) as exc:
-        raise InputError(f"invalid JSON ({exc})", source) from None
+    data = loads(text, source)
     return Mission.from_dict(data, source, verify)
 
 

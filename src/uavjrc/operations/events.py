@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import re
 from collections.abc import Iterable, Sequence
@@ -23,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import InputError
+from ..core.strictjson import loads
 from ..core.util import read_text
 from ..scenario.scenario import Scenario
 
@@ -200,10 +200,7 @@ def _read_csv(text: str, source: str, scenario: Scenario) -> list[Event]:
 
 
 def _read_geojson(text: str, source: str, scenario: Scenario) -> list[Event]:
-    try:
-        data = json.loads(text)
-    except (json.JSONDecodeError, RecursionError, ValueError) as exc:
-        raise InputError(f"invalid JSON ({exc})", source) from None
+    data = loads(text, source)
     if not isinstance(data, dict) or data.get("type") != "FeatureCollection":
         raise InputError("must be a GeoJSON FeatureCollection", source, "type")
     features = data.get("features")

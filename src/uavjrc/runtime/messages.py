@@ -34,6 +34,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..core.strictjson import loads
+
 VERSION = 2
 #: Most bytes of one datagram, tag included (the largest message, a ``nearby`` list, is a few KiB).
 MAX_DATAGRAM = 16384
@@ -265,19 +267,9 @@ def _wire(kind: str, value: Any) -> Any:
     return float(value)
 
 
-def _no_constant(name: str) -> Any:
-    raise ValueError(f"{name} is not a number here")
-
-
-def _bounded_int(text: str) -> int:
-    if len(text.lstrip("-")) > MAX_INT_DIGITS:
-        raise ValueError("integer too long")
-    return int(text)
-
-
 def _parse(data: bytes) -> Any:
     """Strict JSON: no NaN or Infinity, no integer of more than MAX_INT_DIGITS digits."""
-    return json.loads(data, parse_int=_bounded_int, parse_constant=_no_constant)
+    return loads(data, "message", max_digits=MAX_INT_DIGITS)
 
 
 class Signer:

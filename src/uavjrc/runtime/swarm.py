@@ -22,12 +22,12 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field
 
 from ..core.channel import ChannelModel, make_channel
 from ..core.errors import InputError
 from ..core.evaluation import Deployment
-from ..core.params import pydantic_problem
+from ..core.options import StrictOptions
 from ..scenario.result import History, SolveResult
 from ..scenario.scenario import Scenario
 from ..solvers.djrc import UavState
@@ -45,11 +45,10 @@ def make_key() -> bytes | None:
     return secrets.token_bytes(32)
 
 
-class NetworkOptions(BaseModel):
+class NetworkOptions(StrictOptions):
     """How the swarm runs: transport, faults and time-outs (validated; unknown names rejected)."""
 
-    # strict, like every option model here: a string is not a number, nor a number a flag
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
+    error_field = "network"
 
     processes: bool = Field(False, description="one OS process per agent instead of asyncio tasks")
     loss: float = Field(0.0, ge=0.0, lt=1.0, description="probability that a radio message is dropped")
@@ -255,12 +254,7 @@ def check_events(net: NetworkOptions, n_uavs: int) -> None:
 
 def parse_network(values: dict[str, Any], source: str = "network") -> NetworkOptions:
     """Validate network options, raising :class:`InputError` naming the bad one."""
-    try:
-        return NetworkOptions(**values)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        name = ".".join(str(p) for p in err.get("loc", ())) or "network"
-        raise InputError(pydantic_problem(err), source, name) from None
+    return NetworkOptions.parse(values, source)
 
 
 class _Run:

@@ -23,7 +23,7 @@ import pymap3d
 from numpy.typing import ArrayLike
 
 from ..core.errors import InputError
-from ..core.numeric import MAX_INTEGER_DIGITS, Array, finite_float
+from ..core.numeric import Array, finite_float
 from .fence import MAX_FENCE_VERTICES, _check_inside, check_fence
 
 #: Farthest a target or fence vertex may lie from the origin [m]. Beyond it the
@@ -222,13 +222,6 @@ def check_latlon(lat: Array, lon: Array, source: str | None, field: str) -> None
 
 def _number(value: Any, source: str | None, field: str) -> float:
     return finite_float(value, source, field)
-
-
-def _json_int(text: str) -> int:
-    """A JSON integer literal, refusing one too long for any float before Python parses it."""
-    if len(text.lstrip("-")) > MAX_INTEGER_DIGITS:
-        raise ValueError(f"a {len(text.lstrip('-'))}-digit integer is too large for a 64-bit float")
-    return int(text)
 
 
 def _vertex_array(vertices: Any, source: str | None, field: str) -> Array:

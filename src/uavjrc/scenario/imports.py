@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -21,8 +20,9 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..core.numeric import Array
+from ..core.strictjson import loads
 from ..core.util import read_text
-from .geo import MAX_RANGE_M, GeoFrame, _json_int, _number, centroid, check_latlon, rename_fence_field
+from .geo import MAX_RANGE_M, GeoFrame, _number, centroid, check_latlon, rename_fence_field
 from .scenario import Scenario
 
 #: Default margin around the targets' bounding box when the file has no Polygon [m].
@@ -72,12 +72,7 @@ def read_targets(path: str | Path) -> GeoTargets:
 
 
 def _read_geojson(text: str, source: str) -> GeoTargets:
-    try:
-        data = json.loads(text, parse_constant=_refuse_constant, parse_int=_json_int)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})", source) from None
-    except (RecursionError, ValueError) as exc:
-        raise InputError(f"invalid JSON ({exc})", source) from None
+    data = loads(text, source)
     if not isinstance(data, dict) or data.get("type") != "FeatureCollection":
         kind = data.get("type") if isinstance(data, dict) else type(data).__name__
         raise InputError(f"must be a GeoJSON FeatureCollection, got {kind!r}", source, "type")
@@ -111,10 +106,6 @@ def _read_geojson(text: str, source: str) -> GeoTargets:
     xy = np.array(points)
     weight, rcs, names = zip(*props, strict=True)
     return GeoTargets(xy[:, 1], xy[:, 0], np.array(weight), np.array(rcs), names, polygon, tuple(labels), polygon_label)
-
-
-def _refuse_constant(name: str) -> float:
-    raise ValueError(f"{name} is not a valid JSON number")
 
 
 def _position(coords: Any, source: str, field: str) -> list[float]:

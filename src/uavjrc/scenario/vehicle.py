@@ -20,24 +20,22 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field
 
 from ..core.errors import InputError
 from ..core.numeric import Array, finite_float
-from ..core.params import pydantic_problem
+from ..core.options import StrictOptions
 
 #: Standard gravity [m/s^2], as the climb-power term of docs/mission.md writes it.
 GRAVITY_M_PER_S2 = 9.81
 _POS = {"gt": 0.0}
 
 
-class VehicleParams(BaseModel):
+class VehicleParams(StrictOptions):
     """One airframe type: speed limits, separation, battery and the rotary-wing power model.
 
     Speeds in m/s, lengths in m, energies in Wh, powers in W, mass in kg, times in s.
     """
-
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
 
     cruise_speed_m_per_s: float = Field(10.0, description="Horizontal speed limit [m/s]", **_POS)
     climb_speed_m_per_s: float = Field(3.0, description="Climb speed limit [m/s]", **_POS)
@@ -57,14 +55,6 @@ class VehicleParams(BaseModel):
     rotor_solidity: float = Field(0.05, description="Rotor solidity s", **_POS)
     rotor_disc_area_m2: float = Field(0.503, description="Rotor disc area A [m^2]", **_POS)
     turnaround_s: float = Field(300.0, description="Time a landed vehicle needs before its next sortie [s]", ge=0.0)
-
-    def __init__(self, **values: Any) -> None:
-        try:
-            super().__init__(**values)
-        except ValidationError as exc:
-            err = exc.errors()[0]
-            loc = ".".join(str(p) for p in err.get("loc", ()))
-            raise InputError(pydantic_problem(err), None, loc or None) from None
 
     # --- power [W] ------------------------------------------------------------------
     def level_power_w(self, speed_m_per_s: ArrayLike) -> Array:

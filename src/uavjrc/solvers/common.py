@@ -8,7 +8,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field
 from scipy.spatial import cKDTree
 
 from ..core import model
@@ -16,7 +16,8 @@ from ..core.channel import ChannelModel
 from ..core.errors import InputError
 from ..core.evaluation import Deployment
 from ..core.numeric import Array, plain_scalar
-from ..core.params import Params, pydantic_problem
+from ..core.options import StrictOptions
+from ..core.params import Params
 from ..core.resources import history_bytes, linear_bytes
 from ..core.system import System, close_pairs, fbs_floor, separation_limit
 from ..scenario.result import FULL_HISTORY_MAX_UAVS, History, SolveResult
@@ -25,11 +26,10 @@ from .fbs import FbsObjective, StepRule, make_rule
 from .fbs_objectives import FbsObjectiveName, FbsView, make_objective
 
 
-class SolverOptions(BaseModel):
+class SolverOptions(StrictOptions):
     """Base of every solver's options: validated, immutable, unknown names rejected."""
 
-    # strict: a boolean is not an integer and a string is not a number
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
+    error_field, unknown_problem = "options", "unknown option for this method (known: {known})"
 
     @classmethod
     def parse(cls, values: dict[str, Any], source: str = "options") -> SolverOptions:
@@ -40,15 +40,7 @@ class SolverOptions(BaseModel):
         if not isinstance(values, Mapping):
             raise TypeError(f"options must be a mapping of names to values, got {type(values).__name__}")
         values = {str(k): plain_scalar(v) for k, v in values.items()}
-        try:
-            return cls(**values)
-        except ValidationError as exc:
-            err = exc.errors()[0]
-            name = ".".join(str(p) for p in err.get("loc", ())) or "options"
-            if err["type"] == "extra_forbidden":
-                known = ", ".join(cls.model_fields)
-                raise InputError(f"unknown option for this method (known: {known})", source, name) from None
-            raise InputError(pydantic_problem(err), source, name) from None
+        return super().parse(values, source)
 
 
 class FbsOptions(SolverOptions):
