@@ -151,14 +151,6 @@ class System:
         """Rate of every UAV [bit/s] (eqs. 5-7)."""
         return model.rates(uavs, gamma, fbs, self.params, self.channel)
 
-    def sum_rate(self, received_unit: Array, delta: Array) -> float:
-        """R_t [bit/s] for received power per unit gain ``received_unit`` [W] and offsets ``delta`` [m]."""
-        return model.sum_rate(received_unit, delta, self.params, self.channel)
-
-    def sum_rate_and_grad(self, received_unit: Array, delta: Array) -> tuple[float, Array]:
-        """R_t [bit/s] and its gradient with respect to the FBS position [bit/s/m]."""
-        return model.sum_rate_and_grad(received_unit, delta, self.params, self.channel)
-
     # --- constraint checks ---------------------------------------------------------------
     def meets_rate(self, rate_bps: ArrayLike) -> Mask:
         """C2 per UAV: r_m >= R_min (within the tolerance)."""

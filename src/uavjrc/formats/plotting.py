@@ -14,7 +14,7 @@ servers, tests) and never touch global pyplot state. Only
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -26,15 +26,6 @@ if TYPE_CHECKING:
 
 UAV_COLOUR, FBS_COLOUR, TARGET_COLOUR, FAIL_COLOUR = "C0", "C3", "k", "red"
 DPI = 200
-
-
-def __getattr__(name: str) -> Any:
-    """``plotting.sweep_figure``: the old place of :func:`uavjrc.experiments.figures.sweep_figure`."""
-    if name == "sweep_figure":
-        from ..experiments.figures import sweep_figure
-
-        return sweep_figure
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # --- a single deployment ------------------------------------------------------------

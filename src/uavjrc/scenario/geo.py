@@ -135,14 +135,6 @@ class GeoFrame:
                 f"geofence[{k}]",
             )
 
-    def area_enu(self, params: Any) -> Array:
-        """The area of the plans in local metres: the geofence, else the box of ``params`` (K, 2)."""
-        fence = self.fence_enu()
-        if fence is not None:
-            return fence
-        x0, x1, y0, y1 = params.x_min_m, params.x_max_m, params.y_min_m, params.y_max_m
-        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-
     # --- files ---------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """``{"origin": {...}}`` plus ``"geofence"`` ([[lat, lon], ...]) when there is one."""
