@@ -17,7 +17,10 @@ Cases (``--cases`` picks some):
 
 The table gives the median CPU time of ``--repeats`` runs per side, the ratio new/old and the
 verdict: a single solve passes within ``--single-tol`` (15 %), a batch when it is no slower
-(``--batch-tol`` 0 %). The load average before and after is printed with it.
+(``--batch-tol`` 0 %). The load average before and after is printed with it. On a loaded machine
+CPU time grows too (shared caches and cores), so the ranges and the ratio of the fastest runs
+(``ratio_of_min``, the least disturbed) are printed beside the medians; comparing a revision with
+itself (``REV --new REV``) shows how far the ratios wander on that machine at that load.
 
 Usage::
 
@@ -158,6 +161,7 @@ def table(cases: list[Case], times: dict[str, list[list[float]]], single_tol: fl
                 "new_ms": round(mn * 1e3, 2),
                 "new_range_ms": f"{min(new) * 1e3:.1f}-{max(new) * 1e3:.1f}",
                 "ratio": round(mn / mo, 3),
+                "ratio_of_min": round(min(new) / min(old), 3),
                 "goal": goal,
                 "verdict": "pass" if mn <= mo * (1.0 + tol) else "FAIL",
             }

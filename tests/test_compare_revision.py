@@ -29,7 +29,7 @@ def test_verdicts_follow_the_goals(bench):
     times = {"djrc@1000": [[1.0, 0.9, 1.2], [1.14, 1.1, 1.3]], "batch:froc": [[1.0, 1.0, 1.0], [1.01, 0.9, 1.2]]}
     rows = bench.table(cases, times, single_tol=0.15, batch_tol=0.0)
     assert [(r["ratio"], r["verdict"]) for r in rows] == [(1.14, "pass"), (1.01, "FAIL")]
-    assert rows[0]["old_range_ms"] == "900.0-1200.0"
+    assert rows[0]["old_range_ms"] == "900.0-1200.0" and rows[0]["ratio_of_min"] == round(1.1 / 0.9, 3)
     text = bench.markdown(rows, "header")
     assert text.splitlines()[2].startswith("| case | old_ms |") and "| batch:froc | 1000.0 |" in text
     with pytest.raises(SystemExit, match="bad case"):
