@@ -26,7 +26,8 @@ from clients.formats import kml_schema_errors, ogr_features, rfc7946_problems
 from clients.hand_mission import ALT_AMSL_M, ORIGIN, hand_mission
 from uavjrc import Scenario, solve
 from uavjrc.cli import main
-from uavjrc.formats.export import mission_geojson, mission_kml
+from uavjrc.formats.geojson import mission_geojson
+from uavjrc.formats.kml import mission_kml
 from uavjrc.formats.plans import mission_plans
 
 ROOT = Path(__file__).resolve().parents[1]

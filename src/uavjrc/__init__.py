@@ -7,6 +7,7 @@ baselines FROC and ORFC, and a centralised optimum, behind one entry point::
     result = solve(Scenario.demo(), method="djrc")
 """
 
+from . import formats  # noqa: F401  (its writers register the export formats and SolveResult.plot, .to_kml, ...)
 from .core.channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
 from .core.errors import InputError
 from .core.evaluation import Deployment, Evaluation, Violation, evaluate

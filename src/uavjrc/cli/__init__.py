@@ -23,8 +23,12 @@ import click
 from ..core.errors import InputError
 from ..core.numeric import MAX_INTEGER_DIGITS, short_repr
 from ..core.params import PARAM_NAMES
+from ..formats import FORMATS, export_format, format_names
+from ..formats.registry import check_options as check_format_options
 
 EXIT_BAD_INPUT = 2
+#: ``export --format`` help: every registered format with its line (uavjrc.formats.registry).
+_FORMAT_HELP = "; ".join(f"{f.name}: {f.help}" for f in FORMATS.values()) + "."
 #: Largest swarm `scenario random` makes: its TOML is about 60 MB and reads back in under a
 #: minute; every method refuses far smaller swarms on the default area (see docs/hardening.md).
 MAX_TARGETS = 1_000_000
@@ -341,7 +345,7 @@ def scenario_import(path: str, out: str, origin: str | None, margin_m: float) ->
 
 def _load_result(path: str, need_origin: bool) -> Any:
     """A result JSON as a :class:`SolveResult` (with an origin, when ``need_origin``)."""
-    from ..formats.export import require_geo
+    from ..formats.georef import require_geo
     from ..scenario.result import SolveResult
 
     data = _read_json(path)
@@ -358,7 +362,7 @@ def _load_result(path: str, need_origin: bool) -> Any:
 
 def _mission_of(path: str, launch: Sequence[str]) -> dict[str, Any]:
     """The mission of ``path`` as a dict: a mission JSON as it is, or a result JSON planned first."""
-    from ..formats.export import is_mission
+    from ..formats.georef import is_mission
 
     data = _read_json(path)
     if is_mission(data):
@@ -377,7 +381,7 @@ def _mission_of(path: str, launch: Sequence[str]) -> dict[str, Any]:
 
 @cli.command("export")
 @click.argument("path", type=str)
-@click.option("--format", "fmt", type=click.Choice(["geojson", "kml", "qgc", "wpl", "manifest"]), required=True)
+@click.option("--format", "fmt", type=click.Choice(format_names()), required=True, help=_FORMAT_HELP)
 @click.option(
     "--firmware", type=click.Choice(["px4", "ardupilot"]), default=None, help="qgc, wpl: the autopilot [px4]."
 )
@@ -391,33 +395,26 @@ def export_cmd(path: str, fmt: str, firmware: str | None, out: str, launch: tupl
 
     geojson, kml and manifest write one file; qgc and wpl one plan per vehicle into the folder OUT.
     """
-    from ..formats import export, plans
+    from ..formats import plans
 
-    if fmt in export.MISSION_FORMATS:
+    form = export_format(fmt)
+    if form.kind == "plans":
         if _same_file(Path(out), Path(path)):
             raise InputError(f"is the input file {path}; write the plans into a folder", out, "--out")
     else:
         _check_out(out, path)
-        if firmware is not None:
-            raise InputError("applies to the qgc and wpl formats only", "--firmware")
-    if start is not None and fmt != "kml":
-        raise InputError("applies to the kml format only", "--start")
+    check_format_options(form, {"firmware": firmware, "start": start})
     when = _start_time(start) if start is not None else None
     mission = _mission_of(path, launch)
-    if fmt in export.MISSION_FORMATS:
+    if form.kind == "plans":
         files = plans.mission_plans(mission, fmt, firmware or "px4", path)
         stale = plans.write_plan_set(out, files)
         _echo(f"wrote {len(files)} {fmt} plans into {out}: {', '.join(files)}")
         if stale:
             _echo(f"removed {len(stale)} stale plans of an earlier export from {out}: {', '.join(stale)}")
         return
-    if fmt == "manifest":
-        text = plans.manifest_csv(mission, path)
-    elif fmt == "geojson":
-        text = export.geojson_text(export.mission_geojson(mission, path))
-    else:
-        text = export.mission_kml(mission, path, when)
-    _write(out, text)
+    options = {"start": when} if "start" in form.options and when is not None else {}
+    _write(out, form.write(mission, path, **options))
     _echo(f"wrote {out}")
 
 
@@ -437,7 +434,7 @@ def _start_time(text: str) -> Any:
 @click.option("--out", type=click.Path(dir_okay=False), required=True, help="HTML page to write.")
 def view_cmd(path: str, out: str) -> None:
     """Write an interactive view of a result (3-D) or a mission (map with a time slider) as one offline page."""
-    from ..formats.export import is_mission
+    from ..formats.georef import is_mission
 
     _check_out(out, path)
     if is_mission(_read_json(path)):

@@ -29,9 +29,6 @@ never mixed with plans of an earlier export.
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import os
 import shutil
 import tempfile
@@ -43,9 +40,12 @@ from typing import Any
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.escape import csv_text, file_stem, json_strings
+from ..core.escape import file_stem
 from ..core.util import atomic_write_text
-from .export import GeoMission, GeoVehicle, geo_mission
+from ..flight import plan_mission
+from ..scenario.result import SolveResult, register_output
+from .georef import GeoMission, GeoVehicle, geo_mission
+from .registry import FORMATS, export_format, format_names
 
 # MAVLink numbers (common.xml)
 MAV_CMD_NAV_WAYPOINT = 16
@@ -58,34 +58,13 @@ MAV_FRAME_GLOBAL = 0
 MAV_FRAME_MISSION = 2
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 SPEED_TYPE_GROUND = 1
-MAV_TYPE_QUADROTOR = 2
 #: ``firmwareType`` of a QGroundControl plan (MAV_AUTOPILOT).
 FIRMWARE = {"px4": 12, "ardupilot": 3}
-#: QGroundControl's AltitudeMode for heights relative to home.
-QGC_ALTITUDE_RELATIVE = 1
-#: File name extension of each plan format.
-PLAN_SUFFIX = {"qgc": ".plan", "wpl": ".waypoints"}
 #: Speeds closer than this are the same speed [m/s]; positions closer than this are one point [m].
 SPEED_TOL_M_PER_S = 1e-3
 POINT_TOL_M = 1e-6
 #: A wait shorter than this is no wait [s].
 HOLD_TOL_S = 1e-6
-MANIFEST_COLUMNS = (
-    "vehicle",
-    "role",
-    "target_name",
-    "launch",
-    "pad",
-    "takeoff_s",
-    "on_station_s",
-    "leave_station_s",
-    "landed_s",
-    "station_lat_deg",
-    "station_lon_deg",
-    "station_height_m",
-    "energy_wh",
-    "reserve_wh",
-)
 
 
 @dataclass(frozen=True)
@@ -160,105 +139,33 @@ def _site(g: GeoMission, v: GeoVehicle) -> dict[str, Any]:
     return next(s for s in g.sites if s["name"] == v.launch)
 
 
-def qgc_plan(g: GeoMission, v: GeoVehicle, firmware: str = "px4") -> dict[str, Any]:
-    """A QGroundControl plan (``fileType`` Plan, version 1) for one vehicle, with fence and rally points."""
-    items = []
-    for k, it in enumerate(mission_items(v, _victim(g, v))):
-        entry: dict[str, Any] = {
-            "type": "SimpleItem",
-            "autoContinue": True,
-            "command": it.command,
-            "doJumpId": k + 1,
-            "frame": it.frame,
-            "params": [*it.params, it.lat, it.lon, it.alt],
-        }
-        if it.is_nav:
-            entry |= {"Altitude": it.alt, "AltitudeMode": QGC_ALTITUDE_RELATIVE, "AMSLAltAboveTerrain": None}
-        items.append(entry)
-    home = v.track_deg[0].tolist()
-    rally = [[s["lat_deg"], s["lon_deg"], g.takeoff_height_m[v.role]] for s in g.sites]
-    return {
-        "fileType": "Plan",
-        "version": 1,
-        "groundStation": "uavjrc",
-        "mission": {
-            "version": 2,
-            "firmwareType": FIRMWARE[firmware],
-            "vehicleType": MAV_TYPE_QUADROTOR,
-            "cruiseSpeed": _max_speed(v),
-            "hoverSpeed": _max_speed(v),
-            "globalPlanAltitudeMode": QGC_ALTITUDE_RELATIVE,
-            "plannedHomePosition": [*home, _site(g, v)["alt_amsl_m"]],
-            "items": items,
-        },
-        "geoFence": {
-            "version": 2,
-            "circles": [],
-            "polygons": [{"inclusion": True, "version": 1, "polygon": g.area_deg.tolist()}],
-        },
-        "rallyPoints": {"version": 2, "points": rally},
-    }
-
-
-def _max_speed(v: GeoVehicle) -> float:
-    w = v.waypoints_m
-    dt = np.diff(w[:, 0])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        speed = np.where(dt > 0, np.hypot(*np.diff(w[:, 1:3], axis=0).T) / dt, 0.0)
-    return float(np.max(speed, initial=0.0))
-
-
-def wpl_text(g: GeoMission, v: GeoVehicle) -> str:
-    """The ``QGC WPL 110`` file: home (item 0, absolute altitude AMSL), then the plan's items.
-
-    Columns: seq, current, frame, command, param1-4, latitude, longitude, altitude, autocontinue.
-    """
-    lat, lon = v.track_deg[0].tolist()
-    home = Item(MAV_CMD_NAV_WAYPOINT, MAV_FRAME_GLOBAL, (0.0, 0.0, 0.0, 0.0), lat, lon, _site(g, v)["alt_amsl_m"])
-    lines = ["QGC WPL 110"]
-    for seq, it in enumerate([home, *mission_items(v, _victim(g, v))]):
-        params = "\t".join(f"{p:.6f}" for p in it.params)
-        row = (
-            f"{seq}\t{int(seq == 0)}\t{it.frame}\t{it.command}\t{params}\t{it.lat:.10f}\t{it.lon:.10f}\t{it.alt:.4f}\t1"
-        )
-        lines.append(row)
-    return "\n".join(lines) + "\n"
-
-
 def mission_plans(
     mission: Mapping[str, Any], format: str = "qgc", firmware: str = "px4", source: str | None = None
 ) -> dict[str, str]:
-    """One plan per vehicle as ``{file name: text}``: ``uav-0.plan``, …, ``fbs.plan`` (or ``.waypoints``)."""
-    if format not in PLAN_SUFFIX:
-        raise InputError(f"unknown plan format {format!r}; choose qgc or wpl", "--format")
+    """One plan per vehicle as ``{file name: text}``: ``uav-0.plan``, …, ``fbs.plan`` (or ``.waypoints``).
+
+    ``format`` is a registered ``plans`` format (:mod:`uavjrc.formats.registry`).
+    """
+    fmt = export_format(format, "plans")
     if firmware not in FIRMWARE:
         raise InputError(f"unknown firmware {firmware!r}; choose {' or '.join(FIRMWARE)}", "--firmware")
     g = geo_mission(mission, source)
     files: dict[str, str] = {}
     for k, v in enumerate(g.vehicles):
-        name = file_stem(v.name, source, f"vehicles[{k}].name") + PLAN_SUFFIX[format]
+        name = file_stem(v.name, source, f"vehicles[{k}].name") + fmt.suffix
         if name in files:
             raise InputError(f"the name {v.name!r} is used twice; each vehicle needs its own", source, f"vehicles[{k}]")
-        if format == "wpl":
-            files[name] = wpl_text(g, v)
-        else:
-            plan = json_strings(qgc_plan(g, v, firmware))
-            files[name] = json.dumps(plan, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+        files[name] = fmt.write(g, v, firmware=firmware)
     return files
 
 
-def manifest_csv(mission: Mapping[str, Any], source: str | None = None) -> str:
-    """The manifest: one CSV row per vehicle with :data:`MANIFEST_COLUMNS` (text cells through ``csv_text``)."""
-    g = geo_mission(mission, source)
-    out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(MANIFEST_COLUMNS)
-    for v in g.vehicles:
-        lat, lon = v.station_deg.tolist()
-        text = [csv_text(str(x)) if x is not None else "" for x in (v.name, v.role, v.target_name, v.launch)]
-        numbers = (v.times_s[0], v.on_station_s, v.leave_station_s, v.times_s[-1], lat, lon, v.station_height_m)
-        writer.writerow([*text, v.pad, *(repr(float(x)) for x in numbers), repr(v.energy_wh), repr(v.reserve_wh)])
-    return out.getvalue()
+def result_plans(result: SolveResult, format: str = "qgc", launch: Any = None, firmware: str = "px4") -> dict[str, str]:
+    """:meth:`SolveResult.to_mission`: the plans of the mission planned from ``result`` (and ``launch``)."""
+    return mission_plans(plan_mission(result, launch).to_dict(), format, firmware)
+
+
+register_output("to_mission", result_plans)
+register_output("plan_mission", plan_mission)
 
 
 # --- a folder of plans, written as a set -----------------------------------------------
@@ -280,7 +187,7 @@ def write_plan_set(folder: str | Path, files: Mapping[str, str]) -> list[str]:
     if folder.exists() and not folder.is_dir():
         raise InputError("exists and is not a folder; plans are written into a folder", out, "--out")
     old = sorted(p.name for p in folder.iterdir()) if folder.is_dir() else []
-    foreign = [n for n in old if not (n.endswith(tuple(PLAN_SUFFIX.values())) and (folder / n).is_file())]
+    foreign = [n for n in old if not (n.endswith(_plan_suffixes()) and (folder / n).is_file())]
     if foreign:
         raise InputError(
             f"holds {foreign[0]!r}, which is not a plan; give an empty folder or one holding only plans",
@@ -319,6 +226,10 @@ def write_plan_set(folder: str | Path, files: Mapping[str, str]) -> list[str]:
     return stale
 
 
+def _plan_suffixes() -> tuple[str, ...]:
+    return tuple(FORMATS[name].suffix for name in format_names("plans"))
+
+
 def _fsync_dir(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:
@@ -333,15 +244,4 @@ def _umask() -> int:
     return mask
 
 
-__all__ = [
-    "FIRMWARE",
-    "MANIFEST_COLUMNS",
-    "PLAN_SUFFIX",
-    "Item",
-    "manifest_csv",
-    "mission_items",
-    "mission_plans",
-    "qgc_plan",
-    "wpl_text",
-    "write_plan_set",
-]
+__all__ = ["FIRMWARE", "Item", "mission_items", "mission_plans", "result_plans", "write_plan_set"]

@@ -14,27 +14,19 @@ servers, tests) and never touch global pyplot state. Only
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.figure import Figure
+
+from ..scenario.result import SolveResult, register_output
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.axes3d import Axes3D
 
-    from ..scenario.result import SolveResult
 
 UAV_COLOUR, FBS_COLOUR, TARGET_COLOUR, FAIL_COLOUR = "C0", "C3", "k", "red"
 DPI = 200
-
-
-def __getattr__(name: str) -> Any:
-    """``plotting.sweep_figure``: the old place of :func:`uavjrc.experiments.figures.sweep_figure`."""
-    if name == "sweep_figure":
-        from ..experiments.figures import sweep_figure
-
-        return sweep_figure
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # --- a single deployment ------------------------------------------------------------
@@ -134,6 +126,8 @@ def _result_title(result: SolveResult) -> str:
 
 def trajectories_figure(result: SolveResult) -> Figure:
     """Fig. 2: 3-D trajectories of the UAVs and the FBS during the run."""
+    from matplotlib.figure import Figure  # local: importing uavjrc does not load matplotlib
+
     fig = Figure(figsize=(7.5, 6.0), layout="constrained")
     ax = fig.add_subplot(projection="3d")
     plot_result(result, ax, title=f"{_result_title(result)}\nafter {result.iterations} iterations")
@@ -147,6 +141,8 @@ def convergence_figure(result: SolveResult) -> Figure:
     m = len(result.uavs)
     with np.errstate(divide="ignore"):
         eta_db = 10.0 * np.log10(np.asarray(hist.eta_total))
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(6.5, 6.5), layout="constrained")
     ax_eta, ax_rate, ax_sat = fig.subplots(3, 1, sharex=True, gridspec_kw={"height_ratios": [2, 2, 1]})
     ax_eta.plot(k, eta_db, color="C0", marker=".", markersize=3)
@@ -174,3 +170,6 @@ def save_png(fig: Figure) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
     return buf.getvalue()
+
+
+register_output("plot", plot_result)

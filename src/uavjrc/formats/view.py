@@ -19,12 +19,11 @@ import numpy as np
 from ..core.escape import html_text
 from ..core.numeric import Array
 from ..core.util import atomic_write_text
-from .export import mission_area_m
+from ..scenario.result import SolveResult, register_output
+from .georef import mission_area_m
 
 if TYPE_CHECKING:
     import plotly.graph_objects as go
-
-    from ..scenario.result import SolveResult
 
 
 #: Marker colours (also used by the browser test to find each kind in a screenshot).
@@ -501,6 +500,8 @@ def write_view(result: SolveResult, path: str | Path | None = None) -> str:
         atomic_write_text(Path(path), html)
     return html
 
+
+register_output("view", write_view)
 
 __all__ = [
     "FBS_COLOUR",

@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -95,6 +96,26 @@ class History:
             gamma=[np.asarray(g, dtype=float) for g in data.get("gamma", [])],
             fbs=[np.asarray(f, dtype=float) for f in data.get("fbs", [])],
         )
+
+
+#: What the packages above add to a result: ``SolveResult.plot``, ``.to_geojson``, ``.to_kml``,
+#: ``.to_mission``, ``.plan_mission`` and ``.view`` call the function registered under their
+#: name. uavjrc.formats fills it when imported (``import uavjrc`` imports it), so that this
+#: module never imports the writers: formats import the result, never the other way round.
+OUTPUTS: dict[str, Callable[..., Any]] = {}
+
+
+def register_output(name: str, function: Callable[..., Any]) -> Callable[..., Any]:
+    """Make ``function(result, ...)`` the body of ``SolveResult.<name>``; returns ``function``."""
+    OUTPUTS[name] = function
+    return function
+
+
+def _output(name: str) -> Callable[..., Any]:
+    try:
+        return OUTPUTS[name]
+    except KeyError:
+        raise RuntimeError(f"SolveResult.{name} is provided by uavjrc.formats: import uavjrc first") from None
 
 
 @dataclass
@@ -380,44 +401,32 @@ class SolveResult:
 
     def plot(self, ax: Any = None, **kwargs: Any) -> Any:
         """Plot the deployment (and trajectories, with a full history); see :mod:`uavjrc.formats.plotting`."""
-        from ..formats import plotting
-
-        return plotting.plot_result(self, ax=ax, **kwargs)
+        return _output("plot")(self, ax=ax, **kwargs)
 
     def to_geojson(self) -> dict[str, Any]:
-        """The deployment as a GeoJSON FeatureCollection (needs an origin); see :mod:`uavjrc.formats.export`."""
-        from ..formats import export
-
-        return export.to_geojson(self)
+        """The deployment as a GeoJSON FeatureCollection (needs an origin); see :mod:`uavjrc.formats.geojson`."""
+        return _output("to_geojson")(self)
 
     def to_kml(self) -> str:
-        """The deployment as KML text for Google Earth (needs an origin); see :mod:`uavjrc.formats.export`."""
-        from ..formats import export
-
-        return export.to_kml(self)
+        """The deployment as KML text for Google Earth (needs an origin); see :mod:`uavjrc.formats.kml`."""
+        return _output("to_kml")(self)
 
     def to_mission(self, format: str = "qgc", launch: Any = None, firmware: str = "px4") -> dict[str, str]:
         """One flight plan per vehicle, ``{file name: text}``, as ``qgc`` or ``wpl``, of the planned mission.
 
         The mission is planned first (:func:`uavjrc.flight.plan_mission`, from ``launch``, a
-        sequence of :class:`~uavjrc.flight.LaunchSite`, or the result's own sites); see :mod:`uavjrc.formats.plans`.
+        sequence of :class:`~uavjrc.scenario.sites.LaunchSite`, or the result's own sites); see
+        :mod:`uavjrc.formats.plans`.
         """
-        from ..flight import plan_mission
-        from ..formats.plans import mission_plans
-
-        return mission_plans(plan_mission(self, launch).to_dict(), format, firmware)
+        return _output("to_mission")(self, format, launch, firmware)
 
     def plan_mission(self, launch: Any = None) -> Any:
         """The flyable mission of this deployment (a :class:`~uavjrc.flight.Mission`); see :mod:`uavjrc.flight`."""
-        from ..flight import plan_mission
-
-        return plan_mission(self, launch)
+        return _output("plan_mission")(self, launch)
 
     def view(self, path: str | Path | None = None) -> str:
         """A self-contained interactive HTML page (written to ``path`` if given); see :mod:`uavjrc.formats.view`."""
-        from ..formats import view
-
-        return view.write_view(self, path)
+        return _output("view")(self, path)
 
     def summary(self) -> str:
         """A few human-readable lines."""
