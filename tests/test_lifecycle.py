@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from uavjrc import InputError, Params, Scenario, solve
+from uavjrc.cli.progress import ProgressBar
 from uavjrc.core.channel import FixedProbabilityChannel
-from uavjrc.core.progress import ProgressBar
 from uavjrc.core.system import System
 from uavjrc.solvers import djrc, solver_class
 from uavjrc.solvers.common import initial_fbs, start_positions

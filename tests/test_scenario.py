@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from uavjrc import PARAM_NAMES, Deployment, InputError, Params, Scenario, SolveResult, load_scenario, make_params, solve
-from uavjrc.cli import parse_value, split_settings
+from uavjrc.cli.common import parse_value, split_settings
 from uavjrc.scenario.result import History
 from uavjrc.scenario.scenario import scenario_from_mapping
 

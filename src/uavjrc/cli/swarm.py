@@ -12,7 +12,7 @@ from typing import Any
 import click
 
 from ..core.errors import InputError
-from . import (
+from .common import (
     CHANNEL_OPTION,
     SET_OPTION,
     _channel,

@@ -20,9 +20,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
+from ..core.numeric import Array
 from .table import Table
 
-Array = NDArray[np.float64]
 BASES = ("all", "feasible", "common")
 LEVEL = 0.95
 

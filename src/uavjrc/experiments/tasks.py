@@ -30,9 +30,9 @@ from ..solvers.optimal import Optimal
 from .definitions import Batch, ConvergenceTask, Job, Task
 
 #: Modules that only present or schedule results; editing them cannot change a number.
-_PRESENTATION = {"__main__.py", "core/progress.py", "formats/plotting.py"}
+_PRESENTATION = {"__main__.py", "formats/plotting.py"}
 #: Packages that only present results (the command line); editing them cannot change a number.
-_PRESENTATION_PACKAGES = {"cli"}
+_PRESENTATION_PACKAGES = {"cli"}  # the command line and its progress bar
 #: The one experiment module that shapes the numbers (how a task builds its scenario and calls
 #: the solvers); the grid itself is recorded in the configuration, not fingerprinted.
 _EXPERIMENT_CORE = {"tasks.py"}

@@ -80,7 +80,7 @@ def export_format(name: str, kind: Kind | None = None) -> ExportFormat:
     if fmt is None or (kind is not None and fmt.kind != kind):
         choices = format_names(kind)
         raise InputError(
-            f"unknown {'plan ' if kind == 'plans' else ''}format {name!r}; choose {_either(choices)}", "--format"
+            f"unknown {'plan ' if kind == 'plans' else ''}format {name!r}; choose {_joined(choices, 'or')}", "--format"
         )
     return fmt
 
@@ -96,11 +96,12 @@ def check_options(fmt: ExportFormat, given: dict[str, Any]) -> None:
         if value is not None and option not in fmt.options:
             names = formats_taking(option)
             plural = "formats" if len(names) > 1 else "format"
-            raise InputError(f"applies to the {' and '.join(names)} {plural} only", f"--{option}")
+            raise InputError(f"applies to the {_joined(names, 'and')} {plural} only", f"--{option}")
 
 
-def _either(names: tuple[str, ...]) -> str:
-    return " or ".join(names) if len(names) <= 2 else ", ".join(names[:-1]) + " or " + names[-1]
+def _joined(names: tuple[str, ...], word: str) -> str:
+    """``a``, ``a and b``, ``a, b and c``."""
+    return f" {word} ".join(names) if len(names) <= 2 else ", ".join(names[:-1]) + f" {word} " + names[-1]
 
 
 __all__ = [
