@@ -12,7 +12,12 @@ that submodule only.
 from __future__ import annotations
 
 import ast
+import functools
 import shutil
+import subprocess
+import sys
+from collections.abc import Mapping
+from collections.abc import Set as AbstractSet
 from pathlib import Path
 
 import pytest
@@ -41,8 +46,8 @@ PENDING_CYCLES: set[frozenset[str]] = {frozenset({"uavjrc.runtime.transport", "u
 #: The one definition of the array alias; modules import it (tests/test_architecture.py keeps it so).
 ARRAY_HOME = "uavjrc.core.numeric"
 ARRAY_DEFINITION = "Array = NDArray[np.float64]"
-#: Modules of the other branches of this redesign that still define their own alias; merging runs
-#: /work/coord/s3/relayout.py over src (it turns each into an import), then this set is emptied.
+#: Modules of the other branches of this redesign that still define their own alias: once merged,
+#: each imports it (``from ..core.numeric import Array``) and leaves this set (the test says which).
 PENDING_ARRAY = {
     "uavjrc.env",
     "uavjrc.flight.mission",
@@ -114,7 +119,7 @@ def import_graph(root: Path) -> dict[str, set[str]]:
     return graph
 
 
-def cycles(graph: dict[str, set[str]]) -> list[frozenset[str]]:
+def cycles(graph: Mapping[str, AbstractSet[str]]) -> list[frozenset[str]]:
     """The strongly connected components of more than one module (Tarjan, iterative)."""
     index: dict[str, int] = {}
     low: dict[str, int] = {}
@@ -162,7 +167,7 @@ def package_of(module: str) -> str | None:
     return parts[1] if len(parts) > 2 or (len(parts) == 2 and parts[1] in MAY_IMPORT) else None
 
 
-def layering_violations(graph: dict[str, set[str]]) -> list[str]:
+def layering_violations(graph: Mapping[str, AbstractSet[str]]) -> list[str]:
     """``a -> b`` for every import of a package that ``a``'s package may not import."""
     bad = []
     for module, targets in sorted(graph.items()):
@@ -178,20 +183,26 @@ def layering_violations(graph: dict[str, set[str]]) -> list[str]:
     return bad
 
 
+@functools.cache
+def source_graph() -> dict[str, frozenset[str]]:
+    """:func:`import_graph` of src/uavjrc (parsed once per test session)."""
+    return {m: frozenset(t) for m, t in import_graph(SRC).items()}
+
+
 def test_every_package_has_a_layer() -> None:
     packages = {p.name for p in SRC.iterdir() if p.is_dir() and (p / "__init__.py").is_file()}
     assert packages == set(MAY_IMPORT)
 
 
 def test_no_import_cycle() -> None:
-    found = set(cycles(import_graph(SRC)))
+    found = set(cycles(source_graph()))
     assert found - PENDING_CYCLES == set(), "import cycles: " + "; ".join(sorted(map(str, found - PENDING_CYCLES)))
     stale = PENDING_CYCLES - found
     assert not stale, f"no longer a cycle, delete it from PENDING_CYCLES: {stale}"
 
 
 def test_no_import_against_the_layering() -> None:
-    assert layering_violations(import_graph(SRC)) == []
+    assert layering_violations(source_graph()) == []
 
 
 def test_one_array_alias() -> None:
@@ -260,3 +271,13 @@ def _mini_package(root: Path, warm_source: str) -> Path:
 )
 def test_import_forms_resolve_to_modules(tmp_path: Path, source: str, expected: set[str]) -> None:
     assert import_graph(_mini_package(tmp_path, source))["uavjrc.solvers.warm"] == expected
+
+
+def test_the_examples_of_docs_architecture_run() -> None:
+    """Each ``python`` block of docs/architecture.md, in one fresh interpreter (its registrations stay there)."""
+    doc = (SRC.parent.parent / "docs" / "architecture.md").read_text(encoding="utf-8")
+    blocks = [b.split("```", 1)[0] for b in doc.split("```python\n")[1:]]
+    assert len(blocks) == 4  # a method, an FBS objective, a runtime adapter, an export format
+    program = "\n".join(f"exec(compile({b!r}, 'docs/architecture.md#{k}', 'exec'), {{}})" for k, b in enumerate(blocks))
+    done = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
