@@ -63,11 +63,6 @@ class GeoDeployment:
     figures: list[dict[str, float | None]]
     fbs_figures: dict[str, float | None]
 
-    @property
-    def vehicle_names(self) -> tuple[str, ...]:
-        """Every UAV, then the FBS."""
-        return (*self.uav_names, "fbs")
-
 
 def box_ring(params: Any) -> Array:
     """The area box's corners (4, 2) in local metres, counter-clockwise from (x_min, y_min)."""
