@@ -105,8 +105,4 @@ def _install_sigterm() -> Any:
         return None
 
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
-
-
 __all__ = ["cli", "main"]
