@@ -141,7 +141,7 @@ class Evaluation:
     rate_total_bps: float
     rate_min_bps: float
     #: C2 per UAV, as the audit judged it (:meth:`System.meets_rate`: R_min within the tolerance).
-    rate_met: Mask = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    rate_met: Mask
     violations: list[Violation] = field(default_factory=list)
 
     @property
