@@ -12,7 +12,8 @@ from typing import Any
 import click
 
 from ..core.errors import InputError
-from . import (
+from .choices import runtime_method_choice
+from .common import (
     CHANNEL_OPTION,
     SET_OPTION,
     _channel,
@@ -23,7 +24,6 @@ from . import (
     check_options,
     split_settings,
 )
-from .choices import runtime_method_choice
 
 
 def parse_events(values: tuple[str, ...], option: str) -> tuple[tuple[int, int], ...]:
