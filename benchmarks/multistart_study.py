@@ -16,6 +16,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import time
@@ -54,9 +55,14 @@ def point_layouts(n: int, p: float, noise: float | None, seeds: list[int]) -> li
                 pol = [x for x in cands if x.report.get("polished")]
                 feas = [x for x in pol if x.feasible]
                 best = max(feas, key=lambda x: x.objective) if feas else None
+                first = cands[0].start
                 starts.append(
                     {
                         "label": cands[0].label,
+                        "start_key": start_key(first.uavs, first.fbs),
+                        "nit": sum(int(x.report.get("nit", 0)) for x in pol),
+                        "status": [x.report.get("ipopt_status") for x in pol],
+                        "polished_any": max((x.objective for x in pol), default=None),
                         "as_is": cands[0].objective,
                         "as_is_feasible": cands[0].feasible,
                         "polished": best.objective if best else None,
@@ -65,6 +71,11 @@ def point_layouts(n: int, p: float, noise: float | None, seeds: list[int]) -> li
                 )
         out.append({"n": n, "p": p, "noise": noise, "seed": seed, "large": opt.large(), "starts": starts})
     return out
+
+
+def start_key(uavs: np.ndarray, fbs: np.ndarray) -> str:
+    """A short digest of a start's positions (to 1 mm): equal digests mean the same start for IPOPT."""
+    return hashlib.sha1(np.round(np.concatenate([uavs.ravel(), fbs]), 3).tobytes()).hexdigest()[:12]
 
 
 def collect(first: int, seeds: int, workers: int) -> list[dict[str, Any]]:

@@ -125,11 +125,11 @@ def test_above_ten_uavs_the_random_starts_come_first_with_patience_3(m, first, p
     labels = [s.label for s in opt.starts()]
     assert labels[0].startswith(first) and len(labels) == 8 + 2
     opt.setup()
-    assert opt.patience == patience
+    assert opt.rule.patience == patience
     slsqp = optimum(nlp_solver="slsqp")  # the cross-check keeps the old order and polishes every start
     assert slsqp.starts()[0].label.startswith("hub")
     slsqp.setup()
-    assert slsqp.patience == 0
+    assert slsqp.rule.patience == 0
 
 
 def test_polishing_stops_after_three_starts_that_found_nothing_feasible():
