@@ -24,6 +24,9 @@ from uavjrc.channel import make_channel
 from uavjrc.experiments.definitions import make_config
 from uavjrc.solvers.optimal import Optimal
 
+#: Layouts per point in the full reproduction (seeds 0-99).
+FULL_RUN_LAYOUTS = 100
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -34,7 +37,9 @@ def main() -> None:
     for t in make_config(seeds=100, include_optimal=True).tasks():
         if "optimal" in t.methods and args.first_seed <= t.seed < args.first_seed + args.seeds:
             groups.setdefault((t.n_targets, t.p_total_w, t.noise_psd_w_per_hz), []).append(t.seed)
-    total, layouts, feasible, polished = 0.0, 0, 0, 0
+    total, layouts, feasible, polished, estimate = 0.0, 0, 0, 0, 0.0
+    print("| point | layouts | CPU s per layout | starts polished | IPOPT iterations per layout | feasible |")
+    print("|---|---:|---:|---:|---:|---:|")
     for (n, p, noise), seeds in groups.items():
         params = {"p_total_w": p, **({} if noise is None else {"noise_psd_w_per_hz": noise})}
         scenarios = [Scenario.random(n, s).with_params(**params) for s in seeds]
@@ -43,17 +48,24 @@ def main() -> None:
         for method in opts.seed_methods:
             for done, res in zip(warm, solve_batch(scenarios, method), strict=True):
                 done[method] = res
-        cpu = 0.0
+        cpu, point_polished, point_feasible, iterations = 0.0, 0, 0, 0
         for sc, done in zip(scenarios, warm, strict=True):
             start = time.process_time()
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 res = Optimal(sc, opts, make_channel(None), warm_starts=done).run()
             cpu += time.process_time() - start
-            feasible += bool(res.feasible)
-            polished += int(res.info["starts_polished"])
-        total, layouts = total + cpu, layouts + len(scenarios)
-        print(f"N={n} p={p:g} W d0={noise}: {cpu:.2f} s CPU over {len(scenarios)} layouts", flush=True)
+            point_feasible += bool(res.feasible)
+            point_polished += int(res.info["starts_polished"])
+            iterations += sum(int(c.get("nit", 0)) for c in res.info["candidates"] if c.get("polished"))
+        k = len(scenarios)
+        total, layouts = total + cpu, layouts + k
+        feasible, polished = feasible + point_feasible, polished + point_polished
+        estimate += cpu / k * FULL_RUN_LAYOUTS
+        name = f"N={n} p={p:g} W" + ("" if noise is None else f" d0={noise:g}")
+        row = f"{cpu / k:.3f} | {point_polished / k:.2f} | {iterations / k:.0f} | {point_feasible}/{k}"
+        print(f"| {name} | {k} | {row} |", flush=True)
     print(f"total {total:.1f} s CPU, {layouts} layouts, {feasible} feasible, {polished / layouts:.2f} starts polished")
+    print(f"estimated optimum CPU over the full run ({FULL_RUN_LAYOUTS} layouts per point): {estimate:.0f} s")
 
 
 if __name__ == "__main__":
