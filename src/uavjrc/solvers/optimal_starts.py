@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..channel import ElevationAngleChannel, FixedProbabilityChannel
-from ..scenario import Scenario
-from ..system import fbs_floor
+from ..core.channel import ElevationAngleChannel, FixedProbabilityChannel
+from ..core.system import fbs_floor
+from ..scenario.scenario import Scenario
 from .common import start_positions
 from .nlp import ReducedProblem
 
