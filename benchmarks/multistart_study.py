@@ -11,6 +11,7 @@ Usage::
 
     .venv/bin/python benchmarks/multistart_study.py --seeds 20 --out /tmp/starts.json [--workers 2]
     .venv/bin/python benchmarks/multistart_study.py --replay /tmp/starts.json [more.json ...]
+    .venv/bin/python benchmarks/multistart_study.py --winners /tmp/starts.json [more.json ...]
 """
 
 from __future__ import annotations
@@ -212,6 +213,49 @@ def replay(paths: list[str]) -> None:
         )
 
 
+def kind(label: str) -> str:
+    """A start's kind: its label without the number (``hub3`` -> ``hub``)."""
+    return label.rstrip("0123456789")
+
+
+def winners(paths: list[str]) -> None:
+    """Print, per start kind: CPU share, iterations, and how often it gives the best answer of every start.
+
+    A start *wins* a layout when its feasible polished answer is within 1e-6 relative of the best
+    over every start, and wins it *alone* when no other start comes that close; a start that
+    ended at IPOPT's iteration limit or with local infeasibility and still won is counted apart.
+    Starts with the same digest as an earlier start of their layout (the same positions to 1 mm)
+    are counted as duplicates.
+    """
+    layouts = [lay for path in paths for lay in json.loads(Path(path).read_text())]
+    stats: dict[str, dict[str, float]] = {}
+    duplicates = 0
+    failed = ("Maximum_Iterations_Exceeded", "Infeasible_Problem_Detected")
+    for lay in layouts:
+        starts = lay["starts"]
+        best = best_of(lay, list(range(len(starts))))
+        close = [math.isfinite(best) and any(v >= best - 1e-6 * abs(best) for v in values(s)) for s in starts]
+        seen: set[str] = set()
+        for s, wins in zip(starts, close, strict=True):
+            row = stats.setdefault(kind(s["label"]), dict.fromkeys(("n", "cpu", "nit", "win", "alone", "failed"), 0.0))
+            row["n"] += 1
+            row["cpu"] += s["cpu_s"]
+            row["nit"] += s.get("nit", 0)
+            row["win"] += wins
+            row["alone"] += wins and sum(close) == 1
+            row["failed"] += wins and any(st in failed for st in s.get("status", []))
+            duplicates += s.get("start_key") in seen
+            seen.add(s.get("start_key"))
+    cpu = sum(r["cpu"] for r in stats.values())
+    print(f"{len(layouts)} layouts, every start polished; {duplicates} duplicate starts")
+    print("| start | polished | CPU share | iterations per start | wins | wins alone | wins after a failed solve |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for name, r in stats.items():
+        share, nit = 100 * r["cpu"] / cpu, r["nit"] / r["n"]
+        counts = f"{r['win']:.0f} | {r['alone']:.0f} | {r['failed']:.0f}"
+        print(f"| {name} | {r['n']:.0f} | {share:.1f} % | {nit:.0f} | {counts} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
@@ -219,9 +263,13 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out")
     ap.add_argument("--replay", nargs="+", help="record files to replay")
+    ap.add_argument("--winners", nargs="+", help="record files: which starts win, per start kind")
     args = ap.parse_args()
     if args.replay:
         replay(args.replay)
+        return
+    if args.winners:
+        winners(args.winners)
         return
     data = collect(args.first_seed, args.seeds, args.workers)
     Path(args.out).write_text(json.dumps(data))
