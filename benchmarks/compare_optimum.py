@@ -40,7 +40,9 @@ def optimum_rows(folder: Path) -> dict[tuple, tuple[bool, float]]:
         path = folder / f"{figure}.csv"
         if not path.exists():
             continue
-        table = Table.from_csv_text(path.read_text(), schema)
+        # only the columns compared: a run of older code may lack later columns (e.g. min_snr_db)
+        needed = {c: schema[c] for c in ("method", *point, "seed", "feasible", "objective")}
+        table = Table.from_csv_text(path.read_text(), needed)
         table = table.where(table["method"] == "optimal")
         keys = zip(*(table[c].tolist() for c in (*point, "seed")), strict=True)
         for key, feasible, objective in zip(keys, table["feasible"], table["objective"], strict=True):
