@@ -11,11 +11,13 @@ Usage::
 
     .venv/bin/python benchmarks/multistart_study.py --seeds 20 --out /tmp/starts.json [--workers 2]
     .venv/bin/python benchmarks/multistart_study.py --replay /tmp/starts.json [more.json ...]
+    .venv/bin/python benchmarks/multistart_study.py --winners /tmp/starts.json [more.json ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import time
@@ -54,9 +56,14 @@ def point_layouts(n: int, p: float, noise: float | None, seeds: list[int]) -> li
                 pol = [x for x in cands if x.report.get("polished")]
                 feas = [x for x in pol if x.feasible]
                 best = max(feas, key=lambda x: x.objective) if feas else None
+                first = cands[0].start
                 starts.append(
                     {
                         "label": cands[0].label,
+                        "start_key": start_key(first.uavs, first.fbs),
+                        "nit": sum(int(x.report.get("nit", 0)) for x in pol),
+                        "status": [x.report.get("ipopt_status") for x in pol],
+                        "polished_any": max((x.objective for x in pol), default=None),
                         "as_is": cands[0].objective,
                         "as_is_feasible": cands[0].feasible,
                         "polished": best.objective if best else None,
@@ -65,6 +72,11 @@ def point_layouts(n: int, p: float, noise: float | None, seeds: list[int]) -> li
                 )
         out.append({"n": n, "p": p, "noise": noise, "seed": seed, "large": opt.large(), "starts": starts})
     return out
+
+
+def start_key(uavs: np.ndarray, fbs: np.ndarray) -> str:
+    """A short digest of a start's positions (to 1 mm): equal digests mean the same start for IPOPT."""
+    return hashlib.sha1(np.round(np.concatenate([uavs.ravel(), fbs]), 3).tobytes()).hexdigest()[:12]
 
 
 def collect(first: int, seeds: int, workers: int) -> list[dict[str, Any]]:
@@ -201,6 +213,49 @@ def replay(paths: list[str]) -> None:
         )
 
 
+def kind(label: str) -> str:
+    """A start's kind: its label without the number (``hub3`` -> ``hub``)."""
+    return label.rstrip("0123456789")
+
+
+def winners(paths: list[str]) -> None:
+    """Print, per start kind: CPU share, iterations, and how often it gives the best answer of every start.
+
+    A start *wins* a layout when its feasible polished answer is within 1e-6 relative of the best
+    over every start, and wins it *alone* when no other start comes that close; a start that
+    ended at IPOPT's iteration limit or with local infeasibility and still won is counted apart.
+    Starts with the same digest as an earlier start of their layout (the same positions to 1 mm)
+    are counted as duplicates.
+    """
+    layouts = [lay for path in paths for lay in json.loads(Path(path).read_text())]
+    stats: dict[str, dict[str, float]] = {}
+    duplicates = 0
+    failed = ("Maximum_Iterations_Exceeded", "Infeasible_Problem_Detected")
+    for lay in layouts:
+        starts = lay["starts"]
+        best = best_of(lay, list(range(len(starts))))
+        close = [math.isfinite(best) and any(v >= best - 1e-6 * abs(best) for v in values(s)) for s in starts]
+        seen: set[str] = set()
+        for s, wins in zip(starts, close, strict=True):
+            row = stats.setdefault(kind(s["label"]), dict.fromkeys(("n", "cpu", "nit", "win", "alone", "failed"), 0.0))
+            row["n"] += 1
+            row["cpu"] += s["cpu_s"]
+            row["nit"] += s.get("nit", 0)
+            row["win"] += wins
+            row["alone"] += wins and sum(close) == 1
+            row["failed"] += wins and any(st in failed for st in s.get("status", []))
+            duplicates += s.get("start_key") in seen
+            seen.add(s.get("start_key"))
+    cpu = sum(r["cpu"] for r in stats.values())
+    print(f"{len(layouts)} layouts, every start polished; {duplicates} duplicate starts")
+    print("| start | polished | CPU share | iterations per start | wins | wins alone | wins after a failed solve |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for name, r in stats.items():
+        share, nit = 100 * r["cpu"] / cpu, r["nit"] / r["n"]
+        counts = f"{r['win']:.0f} | {r['alone']:.0f} | {r['failed']:.0f}"
+        print(f"| {name} | {r['n']:.0f} | {share:.1f} % | {nit:.0f} | {counts} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
@@ -208,9 +263,13 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out")
     ap.add_argument("--replay", nargs="+", help="record files to replay")
+    ap.add_argument("--winners", nargs="+", help="record files: which starts win, per start kind")
     args = ap.parse_args()
     if args.replay:
         replay(args.replay)
+        return
+    if args.winners:
+        winners(args.winners)
         return
     data = collect(args.first_seed, args.seeds, args.workers)
     Path(args.out).write_text(json.dumps(data))
