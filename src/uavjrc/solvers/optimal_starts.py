@@ -14,15 +14,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core.channel import ElevationAngleChannel, FixedProbabilityChannel
+from ..core.numeric import Array
 from ..core.system import fbs_floor
 from ..scenario.scenario import Scenario
 from .common import start_positions
 from .nlp import ReducedProblem
-
-Array = NDArray[np.float64]
 
 #: Default patience of the IPOPT multi-start (starts in a row without a better answer before stopping) ...
 IPOPT_PATIENCE = 6
