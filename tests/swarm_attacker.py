@@ -22,13 +22,18 @@ Every datagram it sends is counted by kind in :attr:`Attacker.sent`.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import random
+import re
 import socket
 import struct
-import threading
 import time
+import traceback
+from collections import deque
 from typing import Any
+
+import psutil
 
 ETH_P_ALL = 0x0003
 TYPES = (
@@ -103,47 +108,176 @@ def forged_bodies(src_of: dict[str, str], dst: str) -> list[tuple[str, dict[str,
     return out
 
 
-class Attacker(threading.Thread):
-    """Attacks the swarm for ``duration_s`` seconds from a thread of this process.
+#: what each kind of datagram the attacker sends must be rejected as (``network.rejected``'s reasons)
+REASON = {
+    "garbage": "tag",
+    "forged": "tag",
+    "oversized": "oversized",
+    "replay": "replay",  # to its own receiver (UDP: with the sender's source address forged)
+    "foreign_replay": "source",  # UDP: to its own receiver, from the attacker's socket
+    "misdirected_replay": "receiver",  # Zenoh: to every other agent
+}
+FIRST_ROUND = 2  # by then every agent has spoken (round 1's broadcasts, reports and sensing)
+SETTLE_ROUNDS = 10  # rounds the swarm must fly after the last datagram for the count to be complete
+CAPTURE_RING = 512  # Zenoh: the newest datagrams kept between two reads (5 ms apart)
+BROADCAST = re.compile(rb'^\{"v":2,"type":"broadcast",.*?"round":(\d+)')
+
+
+def expected_rejections(sent: dict[str, int]) -> dict[str, int]:
+    """``network.rejected`` that the datagrams ``sent`` (by kind) must give: each one, by its reason."""
+    out: dict[str, int] = {}
+    for kind, k in sent.items():
+        if k:
+            out[REASON[kind]] = out.get(REASON[kind], 0) + k
+    return out
+
+
+class Attacker:
+    """A local attacker of a running swarm: its own process, which knows nothing but what it sniffs.
+
+    ``start()`` spawns it and returns once it is ready to sniff; it then finds
+    the swarm among the processes below this one, waits until every agent
+    has spoken (round :data:`FIRST_ROUND`; Zenoh: until its publisher to
+    every agent matches that agent's subscriber), and sends ``bursts``
+    bursts, one every ``gap`` rounds of the swarm (it reads the rounds of the
+    broadcasts it captures). After the last one it watches the swarm fly
+    :data:`SETTLE_ROUNDS` more rounds, so that every datagram it sent has
+    been read before the agents stop. ``stop()`` ends it and fills
+    :attr:`sent` (datagrams by kind), :attr:`bursts` (the rounds each burst
+    began and ended in), :attr:`settled` (the round it saw after settling, or
+    ``None``) and :attr:`error`.
 
     Parameters
     ----------
     transport : str
         ``udp`` or ``zenoh``.
-    pids : callable
-        Returns the process ids of the swarm (this one, and its agent processes).
+    bursts, gap : int
+        How many bursts, and the swarm rounds from one to the next.
+    seed : int
+        Seed of the garbage.
     families : set of str, optional
         Only these: ``garbage``, ``oversized``, ``replay`` and the forged families ``stop``,
         ``report``, ``broadcast``, ``intent_locate``, ``replies``, ``ranges``, ``bigint``
         (default: all).
-    bursts : int
-        How many bursts to send (one every 0.3 s, from the first captured datagrams on).
     """
 
-    def __init__(self, transport: str, pids: Any, bursts: int = 3, seed: int = 0, families: set[str] | None = None):
-        super().__init__(daemon=True)
-        self.families = families
-        self.transport, self.pids, self.bursts = transport, pids, bursts
-        self.done = threading.Event()
-        self.rng = random.Random(seed)
-        self.sent = {"garbage": 0, "forged": 0, "oversized": 0, "replay": 0, "spoofed_replay": 0}
-        self.captured: list[tuple[bytes, tuple[str, int], tuple[str, int]]] = []  # data, source, dest
-        self.agents: dict[str, Any] = {}  # agent name -> UDP address or key expression
-        self.error: BaseException | None = None
-        self._halt = threading.Event()
+    def __init__(self, transport: str, bursts: int = 3, gap: int = 4, seed: int = 0, families: set[str] | None = None):
+        self.transport, self.options = transport, (bursts, gap, seed, families)
+        self.sent: dict[str, int] = {}
+        self.bursts: list[tuple[int, int]] = []
+        self.settled: int | None = None
+        self.agents: list[str] = []
+        self.error: str | None = None
+        self._proc: Any = None
+        self._conn: Any = None
 
-    def stop(self) -> None:
-        self._halt.set()
-        self.join(30)
-
-    def run(self) -> None:
+    def start(self) -> Attacker:
+        ctx = multiprocessing.get_context("spawn")  # a clean interpreter: no state (or Zenoh runtime) of this one
+        self._conn, child = ctx.Pipe()
+        args = (child, self.transport, os.getpid(), *self.options)
+        self._proc = ctx.Process(target=_serve, args=args, name="attacker", daemon=True)
+        self._proc.start()
+        child.close()
         try:
-            (self._udp if self.transport == "udp" else self._zenoh)()
-        except BaseException as exc:  # reported by the test
-            self.error = exc
+            ready = self._conn.poll(60) and self._conn.recv() == "ready"
+        except (OSError, EOFError):
+            ready = False
+        if not ready:
+            self.stop()
+            raise RuntimeError(f"the attacker did not start: {self.error}")
+        return self
 
-    # --- the payloads ------------------------------------------------------------------
-    def _payloads(self, dst: str) -> list[tuple[str, bytes]]:
+    def stop(self) -> Attacker:
+        """Ask the attacker to end, and take its report."""
+        try:
+            self._conn.send("stop")
+            report = self._conn.recv() if self._conn.poll(60) else {"error": "no report within 60 s"}
+        except (OSError, EOFError) as exc:
+            report = {"error": f"the attacker died: {exc!r}"}
+        self._proc.join(10)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join()
+        self._conn.close()
+        self.sent, self.error = report.get("sent", {}), report.get("error")
+        self.bursts, self.settled = report.get("bursts", []), report.get("settled")
+        self.agents = report.get("agents", [])
+        return self
+
+    def __enter__(self) -> Attacker:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def _serve(conn: Any, transport: str, swarm: int, bursts: int, gap: int, seed: int, families: Any) -> None:
+    """The attacker process: attack, then wait for ``stop`` and send the report."""
+    attack: _Attack | None = None
+    try:
+        attack = (_UdpAttack if transport == "udp" else _ZenohAttack)(swarm, bursts, gap, seed, families)
+        conn.send("ready")
+        attack.run(conn.poll)
+        conn.recv()
+        report: dict[str, Any] = attack.report()
+    except BaseException:
+        report = {**(attack.report() if attack else {}), "error": traceback.format_exc()}
+        conn.poll(60)
+    finally:
+        if attack is not None:
+            attack.close()
+    conn.send(report)
+
+
+class _Attack:
+    """What every attack does: watch the swarm's rounds, send bursts on schedule, account for each datagram."""
+
+    def __init__(self, swarm: int, bursts: int, gap: int, seed: int, families: set[str] | None):
+        self.swarm, self.n_bursts, self.gap, self.families = swarm, bursts, gap, families
+        self.rng = random.Random(seed)
+        self.round = -1  # the newest round of a broadcast seen
+        self.agents: dict[str, Any] = {}  # agent name -> where to send to it
+        self.captured: deque[tuple[bytes, Any, Any]] = deque(maxlen=20)  # (data, source, receiver) last seen
+        self.sent = dict.fromkeys(REASON, 0)
+        self.bursts: list[tuple[int, int]] = []
+        self.settled: int | None = None
+        self._pids_at, self._pids = -1.0, [swarm]
+
+    def pids(self) -> list[int]:
+        """The swarm's processes: the test's process and every one below it but this one (read now and then)."""
+        now = time.monotonic()
+        if now - self._pids_at > 0.2:
+            mine = os.getpid()
+            try:
+                below = psutil.Process(self.swarm).children(recursive=True)
+            except psutil.Error:
+                below = []
+            self._pids, self._pids_at = [self.swarm, *(p.pid for p in below if p.pid != mine)], now
+        return self._pids
+
+    def seen(self, data: bytes) -> None:
+        """Note a broadcast's round."""
+        m = BROADCAST.match(data)
+        if m is not None and len(m.group(1)) < 9:
+            self.round = max(self.round, int(m.group(1)))
+
+    def run(self, halted: Any) -> None:
+        next_round = FIRST_ROUND
+        while not halted():
+            self.observe()
+            if len(self.bursts) < self.n_bursts:
+                if self.round >= next_round and self.ready():
+                    began = self.round
+                    self.burst()
+                    self.catch_up()
+                    self.bursts.append((began, self.round))
+                    next_round = self.round + self.gap
+            elif self.round >= self.bursts[-1][1] + SETTLE_ROUNDS:
+                self.settled = self.round
+                return
+
+    def payloads(self, dst: str) -> list[tuple[str, bytes]]:
+        """The garbage, forged and oversized datagrams of one burst to agent ``dst``."""
         src_of = {
             "broadcast": "fbs",
             "stop": "fbs",
@@ -164,52 +298,56 @@ class Attacker(threading.Thread):
         out.append(("oversized", b"{" + b" " * 20_000 + b"}"))
         return [(kind, data) for kind, data in out if want is None or kind == "forged" or kind in want]
 
-    # --- UDP -------------------------------------------------------------------------------
-    def _udp(self) -> None:
-        sniff = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.ntohs(ETH_P_ALL))
-        sniff.bind(("lo", 0))
-        sniff.settimeout(0.05)
-        out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        raw = socket.socket(socket.AF_INET, socket.SOCK_RAW, socket.IPPROTO_RAW)
-        mine = out.getsockname()[1] if out.bind(("127.0.0.1", 0)) is None else 0
-        bursts = 0
-        try:
-            while not self._halt.is_set() and bursts < self.bursts:
-                self._sniff(sniff, mine)
-                if len(self.agents) < 3:
-                    continue
-                bursts += 1
-                for name, address in list(self.agents.items()):
-                    for kind, data in self._payloads(name):
-                        out.sendto(data, address)
-                        self.sent[kind] += 1
-                replays = self.captured[-20:] if self.families is None or "replay" in self.families else []
-                for data, source, dest in replays:
-                    out.sendto(data, dest)
-                    self.sent["replay"] += 1
-                    raw.sendto(_udp_packet(data, source, dest), (dest[0], 0))
-                    self.sent["spoofed_replay"] += 1
-                self.captured.clear()
-                time.sleep(0.3)  # within the agents' socket buffers
-        finally:
-            self.done.set()
-            sniff.close()
-            out.close()
-            raw.close()
+    def replays(self) -> list[tuple[bytes, Any, Any]]:
+        out = list(self.captured) if self.families is None or "replay" in self.families else []
+        self.captured.clear()
+        return out
 
-    def _ports(self) -> set[int]:
-        """UDP ports of the swarm's processes (read again now and then: agent processes come and go)."""
+    def report(self) -> dict[str, Any]:
+        return {"sent": self.sent, "bursts": self.bursts, "settled": self.settled, "agents": sorted(self.agents)}
+
+    def observe(self) -> None:
+        """Capture the swarm's datagrams for a moment."""
+
+    def catch_up(self) -> None:
+        """Read what the swarm sent while a burst went out (so :attr:`round` is the swarm's round now)."""
+
+    def ready(self) -> bool:
+        return True
+
+    def burst(self) -> None:
+        """Send one burst to every agent seen."""
+
+    def close(self) -> None: ...
+
+
+class _UdpAttack(_Attack):
+    """Sniffs the loopback (an ``AF_PACKET`` socket: root), sends from its own socket and through a raw one."""
+
+    def __init__(self, *args: Any):
+        super().__init__(*args)
+        self.sniff = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.ntohs(ETH_P_ALL))
+        self.sniff.bind(("lo", 0))
+        self.sniff.settimeout(0.01)
+        self.out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.out.bind(("127.0.0.1", 0))
+        self.mine = self.out.getsockname()[1]
+        self.raw = socket.socket(socket.AF_INET, socket.SOCK_RAW, socket.IPPROTO_RAW)
+        self._ports_at, self._ports = -1.0, set()
+
+    def ports(self) -> set[int]:
+        """UDP ports of the swarm's processes."""
         now = time.monotonic()
-        if now - getattr(self, "_ports_at", -1.0) > 0.2:
-            self._port_set, self._ports_at = set(bound_udp_ports(self.pids())), now
-        return self._port_set
+        if now - self._ports_at > 0.2:
+            self._ports, self._ports_at = set(bound_udp_ports(self.pids())), now
+        return self._ports
 
-    def _sniff(self, sniff: socket.socket, mine: int) -> None:
-        deadline = time.monotonic() + 0.05
+    def observe(self, for_s: float = 0.01, drain: bool = False) -> None:
+        deadline = time.monotonic() + for_s
         while time.monotonic() < deadline:
             try:
-                frame, where = sniff.recvfrom(65535)
-            except TimeoutError:
+                frame, where = self.sniff.recvfrom(65535, socket.MSG_DONTWAIT if drain else 0)
+            except (TimeoutError, BlockingIOError):
                 return
             if where[2] == socket.PACKET_OUTGOING:  # loopback shows each packet twice
                 continue
@@ -219,72 +357,105 @@ class Attacker(threading.Thread):
             header = (ip[0] & 0x0F) * 4
             sport, dport = struct.unpack("!HH", ip[header : header + 4])
             data = ip[header + 8 :]
+            if sport == self.mine or not {sport, dport} & self.ports():
+                continue  # its own forgeries, or another program's datagrams
             body = _body(data)
             if body is None or not isinstance(body.get("src"), str) or "type" not in body:
                 continue
-            if sport == mine or not {sport, dport} & self._ports():
-                continue  # its own forgeries, or another program's datagrams
+            self.seen(data)
             source = (socket.inet_ntoa(ip[12:16]), sport)
-            dest = (socket.inet_ntoa(ip[16:20]), dport)
             self.agents.setdefault(body["src"], source)
-            self.captured.append((data, source, dest))
+            self.captured.append((data, source, (socket.inet_ntoa(ip[16:20]), dport)))
 
-    # --- Zenoh ------------------------------------------------------------------------------
-    def _zenoh(self) -> None:
+    def catch_up(self) -> None:
+        self.observe(0.25, drain=True)  # the sniffer's backlog: what was on the wire until now
+
+    def burst(self) -> None:
+        replays = self.replays()
+        for name, address in list(self.agents.items()):
+            for kind, data in self.payloads(name):
+                self.out.sendto(data, address)
+                self.sent[kind] += 1
+        for data, source, dest in replays:
+            self.out.sendto(data, dest)
+            self.sent["foreign_replay"] += 1
+            self.raw.sendto(_udp_packet(data, source, dest), (dest[0], 0))
+            self.sent["replay"] += 1
+
+    def close(self) -> None:
+        for s in (self.sniff, self.out, self.raw):
+            s.close()
+
+
+class _ZenohAttack(_Attack):
+    """Joins the mesh at every loopback port the swarm listens on and subscribes to ``uavjrc/**``."""
+
+    def __init__(self, *args: Any):
+        super().__init__(*args)
         import zenoh
 
-        endpoints: list[str] = []
-        deadline = time.monotonic() + 20
-        while not endpoints and time.monotonic() < deadline and not self._halt.is_set():
-            endpoints = [f"tcp/127.0.0.1:{p}" for p in listening_ports(self.pids())]
-            time.sleep(0.05)
+        self.zenoh = zenoh
+        self.session: Any = None
+        self.pubs: dict[str, Any] = {}
+
+    def join(self) -> None:
+        zenoh = self.zenoh
+        ports = listening_ports(self.pids())
+        if not ports:
+            time.sleep(0.01)
+            return
         config = zenoh.Config()
         config.insert_json5("mode", '"peer"')
         config.insert_json5("scouting/multicast/enabled", "false")
         config.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
-        config.insert_json5("connect/endpoints", json.dumps(endpoints))
-        session = zenoh.open(config)
-        lock = threading.Lock()
+        config.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{p}" for p in ports]))
+        self.session = zenoh.open(config)
+        # captured into a ring of Zenoh's and read in this thread (no Python callback per datagram); remote
+        # only: its own forgeries are not captured, and a publisher matches only the swarm's subscribers
+        ring = zenoh.handlers.RingChannel(CAPTURE_RING)
+        self.sub = self.session.declare_subscriber("uavjrc/**", ring, allowed_origin=zenoh.Locality.REMOTE)
 
-        def capture(sample: Any) -> None:
-            data = bytes(sample.payload.to_bytes())
-            with lock:
-                self.agents.setdefault(str(sample.key_expr), str(sample.key_expr))
-                self.captured.append((data, ("", 0), ("", 0)))
+    def observe(self) -> None:
+        if self.session is None:
+            self.join()
+            return
+        time.sleep(0.005)
+        for _ in range(CAPTURE_RING):
+            sample = self.sub.try_recv()
+            if sample is None:
+                return
+            data, expr = bytes(sample.payload.to_bytes()), str(sample.key_expr)
+            self.seen(data)
+            self.agents.setdefault(expr.split("/", 2)[2], expr)
+            self.captured.append((data, None, expr))
 
-        sub = session.declare_subscriber("uavjrc/**", capture)
-        pubs: dict[str, Any] = {}
+    def catch_up(self) -> None:
+        self.observe()
 
-        def put(expr: str, data: bytes) -> None:
-            if expr not in pubs:
-                pubs[expr] = session.declare_publisher(expr, congestion_control=zenoh.CongestionControl.BLOCK)
-                time.sleep(0.2)  # let the route to the subscriber settle, or the first datagrams go nowhere
-            pubs[expr].put(data)
+    def ready(self) -> bool:
+        """Whether a publisher to every agent seen matches that agent's subscriber (declared here, once)."""
+        zenoh = self.zenoh
+        for expr in list(self.agents.values()):
+            if expr not in self.pubs:
+                self.pubs[expr] = self.session.declare_publisher(
+                    expr, congestion_control=zenoh.CongestionControl.BLOCK, allowed_destination=zenoh.Locality.REMOTE
+                )
+        return all(pub.matching_status.matching for pub in self.pubs.values())
 
-        bursts = 0
-        try:
-            while not self._halt.is_set() and bursts < self.bursts:
-                time.sleep(0.1)
-                with lock:
-                    agents, captured = dict(self.agents), self.captured[-20:]
-                    if self.families is not None and "replay" not in self.families:
-                        captured = []
-                    self.captured.clear()
-                if len(agents) < 3:
-                    continue
-                bursts += 1
-                for expr in agents:
-                    for kind, data in self._payloads(expr.split("/", 2)[2]):
-                        put(expr, data)
-                        self.sent[kind] += 1
-                for data, _, _ in captured:
-                    for expr in agents:
-                        put(expr, data)
-                        self.sent["replay"] += 1
-        finally:
-            self.done.set()
-            sub.undeclare()
-            session.close()
+    def burst(self) -> None:
+        replays = self.replays()
+        for name, expr in list(self.agents.items()):
+            for kind, data in self.payloads(name):
+                self.pubs[expr].put(data)
+                self.sent[kind] += 1
+        for data, _, receiver in replays:
+            for expr, pub in self.pubs.items():
+                pub.put(data)
+                self.sent["replay" if expr == receiver else "misdirected_replay"] += 1
+
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.close()
 
 
 def listening_ports(pids: list[int]) -> list[int]:

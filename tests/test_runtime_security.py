@@ -1,15 +1,18 @@
 """The runtime under attack: authenticated messages, range checks, honest results, contradicting flags.
 
-A local attacker without the key (``swarm_attacker.Attacker``) sends garbage,
-forged messages of every type, oversized datagrams and replays of captured
-ones during a run; the result must equal a clean run's, and every attack
-must show in ``network.rejected``.
+A local attacker without the key (``swarm_attacker.Attacker``, a process of its
+own) sends garbage, forged messages of every type, oversized datagrams and
+replays of captured ones during a run; the result must equal a clean run's,
+every datagram it sent must show in ``network.rejected`` by its reason, and
+the run must take at most 1.5 times a clean one.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import statistics
+import threading
 import time
 
 import numpy as np
@@ -18,7 +21,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_attacker import Attacker, listening_addresses
+from swarm_attacker import Attacker, expected_rejections, listening_addresses
 from uavjrc import Scenario
 from uavjrc.cli import main
 from uavjrc.runtime import run_swarm
@@ -40,69 +43,66 @@ def _same(a, b) -> None:
     np.testing.assert_array_equal(a.deployment.fbs, b.deployment.fbs)
 
 
-def _attacked(sc: Scenario, transport: str, processes: bool, **options):
-    attacker = Attacker(transport, _pids)
-    attacker.start()
-    try:
-        result = run_swarm(sc, "djrc", transport=transport, processes=processes, **options)
-    finally:
-        attacker.stop()
+def _accounted(attacked, clean, attacker: Attacker, transport: str) -> None:
+    """The attack changed nothing, and every datagram it sent is in ``network.rejected`` by its reason.
+
+    A clean run rejects nothing, so the attacked run's rejections, reason by reason, must be exactly
+    what the attacker's datagrams give (:func:`expected_rejections`): ``tag`` = garbage + forged,
+    ``oversized``, ``replay`` = replays to their own receiver (UDP: with the sender's address forged),
+    ``source`` = UDP replays from the attacker's socket, ``receiver`` = Zenoh replays to other agents.
+    """
     assert attacker.error is None, attacker.error
-    assert attacker.done.is_set() and result.network["rounds"] > 20  # the attack ended while the swarm flew
-    return result, attacker
-
-
-def _check_attack(transport: str, processes: bool, capfd, slower: float = 1.5, exact: bool = True) -> None:
-    sc = Scenario.random(8, 0)
-    t0 = time.monotonic()
-    clean = run_swarm(sc, "djrc", transport=transport, processes=processes)
-    clean_s = time.monotonic() - t0
-    assert clean.network["messages_rejected"] == 0
-    t0 = time.monotonic()
-    attacked, attacker = _attacked(sc, transport, processes)
-    attacked_s = time.monotonic() - t0
+    assert len(attacker.bursts) == 3 and attacker.settled is not None, (attacker.bursts, attacker.settled)
+    assert set(attacker.agents) == {"fbs", "sky", *(f"uav/{m}" for m in range(8))}
+    kinds = {
+        "garbage",
+        "forged",
+        "oversized",
+        "replay",
+        "foreign_replay" if transport == "udp" else "misdirected_replay",
+    }
+    assert {k for k, v in attacker.sent.items() if v} == kinds
     _same(attacked, clean)
-    sent, rejected = attacker.sent, attacked.network["rejected"]
-    assert min(sent.values() if transport == "udp" else [v for k, v in sent.items() if k != "spoofed_replay"]) > 0
-    # every attack was refused and counted, by its reason; nothing of it was accepted
-    if exact:
-        assert rejected.get("tag", 0) == sent["garbage"] + sent["forged"] > 0
-        assert rejected.get("oversized", 0) == sent["oversized"]
-    else:  # on a crowded machine the last bursts can land after the swarm has closed its sockets
-        assert 0 < rejected.get("tag", 0) <= sent["garbage"] + sent["forged"]
-        assert 0 < rejected.get("oversized", 0) <= sent["oversized"]
-    if transport == "udp" and not exact:
-        assert rejected.get("source", 0) > 0 and rejected.get("replay", 0) > 0
-    elif transport == "udp":
-        assert rejected.get("source", 0) >= sent["replay"]  # replayed from the attacker's socket
-        assert rejected.get("replay", 0) >= sent["spoofed_replay"]  # with the sender's address forged
-    else:
-        assert rejected.get("replay", 0) + rejected.get("receiver", 0) >= sent["replay"]
+    assert attacked.network["rejected"] == expected_rejections(attacker.sent)
     assert attacked.network["messages_received"] == pytest.approx(clean.network["messages_received"], rel=0.5)
-    assert "Traceback" not in capfd.readouterr().err
-    print(f"{transport} processes={processes}: clean {clean_s:.2f} s, attacked {attacked_s:.2f} s")
-    assert attacked_s <= slower * clean_s + 0.5, (attacked_s, clean_s)
 
 
-# The default suite runs beside other tests on a shared machine: its time bound is looser (x2.5); the
-# slow tests check the x1.5 of docs/runtime.md, for udp and zenoh, in one process and with processes.
-def test_attack_on_udp_in_one_process_changes_nothing(capfd):
-    _check_attack("udp", False, capfd, slower=2.5, exact=False)
+def _runs(transport: str, processes: bool, capfd, runs: int) -> tuple[float, float]:
+    """Clean and attacked runs, interleaved; each attacked run checked; the median wall times [s]."""
+    sc = Scenario.random(8, 0)
+    clean_s, attacked_s = [], []
+    for _ in range(runs):
+        t0 = time.monotonic()
+        clean = run_swarm(sc, "djrc", transport=transport, processes=processes)
+        clean_s.append(time.monotonic() - t0)
+        assert clean.network["messages_rejected"] == 0
+        with Attacker(transport) as attacker:  # started and sniffing before the run; the report after it
+            t0 = time.monotonic()
+            attacked = run_swarm(sc, "djrc", transport=transport, processes=processes)
+            attacked_s.append(time.monotonic() - t0)
+        _accounted(attacked, clean, attacker, transport)
+        assert "Traceback" not in capfd.readouterr().err
+    return statistics.median(clean_s), statistics.median(attacked_s)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize(("transport", "slower"), [("udp", 1.5), ("zenoh", 4.0)])
-def test_attack_in_one_process_within_one_and_a_half_times(transport, slower, capfd):
-    # zenoh in one process: a clean run sends nothing over a socket (every subscriber is local); the
-    # attacker's subscription to uavjrc/** makes the session send every message to it over TCP, and its
-    # callbacks share this interpreter: measured x1.4 to x2 (docs/runtime.md; with --processes, x1.5 holds)
-    _check_attack(transport, False, capfd, slower=slower)
-
-
-@pytest.mark.slow
 @pytest.mark.parametrize("transport", ["udp", "zenoh"])
-def test_attack_with_processes_changes_nothing(transport, capfd):
-    _check_attack(transport, True, capfd)
+def test_attack_in_one_process_changes_nothing_and_is_counted(transport, capfd):
+    _runs(transport, False, capfd, runs=1)
+
+
+# Wall time, as docs/runtime.md reports it: the median of three clean and three attacked runs, interleaved
+# (a shared machine's load changes from one run to the next).
+@pytest.mark.slow
+@pytest.mark.parametrize("processes", [False, True], ids=["one_process", "processes"])
+@pytest.mark.parametrize("transport", ["udp", "zenoh"])
+def test_attacked_run_takes_at_most_one_and_a_half_times_a_clean_one(transport, processes, capfd):
+    clean_s, attacked_s = _runs(transport, processes, capfd, runs=3)
+    with capfd.disabled():
+        print(
+            f"\n{transport} processes={processes}: clean {clean_s:.2f} s, attacked {attacked_s:.2f} s, "
+            f"ratio {attacked_s / clean_s:.2f}, load {os.getloadavg()[0]:.1f}"
+        )
+    assert attacked_s <= 1.5 * clean_s, (attacked_s, clean_s)
 
 
 # --- each finding of the hostile round on its own (main accepted every one of these) ------------
@@ -121,16 +121,12 @@ def test_each_attack_alone_changes_nothing(family, clean_run, capfd):
     # main: a forged stop ended the run at round 9 "every UAV lost", a report of boot 10^9 moved a UAV for
     # good, a broadcast of round 10^6 made the real ones stale, intents/locates and replies changed the run,
     # 1e300 / gamma -5 / negative RCS were taken, a 400-digit integer printed a traceback per datagram
-    attacker = Attacker("udp", _pids, families={family})
-    attacker.start()
-    try:
+    with Attacker("udp", families={family}) as attacker:
         attacked = run_swarm(Scenario.random(8, 0), "djrc")
-    finally:
-        attacker.stop()
-    assert attacker.error is None and attacker.done.is_set()
+    assert attacker.error is None and attacker.settled is not None
     assert sum(attacker.sent.values()) > 0
     _same(attacked, clean_run)
-    assert attacked.network["messages_rejected"] >= sum(attacker.sent.values())
+    assert attacked.network["rejected"] == expected_rejections(attacker.sent)
     assert "Traceback" not in capfd.readouterr().err
 
 
@@ -336,19 +332,20 @@ def test_a_killed_uav_is_not_listed_as_flying():
 @pytest.mark.parametrize("processes", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_no_socket_listens_beyond_loopback_with_zenoh(processes):
     seen: list[tuple[str, str]] = []
+    halt = threading.Event()
 
-    class Watch(Attacker):
-        def run(self) -> None:
-            while not self._halt.is_set():
-                seen.extend(listening_addresses(_pids()))
-                time.sleep(0.05)
+    def watch() -> None:
+        while not halt.is_set():
+            seen.extend(listening_addresses(_pids()))
+            time.sleep(0.05)
 
-    watch = Watch("zenoh", _pids)
-    watch.start()
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
     try:
         run_swarm(Scenario.random(4, 0), "djrc", transport="zenoh", processes=processes, max_iter=20)
     finally:
-        watch.stop()
+        halt.set()
+        watcher.join(30)
     tcp = {addr for proto, addr in seen if proto.startswith("tcp")}
     assert tcp, "no zenoh listener was seen"
     loopback = {"0100007F", "00000000000000000000000001000000"}  # 127.0.0.1 and ::1 in /proc's hex

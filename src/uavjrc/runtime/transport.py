@@ -19,7 +19,9 @@ Layers, from the agent down:
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import socket
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -90,6 +92,66 @@ def transport_plan(name: str) -> Any:
     return _TRANSPORTS[name]
 
 
+class Mailbox:
+    """Datagrams waiting for an agent, filled by its transport and read by ``await get(timeout)``.
+
+    A burst of datagrams is read without a task or timer per datagram, and a
+    transport that receives on other threads (Zenoh's) wakes the agent's
+    event loop once per batch, not once per datagram: that is what a flood of
+    hostile datagrams would otherwise cost the agents.
+    """
+
+    def __init__(self) -> None:
+        self._items: deque[tuple[bytes, Any]] = deque()
+        self._waiter: asyncio.Future[None] | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._wake_due = False
+
+    def bind(self, loop: asyncio.AbstractEventLoop) -> None:
+        """The event loop of the agent that reads this mailbox."""
+        self._loop = loop
+
+    def put(self, item: tuple[bytes, Any]) -> None:
+        """Add a datagram (on the agent's event loop)."""
+        self._items.append(item)
+        self._wake()
+
+    def put_threadsafe(self, item: tuple[bytes, Any]) -> None:
+        """Add a datagram from another thread."""
+        self._items.append(item)
+        if not self._wake_due and self._loop is not None:
+            self._wake_due = True
+            with contextlib.suppress(RuntimeError):  # the agent's loop is closed: nobody listens any more
+                self._loop.call_soon_threadsafe(self._wake)
+
+    def _wake(self) -> None:
+        self._wake_due = False  # first: a datagram added from now on schedules another wake-up
+        if self._waiter is not None and not self._waiter.done():
+            self._waiter.set_result(None)
+
+    async def get(self, timeout: float) -> tuple[bytes, Any] | None:
+        """The oldest datagram, or ``None`` if none came within ``timeout`` s."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + max(timeout, 0.0)
+        while not self._items:  # a wake-up may be stale: its datagram was read already
+            left = deadline - loop.time()
+            if left <= 0:
+                return None
+            self._waiter = waiter = loop.create_future()
+            timer = loop.call_later(left, _settle, waiter)
+            try:
+                await waiter
+            finally:
+                timer.cancel()
+                self._waiter = None
+        return self._items.popleft()
+
+
+def _settle(waiter: asyncio.Future[None]) -> None:
+    if not waiter.done():
+        waiter.set_result(None)
+
+
 def bind_loopback() -> socket.socket:
     """A UDP socket bound to 127.0.0.1 on a free port, with room for a burst of reports."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -114,18 +176,19 @@ class UdpTransport(asyncio.DatagramProtocol):
 
     def __init__(self, name: str, sock: socket.socket, book: dict[str, tuple[str, int]]):
         self.name, self._sock, self._book = name, sock, book
-        self._queue: asyncio.Queue[tuple[bytes, Any]] = asyncio.Queue()
+        self._mailbox = Mailbox()
         self._transport: asyncio.DatagramTransport | None = None
 
     async def open(self) -> None:
         loop = asyncio.get_running_loop()
+        self._mailbox.bind(loop)
         await loop.create_datagram_endpoint(lambda: self, sock=self._sock.dup())
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self._transport = transport  # type: ignore[assignment]
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self._queue.put_nowait((data, addr))
+        self._mailbox.put((data, addr))
 
     def error_received(self, exc: Exception) -> None:  # e.g. ICMP port unreachable: a dead peer
         pass
@@ -135,10 +198,7 @@ class UdpTransport(asyncio.DatagramProtocol):
             self._transport.sendto(data, self._book[dest])
 
     async def receive(self, timeout: float) -> tuple[bytes, Any] | None:
-        try:
-            return await asyncio.wait_for(self._queue.get(), max(timeout, 0.0))
-        except TimeoutError:
-            return None
+        return await self._mailbox.get(timeout)
 
     def check_source(self, src: str, origin: Any) -> bool:
         return tuple(origin[:2]) == tuple(self._book.get(src, ()))

@@ -19,7 +19,6 @@ Zenoh gives no source address: a datagram's sender is known from its tag.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import hashlib
 import hmac
 import json
@@ -31,7 +30,7 @@ from typing import Any
 import zenoh
 
 from .messages import FBS
-from .transport import LOOPBACK, register_transport
+from .transport import LOOPBACK, Mailbox, register_transport
 
 
 def _free_port() -> int:
@@ -64,16 +63,14 @@ class ZenohTransport:
         self._session: Any = None
         self._sub: Any = None
         self._pubs: dict[str, Any] = {}
-        self._queue: asyncio.Queue[tuple[bytes, Any]] = asyncio.Queue()
+        self._mailbox = Mailbox()
 
     async def open(self) -> None:
-        loop = asyncio.get_running_loop()
-        queue = self._queue
+        self._mailbox.bind(asyncio.get_running_loop())
+        mailbox = self._mailbox
 
         def deliver(sample: Any) -> None:  # on a Zenoh thread
-            data = bytes(sample.payload.to_bytes())
-            with contextlib.suppress(RuntimeError):  # the agent's loop is closed: nobody listens any more
-                loop.call_soon_threadsafe(queue.put_nowait, (data, None))
+            mailbox.put_threadsafe((bytes(sample.payload.to_bytes()), None))
 
         self._session = self._plan.acquire(self.name)
         self._sub = self._session.declare_subscriber(self._plan.expression(self.name), deliver)
@@ -90,10 +87,7 @@ class ZenohTransport:
         pub.put(data)
 
     async def receive(self, timeout: float) -> tuple[bytes, Any] | None:
-        try:
-            return await asyncio.wait_for(self._queue.get(), max(timeout, 0.0))
-        except TimeoutError:
-            return None
+        return await self._mailbox.get(timeout)
 
     def check_source(self, src: str, origin: Any) -> bool:
         return True  # Zenoh names no source address; the tag names the sender
