@@ -15,7 +15,7 @@ import pytest
 from uavjrc import Params, Scenario, evaluate, solve
 from uavjrc.cli import main
 from uavjrc.runtime import json_schema, run_swarm, true_rounds
-from uavjrc.runtime import transport as transport_module
+from uavjrc.runtime import udp as udp_module
 from uavjrc.runtime.messages import SCHEMA, Bounds, Signer, Verifier, tag
 
 WIDE = Params(x_max_m=3000.0, y_max_m=3000.0)  # room for 100 UAVs to take off apart
@@ -282,14 +282,14 @@ def test_every_uav_lost_ends_by_itself():
 
 def test_sockets_are_bound_to_loopback_only(monkeypatch):
     bound: list[tuple[str, int]] = []
-    real = transport_module.bind_loopback
+    real = udp_module.bind_loopback
 
     def spy() -> socket.socket:
         sock = real()
         bound.append(sock.getsockname())
         return sock
 
-    monkeypatch.setattr("uavjrc.runtime.transport.bind_loopback", spy)
+    monkeypatch.setattr("uavjrc.runtime.udp.bind_loopback", spy)
     run_swarm(Scenario.random(3, 0), "djrc", max_iter=5)
     assert len(bound) == 5 and {host for host, _ in bound} == {"127.0.0.1"}
 

@@ -90,13 +90,13 @@ def test_attack_in_one_process_changes_nothing_and_is_counted(transport, capfd):
     _runs(transport, False, capfd, runs=1)
 
 
-# Wall time, as docs/runtime.md reports it: the median of three clean and three attacked runs, interleaved
-# (a shared machine's load changes from one run to the next).
+# Wall time, as docs/runtime.md reports it: the median of five (with processes: three) clean and as many
+# attacked runs, interleaved (a shared machine's load changes from one run to the next).
 @pytest.mark.slow
 @pytest.mark.parametrize("processes", [False, True], ids=["one_process", "processes"])
 @pytest.mark.parametrize("transport", ["udp", "zenoh"])
 def test_attacked_run_takes_at_most_one_and_a_half_times_a_clean_one(transport, processes, capfd):
-    clean_s, attacked_s = _runs(transport, processes, capfd, runs=3)
+    clean_s, attacked_s = _runs(transport, processes, capfd, runs=3 if processes else 5)
     with capfd.disabled():
         print(
             f"\n{transport} processes={processes}: clean {clean_s:.2f} s, attacked {attacked_s:.2f} s, "

@@ -12,6 +12,7 @@ from typing import Any
 import click
 
 from ..core.errors import InputError
+from ..runtime.transports import TRANSPORTS
 from . import (
     CHANNEL_OPTION,
     SET_OPTION,
@@ -75,7 +76,7 @@ _NETWORK_FLAGS = {
 @click.option("--round-timeout", "round_timeout_s", type=float, default=2.0, show_default=True, help="[s]")
 @click.option("--dead-after", type=int, default=3, show_default=True, help="Rounds without report: UAV lost.")
 @click.option("--no-resend", is_flag=True, help="Send each broadcast once per round (no re-sending).")
-@click.option("--transport", type=click.Choice(["udp", "zenoh"]), default="udp", show_default=True, help="Carrier.")
+@click.option("--transport", type=click.Choice(list(TRANSPORTS)), default="udp", show_default=True, help="Carrier.")
 @click.option("--listen", multiple=True, metavar="ENDPOINT", help="Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447.")
 @click.option("--connect", multiple=True, metavar="ENDPOINT", help="Zenoh endpoint of another machine's agents.")
 @click.option(

@@ -12,29 +12,28 @@ of the UAVs that are still flying, plus a ``network`` section.
 from __future__ import annotations
 
 import asyncio
-import multiprocessing
-import os
-import queue
 import secrets
-import signal
 import time
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..core.channel import ChannelModel, make_channel
 from ..core.errors import InputError
 from ..core.evaluation import Deployment
-from ..core.params import pydantic_problem
 from ..scenario.result import History, SolveResult
 from ..scenario.scenario import Scenario
 from ..solvers.djrc import UavState
-from .agents import Timing, run_fbs, run_sky, run_uav
-from .messages import REASONS, Bounds
+from .fbs_agent import run_fbs
+from .link import Endpoint
+from .messages import FBS, REASONS, SKY, Bounds, uav_name
 from .methods import MethodAdapter, adapter_class
-from .transport import FBS, SKY, Endpoint, LinkFaults, transport_plan, uav_name
+from .network import NetworkOptions, check_events, check_os_limits, check_split, parse_network
+from .processes import Processes
+from .sensing import run_sky
+from .transports import transport_plan
+from .uav_agent import run_uav
 
 #: Field ranges are the area widened by this many metres (a UAV never leaves the area itself).
 AREA_MARGIN_M = 1.0
@@ -43,52 +42,6 @@ AREA_MARGIN_M = 1.0
 def make_key() -> bytes | None:
     """A fresh 256-bit key for one run (kept in memory only; forked agents inherit it)."""
     return secrets.token_bytes(32)
-
-
-class NetworkOptions(BaseModel):
-    """How the swarm runs: transport, faults and time-outs (validated; unknown names rejected)."""
-
-    # strict, like every option model here: a string is not a number, nor a number a flag
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False, strict=True)
-
-    processes: bool = Field(False, description="one OS process per agent instead of asyncio tasks")
-    loss: float = Field(0.0, ge=0.0, lt=1.0, description="probability that a radio message is dropped")
-    delay_ms: float = Field(0.0, ge=0.0, le=10_000.0, description="mean one-way radio delay [ms]")
-    jitter_ms: float | None = Field(
-        None, ge=0.0, description="delays are uniform in delay_ms +- jitter_ms [ms] (default delay_ms / 2)"
-    )
-    seed: int = Field(0, ge=0, description="seed of the loss and delay generators")
-    kill: tuple[tuple[int, int], ...] = Field((), description="(uav, round): stop that UAV's agent at that round")
-    rejoin: tuple[tuple[int, int], ...] = Field((), description="(uav, round): restart that UAV's agent")
-    round_timeout_s: float = Field(2.0, gt=0.0, le=60.0, description="longest the FBS waits for a round's reports [s]")
-    dead_after: int = Field(3, ge=1, description="rounds without a report after which the FBS counts a UAV lost")
-    resend: bool = Field(
-        True, description="re-send an unanswered broadcast within the round (False: one shot per round)"
-    )
-    transport: Literal["udp", "zenoh"] = Field("udp", description="what carries the messages")
-    agents: Literal["all", "fbs", "uavs"] = Field(
-        "all", description="which agents run here: all, or the FBS and sensing service / the UAVs (zenoh, 2 machines)"
-    )
-    listen: tuple[str, ...] = Field(
-        (), description="zenoh endpoints to listen on (default: one tcp/127.0.0.1 port per process)"
-    )
-    connect: tuple[str, ...] = Field((), description="zenoh endpoints of other machines' agents to connect to")
-
-    def faults(self) -> LinkFaults:
-        jitter = self.delay_ms / 2 if self.jitter_ms is None else min(self.jitter_ms, self.delay_ms)
-        return LinkFaults(self.loss, self.delay_ms, jitter, self.seed)
-
-    def timing(self) -> Timing:
-        # re-send only after a reply had the time to come back through the delayed link
-        resend = max(0.02, 3 * (self.delay_ms + (self.faults().jitter_ms)) / 1e3)
-        round_timeout = max(self.round_timeout_s, 4 * resend) if self.resend else self.round_timeout_s
-        return Timing(
-            round_timeout_s=round_timeout,
-            resend_s=resend if self.resend else round_timeout,
-            barrier_s=round_timeout / 2,
-            idle_timeout_s=max(5.0, 4 * round_timeout),
-            dead_after=self.dead_after,
-        )
 
 
 @dataclass
@@ -107,36 +60,6 @@ class SwarmResult(SolveResult):
         out = super().to_dict()
         out["network"] = self.network
         return out
-
-
-#: Descriptors and processes a run needs beyond one socket (and, with processes, one process) per UAV.
-_SPARE_FILES, _SPARE_PROCESSES = 64, 16
-
-
-def check_os_limits(n_uavs: int, processes: bool) -> None:
-    """Refuse, before any socket is bound, a swarm the OS limits cannot hold (``ulimit -n`` and ``-u``).
-
-    Every agent binds one UDP socket (the UAVs, the FBS and the sensing service); with ``processes``
-    each also runs in its own OS process.
-    """
-    import resource
-
-    need = n_uavs + 2 + _SPARE_FILES
-    files, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
-    if files != resource.RLIM_INFINITY and need > files:
-        raise InputError(
-            f"{n_uavs} UAVs need about {need} open sockets, but the limit is {files} (ulimit -n); "
-            "raise it or use fewer UAVs",
-            "swarm",
-        )
-    if processes:
-        procs, _ = resource.getrlimit(resource.RLIMIT_NPROC)
-        if procs != resource.RLIM_INFINITY and n_uavs + 2 + _SPARE_PROCESSES > procs:
-            raise InputError(
-                f"{n_uavs} UAVs in their own processes exceed the process limit {procs} (ulimit -u); "
-                "run them in-process (no --processes) or use fewer UAVs",
-                "--processes",
-            )
 
 
 def run_swarm(
@@ -213,56 +136,6 @@ def run_uav_agents(
         return run.go_uavs()
 
 
-def check_split(net: NetworkOptions, key: bytes | None) -> None:
-    """A run split over machines needs Zenoh, a shared key, and every agent of one kind in one process."""
-    if net.agents == "all":
-        return
-    if net.transport != "zenoh":
-        raise InputError("agents on two machines need --transport zenoh (udp is loopback only)", "--agents")
-    if key is None or len(key) != 32:
-        raise InputError(
-            "agents on two machines need the run's shared 32-byte key: give it with --key-stdin", "--agents"
-        )
-    if net.processes or net.kill or net.rejoin:
-        raise InputError("--processes, --kill-uav and --rejoin need every agent in this launcher", "--agents")
-
-
-def check_events(net: NetworkOptions, n_uavs: int) -> None:
-    """Refuse kills and rejoins that contradict each other or name no UAV of the scenario.
-
-    Per UAV, its events in round order must alternate: a kill, then a rejoin
-    at a later round, then perhaps a kill again, and so on.
-    """
-    for events, flag in ((net.kill, "--kill-uav"), (net.rejoin, "--rejoin")):
-        for uav, _ in events:
-            if not 0 <= uav < n_uavs:
-                raise InputError(f"no UAV {uav} (the scenario has UAVs 0 to {n_uavs - 1})", flag)
-    for uav in sorted({u for u, _ in (*net.kill, *net.rejoin)}):
-        events = sorted(
-            [(r, "kill") for u, r in net.kill if u == uav] + [(r, "rejoin") for u, r in net.rejoin if u == uav]
-        )
-        state, last = "flying", 0
-        for round_, what in events:
-            if round_ == last:
-                raise InputError(f"UAV {uav} has two events at round {round_}", "--kill-uav/--rejoin")
-            if what == "rejoin" and state != "killed":
-                when = "before it is killed" if any(r > round_ for u, r in net.kill if u == uav) else "never killed"
-                raise InputError(f"UAV {uav} rejoins at round {round_} but is {when}: add --kill-uav", "--rejoin")
-            if what == "kill" and state == "killed":
-                raise InputError(f"UAV {uav} is killed again at round {round_} without a rejoin between", "--kill-uav")
-            state, last = ("killed" if what == "kill" else "flying"), round_
-
-
-def parse_network(values: dict[str, Any], source: str = "network") -> NetworkOptions:
-    """Validate network options, raising :class:`InputError` naming the bad one."""
-    try:
-        return NetworkOptions(**values)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        name = ".".join(str(p) for p in err.get("loc", ())) or "network"
-        raise InputError(pydantic_problem(err), source, name) from None
-
-
 class _Run:
     """One run: the plan, the sockets, the agents, the outcome."""
 
@@ -312,7 +185,7 @@ class _Run:
         names = [FBS, SKY, *(uav_name(m) for m in range(self.m))]
         self.plan = transport_plan(self.net.transport)(names, self.net, self.key)
         try:
-            outcome = _Processes(self).run() if self.net.processes else asyncio.run(self._in_process())
+            outcome = Processes(self).run() if self.net.processes else asyncio.run(self._in_process())
         finally:
             self.plan.close()
         return self._result(outcome, time.perf_counter() - started)
@@ -550,129 +423,6 @@ def _task_result(task: asyncio.Task) -> Any:
     if task.cancelled() or not task.done() or task.exception() is not None:
         return None
     return task.result()
-
-
-# --- one OS process per agent ------------------------------------------------------------
-
-
-@dataclass
-class _Agent:
-    """A picklable agent factory: which agent of ``run`` to start (for processes made by a fork server)."""
-
-    run: Any
-    kind: str  # "fbs", "sky" or "uav"
-    uav: int = 0
-    boot: int = 0
-    on_round: Any = None
-
-    def __call__(self) -> Any:
-        if self.kind == FBS:
-            return self.run.fbs_coroutine(self.on_round)
-        if self.kind == SKY:
-            return self.run.sky_coroutine()
-        return self.run.uav_coroutine(self.uav, self.boot)
-
-
-def _child(coroutine_factory: Any, name: str, results: Any) -> None:
-    """Body of an agent process: run the agent, send its record home."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the launcher ends its children itself
-    out = asyncio.run(coroutine_factory())
-    results.put((name, out))
-
-
-class _Processes:
-    """Each agent in its own OS process (fork: the sockets bound by the launcher are inherited)."""
-
-    def __init__(self, run: _Run):
-        self.run_ = run
-        # Zenoh's runtime does not survive a fork once it has run in this process: its agents start
-        # from a fork server (a fresh interpreter); UDP's inherit the launcher's sockets by fork.
-        self.ctx = multiprocessing.get_context("forkserver" if run.net.transport == "zenoh" else "fork")
-        if run.net.transport == "zenoh":  # the server imports the runtime once; each agent forks from it
-            self.ctx.set_forkserver_preload(["uavjrc.runtime.swarm", "uavjrc.runtime.zenoh_transport"])
-        self.results = self.ctx.Queue()
-        self.control = self.ctx.Queue()
-        self.procs: dict[str, Any] = {}
-        self.retired: list[Any] = []
-
-    def _spawn(self, name: str, factory: Any) -> None:
-        proc = self.ctx.Process(target=_child, args=(factory, name, self.results), name=f"uavjrc-{name}", daemon=True)
-        proc.start()
-        self.procs[name] = proc
-
-    def run(self) -> dict[str, Any]:
-        r = self.run_
-        control = self.control
-        self._spawn(SKY, _Agent(r, SKY))
-        for m in range(r.m):
-            self._spawn(uav_name(m), _Agent(r, "uav", m, 0))
-        self._spawn(FBS, _Agent(r, FBS, on_round=control.put))
-        records: dict[str, Any] = {}
-        deadline = time.monotonic() + r.limit_s()
-        try:
-            while FBS not in records and time.monotonic() < deadline:
-                self._drain(records)
-                self._events()
-                if not self.procs[FBS].is_alive() and FBS not in records:
-                    self._drain(records, wait=1.0)
-                    if FBS not in records:
-                        raise RuntimeError("the FBS agent process ended without a result")
-            if FBS not in records:
-                raise RuntimeError(f"the swarm did not finish within {r.limit_s():.0f} s")
-            end = time.monotonic() + r.timing.idle_timeout_s + 5
-            while time.monotonic() < end and any(p.is_alive() for p in self.procs.values()):
-                self._drain(records, wait=0.05)
-            self._drain(records)
-        finally:
-            self._stop_all()
-        uavs = {m: records.get(uav_name(m)) for m in range(r.m)}
-        return {"fbs": records[FBS], "sky": records.get(SKY), "uavs": uavs}
-
-    def _drain(self, records: dict[str, Any], wait: float = 0.02) -> None:
-        try:
-            name, out = self.results.get(timeout=wait)
-        except queue.Empty:
-            return
-        records[name] = out
-        while True:
-            try:
-                name, out = self.results.get_nowait()
-            except queue.Empty:
-                return
-            records[name] = out
-
-    def _events(self) -> None:
-        r = self.run_
-        while True:
-            try:
-                round_ = self.control.get_nowait()
-            except queue.Empty:
-                return
-            kills, rejoins = r.events_at(round_)
-            for u in kills:
-                proc = self.procs[uav_name(u)]
-                if proc.is_alive():
-                    os.kill(proc.pid, signal.SIGKILL)  # really stop it: no goodbye, no record
-                    proc.join(5)
-                    r.killed.append({"uav": u, "round": round_, "pid": proc.pid})
-            for u in rejoins:
-                name = uav_name(u)
-                if not self.procs[name].is_alive():
-                    self.retired.append(self.procs[name])
-                    r.boots[u] += 1
-                    boot = r.boots[u]
-                    self._spawn(name, _Agent(r, "uav", u, boot))
-                    r.restarted.append({"uav": u, "round": round_, "pid": self.procs[name].pid})
-
-    def _stop_all(self) -> None:
-        for proc in [*self.procs.values(), *self.retired]:
-            if proc.is_alive():
-                proc.kill()
-            proc.join(5)
-            proc.close()
-        for q in (self.results, self.control):
-            q.close()
-            q.join_thread()
 
 
 __all__ = ["NetworkOptions", "SwarmResult", "parse_network", "run_swarm", "run_uav_agents", "true_rounds"]

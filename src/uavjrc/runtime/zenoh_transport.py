@@ -30,7 +30,7 @@ from typing import Any
 import zenoh
 
 from .messages import FBS
-from .transport import LOOPBACK, Mailbox, register_transport
+from .transport import LOOPBACK, Mailbox
 
 
 def _free_port() -> int:
@@ -102,7 +102,6 @@ class ZenohTransport:
         self._plan.release()
 
 
-@register_transport("zenoh")
 class ZenohPlan:
     """Zenoh for one run: the endpoints of every process's session, and the sessions of this process.
 
