@@ -28,6 +28,7 @@ from pathlib import Path
 
 from uavjrc import Params, Scenario, evaluate
 from uavjrc.runtime import run_swarm, true_rounds
+from uavjrc.runtime.transports import TRANSPORTS
 
 SAFETY = {"C1", "C3", "C5", "C6", "C7", "C8", "FBS_MARGIN"}
 
@@ -98,7 +99,7 @@ def main() -> None:
     parser.add_argument("--one-shot", action="store_true", help="send each broadcast once per round")
     parser.add_argument("--round-timeout", type=float, default=0.05, help="[s], with --one-shot")
     parser.add_argument("--dead-after", type=int, default=10, help="with --one-shot")
-    parser.add_argument("--transport", choices=["udp", "zenoh"], default="udp")
+    parser.add_argument("--transport", choices=list(TRANSPORTS), default="udp")
     parser.add_argument("--out", type=Path, default=None, help="CSV of every run")
     args = parser.parse_args()
     rates = [float(x) for x in args.rates.split(",")]

@@ -21,6 +21,7 @@ from uavjrc import Params, Scenario
 from uavjrc.runtime import run_swarm
 from uavjrc.runtime import swarm as swarm_module
 from uavjrc.runtime.messages import Bounds, Signer, Verifier
+from uavjrc.runtime.transports import TRANSPORTS
 
 
 def one_run(sc: Scenario, signed: bool, args: argparse.Namespace) -> tuple[float, int]:
@@ -74,7 +75,7 @@ def main() -> None:
     parser.add_argument("--method", choices=["djrc", "djrc+"], default="djrc")
     parser.add_argument("--max-iter", type=int, default=40)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--transport", choices=["udp", "zenoh"], default="udp")
+    parser.add_argument("--transport", choices=list(TRANSPORTS), default="udp")
     args = parser.parse_args()
     sc = Scenario.random(args.targets, args.seed, Params(x_max_m=args.area, y_max_m=args.area))
     walls: dict[bool, list[float]] = {True: [], False: []}

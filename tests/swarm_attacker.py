@@ -119,8 +119,11 @@ REASON = {
 }
 FIRST_ROUND = 2  # by then every agent has spoken (round 1's broadcasts, reports and sensing)
 SETTLE_ROUNDS = 10  # rounds the swarm must fly after the last datagram for the count to be complete
+#: Zenoh: what the attacker listens to (what the FBS and the sensing service receive): enough to learn every
+#: agent (the senders), the rounds (of the reports) and datagrams to replay; all of it (``**``) if not ``narrow``
+EAVESDROP = ("fbs", "sky")
 CAPTURE_RING = 512  # Zenoh: the newest datagrams kept between two reads (5 ms apart)
-BROADCAST = re.compile(rb'^\{"v":2,"type":"broadcast",.*?"round":(\d+)')
+ROUND = re.compile(rb'^\{"v":2,"type":"(?:broadcast|report)",.*?"round":(\d+)')
 
 
 def expected_rejections(sent: dict[str, int]) -> dict[str, int]:
@@ -137,8 +140,9 @@ class Attacker:
 
     ``start()`` spawns it and returns once it is ready to sniff; it then finds
     the swarm among the processes below this one, waits until every agent
-    has spoken (round :data:`FIRST_ROUND`; Zenoh: until its publisher to
-    every agent matches that agent's subscriber), and sends ``bursts``
+    has spoken (round :data:`FIRST_ROUND`, and no new agent for two rounds;
+    Zenoh: until its publisher to every agent matches that agent's
+    subscriber), and sends ``bursts``
     bursts, one every ``gap`` rounds of the swarm (it reads the rounds of the
     broadcasts it captures). After the last one it watches the swarm fly
     :data:`SETTLE_ROUNDS` more rounds, so that every datagram it sent has
@@ -235,7 +239,7 @@ class _Attack:
     def __init__(self, swarm: int, bursts: int, gap: int, seed: int, families: set[str] | None):
         self.swarm, self.n_bursts, self.gap, self.families = swarm, bursts, gap, families
         self.rng = random.Random(seed)
-        self.round = -1  # the newest round of a broadcast seen
+        self.round = -1  # the newest round of a broadcast or report seen
         self.agents: dict[str, Any] = {}  # agent name -> where to send to it
         self.captured: deque[tuple[bytes, Any, Any]] = deque(maxlen=20)  # (data, source, receiver) last seen
         self.sent = dict.fromkeys(REASON, 0)
@@ -256,17 +260,19 @@ class _Attack:
         return self._pids
 
     def seen(self, data: bytes) -> None:
-        """Note a broadcast's round."""
-        m = BROADCAST.match(data)
+        """Note the round of a broadcast or a report."""
+        m = ROUND.match(data)
         if m is not None and len(m.group(1)) < 9:
             self.round = max(self.round, int(m.group(1)))
 
     def run(self, halted: Any) -> None:
-        next_round = FIRST_ROUND
+        next_round, known, grown = FIRST_ROUND, 0, 0
         while not halted():
             self.observe()
+            if len(self.agents) > known:  # it attacks once no new agent has spoken for two rounds
+                known, grown = len(self.agents), self.round
             if len(self.bursts) < self.n_bursts:
-                if self.round >= next_round and self.ready():
+                if self.round >= max(next_round, grown + 2) and self.ready():
                     began = self.round
                     self.burst()
                     self.catch_up()
@@ -395,6 +401,7 @@ class _ZenohAttack(_Attack):
         import zenoh
 
         self.zenoh = zenoh
+        self.narrow = True
         self.session: Any = None
         self.pubs: dict[str, Any] = {}
 
@@ -412,22 +419,31 @@ class _ZenohAttack(_Attack):
         self.session = zenoh.open(config)
         # captured into a ring of Zenoh's and read in this thread (no Python callback per datagram); remote
         # only: its own forgeries are not captured, and a publisher matches only the swarm's subscribers
-        ring = zenoh.handlers.RingChannel(CAPTURE_RING)
-        self.sub = self.session.declare_subscriber("uavjrc/**", ring, allowed_origin=zenoh.Locality.REMOTE)
+        self.subs = [
+            self.session.declare_subscriber(
+                f"uavjrc/*/{name}", zenoh.handlers.RingChannel(CAPTURE_RING), allowed_origin=zenoh.Locality.REMOTE
+            )
+            for name in (EAVESDROP if self.narrow else ("**",))
+        ]
 
     def observe(self) -> None:
         if self.session is None:
             self.join()
             return
         time.sleep(0.005)
-        for _ in range(CAPTURE_RING):
-            sample = self.sub.try_recv()
-            if sample is None:
-                return
-            data, expr = bytes(sample.payload.to_bytes()), str(sample.key_expr)
-            self.seen(data)
-            self.agents.setdefault(expr.split("/", 2)[2], expr)
-            self.captured.append((data, None, expr))
+        for sub in self.subs:
+            for _ in range(CAPTURE_RING):
+                sample = sub.try_recv()
+                if sample is None:
+                    break
+                data, expr = bytes(sample.payload.to_bytes()), str(sample.key_expr)
+                self.seen(data)
+                prefix, name = expr.split("/", 2)[:2], expr.split("/", 2)[2]
+                self.agents.setdefault(name, expr)
+                body = _body(data)  # the sender is an agent too
+                if body is not None and isinstance(body.get("src"), str) and "/" not in body["src"][4:]:
+                    self.agents.setdefault(body["src"], "/".join([*prefix, body["src"]]))
+                self.captured.append((data, None, expr))
 
     def catch_up(self) -> None:
         self.observe()

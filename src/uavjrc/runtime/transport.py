@@ -86,9 +86,9 @@ class Mailbox:
         self._items.append(item)
         self._wake()
 
-    def put_threadsafe(self, item: tuple[bytes, Any]) -> None:
-        """Add a datagram from another thread."""
-        self._items.append(item)
+    def put_threadsafe(self, *items: tuple[bytes, Any]) -> None:
+        """Add datagrams from another thread."""
+        self._items.extend(items)
         if not self._wake_due and self._loop is not None:
             self._wake_due = True
             with contextlib.suppress(RuntimeError):  # the agent's loop is closed: nobody listens any more

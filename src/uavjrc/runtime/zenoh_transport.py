@@ -23,6 +23,7 @@ import hashlib
 import hmac
 import json
 import os
+import secrets
 import socket
 import threading
 from typing import Any
@@ -55,25 +56,44 @@ def session_config(listen: list[str], connect: list[str]) -> zenoh.Config:
     return config
 
 
+#: Datagrams a process's subscription holds before the oldest is dropped (a flood costs memory no further)
+RING = 1 << 15
+#: Most datagrams handed over at once
+BATCH = 1024
+
+
+def _pump(sub: Any, boxes: dict[str, Mailbox], cut: int, end: bytes) -> None:
+    """Move a session's samples into its agents' mailboxes, a batch at a time, until the datagram ``end``."""
+    while True:
+        batch = [sub.recv()]  # the interpreter is free while this waits
+        while len(batch) < BATCH and (more := sub.try_recv()) is not None:
+            batch.append(more)
+        got: dict[str, list[tuple[bytes, Any]]] = {}
+        stop = False
+        for sample in batch:
+            data = bytes(sample.payload.to_bytes())
+            stop = stop or data == end
+            got.setdefault(str(sample.key_expr)[cut:], []).append((data, None))
+        for name, items in got.items():
+            box = boxes.get(name)
+            if box is not None:  # (none: an agent of another process, or one that has ended)
+                box.put_threadsafe(*(item for item in items if item[0] != end))
+        if stop:
+            return
+
+
 class ZenohTransport:
-    """One agent's subscription and publishers on its process's Zenoh session."""
+    """One agent's publishers on its process's Zenoh session, and its mailbox there."""
 
     def __init__(self, name: str, plan: ZenohPlan):
         self.name, self._plan = name, plan
         self._session: Any = None
-        self._sub: Any = None
         self._pubs: dict[str, Any] = {}
         self._mailbox = Mailbox()
 
     async def open(self) -> None:
         self._mailbox.bind(asyncio.get_running_loop())
-        mailbox = self._mailbox
-
-        def deliver(sample: Any) -> None:  # on a Zenoh thread
-            mailbox.put_threadsafe((bytes(sample.payload.to_bytes()), None))
-
-        self._session = self._plan.acquire(self.name)
-        self._sub = self._session.declare_subscriber(self._plan.expression(self.name), deliver)
+        self._session = self._plan.attach(self.name, self._mailbox)
 
     def send(self, dest: str, data: bytes) -> None:
         if self._session is None:
@@ -97,9 +117,8 @@ class ZenohTransport:
             return
         for pub in self._pubs.values():
             pub.undeclare()
-        self._sub.undeclare()
         self._pubs, self._session = {}, None
-        self._plan.release()
+        self._plan.detach(self.name)
 
 
 class ZenohPlan:
@@ -126,11 +145,12 @@ class ZenohPlan:
         self._lock = threading.Lock()
         self._session: Any = None
         self._pid = 0
-        self._users = 0
 
     def __getstate__(self) -> dict[str, Any]:  # sent to agent processes: the endpoints, not this process's session
         state = dict(self.__dict__)
-        state.update(_lock=None, _session=None, _pid=0, _users=0)
+        state.update(_lock=None, _session=None, _pid=0)
+        for name in ("_boxes", "_end", "_sub", "_pump"):
+            state.pop(name, None)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -152,28 +172,49 @@ class ZenohPlan:
         """Agent ``name``'s transport (its session opens in the process that runs the agent)."""
         return ZenohTransport(name, self)
 
-    def acquire(self, name: str) -> Any:
-        """This process's session, opened on first use (a forked child opens its own)."""
+    def attach(self, name: str, mailbox: Mailbox) -> Any:
+        """This process's session for agent ``name``, opened on first use (a forked child opens its own).
+
+        A session has one subscription and one thread that hands its samples to the agents' mailboxes:
+        in one process, to every agent's key; with processes, to its one agent's. Samples wait in a
+        ring of Zenoh's meanwhile: no Python runs on Zenoh's threads, so a burst of datagrams, hostile or
+        not, costs the agents' interpreter one hand-over per batch, not one per datagram.
+        """
         with self._lock:
             if self._session is None or self._pid != os.getpid():
                 listen, connect = self._endpoints(name)
-                self._session, self._pid, self._users = zenoh.open(session_config(listen, connect)), os.getpid(), 0
-            self._users += 1
+                self._session, self._pid = zenoh.open(session_config(listen, connect)), os.getpid()
+                self._boxes: dict[str, Mailbox] = {}
+                self._end = secrets.token_bytes(16)  # where the thread stops: a datagram no other process knows
+                keys = self.expression(name) if self.processes else self.expression("**")
+                self._sub = self._session.declare_subscriber(keys, zenoh.handlers.RingChannel(RING))
+                cut = len(self.prefix) + 1
+                self._pump = threading.Thread(target=_pump, args=(self._sub, self._boxes, cut, self._end), daemon=True)
+                self._pump.start()
+            self._boxes[name] = mailbox
             return self._session
 
-    def release(self) -> None:
-        """One agent of this process is done; the last one closes the session."""
+    def detach(self, name: str) -> None:
+        """Agent ``name`` of this process is done; the last one closes the session."""
         with self._lock:
-            self._users -= 1
-            if self._users == 0 and self._session is not None and self._pid == os.getpid():
-                self._session.close()
-                self._session = None
+            self._boxes.pop(name, None)
+            if not self._boxes:
+                self._shut(name)
+
+    def _shut(self, name: str) -> None:
+        if self._session is None or self._pid != os.getpid():
+            return
+        # the thread must leave the subscription's channel before it is undeclared
+        self._session.put(self.expression(name), self._end, allowed_destination=zenoh.Locality.SESSION_LOCAL)
+        self._pump.join(5)
+        self._sub.undeclare()
+        self._session.close()
+        self._session = None
 
     def describe(self) -> dict[str, Any]:
         return {"host": LOOPBACK, "listen": self.listen, "connect": self.connect, "key_expr": self.prefix + "/*"}
 
     def close(self) -> None:
         with self._lock:
-            if self._session is not None and self._pid == os.getpid():
-                self._session.close()
+            self._shut(FBS)
             self._session = None
