@@ -1,7 +1,8 @@
 """Eclipse Zenoh as the runtime's transport: peer to peer, loopback endpoints unless told otherwise.
 
-Each agent subscribes to the key expression ``uavjrc/<run>/<agent name>``
-and publishes a datagram to agent ``d`` on ``uavjrc/<run>/<d>``. ``<run>`` is
+A datagram to agent ``d`` is published on ``uavjrc/<run>/<d>``; a process's
+session subscribes to the keys of its agents (``uavjrc/<run>/**`` when it
+runs them all, ``uavjrc/<run>/<d>`` for one agent's process). ``<run>`` is
 derived from the run's key (its HMAC over a fixed label), so that launchers
 on two machines that share the key meet on the same expressions, and two
 runs on one Zenoh network do not hear each other.
