@@ -13,7 +13,7 @@ import click
 
 from ..core.errors import InputError
 from ..runtime.transports import TRANSPORTS
-from . import (
+from .common import (
     CHANNEL_OPTION,
     SET_OPTION,
     _channel,

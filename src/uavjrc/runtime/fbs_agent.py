@@ -18,15 +18,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.numeric import Array
 from ..scenario.result import History
 from ..solvers.djrc import SwarmState, UavState, totals
 from .agents import Timing
 from .link import Endpoint
 from .messages import SKY, Message, uav_index, uav_name
 from .methods import MethodAdapter, RoundOutcome
-
-Array = NDArray[np.float64]
-
 
 # --- FBS --------------------------------------------------------------------------------------
 

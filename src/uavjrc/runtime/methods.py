@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from ..core.channel import ChannelModel
 from ..core.errors import InputError
+from ..core.numeric import Array
 from ..core.params import Params
 from ..scenario.scenario import Scenario
 from ..solvers.common import SolverOptions, initial_fbs, start_positions
@@ -55,8 +56,6 @@ from ..solvers.djrc_plus import (
     retry_response,
     step_change,
 )
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

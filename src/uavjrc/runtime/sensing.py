@@ -17,14 +17,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import model
+from ..core.numeric import Array
 from ..core.params import Params
 from ..solvers.djrc import KdTreeSensor, undo_close_moves
 from .agents import Timing
 from .link import Endpoint
 from .messages import Message, uav_index, uav_name
-
-Array = NDArray[np.float64]
-
 
 # --- sensing service -----------------------------------------------------------------------
 

@@ -19,14 +19,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.numeric import Array
 from ..solvers.djrc import HOLD, MOVE, Broadcast, UavState
 from ..solvers.djrc_plus import ProximitySensor, UnionSensor
 from .agents import Timing
 from .link import Endpoint
 from .messages import FBS, SKY, Message
 from .methods import MethodAdapter
-
-Array = NDArray[np.float64]
 
 
 class _Inbox:
