@@ -40,9 +40,9 @@ MAY_IMPORT: dict[str, frozenset[str]] = {
     "env": frozenset({*LOWER, "runtime"}),
     "cli": frozenset({*LOWER, "formats", "experiments", "runtime", "env"}),
 }
-#: Cycles that another branch of this redesign removes (runtime/: transport <-> zenoh_transport).
+#: Cycles that another branch of this redesign removes (none left: runtime/ has none since its transports.py).
 #: Delete an entry when its branch is merged: the test fails on an entry that is no longer a cycle.
-PENDING_CYCLES: set[frozenset[str]] = {frozenset({"uavjrc.runtime.transport", "uavjrc.runtime.zenoh_transport"})}
+PENDING_CYCLES: set[frozenset[str]] = set()
 #: The one definition of the array alias; modules import it (tests/test_architecture.py keeps it so).
 ARRAY_HOME = "uavjrc.core.numeric"
 ARRAY_DEFINITION = "Array = NDArray[np.float64]"
