@@ -32,7 +32,8 @@ import numpy as np
 from uavjrc import Params, Scenario, solve
 from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.solvers.djrc import DJRC, DjrcOptions
-from uavjrc.solvers.djrc_plus import DjrcPlus, DjrcPlusOptions
+from uavjrc.solvers.djrc_plus import DjrcPlus
+from uavjrc.solvers.djrc_plus_options import DjrcPlusOptions
 
 SOLVERS = {"djrc": (DJRC, DjrcOptions), "djrc+": (DjrcPlus, DjrcPlusOptions)}
 

@@ -18,7 +18,8 @@ from uavjrc.layouts import CLUSTER_DISTANCE_M, layout_scenario
 from uavjrc.model import radar_range
 from uavjrc.scenario import load_scenario
 from uavjrc.solvers.djrc import UavState
-from uavjrc.solvers.djrc_plus import radar_score, spread_start, within_reach
+from uavjrc.solvers.djrc_plus_response import radar_score, within_reach
+from uavjrc.solvers.djrc_plus_start import spread_start
 from uavjrc.system import close_pairs
 
 P = Params()

@@ -13,17 +13,16 @@ from uavjrc import Params, Scenario, solve
 from uavjrc.channel import FixedProbabilityChannel
 from uavjrc.cli import main
 from uavjrc.solvers.djrc import Broadcast, UavState
-from uavjrc.solvers.djrc_plus import (
-    DjrcPlus,
-    DjrcPlusOptions,
-    PredictedSensing,
+from uavjrc.solvers.djrc_plus import DjrcPlus
+from uavjrc.solvers.djrc_plus_options import DjrcPlusOptions
+from uavjrc.solvers.djrc_plus_response import (
     ProximitySensor,
     _on_height,
     best_position,
     best_response,
     bisect_on_height,
-    enclosing_centre,
 )
+from uavjrc.solvers.djrc_plus_start import PredictedSensing, enclosing_centre
 from uavjrc.solvers.fbs_objectives import OBJECTIVES, FbsView, LeastPower, MaxMinRate, Sensing, common_power_w
 
 CHANNEL = FixedProbabilityChannel()

@@ -34,7 +34,7 @@ from .. import model
 from ..params import Params
 from ..result import History
 from ..solvers.djrc import HOLD, MOVE, Broadcast, KdTreeSensor, SwarmState, UavState, totals, undo_close_moves
-from ..solvers.djrc_plus import ProximitySensor, UnionSensor
+from ..solvers.djrc_plus_response import ProximitySensor, UnionSensor
 from .messages import Message
 from .methods import MethodAdapter, RoundOutcome
 from .transport import FBS, SKY, Endpoint, uav_index, uav_name

@@ -40,21 +40,18 @@ from ..solvers.djrc import (
     measure,
     uav_step,
 )
-from ..solvers.djrc_plus import (
+from ..solvers.djrc_plus import KeepBest, fbs_update, step_change
+from ..solvers.djrc_plus_options import DjrcPlusOptions
+from ..solvers.djrc_plus_response import (
     RETRY_ROUNDS,
     BestResponse,
-    DjrcPlusOptions,
-    KeepBest,
     ProximitySensor,
     UnionSensor,
     best_response,
-    choose_start,
-    fbs_update,
     least_gamma,
-    plus_start,
     retry_response,
-    step_change,
 )
+from ..solvers.djrc_plus_start import choose_start, plus_start
 
 Array = NDArray[np.float64]
 
@@ -257,11 +254,11 @@ class DjrcRules:
 class DjrcPlusAdapter:
     """DJRC+ (docs/djrc_plus.md): best responses with retry phases at the UAV, the sensing objective at the FBS.
 
-    The UAV side is :func:`~uavjrc.solvers.djrc_plus.best_response`, then
-    :func:`~uavjrc.solvers.djrc_plus.retry_response` in each retry phase its
-    move was undone in, and :func:`~uavjrc.solvers.djrc_plus.least_gamma` at
+    The UAV side is :func:`~uavjrc.solvers.djrc_plus_response.best_response`, then
+    :func:`~uavjrc.solvers.djrc_plus_response.retry_response` in each retry phase its
+    move was undone in, and :func:`~uavjrc.solvers.djrc_plus_response.least_gamma` at
     its old position if still undone after the last one. The FBS starts at
-    :func:`~uavjrc.solvers.djrc_plus.choose_start`, moves at the start of each
+    :func:`~uavjrc.solvers.djrc_plus_start.choose_start`, moves at the start of each
     round by :func:`~uavjrc.solvers.djrc_plus.fbs_update`, and stops by
     :class:`PlusRules` (DJRC+'s settle and stall rules, keeping the best feasible iterate).
     """

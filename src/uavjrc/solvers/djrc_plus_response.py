@@ -1,0 +1,486 @@
+"""DJRC+'s UAV side: each UAV's own problem, its move clear of its neighbours, the retry of undone moves.
+
+Every function here is row-wise: row m depends on row m, the FBS broadcast
+and the neighbour sensing only (docs/djrc_plus.md). The driver is
+:mod:`uavjrc.solvers.djrc_plus`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import model
+from ..channel import ChannelModel
+from ..params import Params
+from ..system import FEASIBILITY_RTOL, check_layout_radius, layout_coordinates
+from .djrc import Broadcast, KdTreeSensor, UavState, undo_close_moves
+from .djrc_plus_options import DjrcPlusOptions
+
+Array = NDArray[np.float64]
+#: Sensing rounds within one iteration for UAVs whose simultaneous move had to be undone.
+RETRY_ROUNDS = 3
+#: A move is pushed this fraction beyond d_g from the neighbour it would hit, against rounding.
+CLEARANCE_SLACK = 1e-6
+#: Turns [rad] of the pushed-off point round the blocking neighbour that a blocked UAV also scores.
+SLIDE_ANGLES = tuple(np.deg2rad(a) for a in (-60.0, -30.0, 30.0, 60.0))
+
+
+@dataclass(frozen=True)
+class BestResponse:
+    """Outcome of :func:`best_response` (rows as in :class:`~uavjrc.solvers.djrc.UavState`).
+
+    ``position`` is where each UAV goes, ``gamma`` the power split it then
+    uses, ``target_position`` its unconstrained best position, ``need_w`` the
+    received power it aims at [W], ``short`` marks UAVs that cannot meet
+    R_min inside their radar range there.
+    """
+
+    position: Array
+    gamma: Array
+    target_position: Array
+    need_w: Array
+    moved: NDArray[np.bool_]
+    short: NDArray[np.bool_]
+
+
+class ProximitySensor(KdTreeSensor):
+    """DJRC's neighbour sensing, plus where the nearest sensed neighbour is.
+
+    ``ids`` names the UAV at each of ``positions`` (default: its row), so a
+    sensor may hold part of the swarm. With ``layout_size`` the UAVs are those
+    of several independent layouts of that many UAVs each, numbered row-major
+    over all of them (UAV ``id`` in layout ``id // layout_size``), and each
+    point senses its owner's layout only: one k-d tree in which the layouts lie
+    far apart (:func:`~uavjrc.system.layout_coordinates`), with the distances,
+    to the bit, of a tree of each layout alone.
+    """
+
+    def __init__(self, positions: Array, ids: NDArray[np.intp] | None = None, layout_size: int | None = None):
+        self._positions = positions
+        self._ids = np.arange(len(positions)) if ids is None else ids
+        self._layout_size = layout_size
+        super().__init__(positions if layout_size is None else layout_coordinates(positions, self._ids // layout_size))
+
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        return self.nearest(points, owners, radius)[0]
+
+    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+        """Distance [m] and position (M, 3) of the nearest other UAV within ``radius`` (inf / nan beyond)."""
+        where = np.full((len(points), 3), np.nan)
+        if self._tree.n == 0 or len(points) == 0:
+            return np.full(len(points), np.inf), where
+        if self._layout_size is not None:
+            check_layout_radius(radius)
+            points = layout_coordinates(points, owners // self._layout_size)
+        dist, idx = self._tree.query(points, k=min(2, self._tree.n), distance_upper_bound=radius)
+        dist, idx = dist.reshape(len(points), -1), idx.reshape(len(points), -1)
+        found = np.isfinite(dist)
+        who = np.where(found, self._ids[np.minimum(idx, self._tree.n - 1)], -1)
+        mine = who == owners[:, None]
+        dist = np.where(mine, np.inf, dist)
+        pick = np.argmin(dist, axis=1)
+        rows = np.arange(len(points))
+        d = dist[rows, pick]
+        hit = np.isfinite(d)
+        where[hit] = self._positions[np.minimum(idx[rows, pick], self._tree.n - 1)[hit]]
+        return d, where
+
+
+class UnionSensor:
+    """Sensing of two groups of UAVs at once (the nearest neighbour in either)."""
+
+    def __init__(self, first: ProximitySensor, second: ProximitySensor):
+        self.sensors = (first, second)
+
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        return self.nearest(points, owners, radius)[0]
+
+    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+        (d1, w1), (d2, w2) = (s.nearest(points, owners, radius) for s in self.sensors)
+        second = d2 < d1
+        return np.where(second, d2, d1), np.where(second[:, None], w2, w1)
+
+
+# --- the UAV's own problem ----------------------------------------------------------------
+
+
+def _on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array) -> Array:
+    """Best horizontal offset x in [0, X] from the target at height c (closed form).
+
+    Maximises ``(1 - a ((X - x)^2 + e^2)) / (x^2 + c^2)^2`` (e = Z - c). The
+    derivative has the sign of ``a P(x)`` with the monic cubic
+    ``P = x^3 - 3 X x^2 + (2 X^2 + 2 e^2 - c^2 - 2 / a) x + X c^2``. P(0) > 0
+    and, whenever gamma < 1 is possible below the FBS (a e^2 < 1), P(X) < 0,
+    so P has three real roots (one below 0, one in (0, X), one above X) and
+    the maximiser is the middle one, from the trigonometric formula.
+    """
+    e2 = (z_fbs - height) ** 2
+    c2 = height**2
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        linear = 2.0 * x_fbs**2 + 2.0 * e2 - c2 - 2.0 / a
+        # x = t + X turns P into t^3 + p t + q.
+        p = linear - 3.0 * x_fbs**2
+        q = -2.0 * x_fbs**3 + x_fbs * linear + x_fbs * c2
+        radius = 2.0 * np.sqrt(np.maximum(-p / 3.0, 0.0))
+        cosine = np.clip(1.5 * q / p * np.sqrt(-3.0 / p), -1.0, 1.0)
+        middle = radius * np.cos(np.arccos(cosine) / 3.0 - 2.0 * np.pi / 3.0) + x_fbs  # k = 1: the middle root
+    return np.clip(np.where((a > 0) & np.isfinite(middle), middle, 0.0), 0.0, x_fbs)
+
+
+def bisect_on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array, steps: int = 60) -> Array:
+    """The same maximiser as :func:`_on_height` by bisection on the sign of the derivative (a cross-check)."""
+    e2 = (z_fbs - height) ** 2
+    c2 = height**2
+    lo, hi = np.zeros_like(a), x_fbs.copy()
+    for _ in range(steps):  # bisection steps, every UAV at once
+        mid = 0.5 * (lo + hi)
+        up = a * (x_fbs - mid) * (mid * mid + c2) - 2.0 * mid * (1.0 - a * ((x_fbs - mid) ** 2 + e2)) > 0
+        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def best_position(state: UavState, fbs: Array, a: Array, params: Params) -> Array:
+    """Each UAV's position maximising ``(1 - a d_mh^2) / d_mn^4`` at height d_g.
+
+    ``fbs`` is the FBS position (3,) [m], or one per row (M, 3) (a batch of layouts).
+
+    UAVs fly at d_g, the lowest height the optimum allows (a higher UAV is
+    farther from its target and, because the FBS must fly d_h above the
+    highest UAV, lifts the FBS away from everyone). At a fixed height the
+    maximiser lies on the horizontal line from above the target towards
+    the FBS (both distances shrink towards it), where one cubic is bisected.
+    """
+    return _best_on_ground(state.target, fbs, a, params)
+
+
+def _best_on_ground(target: Array, fbs: Array, a: Array, params: Params) -> Array:
+    """:func:`best_position` for UAVs of targets ``target`` (M, 2) [m], the FBS (3,) or per row (M, 3) [m]."""
+    offset = fbs[..., :2] - target
+    x_fbs = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        direction = np.where(x_fbs[:, None] > 0, offset / x_fbs[:, None], np.array([1.0, 0.0]))
+    height = np.full(len(a), params.d_g_m)
+    x = _on_height(a, x_fbs, np.broadcast_to(fbs[..., 2], a.shape), height)
+    return np.column_stack([target + x[:, None] * direction, height])
+
+
+def within_reach(position: Array, target: Array, reach: Array) -> Array:
+    """``position`` (K, 3) [m], or where the line from it to above the target crosses the range ``reach`` [m].
+
+    A UAV outside its full-power radar range (pushed out, or left behind by the FBS) comes back to the
+    edge instead of holding where no gamma can hold C1.
+    """
+    offset = position[:, :2] - target
+    flat = model.row_norm(np.column_stack([offset, np.zeros(len(offset))]))
+    ground = np.sqrt(np.maximum(reach**2 - position[:, 2] ** 2, 0.0)) * (1.0 - 10 * CLEARANCE_SLACK)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shrink = np.where(flat > ground, ground / flat, 1.0)
+    return np.column_stack([target + offset * shrink[:, None], position[:, 2]])
+
+
+def radar_score(
+    points: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel
+) -> Array:
+    """eta_m a UAV would have at ``points`` with the least gamma that gives received power ``need_w`` there.
+
+    -inf beyond the full-power radar range, where no gamma holds C1: a UAV never chooses such a point.
+    """
+    gamma = need_w / (params.full_power_received_w * channel.gain(points - fbs, params))
+    dist = model.target_distance(points, state.target)
+    snr = model.radar_snr(gamma, dist, state.rcs, params)
+    return np.where(dist <= model.radar_range(np.zeros(len(dist)), state.rcs, params), snr, -np.inf)
+
+
+def least_gamma(
+    position: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel
+) -> tuple[Array, NDArray[np.bool_]]:
+    """Least gamma giving received power ``need_w`` [W] at ``position`` (M, 3) [m], capped by C1 and [0, 1].
+
+    Returns
+    -------
+    gamma : ndarray (M,)
+        The power split each UAV uses there.
+    short : ndarray (M,) of bool
+        UAVs whose C1 cap is below what R_min needs there.
+    """
+    gain = channel.gain(position - fbs, params)
+    gamma = need_w / (params.full_power_received_w * gain)
+    dist = model.target_distance(position, state.target)
+    # C1: (1 - gamma) K sigma p_t / d^4 >= eta_min  <=>  gamma <= 1 - eta_min d^4 / (K sigma p_t)
+    full = model.radar_snr(np.zeros(len(dist)), dist, state.rcs, params)
+    cap = np.clip(1.0 - params.snr_min / full, 0.0, 1.0)
+    return np.minimum(gamma, cap), gamma > cap * (1 + FEASIBILITY_RTOL)
+
+
+def best_response(
+    state: UavState,
+    broadcast: Broadcast,
+    sensor: ProximitySensor,
+    params: Params,
+    channel: ChannelModel,
+    rate_margin: float,
+    damping: float,
+) -> BestResponse:
+    """Every UAV's best response to the broadcast, row-wise (row m sees row m, the broadcast, its sensing).
+
+    The UAV aims at the received power ``Psi (1 + rate_margin) (I_m + N)``,
+    with I_m the broadcast total minus its own contribution; fits the channel
+    locally as ``h = kappa / d^2`` (exact for the paper's channel); moves
+    ``damping`` of the way to its best position -- pushed off the nearest
+    neighbour, or half way, or not at all, where the sensing finds another
+    UAV closer than d_g -- and takes the least gamma that gives that power
+    there with the true channel.
+    """
+    fbs = broadcast.fbs
+    gain_now = channel.gain(state.position - fbs, params)
+    received = state.gamma * params.full_power_received_w * gain_now
+    interference = np.maximum(broadcast.total_received_w - received, 0.0)
+    need = params.sinr_min * (1.0 + rate_margin) * (interference + params.comm_noise_w)
+    kappa = gain_now * model.row_norm(state.position - fbs) ** 2  # h * d^2: the local free-space constant
+    a = need / (params.full_power_received_w * kappa)
+    best = best_position(state, fbs, a, params)
+    # Hopeless: the best position lies beyond even the full-power radar range (C1 cannot hold there for
+    # any gamma). Such a UAV holds, radar at full power, instead of chasing the FBS (and crowding every
+    # other hopeless UAV onto the ring around it where R_min is reachable).
+    reach = model.radar_range(np.zeros(len(a)), state.rcs, params)
+    hopeless = model.target_distance(best, state.target) > reach
+    best[hopeless] = within_reach(state.position[hopeless], state.target[hopeless], reach[hopeless])
+
+    def score(points: Array, rows: NDArray[np.intp]) -> Array:
+        return radar_score(points, _of_rows(fbs, rows), need[rows], _rows(state, rows), params, channel)
+
+    position = _clear_move(state, state.position + damping * (best - state.position), sensor, params, score)
+    gamma, short = least_gamma(position, fbs, need, state, params, channel)
+    gamma[hopeless] = 0.0
+    short |= hopeless
+    moved = np.any(position != state.position, axis=1)
+    return BestResponse(position, gamma, best, need, moved, short)
+
+
+def _clear_move(
+    state: UavState,
+    wanted: Array,
+    sensor: ProximitySensor,
+    params: Params,
+    score: Callable[[Array, NDArray[np.intp]], Array],
+) -> Array:
+    """Where each UAV goes towards ``wanted`` keeping d_g from every sensed neighbour's current position.
+
+    A UAV whose wanted point is free goes there. A blocked one scores a
+    fixed set of alternatives -- pushed off its nearest neighbour, one or two
+    d_g along or across its way, half way, or staying -- with ``score(points,
+    rows)`` and takes the best free one (staying is always free: C3 holds now).
+    """
+    d_g = params.d_g_m
+    position = wanted.copy()
+    blocked = np.any(wanted != state.position, axis=1)  # a UAV that stays is clear: C3 holds now
+    distance, neighbour = sensor.nearest(wanted[blocked], state.ids[blocked], d_g)
+    blocked[blocked] = distance < d_g
+    if not blocked.any():
+        return position
+    neighbour = neighbour[distance < d_g]
+    rows = np.flatnonzero(blocked)
+    here, goal = state.position[rows], wanted[rows]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        away = (goal - neighbour) / model.row_norm(goal - neighbour)[:, None]
+        way = goal - here
+        way[:, 2] = 0.0
+        along = way / model.row_norm(way)[:, None]
+    across = np.column_stack([-along[:, 1], along[:, 0], np.zeros(len(rows))])
+    reach = d_g * (1.0 + CLEARANCE_SLACK)
+    options = [neighbour + reach * away, 0.5 * (here + goal)]
+    options += [goal + k * reach * d for k in (-2, -1, 1, 2) for d in (along, across)]
+    # Sliding round the neighbour: its contact circle turned either way from the pushed-off point.
+    options += [neighbour + reach * _turned(away, angle) for angle in SLIDE_ANGLES]
+    n_options = len(options)
+    # Every alternative of every blocked UAV at once (option-major); a scan of the options in order
+    # that keeps a free one when it beats the best so far ends at the first free maximum above staying.
+    candidate = _in_bounds(np.concatenate(options), np.tile(here[:, 2], n_options), params)
+    owner = np.tile(rows, n_options)
+    ok = np.all(np.isfinite(candidate), axis=1)
+    value = np.full(len(candidate), -np.inf)
+    value[ok] = score(candidate[ok], owner[ok])
+    ok &= value > np.tile(score(here, rows), n_options)
+    ok[ok] = sensor.clearance(candidate[ok], state.ids[owner[ok]], d_g) >= d_g
+    value = np.where(ok, value, -np.inf).reshape(n_options, len(rows))
+    pick, column = np.argmax(value, axis=0), np.arange(len(rows))
+    moves = value[pick, column] > -np.inf
+    position[rows] = np.where(moves[:, None], candidate.reshape(n_options, len(rows), 3)[pick, column], here)
+    return position
+
+
+def _turned(vectors: Array, angle: float) -> Array:
+    """``vectors`` (K, 3) turned by ``angle`` [rad] about the vertical."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.column_stack(
+        [c * vectors[:, 0] - s * vectors[:, 1], s * vectors[:, 0] + c * vectors[:, 1], vectors[:, 2]]
+    )
+
+
+def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
+    """Points clipped to the area; heights outside [d_g, current] reset to the current height."""
+    out = points.copy()
+    out[:, 0] = np.clip(out[:, 0], params.x_min_m, params.x_max_m)
+    out[:, 1] = np.clip(out[:, 1], params.y_min_m, params.y_max_m)
+    bad = (out[:, 2] < params.d_g_m) | (out[:, 2] > np.maximum(heights, params.d_g_m))
+    out[bad, 2] = heights[bad]
+    return out
+
+
+def _rows(u: UavState, rows: NDArray[np.intp]) -> UavState:
+    """The UAVs ``rows`` only (their own rows of every array)."""
+    weight = None if u.weight is None else u.weight[rows]
+    return UavState(u.position[rows], u.gamma[rows], u.target[rows], u.rcs[rows], u.ids[rows], weight)
+
+
+def retry_response(
+    mine: UavState,
+    best: Array,
+    around: ProximitySensor | UnionSensor,
+    fbs: Array,
+    need_w: Array,
+    params: Params,
+    channel: ChannelModel,
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """The retry of UAVs whose move was undone, row-wise (row m sees row m, the broadcast and its sensing).
+
+    Parameters
+    ----------
+    mine : UavState
+        The retrying UAVs, at the positions they went back to [m].
+    best : ndarray (K, 3)
+        Their best positions of this iteration (``BestResponse.target_position``) [m].
+    around : ProximitySensor or UnionSensor
+        What they sense: every UAV where the iteration began, and the movers that kept their move.
+    fbs : ndarray (3,)
+        The broadcast FBS position [m].
+    need_w : ndarray (K,)
+        The received power each aims at (``BestResponse.need_w``) [W].
+    params, channel
+        The system.
+
+    Returns
+    -------
+    position : ndarray (K, 3)
+        Where each goes [m] (its current position if no alternative is free and better).
+    gamma : ndarray (K,)
+        Its power split there.
+    short : ndarray (K,) of bool
+        Whether it cannot meet R_min there inside its radar range.
+    """
+
+    def score(points: Array, sub: NDArray[np.intp]) -> Array:
+        return radar_score(points, _of_rows(fbs, sub), need_w[sub], _rows(mine, sub), params, channel)
+
+    where = _clear_move(mine, best, around, params, score)
+    gamma, short = least_gamma(where, fbs, need_w, mine, params, channel)
+    return where, gamma, short
+
+
+class Swarms:
+    """How UAVs in rows sense each other and which simultaneous moves are undone, within each swarm.
+
+    One swarm (``layout_size`` None), or independent layouts of ``layout_size``
+    UAVs each, in rows (UAV ids = rows): a batch, each layout seeing only itself.
+    """
+
+    def __init__(self, d_g: float, layout_size: int | None = None):
+        self.d_g = d_g
+        self.layout_size = layout_size
+
+    def sensor(
+        self, positions: Array, ids: NDArray[np.intp], present: NDArray[np.bool_] | None = None
+    ) -> ProximitySensor:
+        """Sensing of the UAVs at ``positions`` (those marked ``present``, default all)."""
+        if present is None:
+            return ProximitySensor(positions, None if self.layout_size is None else ids, self.layout_size)
+        return ProximitySensor(positions[present], ids[present], self.layout_size)
+
+    def undo(self, position: Array, movers: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """DJRC's :func:`~uavjrc.solvers.djrc.undo_close_moves`, within each layout."""
+        m = self.layout_size
+        if m is None:
+            return undo_close_moves(position, movers, self.d_g)
+        return undo_close_moves(position.reshape(-1, m, 3), movers.reshape(-1, m), self.d_g).reshape(-1)
+
+
+def respond(
+    u: UavState,
+    broadcast: Broadcast,
+    swarm: Swarms,
+    params: Params,
+    channel: ChannelModel,
+    options: DjrcPlusOptions,
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """The UAV side of one iteration: simultaneous best responses, the C3 repair and the retry rounds.
+
+    ``swarm`` says how the UAVs sense each other and which simultaneous
+    moves are undone (:class:`Swarms`): for many layouts in rows,
+    ``broadcast.fbs`` and ``broadcast.total_received_w`` are given per row. The UAVs whose move was
+    undone get :data:`RETRY_ROUNDS` more sensing rounds: they sense the
+    swarm where it now is -- the UAVs that stayed, through the iteration's
+    sensor (which also still shows where the movers were: a conservative
+    reading), and the movers at their new positions -- and move towards
+    the same best positions (:func:`retry_response`, row-wise).
+
+    Returns
+    -------
+    position : ndarray (M, 3)
+        Where each UAV ends the iteration [m].
+    gamma : ndarray (M,)
+        Its power split there.
+    short : ndarray (M,) of bool
+        Whether it cannot meet R_min there inside its radar range.
+    """
+    fbs = broadcast.fbs
+    sensor = swarm.sensor(u.position, u.ids)
+    reply = best_response(u, broadcast, sensor, params, channel, options.rate_margin, options.damping)
+    position, gamma, short = reply.position, reply.gamma, reply.short
+    undo = swarm.undo(position, reply.moved)
+    for _ in range(RETRY_ROUNDS):  # a few sensing rounds for the UAVs whose move was undone
+        if not undo.any():
+            break
+        position = np.where(undo[:, None], u.position, position)
+        rows = np.flatnonzero(undo)
+        around = UnionSensor(sensor, swarm.sensor(position, u.ids, reply.moved & ~undo))
+        mine = replace(_rows(u, rows), position=position[rows])
+        best, need = reply.target_position[rows], reply.need_w[rows]
+        position[rows], gamma[rows], short[rows] = retry_response(
+            mine, best, around, _of_rows(fbs, rows), need, params, channel
+        )
+        undo = np.zeros(len(undo), dtype=bool)
+        undo[rows] = swarm.undo(position, np.isin(np.arange(len(undo)), rows))[rows]
+    if undo.any():
+        rows = np.flatnonzero(undo)
+        position[rows] = u.position[rows]
+        gamma[rows], short[rows] = least_gamma(
+            position[rows], _of_rows(fbs, rows), reply.need_w[rows], _rows(u, rows), params, channel
+        )
+    return position, gamma, short
+
+
+def _of_rows(fbs: Array, rows: NDArray[np.intp]) -> Array:
+    """The FBS position of UAVs ``rows``: the one (3,) of a swarm, or their rows of a per-row (M, 3)."""
+    return fbs if fbs.ndim == 1 else fbs[rows]
+
+
+__all__ = [
+    "CLEARANCE_SLACK",
+    "RETRY_ROUNDS",
+    "BestResponse",
+    "ProximitySensor",
+    "Swarms",
+    "UnionSensor",
+    "best_position",
+    "best_response",
+    "bisect_on_height",
+    "least_gamma",
+    "radar_score",
+    "respond",
+    "retry_response",
+    "within_reach",
+]
