@@ -100,21 +100,24 @@ def test_batch_repair_round_pairs_within_layouts() -> None:
 def test_unbatched_objective_and_channel_run_one_by_one(monkeypatch) -> None:
     """A registered objective or a channel that does not declare batch support is solved layout by layout."""
     from uavjrc.channel import FixedProbabilityChannel
-    from uavjrc.solvers import djrc
+    from uavjrc.solvers import stepper
     from uavjrc.solvers.fbs import SumRate
     from uavjrc.solvers.fbs_objectives import BATCHED, OBJECTIVES, register_objective
 
     class OneLayoutChannel(FixedProbabilityChannel):
         batched = False
 
-    lockstep = []
-    monkeypatch.setattr(djrc._Lockstep, "run", lambda self: lockstep.append(self) or None)
+    sizes = []  # the layouts of every lockstep run
+    real = stepper.Lockstep.__init__
+    monkeypatch.setattr(
+        stepper.Lockstep, "__init__", lambda self, solvers: sizes.append(len(solvers)) or real(self, solvers)
+    )
     register_objective("plain_sum_rate", lambda v, p, c: SumRate(v.uavs, v.gamma, p, c))
     try:
         layouts = [Scenario.random(4, seed) for seed in range(3)]
         assert "plain_sum_rate" not in BATCHED
         _same_as_one_by_one(layouts, fbs_objective="plain_sum_rate")
         _same_as_one_by_one(layouts, channel=OneLayoutChannel())
-        assert lockstep == []  # never batched
+        assert sizes and set(sizes) == {1}  # every layout a batch of one
     finally:
         del OBJECTIVES["plain_sum_rate"]

@@ -40,7 +40,7 @@ from ..solvers.djrc import (
     measure,
     uav_step,
 )
-from ..solvers.djrc_plus import KeepBest, fbs_update, step_change
+from ..solvers.djrc_plus import fbs_update
 from ..solvers.djrc_plus_options import DjrcPlusOptions
 from ..solvers.djrc_plus_response import (
     RETRY_ROUNDS,
@@ -52,6 +52,7 @@ from ..solvers.djrc_plus_response import (
     retry_response,
 )
 from ..solvers.djrc_plus_start import choose_start, plus_start
+from ..solvers.stopping import KeepBest, djrc_blocked, djrc_converged, out_of_iterations, plus_settled, step_change
 
 Array = NDArray[np.float64]
 
@@ -218,7 +219,8 @@ class DjrcAdapter:
 
 
 class DjrcRules:
-    """DJRC's stopping rules (docs/reference.md §3.7); ``converged`` and ``infeasible`` need a round with every report.
+    """DJRC's stopping rules (:mod:`uavjrc.solvers.stopping`, docs/reference.md §3.7), judged at the FBS;
+    ``converged`` and ``infeasible`` need a round with every report.
 
     Parameters
     ----------
@@ -230,16 +232,16 @@ class DjrcRules:
         self.max_iter = max_iter
 
     def before_round(self, round_: int, last: Totals, fresh: bool, n_uavs: int) -> tuple[str, str] | None:
-        if last.feasible and fresh:
+        if djrc_converged(last.feasible) and fresh:
             return "converged", f"all constraints hold after {round_} rounds"
-        if round_ >= self.max_iter:
+        if out_of_iterations(round_, self.max_iter):
             below = n_uavs - last.n_satisfied
             return "max_iter", f"T_m = {self.max_iter} rounds reached with {below} live UAVs below R_min"
         return None
 
     def after_round(self, outcome: RoundOutcome, snapshot: dict[str, Any]) -> tuple[str, str] | None:
         o = outcome
-        if o.fresh and o.acted == 0 and not o.last.feasible:
+        if o.fresh and djrc_blocked(o.acted, o.last.feasible):
             message = f"no UAV can act: {o.n_uavs - o.last.n_satisfied} live UAVs below R_min, {len(o.stuck)} stuck"
             if o.stuck:
                 message += f" (UAVs {', '.join(str(s) for s in o.stuck[:10])})"
@@ -311,7 +313,7 @@ class DjrcPlusAdapter:
 
 
 class PlusRules:
-    """DJRC+'s stopping rules at the FBS (:class:`~uavjrc.solvers.djrc_plus.KeepBest`).
+    """DJRC+'s stopping rules at the FBS (:mod:`uavjrc.solvers.stopping`, as the solver stops).
 
     Stop when nothing moved more than ``settle_m`` and no gamma changed by a
     tenth of the rate margin, or when the best feasible iterate stalled; at
@@ -334,7 +336,7 @@ class PlusRules:
         self.ids: NDArray[np.intp] | None = None  # the live UAVs the kept iterate belongs to
 
     def before_round(self, round_: int, last: Totals, fresh: bool, n_uavs: int) -> tuple[str, str] | None:
-        if round_ < self.max_iter:
+        if not out_of_iterations(round_, self.max_iter):
             return None
         tail = (
             "; the best feasible iterate is returned"
@@ -351,7 +353,7 @@ class PlusRules:
         # only a round with every report shows the swarm's true state: only such a round may be kept
         self.keep.keep(o.round, o.last.feasible and o.fresh, o.after, self.params, snapshot)
         uav_move, gamma_change = step_change(o.before.position, o.before.gamma, o.after.position, o.after.gamma)
-        settled = max(uav_move, o.fbs_move_m) < opt.settle_m and gamma_change < 0.1 * opt.rate_margin
+        settled = plus_settled(uav_move, o.fbs_move_m, gamma_change, opt.settle_m, opt.rate_margin)
         if not (settled or self.keep.stalled(o.round, o.last.n_satisfied)) or not o.fresh:
             return None
         if self.keep.best is not None:

@@ -22,6 +22,7 @@ from ..resources import check_fits, memory_limit
 from ..result import SolveResult
 from ..scenario import Scenario
 from .common import Callback, SolverOptions, Style, WarmStart
+from .stepper import LIFECYCLE
 from .warm import adapt_warm_start
 
 _REGISTRY: dict[str, type[Solver]] = {}
@@ -255,16 +256,13 @@ def solve_batch(
     return results  # type: ignore[return-value]
 
 
-_LIFECYCLE = ("setup", "has_next", "next")
-
-
 def _batch_runner(cls: type[Solver]) -> Any:
     """``cls.run_batch``, unless a class below the one defining it changes the lifecycle (its batch would skip that)."""
     owner = next((k for k in cls.__mro__ if "run_batch" in vars(k)), None)
     if owner is None:
         return None
     below = cls.__mro__[: cls.__mro__.index(owner)]
-    if any(name in vars(k) for k in below for name in _LIFECYCLE):
+    if any(name in vars(k) for k in below for name in LIFECYCLE):
         return None
     return cls.run_batch
 

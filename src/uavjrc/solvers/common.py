@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Literal, Protocol
 
 import numpy as np
@@ -21,7 +21,7 @@ from ..resources import history_bytes, linear_bytes
 from ..result import FULL_HISTORY_MAX_UAVS, History, SolveResult
 from ..scenario import Scenario
 from ..system import System, close_pairs, fbs_floor, separation_limit
-from .fbs import FbsObjective, StepRule, make_rule
+from .fbs import FbsObjective, FbsOutcome, StepRule, make_rule, optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import FbsObjectiveName, FbsView, make_objective
 
 Array = NDArray[np.float64]
@@ -74,6 +74,37 @@ class FbsOptions(SolverOptions):
     def objective(self, view: FbsView, params: Params, channel: ChannelModel) -> tuple[FbsObjective, float]:
         """The FBS objective named by ``fbs_objective`` for ``view``, and ``fbs_tol`` in its gradient unit."""
         return make_objective(self.fbs_objective, view, params, channel, self.fbs_tol)
+
+    def ascend(
+        self, view: FbsView, params: Params, channel: ChannelModel, trial_m: Any = None, max_steps: int | None = None
+    ) -> FbsOutcome:
+        """The FBS ascent of ``fbs_objective`` from ``view``: the one call of every method, runtime and env.
+
+        ``view`` is one layout (FBS (3,)) or a batch (arrays (L, ...), FBS (L, 3):
+        fields of the outcome (L, ...)); a batch of one runs the one-layout
+        ascent (the same bits, without the batch's bookkeeping). ``trial_m`` is
+        the step rule's state [m] from the last call, ``max_steps`` T_F
+        (``fbs_steps`` by default).
+        """
+        steps = self.fbs_steps if max_steps is None else max_steps
+        if view.fbs.ndim == 2 and len(view.fbs) == 1:
+            one = FbsView(*(np.asarray(getattr(view, f.name))[0] for f in fields(view)))
+            out = self.ascend(one, params, channel, None if trial_m is None else np.asarray(trial_m)[0], steps)
+            return FbsOutcome(out.fbs[None], np.array([out.value]), np.array([out.trial_m]))
+        objective, tol = self.objective(view, params, channel)
+        ascent = optimise_fbs_batch if view.fbs.ndim == 2 else optimise_fbs
+        return ascent(
+            view.fbs,
+            view.uavs,
+            view.gamma,
+            params,
+            channel,
+            max_steps=steps,
+            tol=tol,
+            rule=self.step_rule(),
+            trial_m=trial_m,
+            objective=objective,
+        )
 
 
 @dataclass(frozen=True)

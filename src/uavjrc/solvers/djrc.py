@@ -48,9 +48,11 @@ from ..result import SolveResult
 from ..scenario import Scenario
 from ..system import System, check_layout_radius, close_pairs, layout_coordinates
 from . import register
-from .common import FbsOptions, Iterate, IterativeSolver, Style, initial_fbs, start_positions
-from .fbs import FbsOutcome, optimise_fbs, optimise_fbs_batch
-from .fbs_objectives import FbsView, batch_capable
+from .common import FbsOptions, Iterate, Style, initial_fbs, start_positions
+from .fbs import FbsOutcome
+from .fbs_objectives import FbsView
+from .stepper import Stepped, stacked
+from .stopping import djrc_blocked, djrc_converged, out_of_iterations
 
 Array = NDArray[np.float64]
 HOLD, RAISE_GAMMA, MOVE = 0, 1, 2  # a1 = RAISE_GAMMA, a2 = MOVE
@@ -157,12 +159,10 @@ class KdTreeSensor:
 
     def __init__(self, positions: Array):
         self._m = positions.shape[-2]
-        self._batch = positions.ndim == 3
-        if self._batch:
-            flat = positions.reshape(-1, 3)
-            self._tree = cKDTree(layout_coordinates(flat, np.arange(len(flat)) // self._m))
-        else:
-            self._tree = cKDTree(positions)
+        flat = positions.reshape(-1, positions.shape[-1])
+        # A batch of one is one swarm: its owners are its rows already.
+        self._batch = positions.ndim == 3 and len(positions) > 1
+        self._tree = cKDTree(layout_coordinates(flat, np.arange(len(flat)) // self._m) if self._batch else flat)
 
     def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
         """Distance from each point to the nearest UAV other than its owner [m].
@@ -321,7 +321,7 @@ def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArr
     undo = np.zeros(movers.shape, dtype=bool)
     if len(index) < 2:
         return undo
-    layout = index // movers.shape[-1] if movers.ndim == 2 else None
+    layout = index // movers.shape[-1] if movers.size > movers.shape[-1] else None  # one layout needs none
     pairs, _ = close_pairs(new.reshape(-1, 3)[index], d_g, layout)
     undo.reshape(-1)[index[pairs.max(axis=1)]] = True
     return undo
@@ -414,20 +414,7 @@ def fbs_ascent(
     PettingZoo env. ``trial_m`` is the step rule's state [m] from the last call.
     """
     view = FbsView(uavs.position, uavs.gamma, fbs, uavs.target, uavs.rcs, uavs.weights())
-    objective, tol = options.objective(view, params, channel)
-    ascend = optimise_fbs_batch if fbs.ndim == 2 else optimise_fbs
-    return ascend(
-        fbs,
-        uavs.position,
-        uavs.gamma,
-        params,
-        channel,
-        max_steps=options.fbs_steps,
-        tol=tol,
-        rule=options.step_rule(),
-        trial_m=trial_m,
-        objective=objective,
-    )
+    return options.ascend(view, params, channel, trial_m, options.fbs_steps)
 
 
 def apply(state: SwarmState, decision: Decision, system: System, options: DjrcOptions) -> SwarmState:
@@ -438,15 +425,9 @@ def apply(state: SwarmState, decision: Decision, system: System, options: DjrcOp
     position = np.where(undo[..., None], state.uavs.position, decision.position)
     uavs = replace(state.uavs, position=position, gamma=decision.gamma)
     fbs = fbs_ascent(uavs, state.fbs, state.fbs_trial_m, params, system.channel, options)
-    if state.fbs.ndim == 2:
-        acted = np.count_nonzero(decision.action != HOLD, axis=-1) - np.count_nonzero(undo, axis=-1)
-        n_stuck = np.count_nonzero(decision.stuck, axis=-1)
-        return SwarmState(uavs, fbs.fbs, state.iteration + 1, n_stuck, decision.stuck, acted, fbs.trial_m)
-    stuck = np.flatnonzero(decision.stuck)
-    acted = int(np.count_nonzero(decision.action != HOLD) - np.count_nonzero(undo))
-    return SwarmState(
-        uavs, fbs.fbs, state.iteration + 1, len(stuck), tuple(int(k) for k in stuck[:50]), acted, fbs.trial_m
-    )
+    acted = np.count_nonzero(decision.action != HOLD, axis=-1) - np.count_nonzero(undo, axis=-1)
+    n_stuck = np.count_nonzero(decision.stuck, axis=-1)
+    return SwarmState(uavs, fbs.fbs, state.iteration + 1, n_stuck, decision.stuck, acted, fbs.trial_m)
 
 
 def swarm_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcOptions) -> SwarmState:
@@ -509,7 +490,7 @@ def totals(state: SwarmState, params: Params, channel: ChannelModel) -> Totals:
 
 
 @register
-class DJRC(IterativeSolver):
+class DJRC(Stepped):
     """Distributed Joint Radar-Communication (Algorithm 1); built like every solver
     (:class:`~uavjrc.solvers.common.LifecycleSolver`), with :class:`DjrcOptions`."""
 
@@ -526,8 +507,8 @@ class DJRC(IterativeSolver):
         self.message = ""
         self._started = 0.0
 
-    # --- pymoo-style loop ----------------------------------------------------------------
-    def setup(self) -> None:
+    # --- the lifecycle (:class:`~uavjrc.solvers.stepper.Stepped`) ---------------------------
+    def begin(self) -> None:
         """Algorithm 1 lines 1-2: start positions, gamma = 0, FBS by eq. (15).
 
         With ``warm_start`` the swarm starts from its positions, power splits and FBS instead.
@@ -553,36 +534,39 @@ class DJRC(IterativeSolver):
                 f"separated by d_g = {p.d_g_m:g} m below H_max - d_h = {p.h_max_m - p.d_h_m:g} m; "
                 "spread the targets, lower d_g or raise h_max_m"
             )
+        self.ended = self.status is not None
 
     def start_layout(self) -> tuple[Array, list[int]]:
         """Start positions [m] and the UAVs left in breach of C3: Algorithm 1 line 1 (:func:`start_positions`)."""
         return start_positions(self.scenario.targets, self.params)
 
-    def has_next(self) -> bool:
-        return self.status is None
+    @classmethod
+    def start_batch(cls, solvers: list[Any]) -> DjrcBatch:
+        """The running layouts' start states as one batch."""
+        return DjrcBatch(_stack([s.state for s in solvers]), Totals.stack([s._last for s in solvers]), solvers[0])
 
-    def next(self) -> None:
-        """One iteration, then the stopping rules of docs/reference.md §3.7."""
-        assert self.state is not None
-        if self._stop_before_step():
-            return
-        self.state = swarm_step(self.state, self.params, self.channel, self.options)
-        self._record()
-        self._stop_after_step()
+    def conclude(self, after: bool) -> None:
+        """The stopping rule that ended this layout: the step's (infeasible), else converged or T_m."""
+        if after:
+            self._stop_after_step()
+        else:
+            self._stop_before_step()
+        assert self.status is not None, "the batch's stopping test disagrees with the solver's"
+        self.ended = True
 
     # --- the stopping rules (docs/reference.md §3.7); the tests take a batch's (L,) figures too ----------
     @staticmethod
     def _done(last: Totals) -> Any:
         """Converged: every constraint holds."""
-        return last.feasible
+        return djrc_converged(last.feasible)
 
     def _out_of_iterations(self, state: SwarmState) -> bool:
-        return state.iteration >= self.options.max_iter
+        return out_of_iterations(state.iteration, self.options.max_iter)
 
     @staticmethod
     def _blocked(state: SwarmState, last: Totals) -> Any:
         """Infeasible: no UAV acted in the last iteration and a constraint still fails."""
-        return (state.n_acted == 0) & ~np.asarray(last.feasible)
+        return djrc_blocked(state.n_acted, last.feasible)
 
     def _stop_before_step(self) -> bool:
         """Set the status if the run ends before another step (converged or out of iterations)."""
@@ -603,30 +587,6 @@ class DJRC(IterativeSolver):
         if self._blocked(self.state, self._last):
             self.status = "infeasible"
             self.message = self._stuck_message()
-
-    # --- many layouts in lockstep ------------------------------------------------------
-    @classmethod
-    def run_batch(cls, scenarios: list[Scenario], options: DjrcOptions, channel: ChannelModel) -> list[SolveResult]:
-        """Solve layouts of one size and one Params as one batch: the answers of ``run()`` for each, bit for bit.
-
-        Every layout is set up on its own (:meth:`setup`); then all that are
-        still running advance together, one :func:`swarm_step` of (L, M, ...)
-        arrays per iteration. A layout that stops (converged, infeasible or
-        out of iterations) leaves the batch with its state, its status and
-        its message exactly as :meth:`next` would have left them. An FBS
-        objective or channel that is not batch-capable runs layout by layout
-        (:func:`~uavjrc.solvers.fbs_objectives.batch_capable`; a subclass that
-        changes the iteration is kept out of here by :func:`uavjrc.solve_batch`).
-        """
-        if not batch_capable(options.fbs_objective, channel):
-            return [cls(scenario, options, channel).run() for scenario in scenarios]
-        # the errstate of LifecycleSolver.run
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            solvers = [cls(scenario, options, channel) for scenario in scenarios]
-            for solver in solvers:
-                solver.setup()
-            _Lockstep(solvers).run()
-            return [solver.result() for solver in solvers]
 
     def iterate(self) -> Iterate:
         assert self.state is not None
@@ -697,96 +657,58 @@ class DJRC(IterativeSolver):
         )
 
 
-class _Lockstep:
-    """The layouts of :meth:`DJRC.run_batch` that are still running, as one batched :class:`SwarmState`.
+@dataclass(frozen=True)
+class DjrcBatch:
+    """DJRC's running layouts as one :class:`~uavjrc.solvers.stepper.Batch`: the state and its totals, (L, ...)."""
 
-    ``rows`` maps the batch's rows to the solvers; the history of every
-    iteration is kept as (rows, arrays) and handed to each solver's
-    :class:`~uavjrc.result.History` when the batch ends.
-    """
+    state: SwarmState
+    last: Totals
+    lead: DJRC
 
-    def __init__(self, solvers: list[DJRC]):
-        self.solvers = solvers
-        self.rows = np.array([k for k, s in enumerate(solvers) if s.has_next()], dtype=np.intp)
-        # Whole states are kept only for a full history; ``history="totals"`` keeps memory O(L M).
-        self.full = bool(solvers) and solvers[0].history.mode == "full"
-        self.record: list[tuple[NDArray[np.intp], SwarmState | None, Totals]] = []
-        if len(self.rows):
-            self.state = _stack([solvers[k].state for k in self.rows])  # type: ignore[misc]
-            self.last = Totals.stack([solvers[k]._last for k in self.rows])
+    def ends(self, after: bool) -> NDArray[np.bool_]:
+        lead, n = self.lead, len(self.state.fbs)
+        if after:
+            return np.asarray(lead._blocked(self.state, self.last), dtype=bool)
+        return np.asarray(lead._done(self.last), dtype=bool) | np.full(n, lead._out_of_iterations(self.state))
 
-    def run(self) -> None:
-        lead = self.solvers[0] if self.solvers else None
-        while len(self.rows):
-            assert lead is not None
-            self._finish(lead._done(self.last), "_stop_before_step")
-            if len(self.rows) and lead._out_of_iterations(self.state):
-                self._finish(np.ones(len(self.rows), dtype=bool), "_stop_before_step")
-            if not len(self.rows):
-                break
-            self.state = swarm_step(self.state, lead.params, lead.channel, lead.options)
-            self.last = totals(self.state, lead.params, lead.channel)
-            self.record.append((self.rows, self.state if self.full else None, self.last))
-            self._finish(lead._blocked(self.state, self.last), "_stop_after_step")
-        self._histories()
+    def step(self) -> DjrcBatch:
+        lead = self.lead
+        state = swarm_step(self.state, lead.params, lead.batch_channel, lead.options)
+        return DjrcBatch(state, totals(state, lead.params, lead.batch_channel), lead)
 
-    def _finish(self, stop: NDArray[np.bool_], rule: str) -> None:
-        """Hand the layouts ``stop`` back to their solvers, which then set their status by ``rule``."""
-        for row in np.flatnonzero(stop):
-            solver = self.solvers[self.rows[row]]
-            solver.state, solver._last = self.state.layout(int(row)), self.last.layout(int(row))
-            getattr(solver, rule)()
-            assert solver.status is not None, "the batch's stopping test disagrees with the solver's"
-        keep = np.flatnonzero(~np.asarray(stop))
-        if len(keep) < len(self.rows):
-            self.rows, self.state, self.last = self.rows[keep], self.state.take(keep), self.last.take(keep)
+    def record(self) -> dict[str, Array]:
+        last, state = self.last, self.state
+        return {
+            "eta_total": last.eta_total,
+            "rate_total_bps": last.rate_total_bps,
+            "n_satisfied": last.n_satisfied,
+            "uavs": state.uavs.position,
+            "gamma": state.uavs.gamma,
+            "fbs": state.fbs,
+        }  # type: ignore[dict-item]
 
-    def _histories(self) -> None:
-        """Append every iteration of the batch to the history of each layout that took it.
+    def take(self, rows: NDArray[np.intp]) -> DjrcBatch:
+        return DjrcBatch(self.state.take(rows), self.last.take(rows), self.lead)
 
-        The iterations' arrays are regrouped by layout (a stable sort keeps each
-        layout's iterations in order), so memory stays that of the histories themselves.
-        """
-        if not self.record:
-            return
-        rows = np.concatenate([rows for rows, _, _ in self.record])
-        order = np.argsort(rows, kind="stable")
-        split = np.cumsum(np.bincount(rows, minlength=len(self.solvers)))[:-1]
-
-        def per_layout(field) -> list[Array]:
-            return np.split(np.concatenate([field(state, last) for _, state, last in self.record])[order], split)
-
-        columns = {
-            "eta_total": per_layout(lambda state, last: last.eta_total),
-            "rate_total_bps": per_layout(lambda state, last: last.rate_total_bps),
-            "n_satisfied": per_layout(lambda state, last: last.n_satisfied),
-        }
-        if self.full:
-            columns["uavs"] = per_layout(lambda state, last: state.uavs.position)
-            columns["gamma"] = per_layout(lambda state, last: state.uavs.gamma)
-            columns["fbs"] = per_layout(lambda state, last: state.fbs)
-        for k, solver in enumerate(self.solvers):
-            assert solver.state is not None and len(columns["eta_total"][k]) == solver.state.iteration
-            for name, blocks in columns.items():
-                entries = blocks[k] if name in ("uavs", "gamma", "fbs") else blocks[k].tolist()
-                getattr(solver.history, name).extend(entries)
+    def hand_back(self, row: int, solver: DJRC) -> None:
+        solver.state, solver._last = self.state.layout(row), self.last.layout(row)
 
 
 def _stack(states: list[SwarmState]) -> SwarmState:
-    """One-swarm start states (iteration 0) of equally many UAVs as one batch."""
+    """One-swarm start states of equally many UAVs as one batch."""
     m = states[0].uavs.gamma.shape[-1]
     uavs = UavState(
-        np.stack([s.uavs.position for s in states]),
-        np.stack([s.uavs.gamma for s in states]),
-        np.stack([s.uavs.target for s in states]),
-        np.stack([s.uavs.rcs for s in states]),
+        stacked([s.uavs.position for s in states]),
+        stacked([s.uavs.gamma for s in states]),
+        stacked([s.uavs.target for s in states]),
+        stacked([s.uavs.rcs for s in states]),
         np.arange(len(states) * m).reshape(len(states), m),
-        np.stack([s.uavs.weights() for s in states]),
+        stacked([s.uavs.weights() for s in states]),
     )
     zeros = np.zeros(len(states), dtype=np.intp)
     return SwarmState(
         uavs,
-        np.stack([s.fbs for s in states]),
+        stacked([s.fbs for s in states]),
         states[0].iteration,
         zeros,
         np.zeros((len(states), m), dtype=bool),

@@ -40,39 +40,22 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import model
 from ..channel import ChannelModel
-from ..model import dot, norm
+from ..model import norm
 from ..params import Params
 from ..result import SolveResult
 from ..scenario import Scenario
 from . import register
 from .common import Style
-from .djrc import DJRC, Broadcast, SwarmState, Totals, UavState, measure, totals
+from .djrc import DJRC, Broadcast, SwarmState, Totals, UavState, _stack, measure, totals
 from .djrc_plus_options import DjrcPlusOptions
-from .djrc_plus_response import (
-    Swarms,
-    respond,
-)
+from .djrc_plus_response import Swarms, respond
 from .djrc_plus_start import choose_start, plus_start
-from .fbs import FbsOutcome, optimise_fbs, optimise_fbs_batch
-from .fbs_objectives import FbsView, batch_capable
+from .fbs import FbsOutcome
+from .fbs_objectives import FbsView
+from .stopping import KeepBest, layout_changes, out_of_iterations, plus_settled, weighted_snr
 
 Array = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class PlusStep:
-    """One DJRC+ iteration's outcome: the new state, how far things moved [m], the largest relative gamma change."""
-
-    state: SwarmState
-    uav_move_m: float
-    fbs_move_m: float
-    gamma_change: float = 0.0
-
-    def settled(self, settle_m: float, rate_margin: float) -> bool:
-        """Nothing moved more than ``settle_m`` and no power split changed by a tenth of the margin."""
-        return max(self.uav_move_m, self.fbs_move_m) < settle_m and self.gamma_change < 0.1 * rate_margin
 
 
 def fbs_update(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> FbsOutcome:
@@ -89,182 +72,98 @@ def fbs_update(state: SwarmState, params: Params, channel: ChannelModel, options
     """
     u = state.uavs
     view = FbsView(u.position, u.gamma, state.fbs, u.target, u.rcs, u.weights())
-    objective, tol = options.objective(view, params, channel)
-    ascend = optimise_fbs_batch if state.fbs.ndim == 2 else optimise_fbs
-    return ascend(
-        state.fbs,
-        u.position,
-        u.gamma,
-        params,
-        channel,
-        max_steps=options.fbs_steps if state.iteration > 0 else 0,
-        tol=tol,
-        rule=options.step_rule(),
-        trial_m=state.fbs_trial_m,
-        objective=objective,
-    )
-
-
-def step_change(old_position: Array, old_gamma: Array, position: Array, gamma: Array) -> tuple[float, float]:
-    """The largest UAV move [m] and the largest relative gamma change between two iterates (rows matched)."""
-    if not len(position):
-        return 0.0, 0.0
-    move, change = _layout_changes(old_position, old_gamma, position, gamma, len(position))
-    return float(move[0]), float(change[0])
-
-
-def _layout_changes(
-    old_position: Array, old_gamma: Array, position: Array, gamma: Array, m: int
-) -> tuple[Array, Array]:
-    """:func:`step_change` of every layout of ``m`` rows: largest move [m] and relative gamma change, each (L,)."""
-    move = model.row_norm(position - old_position).reshape(-1, m)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        change = np.where(gamma > 0, np.abs(gamma - old_gamma) / gamma, np.abs(gamma - old_gamma))
-    return np.max(move, axis=1), np.max(change.reshape(-1, m), axis=1)
-
-
-def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusStep:
-    """One DJRC+ iteration: FBS update from its measurements, broadcast, simultaneous best responses."""
-    u = state.uavs
-    fbs = fbs_update(state, params, channel, options)
-    broadcast = measure(replace(state, fbs=fbs.fbs), params, channel)
-    position, gamma, short = respond(u, broadcast, Swarms(params.d_g_m), params, channel, options)
-    moved = np.any(position != u.position, axis=1)
-    short_rows = np.flatnonzero(short)
-    new = SwarmState(
-        replace(u, position=position, gamma=gamma),
-        fbs.fbs,
-        state.iteration + 1,
-        len(short_rows),
-        tuple(int(k) for k in short_rows[:50]),
-        int(np.count_nonzero(moved)),
-        fbs.trial_m,
-    )
-    uav_move, gamma_change = step_change(u.position, u.gamma, position, gamma)
-    return PlusStep(new, uav_move, float(np.linalg.norm(fbs.fbs - state.fbs)), gamma_change)
-
-
-class KeepBest:
-    """DJRC+'s FBS-side stopping state: the best feasible iterate and when the progress stalled.
-
-    Used by :class:`DjrcPlus` and by the distributed runtime's FBS agent, each
-    from what it knows (every UAV's state after an iteration).
-
-    Parameters
-    ----------
-    options : DjrcPlusOptions
-        ``patience`` and ``stall_rtol`` are used.
-    """
-
-    def __init__(self, options: DjrcPlusOptions):
-        self.options = options
-        self.best: tuple[float, Any] | None = None  # (weighted radar SNR, the caller's snapshot)
-        self.improved_at = 0
-        self.most_satisfied = (-1, 0)
-
-    def keep(self, iteration: int, feasible: bool, uavs: UavState, params: Params, snapshot: Any) -> None:
-        """Remember ``snapshot`` if iteration ``iteration`` is feasible and its weighted radar SNR the best so far."""
-        if not feasible:
-            return
-        snr = model.radar_snr(uavs.gamma, model.target_distance(uavs.position, uavs.target), uavs.rcs, params)
-        self.keep_value(iteration, float(dot(uavs.weights(), snr)), snapshot)
-
-    def keep_value(self, iteration: int, value: float, snapshot: Any) -> None:
-        """:meth:`keep` of a feasible iterate whose weighted radar SNR ``value`` is known."""
-        if self.best is None or value > self.best[0] * (1.0 + self.options.stall_rtol):
-            self.improved_at = iteration
-        if self.best is None or value > self.best[0]:
-            self.best = (value, snapshot)
-
-    def stalled(self, iteration: int, n_satisfied: int) -> bool:
-        """No better feasible iterate (by more than ``stall_rtol``) for ``patience`` iterations; without
-        one, no more UAVs meeting R_min for three times as long."""
-        o = self.options
-        if self.best is not None:
-            return iteration - self.improved_at >= o.patience
-        if n_satisfied > self.most_satisfied[0]:
-            self.most_satisfied = (n_satisfied, iteration)
-        return iteration - self.most_satisfied[1] >= 3 * o.patience
-
-
-# --- many layouts at once ----------------------------------------------------------------
+    steps = options.fbs_steps if state.iteration > 0 else 0
+    return options.ascend(view, params, channel, state.fbs_trial_m, steps)
 
 
 @dataclass(frozen=True)
-class LayoutIterate:
-    """One batched iteration of one layout: its :class:`PlusStep`, its totals and its weighted radar SNR."""
+class PlusIterate:
+    """One DJRC+ iteration of every layout of a batch: the new state, its totals and how far things moved, (L,)."""
 
-    step: PlusStep
-    totals: Totals
-    value: float
-
-
-def _stacked(states: list[SwarmState]) -> UavState:
-    """The UAVs of equally sized layouts as one swarm of L M rows (ids: rows; weights explicit)."""
-    m = len(states[0].uavs.gamma)
-    return UavState(
-        np.concatenate([s.uavs.position for s in states]),
-        np.concatenate([s.uavs.gamma for s in states]),
-        np.concatenate([s.uavs.target for s in states]),
-        np.concatenate([s.uavs.rcs for s in states]),
-        np.arange(m * len(states)),
-        np.concatenate([s.uavs.weights() for s in states]),
-    )
+    state: SwarmState
+    last: Totals
+    uav_move_m: Array
+    fbs_move_m: Array
+    gamma_change: Array
 
 
-def _layout_axis(u: UavState, m: int) -> UavState:
-    """The rows of :func:`_stacked` with a leading layout axis (L, M, ...) (views): DJRC's batch form."""
-    assert u.weight is not None
-    return UavState(*(x.reshape(-1, m, *x.shape[1:]) for x in (u.position, u.gamma, u.target, u.rcs, u.ids, u.weight)))
+def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusIterate:
+    """One DJRC+ iteration of a batch (arrays (L, M, ...)): FBS update, broadcast, simultaneous best responses.
 
-
-def plus_step_layouts(
-    states: list[SwarmState], params: Params, channel: ChannelModel, options: DjrcPlusOptions
-) -> list[LayoutIterate]:
-    """One DJRC+ iteration of many layouts of M UAVs at once: ``[plus_step(s) for s in states]``, bit for bit.
-
-    The FBS side (ascent, measurement, totals) runs on DJRC's batch form
-    (L, M, ...); the UAV side (:func:`~uavjrc.solvers.djrc_plus_response.respond`) on the layouts' UAVs as the
-    rows of one swarm (L M, ...), every operation row-wise, the broadcast
-    repeated per row, the sensing and the undo of moves within each layout
-    (:class:`~uavjrc.solvers.djrc_plus_response.Swarms`). Every per-layout reduction is taken in the same form
-    as one layout's, so each layout gets the bits it would get alone. Also
-    returns each layout's totals and weighted radar SNR (for :class:`KeepBest`).
+    The FBS side (ascent, measurement, totals) runs on the batch form; the UAV
+    side (:func:`~uavjrc.solvers.djrc_plus_response.respond`) on the layouts'
+    UAVs as the rows of one swarm (L M, ...), every operation row-wise, the
+    broadcast per row, the sensing and the undo of moves within each layout
+    (:class:`~uavjrc.solvers.djrc_plus_response.Swarms`). So each layout gets
+    the bits it would get alone; a batch of one is one swarm.
     """
-    m = len(states[0].uavs.gamma)
-    u = _stacked(states)
-    trial = np.array([s.fbs_trial_m for s in states])
-    before = SwarmState(_layout_axis(u, m), np.array([s.fbs for s in states]), states[0].iteration, fbs_trial_m=trial)
-    ascent = fbs_update(before, params, channel, options)
-    heard = measure(replace(before, fbs=ascent.fbs), params, channel)
-    broadcast = Broadcast(np.repeat(heard.fbs, m, axis=0), np.repeat(heard.total_received_w, m))
-    position, gamma, short = respond(u, broadcast, Swarms(params.d_g_m, m), params, channel, options)
-    uav_move, gamma_change = _layout_changes(u.position, u.gamma, position, gamma, m)
-    fbs_move = norm(ascent.fbs - before.fbs)  # np.linalg.norm of each layout's shift
-    moved = np.any(position != u.position, axis=1).reshape(-1, m).sum(axis=1)
-    short = short.reshape(-1, m)
-    n_short = short.sum(axis=1)
-    after = SwarmState(_layout_axis(replace(u, position=position, gamma=gamma), m), ascent.fbs, before.iteration + 1)
+    u, (n, m) = state.uavs, state.uavs.gamma.shape
+    ascent = fbs_update(state, params, channel, options)
+    heard = measure(replace(state, fbs=ascent.fbs), params, channel)
+    rows = UavState(
+        u.position.reshape(-1, 3), u.gamma.reshape(-1), u.target.reshape(-1, 2), u.rcs.reshape(-1),
+        np.arange(n * m), u.weights().reshape(-1),
+    )  # fmt: skip
+    if n == 1:  # one swarm: the broadcast as it is, sensing without layouts
+        broadcast, swarm = Broadcast(heard.fbs[0], heard.total_received_w[0]), Swarms(params.d_g_m)
+    else:
+        broadcast = Broadcast(np.repeat(heard.fbs, m, axis=0), np.repeat(heard.total_received_w, m))
+        swarm = Swarms(params.d_g_m, m)
+    position, gamma, short = respond(rows, broadcast, swarm, params, channel, options)
+    uav_move, gamma_change = layout_changes(rows.position, rows.gamma, position, gamma, m)
+    moved = np.any(position != rows.position, axis=1).reshape(n, m).sum(axis=1)
+    short = short.reshape(n, m)
+    uavs = replace(u, position=position.reshape(n, m, 3), gamma=gamma.reshape(n, m))
+    after = SwarmState(uavs, ascent.fbs, state.iteration + 1, short.sum(axis=1), short, moved, ascent.trial_m)
     last = totals(after, params, channel)
-    snr = model.radar_snr(
-        after.uavs.gamma, model.target_distance(after.uavs.position, after.uavs.target), after.uavs.rcs, params
-    )
-    value = dot(after.uavs.weights(), snr)  # KeepBest's weights @ snr, per layout
-    out = []
-    for k, s in enumerate(states):
-        rows = np.flatnonzero(short[k]) if n_short[k] else ()
-        new = SwarmState(
-            replace(s.uavs, position=after.uavs.position[k], gamma=after.uavs.gamma[k]),
-            ascent.fbs[k],
-            s.iteration + 1,
-            int(n_short[k]),
-            tuple(int(i) for i in rows[:50]),
-            int(moved[k]),
-            float(ascent.trial_m[k]),
-        )
-        step = PlusStep(new, float(uav_move[k]), float(fbs_move[k]), float(gamma_change[k]))
-        out.append(LayoutIterate(step, last.layout(k), float(value[k])))
-    return out
+    return PlusIterate(after, last, uav_move, norm(ascent.fbs - state.fbs), gamma_change)
+
+
+@dataclass(frozen=True)
+class PlusBatch:
+    """DJRC+'s running layouts as one :class:`~uavjrc.solvers.stepper.Batch`, with each layout's :class:`KeepBest`."""
+
+    state: SwarmState
+    last: Totals
+    keep: list[KeepBest]
+    lead: DjrcPlus
+    stop: NDArray[np.bool_]
+
+    def ends(self, after: bool) -> NDArray[np.bool_]:
+        if after:
+            return self.stop
+        return np.full(len(self.keep), out_of_iterations(self.state.iteration, self.lead.options.max_iter))
+
+    def step(self) -> PlusBatch:
+        lead, o = self.lead, self.lead.options
+        it = plus_step(self.state, lead.params, lead.batch_channel, o)
+        state, last = it.state, it.last
+        value = weighted_snr(state.uavs, lead.params)
+        settled = plus_settled(it.uav_move_m, it.fbs_move_m, it.gamma_change, o.settle_m, o.rate_margin)
+        stop = np.array(settled, dtype=bool)
+        for k, keep in enumerate(self.keep):  # each layout's stopping state (a few numbers)
+            if last.feasible[k]:  # type: ignore[index]
+                keep.keep_value(state.iteration, float(value[k]), lambda k=k: state.layout(k))
+            stop[k] = stop[k] or keep.stalled(state.iteration, int(last.n_satisfied[k]))  # type: ignore[index]
+        return PlusBatch(state, last, self.keep, lead, stop)
+
+    def record(self) -> dict[str, Array]:
+        last, state = self.last, self.state
+        return {
+            "eta_total": last.eta_total,
+            "rate_total_bps": last.rate_total_bps,
+            "n_satisfied": last.n_satisfied,
+            "uavs": state.uavs.position,
+            "gamma": state.uavs.gamma,
+            "fbs": state.fbs,
+        }  # type: ignore[dict-item]
+
+    def take(self, rows: NDArray[np.intp]) -> PlusBatch:
+        keep = [self.keep[k] for k in rows]
+        return PlusBatch(self.state.take(rows), self.last.take(rows), keep, self.lead, self.stop[rows])
+
+    def hand_back(self, row: int, solver: DjrcPlus) -> None:
+        solver.state, solver._last, solver._rule = self.state.layout(row), self.last.layout(row), self.keep[row]
 
 
 @register
@@ -292,62 +191,27 @@ class DjrcPlus(DJRC):
         """Start positions [m] and the UAVs left in breach of C3 (:func:`~.djrc_plus_start.plus_start`)."""
         return plus_start(self.scenario.targets, self.params, self.options)
 
-    def setup(self) -> None:
-        """DJRC's start (positions, gamma = 0, eq. 15), then the FBS picks the best predicted start."""
-        super().setup()
+    @classmethod
+    def start_batch(cls, solvers: list[Any]) -> PlusBatch:
+        """DJRC's start of each layout (positions, gamma = 0, eq. 15), then each FBS picks its best predicted start."""
+        lead = solvers[0]
+        state = _stack([s.state for s in solvers])
+        if lead.options.fbs_start != "centroid":
+            state = replace(state, fbs=choose_start(state.uavs, state.fbs, lead.params, lead.channel, lead.options))
+        last = Totals.stack([s._last for s in solvers])
+        return PlusBatch(state, last, [s._rule for s in solvers], lead, np.zeros(len(solvers), dtype=bool))
+
+    def conclude(self, after: bool) -> None:
+        """Settled or stalled after an iteration (converged with the best feasible iterate, or infeasible); T_m."""
         assert self.state is not None
-        if self.options.fbs_start == "centroid":
-            return
-        fbs = choose_start(self.state.uavs, self.state.fbs, self.params, self.channel, self.options)
-        self.state = replace(self.state, fbs=fbs)
-
-    def next(self) -> None:
-        """One iteration, then stop when the swarm settles or stalls (feasible or not), or at T_m."""
-        if self._at_limit():
-            return
-        self._advance(plus_step(self.state, self.params, self.channel, self.options))
-
-    def _at_limit(self) -> bool:
-        """Whether T_m is reached (then the run ends with ``max_iter``)."""
-        assert self.state is not None
-        if self.state.iteration < self.options.max_iter:
-            return False
-        self.status = "max_iter"
-        self.message = f"T_m = {self.options.max_iter} iterations reached before the swarm settled" + (
-            "; the best feasible iterate is returned"
-            if self._rule.best
-            else f"; {self._unsatisfied()} UAVs below R_min"
-        )
-        return True
-
-    def _advance(self, step: PlusStep, last: Totals | None = None, value: float | None = None) -> None:
-        """Take iteration ``step``: record it, keep it if best, stop when settled or stalled.
-
-        ``last`` and ``value`` (its :class:`~uavjrc.solvers.djrc.Totals` and weighted radar SNR)
-        are given by a batch, which computes them for all its layouts at once.
-        """
-        self.state = step.state
-        self._record(last)
-        if value is None:
-            self._rule.keep(self.state.iteration, self._last.feasible, self.state.uavs, self.params, self.state)
-        elif self._last.feasible:
-            self._rule.keep_value(self.state.iteration, value, self.state)
-        if step.settled(self.options.settle_m, self.options.rate_margin) or self._rule.stalled(
-            self.state.iteration, self._last.n_satisfied
-        ):
-            self._settled()
-
-    def _record(self, last: Totals | None = None) -> None:
-        """Record the iterate (its totals computed here unless given)."""
-        assert self.state is not None
-        self._last = totals(self.state, self.params, self.channel) if last is None else last
-        u = self.state.uavs
-        self.history.record(
-            self._last.eta_total, self._last.rate_total_bps, self._last.n_satisfied, u.position, u.gamma, self.state.fbs
-        )
-
-    def _settled(self) -> None:
-        if self._rule.best is not None:
+        if not after:
+            self.status = "max_iter"
+            self.message = f"T_m = {self.options.max_iter} iterations reached before the swarm settled" + (
+                "; the best feasible iterate is returned"
+                if self._rule.best
+                else f"; {self._unsatisfied()} UAVs below R_min"
+            )
+        elif self._rule.best is not None:
             self.status = "converged"
             self.message = (
                 f"the swarm settled after {self.state.iteration} iterations; the best feasible iterate is returned"
@@ -359,45 +223,7 @@ class DjrcPlus(DJRC):
                 f"cannot meet R_min within their radar range (UAVs {list(self.state.stuck)[:10]}); "
                 "raise p_total_w, lower rate_min_bps, or spread the targets"
             )
-
-    @classmethod
-    def run_batch(cls, scenarios: list[Scenario], options: DjrcPlusOptions, channel: ChannelModel) -> list[SolveResult]:
-        """Solve layouts of one size and parameters in lockstep: the answers of ``solve(s, "djrc+")``, bit for bit.
-
-        Every layout starts as :meth:`setup` starts it; then all layouts
-        still running take each iteration together (:func:`plus_step_layouts`),
-        and a layout that has stopped is left as it is. An FBS objective or
-        a channel model that is not batch-capable (``fbs_objectives.BATCHED``,
-        ``ChannelModel.batched``) runs the layouts one by one.
-        """
-        solvers = [cls(s, options, channel) for s in scenarios]
-        batched = batch_capable(options.fbs_objective, channel)
-        if len(solvers) < 2 or not batched:  # nothing to share, or parts that map one layout only
-            return [s.run() for s in solvers]
-        # The errstate of LifecycleSolver.run: trial steps may overflow harmlessly (every answer is audited).
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            for solver in solvers:
-                DJRC.setup(solver)  # the start layout and eq. (15), layout by layout (once)
-            if options.fbs_start != "centroid":
-                u = _stacked([s.state for s in solvers])
-                starts = choose_start(
-                    _layout_axis(u, len(scenarios[0].targets)),
-                    np.array([s.state.fbs for s in solvers]),
-                    solvers[0].params,
-                    channel,
-                    options,
-                )
-                for solver, fbs in zip(solvers, starts, strict=True):
-                    solver.state = replace(solver.state, fbs=fbs)
-            running = [s for s in solvers if s.has_next()]
-            while running:
-                due = [s for s in running if not s._at_limit()]
-                if due:
-                    steps = plus_step_layouts([s.state for s in due], due[0].params, channel, options)
-                    for solver, it in zip(due, steps, strict=True):
-                        solver._advance(it.step, it.totals, it.value)
-                running = [s for s in running if s.has_next()]
-            return [s.result() for s in solvers]
+        self.ended = True
 
     def result(self) -> SolveResult:
         if self._rule.best is not None:
@@ -405,4 +231,4 @@ class DjrcPlus(DJRC):
         return super().result()
 
 
-__all__ = ["DjrcPlus", "KeepBest", "PlusStep", "fbs_update", "plus_step", "step_change"]
+__all__ = ["DjrcPlus", "PlusBatch", "PlusIterate", "fbs_update", "plus_step"]

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import model
-from ..channel import ChannelModel, maps_batches
+from ..channel import ChannelModel
 from ..model import dot
 from ..params import Params
 from ..system import close_pairs
@@ -24,6 +24,7 @@ from .djrc_plus_response import (
 )
 from .fbs import FbsBounds, LayoutRows, optimise_fbs_batch
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsView, Sensing, common_power_w
+from .stepper import batch_channel
 
 Array = NDArray[np.float64]
 #: Rounds of the smallest-enclosing-circle approximation of the FBS start candidates.
@@ -148,34 +149,6 @@ class PredictedSensing(LayoutRows):
         return self._at(fbs).value_and_grad(fbs)
 
 
-class _LayoutByLayout:
-    """A channel model that maps only one layout's offsets (M, 3), seen as a batched one: layout by layout.
-
-    For models without ``batched = True`` (see :class:`~uavjrc.channel.ChannelModel`), where a
-    batch of FBS start candidates needs gains of offsets (L, M, 3): each layout's gains are then
-    the model's own, computed alone.
-    """
-
-    batched = True
-
-    def __init__(self, channel: ChannelModel):
-        self.channel = channel
-        self.name = channel.name
-
-    def gain(self, delta: Array, params: Params) -> Array:
-        if delta.ndim < 3:
-            return self.channel.gain(delta, params)
-        layouts = delta.reshape(-1, *delta.shape[-2:])
-        return np.stack([self.channel.gain(d, params) for d in layouts]).reshape(delta.shape[:-1])
-
-    def gain_grad(self, delta: Array, params: Params) -> tuple[Array, Array]:
-        if delta.ndim < 3:
-            return self.channel.gain_grad(delta, params)
-        parts = [self.channel.gain_grad(d, params) for d in delta.reshape(-1, *delta.shape[-2:])]
-        gain = np.stack([h for h, _ in parts]).reshape(delta.shape[:-1])
-        return gain, np.stack([g for _, g in parts]).reshape(delta.shape)
-
-
 def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> Array:
     """Where the FBS starts: the best of eq. (15)'s centroid and points above the most central targets.
 
@@ -187,8 +160,7 @@ def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelMo
     and (L, 3): every layout's candidates are scored, and polished, in one
     batch, each with the bits it gets alone.
     """
-    if not maps_batches(channel):
-        channel = _LayoutByLayout(channel)
+    channel = batch_channel(channel)
     if state.position.ndim == 2:
         layouts = UavState(*(x[None] for x in (state.position, state.gamma, state.target, state.rcs, state.ids)))
         return choose_start(replace(layouts, weight=state.weights()[None]), fbs[None], params, channel, options)[0]

@@ -42,9 +42,9 @@ from ..resources import DIRECT_PAIRS_MAX, all_pairs_fit, check_close_pair_memory
 from ..result import SolveResult, summarise_violations
 from ..scenario import Scenario
 from ..system import close_pairs, separation_limit
-from .common import FbsOptions, Iterate, IterativeSolver, initial_fbs, start_positions
-from .fbs import optimise_fbs, optimise_fbs_batch
-from .fbs_objectives import FbsView, batch_capable
+from .common import FbsOptions, Iterate, initial_fbs, start_positions
+from .fbs_objectives import FbsView
+from .stepper import Stepped, stacked
 
 Array = NDArray[np.float64]
 
@@ -494,7 +494,7 @@ class Layouts:
         return [(rows[ends[k] : ends[k + 1]] - k * m).tolist() for k in range(count)]
 
 
-class PathBaseline(IterativeSolver):
+class PathBaseline(Stepped):
     """Driver shared by FROC and ORFC: alternate UAV placement on the paths and P2.
 
     Subclasses set ``name`` and ``Options`` and implement :meth:`place_layouts`
@@ -538,47 +538,9 @@ class PathBaseline(IterativeSolver):
         """Put every UAV on its path from ``start`` towards ``fbs``."""
         return self.place_layouts(Layouts.of([self], [start], [fbs]))[0]
 
-    @classmethod
-    def run_batch(cls, scenarios: Sequence[Scenario], options: PathOptions, channel: ChannelModel) -> list[SolveResult]:
-        """The answers of :meth:`run` for layouts of the same size and parameters, placed together.
-
-        The lifecycle of every layout is the one of :meth:`run` (no
-        callback); the placements of all layouts still alternating are one
-        vectorised :meth:`place_layouts` per iteration, and so are their FBS
-        updates (:func:`~uavjrc.solvers.fbs.optimise_fbs_batch`). Bit for bit
-        the answers of ``solve`` (``tests/test_batch.py``, ``tests/test_batch_paths.py``).
-        A layout whose C3 repair round would not fit in memory raises the
-        :class:`~uavjrc.errors.InputError` ``solve`` raises for it, for the whole batch.
-        """
-        solvers = [cls(scenario, options, channel) for scenario in scenarios]
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # as run() does
-            for solver in solvers:
-                solver._begin()
-            _record_together(solvers, [s.start for s in solvers])
-            _place_together(solvers)
-            for solver in solvers:
-                solver.damping = FbsDamping()
-            going = [solver for solver in solvers if solver.has_next()]
-            while going:
-                for solver, proposal in zip(going, _fbs_proposals(going), strict=True):
-                    solver._move_fbs(proposal)
-                _place_together(going)
-                _record_together(going, [s.placement.positions for s in going])
-                for solver in going:
-                    solver._settle()
-                going = [solver for solver in going if solver.has_next()]
-            return [solver.result() for solver in solvers]
-
-    # --- the lifecycle: alternate placement and P2 to a fixed point ---------------------
-    def setup(self) -> None:
-        """Start layout, FBS by eq. (15) (or the ``warm_start``'s FBS) and a first placement."""
-        self._begin()
-        self._record(self.start)
-        self.placement = self.place(self.start, self.fbs)
-        self.damping = FbsDamping()
-
-    def _begin(self) -> None:
-        """Everything of :meth:`setup` before the first record and placement."""
+    # --- the lifecycle (:class:`~uavjrc.solvers.stepper.Stepped`): placement and P2 to a fixed point ----
+    def begin(self) -> None:
+        """Start layout and FBS by eq. (15) (or the ``warm_start``'s FBS); :meth:`start_batch` places the UAVs."""
         self._started = time.perf_counter()
         p = self.params
         self.start, self.unresolved = start_positions(self.scenario.targets, p)
@@ -588,28 +550,27 @@ class PathBaseline(IterativeSolver):
             self.fbs = initial_fbs(self.scenario.targets, self.start[:, 2], p)
         self.iterations, self.fixed_point = 0, False
 
-    def has_next(self) -> bool:
-        return not self.fixed_point and self.iterations < self.options.max_iter
+    @classmethod
+    def start_batch(cls, solvers: list[Any]) -> PathBatch:
+        """The start's record and first placement of every layout, at once."""
+        _record_together(solvers, [s.start for s in solvers])
+        _place_together(solvers)
+        for solver in solvers:
+            solver.damping = FbsDamping()
+        return PathBatch(solvers)
 
-    def next(self) -> None:
-        """One alternation: the FBS update (P2), then every UAV placed for the new FBS."""
-        self._move_fbs()
-        # Placement always follows the FBS update, so the answer has the UAVs exactly where the
-        # rule wants them for the final FBS (and the FBS margin holds by construction).
-        self.placement = self.place(self.start, self.fbs)
-        self._record(self.placement.positions)
-        self._settle()
+    def conclude(self, after: bool) -> None:
+        """A fixed point or ``max_iter`` alternations: the status comes from the audit of the answer."""
+        self.ended = True
 
-    def _move_fbs(self, proposal: Array | None = None) -> None:
-        """The FBS update of :meth:`next`: P2's ``proposal`` (computed here if not given), damped."""
-        if proposal is None:
-            proposal = self._update_fbs(self.fbs, self.placement.positions)
+    def _move_fbs(self, proposal: Array) -> None:
+        """The FBS update of an iteration: P2's ``proposal`` [m], damped."""
         new_fbs = self.damping.step(self.fbs, proposal)
         self._moved = float(np.linalg.norm(new_fbs - self.fbs))
         self.fbs = new_fbs
 
     def _settle(self) -> None:
-        """The end of :meth:`next`, after the placement and its record: count, test for the fixed point."""
+        """The end of an iteration, after the placement and its record: count, test for the fixed point."""
         self.iterations += 1
         self.fixed_point = self._moved < self.options.fbs_move_tol_m and self.placement.converged
 
@@ -662,26 +623,6 @@ class PathBaseline(IterativeSolver):
         )
 
     # --- helpers ----------------------------------------------------------------------
-    def _update_fbs(self, fbs: Array, uavs: Array) -> Array:
-        o, sc = self.options, self.scenario
-        view = FbsView(uavs, self.gamma, fbs, sc.targets, sc.rcs, sc.weights)
-        objective, tol = o.objective(view, self.params, self.channel)
-        return optimise_fbs(
-            fbs,
-            uavs,
-            self.gamma,
-            self.params,
-            self.channel,
-            max_steps=o.fbs_steps,
-            tol=tol,
-            rule=o.step_rule(),
-            objective=objective,
-        ).fbs
-
-    def _record(self, uavs: Array) -> None:
-        """Add the UAVs ``uavs`` (M, 3) [m] and the current FBS to the history (and to :meth:`iterate`)."""
-        _record_together([self], [uavs])
-
     def _verdict(
         self, ev: Evaluation, fixed_point: bool, iterations: int, unresolved: list[int], placement: Placement
     ) -> tuple[str, str]:
@@ -714,31 +655,54 @@ class PathBaseline(IterativeSolver):
         return "; change gamma_fixed, p_total_w or rate_min_bps, or spread the targets"
 
 
-def _fbs_proposals(solvers: Sequence[PathBaseline]) -> Array:
-    """P2's proposal (L, 3) [m] for every solver's FBS, one batched ascent (as :meth:`PathBaseline._update_fbs`).
+@dataclass(frozen=True)
+class PathBatch:
+    """FROC's or ORFC's running layouts as one :class:`~uavjrc.solvers.stepper.Batch`.
 
-    Batched only for an objective in :data:`~uavjrc.solvers.fbs_objectives.BATCHED` under a channel
-    with ``batched = True`` (a registered model may map only (M, 3) offsets); else layout by layout.
+    Each layout's state (its placement, FBS and damping) lives in its solver;
+    an iteration updates every FBS by one ascent and places every UAV by one
+    :meth:`PathBaseline.place_layouts`, and records as it goes.
     """
+
+    solvers: list[PathBaseline]
+
+    def ends(self, after: bool) -> NDArray[np.bool_]:
+        return np.array([s.fixed_point or s.iterations >= s.options.max_iter for s in self.solvers])
+
+    def step(self) -> PathBatch:
+        """P2 from every layout's placement (damped), then every UAV placed for its new FBS and recorded."""
+        for solver, proposal in zip(self.solvers, _fbs_proposals(self.solvers), strict=True):
+            solver._move_fbs(proposal)
+        # Placement always follows the FBS update, so the answer has the UAVs exactly where the
+        # rule wants them for the final FBS (and the FBS margin holds by construction).
+        _place_together(self.solvers)
+        _record_together(self.solvers, [s.placement.positions for s in self.solvers])
+        for solver in self.solvers:
+            solver._settle()
+        return self
+
+    def record(self) -> None:
+        return None  # recorded by the step (:func:`_record_together`)
+
+    def take(self, rows: NDArray[np.intp]) -> PathBatch:
+        return PathBatch([self.solvers[k] for k in rows])
+
+    def hand_back(self, row: int, solver: PathBaseline) -> None:
+        pass  # the state is the solver's already
+
+
+def _fbs_proposals(solvers: Sequence[PathBaseline]) -> Array:
+    """P2's proposal (L, 3) [m] for every solver's FBS, one ascent of every layout from its placement."""
     first = solvers[0]
-    o, params, channel = first.options, first.params, first.channel
-    if not batch_capable(o.fbs_objective, channel):
-        return np.stack([s._update_fbs(s.fbs, s.placement.positions) for s in solvers])
-    uavs = np.stack([s.placement.positions for s in solvers])
-    gamma = np.stack([s.gamma for s in solvers])
-    fbs = np.stack([s.fbs for s in solvers])
     view = FbsView(
-        uavs,
-        gamma,
-        fbs,
-        np.stack([s.scenario.targets for s in solvers]),
-        np.stack([s.scenario.rcs for s in solvers]),
-        np.stack([s.scenario.weights for s in solvers]),
+        stacked([s.placement.positions for s in solvers]),
+        stacked([s.gamma for s in solvers]),
+        stacked([s.fbs for s in solvers]),
+        stacked([s.scenario.targets for s in solvers]),
+        stacked([s.scenario.rcs for s in solvers]),
+        stacked([s.scenario.weights for s in solvers]),
     )
-    objective, tol = o.objective(view, params, channel)
-    return optimise_fbs_batch(
-        fbs, uavs, gamma, params, channel, max_steps=o.fbs_steps, tol=tol, rule=o.step_rule(), objective=objective
-    ).fbs
+    return first.options.ascend(view, first.params, first.batch_channel).fbs
 
 
 def _record_together(solvers: Sequence[PathBaseline], uavs: Sequence[Array]) -> None:
