@@ -40,11 +40,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..channel import ChannelModel
-from ..model import norm
-from ..params import Params
-from ..result import SolveResult
-from ..scenario import Scenario
+from ..core.channel import ChannelModel
+from ..core.model import norm
+from ..core.params import Params
+from ..scenario.result import SolveResult
+from ..scenario.scenario import Scenario
 from . import register
 from .common import Style
 from .djrc import DJRC, Broadcast, SwarmState, Totals, UavState, _stack, measure, totals

@@ -10,11 +10,11 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import model
-from ..channel import ChannelModel
-from ..model import dot
-from ..params import Params
-from ..system import close_pairs
+from ..core import model
+from ..core.channel import ChannelModel
+from ..core.model import dot
+from ..core.params import Params
+from ..core.system import close_pairs
 from .common import start_positions
 from .djrc import UavState
 from .djrc_plus_options import DjrcPlusOptions

@@ -20,10 +20,10 @@ from typing import Any, ClassVar, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ..channel import ChannelModel, maps_batches
-from ..params import Params
-from ..result import SolveResult
-from ..scenario import Scenario
+from ..core.channel import ChannelModel, maps_batches
+from ..core.params import Params
+from ..scenario.result import SolveResult
+from ..scenario.scenario import Scenario
 from .common import Callback, IterativeSolver
 from .fbs_objectives import batch_capable
 
@@ -66,7 +66,7 @@ class Lockstep:
 
     ``rows`` maps the batch's rows to the solvers still running. The history
     of every iteration is kept as (rows, fields) and handed to each solver's
-    :class:`~uavjrc.result.History` by :meth:`sync` (the end of a run, or
+    :class:`~uavjrc.scenario.result.History` by :meth:`sync` (the end of a run, or
     each step when the caller looks at the solvers in between).
     """
 
@@ -235,7 +235,7 @@ class Stepped(IterativeSolver):
 class LayoutByLayout:
     """A channel model that maps only one layout's offsets (M, 3), seen as a batched one: layout by layout.
 
-    For models without ``batched = True`` (see :class:`~uavjrc.channel.ChannelModel`), where a
+    For models without ``batched = True`` (see :class:`~uavjrc.core.channel.ChannelModel`), where a
     batch of FBS start candidates needs gains of offsets (L, M, 3): each layout's gains are then
     the model's own, computed alone.
     """

@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import model
-from ..model import dot
-from ..params import Params
+from ..core import model
+from ..core.model import dot
+from ..core.params import Params
 
 Array = NDArray[np.float64]
 
