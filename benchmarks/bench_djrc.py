@@ -31,9 +31,10 @@ import numpy as np
 
 from uavjrc import Params, Scenario, solve
 from uavjrc.core.channel import FixedProbabilityChannel
-from uavjrc.solvers.djrc import DJRC, DjrcOptions
+from uavjrc.solvers.djrc import DJRC
 from uavjrc.solvers.djrc_plus import DjrcPlus
 from uavjrc.solvers.djrc_plus_options import DjrcPlusOptions
+from uavjrc.solvers.djrc_swarm import DjrcOptions
 
 SOLVERS = {"djrc": (DJRC, DjrcOptions), "djrc+": (DjrcPlus, DjrcPlusOptions)}
 

@@ -10,7 +10,7 @@ from uavjrc import Scenario, solve
 from uavjrc.core import model
 from uavjrc.core.evaluation import close_pairs
 from uavjrc.core.params import Params
-from uavjrc.solvers.path import FbsPath, separate
+from uavjrc.solvers.path_geometry import FbsPath, separate
 
 SEEDS = range(8)
 P = Params()

@@ -15,7 +15,7 @@ import pytest
 
 from test_batch import assert_batch_is_solve
 from uavjrc import Params, Scenario
-from uavjrc.solvers.djrc import KdTreeSensor, undo_close_moves
+from uavjrc.solvers.djrc_swarm import KdTreeSensor, undo_close_moves
 
 
 def _same_as_one_by_one(layouts: list[Scenario], **options) -> list:

@@ -19,7 +19,7 @@ from uavjrc import Scenario, solve, solve_batch
 from uavjrc.core.errors import InputError
 from uavjrc.core.resources import DIRECT_PAIRS_MAX, count_close_pairs
 from uavjrc.core.system import close_pairs
-from uavjrc.solvers.path import _layout_pairs
+from uavjrc.solvers.path_geometry import _layout_pairs
 
 PATH_METHODS = ["froc", "orfc"]
 
@@ -157,11 +157,11 @@ def test_batch_under_a_channel_that_maps_only_rows(method: str) -> None:
 
 def test_direct_pair_search_in_chunks_of_layouts(monkeypatch: pytest.MonkeyPatch) -> None:
     """A batch too large for one direct comparison is compared a few layouts at a time, the same pairs."""
-    monkeypatch.setattr("uavjrc.solvers.path.DIRECT_PAIRS_CHUNK", 50)  # 8 UAVs: 28 pairs, one layout a chunk
+    monkeypatch.setattr("uavjrc.solvers.path_geometry.DIRECT_PAIRS_CHUNK", 50)  # 8 UAVs: 28 pairs, one layout a chunk
     layouts = [_crowded(8, side, seed) for seed, side in enumerate([10.0, 40.0, 80.0, 300.0])]
     for method in PATH_METHODS:
         assert_batch_is_solve(layouts, method)
     q = np.random.default_rng(5).uniform(0, 100, (5 * 8, 3))
     chunked = np.column_stack(_layout_pairs(q, 8, np.arange(5), 40.0, False, "test", ""))
-    monkeypatch.setattr("uavjrc.solvers.path.DIRECT_PAIRS_CHUNK", 2**20)
+    monkeypatch.setattr("uavjrc.solvers.path_geometry.DIRECT_PAIRS_CHUNK", 2**20)
     np.testing.assert_array_equal(chunked, np.column_stack(_layout_pairs(q, 8, np.arange(5), 40.0, False, "test", "")))

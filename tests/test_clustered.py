@@ -18,9 +18,9 @@ from uavjrc.experiments.table import Table
 from uavjrc.experiments.tasks import least_snr_db, method_row
 from uavjrc.scenario.layouts import CLUSTER_DISTANCE_M, layout_scenario
 from uavjrc.scenario.scenario import load_scenario
-from uavjrc.solvers.djrc import UavState
 from uavjrc.solvers.djrc_plus_response import radar_score, within_reach
 from uavjrc.solvers.djrc_plus_start import spread_start
+from uavjrc.solvers.djrc_swarm import UavState
 
 P = Params()
 

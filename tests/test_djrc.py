@@ -15,8 +15,8 @@ from uavjrc.core.channel import FixedProbabilityChannel
 from uavjrc.core.evaluation import close_pairs
 from uavjrc.core.system import System
 from uavjrc.solvers.common import initial_fbs, start_positions
-from uavjrc.solvers.djrc import (
-    DJRC,
+from uavjrc.solvers.djrc import DJRC
+from uavjrc.solvers.djrc_swarm import (
     HOLD,
     MOVE,
     RAISE_GAMMA,

@@ -12,7 +12,6 @@ from test_audit import independent_verdict
 from uavjrc import Params, Scenario, solve
 from uavjrc.cli import main
 from uavjrc.core.channel import FixedProbabilityChannel
-from uavjrc.solvers.djrc import Broadcast, UavState
 from uavjrc.solvers.djrc_plus import DjrcPlus
 from uavjrc.solvers.djrc_plus_options import DjrcPlusOptions
 from uavjrc.solvers.djrc_plus_response import (
@@ -23,6 +22,7 @@ from uavjrc.solvers.djrc_plus_response import (
     bisect_on_height,
 )
 from uavjrc.solvers.djrc_plus_start import PredictedSensing, enclosing_centre
+from uavjrc.solvers.djrc_swarm import Broadcast, UavState
 from uavjrc.solvers.fbs_objectives import OBJECTIVES, FbsView, LeastPower, MaxMinRate, Sensing, common_power_w
 
 CHANNEL = FixedProbabilityChannel()

@@ -8,8 +8,8 @@ import pytest
 from test_batch import _without_time
 from uavjrc import Params, Scenario, solve, solve_batch
 from uavjrc.core.channel import FixedProbabilityChannel
-from uavjrc.solvers.djrc import undo_close_moves
 from uavjrc.solvers.djrc_plus_response import ProximitySensor, Swarms
+from uavjrc.solvers.djrc_swarm import undo_close_moves
 from uavjrc.solvers.fbs_objectives import OBJECTIVES, register_objective
 
 

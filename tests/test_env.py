@@ -13,7 +13,7 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test  # noqa: E402
 from uavjrc import Scenario, solve  # noqa: E402
 from uavjrc.core.model import rates  # noqa: E402
 from uavjrc.env import OBSERVATION_FIELDS, parallel_env  # noqa: E402
-from uavjrc.solvers.djrc import HOLD, Broadcast, KdTreeSensor, StepConfig, UavState, uav_step  # noqa: E402
+from uavjrc.solvers.djrc_swarm import HOLD, Broadcast, KdTreeSensor, StepConfig, UavState, uav_step  # noqa: E402
 
 
 @pytest.mark.parametrize("actions", ["discrete", "continuous"])

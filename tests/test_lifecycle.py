@@ -11,7 +11,7 @@ from uavjrc import InputError, Params, Scenario, solve
 from uavjrc.core.channel import FixedProbabilityChannel
 from uavjrc.core.progress import ProgressBar
 from uavjrc.core.system import System
-from uavjrc.solvers import djrc, solver_class
+from uavjrc.solvers import djrc_swarm, solver_class
 from uavjrc.solvers.common import initial_fbs, start_positions
 from uavjrc.solvers.fbs import BacktrackingStep, FbsBounds, FbsObjective, FixedStep, SumRate, optimise_fbs
 
@@ -56,7 +56,7 @@ def test_stepping_by_hand_gives_the_same_answer_as_run(method):
 def test_progress_bar_is_driven_by_the_callback():
     with ProgressBar("djrc", enabled=True) as bar:
         r = solve(Scenario.random(3, 0), "djrc", callback=bar)
-        assert bar.bar is not None and bar.bar.n == r.iterations and bar.bar.total == djrc.DjrcOptions().max_iter
+        assert bar.bar is not None and bar.bar.n == r.iterations and bar.bar.total == djrc_swarm.DjrcOptions().max_iter
     assert bar.bar is None
 
 
@@ -120,8 +120,8 @@ def _crowded_swarm():
     params = P.replace(x_max_m=600.0, y_max_m=600.0, rate_min_bps=1e6)
     sc = Scenario.random(30, 3, params)
     positions, _ = start_positions(sc.targets, params)
-    state = djrc.SwarmState(
-        djrc.UavState(positions, np.full(30, 0.3), sc.targets, np.ones(30), np.arange(30)),
+    state = djrc_swarm.SwarmState(
+        djrc_swarm.UavState(positions, np.full(30, 0.3), sc.targets, np.ones(30), np.arange(30)),
         initial_fbs(sc.targets, positions[:, 2], params),
         0,
     )
@@ -137,18 +137,20 @@ class BlindSensor:
 
 def test_the_three_phases_compose_to_swarm_step_and_take_any_sensor():
     state, system = _crowded_swarm()
-    options = djrc.DjrcOptions(step_move_m=15.0)
-    config = djrc.StepConfig.from_options(options)
-    observation = djrc.observe(state, system)
-    assert isinstance(observation.sensor, djrc.KdTreeSensor) and isinstance(BlindSensor(), djrc.NeighbourSensor)
-    decision = djrc.decide(state, observation, system, config)
-    assert np.count_nonzero(decision.action == djrc.MOVE) > 0
-    stepped = djrc.swarm_step(state, system.params, system.channel, options)
-    applied = djrc.apply(state, decision, system, options)
+    options = djrc_swarm.DjrcOptions(step_move_m=15.0)
+    config = djrc_swarm.StepConfig.from_options(options)
+    observation = djrc_swarm.observe(state, system)
+    assert isinstance(observation.sensor, djrc_swarm.KdTreeSensor) and isinstance(
+        BlindSensor(), djrc_swarm.NeighbourSensor
+    )
+    decision = djrc_swarm.decide(state, observation, system, config)
+    assert np.count_nonzero(decision.action == djrc_swarm.MOVE) > 0
+    stepped = djrc_swarm.swarm_step(state, system.params, system.channel, options)
+    applied = djrc_swarm.apply(state, decision, system, options)
     np.testing.assert_array_equal(applied.uavs.position, stepped.uavs.position)
     np.testing.assert_array_equal(applied.fbs, stepped.fbs)
     # The same broadcast with a sensor that sees a neighbour everywhere: a2 is never available.
-    blind = djrc.decide(state, type(observation)(observation.broadcast, BlindSensor()), system, config)
-    assert not np.any(blind.action == djrc.MOVE)
-    movers = decision.action == djrc.MOVE  # these now raise gamma or, where a1 breaks C1, are stuck
-    assert np.all((blind.action[movers] == djrc.RAISE_GAMMA) | blind.stuck[movers])
+    blind = djrc_swarm.decide(state, type(observation)(observation.broadcast, BlindSensor()), system, config)
+    assert not np.any(blind.action == djrc_swarm.MOVE)
+    movers = decision.action == djrc_swarm.MOVE  # these now raise gamma or, where a1 breaks C1, are stuck
+    assert np.all((blind.action[movers] == djrc_swarm.RAISE_GAMMA) | blind.stuck[movers])

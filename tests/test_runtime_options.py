@@ -52,7 +52,7 @@ def test_swarm_takes_the_target_weights(weighted, method, options):
 def test_env_takes_the_fbs_objective():
     pytest.importorskip("pettingzoo")
     from uavjrc.env import parallel_env
-    from uavjrc.solvers.djrc import HOLD, Broadcast, KdTreeSensor, StepConfig, UavState, uav_step
+    from uavjrc.solvers.djrc_swarm import HOLD, Broadcast, KdTreeSensor, StepConfig, UavState, uav_step
 
     sc = Scenario.random(6, 1)
     options = {"fbs_objective": "max_min_rate"}

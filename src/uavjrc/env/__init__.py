@@ -11,7 +11,7 @@
         actions = {a: env.action_space(a).sample() for a in env.agents}
         obs, rewards, terminations, truncations, infos = env.step(actions)
 
-* **Observations** are what :func:`uavjrc.solvers.djrc.uav_step` sees, one
+* **Observations** are what :func:`uavjrc.solvers.djrc_swarm.uav_step` sees, one
   vector per UAV (float64): own position x, y, h [m], gamma, target x, y
   [m], target RCS [m^2]; the FBS broadcast: FBS x, y, h [m] and total
   received power [W]; and the neighbour sensing of C3: the clearance [m] at
@@ -46,7 +46,7 @@ from ..core.channel import ChannelModel, make_channel
 from ..core.system import System
 from ..scenario.scenario import Scenario
 from ..solvers.common import initial_fbs, start_positions
-from ..solvers.djrc import (
+from ..solvers.djrc_swarm import (
     MOVE,
     RAISE_GAMMA,
     DjrcOptions,

@@ -33,8 +33,8 @@ from numpy.typing import NDArray
 from ..core import model
 from ..core.params import Params
 from ..scenario.result import History
-from ..solvers.djrc import HOLD, MOVE, Broadcast, KdTreeSensor, SwarmState, UavState, totals, undo_close_moves
 from ..solvers.djrc_plus_response import ProximitySensor, UnionSensor
+from ..solvers.djrc_swarm import HOLD, MOVE, Broadcast, KdTreeSensor, SwarmState, UavState, totals, undo_close_moves
 from .messages import Message
 from .methods import MethodAdapter, RoundOutcome
 from .transport import FBS, SKY, Endpoint, uav_index, uav_name
@@ -388,7 +388,7 @@ async def run_sky(
     A round's moves are settled once every UAV it expects has said what it
     does (or ``barrier_s`` after the round's first message): for each pair of
     destinations closer than d_g the mover with the larger id yields, as in
-    :func:`~uavjrc.solvers.djrc.undo_close_moves`. An intent that comes after
+    :func:`~uavjrc.solvers.djrc_swarm.undo_close_moves`. An intent that comes after
     its round was settled is answered ``late`` (the UAV holds). A UAV that
     said nothing for ``dead_after`` rounds is no longer waited for.
 

@@ -27,19 +27,6 @@ from ..core.errors import InputError
 from ..core.params import Params
 from ..scenario.scenario import Scenario
 from ..solvers.common import SolverOptions, initial_fbs, start_positions
-from ..solvers.djrc import (
-    Broadcast,
-    Decision,
-    DjrcOptions,
-    NeighbourSensor,
-    StepConfig,
-    SwarmState,
-    Totals,
-    UavState,
-    fbs_ascent,
-    measure,
-    uav_step,
-)
 from ..solvers.djrc_plus import fbs_update
 from ..solvers.djrc_plus_options import DjrcPlusOptions
 from ..solvers.djrc_plus_response import (
@@ -52,6 +39,19 @@ from ..solvers.djrc_plus_response import (
     retry_response,
 )
 from ..solvers.djrc_plus_start import choose_start, plus_start
+from ..solvers.djrc_swarm import (
+    Broadcast,
+    Decision,
+    DjrcOptions,
+    NeighbourSensor,
+    StepConfig,
+    SwarmState,
+    Totals,
+    UavState,
+    fbs_ascent,
+    measure,
+    uav_step,
+)
 from ..solvers.stopping import KeepBest, djrc_blocked, djrc_converged, out_of_iterations, plus_settled, step_change
 
 Array = NDArray[np.float64]
@@ -185,7 +185,7 @@ def runtime_methods() -> list[str]:
 
 @register_adapter
 class DjrcAdapter:
-    """The paper's DJRC: :func:`~uavjrc.solvers.djrc.uav_step` at the UAV, P2 at the FBS."""
+    """The paper's DJRC: :func:`~uavjrc.solvers.djrc_swarm.uav_step` at the UAV, P2 at the FBS."""
 
     name = "djrc"
     Options = DjrcOptions

@@ -30,7 +30,7 @@ from ..core.evaluation import Deployment
 from ..core.params import pydantic_problem
 from ..scenario.result import History, SolveResult
 from ..scenario.scenario import Scenario
-from ..solvers.djrc import UavState
+from ..solvers.djrc_swarm import UavState
 from .agents import Timing, run_fbs, run_sky, run_uav
 from .messages import REASONS, Bounds
 from .methods import MethodAdapter, adapter_class

@@ -132,7 +132,7 @@ class Iterate:
     total : int or None
         Most iterations the method may take (for a progress bar), if it has a limit.
     state : object
-        The method's own state object (e.g. DJRC's :class:`~uavjrc.solvers.djrc.SwarmState`).
+        The method's own state object (e.g. DJRC's :class:`~uavjrc.solvers.djrc_swarm.SwarmState`).
     """
 
     method: str

@@ -1,498 +1,51 @@
-"""DJRC, the paper's Algorithm 1, with the decisions of docs/reference.md §3.
+"""DJRC, the paper's Algorithm 1, with the decisions of docs/reference.md §3: the solver.
 
-The algorithm is split the way it would run in the air:
-
-* :class:`UavState` is what each UAV knows of itself (row m of every array
-  is UAV m's own data); :class:`Broadcast` is what the FBS sends to all;
-  a :class:`NeighbourSensor` (a protocol; :class:`KdTreeSensor` here) is
-  the local collision-avoidance sensing of nearby UAVs, the one thing
-  beyond the broadcast a UAV uses (for C3).
-* :func:`uav_step` is the UAV-side decision. It is written row-wise: no
-  operation mixes rows, so UAV m's decision depends on its own row, the
-  broadcast and its neighbour sensing only (the tests check this).
-* :func:`swarm_step` is one iteration ``state -> state`` in three phases:
-  :func:`observe` (the FBS measures and broadcasts, each UAV senses its
-  neighbours), :func:`decide` (every UAV's :func:`uav_step` from what it
-  was told) and :func:`apply` (the moves, the explicit C3 repair round that
-  undoes simultaneous moves ending too close, then the FBS update P2). A
-  distributed runtime replaces :func:`observe` by messages.
-* :class:`DJRC` drives it, pymoo style: ``while has_next(): next()``.
-
-Every step is O(M) numpy work plus O(M log M) k-d tree queries.
-
-Batches: every array may lead with a layout axis, (L, M, ...) for L
-independent layouts of M UAVs each (:meth:`DJRC.run_batch`). Nothing mixes
-layouts: the FBS's sums are per-layout reductions, the neighbour sensing and
-the C3 repair search one k-d tree in which layouts lie far apart
-(:func:`uavjrc.core.system.layout_coordinates`), and the FBS update is the
-batched ascent (:func:`~uavjrc.solvers.fbs.optimise_fbs_batch`). So each
-layout gets, bit for bit, the iterations it gets alone.
+The swarm's information model and one iteration (what a UAV knows and hears,
+its decision, the C3 repair, the FBS update) are :mod:`uavjrc.solvers.djrc_swarm`;
+here they are driven as a :class:`~uavjrc.solvers.stepper.Batch` (one layout
+for :func:`uavjrc.solve`, many for :func:`uavjrc.solve_batch`) and stopped by
+the rules of docs/reference.md §3.7 (:mod:`uavjrc.solvers.stopping`).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
-from typing import Any, Literal, Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import Field
-from scipy.spatial import cKDTree
 
-from ..core import model
 from ..core.channel import ChannelModel
 from ..core.evaluation import Deployment
-from ..core.params import Params
-from ..core.system import System, check_layout_radius, close_pairs, layout_coordinates
 from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
 from . import register
-from .common import FbsOptions, Iterate, Style, initial_fbs, start_positions
-from .fbs import FbsOutcome
-from .fbs_objectives import FbsView
+from .common import Iterate, Style, initial_fbs, start_positions
+from .djrc_swarm import (
+    DjrcOptions,
+    SwarmState,
+    Totals,
+    UavState,
+    swarm_step,
+    totals,
+)
 from .stepper import Stepped, stacked
 from .stopping import djrc_blocked, djrc_converged, out_of_iterations
 
 Array = NDArray[np.float64]
-HOLD, RAISE_GAMMA, MOVE = 0, 1, 2  # a1 = RAISE_GAMMA, a2 = MOVE
-
-
-class DjrcOptions(FbsOptions):
-    """DJRC options (defaults chosen here; the paper gives none)."""
-
-    max_iter: int = Field(1000, ge=0, description="T_m: most outer iterations")
-    step_gamma: float = Field(0.05, gt=0, le=1, description="Delta_gamma: power split increment")
-    step_move_m: float = Field(5.0, gt=0, description="Delta_r: move length of action a2 [m]")
-    move: Literal["straight", "sphere"] = Field(
-        "straight", description="a2 geometry: straight towards the FBS (eq. 20) or on a growing sphere"
-    )
-    history: Literal["auto", "full", "totals"] = Field(
-        "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
-    )
 
 
 # --- what a UAV knows and hears --------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class UavState:
-    """Each UAV's own state; row m belongs to UAV m.
-
-    For a batch of L layouts every array leads with the layout axis (L, M, ...)
-    and ``ids`` numbers the UAVs of all layouts together (row-major, 0 .. L M - 1).
-
-    Attributes
-    ----------
-    position : ndarray (M, 3)
-        q_m [m].
-    gamma : ndarray (M,)
-        Power split factor.
-    target : ndarray (M, 2)
-        Assigned target (x_n, y_n) [m].
-    rcs : ndarray (M,)
-        Target RCS [m^2].
-    ids : ndarray (M,) of int
-        Each UAV's identity (its index in the swarm), by which neighbours
-        sense it.
-    weight : ndarray (M,), optional
-        Objective weight of the UAV's target (uniform when omitted).
-    """
-
-    position: Array
-    gamma: Array
-    target: Array
-    rcs: Array
-    ids: NDArray[np.intp]
-    weight: Array | None = None
-
-    def weights(self) -> Array:
-        """The objective weights, uniform when none were given."""
-        m = self.gamma.shape[-1]
-        return np.full(self.gamma.shape, 1.0 / m) if self.weight is None else self.weight
-
-    def take(self, rows: NDArray[np.intp]) -> UavState:
-        """Layouts ``rows`` of a batch, their UAVs renumbered 0 .. len(rows) M - 1."""
-        weight = None if self.weight is None else self.weight[rows]
-        m = self.gamma.shape[-1]
-        ids = np.arange(len(rows) * m).reshape(len(rows), m)
-        return UavState(self.position[rows], self.gamma[rows], self.target[rows], self.rcs[rows], ids, weight)
-
-
-@dataclass(frozen=True)
-class Broadcast:
-    """The FBS's message to every UAV: where it is and how much power it receives.
-
-    Attributes
-    ----------
-    fbs : ndarray (3,) or (L, 3)
-        FBS position L^h [m] (one per layout for a batch).
-    total_received_w : float or ndarray (L,)
-        Sum over UAVs of p^c g^T g_h^R h at the FBS [W]; a UAV subtracts its
-        own contribution to get its interference.
-    """
-
-    fbs: Array
-    total_received_w: float | Array
-
-
-@runtime_checkable
-class NeighbourSensor(Protocol):
-    """Local sensing of other UAVs' current positions (for C3)."""
-
-    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
-        """Distance from each point (n, 3) [m] to the nearest UAV other than its owner (n,) [m].
-
-        Only neighbours within ``radius`` [m] need be sensed; a farther one
-        reads as ``inf``.
-        """
-        ...
-
-
-class KdTreeSensor:
-    """:class:`NeighbourSensor` of a whole swarm in one process, via a k-d tree of its positions (M, 3) [m].
-
-    Positions (L, M, 3) are L independent swarms (a batch): owners are then
-    numbered row-major over all of them and each point senses its owner's
-    swarm only (:func:`uavjrc.core.system.layout_coordinates`).
-    """
-
-    def __init__(self, positions: Array):
-        self._m = positions.shape[-2]
-        flat = positions.reshape(-1, positions.shape[-1])
-        # A batch of one is one swarm: its owners are its rows already.
-        self._batch = positions.ndim == 3 and len(positions) > 1
-        self._tree = cKDTree(layout_coordinates(flat, np.arange(len(flat)) // self._m) if self._batch else flat)
-
-    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
-        """Distance from each point to the nearest UAV other than its owner [m].
-
-        Only neighbours within ``radius`` are sensed (a farther one reads as
-        ``inf``), which is all that C3 needs and keeps the query local.
-        """
-        if self._tree.n < 2:
-            return np.full(len(points), np.inf)
-        if self._batch:
-            check_layout_radius(radius)
-            points = layout_coordinates(points, owners // self._m)
-        dist, idx = self._tree.query(points, k=2, distance_upper_bound=radius)
-        return np.where(idx[:, 0] == owners, dist[:, 1], dist[:, 0])
-
-
-@dataclass(frozen=True)
-class Decision:
-    """Outcome of :func:`uavjrc.solvers.djrc.uav_step` for every UAV (rows as in :class:`UavState`).
-
-    ``action`` is HOLD (0), a1 (1) or a2 (2); ``stuck`` marks UAVs below
-    R_min with neither action available; ``rate_bps`` is the rate each UAV
-    computed for itself before acting.
-    """
-
-    action: NDArray[np.int8]
-    gamma: Array
-    position: Array
-    reward_a1: Array
-    reward_a2: Array
-    rate_bps: Array
-    stuck: NDArray[np.bool_]
-
-
-@dataclass(frozen=True)
-class StepConfig:
-    """Per-UAV rule settings, fixed for a run."""
-
-    step_gamma: float
-    step_move_m: float
-    move: str
-
-    @classmethod
-    def from_options(cls, options: DjrcOptions) -> StepConfig:
-        return cls(options.step_gamma, options.step_move_m, options.move)
-
-
-def _reward(rate_now: Array, rate_new: Array, snr_now: Array, snr_new: Array) -> Array:
-    """Reward (19); with r^t = 0 the rate term is +inf if the rate becomes positive, else 0."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gain = np.where(rate_now > 0, (rate_new - rate_now) / rate_now, np.where(rate_new > 0, np.inf, 0.0))
-    return gain - (snr_now - snr_new) / snr_now
-
-
-def _ground(target: Array) -> Array:
-    """Targets (..., M, 2) as ground points (..., M, 3) [m]."""
-    return np.concatenate([target, np.zeros((*target.shape[:-1], 1))], axis=-1)
-
-
-def _per_layout(value: float | Array) -> Array:
-    """A per-layout figure (a float, or (L,) for a batch) broadcast against (..., M) rows."""
-    return np.asarray(value)[..., None]
-
-
-def _move_towards(state: UavState, fbs: Array, config: StepConfig, params: Params) -> Array:
-    """Action a2's destination: Delta_r towards the FBS, height kept d_h below it."""
-    offset = fbs[..., None, :] - state.position
-    dist = model.row_norm(offset)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        new = state.position + config.step_move_m * offset / dist[..., None]
-    if config.move == "sphere":
-        # Same step, then onto the sphere around the target grown by exactly Delta_r.
-        ground = _ground(state.target)
-        radius = model.row_norm(state.position - ground) + config.step_move_m
-        radial = new - ground
-        new = ground + radial * (radius / model.row_norm(radial))[..., None]
-    new[..., 2] = np.minimum(new[..., 2], fbs[..., 2, None] - params.d_h_m)
-    return new
-
-
-def uav_step(
-    state: UavState,
-    broadcast: Broadcast,
-    sensor: NeighbourSensor,
-    params: Params,
-    channel: ChannelModel,
-    config: StepConfig,
-) -> Decision:
-    """Every UAV decides its action from its own state and the broadcast (docs/reference.md §3.2-3.5).
-
-    Only UAVs below R_min act. Each scores a1 (gamma += Delta_gamma) and a2
-    (move Delta_r towards the FBS) with reward (19), computing its would-be
-    rate with the other UAVs' received power as broadcast. An action is
-    unavailable when it cannot be taken (gamma = 1; a move that would leave
-    the area, end closer than d_g to another UAV, or not move at all) or when
-    it would break the UAV's radar-range constraint C1. Ties go to a1.
-    """
-    unit_power = params.full_power_received_w
-    fbs = broadcast.fbs
-    ground = _ground(state.target)
-    gain_now = channel.gain(state.position - fbs[..., None, :], params)
-    received = state.gamma * unit_power * gain_now
-    interference_noise = np.maximum(_per_layout(broadcast.total_received_w) - received, 0.0) + params.comm_noise_w
-    rate_now = model.rate_from_sinr(received / interference_noise, params)
-    dist_now = model.row_norm(state.position - ground)
-    snr_now = model.radar_snr(state.gamma, dist_now, state.rcs, params)
-    system = System(params, channel)
-    acting = ~system.meets_rate(rate_now)
-
-    # a1: more comms power
-    gamma_a1 = np.minimum(state.gamma + config.step_gamma, 1.0)
-    received_a1 = gamma_a1 * unit_power * gain_now
-    rate_a1 = model.rate_from_sinr(received_a1 / interference_noise, params)
-    snr_a1 = model.radar_snr(gamma_a1, dist_now, state.rcs, params)
-    ok_a1 = (state.gamma < 1.0) & system.in_radar_range(dist_now, model.radar_range(gamma_a1, state.rcs, params))
-
-    # a2: move towards the FBS
-    pos_a2 = _move_towards(state, fbs, config, params)
-    dist_a2 = model.row_norm(pos_a2 - ground)
-    received_a2 = state.gamma * unit_power * channel.gain(pos_a2 - fbs[..., None, :], params)
-    rate_a2 = model.rate_from_sinr(received_a2 / interference_noise, params)
-    snr_a2 = model.radar_snr(state.gamma, dist_a2, state.rcs, params)
-    moved = model.row_norm(pos_a2 - state.position)
-    in_range_a2 = system.in_radar_range(dist_a2, model.radar_range(state.gamma, state.rcs, params))
-    ok_a2 = system.inside_box(pos_a2) & (moved > 1e-9) & in_range_a2
-    check = acting & ok_a2  # neighbour sensing only where it can matter
-    ok_a2[check] = system.separated(sensor.clearance(pos_a2[check], state.ids[check], params.d_g_m))
-
-    reward_a1 = np.where(ok_a1, _reward(rate_now, rate_a1, snr_now, snr_a1), -np.inf)
-    reward_a2 = np.where(ok_a2, _reward(rate_now, rate_a2, snr_now, snr_a2), -np.inf)
-    choose_a1 = ok_a1 & (reward_a1 >= reward_a2)
-    choose_a2 = ok_a2 & ~choose_a1
-    action = np.where(acting & choose_a1, RAISE_GAMMA, np.where(acting & choose_a2, MOVE, HOLD)).astype(np.int8)
-    return Decision(
-        action=action,
-        gamma=np.where(action == RAISE_GAMMA, gamma_a1, state.gamma),
-        position=np.where((action == MOVE)[..., None], pos_a2, state.position),
-        reward_a1=reward_a1,
-        reward_a2=reward_a2,
-        rate_bps=rate_now,
-        stuck=acting & ~ok_a1 & ~ok_a2,
-    )
-
-
-def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArray[np.bool_]:
-    """Movers whose simultaneous moves must be undone to keep C3.
-
-    Each mover checked its destination against every other UAV's *current*
-    position, so a breach can only be between two destinations. For every
-    such pair the mover with the larger index goes back: its old position is
-    at least d_g from every destination and every current position, so one
-    pass restores C3. For a batch (movers (L, M), destinations (L, M, 3)) only
-    pairs within a layout count.
-    """
-    index = np.flatnonzero(movers)
-    undo = np.zeros(movers.shape, dtype=bool)
-    if len(index) < 2:
-        return undo
-    layout = index // movers.shape[-1] if movers.size > movers.shape[-1] else None  # one layout needs none
-    pairs, _ = close_pairs(new.reshape(-1, 3)[index], d_g, layout)
-    undo.reshape(-1)[index[pairs.max(axis=1)]] = True
-    return undo
-
-
 # --- the swarm ----------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class SwarmState:
-    """Everything that changes between iterations (diffrax style: passed in, returned).
-
-    For a batch of layouts (``uavs`` with a layout axis) ``fbs`` is (L, 3),
-    ``n_stuck``, ``n_acted`` and ``fbs_trial_m`` are (L,) and ``stuck`` is the
-    (L, M) mask of stuck UAVs; ``iteration`` is shared (the layouts of a batch
-    advance in lockstep).
-    """
-
-    uavs: UavState
-    fbs: Array
-    iteration: int
-    n_stuck: int | NDArray[np.intp] = 0
-    stuck: tuple[int, ...] | NDArray[np.bool_] = ()
-    n_acted: int | NDArray[np.intp] = 0
-    fbs_trial_m: float | Array = float("inf")
-
-    def take(self, rows: NDArray[np.intp]) -> SwarmState:
-        """Layouts ``rows`` of a batch."""
-        return SwarmState(
-            self.uavs.take(rows),
-            self.fbs[rows],
-            self.iteration,
-            np.asarray(self.n_stuck)[rows],
-            np.asarray(self.stuck)[rows],
-            np.asarray(self.n_acted)[rows],
-            np.asarray(self.fbs_trial_m)[rows],
-        )
-
-    def layout(self, row: int) -> SwarmState:
-        """Layout ``row`` of a batch as the state of one swarm (what :func:`swarm_step` would have made of it)."""
-        u = self.uavs
-        weight = None if u.weight is None else u.weight[row]
-        uavs = UavState(u.position[row], u.gamma[row], u.target[row], u.rcs[row], np.arange(u.gamma.shape[-1]), weight)
-        stuck = np.flatnonzero(np.asarray(self.stuck)[row])
-        return SwarmState(
-            uavs,
-            self.fbs[row],
-            self.iteration,
-            int(np.asarray(self.n_stuck)[row]),
-            tuple(int(k) for k in stuck[:50]),
-            int(np.asarray(self.n_acted)[row]),
-            float(np.asarray(self.fbs_trial_m)[row]),
-        )
-
-
-def measure(state: SwarmState, params: Params, channel: ChannelModel) -> Broadcast:
-    """What the FBS measures and broadcasts: its position and the total received power (one per layout)."""
-    u = state.uavs
-    unit = params.full_power_received_w
-    gain = channel.gain(u.position - state.fbs[..., None, :], params)
-    total = model.scalar(np.sum(u.gamma * unit * gain, axis=-1))
-    return Broadcast(fbs=state.fbs.copy(), total_received_w=total)
-
-
-@dataclass(frozen=True)
-class Observation:
-    """What the swarm learns in one iteration before deciding: the FBS's broadcast and the neighbour sensing."""
-
-    broadcast: Broadcast
-    sensor: NeighbourSensor
-
-
-def observe(state: SwarmState, system: System) -> Observation:
-    """Phase 1: the FBS measures and broadcasts; each UAV senses its neighbours (a k-d tree here)."""
-    return Observation(measure(state, system.params, system.channel), KdTreeSensor(state.uavs.position))
-
-
-def decide(state: SwarmState, observation: Observation, system: System, config: StepConfig) -> Decision:
-    """Phase 2: every UAV's :func:`uav_step`, all at once, from what it observed."""
-    return uav_step(state.uavs, observation.broadcast, observation.sensor, system.params, system.channel, config)
-
-
-def fbs_ascent(
-    uavs: UavState, fbs: Array, trial_m: Any, params: Params, channel: ChannelModel, options: FbsOptions
-) -> FbsOutcome:
-    """DJRC's FBS update (P2, or the objective ``options.fbs_objective``) over the UAVs as they now are.
-
-    The one place the FBS ascent is called with its objective, by the solver
-    (one layout or a batch: ``fbs`` (3,) or (L, 3)), the runtime's FBS and the
-    PettingZoo env. ``trial_m`` is the step rule's state [m] from the last call.
-    """
-    view = FbsView(uavs.position, uavs.gamma, fbs, uavs.target, uavs.rcs, uavs.weights())
-    return options.ascend(view, params, channel, trial_m, options.fbs_steps)
-
-
-def apply(state: SwarmState, decision: Decision, system: System, options: DjrcOptions) -> SwarmState:
-    """Phase 3: the moves, the explicit C3 repair round (:func:`undo_close_moves`), then the FBS update (P2)."""
-    params = system.params
-    movers = decision.action == MOVE
-    undo = undo_close_moves(decision.position, movers, params.d_g_m)
-    position = np.where(undo[..., None], state.uavs.position, decision.position)
-    uavs = replace(state.uavs, position=position, gamma=decision.gamma)
-    fbs = fbs_ascent(uavs, state.fbs, state.fbs_trial_m, params, system.channel, options)
-    acted = np.count_nonzero(decision.action != HOLD, axis=-1) - np.count_nonzero(undo, axis=-1)
-    n_stuck = np.count_nonzero(decision.stuck, axis=-1)
-    return SwarmState(uavs, fbs.fbs, state.iteration + 1, n_stuck, decision.stuck, acted, fbs.trial_m)
-
-
-def swarm_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcOptions) -> SwarmState:
-    """One DJRC iteration: :func:`observe`, :func:`decide`, :func:`apply`."""
-    system = System(params, channel)
-    observation = observe(state, system)
-    return apply(state, decide(state, observation, system, StepConfig.from_options(options)), system, options)
-
-
-@dataclass(frozen=True)
-class Totals:
-    """Figures checked after each iteration (vectorised, no per-UAV Python); (L,) arrays for a batch."""
-
-    eta_total: float | Array
-    rate_total_bps: float | Array
-    n_satisfied: int | NDArray[np.intp]
-    feasible: bool | NDArray[np.bool_]
-
-    def take(self, rows: NDArray[np.intp]) -> Totals:
-        """Layouts ``rows`` of a batch."""
-        return Totals(self.eta_total[rows], self.rate_total_bps[rows], self.n_satisfied[rows], self.feasible[rows])  # type: ignore[index]
-
-    def layout(self, row: int) -> Totals:
-        """Layout ``row`` of a batch, as :func:`totals` gives it for one swarm."""
-        return Totals(
-            float(self.eta_total[row]),  # type: ignore[index]
-            float(self.rate_total_bps[row]),  # type: ignore[index]
-            int(self.n_satisfied[row]),  # type: ignore[index]
-            bool(self.feasible[row]),  # type: ignore[index]
-        )
-
-    @classmethod
-    def stack(cls, rows: list[Totals]) -> Totals:
-        """The totals of one-swarm runs as those of a batch."""
-        return cls(
-            np.array([t.eta_total for t in rows], dtype=float),
-            np.array([t.rate_total_bps for t in rows], dtype=float),
-            np.array([t.n_satisfied for t in rows], dtype=np.intp),
-            np.array([t.feasible for t in rows], dtype=bool),
-        )
-
-
-def totals(state: SwarmState, params: Params, channel: ChannelModel) -> Totals:
-    """eta_t, R_t, UAVs meeting R_min, and whether C1, C2 and the FBS margin hold.
-
-    C3 and the box hold by construction of every step; the final result is
-    audited in full by :func:`uavjrc.core.evaluation.evaluate` regardless.
-    """
-    u, system = state.uavs, System(params, channel)
-    rate = system.rates(u.position, u.gamma, state.fbs)
-    dist = model.target_distance(u.position, u.target)
-    snr = system.radar_snr(u.gamma, dist, u.rcs)
-    ok_rate = system.meets_rate(rate)
-    in_range = system.in_radar_range(dist, system.radar_range(u.gamma, u.rcs))
-    if state.fbs.ndim == 1:  # one swarm: plain numbers, and the FBS margin only when it can matter
-        feasible = bool(ok_rate.all() and in_range.all() and system.fbs_margin(state.fbs, u.position).all())
-        return Totals(float(snr.sum()), float(rate.sum()), int(ok_rate.sum()), feasible)
-    feasible = ok_rate.all(axis=-1) & in_range.all(axis=-1) & system.fbs_margin(state.fbs, u.position).all(axis=-1)
-    return Totals(snr.sum(axis=-1), rate.sum(axis=-1), np.count_nonzero(ok_rate, axis=-1), feasible)
 
 
 @register
 class DJRC(Stepped):
     """Distributed Joint Radar-Communication (Algorithm 1); built like every solver
-    (:class:`~uavjrc.solvers.common.LifecycleSolver`), with :class:`DjrcOptions`."""
+    (:class:`~uavjrc.solvers.common.LifecycleSolver`), with :class:`~uavjrc.solvers.djrc_swarm.DjrcOptions`."""
 
     name = "djrc"
     Options = DjrcOptions
@@ -722,22 +275,4 @@ def _names(indices: list[int], most: int = 10) -> str:
     return shown + (f" and {len(indices) - most} more" if len(indices) > most else "")
 
 
-__all__ = [
-    "DJRC",
-    "Broadcast",
-    "Decision",
-    "DjrcOptions",
-    "KdTreeSensor",
-    "NeighbourSensor",
-    "Observation",
-    "StepConfig",
-    "SwarmState",
-    "UavState",
-    "apply",
-    "decide",
-    "measure",
-    "observe",
-    "swarm_step",
-    "uav_step",
-    "undo_close_moves",
-]
+__all__ = ["DJRC", "DjrcBatch"]

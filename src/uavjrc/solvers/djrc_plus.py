@@ -47,10 +47,11 @@ from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
 from . import register
 from .common import Style
-from .djrc import DJRC, Broadcast, SwarmState, Totals, UavState, _stack, measure, totals
+from .djrc import DJRC, _stack
 from .djrc_plus_options import DjrcPlusOptions
 from .djrc_plus_response import Swarms, respond
 from .djrc_plus_start import choose_start, plus_start
+from .djrc_swarm import Broadcast, SwarmState, Totals, UavState, measure, totals
 from .fbs import FbsOutcome
 from .fbs_objectives import FbsView
 from .stopping import KeepBest, layout_changes, out_of_iterations, plus_settled, weighted_snr

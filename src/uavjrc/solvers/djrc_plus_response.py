@@ -17,8 +17,8 @@ from ..core import model
 from ..core.channel import ChannelModel
 from ..core.params import Params
 from ..core.system import FEASIBILITY_RTOL, check_layout_radius, layout_coordinates
-from .djrc import Broadcast, KdTreeSensor, UavState, undo_close_moves
 from .djrc_plus_options import DjrcPlusOptions
+from .djrc_swarm import Broadcast, KdTreeSensor, UavState, undo_close_moves
 
 Array = NDArray[np.float64]
 #: Sensing rounds within one iteration for UAVs whose simultaneous move had to be undone.
@@ -31,7 +31,7 @@ SLIDE_ANGLES = tuple(np.deg2rad(a) for a in (-60.0, -30.0, 30.0, 60.0))
 
 @dataclass(frozen=True)
 class BestResponse:
-    """Outcome of :func:`best_response` (rows as in :class:`~uavjrc.solvers.djrc.UavState`).
+    """Outcome of :func:`best_response` (rows as in :class:`~uavjrc.solvers.djrc_swarm.UavState`).
 
     ``position`` is where each UAV goes, ``gamma`` the power split it then
     uses, ``target_position`` its unconstrained best position, ``need_w`` the
@@ -401,7 +401,7 @@ class Swarms:
         return ProximitySensor(positions[present], ids[present], self.layout_size)
 
     def undo(self, position: Array, movers: NDArray[np.bool_]) -> NDArray[np.bool_]:
-        """DJRC's :func:`~uavjrc.solvers.djrc.undo_close_moves`, within each layout."""
+        """DJRC's :func:`~uavjrc.solvers.djrc_swarm.undo_close_moves`, within each layout."""
         m = self.layout_size
         if m is None:
             return undo_close_moves(position, movers, self.d_g)

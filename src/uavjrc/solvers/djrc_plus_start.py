@@ -16,12 +16,12 @@ from ..core.model import dot
 from ..core.params import Params
 from ..core.system import close_pairs
 from .common import start_positions
-from .djrc import UavState
 from .djrc_plus_options import DjrcPlusOptions
 from .djrc_plus_response import (
     CLEARANCE_SLACK,
     _best_on_ground,
 )
+from .djrc_swarm import UavState
 from .fbs import FbsBounds, LayoutRows, optimise_fbs_batch
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsView, Sensing, common_power_w
 from .stepper import batch_channel

@@ -26,7 +26,8 @@ from ..core.resources import BYTES_PER_PAIR, count_close_pairs, memory_limit
 from ..scenario.scenario import Scenario
 from . import register
 from .common import Style, initial_fbs, start_positions
-from .path import FbsPath, Layouts, PathBaseline, PathOptions, Placement, names, separate
+from .path import Layouts, PathBaseline, PathOptions, Placement, names
+from .path_geometry import FbsPath, separate
 
 
 class FrocOptions(PathOptions):

@@ -37,7 +37,8 @@ from ..core.channel import ChannelModel, FixedProbabilityChannel
 from ..core.params import Params
 from . import register
 from .common import Style
-from .path import Ball, FbsPath, Layouts, PathBaseline, PathOptions, Placement, names, separate
+from .path import Layouts, PathBaseline, PathOptions, Placement, names
+from .path_geometry import Ball, FbsPath, separate
 
 Array = NDArray[np.float64]
 #: Aim this fraction above R_min, so the audit's own arithmetic never finds a moved UAV a rounding error short.
@@ -69,7 +70,7 @@ class ORFC(PathBaseline):
     )
     # The memory estimate is the iterative solvers' (O(M) state and the history): where the sweeps' UAVs
     # crowd is known only as they run, so every C3 repair round counts its pairs before listing them and
-    # refuses beyond the limit (see :func:`~uavjrc.solvers.path.separate`).
+    # refuses beyond the limit (see :func:`~uavjrc.solvers.path_geometry.separate`).
 
     def place_layouts(self, rows: Layouts) -> list[Placement]:
         """Jacobi sweeps of the rate bisection from s = 0 to their fixed point, each layout to its own.
