@@ -78,3 +78,19 @@ def test_env_takes_the_fbs_objective():
     np.testing.assert_allclose(env.state.uavs.position, ref.uavs, atol=1e-9)
     np.testing.assert_allclose(env.state.fbs, ref.fbs, atol=1e-9)
     assert steps == ref.iterations
+
+
+@pytest.mark.parametrize(
+    ("method", "options", "status"),
+    [
+        ("djrc+", {"patience": 1, "stall_rtol": 0.5}, "converged"),  # the best feasible iterate stalls at once
+        ("djrc+", {"max_iter": 20}, "max_iter"),
+        ("djrc", {"max_iter": 4}, "max_iter"),
+    ],
+)
+def test_swarm_stops_by_the_solvers_rules(method, options, status):
+    # One set of stopping rules (uavjrc.solvers.stopping) for solve and the runtime's FBS.
+    sc = Scenario.random(8, 2)
+    ref = solve(sc, method, **options)
+    assert ref.status == status and ref.iterations < solve(sc, method).iterations
+    _same(run_swarm(sc, method, round_timeout_s=10.0, **options), ref)

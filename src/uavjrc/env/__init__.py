@@ -228,7 +228,7 @@ class SwarmEnv(ParallelEnv):
         # UAVs below R_min); the clearance sensed here completes a2's availability.
         decision = uav_step(u, broadcast, _Clear(), p, self.channel, self.config)
         ok_a1 = decision.reward_a1 > -np.inf
-        ok_a2 = (decision.reward_a2 > -np.inf) & (clearance >= p.d_g_m)
+        ok_a2 = (decision.reward_a2 > -np.inf) & System(p, self.channel).separated(clearance)
         raise_gamma = (chosen == RAISE_GAMMA) & ok_a1
         move = (chosen == MOVE) & ok_a2
         gamma = np.where(raise_gamma, np.minimum(u.gamma + self.config.step_gamma, 1.0), u.gamma)
@@ -247,10 +247,11 @@ class SwarmEnv(ParallelEnv):
         distance = model.target_distance(position, u.target)
         moved = model.row_norm(position - u.position) > 1e-9
         clearance = KdTreeSensor(u.position).clearance(position, u.ids, p.d_g_m)
+        system = System(p, self.channel)
         ok = (
-            System(p, self.channel).inside_box(position)
-            & (distance <= model.radar_range(gamma, u.rcs, p))
-            & (~moved | (clearance >= p.d_g_m))
+            system.inside_box(position)
+            & system.in_radar_range(distance, model.radar_range(gamma, u.rcs, p))
+            & (~moved | system.separated(clearance))
         )
         gamma = np.where(ok, gamma, u.gamma)
         position = np.where(ok[:, None], position, u.position)

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from ..core import model
 from ..core.channel import ChannelModel
 from ..core.params import Params
-from ..core.system import FEASIBILITY_RTOL, check_layout_radius, layout_coordinates
+from ..core.system import FEASIBILITY_RTOL, System, check_layout_radius, layout_coordinates, separation_limit
 from .djrc_plus_options import DjrcPlusOptions
 from .djrc_swarm import Broadcast, KdTreeSensor, UavState, undo_close_moves
 
@@ -192,7 +192,8 @@ def radar_score(
     gamma = need_w / (params.full_power_received_w * channel.gain(points - fbs, params))
     dist = model.target_distance(points, state.target)
     snr = model.radar_snr(gamma, dist, state.rcs, params)
-    return np.where(dist <= model.radar_range(np.zeros(len(dist)), state.rcs, params), snr, -np.inf)
+    in_range = System(params, channel).in_radar_range(dist, model.radar_range(np.zeros(len(dist)), state.rcs, params))
+    return np.where(in_range, snr, -np.inf)
 
 
 def least_gamma(
@@ -247,7 +248,7 @@ def best_response(
     # any gamma). Such a UAV holds, radar at full power, instead of chasing the FBS (and crowding every
     # other hopeless UAV onto the ring around it where R_min is reachable).
     reach = model.radar_range(np.zeros(len(a)), state.rcs, params)
-    hopeless = model.target_distance(best, state.target) > reach
+    hopeless = ~System(params, channel).in_radar_range(model.target_distance(best, state.target), reach)
     best[hopeless] = within_reach(state.position[hopeless], state.target[hopeless], reach[hopeless])
 
     def score(points: Array, rows: NDArray[np.intp]) -> Array:
@@ -279,10 +280,11 @@ def _clear_move(
     position = wanted.copy()
     blocked = np.any(wanted != state.position, axis=1)  # a UAV that stays is clear: C3 holds now
     distance, neighbour = sensor.nearest(wanted[blocked], state.ids[blocked], d_g)
-    blocked[blocked] = distance < d_g
+    close = distance < separation_limit(d_g)  # C3 with its tolerance (System.separated)
+    blocked[blocked] = close
     if not blocked.any():
         return position
-    neighbour = neighbour[distance < d_g]
+    neighbour = neighbour[close]
     rows = np.flatnonzero(blocked)
     here, goal = state.position[rows], wanted[rows]
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -305,7 +307,7 @@ def _clear_move(
     value = np.full(len(candidate), -np.inf)
     value[ok] = score(candidate[ok], owner[ok])
     ok &= value > np.tile(score(here, rows), n_options)
-    ok[ok] = sensor.clearance(candidate[ok], state.ids[owner[ok]], d_g) >= d_g
+    ok[ok] = sensor.clearance(candidate[ok], state.ids[owner[ok]], d_g) >= separation_limit(d_g)
     value = np.where(ok, value, -np.inf).reshape(n_options, len(rows))
     pick, column = np.argmax(value, axis=0), np.arange(len(rows))
     moves = value[pick, column] > -np.inf

@@ -80,7 +80,7 @@ class FROC(PathBaseline):
         s_exit = path.exit_sphere(rows.ground, reach)
         capped = s_exit > 1.0
         # The start already beyond the radar range (gamma_fixed near 1): stay there; the audit reports C1.
-        out_of_range = model.row_norm(rows.start - rows.ground) > reach
+        out_of_range = ~self.system.in_radar_range(model.row_norm(rows.start - rows.ground), reach)
         return path, np.where(capped, 1.0, s_exit), capped, out_of_range
 
     def place_layouts(self, rows: Layouts) -> list[Placement]:
