@@ -30,7 +30,7 @@ from .djrc_swarm import (
     swarm_step,
     totals,
 )
-from .stepper import Stepped, stacked
+from .stepper import TOTALS_FIELDS, Stepped, stacked
 from .stopping import djrc_blocked, djrc_converged, out_of_iterations
 
 Array = NDArray[np.float64]
@@ -230,21 +230,22 @@ class DjrcBatch:
         return DjrcBatch(state, totals(state, lead.params, lead.batch_channel), lead)
 
     def record(self) -> dict[str, Array]:
-        last, state = self.last, self.state
-        return {
-            "eta_total": last.eta_total,
-            "rate_total_bps": last.rate_total_bps,
-            "n_satisfied": last.n_satisfied,
-            "uavs": state.uavs.position,
-            "gamma": state.uavs.gamma,
-            "fbs": state.fbs,
-        }  # type: ignore[dict-item]
+        return swarm_record(self.state, self.last)
 
     def take(self, rows: NDArray[np.intp]) -> DjrcBatch:
         return DjrcBatch(self.state.take(rows), self.last.take(rows), self.lead)
 
     def hand_back(self, row: int, solver: DJRC) -> None:
         solver.state, solver._last = self.state.layout(row), self.last.layout(row)
+
+
+def swarm_record(state: SwarmState, last: Totals) -> dict[str, Array]:
+    """A swarm batch's history fields of one iteration (:meth:`~uavjrc.solvers.stepper.Batch.record`)."""
+    return {name: getattr(last, name) for name in TOTALS_FIELDS} | {
+        "uavs": state.uavs.position,
+        "gamma": state.uavs.gamma,
+        "fbs": state.fbs,
+    }
 
 
 def _stack(states: list[SwarmState]) -> SwarmState:

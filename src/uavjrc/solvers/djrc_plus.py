@@ -47,7 +47,7 @@ from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
 from . import register
 from .common import Style
-from .djrc import DJRC, _stack
+from .djrc import DJRC, _stack, swarm_record
 from .djrc_plus_options import DjrcPlusOptions
 from .djrc_plus_response import Swarms, respond
 from .djrc_plus_start import choose_start, plus_start
@@ -149,15 +149,7 @@ class PlusBatch:
         return PlusBatch(state, last, self.keep, lead, stop)
 
     def record(self) -> dict[str, Array]:
-        last, state = self.last, self.state
-        return {
-            "eta_total": last.eta_total,
-            "rate_total_bps": last.rate_total_bps,
-            "n_satisfied": last.n_satisfied,
-            "uavs": state.uavs.position,
-            "gamma": state.uavs.gamma,
-            "fbs": state.fbs,
-        }  # type: ignore[dict-item]
+        return swarm_record(self.state, self.last)
 
     def take(self, rows: NDArray[np.intp]) -> PlusBatch:
         keep = [self.keep[k] for k in rows]

@@ -131,7 +131,6 @@ class PredictedSensing(LayoutRows):
         self.scale = model.scalar(dot(self.weights, model.radar_snr(np.zeros(dist.shape), dist, state.rcs, params)))
         self.params = params
         self.channel = channel
-        self.evaluations = 0
 
     def _at(self, fbs: Array) -> Sensing:
         m = self.position.shape[-2]
@@ -141,11 +140,9 @@ class PredictedSensing(LayoutRows):
         return Sensing.at(where.reshape(self.position.shape), self.need_w, view, self.params, self.channel, self.scale)
 
     def value(self, fbs: Array) -> float | Array:
-        self.evaluations += 1
         return self._at(fbs).value(fbs)
 
     def value_and_grad(self, fbs: Array) -> tuple[float | Array, Array]:
-        self.evaluations += 1
         return self._at(fbs).value_and_grad(fbs)
 
 

@@ -125,7 +125,6 @@ class MaxMinRate(LayoutRows):
         self.params = params
         self.channel = channel
         self.scale = params.bandwidth_comm_hz / math.log(2.0) / (params.rate_min_bps or 1.0)
-        self.evaluations = 0
 
     def _margins(self, h: Array) -> tuple[Array, Array, Array]:
         s = self.unit * h
@@ -141,12 +140,10 @@ class MaxMinRate(LayoutRows):
         return model.scalar((low - log_sum / SOFTMIN_TEMPERATURE)[..., 0]), expo / esum
 
     def value(self, fbs: Array) -> float | Array:
-        self.evaluations += 1
         margins, _, _ = self._margins(self.channel.gain(self.uavs - fbs[..., None, :], self.params))
         return self._softmin(margins)[0]
 
     def value_and_grad(self, fbs: Array) -> tuple[float | Array, Array]:
-        self.evaluations += 1
         h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs[..., None, :], self.params)
         margins, denom, total = self._margins(h)
         value, share = self._softmin(margins)
@@ -180,15 +177,12 @@ class LeastPower(LayoutRows):
         self.need = common_power_w(view.uavs.shape[-2], params) / _full_power_unit(params)
         self.params = params
         self.channel = channel
-        self.evaluations = 0
 
     def value(self, fbs: Array) -> float | Array:
-        self.evaluations += 1
         gain = self.channel.gain(self.uavs - fbs[..., None, :], self.params)
         return model.scalar(-self.need * np.mean(1.0 / gain, axis=-1))
 
     def value_and_grad(self, fbs: Array) -> tuple[float | Array, Array]:
-        self.evaluations += 1
         h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs[..., None, :], self.params)
         # d(1/h)/dL = dh/d delta / h^2 (delta = q - L).
         grad = -self.need * np.mean(dh_ddelta / (h * h)[..., None], axis=-2)
@@ -264,7 +258,6 @@ class Sensing(LayoutRows):
         self.snr_min = params.snr_min
         self.params = params
         self.channel = channel
-        self.evaluations = 0
 
     def _value(self, h: Array) -> tuple[float | Array, Array]:
         snr = (1.0 - self.need / h) * self.full_snr
@@ -273,11 +266,9 @@ class Sensing(LayoutRows):
         return total, self.weights + self.barrier_weight * slope / self.snr_min  # d value / d eta_m
 
     def value(self, fbs: Array) -> float | Array:
-        self.evaluations += 1
         return self._value(self.channel.gain(self.uavs - fbs[..., None, :], self.params))[0]
 
     def value_and_grad(self, fbs: Array) -> tuple[float | Array, Array]:
-        self.evaluations += 1
         h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs[..., None, :], self.params)
         value, d_snr = self._value(h)
         # eta_m = (1 - need_m / h_m) eta0_m, so d eta_m / dL = -eta0_m need_m / h_m^2 dh_m/d delta (delta = q - L).

@@ -15,7 +15,7 @@ The optimum is not iterative in this sense and keeps its own lifecycle.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, ClassVar, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -160,9 +160,6 @@ class Stepped(IterativeSolver):
     change them.
     """
 
-    #: Whether the method's FBS ascent can run many layouts at once (see :func:`run_batch`).
-    batches_fbs: ClassVar[bool] = True
-
     def __init__(self, scenario: Scenario, options: Any, channel: ChannelModel, **kwargs: Any):
         super().__init__(scenario, options, channel, **kwargs)
         self.ended = False
@@ -223,7 +220,7 @@ class Stepped(IterativeSolver):
         (:func:`~uavjrc.solvers.fbs_objectives.batch_capable`) runs layout by layout.
         """
         solvers = [cls(scenario, options, channel) for scenario in scenarios]
-        if len(solvers) < 2 or (cls.batches_fbs and not batch_capable(options.fbs_objective, channel)):
+        if len(solvers) < 2 or not batch_capable(options.fbs_objective, channel):
             return [solver.run() for solver in solvers]
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             for solver in solvers:
