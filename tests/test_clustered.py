@@ -18,7 +18,14 @@ from uavjrc.layouts import CLUSTER_DISTANCE_M, layout_scenario
 from uavjrc.model import radar_range
 from uavjrc.scenario import load_scenario
 from uavjrc.solvers.djrc import UavState
-from uavjrc.solvers.djrc_plus_response import radar_score, within_reach
+from uavjrc.solvers.djrc_plus_response import (
+    CONCESSION_DB,
+    ProximitySensor,
+    _best_free,
+    _clear_move,
+    radar_score,
+    within_reach,
+)
 from uavjrc.solvers.djrc_plus_start import spread_start
 from uavjrc.system import close_pairs
 
@@ -117,6 +124,88 @@ def test_djrc_plus_shares_the_push_between_two_close_victims():
     assert abs(offsets[0] - offsets[1]) < 0.25 * offsets.sum()  # neither UAV takes the whole 20 m
     layered = solve(sc, "djrc+", start="layers")
     assert r.objective >= layered.objective * (1 - 1e-9)
+
+
+def _stuck_pair(curvature: float, goal_x: float = 5.0):
+    """UAV 0 at x = 495 m wants x = 500 + ``goal_x``; UAV 1 sits d_g away at x = 535 m (y = 500 m).
+
+    Score: 2 - c |p - goal|^2.
+    """
+    state = UavState(
+        np.array([[495.0, 500.0, 40.0], [535.0, 500.0, 40.0]]), np.zeros(2), np.zeros((2, 2)), np.ones(2), np.arange(2)
+    )
+    goal = np.array([500.0 + goal_x, 500.0, 40.0])
+
+    def score(points, rows):
+        return 2.0 - curvature * np.sum((points - goal) ** 2, axis=1)
+
+    wanted = np.vstack([goal, state.position[1]])
+    return _clear_move(state, wanted, ProximitySensor(state.position), P, score)
+
+
+def test_a_stuck_uav_near_its_wanted_point_makes_room_for_its_blocker():
+    # Every alternative scores below staying (10 m from the goal: 1.99); the even split, d_g / 2 from
+    # the goal away from the blocker, costs 10 log10(1.99 / 1.96) = 0.066 dB < CONCESSION_DB.
+    where = _stuck_pair(1e-4)
+    np.testing.assert_allclose(where[0], [485.0 - 20.0 * 1e-6, 500.0, 40.0], atol=1e-9)
+    np.testing.assert_array_equal(where[1], [535.0, 500.0, 40.0])  # it stays: its own wanted point
+
+
+def test_no_concession_that_costs_more_than_the_cap_or_from_a_uav_already_pushed_off():
+    cost_db = 10 * math.log10((2 - 1e-3 * 100) / (2 - 1e-3 * 400))  # 0.75 dB at ten times the curvature
+    assert cost_db > CONCESSION_DB
+    np.testing.assert_array_equal(_stuck_pair(1e-3)[0], [495.0, 500.0, 40.0])
+    # 25 m from its goal (beyond d_g / 2) the UAV has given way already: it stays.
+    np.testing.assert_array_equal(_stuck_pair(1e-4, goal_x=20.0)[0], [495.0, 500.0, 40.0])
+
+
+def test_best_free_alternative_is_the_argmax_over_the_free_ones():
+    rng = np.random.default_rng(3)
+    k, n = 40, 9
+    state = UavState(rng.uniform(0, 400, (k, 3)), np.zeros(k), np.zeros((k, 2)), np.ones(k), np.arange(k))
+    sensor = ProximitySensor(state.position)
+    candidate = rng.uniform(0, 400, (n * k, 3))
+    candidate[rng.random(n * k) < 0.1] = np.nan
+    values = np.round(rng.uniform(0, 3, n * k), 1)  # ties on purpose
+    floor = rng.uniform(0, 1.5, k)
+    rows = np.arange(k)
+
+    lookup = {tuple(c): v for c, v in zip(candidate, values, strict=True) if np.all(np.isfinite(c))}
+
+    def score(points, owners):
+        return np.array([lookup[tuple(p)] for p in points])
+
+    found, where = _best_free(state, rows, candidate, floor, sensor, P, score)
+    for j in range(k):  # brute force: every alternative of UAV j, in option order
+        best, at = -np.inf, None
+        for i in range(n):
+            c = candidate[i * k + j]
+            if not np.all(np.isfinite(c)) or lookup[tuple(c)] <= floor[j]:
+                continue
+            d = np.linalg.norm(state.position - c, axis=1)
+            d[j] = np.inf
+            if d.min() >= P.d_g_m and lookup[tuple(c)] > best:
+                best, at = lookup[tuple(c)], c
+        assert found[j] == (at is not None)
+        if at is not None:
+            np.testing.assert_array_equal(where[j], at)
+
+
+def test_djrc_plus_meets_every_rate_where_two_far_victims_stand_together():
+    # Clustered N = 20, seed 5: victims 25 m apart, about 500 m from the FBS; before the concessions
+    # the UAV pushed off by the whole d_g stayed 0.2 % short of R_min (the optimum is feasible).
+    r = solve(layout_scenario("clustered", 20, 5), "djrc+")
+    assert r.feasible and r.status == "converged"
+
+
+def test_the_fbs_start_sees_that_two_victims_closer_than_d_g_cannot_both_be_served_from_above():
+    # Uniform N = 4, seed 91: a pair 17.3 m apart and a lone victim. Predicting both UAVs of the pair
+    # right above their victims drew the FBS to the pair (0.67 dB below the optimum, which serves the
+    # lone victim from right above it).
+    sc = Scenario.random(4, 91)
+    r, best = solve(sc, "djrc+"), solve(sc, "optimal")
+    assert r.feasible and best.feasible
+    assert 10 * math.log10(best.objective / r.objective) < 0.01
 
 
 def test_within_reach_brings_a_uav_back_to_its_radar_range():

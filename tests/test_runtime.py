@@ -130,16 +130,16 @@ def test_no_faults_in_process_same_as_solve(method, seed):
 
 
 def test_djrc_plus_retries_and_keeps_the_best_iterate_as_solve():
-    # Seed 0: two moves are undone and retried; DJRC+ stops at round 5 but keeps round 3.
+    # Seed 0: moves are undone and retried; DJRC+ stops at round 6 but keeps round 3.
     sc = Scenario.random(8, 0)
     swarm, clean = run_swarm(sc, "djrc+", round_timeout_s=10.0), solve(sc, "djrc+")
     _same_deployment(swarm, clean)
     assert swarm.network["retry_phases"] > 0
-    assert (swarm.network["rounds"], swarm.network["kept_round"], swarm.iterations) == (5, 3, 3)
+    assert (swarm.network["rounds"], swarm.network["kept_round"], swarm.iterations) == (6, 3, 3)
     assert swarm.network["stale_at_end"] == []  # every UAV went back to its state of the kept round
     rounds = true_rounds(swarm)
     np.testing.assert_array_equal(rounds[3].uavs, swarm.deployment.uavs)
-    assert not np.array_equal(rounds[5].uavs, swarm.deployment.uavs)
+    assert not np.array_equal(rounds[6].uavs, swarm.deployment.uavs)
 
 
 @pytest.mark.parametrize("method", ["djrc", "djrc+"])

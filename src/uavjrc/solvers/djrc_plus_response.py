@@ -27,6 +27,8 @@ RETRY_ROUNDS = 3
 CLEARANCE_SLACK = 1e-6
 #: Turns [rad] of the pushed-off point round the blocking neighbour that a blocked UAV also scores.
 SLIDE_ANGLES = tuple(np.deg2rad(a) for a in (-60.0, -30.0, 30.0, 60.0))
+#: Most radar SNR [dB] a stuck UAV gives up to make room for the neighbour that blocks it (a concession).
+CONCESSION_DB = 0.25
 
 
 @dataclass(frozen=True)
@@ -271,9 +273,11 @@ def _clear_move(
     """Where each UAV goes towards ``wanted`` keeping d_g from every sensed neighbour's current position.
 
     A UAV whose wanted point is free goes there. A blocked one scores a
-    fixed set of alternatives -- pushed off its nearest neighbour, one or two
-    d_g along or across its way, half way, or staying -- with ``score(points,
-    rows)`` and takes the best free one (staying is always free: C3 holds now).
+    fixed set of alternatives -- pushed off its nearest neighbour (also slid
+    round it), one or two d_g along or across its way, half way, or staying --
+    with ``score(points, rows)`` and takes the best free one (staying is always
+    free: C3 holds now). A blocked UAV that finds nothing better than staying
+    may make room for its blocker instead (:func:`_concede`).
     """
     d_g = params.d_g_m
     position = wanted.copy()
@@ -297,20 +301,105 @@ def _clear_move(
     # Sliding round the neighbour: its contact circle turned either way from the pushed-off point.
     options += [neighbour + reach * _turned(away, angle) for angle in SLIDE_ANGLES]
     n_options = len(options)
-    # Every alternative of every blocked UAV at once (option-major); a scan of the options in order
-    # that keeps a free one when it beats the best so far ends at the first free maximum above staying.
     candidate = _in_bounds(np.concatenate(options), np.tile(here[:, 2], n_options), params)
-    owner = np.tile(rows, n_options)
+    stay = score(here, rows)
+    moves, where = _best_free(state, rows, candidate, stay, sensor, params, score)
+    position[rows] = np.where(moves[:, None], where, here)
+    stuck = np.flatnonzero(~moves)
+    if len(stuck):
+        position[rows[stuck]] = _concede(
+            state, rows[stuck], here[stuck], goal[stuck], neighbour[stuck], stay[stuck], sensor, params, score
+        )
+    return position
+
+
+def _concede(
+    state: UavState,
+    rows: NDArray[np.intp],
+    here: Array,
+    goal: Array,
+    neighbour: Array,
+    stay: Array,
+    sensor: ProximitySensor | UnionSensor,
+    params: Params,
+    score: Callable[[Array, NDArray[np.intp]], Array],
+) -> Array:
+    """Where stuck UAVs ``rows`` go to make room for the neighbour that blocks them (row-wise).
+
+    Two UAVs whose targets stand together and lie far from the FBS want
+    nearly the same point; each is blocked by the other, and the one that came
+    first keeps it while the other, pushed off by the whole d_g, may stay short
+    of R_min (clustered N = 20, seed 5). A stuck UAV nearer than d_g / 2 to
+    its wanted point ``goal`` (K, 3) [m] therefore offers the even split: the
+    point d_g / 2 from ``goal``, away from the blocker at ``neighbour`` [m]
+    (also turned by :data:`SLIDE_ANGLES`), if it is free, costs it at most
+    :data:`CONCESSION_DB` of the radar SNR ``stay`` it has ``here`` [m] and keeps
+    it at eta_min. The blocker then takes the room by its own best response.
+    Near a victim (eta ~ (offset^2 + d_g^2)^-2) the split costs more than the
+    cap, so there the spread start alone decides.
+    """
+    d_g = params.d_g_m
+    near = _flat_norm(here - goal) < 0.5 * d_g * (1.0 - 1e-3)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        away = (here - neighbour) / _flat_norm(here - neighbour)[:, None]
+    away[:, 2] = 0.0
+    options = [goal + 0.5 * d_g * (1.0 + CLEARANCE_SLACK) * _turned(away, a) for a in (0.0, *SLIDE_ANGLES)]
+    candidate = _in_bounds(np.concatenate(options), np.tile(here[:, 2], len(options)), params)
+    candidate[~np.tile(near, len(options))] = np.nan
+    floor = np.maximum(params.snr_min * (1.0 - 1e-12), stay * 10.0 ** (-CONCESSION_DB / 10.0))
+    moves, where = _best_free(state, rows, candidate, floor, sensor, params, score)
+    return np.where(moves[:, None], where, here)
+
+
+def _flat_norm(vectors: Array) -> Array:
+    """Horizontal lengths of ``vectors`` (K, 3) [m]."""
+    return np.hypot(vectors[:, 0], vectors[:, 1])
+
+
+def _best_free(
+    state: UavState,
+    rows: NDArray[np.intp],
+    candidate: Array,
+    floor: Array,
+    sensor: ProximitySensor | UnionSensor,
+    params: Params,
+    score: Callable[[Array, NDArray[np.intp]], Array],
+) -> tuple[NDArray[np.bool_], Array]:
+    """Each UAV's best free alternative scoring above ``floor`` (K,): whether one exists, and where [m].
+
+    ``candidate`` holds the alternatives of UAVs ``rows`` option-major (n K, 3)
+    [m] (NaN rows are no alternative). The best is the highest ``score`` that
+    is at least d_g from every sensed neighbour, the first in option order among
+    equals: the argmax over the free ones. Only the sensing of the best, then of
+    the others of the UAVs whose best was taken, is queried (two k-d tree
+    queries, most alternatives never sensed).
+    """
+    d_g = params.d_g_m
+    k = len(rows)
+    n = len(candidate) // k
+    owner = np.tile(rows, n)
     ok = np.all(np.isfinite(candidate), axis=1)
     value = np.full(len(candidate), -np.inf)
     value[ok] = score(candidate[ok], owner[ok])
-    ok &= value > np.tile(score(here, rows), n_options)
-    ok[ok] = sensor.clearance(candidate[ok], state.ids[owner[ok]], d_g) >= d_g
-    value = np.where(ok, value, -np.inf).reshape(n_options, len(rows))
-    pick, column = np.argmax(value, axis=0), np.arange(len(rows))
-    moves = value[pick, column] > -np.inf
-    position[rows] = np.where(moves[:, None], candidate.reshape(n_options, len(rows), 3)[pick, column], here)
-    return position
+    value = np.where(value > np.tile(floor, n), value, -np.inf).reshape(n, k)
+    points = candidate.reshape(n, k, 3)
+    column = np.arange(k)
+    pick = np.argmax(value, axis=0)
+    found = value[pick, column] > -np.inf
+    live = np.flatnonzero(found)
+    free = sensor.clearance(points[pick[live], live], state.ids[rows[live]], d_g) >= d_g
+    again = live[~free]
+    found[again] = False
+    if len(again):
+        rest = value[:, again].copy()
+        rest[pick[again], np.arange(len(again))] = -np.inf
+        ok = rest > -np.inf
+        where = np.nonzero(ok)
+        ok[where] = sensor.clearance(points[:, again][where], state.ids[rows[again]][where[1]], d_g) >= d_g
+        rest = np.where(ok, rest, -np.inf)
+        pick[again] = np.argmax(rest, axis=0)
+        found[again] = rest[pick[again], np.arange(len(again))] > -np.inf
+    return found, points[pick, column]
 
 
 def _turned(vectors: Array, angle: float) -> Array:

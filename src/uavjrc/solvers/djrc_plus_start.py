@@ -110,7 +110,8 @@ class PredictedSensing(LayoutRows):
     """The ``sensing`` objective at the UAVs' predicted best responses: what the FBS expects to get.
 
     For an FBS at L every UAV is placed where :func:`~uavjrc.solvers.djrc_plus_response.best_position` puts it
-    at the common power P*; the value is :class:`~uavjrc.solvers.fbs_objectives.Sensing`
+    at the common power P*, from its start position's ground point (its target, unless the start had to
+    move it off a target closer than d_g to another); the value is :class:`~uavjrc.solvers.fbs_objectives.Sensing`
     there. Each UAV maximises its own radar SNR, so (envelope theorem) the
     gradient is Sensing's gradient with the UAVs held at those positions.
     ``state``'s arrays and ``fbs`` may lead with a layout axis (L, M, ...) and
@@ -135,7 +136,11 @@ class PredictedSensing(LayoutRows):
     def _at(self, fbs: Array) -> Sensing:
         m = self.position.shape[-2]
         fbs_rows = np.repeat(fbs.reshape(-1, 3), m, axis=0)  # every UAV row with its layout's FBS
-        where = _best_on_ground(self.target.reshape(-1, 2), fbs_rows, self.a.reshape(-1), self.params)
+        # Each UAV's best response is predicted from where it starts (above its target, or, for targets
+        # closer than d_g, where the spread start put it), so two victims that stand together are not
+        # both predicted to be served from right above them (uniform N = 4, seed 91: 0.67 dB).
+        ground = self.position[..., :2].reshape(-1, 2)
+        where = _best_on_ground(ground, fbs_rows, self.a.reshape(-1), self.params)
         view = FbsView(self.position, self.gamma, fbs, self.target, self.rcs, self.weights)
         return Sensing.at(where.reshape(self.position.shape), self.need_w, view, self.params, self.channel, self.scale)
 
