@@ -3,7 +3,7 @@
 The optimum is slow (minutes per point) and, being seeded by DJRC, ORFC and
 FROC only (``Optimal``'s ``seed_methods``), does not depend on DJRC+. To
 measure a change of DJRC+ along Fig. 4 without re-solving the optimum, this
-solves the method on the run's layouts (``uavjrc.layouts.layout_scenario``
+solves the method on the run's layouts (``uavjrc.scenario.layouts.layout_scenario``
 of the run's layout kind, every N and seed of its ``fig4.csv``, p_t of the
 row; one ``solve_batch`` per N) and writes ``OUT/fig4.csv``: the run's
 optimum rows, unchanged, and the method's new rows with ``gap_db`` against
@@ -29,10 +29,10 @@ from uavjrc.solvers import solve_batch
 
 
 def layout(kind: str, n: int, seed: int) -> Scenario:
-    """The run's layout (uniform ones without :mod:`uavjrc.layouts`, so older code can re-run them too)."""
+    """The run's layout (uniform ones without :mod:`uavjrc.scenario.layouts`, so older code can re-run them too)."""
     if kind == "uniform":
         return Scenario.random(n, seed)
-    from uavjrc.layouts import layout_scenario
+    from uavjrc.scenario.layouts import layout_scenario
 
     return layout_scenario(kind, n, seed)
 

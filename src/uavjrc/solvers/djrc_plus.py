@@ -40,12 +40,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import model
-from ..channel import ChannelModel
-from ..model import dot, norm
-from ..params import Params
-from ..result import SolveResult
-from ..scenario import Scenario
+from ..core import model
+from ..core.channel import ChannelModel
+from ..core.model import dot, norm
+from ..core.params import Params
+from ..scenario.result import SolveResult
+from ..scenario.scenario import Scenario
 from . import register
 from .common import Style
 from .djrc import DJRC, Broadcast, SwarmState, Totals, UavState, measure, totals

@@ -13,10 +13,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import model
-from ..channel import ChannelModel
-from ..params import Params
-from ..system import FEASIBILITY_RTOL, check_layout_radius, layout_coordinates
+from ..core import model
+from ..core.channel import ChannelModel
+from ..core.params import Params
+from ..core.system import FEASIBILITY_RTOL, check_layout_radius, layout_coordinates
 from .djrc import Broadcast, KdTreeSensor, UavState, undo_close_moves
 from .djrc_plus_options import DjrcPlusOptions
 
@@ -57,7 +57,7 @@ class ProximitySensor(KdTreeSensor):
     of several independent layouts of that many UAVs each, numbered row-major
     over all of them (UAV ``id`` in layout ``id // layout_size``), and each
     point senses its owner's layout only: one k-d tree in which the layouts lie
-    far apart (:func:`~uavjrc.system.layout_coordinates`), with the distances,
+    far apart (:func:`~uavjrc.core.system.layout_coordinates`), with the distances,
     to the bit, of a tree of each layout alone.
     """
 

@@ -10,11 +10,11 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from .. import model
-from ..channel import ChannelModel, maps_batches
-from ..model import dot
-from ..params import Params
-from ..system import close_pairs
+from ..core import model
+from ..core.channel import ChannelModel, maps_batches
+from ..core.model import dot
+from ..core.params import Params
+from ..core.system import close_pairs
 from .common import start_positions
 from .djrc import UavState
 from .djrc_plus_options import DjrcPlusOptions
@@ -156,7 +156,7 @@ class PredictedSensing(LayoutRows):
 class _LayoutByLayout:
     """A channel model that maps only one layout's offsets (M, 3), seen as a batched one: layout by layout.
 
-    For models without ``batched = True`` (see :class:`~uavjrc.channel.ChannelModel`), where a
+    For models without ``batched = True`` (see :class:`~uavjrc.core.channel.ChannelModel`), where a
     batch of FBS start candidates needs gains of offsets (L, M, 3): each layout's gains are then
     the model's own, computed alone.
     """
