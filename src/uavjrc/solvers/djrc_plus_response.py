@@ -339,16 +339,20 @@ def _concede(
     cap, so there the spread start alone decides.
     """
     d_g = params.d_g_m
-    near = _flat_norm(here - goal) < 0.5 * d_g * (1.0 - 1e-3)
+    out = here.copy()
+    near = np.flatnonzero(_flat_norm(here - goal) < 0.5 * d_g * (1.0 - 1e-3))  # the others gave way already
+    if not len(near):
+        return out
+    here, goal, neighbour, stay, rows = here[near], goal[near], neighbour[near], stay[near], rows[near]
     with np.errstate(invalid="ignore", divide="ignore"):
         away = (here - neighbour) / _flat_norm(here - neighbour)[:, None]
     away[:, 2] = 0.0
     options = [goal + 0.5 * d_g * (1.0 + CLEARANCE_SLACK) * _turned(away, a) for a in (0.0, *SLIDE_ANGLES)]
     candidate = _in_bounds(np.concatenate(options), np.tile(here[:, 2], len(options)), params)
-    candidate[~np.tile(near, len(options))] = np.nan
     floor = np.maximum(params.snr_min * (1.0 - 1e-12), stay * 10.0 ** (-CONCESSION_DB / 10.0))
     moves, where = _best_free(state, rows, candidate, floor, sensor, params, score)
-    return np.where(moves[:, None], where, here)
+    out[near] = np.where(moves[:, None], where, here)
+    return out
 
 
 def _flat_norm(vectors: Array) -> Array:
