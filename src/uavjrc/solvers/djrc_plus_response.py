@@ -330,7 +330,7 @@ def _concede(
     nearly the same point; each is blocked by the other, and the one that came
     first keeps it while the other, pushed off by the whole d_g, may stay short
     of R_min (clustered N = 20, seed 5). A stuck UAV nearer than d_g / 2 to
-    its wanted point ``goal`` (K, 3) [m] therefore offers the even split: the
+    its wanted point ``goal`` (K, 3) [m] that holds C1 where it is therefore offers the even split: the
     point d_g / 2 from ``goal``, away from the blocker at ``neighbour`` [m]
     (also turned by :data:`SLIDE_ANGLES`), if it is free, costs it at most
     :data:`CONCESSION_DB` of the radar SNR ``stay`` it has ``here`` [m] and keeps
@@ -340,7 +340,9 @@ def _concede(
     """
     d_g = params.d_g_m
     out = here.copy()
-    near = np.flatnonzero(_flat_norm(here - goal) < 0.5 * d_g * (1.0 - 1e-3))  # the others gave way already
+    # Only a UAV that holds C1 where it is gives way (one short of it never does), and only one nearer
+    # than d_g / 2 to its wanted point (the others have given way already).
+    near = np.flatnonzero((_flat_norm(here - goal) < 0.5 * d_g * (1.0 - 1e-3)) & (stay >= params.snr_min))
     if not len(near):
         return out
     here, goal, neighbour, stay, rows = here[near], goal[near], neighbour[near], stay[near], rows[near]
