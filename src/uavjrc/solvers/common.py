@@ -353,3 +353,9 @@ def has_lower_neighbour(points: Array, min_distance: float) -> NDArray[np.bool_]
     close = model.row_norm(points[rep] - points[other]) < limit
     out[rep[close]] = True
     return out
+
+
+def names(indices: list[int], most: int = 10) -> str:
+    """UAV indices as short text: ``'1, 4, 7'`` (``'and N more'`` past ``most``)."""
+    shown = ", ".join(str(k) for k in indices[:most])
+    return shown + (f" and {len(indices) - most} more" if len(indices) > most else "")

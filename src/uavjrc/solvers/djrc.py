@@ -21,7 +21,7 @@ from ..core.evaluation import Deployment
 from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
 from . import register
-from .common import Iterate, Style, initial_fbs, start_positions
+from .common import Iterate, Style, initial_fbs, names, start_positions
 from .djrc_swarm import (
     DjrcOptions,
     SwarmState,
@@ -34,12 +34,6 @@ from .stepper import TOTALS_FIELDS, Stepped, stacked
 from .stopping import djrc_blocked, djrc_converged, out_of_iterations
 
 Array = NDArray[np.float64]
-
-
-# --- what a UAV knows and hears --------------------------------------------------------
-
-
-# --- the swarm ----------------------------------------------------------------------------
 
 
 @register
@@ -79,11 +73,11 @@ class DJRC(Stepped):
         self._record()
         if unresolved and self.warm_start is not None:
             self.status = "infeasible"
-            self.message = f"the warm start breaks C3: UAVs {_names(unresolved)} are closer than d_g = {p.d_g_m:g} m"
+            self.message = f"the warm start breaks C3: UAVs {names(unresolved)} are closer than d_g = {p.d_g_m:g} m"
         elif unresolved:
             self.status = "infeasible"
             self.message = (
-                f"targets too crowded to start apart: UAVs {_names(unresolved)} cannot be "
+                f"targets too crowded to start apart: UAVs {names(unresolved)} cannot be "
                 f"separated by d_g = {p.d_g_m:g} m below H_max - d_h = {p.h_max_m - p.d_h_m:g} m; "
                 "spread the targets, lower d_g or raise h_max_m"
             )
@@ -200,13 +194,13 @@ class DJRC(Stepped):
             )
         if s.n_stuck == unsatisfied:
             return (
-                f"no UAV can act: {s.n_stuck} UAVs below R_min are stuck (UAVs {_names(list(s.stuck))}): "
+                f"no UAV can act: {s.n_stuck} UAVs below R_min are stuck (UAVs {names(list(s.stuck))}): "
                 "raising gamma or moving towards the FBS would break C1 (radar range), the area or d_g; "
                 "lower rate_min_bps, raise p_total_w, or spread the targets"
             )
         return (
             f"no UAV can act: {unsatisfied} UAVs below R_min block each other's moves towards the FBS "
-            f"({s.n_stuck} stuck: UAVs {_names(list(s.stuck))}); lower d_g_m or spread the targets"
+            f"({s.n_stuck} stuck: UAVs {names(list(s.stuck))}); lower d_g_m or spread the targets"
         )
 
 
@@ -269,11 +263,6 @@ def _stack(states: list[SwarmState]) -> SwarmState:
         zeros,
         np.array([s.fbs_trial_m for s in states], dtype=float),
     )
-
-
-def _names(indices: list[int], most: int = 10) -> str:
-    shown = ", ".join(str(k) for k in indices[:most])
-    return shown + (f" and {len(indices) - most} more" if len(indices) > most else "")
 
 
 __all__ = ["DJRC", "DjrcBatch"]

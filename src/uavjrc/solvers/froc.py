@@ -25,8 +25,8 @@ from ..core.channel import make_channel
 from ..core.resources import BYTES_PER_PAIR, count_close_pairs, memory_limit
 from ..scenario.scenario import Scenario
 from . import register
-from .common import Style, initial_fbs, start_positions
-from .path import Layouts, PathBaseline, PathOptions, Placement, names
+from .common import Style, initial_fbs, names, start_positions
+from .path import Layouts, PathBaseline, PathOptions, Placement
 from .path_geometry import FbsPath, separate
 
 

@@ -36,8 +36,8 @@ from ..core import model
 from ..core.channel import ChannelModel, FixedProbabilityChannel
 from ..core.params import Params
 from . import register
-from .common import Style
-from .path import Layouts, PathBaseline, PathOptions, Placement, names
+from .common import Style, names
+from .path import Layouts, PathBaseline, PathOptions, Placement
 from .path_geometry import Ball, FbsPath, separate
 
 Array = NDArray[np.float64]

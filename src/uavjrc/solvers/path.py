@@ -21,7 +21,7 @@ from ..core.channel import ChannelModel
 from ..core.evaluation import Deployment, Evaluation
 from ..scenario.result import SolveResult, summarise_violations
 from ..scenario.scenario import Scenario
-from .common import FbsOptions, Iterate, initial_fbs, start_positions
+from .common import FbsOptions, Iterate, initial_fbs, names, start_positions
 from .fbs_objectives import FbsView
 from .stepper import Stepped, stacked
 
@@ -383,10 +383,4 @@ def _place_together(solvers: Sequence[PathBaseline]) -> None:
         solver.placement = placement
 
 
-def names(indices: list[int], most: int = 10) -> str:
-    """UAV indices as short text: ``'1, 4, 7'`` (``'and N more'`` past ``most``)."""
-    shown = ", ".join(str(k) for k in indices[:most])
-    return shown + (f" and {len(indices) - most} more" if len(indices) > most else "")
-
-
-__all__ = ["FbsDamping", "Layouts", "PathBaseline", "PathBatch", "PathOptions", "Placement", "names"]
+__all__ = ["FbsDamping", "Layouts", "PathBaseline", "PathBatch", "PathOptions", "Placement"]
