@@ -20,7 +20,7 @@ CHANNEL = FixedProbabilityChannel()
 FAST_OPTIMAL = {"starts": 1, "hub_starts": 1}
 
 
-@pytest.mark.parametrize("method", ["djrc", "froc", "orfc", "optimal"])
+@pytest.mark.parametrize("method", ["djrc", "froc", "orfc", "optimal"])  # djrc+ returns its best iterate
 def test_callback_sees_the_state_after_every_iteration(method):
     sc = Scenario.random(4, 2)
     options = FAST_OPTIMAL if method == "optimal" else {}
@@ -39,7 +39,7 @@ def test_callback_sees_the_state_after_every_iteration(method):
         assert [it.eta_total for it in seen] == r.history.eta_total[1:]
 
 
-@pytest.mark.parametrize("method", ["djrc", "orfc", "optimal"])
+@pytest.mark.parametrize("method", ["djrc", "djrc+", "froc", "orfc", "optimal"])
 def test_stepping_by_hand_gives_the_same_answer_as_run(method):
     sc = Scenario.random(3, 5)
     cls = solver_class(method)
