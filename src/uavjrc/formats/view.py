@@ -15,18 +15,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core.escape import html_text
+from ..core.numeric import Array
 from ..core.util import atomic_write_text
-from .export import mission_area_m
+from ..scenario.result import SolveResult, register_output
+from .georef import mission_area_m
 
 if TYPE_CHECKING:
     import plotly.graph_objects as go
 
-    from ..scenario.result import SolveResult
-
-Array = NDArray[np.float64]
 
 #: Marker colours (also used by the browser test to find each kind in a screenshot).
 TARGET_COLOUR = (220, 40, 40)
@@ -502,6 +500,8 @@ def write_view(result: SolveResult, path: str | Path | None = None) -> str:
         atomic_write_text(Path(path), html)
     return html
 
+
+register_output("view", write_view)
 
 __all__ = [
     "FBS_COLOUR",

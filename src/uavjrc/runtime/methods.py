@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from ..core.channel import ChannelModel
 from ..core.errors import InputError
+from ..core.numeric import Array
 from ..core.params import Params
 from ..scenario.scenario import Scenario
 from ..solvers.common import SolverOptions, initial_fbs, start_positions
@@ -53,8 +54,6 @@ from ..solvers.djrc_swarm import (
     uav_step,
 )
 from ..solvers.stopping import KeepBest, djrc_blocked, djrc_converged, out_of_iterations, plus_settled, step_change
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

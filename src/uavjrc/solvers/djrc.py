@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from ..core.channel import ChannelModel
 from ..core.evaluation import Deployment
+from ..core.numeric import Array
 from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
 from . import register
@@ -32,8 +33,6 @@ from .djrc_swarm import (
 )
 from .stepper import TOTALS_FIELDS, Stepped, stacked
 from .stopping import djrc_blocked, djrc_converged, out_of_iterations
-
-Array = NDArray[np.float64]
 
 
 @register

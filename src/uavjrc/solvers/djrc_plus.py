@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 
 from ..core.channel import ChannelModel
 from ..core.model import norm
+from ..core.numeric import Array
 from ..core.params import Params
 from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
@@ -55,8 +56,6 @@ from .djrc_swarm import Broadcast, SwarmState, Totals, UavState, measure, totals
 from .fbs import FbsOutcome
 from .fbs_objectives import FbsView
 from .stopping import KeepBest, layout_changes, out_of_iterations, plus_settled, weighted_snr
-
-Array = NDArray[np.float64]
 
 
 def fbs_update(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> FbsOutcome:

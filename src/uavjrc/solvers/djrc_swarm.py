@@ -41,14 +41,12 @@ from scipy.spatial import cKDTree
 
 from ..core import model
 from ..core.channel import ChannelModel
+from ..core.numeric import Array
 from ..core.params import Params
 from ..core.system import System, check_layout_radius, close_pairs, layout_coordinates
 from .common import FbsOptions
 from .fbs import FbsOutcome
 from .fbs_objectives import FbsView
-
-Array = NDArray[np.float64]
-
 
 HOLD, RAISE_GAMMA, MOVE = 0, 1, 2  # a1 = RAISE_GAMMA, a2 = MOVE
 

@@ -19,13 +19,12 @@ from pydantic import Field
 from ..core import model
 from ..core.channel import ChannelModel
 from ..core.evaluation import Deployment, Evaluation
+from ..core.numeric import Array
 from ..scenario.result import SolveResult, summarise_violations
 from ..scenario.scenario import Scenario
 from .common import FbsOptions, Iterate, initial_fbs, names, start_positions
 from .fbs_objectives import FbsView
 from .stepper import Stepped, stacked
-
-Array = NDArray[np.float64]
 
 
 @dataclass

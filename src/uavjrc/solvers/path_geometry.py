@@ -31,11 +31,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import model
+from ..core.numeric import Array
 from ..core.params import Params
 from ..core.resources import DIRECT_PAIRS_MAX, all_pairs_fit, check_close_pair_memory
 from ..core.system import close_pairs, separation_limit
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -21,13 +21,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.channel import ChannelModel, maps_batches
+from ..core.numeric import Array
 from ..core.params import Params
 from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
 from .common import Callback, IterativeSolver
 from .fbs_objectives import batch_capable
 
-Array = NDArray[np.float64]
 Rows = NDArray[np.intp]
 
 #: The history's per-iteration fields: each a (L,) or (L, ...) array of a batch's record.

@@ -11,14 +11,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core import model
 from ..core.model import dot
+from ..core.numeric import Array
 from ..core.params import Params
-
-Array = NDArray[np.float64]
-
 
 # --- DJRC (docs/reference.md §3.7) ------------------------------------------------------------------
 
