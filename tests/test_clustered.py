@@ -160,6 +160,7 @@ def test_no_concession_that_costs_more_than_the_cap_or_from_a_uav_already_pushed
 
 
 def test_best_free_alternative_is_the_argmax_over_the_free_ones():
+    # One sensing query for every group: the answer of checking each alternative of each UAV in turn.
     rng = np.random.default_rng(3)
     k, n = 40, 9
     state = UavState(rng.uniform(0, 400, (k, 3)), np.zeros(k), np.zeros((k, 2)), np.ones(k), np.arange(k))
@@ -175,7 +176,10 @@ def test_best_free_alternative_is_the_argmax_over_the_free_ones():
     def score(points, owners):
         return np.array([lookup[tuple(p)] for p in points])
 
-    found, where = _best_free(state, rows, candidate, floor, sensor, P, score)
+    (found, where), (none, _) = _best_free(
+        state, rows, [(candidate, rows, floor), (np.empty((0, 3)), rows[:0], floor[:0])], sensor, P, score
+    )
+    assert none.shape == (0,)
     for j in range(k):  # brute force: every alternative of UAV j, in option order
         best, at = -np.inf, None
         for i in range(n):

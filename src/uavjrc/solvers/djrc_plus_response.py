@@ -253,7 +253,7 @@ def best_response(
     best[hopeless] = within_reach(state.position[hopeless], state.target[hopeless], reach[hopeless])
 
     def score(points: Array, rows: NDArray[np.intp]) -> Array:
-        return radar_score(points, _of_rows(fbs, rows), need[rows], _rows(state, rows), params, channel)
+        return radar_score(points, _of_rows(fbs, rows), need[rows], _scored(state, rows), params, channel)
 
     position = _clear_move(state, state.position + damping * (best - state.position), sensor, params, score)
     gamma, short = least_gamma(position, fbs, need, state, params, channel)
@@ -277,7 +277,7 @@ def _clear_move(
     round it), one or two d_g along or across its way, half way, or staying --
     with ``score(points, rows)`` and takes the best free one (staying is always
     free: C3 holds now). A blocked UAV that finds nothing better than staying
-    may make room for its blocker instead (:func:`_concede`).
+    may make room for its blocker instead (:func:`_concession_points`).
     """
     d_g = params.d_g_m
     position = wanted.copy()
@@ -296,65 +296,68 @@ def _clear_move(
         along = way / model.row_norm(way)[:, None]
     across = np.column_stack([-along[:, 1], along[:, 0], np.zeros(len(rows))])
     reach = d_g * (1.0 + CLEARANCE_SLACK)
-    options = [neighbour + reach * away, 0.5 * (here + goal)]
-    options += [goal + k * reach * d for k in (-2, -1, 1, 2) for d in (along, across)]
-    # Sliding round the neighbour: its contact circle turned either way from the pushed-off point.
-    options += [neighbour + reach * _turned(away, angle) for angle in SLIDE_ANGLES]
-    n_options = len(options)
-    candidate = _in_bounds(np.concatenate(options), np.tile(here[:, 2], n_options), params)
+    steps = np.array([-2.0, -1.0, 1.0, 2.0])[:, None, None] * reach
+    options = [
+        (neighbour + reach * away)[None],
+        (0.5 * (here + goal))[None],
+        # one or two d_g along or across the way, in the order (-2 along, -2 across, -1 along, ...)
+        (goal + steps[:, None] * np.stack([along, across])[None]).reshape(-1, len(rows), 3),
+        # Sliding round the neighbour: its contact circle turned either way from the pushed-off point.
+        neighbour + reach * _turned_by(away, SLIDE_ANGLES),
+    ]
+    candidate = np.concatenate(options).reshape(-1, 3)
+    candidate = _in_bounds(candidate, np.tile(here[:, 2], len(candidate) // len(rows)), params)
     stay = score(here, rows)
-    moves, where = _best_free(state, rows, candidate, stay, sensor, params, score)
+    # The concessions of the UAVs that may make one (:func:`_concession_points`) are sensed with the
+    # moves, in one query; a UAV takes one only if it finds no free move better than staying.
+    giving, offer, offer_floor = _concession_points(here, goal, neighbour, stay, params)
+    (moves, where), (gives, room) = _best_free(
+        state, rows, [(candidate, np.arange(len(rows)), stay), (offer, giving, offer_floor)], sensor, params, score
+    )
     position[rows] = np.where(moves[:, None], where, here)
-    stuck = np.flatnonzero(~moves)
-    if len(stuck):
-        position[rows[stuck]] = _concede(
-            state, rows[stuck], here[stuck], goal[stuck], neighbour[stuck], stay[stuck], sensor, params, score
-        )
+    gives &= ~moves[giving]
+    position[rows[giving[gives]]] = room[gives]
     return position
 
 
-def _concede(
-    state: UavState,
-    rows: NDArray[np.intp],
-    here: Array,
-    goal: Array,
-    neighbour: Array,
-    stay: Array,
-    sensor: ProximitySensor | UnionSensor,
-    params: Params,
-    score: Callable[[Array, NDArray[np.intp]], Array],
-) -> Array:
-    """Where stuck UAVs ``rows`` go to make room for the neighbour that blocks them (row-wise).
+def _concession_points(
+    here: Array, goal: Array, neighbour: Array, stay: Array, params: Params
+) -> tuple[NDArray[np.intp], Array, Array]:
+    """The room blocked UAVs may make for the neighbour that blocks them: who, where (option-major), the floor.
 
     Two UAVs whose targets stand together and lie far from the FBS want
     nearly the same point; each is blocked by the other, and the one that came
     first keeps it while the other, pushed off by the whole d_g, may stay short
-    of R_min (clustered N = 20, seed 5). A stuck UAV nearer than d_g / 2 to
-    its wanted point ``goal`` (K, 3) [m] that holds C1 where it is therefore offers the even split: the
-    point d_g / 2 from ``goal``, away from the blocker at ``neighbour`` [m]
-    (also turned by :data:`SLIDE_ANGLES`), if it is free, costs it at most
-    :data:`CONCESSION_DB` of the radar SNR ``stay`` it has ``here`` [m] and keeps
-    it at eta_min. The blocker then takes the room by its own best response.
-    Near a victim (eta ~ (offset^2 + d_g^2)^-2) the split costs more than the
-    cap, so there the spread start alone decides.
+    of R_min (clustered N = 20, seed 5). A blocked UAV that finds no free move
+    better than staying, is nearer than d_g / 2 to its wanted point ``goal``
+    (K, 3) [m] and holds C1 where it is (radar SNR ``stay`` >= eta_min at
+    ``here`` [m]) therefore offers the even split: the point d_g / 2 from
+    ``goal``, away from the blocker at ``neighbour`` [m] (also turned by
+    :data:`SLIDE_ANGLES`), if it is free, keeps it at eta_min and costs it at
+    most :data:`CONCESSION_DB` (the floor). The blocker then takes the room by
+    its own best response. Near a victim (eta ~ (offset^2 + d_g^2)^-2) the split
+    costs more than the cap, so there the spread start alone decides.
+
+    Returns
+    -------
+    giving : ndarray (E,) of int
+        Indices (into the K UAVs) of those that may give way.
+    points : ndarray (5 E, 3)
+        Their concession points [m], option-major.
+    floor : ndarray (E,)
+        The least radar SNR each accepts there.
     """
     d_g = params.d_g_m
-    out = here.copy()
-    # Only a UAV that holds C1 where it is gives way (one short of it never does), and only one nearer
-    # than d_g / 2 to its wanted point (the others have given way already).
-    near = np.flatnonzero((_flat_norm(here - goal) < 0.5 * d_g * (1.0 - 1e-3)) & (stay >= params.snr_min))
-    if not len(near):
-        return out
-    here, goal, neighbour, stay, rows = here[near], goal[near], neighbour[near], stay[near], rows[near]
+    giving = np.flatnonzero((_flat_norm(here - goal) < 0.5 * d_g * (1.0 - 1e-3)) & (stay >= params.snr_min))
+    here, goal, neighbour = here[giving], goal[giving], neighbour[giving]
     with np.errstate(invalid="ignore", divide="ignore"):
         away = (here - neighbour) / _flat_norm(here - neighbour)[:, None]
     away[:, 2] = 0.0
-    options = [goal + 0.5 * d_g * (1.0 + CLEARANCE_SLACK) * _turned(away, a) for a in (0.0, *SLIDE_ANGLES)]
-    candidate = _in_bounds(np.concatenate(options), np.tile(here[:, 2], len(options)), params)
-    floor = np.maximum(params.snr_min * (1.0 - 1e-12), stay * 10.0 ** (-CONCESSION_DB / 10.0))
-    moves, where = _best_free(state, rows, candidate, floor, sensor, params, score)
-    out[near] = np.where(moves[:, None], where, here)
-    return out
+    turns = (0.0, *SLIDE_ANGLES)
+    points = (goal + 0.5 * d_g * (1.0 + CLEARANCE_SLACK) * _turned_by(away, turns)).reshape(-1, 3)
+    points = _in_bounds(points, np.tile(here[:, 2], len(turns)), params)
+    floor = np.maximum(params.snr_min * (1.0 - 1e-12), stay[giving] * 10.0 ** (-CONCESSION_DB / 10.0))
+    return giving, points, floor
 
 
 def _flat_norm(vectors: Array) -> Array:
@@ -365,55 +368,48 @@ def _flat_norm(vectors: Array) -> Array:
 def _best_free(
     state: UavState,
     rows: NDArray[np.intp],
-    candidate: Array,
-    floor: Array,
+    groups: list[tuple[Array, NDArray[np.intp], Array]],
     sensor: ProximitySensor | UnionSensor,
     params: Params,
     score: Callable[[Array, NDArray[np.intp]], Array],
-) -> tuple[NDArray[np.bool_], Array]:
-    """Each UAV's best free alternative scoring above ``floor`` (K,): whether one exists, and where [m].
+) -> list[tuple[NDArray[np.bool_], Array]]:
+    """For each group of alternatives, each UAV's best free one above its floor: whether one exists, where [m].
 
-    ``candidate`` holds the alternatives of UAVs ``rows`` option-major (n K, 3)
-    [m] (NaN rows are no alternative). The best is the highest ``score`` that
-    is at least d_g from every sensed neighbour, the first in option order among
-    equals: the argmax over the free ones. Only the sensing of the best, then of
-    the others of the UAVs whose best was taken, is queried (two k-d tree
-    queries, most alternatives never sensed).
+    A group ``(candidate, who, floor)`` holds alternatives (n E, 3) [m],
+    option-major, of the UAVs ``rows[who]`` (E,), NaN rows being none, and the
+    value (E,) an alternative must beat. The best is the highest ``score`` at
+    least d_g from every sensed neighbour, the first in option order among
+    equals. Every group is scored in one call and sensed in one query (each
+    query costs far more than its points).
     """
     d_g = params.d_g_m
-    k = len(rows)
-    n = len(candidate) // k
-    owner = np.tile(rows, n)
-    ok = np.all(np.isfinite(candidate), axis=1)
-    value = np.full(len(candidate), -np.inf)
-    value[ok] = score(candidate[ok], owner[ok])
-    value = np.where(value > np.tile(floor, n), value, -np.inf).reshape(n, k)
-    points = candidate.reshape(n, k, 3)
-    column = np.arange(k)
-    pick = np.argmax(value, axis=0)
-    found = value[pick, column] > -np.inf
-    live = np.flatnonzero(found)
-    free = sensor.clearance(points[pick[live], live], state.ids[rows[live]], d_g) >= d_g
-    again = live[~free]
-    found[again] = False
-    if len(again):
-        rest = value[:, again].copy()
-        rest[pick[again], np.arange(len(again))] = -np.inf
-        ok = rest > -np.inf
-        where = np.nonzero(ok)
-        ok[where] = sensor.clearance(points[:, again][where], state.ids[rows[again]][where[1]], d_g) >= d_g
-        rest = np.where(ok, rest, -np.inf)
-        pick[again] = np.argmax(rest, axis=0)
-        found[again] = rest[pick[again], np.arange(len(again))] > -np.inf
-    return found, points[pick, column]
+    owner = np.concatenate([np.tile(who, len(c) // max(len(who), 1)) for c, who, _ in groups])
+    floor = np.concatenate([np.tile(f, len(c) // max(len(who), 1)) for c, who, f in groups])
+    points = np.concatenate([c for c, _, _ in groups])
+    ok = np.all(np.isfinite(points), axis=1)
+    value = np.full(len(points), -np.inf)
+    value[ok] = score(points[ok], rows[owner[ok]])
+    ok &= value > floor
+    ok[ok] = sensor.clearance(points[ok], state.ids[rows[owner[ok]]], d_g) >= d_g
+    value = np.where(ok, value, -np.inf)
+    out, start = [], 0
+    for c, who, _ in groups:  # a fixed handful of groups
+        k, n = len(who), len(c) // max(len(who), 1)
+        v = value[start : start + len(c)].reshape(n, k)
+        pick, column = np.argmax(v, axis=0) if n else np.zeros(k, dtype=np.intp), np.arange(k)
+        found = v[pick, column] > -np.inf if n else np.zeros(k, dtype=bool)
+        out.append((found, c.reshape(n, k, 3)[pick, column] if n else np.zeros((k, 3))))
+        start += len(c)
+    return out
 
 
-def _turned(vectors: Array, angle: float) -> Array:
-    """``vectors`` (K, 3) turned by ``angle`` [rad] about the vertical."""
-    c, s = np.cos(angle), np.sin(angle)
-    return np.column_stack(
-        [c * vectors[:, 0] - s * vectors[:, 1], s * vectors[:, 0] + c * vectors[:, 1], vectors[:, 2]]
-    )
+def _turned_by(vectors: Array, angles: tuple[float, ...]) -> Array:
+    """``vectors`` (K, 3) turned by each of ``angles`` [rad] about the vertical: (len(angles), K, 3)."""
+    c = np.array([np.cos(a) for a in angles])[:, None]  # scalar cos/sin, as the turns were taken one by one
+    s = np.array([np.sin(a) for a in angles])[:, None]
+    x, y = vectors[:, 0], vectors[:, 1]
+    z = np.broadcast_to(vectors[:, 2], (len(angles), len(vectors)))
+    return np.stack([c * x - s * y, s * x + c * y, z], axis=-1)
 
 
 def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
@@ -424,6 +420,12 @@ def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
     bad = (out[:, 2] < params.d_g_m) | (out[:, 2] > np.maximum(heights, params.d_g_m))
     out[bad, 2] = heights[bad]
     return out
+
+
+def _scored(u: UavState, rows: NDArray[np.intp]) -> UavState:
+    """What :func:`radar_score` reads of UAVs ``rows`` (targets and RCS; the other fields are left empty)."""
+    empty = np.empty((0, 3))
+    return UavState(empty, empty[:, 0], u.target[rows], u.rcs[rows], np.empty(0, dtype=np.intp))
 
 
 def _rows(u: UavState, rows: NDArray[np.intp]) -> UavState:
@@ -469,7 +471,7 @@ def retry_response(
     """
 
     def score(points: Array, sub: NDArray[np.intp]) -> Array:
-        return radar_score(points, _of_rows(fbs, sub), need_w[sub], _rows(mine, sub), params, channel)
+        return radar_score(points, _of_rows(fbs, sub), need_w[sub], _scored(mine, sub), params, channel)
 
     where = _clear_move(mine, best, around, params, score)
     gamma, short = least_gamma(where, fbs, need_w, mine, params, channel)
