@@ -48,28 +48,7 @@ ARRAY_HOME = "uavjrc.core.numeric"
 ARRAY_DEFINITION = "Array = NDArray[np.float64]"
 #: Modules of the other branches of this redesign that still define their own alias: once merged,
 #: each imports it (``from ..core.numeric import Array``) and leaves this set (the test says which).
-PENDING_ARRAY = {
-    "uavjrc.env",
-    "uavjrc.flight.mission",
-    "uavjrc.flight.planner",
-    "uavjrc.flight.separation",
-    "uavjrc.operations.paths",
-    "uavjrc.operations.served",
-    "uavjrc.operations.simulate",
-    "uavjrc.runtime.agents",
-    "uavjrc.runtime.methods",
-    "uavjrc.solvers.common",
-    "uavjrc.solvers.djrc",
-    "uavjrc.solvers.djrc_plus",
-    "uavjrc.solvers.fbs",
-    "uavjrc.solvers.fbs_objectives",
-    "uavjrc.solvers.nlp",
-    "uavjrc.solvers.nlp_ipopt",
-    "uavjrc.solvers.optimal",
-    "uavjrc.solvers.orfc",
-    "uavjrc.solvers.path",
-    "uavjrc.solvers.warm",
-}
+PENDING_ARRAY: set[str] = set()
 
 
 def modules(root: Path) -> dict[str, Path]:

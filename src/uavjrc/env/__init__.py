@@ -43,6 +43,7 @@ from pettingzoo import ParallelEnv
 
 from ..core import model
 from ..core.channel import ChannelModel, make_channel
+from ..core.numeric import Array
 from ..core.system import System
 from ..scenario.scenario import Scenario
 from ..solvers.common import initial_fbs, start_positions
@@ -63,7 +64,6 @@ from ..solvers.djrc import (
     undo_close_moves,
 )
 
-Array = NDArray[np.float64]
 OBSERVATION_FIELDS = (
     "x_m",
     "y_m",

@@ -19,16 +19,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core.errors import InputError
-from ..core.numeric import MAX_INTEGER_DIGITS
+from ..core.numeric import MAX_INTEGER_DIGITS, Array
 from ..core.util import atomic_write_text, read_text
 from ..core.validation import as_number_array
 from ..scenario.sites import LaunchSite, parse_sites
 from ..scenario.vehicle import VehicleParams, make_vehicle
 
-Array = NDArray[np.float64]
 SCHEMA = "uavjrc.mission/1"
 ROLES = ("uav", "fbs")
 _SUMMARY_KEYS = (

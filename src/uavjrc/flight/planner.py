@@ -32,9 +32,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core.errors import InputError
+from ..core.numeric import Array
 from ..scenario.sites import PLAN_MARGIN, LaunchSite, check_sites, default_sites
 from ..scenario.vehicle import VehicleParams
 from .mission import Mission, VehiclePlan
@@ -43,7 +43,6 @@ from .separation import SEPARATION_RTOL, _velocities, check_separation, stack_pa
 if TYPE_CHECKING:
     from ..scenario.result import SolveResult
 
-Array = NDArray[np.float64]
 #: Step of a ground delay or a later landing slot when the exact check finds a conflict [s].
 DELAY_STEP_S = 0.25
 #: Longest ground delay or landing delay searched before planning gives up [s].

@@ -16,9 +16,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-Array = NDArray[np.float64]
+from ..core.numeric import Array
+
 #: Relative rounding allowed below the separation: a pair exactly ``separation_m`` apart passes.
 SEPARATION_RTOL = 1e-9
 #: Pairs evaluated per numpy block: bounds the (pairs x intervals x legs) temporaries.

@@ -10,11 +10,9 @@ limits by construction.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
+from ..core.numeric import Array
 from ..flight import VehicleParams, check_separation
-
-Array = NDArray[np.float64]
 
 
 def leg_energy_wh(waypoints: Array, airframe: VehicleParams, on_station: tuple[float, float] | None = None) -> Array:

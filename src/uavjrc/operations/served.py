@@ -16,12 +16,10 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from ..core.numeric import Array
 from ..core.system import System
 from .paths import position_at
-
-Array = NDArray[np.float64]
 
 
 def gamma_at(sortie: Any, t: float) -> float:

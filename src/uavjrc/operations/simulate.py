@@ -19,17 +19,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core.evaluation import Deployment
+from ..core.numeric import Array
 from ..core.system import System
 from ..flight import VehicleParams
 from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
 from .events import Event
 from .paths import PathBuilder, closest_approach, cut_at, leg_energy_wh
-
-Array = NDArray[np.float64]
 
 #: Eight horizontal directions for a sortie's holding point and its exit from the station.
 DIRECTIONS = np.array([[np.cos(a), np.sin(a)] for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)])

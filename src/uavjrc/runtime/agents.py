@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import model
+from ..core.numeric import Array
 from ..core.params import Params
 from ..scenario.result import History
 from ..solvers.djrc import HOLD, MOVE, Broadcast, KdTreeSensor, SwarmState, UavState, totals, undo_close_moves
@@ -38,8 +39,6 @@ from ..solvers.djrc_plus_response import ProximitySensor, UnionSensor
 from .messages import Message
 from .methods import MethodAdapter, RoundOutcome
 from .transport import FBS, SKY, Endpoint, uav_index, uav_name
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

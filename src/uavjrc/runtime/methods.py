@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from ..core.channel import ChannelModel
 from ..core.errors import InputError
+from ..core.numeric import Array
 from ..core.params import Params
 from ..scenario.scenario import Scenario
 from ..solvers.common import SolverOptions, initial_fbs, start_positions
@@ -52,8 +53,6 @@ from ..solvers.djrc_plus_response import (
     retry_response,
 )
 from ..solvers.djrc_plus_start import choose_start, plus_start
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

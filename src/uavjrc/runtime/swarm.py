@@ -469,7 +469,7 @@ class _Run:
             channel=self.channel,
         )
         result.network = network
-        result.geo = sc.geo  # so that a swarm result exports like a solved one (uavjrc.formats.export)
+        result.geo = sc.geo  # so that a swarm result exports like a solved one (uavjrc.formats.georef)
         result.target_names = None if sc.target_names is None else tuple(sc.target_names[k] for k in ids)
         result.trace = self._trace(f["fbs_log"], {m: (r or {}).get("log", []) for m, r in outcome["uavs"].items()})
         return result

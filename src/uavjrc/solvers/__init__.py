@@ -137,7 +137,7 @@ def solve(
     callback : callable, optional
         Called as ``callback(iterate)`` after every iteration with the
         state it left (a :class:`~uavjrc.solvers.common.Iterate`); e.g. a
-        :class:`~uavjrc.core.progress.ProgressBar`.
+        :class:`~uavjrc.cli.progress.ProgressBar`.
     warm_start : SolveResult or Deployment, optional
         A deployment to start from, for methods that can use one (DJRC
         starts the swarm there, FROC/ORFC take its FBS, the optimum adds it
@@ -167,7 +167,7 @@ def solve(
     result = cls(scenario, opts, model, warm_start=start).run(callback)
     if start is not warm_start:
         result = _better_of(result, cls(scenario, opts, model).run(callback))
-    result.geo, result.target_names = scenario.geo, scenario.target_names  # for exports (uavjrc.formats.export)
+    result.geo, result.target_names = scenario.geo, scenario.target_names  # for exports (uavjrc.formats.georef)
     result.vehicle, result.fbs_vehicle, result.launch = scenario.vehicle, scenario.fbs_vehicle, scenario.launch
     return result
 

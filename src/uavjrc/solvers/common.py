@@ -15,7 +15,7 @@ from ..core import model
 from ..core.channel import ChannelModel
 from ..core.errors import InputError
 from ..core.evaluation import Deployment
-from ..core.numeric import plain_scalar
+from ..core.numeric import Array, plain_scalar
 from ..core.params import Params, pydantic_problem
 from ..core.resources import history_bytes, linear_bytes
 from ..core.system import System, close_pairs, fbs_floor, separation_limit
@@ -23,8 +23,6 @@ from ..scenario.result import FULL_HISTORY_MAX_UAVS, History, SolveResult
 from ..scenario.scenario import Scenario
 from .fbs import FbsObjective, StepRule, make_rule
 from .fbs_objectives import FbsObjectiveName, FbsView, make_objective
-
-Array = NDArray[np.float64]
 
 
 class SolverOptions(BaseModel):

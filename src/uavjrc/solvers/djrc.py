@@ -43,6 +43,7 @@ from scipy.spatial import cKDTree
 from ..core import model
 from ..core.channel import ChannelModel
 from ..core.evaluation import Deployment
+from ..core.numeric import Array
 from ..core.params import Params
 from ..core.system import System, check_layout_radius, close_pairs, layout_coordinates
 from ..scenario.result import SolveResult
@@ -52,7 +53,6 @@ from .common import FbsOptions, Iterate, IterativeSolver, Style, initial_fbs, st
 from .fbs import FbsOutcome, optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import FbsView, batch_capable
 
-Array = NDArray[np.float64]
 HOLD, RAISE_GAMMA, MOVE = 0, 1, 2  # a1 = RAISE_GAMMA, a2 = MOVE
 
 

@@ -38,11 +38,11 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core import model
 from ..core.channel import ChannelModel
 from ..core.model import dot, norm
+from ..core.numeric import Array
 from ..core.params import Params
 from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
@@ -57,8 +57,6 @@ from .djrc_plus_response import (
 from .djrc_plus_start import choose_start, plus_start
 from .fbs import FbsOutcome, optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import FbsView, batch_capable
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

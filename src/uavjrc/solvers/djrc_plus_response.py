@@ -15,12 +15,12 @@ from numpy.typing import NDArray
 
 from ..core import model
 from ..core.channel import ChannelModel
+from ..core.numeric import Array
 from ..core.params import Params
 from ..core.system import FEASIBILITY_RTOL, check_layout_radius, layout_coordinates
 from .djrc import Broadcast, KdTreeSensor, UavState, undo_close_moves
 from .djrc_plus_options import DjrcPlusOptions
 
-Array = NDArray[np.float64]
 #: Sensing rounds within one iteration for UAVs whose simultaneous move had to be undone.
 RETRY_ROUNDS = 3
 #: A move is pushed this fraction beyond d_g from the neighbour it would hit, against rounding.

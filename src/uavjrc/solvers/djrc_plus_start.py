@@ -8,11 +8,11 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core import model
 from ..core.channel import ChannelModel, maps_batches
 from ..core.model import dot
+from ..core.numeric import Array
 from ..core.params import Params
 from ..core.system import close_pairs
 from .common import start_positions
@@ -25,7 +25,6 @@ from .djrc_plus_response import (
 from .fbs import FbsBounds, LayoutRows, optimise_fbs_batch
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsView, Sensing, common_power_w
 
-Array = NDArray[np.float64]
 #: Rounds of the smallest-enclosing-circle approximation of the FBS start candidates.
 ENCLOSING_ROUNDS = 64
 #: Rounds of the start's spreading of crowded targets (each O(M log M)); what is left is layered as in DJRC.

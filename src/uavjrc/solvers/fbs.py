@@ -43,10 +43,10 @@ from numpy.typing import NDArray
 from ..core import model
 from ..core.channel import ChannelModel
 from ..core.model import dot, norm
+from ..core.numeric import Array
 from ..core.params import Params
 from ..core.system import fbs_floor
 
-Array = NDArray[np.float64]
 Rows = NDArray[np.intp]
 
 

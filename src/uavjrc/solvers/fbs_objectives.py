@@ -46,16 +46,14 @@ from dataclasses import dataclass
 from typing import Annotated
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import AfterValidator
 
 from ..core import model
 from ..core.channel import ChannelModel, maps_batches
 from ..core.model import dot, vecmat
+from ..core.numeric import Array
 from ..core.params import Params
 from .fbs import FbsObjective, LayoutRows, SumRate
-
-Array = NDArray[np.float64]
 
 
 def _registered(name: str) -> str:

@@ -41,9 +41,9 @@ from scipy.optimize import Bounds
 
 from ..core import model
 from ..core.channel import ChannelModel
+from ..core.numeric import Array
 from ..scenario.scenario import Scenario
 
-Array = NDArray[np.float64]
 #: Upper bound of gamma in the full formulation: C1 needs radar power, and log(1 - gamma) must stay finite.
 GAMMA_MAX = 1.0 - 1e-9
 

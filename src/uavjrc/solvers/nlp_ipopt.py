@@ -40,9 +40,9 @@ from scipy.spatial import cKDTree
 from ..core.channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
 from ..core.errors import InputError
 from ..core.evaluation import close_pairs
+from ..core.numeric import Array
 from .nlp import ReducedProblem
 
-Array = NDArray[np.float64]
 Pairs = NDArray[np.intp]
 #: Horizontal offset [m] added in quadrature under the elevation channel: the elevation angle has a
 #: cone-shaped peak straight below the FBS, where its derivatives do not exist.

@@ -42,12 +42,12 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import Field, field_validator
 from scipy.optimize import minimize
 
 from ..core.channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
 from ..core.evaluation import Deployment
+from ..core.numeric import Array
 from ..core.resources import count_close_pairs
 from ..core.system import close_pairs, fbs_floor
 from ..scenario.result import History, SolveResult, summarise_violations
@@ -62,7 +62,6 @@ try:  # optional: SLSQP's small dense solves run several times faster on one BLA
 except ImportError:  # pragma: no cover - depends on the environment
     threadpool_limits = None
 
-Array = NDArray[np.float64]
 Problem = FullProblem | ReducedProblem
 #: The paper's methods, always registered; :func:`seed_method_names` adds any other registered method.
 SEED_METHODS = ("djrc", "orfc", "froc")

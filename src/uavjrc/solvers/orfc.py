@@ -34,12 +34,12 @@ from pydantic import Field
 
 from ..core import model
 from ..core.channel import ChannelModel, FixedProbabilityChannel
+from ..core.numeric import Array
 from ..core.params import Params
 from . import register
 from .common import Style
 from .path import Ball, FbsPath, Layouts, PathBaseline, PathOptions, Placement, names, separate
 
-Array = NDArray[np.float64]
 #: Aim this fraction above R_min, so the audit's own arithmetic never finds a moved UAV a rounding error short.
 RATE_MARGIN = 1e-10
 #: Bisection stops when every bracket is this narrow (path parameter, dimensionless).

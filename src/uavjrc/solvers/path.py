@@ -37,6 +37,7 @@ from pydantic import Field
 from ..core import model
 from ..core.channel import ChannelModel
 from ..core.evaluation import Deployment, Evaluation
+from ..core.numeric import Array
 from ..core.params import Params
 from ..core.resources import DIRECT_PAIRS_MAX, all_pairs_fit, check_close_pair_memory
 from ..core.system import close_pairs, separation_limit
@@ -45,8 +46,6 @@ from ..scenario.scenario import Scenario
 from .common import FbsOptions, Iterate, IterativeSolver, initial_fbs, start_positions
 from .fbs import optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import FbsView, batch_capable
-
-Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

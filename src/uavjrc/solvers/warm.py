@@ -18,9 +18,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.evaluation import Deployment
+from ..core.numeric import Array
 from ..scenario.scenario import Scenario
-
-Array = NDArray[np.float64]
 
 #: Two ground positions closer than this are the same target [m] (when names cannot tell).
 SAME_TARGET_M = 1e-6
