@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from ..core.numeric import Array
 from ..scenario.result import History
-from ..solvers.djrc import SwarmState, UavState, totals
+from ..solvers.djrc_swarm import SwarmState, UavState, totals
 from .agents import Timing
 from .link import Endpoint
 from .messages import SKY, Message, uav_index, uav_name

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from ..core import model
 from ..core.numeric import Array
 from ..core.params import Params
-from ..solvers.djrc import KdTreeSensor, undo_close_moves
+from ..solvers.djrc_swarm import KdTreeSensor, undo_close_moves
 from .agents import Timing
 from .link import Endpoint
 from .messages import Message, uav_index, uav_name

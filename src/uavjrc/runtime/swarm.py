@@ -24,7 +24,7 @@ from ..core.errors import InputError
 from ..core.evaluation import Deployment
 from ..scenario.result import History, SolveResult
 from ..scenario.scenario import Scenario
-from ..solvers.djrc import UavState
+from ..solvers.djrc_swarm import UavState
 from .fbs_agent import run_fbs
 from .link import Endpoint
 from .messages import FBS, REASONS, SKY, Bounds, uav_name

@@ -20,8 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.numeric import Array
-from ..solvers.djrc import HOLD, MOVE, Broadcast, UavState
-from ..solvers.djrc_plus import ProximitySensor, UnionSensor
+from ..solvers.djrc_plus_response import ProximitySensor, UnionSensor
+from ..solvers.djrc_swarm import HOLD, MOVE, Broadcast, UavState
 from .agents import Timing
 from .link import Endpoint
 from .messages import FBS, SKY, Message

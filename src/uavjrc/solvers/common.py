@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Literal, Protocol
 
 import numpy as np
@@ -22,7 +22,7 @@ from ..core.resources import history_bytes, linear_bytes
 from ..core.system import System, close_pairs, fbs_floor, separation_limit
 from ..scenario.result import FULL_HISTORY_MAX_UAVS, History, SolveResult
 from ..scenario.scenario import Scenario
-from .fbs import FbsObjective, StepRule, make_rule
+from .fbs import FbsObjective, FbsOutcome, StepRule, make_rule, optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import FbsObjectiveName, FbsView, make_objective
 
 
@@ -65,6 +65,37 @@ class FbsOptions(SolverOptions):
         """The FBS objective named by ``fbs_objective`` for ``view``, and ``fbs_tol`` in its gradient unit."""
         return make_objective(self.fbs_objective, view, params, channel, self.fbs_tol)
 
+    def ascend(
+        self, view: FbsView, params: Params, channel: ChannelModel, trial_m: Any = None, max_steps: int | None = None
+    ) -> FbsOutcome:
+        """The FBS ascent of ``fbs_objective`` from ``view``: the one call of every method, runtime and env.
+
+        ``view`` is one layout (FBS (3,)) or a batch (arrays (L, ...), FBS (L, 3):
+        fields of the outcome (L, ...)); a batch of one runs the one-layout
+        ascent (the same bits, without the batch's bookkeeping). ``trial_m`` is
+        the step rule's state [m] from the last call, ``max_steps`` T_F
+        (``fbs_steps`` by default).
+        """
+        steps = self.fbs_steps if max_steps is None else max_steps
+        if view.fbs.ndim == 2 and len(view.fbs) == 1:
+            one = FbsView(*(np.asarray(getattr(view, f.name))[0] for f in fields(view)))
+            out = self.ascend(one, params, channel, None if trial_m is None else np.asarray(trial_m)[0], steps)
+            return FbsOutcome(out.fbs[None], np.array([out.value]), np.array([out.trial_m]))
+        objective, tol = self.objective(view, params, channel)
+        ascent = optimise_fbs_batch if view.fbs.ndim == 2 else optimise_fbs
+        return ascent(
+            view.fbs,
+            view.uavs,
+            view.gamma,
+            params,
+            channel,
+            max_steps=steps,
+            tol=tol,
+            rule=self.step_rule(),
+            trial_m=trial_m,
+            objective=objective,
+        )
+
 
 @dataclass(frozen=True)
 class Iterate:
@@ -91,7 +122,7 @@ class Iterate:
     total : int or None
         Most iterations the method may take (for a progress bar), if it has a limit.
     state : object
-        The method's own state object (e.g. DJRC's :class:`~uavjrc.solvers.djrc.SwarmState`).
+        The method's own state object (e.g. DJRC's :class:`~uavjrc.solvers.djrc_swarm.SwarmState`).
     """
 
     method: str
@@ -110,9 +141,8 @@ Callback = Callable[[Iterate], Any]
 
 
 class WarmStart(Protocol):
-    """A deployment to start from: a :class:`~uavjrc.scenario.result.SolveResult` or a
-    :class:`~uavjrc.core.evaluation.Deployment`.
-    """
+    """A deployment to start from: a :class:`~uavjrc.scenario.result.SolveResult` or
+    :class:`~uavjrc.core.evaluation.Deployment`."""
 
     @property
     def uavs(self) -> Array: ...
@@ -313,3 +343,9 @@ def has_lower_neighbour(points: Array, min_distance: float) -> NDArray[np.bool_]
     close = model.row_norm(points[rep] - points[other]) < limit
     out[rep[close]] = True
     return out
+
+
+def names(indices: list[int], most: int = 10) -> str:
+    """UAV indices as short text: ``'1, 4, 7'`` (``'and N more'`` past ``most``)."""
+    shown = ", ".join(str(k) for k in indices[:most])
+    return shown + (f" and {len(indices) - most} more" if len(indices) > most else "")

@@ -25,8 +25,9 @@ from ..core.channel import make_channel
 from ..core.resources import BYTES_PER_PAIR, count_close_pairs, memory_limit
 from ..scenario.scenario import Scenario
 from . import register
-from .common import Style, initial_fbs, start_positions
-from .path import FbsPath, Layouts, PathBaseline, PathOptions, Placement, names, separate
+from .common import Style, initial_fbs, names, start_positions
+from .path import Layouts, PathBaseline, PathOptions, Placement
+from .path_geometry import FbsPath, separate
 
 
 class FrocOptions(PathOptions):
@@ -80,7 +81,7 @@ class FROC(PathBaseline):
         s_exit = path.exit_sphere(rows.ground, reach)
         capped = s_exit > 1.0
         # The start already beyond the radar range (gamma_fixed near 1): stay there; the audit reports C1.
-        out_of_range = model.row_norm(rows.start - rows.ground) > reach
+        out_of_range = ~self.system.in_radar_range(model.row_norm(rows.start - rows.ground), reach)
         return path, np.where(capped, 1.0, s_exit), capped, out_of_range
 
     def place_layouts(self, rows: Layouts) -> list[Placement]:

@@ -1,0 +1,585 @@
+"""DJRC+'s UAV side: each UAV's own problem, its move clear of its neighbours, the retry of undone moves.
+
+Every function here is row-wise: row m depends on row m, the FBS broadcast
+and the neighbour sensing only (docs/djrc_plus.md). The driver is
+:mod:`uavjrc.solvers.djrc_plus`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core import model
+from ..core.channel import ChannelModel
+from ..core.numeric import Array
+from ..core.params import Params
+from ..core.system import FEASIBILITY_RTOL, System, check_layout_radius, layout_coordinates, separation_limit
+from .djrc_plus_options import DjrcPlusOptions
+from .djrc_swarm import Broadcast, KdTreeSensor, UavState, undo_close_moves
+
+#: Sensing rounds within one iteration for UAVs whose simultaneous move had to be undone.
+RETRY_ROUNDS = 3
+#: A move is pushed this fraction beyond d_g from the neighbour it would hit, against rounding.
+CLEARANCE_SLACK = 1e-6
+#: Turns [rad] of the pushed-off point round the blocking neighbour that a blocked UAV also scores.
+SLIDE_ANGLES = tuple(np.deg2rad(a) for a in (-60.0, -30.0, 30.0, 60.0))
+#: Most radar SNR [dB] a stuck UAV gives up to make room for the neighbour that blocks it (a concession).
+CONCESSION_DB = 0.25
+
+
+@dataclass(frozen=True)
+class BestResponse:
+    """Outcome of :func:`best_response` (rows as in :class:`~uavjrc.solvers.djrc_swarm.UavState`).
+
+    ``position`` is where each UAV goes, ``gamma`` the power split it then
+    uses, ``target_position`` its unconstrained best position, ``need_w`` the
+    received power it aims at [W], ``short`` marks UAVs that cannot meet
+    R_min inside their radar range there.
+    """
+
+    position: Array
+    gamma: Array
+    target_position: Array
+    need_w: Array
+    moved: NDArray[np.bool_]
+    short: NDArray[np.bool_]
+
+
+class ProximitySensor(KdTreeSensor):
+    """DJRC's neighbour sensing, plus where the nearest sensed neighbour is.
+
+    ``ids`` names the UAV at each of ``positions`` (default: its row), so a
+    sensor may hold part of the swarm. With ``layout_size`` the UAVs are those
+    of several independent layouts of that many UAVs each, numbered row-major
+    over all of them (UAV ``id`` in layout ``id // layout_size``), and each
+    point senses its owner's layout only: one k-d tree in which the layouts lie
+    far apart (:func:`~uavjrc.core.system.layout_coordinates`), with the distances,
+    to the bit, of a tree of each layout alone.
+    """
+
+    def __init__(self, positions: Array, ids: NDArray[np.intp] | None = None, layout_size: int | None = None):
+        self._positions = positions
+        self._ids = np.arange(len(positions)) if ids is None else ids
+        self._layout_size = layout_size
+        super().__init__(positions if layout_size is None else layout_coordinates(positions, self._ids // layout_size))
+
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        return self.nearest(points, owners, radius)[0]
+
+    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+        """Distance [m] and position (M, 3) of the nearest other UAV within ``radius`` (inf / nan beyond)."""
+        where = np.full((len(points), 3), np.nan)
+        if self._tree.n == 0 or len(points) == 0:
+            return np.full(len(points), np.inf), where
+        if self._layout_size is not None:
+            check_layout_radius(radius)
+            points = layout_coordinates(points, owners // self._layout_size)
+        dist, idx = self._tree.query(points, k=min(2, self._tree.n), distance_upper_bound=radius)
+        dist, idx = dist.reshape(len(points), -1), idx.reshape(len(points), -1)
+        found = np.isfinite(dist)
+        who = np.where(found, self._ids[np.minimum(idx, self._tree.n - 1)], -1)
+        mine = who == owners[:, None]
+        dist = np.where(mine, np.inf, dist)
+        pick = np.argmin(dist, axis=1)
+        rows = np.arange(len(points))
+        d = dist[rows, pick]
+        hit = np.isfinite(d)
+        where[hit] = self._positions[np.minimum(idx[rows, pick], self._tree.n - 1)[hit]]
+        return d, where
+
+
+class UnionSensor:
+    """Sensing of two groups of UAVs at once (the nearest neighbour in either)."""
+
+    def __init__(self, first: ProximitySensor, second: ProximitySensor):
+        self.sensors = (first, second)
+
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        return self.nearest(points, owners, radius)[0]
+
+    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+        (d1, w1), (d2, w2) = (s.nearest(points, owners, radius) for s in self.sensors)
+        second = d2 < d1
+        return np.where(second, d2, d1), np.where(second[:, None], w2, w1)
+
+
+# --- the UAV's own problem ----------------------------------------------------------------
+
+
+def _on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array) -> Array:
+    """Best horizontal offset x in [0, X] from the target at height c (closed form).
+
+    Maximises ``(1 - a ((X - x)^2 + e^2)) / (x^2 + c^2)^2`` (e = Z - c). The
+    derivative has the sign of ``a P(x)`` with the monic cubic
+    ``P = x^3 - 3 X x^2 + (2 X^2 + 2 e^2 - c^2 - 2 / a) x + X c^2``. P(0) > 0
+    and, whenever gamma < 1 is possible below the FBS (a e^2 < 1), P(X) < 0,
+    so P has three real roots (one below 0, one in (0, X), one above X) and
+    the maximiser is the middle one, from the trigonometric formula.
+    """
+    e2 = (z_fbs - height) ** 2
+    c2 = height**2
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        linear = 2.0 * x_fbs**2 + 2.0 * e2 - c2 - 2.0 / a
+        # x = t + X turns P into t^3 + p t + q.
+        p = linear - 3.0 * x_fbs**2
+        q = -2.0 * x_fbs**3 + x_fbs * linear + x_fbs * c2
+        radius = 2.0 * np.sqrt(np.maximum(-p / 3.0, 0.0))
+        cosine = np.clip(1.5 * q / p * np.sqrt(-3.0 / p), -1.0, 1.0)
+        middle = radius * np.cos(np.arccos(cosine) / 3.0 - 2.0 * np.pi / 3.0) + x_fbs  # k = 1: the middle root
+    return np.clip(np.where((a > 0) & np.isfinite(middle), middle, 0.0), 0.0, x_fbs)
+
+
+def bisect_on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array, steps: int = 60) -> Array:
+    """The same maximiser as :func:`_on_height` by bisection on the sign of the derivative (a cross-check)."""
+    e2 = (z_fbs - height) ** 2
+    c2 = height**2
+    lo, hi = np.zeros_like(a), x_fbs.copy()
+    for _ in range(steps):  # bisection steps, every UAV at once
+        mid = 0.5 * (lo + hi)
+        up = a * (x_fbs - mid) * (mid * mid + c2) - 2.0 * mid * (1.0 - a * ((x_fbs - mid) ** 2 + e2)) > 0
+        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def best_position(state: UavState, fbs: Array, a: Array, params: Params) -> Array:
+    """Each UAV's position maximising ``(1 - a d_mh^2) / d_mn^4`` at height d_g.
+
+    ``fbs`` is the FBS position (3,) [m], or one per row (M, 3) (a batch of layouts).
+
+    UAVs fly at d_g, the lowest height the optimum allows (a higher UAV is
+    farther from its target and, because the FBS must fly d_h above the
+    highest UAV, lifts the FBS away from everyone). At a fixed height the
+    maximiser lies on the horizontal line from above the target towards
+    the FBS (both distances shrink towards it), where one cubic is bisected.
+    """
+    return _best_on_ground(state.target, fbs, a, params)
+
+
+def _best_on_ground(target: Array, fbs: Array, a: Array, params: Params) -> Array:
+    """:func:`best_position` for UAVs of targets ``target`` (M, 2) [m], the FBS (3,) or per row (M, 3) [m]."""
+    offset = fbs[..., :2] - target
+    x_fbs = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        direction = np.where(x_fbs[:, None] > 0, offset / x_fbs[:, None], np.array([1.0, 0.0]))
+    height = np.full(len(a), params.d_g_m)
+    x = _on_height(a, x_fbs, np.broadcast_to(fbs[..., 2], a.shape), height)
+    return np.column_stack([target + x[:, None] * direction, height])
+
+
+def within_reach(position: Array, target: Array, reach: Array) -> Array:
+    """``position`` (K, 3) [m], or where the line from it to above the target crosses the range ``reach`` [m].
+
+    A UAV outside its full-power radar range (pushed out, or left behind by the FBS) comes back to the
+    edge instead of holding where no gamma can hold C1.
+    """
+    offset = position[:, :2] - target
+    flat = model.row_norm(np.column_stack([offset, np.zeros(len(offset))]))
+    ground = np.sqrt(np.maximum(reach**2 - position[:, 2] ** 2, 0.0)) * (1.0 - 10 * CLEARANCE_SLACK)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shrink = np.where(flat > ground, ground / flat, 1.0)
+    return np.column_stack([target + offset * shrink[:, None], position[:, 2]])
+
+
+def radar_score(
+    points: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel
+) -> Array:
+    """eta_m a UAV would have at ``points`` with the least gamma that gives received power ``need_w`` there.
+
+    -inf beyond the full-power radar range, where no gamma holds C1: a UAV never chooses such a point.
+    """
+    gamma = need_w / (params.full_power_received_w * channel.gain(points - fbs, params))
+    dist = model.target_distance(points, state.target)
+    snr = model.radar_snr(gamma, dist, state.rcs, params)
+    in_range = System(params, channel).in_radar_range(dist, model.radar_range(np.zeros(len(dist)), state.rcs, params))
+    return np.where(in_range, snr, -np.inf)
+
+
+def least_gamma(
+    position: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel
+) -> tuple[Array, NDArray[np.bool_]]:
+    """Least gamma giving received power ``need_w`` [W] at ``position`` (M, 3) [m], capped by C1 and [0, 1].
+
+    Returns
+    -------
+    gamma : ndarray (M,)
+        The power split each UAV uses there.
+    short : ndarray (M,) of bool
+        UAVs whose C1 cap is below what R_min needs there.
+    """
+    gain = channel.gain(position - fbs, params)
+    gamma = need_w / (params.full_power_received_w * gain)
+    dist = model.target_distance(position, state.target)
+    # C1: (1 - gamma) K sigma p_t / d^4 >= eta_min  <=>  gamma <= 1 - eta_min d^4 / (K sigma p_t)
+    full = model.radar_snr(np.zeros(len(dist)), dist, state.rcs, params)
+    cap = np.clip(1.0 - params.snr_min / full, 0.0, 1.0)
+    return np.minimum(gamma, cap), gamma > cap * (1 + FEASIBILITY_RTOL)
+
+
+def best_response(
+    state: UavState,
+    broadcast: Broadcast,
+    sensor: ProximitySensor,
+    params: Params,
+    channel: ChannelModel,
+    rate_margin: float,
+    damping: float,
+) -> BestResponse:
+    """Every UAV's best response to the broadcast, row-wise (row m sees row m, the broadcast, its sensing).
+
+    The UAV aims at the received power ``Psi (1 + rate_margin) (I_m + N)``,
+    with I_m the broadcast total minus its own contribution; fits the channel
+    locally as ``h = kappa / d^2`` (exact for the paper's channel); moves
+    ``damping`` of the way to its best position -- pushed off the nearest
+    neighbour, or half way, or not at all, where the sensing finds another
+    UAV closer than d_g -- and takes the least gamma that gives that power
+    there with the true channel.
+    """
+    fbs = broadcast.fbs
+    gain_now = channel.gain(state.position - fbs, params)
+    received = state.gamma * params.full_power_received_w * gain_now
+    interference = np.maximum(broadcast.total_received_w - received, 0.0)
+    need = params.sinr_min * (1.0 + rate_margin) * (interference + params.comm_noise_w)
+    kappa = gain_now * model.row_norm(state.position - fbs) ** 2  # h * d^2: the local free-space constant
+    a = need / (params.full_power_received_w * kappa)
+    best = best_position(state, fbs, a, params)
+    # Hopeless: the best position lies beyond even the full-power radar range (C1 cannot hold there for
+    # any gamma). Such a UAV holds, radar at full power, instead of chasing the FBS (and crowding every
+    # other hopeless UAV onto the ring around it where R_min is reachable).
+    reach = model.radar_range(np.zeros(len(a)), state.rcs, params)
+    hopeless = ~System(params, channel).in_radar_range(model.target_distance(best, state.target), reach)
+    best[hopeless] = within_reach(state.position[hopeless], state.target[hopeless], reach[hopeless])
+
+    def score(points: Array, rows: NDArray[np.intp]) -> Array:
+        return radar_score(points, _of_rows(fbs, rows), need[rows], _scored(state, rows), params, channel)
+
+    position = _clear_move(state, state.position + damping * (best - state.position), sensor, params, score)
+    gamma, short = least_gamma(position, fbs, need, state, params, channel)
+    gamma[hopeless] = 0.0
+    short |= hopeless
+    moved = np.any(position != state.position, axis=1)
+    return BestResponse(position, gamma, best, need, moved, short)
+
+
+def _clear_move(
+    state: UavState,
+    wanted: Array,
+    sensor: ProximitySensor,
+    params: Params,
+    score: Callable[[Array, NDArray[np.intp]], Array],
+) -> Array:
+    """Where each UAV goes towards ``wanted`` keeping d_g from every sensed neighbour's current position.
+
+    A UAV whose wanted point is free goes there. A blocked one scores a
+    fixed set of alternatives -- pushed off its nearest neighbour (also slid
+    round it), one or two d_g along or across its way, half way, or staying --
+    with ``score(points, rows)`` and takes the best free one (staying is always
+    free: C3 holds now). A blocked UAV that finds nothing better than staying
+    may make room for its blocker instead (:func:`_concession_points`).
+    """
+    d_g = params.d_g_m
+    position = wanted.copy()
+    blocked = np.any(wanted != state.position, axis=1)  # a UAV that stays is clear: C3 holds now
+    distance, neighbour = sensor.nearest(wanted[blocked], state.ids[blocked], d_g)
+    close = distance < separation_limit(d_g)  # C3 with its tolerance (System.separated)
+    blocked[blocked] = close
+    if not blocked.any():
+        return position
+    neighbour = neighbour[close]
+    rows = np.flatnonzero(blocked)
+    here, goal = state.position[rows], wanted[rows]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        away = (goal - neighbour) / model.row_norm(goal - neighbour)[:, None]
+        way = goal - here
+        way[:, 2] = 0.0
+        along = way / model.row_norm(way)[:, None]
+    across = np.column_stack([-along[:, 1], along[:, 0], np.zeros(len(rows))])
+    reach = d_g * (1.0 + CLEARANCE_SLACK)
+    steps = np.array([-2.0, -1.0, 1.0, 2.0])[:, None, None] * reach
+    options = [
+        (neighbour + reach * away)[None],
+        (0.5 * (here + goal))[None],
+        # one or two d_g along or across the way, in the order (-2 along, -2 across, -1 along, ...)
+        (goal + steps[:, None] * np.stack([along, across])[None]).reshape(-1, len(rows), 3),
+        # Sliding round the neighbour: its contact circle turned either way from the pushed-off point.
+        neighbour + reach * _turned_by(away, SLIDE_ANGLES),
+    ]
+    candidate = np.concatenate(options).reshape(-1, 3)
+    candidate = _in_bounds(candidate, np.tile(here[:, 2], len(candidate) // len(rows)), params)
+    stay = score(here, rows)
+    # The concessions of the UAVs that may make one (:func:`_concession_points`) are sensed with the
+    # moves, in one query; a UAV takes one only if it finds no free move better than staying.
+    giving, offer, offer_floor = _concession_points(here, goal, neighbour, stay, params)
+    (moves, where), (gives, room) = _best_free(
+        state, rows, [(candidate, np.arange(len(rows)), stay), (offer, giving, offer_floor)], sensor, params, score
+    )
+    position[rows] = np.where(moves[:, None], where, here)
+    gives &= ~moves[giving]
+    position[rows[giving[gives]]] = room[gives]
+    return position
+
+
+def _concession_points(
+    here: Array, goal: Array, neighbour: Array, stay: Array, params: Params
+) -> tuple[NDArray[np.intp], Array, Array]:
+    """The room blocked UAVs may make for the neighbour that blocks them: who, where (option-major), the floor.
+
+    Two UAVs whose targets stand together and lie far from the FBS want
+    nearly the same point; each is blocked by the other, and the one that came
+    first keeps it while the other, pushed off by the whole d_g, may stay short
+    of R_min (clustered N = 20, seed 5). A blocked UAV that finds no free move
+    better than staying, is nearer than d_g / 2 to its wanted point ``goal``
+    (K, 3) [m] and holds C1 where it is (radar SNR ``stay`` >= eta_min at
+    ``here`` [m]) therefore offers the even split: the point d_g / 2 from
+    ``goal``, away from the blocker at ``neighbour`` [m] (also turned by
+    :data:`SLIDE_ANGLES`), if it is free, keeps it at eta_min and costs it at
+    most :data:`CONCESSION_DB` (the floor). The blocker then takes the room by
+    its own best response. Near a victim (eta ~ (offset^2 + d_g^2)^-2) the split
+    costs more than the cap, so there the spread start alone decides.
+
+    Returns
+    -------
+    giving : ndarray (E,) of int
+        Indices (into the K UAVs) of those that may give way.
+    points : ndarray (5 E, 3)
+        Their concession points [m], option-major.
+    floor : ndarray (E,)
+        The least radar SNR each accepts there.
+    """
+    d_g = params.d_g_m
+    giving = np.flatnonzero((_flat_norm(here - goal) < 0.5 * d_g * (1.0 - 1e-3)) & (stay >= params.snr_min))
+    here, goal, neighbour = here[giving], goal[giving], neighbour[giving]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        away = (here - neighbour) / _flat_norm(here - neighbour)[:, None]
+    away[:, 2] = 0.0
+    turns = (0.0, *SLIDE_ANGLES)
+    points = (goal + 0.5 * d_g * (1.0 + CLEARANCE_SLACK) * _turned_by(away, turns)).reshape(-1, 3)
+    points = _in_bounds(points, np.tile(here[:, 2], len(turns)), params)
+    floor = np.maximum(params.snr_min * (1.0 - 1e-12), stay[giving] * 10.0 ** (-CONCESSION_DB / 10.0))
+    return giving, points, floor
+
+
+def _flat_norm(vectors: Array) -> Array:
+    """Horizontal lengths of ``vectors`` (K, 3) [m]."""
+    return np.hypot(vectors[:, 0], vectors[:, 1])
+
+
+def _best_free(
+    state: UavState,
+    rows: NDArray[np.intp],
+    groups: list[tuple[Array, NDArray[np.intp], Array]],
+    sensor: ProximitySensor | UnionSensor,
+    params: Params,
+    score: Callable[[Array, NDArray[np.intp]], Array],
+) -> list[tuple[NDArray[np.bool_], Array]]:
+    """For each group of alternatives, each UAV's best free one above its floor: whether one exists, where [m].
+
+    A group ``(candidate, who, floor)`` holds alternatives (n E, 3) [m],
+    option-major, of the UAVs ``rows[who]`` (E,), NaN rows being none, and the
+    value (E,) an alternative must beat. The best is the highest ``score`` at
+    least d_g from every sensed neighbour, the first in option order among
+    equals. Every group is scored in one call and sensed in one query (each
+    query costs far more than its points).
+    """
+    d_g = params.d_g_m
+    owner = np.concatenate([np.tile(who, len(c) // max(len(who), 1)) for c, who, _ in groups])
+    floor = np.concatenate([np.tile(f, len(c) // max(len(who), 1)) for c, who, f in groups])
+    points = np.concatenate([c for c, _, _ in groups])
+    ok = np.all(np.isfinite(points), axis=1)
+    value = np.full(len(points), -np.inf)
+    value[ok] = score(points[ok], rows[owner[ok]])
+    ok &= value > floor
+    ok[ok] = sensor.clearance(points[ok], state.ids[rows[owner[ok]]], d_g) >= separation_limit(d_g)
+    value = np.where(ok, value, -np.inf)
+    out, start = [], 0
+    for c, who, _ in groups:  # a fixed handful of groups
+        k, n = len(who), len(c) // max(len(who), 1)
+        v = value[start : start + len(c)].reshape(n, k)
+        pick, column = np.argmax(v, axis=0) if n else np.zeros(k, dtype=np.intp), np.arange(k)
+        found = v[pick, column] > -np.inf if n else np.zeros(k, dtype=bool)
+        out.append((found, c.reshape(n, k, 3)[pick, column] if n else np.zeros((k, 3))))
+        start += len(c)
+    return out
+
+
+def _turned_by(vectors: Array, angles: tuple[float, ...]) -> Array:
+    """``vectors`` (K, 3) turned by each of ``angles`` [rad] about the vertical: (len(angles), K, 3)."""
+    c = np.array([np.cos(a) for a in angles])[:, None]  # scalar cos/sin, as the turns were taken one by one
+    s = np.array([np.sin(a) for a in angles])[:, None]
+    x, y = vectors[:, 0], vectors[:, 1]
+    z = np.broadcast_to(vectors[:, 2], (len(angles), len(vectors)))
+    return np.stack([c * x - s * y, s * x + c * y, z], axis=-1)
+
+
+def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
+    """Points clipped to the area; heights outside [d_g, current] reset to the current height."""
+    out = points.copy()
+    out[:, 0] = np.clip(out[:, 0], params.x_min_m, params.x_max_m)
+    out[:, 1] = np.clip(out[:, 1], params.y_min_m, params.y_max_m)
+    bad = (out[:, 2] < params.d_g_m) | (out[:, 2] > np.maximum(heights, params.d_g_m))
+    out[bad, 2] = heights[bad]
+    return out
+
+
+def _scored(u: UavState, rows: NDArray[np.intp]) -> UavState:
+    """What :func:`radar_score` reads of UAVs ``rows`` (targets and RCS; the other fields are left empty)."""
+    empty = np.empty((0, 3))
+    return UavState(empty, empty[:, 0], u.target[rows], u.rcs[rows], np.empty(0, dtype=np.intp))
+
+
+def _rows(u: UavState, rows: NDArray[np.intp]) -> UavState:
+    """The UAVs ``rows`` only (their own rows of every array)."""
+    weight = None if u.weight is None else u.weight[rows]
+    return UavState(u.position[rows], u.gamma[rows], u.target[rows], u.rcs[rows], u.ids[rows], weight)
+
+
+def retry_response(
+    mine: UavState,
+    best: Array,
+    around: ProximitySensor | UnionSensor,
+    fbs: Array,
+    need_w: Array,
+    params: Params,
+    channel: ChannelModel,
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """The retry of UAVs whose move was undone, row-wise (row m sees row m, the broadcast and its sensing).
+
+    Parameters
+    ----------
+    mine : UavState
+        The retrying UAVs, at the positions they went back to [m].
+    best : ndarray (K, 3)
+        Their best positions of this iteration (``BestResponse.target_position``) [m].
+    around : ProximitySensor or UnionSensor
+        What they sense: every UAV where the iteration began, and the movers that kept their move.
+    fbs : ndarray (3,)
+        The broadcast FBS position [m].
+    need_w : ndarray (K,)
+        The received power each aims at (``BestResponse.need_w``) [W].
+    params, channel
+        The system.
+
+    Returns
+    -------
+    position : ndarray (K, 3)
+        Where each goes [m] (its current position if no alternative is free and better).
+    gamma : ndarray (K,)
+        Its power split there.
+    short : ndarray (K,) of bool
+        Whether it cannot meet R_min there inside its radar range.
+    """
+
+    def score(points: Array, sub: NDArray[np.intp]) -> Array:
+        return radar_score(points, _of_rows(fbs, sub), need_w[sub], _scored(mine, sub), params, channel)
+
+    where = _clear_move(mine, best, around, params, score)
+    gamma, short = least_gamma(where, fbs, need_w, mine, params, channel)
+    return where, gamma, short
+
+
+class Swarms:
+    """How UAVs in rows sense each other and which simultaneous moves are undone, within each swarm.
+
+    One swarm (``layout_size`` None), or independent layouts of ``layout_size``
+    UAVs each, in rows (UAV ids = rows): a batch, each layout seeing only itself.
+    """
+
+    def __init__(self, d_g: float, layout_size: int | None = None):
+        self.d_g = d_g
+        self.layout_size = layout_size
+
+    def sensor(
+        self, positions: Array, ids: NDArray[np.intp], present: NDArray[np.bool_] | None = None
+    ) -> ProximitySensor:
+        """Sensing of the UAVs at ``positions`` (those marked ``present``, default all)."""
+        if present is None:
+            return ProximitySensor(positions, None if self.layout_size is None else ids, self.layout_size)
+        return ProximitySensor(positions[present], ids[present], self.layout_size)
+
+    def undo(self, position: Array, movers: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """DJRC's :func:`~uavjrc.solvers.djrc_swarm.undo_close_moves`, within each layout."""
+        m = self.layout_size
+        if m is None:
+            return undo_close_moves(position, movers, self.d_g)
+        return undo_close_moves(position.reshape(-1, m, 3), movers.reshape(-1, m), self.d_g).reshape(-1)
+
+
+def respond(
+    u: UavState,
+    broadcast: Broadcast,
+    swarm: Swarms,
+    params: Params,
+    channel: ChannelModel,
+    options: DjrcPlusOptions,
+) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """The UAV side of one iteration: simultaneous best responses, the C3 repair and the retry rounds.
+
+    ``swarm`` says how the UAVs sense each other and which simultaneous
+    moves are undone (:class:`Swarms`): for many layouts in rows,
+    ``broadcast.fbs`` and ``broadcast.total_received_w`` are given per row. The UAVs whose move was
+    undone get :data:`RETRY_ROUNDS` more sensing rounds: they sense the
+    swarm where it now is -- the UAVs that stayed, through the iteration's
+    sensor (which also still shows where the movers were: a conservative
+    reading), and the movers at their new positions -- and move towards
+    the same best positions (:func:`retry_response`, row-wise).
+
+    Returns
+    -------
+    position : ndarray (M, 3)
+        Where each UAV ends the iteration [m].
+    gamma : ndarray (M,)
+        Its power split there.
+    short : ndarray (M,) of bool
+        Whether it cannot meet R_min there inside its radar range.
+    """
+    fbs = broadcast.fbs
+    sensor = swarm.sensor(u.position, u.ids)
+    reply = best_response(u, broadcast, sensor, params, channel, options.rate_margin, options.damping)
+    position, gamma, short = reply.position, reply.gamma, reply.short
+    undo = swarm.undo(position, reply.moved)
+    for _ in range(RETRY_ROUNDS):  # a few sensing rounds for the UAVs whose move was undone
+        if not undo.any():
+            break
+        position = np.where(undo[:, None], u.position, position)
+        rows = np.flatnonzero(undo)
+        around = UnionSensor(sensor, swarm.sensor(position, u.ids, reply.moved & ~undo))
+        mine = replace(_rows(u, rows), position=position[rows])
+        best, need = reply.target_position[rows], reply.need_w[rows]
+        position[rows], gamma[rows], short[rows] = retry_response(
+            mine, best, around, _of_rows(fbs, rows), need, params, channel
+        )
+        undo = np.zeros(len(undo), dtype=bool)
+        undo[rows] = swarm.undo(position, np.isin(np.arange(len(undo)), rows))[rows]
+    if undo.any():
+        rows = np.flatnonzero(undo)
+        position[rows] = u.position[rows]
+        gamma[rows], short[rows] = least_gamma(
+            position[rows], _of_rows(fbs, rows), reply.need_w[rows], _rows(u, rows), params, channel
+        )
+    return position, gamma, short
+
+
+def _of_rows(fbs: Array, rows: NDArray[np.intp]) -> Array:
+    """The FBS position of UAVs ``rows``: the one (3,) of a swarm, or their rows of a per-row (M, 3)."""
+    return fbs if fbs.ndim == 1 else fbs[rows]
+
+
+__all__ = [
+    "CLEARANCE_SLACK",
+    "RETRY_ROUNDS",
+    "BestResponse",
+    "ProximitySensor",
+    "Swarms",
+    "UnionSensor",
+    "best_position",
+    "best_response",
+    "bisect_on_height",
+    "least_gamma",
+    "radar_score",
+    "respond",
+    "retry_response",
+    "within_reach",
+]
