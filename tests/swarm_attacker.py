@@ -374,7 +374,9 @@ class _UdpAttack(_Attack):
             self.captured.append((data, source, (socket.inet_ntoa(ip[16:20]), dport)))
 
     def catch_up(self) -> None:
-        self.observe(0.25, drain=True)  # the sniffer's backlog: what was on the wire until now
+        # the sniffer's backlog, briefly: a round read late only makes the schedule later (safe), while a long
+        # drain on a busy wire would spend the whole run (88 rounds of ~14 ms) in three bursts
+        self.observe(0.05, drain=True)
 
     def burst(self) -> None:
         replays = self.replays()
