@@ -35,11 +35,12 @@ def test_casadi_model_matches_the_numpy_model(channel):
     assert float(nlp.total(x, par)) == pytest.approx(float(pr.weights @ eta), rel=1e-9)
 
 
-def test_neighbour_pairs_are_the_kd_tree_pairs_of_any_layout():
+def test_neighbour_pairs_are_the_kd_tree_pairs_within_the_radius():
     a = np.array([[0.0, 0, 40], [30, 0, 40], [500, 0, 40]])
     b = np.array([[0.0, 0, 40], [480, 0, 40], [520, 0, 40]])
-    assert neighbour_pairs([a, b], 50.0).tolist() == [[0, 1], [1, 2]]
-    assert neighbour_pairs([a], 10.0).shape == (0, 2)
+    assert neighbour_pairs(a, 50.0).tolist() == [[0, 1]]
+    assert neighbour_pairs(b, 50.0).tolist() == [[1, 2]]
+    assert neighbour_pairs(a, 10.0).shape == (0, 2)
 
 
 def test_a_far_pair_drawn_together_gets_a_lazy_c3_row():

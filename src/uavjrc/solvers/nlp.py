@@ -1,32 +1,10 @@
-"""Problem P as a smooth nonlinear programme, with exact derivatives (for :mod:`uavjrc.solvers.optimal`).
+"""Problem P as a smooth nonlinear programme with exact derivatives, for :mod:`uavjrc.solvers.optimal`.
 
-Two equivalent formulations, both in scaled variables (positions in units of
-``l = H_max``, so every variable is of order one) and both maximising
-sum_m w_m eta_m as minimising ``-log(sum_m w_m eta_m)`` (scale-free):
-
-:class:`FullProblem` -- every UAV position, every gamma and the FBS::
-
-    C1   log eta_m - log eta_min >= 0
-    C2   [S_m (1 + Psi) - Psi (sum_u S_u + N)] / (Psi N) >= 0      (S_m received comms power, N noise)
-    C3   (|q_m - q_m'|^2 - d_g^2) / d_g^2 >= 0                      (every pair)
-    FBS  (H_h - H_m - d_h) / l >= 0
-    C5-C8 as bounds, gamma in [0, 1 - 1e-9].
-
-:class:`ReducedProblem` -- positions only. For fixed positions the
-objective is linear and decreasing in every gamma_m, C1 and C8 bound gamma
-from above, and C2 is the standard SINR-target power-control set, whose
-least element puts every UAV's received power at the same
-
-    P* = Psi N / (1 - (M - 1) Psi)          (Yates' fixed point: S_m = Psi (sum_{u != m} S_u + N) for all m)
-
-so the optimal power split is gamma*_m = P* / (p_t g^T g_h^R h_m), every UAV
-meets R_min with equality, and C2 holds by construction. What remains is
-C1 (as ``1 - gamma*_m - eta_min d_mn^4 / (p_t c_m) >= 0``, which also gives
-gamma* <= 1), C3, the FBS margin and the bounds -- fewer variables, no
-log singularity at gamma = 1, and a far better-conditioned problem for SLSQP.
-
-Both bound UAV heights to H_m >= d_g (not just 0 < H_m): with only C7 the
-objective is unbounded as a UAV descends onto its target.
+Both formulations use scaled variables (positions in units of ``l = H_max``) and minimise
+``-log(sum_m w_m eta_m)``; UAV heights are bounded to H_m >= d_g, as with only C7 the objective is
+unbounded. :class:`FullProblem` has every variable and C1, C2, C3 and the FBS margin as rows;
+:class:`ReducedProblem` has positions only, every gamma at its least value gamma*(q, L) that gives
+every UAV R_min, so C2 holds by construction. The derivations are in docs/baselines.md (the optimum).
 """
 
 from __future__ import annotations
@@ -44,12 +22,13 @@ from ..core.channel import ChannelModel
 from ..core.numeric import Array
 from ..scenario.scenario import Scenario
 
+Pairs = NDArray[np.intp]
 #: Upper bound of gamma in the full formulation: C1 needs radar power, and log(1 - gamma) must stay finite.
 GAMMA_MAX = 1.0 - 1e-9
 
 
 class _Layout:
-    """Constants and position-only pieces shared by both formulations.
+    """Constants, bounds and the position-only rows shared by both formulations.
 
     Parameters
     ----------
@@ -60,10 +39,16 @@ class _Layout:
         margin (d_h + margin H_max); 0 for the plain problem.
     """
 
+    #: Constraint rows per UAV besides C3 (C1 and the FBS margin, plus C2 in the full form).
+    rows_per_uav = 2
+    #: Whether gamma (M) is a variable, between the UAV and the FBS coordinates.
+    has_gamma = False
+
     def __init__(self, scenario: Scenario, channel: ChannelModel, margin: float = 0.0):
         p = scenario.params
         self.params, self.channel, self.margin = p, channel, margin
         self.m = m = scenario.n_targets
+        self.n = (4 if self.has_gamma else 3) * m + 3
         self.scale = p.h_max_m
         self.ground = np.column_stack([scenario.targets, np.zeros(m)])
         self.weights = scenario.weights
@@ -78,34 +63,44 @@ class _Layout:
         self.rows = np.arange(m)
         self.cols_q = 3 * self.rows[:, None] + np.arange(3)[None, :]  # (M, 3) column of each UAV coordinate
 
-    #: Constraint rows per UAV besides C3 (C1 and the FBS margin, plus C2 in the full form).
-    rows_per_uav = 2
-
     @property
     def n_con(self) -> int:
         """Number of constraint rows."""
         return self.rows_per_uav * self.m + len(self.pair_i)
 
-    def restrict_pairs(self, pairs: NDArray[np.intp]) -> Self:
-        """A copy whose C3 rows cover only ``pairs`` (K, 2), each ``i < j``.
-
-        Far-apart pairs cannot be active, and SLSQP's least-squares step costs
-        grow with the number of rows; the caller checks every pair afterwards.
-        """
+    def restrict_pairs(self, pairs: Pairs) -> Self:
+        """A copy whose C3 rows cover only ``pairs`` (K, 2), each ``i < j`` (the caller checks the others)."""
         new = copy.copy(self)
         new.pair_i, new.pair_j = pairs[:, 0].copy(), pairs[:, 1].copy()
         return new
 
-    def position_bounds(self) -> tuple[Array, Array, Array, Array]:
-        """Lower/upper bounds of UAV (M*3) and FBS (3) coordinates [m]."""
-        p, m = self.params, self.m
+    def positions(self, x: Array) -> tuple[Array, Array]:
+        """UAV positions (M, 3) [m] and the FBS (3,) [m] from the scaled vector."""
+        m = self.m
+        return x[: 3 * m].reshape(m, 3) * self.scale, x[-3:] * self.scale
+
+    def encode(self, uavs: Array, gamma: Array | None, fbs: Array) -> Array:
+        """The scaled vector from positions [m], gamma (ignored unless a variable) and FBS [m]."""
+        middle = gamma if self.has_gamma else []
+        return np.concatenate([np.ravel(uavs) / self.scale, middle, np.ravel(fbs) / self.scale])
+
+    def bounds(self) -> Bounds:
+        """C5/C6 box, d_g <= H_m <= H_max - d_h, d_g + d_h <= H_h <= H_max (0 <= gamma <= GAMMA_MAX)."""
+        p, m, ell = self.params, self.m, self.scale
         h_hi = max(p.h_max_m - p.d_h_m, 0.0)
         h_lo = min(p.d_g_m, h_hi)
-        uav_lo = np.tile([p.x_min_m, p.y_min_m, h_lo], m)
-        uav_hi = np.tile([p.x_max_m, p.y_max_m, h_hi], m)
-        fbs_lo = np.array([p.x_min_m, p.y_min_m, min(h_lo + p.d_h_m, p.h_max_m)])
-        fbs_hi = np.array([p.x_max_m, p.y_max_m, p.h_max_m])
-        return uav_lo, uav_hi, fbs_lo, fbs_hi
+        n_gamma = m if self.has_gamma else 0
+        lo = [np.tile([p.x_min_m, p.y_min_m, h_lo], m) / ell, np.zeros(n_gamma)]
+        hi = [np.tile([p.x_max_m, p.y_max_m, h_hi], m) / ell, np.full(n_gamma, GAMMA_MAX)]
+        lo.append(np.array([p.x_min_m, p.y_min_m, min(h_lo + p.d_h_m, p.h_max_m)]) / ell)
+        hi.append(np.array([p.x_max_m, p.y_max_m, p.h_max_m]) / ell)
+        return Bounds(np.concatenate(lo), np.concatenate(hi))
+
+    def radar(self, q: Array, gamma: Array) -> tuple[Array, Array, Array]:
+        """Offsets of the UAVs to their targets (M, 3) [m], d_mn^2 [m^2] and eta (M,)."""
+        offset = q - self.ground
+        d2 = np.einsum("ij,ij->i", offset, offset)
+        return offset, d2, (1.0 - gamma) * self.radar_a / (d2 * d2)
 
     def separation_and_margin(self, q: Array, fbs: Array) -> tuple[Array, Array]:
         """C3 rows (one per pair) and FBS-margin rows (one per UAV), each >= 0 when met."""
@@ -127,45 +122,29 @@ class _Layout:
 
 
 class FullProblem(_Layout):
-    """Problem P over ``x = [q / l (M*3), gamma (M), L / l (3)]``; see the module docstring."""
+    """Problem P over ``x = [q / l (M*3), gamma (M), L / l (3)]``.
+
+    Rows: C1 as ``log eta_m - log eta_min``, C2 as ``[S_m (1 + Psi) - Psi (sum_u S_u + N)] / (Psi N)``
+    (S_m the received comms power, N the noise), C3 and the FBS margin.
+    """
 
     rows_per_uav = 3
+    has_gamma = True
 
-    def __init__(self, scenario: Scenario, channel: ChannelModel, margin: float = 0.0):
-        super().__init__(scenario, channel, margin)
-        self.n = 4 * self.m + 3
-
-    # --- variables -------------------------------------------------------------------
     def decode(self, x: Array) -> tuple[Array, Array, Array]:
         """UAV positions (M, 3) [m], gamma (M,), FBS (3,) [m] from the scaled vector."""
-        m = self.m
-        return x[: 3 * m].reshape(m, 3) * self.scale, x[3 * m : 4 * m], x[4 * m :] * self.scale
-
-    def encode(self, uavs: Array, gamma: Array, fbs: Array) -> Array:
-        """The scaled vector from positions [m], gamma and FBS [m]."""
-        return np.concatenate([np.ravel(uavs) / self.scale, gamma, np.ravel(fbs) / self.scale])
-
-    def bounds(self) -> Bounds:
-        """C5/C6 box, d_g <= H_m <= H_max - d_h, d_g + d_h <= H_h <= H_max, 0 <= gamma <= 1 - 1e-9."""
-        uav_lo, uav_hi, fbs_lo, fbs_hi = self.position_bounds()
-        lo = np.concatenate([uav_lo / self.scale, np.zeros(self.m), fbs_lo / self.scale])
-        hi = np.concatenate([uav_hi / self.scale, np.full(self.m, GAMMA_MAX), fbs_hi / self.scale])
-        return Bounds(lo, hi)
-
-    # --- objective ----------------------------------------------------------------------
-    def _radar(self, x: Array) -> tuple[Array, Array, Array, Array]:
-        q, gamma, _ = self.decode(x)
-        offset = q - self.ground
-        d2 = np.einsum("ij,ij->i", offset, offset)
-        return offset, d2, (1.0 - gamma) * self.radar_a / (d2 * d2), gamma
+        q, fbs = self.positions(x)
+        return q, x[3 * self.m : 4 * self.m], fbs
 
     def objective(self, x: Array) -> float:
         """-log(sum_m w_m eta_m)."""
-        return -math.log(float(self.weights @ self._radar(x)[2]))
+        q, gamma, _ = self.decode(x)
+        return -math.log(float(self.weights @ self.radar(q, gamma)[2]))
 
     def objective_grad(self, x: Array) -> Array:
         """Exact gradient of :meth:`objective` in scaled variables."""
-        offset, d2, eta, _ = self._radar(x)
+        q, gamma, _ = self.decode(x)
+        offset, d2, eta = self.radar(q, gamma)
         total = float(self.weights @ eta)
         grad = np.zeros(self.n)
         # d eta / d q = -4 eta (q - t) / d^2 ;  d eta / d gamma = -radar_a / d^4
@@ -173,11 +152,10 @@ class FullProblem(_Layout):
         grad[3 * self.m : 4 * self.m] = self.weights * self.radar_a / (d2 * d2) / total
         return grad
 
-    # --- constraints --------------------------------------------------------------------
     def constraints(self, x: Array) -> Array:
         """C1 (M), C2 (M), C3 (pairs), FBS margin (M); each >= 0 when met."""
         q, gamma, fbs = self.decode(x)
-        _, d2, _, _ = self._radar(x)
+        d2 = self.radar(q, gamma)[1]
         c1 = np.log1p(-gamma) + np.log(self.radar_a / self.snr_min) - 2.0 * np.log(d2)
         s = gamma * self.comm_a * self.channel.gain(q - fbs, self.params)
         c2 = (s * (1.0 + self.psi) - self.psi * (s.sum() + self.noise)) / (self.psi * self.noise)
@@ -187,7 +165,7 @@ class FullProblem(_Layout):
         """Exact Jacobian of :meth:`constraints`, dense (n_con, n), in scaled variables."""
         m, ell, rows, cols_q = self.m, self.scale, self.rows, self.cols_q
         q, gamma, fbs = self.decode(x)
-        offset, d2, _, _ = self._radar(x)
+        offset, d2, _ = self.radar(q, gamma)
         jac = np.zeros((self.n_con, self.n))
         col_g = 3 * m + rows
         col_l = 4 * m + np.arange(3)
@@ -218,11 +196,14 @@ class FullProblem(_Layout):
 class ReducedProblem(_Layout):
     """Problem P over positions only, ``x = [q / l (M*3), L / l (3)]``, gamma = gamma*(q, L).
 
+    gamma*_m = P* / (p_t g^T g_h^R h_m) with P* = Psi N / (1 - (M - 1) Psi) the received power
+    every UAV needs for R_min on the shared channel (Yates' fixed point). Rows: C1 as
+    ``1 - gamma*_m - eta_min d_mn^4 / (p_t c_m)`` (which also gives gamma* <= 1), C3 and the FBS margin.
+
     Raises
     ------
     ValueError
-        When no power split can give every UAV R_min on one shared channel,
-        (M - 1) Psi_min >= 1, whatever the positions.
+        When no power split can give every UAV R_min, (M - 1) Psi_min >= 1, whatever the positions.
     """
 
     def __init__(self, scenario: Scenario, channel: ChannelModel, margin: float = 0.0):
@@ -234,26 +215,11 @@ class ReducedProblem(_Layout):
                 f"{(self.m - 1) * self.psi:.4g} >= 1; lower rate_min_bps or use fewer targets"
             )
         self.target_power = self.psi * self.noise / share  # P*, the same received power for every UAV [W]
-        self.n = 3 * self.m + 3
-
-    # --- variables -------------------------------------------------------------------
-    def positions(self, x: Array) -> tuple[Array, Array]:
-        m = self.m
-        return x[: 3 * m].reshape(m, 3) * self.scale, x[3 * m :] * self.scale
 
     def decode(self, x: Array) -> tuple[Array, Array, Array]:
         """UAV positions (M, 3) [m], the optimal gamma* (M,) and the FBS (3,) [m]."""
         q, fbs = self.positions(x)
         return q, np.clip(self.gamma(q, fbs), 0.0, 1.0), fbs
-
-    def encode(self, uavs: Array, gamma: Array | None, fbs: Array) -> Array:
-        """The scaled vector from positions [m] and FBS [m] (``gamma`` is implied and ignored)."""
-        return np.concatenate([np.ravel(uavs) / self.scale, np.ravel(fbs) / self.scale])
-
-    def bounds(self) -> Bounds:
-        """C5/C6 box, d_g <= H_m <= H_max - d_h, d_g + d_h <= H_h <= H_max."""
-        uav_lo, uav_hi, fbs_lo, fbs_hi = self.position_bounds()
-        return Bounds(np.concatenate([uav_lo, fbs_lo]) / self.scale, np.concatenate([uav_hi, fbs_hi]) / self.scale)
 
     def gamma(self, q: Array, fbs: Array) -> Array:
         """gamma*_m = P* / (p_t g^T g_h^R h_m): the least power split meeting C2 for every UAV."""
@@ -265,12 +231,9 @@ class ReducedProblem(_Layout):
         h, dh = self.channel.gain_grad(q - fbs, self.params)
         gamma = self.target_power / (self.comm_a * h)
         dgamma = -(gamma / h)[:, None] * dh  # d gamma*/d q_m; d gamma*/d L is its negative
-        offset = q - self.ground
-        d2 = np.einsum("ij,ij->i", offset, offset)
-        eta = (1.0 - gamma) * self.radar_a / (d2 * d2)
+        offset, d2, eta = self.radar(q, gamma)
         return offset, d2, gamma, dgamma, eta, q
 
-    # --- objective ----------------------------------------------------------------------
     def objective(self, x: Array) -> float:
         """-log(sum_m w_m eta_m), or +inf-like where no radar power is left (gamma* >= 1)."""
         total = float(self.weights @ self._terms(x)[4])
@@ -287,9 +250,8 @@ class ReducedProblem(_Layout):
         scale = -self.scale / total if total > 0 else -self.scale
         return np.concatenate([d_eta_q.ravel(), d_eta_l]) * scale
 
-    # --- constraints --------------------------------------------------------------------
     def constraints(self, x: Array) -> Array:
-        """C1 (M), C3 (pairs), FBS margin (M); each >= 0 when met. C2 holds by construction."""
+        """C1 (M), C3 (pairs), FBS margin (M); each >= 0 when met."""
         _, d2, gamma, _, _, q = self._terms(x)
         c1 = 1.0 - gamma - self.snr_min * d2 * d2 / self.radar_a
         return np.concatenate([c1, *self.separation_and_margin(q, self.positions(x)[1])])
@@ -307,4 +269,10 @@ class ReducedProblem(_Layout):
         return jac
 
 
-__all__ = ["GAMMA_MAX", "FullProblem", "ReducedProblem"]
+def missing_pairs(candidates: Pairs, present: Pairs, m: int) -> Pairs:
+    """Rows of ``candidates`` (i < j, sorted) not in ``present``, among ``m`` UAVs."""
+    have = present[:, 0] * m + present[:, 1]
+    return candidates[~np.isin(candidates[:, 0] * m + candidates[:, 1], have)]
+
+
+__all__ = ["GAMMA_MAX", "FullProblem", "Pairs", "ReducedProblem", "missing_pairs"]

@@ -1,27 +1,9 @@
-"""Problem P for IPOPT: the reduced formulation with sparse, exact first and second derivatives.
+"""Problem P for IPOPT: :class:`uavjrc.solvers.nlp.ReducedProblem` as casadi expressions.
 
-The variables, constants, bounds and constraint rows are those of
-:class:`uavjrc.solvers.nlp.ReducedProblem` (positions only, every gamma at its
-closed-form optimum gamma*(q, L)); here they are written once as casadi
-expressions, so that casadi's algorithmic differentiation gives IPOPT the
-exact sparse Jacobian and the exact sparse Hessian of the Lagrangian.
-
-Sparsity, and why the objective is not ``-log(sum w eta)``:
-
-* every eta_m and every C1 row depend on q_m and the FBS L only, so the
-  Hessian of the Lagrangian is an *arrow*: one 3x3 block per UAV, its
-  coupling to L, and the 3x3 block of L -- O(M) non-zeros. The logarithm
-  of a sum would add a dense rank-one term (M^2 non-zeros); the optimum
-  maximises sum w eta all the same (log is increasing), so IPOPT minimises
-  ``-sum w eta / S_ref`` with the constant scale ``S_ref = sum w A / d_g^4``
-  (the best value any UAV could reach, straight above its target at d_g).
-* C3 rows exist only for *neighbour* pairs (targets close together), found with a k-d tree
-  (:func:`neighbour_pairs`); :class:`IpoptPolisher` checks every pair of
-  the answer and adds any pair that breaks C3 (lazy constraints), then
-  solves again from there, so the answer is exact.
-
-Every answer is audited afterwards by :func:`uavjrc.core.evaluation.evaluate`
-(the caller, :class:`uavjrc.solvers.optimal.Optimal`, does so).
+casadi's algorithmic differentiation gives IPOPT the exact sparse Jacobian and Hessian. The
+objective is ``-sum w eta`` over a constant scale (the logarithm of a sum would make the Hessian
+dense), and C3 has rows for neighbour pairs only, a pair an answer breaks joining lazily
+(:class:`IpoptPolisher`). Design and measurements: docs/optimal.md.
 """
 
 from __future__ import annotations
@@ -29,21 +11,18 @@ from __future__ import annotations
 import math
 import threading
 from collections import OrderedDict
-from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
 import numpy as np
-from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from ..core.channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
 from ..core.errors import InputError
 from ..core.evaluation import close_pairs
 from ..core.numeric import Array
-from .nlp import ReducedProblem
+from .nlp import Pairs, ReducedProblem, missing_pairs
 
-Pairs = NDArray[np.intp]
 #: Horizontal offset [m] added in quadrature under the elevation channel: the elevation angle has a
 #: cone-shaped peak straight below the FBS, where its derivatives do not exist.
 ELEVATION_SMOOTHING_M = 1e-3
@@ -51,7 +30,8 @@ ELEVATION_SMOOTHING_M = 1e-3
 NEIGHBOURS_PER_UAV = 8
 #: IPOPT return statuses after which the answer is a local solution (so lazy rows are worth a re-solve).
 SOLVED = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
-#: IPOPT settings (tolerances are on the scaled problem; constraint rows are O(1)).
+#: IPOPT settings (tolerances are on the scaled problem; constraint rows are O(1)). Why adaptive, not
+#: monotone: docs/optimal.md.
 IPOPT_OPTIONS: dict[str, Any] = {
     "print_level": 0,
     "sb": "yes",
@@ -59,8 +39,6 @@ IPOPT_OPTIONS: dict[str, Any] = {
     "constr_viol_tol": 1e-9,
     "acceptable_tol": 1e-7,
     "acceptable_constr_viol_tol": 1e-9,
-    # adaptive, not monotone: monotone from mu_init = 1e-4 cost ~20 % less CPU at M = 10-20 but found
-    # feasible points on 2 of 5 layouts at M = 50 where adaptive found 4 (docs/optimal.md)
     "mu_strategy": "adaptive",
     "linear_solver": "mumps",
 }
@@ -75,14 +53,19 @@ WARM_OPTIONS: dict[str, Any] = {
     "warm_start_slack_bound_frac": 1e-9,
     "warm_start_mult_bound_push": 1e-9,
 }
+#: Scalars of :func:`layout_constants` ahead of the per-UAV columns.
+N_SCALARS = 9
+#: Most solvers :func:`cached_nlp` keeps per process, least recently used dropped first (one holds
+#: 2.5-3.7 MB at M = 20-100).
+CACHE_SIZE = 32
+_CACHE: OrderedDict[tuple[Any, ...], IpoptNlp] = OrderedDict()
+_CACHE_LOCK = threading.Lock()
 
 
 def symbolic_gamma(channel: ChannelModel, delta: ca.SX, consts: ca.SX) -> ca.SX:
-    """The least power split gamma* = P* / (p_t g^T g_h^R h) (1, M) for offsets ``delta`` (3, M) [m].
+    """The least power split gamma* (1, M) for UAV-FBS offsets ``delta`` (3, M) [m].
 
-    ``consts`` are the channel entries of :func:`layout_constants` (symbols, so that one solver
-    serves every layout of the same shape): ``g0`` = P* K0 / (p_t g^T g_h^R), then mu_LoS, mu_NLoS,
-    a and b (used by the elevation channel only).
+    ``consts`` are the channel entries of :func:`layout_constants`, as symbols.
 
     Raises
     ------
@@ -105,18 +88,13 @@ def symbolic_gamma(channel: ChannelModel, delta: ca.SX, consts: ca.SX) -> ca.SX:
     )
 
 
-#: Scalars of :func:`layout_constants` ahead of the per-UAV columns.
-N_SCALARS = 9
-
-
 def layout_constants(problem: ReducedProblem) -> Array:
     """Every number of one layout the IPOPT model needs, as one parameter vector.
 
-    Layout: ``[H_max, eta_min', d_h', d_g', g0, c1, c2, c3, c4, ground (3M, UAV-major),
-    radar_a (M), w (M)]`` -- primes are tightened by the margin, ``c1..c4`` the channel's entries
-    of :func:`symbolic_gamma`. Passing them at solve time (instead of building them into the
-    expressions) lets one compiled solver serve every layout with the same M, channel type and
-    C3 pairs.
+    ``[H_max, eta_min', d_h', d_g', g0, c1, c2, c3, c4, ground (3M, UAV-major), radar_a (M), w (M)]``:
+    primes are tightened by the margin, g0 = P* K0 / (p_t g^T g_h^R), and ``c1..c4`` mu_LoS, mu_NLoS,
+    a and b of the elevation channel (the fixed attenuation, then zeros, of the fixed one). As
+    parameters, one compiled solver serves every layout with the same M, channel type and C3 pairs.
     """
     pr, p, ch = problem, problem.params, problem.channel
     g0 = pr.target_power * p.k0 / pr.comm_a
@@ -130,43 +108,32 @@ def layout_constants(problem: ReducedProblem) -> Array:
     return np.concatenate([head, pr.ground.ravel(), pr.radar_a, pr.weights])
 
 
-def neighbour_pairs(points: list[Array], radius: float, most: int = NEIGHBOURS_PER_UAV) -> Pairs:
-    """Pairs (i < j, sorted): each UAV with its ``most`` nearest others within ``radius`` [m], in any layout.
+def neighbour_pairs(points: Array, radius: float, most: int = NEIGHBOURS_PER_UAV) -> Pairs:
+    """Pairs (i < j, sorted) of each point of ``points`` (M, 3) [m] with its ``most`` nearest others within ``radius``.
 
-    ``points`` are layouts (each (M, 3) [m]). Capping the neighbours per UAV
-    keeps the C3 rows (and the Hessian) O(M) even where a start heaps many
-    UAVs together; any pair left out that an answer brings too close joins
-    lazily.
+    The cap keeps the C3 rows (and the Hessian) O(M) where many UAVs heap together.
     """
-    found = []
-    for layout in points:
-        if len(layout) < 2:
-            continue
-        k = min(most + 1, len(layout))  # the nearest "neighbour" of a point is itself
-        dist, idx = cKDTree(layout).query(layout, k=k, distance_upper_bound=radius)
-        rows = np.repeat(np.arange(len(layout)), k).reshape(len(layout), k)
-        keep = np.isfinite(dist) & (idx != rows)
-        found.append(np.column_stack([rows[keep], idx[keep]]))
-    if not found:
+    if len(points) < 2:
         return np.empty((0, 2), dtype=np.intp)
-    pairs = np.sort(np.vstack(found), axis=1)
+    k = min(most + 1, len(points))  # the nearest "neighbour" of a point is itself
+    dist, idx = cKDTree(points).query(points, k=k, distance_upper_bound=radius)
+    rows = np.repeat(np.arange(len(points)), k).reshape(len(points), k)
+    keep = np.isfinite(dist) & (idx != rows)
+    pairs = np.sort(np.column_stack([rows[keep], idx[keep]]), axis=1)
     return np.unique(pairs, axis=0).astype(np.intp).reshape(-1, 2)
 
 
 def broken_pairs(problem: ReducedProblem, x: Array) -> Pairs:
     """Every pair (i < j) of the answer ``x`` breaking the (tightened) C3 row, by a k-d tree over all UAVs."""
-    q, _ = problem.positions(x)
-    return close_pairs(q, problem.d_g)[0]
+    return close_pairs(problem.positions(x)[0], problem.d_g)[0]
 
 
 class IpoptNlp:
     """One casadi/IPOPT solver of the reduced problem with C3 rows for ``pairs`` only, for any layout.
 
-    The solver depends on the layout's *shape* only (channel type, M, the C3 pairs, the
-    iteration limit); every number of the layout is a parameter (:func:`layout_constants`) and
-    the box is passed at solve time, so :func:`cached_nlp` builds it once per shape and process.
-    Building (casadi's symbolic Jacobian and Hessian, IPOPT's set-up) costs 7-60 ms at M = 10-50,
-    as much as a solve at M = 10.
+    It depends on the layout's shape only; every number of the layout is a parameter
+    (:func:`layout_constants`) and the box is passed at solve time, so :func:`cached_nlp` builds
+    it once per shape and process.
 
     Parameters
     ----------
@@ -185,8 +152,7 @@ class IpoptNlp:
     def __init__(self, channel: ChannelModel, m: int, pairs: Pairs, max_iter: int, warm: bool = False):
         self.pairs = pairs
         x = ca.SX.sym("x", 3 * m + 3)
-        # p = [objective scale, layout_constants(problem)]: see that function for the layout
-        par = ca.SX.sym("p", 1 + N_SCALARS + 5 * m)
+        par = ca.SX.sym("p", 1 + N_SCALARS + 5 * m)  # [objective scale, layout_constants(problem)]
         ell, snr_min, d_h, d_g = par[1], par[2], par[3], par[4]
         ground = ca.reshape(par[1 + N_SCALARS : 1 + N_SCALARS + 3 * m], 3, m)
         radar_a = par[1 + N_SCALARS + 3 * m : 1 + N_SCALARS + 4 * m].T
@@ -197,7 +163,6 @@ class IpoptNlp:
         d2 = ca.sum1((q - ground) ** 2)
         eta = (1.0 - gamma) * radar_a / d2**2
         self.total = ca.Function("total", [x, par], [ca.sum2(weights * eta)])
-        # par[0] = 1 / (sum w eta at the start), so that the objective starts at -1
         objective = -ca.sum2(weights * eta) * par[0]
         c1 = 1.0 - gamma - snr_min * d2**2 / radar_a
         c4 = (fbs[2] - q[2, :] - d_h) / ell
@@ -210,15 +175,14 @@ class IpoptNlp:
         ipopt = {**IPOPT_OPTIONS, **(WARM_OPTIONS if warm else {}), "max_iter": max_iter}
         options = {"ipopt": ipopt, "print_time": False, "error_on_fail": False}
         self.solver = ca.nlpsol("p_reduced", "ipopt", {"x": x, "p": par, "f": objective, "g": g}, options)
-        # A cached solver may be shared by threads (a Dask worker runs tasks in threads): one call
-        # and the statistics it leaves must not interleave with another's.
+        # A Dask worker runs tasks in threads: one call and the statistics it leaves must not interleave.
         self._lock = threading.Lock()
 
     def parameters(self, problem: ReducedProblem, x0: Array) -> Array:
         """The parameter vector for ``problem`` started at ``x0``: objective scale, then its constants.
 
-        The scale is 1 / (sum w eta at x0), or 1 / S_ref with S_ref = sum w A / d_g^4 (the best
-        value any UAV could reach, straight above its target at d_g) where that sum is not positive.
+        The scale is 1 / (sum w eta at x0), so that the objective starts at -1, or 1 / S_ref with
+        S_ref = sum w A / d_g^4 (every UAV straight above its target at d_g) where that sum is not positive.
         """
         consts = layout_constants(problem)
         total = float(self.total(x0, np.concatenate([[1.0], consts])))
@@ -241,27 +205,16 @@ class IpoptNlp:
             sol = self.solver(**args, **warm)
             stats = self.solver.stats()
         if stats.get("return_status") in ("User_Requested_Stop", "NonIpopt_Exception_Thrown"):
-            # casadi swallows an exception a signal handler raised inside IPOPT (Ctrl-C, SIGTERM) and
-            # returns; passing it on stops the multi-start, as the signal meant
+            # casadi swallows an exception a signal handler raised inside IPOPT (Ctrl-C, SIGTERM)
             raise KeyboardInterrupt("IPOPT was interrupted")
         x = np.clip(np.asarray(sol["x"]).ravel(), b.lb, b.ub)
         return x, stats, (np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel())
 
 
-#: Most solvers :func:`cached_nlp` keeps per process (least recently used dropped first). One
-#: solver holds 2.5-3.7 MB (measured at M = 20-100), so the cache stays near 100 MB; a layout's
-#: starts share their solvers, and layouts share them when their pair sets agree.
-CACHE_SIZE = 32
-_CACHE: OrderedDict[tuple[Any, ...], IpoptNlp] = OrderedDict()
-_CACHE_LOCK = threading.Lock()
-
-
 def cached_nlp(channel: ChannelModel, m: int, pairs: Pairs, max_iter: int, warm: bool = False) -> IpoptNlp:
-    """The solver of this shape, built on first use and kept for every later layout of the process.
+    """The :class:`IpoptNlp` of this shape, built on first use and kept for later layouts of the process.
 
-    A cached solver gives bit-for-bit the answers of a fresh one: IPOPT keeps no state between
-    calls (a warm solver starts from the multipliers it is given), and every number of the layout
-    is a parameter.
+    It gives bit for bit the answers of a fresh one: IPOPT keeps no state between calls.
     """
     key = (type(channel), m, np.ascontiguousarray(pairs, dtype=np.int64).tobytes(), max_iter, warm)
     with _CACHE_LOCK:
@@ -275,37 +228,12 @@ def cached_nlp(channel: ChannelModel, m: int, pairs: Pairs, max_iter: int, warm:
         return nlp
 
 
-@dataclass(frozen=True)
-class LazyOutcome:
-    """What :meth:`IpoptPolisher.polish` did: IPOPT's last status, iterations, rounds, pairs watched and added."""
-
-    status: str
-    success: bool
-    iterations: int
-    rounds: int
-    pairs_watched: int
-    pairs_added: int
-
-    def report(self) -> dict[str, Any]:
-        """The entries ``result.info["candidates"]`` records for a polished answer."""
-        return {
-            "nlp_solver": "ipopt",
-            "ipopt_status": self.status,
-            "nit": self.iterations,
-            "pair_rounds": self.rounds,
-            "pairs_watched": self.pairs_watched,
-            "lazy_pairs_added": self.pairs_added,
-        }
-
-
 class IpoptPolisher:
     """IPOPT on the reduced problem with lazy C3 rows, shared by every start of one optimum.
 
-    A start's C3 rows are the layout's neighbour pairs -- targets within
-    ``neighbour_radius_m`` of each other -- plus every pair an earlier answer
-    broke. A pair that breaks C3
-    in an answer joins for good, and the start is solved again from its
-    answer. Solvers come from :func:`cached_nlp`: one per pair set (and M), kept across layouts.
+    Every start begins with the rows of the neighbour pairs at the targets (one pair set, so one
+    solver, for all starts) plus every pair an earlier answer broke; a pair an answer breaks joins
+    for good and the start is solved again from that answer.
 
     Parameters
     ----------
@@ -321,33 +249,23 @@ class IpoptPolisher:
     def __init__(self, problem: ReducedProblem, max_iter: int, neighbour_radius_m: float, max_rounds: int):
         self.problem = problem
         self.max_iter = max_iter
-        self.radius = neighbour_radius_m
         self.max_rounds = max_rounds
         self.learned: Pairs = np.empty((0, 2), dtype=np.intp)  # pairs some answer broke
-        # The rows every start begins with: neighbours at the targets, not in the start layout. One
-        # pair set for all starts of a layout means one solver (not one per start), and fewer rows
-        # mean cheaper iterations; a pair a start brings close that an answer breaks joins lazily.
-        self.base = neighbour_pairs([problem.ground], neighbour_radius_m)
+        self.base = neighbour_pairs(problem.ground, neighbour_radius_m)
 
-    def nlp(self, pairs: Pairs, max_iter: int, warm: bool = False) -> IpoptNlp:
-        """The (cached) solver with C3 rows for ``pairs`` and at most ``max_iter`` iterations."""
-        return cached_nlp(self.problem.channel, self.problem.m, pairs, max_iter, warm)
+    def polish(self, x0: Array) -> tuple[Array, dict[str, Any]]:
+        """Solve from ``x0``, adding the broken pairs and solving again; the answer and its report.
 
-    def polish(self, x0: Array, max_iter: int | None = None) -> tuple[Array, LazyOutcome]:
-        """Solve from ``x0``; while the answer breaks C3 for a pair without a row, add it and solve again.
-
-        ``max_iter`` (default: the polisher's) bounds the IPOPT iterations of each solve. A re-solve
-        starts warm (:data:`WARM_OPTIONS`) from the last answer and multipliers, the new rows' at 0:
-        the answer already met every other row, so a cold start (barrier 0.1) would redo the whole
-        path (warm re-solves save 5 % of all iterations at M = 20).
+        A re-solve starts warm (:data:`WARM_OPTIONS`) from the last answer and multipliers, the new rows' at 0.
         """
         pr = self.problem
         pairs = _union(self.base, self.learned)
         x, iterations, rounds, added, lam = x0, 0, 0, 0, None
         while True:
-            x, stats, lam = self.nlp(pairs, max_iter or self.max_iter, lam is not None).solve(pr, x, lam)
+            nlp = cached_nlp(pr.channel, pr.m, pairs, self.max_iter, lam is not None)
+            x, stats, lam = nlp.solve(pr, x, lam)
             iterations, rounds = iterations + int(stats.get("iter_count", 0)), rounds + 1
-            new = _missing(broken_pairs(pr, x), pairs)
+            new = missing_pairs(broken_pairs(pr, x), pairs, pr.m)
             # Pairs broken by a failed solve (iteration limit, local infeasibility) say little; stop there.
             if len(new) == 0 or rounds >= self.max_rounds or stats.get("return_status") not in SOLVED:
                 break
@@ -355,8 +273,8 @@ class IpoptPolisher:
             lam = (_expand_rows(lam[0], pr.m, pairs, grown), lam[1])
             pairs, self.learned = grown, _union(self.learned, new)
             added += len(new)
-        status, success = str(stats.get("return_status", "")), bool(stats.get("success", False))
-        return x, LazyOutcome(status, success, iterations, rounds, len(pairs), added)
+        report = {"nlp_solver": "ipopt", "ipopt_status": str(stats.get("return_status", "")), "nit": iterations}
+        return x, {**report, "pair_rounds": rounds, "pairs_watched": len(pairs), "lazy_pairs_added": added}
 
 
 def _expand_rows(lam_g: Array, m: int, old: Pairs, new: Pairs) -> Array:
@@ -377,20 +295,9 @@ def _union(a: Pairs, b: Pairs) -> Pairs:
     return np.unique(np.vstack([a, b]), axis=0).astype(np.intp).reshape(-1, 2)
 
 
-def _missing(candidates: Pairs, present: Pairs) -> Pairs:
-    """Rows of ``candidates`` (i < j) not in ``present``."""
-    if len(candidates) == 0:
-        return candidates
-    width = int(max(candidates.max(initial=0), present.max(initial=0))) + 1
-    keys = candidates[:, 0] * width + candidates[:, 1]
-    have = present[:, 0] * width + present[:, 1] if len(present) else np.empty(0, dtype=np.intp)
-    return candidates[~np.isin(keys, have)]
-
-
 __all__ = [
     "IpoptNlp",
     "IpoptPolisher",
-    "LazyOutcome",
     "broken_pairs",
     "cached_nlp",
     "layout_constants",

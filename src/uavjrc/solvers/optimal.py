@@ -1,39 +1,14 @@
 """A centralised reference for problem P: every UAV position, power split and the FBS at once.
 
-Problem P (docs/reference.md §2) is solved as one smooth nonlinear programme by
-scipy's SLSQP with exact analytic gradients and Jacobians; the formulations
-are in :mod:`uavjrc.solvers.nlp`:
-
-* ``formulation="reduced"`` (the default): positions only, with every gamma
-  at its provably optimal value gamma*(q, L) -- the least power split that
-  gives every UAV R_min on the shared channel (all received powers equal
-  P* = Psi N / (1 - (M - 1) Psi)). The objective is decreasing in every
-  gamma and C1/C8 only bound gamma from above, so no feasible point with a
-  larger gamma can be better: the reduction is exact, C2 holds by
-  construction, and SLSQP converges far more reliably.
-* ``formulation="full"``: all positions, all gamma and the FBS, with C1 as
-  ``log eta_m >= log eta_min``, C2 as
-  ``[S_m (1 + Psi) - Psi (sum S + N)] / (Psi N) >= 0``, C3 for every pair,
-  the FBS margin, and gamma in [0, 1 - 1e-9] -- a cross-check.
-
-Decision: with only 0 < H_m (C7) the objective is unbounded -- eta_m grows as
-d_mn^-4 while a UAV descends onto its target -- so the optimum bounds UAV
-heights to H_m >= d_g, the paper's start height and safe distance; every
-other method stays at or above d_g too.
-
-SLSQP finds local optima, so the solver runs from several starts: the
-answers of DJRC, ORFC and FROC, ``hub_starts`` layouts with the FBS above
-one target each, and ``starts`` seeded random layouts. Each
-start and each polished answer is audited independently by
-:func:`uavjrc.core.evaluation.evaluate`, and the best feasible one is kept (a
-feasible start is a candidate too, so the optimum is never worse than a
-feasible baseline). C1, C2, C3 and the FBS margin are tightened by the
-relative ``margin`` so that SLSQP's own tolerance does not fail the audit.
+Problem P is solved as one smooth NLP (:mod:`uavjrc.solvers.nlp`) by IPOPT (:mod:`uavjrc.solvers.nlp_ipopt`)
+or SLSQP from several starts (:mod:`uavjrc.solvers.optimal_starts`): the seed methods' answers, hub
+starts and seeded random starts. Each start and each polished answer is audited by
+:func:`uavjrc.core.evaluation.evaluate`, and the best feasible one is kept, so the optimum is never
+worse than a feasible baseline. Design and measurements: docs/baselines.md and docs/optimal.md.
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 import warnings
@@ -43,6 +18,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, field_validator
 from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
 
 from ..core.channel import ChannelModel
 from ..core.evaluation import Deployment
@@ -53,7 +29,7 @@ from ..scenario.result import History, SolveResult, summarise_violations
 from ..scenario.scenario import Scenario
 from . import methods, optimum_seed_methods, register, solve, solver_class
 from .common import Iterate, LifecycleSolver, SolverOptions, Style, start_positions
-from .nlp import FullProblem, ReducedProblem
+from .nlp import FullProblem, ReducedProblem, missing_pairs
 from .nlp_ipopt import IpoptPolisher
 from .optimal_starts import (
     IMPROVE_RTOL,
@@ -70,11 +46,6 @@ from .optimal_starts import (
     random_starts,
 )
 
-try:  # optional: SLSQP's small dense solves run several times faster on one BLAS thread
-    from threadpoolctl import threadpool_limits
-except ImportError:  # pragma: no cover - depends on the environment
-    threadpool_limits = None
-
 Problem = FullProblem | ReducedProblem
 #: The paper's methods, always registered; :func:`seed_method_names` adds any other registered method.
 SEED_METHODS = optimum_seed_methods()  # djrc, orfc, froc: their classes' optimum_seed rank
@@ -89,7 +60,7 @@ PAIR_ROUNDS = 4
 
 
 class OptimalOptions(SolverOptions):
-    """Options of the centralised optimum (defaults chosen here)."""
+    """Options of the centralised optimum (the measurements behind the defaults: docs/optimal.md)."""
 
     starts: int = Field(2, ge=0, description="seeded random starts, on top of the seed methods and hub starts")
     hub_starts: int = Field(8, ge=0, description="starts with the FBS above one target: the most central ones")
@@ -131,9 +102,7 @@ class OptimalOptions(SolverOptions):
         """Accept ``'djrc,orfc'`` (as ``--set seed_methods=djrc,orfc`` gives) as well as a list or tuple."""
         if isinstance(value, str):
             return tuple(m.strip() for m in value.split(",") if m.strip())
-        if isinstance(value, list):
-            return tuple(value)
-        return value
+        return tuple(value) if isinstance(value, list) else value
 
     @field_validator("seed_methods")
     @classmethod
@@ -154,30 +123,27 @@ def seed_method_names() -> tuple[str, ...]:
 def procedure_note(options: OptimalOptions | None = None) -> str:
     """How the optimum is obtained with ``options`` (default: the defaults), in one paragraph of Markdown.
 
-    The reproduction's report prints it next to the gaps, so that a reader can judge them: the
-    optimum is a multi-start local solver, and this says which starts and which stop rule.
+    The reproduction's report prints it next to the gaps: which starts, which solver, which stop rule.
     """
     o = options or OptimalOptions()
     seeds = ", ".join(o.seed_methods) or "none"
+    solver = f"SLSQP on the {o.formulation} formulation"
     if o.nlp_solver == "ipopt":
         solver = (
             f"IPOPT (casadi's build, MUMPS, exact sparse derivatives) on the {o.formulation} formulation, "
             f"at most {o.nlp_max_iter} iterations per solve"
         )
-        if o.patience is None:
-            rule = (
-                f"up to M = {LARGE_M - 1} the starts are polished in that order until {IPOPT_PATIENCE} in a row "
-                f"have not raised the best feasible objective by more than {IMPROVE_RTOL:g} relative; from M = "
-                f"{LARGE_M} on the random starts come right after the seed methods' answers, all of those are "
-                f"polished, and a patience of {IPOPT_PATIENCE_LARGE} then applies to the hub starts"
-            )
-        if o.patience != 0 and o.infeasible_patience:
-            rule += f"; polishing also stops after {o.infeasible_patience} starts when none gave a feasible answer"
-        else:
-            rule = "every start is polished" if o.patience == 0 else f"patience {o.patience} in the order given"
-    else:
-        solver = f"SLSQP on the {o.formulation} formulation"
-        rule = "every start is polished" if not o.patience else f"patience {o.patience} in the order given"
+    patience = o.patience if o.patience is not None or o.nlp_solver == "ipopt" else 0
+    rule = "every start is polished" if patience == 0 else f"patience {patience} in the order given"
+    if patience is None:
+        rule = (
+            f"up to M = {LARGE_M - 1} the starts are polished in that order until {IPOPT_PATIENCE} in a row "
+            f"have not raised the best feasible objective by more than {IMPROVE_RTOL:g} relative; from M = "
+            f"{LARGE_M} on the random starts come right after the seed methods' answers, all of those are "
+            f"polished, and a patience of {IPOPT_PATIENCE_LARGE} then applies to the hub starts"
+        )
+    if patience != 0 and o.infeasible_patience:
+        rule += f"; polishing also stops after {o.infeasible_patience} starts when none gave a feasible answer"
     return (
         f"The optimum is the best audited feasible candidate of a multi-start local NLP solver: {solver}. "
         f"Starts: the answers of {seeds} (each also a candidate as it is, so the optimum is never below a "
@@ -187,23 +153,9 @@ def procedure_note(options: OptimalOptions | None = None) -> str:
     )
 
 
-# --- starts and the multi-start driver -------------------------------------------------------
-
-
-def single_blas_thread() -> contextlib.AbstractContextManager[Any]:
-    """Limit BLAS to one thread while SLSQP runs, when threadpoolctl is installed.
-
-    SLSQP solves many small dense least-squares problems; OpenBLAS's thread
-    hand-off costs more than the work (2-10x slower measured on 2 cores).
-    """
-    if threadpool_limits is None:
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
-
-
 @register
 class Optimal(LifecycleSolver):
-    """Centralised multi-start SLSQP reference for problem P.
+    """Centralised multi-start NLP reference for problem P.
 
     The lifecycle: :meth:`setup` gathers the starts; each :meth:`next`
     audits one start as is, polished and (if needed) polished again;
@@ -235,12 +187,9 @@ class Optimal(LifecycleSolver):
     def estimate_bytes(cls, scenario: Scenario, options: OptimalOptions) -> int:
         """Peak memory [bytes] of SLSQP on the NLP, the dense Jacobians, the hub ranking and the seed methods.
 
-        SLSQP's workspace for n variables and r constraint rows is
-        n(n+1)/2 + 3 r n + 8 n^2 + O(n + r) floats (scipy's ``_slsqp_py``),
-        its copy of the constraint normals r n more, and the Jacobian this
-        module builds (and caches) 2 r n; r counts the C3 rows of the pairs
-        watched at the start. It bounds IPOPT's need too: the interference sum couples every rate
-        constraint to every UAV, so its Hessian is dense, (3M + 3)^2 / 2 floats before MUMPS' fill-in.
+        SLSQP's workspace for n variables and r rows (the C3 rows watched at the start) is
+        n(n+1)/2 + 3 r n + 8 n^2 + O(n + r) floats, its copy of the constraint normals r n more and
+        the cached Jacobian 2 r n; this bounds IPOPT's need too.
         """
         p, m = scenario.params, scenario.n_targets
         n = (3 if options.formulation == "reduced" else 4) * m + 3
@@ -301,21 +250,16 @@ class Optimal(LifecycleSolver):
         """Whether the IPOPT multi-start runs its large-M schedule (patience 3, random starts first)."""
         return self.options.nlp_solver == "ipopt" and self.scenario.n_targets >= LARGE_M
 
-    def polish(
-        self, start: Start, problem: Problem | None = None, max_iter: int | None = None
-    ) -> tuple[Start, dict[str, Any]]:
-        """Run SLSQP on ``problem`` (the tightened P by default) from ``start``; the answer and SLSQP's report.
+    def polish(self, start: Start, problem: Problem | None = None) -> tuple[Start, dict[str, Any]]:
+        """Polish ``start`` on ``problem`` (the tightened P by default); the answer and the NLP's report.
 
-        Up to ``all_pairs_max`` UAV pairs, C3 has a row for every pair. Beyond,
-        it covers only the pairs within ``WATCH_D_G`` d_g of each other at the
-        start (far pairs cannot be active, and every row makes SLSQP's
-        least-squares steps dearer); when the answer brings another pair
-        within ``NEAR_D_G`` d_g, it joins and SLSQP runs again from there. The
-        audit checks every pair regardless.
+        SLSQP's C3 rows cover every pair up to ``all_pairs_max`` pairs; beyond, the pairs within
+        ``WATCH_D_G`` d_g at the start, and a pair the answer brings within ``NEAR_D_G`` d_g joins
+        before SLSQP runs again. The audit checks every pair regardless.
         """
         pr_all = problem or self.problem
         if self.options.nlp_solver == "ipopt" and isinstance(pr_all, ReducedProblem):
-            return self._ipopt(start, pr_all, max_iter)
+            return self._ipopt(start, pr_all)
         b = pr_all.bounds()
         x = np.clip(pr_all.encode(start.uavs, start.gamma, start.fbs), b.lb, b.ub)
         d_g, m = self.params.d_g_m, self.scenario.n_targets
@@ -329,14 +273,13 @@ class Optimal(LifecycleSolver):
             res = self._slsqp(pr, x)
             nit, rounds = nit + int(res.nit), rounds + 1
             x = np.clip(res.x, b.lb, b.ub) if np.all(np.isfinite(res.x)) else x
-            near = close_pairs(pr_all.decode(x)[0], NEAR_D_G * d_g)[0]
-            key = np.setdiff1d(near[:, 0] * m + near[:, 1], watched[:, 0] * m + watched[:, 1])
+            new = missing_pairs(close_pairs(pr_all.decode(x)[0], NEAR_D_G * d_g)[0], watched, m)
             with np.errstate(divide="ignore", invalid="ignore"):
                 missed = not np.all(pr.constraints(x) >= -NEAR_FEASIBLE)
             # No new pair, or SLSQP could not even meet the watched rows: more rows will not help.
-            if len(key) == 0 or missed or rounds >= PAIR_ROUNDS:
+            if len(new) == 0 or missed or rounds >= PAIR_ROUNDS:
                 break
-            watched = np.vstack([watched, np.column_stack([key // m, key % m])])
+            watched = np.vstack([watched, new])
         uavs, gamma, fbs = pr_all.decode(x)
         report = {
             "slsqp_status": int(res.status),
@@ -347,16 +290,16 @@ class Optimal(LifecycleSolver):
         }
         return Start(f"{start.label}+slsqp", uavs.copy(), gamma.copy(), fbs.copy()), report
 
-    def _ipopt(self, start: Start, problem: ReducedProblem, max_iter: int | None) -> tuple[Start, dict[str, Any]]:
+    def _ipopt(self, start: Start, problem: ReducedProblem) -> tuple[Start, dict[str, Any]]:
         """IPOPT with lazy C3 rows (:mod:`uavjrc.solvers.nlp_ipopt`) from ``start``; the answer and its report."""
         key = id(problem)
         if key not in self._polishers:
             o = self.options
             radius = o.neighbour_d_g * self.params.d_g_m
             self._polishers[key] = IpoptPolisher(problem, o.nlp_max_iter, radius, o.lazy_rounds)
-        x, outcome = self._polishers[key].polish(problem.encode(start.uavs, start.gamma, start.fbs), max_iter)
+        x, report = self._polishers[key].polish(problem.encode(start.uavs, start.gamma, start.fbs))
         uavs, gamma, fbs = problem.decode(x)
-        return Start(f"{start.label}+ipopt", uavs.copy(), gamma.copy(), fbs.copy()), outcome.report()
+        return Start(f"{start.label}+ipopt", uavs.copy(), gamma.copy(), fbs.copy()), report
 
     def _slsqp(self, pr: Problem, x0: Array) -> Any:
         """One SLSQP run of ``pr`` from ``x0`` (scipy's ``OptimizeResult``)."""
@@ -386,15 +329,14 @@ class Optimal(LifecycleSolver):
         violation = self.plain.violation(self.plain.encode(start.uavs, start.gamma, start.fbs))
         return Candidate(start.label, start, ev.objective, ev.feasible, violation, report)
 
-    def candidates_from(self, start: Start, max_iter: int | None = None, as_is: bool = True) -> list[Candidate]:
-        """The start as is, its SLSQP answer and, if that misses feasibility narrowly, a stricter re-run.
+    def candidates_from(self, start: Start) -> list[Candidate]:
+        """The start as is, its polished answer and, if that misses feasibility narrowly, a stricter re-run.
 
-        SLSQP can stop (iteration limit, or no descent direction) a hair
-        outside the tightened constraints; a second run from there with a
+        The NLP can stop a hair outside the tightened constraints; a second run from there with a
         hundred times the margin almost always lands inside.
         """
-        out = [self.audit(start, {"polished": False})] if as_is else []
-        polished, report = self.polish(start, max_iter=max_iter)
+        out = [self.audit(start, {"polished": False})]
+        polished, report = self.polish(start)
         out.append(self.audit(polished, {"polished": True, **report}))
         if not out[-1].feasible and out[-1].violation < NEAR_FEASIBLE:
             again, report = self.polish(polished, self.strict)
@@ -423,25 +365,16 @@ class Optimal(LifecycleSolver):
         return not self.rule.stopped and self.done < len(self.start_list)
 
     def next(self) -> None:
-        """Audit the next start as is and polished (as is only, when provably infeasible).
-
-        With a patience of P > 0, polishing stops once P starts in a row have
-        not raised the best audited feasible objective by more than
-        ``IMPROVE_RTOL``: IPOPT lands on the same point from most starts, so
-        the rest would mostly repeat it. 0 polishes every start. In the
-        large-M schedule (:meth:`large`) every start before the hub starts
-        (the seed methods' answers and the random starts) is polished first.
-        With a patience, polishing also stops after ``infeasible_patience``
-        starts when none of them gave a feasible candidate.
-        """
+        """Audit the next start as is and polished (as is only, when provably infeasible); :class:`StopRule` ends it."""
         start = self.start_list[self.done]
         self.done += 1
         if self.certificate is not None:  # provably no feasible point: no NLP runs
             self.candidates.append(self.audit(start, {"polished": False}))
             return
-        # threadpoolctl's library scan costs ~1.5 ms a call, and IPOPT's MUMPS does not use it
-        blas = single_blas_thread() if self.options.nlp_solver == "slsqp" else contextlib.nullcontext()
-        with blas:
+        if self.options.nlp_solver == "slsqp":  # OpenBLAS's thread hand-off costs more than SLSQP's small solves
+            with threadpool_limits(limits=1, user_api="blas"):
+                self.candidates += self.candidates_from(start)
+        else:  # threadpoolctl's library scan costs ~1.5 ms a call, and IPOPT's MUMPS does not use BLAS threads
             self.candidates += self.candidates_from(start)
         self.rule.record(max((c.objective for c in self.candidates if c.feasible), default=-math.inf))
 
@@ -527,5 +460,4 @@ __all__ = [
     "procedure_note",
     "random_starts",
     "seed_method_names",
-    "single_blas_thread",
 ]
