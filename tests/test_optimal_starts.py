@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from uavjrc.solvers.optimal_starts import IMPROVE_RTOL, StopRule
+from uavjrc.solvers.optimal import IMPROVE_RTOL, StopRule
 
 
 def stops_after(rule: StopRule, tops: list[float]) -> int | None:

@@ -11,20 +11,30 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Self
+import warnings
+from typing import Any, Self
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import Bounds
+from scipy.optimize import Bounds, minimize
 
 from ..core import model
 from ..core.channel import ChannelModel
 from ..core.numeric import Array
+from ..core.system import close_pairs
 from ..scenario.scenario import Scenario
 
 Pairs = NDArray[np.intp]
 #: Upper bound of gamma in the full formulation: C1 needs radar power, and log(1 - gamma) must stay finite.
 GAMMA_MAX = 1.0 - 1e-9
+#: An answer missing the scaled rows by less than this is a near miss (the optimum then re-runs stricter).
+NEAR_FEASIBLE = 1e-2
+#: SLSQP's C3 rows start with the pairs closer than this many d_g at the start ...
+WATCH_D_G = 4.0
+#: ... and take in any pair an answer brings closer than this many d_g (then SLSQP runs again) ...
+NEAR_D_G = 2.0
+#: ... in at most this many runs per start.
+PAIR_ROUNDS = 4
 
 
 class _Layout:
@@ -46,7 +56,7 @@ class _Layout:
 
     def __init__(self, scenario: Scenario, channel: ChannelModel, margin: float = 0.0):
         p = scenario.params
-        self.params, self.channel, self.margin = p, channel, margin
+        self.params, self.channel = p, channel
         self.m = m = scenario.n_targets
         self.n = (4 if self.has_gamma else 3) * m + 3
         self.scale = p.h_max_m
@@ -269,10 +279,83 @@ class ReducedProblem(_Layout):
         return jac
 
 
+class SlsqpPolisher:
+    """scipy's SLSQP on either formulation, with C3 rows for the pairs near enough to matter.
+
+    Up to ``all_pairs_max`` pairs every pair has a row; beyond, the pairs within ``WATCH_D_G`` d_g
+    at the start (each row makes SLSQP's dense least-squares steps dearer), and a pair an answer
+    brings within ``NEAR_D_G`` d_g joins before SLSQP runs again.
+
+    Parameters
+    ----------
+    problem : FullProblem or ReducedProblem
+    max_iter : int
+        Most SLSQP iterations per run.
+    ftol : float
+        SLSQP's tolerance on the objective.
+    all_pairs_max : int
+        Up to this many UAV pairs, every pair has a C3 row.
+    """
+
+    name = "slsqp"
+
+    def __init__(self, problem: FullProblem | ReducedProblem, max_iter: int, ftol: float, all_pairs_max: int):
+        self.problem, self.options = problem, {"maxiter": max_iter, "ftol": ftol}
+        self.all_pairs = problem.m * (problem.m - 1) // 2 <= all_pairs_max
+
+    def polish(self, x0: Array) -> tuple[Array, dict[str, Any]]:
+        """Solve from ``x0`` (clipped to the box); the answer and SLSQP's report."""
+        pr_all, m = self.problem, self.problem.m
+        b, d_g = pr_all.bounds(), pr_all.params.d_g_m
+        x = np.clip(x0, b.lb, b.ub)
+        if self.all_pairs:
+            watched = np.column_stack(np.triu_indices(m, 1))
+        else:
+            watched = close_pairs(pr_all.positions(x0)[0], WATCH_D_G * d_g)[0]
+        nit, rounds = 0, 0
+        while True:  # a few rounds at most: each adds pairs, never removes
+            pr = pr_all.restrict_pairs(watched)
+            res = self._run(pr, x)
+            nit, rounds = nit + int(res.nit), rounds + 1
+            x = np.clip(res.x, b.lb, b.ub) if np.all(np.isfinite(res.x)) else x
+            new = missing_pairs(close_pairs(pr_all.positions(x)[0], NEAR_D_G * d_g)[0], watched, m)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                missed = not np.all(pr.constraints(x) >= -NEAR_FEASIBLE)
+            # No new pair, or SLSQP could not even meet the watched rows: more rows will not help.
+            if len(new) == 0 or missed or rounds >= PAIR_ROUNDS:
+                break
+            watched = np.vstack([watched, new])
+        report = {"slsqp_status": int(res.status), "slsqp_message": str(res.message), "nit": nit}
+        return x, {**report, "pair_rounds": rounds, "pairs_watched": len(watched)}
+
+    def _run(self, pr: FullProblem | ReducedProblem, x0: Array) -> Any:
+        """One SLSQP run of ``pr`` from ``x0`` (scipy's ``OptimizeResult``)."""
+        cache: dict[str, Any] = {}
+
+        def jac(x: Array) -> Array:  # SLSQP asks for it after the values at the same x; compute once
+            if cache.get("x") is None or not np.array_equal(cache["x"], x):
+                cache["x"], cache["jac"] = x.copy(), pr.jacobian(x)
+            return cache["jac"]
+
+        with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            # SLSQP may probe points where a log is undefined; it then backtracks on its own.
+            warnings.simplefilter("ignore", RuntimeWarning)
+            constraints = [{"type": "ineq", "fun": pr.constraints, "jac": jac}]
+            return minimize(
+                pr.objective,
+                x0,
+                jac=pr.objective_grad,
+                method="SLSQP",
+                bounds=pr.bounds(),
+                constraints=constraints,
+                options=self.options,
+            )
+
+
 def missing_pairs(candidates: Pairs, present: Pairs, m: int) -> Pairs:
     """Rows of ``candidates`` (i < j, sorted) not in ``present``, among ``m`` UAVs."""
     have = present[:, 0] * m + present[:, 1]
     return candidates[~np.isin(candidates[:, 0] * m + candidates[:, 1], have)]
 
 
-__all__ = ["GAMMA_MAX", "FullProblem", "Pairs", "ReducedProblem", "missing_pairs"]
+__all__ = ["GAMMA_MAX", "FullProblem", "Pairs", "ReducedProblem", "SlsqpPolisher", "missing_pairs"]

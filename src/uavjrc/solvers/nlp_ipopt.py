@@ -63,9 +63,7 @@ _CACHE_LOCK = threading.Lock()
 
 
 def symbolic_gamma(channel: ChannelModel, delta: ca.SX, consts: ca.SX) -> ca.SX:
-    """The least power split gamma* (1, M) for UAV-FBS offsets ``delta`` (3, M) [m].
-
-    ``consts`` are the channel entries of :func:`layout_constants`, as symbols.
+    """The least power split gamma* (1, M) for UAV-FBS offsets ``delta`` (3, M) [m] and ``consts`` (symbols).
 
     Raises
     ------
@@ -131,9 +129,7 @@ def broken_pairs(problem: ReducedProblem, x: Array) -> Pairs:
 class IpoptNlp:
     """One casadi/IPOPT solver of the reduced problem with C3 rows for ``pairs`` only, for any layout.
 
-    It depends on the layout's shape only; every number of the layout is a parameter
-    (:func:`layout_constants`) and the box is passed at solve time, so :func:`cached_nlp` builds
-    it once per shape and process.
+    Every number of the layout is a parameter (:func:`layout_constants`), so one solver serves a shape.
 
     Parameters
     ----------
@@ -150,7 +146,6 @@ class IpoptNlp:
     """
 
     def __init__(self, channel: ChannelModel, m: int, pairs: Pairs, max_iter: int, warm: bool = False):
-        self.pairs = pairs
         x = ca.SX.sym("x", 3 * m + 3)
         par = ca.SX.sym("p", 1 + N_SCALARS + 5 * m)  # [objective scale, layout_constants(problem)]
         ell, snr_min, d_h, d_g = par[1], par[2], par[3], par[4]
@@ -171,7 +166,6 @@ class IpoptNlp:
             gap = q[:, pairs[:, 0].tolist()] - q[:, pairs[:, 1].tolist()]
             rows.append(((ca.sum1(gap**2) - d_g**2) / d_g**2).T)
         g = ca.vertcat(*rows)
-        self.n_con = g.shape[0]
         ipopt = {**IPOPT_OPTIONS, **(WARM_OPTIONS if warm else {}), "max_iter": max_iter}
         options = {"ipopt": ipopt, "print_time": False, "error_on_fail": False}
         self.solver = ca.nlpsol("p_reduced", "ipopt", {"x": x, "p": par, "f": objective, "g": g}, options)
@@ -231,9 +225,8 @@ def cached_nlp(channel: ChannelModel, m: int, pairs: Pairs, max_iter: int, warm:
 class IpoptPolisher:
     """IPOPT on the reduced problem with lazy C3 rows, shared by every start of one optimum.
 
-    Every start begins with the rows of the neighbour pairs at the targets (one pair set, so one
-    solver, for all starts) plus every pair an earlier answer broke; a pair an answer breaks joins
-    for good and the start is solved again from that answer.
+    A start's rows are the neighbour pairs at the targets and every pair an earlier answer broke;
+    a pair an answer breaks joins for good, and the start is solved again from that answer.
 
     Parameters
     ----------
@@ -245,6 +238,8 @@ class IpoptPolisher:
     max_rounds : int
         Most solves per start (each after adding the broken pairs).
     """
+
+    name = "ipopt"
 
     def __init__(self, problem: ReducedProblem, max_iter: int, neighbour_radius_m: float, max_rounds: int):
         self.problem = problem
@@ -295,12 +290,4 @@ def _union(a: Pairs, b: Pairs) -> Pairs:
     return np.unique(np.vstack([a, b]), axis=0).astype(np.intp).reshape(-1, 2)
 
 
-__all__ = [
-    "IpoptNlp",
-    "IpoptPolisher",
-    "broken_pairs",
-    "cached_nlp",
-    "layout_constants",
-    "neighbour_pairs",
-    "symbolic_gamma",
-]
+__all__ = ["IpoptNlp", "IpoptPolisher", "broken_pairs", "cached_nlp", "layout_constants", "neighbour_pairs"]

@@ -1,62 +1,52 @@
 """A centralised reference for problem P: every UAV position, power split and the FBS at once.
 
-Problem P is solved as one smooth NLP (:mod:`uavjrc.solvers.nlp`) by IPOPT (:mod:`uavjrc.solvers.nlp_ipopt`)
-or SLSQP from several starts (:mod:`uavjrc.solvers.optimal_starts`): the seed methods' answers, hub
-starts and seeded random starts. Each start and each polished answer is audited by
-:func:`uavjrc.core.evaluation.evaluate`, and the best feasible one is kept, so the optimum is never
-worse than a feasible baseline. Design and measurements: docs/baselines.md and docs/optimal.md.
+Problem P is solved as one smooth NLP (:mod:`uavjrc.solvers.nlp`) by IPOPT
+(:mod:`uavjrc.solvers.nlp_ipopt`) or SLSQP from several starts: the seed methods' answers, hub
+starts and seeded random starts, polished one per iteration until a :class:`StopRule` ends it.
+Each start and each polished answer is audited by :func:`uavjrc.core.evaluation.evaluate`, and the
+best feasible one is kept, so the optimum is never worse than a feasible baseline. Where
+:func:`infeasibility_certificate` proves P infeasible no NLP runs. Design and measurements:
+docs/baselines.md and docs/optimal.md.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
-import warnings
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field, field_validator
-from scipy.optimize import minimize
 from threadpoolctl import threadpool_limits
 
-from ..core.channel import ChannelModel
+from ..core.channel import ChannelModel, ElevationAngleChannel, FixedProbabilityChannel
 from ..core.evaluation import Deployment
 from ..core.numeric import Array
 from ..core.resources import count_close_pairs
-from ..core.system import close_pairs
+from ..core.system import fbs_floor
 from ..scenario.result import History, SolveResult, summarise_violations
 from ..scenario.scenario import Scenario
 from . import methods, optimum_seed_methods, register, solve, solver_class
 from .common import Iterate, LifecycleSolver, SolverOptions, Style, start_positions
-from .nlp import FullProblem, ReducedProblem, missing_pairs
+from .nlp import NEAR_FEASIBLE, WATCH_D_G, FullProblem, ReducedProblem, SlsqpPolisher
 from .nlp_ipopt import IpoptPolisher
-from .optimal_starts import (
-    IMPROVE_RTOL,
-    INFEASIBLE_PATIENCE,
-    IPOPT_PATIENCE,
-    IPOPT_PATIENCE_LARGE,
-    LARGE_M,
-    Candidate,
-    Start,
-    StopRule,
-    hub_starts,
-    infeasibility_certificate,
-    link_reach_m,
-    random_starts,
-)
 
 Problem = FullProblem | ReducedProblem
 #: The paper's methods, always registered; :func:`seed_method_names` adds any other registered method.
 SEED_METHODS = optimum_seed_methods()  # djrc, orfc, froc: their classes' optimum_seed rank
-#: A polished answer violating the scaled constraints by less than this gets a stricter second run.
-NEAR_FEASIBLE = 1e-2
-#: C3 rows start with the pairs closer than this many d_g at the start ...
-WATCH_D_G = 4.0
-#: ... and take in any pair an answer brings closer than this many d_g (then SLSQP runs again).
-NEAR_D_G = 2.0
-#: Most SLSQP runs per start for that.
-PAIR_ROUNDS = 4
+#: Default patience of the IPOPT multi-start (starts in a row without a better answer before stopping) ...
+IPOPT_PATIENCE = 6
+#: ... and from this many UAVs on, a shorter one for the hub starts, with the random starts moved ahead
+#: of them and always polished (there they find better optima more often than hub starts).
+LARGE_M = 11
+IPOPT_PATIENCE_LARGE = 3
+#: With a patience, polishing also stops once this many polished starts gave no feasible candidate.
+INFEASIBLE_PATIENCE = 3
+#: A start must raise the best objective by more than this fraction to count as an improvement.
+IMPROVE_RTOL = 1e-6
 
 
 class OptimalOptions(SolverOptions):
@@ -153,13 +143,138 @@ def procedure_note(options: OptimalOptions | None = None) -> str:
     )
 
 
+@dataclass(frozen=True)
+class Start:
+    """One start: a label and a deployment (UAVs (M, 3) [m], gamma (M,), FBS (3,) [m])."""
+
+    label: str
+    uavs: Array
+    gamma: Array
+    fbs: Array
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """An audited answer: where it came from, its variables, the audit and the NLP's report."""
+
+    label: str
+    start: Start
+    objective: float
+    feasible: bool
+    violation: float
+    report: dict[str, Any]
+
+    def summary(self) -> dict[str, Any]:
+        """What ``result.info["candidates"]`` records: origin, audit and the NLP's report."""
+        verdict = {"objective": self.objective, "feasible": self.feasible, "violation": self.violation}
+        return {"start": self.label, **verdict, **self.report}
+
+
+def hub_starts(scenario: Scenario, count: int) -> list[Start]:
+    """Starts with every UAV at its start position, gamma 0.5 and the FBS just above one target (a *hub*).
+
+    Local optima of P differ mainly in which UAVs the FBS sits close to. The ``count`` hubs are
+    the targets with the smallest distance to their farthest target (the most central).
+    """
+    p, m = scenario.params, scenario.n_targets
+    uavs, _ = start_positions(scenario.targets, p)
+    spread = np.linalg.norm(scenario.targets[:, None, :] - scenario.targets[None, :, :], axis=2).max(axis=1)
+    height = fbs_floor(uavs[:, 2], p)
+    return [
+        Start(f"hub{k}", uavs.copy(), np.full(m, 0.5), np.array([*scenario.targets[k], height]))
+        for k in np.argsort(spread, kind="stable")[:count]
+    ]
+
+
+def random_starts(scenario: Scenario, count: int, seed: int) -> list[Start]:
+    """``count`` seeded random layouts: each UAV near its target, random gamma, FBS above a random target."""
+    rng = np.random.default_rng(seed)
+    p, m = scenario.params, scenario.n_targets
+    ceiling = max(p.h_max_m - p.d_h_m, p.d_g_m)
+    starts = []
+    for k in range(count):  # a handful of starts, each vectorised over UAVs
+        uavs = np.column_stack([scenario.targets + rng.normal(0.0, p.d_g_m, (m, 2)), rng.uniform(p.d_g_m, ceiling, m)])
+        hub = scenario.targets[rng.integers(m)] + rng.normal(0.0, p.d_g_m, 2)
+        floor = fbs_floor(uavs[:, 2], p)
+        fbs = np.array([hub[0], hub[1], rng.uniform(floor, max(p.h_max_m, floor))])
+        starts.append(Start(f"random{k}", uavs, rng.uniform(0.05, 0.95, m), fbs))
+    return starts
+
+
+def link_reach_m(problem: ReducedProblem) -> float | None:
+    """Longest UAV-FBS distance [m] at which a UAV can still reach R_min (gamma = 1), or None.
+
+    gamma* <= 1 needs h >= P* / (p_t g^T g_h^R), and both shipped channels give
+    h <= 1 / (K0 d^2 mu_min), mu_min their least attenuation. None for other channel models.
+    """
+    p, ch = problem.params, problem.channel
+    if isinstance(ch, FixedProbabilityChannel):
+        least_attenuation = ch.attenuation(p)
+    elif isinstance(ch, ElevationAngleChannel):
+        least_attenuation = min(p.mu_los, p.mu_nlos)
+    else:
+        return None
+    return math.sqrt(problem.comm_a / (p.k0 * least_attenuation * problem.target_power))
+
+
+def infeasibility_certificate(problem: ReducedProblem) -> str | None:
+    """A proof that problem P has no feasible point, or None when this test cannot tell.
+
+    Every UAV lies within its radar range at full power R_m = (p_t c_m / eta_min)^(1/4) of its
+    target (C1) and within :func:`link_reach_m` r of the FBS: two targets farther apart than
+    R_i + R_j + 2 r cannot both be served.
+    """
+    reach = link_reach_m(problem)
+    if reach is None or problem.m < 2:
+        return None
+    radius = (problem.radar_a / problem.snr_min) ** 0.25 + reach  # [m] per target
+    xy = problem.ground[:, :2]
+    # M is at most a few hundred, so the (M, M) distances are cheap
+    excess = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=2) - (radius[:, None] + radius[None, :])
+    i, j = np.unravel_index(int(np.argmax(excess)), excess.shape)
+    if excess[i, j] <= 0:
+        return None
+    i, j = sorted((int(i), int(j)))
+    return (
+        f"targets {i} and {j} are {excess[i, j] + radius[i] + radius[j]:.0f} m apart, farther than their radar "
+        f"ranges at full power plus twice the longest link that reaches R_min ({radius[i]:.0f} + {radius[j]:.0f} m): "
+        "no single FBS position can serve both"
+    )
+
+
+@dataclass
+class StopRule:
+    """When the multi-start stops polishing: a patience, the starts polished in any case, a hopeless count.
+
+    It stops once ``patience`` (> 0) starts in a row have not raised the best feasible objective by
+    more than :data:`IMPROVE_RTOL` relative and at least ``always`` starts are done, or once
+    ``infeasible_patience`` (> 0) starts gave no feasible candidate; patience 0 polishes every start.
+    It counts starts, never time, so the answer is the same on any machine, worker or resume.
+    """
+
+    patience: int
+    always: int = 0
+    infeasible_patience: int = 0
+    best: float = -math.inf
+    idle: int = 0
+    done: int = 0
+    stopped: bool = field(default=False, init=False)
+
+    def record(self, top: float) -> bool:
+        """Record one more polished start whose candidates make the best feasible objective ``top``."""
+        self.done += 1
+        best = self.best
+        improved = top > best + IMPROVE_RTOL * abs(best) if math.isfinite(best) else math.isfinite(top)
+        self.best, self.idle = (top, 0) if improved else (best, self.idle + 1)
+        patience_out = self.idle >= self.patience and self.done >= self.always
+        hopeless = not math.isfinite(self.best) and 0 < self.infeasible_patience <= self.done
+        self.stopped = bool(self.patience) and (patience_out or hopeless)
+        return self.stopped
+
+
 @register
 class Optimal(LifecycleSolver):
-    """Centralised multi-start NLP reference for problem P.
-
-    The lifecycle: :meth:`setup` gathers the starts; each :meth:`next`
-    audits one start as is, polished and (if needed) polished again;
-    :meth:`result` keeps the best feasible candidate.
+    """Centralised multi-start NLP reference for problem P: one start per iteration, the best feasible kept.
 
     Parameters
     ----------
@@ -185,11 +300,10 @@ class Optimal(LifecycleSolver):
 
     @classmethod
     def estimate_bytes(cls, scenario: Scenario, options: OptimalOptions) -> int:
-        """Peak memory [bytes] of SLSQP on the NLP, the dense Jacobians, the hub ranking and the seed methods.
+        """Peak memory [bytes] of SLSQP and its dense Jacobians, the hub ranking and the seed methods.
 
         SLSQP's workspace for n variables and r rows (the C3 rows watched at the start) is
-        n(n+1)/2 + 3 r n + 8 n^2 + O(n + r) floats, its copy of the constraint normals r n more and
-        the cached Jacobian 2 r n; this bounds IPOPT's need too.
+        n(n+1)/2 + 3 r n + 8 n^2 + O(n + r) floats; this bounds IPOPT's need too.
         """
         p, m = scenario.params, scenario.n_targets
         n = (3 if options.formulation == "reduced" else 4) * m + 3
@@ -218,7 +332,7 @@ class Optimal(LifecycleSolver):
         self.warm_starts = dict(warm_starts or {})
         self.plain = FullProblem(scenario, channel, 0.0)  # untightened, to measure violations
         self.problem, self.strict = self._problems()
-        self._polishers: dict[int, IpoptPolisher] = {}  # IPOPT solvers, built once per problem
+        self._polishers: dict[int, IpoptPolisher | SlsqpPolisher] = {}  # one per problem, built on first use
 
     def _problems(self) -> tuple[Problem, Problem]:
         """The tightened NLP and a stricter one (a hundred times the margin) for near misses."""
@@ -232,10 +346,7 @@ class Optimal(LifecycleSolver):
         return FullProblem(sc, ch, o.margin), FullProblem(sc, ch, strict_margin)
 
     def starts(self) -> list[Start]:
-        """The warm start, the seed methods' answers, the hub starts, then the seeded random starts.
-
-        With IPOPT's short patience (:meth:`large`) the random starts come before the hub starts.
-        """
+        """The warm start, the seed methods' answers, the hub starts, then the random ones (:meth:`large`: swapped)."""
         o, out = self.options, []
         if self.warm_start is not None:
             w = self.warm_start
@@ -253,75 +364,20 @@ class Optimal(LifecycleSolver):
     def polish(self, start: Start, problem: Problem | None = None) -> tuple[Start, dict[str, Any]]:
         """Polish ``start`` on ``problem`` (the tightened P by default); the answer and the NLP's report.
 
-        SLSQP's C3 rows cover every pair up to ``all_pairs_max`` pairs; beyond, the pairs within
-        ``WATCH_D_G`` d_g at the start, and a pair the answer brings within ``NEAR_D_G`` d_g joins
-        before SLSQP runs again. The audit checks every pair regardless.
+        IPOPT (with lazy C3 rows) serves the reduced formulation only; the full one runs SLSQP.
         """
-        pr_all = problem or self.problem
-        if self.options.nlp_solver == "ipopt" and isinstance(pr_all, ReducedProblem):
-            return self._ipopt(start, pr_all)
-        b = pr_all.bounds()
-        x = np.clip(pr_all.encode(start.uavs, start.gamma, start.fbs), b.lb, b.ub)
-        d_g, m = self.params.d_g_m, self.scenario.n_targets
-        if m * (m - 1) // 2 <= self.options.all_pairs_max:
-            watched = np.column_stack(np.triu_indices(m, 1))
-        else:
-            watched = close_pairs(start.uavs, WATCH_D_G * d_g)[0]
-        nit, rounds = 0, 0
-        while True:  # a few rounds at most: each adds pairs, never removes
-            pr = pr_all.restrict_pairs(watched)
-            res = self._slsqp(pr, x)
-            nit, rounds = nit + int(res.nit), rounds + 1
-            x = np.clip(res.x, b.lb, b.ub) if np.all(np.isfinite(res.x)) else x
-            new = missing_pairs(close_pairs(pr_all.decode(x)[0], NEAR_D_G * d_g)[0], watched, m)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                missed = not np.all(pr.constraints(x) >= -NEAR_FEASIBLE)
-            # No new pair, or SLSQP could not even meet the watched rows: more rows will not help.
-            if len(new) == 0 or missed or rounds >= PAIR_ROUNDS:
-                break
-            watched = np.vstack([watched, new])
-        uavs, gamma, fbs = pr_all.decode(x)
-        report = {
-            "slsqp_status": int(res.status),
-            "slsqp_message": str(res.message),
-            "nit": nit,
-            "pair_rounds": rounds,
-            "pairs_watched": len(watched),
-        }
-        return Start(f"{start.label}+slsqp", uavs.copy(), gamma.copy(), fbs.copy()), report
-
-    def _ipopt(self, start: Start, problem: ReducedProblem) -> tuple[Start, dict[str, Any]]:
-        """IPOPT with lazy C3 rows (:mod:`uavjrc.solvers.nlp_ipopt`) from ``start``; the answer and its report."""
-        key = id(problem)
-        if key not in self._polishers:
+        pr = problem or self.problem
+        polisher = self._polishers.get(id(pr))
+        if polisher is None:
             o = self.options
-            radius = o.neighbour_d_g * self.params.d_g_m
-            self._polishers[key] = IpoptPolisher(problem, o.nlp_max_iter, radius, o.lazy_rounds)
-        x, report = self._polishers[key].polish(problem.encode(start.uavs, start.gamma, start.fbs))
-        uavs, gamma, fbs = problem.decode(x)
-        return Start(f"{start.label}+ipopt", uavs.copy(), gamma.copy(), fbs.copy()), report
-
-    def _slsqp(self, pr: Problem, x0: Array) -> Any:
-        """One SLSQP run of ``pr`` from ``x0`` (scipy's ``OptimizeResult``)."""
-        cache: dict[str, Any] = {}
-
-        def jac(x: Array) -> Array:  # SLSQP asks for it after the values at the same x; compute once
-            if cache.get("x") is None or not np.array_equal(cache["x"], x):
-                cache["x"], cache["jac"] = x.copy(), pr.jacobian(x)
-            return cache["jac"]
-
-        with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            # SLSQP may probe points where a log is undefined; it then backtracks on its own.
-            warnings.simplefilter("ignore", RuntimeWarning)
-            return minimize(
-                pr.objective,
-                x0,
-                jac=pr.objective_grad,
-                method="SLSQP",
-                bounds=pr.bounds(),
-                constraints=[{"type": "ineq", "fun": pr.constraints, "jac": jac}],
-                options={"maxiter": self.options.nlp_max_iter, "ftol": self.options.ftol},
-            )
+            if o.nlp_solver == "ipopt" and isinstance(pr, ReducedProblem):
+                polisher = IpoptPolisher(pr, o.nlp_max_iter, o.neighbour_d_g * self.params.d_g_m, o.lazy_rounds)
+            else:
+                polisher = SlsqpPolisher(pr, o.nlp_max_iter, o.ftol, o.all_pairs_max)
+            self._polishers[id(pr)] = polisher
+        x, report = polisher.polish(pr.encode(start.uavs, start.gamma, start.fbs))
+        uavs, gamma, fbs = pr.decode(x)
+        return Start(f"{start.label}+{polisher.name}", uavs.copy(), gamma.copy(), fbs.copy()), report
 
     def audit(self, start: Start, report: dict[str, Any]) -> Candidate:
         """Independent verdict on a deployment by :func:`uavjrc.core.evaluation.evaluate`."""
@@ -330,11 +386,7 @@ class Optimal(LifecycleSolver):
         return Candidate(start.label, start, ev.objective, ev.feasible, violation, report)
 
     def candidates_from(self, start: Start) -> list[Candidate]:
-        """The start as is, its polished answer and, if that misses feasibility narrowly, a stricter re-run.
-
-        The NLP can stop a hair outside the tightened constraints; a second run from there with a
-        hundred times the margin almost always lands inside.
-        """
+        """The start as is, its polished answer and, for a narrow miss, a re-run with a hundred times the margin."""
         out = [self.audit(start, {"polished": False})]
         polished, report = self.polish(start)
         out.append(self.audit(polished, {"polished": True, **report}))
@@ -371,10 +423,10 @@ class Optimal(LifecycleSolver):
         if self.certificate is not None:  # provably no feasible point: no NLP runs
             self.candidates.append(self.audit(start, {"polished": False}))
             return
-        if self.options.nlp_solver == "slsqp":  # OpenBLAS's thread hand-off costs more than SLSQP's small solves
-            with threadpool_limits(limits=1, user_api="blas"):
-                self.candidates += self.candidates_from(start)
-        else:  # threadpoolctl's library scan costs ~1.5 ms a call, and IPOPT's MUMPS does not use BLAS threads
+        # OpenBLAS's thread hand-off costs SLSQP's small solves more than the work; threadpoolctl's
+        # library scan costs ~1.5 ms a call, and IPOPT's MUMPS does not use BLAS threads
+        slsqp = self.options.nlp_solver == "slsqp"
+        with threadpool_limits(limits=1, user_api="blas") if slsqp else contextlib.nullcontext():
             self.candidates += self.candidates_from(start)
         self.rule.record(max((c.objective for c in self.candidates if c.feasible), default=-math.inf))
 
@@ -395,27 +447,36 @@ class Optimal(LifecycleSolver):
 
     def result(self) -> SolveResult:
         """The best feasible candidate (else the least violating)."""
-        candidates, starts, certificate = self.candidates, self.start_list, self.certificate
+        candidates, certificate = self.candidates, self.certificate
         polished = 0 if certificate is not None else self.done
-        best, status, message = self._choose(candidates, polished)
+        feasible = [c for c in candidates if c.feasible]
+        best = max(feasible, key=lambda c: c.objective) if feasible else min(candidates, key=lambda c: c.violation)
+        dep = self._deployment(best.start)
+        ev = self.system.evaluate(dep)
+        how = best.report.get("slsqp_message") or best.report.get("ipopt_status")
+        how = how or "start kept as is: no polished answer was better"
+        message = f"best feasible of {len(feasible)} audited candidates from {polished} starts: {best.label} ({how})"
+        if not feasible:
+            message = (
+                f"no start led to a feasible deployment; least violating is {best.label} "
+                f"({summarise_violations(ev.violations)}); raise starts, lower rate_min_bps or raise p_total_w"
+            )
         if certificate is not None:
             message += f"; proven infeasible: {certificate}"
-        dep = self._deployment(best.start)
         info = {
             "formulation": type(self.problem).__name__,
             "nlp_solver": self.options.nlp_solver,
             "starts_polished": polished,
-            "starts_total": len(starts),
+            "starts_total": len(self.start_list),
             "best_start": best.label,
             "infeasibility_certificate": certificate,
             "candidates": [c.summary() for c in candidates],
         }
-        ev = self.system.evaluate(dep)
         history = History(mode="totals")
         history.record(ev.eta_total, ev.rate_total_bps, ev.n_rate_satisfied, dep.uavs, dep.gamma, dep.fbs)
         return SolveResult.build(
             self.name,
-            status,
+            "converged" if feasible else "infeasible",
             message,
             int(best.report.get("nit", 0)),
             dep,
@@ -427,33 +488,17 @@ class Optimal(LifecycleSolver):
             channel=self.channel,
         )
 
-    # --- helpers ------------------------------------------------------------------------
     def _deployment(self, start: Start) -> Deployment:
         sc = self.scenario
         return Deployment(sc.targets, start.uavs, start.gamma, start.fbs, sc.weights, sc.rcs)
 
-    def _choose(self, candidates: list[Candidate], n_starts: int) -> tuple[Candidate, str, str]:
-        feasible = [c for c in candidates if c.feasible]
-        if feasible:
-            best = max(feasible, key=lambda c: c.objective)
-            how = best.report.get("slsqp_message") or best.report.get("ipopt_status")
-            how = how or "start kept as is: no polished answer was better"
-            message = (
-                f"best feasible of {len(feasible)} audited candidates from {n_starts} starts: {best.label} ({how})"
-            )
-            return best, "converged", message
-        best = min(candidates, key=lambda c: c.violation)
-        ev = self.system.evaluate(self._deployment(best.start))
-        message = (
-            f"no start led to a feasible deployment; least violating is {best.label} "
-            f"({summarise_violations(ev.violations)}); raise starts, lower rate_min_bps or raise p_total_w"
-        )
-        return best, "infeasible", message
-
 
 __all__ = [
+    "Candidate",
     "Optimal",
     "OptimalOptions",
+    "Start",
+    "StopRule",
     "hub_starts",
     "infeasibility_certificate",
     "link_reach_m",
