@@ -1,10 +1,7 @@
-"""Problem P as a smooth nonlinear programme with exact derivatives, for :mod:`uavjrc.solvers.optimal`.
+"""Problem P as a smooth NLP with exact derivatives, and SLSQP on it, for :mod:`uavjrc.solvers.optimal`.
 
-Both formulations use scaled variables (positions in units of ``l = H_max``) and minimise
-``-log(sum_m w_m eta_m)``; UAV heights are bounded to H_m >= d_g, as with only C7 the objective is
-unbounded. :class:`FullProblem` has every variable and C1, C2, C3 and the FBS margin as rows;
-:class:`ReducedProblem` has positions only, every gamma at its least value gamma*(q, L) that gives
-every UAV R_min, so C2 holds by construction. The derivations are in docs/baselines.md (the optimum).
+Both formulations scale positions by ``l = H_max``, minimise ``-log(sum_m w_m eta_m)`` and bound
+H_m >= d_g (with only C7 the objective is unbounded); derivations in docs/baselines.md (the optimum).
 """
 
 from __future__ import annotations
@@ -45,8 +42,7 @@ class _Layout:
     scenario : Scenario
     channel : ChannelModel
     margin : float
-        Relative tightening of C1 (eta_min), C2 (R_min), C3 (d_g) and the FBS
-        margin (d_h + margin H_max); 0 for the plain problem.
+        Relative tightening of C1 (eta_min), C2 (R_min), C3 (d_g) and the FBS margin (d_h + margin H_max).
     """
 
     #: Constraint rows per UAV besides C3 (C1 and the FBS margin, plus C2 in the full form).
@@ -206,9 +202,8 @@ class FullProblem(_Layout):
 class ReducedProblem(_Layout):
     """Problem P over positions only, ``x = [q / l (M*3), L / l (3)]``, gamma = gamma*(q, L).
 
-    gamma*_m = P* / (p_t g^T g_h^R h_m) with P* = Psi N / (1 - (M - 1) Psi) the received power
-    every UAV needs for R_min on the shared channel (Yates' fixed point). Rows: C1 as
-    ``1 - gamma*_m - eta_min d_mn^4 / (p_t c_m)`` (which also gives gamma* <= 1), C3 and the FBS margin.
+    gamma*_m = P* / (p_t g^T g_h^R h_m), P* = Psi N / (1 - (M - 1) Psi) the received power each UAV
+    needs for R_min. Rows: C1 as ``1 - gamma*_m - eta_min d_mn^4 / (p_t c_m)``, C3, the FBS margin.
 
     Raises
     ------
@@ -282,19 +277,9 @@ class ReducedProblem(_Layout):
 class SlsqpPolisher:
     """scipy's SLSQP on either formulation, with C3 rows for the pairs near enough to matter.
 
-    Up to ``all_pairs_max`` pairs every pair has a row; beyond, the pairs within ``WATCH_D_G`` d_g
-    at the start (each row makes SLSQP's dense least-squares steps dearer), and a pair an answer
-    brings within ``NEAR_D_G`` d_g joins before SLSQP runs again.
-
-    Parameters
-    ----------
-    problem : FullProblem or ReducedProblem
-    max_iter : int
-        Most SLSQP iterations per run.
-    ftol : float
-        SLSQP's tolerance on the objective.
-    all_pairs_max : int
-        Up to this many UAV pairs, every pair has a C3 row.
+    Up to ``all_pairs_max`` pairs every pair has a row; beyond, the pairs within ``WATCH_D_G`` d_g at
+    the start (rows make SLSQP's dense steps dearer), and a pair an answer brings within ``NEAR_D_G``
+    d_g joins before SLSQP runs again. Parameters: as :class:`uavjrc.solvers.optimal.OptimalOptions`.
     """
 
     name = "slsqp"
@@ -308,9 +293,8 @@ class SlsqpPolisher:
         pr_all, m = self.problem, self.problem.m
         b, d_g = pr_all.bounds(), pr_all.params.d_g_m
         x = np.clip(x0, b.lb, b.ub)
-        if self.all_pairs:
-            watched = np.column_stack(np.triu_indices(m, 1))
-        else:
+        watched = np.column_stack(np.triu_indices(m, 1))
+        if not self.all_pairs:
             watched = close_pairs(pr_all.positions(x0)[0], WATCH_D_G * d_g)[0]
         nit, rounds = 0, 0
         while True:  # a few rounds at most: each adds pairs, never removes

@@ -1,9 +1,8 @@
 """Problem P for IPOPT: :class:`uavjrc.solvers.nlp.ReducedProblem` as casadi expressions.
 
-casadi's algorithmic differentiation gives IPOPT the exact sparse Jacobian and Hessian. The
-objective is ``-sum w eta`` over a constant scale (the logarithm of a sum would make the Hessian
-dense), and C3 has rows for neighbour pairs only, a pair an answer breaks joining lazily
-(:class:`IpoptPolisher`). Design and measurements: docs/optimal.md.
+casadi differentiates them into IPOPT's exact sparse Jacobian and Hessian; the objective is
+``-sum w eta`` over a constant scale (a logarithm would make the Hessian dense), and C3 rows join
+lazily (:class:`IpoptPolisher`). Design and measurements: docs/optimal.md.
 """
 
 from __future__ import annotations
@@ -23,15 +22,14 @@ from ..core.evaluation import close_pairs
 from ..core.numeric import Array
 from .nlp import Pairs, ReducedProblem, missing_pairs
 
-#: Horizontal offset [m] added in quadrature under the elevation channel: the elevation angle has a
-#: cone-shaped peak straight below the FBS, where its derivatives do not exist.
+#: Horizontal offset [m] added in quadrature under the elevation channel, whose elevation angle has no
+#: derivative straight below the FBS.
 ELEVATION_SMOOTHING_M = 1e-3
 #: Each UAV gets C3 rows with at most this many nearest neighbours at the start (others join lazily).
 NEIGHBOURS_PER_UAV = 8
 #: IPOPT return statuses after which the answer is a local solution (so lazy rows are worth a re-solve).
 SOLVED = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
-#: IPOPT settings (tolerances are on the scaled problem; constraint rows are O(1)). Why adaptive, not
-#: monotone: docs/optimal.md.
+#: IPOPT settings (tolerances on the scaled problem, rows O(1); why adaptive, not monotone: docs/optimal.md).
 IPOPT_OPTIONS: dict[str, Any] = {
     "print_level": 0,
     "sb": "yes",
@@ -55,8 +53,7 @@ WARM_OPTIONS: dict[str, Any] = {
 }
 #: Scalars of :func:`layout_constants` ahead of the per-UAV columns.
 N_SCALARS = 9
-#: Most solvers :func:`cached_nlp` keeps per process, least recently used dropped first (one holds
-#: 2.5-3.7 MB at M = 20-100).
+#: Most solvers :func:`cached_nlp` keeps per process, least recently used dropped first (2.5-3.7 MB each).
 CACHE_SIZE = 32
 _CACHE: OrderedDict[tuple[Any, ...], IpoptNlp] = OrderedDict()
 _CACHE_LOCK = threading.Lock()
@@ -89,19 +86,15 @@ def symbolic_gamma(channel: ChannelModel, delta: ca.SX, consts: ca.SX) -> ca.SX:
 def layout_constants(problem: ReducedProblem) -> Array:
     """Every number of one layout the IPOPT model needs, as one parameter vector.
 
-    ``[H_max, eta_min', d_h', d_g', g0, c1, c2, c3, c4, ground (3M, UAV-major), radar_a (M), w (M)]``:
-    primes are tightened by the margin, g0 = P* K0 / (p_t g^T g_h^R), and ``c1..c4`` mu_LoS, mu_NLoS,
-    a and b of the elevation channel (the fixed attenuation, then zeros, of the fixed one). As
-    parameters, one compiled solver serves every layout with the same M, channel type and C3 pairs.
+    ``[H_max, eta_min', d_h', d_g', g0, c1..c4, ground (3M, UAV-major), radar_a (M), w (M)]``: primes
+    tightened by the margin, g0 = P* K0 / (p_t g^T g_h^R), ``c1..c4`` the elevation channel's mu_LoS,
+    mu_NLoS, a and b, or the fixed channel's attenuation and zeros.
     """
     pr, p, ch = problem, problem.params, problem.channel
     g0 = pr.target_power * p.k0 / pr.comm_a
-    if isinstance(ch, FixedProbabilityChannel):
-        chan = [ch.attenuation(p), 0.0, 0.0, 0.0]
-    elif isinstance(ch, ElevationAngleChannel):
-        chan = [p.mu_los, p.mu_nlos, ch.a, ch.b]
-    else:
-        chan = [0.0] * 4  # symbolic_gamma refuses the model when the solver is built
+    # symbolic_gamma has refused any other channel model when the solver was built
+    fixed = isinstance(ch, FixedProbabilityChannel)
+    chan = [ch.attenuation(p), 0.0, 0.0, 0.0] if fixed else [p.mu_los, p.mu_nlos, ch.a, ch.b]
     head = [pr.scale, pr.snr_min, pr.d_h, pr.d_g, g0, *chan]
     return np.concatenate([head, pr.ground.ravel(), pr.radar_a, pr.weights])
 
@@ -173,10 +166,9 @@ class IpoptNlp:
         self._lock = threading.Lock()
 
     def parameters(self, problem: ReducedProblem, x0: Array) -> Array:
-        """The parameter vector for ``problem`` started at ``x0``: objective scale, then its constants.
+        """The objective scale for a start at ``x0``, then :func:`layout_constants` of ``problem``.
 
-        The scale is 1 / (sum w eta at x0), so that the objective starts at -1, or 1 / S_ref with
-        S_ref = sum w A / d_g^4 (every UAV straight above its target at d_g) where that sum is not positive.
+        The scale makes the objective start at -1, or is 1 / (sum w A / d_g^4) where sum w eta <= 0 at x0.
         """
         consts = layout_constants(problem)
         total = float(self.total(x0, np.concatenate([[1.0], consts])))
@@ -212,31 +204,18 @@ def cached_nlp(channel: ChannelModel, m: int, pairs: Pairs, max_iter: int, warm:
     """
     key = (type(channel), m, np.ascontiguousarray(pairs, dtype=np.int64).tobytes(), max_iter, warm)
     with _CACHE_LOCK:
-        nlp = _CACHE.get(key)
-        if nlp is None:
-            nlp = _CACHE[key] = IpoptNlp(channel, m, pairs, max_iter, warm)
-            if len(_CACHE) > CACHE_SIZE:
-                _CACHE.popitem(last=False)
-        else:
-            _CACHE.move_to_end(key)
+        nlp = _CACHE[key] = _CACHE.pop(key, None) or IpoptNlp(channel, m, pairs, max_iter, warm)  # now the newest
+        if len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)
         return nlp
 
 
 class IpoptPolisher:
     """IPOPT on the reduced problem with lazy C3 rows, shared by every start of one optimum.
 
-    A start's rows are the neighbour pairs at the targets and every pair an earlier answer broke;
-    a pair an answer breaks joins for good, and the start is solved again from that answer.
-
-    Parameters
-    ----------
-    problem : ReducedProblem
-    max_iter : int
-        Most IPOPT iterations per solve.
-    neighbour_radius_m : float
-        Neighbour distance [m].
-    max_rounds : int
-        Most solves per start (each after adding the broken pairs).
+    A start's rows are the neighbour pairs (targets within ``neighbour_radius_m`` [m]) and every
+    pair an earlier answer broke; a pair an answer breaks joins for good, and the start is solved
+    again from that answer, in at most ``max_rounds`` solves of at most ``max_iter`` iterations each.
     """
 
     name = "ipopt"
@@ -279,9 +258,7 @@ def _expand_rows(lam_g: Array, m: int, old: Pairs, new: Pairs) -> Array:
     """
     out = np.zeros(2 * m + len(new))
     out[: 2 * m] = lam_g[: 2 * m]
-    if len(old):
-        where = np.searchsorted(new[:, 0] * m + new[:, 1], old[:, 0] * m + old[:, 1])
-        out[2 * m + where] = lam_g[2 * m :]
+    out[2 * m + np.searchsorted(new[:, 0] * m + new[:, 1], old[:, 0] * m + old[:, 1])] = lam_g[2 * m :]
     return out
 
 

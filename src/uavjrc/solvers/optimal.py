@@ -1,12 +1,9 @@
 """A centralised reference for problem P: every UAV position, power split and the FBS at once.
 
-Problem P is solved as one smooth NLP (:mod:`uavjrc.solvers.nlp`) by IPOPT
-(:mod:`uavjrc.solvers.nlp_ipopt`) or SLSQP from several starts: the seed methods' answers, hub
-starts and seeded random starts, polished one per iteration until a :class:`StopRule` ends it.
-Each start and each polished answer is audited by :func:`uavjrc.core.evaluation.evaluate`, and the
-best feasible one is kept, so the optimum is never worse than a feasible baseline. Where
-:func:`infeasibility_certificate` proves P infeasible no NLP runs. Design and measurements:
-docs/baselines.md and docs/optimal.md.
+Problem P as one smooth NLP (:mod:`uavjrc.solvers.nlp`), polished by IPOPT or SLSQP from the seed
+methods' answers, hub starts and seeded random starts until a :class:`StopRule` ends it. Every start
+and answer is audited, and the best feasible one is kept, so the optimum is never worse than a
+feasible baseline. Design and measurements: docs/baselines.md and docs/optimal.md.
 """
 
 from __future__ import annotations
@@ -15,7 +12,7 @@ import contextlib
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -35,8 +32,8 @@ from .nlp import NEAR_FEASIBLE, WATCH_D_G, FullProblem, ReducedProblem, SlsqpPol
 from .nlp_ipopt import IpoptPolisher
 
 Problem = FullProblem | ReducedProblem
-#: The paper's methods, always registered; :func:`seed_method_names` adds any other registered method.
-SEED_METHODS = optimum_seed_methods()  # djrc, orfc, froc: their classes' optimum_seed rank
+#: The paper's methods (djrc, orfc, froc by their ``optimum_seed`` rank); :func:`seed_method_names` adds the others.
+SEED_METHODS = optimum_seed_methods()
 #: Default patience of the IPOPT multi-start (starts in a row without a better answer before stopping) ...
 IPOPT_PATIENCE = 6
 #: ... and from this many UAVs on, a shorter one for the hub starts, with the random starts moved ahead
@@ -49,29 +46,29 @@ INFEASIBLE_PATIENCE = 3
 IMPROVE_RTOL = 1e-6
 
 
+def seed_method_names() -> tuple[str, ...]:
+    """Every registered method but the optimum itself (the paper's three first): the default starts."""
+    others = [m for m in methods() if m not in SEED_METHODS and m != "optimal"]
+    return (*SEED_METHODS, *others)
+
+
 class OptimalOptions(SolverOptions):
     """Options of the centralised optimum (the measurements behind the defaults: docs/optimal.md)."""
 
     starts: int = Field(2, ge=0, description="seeded random starts, on top of the seed methods and hub starts")
     hub_starts: int = Field(8, ge=0, description="starts with the FBS above one target: the most central ones")
     seed: int = Field(0, description="seed of the random starts (numpy PCG64)")
-    seed_methods: tuple[str, ...] = Field(
-        default_factory=lambda: seed_method_names(), description="methods whose answers are starts"
-    )
+    seed_methods: tuple[str, ...] = Field(default_factory=seed_method_names, description="methods whose answers start")
     formulation: Literal["reduced", "full"] = Field(
-        "reduced", description="NLP: positions with the optimal gamma in closed form, or every variable"
+        "reduced", description="NLP: gamma in closed form, or every variable"
     )
     nlp_max_iter: int = Field(300, ge=1, description="most SLSQP / IPOPT iterations per start (per pair round)")
     all_pairs_max: int = Field(
-        100, ge=0, description="up to this many UAV pairs (M <= 14) C3 covers all; beyond, nearby pairs only"
+        100, ge=0, description="SLSQP: up to this many UAV pairs C3 covers all, beyond near ones"
     )
     ftol: float = Field(1e-10, gt=0, description="SLSQP tolerance on the objective -log(sum w eta)")
-    nlp_solver: Literal["ipopt", "slsqp"] = Field(
-        "ipopt", description="NLP solver: IPOPT with sparse exact derivatives (reduced form), or SLSQP (cross-check)"
-    )
-    neighbour_d_g: float = Field(
-        2.0, gt=0, description="IPOPT: UAVs whose targets are within this many d_g get a C3 row; others join lazily"
-    )
+    nlp_solver: Literal["ipopt", "slsqp"] = Field("ipopt", description="IPOPT (reduced form), or SLSQP to cross-check")
+    neighbour_d_g: float = Field(2.0, gt=0, description="IPOPT: C3 rows for targets this many d_g apart, others lazily")
     patience: int | None = Field(
         None,
         ge=0,
@@ -104,26 +101,14 @@ class OptimalOptions(SolverOptions):
         return value
 
 
-def seed_method_names() -> tuple[str, ...]:
-    """Every registered method but the optimum itself (the paper's three first): the default starts."""
-    others = [m for m in methods() if m not in SEED_METHODS and m != "optimal"]
-    return (*SEED_METHODS, *others)
-
-
 def procedure_note(options: OptimalOptions | None = None) -> str:
-    """How the optimum is obtained with ``options`` (default: the defaults), in one paragraph of Markdown.
-
-    The reproduction's report prints it next to the gaps: which starts, which solver, which stop rule.
-    """
+    """How the optimum is obtained with ``options`` (default: the defaults): one Markdown paragraph for the report."""
     o = options or OptimalOptions()
     seeds = ", ".join(o.seed_methods) or "none"
-    solver = f"SLSQP on the {o.formulation} formulation"
-    if o.nlp_solver == "ipopt":
-        solver = (
-            f"IPOPT (casadi's build, MUMPS, exact sparse derivatives) on the {o.formulation} formulation, "
-            f"at most {o.nlp_max_iter} iterations per solve"
-        )
-    patience = o.patience if o.patience is not None or o.nlp_solver == "ipopt" else 0
+    ipopt = o.nlp_solver == "ipopt"
+    engine = "IPOPT (casadi's build, MUMPS, exact sparse derivatives)" if ipopt else "SLSQP"
+    limit = f", at most {o.nlp_max_iter} iterations per solve" if ipopt else ""
+    patience = o.patience if o.patience is not None or ipopt else 0
     rule = "every start is polished" if patience == 0 else f"patience {patience} in the order given"
     if patience is None:
         rule = (
@@ -135,8 +120,9 @@ def procedure_note(options: OptimalOptions | None = None) -> str:
     if patience != 0 and o.infeasible_patience:
         rule += f"; polishing also stops after {o.infeasible_patience} starts when none gave a feasible answer"
     return (
-        f"The optimum is the best audited feasible candidate of a multi-start local NLP solver: {solver}. "
-        f"Starts: the answers of {seeds} (each also a candidate as it is, so the optimum is never below a "
+        f"The optimum is the best audited feasible candidate of a multi-start local NLP solver: {engine} on the "
+        f"{o.formulation} formulation{limit}. Starts: the answers of {seeds} (each also a candidate as it is, so "
+        "the optimum is never below a "
         f"feasible heuristic answer), {o.hub_starts} hub starts (the FBS above one of the most central targets) "
         f"and {o.starts} seeded random starts; {rule}. It is a local method, so a gap is a lower bound on the "
         "distance to the global optimum (docs/optimal.md)."
@@ -171,10 +157,9 @@ class Candidate:
 
 
 def hub_starts(scenario: Scenario, count: int) -> list[Start]:
-    """Starts with every UAV at its start position, gamma 0.5 and the FBS just above one target (a *hub*).
+    """Starts with every UAV at its start position, gamma 0.5 and the FBS just above one of ``count`` hubs.
 
-    Local optima of P differ mainly in which UAVs the FBS sits close to. The ``count`` hubs are
-    the targets with the smallest distance to their farthest target (the most central).
+    The hubs are the most central targets (the least distance to the farthest target).
     """
     p, m = scenario.params, scenario.n_targets
     uavs, _ = start_positions(scenario.targets, p)
@@ -202,10 +187,9 @@ def random_starts(scenario: Scenario, count: int, seed: int) -> list[Start]:
 
 
 def link_reach_m(problem: ReducedProblem) -> float | None:
-    """Longest UAV-FBS distance [m] at which a UAV can still reach R_min (gamma = 1), or None.
+    """Longest UAV-FBS distance [m] at which a UAV can reach R_min (gamma = 1), or None for other channels.
 
-    gamma* <= 1 needs h >= P* / (p_t g^T g_h^R), and both shipped channels give
-    h <= 1 / (K0 d^2 mu_min), mu_min their least attenuation. None for other channel models.
+    gamma* <= 1 needs h >= P* / (p_t g^T g_h^R), and both shipped channels give h <= 1 / (K0 d^2 mu_min).
     """
     p, ch = problem.params, problem.channel
     if isinstance(ch, FixedProbabilityChannel):
@@ -220,9 +204,8 @@ def link_reach_m(problem: ReducedProblem) -> float | None:
 def infeasibility_certificate(problem: ReducedProblem) -> str | None:
     """A proof that problem P has no feasible point, or None when this test cannot tell.
 
-    Every UAV lies within its radar range at full power R_m = (p_t c_m / eta_min)^(1/4) of its
-    target (C1) and within :func:`link_reach_m` r of the FBS: two targets farther apart than
-    R_i + R_j + 2 r cannot both be served.
+    Every UAV lies within R_m = (p_t c_m / eta_min)^(1/4) of its target (C1) and :func:`link_reach_m`
+    r of the FBS: two targets farther apart than R_i + R_j + 2 r cannot both be served.
     """
     reach = link_reach_m(problem)
     if reach is None or problem.m < 2:
@@ -248,8 +231,7 @@ class StopRule:
 
     It stops once ``patience`` (> 0) starts in a row have not raised the best feasible objective by
     more than :data:`IMPROVE_RTOL` relative and at least ``always`` starts are done, or once
-    ``infeasible_patience`` (> 0) starts gave no feasible candidate; patience 0 polishes every start.
-    It counts starts, never time, so the answer is the same on any machine, worker or resume.
+    ``infeasible_patience`` (> 0) starts gave no feasible candidate. It counts starts, never time.
     """
 
     patience: int
@@ -282,8 +264,7 @@ class Optimal(LifecycleSolver):
     options : OptimalOptions
     channel : ChannelModel
     warm_starts : mapping of str to SolveResult, optional
-        Answers already computed (e.g. by :func:`uavjrc.experiments.compare.compare`),
-        used as starts in place of running those seed methods again.
+        Seed methods' answers already computed (e.g. by :func:`uavjrc.experiments.compare.compare`).
     warm_start : SolveResult or Deployment, optional
         One more start (labelled ``warm``), tried first.
     """
@@ -307,9 +288,8 @@ class Optimal(LifecycleSolver):
         """
         p, m = scenario.params, scenario.n_targets
         n = (3 if options.formulation == "reduced" else 4) * m + 3
-        if m * (m - 1) // 2 <= options.all_pairs_max:
-            pairs = m * (m - 1) // 2
-        else:
+        pairs = m * (m - 1) // 2
+        if pairs > options.all_pairs_max:
             pairs = count_close_pairs(start_positions(scenario.targets, p)[0], WATCH_D_G * p.d_g_m)
         rows = (2 if options.formulation == "reduced" else 3) * m + pairs
         floats = n * (n + 1) // 2 + 3 * rows * n + 9 * rows + 8 * n * n + 35 * n + 3 * rows * n
@@ -392,11 +372,9 @@ class Optimal(LifecycleSolver):
         out.append(self.audit(polished, {"polished": True, **report}))
         if not out[-1].feasible and out[-1].violation < NEAR_FEASIBLE:
             again, report = self.polish(polished, self.strict)
-            strict = Start(f"{polished.label}+strict", again.uavs, again.gamma, again.fbs)
-            out.append(self.audit(strict, {"polished": True, **report}))
+            out.append(self.audit(replace(again, label=f"{polished.label}+strict"), {"polished": True, **report}))
         return out
 
-    # --- the lifecycle: one start per iteration ----------------------------------------
     def setup(self) -> None:
         """The starts, and the infeasibility certificate that spares the NLP where one exists."""
         self._started = time.perf_counter()
@@ -423,8 +401,7 @@ class Optimal(LifecycleSolver):
         if self.certificate is not None:  # provably no feasible point: no NLP runs
             self.candidates.append(self.audit(start, {"polished": False}))
             return
-        # OpenBLAS's thread hand-off costs SLSQP's small solves more than the work; threadpoolctl's
-        # library scan costs ~1.5 ms a call, and IPOPT's MUMPS does not use BLAS threads
+        # one BLAS thread speeds SLSQP's small solves; IPOPT's MUMPS does not care, and a limit costs 1.5 ms
         slsqp = self.options.nlp_solver == "slsqp"
         with threadpool_limits(limits=1, user_api="blas") if slsqp else contextlib.nullcontext():
             self.candidates += self.candidates_from(start)
