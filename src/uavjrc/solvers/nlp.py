@@ -9,6 +9,7 @@ from __future__ import annotations
 import copy
 import math
 import warnings
+from functools import cached_property
 from typing import Any, Self
 
 import numpy as np
@@ -90,8 +91,9 @@ class _Layout:
         middle = gamma if self.has_gamma else []
         return np.concatenate([np.ravel(uavs) / self.scale, middle, np.ravel(fbs) / self.scale])
 
+    @cached_property
     def bounds(self) -> Bounds:
-        """C5/C6 box, d_g <= H_m <= H_max - d_h, d_g + d_h <= H_h <= H_max (0 <= gamma <= GAMMA_MAX)."""
+        """C5/C6 box, d_g <= H_m <= H_max - d_h, d_g + d_h <= H_h <= H_max (0 <= gamma <= GAMMA_MAX), scaled."""
         p, m, ell = self.params, self.m, self.scale
         h_hi = max(p.h_max_m - p.d_h_m, 0.0)
         h_lo = min(p.d_g_m, h_hi)
@@ -191,7 +193,7 @@ class FullProblem(_Layout):
 
     def violation(self, x: Array) -> float:
         """Total amount by which ``x`` breaks the scaled constraints and bounds (0 when feasible)."""
-        b = self.bounds()
+        b = self.bounds
         out_of_box = float(np.maximum(b.lb - x, 0.0).sum() + np.maximum(x - b.ub, 0.0).sum())
         with np.errstate(divide="ignore", invalid="ignore"):
             g = self.constraints(np.clip(x, b.lb, b.ub))
@@ -291,7 +293,7 @@ class SlsqpPolisher:
     def polish(self, x0: Array) -> tuple[Array, dict[str, Any]]:
         """Solve from ``x0`` (clipped to the box); the answer and SLSQP's report."""
         pr_all, m = self.problem, self.problem.m
-        b, d_g = pr_all.bounds(), pr_all.params.d_g_m
+        b, d_g = pr_all.bounds, pr_all.params.d_g_m
         x = np.clip(x0, b.lb, b.ub)
         watched = np.column_stack(np.triu_indices(m, 1))
         if not self.all_pairs:
@@ -330,7 +332,7 @@ class SlsqpPolisher:
                 x0,
                 jac=pr.objective_grad,
                 method="SLSQP",
-                bounds=pr.bounds(),
+                bounds=pr.bounds,
                 constraints=constraints,
                 options=self.options,
             )

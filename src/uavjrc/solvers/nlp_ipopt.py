@@ -183,7 +183,7 @@ class IpoptNlp:
 
         Returns the answer (clipped), IPOPT's statistics and the multipliers (of the rows, of the box).
         """
-        b = problem.bounds()
+        b = problem.bounds
         x0 = np.clip(x0, b.lb, b.ub)
         warm = {} if multipliers is None else {"lam_g0": multipliers[0], "lam_x0": multipliers[1]}
         args = {"x0": x0, "p": self.parameters(problem, x0), "lbx": b.lb, "ubx": b.ub, "lbg": 0.0, "ubg": np.inf}
@@ -221,9 +221,7 @@ class IpoptPolisher:
     name = "ipopt"
 
     def __init__(self, problem: ReducedProblem, max_iter: int, neighbour_radius_m: float, max_rounds: int):
-        self.problem = problem
-        self.max_iter = max_iter
-        self.max_rounds = max_rounds
+        self.problem, self.max_iter, self.max_rounds = problem, max_iter, max_rounds
         self.learned: Pairs = np.empty((0, 2), dtype=np.intp)  # pairs some answer broke
         self.base = neighbour_pairs(problem.ground, neighbour_radius_m)
 
