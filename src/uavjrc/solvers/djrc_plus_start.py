@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..core import model
 from ..core.channel import ChannelModel
@@ -131,8 +132,12 @@ class PredictedSensing(LayoutRows):
         self.scale = model.scalar(dot(self.weights, model.radar_snr(np.zeros(dist.shape), dist, state.rcs, params)))
         self.params = params
         self.channel = channel
+        self._last: tuple[Array, Sensing] | None = None
 
     def _at(self, fbs: Array) -> Sensing:
+        # The ascent asks for the gradient where it has just asked for the value: reuse that point's answers.
+        if self._last is not None and np.array_equal(self._last[0], fbs):
+            return self._last[1]
         m = self.position.shape[-2]
         fbs_rows = np.repeat(fbs.reshape(-1, 3), m, axis=0)  # every UAV row with its layout's FBS
         # Each UAV's best response is predicted from where it starts (above its target, or, for targets
@@ -141,7 +146,14 @@ class PredictedSensing(LayoutRows):
         ground = self.position[..., :2].reshape(-1, 2)
         where = _best_on_ground(ground, fbs_rows, self.a.reshape(-1), self.params)
         view = FbsView(self.position, self.gamma, fbs, self.target, self.rcs, self.weights)
-        return Sensing.at(where.reshape(self.position.shape), self.need_w, view, self.params, self.channel, self.scale)
+        sensing = Sensing.at(where.reshape(self.position.shape), self.need_w, view, self.params, self.channel, self.scale)
+        self._last = (fbs.copy(), sensing)
+        return sensing
+
+    def take(self, rows: NDArray[np.intp]) -> PredictedSensing:
+        out = super().take(rows)
+        out._last = None if self._last is None else (self._last[0][rows], self._last[1].take(rows))
+        return out
 
     def value(self, fbs: Array) -> float | Array:
         return self._at(fbs).value(fbs)
