@@ -52,7 +52,7 @@ def test_best_position_beats_every_point_of_a_grid():
         d_n2 = np.sum((q[:, :2] - target) ** 2, axis=1) + q[:, 2] ** 2
         return (1 - a[0] * d_h2) / d_n2**2
 
-    best = best_position(state, fbs, a, P)
+    best = best_position(state.target, fbs, a, P)
     gx, gy = np.meshgrid(np.linspace(0, 1000, 401), np.linspace(0, 1000, 401))
     grid = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 40.0)])
     assert score(best)[0] >= score(grid).max()
@@ -217,7 +217,7 @@ def test_predicted_value_matches_the_run_it_predicts():
     solver = DjrcPlus(sc, DjrcPlusOptions(), CHANNEL)
     solver.setup()
     predicted = PredictedSensing(solver.state.uavs, result.fbs, P, CHANNEL)
-    where = best_position(solver.state.uavs, result.fbs, predicted.a, P)
+    where = best_position(solver.state.uavs.target, result.fbs, predicted.a, P)
     assert np.median(np.linalg.norm(where - result.uavs, axis=1)) < 1.0
 
 

@@ -110,7 +110,7 @@ class UnionSensor:
 # --- the UAV's own problem ----------------------------------------------------------------
 
 
-def _on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array) -> Array:
+def _on_height(a: Array, x_fbs: Array, z_fbs: Array | float, height: Array | float) -> Array:
     """Best horizontal offset x in [0, X] from the target at height c (closed form).
 
     Maximises ``(1 - a ((X - x)^2 + e^2)) / (x^2 + c^2)^2`` (e = Z - c). The
@@ -120,12 +120,12 @@ def _on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array) -> Array:
     so P has three real roots (one below 0, one in (0, X), one above X) and
     the maximiser is the middle one, from the trigonometric formula.
     """
-    e2 = (z_fbs - height) ** 2
-    c2 = height**2
+    e = z_fbs - height
+    e2, c2, x2 = e * e, height * height, x_fbs * x_fbs  # x * x is numpy's x**2, also for a float
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        linear = 2.0 * x_fbs**2 + 2.0 * e2 - c2 - 2.0 / a
+        linear = 2.0 * x2 + 2.0 * e2 - c2 - 2.0 / a
         # x = t + X turns P into t^3 + p t + q.
-        p = linear - 3.0 * x_fbs**2
+        p = linear - 3.0 * x2
         q = -2.0 * x_fbs**3 + x_fbs * linear + x_fbs * c2
         radius = 2.0 * np.sqrt(np.maximum(-p / 3.0, 0.0))
         cosine = np.clip(1.5 * q / p * np.sqrt(-3.0 / p), -1.0, 1.0)
@@ -145,29 +145,21 @@ def bisect_on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array, steps:
     return 0.5 * (lo + hi)
 
 
-def best_position(state: UavState, fbs: Array, a: Array, params: Params) -> Array:
-    """Each UAV's position maximising ``(1 - a d_mh^2) / d_mn^4`` at height d_g.
+def best_position(target: Array, fbs: Array, a: Array, params: Params) -> Array:
+    """Positions (M, 3) [m] maximising ``(1 - a d_mh^2) / d_mn^4`` for targets (M, 2) [m], FBS (3,) or (M, 3) [m].
 
-    ``fbs`` is the FBS position (3,) [m], or one per row (M, 3) (a batch of layouts).
-
-    UAVs fly at d_g, the lowest height the optimum allows (a higher UAV is
-    farther from its target and, because the FBS must fly d_h above the
-    highest UAV, lifts the FBS away from everyone). At a fixed height the
-    maximiser lies on the horizontal line from above the target towards
-    the FBS (both distances shrink towards it), where one cubic is bisected.
+    UAVs fly at d_g, the lowest height the optimum allows; there the maximiser
+    lies on the horizontal line from above the target towards the FBS
+    (:func:`_on_height`; docs/djrc_plus.md).
     """
-    return _best_on_ground(state.target, fbs, a, params)
-
-
-def _best_on_ground(target: Array, fbs: Array, a: Array, params: Params) -> Array:
-    """:func:`best_position` for UAVs of targets ``target`` (M, 2) [m], the FBS (3,) or per row (M, 3) [m]."""
     offset = fbs[..., :2] - target
     x_fbs = np.sqrt(np.einsum("ij,ij->i", offset, offset))
     with np.errstate(invalid="ignore", divide="ignore"):
         direction = np.where(x_fbs[:, None] > 0, offset / x_fbs[:, None], np.array([1.0, 0.0]))
-    height = np.full(len(a), params.d_g_m)
-    x = _on_height(a, x_fbs, np.broadcast_to(fbs[..., 2], a.shape), height)
-    return np.column_stack([target + x[:, None] * direction, height])
+    out = np.empty((len(a), 3))
+    out[:, :2] = target + _on_height(a, x_fbs, fbs[..., 2], params.d_g_m)[:, None] * direction
+    out[:, 2] = params.d_g_m
+    return out
 
 
 def within_reach(position: Array, target: Array, reach: Array) -> Array:
@@ -245,7 +237,7 @@ def best_response(
     need = params.sinr_min * (1.0 + rate_margin) * (interference + params.comm_noise_w)
     kappa = gain_now * model.row_norm(state.position - fbs) ** 2  # h * d^2: the local free-space constant
     a = need / (params.full_power_received_w * kappa)
-    best = best_position(state, fbs, a, params)
+    best = best_position(state.target, fbs, a, params)
     # Hopeless: the best position lies beyond even the full-power radar range (C1 cannot hold there for
     # any gamma). Such a UAV holds, radar at full power, instead of chasing the FBS (and crowding every
     # other hopeless UAV onto the ring around it where R_min is reachable).

@@ -18,10 +18,7 @@ from ..core.params import Params
 from ..core.system import close_pairs
 from .common import start_positions
 from .djrc_plus_options import DjrcPlusOptions
-from .djrc_plus_response import (
-    CLEARANCE_SLACK,
-    _best_on_ground,
-)
+from .djrc_plus_response import CLEARANCE_SLACK, best_position
 from .djrc_swarm import UavState
 from .fbs import FbsBounds, LayoutRows, optimise_fbs_batch
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsView, Sensing, common_power_w
@@ -68,16 +65,15 @@ def enclosing_centre(points: Array, rounds: int = ENCLOSING_ROUNDS) -> Array:
     """Approximate centre of the smallest circle around ``points`` (..., M, 2) [m] (Badoiu-Clarkson).
 
     Each round steps 1/(k+1) of the way towards the farthest point: O(M) per
-    round, within about R / sqrt(rounds) of the true centre. A leading
-    layout axis gives one centre per layout, each with the bits it has alone.
+    round, within about R / sqrt(rounds) of the true centre; one centre per layout.
     """
     centre = points.mean(axis=-2)
-    flat = points.reshape(-1, 2)
+    layouts = points.reshape(-1, *points.shape[-2:])
+    rows = np.arange(len(layouts))
     for k in range(1, rounds + 1):  # fixed rounds, each one O(M) reduction
-        offset = flat - np.repeat(centre.reshape(-1, 2), points.shape[-2], axis=0)
-        far_index = np.argmax(np.einsum("ij,ij->i", offset, offset).reshape(points.shape[:-1]), axis=-1)
-        far = np.take_along_axis(points, far_index[..., None, None], axis=-2)[..., 0, :]
-        centre = centre + (far - centre) / (k + 1)
+        offset = (layouts - centre.reshape(-1, 1, 2)).reshape(-1, 2)
+        far = np.argmax(np.einsum("ij,ij->i", offset, offset).reshape(len(layouts), -1), axis=-1)
+        centre = centre + (layouts[rows, far].reshape(centre.shape) - centre) / (k + 1)
     return centre
 
 
@@ -144,9 +140,11 @@ class PredictedSensing(LayoutRows):
         # closer than d_g, where the spread start put it), so two victims that stand together are not
         # both predicted to be served from right above them (uniform N = 4, seed 91: 0.67 dB).
         ground = self.position[..., :2].reshape(-1, 2)
-        where = _best_on_ground(ground, fbs_rows, self.a.reshape(-1), self.params)
+        where = best_position(ground, fbs_rows, self.a.reshape(-1), self.params)
         view = FbsView(self.position, self.gamma, fbs, self.target, self.rcs, self.weights)
-        sensing = Sensing.at(where.reshape(self.position.shape), self.need_w, view, self.params, self.channel, self.scale)
+        sensing = Sensing.at(
+            where.reshape(self.position.shape), self.need_w, view, self.params, self.channel, self.scale
+        )
         self._last = (fbs.copy(), sensing)
         return sensing
 
