@@ -1,14 +1,14 @@
 """DJRC+'s UAV side: each UAV's own problem, its move clear of its neighbours, the retry of undone moves.
 
-Every function here is row-wise: row m depends on row m, the FBS broadcast
-and the neighbour sensing only (docs/djrc_plus.md). The driver is
-:mod:`uavjrc.solvers.djrc_plus`.
+Every function is row-wise: row m depends on row m, the FBS broadcast and the neighbour sensing only
+(docs/djrc_plus.md). The driver is :mod:`uavjrc.solvers.djrc_plus`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,12 +33,11 @@ CONCESSION_DB = 0.25
 
 @dataclass(frozen=True)
 class BestResponse:
-    """Outcome of :func:`best_response` (rows as in :class:`~uavjrc.solvers.djrc_swarm.UavState`).
+    """Outcome of :func:`best_response`, rows as in :class:`~uavjrc.solvers.djrc_swarm.UavState`.
 
-    ``position`` is where each UAV goes, ``gamma`` the power split it then
-    uses, ``target_position`` its unconstrained best position, ``need_w`` the
-    received power it aims at [W], ``short`` marks UAVs that cannot meet
-    R_min inside their radar range there.
+    Where each UAV goes [m], the gamma it uses there, its unconstrained best
+    position [m], the received power it aims at [W], whether it moved, and
+    whether it cannot meet R_min inside its radar range there (``short``).
     """
 
     position: Array
@@ -54,11 +53,10 @@ class ProximitySensor(KdTreeSensor):
 
     ``ids`` names the UAV at each of ``positions`` (default: its row), so a
     sensor may hold part of the swarm. With ``layout_size`` the UAVs are those
-    of several independent layouts of that many UAVs each, numbered row-major
-    over all of them (UAV ``id`` in layout ``id // layout_size``), and each
-    point senses its owner's layout only: one k-d tree in which the layouts lie
-    far apart (:func:`~uavjrc.core.system.layout_coordinates`), with the distances,
-    to the bit, of a tree of each layout alone.
+    of independent layouts of that many UAVs each, numbered row-major (UAV
+    ``id`` in layout ``id // layout_size``), and each point senses its owner's
+    layout only, to the bit as a tree of that layout alone
+    (:func:`~uavjrc.core.system.layout_coordinates`).
     """
 
     def __init__(self, positions: Array, ids: NDArray[np.intp] | None = None, layout_size: int | None = None):
@@ -67,29 +65,30 @@ class ProximitySensor(KdTreeSensor):
         self._layout_size = layout_size
         super().__init__(positions if layout_size is None else layout_coordinates(positions, self._ids // layout_size))
 
-    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
-        return self.nearest(points, owners, radius)[0]
-
-    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
-        """Distance [m] and position (M, 3) of the nearest other UAV within ``radius`` (inf / nan beyond)."""
-        where = np.full((len(points), 3), np.nan)
-        if self._tree.n == 0 or len(points) == 0:
-            return np.full(len(points), np.inf), where
+    def _closest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, NDArray[np.intp]]:
+        """Distance [m] to the nearest other UAV within ``radius`` (inf beyond) and its row in the tree."""
+        n = self._tree.n
+        if n == 0 or len(points) == 0:
+            return np.full(len(points), np.inf), np.zeros(len(points), dtype=np.intp)
         if self._layout_size is not None:
             check_layout_radius(radius)
             points = layout_coordinates(points, owners // self._layout_size)
-        dist, idx = self._tree.query(points, k=min(2, self._tree.n), distance_upper_bound=radius)
-        dist, idx = dist.reshape(len(points), -1), idx.reshape(len(points), -1)
-        found = np.isfinite(dist)
-        who = np.where(found, self._ids[np.minimum(idx, self._tree.n - 1)], -1)
-        mine = who == owners[:, None]
-        dist = np.where(mine, np.inf, dist)
-        pick = np.argmin(dist, axis=1)
-        rows = np.arange(len(points))
-        d = dist[rows, pick]
-        hit = np.isfinite(d)
-        where[hit] = self._positions[np.minimum(idx[rows, pick], self._tree.n - 1)[hit]]
-        return d, where
+        dist, idx = self._tree.query(points, k=min(2, n), distance_upper_bound=radius)
+        dist, idx = dist.reshape(len(points), -1), np.minimum(idx, n - 1).reshape(len(points), -1)
+        dist = np.where(self._ids[idx] == owners[:, None], np.inf, dist)  # a missing neighbour reads inf anyway
+        rows, pick = np.arange(len(points)), np.argmin(dist, axis=1)
+        return dist[rows, pick], idx[rows, pick]
+
+    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+        return self._closest(points, owners, radius)[0]
+
+    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+        """Distance [m] and position (M, 3) of the nearest other UAV within ``radius`` (inf / nan beyond)."""
+        dist, row = self._closest(points, owners, radius)
+        where = np.full((len(points), 3), np.nan)
+        hit = np.isfinite(dist)
+        where[hit] = self._positions[row[hit]]
+        return dist, where
 
 
 class UnionSensor:
@@ -99,7 +98,8 @@ class UnionSensor:
         self.sensors = (first, second)
 
     def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
-        return self.nearest(points, owners, radius)[0]
+        d1, d2 = (s.clearance(points, owners, radius) for s in self.sensors)
+        return np.where(d2 < d1, d2, d1)
 
     def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
         (d1, w1), (d2, w2) = (s.nearest(points, owners, radius) for s in self.sensors)
@@ -155,7 +155,8 @@ def best_position(target: Array, fbs: Array, a: Array, params: Params) -> Array:
     offset = fbs[..., :2] - target
     x_fbs = np.sqrt(np.einsum("ij,ij->i", offset, offset))
     with np.errstate(invalid="ignore", divide="ignore"):
-        direction = np.where(x_fbs[:, None] > 0, offset / x_fbs[:, None], np.array([1.0, 0.0]))
+        direction = offset / x_fbs[:, None]
+    direction[~(x_fbs > 0)] = (1.0, 0.0)  # right above the target: any direction
     out = np.empty((len(a), 3))
     out[:, :2] = target + _on_height(a, x_fbs, fbs[..., 2], params.d_g_m)[:, None] * direction
     out[:, 2] = params.d_g_m
@@ -222,20 +223,19 @@ def best_response(
 ) -> BestResponse:
     """Every UAV's best response to the broadcast, row-wise (row m sees row m, the broadcast, its sensing).
 
-    The UAV aims at the received power ``Psi (1 + rate_margin) (I_m + N)``,
-    with I_m the broadcast total minus its own contribution; fits the channel
-    locally as ``h = kappa / d^2`` (exact for the paper's channel); moves
-    ``damping`` of the way to its best position -- pushed off the nearest
-    neighbour, or half way, or not at all, where the sensing finds another
-    UAV closer than d_g -- and takes the least gamma that gives that power
-    there with the true channel.
+    The UAV aims at the received power ``Psi (1 + rate_margin) (I_m + N)``
+    (I_m: the broadcast total less its own), fits the channel locally as
+    ``h = kappa / d^2``, moves ``damping`` of the way to its best position,
+    clear of its sensed neighbours (:func:`_clear_move`), and takes the least
+    gamma that gives that power there with the true channel.
     """
     fbs = broadcast.fbs
-    gain_now = channel.gain(state.position - fbs, params)
+    delta = state.position - fbs
+    gain_now = channel.gain(delta, params)
     received = state.gamma * params.full_power_received_w * gain_now
     interference = np.maximum(broadcast.total_received_w - received, 0.0)
     need = params.sinr_min * (1.0 + rate_margin) * (interference + params.comm_noise_w)
-    kappa = gain_now * model.row_norm(state.position - fbs) ** 2  # h * d^2: the local free-space constant
+    kappa = gain_now * model.row_norm(delta) ** 2  # h * d^2: the local free-space constant
     a = need / (params.full_power_received_w * kappa)
     best = best_position(state.target, fbs, a, params)
     # Hopeless: the best position lies beyond even the full-power radar range (C1 cannot hold there for
@@ -397,10 +397,15 @@ def _best_free(
     return out
 
 
+@cache
+def _cos_sin(angles: tuple[float, ...]) -> tuple[Array, Array]:
+    """cos and sin of ``angles`` [rad], (n, 1) each (scalar cos/sin, as the turns were taken one by one)."""
+    return np.array([np.cos(a) for a in angles])[:, None], np.array([np.sin(a) for a in angles])[:, None]
+
+
 def _turned_by(vectors: Array, angles: tuple[float, ...]) -> Array:
     """``vectors`` (K, 3) turned by each of ``angles`` [rad] about the vertical: (len(angles), K, 3)."""
-    c = np.array([np.cos(a) for a in angles])[:, None]  # scalar cos/sin, as the turns were taken one by one
-    s = np.array([np.sin(a) for a in angles])[:, None]
+    c, s = _cos_sin(angles)
     x, y = vectors[:, 0], vectors[:, 1]
     z = np.broadcast_to(vectors[:, 2], (len(angles), len(vectors)))
     return np.stack([c * x - s * y, s * x + c * y, z], axis=-1)
@@ -437,31 +442,13 @@ def retry_response(
     params: Params,
     channel: ChannelModel,
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
-    """The retry of UAVs whose move was undone, row-wise (row m sees row m, the broadcast and its sensing).
+    """The retry of UAVs ``mine`` whose move was undone, at the positions they went back to, row-wise.
 
-    Parameters
-    ----------
-    mine : UavState
-        The retrying UAVs, at the positions they went back to [m].
-    best : ndarray (K, 3)
-        Their best positions of this iteration (``BestResponse.target_position``) [m].
-    around : ProximitySensor or UnionSensor
-        What they sense: every UAV where the iteration began, and the movers that kept their move.
-    fbs : ndarray (3,)
-        The broadcast FBS position [m].
-    need_w : ndarray (K,)
-        The received power each aims at (``BestResponse.need_w``) [W].
-    params, channel
-        The system.
-
-    Returns
-    -------
-    position : ndarray (K, 3)
-        Where each goes [m] (its current position if no alternative is free and better).
-    gamma : ndarray (K,)
-        Its power split there.
-    short : ndarray (K,) of bool
-        Whether it cannot meet R_min there inside its radar range.
+    They move towards their best positions of this iteration ``best`` [m]
+    (``BestResponse.target_position``) aiming at ``need_w`` [W], sensing
+    ``around``: every UAV where the iteration began and the movers that kept
+    their move. ``fbs`` is the broadcast FBS [m]. Returns, as :func:`respond`,
+    where each goes [m], its gamma and whether it is short of R_min.
     """
 
     def score(points: Array, sub: NDArray[np.intp]) -> Array:
