@@ -19,7 +19,6 @@ from uavjrc.solvers.djrc_plus_response import (
     _on_height,
     best_position,
     best_response,
-    bisect_on_height,
 )
 from uavjrc.solvers.djrc_plus_start import PredictedSensing, enclosing_centre
 from uavjrc.solvers.djrc_swarm import Broadcast, UavState
@@ -27,6 +26,18 @@ from uavjrc.solvers.fbs_objectives import OBJECTIVES, FbsView, LeastPower, MaxMi
 
 CHANNEL = FixedProbabilityChannel()
 P = Params()
+
+
+def bisect_on_height(a, x_fbs, z_fbs, height, steps=60):
+    """The maximiser of :func:`_on_height` by bisection on the sign of the derivative (an independent computation)."""
+    e2 = (z_fbs - height) ** 2
+    c2 = height**2
+    lo, hi = np.zeros_like(a), x_fbs.copy()
+    for _ in range(steps):  # bisection steps, every UAV at once
+        mid = 0.5 * (lo + hi)
+        up = a * (x_fbs - mid) * (mid * mid + c2) - 2.0 * mid * (1.0 - a * ((x_fbs - mid) ** 2 + e2)) > 0
+        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
+    return 0.5 * (lo + hi)
 
 
 def test_closed_form_position_matches_bisection():

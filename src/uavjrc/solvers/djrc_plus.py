@@ -1,35 +1,11 @@
-"""DJRC+, a distributed planner that meets every UAV's rate wherever it can (docs/djrc_plus.md).
+"""DJRC+, a distributed planner that meets every UAV's rate wherever it can (docs/djrc_plus.md): the driver.
 
-It keeps DJRC's information model and machinery (start layout, neighbour
-sensing, the undo of simultaneous moves that end too close, the FBS ascent)
-and changes the two decisions:
-
-* **UAV best response** (:func:`~uavjrc.solvers.djrc_plus_response.best_response`). From its own state and the
-  FBS broadcast, each UAV solves its own small problem exactly: maximise its
-  radar SNR eta_m over its position and gamma subject to r_m >= R_min (times a
-  small margin) at the broadcast interference. For a fixed received power the
-  least gamma is ``a d_mh^2``, so the UAV maximises
-  ``(1 - a d_mh^2) / d_mn^4``: its optimum lies in the vertical plane through
-  its target and the FBS, either on the target-FBS line (closed form) or on
-  one of the height bounds d_g and H_FBS - d_h (one cubic, bisected). Every
-  UAV then transmits exactly the power R_min needs, so a satisfied UAV gives
-  its slack back to the radar and stops interfering more than it must.
-* **A feasibility-seeking FBS** (``fbs_objective="sensing"``, see
-  :mod:`uavjrc.solvers.fbs_objectives`): the FBS maximises the radar SNR the
-  UAVs would have at R_min, with a barrier that keeps each one inside its
-  radar range, instead of the sum rate.
-
-Every iteration: the FBS updates from what it measures, broadcasts, every UAV
-best-responds at once (a move that would end closer than d_g to a neighbour
-is shortened, then undone, as in DJRC). Row m of :func:`~uavjrc.solvers.djrc_plus_response.best_response`
-depends on row m, the broadcast and the neighbour sensing only, so the step is
-O(M) numpy plus k-d tree queries, with no loop over UAVs. The answer is the
-best feasible iterate (audited as every answer is).
-
-This module is the driver (the iteration, the stopping state, the solver);
-the UAV side is :mod:`uavjrc.solvers.djrc_plus_response`, the starts
-:mod:`uavjrc.solvers.djrc_plus_start`, the options
-:mod:`uavjrc.solvers.djrc_plus_options`.
+DJRC's information model and machinery (start, neighbour sensing, the undo of
+simultaneous moves that end too close, the FBS ascent) with two decisions
+changed: each UAV's exact best response (:mod:`uavjrc.solvers.djrc_plus_response`)
+and a feasibility-seeking FBS (``fbs_objective="sensing"``) with a predicted
+start (:mod:`uavjrc.solvers.djrc_plus_start`). The answer is the best feasible
+iterate, audited as every answer is.
 """
 
 from __future__ import annotations
@@ -59,16 +35,11 @@ from .stopping import KeepBest, layout_changes, out_of_iterations, plus_settled,
 
 
 def fbs_update(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> FbsOutcome:
-    """The FBS side of one DJRC+ iteration: its ascent of ``options.fbs_objective`` from what it knows.
+    """The FBS side of one DJRC+ iteration: its ascent of ``options.fbs_objective`` from ``state``.
 
-    ``state`` is what the FBS knows at the start of the iteration (the UAVs'
-    positions [m], power splits, targets, RCS and weights, its own position
-    [m], the iteration number and its step-rule state ``fbs_trial_m`` [m]).
-    At iteration 0 the FBS does not move: the UAVs answer the start first
-    (the FBS's view of them is only first-order right once they sit at their
-    best responses to where it is; then their own re-optimisation does not
-    change the gradient). ``state`` may be DJRC's batch form (arrays (L, M, ...),
-    FBS (L, 3)): then every layout's ascent runs as one batch (fields (L, ...)).
+    At iteration 0 the FBS does not move: the UAVs answer the start first (its
+    view of them is first-order right only once they sit at their best
+    responses). A batch ``state`` (arrays (L, M, ...)) ascends every layout at once.
     """
     u = state.uavs
     view = FbsView(u.position, u.gamma, state.fbs, u.target, u.rcs, u.weights())
@@ -90,12 +61,9 @@ class PlusIterate:
 def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusIterate:
     """One DJRC+ iteration of a batch (arrays (L, M, ...)): FBS update, broadcast, simultaneous best responses.
 
-    The FBS side (ascent, measurement, totals) runs on the batch form; the UAV
-    side (:func:`~uavjrc.solvers.djrc_plus_response.respond`) on the layouts'
-    UAVs as the rows of one swarm (L M, ...), every operation row-wise, the
-    broadcast per row, the sensing and the undo of moves within each layout
-    (:class:`~uavjrc.solvers.djrc_plus_response.Swarms`). So each layout gets
-    the bits it would get alone; a batch of one is one swarm.
+    The UAV side (:func:`~uavjrc.solvers.djrc_plus_response.respond`) sees the
+    layouts' UAVs as the rows of one swarm (L M, ...), the broadcast per row,
+    sensing and undo within each layout, so each layout gets the bits it gets alone.
     """
     u, (n, m) = state.uavs, state.uavs.gamma.shape
     ascent = fbs_update(state, params, channel, options)
@@ -160,14 +128,7 @@ class PlusBatch:
 
 @register
 class DjrcPlus(DJRC):
-    """DJRC+: UAV best responses and a feasibility-seeking FBS (see the module notes).
-
-    Parameters
-    ----------
-    scenario : Scenario
-    options : DjrcPlusOptions
-    channel : ChannelModel
-    """
+    """DJRC+: UAV best responses and a feasibility-seeking FBS (see the module notes); built as :class:`DJRC`."""
 
     name = "djrc+"
     Options = DjrcPlusOptions
@@ -196,18 +157,15 @@ class DjrcPlus(DJRC):
     def conclude(self, after: bool) -> None:
         """Settled or stalled after an iteration (converged with the best feasible iterate, or infeasible); T_m."""
         assert self.state is not None
+        kept = "the best feasible iterate is returned"
         if not after:
             self.status = "max_iter"
-            self.message = f"T_m = {self.options.max_iter} iterations reached before the swarm settled" + (
-                "; the best feasible iterate is returned"
-                if self._rule.best
-                else f"; {self._unsatisfied()} UAVs below R_min"
+            self.message = f"T_m = {self.options.max_iter} iterations reached before the swarm settled; " + (
+                kept if self._rule.best else f"{self._unsatisfied()} UAVs below R_min"
             )
         elif self._rule.best is not None:
             self.status = "converged"
-            self.message = (
-                f"the swarm settled after {self.state.iteration} iterations; the best feasible iterate is returned"
-            )
+            self.message = f"the swarm settled after {self.state.iteration} iterations; {kept}"
         else:
             self.status = "infeasible"
             self.message = (

@@ -133,18 +133,6 @@ def _on_height(a: Array, x_fbs: Array, z_fbs: Array | float, height: Array | flo
     return np.clip(np.where((a > 0) & np.isfinite(middle), middle, 0.0), 0.0, x_fbs)
 
 
-def bisect_on_height(a: Array, x_fbs: Array, z_fbs: Array, height: Array, steps: int = 60) -> Array:
-    """The same maximiser as :func:`_on_height` by bisection on the sign of the derivative (a cross-check)."""
-    e2 = (z_fbs - height) ** 2
-    c2 = height**2
-    lo, hi = np.zeros_like(a), x_fbs.copy()
-    for _ in range(steps):  # bisection steps, every UAV at once
-        mid = 0.5 * (lo + hi)
-        up = a * (x_fbs - mid) * (mid * mid + c2) - 2.0 * mid * (1.0 - a * ((x_fbs - mid) ** 2 + e2)) > 0
-        lo, hi = np.where(up, mid, lo), np.where(up, hi, mid)
-    return 0.5 * (lo + hi)
-
-
 def best_position(target: Array, fbs: Array, a: Array, params: Params) -> Array:
     """Positions (M, 3) [m] maximising ``(1 - a d_mh^2) / d_mn^4`` for targets (M, 2) [m], FBS (3,) or (M, 3) [m].
 
@@ -194,15 +182,8 @@ def radar_score(
 def least_gamma(
     position: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel
 ) -> tuple[Array, NDArray[np.bool_]]:
-    """Least gamma giving received power ``need_w`` [W] at ``position`` (M, 3) [m], capped by C1 and [0, 1].
-
-    Returns
-    -------
-    gamma : ndarray (M,)
-        The power split each UAV uses there.
-    short : ndarray (M,) of bool
-        UAVs whose C1 cap is below what R_min needs there.
-    """
+    """Least gamma giving received power ``need_w`` [W] at ``position`` (M, 3) [m], capped by C1 and [0, 1],
+    and whether that cap is below what R_min needs there (``short``)."""
     gain = channel.gain(position - fbs, params)
     gamma = need_w / (params.full_power_received_w * gain)
     dist = model.target_distance(position, state.target)
@@ -245,9 +226,7 @@ def best_response(
     hopeless = ~System(params, channel).in_radar_range(model.target_distance(best, state.target), reach)
     best[hopeless] = within_reach(state.position[hopeless], state.target[hopeless], reach[hopeless])
 
-    def score(points: Array, rows: NDArray[np.intp]) -> Array:
-        return radar_score(points, _of_rows(fbs, rows), need[rows], _scored(state, rows), params, channel)
-
+    score = _scorer(state, fbs, need, params, channel)
     position = _clear_move(state, state.position + damping * (best - state.position), sensor, params, score)
     gamma, short = least_gamma(position, fbs, need, state, params, channel)
     gamma[hopeless] = 0.0
@@ -319,27 +298,13 @@ def _concession_points(
 ) -> tuple[NDArray[np.intp], Array, Array]:
     """The room blocked UAVs may make for the neighbour that blocks them: who, where (option-major), the floor.
 
-    Two UAVs whose targets stand together and lie far from the FBS want
-    nearly the same point; each is blocked by the other, and the one that came
-    first keeps it while the other, pushed off by the whole d_g, may stay short
-    of R_min (clustered N = 20, seed 5). A blocked UAV that finds no free move
-    better than staying, is nearer than d_g / 2 to its wanted point ``goal``
-    (K, 3) [m] and holds C1 where it is (radar SNR ``stay`` >= eta_min at
-    ``here`` [m]) therefore offers the even split: the point d_g / 2 from
-    ``goal``, away from the blocker at ``neighbour`` [m] (also turned by
-    :data:`SLIDE_ANGLES`), if it is free, keeps it at eta_min and costs it at
-    most :data:`CONCESSION_DB` (the floor). The blocker then takes the room by
-    its own best response. Near a victim (eta ~ (offset^2 + d_g^2)^-2) the split
-    costs more than the cap, so there the spread start alone decides.
-
-    Returns
-    -------
-    giving : ndarray (E,) of int
-        Indices (into the K UAVs) of those that may give way.
-    points : ndarray (5 E, 3)
-        Their concession points [m], option-major.
-    floor : ndarray (E,)
-        The least radar SNR each accepts there.
+    A blocked UAV nearer than d_g / 2 to its wanted point ``goal`` (K, 3) [m]
+    that holds C1 where it is (radar SNR ``stay`` at ``here`` [m]) offers the
+    even split: the point d_g / 2 from ``goal`` away from its blocker at
+    ``neighbour`` [m], also turned by :data:`SLIDE_ANGLES`, at a radar SNR of
+    at least eta_min and at most :data:`CONCESSION_DB` below ``stay`` (the floor;
+    docs/djrc_plus.md, clustered layouts). Returns the indices (E,) into the K
+    UAVs of those that may give way, their points (5 E, 3) [m] and floors (E,).
     """
     d_g = params.d_g_m
     giving = np.flatnonzero((_flat_norm(here - goal) < 0.5 * d_g * (1.0 - 1e-3)) & (stay >= params.snr_min))
@@ -373,8 +338,7 @@ def _best_free(
     option-major, of the UAVs ``rows[who]`` (E,), NaN rows being none, and the
     value (E,) an alternative must beat. The best is the highest ``score`` at
     least d_g from every sensed neighbour, the first in option order among
-    equals. Every group is scored in one call and sensed in one query (each
-    query costs far more than its points).
+    equals. All groups are scored in one call and sensed in one query.
     """
     d_g = params.d_g_m
     owner = np.concatenate([np.tile(who, len(c) // max(len(who), 1)) for c, who, _ in groups])
@@ -421,10 +385,17 @@ def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
     return out
 
 
-def _scored(u: UavState, rows: NDArray[np.intp]) -> UavState:
-    """What :func:`radar_score` reads of UAVs ``rows`` (targets and RCS; the other fields are left empty)."""
+def _scorer(
+    u: UavState, fbs: Array, need_w: Array, params: Params, channel: ChannelModel
+) -> Callable[[Array, NDArray[np.intp]], Array]:
+    """``score(points, rows)``: :func:`radar_score` at ``points`` of UAVs ``rows`` of ``u`` aiming at ``need_w`` [W]."""
     empty = np.empty((0, 3))
-    return UavState(empty, empty[:, 0], u.target[rows], u.rcs[rows], np.empty(0, dtype=np.intp))
+
+    def score(points: Array, rows: NDArray[np.intp]) -> Array:
+        seen = UavState(empty, empty[:, 0], u.target[rows], u.rcs[rows], np.empty(0, dtype=np.intp))
+        return radar_score(points, _of_rows(fbs, rows), need_w[rows], seen, params, channel)
+
+    return score
 
 
 def _rows(u: UavState, rows: NDArray[np.intp]) -> UavState:
@@ -450,11 +421,7 @@ def retry_response(
     their move. ``fbs`` is the broadcast FBS [m]. Returns, as :func:`respond`,
     where each goes [m], its gamma and whether it is short of R_min.
     """
-
-    def score(points: Array, sub: NDArray[np.intp]) -> Array:
-        return radar_score(points, _of_rows(fbs, sub), need_w[sub], _scored(mine, sub), params, channel)
-
-    where = _clear_move(mine, best, around, params, score)
+    where = _clear_move(mine, best, around, params, _scorer(mine, fbs, need_w, params, channel))
     gamma, short = least_gamma(where, fbs, need_w, mine, params, channel)
     return where, gamma, short
 
@@ -496,23 +463,12 @@ def respond(
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
     """The UAV side of one iteration: simultaneous best responses, the C3 repair and the retry rounds.
 
-    ``swarm`` says how the UAVs sense each other and which simultaneous
-    moves are undone (:class:`Swarms`): for many layouts in rows,
-    ``broadcast.fbs`` and ``broadcast.total_received_w`` are given per row. The UAVs whose move was
-    undone get :data:`RETRY_ROUNDS` more sensing rounds: they sense the
-    swarm where it now is -- the UAVs that stayed, through the iteration's
-    sensor (which also still shows where the movers were: a conservative
-    reading), and the movers at their new positions -- and move towards
-    the same best positions (:func:`retry_response`, row-wise).
-
-    Returns
-    -------
-    position : ndarray (M, 3)
-        Where each UAV ends the iteration [m].
-    gamma : ndarray (M,)
-        Its power split there.
-    short : ndarray (M,) of bool
-        Whether it cannot meet R_min there inside its radar range.
+    ``swarm`` says how the UAVs sense each other and which simultaneous moves
+    are undone (for many layouts in rows the broadcast is per row). The UAVs
+    whose move was undone get :data:`RETRY_ROUNDS` more sensing rounds towards
+    the same best positions (:func:`retry_response`), sensing the UAVs that
+    stayed through the iteration's sensor and the movers at their new positions.
+    Returns where each UAV ends [m], its gamma there and whether it is short of R_min.
     """
     fbs = broadcast.fbs
     sensor = swarm.sensor(u.position, u.ids)
@@ -555,7 +511,6 @@ __all__ = [
     "UnionSensor",
     "best_position",
     "best_response",
-    "bisect_on_height",
     "least_gamma",
     "radar_score",
     "respond",
