@@ -1,11 +1,6 @@
-"""Where DJRC+'s UAVs and FBS start: the spread start and the FBS's best predicted start (docs/djrc_plus.md).
-
-The driver is :mod:`uavjrc.solvers.djrc_plus`.
-"""
+"""Where DJRC+'s UAVs and FBS start: the spread start and the FBS's best predicted start (docs/djrc_plus.md)."""
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,14 +28,11 @@ SPREAD_ROUNDS = 50
 def spread_start(targets: Array, params: Params, rounds: int = SPREAD_ROUNDS) -> tuple[Array, list[int]]:
     """Start positions (M, 3) [m] at height d_g, UAVs of targets closer than d_g pushed apart horizontally.
 
-    Each round, every pair closer than d_g is pushed apart along its line,
-    each UAV by half the shortfall (a pair of coincident targets along x),
-    and the points are clipped to the area: a lone pair ends d_g apart about
-    its midpoint, the split the optimum makes between two victims of equal
-    weight (DJRC's stacked start gave the upper UAV the whole way, 0.1-0.4 dB
-    on clustered layouts; docs/djrc_plus.md). Pairs still too close after
-    ``rounds`` rounds are layered as DJRC layers them (:func:`start_positions`);
-    the UAVs that even that cannot separate are returned. O(rounds M log M).
+    Each round every pair closer than d_g is pushed apart along its line, each
+    UAV by half the shortfall (coincident targets along x), clipped to the area:
+    a lone pair ends d_g apart about its midpoint. Pairs still too close after
+    ``rounds`` rounds are layered as DJRC does (:func:`start_positions`), which
+    returns the UAVs that even that cannot separate. O(rounds M log M).
     """
     xy = targets.astype(float).copy()
     reach = params.d_g_m * (1.0 + 10 * CLEARANCE_SLACK)
@@ -78,14 +70,9 @@ def enclosing_centre(points: Array, rounds: int = ENCLOSING_ROUNDS) -> Array:
 
 
 def fbs_candidates(targets: Array, fbs: Array, count: int) -> Array:
-    """FBS start candidates (..., C, 3) at the height of ``fbs`` (..., 3) [m], for ``targets`` (..., M, 2) [m].
-
-    Eq. (15)'s centroid ``fbs``; the centre of the smallest circle around the
-    targets (where the farthest targets are equally far, the shape of the
-    optimum when radar range binds); and the points above the ``count``
-    targets nearest the centroid (the optimum often serves one target from
-    right above it).
-    """
+    """FBS start candidates (..., C, 3) at the height of ``fbs`` (..., 3) [m], for ``targets`` (..., M, 2) [m]:
+    eq. (15)'s centroid ``fbs``, the centre of the smallest circle around the targets, and the points above
+    the ``count`` targets nearest the centroid."""
     offset = (targets - fbs[..., None, :2]).reshape(-1, 2)
     distance = model.row_norm(np.column_stack([offset, np.zeros(len(offset))])).reshape(targets.shape[:-1])
     order = np.argsort(distance, axis=-1)[..., :count]
@@ -106,13 +93,11 @@ def plus_start(targets: Array, params: Params, options: DjrcPlusOptions) -> tupl
 class PredictedSensing(LayoutRows):
     """The ``sensing`` objective at the UAVs' predicted best responses: what the FBS expects to get.
 
-    For an FBS at L every UAV is placed where :func:`~uavjrc.solvers.djrc_plus_response.best_position` puts it
-    at the common power P*, from its start position's ground point (its target, unless the start had to
-    move it off a target closer than d_g to another); the value is :class:`~uavjrc.solvers.fbs_objectives.Sensing`
-    there. Each UAV maximises its own radar SNR, so (envelope theorem) the
-    gradient is Sensing's gradient with the UAVs held at those positions.
-    ``state``'s arrays and ``fbs`` may lead with a layout axis (L, M, ...) and
-    (L, 3) (``state.weight`` given): a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`.
+    For an FBS at L each UAV is placed at :func:`~uavjrc.solvers.djrc_plus_response.best_position`
+    for the common power P*, from its start position's ground point; the value
+    is :class:`~uavjrc.solvers.fbs_objectives.Sensing` there, and (envelope
+    theorem) so is the gradient. Arrays may lead with a layout axis (a
+    :class:`~uavjrc.solvers.fbs.BatchFbsObjective`).
     """
 
     per_layout = ("position", "gamma", "target", "rcs", "weights", "a", "scale")
@@ -161,33 +146,27 @@ class PredictedSensing(LayoutRows):
 
 
 def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> Array:
-    """Where the FBS starts: the best of eq. (15)'s centroid and points above the most central targets.
+    """Where the FBS starts: the best of eq. (15)'s centroid ``fbs`` [m] and points above the most central targets.
 
-    Every candidate (at the lowest FBS height the UAVs' start allows) is
-    scored by :class:`PredictedSensing`; the ``fbs_polish`` best are improved
-    by a short ascent of it, and the highest predicted value wins (the first
-    of equals, in order of score). O((candidates + polish x steps) M).
-    ``state``'s arrays and ``fbs`` may lead with a layout axis (L, M, ...)
-    and (L, 3): every layout's candidates are scored, and polished, in one
-    batch, each with the bits it gets alone.
+    Every candidate (at the lowest FBS height the UAVs' start allows) is scored
+    by :class:`PredictedSensing`; the ``fbs_polish`` best are improved by a short
+    ascent of it and the highest predicted value wins (the first of equals, in
+    order of score). ``state`` and ``fbs`` may lead with a layout axis (L, M, ...)
+    and (L, 3): every layout is scored and polished in one batch.
     """
     channel = batch_channel(channel)
     if state.position.ndim == 2:
-        layouts = UavState(*(x[None] for x in (state.position, state.gamma, state.target, state.rcs, state.ids)))
-        return choose_start(replace(layouts, weight=state.weights()[None]), fbs[None], params, channel, options)[0]
+        u = state
+        layouts = UavState(*(x[None] for x in (u.position, u.gamma, u.target, u.rcs, u.ids, u.weights())))
+        return choose_start(layouts, fbs[None], params, channel, options)[0]
     floor = FbsBounds.for_uavs(state.position, params).lo[:, 2]
     candidates = fbs_candidates(state.target, fbs, options.fbs_starts)  # (L, C, 3): a fixed handful each
     candidates[..., 2] = floor[:, None]
     n_layouts, n_candidates = candidates.shape[:2]
-    repeated = UavState(
-        *(
-            np.repeat(x, n_candidates, axis=0)
-            for x in (state.position, state.gamma, state.target, state.rcs, state.ids)
-        ),
-        np.repeat(state.weights(), n_candidates, axis=0),
-    )
+    u, each = state, np.repeat(np.arange(n_layouts), n_candidates)  # one problem per candidate
+    repeated = UavState(u.position[each], u.gamma[each], u.target[each], u.rcs[each], u.ids[each], u.weights()[each])
     starts = candidates.reshape(-1, 3)
-    predicted = PredictedSensing(repeated, starts, params, channel)  # one problem per candidate
+    predicted = PredictedSensing(repeated, starts, params, channel)
     scores = predicted.value(starts).reshape(n_layouts, n_candidates)
     order = np.argsort(scores, axis=1)[:, ::-1][:, : options.fbs_polish]  # the few most promising, O(steps M) each
     chosen = (np.arange(n_layouts)[:, None] * n_candidates + order).reshape(-1)
