@@ -28,23 +28,19 @@ from .djrc import DJRC, _stack, swarm_record
 from .djrc_plus_options import DjrcPlusOptions
 from .djrc_plus_response import Swarms, respond
 from .djrc_plus_start import choose_start, plus_start
-from .djrc_swarm import Broadcast, SwarmState, Totals, UavState, measure, totals
+from .djrc_swarm import Broadcast, SwarmState, Totals, UavState, fbs_ascent, measure, totals
 from .fbs import FbsOutcome
-from .fbs_objectives import FbsView
 from .stopping import KeepBest, layout_changes, out_of_iterations, plus_settled, weighted_snr
 
 
 def fbs_update(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> FbsOutcome:
-    """The FBS side of one DJRC+ iteration: its ascent of ``options.fbs_objective`` from ``state``.
+    """The FBS side of one DJRC+ iteration (:func:`~uavjrc.solvers.djrc_swarm.fbs_ascent`, one layout or a batch).
 
-    At iteration 0 the FBS does not move: the UAVs answer the start first (its
-    view of them is first-order right only once they sit at their best
-    responses). A batch ``state`` (arrays (L, M, ...)) ascends every layout at once.
+    At iteration 0 the FBS does not move: the UAVs answer the start first (its view
+    of them is first-order right only once they sit at their best responses).
     """
-    u = state.uavs
-    view = FbsView(u.position, u.gamma, state.fbs, u.target, u.rcs, u.weights())
-    steps = options.fbs_steps if state.iteration > 0 else 0
-    return options.ascend(view, params, channel, state.fbs_trial_m, steps)
+    held = options if state.iteration > 0 else options.model_copy(update={"fbs_steps": 0})
+    return fbs_ascent(state.uavs, state.fbs, state.fbs_trial_m, params, channel, held)
 
 
 @dataclass(frozen=True)
@@ -61,9 +57,8 @@ class PlusIterate:
 def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusIterate:
     """One DJRC+ iteration of a batch (arrays (L, M, ...)): FBS update, broadcast, simultaneous best responses.
 
-    The UAV side (:func:`~uavjrc.solvers.djrc_plus_response.respond`) sees the
-    layouts' UAVs as the rows of one swarm (L M, ...), the broadcast per row,
-    sensing and undo within each layout, so each layout gets the bits it gets alone.
+    The UAV side (:func:`~uavjrc.solvers.djrc_plus_response.respond`) sees the layouts' UAVs as the rows
+    of one swarm, sensing and undoing within each layout: each layout gets the bits it gets alone.
     """
     u, (n, m) = state.uavs, state.uavs.gamma.shape
     ascent = fbs_update(state, params, channel, options)

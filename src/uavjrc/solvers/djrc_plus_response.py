@@ -1,7 +1,6 @@
-"""DJRC+'s UAV side: each UAV's own problem, its move clear of its neighbours, the retry of undone moves.
+"""DJRC+'s UAV side, row-wise (row m sees row m, the broadcast and its sensing; docs/djrc_plus.md).
 
-Every function is row-wise: row m depends on row m, the FBS broadcast and the neighbour sensing only
-(docs/djrc_plus.md). The driver is :mod:`uavjrc.solvers.djrc_plus`.
+Each UAV's own problem, its move clear of its neighbours and the retry of undone moves.
 """
 
 from __future__ import annotations
@@ -33,12 +32,8 @@ CONCESSION_DB = 0.25
 
 @dataclass(frozen=True)
 class BestResponse:
-    """Outcome of :func:`best_response`, rows as in :class:`~uavjrc.solvers.djrc_swarm.UavState`.
-
-    Where each UAV goes [m], the gamma it uses there, its unconstrained best
-    position [m], the received power it aims at [W], whether it moved, and
-    whether it cannot meet R_min inside its radar range there (``short``).
-    """
+    """Outcome of :func:`best_response`: where each UAV goes [m], its gamma there, its unconstrained best
+    position [m], the received power it aims at [W], whether it moved and whether it is short of R_min."""
 
     position: Array
     gamma: Array
@@ -51,12 +46,9 @@ class BestResponse:
 class ProximitySensor(KdTreeSensor):
     """DJRC's neighbour sensing, plus where the nearest sensed neighbour is.
 
-    ``ids`` names the UAV at each of ``positions`` (default: its row), so a
-    sensor may hold part of the swarm. With ``layout_size`` the UAVs are those
-    of independent layouts of that many UAVs each, numbered row-major (UAV
-    ``id`` in layout ``id // layout_size``), and each point senses its owner's
-    layout only, to the bit as a tree of that layout alone
-    (:func:`~uavjrc.core.system.layout_coordinates`).
+    ``ids`` names the UAV at each of ``positions`` (default: its row). With
+    ``layout_size``, UAVs of independent layouts of that many UAVs, numbered
+    row-major, each sensing its own layout only (:func:`~uavjrc.core.system.layout_coordinates`).
     """
 
     def __init__(self, positions: Array, ids: NDArray[np.intp] | None = None, layout_size: int | None = None):
@@ -107,19 +99,11 @@ class UnionSensor:
         return np.where(second, d2, d1), np.where(second[:, None], w2, w1)
 
 
-# --- the UAV's own problem ----------------------------------------------------------------
-
-
 def _on_height(a: Array, x_fbs: Array, z_fbs: Array | float, height: Array | float) -> Array:
-    """Best horizontal offset x in [0, X] from the target at height c (closed form).
-
-    Maximises ``(1 - a ((X - x)^2 + e^2)) / (x^2 + c^2)^2`` (e = Z - c). The
-    derivative has the sign of ``a P(x)`` with the monic cubic
-    ``P = x^3 - 3 X x^2 + (2 X^2 + 2 e^2 - c^2 - 2 / a) x + X c^2``. P(0) > 0
-    and, whenever gamma < 1 is possible below the FBS (a e^2 < 1), P(X) < 0,
-    so P has three real roots (one below 0, one in (0, X), one above X) and
-    the maximiser is the middle one, from the trigonometric formula.
-    """
+    """Best horizontal offset x in [0, X] from the target at height c: the maximiser of
+    ``(1 - a ((X - x)^2 + e^2)) / (x^2 + c^2)^2`` (e = Z - c), the middle real root of the monic cubic
+    ``x^3 - 3 X x^2 + (2 X^2 + 2 e^2 - c^2 - 2 / a) x + X c^2`` (positive at 0, negative at X when
+    a e^2 < 1), in closed form (trigonometric formula)."""
     e = z_fbs - height
     e2, c2, x2 = e * e, height * height, x_fbs * x_fbs  # x * x is numpy's x**2, also for a float
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
@@ -134,12 +118,8 @@ def _on_height(a: Array, x_fbs: Array, z_fbs: Array | float, height: Array | flo
 
 
 def best_position(target: Array, fbs: Array, a: Array, params: Params) -> Array:
-    """Positions (M, 3) [m] maximising ``(1 - a d_mh^2) / d_mn^4`` for targets (M, 2) [m], FBS (3,) or (M, 3) [m].
-
-    UAVs fly at d_g, the lowest height the optimum allows; there the maximiser
-    lies on the horizontal line from above the target towards the FBS
-    (:func:`_on_height`; docs/djrc_plus.md).
-    """
+    """Positions (M, 3) [m] maximising ``(1 - a d_mh^2) / d_mn^4`` for targets (M, 2) [m], FBS (3,) or (M, 3) [m]:
+    at height d_g on the line from above the target towards the FBS (:func:`_on_height`)."""
     offset = fbs[..., :2] - target
     x_fbs = np.sqrt(np.einsum("ij,ij->i", offset, offset))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -152,11 +132,8 @@ def best_position(target: Array, fbs: Array, a: Array, params: Params) -> Array:
 
 
 def within_reach(position: Array, target: Array, reach: Array) -> Array:
-    """``position`` (K, 3) [m], or where the line from it to above the target crosses the range ``reach`` [m].
-
-    A UAV outside its full-power radar range (pushed out, or left behind by the FBS) comes back to the
-    edge instead of holding where no gamma can hold C1.
-    """
+    """``position`` (K, 3) [m], or where the line from it to above the target crosses the range ``reach`` [m]
+    (a UAV outside its full-power radar range comes back to its edge)."""
     offset = position[:, :2] - target
     flat = model.row_norm(np.column_stack([offset, np.zeros(len(offset))]))
     ground = np.sqrt(np.maximum(reach**2 - position[:, 2] ** 2, 0.0)) * (1.0 - 10 * CLEARANCE_SLACK)
@@ -168,10 +145,8 @@ def within_reach(position: Array, target: Array, reach: Array) -> Array:
 def radar_score(
     points: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel
 ) -> Array:
-    """eta_m a UAV would have at ``points`` with the least gamma that gives received power ``need_w`` there.
-
-    -inf beyond the full-power radar range, where no gamma holds C1: a UAV never chooses such a point.
-    """
+    """eta_m a UAV would have at ``points`` with the least gamma that gives received power ``need_w`` [W] there;
+    -inf beyond the full-power radar range, where no gamma holds C1."""
     gamma = need_w / (params.full_power_received_w * channel.gain(points - fbs, params))
     dist = model.target_distance(points, state.target)
     snr = model.radar_snr(gamma, dist, state.rcs, params)
@@ -202,13 +177,12 @@ def best_response(
     rate_margin: float,
     damping: float,
 ) -> BestResponse:
-    """Every UAV's best response to the broadcast, row-wise (row m sees row m, the broadcast, its sensing).
+    """Every UAV's best response to the broadcast, row-wise.
 
-    The UAV aims at the received power ``Psi (1 + rate_margin) (I_m + N)``
-    (I_m: the broadcast total less its own), fits the channel locally as
-    ``h = kappa / d^2``, moves ``damping`` of the way to its best position,
-    clear of its sensed neighbours (:func:`_clear_move`), and takes the least
-    gamma that gives that power there with the true channel.
+    A UAV aims at the received power ``Psi (1 + rate_margin) (I_m + N)`` (I_m:
+    the broadcast total less its own), fits the channel as ``h = kappa / d^2``,
+    moves ``damping`` of the way to its best position clear of its sensed
+    neighbours (:func:`_clear_move`) and takes the least gamma for that power there.
     """
     fbs = broadcast.fbs
     delta = state.position - fbs
@@ -242,14 +216,11 @@ def _clear_move(
     params: Params,
     score: Callable[[Array, NDArray[np.intp]], Array],
 ) -> Array:
-    """Where each UAV goes towards ``wanted`` keeping d_g from every sensed neighbour's current position.
+    """Where each UAV goes towards ``wanted`` [m] keeping d_g from every sensed neighbour's current position.
 
-    A UAV whose wanted point is free goes there. A blocked one scores a
-    fixed set of alternatives -- pushed off its nearest neighbour (also slid
-    round it), one or two d_g along or across its way, half way, or staying --
-    with ``score(points, rows)`` and takes the best free one (staying is always
-    free: C3 holds now). A blocked UAV that finds nothing better than staying
-    may make room for its blocker instead (:func:`_concession_points`).
+    A blocked UAV takes the best free one, by ``score(points, rows)``, of: pushed
+    off its nearest neighbour (also slid round it), one or two d_g along or
+    across its way, half way, staying, or a concession (:func:`_concession_points`).
     """
     d_g = params.d_g_m
     position = wanted.copy()
@@ -413,25 +384,16 @@ def retry_response(
     params: Params,
     channel: ChannelModel,
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
-    """The retry of UAVs ``mine`` whose move was undone, at the positions they went back to, row-wise.
-
-    They move towards their best positions of this iteration ``best`` [m]
-    (``BestResponse.target_position``) aiming at ``need_w`` [W], sensing
-    ``around``: every UAV where the iteration began and the movers that kept
-    their move. ``fbs`` is the broadcast FBS [m]. Returns, as :func:`respond`,
-    where each goes [m], its gamma and whether it is short of R_min.
-    """
+    """The retry of UAVs ``mine`` whose move was undone: towards their best positions ``best`` [m] aiming
+    at ``need_w`` [W], sensing ``around``, the FBS at ``fbs`` [m]; returns position, gamma, short as :func:`respond`."""
     where = _clear_move(mine, best, around, params, _scorer(mine, fbs, need_w, params, channel))
     gamma, short = least_gamma(where, fbs, need_w, mine, params, channel)
     return where, gamma, short
 
 
 class Swarms:
-    """How UAVs in rows sense each other and which simultaneous moves are undone, within each swarm.
-
-    One swarm (``layout_size`` None), or independent layouts of ``layout_size``
-    UAVs each, in rows (UAV ids = rows): a batch, each layout seeing only itself.
-    """
+    """How UAVs in rows sense each other and which simultaneous moves are undone: one swarm, or
+    independent layouts of ``layout_size`` UAVs each (UAV ids = rows), each seeing only itself."""
 
     def __init__(self, d_g: float, layout_size: int | None = None):
         self.d_g = d_g
@@ -463,12 +425,9 @@ def respond(
 ) -> tuple[Array, Array, NDArray[np.bool_]]:
     """The UAV side of one iteration: simultaneous best responses, the C3 repair and the retry rounds.
 
-    ``swarm`` says how the UAVs sense each other and which simultaneous moves
-    are undone (for many layouts in rows the broadcast is per row). The UAVs
-    whose move was undone get :data:`RETRY_ROUNDS` more sensing rounds towards
-    the same best positions (:func:`retry_response`), sensing the UAVs that
-    stayed through the iteration's sensor and the movers at their new positions.
-    Returns where each UAV ends [m], its gamma there and whether it is short of R_min.
+    The UAVs whose move was undone get :data:`RETRY_ROUNDS` more sensing rounds
+    (:func:`retry_response`), sensing the UAVs that stayed and the movers at their
+    new positions. Returns where each UAV ends [m], its gamma and whether it is short of R_min.
     """
     fbs = broadcast.fbs
     sensor = swarm.sensor(u.position, u.ids)

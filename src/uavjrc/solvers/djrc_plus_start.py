@@ -28,11 +28,9 @@ SPREAD_ROUNDS = 50
 def spread_start(targets: Array, params: Params, rounds: int = SPREAD_ROUNDS) -> tuple[Array, list[int]]:
     """Start positions (M, 3) [m] at height d_g, UAVs of targets closer than d_g pushed apart horizontally.
 
-    Each round every pair closer than d_g is pushed apart along its line, each
-    UAV by half the shortfall (coincident targets along x), clipped to the area:
-    a lone pair ends d_g apart about its midpoint. Pairs still too close after
-    ``rounds`` rounds are layered as DJRC does (:func:`start_positions`), which
-    returns the UAVs that even that cannot separate. O(rounds M log M).
+    Each round every pair closer than d_g is pushed apart along its line, each by half the shortfall
+    (coincident targets along x), clipped to the area. Pairs still too close after ``rounds`` rounds
+    are layered as by DJRC (:func:`start_positions`, which returns the UAVs left in breach of C3).
     """
     xy = targets.astype(float).copy()
     reach = params.d_g_m * (1.0 + 10 * CLEARANCE_SLACK)
@@ -93,11 +91,9 @@ def plus_start(targets: Array, params: Params, options: DjrcPlusOptions) -> tupl
 class PredictedSensing(LayoutRows):
     """The ``sensing`` objective at the UAVs' predicted best responses: what the FBS expects to get.
 
-    For an FBS at L each UAV is placed at :func:`~uavjrc.solvers.djrc_plus_response.best_position`
-    for the common power P*, from its start position's ground point; the value
-    is :class:`~uavjrc.solvers.fbs_objectives.Sensing` there, and (envelope
-    theorem) so is the gradient. Arrays may lead with a layout axis (a
-    :class:`~uavjrc.solvers.fbs.BatchFbsObjective`).
+    For an FBS at L each UAV sits at :func:`~uavjrc.solvers.djrc_plus_response.best_position` for the
+    common power P*, from its start's ground point; value and (envelope theorem) gradient are those of
+    :class:`~uavjrc.solvers.fbs_objectives.Sensing` there. Batched as a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`.
     """
 
     per_layout = ("position", "gamma", "target", "rcs", "weights", "a", "scale")
@@ -148,11 +144,9 @@ class PredictedSensing(LayoutRows):
 def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> Array:
     """Where the FBS starts: the best of eq. (15)'s centroid ``fbs`` [m] and points above the most central targets.
 
-    Every candidate (at the lowest FBS height the UAVs' start allows) is scored
-    by :class:`PredictedSensing`; the ``fbs_polish`` best are improved by a short
-    ascent of it and the highest predicted value wins (the first of equals, in
-    order of score). ``state`` and ``fbs`` may lead with a layout axis (L, M, ...)
-    and (L, 3): every layout is scored and polished in one batch.
+    Candidates (at the lowest FBS height the start allows) are scored by :class:`PredictedSensing`; the
+    ``fbs_polish`` best ascend it and the highest value wins (the first of equals). ``state`` and ``fbs``
+    may lead with a layout axis (L, M, ...) and (L, 3): every layout in one batch.
     """
     channel = batch_channel(channel)
     if state.position.ndim == 2:
