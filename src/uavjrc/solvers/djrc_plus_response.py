@@ -10,16 +10,18 @@ from dataclasses import dataclass, replace
 from functools import cache
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..core import model
 from ..core.channel import ChannelModel
 from ..core.numeric import Array
 from ..core.params import Params
-from ..core.system import FEASIBILITY_RTOL, System, check_layout_radius, layout_coordinates, separation_limit
+from ..core.system import FEASIBILITY_RTOL, Mask, System, check_layout_radius, layout_coordinates, separation_limit
 from .djrc_plus_options import DjrcPlusOptions
 from .djrc_swarm import Broadcast, KdTreeSensor, UavState, undo_close_moves
+from .fbs import Rows
 
+#: ``score(points, rows)``: the radar SNR UAVs ``rows`` would have at ``points`` (:func:`_scorer`).
+Scorer = Callable[[Array, Rows], Array]
 #: Sensing rounds within one iteration for UAVs whose simultaneous move had to be undone.
 RETRY_ROUNDS = 3
 #: A move is pushed this fraction beyond d_g from the neighbour it would hit, against rounding.
@@ -39,8 +41,8 @@ class BestResponse:
     gamma: Array
     target_position: Array
     need_w: Array
-    moved: NDArray[np.bool_]
-    short: NDArray[np.bool_]
+    moved: Mask
+    short: Mask
 
 
 class ProximitySensor(KdTreeSensor):
@@ -51,13 +53,13 @@ class ProximitySensor(KdTreeSensor):
     row-major, each sensing its own layout only (:func:`~uavjrc.core.system.layout_coordinates`).
     """
 
-    def __init__(self, positions: Array, ids: NDArray[np.intp] | None = None, layout_size: int | None = None):
+    def __init__(self, positions: Array, ids: Rows | None = None, layout_size: int | None = None):
         self._positions = positions
         self._ids = np.arange(len(positions)) if ids is None else ids
         self._layout_size = layout_size
         super().__init__(positions if layout_size is None else layout_coordinates(positions, self._ids // layout_size))
 
-    def _closest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, NDArray[np.intp]]:
+    def _closest(self, points: Array, owners: Rows, radius: float) -> tuple[Array, Rows]:
         """Distance [m] to the nearest other UAV within ``radius`` (inf beyond) and its row in the tree."""
         n = self._tree.n
         if n == 0 or len(points) == 0:
@@ -71,10 +73,10 @@ class ProximitySensor(KdTreeSensor):
         rows, pick = np.arange(len(points)), np.argmin(dist, axis=1)
         return dist[rows, pick], idx[rows, pick]
 
-    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+    def clearance(self, points: Array, owners: Rows, radius: float) -> Array:
         return self._closest(points, owners, radius)[0]
 
-    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+    def nearest(self, points: Array, owners: Rows, radius: float) -> tuple[Array, Array]:
         """Distance [m] and position (M, 3) of the nearest other UAV within ``radius`` (inf / nan beyond)."""
         dist, row = self._closest(points, owners, radius)
         where = np.full((len(points), 3), np.nan)
@@ -89,14 +91,18 @@ class UnionSensor:
     def __init__(self, first: ProximitySensor, second: ProximitySensor):
         self.sensors = (first, second)
 
-    def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
+    def clearance(self, points: Array, owners: Rows, radius: float) -> Array:
         d1, d2 = (s.clearance(points, owners, radius) for s in self.sensors)
         return np.where(d2 < d1, d2, d1)
 
-    def nearest(self, points: Array, owners: NDArray[np.intp], radius: float) -> tuple[Array, Array]:
+    def nearest(self, points: Array, owners: Rows, radius: float) -> tuple[Array, Array]:
         (d1, w1), (d2, w2) = (s.nearest(points, owners, radius) for s in self.sensors)
         second = d2 < d1
         return np.where(second, d2, d1), np.where(second[:, None], w2, w1)
+
+
+#: What a UAV senses: one group of UAVs, or two at once.
+Sensor = ProximitySensor | UnionSensor
 
 
 def _on_height(a: Array, x_fbs: Array, z_fbs: Array | float, height: Array | float) -> Array:
@@ -156,7 +162,7 @@ def radar_score(
 
 def least_gamma(
     position: Array, fbs: Array, need_w: Array, state: UavState, params: Params, channel: ChannelModel
-) -> tuple[Array, NDArray[np.bool_]]:
+) -> tuple[Array, Mask]:
     """Least gamma giving received power ``need_w`` [W] at ``position`` (M, 3) [m], capped by C1 and [0, 1],
     and whether that cap is below what R_min needs there (``short``)."""
     gain = channel.gain(position - fbs, params)
@@ -193,9 +199,8 @@ def best_response(
     kappa = gain_now * model.row_norm(delta) ** 2  # h * d^2: the local free-space constant
     a = need / (params.full_power_received_w * kappa)
     best = best_position(state.target, fbs, a, params)
-    # Hopeless: the best position lies beyond even the full-power radar range (C1 cannot hold there for
-    # any gamma). Such a UAV holds, radar at full power, instead of chasing the FBS (and crowding every
-    # other hopeless UAV onto the ring around it where R_min is reachable).
+    # Hopeless (best position beyond even the full-power radar range): the UAV holds, radar at full
+    # power, or comes back to the edge of its range, instead of chasing the FBS.
     reach = model.radar_range(np.zeros(len(a)), state.rcs, params)
     hopeless = ~System(params, channel).in_radar_range(model.target_distance(best, state.target), reach)
     best[hopeless] = within_reach(state.position[hopeless], state.target[hopeless], reach[hopeless])
@@ -209,13 +214,7 @@ def best_response(
     return BestResponse(position, gamma, best, need, moved, short)
 
 
-def _clear_move(
-    state: UavState,
-    wanted: Array,
-    sensor: ProximitySensor,
-    params: Params,
-    score: Callable[[Array, NDArray[np.intp]], Array],
-) -> Array:
+def _clear_move(state: UavState, wanted: Array, sensor: ProximitySensor, params: Params, score: Scorer) -> Array:
     """Where each UAV goes towards ``wanted`` [m] keeping d_g from every sensed neighbour's current position.
 
     A blocked UAV takes the best free one, by ``score(points, rows)``, of: pushed
@@ -252,8 +251,7 @@ def _clear_move(
     candidate = np.concatenate(options).reshape(-1, 3)
     candidate = _in_bounds(candidate, np.tile(here[:, 2], len(candidate) // len(rows)), params)
     stay = score(here, rows)
-    # The concessions of the UAVs that may make one (:func:`_concession_points`) are sensed with the
-    # moves, in one query; a UAV takes one only if it finds no free move better than staying.
+    # Concessions are sensed with the moves; a UAV takes one only if no free move beats staying.
     giving, offer, offer_floor = _concession_points(here, goal, neighbour, stay, params)
     (moves, where), (gives, room) = _best_free(
         state, rows, [(candidate, np.arange(len(rows)), stay), (offer, giving, offer_floor)], sensor, params, score
@@ -266,7 +264,7 @@ def _clear_move(
 
 def _concession_points(
     here: Array, goal: Array, neighbour: Array, stay: Array, params: Params
-) -> tuple[NDArray[np.intp], Array, Array]:
+) -> tuple[Rows, Array, Array]:
     """The room blocked UAVs may make for the neighbour that blocks them: who, where (option-major), the floor.
 
     A blocked UAV nearer than d_g / 2 to its wanted point ``goal`` (K, 3) [m]
@@ -296,13 +294,8 @@ def _flat_norm(vectors: Array) -> Array:
 
 
 def _best_free(
-    state: UavState,
-    rows: NDArray[np.intp],
-    groups: list[tuple[Array, NDArray[np.intp], Array]],
-    sensor: ProximitySensor | UnionSensor,
-    params: Params,
-    score: Callable[[Array, NDArray[np.intp]], Array],
-) -> list[tuple[NDArray[np.bool_], Array]]:
+    state: UavState, rows: Rows, groups: list[tuple[Array, Rows, Array]], sensor: Sensor, params: Params, score: Scorer
+) -> list[tuple[Mask, Array]]:
     """For each group of alternatives, each UAV's best free one above its floor: whether one exists, where [m].
 
     A group ``(candidate, who, floor)`` holds alternatives (n E, 3) [m],
@@ -356,34 +349,26 @@ def _in_bounds(points: Array, heights: Array, params: Params) -> Array:
     return out
 
 
-def _scorer(
-    u: UavState, fbs: Array, need_w: Array, params: Params, channel: ChannelModel
-) -> Callable[[Array, NDArray[np.intp]], Array]:
+def _scorer(u: UavState, fbs: Array, need_w: Array, params: Params, channel: ChannelModel) -> Scorer:
     """``score(points, rows)``: :func:`radar_score` at ``points`` of UAVs ``rows`` of ``u`` aiming at ``need_w`` [W]."""
     empty = np.empty((0, 3))
 
-    def score(points: Array, rows: NDArray[np.intp]) -> Array:
+    def score(points: Array, rows: Rows) -> Array:
         seen = UavState(empty, empty[:, 0], u.target[rows], u.rcs[rows], np.empty(0, dtype=np.intp))
         return radar_score(points, _of_rows(fbs, rows), need_w[rows], seen, params, channel)
 
     return score
 
 
-def _rows(u: UavState, rows: NDArray[np.intp]) -> UavState:
+def _rows(u: UavState, rows: Rows) -> UavState:
     """The UAVs ``rows`` only (their own rows of every array)."""
     weight = None if u.weight is None else u.weight[rows]
     return UavState(u.position[rows], u.gamma[rows], u.target[rows], u.rcs[rows], u.ids[rows], weight)
 
 
 def retry_response(
-    mine: UavState,
-    best: Array,
-    around: ProximitySensor | UnionSensor,
-    fbs: Array,
-    need_w: Array,
-    params: Params,
-    channel: ChannelModel,
-) -> tuple[Array, Array, NDArray[np.bool_]]:
+    mine: UavState, best: Array, around: Sensor, fbs: Array, need_w: Array, params: Params, channel: ChannelModel
+) -> tuple[Array, Array, Mask]:
     """The retry of UAVs ``mine`` whose move was undone: towards their best positions ``best`` [m] aiming
     at ``need_w`` [W], sensing ``around``, the FBS at ``fbs`` [m]; returns position, gamma, short as :func:`respond`."""
     where = _clear_move(mine, best, around, params, _scorer(mine, fbs, need_w, params, channel))
@@ -399,15 +384,13 @@ class Swarms:
         self.d_g = d_g
         self.layout_size = layout_size
 
-    def sensor(
-        self, positions: Array, ids: NDArray[np.intp], present: NDArray[np.bool_] | None = None
-    ) -> ProximitySensor:
+    def sensor(self, positions: Array, ids: Rows, present: Mask | None = None) -> ProximitySensor:
         """Sensing of the UAVs at ``positions`` (those marked ``present``, default all)."""
         if present is None:
             return ProximitySensor(positions, None if self.layout_size is None else ids, self.layout_size)
         return ProximitySensor(positions[present], ids[present], self.layout_size)
 
-    def undo(self, position: Array, movers: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    def undo(self, position: Array, movers: Mask) -> Mask:
         """DJRC's :func:`~uavjrc.solvers.djrc_swarm.undo_close_moves`, within each layout."""
         m = self.layout_size
         if m is None:
@@ -416,13 +399,8 @@ class Swarms:
 
 
 def respond(
-    u: UavState,
-    broadcast: Broadcast,
-    swarm: Swarms,
-    params: Params,
-    channel: ChannelModel,
-    options: DjrcPlusOptions,
-) -> tuple[Array, Array, NDArray[np.bool_]]:
+    u: UavState, broadcast: Broadcast, swarm: Swarms, params: Params, channel: ChannelModel, options: DjrcPlusOptions
+) -> tuple[Array, Array, Mask]:
     """The UAV side of one iteration: simultaneous best responses, the C3 repair and the retry rounds.
 
     The UAVs whose move was undone get :data:`RETRY_ROUNDS` more sensing rounds
@@ -456,7 +434,7 @@ def respond(
     return position, gamma, short
 
 
-def _of_rows(fbs: Array, rows: NDArray[np.intp]) -> Array:
+def _of_rows(fbs: Array, rows: Rows) -> Array:
     """The FBS position of UAVs ``rows``: the one (3,) of a swarm, or their rows of a per-row (M, 3)."""
     return fbs if fbs.ndim == 1 else fbs[rows]
 

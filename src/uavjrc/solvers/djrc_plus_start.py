@@ -117,9 +117,7 @@ class PredictedSensing(LayoutRows):
             return self._last[1]
         m = self.position.shape[-2]
         fbs_rows = np.repeat(fbs.reshape(-1, 3), m, axis=0)  # every UAV row with its layout's FBS
-        # Each UAV's best response is predicted from where it starts (above its target, or, for targets
-        # closer than d_g, where the spread start put it), so two victims that stand together are not
-        # both predicted to be served from right above them (uniform N = 4, seed 91: 0.67 dB).
+        # From where each UAV starts, so two victims that stand together are not both served from above.
         ground = self.position[..., :2].reshape(-1, 2)
         where = best_position(ground, fbs_rows, self.a.reshape(-1), self.params)
         view = FbsView(self.position, self.gamma, fbs, self.target, self.rcs, self.weights)
