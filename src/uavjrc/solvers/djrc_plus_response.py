@@ -183,13 +183,10 @@ def best_response(
     rate_margin: float,
     damping: float,
 ) -> BestResponse:
-    """Every UAV's best response to the broadcast, row-wise.
-
-    A UAV aims at the received power ``Psi (1 + rate_margin) (I_m + N)`` (I_m:
-    the broadcast total less its own), fits the channel as ``h = kappa / d^2``,
-    moves ``damping`` of the way to its best position clear of its sensed
-    neighbours (:func:`_clear_move`) and takes the least gamma for that power there.
-    """
+    """Every UAV's best response to the broadcast: it aims at the received power ``Psi (1 + rate_margin)
+    (I_m + N)`` (I_m: the broadcast total less its own), fits the channel as ``h = kappa / d^2``, moves
+    ``damping`` of the way to its best position clear of its neighbours (:func:`_clear_move`) and takes
+    the least gamma for that power there."""
     fbs = broadcast.fbs
     delta = state.position - fbs
     gain_now = channel.gain(delta, params)
@@ -401,12 +398,9 @@ class Swarms:
 def respond(
     u: UavState, broadcast: Broadcast, swarm: Swarms, params: Params, channel: ChannelModel, options: DjrcPlusOptions
 ) -> tuple[Array, Array, Mask]:
-    """The UAV side of one iteration: simultaneous best responses, the C3 repair and the retry rounds.
-
-    The UAVs whose move was undone get :data:`RETRY_ROUNDS` more sensing rounds
-    (:func:`retry_response`), sensing the UAVs that stayed and the movers at their
-    new positions. Returns where each UAV ends [m], its gamma and whether it is short of R_min.
-    """
+    """The UAV side of one iteration: simultaneous best responses, the C3 repair and :data:`RETRY_ROUNDS`
+    retry rounds for the UAVs whose move was undone (:func:`retry_response`), sensing the UAVs that stayed
+    and the movers where they went. Returns where each UAV ends [m], its gamma and whether it is short."""
     fbs = broadcast.fbs
     sensor = swarm.sensor(u.position, u.ids)
     reply = best_response(u, broadcast, sensor, params, channel, options.rate_margin, options.damping)
@@ -419,12 +413,10 @@ def respond(
         rows = np.flatnonzero(undo)
         around = UnionSensor(sensor, swarm.sensor(position, u.ids, reply.moved & ~undo))
         mine = replace(_rows(u, rows), position=position[rows])
-        best, need = reply.target_position[rows], reply.need_w[rows]
         position[rows], gamma[rows], short[rows] = retry_response(
-            mine, best, around, _of_rows(fbs, rows), need, params, channel
+            mine, reply.target_position[rows], around, _of_rows(fbs, rows), reply.need_w[rows], params, channel
         )
-        undo = np.zeros(len(undo), dtype=bool)
-        undo[rows] = swarm.undo(position, np.isin(np.arange(len(undo)), rows))[rows]
+        undo = swarm.undo(position, undo)  # only the retrying UAVs may have to go back again
     if undo.any():
         rows = np.flatnonzero(undo)
         position[rows] = u.position[rows]

@@ -52,11 +52,8 @@ def spread_start(targets: Array, params: Params, rounds: int = SPREAD_ROUNDS) ->
 
 
 def enclosing_centre(points: Array, rounds: int = ENCLOSING_ROUNDS) -> Array:
-    """Approximate centre of the smallest circle around ``points`` (..., M, 2) [m] (Badoiu-Clarkson).
-
-    Each round steps 1/(k+1) of the way towards the farthest point: O(M) per
-    round, within about R / sqrt(rounds) of the true centre; one centre per layout.
-    """
+    """Approximate centre of the smallest circle around ``points`` (..., M, 2) [m], one per layout
+    (Badoiu-Clarkson: each round steps 1/(k+1) of the way to the farthest point; within about R / sqrt(rounds))."""
     centre = points.mean(axis=-2)
     layouts = points.reshape(-1, *points.shape[-2:])
     rows = np.arange(len(layouts))
