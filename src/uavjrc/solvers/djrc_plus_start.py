@@ -90,7 +90,7 @@ class PredictedSensing(LayoutRows):
 
     For an FBS at L each UAV sits at :func:`~uavjrc.solvers.djrc_plus_response.best_position` for the
     common power P*, from its start's ground point; value and (envelope theorem) gradient are those of
-    :class:`~uavjrc.solvers.fbs_objectives.Sensing` there. Batched as a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`.
+    :class:`~uavjrc.solvers.fbs_objectives.Sensing` there. Arrays may lead with a layout axis (L layouts at once).
     """
 
     per_layout = ("position", "gamma", "target", "rcs", "weights", "a", "scale")
