@@ -1,13 +1,9 @@
-"""Where DJRC+'s UAVs and FBS start: the spread start and the FBS's best predicted start (docs/djrc_plus.md).
-
-The driver is :mod:`uavjrc.solvers.djrc_plus`.
-"""
+"""Where DJRC+'s UAVs and FBS start: the spread start and the FBS's best predicted start (docs/djrc_plus.md)."""
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
+from numpy.typing import NDArray
 
 from ..core import model
 from ..core.channel import ChannelModel
@@ -17,10 +13,7 @@ from ..core.params import Params
 from ..core.system import close_pairs
 from .common import start_positions
 from .djrc_plus_options import DjrcPlusOptions
-from .djrc_plus_response import (
-    CLEARANCE_SLACK,
-    _best_on_ground,
-)
+from .djrc_plus_response import CLEARANCE_SLACK, best_position
 from .djrc_swarm import UavState
 from .fbs import FbsBounds, LayoutRows, optimise_fbs_batch
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsView, Sensing, common_power_w
@@ -35,14 +28,9 @@ SPREAD_ROUNDS = 50
 def spread_start(targets: Array, params: Params, rounds: int = SPREAD_ROUNDS) -> tuple[Array, list[int]]:
     """Start positions (M, 3) [m] at height d_g, UAVs of targets closer than d_g pushed apart horizontally.
 
-    Each round, every pair closer than d_g is pushed apart along its line,
-    each UAV by half the shortfall (a pair of coincident targets along x),
-    and the points are clipped to the area: a lone pair ends d_g apart about
-    its midpoint, the split the optimum makes between two victims of equal
-    weight (DJRC's stacked start gave the upper UAV the whole way, 0.1-0.4 dB
-    on clustered layouts; docs/djrc_plus.md). Pairs still too close after
-    ``rounds`` rounds are layered as DJRC layers them (:func:`start_positions`);
-    the UAVs that even that cannot separate are returned. O(rounds M log M).
+    Each round every pair closer than d_g is pushed apart along its line, each by half the shortfall
+    (coincident targets along x), clipped to the area. Pairs still too close after ``rounds`` rounds
+    are layered as by DJRC (:func:`start_positions`, which returns the UAVs left in breach of C3).
     """
     xy = targets.astype(float).copy()
     reach = params.d_g_m * (1.0 + 10 * CLEARANCE_SLACK)
@@ -64,31 +52,22 @@ def spread_start(targets: Array, params: Params, rounds: int = SPREAD_ROUNDS) ->
 
 
 def enclosing_centre(points: Array, rounds: int = ENCLOSING_ROUNDS) -> Array:
-    """Approximate centre of the smallest circle around ``points`` (..., M, 2) [m] (Badoiu-Clarkson).
-
-    Each round steps 1/(k+1) of the way towards the farthest point: O(M) per
-    round, within about R / sqrt(rounds) of the true centre. A leading
-    layout axis gives one centre per layout, each with the bits it has alone.
-    """
+    """Approximate centre of the smallest circle around ``points`` (..., M, 2) [m], one per layout
+    (Badoiu-Clarkson: each round steps 1/(k+1) of the way to the farthest point; within about R / sqrt(rounds))."""
     centre = points.mean(axis=-2)
-    flat = points.reshape(-1, 2)
+    layouts = points.reshape(-1, *points.shape[-2:])
+    rows = np.arange(len(layouts))
     for k in range(1, rounds + 1):  # fixed rounds, each one O(M) reduction
-        offset = flat - np.repeat(centre.reshape(-1, 2), points.shape[-2], axis=0)
-        far_index = np.argmax(np.einsum("ij,ij->i", offset, offset).reshape(points.shape[:-1]), axis=-1)
-        far = np.take_along_axis(points, far_index[..., None, None], axis=-2)[..., 0, :]
-        centre = centre + (far - centre) / (k + 1)
+        offset = (layouts - centre.reshape(-1, 1, 2)).reshape(-1, 2)
+        far = np.argmax(np.einsum("ij,ij->i", offset, offset).reshape(len(layouts), -1), axis=-1)
+        centre = centre + (layouts[rows, far].reshape(centre.shape) - centre) / (k + 1)
     return centre
 
 
 def fbs_candidates(targets: Array, fbs: Array, count: int) -> Array:
-    """FBS start candidates (..., C, 3) at the height of ``fbs`` (..., 3) [m], for ``targets`` (..., M, 2) [m].
-
-    Eq. (15)'s centroid ``fbs``; the centre of the smallest circle around the
-    targets (where the farthest targets are equally far, the shape of the
-    optimum when radar range binds); and the points above the ``count``
-    targets nearest the centroid (the optimum often serves one target from
-    right above it).
-    """
+    """FBS start candidates (..., C, 3) at the height of ``fbs`` (..., 3) [m], for ``targets`` (..., M, 2) [m]:
+    eq. (15)'s centroid ``fbs``, the centre of the smallest circle around the targets, and the points above
+    the ``count`` targets nearest the centroid."""
     offset = (targets - fbs[..., None, :2]).reshape(-1, 2)
     distance = model.row_norm(np.column_stack([offset, np.zeros(len(offset))])).reshape(targets.shape[:-1])
     order = np.argsort(distance, axis=-1)[..., :count]
@@ -109,13 +88,9 @@ def plus_start(targets: Array, params: Params, options: DjrcPlusOptions) -> tupl
 class PredictedSensing(LayoutRows):
     """The ``sensing`` objective at the UAVs' predicted best responses: what the FBS expects to get.
 
-    For an FBS at L every UAV is placed where :func:`~uavjrc.solvers.djrc_plus_response.best_position` puts it
-    at the common power P*, from its start position's ground point (its target, unless the start had to
-    move it off a target closer than d_g to another); the value is :class:`~uavjrc.solvers.fbs_objectives.Sensing`
-    there. Each UAV maximises its own radar SNR, so (envelope theorem) the
-    gradient is Sensing's gradient with the UAVs held at those positions.
-    ``state``'s arrays and ``fbs`` may lead with a layout axis (L, M, ...) and
-    (L, 3) (``state.weight`` given): a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`.
+    For an FBS at L each UAV sits at :func:`~uavjrc.solvers.djrc_plus_response.best_position` for the
+    common power P*, from its start's ground point; value and (envelope theorem) gradient are those of
+    :class:`~uavjrc.solvers.fbs_objectives.Sensing` there. Arrays may lead with a layout axis (L layouts at once).
     """
 
     per_layout = ("position", "gamma", "target", "rcs", "weights", "a", "scale")
@@ -131,17 +106,28 @@ class PredictedSensing(LayoutRows):
         self.scale = model.scalar(dot(self.weights, model.radar_snr(np.zeros(dist.shape), dist, state.rcs, params)))
         self.params = params
         self.channel = channel
+        self._last: tuple[Array, Sensing] | None = None
 
     def _at(self, fbs: Array) -> Sensing:
+        # The ascent asks for the gradient where it has just asked for the value: reuse that point's answers.
+        if self._last is not None and np.array_equal(self._last[0], fbs):
+            return self._last[1]
         m = self.position.shape[-2]
         fbs_rows = np.repeat(fbs.reshape(-1, 3), m, axis=0)  # every UAV row with its layout's FBS
-        # Each UAV's best response is predicted from where it starts (above its target, or, for targets
-        # closer than d_g, where the spread start put it), so two victims that stand together are not
-        # both predicted to be served from right above them (uniform N = 4, seed 91: 0.67 dB).
+        # From where each UAV starts, so two victims that stand together are not both served from above.
         ground = self.position[..., :2].reshape(-1, 2)
-        where = _best_on_ground(ground, fbs_rows, self.a.reshape(-1), self.params)
+        where = best_position(ground, fbs_rows, self.a.reshape(-1), self.params)
         view = FbsView(self.position, self.gamma, fbs, self.target, self.rcs, self.weights)
-        return Sensing.at(where.reshape(self.position.shape), self.need_w, view, self.params, self.channel, self.scale)
+        sensing = Sensing.at(
+            where.reshape(self.position.shape), self.need_w, view, self.params, self.channel, self.scale
+        )
+        self._last = (fbs.copy(), sensing)
+        return sensing
+
+    def take(self, rows: NDArray[np.intp]) -> PredictedSensing:
+        out = super().take(rows)
+        out._last = None if self._last is None else (self._last[0][rows], self._last[1].take(rows))
+        return out
 
     def value(self, fbs: Array) -> float | Array:
         return self._at(fbs).value(fbs)
@@ -151,33 +137,25 @@ class PredictedSensing(LayoutRows):
 
 
 def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> Array:
-    """Where the FBS starts: the best of eq. (15)'s centroid and points above the most central targets.
+    """Where the FBS starts: the best of eq. (15)'s centroid ``fbs`` [m] and points above the most central targets.
 
-    Every candidate (at the lowest FBS height the UAVs' start allows) is
-    scored by :class:`PredictedSensing`; the ``fbs_polish`` best are improved
-    by a short ascent of it, and the highest predicted value wins (the first
-    of equals, in order of score). O((candidates + polish x steps) M).
-    ``state``'s arrays and ``fbs`` may lead with a layout axis (L, M, ...)
-    and (L, 3): every layout's candidates are scored, and polished, in one
-    batch, each with the bits it gets alone.
+    Candidates (at the lowest FBS height the start allows) are scored by :class:`PredictedSensing`; the
+    ``fbs_polish`` best ascend it and the highest value wins (the first of equals). ``state`` and ``fbs``
+    may lead with a layout axis (L, M, ...) and (L, 3): every layout in one batch.
     """
     channel = batch_channel(channel)
     if state.position.ndim == 2:
-        layouts = UavState(*(x[None] for x in (state.position, state.gamma, state.target, state.rcs, state.ids)))
-        return choose_start(replace(layouts, weight=state.weights()[None]), fbs[None], params, channel, options)[0]
+        u = state
+        layouts = UavState(*(x[None] for x in (u.position, u.gamma, u.target, u.rcs, u.ids, u.weights())))
+        return choose_start(layouts, fbs[None], params, channel, options)[0]
     floor = FbsBounds.for_uavs(state.position, params).lo[:, 2]
     candidates = fbs_candidates(state.target, fbs, options.fbs_starts)  # (L, C, 3): a fixed handful each
     candidates[..., 2] = floor[:, None]
     n_layouts, n_candidates = candidates.shape[:2]
-    repeated = UavState(
-        *(
-            np.repeat(x, n_candidates, axis=0)
-            for x in (state.position, state.gamma, state.target, state.rcs, state.ids)
-        ),
-        np.repeat(state.weights(), n_candidates, axis=0),
-    )
+    u, each = state, np.repeat(np.arange(n_layouts), n_candidates)  # one problem per candidate
+    repeated = UavState(u.position[each], u.gamma[each], u.target[each], u.rcs[each], u.ids[each], u.weights()[each])
     starts = candidates.reshape(-1, 3)
-    predicted = PredictedSensing(repeated, starts, params, channel)  # one problem per candidate
+    predicted = PredictedSensing(repeated, starts, params, channel)
     scores = predicted.value(starts).reshape(n_layouts, n_candidates)
     order = np.argsort(scores, axis=1)[:, ::-1][:, : options.fbs_polish]  # the few most promising, O(steps M) each
     chosen = (np.arange(n_layouts)[:, None] * n_candidates + order).reshape(-1)
