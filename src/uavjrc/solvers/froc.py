@@ -1,19 +1,9 @@
-"""FROC, Fixed Radar Optimised Communications: the comms-first baseline (docs/reference.md §4).
+"""FROC, Fixed Radar Optimised Communications: the comms-first baseline (docs/baselines.md, docs/reference.md §4).
 
 Every UAV keeps the fixed power split ``gamma_fixed`` and sits on its path
-towards the FBS (see :mod:`uavjrc.solvers.path`) as far along as its radar
-still reaches its target, i.e. at d_mn = R_m: the best comms position whose
-radar just holds. The FBS is placed by P2; placement and FBS update alternate
-until the FBS moves less than ``fbs_move_tol_m``.
-
-A UAV whose radar range is longer than its whole path (its target lies
-within R_m of the point below the FBS) sits at the path end instead, below
-the FBS; such UAVs are listed in ``result.info["capped_uavs"]``. Capped UAVs
-would all meet at that one point, so with ``separate=True`` (the default) a
-UAV ending closer than d_g to one of lower index backs off along its own
-path until it is d_g away (``info["yielded_uavs"]``): its radar keeps
-holding, only its comms suffers. With ``separate=False`` they stay put and
-the audit reports C3.
+towards the FBS (:mod:`uavjrc.solvers.path`) as far along as its radar still
+reaches its target (d_mn = R_m), or at the path end below the FBS
+(``info["capped_uavs"]``); the C3 repair yields towards the start.
 """
 
 from __future__ import annotations
@@ -27,7 +17,7 @@ from ..scenario.scenario import Scenario
 from . import register
 from .common import Style, initial_fbs, names, start_positions
 from .path import Layouts, PathBaseline, PathOptions, Placement
-from .path_geometry import FbsPath, separate
+from .path_geometry import FbsPath
 
 
 class FrocOptions(PathOptions):
@@ -53,11 +43,8 @@ class FROC(PathBaseline):
     def estimate_bytes(cls, scenario: Scenario, options: FrocOptions) -> int:
         """Peak memory [bytes]: O(M) state, the history, and the UAV pairs of the first C3 repair round.
 
-        The pairs are counted (not listed) on the first placement, before
-        any repair: where many UAVs meet below the FBS they number O(M^2).
-        Where even all M (M - 1) / 2 pairs would fit in the memory limit (up
-        to about 3,000 UAVs) that bound is the estimate, without placing the
-        swarm: the run is then never refused, counted or not.
+        The pairs (O(M^2) where many UAVs meet below the FBS) are bounded by all
+        M (M - 1) / 2 where that fits in the memory limit, else counted on the first placement.
         """
         need = super().estimate_bytes(scenario, options)
         if options.separate:
@@ -67,15 +54,13 @@ class FROC(PathBaseline):
                 return bound
             solver = cls(scenario, options, make_channel(None))
             start, _ = start_positions(scenario.targets, scenario.params)
-            path, s, _, _ = solver.unseparated(start, initial_fbs(scenario.targets, start[:, 2], scenario.params))
+            fbs = initial_fbs(scenario.targets, start[:, 2], scenario.params)
+            path, s, _, _ = solver.unseparated(Layouts.of([solver], [start], [fbs]))
             need += BYTES_PER_PAIR * count_close_pairs(path.points(s), scenario.params.d_g_m)
         return need
 
-    def unseparated(self, start: np.ndarray, fbs: np.ndarray) -> tuple[FbsPath, np.ndarray, np.ndarray, np.ndarray]:
-        """The placement before the C3 repair: paths, path parameters, capped and out-of-range UAVs."""
-        return self._unseparated(Layouts.of([self], [start], [fbs]))
-
-    def _unseparated(self, rows: Layouts) -> tuple[FbsPath, np.ndarray, np.ndarray, np.ndarray]:
+    def unseparated(self, rows: Layouts) -> tuple[FbsPath, np.ndarray, np.ndarray, np.ndarray]:
+        """The placement before the C3 repair: paths, path parameters, capped and out-of-range UAVs (masks)."""
         path = FbsPath.towards(rows.start, rows.fbs, self.params)
         reach = model.radar_range(rows.gamma, rows.rcs, self.params)
         s_exit = path.exit_sphere(rows.ground, reach)
@@ -86,46 +71,28 @@ class FROC(PathBaseline):
 
     def place_layouts(self, rows: Layouts) -> list[Placement]:
         """Every UAV where its path leaves the sphere of radius R_m around its target (closed form)."""
-        path, s, capped, out_of_range = self._unseparated(rows)
-        yielded, unseparated = np.zeros(len(s), dtype=bool), [[] for _ in range(rows.count)]
-        if self.options.separate:
-            # Yield towards the start: the radar range keeps holding, only comms is lost.
-            sep = separate(
-                path,
-                s,
-                self.params.d_g_m,
-                forward=False,
-                method=self.name,
-                advice=self.resource_advice,
-                layouts=rows.count,
-            )
-            s, yielded, unseparated = sep.s, sep.yielded, rows.group(sep.unresolved)
-        positions = path.points(s)
-        return [
-            Placement(
-                s_k, q_k, True, {"capped_uavs": c, "yielded_uavs": y, "unseparated_uavs": u, "out_of_range_uavs": o}
-            )
-            for s_k, q_k, c, y, u, o in zip(
-                rows.split(s),
-                rows.split(positions),
-                rows.indices(capped),
-                rows.indices(yielded),
-                unseparated,
-                rows.indices(out_of_range),
-                strict=True,
-            )
-        ]
+        path, s, capped, out_of_range = self.unseparated(rows)
+        s, yielded, unseparated = self._separate(path, s, False, rows.count)
+        return rows.placements(
+            path,
+            s,
+            [True] * rows.count,
+            capped_uavs=capped,
+            yielded_uavs=yielded,
+            unseparated_uavs=unseparated,
+            out_of_range_uavs=out_of_range,
+        )
 
-    def _notes(self, placement: Placement, unresolved: list[int]) -> str:
-        notes = super()._notes(placement, unresolved)
-        capped = placement.info["capped_uavs"]
-        if capped:
-            notes += f"; UAVs {names(capped)} reach the path end below the FBS before their radar range (capped)"
-        if placement.info["yielded_uavs"]:
-            notes += f"; UAVs {names(placement.info['yielded_uavs'])} stop short to keep d_g from another UAV"
-        if placement.info["out_of_range_uavs"]:
+    def _notes(self, placement: Placement) -> str:
+        info, notes = placement.info, ""
+        if info["capped_uavs"]:
+            notes += f"; UAVs {names(info['capped_uavs'])} reach the path end below the FBS before their radar range"
+            notes += " (capped)"
+        if info["yielded_uavs"]:
+            notes += f"; UAVs {names(info['yielded_uavs'])} stop short to keep d_g from another UAV"
+        if info["out_of_range_uavs"]:
             notes += (
-                f"; UAVs {names(placement.info['out_of_range_uavs'])} are out of radar range already at the start "
+                f"; UAVs {names(info['out_of_range_uavs'])} are out of radar range already at the start "
                 "(lower gamma_fixed)"
             )
         return notes

@@ -1,26 +1,12 @@
-"""ORFC, Optimised Radar Fixed Communications: the radar-first baseline (docs/reference.md §4).
+"""ORFC, Optimised Radar Fixed Communications: the radar-first baseline (docs/baselines.md, docs/reference.md §4).
 
 Every UAV keeps the fixed power split ``gamma_fixed`` and sits on its path
-towards the FBS (see :mod:`uavjrc.solvers.path`) at the point closest to its
-target -- the smallest path parameter -- where its rate reaches R_min. For a
-fixed interference the rate grows monotonically along the path, so that
-point is found by bisection, for all UAVs at once.
-
-Interference couples the UAVs: moving one closer to the FBS raises the
-interference of all others. The placement is therefore iterated
-simultaneously (Jacobi) to a fixed point. Starting from s = 0 every sweep
-can only raise the interference, so the required s only grows and the
-sweeps converge monotonically. Placement and the FBS update (P2) alternate
-until the FBS moves less than ``fbs_move_tol_m``; the last placement puts
-every moved UAV exactly on R_min for the final FBS (on the feasible side of
-the bisection bracket, to about 1e-12 in s).
-
-A UAV that cannot reach R_min even at the end of its path (below the FBS)
-stays at the path end and is listed in ``result.info["unreachable_uavs"]``.
-With ``separate=True`` (the default) a UAV whose R_min point lies closer
-than d_g to a UAV of lower index moves on along its path until it is d_g
-away (``info["yielded_uavs"]``; its rate then exceeds R_min). UAVs placed on
-R_min exactly are ``info["moved_uavs"]``.
+towards the FBS (:mod:`uavjrc.solvers.path`) at the point closest to its
+target where its rate reaches R_min (``info["moved_uavs"]``), found for all
+UAVs at once; the interference couples them, so the placement is swept
+simultaneously (Jacobi) to its fixed point. A UAV that misses R_min even at
+its path end stays there (``info["unreachable_uavs"]``); the C3 repair yields
+towards the FBS.
 """
 
 from __future__ import annotations
@@ -39,7 +25,7 @@ from ..core.params import Params
 from . import register
 from .common import Style, names
 from .path import Layouts, PathBaseline, PathOptions, Placement
-from .path_geometry import Ball, FbsPath, separate
+from .path_geometry import Ball, FbsPath
 
 #: Aim this fraction above R_min, so the audit's own arithmetic never finds a moved UAV a rounding error short.
 RATE_MARGIN = 1e-10
@@ -69,25 +55,23 @@ class ORFC(PathBaseline):
         "their pairs; set separate=false (C3 is then reported, not repaired), lower rate_min_bps, spread the "
         "targets or use djrc"
     )
-    # The memory estimate is the iterative solvers' (O(M) state and the history): where the sweeps' UAVs
-    # crowd is known only as they run, so every C3 repair round counts its pairs before listing them and
-    # refuses beyond the limit (see :func:`~uavjrc.solvers.path_geometry.separate`).
+    # The memory estimate is the iterative solvers': where the sweeps' UAVs crowd is known only as they run,
+    # so each C3 repair round counts its pairs before listing them (:func:`~.path_geometry.separate`).
 
     def place_layouts(self, rows: Layouts) -> list[Placement]:
-        """Jacobi sweeps of the rate bisection from s = 0 to their fixed point, each layout to its own.
+        """Jacobi sweeps of the rate point from s = 0 to their fixed point, each layout to its own.
 
-        A layout's sweeps stop when its own path parameters settle; the
-        others sweep on without it (its rows are left out), so each layout
-        gets the sweeps, and the bits, it would get alone.
+        A layout whose path parameters settle leaves the sweeps, so each layout
+        gets the sweeps, and the bits, it would get alone. Every sweep can only
+        raise the interference, so the required s only grows.
         """
         p, m = self.params, rows.m
         path = FbsPath.towards(rows.start, rows.fbs, p)
         unit = model.received_power(rows.gamma, 1.0, p)  # received power per unit channel gain [W]
         psi = math.expm1(p.rate_min_bps * (1.0 + RATE_MARGIN) / p.bandwidth_comm_hz * math.log(2.0))
         s, required = np.zeros(len(unit)), np.zeros(len(unit))
-        unreachable = np.zeros(len(unit), dtype=bool)
+        unreachable, unseparated = np.zeros(len(unit), dtype=bool), np.zeros(len(unit), dtype=bool)
         converged = np.zeros(rows.count, dtype=bool)
-        unseparated: list[list[int]] = [[] for _ in range(rows.count)]
         rates = RatePath.of(path, unit, p, self.channel)
         going = np.arange(rows.count)  # layouts still sweeping
         for _ in range(self.options.sweeps):  # sweeps of the whole swarm, not a loop over UAVs
@@ -99,24 +83,9 @@ class ORFC(PathBaseline):
             received = sub.received(sub_s)
             # Each layout's total received power, a per-row sum of a C-contiguous (L, M) array (as 1-D sums).
             total = np.repeat(received.reshape(-1, m).sum(axis=1), m)
-            need = psi * (total - received + p.comm_noise_w)
-            required[idx], unreachable[idx] = sub.smallest(need)
-            # The required s only grows from sweep to sweep; max() keeps yields of earlier sweeps monotone too.
-            new_s = np.maximum(required[idx], sub_s)
-            if self.options.separate:
-                # Yield towards the FBS: the rate keeps holding, only the radar suffers.
-                sep = separate(
-                    sub.path,
-                    new_s,
-                    p.d_g_m,
-                    forward=True,
-                    method=self.name,
-                    advice=self.resource_advice,
-                    layouts=len(going),
-                )
-                new_s = sep.s
-                for k, left in zip(going, Layouts.group_rows(sep.unresolved, len(going), m), strict=True):
-                    unseparated[k] = left
+            required[idx], unreachable[idx] = sub.smallest(psi * (total - received + p.comm_noise_w))
+            # max() keeps the yields of earlier sweeps monotone too; the repair yields towards the FBS.
+            new_s, _, unseparated[idx] = self._separate(sub.path, np.maximum(required[idx], sub_s), True, len(going))
             step = np.max(np.abs(new_s - sub_s).reshape(-1, m), axis=1)
             s[idx] = new_s
             settled = step <= self.options.sweep_tol
@@ -125,28 +94,18 @@ class ORFC(PathBaseline):
             if len(going) == 0:
                 break
         yielded = s > required + self.options.sweep_tol
-        moved = (s > 0) & ~yielded & ~unreachable
-        return [
-            Placement(
-                s_k,
-                q_k,
-                bool(ok),
-                {"unreachable_uavs": u, "moved_uavs": mv, "yielded_uavs": y, "unseparated_uavs": left},
-            )
-            for s_k, q_k, ok, u, mv, y, left in zip(
-                rows.split(s),
-                rows.split(path.points(s)),
-                converged,
-                rows.indices(unreachable),
-                rows.indices(moved),
-                rows.indices(yielded),
-                unseparated,
-                strict=True,
-            )
-        ]
+        return rows.placements(
+            path,
+            s,
+            converged,
+            unreachable_uavs=unreachable,
+            moved_uavs=(s > 0) & ~yielded & ~unreachable,
+            yielded_uavs=yielded,
+            unseparated_uavs=unseparated,
+        )
 
-    def _notes(self, placement: Placement, unresolved: list[int]) -> str:
-        notes = super()._notes(placement, unresolved)
+    def _notes(self, placement: Placement) -> str:
+        notes = ""
         if not placement.converged:
             notes += f"; the placement sweeps did not settle within sweeps = {self.options.sweeps} (raise sweeps)"
         if placement.info["yielded_uavs"]:
@@ -160,50 +119,23 @@ class ORFC(PathBaseline):
 def smallest_rate_point(
     path: FbsPath, unit: Array, need: Array, params: Params, channel: ChannelModel
 ) -> tuple[Array, NDArray[np.bool_]]:
-    """Smallest path parameter where each UAV's received power reaches ``need`` [W].
-
-    Vectorised bisection on s in [0, 1] (the received power grows along the
-    path); returns the upper, feasible end of each bracket. UAVs that meet
-    ``need`` at the start get 0; those that miss it at the path end get 1 and
-    are flagged unreachable. (:class:`RatePath` keeps what does not change
-    from sweep to sweep.)
-
-    Parameters
-    ----------
-    path : FbsPath
-        The paths, towards ``path.fbs``.
-    unit : ndarray (M,)
-        Received power per unit channel gain p^c g^T g_h^R [W].
-    need : ndarray (M,)
-        Received power each UAV needs for R_min at its interference [W].
-    params : Params
-    channel : ChannelModel
-
-    Returns
-    -------
-    s : ndarray (M,)
-        Path parameters.
-    unreachable : ndarray of bool (M,)
-    """
+    """:meth:`RatePath.smallest` of the paths ``path`` with received power per unit gain ``unit`` (M,) [W]."""
     return RatePath.of(path, unit, params, channel).smallest(need)
 
 
 @dataclass(frozen=True)
 class RatePath:
-    """The paths of :func:`smallest_rate_point` with what stays fixed while the FBS does.
+    """Paths towards the FBS with what stays fixed while the FBS does, for the rate point of each UAV.
 
     Attributes
     ----------
     path : FbsPath
-    unit : ndarray (M,)
-        Received power per unit channel gain [W].
-    at_start, at_end : ndarray (M,)
-        Received power at the path start and end [W].
+    unit, at_start, at_end : ndarray (M,)
+        Received power per unit channel gain, and at the path start and end [W].
     ball : Ball or None
-        The paths' distance to the FBS (:meth:`FbsPath.ball`), for the closed
-        form of the paper's channel; ``None`` under any other channel (bisection only).
-    gain_at_1m : float
-        The paper's channel gain at 1 m, c in h = c / d^2 (nan under any other channel).
+        The paths' distance to the FBS (:meth:`FbsPath.ball`) for the closed form
+        of the paper's channel, whose gain at 1 m is ``gain_at_1m`` (h = c / d^2);
+        ``None`` (and nan) under any other channel (bisection only).
     params : Params
     channel : ChannelModel
     """
@@ -246,7 +178,12 @@ class RatePath:
         return self.unit * self.channel.gain(self.path.points(s) - self.path.fbs, self.params)
 
     def smallest(self, need: Array) -> tuple[Array, NDArray[np.bool_]]:
-        """:func:`smallest_rate_point` for ``need`` (M,) [W]."""
+        """Smallest path parameter where each UAV's received power reaches ``need`` (M,) [W], and who cannot.
+
+        The received power grows along the path: 0 where the start meets
+        ``need``, 1 (and unreachable) where the end misses it, else the feasible
+        end of a bisection bracket of width :data:`S_TOL` (or the closed form).
+        """
         ok_start, ok_end = self.at_start >= need, self.at_end >= need
         rows = np.flatnonzero(~ok_start & ok_end)
         s = np.where(ok_start, 0.0, 1.0)

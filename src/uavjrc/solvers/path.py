@@ -1,8 +1,8 @@
 """The driver shared by the FROC and ORFC baselines: UAV placement on the paths towards the FBS, and P2.
 
-The paths and their geometry are :mod:`uavjrc.solvers.path_geometry`; here
-the placement and the FBS update alternate to a fixed point, every layout of
-a batch at once (:class:`PathBatch`, :mod:`uavjrc.solvers.stepper`).
+Placement and the FBS update alternate to a fixed point, every layout of a
+batch at once (:class:`PathBatch`, :mod:`uavjrc.solvers.stepper`); the paths
+are :mod:`uavjrc.solvers.path_geometry`'s (docs/baselines.md).
 """
 
 from __future__ import annotations
@@ -24,25 +24,22 @@ from ..scenario.result import SolveResult, summarise_violations
 from ..scenario.scenario import Scenario
 from .common import FbsOptions, Iterate, initial_fbs, names, start_positions
 from .fbs_objectives import FbsView
+from .path_geometry import FbsPath, separate
 from .stepper import Stepped, stacked
 
 
 @dataclass
 class FbsDamping:
-    """Damping of the FBS update against oscillations of the placement/P2 alternation.
+    """Damping of the FBS update against oscillations of the placement/P2 alternation (docs/baselines.md).
 
-    The FBS moves ``factor`` times P2's proposed step. ``factor`` starts at 1
-    and halves whenever the proposed step points backwards (negative dot
-    product with the previous proposal) while being at least half as long:
-    an oscillation, not a converging overshoot. So a 2-cycle between two
-    points a distance D apart stops moving by more than the tolerance after
-    about log2(D / tol) reversals.
+    The FBS moves ``factor`` times P2's proposed step; ``factor`` starts at 1
+    and halves whenever the step points backwards (negative dot product with
+    the previous one) while being at least ``persist`` times as long.
     """
 
     factor: float = 1.0
     reversals: int = 0
     last: Array | None = None
-    #: A reversed step at least this share of the previous one's length counts as an oscillation.
     persist: float = 0.5
 
     def step(self, fbs: Array, proposal: Array) -> Array:
@@ -72,12 +69,11 @@ class PathOptions(FbsOptions):
 
 @dataclass(frozen=True)
 class Placement:
-    """Outcome of one UAV placement step for a fixed FBS.
+    """One layout's UAV placement for a fixed FBS.
 
     ``s`` (M,) are the path parameters, ``positions`` (M, 3) [m] the UAV
     positions, ``converged`` whether the placement reached its own fixed
-    point (always true for closed-form placements), ``info`` lists of UAV
-    indices the solver reports (e.g. ``capped_uavs``).
+    point, ``info`` lists of UAV indices the solver reports (e.g. ``capped_uavs``).
     """
 
     s: Array
@@ -88,18 +84,14 @@ class Placement:
 
 @dataclass(frozen=True)
 class Layouts:
-    """Row data of one or more layouts of M UAVs each, stacked layout after layout (a batch).
+    """Row data of L layouts of M UAVs each, stacked layout after layout (a batch).
 
     Attributes
     ----------
-    start : ndarray (L M, 3)
-        Path starts [m].
-    fbs : ndarray (L M, 3)
-        Each row's FBS position [m] (its layout's).
+    start, fbs, ground : ndarray (L M, 3)
+        Path starts, each row's FBS (its layout's) and the targets on the ground (z = 0) [m].
     gamma, rcs : ndarray (L M,)
         Power splits and target RCS [m^2].
-    ground : ndarray (L M, 3)
-        Targets on the ground (z = 0) [m].
     count : int
         Number of layouts L.
     """
@@ -135,42 +127,33 @@ class Layouts:
 
     def indices(self, mask: NDArray[np.bool_]) -> list[list[int]]:
         """Per-row ``mask`` as each layout's list of its UAV indices where it holds."""
-        return self.group(np.flatnonzero(mask))
-
-    def group(self, rows: Sequence[int] | NDArray[np.intp]) -> list[list[int]]:
-        """Increasing row indices as each layout's list of its UAV indices."""
-        return self.group_rows(rows, self.count, self.m)
-
-    @staticmethod
-    def group_rows(rows: Sequence[int] | NDArray[np.intp], count: int, m: int) -> list[list[int]]:
-        """Increasing row indices of ``count`` layouts of ``m`` rows as each layout's list of its UAV indices."""
+        rows = np.flatnonzero(mask)
         if len(rows) == 0:
-            return [[] for _ in range(count)]
-        rows = np.asarray(rows, dtype=np.intp)
-        ends = np.searchsorted(rows, np.arange(count + 1) * m).tolist()  # each layout's slice of ``rows``
-        return [(rows[ends[k] : ends[k + 1]] - k * m).tolist() for k in range(count)]
+            return [[] for _ in range(self.count)]
+        ends = np.searchsorted(rows, np.arange(self.count + 1) * self.m).tolist()  # each layout's slice of rows
+        return [(rows[ends[k] : ends[k + 1]] - k * self.m).tolist() for k in range(self.count)]
+
+    def placements(
+        self, path: FbsPath, s: Array, converged: Sequence[bool], **masks: NDArray[np.bool_]
+    ) -> list[Placement]:
+        """One :class:`Placement` per layout at path parameters ``s`` (L M,); each of ``masks`` (L M,)
+        becomes the ``info`` entry of that name (:meth:`indices`)."""
+        lists = {name: self.indices(mask) for name, mask in masks.items()}
+        return [
+            Placement(s_k, q_k, bool(ok), {name: v[k] for name, v in lists.items()})
+            for k, (s_k, q_k, ok) in enumerate(zip(self.split(s), self.split(path.points(s)), converged, strict=True))
+        ]
 
 
 class PathBaseline(Stepped):
-    """Driver shared by FROC and ORFC: alternate UAV placement on the paths and P2.
+    """Driver shared by FROC and ORFC: alternate UAV placement on the paths and P2 (docs/baselines.md, "Loop").
 
-    Subclasses set ``name`` and ``Options`` and implement :meth:`place_layouts`
-    (any number of layouts at once, see :class:`Layouts`). The loop
-    (:class:`PathBatch`, one layout or many): start layout, FBS by eq. (15), a first placement; then repeatedly
-    update the FBS by P2 and place every UAV on its path to the new FBS,
-    until an update moves the FBS less than ``fbs_move_tol_m`` (one
-    iteration and one history entry per update). The answer is the last
-    placement, so the UAVs sit exactly where the rule wants them for the
-    final FBS. A ``warm_start`` gives the first FBS position instead of
-    eq. (15) (the UAVs' paths always start at the start layout).
-
-    Oscillation rule (:class:`FbsDamping`): P2 puts the FBS close above one
-    UAV (the sum rate peaks there), the placement then pulls other UAVs
-    towards it, and P2 can jump back -- the alternation flips between two
-    (or a few) points for ever. The FBS therefore moves only a share of
-    P2's step, halved whenever the step reverses without having shrunk; a
-    run that never oscillates is unchanged. ``info["fbs_damping"]`` is the
-    final share (1 when no oscillation was met). See ``docs/baselines.md``.
+    Subclasses set ``name`` and ``Options`` and implement :meth:`place_layouts`.
+    From the start layout and the FBS by eq. (15) (or the ``warm_start``'s FBS;
+    the paths always start at the start layout), each iteration moves the FBS
+    by P2, damped (:class:`FbsDamping`), and places every UAV on its path to it,
+    until an update moves the FBS less than ``fbs_move_tol_m``. The answer is
+    the last placement; ``info["fbs_damping"]`` is the final damping factor.
     """
 
     name = "path"
@@ -183,14 +166,9 @@ class PathBaseline(Stepped):
         self.ground = np.column_stack([scenario.targets, np.zeros(m)])
 
     def place_layouts(self, rows: Layouts) -> list[Placement]:  # pragma: no cover - abstract
-        """Put every UAV of every layout on its path towards its layout's FBS, one placement per layout.
-
-        Each layout's placement must be bit for bit what it would be alone
-        (the rows are processed row-wise, with per-layout reductions).
-        """
+        """Every UAV of every layout on its path towards its layout's FBS, each layout bit for bit as alone."""
         raise NotImplementedError
 
-    # --- the lifecycle (:class:`~uavjrc.solvers.stepper.Stepped`): placement and P2 to a fixed point ----
     def begin(self) -> None:
         """Start layout and FBS by eq. (15) (or the ``warm_start``'s FBS); :meth:`start_batch` places the UAVs."""
         self._started = time.perf_counter()
@@ -215,39 +193,16 @@ class PathBaseline(Stepped):
         """A fixed point or ``max_iter`` alternations: the status comes from the audit of the answer."""
         self.ended = True
 
-    def _move_fbs(self, proposal: Array) -> None:
-        """The FBS update of an iteration: P2's ``proposal`` [m], damped."""
-        new_fbs = self.damping.step(self.fbs, proposal)
-        self._moved = float(np.linalg.norm(new_fbs - self.fbs))
-        self.fbs = new_fbs
-
-    def _settle(self) -> None:
-        """The end of an iteration, after the placement and its record: count, test for the fixed point."""
-        self.iterations += 1
-        self.fixed_point = self._moved < self.options.fbs_move_tol_m and self.placement.converged
-
     def iterate(self) -> Iterate:
-        eta, rate, n_ok = self._last
-        return Iterate(
-            self.name,
-            self.iterations,
-            self.placement.positions,
-            self.gamma,
-            self.fbs,
-            eta,
-            rate,
-            n_ok,
-            self.options.max_iter,
-            self.placement,
-        )
+        p, last = self.placement, self._last
+        return Iterate(self.name, self.iterations, p.positions, self.gamma, self.fbs, *last, self.options.max_iter, p)
 
     def result(self) -> SolveResult:
         """The last placement and FBS, audited."""
-        p, opts, sc, placement = self.params, self.options, self.scenario, self.placement
+        sc, placement, damping = self.scenario, self.placement, self.damping
         dep = Deployment(sc.targets, placement.positions, self.gamma, self.fbs, sc.weights, sc.rcs)
         ev = self.system.evaluate(dep)  # the audit, once: for the verdict's words and for the result
-        status, message = self._verdict(ev, self.fixed_point, self.iterations, self.unresolved, placement)
-        damping = self.damping
+        status, message = self._verdict(ev)
         if damping.reversals:
             message += (
                 f"; the FBS update reversed {damping.reversals} times without shrinking (an oscillation of "
@@ -265,55 +220,61 @@ class PathBaseline(Stepped):
             message,
             self.iterations,
             dep,
-            p,
+            self.params,
             history=self.history,
             elapsed_s=time.perf_counter() - self._started,
-            options=opts.model_dump(),
+            options=self.options.model_dump(),
             info=info,
             channel=self.channel,
             evaluation=ev,
         )
 
-    # --- helpers ----------------------------------------------------------------------
-    def _verdict(
-        self, ev: Evaluation, fixed_point: bool, iterations: int, unresolved: list[int], placement: Placement
-    ) -> tuple[str, str]:
+    def _verdict(self, ev: Evaluation) -> tuple[str, str]:
         """Status and message from the audit ``ev`` of the answer."""
-        notes = self._notes(placement, unresolved)
-        if not fixed_point:
+        o, n = self.options, self.iterations
+        notes = self._notes(self.placement)
+        if self.unresolved:
+            notes = f"; targets too crowded to start apart (UAVs {names(self.unresolved)})" + notes
+        if not self.fixed_point:
             return "max_iter", (
-                f"no fixed point after max_iter = {self.options.max_iter} placement/FBS alternations "
-                f"(the FBS still moves at least fbs_move_tol_m = {self.options.fbs_move_tol_m:g} m); "
-                "raise max_iter or fbs_move_tol_m" + notes
+                f"no fixed point after max_iter = {o.max_iter} placement/FBS alternations (the FBS still moves at "
+                f"least fbs_move_tol_m = {o.fbs_move_tol_m:g} m); raise max_iter or fbs_move_tol_m" + notes
             )
         if ev.feasible:
-            return (
-                "converged",
-                f"fixed point after {iterations} placement/FBS alternations; all constraints hold" + notes,
-            )
+            return "converged", f"fixed point after {n} placement/FBS alternations; all constraints hold" + notes
         return "infeasible", (
-            f"fixed point after {iterations} placement/FBS alternations, but {summarise_violations(ev.violations)}"
+            f"fixed point after {n} placement/FBS alternations, but {summarise_violations(ev.violations)}"
             + notes
-            + self._advice()
+            + "; change gamma_fixed, p_total_w or rate_min_bps, or spread the targets"
         )
 
-    def _notes(self, placement: Placement, unresolved: list[int]) -> str:
-        notes = ""
-        if unresolved:
-            notes += f"; targets too crowded to start apart (UAVs {names(unresolved)})"
-        return notes
+    def _notes(self, placement: Placement) -> str:  # pragma: no cover - abstract
+        """The method's remarks on ``placement`` for the message (each starting "; ")."""
+        raise NotImplementedError
 
-    def _advice(self) -> str:
-        return "; change gamma_fixed, p_total_w or rate_min_bps, or spread the targets"
+    def _separate(
+        self, path: FbsPath, s: Array, forward: bool, layouts: int
+    ) -> tuple[Array, NDArray[np.bool_], NDArray[np.bool_]]:
+        """The C3 repair (:func:`~uavjrc.solvers.path_geometry.separate`) if option ``separate`` asks for it.
+
+        Returns the path parameters and the masks of the rows that yielded and of those left in a pair too close.
+        """
+        none = np.zeros(len(s), dtype=bool)
+        if not self.options.separate:
+            return s, none, none
+        p = self.params
+        sep = separate(
+            path, s, p.d_g_m, forward=forward, method=self.name, advice=self.resource_advice, layouts=layouts
+        )
+        none[sep.unresolved] = True
+        return sep.s, sep.yielded, none
 
 
 @dataclass(frozen=True)
 class PathBatch:
     """FROC's or ORFC's running layouts as one :class:`~uavjrc.solvers.stepper.Batch`.
 
-    Each layout's state (its placement, FBS and damping) lives in its solver;
-    an iteration updates every FBS by one ascent and places every UAV by one
-    :meth:`PathBaseline.place_layouts`, and records as it goes.
+    Each layout's state (its placement, FBS and damping) lives in its solver.
     """
 
     solvers: list[PathBaseline]
@@ -323,14 +284,17 @@ class PathBatch:
 
     def step(self) -> PathBatch:
         """P2 from every layout's placement (damped), then every UAV placed for its new FBS and recorded."""
+        moved = []
         for solver, proposal in zip(self.solvers, _fbs_proposals(self.solvers), strict=True):
-            solver._move_fbs(proposal)
-        # Placement always follows the FBS update, so the answer has the UAVs exactly where the
-        # rule wants them for the final FBS (and the FBS margin holds by construction).
+            new_fbs = solver.damping.step(solver.fbs, proposal)
+            moved.append(float(np.linalg.norm(new_fbs - solver.fbs)))
+            solver.fbs = new_fbs
+        # The placement follows the FBS update, so the UAVs end where the rule wants them for the final FBS.
         _place_together(self.solvers)
         _record_together(self.solvers, [s.placement.positions for s in self.solvers])
-        for solver in self.solvers:
-            solver._settle()
+        for solver, move in zip(self.solvers, moved, strict=True):
+            solver.iterations += 1
+            solver.fixed_point = move < solver.options.fbs_move_tol_m and solver.placement.converged
         return self
 
     def record(self) -> None:

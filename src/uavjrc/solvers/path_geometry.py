@@ -1,25 +1,14 @@
-"""The path shared by the FROC and ORFC baselines, and the C3 repair along it.
+"""The path shared by the FROC and ORFC baselines, and the C3 repair along it (docs/baselines.md).
 
-Each UAV ``m`` starts at ``p0_m`` (above its target at d_g, or a higher layer
-where targets crowd, see :func:`~uavjrc.solvers.common.start_positions`) and
-may sit anywhere on the straight path towards the FBS ``L``, with its height
-capped d_h below the FBS -- the continuous version of DJRC's action a2
-(straight towards the FBS, height clipped so the UAV stays d_h below it)::
+Each UAV starts at ``p0_m`` (:func:`~uavjrc.solvers.common.start_positions`)
+and may sit anywhere on the straight path towards the FBS ``L``, its height
+capped d_h below the FBS (DJRC's action a2 walked continuously)::
 
     q_m(s) = (xy0_m + s (xy_L - xy0_m),  min(z0_m + s (z_L - z0_m), z_L - d_h)),   s in [0, 1].
 
-So the path is a rising straight segment up to the *knee* ``s = k_m`` where it
-reaches the cap, then a level segment that ends at ``s = 1`` directly below
-the FBS. The path parameter ``s`` is the share of the horizontal way to the
-FBS covered. Why not stop at the cap: P2 puts the FBS at its lowest allowed
-height, max_m H_m + d_h, so for the highest UAVs the cap *is* their start
-height and a path truncated there would have no length; every UAV would stay
-at its start.
-
-Along the path the distance to the target grows and the distance to the FBS
-shrinks monotonically (for a UAV that starts above its target), which makes
-the FROC point (the sphere of radar range around the target) a closed form and
-the ORFC point (a rate threshold) a bisection.
+A rising segment up to the *knee* ``s = k_m``, then a level one ending below
+the FBS at ``s = 1``. Along it the distance to the target grows and the one
+to the FBS shrinks monotonically.
 """
 
 from __future__ import annotations
@@ -41,9 +30,8 @@ from ..core.system import close_pairs, separation_limit
 class FbsPath:
     """The straight, height-capped paths of UAVs towards the FBS; row m is one UAV.
 
-    The rows may belong to several layouts (a batch): each row then has its
-    own FBS. Everything here is row-wise, so a row gets the same bits
-    whatever else is in the batch.
+    The rows may belong to several layouts (a batch); everything is row-wise,
+    so a row gets the same bits whatever else is in the batch.
 
     Attributes
     ----------
@@ -52,16 +40,12 @@ class FbsPath:
     fbs : ndarray (3,) or (M, 3)
         FBS position L [m], one for all rows or one per row.
     cap : ndarray (M,)
-        Height cap z_L - d_h [m], never below the start height (so a path
-        never descends).
+        Height cap z_L - d_h [m], never below the start height (a path never descends).
     knee : ndarray (M,)
         Path parameter where the rising segment reaches the cap, in [0, 1].
-    segment_start : ndarray (2, M, 3)
-        Where each path's rising and level segment starts [m]: the path
-        start and the knee point q(knee).
-    segment_direction : ndarray (2, M, 3)
-        d q / d s on the rising segment (the full offset to the FBS) and on
-        the level one (the same without its height) [m].
+    segment_start, segment_direction : ndarray (2, M, 3)
+        Start [m] and d q / d s [m] of each path's rising (row 0: the full
+        offset to the FBS) and level segment (row 1: the same without its height).
     """
 
     start: Array
@@ -91,68 +75,56 @@ class FbsPath:
 
     def take(self, rows: NDArray[np.intp]) -> FbsPath:
         """The paths of the UAVs ``rows`` only."""
-        fbs = self.fbs[rows] if self.fbs.ndim == 2 else self.fbs
         return FbsPath(
             self.start[rows],
-            fbs,
+            self.fbs[rows] if self.fbs.ndim == 2 else self.fbs,
             self.cap[rows],
             self.knee[rows],
             self.segment_start[:, rows],
             self.segment_direction[:, rows],
         )
 
-    @property
-    def direction(self) -> Array:
-        """d q / d s on the rising segment, (M, 3) [m]: the full offset to the FBS."""
-        return self.segment_direction[0]
-
     def points(self, s: Array) -> Array:
         """Positions q_m(s_m) (M, 3) [m] for path parameters ``s`` (M,) in [0, 1]."""
         s = np.asarray(s, dtype=float)
-        return _capped(self.start + s[:, None] * self.direction, self.cap)
+        return _capped(self.start + s[:, None] * self.segment_direction[0], self.cap)
 
     def exit_sphere(self, centres: Array, radius: Array) -> Array:
         """Path parameter where each path leaves the sphere of ``radius`` (M,) [m] around ``centres`` (M, 3).
 
-        Closed form: the larger root of ``|q(s) - c|^2 = r^2`` on the rising
-        segment if it lies before the knee, otherwise on the level segment.
-        Returns 0 where the start already lies outside the sphere and ``inf``
-        where the (infinitely extended) path never leaves it; the caller
-        clips to the path end ``s = 1``.
+        The larger root of ``|q(s) - c|^2 = r^2`` on the rising segment if it
+        lies before the knee, else on the level one; 0 where the start is
+        outside already, ``inf`` where the extended path never leaves (the caller clips).
         """
-        _, rise_out, _, level_out = self.ball_interval(centres, radius)
+        _, rise_out, _, level_out = self.interval(self.ball(centres), radius)
         s = np.where(rise_out <= self.knee, rise_out, level_out)
         outside = model.row_norm(self.start - centres) > radius
         return np.where(outside, 0.0, s)
-
-    def ball_interval(self, centres: Array, radius: float | Array) -> tuple[Array, Array, Array, Array]:
-        """Where each path runs inside the ball of ``radius`` [m] around ``centres`` (M, 3).
-
-        Returns the entry and exit parameters of the rising segment's line and
-        of the level segment's line (``nan`` where a line misses the ball),
-        not clipped to the segments: ``(rise_in, rise_out, level_in, level_out)``.
-        """
-        return self.interval(self.ball(centres), radius)
 
     def ball(self, centres: Array) -> Ball:
         """The coefficients of both segments' distance to ``centres`` (M, 3) [m], for :meth:`interval`."""
         return Ball(*_coefficients(self.segment_start - centres, self.segment_direction))
 
     def interval(self, ball: Ball, radius: float | Array) -> tuple[Array, Array, Array, Array]:
-        """:meth:`ball_interval` from the coefficients ``ball`` of :meth:`ball` (reused while the centres stay)."""
+        """Where each path runs inside the ball of ``radius`` [m] (coefficients ``ball`` of :meth:`ball`).
+
+        The entry and exit parameters of the rising and of the level segment's
+        line, ``(rise_in, rise_out, level_in, level_out)``, not clipped to the
+        segments (``nan`` where a line misses the ball).
+        """
         lo, hi = _quadratic_roots(ball.a, ball.b, ball.offset_sq, radius)  # rising and level segment at once
         return lo[0], hi[0], self.knee + lo[1], self.knee + hi[1]
 
     def back_off(self, s: Array, centres: Array, radius: float) -> Array:
         """Largest s' <= s (>= 0) where each path is outside the ball around ``centres``; s inside it."""
-        rise_in, _, level_in, _ = self.ball_interval(centres, radius)
+        rise_in, _, level_in, _ = self.interval(self.ball(centres), radius)
         # On the level segment the ball may also cover the knee; then the way out is on the rising one.
         entry = np.where((s > self.knee) & (level_in > self.knee), level_in, rise_in)
         return np.clip(np.where(np.isnan(entry), 0.0, entry), 0.0, s)
 
     def move_on(self, s: Array, centres: Array, radius: float) -> Array:
         """Smallest s' >= s (<= 1) where each path is outside the ball around ``centres``; s inside it."""
-        _, rise_out, _, level_out = self.ball_interval(centres, radius)
+        _, rise_out, _, level_out = self.interval(self.ball(centres), radius)
         exit_ = np.where((s < self.knee) & (rise_out < self.knee), rise_out, level_out)
         return np.clip(np.where(np.isnan(exit_), 1.0, exit_), s, 1.0)
 
@@ -165,8 +137,8 @@ def _capped(q: Array, cap: Array) -> Array:
 
 @dataclass(frozen=True)
 class Ball:
-    """Coefficients of ``|offset + s direction|^2 = a s^2 + b s + offset_sq`` per segment and row, (2, M) each:
-    the distance of each path's rising (row 0) and level (row 1) segment to fixed centres (:meth:`FbsPath.ball`)."""
+    """Coefficients of ``|offset + s direction|^2 = a s^2 + b s + offset_sq``, (2, M) each: the distance of
+    each path's rising (row 0) and level (row 1) segment to fixed centres (:meth:`FbsPath.ball`)."""
 
     a: Array
     b: Array
@@ -212,11 +184,8 @@ def _quadratic_roots(a: Array, b: Array, offset_sq: Array, radius: float | Array
 
 @dataclass(frozen=True)
 class Separation:
-    """Outcome of :func:`separate`: new path parameters, who yielded, pairs left too close.
-
-    ``unresolved`` lists rows (UAV indices, counted over the whole batch when
-    there are several layouts), in increasing order.
-    """
+    """Outcome of :func:`separate`: new path parameters, who yielded, and the rows (over the whole
+    batch, increasing) of the pairs left too close."""
 
     s: Array
     yielded: NDArray[np.bool_]
@@ -234,16 +203,12 @@ def separate(
     advice: str = "set separate=false",
     layouts: int = 1,
 ) -> Separation:
-    """Restore C3 by letting UAVs yield along their own paths.
+    """Restore C3 by letting UAVs yield along their own paths (docs/baselines.md, option ``separate``).
 
-    In every round, each pair closer than ``d_g`` is settled by moving one
-    UAV of the pair along its path just far enough to be ``d_g`` from the
-    other: the one with the larger index, unless it has no path left in that
-    direction (then the other) -- the same priority DJRC uses to undo
-    simultaneous moves. ``forward=False`` yields towards the start (FROC: the
-    radar keeps holding), ``forward=True`` towards the FBS (ORFC: the rate
-    keeps holding). The path parameters only move one way, so the rounds
-    end; pairs that no yield can separate are returned as ``unresolved``.
+    Each round settles every pair closer than ``d_g`` by moving the UAV of
+    larger index (or the other, if it has no path left that way) just far
+    enough along its path; the path parameters only move one way, so the
+    rounds end.
 
     Parameters
     ----------
@@ -253,17 +218,15 @@ def separate(
     d_g : float
         Separation [m].
     forward : bool
-        Direction of yielding.
+        Yield towards the FBS (ORFC: the rate keeps holding), else towards the start (FROC: the radar does).
     max_rounds : int, optional
-        Most rounds (default 4 M + 10); each round is vectorised over pairs.
+        Most rounds (default 4 M + 10).
     method, advice : str
-        Who is repairing and what to do instead, for the refusal of a round whose
-        pairs (counted first, see :func:`uavjrc.core.resources.check_close_pair_memory`)
-        would not fit in memory; where UAVs meet in one point there are O(M^2).
+        Who repairs and what to do instead, for the refusal of a round whose pairs would not fit in
+        memory (:func:`uavjrc.core.resources.check_close_pair_memory`).
     layouts : int
-        The rows are this many layouts of M UAVs each, one after the other
-        (a batch); pairs are only sought within a layout, and each layout's
-        rounds end as they would alone.
+        The rows are this many layouts of M UAVs each, one after the other: pairs are sought within
+        a layout, and each layout's rounds end as they would alone.
     """
     s = np.array(s, dtype=float)
     m = len(s) // layouts
@@ -295,11 +258,9 @@ def separate(
         mover, other = mover[able], other[able]
         sub = path.take(mover)
         if forward:
-            target = sub.move_on(s[mover], q[other], d_g)
-            np.maximum.at(s, mover, target)
+            np.maximum.at(s, mover, sub.move_on(s[mover], q[other], d_g))
         else:
-            target = sub.back_off(s[mover], q[other], d_g)
-            np.minimum.at(s, mover, target)
+            np.minimum.at(s, mover, sub.back_off(s[mover], q[other], d_g))
         yielded[mover] = True
     else:
         unresolved += _layout_pairs(path.points(s), m, todo, d_g, counted, method, advice)
@@ -307,16 +268,18 @@ def separate(
     return Separation(s, yielded, left.tolist())
 
 
+#: Most pairs the direct search of :func:`_layout_pairs` compares at once (~60 MB of offsets).
+DIRECT_PAIRS_CHUNK = 2**20
+
+
 def _layout_pairs(
     q: Array, m: int, layouts: NDArray[np.intp], d_g: float, counted: bool, method: str, advice: str
 ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """Row pairs (i, j), i < j, closer than ``d_g`` [m] (C3) within each of ``layouts`` (blocks of ``m`` rows of ``q``).
 
-    With ``counted``, each layout's memory need is checked before its pairs
-    are listed (:func:`~uavjrc.core.resources.check_close_pair_memory`). Up to
-    :data:`DIRECT_PAIRS_MAX` UAVs every pair is compared at once (the same
-    pairs as :func:`~uavjrc.core.system.close_pairs`: the distances of its filter
-    below :func:`~uavjrc.core.system.separation_limit`); beyond, one k-d tree per layout.
+    With ``counted``, each layout's memory need is checked first. Up to
+    :data:`DIRECT_PAIRS_MAX` UAVs every pair is compared directly (the pairs of
+    :func:`~uavjrc.core.system.close_pairs`, its distance filter), beyond that one k-d tree per layout.
     """
     if len(layouts) == 0:
         return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp)
@@ -327,19 +290,9 @@ def _layout_pairs(
         pairs = np.concatenate([close_pairs(q[k * m : (k + 1) * m], d_g)[0] + k * m for k in layouts])
         return pairs[:, 0], pairs[:, 1]
     i, j = _upper_pairs(m)
-    if len(i) == 0:  # one UAV per layout: no pairs
-        return i, j
-    if len(layouts) == 1 and layouts[0] == 0:
-        close = model.row_norm(q[i] - q[j]) < separation_limit(d_g)
-        return i[close], j[close]
-    # At most about 2^20 pairs at a time (~60 MB of offsets), however many layouts the batch has.
-    step = max(1, DIRECT_PAIRS_CHUNK // len(i))
+    step = max(1, DIRECT_PAIRS_CHUNK // max(len(i), 1))
     found = [_direct_pairs(q, m, layouts[k : k + step], i, j, d_g) for k in range(0, len(layouts), step)]
     return np.concatenate([f[0] for f in found]), np.concatenate([f[1] for f in found])
-
-
-#: Most pairs the direct search of :func:`_layout_pairs` compares at once.
-DIRECT_PAIRS_CHUNK = 2**20
 
 
 def _direct_pairs(
