@@ -1,16 +1,11 @@
-"""DJRC, the paper's Algorithm 1, with the decisions of docs/reference.md §3: the solver.
-
-The swarm's information model and one iteration (what a UAV knows and hears,
-its decision, the C3 repair, the FBS update) are :mod:`uavjrc.solvers.djrc_swarm`;
-here they are driven as a :class:`~uavjrc.solvers.stepper.Batch` (one layout
-for :func:`uavjrc.solve`, many for :func:`uavjrc.solve_batch`) and stopped by
-the rules of docs/reference.md §3.7 (:mod:`uavjrc.solvers.stopping`).
+"""DJRC, the paper's Algorithm 1 (docs/djrc.md): the solver, driving :mod:`uavjrc.solvers.djrc_swarm`'s iteration
+as a :class:`~uavjrc.solvers.stepper.Batch` and stopping it by the rules of :mod:`uavjrc.solvers.stopping`.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass
 from typing import Any
 
 import numpy as np
@@ -93,62 +88,26 @@ class DJRC(Stepped):
         return DjrcBatch(_stack([s.state for s in solvers]), Totals.stack([s._last for s in solvers]), solvers[0])
 
     def conclude(self, after: bool) -> None:
-        """The stopping rule that ended this layout: the step's (infeasible), else converged or T_m."""
-        if after:
-            self._stop_after_step()
-        else:
-            self._stop_before_step()
-        assert self.status is not None, "the batch's stopping test disagrees with the solver's"
-        self.ended = True
-
-    # --- the stopping rules (docs/reference.md §3.7); the tests take a batch's (L,) figures too ----------
-    @staticmethod
-    def _done(last: Totals) -> Any:
-        """Converged: every constraint holds."""
-        return djrc_converged(last.feasible)
-
-    def _out_of_iterations(self, state: SwarmState) -> bool:
-        return out_of_iterations(state.iteration, self.options.max_iter)
-
-    @staticmethod
-    def _blocked(state: SwarmState, last: Totals) -> Any:
-        """Infeasible: no UAV acted in the last iteration and a constraint still fails."""
-        return djrc_blocked(state.n_acted, last.feasible)
-
-    def _stop_before_step(self) -> bool:
-        """Set the status if the run ends before another step (converged or out of iterations)."""
+        """The stopping rule that ended this layout (docs/reference.md §3.7): blocked after a step
+        (infeasible), else converged or T_m."""
         assert self.state is not None
-        if self._done(self._last):
+        if after:
+            self.status, self.message = "infeasible", self._stuck_message()
+        elif djrc_converged(self._last.feasible):
             self.status, self.message = "converged", f"all constraints hold after {self.state.iteration} iterations"
-        elif self._out_of_iterations(self.state):
+        else:
             self.status = "max_iter"
             self.message = (
                 f"T_m = {self.options.max_iter} iterations reached with {self._unsatisfied()} UAVs "
                 "below R_min; raise max_iter or step sizes"
             )
-        return self.status is not None
-
-    def _stop_after_step(self) -> None:
-        """Set the status if the step just taken shows the swarm cannot go on."""
-        assert self.state is not None
-        if self._blocked(self.state, self._last):
-            self.status = "infeasible"
-            self.message = self._stuck_message()
+        self.ended = True
 
     def iterate(self) -> Iterate:
-        assert self.state is not None
-        u, last = self.state.uavs, self._last
+        s, last = self.state, self._last
+        assert s is not None
         return Iterate(
-            self.name,
-            self.state.iteration,
-            u.position,
-            u.gamma,
-            self.state.fbs,
-            last.eta_total,
-            last.rate_total_bps,
-            last.n_satisfied,
-            self.options.max_iter,
-            self.state,
+            self.name, s.iteration, s.uavs.position, s.uavs.gamma, s.fbs, *astuple(last)[:3], self.options.max_iter, s
         )
 
     def result(self) -> SolveResult:
@@ -173,12 +132,10 @@ class DJRC(Stepped):
 
     # --- helpers ----------------------------------------------------------------------
     def _record(self) -> None:
-        assert self.state is not None
-        self._last = totals(self.state, self.params, self.channel)
-        u = self.state.uavs
-        self.history.record(
-            self._last.eta_total, self._last.rate_total_bps, self._last.n_satisfied, u.position, u.gamma, self.state.fbs
-        )
+        s = self.state
+        assert s is not None
+        self._last = totals(s, self.params, self.channel)
+        self.history.record(*astuple(self._last)[:3], s.uavs.position, s.uavs.gamma, s.fbs)
 
     def _unsatisfied(self) -> int:
         return self.scenario.n_targets - self._last.n_satisfied
@@ -213,10 +170,10 @@ class DjrcBatch:
     lead: DJRC
 
     def ends(self, after: bool) -> NDArray[np.bool_]:
-        lead, n = self.lead, len(self.state.fbs)
         if after:
-            return np.asarray(lead._blocked(self.state, self.last), dtype=bool)
-        return np.asarray(lead._done(self.last), dtype=bool) | np.full(n, lead._out_of_iterations(self.state))
+            return np.asarray(djrc_blocked(self.state.n_acted, self.last.feasible), dtype=bool)
+        ended = out_of_iterations(self.state.iteration, self.lead.options.max_iter)
+        return np.asarray(djrc_converged(self.last.feasible), dtype=bool) | ended
 
     def step(self) -> DjrcBatch:
         lead = self.lead

@@ -1,32 +1,17 @@
-"""DJRC's swarm: what each UAV knows and hears, its decision, and one iteration of Algorithm 1.
+"""DJRC's swarm: what each UAV knows and hears, its decision, and one iteration of Algorithm 1 (docs/djrc.md).
 
-The algorithm is split the way it would run in the air:
+:class:`UavState` is each UAV's own data (row m is UAV m), :class:`Broadcast`
+what the FBS sends to all, a :class:`NeighbourSensor` the local sensing C3
+needs. :func:`uav_step` decides row-wise from these only; :func:`swarm_step`
+is one iteration: :func:`observe`, :func:`decide`, :func:`apply` (a distributed
+runtime replaces :func:`observe` by messages). O(M) numpy work plus O(M log M)
+k-d tree queries per step.
 
-* :class:`UavState` is what each UAV knows of itself (row m of every array
-  is UAV m's own data); :class:`Broadcast` is what the FBS sends to all;
-  a :class:`NeighbourSensor` (a protocol; :class:`KdTreeSensor` here) is
-  the local collision-avoidance sensing of nearby UAVs, the one thing
-  beyond the broadcast a UAV uses (for C3).
-* :func:`uav_step` is the UAV-side decision. It is written row-wise: no
-  operation mixes rows, so UAV m's decision depends on its own row, the
-  broadcast and its neighbour sensing only (the tests check this).
-* :func:`swarm_step` is one iteration ``state -> state`` in three phases:
-  :func:`observe` (the FBS measures and broadcasts, each UAV senses its
-  neighbours), :func:`decide` (every UAV's :func:`uav_step` from what it
-  was told) and :func:`apply` (the moves, the explicit C3 repair round that
-  undoes simultaneous moves ending too close, then the FBS update P2). A
-  distributed runtime replaces :func:`observe` by messages.
-* :class:`~uavjrc.solvers.djrc.DJRC` drives it (:mod:`uavjrc.solvers.stepper`).
-
-Every step is O(M) numpy work plus O(M log M) k-d tree queries.
-
-Batches: every array may lead with a layout axis, (L, M, ...) for L
-independent layouts of M UAVs each (:class:`~uavjrc.solvers.djrc.DjrcBatch`); a batch of one is one swarm. Nothing mixes
-layouts: the FBS's sums are per-layout reductions, the neighbour sensing and
-the C3 repair search one k-d tree in which layouts lie far apart
-(:func:`uavjrc.core.system.layout_coordinates`), and the FBS update is the
-batched ascent (:func:`~uavjrc.solvers.fbs.optimise_fbs_batch`). So each
-layout gets, bit for bit, the iterations it gets alone.
+Every array may lead with a layout axis, (L, M, ...) for a batch of L layouts
+(:class:`~uavjrc.solvers.djrc.DjrcBatch`; a batch of one is one swarm). Nothing
+mixes layouts (per-layout reductions, k-d trees in which layouts lie far apart:
+:func:`uavjrc.core.system.layout_coordinates`), so each layout gets, bit for
+bit, the iterations it gets alone.
 """
 
 from __future__ import annotations
@@ -155,11 +140,7 @@ class KdTreeSensor:
         self._tree = cKDTree(layout_coordinates(flat, np.arange(len(flat)) // self._m) if self._batch else flat)
 
     def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
-        """Distance from each point to the nearest UAV other than its owner [m].
-
-        Only neighbours within ``radius`` are sensed (a farther one reads as
-        ``inf``), which is all that C3 needs and keeps the query local.
-        """
+        """As :meth:`NeighbourSensor.clearance`: a query of the tree within ``radius`` [m] only (local)."""
         if self._tree.n < 2:
             return np.full(len(points), np.inf)
         if self._batch:
@@ -337,14 +318,9 @@ class SwarmState:
 
     def take(self, rows: NDArray[np.intp]) -> SwarmState:
         """Layouts ``rows`` of a batch."""
+        per_layout = (self.n_stuck, self.stuck, self.n_acted, self.fbs_trial_m)
         return SwarmState(
-            self.uavs.take(rows),
-            self.fbs[rows],
-            self.iteration,
-            np.asarray(self.n_stuck)[rows],
-            np.asarray(self.stuck)[rows],
-            np.asarray(self.n_acted)[rows],
-            np.asarray(self.fbs_trial_m)[rows],
+            self.uavs.take(rows), self.fbs[rows], self.iteration, *(np.asarray(v)[rows] for v in per_layout)
         )
 
     def layout(self, row: int) -> SwarmState:
@@ -435,26 +411,21 @@ class Totals:
 
     def take(self, rows: NDArray[np.intp]) -> Totals:
         """Layouts ``rows`` of a batch."""
-        return Totals(self.eta_total[rows], self.rate_total_bps[rows], self.n_satisfied[rows], self.feasible[rows])  # type: ignore[index]
+        return Totals(*(np.asarray(v)[rows] for v in vars(self).values()))
 
     def layout(self, row: int) -> Totals:
         """Layout ``row`` of a batch, as :func:`totals` gives it for one swarm."""
-        return Totals(
-            float(self.eta_total[row]),  # type: ignore[index]
-            float(self.rate_total_bps[row]),  # type: ignore[index]
-            int(self.n_satisfied[row]),  # type: ignore[index]
-            bool(self.feasible[row]),  # type: ignore[index]
-        )
+        return Totals(*(kind(np.asarray(v)[row]) for kind, v in zip(_KINDS, vars(self).values(), strict=True)))
 
     @classmethod
     def stack(cls, rows: list[Totals]) -> Totals:
         """The totals of one-swarm runs as those of a batch."""
-        return cls(
-            np.array([t.eta_total for t in rows], dtype=float),
-            np.array([t.rate_total_bps for t in rows], dtype=float),
-            np.array([t.n_satisfied for t in rows], dtype=np.intp),
-            np.array([t.feasible for t in rows], dtype=bool),
-        )
+        columns = zip(*(vars(t).values() for t in rows), strict=True)
+        return cls(*(np.array(c, dtype=k) for k, c in zip(_KINDS, columns, strict=True)))
+
+
+#: The type of each field of :class:`Totals` for one swarm.
+_KINDS = (float, float, int, bool)
 
 
 def totals(state: SwarmState, params: Params, channel: ChannelModel) -> Totals:
