@@ -18,14 +18,7 @@ from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
 from . import register
 from .common import Iterate, Style, initial_fbs, names, start_positions
-from .djrc_swarm import (
-    DjrcOptions,
-    SwarmState,
-    Totals,
-    UavState,
-    swarm_step,
-    totals,
-)
+from .djrc_swarm import DjrcOptions, SwarmState, Totals, UavState, swarm_step, totals
 from .stepper import TOTALS_FIELDS, Stepped, stacked
 from .stopping import djrc_blocked, djrc_converged, out_of_iterations
 
@@ -49,7 +42,6 @@ class DJRC(Stepped):
         self.message = ""
         self._started = 0.0
 
-    # --- the lifecycle (:class:`~uavjrc.solvers.stepper.Stepped`) ---------------------------
     def begin(self) -> None:
         """Algorithm 1 lines 1-2: start positions, gamma = 0, FBS by eq. (15).
 
@@ -112,7 +104,6 @@ class DJRC(Stepped):
 
     def result(self) -> SolveResult:
         assert self.state is not None and self.status is not None
-        elapsed = time.perf_counter() - self._started
         u, sc = self.state.uavs, self.scenario
         dep = Deployment(sc.targets, u.position, u.gamma, self.state.fbs, sc.weights, sc.rcs)
         info = {"stuck_uavs": list(self.state.stuck), "n_stuck": self.state.n_stuck}
@@ -124,13 +115,12 @@ class DJRC(Stepped):
             dep,
             self.params,
             history=self.history,
-            elapsed_s=elapsed,
+            elapsed_s=time.perf_counter() - self._started,
             options=self.options.model_dump(),
             info=info,
             channel=self.channel,
         )
 
-    # --- helpers ----------------------------------------------------------------------
     def _record(self) -> None:
         s = self.state
         assert s is not None
@@ -192,11 +182,8 @@ class DjrcBatch:
 
 def swarm_record(state: SwarmState, last: Totals) -> dict[str, Array]:
     """A swarm batch's history fields of one iteration (:meth:`~uavjrc.solvers.stepper.Batch.record`)."""
-    return {name: getattr(last, name) for name in TOTALS_FIELDS} | {
-        "uavs": state.uavs.position,
-        "gamma": state.uavs.gamma,
-        "fbs": state.fbs,
-    }
+    state_fields = {"uavs": state.uavs.position, "gamma": state.uavs.gamma, "fbs": state.fbs}
+    return {name: getattr(last, name) for name in TOTALS_FIELDS} | state_fields
 
 
 def _stack(states: list[SwarmState]) -> SwarmState:

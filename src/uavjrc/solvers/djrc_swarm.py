@@ -59,17 +59,12 @@ class UavState:
 
     Attributes
     ----------
-    position : ndarray (M, 3)
-        q_m [m].
-    gamma : ndarray (M,)
-        Power split factor.
-    target : ndarray (M, 2)
-        Assigned target (x_n, y_n) [m].
-    rcs : ndarray (M,)
-        Target RCS [m^2].
+    position, target : ndarray (M, 3), (M, 2)
+        q_m and the assigned target (x_n, y_n) [m].
+    gamma, rcs : ndarray (M,)
+        Power split factor; target RCS [m^2].
     ids : ndarray (M,) of int
-        Each UAV's identity (its index in the swarm), by which neighbours
-        sense it.
+        Each UAV's identity (its index in the swarm), by which neighbours sense it.
     weight : ndarray (M,), optional
         Objective weight of the UAV's target (uniform when omitted).
     """
@@ -116,20 +111,16 @@ class NeighbourSensor(Protocol):
     """Local sensing of other UAVs' current positions (for C3)."""
 
     def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
-        """Distance from each point (n, 3) [m] to the nearest UAV other than its owner (n,) [m].
-
-        Only neighbours within ``radius`` [m] need be sensed; a farther one
-        reads as ``inf``.
-        """
+        """Distance from each point (n, 3) [m] to the nearest UAV other than its owner (n,) [m];
+        ``inf`` beyond ``radius`` [m] (only neighbours within it need be sensed)."""
         ...
 
 
 class KdTreeSensor:
-    """:class:`NeighbourSensor` of a whole swarm in one process, via a k-d tree of its positions (M, 3) [m].
+    """:class:`NeighbourSensor` of a whole swarm in one process: a k-d tree of its positions (M, 3) [m].
 
-    Positions (L, M, 3) are L independent swarms (a batch): owners are then
-    numbered row-major over all of them and each point senses its owner's
-    swarm only (:func:`uavjrc.core.system.layout_coordinates`).
+    Positions (L, M, 3) are L swarms (a batch): owners are numbered row-major
+    over all of them and each point senses its owner's swarm only.
     """
 
     def __init__(self, positions: Array):
@@ -281,12 +272,10 @@ def uav_step(
 def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArray[np.bool_]:
     """Movers whose simultaneous moves must be undone to keep C3.
 
-    Each mover checked its destination against every other UAV's *current*
-    position, so a breach can only be between two destinations. For every
-    such pair the mover with the larger index goes back: its old position is
-    at least d_g from every destination and every current position, so one
-    pass restores C3. For a batch (movers (L, M), destinations (L, M, 3)) only
-    pairs within a layout count.
+    Each mover checked its destination against every UAV's *current* position,
+    so a breach is between two destinations; of each such pair the larger index
+    goes back, to a position d_g from all, so one pass restores C3. For a batch
+    (movers (L, M), destinations (L, M, 3)) only pairs within a layout count.
     """
     index = np.flatnonzero(movers)
     undo = np.zeros(movers.shape, dtype=bool)
@@ -302,10 +291,8 @@ def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArr
 class SwarmState:
     """Everything that changes between iterations (diffrax style: passed in, returned).
 
-    For a batch of layouts (``uavs`` with a layout axis) ``fbs`` is (L, 3),
-    ``n_stuck``, ``n_acted`` and ``fbs_trial_m`` are (L,) and ``stuck`` is the
-    (L, M) mask of stuck UAVs; ``iteration`` is shared (the layouts of a batch
-    advance in lockstep).
+    For a batch ``fbs`` is (L, 3), ``n_stuck``, ``n_acted`` and ``fbs_trial_m``
+    are (L,) and ``stuck`` the (L, M) mask of stuck UAVs; ``iteration`` is shared.
     """
 
     uavs: UavState
@@ -372,9 +359,8 @@ def fbs_ascent(
 ) -> FbsOutcome:
     """DJRC's FBS update (P2, or the objective ``options.fbs_objective``) over the UAVs as they now are.
 
-    The one place the FBS ascent is called with its objective, by the solver
-    (one layout or a batch: ``fbs`` (3,) or (L, 3)), the runtime's FBS and the
-    PettingZoo env. ``trial_m`` is the step rule's state [m] from the last call.
+    Used by the solver (``fbs`` (3,) or (L, 3)), the runtime's FBS and the
+    PettingZoo env; ``trial_m`` is the step rule's state [m] from the last call.
     """
     view = FbsView(uavs.position, uavs.gamma, fbs, uavs.target, uavs.rcs, uavs.weights())
     return options.ascend(view, params, channel, trial_m, options.fbs_steps)
@@ -429,11 +415,8 @@ _KINDS = (float, float, int, bool)
 
 
 def totals(state: SwarmState, params: Params, channel: ChannelModel) -> Totals:
-    """eta_t, R_t, UAVs meeting R_min, and whether C1, C2 and the FBS margin hold.
-
-    C3 and the box hold by construction of every step; the final result is
-    audited in full by :func:`uavjrc.core.evaluation.evaluate` regardless.
-    """
+    """eta_t, R_t, UAVs meeting R_min, and whether C1, C2 and the FBS margin hold (C3 and the box
+    hold by construction; the answer is audited in full by :func:`uavjrc.core.evaluation.evaluate`)."""
     u, system = state.uavs, System(params, channel)
     rate = system.rates(u.position, u.gamma, state.fbs)
     dist = model.target_distance(u.position, u.target)

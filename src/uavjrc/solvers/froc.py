@@ -15,7 +15,7 @@ from ..core.channel import make_channel
 from ..core.resources import BYTES_PER_PAIR, count_close_pairs, memory_limit
 from ..scenario.scenario import Scenario
 from . import register
-from .common import Style, initial_fbs, names, start_positions
+from .common import Style, names
 from .path import Layouts, PathBaseline, PathOptions, Placement
 from .path_geometry import FbsPath
 
@@ -53,9 +53,8 @@ class FROC(PathBaseline):
             if bound <= memory_limit():
                 return bound
             solver = cls(scenario, options, make_channel(None))
-            start, _ = start_positions(scenario.targets, scenario.params)
-            fbs = initial_fbs(scenario.targets, start[:, 2], scenario.params)
-            path, s, _, _ = solver.unseparated(Layouts.of([solver], [start], [fbs]))
+            solver.begin()
+            path, s, _, _ = solver.unseparated(Layouts.of([solver]))
             need += BYTES_PER_PAIR * count_close_pairs(path.points(s), scenario.params.d_g_m)
         return need
 

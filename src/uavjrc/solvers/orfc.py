@@ -12,7 +12,7 @@ towards the FBS.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,8 +55,7 @@ class ORFC(PathBaseline):
         "their pairs; set separate=false (C3 is then reported, not repaired), lower rate_min_bps, spread the "
         "targets or use djrc"
     )
-    # The memory estimate is the iterative solvers': where the sweeps' UAVs crowd is known only as they run,
-    # so each C3 repair round counts its pairs before listing them (:func:`~.path_geometry.separate`).
+    # The memory estimate is the iterative solvers': each C3 repair round counts its pairs before listing them.
 
     def place_layouts(self, rows: Layouts) -> list[Placement]:
         """Jacobi sweeps of the rate point from s = 0 to their fixed point, each layout to its own.
@@ -162,16 +161,8 @@ class RatePath:
     def take(self, rows: NDArray[np.intp]) -> RatePath:
         """The paths ``rows`` only."""
         ball = None if self.ball is None else self.ball.take(rows)
-        return RatePath(
-            self.path.take(rows),
-            self.unit[rows],
-            self.at_start[rows],
-            self.at_end[rows],
-            ball,
-            self.gain_at_1m,
-            self.params,
-            self.channel,
-        )
+        path, unit = self.path.take(rows), self.unit[rows]
+        return replace(self, path=path, unit=unit, at_start=self.at_start[rows], at_end=self.at_end[rows], ball=ball)
 
     def received(self, s: Array) -> Array:
         """Received power [W] at path parameters ``s``."""
@@ -188,10 +179,8 @@ class RatePath:
         rows = np.flatnonzero(~ok_start & ok_end)
         s = np.where(ok_start, 0.0, 1.0)
         if self.ball is not None and len(rows):
-            # h = c / |q - L|^2: the rate point is where the path enters the ball of radius
-            # sqrt(unit c / need) around the FBS (closed form); rows a rounding error short are bisected.
-            # Computed for every row (row-wise, so the same bits) and kept where it applies.
-            # S_TOL past the root: the feasible side, as the bisection's upper bracket end would be.
+            # h = c / |q - L|^2: the path enters the ball of radius sqrt(unit c / need) around the FBS there;
+            # S_TOL past it is the feasible side (as the bisection's); rows a rounding error short are bisected.
             entry = np.minimum(self._ball_entry(self.unit * self.gain_at_1m / need) + S_TOL, 1.0)
             ok = (self.received(entry) >= need)[rows]
             s[rows[ok]] = entry[rows[ok]]

@@ -104,12 +104,11 @@ class Layouts:
     count: int
 
     @classmethod
-    def of(cls, solvers: Sequence[PathBaseline], starts: Sequence[Array], fbs: Sequence[Array]) -> Layouts:
-        """The rows of ``solvers`` (the same M) with paths from ``starts`` towards ``fbs``, one per layout."""
-        m = len(starts[0])
+    def of(cls, solvers: Sequence[PathBaseline]) -> Layouts:
+        """The rows of ``solvers`` (the same M): paths from their start layouts towards their FBS."""
         return cls(
-            np.concatenate(starts),
-            np.repeat(np.stack(fbs), m, axis=0),
+            np.concatenate([s.start for s in solvers]),
+            np.repeat(np.stack([s.fbs for s in solvers]), len(solvers[0].start), axis=0),
             np.concatenate([s.gamma for s in solvers]),
             np.concatenate([s.scenario.rcs for s in solvers]),
             np.concatenate([s.ground for s in solvers]),
@@ -259,15 +258,13 @@ class PathBaseline(Stepped):
 
         Returns the path parameters and the masks of the rows that yielded and of those left in a pair too close.
         """
-        none = np.zeros(len(s), dtype=bool)
+        unseparated = np.zeros(len(s), dtype=bool)
         if not self.options.separate:
-            return s, none, none
-        p = self.params
-        sep = separate(
-            path, s, p.d_g_m, forward=forward, method=self.name, advice=self.resource_advice, layouts=layouts
-        )
-        none[sep.unresolved] = True
-        return sep.s, sep.yielded, none
+            return s, unseparated, unseparated.copy()
+        d_g, advice = self.params.d_g_m, self.resource_advice
+        sep = separate(path, s, d_g, forward=forward, method=self.name, advice=advice, layouts=layouts)
+        unseparated[sep.unresolved] = True
+        return sep.s, sep.yielded, unseparated
 
 
 @dataclass(frozen=True)
@@ -341,8 +338,7 @@ def _record_together(solvers: Sequence[PathBaseline], uavs: Sequence[Array]) -> 
 
 def _place_together(solvers: Sequence[PathBaseline]) -> None:
     """Set every solver's ``placement`` for its current FBS, all layouts in one vectorised placement."""
-    rows = Layouts.of(solvers, [s.start for s in solvers], [s.fbs for s in solvers])
-    for solver, placement in zip(solvers, solvers[0].place_layouts(rows), strict=True):
+    for solver, placement in zip(solvers, solvers[0].place_layouts(Layouts.of(solvers)), strict=True):
         solver.placement = placement
 
 
