@@ -241,7 +241,7 @@ def test_orfc_stops_at_max_iter_when_not_at_a_fixed_point():
 
 def test_orfc_interference_fixed_point_holds():
     """At the answer, re-running the bisection with the final interference moves nobody."""
-    from uavjrc.solvers.orfc import smallest_rate_point
+    from uavjrc.solvers.orfc import RatePath
 
     sc = Scenario.random(6, 3)
     r = solve(sc, "orfc")
@@ -250,7 +250,7 @@ def test_orfc_interference_fixed_point_holds():
     unit = model.received_power(r.gamma, 1.0, sc.params)
     received = unit * model.channel_gain(r.uavs, r.fbs, sc.params)
     need = sc.params.sinr_min * (received.sum() - received + sc.params.comm_noise_w)
-    s, _ = smallest_rate_point(path, unit, need, sc.params, model.PAPER_CHANNEL)
+    s, _ = RatePath.of(path, unit, sc.params, model.PAPER_CHANNEL).smallest(need)
     moved = r.info["moved_uavs"]
     np.testing.assert_allclose(s[moved], np.asarray(r.info["path_s"])[moved], atol=1e-8)
 

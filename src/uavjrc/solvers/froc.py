@@ -15,7 +15,7 @@ from ..core.channel import make_channel
 from ..core.resources import BYTES_PER_PAIR, count_close_pairs, memory_limit
 from ..scenario.scenario import Scenario
 from . import register
-from .common import Style, names
+from .common import Style
 from .path import Layouts, PathBaseline, PathOptions, Placement
 from .path_geometry import FbsPath
 
@@ -37,6 +37,12 @@ class FROC(PathBaseline):
         "UAVs whose radar outreaches their path all meet below the FBS and every C3 repair round lists their "
         "pairs; set separate=false (C3 is then reported, not repaired), lower gamma_fixed, spread the targets "
         "or use djrc"
+    )
+
+    remarks = (
+        ("capped_uavs", "reach the path end below the FBS before their radar range (capped)"),
+        ("yielded_uavs", "stop short to keep d_g from another UAV"),
+        ("out_of_range_uavs", "are out of radar range already at the start (lower gamma_fixed)"),
     )
 
     @classmethod
@@ -81,20 +87,6 @@ class FROC(PathBaseline):
             unseparated_uavs=unseparated,
             out_of_range_uavs=out_of_range,
         )
-
-    def _notes(self, placement: Placement) -> str:
-        info, notes = placement.info, ""
-        if info["capped_uavs"]:
-            notes += f"; UAVs {names(info['capped_uavs'])} reach the path end below the FBS before their radar range"
-            notes += " (capped)"
-        if info["yielded_uavs"]:
-            notes += f"; UAVs {names(info['yielded_uavs'])} stop short to keep d_g from another UAV"
-        if info["out_of_range_uavs"]:
-            notes += (
-                f"; UAVs {names(info['out_of_range_uavs'])} are out of radar range already at the start "
-                "(lower gamma_fixed)"
-            )
-        return notes
 
 
 __all__ = ["FROC", "FrocOptions"]

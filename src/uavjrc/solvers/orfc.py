@@ -23,7 +23,7 @@ from ..core.channel import ChannelModel, FixedProbabilityChannel
 from ..core.numeric import Array
 from ..core.params import Params
 from . import register
-from .common import Style, names
+from .common import Style
 from .path import Layouts, PathBaseline, PathOptions, Placement
 from .path_geometry import Ball, FbsPath
 
@@ -54,6 +54,10 @@ class ORFC(PathBaseline):
         "UAVs that cannot reach R_min all meet at their path end below the FBS and every C3 repair round lists "
         "their pairs; set separate=false (C3 is then reported, not repaired), lower rate_min_bps, spread the "
         "targets or use djrc"
+    )
+    remarks = (
+        ("yielded_uavs", "move past R_min to keep d_g from another UAV"),
+        ("unreachable_uavs", "cannot reach R_min even at the end of the path below the FBS"),
     )
     # The memory estimate is the iterative solvers': each C3 repair round counts its pairs before listing them.
 
@@ -104,22 +108,8 @@ class ORFC(PathBaseline):
         )
 
     def _notes(self, placement: Placement) -> str:
-        notes = ""
-        if not placement.converged:
-            notes += f"; the placement sweeps did not settle within sweeps = {self.options.sweeps} (raise sweeps)"
-        if placement.info["yielded_uavs"]:
-            notes += f"; UAVs {names(placement.info['yielded_uavs'])} move past R_min to keep d_g from another UAV"
-        bad = placement.info["unreachable_uavs"]
-        if bad:
-            notes += f"; UAVs {names(bad)} cannot reach R_min even at the end of the path below the FBS"
-        return notes
-
-
-def smallest_rate_point(
-    path: FbsPath, unit: Array, need: Array, params: Params, channel: ChannelModel
-) -> tuple[Array, NDArray[np.bool_]]:
-    """:meth:`RatePath.smallest` of the paths ``path`` with received power per unit gain ``unit`` (M,) [W]."""
-    return RatePath.of(path, unit, params, channel).smallest(need)
+        unsettled = f"; the placement sweeps did not settle within sweeps = {self.options.sweeps} (raise sweeps)"
+        return ("" if placement.converged else unsettled) + super()._notes(placement)
 
 
 @dataclass(frozen=True)
@@ -150,6 +140,7 @@ class RatePath:
 
     @classmethod
     def of(cls, path: FbsPath, unit: Array, params: Params, channel: ChannelModel) -> RatePath:
+        """The paths ``path`` of UAVs with received power per unit channel gain ``unit`` (M,) [W]."""
         m = len(unit)
         at_start = unit * channel.gain(path.points(np.zeros(m)) - path.fbs, params)
         at_end = unit * channel.gain(path.points(np.ones(m)) - path.fbs, params)
@@ -207,4 +198,4 @@ class RatePath:
         return np.clip(np.where(np.isnan(entry), 1.0, entry), 0.0, 1.0)
 
 
-__all__ = ["ORFC", "OrfcOptions", "RatePath", "smallest_rate_point"]
+__all__ = ["ORFC", "OrfcOptions", "RatePath"]

@@ -157,6 +157,8 @@ class PathBaseline(Stepped):
 
     name = "path"
     Options: type[PathOptions] = PathOptions
+    #: ``(key, text)``: what the message says of the UAVs listed in ``info[key]`` (when any are).
+    remarks: tuple[tuple[str, str], ...] = ()
 
     def __init__(self, scenario: Scenario, options: PathOptions, channel: ChannelModel, **kwargs: Any):
         super().__init__(scenario, options, channel, **kwargs)
@@ -247,9 +249,10 @@ class PathBaseline(Stepped):
             + "; change gamma_fixed, p_total_w or rate_min_bps, or spread the targets"
         )
 
-    def _notes(self, placement: Placement) -> str:  # pragma: no cover - abstract
-        """The method's remarks on ``placement`` for the message (each starting "; ")."""
-        raise NotImplementedError
+    def _notes(self, placement: Placement) -> str:
+        """The message's remarks on ``placement``: :attr:`remarks` of its non-empty ``info`` lists."""
+        info = placement.info
+        return "".join(f"; UAVs {names(info[key])} {text}" for key, text in self.remarks if info[key])
 
     def _separate(
         self, path: FbsPath, s: Array, forward: bool, layouts: int

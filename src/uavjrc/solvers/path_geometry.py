@@ -244,10 +244,8 @@ def separate(
         other = np.where(room[high], low, high)
         able = room[mover]
         # A layout ends when it has no pair left, or (unresolved) none of its pairs can yield.
-        has_pair = np.zeros(layouts, dtype=bool)
-        has_pair[low // m] = True
-        can_move = np.zeros(layouts, dtype=bool)
-        can_move[low[able] // m] = True
+        has_pair = np.bincount(low // m, minlength=layouts) > 0
+        can_move = np.bincount(low[able] // m, minlength=layouts) > 0
         stuck = has_pair & ~can_move
         if stuck.any():
             in_stuck = stuck[low // m]
