@@ -1,17 +1,11 @@
 """DJRC's swarm: what each UAV knows and hears, its decision, and one iteration of Algorithm 1 (docs/djrc.md).
 
-:class:`UavState` is each UAV's own data (row m is UAV m), :class:`Broadcast`
-what the FBS sends to all, a :class:`NeighbourSensor` the local sensing C3
-needs. :func:`uav_step` decides row-wise from these only; :func:`swarm_step`
-is one iteration: :func:`observe`, :func:`decide`, :func:`apply` (a distributed
-runtime replaces :func:`observe` by messages). O(M) numpy work plus O(M log M)
-k-d tree queries per step.
-
-Every array may lead with a layout axis, (L, M, ...) for a batch of L layouts
-(:class:`~uavjrc.solvers.djrc.DjrcBatch`; a batch of one is one swarm). Nothing
-mixes layouts (per-layout reductions, k-d trees in which layouts lie far apart:
-:func:`uavjrc.core.system.layout_coordinates`), so each layout gets, bit for
-bit, the iterations it gets alone.
+:class:`UavState` is each UAV's own data, :class:`Broadcast` what the FBS
+sends to all, a :class:`NeighbourSensor` the sensing C3 needs; :func:`uav_step`
+decides row-wise from these only. :func:`swarm_step` is one iteration
+(:func:`observe`, :func:`decide`, :func:`apply`). Every array may lead with a
+layout axis (L, M, ...), a batch of L layouts of which nothing mixes two, so
+each layout gets, bit for bit, the iterations it gets alone.
 """
 
 from __future__ import annotations

@@ -127,8 +127,6 @@ class Layouts:
     def indices(self, mask: NDArray[np.bool_]) -> list[list[int]]:
         """Per-row ``mask`` as each layout's list of its UAV indices where it holds."""
         rows = np.flatnonzero(mask)
-        if len(rows) == 0:
-            return [[] for _ in range(self.count)]
         ends = np.searchsorted(rows, np.arange(self.count + 1) * self.m).tolist()  # each layout's slice of rows
         return [(rows[ends[k] : ends[k + 1]] - k * self.m).tolist() for k in range(self.count)]
 
@@ -173,12 +171,9 @@ class PathBaseline(Stepped):
     def begin(self) -> None:
         """Start layout and FBS by eq. (15) (or the ``warm_start``'s FBS); :meth:`start_batch` places the UAVs."""
         self._started = time.perf_counter()
-        p = self.params
-        self.start, self.unresolved = start_positions(self.scenario.targets, p)
-        if self.warm_start is not None:
-            self.fbs = self.warm_start.fbs.copy()
-        else:
-            self.fbs = initial_fbs(self.scenario.targets, self.start[:, 2], p)
+        targets, warm = self.scenario.targets, self.warm_start
+        self.start, self.unresolved = start_positions(targets, self.params)
+        self.fbs = initial_fbs(targets, self.start[:, 2], self.params) if warm is None else warm.fbs.copy()
         self.iterations, self.fixed_point = 0, False
 
     @classmethod
@@ -325,12 +320,8 @@ def _record_together(solvers: Sequence[PathBaseline], uavs: Sequence[Array]) -> 
     """Record every solver's state (UAVs ``uavs``, its current FBS): totals of (L, M) arrays,
     per-layout reductions over C-contiguous rows (the bits of one layout's 1-D sums)."""
     first = solvers[0]
-    p = first.params
-    q, fbs = np.stack(uavs), np.stack([s.fbs for s in solvers])
-    gamma = np.stack([s.gamma for s in solvers])
-    # model.rates, with the channel asked for (L M, 3) rows: a model needs to map only (M, 3) offsets.
-    gain = first.channel.gain((q - fbs[:, None, :]).reshape(-1, 3), p).reshape(gamma.shape)
-    rate = model.rate_from_sinr(model.sinr(model.received_power(gamma, gain, p), p), p)
+    q, fbs, gamma = np.stack(uavs), np.stack([s.fbs for s in solvers]), np.stack([s.gamma for s in solvers])
+    rate = model.rates(q, gamma, fbs, first.params, first.batch_channel)
     distance = model.target_distance(q, np.stack([s.ground for s in solvers]))
     snr = first.system.radar_snr(gamma, distance, np.stack([s.scenario.rcs for s in solvers]))
     eta, total, n_ok = snr.sum(axis=-1), rate.sum(axis=-1), np.count_nonzero(first.system.meets_rate(rate), axis=-1)
