@@ -58,14 +58,13 @@ class DJRC(Stepped):
         uavs = UavState(positions, gamma, sc.targets, sc.rcs, np.arange(sc.n_targets), sc.weights)
         self.state = SwarmState(uavs, fbs, 0)
         self._record()
-        if unresolved and self.warm_start is not None:
-            self.status = "infeasible"
-            self.message = f"the warm start breaks C3: UAVs {names(unresolved)} are closer than d_g = {p.d_g_m:g} m"
-        elif unresolved:
+        if unresolved:
             self.status = "infeasible"
             self.message = (
-                f"targets too crowded to start apart: UAVs {names(unresolved)} cannot be "
-                f"separated by d_g = {p.d_g_m:g} m below H_max - d_h = {p.h_max_m - p.d_h_m:g} m; "
+                f"the warm start breaks C3: UAVs {names(unresolved)} are closer than d_g = {p.d_g_m:g} m"
+                if self.warm_start is not None
+                else f"targets too crowded to start apart: UAVs {names(unresolved)} cannot be separated by "
+                f"d_g = {p.d_g_m:g} m below H_max - d_h = {p.h_max_m - p.d_h_m:g} m; "
                 "spread the targets, lower d_g or raise h_max_m"
             )
         self.ended = self.status is not None

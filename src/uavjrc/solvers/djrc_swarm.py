@@ -75,12 +75,11 @@ class UavState:
         m = self.gamma.shape[-1]
         return np.full(self.gamma.shape, 1.0 / m) if self.weight is None else self.weight
 
-    def take(self, rows: NDArray[np.intp]) -> UavState:
-        """Layouts ``rows`` of a batch, their UAVs renumbered 0 .. len(rows) M - 1."""
-        weight = None if self.weight is None else self.weight[rows]
-        m = self.gamma.shape[-1]
-        ids = np.arange(len(rows) * m).reshape(len(rows), m)
-        return UavState(self.position[rows], self.gamma[rows], self.target[rows], self.rcs[rows], ids, weight)
+    def take(self, rows: int | NDArray[np.intp]) -> UavState:
+        """Layouts ``rows`` of a batch (an int: that layout as one swarm), their UAVs renumbered row-major from 0."""
+        gamma, weight = self.gamma[rows], None if self.weight is None else self.weight[rows]
+        ids = np.arange(gamma.size).reshape(gamma.shape)
+        return UavState(self.position[rows], gamma, self.target[rows], self.rcs[rows], ids, weight)
 
 
 @dataclass(frozen=True)
@@ -306,12 +305,9 @@ class SwarmState:
 
     def layout(self, row: int) -> SwarmState:
         """Layout ``row`` of a batch as the state of one swarm (what :func:`swarm_step` would have made of it)."""
-        u = self.uavs
-        weight = None if u.weight is None else u.weight[row]
-        uavs = UavState(u.position[row], u.gamma[row], u.target[row], u.rcs[row], np.arange(u.gamma.shape[-1]), weight)
         stuck = np.flatnonzero(np.asarray(self.stuck)[row])
         return SwarmState(
-            uavs,
+            self.uavs.take(row),
             self.fbs[row],
             self.iteration,
             int(np.asarray(self.n_stuck)[row]),

@@ -198,17 +198,16 @@ def separate(
     d_g: float,
     *,
     forward: bool,
-    max_rounds: int | None = None,
     method: str = "path",
     advice: str = "set separate=false",
     layouts: int = 1,
 ) -> Separation:
     """Restore C3 by letting UAVs yield along their own paths (docs/baselines.md, option ``separate``).
 
-    Each round settles every pair closer than ``d_g`` by moving the UAV of
-    larger index (or the other, if it has no path left that way) just far
-    enough along its path; the path parameters only move one way, so the
-    rounds end.
+    Each round (at most 4 M + 10) settles every pair closer than ``d_g`` by
+    moving the UAV of larger index (or the other, if it has no path left that
+    way) just far enough along its path; the path parameters only move one
+    way, so the rounds end.
 
     Parameters
     ----------
@@ -219,8 +218,6 @@ def separate(
         Separation [m].
     forward : bool
         Yield towards the FBS (ORFC: the rate keeps holding), else towards the start (FROC: the radar does).
-    max_rounds : int, optional
-        Most rounds (default 4 M + 10).
     method, advice : str
         Who repairs and what to do instead, for the refusal of a round whose pairs would not fit in
         memory (:func:`uavjrc.core.resources.check_close_pair_memory`).
@@ -234,7 +231,7 @@ def separate(
     unresolved: list[NDArray[np.intp]] = []
     todo = np.arange(layouts)  # layouts whose rounds go on
     counted = not all_pairs_fit(m)  # count each round's pairs before listing them (only for large swarms)
-    for _ in range(max_rounds or 4 * m + 10):  # rounds of pairwise settling, each over all pairs at once
+    for _ in range(4 * m + 10):  # rounds of pairwise settling, each over all pairs at once
         q = path.points(s)
         low, high = _layout_pairs(q, m, todo, d_g, counted, method, advice)
         if len(low) == 0:
