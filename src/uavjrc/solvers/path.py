@@ -73,13 +73,18 @@ class Placement:
 
     ``s`` (M,) are the path parameters, ``positions`` (M, 3) [m] the UAV
     positions, ``converged`` whether the placement reached its own fixed
-    point, ``info`` lists of UAV indices the solver reports (e.g. ``capped_uavs``).
+    point, ``masks`` (M,) the UAVs the solver reports (e.g. ``capped_uavs``).
     """
 
     s: Array
     positions: Array
     converged: bool
-    info: dict[str, list[int]]
+    masks: dict[str, NDArray[np.bool_]]
+
+    @property
+    def info(self) -> dict[str, list[int]]:
+        """The :attr:`masks` as lists of UAV indices."""
+        return {name: np.flatnonzero(mask).tolist() for name, mask in self.masks.items()}
 
 
 @dataclass(frozen=True)
@@ -124,20 +129,13 @@ class Layouts:
         """Per-row ``values`` (L M, ...) as one array per layout."""
         return list(values.reshape(self.count, self.m, *values.shape[1:]))
 
-    def indices(self, mask: NDArray[np.bool_]) -> list[list[int]]:
-        """Per-row ``mask`` as each layout's list of its UAV indices where it holds."""
-        rows = np.flatnonzero(mask)
-        ends = np.searchsorted(rows, np.arange(self.count + 1) * self.m).tolist()  # each layout's slice of rows
-        return [(rows[ends[k] : ends[k + 1]] - k * self.m).tolist() for k in range(self.count)]
-
     def placements(
         self, path: FbsPath, s: Array, converged: Sequence[bool], **masks: NDArray[np.bool_]
     ) -> list[Placement]:
-        """One :class:`Placement` per layout at path parameters ``s`` (L M,); each of ``masks`` (L M,)
-        becomes the ``info`` entry of that name (:meth:`indices`)."""
-        lists = {name: self.indices(mask) for name, mask in masks.items()}
+        """One :class:`Placement` per layout at path parameters ``s`` (L M,), with its rows of ``masks`` (L M,)."""
+        split = {name: self.split(mask) for name, mask in masks.items()}
         return [
-            Placement(s_k, q_k, bool(ok), {name: v[k] for name, v in lists.items()})
+            Placement(s_k, q_k, bool(ok), {name: v[k] for name, v in split.items()})
             for k, (s_k, q_k, ok) in enumerate(zip(self.split(s), self.split(path.points(s)), converged, strict=True))
         ]
 
