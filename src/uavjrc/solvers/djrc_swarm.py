@@ -267,8 +267,9 @@ def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArr
 
     Each mover checked its destination against every UAV's *current* position,
     so a breach is between two destinations; of each such pair the larger index
-    goes back, to a position d_g from all, so one pass restores C3. For a batch
-    (movers (L, M), destinations (L, M, 3)) only pairs within a layout count.
+    goes back to its old position, d_g from every destination and current
+    position, so one pass restores C3. For a batch (movers (L, M), destinations
+    (L, M, 3)) only pairs within a layout count.
     """
     index = np.flatnonzero(movers)
     undo = np.zeros(movers.shape, dtype=bool)

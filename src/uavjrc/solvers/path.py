@@ -265,10 +265,7 @@ class PathBaseline(Stepped):
 
 @dataclass(frozen=True)
 class PathBatch:
-    """FROC's or ORFC's running layouts as one :class:`~uavjrc.solvers.stepper.Batch`.
-
-    Each layout's state (its placement, FBS and damping) lives in its solver.
-    """
+    """FROC's or ORFC's running layouts as one :class:`~uavjrc.solvers.stepper.Batch`; their states in their solvers."""
 
     solvers: list[PathBaseline]
 

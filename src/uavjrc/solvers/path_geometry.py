@@ -103,7 +103,7 @@ class FbsPath:
 
     def ball(self, centres: Array) -> Ball:
         """The coefficients of both segments' distance to ``centres`` (M, 3) [m], for :meth:`interval`."""
-        return Ball(*_coefficients(self.segment_start - centres, self.segment_direction))
+        return Ball.of(self.segment_start - centres, self.segment_direction)
 
     def interval(self, ball: Ball, radius: float | Array) -> tuple[Array, Array, Array, Array]:
         """Where each path runs inside the ball of ``radius`` [m] (coefficients ``ball`` of :meth:`ball`).
@@ -144,18 +144,18 @@ class Ball:
     b: Array
     offset_sq: Array
 
+    @classmethod
+    def of(cls, offset: Array, direction: Array) -> Ball:
+        """The coefficients of ``offset + s direction``, both (2, M, 3) [m], over the last axis."""
+        return cls(
+            np.einsum("...j,...j->...", direction, direction),
+            2.0 * np.einsum("...j,...j->...", offset, direction),
+            np.einsum("...j,...j->...", offset, offset),
+        )
+
     def take(self, rows: NDArray[np.intp]) -> Ball:
         """The coefficients of the rows ``rows`` only."""
         return Ball(self.a[:, rows], self.b[:, rows], self.offset_sq[:, rows])
-
-
-def _coefficients(offset: Array, direction: Array) -> tuple[Array, Array, Array]:
-    """``(|direction|^2, 2 offset . direction, |offset|^2)`` over the last axis."""
-    return (
-        np.einsum("...j,...j->...", direction, direction),
-        2.0 * np.einsum("...j,...j->...", offset, direction),
-        np.einsum("...j,...j->...", offset, offset),
-    )
 
 
 def _quadratic_roots(a: Array, b: Array, offset_sq: Array, radius: float | Array) -> tuple[Array, Array]:
