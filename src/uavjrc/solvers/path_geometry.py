@@ -285,7 +285,12 @@ def _layout_pairs(
         pairs = np.concatenate([close_pairs(q[k * m : (k + 1) * m], d_g)[0] + k * m for k in layouts])
         return pairs[:, 0], pairs[:, 1]
     i, j = _upper_pairs(m)
-    step = max(1, DIRECT_PAIRS_CHUNK // max(len(i), 1))
+    if len(i) == 0:  # one UAV per layout: no pairs
+        return i, j
+    if len(layouts) == 1 and layouts[0] == 0:  # one layout: its rows are the pairs' (the batch of one of solve)
+        close = model.row_norm(q[i] - q[j]) < separation_limit(d_g)
+        return i[close], j[close]
+    step = max(1, DIRECT_PAIRS_CHUNK // len(i))
     found = [_direct_pairs(q, m, layouts[k : k + step], i, j, d_g) for k in range(0, len(layouts), step)]
     return np.concatenate([f[0] for f in found]), np.concatenate([f[1] for f in found])
 
