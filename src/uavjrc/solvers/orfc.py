@@ -12,7 +12,7 @@ towards the FBS.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -152,8 +152,8 @@ class RatePath:
     def take(self, rows: NDArray[np.intp]) -> RatePath:
         """The paths ``rows`` only."""
         ball = None if self.ball is None else self.ball.take(rows)
-        path, unit = self.path.take(rows), self.unit[rows]
-        return replace(self, path=path, unit=unit, at_start=self.at_start[rows], at_end=self.at_end[rows], ball=ball)
+        fixed = (self.gain_at_1m, self.params, self.channel)
+        return RatePath(self.path.take(rows), self.unit[rows], self.at_start[rows], self.at_end[rows], ball, *fixed)
 
     def received(self, s: Array) -> Array:
         """Received power [W] at path parameters ``s``."""
