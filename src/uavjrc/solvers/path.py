@@ -7,6 +7,7 @@ are :mod:`uavjrc.solvers.path_geometry`'s (docs/baselines.md).
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -81,10 +82,10 @@ class Placement:
     converged: bool
     masks: dict[str, NDArray[np.bool_]]
 
-    @property
+    @functools.cached_property
     def info(self) -> dict[str, list[int]]:
         """The :attr:`masks` as lists of UAV indices."""
-        return {name: np.flatnonzero(mask).tolist() for name, mask in self.masks.items()}
+        return {name: mask.nonzero()[0].tolist() for name, mask in self.masks.items()}
 
 
 @dataclass(frozen=True)
