@@ -1,32 +1,11 @@
-"""DJRC's swarm: what each UAV knows and hears, its decision, and one iteration of Algorithm 1.
+"""DJRC's swarm: what each UAV knows and hears, its decision, and one iteration of Algorithm 1 (docs/djrc.md).
 
-The algorithm is split the way it would run in the air:
-
-* :class:`UavState` is what each UAV knows of itself (row m of every array
-  is UAV m's own data); :class:`Broadcast` is what the FBS sends to all;
-  a :class:`NeighbourSensor` (a protocol; :class:`KdTreeSensor` here) is
-  the local collision-avoidance sensing of nearby UAVs, the one thing
-  beyond the broadcast a UAV uses (for C3).
-* :func:`uav_step` is the UAV-side decision. It is written row-wise: no
-  operation mixes rows, so UAV m's decision depends on its own row, the
-  broadcast and its neighbour sensing only (the tests check this).
-* :func:`swarm_step` is one iteration ``state -> state`` in three phases:
-  :func:`observe` (the FBS measures and broadcasts, each UAV senses its
-  neighbours), :func:`decide` (every UAV's :func:`uav_step` from what it
-  was told) and :func:`apply` (the moves, the explicit C3 repair round that
-  undoes simultaneous moves ending too close, then the FBS update P2). A
-  distributed runtime replaces :func:`observe` by messages.
-* :class:`~uavjrc.solvers.djrc.DJRC` drives it (:mod:`uavjrc.solvers.stepper`).
-
-Every step is O(M) numpy work plus O(M log M) k-d tree queries.
-
-Batches: every array may lead with a layout axis, (L, M, ...) for L
-independent layouts of M UAVs each (:class:`~uavjrc.solvers.djrc.DjrcBatch`); a batch of one is one swarm. Nothing mixes
-layouts: the FBS's sums are per-layout reductions, the neighbour sensing and
-the C3 repair search one k-d tree in which layouts lie far apart
-(:func:`uavjrc.core.system.layout_coordinates`), and the FBS update is the
-batched ascent (:func:`~uavjrc.solvers.fbs.optimise_fbs_batch`). So each
-layout gets, bit for bit, the iterations it gets alone.
+:class:`UavState` is each UAV's own data, :class:`Broadcast` what the FBS
+sends to all, a :class:`NeighbourSensor` the sensing C3 needs; :func:`uav_step`
+decides row-wise from these only. :func:`swarm_step` is one iteration
+(:func:`observe`, :func:`decide`, :func:`apply`). Every array may lead with a
+layout axis (L, M, ...), a batch of L layouts of which nothing mixes two, so
+each layout gets, bit for bit, the iterations it gets alone.
 """
 
 from __future__ import annotations
@@ -74,17 +53,12 @@ class UavState:
 
     Attributes
     ----------
-    position : ndarray (M, 3)
-        q_m [m].
-    gamma : ndarray (M,)
-        Power split factor.
-    target : ndarray (M, 2)
-        Assigned target (x_n, y_n) [m].
-    rcs : ndarray (M,)
-        Target RCS [m^2].
+    position, target : ndarray (M, 3), (M, 2)
+        q_m and the assigned target (x_n, y_n) [m].
+    gamma, rcs : ndarray (M,)
+        Power split factor; target RCS [m^2].
     ids : ndarray (M,) of int
-        Each UAV's identity (its index in the swarm), by which neighbours
-        sense it.
+        Each UAV's identity (its index in the swarm), by which neighbours sense it.
     weight : ndarray (M,), optional
         Objective weight of the UAV's target (uniform when omitted).
     """
@@ -101,12 +75,11 @@ class UavState:
         m = self.gamma.shape[-1]
         return np.full(self.gamma.shape, 1.0 / m) if self.weight is None else self.weight
 
-    def take(self, rows: NDArray[np.intp]) -> UavState:
-        """Layouts ``rows`` of a batch, their UAVs renumbered 0 .. len(rows) M - 1."""
-        weight = None if self.weight is None else self.weight[rows]
-        m = self.gamma.shape[-1]
-        ids = np.arange(len(rows) * m).reshape(len(rows), m)
-        return UavState(self.position[rows], self.gamma[rows], self.target[rows], self.rcs[rows], ids, weight)
+    def take(self, rows: int | NDArray[np.intp]) -> UavState:
+        """Layouts ``rows`` of a batch (an int: that layout as one swarm), their UAVs renumbered row-major from 0."""
+        gamma, weight = self.gamma[rows], None if self.weight is None else self.weight[rows]
+        ids = np.arange(gamma.size).reshape(gamma.shape)
+        return UavState(self.position[rows], gamma, self.target[rows], self.rcs[rows], ids, weight)
 
 
 @dataclass(frozen=True)
@@ -131,20 +104,16 @@ class NeighbourSensor(Protocol):
     """Local sensing of other UAVs' current positions (for C3)."""
 
     def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
-        """Distance from each point (n, 3) [m] to the nearest UAV other than its owner (n,) [m].
-
-        Only neighbours within ``radius`` [m] need be sensed; a farther one
-        reads as ``inf``.
-        """
+        """Distance from each point (n, 3) [m] to the nearest UAV other than its owner (n,) [m];
+        ``inf`` beyond ``radius`` [m] (only neighbours within it need be sensed)."""
         ...
 
 
 class KdTreeSensor:
-    """:class:`NeighbourSensor` of a whole swarm in one process, via a k-d tree of its positions (M, 3) [m].
+    """:class:`NeighbourSensor` of a whole swarm in one process: a k-d tree of its positions (M, 3) [m].
 
-    Positions (L, M, 3) are L independent swarms (a batch): owners are then
-    numbered row-major over all of them and each point senses its owner's
-    swarm only (:func:`uavjrc.core.system.layout_coordinates`).
+    Positions (L, M, 3) are L swarms (a batch): owners are numbered row-major
+    over all of them and each point senses its owner's swarm only.
     """
 
     def __init__(self, positions: Array):
@@ -155,11 +124,7 @@ class KdTreeSensor:
         self._tree = cKDTree(layout_coordinates(flat, np.arange(len(flat)) // self._m) if self._batch else flat)
 
     def clearance(self, points: Array, owners: NDArray[np.intp], radius: float) -> Array:
-        """Distance from each point to the nearest UAV other than its owner [m].
-
-        Only neighbours within ``radius`` are sensed (a farther one reads as
-        ``inf``), which is all that C3 needs and keeps the query local.
-        """
+        """As :meth:`NeighbourSensor.clearance`: a query of the tree within ``radius`` [m] only (local)."""
         if self._tree.n < 2:
             return np.full(len(points), np.inf)
         if self._batch:
@@ -300,12 +265,11 @@ def uav_step(
 def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArray[np.bool_]:
     """Movers whose simultaneous moves must be undone to keep C3.
 
-    Each mover checked its destination against every other UAV's *current*
-    position, so a breach can only be between two destinations. For every
-    such pair the mover with the larger index goes back: its old position is
-    at least d_g from every destination and every current position, so one
-    pass restores C3. For a batch (movers (L, M), destinations (L, M, 3)) only
-    pairs within a layout count.
+    Each mover checked its destination against every UAV's *current* position,
+    so a breach is between two destinations; of each such pair the larger index
+    goes back to its old position, d_g from every destination and current
+    position, so one pass restores C3. For a batch (movers (L, M), destinations
+    (L, M, 3)) only pairs within a layout count.
     """
     index = np.flatnonzero(movers)
     undo = np.zeros(movers.shape, dtype=bool)
@@ -321,10 +285,8 @@ def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArr
 class SwarmState:
     """Everything that changes between iterations (diffrax style: passed in, returned).
 
-    For a batch of layouts (``uavs`` with a layout axis) ``fbs`` is (L, 3),
-    ``n_stuck``, ``n_acted`` and ``fbs_trial_m`` are (L,) and ``stuck`` is the
-    (L, M) mask of stuck UAVs; ``iteration`` is shared (the layouts of a batch
-    advance in lockstep).
+    For a batch ``fbs`` is (L, 3), ``n_stuck``, ``n_acted`` and ``fbs_trial_m``
+    are (L,) and ``stuck`` the (L, M) mask of stuck UAVs; ``iteration`` is shared.
     """
 
     uavs: UavState
@@ -337,24 +299,16 @@ class SwarmState:
 
     def take(self, rows: NDArray[np.intp]) -> SwarmState:
         """Layouts ``rows`` of a batch."""
+        per_layout = (self.n_stuck, self.stuck, self.n_acted, self.fbs_trial_m)
         return SwarmState(
-            self.uavs.take(rows),
-            self.fbs[rows],
-            self.iteration,
-            np.asarray(self.n_stuck)[rows],
-            np.asarray(self.stuck)[rows],
-            np.asarray(self.n_acted)[rows],
-            np.asarray(self.fbs_trial_m)[rows],
+            self.uavs.take(rows), self.fbs[rows], self.iteration, *(np.asarray(v)[rows] for v in per_layout)
         )
 
     def layout(self, row: int) -> SwarmState:
         """Layout ``row`` of a batch as the state of one swarm (what :func:`swarm_step` would have made of it)."""
-        u = self.uavs
-        weight = None if u.weight is None else u.weight[row]
-        uavs = UavState(u.position[row], u.gamma[row], u.target[row], u.rcs[row], np.arange(u.gamma.shape[-1]), weight)
         stuck = np.flatnonzero(np.asarray(self.stuck)[row])
         return SwarmState(
-            uavs,
+            self.uavs.take(row),
             self.fbs[row],
             self.iteration,
             int(np.asarray(self.n_stuck)[row]),
@@ -396,9 +350,8 @@ def fbs_ascent(
 ) -> FbsOutcome:
     """DJRC's FBS update (P2, or the objective ``options.fbs_objective``) over the UAVs as they now are.
 
-    The one place the FBS ascent is called with its objective, by the solver
-    (one layout or a batch: ``fbs`` (3,) or (L, 3)), the runtime's FBS and the
-    PettingZoo env. ``trial_m`` is the step rule's state [m] from the last call.
+    Used by the solver (``fbs`` (3,) or (L, 3)), the runtime's FBS and the
+    PettingZoo env; ``trial_m`` is the step rule's state [m] from the last call.
     """
     view = FbsView(uavs.position, uavs.gamma, fbs, uavs.target, uavs.rcs, uavs.weights())
     return options.ascend(view, params, channel, trial_m, options.fbs_steps)
@@ -435,34 +388,26 @@ class Totals:
 
     def take(self, rows: NDArray[np.intp]) -> Totals:
         """Layouts ``rows`` of a batch."""
-        return Totals(self.eta_total[rows], self.rate_total_bps[rows], self.n_satisfied[rows], self.feasible[rows])  # type: ignore[index]
+        return Totals(*(np.asarray(v)[rows] for v in vars(self).values()))
 
     def layout(self, row: int) -> Totals:
         """Layout ``row`` of a batch, as :func:`totals` gives it for one swarm."""
-        return Totals(
-            float(self.eta_total[row]),  # type: ignore[index]
-            float(self.rate_total_bps[row]),  # type: ignore[index]
-            int(self.n_satisfied[row]),  # type: ignore[index]
-            bool(self.feasible[row]),  # type: ignore[index]
-        )
+        return Totals(*(kind(np.asarray(v)[row]) for kind, v in zip(_KINDS, vars(self).values(), strict=True)))
 
     @classmethod
     def stack(cls, rows: list[Totals]) -> Totals:
         """The totals of one-swarm runs as those of a batch."""
-        return cls(
-            np.array([t.eta_total for t in rows], dtype=float),
-            np.array([t.rate_total_bps for t in rows], dtype=float),
-            np.array([t.n_satisfied for t in rows], dtype=np.intp),
-            np.array([t.feasible for t in rows], dtype=bool),
-        )
+        columns = zip(*(vars(t).values() for t in rows), strict=True)
+        return cls(*(np.array(c, dtype=k) for k, c in zip(_KINDS, columns, strict=True)))
+
+
+#: The type of each field of :class:`Totals` for one swarm.
+_KINDS = (float, float, int, bool)
 
 
 def totals(state: SwarmState, params: Params, channel: ChannelModel) -> Totals:
-    """eta_t, R_t, UAVs meeting R_min, and whether C1, C2 and the FBS margin hold.
-
-    C3 and the box hold by construction of every step; the final result is
-    audited in full by :func:`uavjrc.core.evaluation.evaluate` regardless.
-    """
+    """eta_t, R_t, UAVs meeting R_min, and whether C1, C2 and the FBS margin hold (C3 and the box
+    hold by construction; the answer is audited in full by :func:`uavjrc.core.evaluation.evaluate`)."""
     u, system = state.uavs, System(params, channel)
     rate = system.rates(u.position, u.gamma, state.fbs)
     dist = model.target_distance(u.position, u.target)
