@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, Literal, Protocol
 
 import numpy as np
@@ -70,17 +70,11 @@ class FbsOptions(SolverOptions):
     ) -> FbsOutcome:
         """The FBS ascent of ``fbs_objective`` from ``view``: the one call of every method, runtime and env.
 
-        ``view`` is one layout (FBS (3,)) or a batch (arrays (L, ...), FBS (L, 3):
-        fields of the outcome (L, ...)); a batch of one runs the one-layout
-        ascent (the same bits, without the batch's bookkeeping). ``trial_m`` is
-        the step rule's state [m] from the last call, ``max_steps`` T_F
-        (``fbs_steps`` by default).
+        ``view`` is one layout (FBS (3,): :func:`~uavjrc.solvers.fbs.optimise_fbs`) or a batch
+        (arrays (L, ...), FBS (L, 3): :func:`~uavjrc.solvers.fbs.optimise_fbs_batch`, fields of the
+        outcome (L, ...)). ``trial_m`` is the step rule's state [m] from the last call, ``max_steps``
+        T_F (``fbs_steps`` by default).
         """
-        steps = self.fbs_steps if max_steps is None else max_steps
-        if view.fbs.ndim == 2 and len(view.fbs) == 1:
-            one = FbsView(*(np.asarray(getattr(view, f.name))[0] for f in fields(view)))
-            out = self.ascend(one, params, channel, None if trial_m is None else np.asarray(trial_m)[0], steps)
-            return FbsOutcome(out.fbs[None], np.array([out.value]), np.array([out.trial_m]))
         objective, tol = self.objective(view, params, channel)
         ascent = optimise_fbs_batch if view.fbs.ndim == 2 else optimise_fbs
         return ascent(
@@ -89,7 +83,7 @@ class FbsOptions(SolverOptions):
             view.gamma,
             params,
             channel,
-            max_steps=steps,
+            max_steps=self.fbs_steps if max_steps is None else max_steps,
             tol=tol,
             rule=self.step_rule(),
             trial_m=trial_m,

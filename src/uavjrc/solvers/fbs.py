@@ -1,34 +1,16 @@
 """FBS placement, problem P2: maximise an objective (the sum rate R_t by default) over the FBS position.
 
 Projected gradient ascent on the box ``[X_min, X_max] x [Y_min, Y_max] x
-[max_m H_m + d_h, H_max]``. Both the objective and the step-size rule are
-strategy objects. An :class:`FbsObjective` is built from the UAVs' state
-(positions and power splits) and offers ``value(fbs)`` and
-``value_and_grad(fbs)`` with an exact gradient; :class:`SumRate` (the
-paper's P2, with the gradient of :func:`uavjrc.core.model.sum_rate_and_grad`) is
-the default, and any other objective drops in unchanged. The step rule:
-:class:`FixedStep` is the paper's ``L += alpha grad f``;
-:class:`BacktrackingStep` (the default) walks along the gradient direction a
-distance capped in metres and halves it until the objective rises, which works at any
-scale of the rate without tuning alpha.
-
-The fair objectives live in :mod:`uavjrc.solvers.fbs_objectives`.
-
-Batches
--------
-:func:`optimise_fbs_batch` places the FBS of L independent layouts at once
-(a leading layout axis). Each rule defines its step logic once (trial point,
-acceptance test, next trial length) and schedules it two ways: ``step``, one
-step of one layout, looped over by :func:`optimise_fbs`; and ``ascend``, in
-which every layout of a batch runs its own sequence of trials, stops on its
-own and then drops out of the arrays evaluated next. So every layout takes
-exactly the steps, and gets exactly the bits, that it gets alone (the
-one-layout loop stays as lean as before, which matters at small M). The
-objectives of this package accept leading axes (:class:`BatchFbsObjective`):
-every sum over UAVs is an ``axis=-1`` (or ``axis=-2``) reduction of a
-C-contiguous array and every dot product ``np.vecdot`` or a stacked
-``matmul``, which numpy evaluates row by row with the same kernels (BLAS
-included) as the one-layout ``sum`` and ``@``.
+[max_m H_m + d_h, H_max]``, written once over a leading layout axis: a single
+layout is a batch of one. Both the objective (:class:`FbsObjective`; P2's
+:class:`SumRate` by default, the others in :mod:`uavjrc.solvers.fbs_objectives`)
+and the step rule (:class:`BacktrackingStep` by default, the paper's
+:class:`FixedStep`) are strategy objects. Every layout of a batch runs its own
+sequence of trials, stops on its own and then drops out of the arrays evaluated
+next, so it gets exactly the bits it gets alone: the objectives of this package
+reduce over UAVs along ``axis=-1`` (or ``-2``) and take dot products with
+``np.vecdot`` or a stacked ``matmul``, which numpy evaluates row by row with the
+same kernels as for one layout.
 """
 
 from __future__ import annotations
@@ -52,10 +34,8 @@ Rows = NDArray[np.intp]
 
 @dataclass(frozen=True)
 class FbsBounds:
-    """Box of allowed FBS positions [m]; ``lo[..., 2]`` is max UAV height + d_h (capped at H_max).
-
-    ``lo`` is (3,) for one layout or (L, 3) for a batch; ``hi`` is (3,).
-    """
+    """Box of allowed FBS positions [m]: ``lo`` (L, 3), whose ``lo[:, 2]`` is max UAV height + d_h
+    (capped at H_max), and ``hi`` (3,)."""
 
     lo: Array
     hi: Array
@@ -69,7 +49,7 @@ class FbsBounds:
         return cls(lo, np.array([params.x_max_m, params.y_max_m, params.h_max_m]))
 
     def take(self, rows: Rows) -> FbsBounds:
-        """The boxes of layouts ``rows`` of a batch."""
+        """The boxes of layouts ``rows``."""
         return FbsBounds(self.lo[rows], self.hi)
 
     def project(self, point: Array) -> Array:
@@ -83,39 +63,24 @@ class FbsBounds:
 
 @runtime_checkable
 class FbsObjective(Protocol):
-    """What the FBS maximises over its position (3,) [m], for UAVs held fixed.
+    """What the FBS maximises over its position [m], for the UAVs held fixed.
 
-    An objective is built from the UAVs' state (positions (M, 3) [m] and
-    power splits (M,)), e.g. ``SumRate(uavs, gamma, params, channel)``.
+    Built from the UAVs' state, e.g. ``SumRate(uavs, gamma, params, channel)``:
+    for one layout (positions (M, 3) [m], power splits (M,)) it maps an FBS
+    position (3,) to a float; built with a leading layout axis ((L, M, 3),
+    (L, M)) it maps (L, 3) to (L,), row l bit-for-bit layout l's objective
+    alone (see the module notes), and ``take(rows)`` (:class:`LayoutRows`)
+    gives the objective of layouts ``rows``. The ascent runs a one-layout
+    objective as a batch of one (:class:`OneLayout`).
     """
 
-    def value(self, fbs: Array) -> float:
+    def value(self, fbs: Array) -> float | Array:
         """The objective with the FBS at ``fbs``."""
         ...
 
-    def value_and_grad(self, fbs: Array) -> tuple[float, Array]:
-        """The objective and its exact gradient with respect to ``fbs`` (3,) (per metre)."""
+    def value_and_grad(self, fbs: Array) -> tuple[float | Array, Array]:
+        """The objective and its exact gradient with respect to ``fbs`` (per metre)."""
         ...
-
-
-@runtime_checkable
-class BatchFbsObjective(Protocol):
-    """An :class:`FbsObjective` of L layouts at once, for :func:`optimise_fbs_batch`.
-
-    Built from UAV state with a leading layout axis (positions (L, M, 3) [m],
-    power splits (L, M)); ``value`` maps FBS positions (L, 3) to (L,),
-    ``value_and_grad`` to ((L,), (L, 3)), and ``take(rows)`` is the objective
-    of layouts ``rows`` only. Row l of every answer must be bit-for-bit the
-    one-layout objective of layout l (see the module notes). Every objective
-    of this package is both: built from (M, 3) arrays it is an
-    :class:`FbsObjective`, from (L, M, 3) arrays a :class:`BatchFbsObjective`.
-    """
-
-    def value(self, fbs: Array) -> Array: ...
-
-    def value_and_grad(self, fbs: Array) -> tuple[Array, Array]: ...
-
-    def take(self, rows: Rows) -> BatchFbsObjective: ...
 
 
 class LayoutRows:
@@ -134,6 +99,24 @@ class LayoutRows:
             if np.ndim(value) > 0:
                 setattr(out, name, value[rows])
         return out
+
+
+class OneLayout:
+    """An objective of one layout (FBS position (3,) -> float) as an :class:`FbsObjective` of a batch of one."""
+
+    def __init__(self, objective: FbsObjective):
+        self.objective = objective
+
+    def value(self, fbs: Array) -> Array:
+        return np.array([self.objective.value(fbs[0])])
+
+    def value_and_grad(self, fbs: Array) -> tuple[Array, Array]:
+        value, grad = self.objective.value_and_grad(fbs[0])
+        return np.array([value]), grad[None]
+
+    def take(self, rows: Rows) -> OneLayout:
+        """The only layout (the ascent takes no rows of a batch of one but all of them)."""
+        return self
 
 
 class SumRate(LayoutRows):
@@ -168,41 +151,31 @@ class SumRate(LayoutRows):
 
 @dataclass
 class Ascent:
-    """State of the ascent: point [m], objective, projected gradient, next trial length [m].
+    """State of the ascent of L layouts, updated in place row by row as each layout steps.
 
-    For one layout (3,), a float, (3,) and a float; for a batch of L layouts
-    (L, 3), (L,), (L, 3) and (L,), updated in place row by row as each layout steps.
+    Point (L, 3) [m], objective (L,), projected gradient (L, 3) and next trial length (L,) [m].
     """
 
     point: Array
-    value: Any
+    value: Array
     grad: Array
-    trial_m: Any
+    trial_m: Array
 
 
-def _rows(f: BatchFbsObjective, rows: Rows, n: int) -> BatchFbsObjective:
-    return f if len(rows) == n else f.take(rows)
-
-
-def _going(grad: Array, tol: float) -> Any:
-    """Whether the ascent goes on: projected gradient norm at least ``tol`` (per layout of a batch)."""
-    return norm(grad) >= tol
+def _rows(x: Any, rows: Rows, n: int) -> Any:
+    """``x.take(rows)``, or ``x`` itself when ``rows`` (sorted) are all of its ``n`` layouts."""
+    return x if len(rows) == n else x.take(rows)
 
 
 class StepRule(Protocol):
-    """How the ascent moves. The step logic (trial point, acceptance, next trial length) is
-    defined once per rule and scheduled two ways: ``step`` is one step of one layout
-    (:func:`optimise_fbs` loops over it), ``ascend`` runs L layouts to their stops at
-    once (:func:`optimise_fbs_batch`), each layout taking exactly the steps it takes alone.
+    """How the ascent moves: :meth:`ascend` runs L layouts to their stops, each as it runs alone.
 
     A layout stops when its projected gradient norm falls below ``tol``, when no
     step improves its objective, or after ``max_steps`` steps; a stopped layout
-    of a batch is no longer evaluated.
+    is no longer evaluated.
     """
 
-    def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent: ...
-
-    def ascend(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent: ...
+    def ascend(self, f: FbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent: ...
 
 
 @dataclass(frozen=True)
@@ -211,26 +184,19 @@ class FixedStep:
 
     alpha: float = 1e-3
 
-    def _trial(self, bounds: FbsBounds, point: Array, grad: Array) -> Array:
-        return bounds.project(point + self.alpha * grad)
-
-    def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent:
-        new = self._trial(bounds, state.point, state.grad)
-        value, grad = f.value_and_grad(new)
-        return Ascent(new, value, bounds.projected_gradient(new, grad), state.trial_m)
-
-    def ascend(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent:
+    def ascend(self, f: FbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent:
         n = len(state.point)
         live = np.arange(n)
         for _ in range(max_steps):
-            live = live[_going(state.grad[live], tol)]
+            live = live[norm(state.grad[live]) >= tol]
             if len(live) == 0:
                 break
+            box = _rows(bounds, live, n)
             start = state.point[live]
-            new = self._trial(bounds.take(live), start, state.grad[live])
+            new = box.project(start + self.alpha * state.grad[live])
             value, grad = _rows(f, live, n).value_and_grad(new)
             state.point[live], state.value[live] = new, value
-            state.grad[live] = bounds.take(live).projected_gradient(new, grad)
+            state.grad[live] = box.projected_gradient(new, grad)
             live = live[np.any(new != start, axis=-1)]  # a layout the projection holds in place has stopped
         return state
 
@@ -241,62 +207,28 @@ class BacktrackingStep:
 
     The trial length starts at twice the last accepted one (capped), so a
     warm-started FBS near its optimum spends few evaluations. A layout stops
-    when no step of at least ``min_step_m`` improves the objective.
-
-    In a batch (:meth:`ascend`) every layout runs its own sequence of trials:
-    each round evaluates one trial point of every layout still going, whether
-    that is its first trial of a step or its third halving, so a round costs
-    one evaluation however the layouts' line searches differ.
+    when no step of at least ``min_step_m`` improves the objective. Each round
+    evaluates one trial point of every layout still going, whether that is its
+    first trial of a step or its third halving, so a round costs one evaluation
+    however the layouts' line searches differ.
     """
 
     max_step_m: float = 10.0
     min_step_m: float = 0.01
     armijo: float = 1e-4
 
-    # --- the step logic, shared by step() and ascend() -------------------------------
-    # (one layout's figures are floats, a batch's arrays: the builtin ``min`` is the same
-    # minimum as ``np.minimum`` at a tenth of the cost on floats)
-    def _first_length(self, trial_m: Any) -> Any:
-        return min(trial_m, self.max_step_m) if isinstance(trial_m, float) else np.minimum(trial_m, self.max_step_m)
-
-    def _has_length(self, length: Any) -> Any:
-        return length >= self.min_step_m
-
-    @staticmethod
-    def _trial(bounds: FbsBounds, point: Array, direction: Array, length: Any) -> Array:
-        """``length`` is a float for one layout, (L, 1) for a batch."""
-        return bounds.project(point + length * direction)
-
-    def _improves(self, rise: Any, grad: Array, moved: Array) -> Any:
-        return (rise > 0) & (rise >= self.armijo * dot(grad, moved))
-
-    def _next_trial(self, length: Any) -> Any:
-        twice = 2 * length
-        return min(twice, self.max_step_m) if isinstance(twice, float) else np.minimum(twice, self.max_step_m)
-
-    # --- one step of one layout --------------------------------------------------------
-    def step(self, f: FbsObjective, bounds: FbsBounds, state: Ascent) -> Ascent:
-        direction = state.grad / norm(state.grad)
-        length = self._first_length(state.trial_m)
-        while self._has_length(length):
-            new = self._trial(bounds, state.point, direction, length)
-            value = f.value(new)
-            if self._improves(value - state.value, state.grad, new - state.point):
-                _, grad = f.value_and_grad(new)
-                return Ascent(new, value, bounds.projected_gradient(new, grad), self._next_trial(length))
-            length = 0.5 * length
-        return Ascent(state.point, state.value, state.grad, self.min_step_m)
-
-    # --- L layouts to their stops ---------------------------------------------------------
-    def ascend(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent:
-        everyone = np.arange(len(state.point))
-        go = _LineSearch(f, bounds, state, everyone[_going(state.grad, tol)] if max_steps > 0 else everyone[:0])
-        go.begin(slice(None), norm(go.grad), self)
+    def ascend(self, f: FbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent:
+        going = np.flatnonzero(norm(state.grad) >= tol) if max_steps > 0 else np.arange(0)
+        if len(going) == 0:
+            return state
+        go = _LineSearch(f, bounds, state, going)
+        go.begin(slice(None), norm(go.grad), self.max_step_m)
         self._stop_short(go)  # a caller's first trial may already be too short
         while go.size:
-            new = self._trial(go.bounds, go.point, go.direction, go.length[:, None])
+            new = go.bounds.project(go.point + go.length[:, None] * go.direction)
             value = go.f.value(new)
-            ok = self._improves(value - go.value, go.grad, new - go.point)
+            rise = value - go.value
+            ok = (rise > 0) & (rise >= self.armijo * dot(go.grad, new - go.point))
             accepted = np.count_nonzero(ok)
             if accepted == 0:
                 go.length = 0.5 * go.length
@@ -304,29 +236,28 @@ class BacktrackingStep:
                 continue
             every = accepted == go.size
             won = slice(None) if every else np.flatnonzero(ok)
-            size = go.accept(won, new[won], value[won], self._next_trial(go.length[won]))
+            size = go.accept(won, new[won], value[won], np.minimum(2 * go.length[won], self.max_step_m))
             ahead = (go.steps[won] < max_steps) & (size >= tol)
             if every and ahead.all():  # the common case: every layout took a step and goes on
-                go.begin(won, size, self)
+                go.begin(won, size, self.max_step_m)
                 continue
             if every:
-                go.begin(ahead, size[ahead], self)
+                go.begin(ahead, size[ahead], self.max_step_m)
                 go.leave(~ahead)
                 continue
             # A step begun after an accepted one is at least min(2 min_step_m, max_step_m) long,
             # so only the halved rows can run out of length.
-            go.begin(won[ahead], size[ahead], self)
+            go.begin(won[ahead], size[ahead], self.max_step_m)
             go.length = np.where(ok, go.length, 0.5 * go.length)
-            stop = np.zeros(go.size, dtype=bool)
+            stop = ~(go.length >= self.min_step_m)
+            go.trial_m[stop] = self.min_step_m
             stop[won[~ahead]] = True
-            short = ~self._has_length(go.length)
-            go.trial_m[short] = self.min_step_m
-            go.leave(stop | short)
+            go.leave(stop)
         return state
 
     def _stop_short(self, go: _LineSearch) -> None:
         """Layouts whose trial length fell below ``min_step_m`` (or is NaN) have no improving step: they stop."""
-        short = ~self._has_length(go.length)
+        short = ~(go.length >= self.min_step_m)
         go.trial_m[short] = self.min_step_m
         go.leave(short)
 
@@ -339,10 +270,9 @@ class _LineSearch:
     steps taken; a layout that stops is written back to ``state`` and dropped.
     """
 
-    def __init__(self, f: BatchFbsObjective, bounds: FbsBounds, state: Ascent, rows: Rows):
-        self.state, self.rows = state, rows
-        everyone = len(rows) == len(state.point)
-        self.f, self.bounds = (f, bounds) if everyone else (f.take(rows), bounds.take(rows))
+    def __init__(self, f: FbsObjective, bounds: FbsBounds, state: Ascent, rows: Rows):
+        n = len(state.point)
+        self.state, self.rows, self.f, self.bounds = state, rows, _rows(f, rows, n), _rows(bounds, rows, n)
         self.point, self.value = state.point[rows], state.value[rows]
         self.grad, self.trial_m = state.grad[rows], state.trial_m[rows]
         self.direction, self.length = np.zeros_like(self.point), np.zeros(len(rows))
@@ -352,10 +282,10 @@ class _LineSearch:
     def size(self) -> int:
         return len(self.rows)
 
-    def begin(self, which: Rows | NDArray[np.bool_] | slice, grad_norm: Array, rule: BacktrackingStep) -> None:
-        """Start a step of rows ``which`` (gradient norms ``grad_norm``) as :meth:`BacktrackingStep.step` does."""
+    def begin(self, which: Rows | NDArray[np.bool_] | slice, grad_norm: Array, max_step_m: float) -> None:
+        """Start a step of rows ``which`` (gradient norms ``grad_norm``): the last trial length, capped."""
         self.direction[which] = self.grad[which] / grad_norm[:, None]
-        self.length[which] = rule._first_length(self.trial_m[which])
+        self.length[which] = np.minimum(self.trial_m[which], max_step_m)
 
     def accept(self, which: Rows | slice, new: Array, value: Array, trial_m: Array) -> Array:
         """Rows ``which`` move to ``new`` (their objective ``value`` there): one step taken.
@@ -377,17 +307,18 @@ class _LineSearch:
         self.state.point[out], self.state.value[out] = self.point[stop], self.value[stop]
         self.state.grad[out], self.state.trial_m[out] = self.grad[stop], self.trial_m[stop]
         keep = np.flatnonzero(~stop)
-        self.rows, self.f, self.bounds = self.rows[keep], self.f.take(keep), self.bounds.take(keep)
+        self.rows = self.rows[keep]
+        if len(keep) == 0:
+            return
+        self.f, self.bounds = self.f.take(keep), self.bounds.take(keep)
         for name in ("point", "value", "grad", "trial_m", "direction", "length", "steps"):
             setattr(self, name, getattr(self, name)[keep])
 
 
 @dataclass(frozen=True)
 class FbsOutcome:
-    """Result of :func:`optimise_fbs`: FBS position [m], the objective there and the next trial step length [m].
-
-    For :func:`optimise_fbs_batch` every field has a leading layout axis: (L, 3), (L,), (L,).
-    """
+    """Result of :func:`optimise_fbs_batch`: FBS positions (L, 3) [m], the objective there (L,) and the
+    next trial step lengths (L,) [m]; for :func:`optimise_fbs` (3,), a float and a float."""
 
     fbs: Array
     value: float | Array
@@ -405,9 +336,14 @@ def optimise_fbs_batch(
     tol: float = 1.0,
     rule: StepRule | None = None,
     trial_m: Array | None = None,
-    objective: BatchFbsObjective | None = None,
+    objective: FbsObjective | None = None,
 ) -> FbsOutcome:
-    """:func:`optimise_fbs` for L layouts at once: row l is bit-for-bit layout l's answer alone.
+    """Maximise ``objective`` (P2's sum rate by default) over the FBS position of L layouts from ``fbs``.
+
+    Projected gradient ascent; a layout stops when its projected gradient norm
+    falls below ``tol`` (bit/s/m for the sum rate), when no step improves its
+    objective, or after ``max_steps`` steps (T_F). Row l is bit-for-bit layout
+    l's answer alone.
 
     Parameters
     ----------
@@ -419,12 +355,18 @@ def optimise_fbs_batch(
         Power splits.
     params : Params
     channel : ChannelModel
-    max_steps, tol, rule
-        As for :func:`optimise_fbs`, shared by every layout.
+    max_steps : int
+        T_F, the most steps per layout.
+    tol : float
+        Stop below this projected gradient norm (the objective's unit per metre).
+    rule : StepRule, optional
+        :class:`BacktrackingStep` by default.
     trial_m : ndarray (L,), optional
-        Each layout's first trial step length [m] (0 or omitted: no limit).
-    objective : BatchFbsObjective, optional
-        Built from the same ``uavs``; P2's :class:`SumRate` by default.
+        Each layout's first trial step length [m] (0 or omitted: no limit); callers that warm-start
+        pass back :attr:`FbsOutcome.trial_m`.
+    objective : FbsObjective, optional
+        Of L layouts (with ``take``), built from the same ``uavs`` (and ``gamma``); P2's
+        :class:`SumRate` by default.
 
     Returns
     -------
@@ -434,16 +376,11 @@ def optimise_fbs_batch(
     f = objective if objective is not None else SumRate(uavs, gamma, params, channel)
     bounds = FbsBounds.for_uavs(uavs, params)
     trial = np.full(len(fbs), np.inf) if trial_m is None else np.asarray(trial_m, dtype=float)
-    state = _start(f, bounds, fbs, np.where(trial == 0, np.inf, trial))  # `trial_m or inf`, per layout
-    state = (rule or BacktrackingStep()).ascend(f, bounds, state, max_steps, tol)
-    return FbsOutcome(state.point, state.value, state.trial_m)
-
-
-def _start(f: FbsObjective | BatchFbsObjective, bounds: FbsBounds, fbs: Array, trial_m: Any) -> Ascent:
-    """The ascent's first state: the start projected into the box, its objective and projected gradient."""
     point = bounds.project(np.asarray(fbs, dtype=float))
     value, grad = f.value_and_grad(point)
-    return Ascent(point, value, bounds.projected_gradient(point, grad), trial_m)
+    state = Ascent(point, value, bounds.projected_gradient(point, grad), np.where(trial == 0, np.inf, trial))
+    state = (rule or BacktrackingStep()).ascend(f, bounds, state, max_steps, tol)
+    return FbsOutcome(state.point, state.value, state.trial_m)
 
 
 def optimise_fbs(
@@ -459,29 +396,26 @@ def optimise_fbs(
     trial_m: float | None = None,
     objective: FbsObjective | None = None,
 ) -> FbsOutcome:
-    """Maximise ``objective`` (P2's sum rate by default) over the FBS position from ``fbs``.
+    """:func:`optimise_fbs_batch` of one layout: ``fbs`` (3,), ``uavs`` (M, 3), ``gamma`` (M,).
 
-    Projected gradient ascent; stops when the projected gradient norm falls
-    below ``tol`` (bit/s/m for the sum rate), when no step improves the
-    objective, or after ``max_steps`` steps (T_F). ``trial_m`` is the first
-    trial step length of the backtracking rule (callers that warm-start
-    pass back :attr:`FbsOutcome.trial_m`). ``objective`` must be built from
-    the same ``uavs`` (and ``gamma``); they also set the FBS floor.
-    :func:`optimise_fbs_batch` does the same for many layouts at once.
+    ``objective`` is one layout's (``value`` of an FBS position (3,) a float;
+    P2's :class:`SumRate` by default), run as a batch of one (:class:`OneLayout`).
+    Returns an :class:`FbsOutcome` of the position (3,) [m], a float and a float.
     """
-    rule = rule or BacktrackingStep()
-    bounds = FbsBounds.for_uavs(uavs, params)
-    f = objective if objective is not None else SumRate(uavs, gamma, params, channel)
-    state = _start(f, bounds, fbs, trial_m or np.inf)
-    steps = 0
-    while steps < max_steps and _going(state.grad, tol):
-        new = rule.step(f, bounds, state)
-        steps += 1
-        moved = not np.array_equal(new.point, state.point)
-        state = new
-        if not moved:
-            break
-    return FbsOutcome(state.point, float(state.value), float(state.trial_m))
+    f = OneLayout(objective if objective is not None else SumRate(uavs, gamma, params, channel))
+    out = optimise_fbs_batch(
+        np.asarray(fbs, dtype=float)[None],
+        uavs[None],
+        gamma[None],
+        params,
+        channel,
+        max_steps=max_steps,
+        tol=tol,
+        rule=rule,
+        trial_m=None if trial_m is None else np.array([trial_m], dtype=float),
+        objective=f,
+    )
+    return FbsOutcome(out.fbs[0], float(out.value[0]), float(out.trial_m[0]))
 
 
 def make_rule(name: str, lr: float, max_step_m: float) -> StepRule:
@@ -496,12 +430,12 @@ def make_rule(name: str, lr: float, max_step_m: float) -> StepRule:
 __all__ = [
     "Ascent",
     "BacktrackingStep",
-    "BatchFbsObjective",
     "FbsBounds",
     "FbsObjective",
     "FbsOutcome",
     "FixedStep",
     "LayoutRows",
+    "OneLayout",
     "StepRule",
     "SumRate",
     "make_rule",

@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Annotated
 
 import numpy as np
@@ -53,7 +53,7 @@ from ..core.channel import ChannelModel, maps_batches
 from ..core.model import dot, vecmat
 from ..core.numeric import Array
 from ..core.params import Params
-from .fbs import FbsObjective, LayoutRows, SumRate
+from .fbs import FbsObjective, LayoutRows, OneLayout, SumRate
 
 
 def _registered(name: str) -> str:
@@ -325,9 +325,16 @@ def register_objective(
 def make_objective(
     name: str, view: FbsView, params: Params, channel: ChannelModel, tol: float
 ) -> tuple[FbsObjective, float]:
-    """The objective registered as ``name`` for ``view``, and ``tol`` [bit/s/m] in its gradient unit."""
+    """The objective registered as ``name`` for ``view``, and ``tol`` [bit/s/m] in its gradient unit.
+
+    A batched ``view`` of an objective not registered ``batched`` must hold one layout (solves run
+    such objectives layout by layout, :func:`batch_capable`): its objective is then a batch of one.
+    """
     factory, tol_factor = OBJECTIVES[_registered(name)]
-    return factory(view, params, channel), tol * tol_factor(params)
+    if view.fbs.ndim == 1 or name in BATCHED:
+        return factory(view, params, channel), tol * tol_factor(params)
+    one = FbsView(*(np.asarray(getattr(view, f.name))[0] for f in fields(view)))
+    return OneLayout(factory(one, params, channel)), tol * tol_factor(params)
 
 
 __all__ = [
