@@ -1,32 +1,16 @@
 """One entry point for every method: ``solve(scenario, method=..., **options)``.
 
-Each method lives in its own module and registers a solver class with
-:func:`register`. A solver class has an ``Options`` model (validated, unknown
-names rejected), a ``label`` and a plot ``style``, and is built as
-``Solver(scenario, options, channel, warm_start=None)``. Every solver has the
-same lifecycle (:class:`~uavjrc.solvers.common.LifecycleSolver`):
-``setup()``, ``while has_next(): next()``, ``result()``; ``run(callback)``
-does all three and returns a :class:`~uavjrc.scenario.result.SolveResult`.
-
-The registry is the one list of methods: every other list (the CLI's
-choices, the reproduction's methods, the report's comparisons, the
-optimum's starts, the figures' labels and styles) reads it. What a list
-needs to know, a method says in its class (all optional):
-
-``label``, ``style``
-    Name in tables and legends, and look in figures (:func:`method_label`, :func:`method_style`).
-``reference``
-    A centralised yardstick (the optimum), not a compared method (:func:`reference_methods`).
-``compared``
-    In the reproduction's runs and figures by default (default: not ``reference``; :func:`compared_methods`).
-``quick``
-    Also in the quick reproduction (default: ``compared``; :func:`quick_methods`).
-``paper``
-    One of the paper's methods, whose claims the report checks (:func:`paper_methods`; not inherited).
-``optimum_seed``
-    Rank among the optimum's starts (lower first; :func:`optimum_seed_methods`; not inherited);
-    every other registered method but the references comes after them.
-
+Each method lives in its own module and registers a solver class (a
+:class:`~uavjrc.solvers.common.LifecycleSolver`: an ``Options`` model, a
+``label``, a plot ``style``, built as ``Solver(scenario, options, channel,
+warm_start=None)``) with :func:`register`. The registry is the one list of
+methods: every other list (the CLI's choices, the reproduction's methods, the
+report's comparisons, the optimum's starts, the figures' labels and styles)
+reads the facts a class states (all optional): ``label`` and ``style``
+(:func:`method_label`, :func:`method_style`), ``reference``
+(:func:`reference_methods`), ``compared`` (:func:`compared_methods`),
+``quick`` (:func:`quick_methods`), ``paper`` and ``optimum_seed``
+(:func:`paper_methods`, :func:`optimum_seed_methods`; these two not inherited).
 Whether a method also runs distributed is the runtime's adapter registry
 (:func:`uavjrc.runtime.runtime_methods`), which sits above this one.
 """
@@ -36,14 +20,14 @@ from __future__ import annotations
 import importlib
 import time
 from collections.abc import Mapping, Sequence
-from typing import Any, Protocol
+from typing import Any
 
 from ..core.channel import ChannelModel, make_channel
 from ..core.errors import InputError
 from ..core.resources import check_fits, memory_limit
 from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
-from .common import Callback, SolverOptions, Style, WarmStart
+from .common import Callback, LifecycleSolver, SolverOptions, Style, WarmStart
 from .stepper import LIFECYCLE
 from .warm import adapt_warm_start
 
@@ -51,25 +35,8 @@ _REGISTRY: dict[str, type[Solver]] = {}
 _BUILTIN_MODULES = ("djrc", "froc", "orfc", "optimal", "djrc_plus")
 
 
-class Solver(Protocol):
-    """What :func:`solve` needs from a method (:class:`~uavjrc.solvers.common.LifecycleSolver` provides it)."""
-
-    name: str
-    Options: type[SolverOptions]
-
-    def __init__(
-        self, scenario: Scenario, options: SolverOptions, channel: ChannelModel, *, warm_start: Any = None
-    ) -> None: ...
-
-    def setup(self) -> None: ...
-
-    def has_next(self) -> bool: ...
-
-    def next(self) -> None: ...
-
-    def result(self) -> SolveResult: ...
-
-    def run(self, callback: Callback | None = None) -> SolveResult: ...
+#: What :func:`solve` needs from a method: the lifecycle, ``run`` and ``Options``.
+Solver = LifecycleSolver
 
 
 def register(cls: type[Solver]) -> type[Solver]:
@@ -136,11 +103,7 @@ def paper_methods() -> list[str]:
 
 def optimum_seed_methods() -> tuple[str, ...]:
     """Methods with an ``optimum_seed`` rank, lowest rank first: the optimum's first starts."""
-    ranked = [
-        (_own(cls, "optimum_seed", None), name)
-        for name, cls in _ordered()
-        if _own(cls, "optimum_seed", None) is not None
-    ]
+    ranked = [(rank, name) for name, cls in _ordered() if (rank := _own(cls, "optimum_seed", None)) is not None]
     return tuple(name for _, name in sorted(ranked))
 
 
@@ -229,7 +192,12 @@ def solve(
     result = cls(scenario, opts, model, warm_start=start).run(callback)
     if start is not warm_start:
         result = _better_of(result, cls(scenario, opts, model).run(callback))
-    result.geo, result.target_names = scenario.geo, scenario.target_names  # for exports (uavjrc.formats.georef)
+    return _placed(result, scenario)
+
+
+def _placed(result: SolveResult, scenario: Scenario) -> SolveResult:
+    """``result`` with the scenario's geographic frame, target names and vehicles (for exports)."""
+    result.geo, result.target_names = scenario.geo, scenario.target_names
     result.vehicle, result.fbs_vehicle, result.launch = scenario.vehicle, scenario.fbs_vehicle, scenario.launch
     return result
 
@@ -240,12 +208,8 @@ WARM_SLACK_DB = 0.1
 
 
 def _better_of(warm: SolveResult, cold: SolveResult) -> SolveResult:
-    """The warm-started answer, unless the cold one is feasible and it is not, or beats it by > WARM_SLACK_DB.
-
-    An earlier answer for other targets is a hint, not a promise: its
-    stations may hold the swarm in a worse local optimum than the cold
-    start finds (docs/operations.md, "Warm start").
-    """
+    """The warm-started answer, unless the cold one is feasible and it is not, or beats it by > WARM_SLACK_DB
+    (docs/operations.md, "Warm start")."""
     if not cold.feasible:
         return warm
     if warm.feasible and cold.evaluation.eta_total_db <= warm.evaluation.eta_total_db + WARM_SLACK_DB:
@@ -263,16 +227,12 @@ def solve_batch(
 ) -> list[SolveResult]:
     """Plan many independent layouts with one method: the answers of ``[solve(s, method) for s in scenarios]``.
 
-    A method whose class offers ``run_batch(scenarios, options, channel)``
-    solves each group of layouts with the same number of targets, parameters
-    and channel as one vectorised problem (a leading layout axis); its
-    answers are bit-for-bit those of :func:`solve` (``tests/test_batch.py``),
-    only faster. Other methods, and a subclass that changes the lifecycle
-    (``setup``, ``has_next``, ``next``) of a class with ``run_batch`` without
-    offering its own, are solved one by one. A group is split so that the
-    memory estimates of its layouts together stay within the limit
-    (:mod:`uavjrc.core.resources`). Each result's ``elapsed_s`` is its group's
-    wall time shared equally.
+    A method whose class offers ``run_batch(scenarios, options, channel)`` solves each group of
+    layouts with the same number of targets, parameters and channel as one problem with a leading
+    layout axis, bit-for-bit :func:`solve`'s answers; other methods, and a subclass that changes the
+    lifecycle without its own ``run_batch`` (:func:`_batch_runner`), are solved one by one. A group is
+    cut where its layouts' memory estimates together would exceed the limit. Each result's
+    ``elapsed_s`` is its group's wall time shared equally.
 
     Parameters
     ----------
@@ -310,10 +270,7 @@ def solve_batch(
         share = (time.perf_counter() - start) / len(group)
         for i, answer in zip(group, answers, strict=True):
             answer.elapsed_s = share
-            answer.geo, answer.target_names = scenarios[i].geo, scenarios[i].target_names
-            answer.vehicle, answer.fbs_vehicle = scenarios[i].vehicle, scenarios[i].fbs_vehicle
-            answer.launch = scenarios[i].launch
-            results[i] = answer
+            results[i] = _placed(answer, scenarios[i])
     return results  # type: ignore[return-value]
 
 
@@ -331,11 +288,8 @@ def _batch_runner(cls: type[Solver]) -> Any:
 def _groups(
     scenarios: Sequence[Scenario], models: Sequence[ChannelModel], cls: type[Solver], options: SolverOptions
 ) -> list[list[int]]:
-    """Indices of the layouts that can share one vectorised solve: same size, parameters and channel.
-
-    Every layout is checked against the memory limit first (as :func:`solve`
-    does), and a group is cut where its layouts' estimates together would exceed it.
-    """
+    """Indices of the layouts that can share one solve (same size, parameters and channel), each checked
+    against the memory limit as :func:`solve` does, a group cut where their estimates together exceed it."""
     groups: dict[tuple[Any, ...], list[int]] = {}
     for i, (scenario, model) in enumerate(zip(scenarios, models, strict=True)):
         check_fits(cls, scenario, options)

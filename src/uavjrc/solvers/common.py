@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,7 +22,7 @@ from ..core.resources import history_bytes, linear_bytes
 from ..core.system import System, close_pairs, fbs_floor, separation_limit
 from ..scenario.result import FULL_HISTORY_MAX_UAVS, History, SolveResult
 from ..scenario.scenario import Scenario
-from .fbs import FbsObjective, FbsOutcome, StepRule, make_rule, optimise_fbs, optimise_fbs_batch
+from .fbs import FbsOutcome, StepRule, make_rule, optimise_fbs, optimise_fbs_batch
 from .fbs_objectives import FbsObjectiveName, FbsView, make_objective
 
 
@@ -61,10 +61,6 @@ class FbsOptions(SolverOptions):
     def step_rule(self) -> StepRule:
         return make_rule(self.fbs_rule, self.fbs_lr, self.fbs_max_step_m)
 
-    def objective(self, view: FbsView, params: Params, channel: ChannelModel) -> tuple[FbsObjective, float]:
-        """The FBS objective named by ``fbs_objective`` for ``view``, and ``fbs_tol`` in its gradient unit."""
-        return make_objective(self.fbs_objective, view, params, channel, self.fbs_tol)
-
     def ascend(
         self, view: FbsView, params: Params, channel: ChannelModel, trial_m: Any = None, max_steps: int | None = None
     ) -> FbsOutcome:
@@ -75,7 +71,7 @@ class FbsOptions(SolverOptions):
         outcome (L, ...)). ``trial_m`` is the step rule's state [m] from the last call, ``max_steps``
         T_F (``fbs_steps`` by default).
         """
-        objective, tol = self.objective(view, params, channel)
+        objective, tol = make_objective(self.fbs_objective, view, params, channel, self.fbs_tol)
         ascent = optimise_fbs_batch if view.fbs.ndim == 2 else optimise_fbs
         return ascent(
             view.fbs,
@@ -134,18 +130,8 @@ class Iterate:
 Callback = Callable[[Iterate], Any]
 
 
-class WarmStart(Protocol):
-    """A deployment to start from: a :class:`~uavjrc.scenario.result.SolveResult` or
-    :class:`~uavjrc.core.evaluation.Deployment`."""
-
-    @property
-    def uavs(self) -> Array: ...
-
-    @property
-    def gamma(self) -> Array: ...
-
-    @property
-    def fbs(self) -> Array: ...
+#: A deployment to start from (what :meth:`LifecycleSolver.check_warm_start` reads: uavs, gamma, fbs).
+WarmStart = SolveResult | Deployment
 
 
 @dataclass(frozen=True)
@@ -216,8 +202,7 @@ class LifecycleSolver:
 
     def run(self, callback: Callback | None = None) -> SolveResult:
         """``setup()``, then ``while has_next(): next()``, calling ``callback(iterate())`` after each iteration."""
-        # Intermediate overflow/0-by-0 in trial steps is expected and harmless: every figure of
-        # the answer is re-audited, and a non-finite one counts as a violation.
+        # Overflow or 0/0 in a trial step is harmless: the answer is re-audited (non-finite: a violation).
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             self.setup()
             seen = self.iterate().iteration if callback is not None else 0
@@ -238,15 +223,11 @@ class LifecycleSolver:
             uavs, gamma, fbs = start.uavs, start.gamma, start.fbs
         except AttributeError:
             raise InputError("must have uavs, gamma and fbs (a result or a deployment)", None, "warm_start") from None
-        dep = Deployment.build(sc.targets, uavs, gamma, fbs, self.params, sc.weights, sc.rcs, source="warm_start")
-        return dep
+        return Deployment.build(sc.targets, uavs, gamma, fbs, self.params, sc.weights, sc.rcs, source="warm_start")
 
 
 class IterativeSolver(LifecycleSolver):
-    """Shared set-up of the iterative methods: the lifecycle plus a per-iteration history.
-
-    ``options`` must have a ``history`` field (``auto``, ``full`` or ``totals``).
-    """
+    """The lifecycle plus a per-iteration history (``options.history``: ``auto``, ``full`` or ``totals``)."""
 
     def __init__(self, scenario: Scenario, options: Any, channel: ChannelModel, *, warm_start: WarmStart | None = None):
         super().__init__(scenario, options, channel, warm_start=warm_start)
@@ -268,15 +249,10 @@ def initial_fbs(targets: Array, uav_heights: Array, params: Params) -> Array:
 def start_positions(targets: Array, params: Params) -> tuple[Array, list[int]]:
     """Algorithm 1 line 1: every UAV at (x_n, y_n, d_g), separated where targets crowd.
 
-    Targets closer than d_g to each other would start in breach of C3. The
-    rule: UAVs are stacked in layers d_g apart; wherever two UAVs of a layer
-    are closer than d_g, the one with the larger index moves up one layer.
-    Layers stay within H_max - d_h so the FBS keeps its margin. Layers are
-    d_g apart vertically, so only UAVs of the same layer can conflict.
-
-    Each layer costs O(M log M) however crowded it is (see
-    :func:`has_lower_neighbour`), so a dense layout of 10^5 random targets
-    takes as long as a sparse one.
+    Targets closer than d_g to each other would start in breach of C3, so UAVs
+    are stacked in layers d_g apart (within H_max - d_h, the FBS's margin):
+    wherever two UAVs of a layer are closer than d_g, the one with the larger
+    index moves up one layer. Each layer costs O(M log M) however crowded it is.
 
     Returns
     -------
@@ -306,14 +282,10 @@ def start_positions(targets: Array, params: Params) -> tuple[Array, list[int]]:
 def has_lower_neighbour(points: Array, min_distance: float) -> NDArray[np.bool_]:
     """For each point, whether a point of lower index lies closer than ``min_distance`` [m].
 
-    The same verdict as listing :func:`~uavjrc.core.evaluation.close_pairs` and
-    taking the larger index of every pair, without listing the pairs (there
-    are O(M^2) of them where points crowd). Points are binned into square
-    cells of side 0.7 ``min_distance``, whose diagonal is shorter than
-    ``min_distance``: every point but the first of its cell has a closer
-    lower-index point. Only the first point of each cell is checked against
-    its neighbours, and each point lies within reach of at most 25 cells'
-    first points, so the cost is O(M log M) at any density.
+    The verdict of :func:`~uavjrc.core.system.close_pairs` (the larger index of every pair) without
+    listing the O(M^2) pairs of a crowd: in square cells of side 0.7 ``min_distance`` (a shorter
+    diagonal) every point but a cell's first has a closer lower-index point, so only the cells' first
+    points are checked, each against at most 25 cells: O(M log M) at any density.
     """
     m = len(points)
     out = np.zeros(m, dtype=bool)

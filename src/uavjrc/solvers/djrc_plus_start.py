@@ -115,7 +115,7 @@ class PredictedSensing(LayoutRows):
     there. Each UAV maximises its own radar SNR, so (envelope theorem) the
     gradient is Sensing's gradient with the UAVs held at those positions.
     ``state``'s arrays and ``fbs`` may lead with a layout axis (L, M, ...) and
-    (L, 3) (``state.weight`` given): a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`.
+    (L, 3) (``state.weight`` given): an objective of L layouts.
     """
 
     per_layout = ("position", "gamma", "target", "rcs", "weights", "a", "scale")
@@ -141,7 +141,8 @@ class PredictedSensing(LayoutRows):
         ground = self.position[..., :2].reshape(-1, 2)
         where = _best_on_ground(ground, fbs_rows, self.a.reshape(-1), self.params)
         view = FbsView(self.position, self.gamma, fbs, self.target, self.rcs, self.weights)
-        return Sensing.at(where.reshape(self.position.shape), self.need_w, view, self.params, self.channel, self.scale)
+        uavs = where.reshape(self.position.shape)
+        return Sensing(view, self.params, self.channel, uavs=uavs, need_w=self.need_w, scale=self.scale)
 
     def value(self, fbs: Array) -> float | Array:
         return self._at(fbs).value(fbs)

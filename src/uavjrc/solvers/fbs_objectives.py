@@ -1,9 +1,13 @@
 """FBS objectives beyond P2, registered by name for the option ``fbs_objective``.
 
 Every objective is an :class:`~uavjrc.solvers.fbs.FbsObjective`: a smooth
-function of the FBS position, built from what the FBS knows when it places
-itself (:class:`FbsView`), with an exact O(M) gradient. They are maximised by
-the same projected ascent as P2 (:func:`~uavjrc.solvers.fbs.optimise_fbs`).
+function of the FBS position with an exact O(M) gradient, built from what the
+FBS knows when it places itself (:class:`FbsView`: each UAV's position, which
+it hears, and its received power, which it measures, and the mission's targets,
+RCS and weights, as eq. (15) already assumes). Built from a batched view, each
+is one of L layouts, row l bit-for-bit layout l's alone (the one scalar
+``math.log`` of the soft minimum stays ``math.log`` per layout: numpy's ``log``
+may differ from it in the last bit).
 
 ``sum_rate``
     P2, the paper's: R_t = sum_m r_m [bit/s]. It rewards the UAV under the
@@ -23,19 +27,6 @@ the same projected ascent as P2 (:func:`~uavjrc.solvers.fbs.optimise_fbs`).
     power R_min needs at the interference the FBS measures, plus a log
     barrier that keeps every UAV inside its radar range (C1). This is the
     feasibility-seeking objective of ``djrc+``.
-
-Information: the FBS hears each UAV's position (reported) and received power
-(measured); it knows the mission (targets, their RCS and weights), as eq. (15)
-already assumes when it starts above the target centroid.
-
-Batches: built from a :class:`FbsView` whose arrays lead with a layout axis
-(L, M, ...), each objective is a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`
-(values (L,), gradients (L, 3), ``take(rows)``) whose row l is bit-for-bit
-layout l's objective alone: sums over UAVs are ``axis=-1`` reductions, dot
-products stacked ``matmul`` (:func:`~uavjrc.core.model.dot`,
-:func:`~uavjrc.core.model.vecmat`), and the one scalar ``math.log`` of the
-soft minimum stays ``math.log`` per layout (numpy's ``log`` may differ from it
-in the last bit).
 """
 
 from __future__ import annotations
@@ -107,11 +98,6 @@ class FbsView:
     weights: Array
 
 
-def _full_power_unit(params: Params) -> float:
-    """p_t g^T g_h^R [W]: received power per unit channel gain at gamma = 1."""
-    return params.p_total_w * params.gain_uav_tx * params.gain_fbs_rx
-
-
 class MaxMinRate(LayoutRows):
     """Soft minimum of the rate margins r_m / R_min (dimensionless), maximised."""
 
@@ -172,7 +158,7 @@ class LeastPower(LayoutRows):
 
     def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
         self.uavs = view.uavs
-        self.need = common_power_w(view.uavs.shape[-2], params) / _full_power_unit(params)
+        self.need = common_power_w(view.uavs.shape[-2], params) / params.full_power_received_w
         self.params = params
         self.channel = channel
 
@@ -214,44 +200,28 @@ class Sensing(LayoutRows):
 
     per_layout = ("uavs", "need", "full_snr", "scale", "weights")
 
-    def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
-        received = model.received_power(view.gamma, model.channel_gain(view.uavs, view.fbs, params, channel), params)
-        need_w = params.sinr_min * (received.sum(axis=-1, keepdims=True) - received + params.comm_noise_w)
-        self._setup(view.uavs, need_w, view.targets, view.rcs, view.weights, params, channel)
-
-    @classmethod
-    def at(
-        cls,
-        uavs: Array,
-        need_w: Array | float,
+    def __init__(
+        self,
         view: FbsView,
         params: Params,
         channel: ChannelModel,
+        *,
+        uavs: Array | None = None,
+        need_w: Array | float | None = None,
         scale: float | Array | None = None,
-    ) -> Sensing:
-        """The objective for UAVs at ``uavs`` that need received power ``need_w`` [W] (``scale``: fixed F,
-        one per layout for a batch)."""
-        self = cls.__new__(cls)
-        self._setup(uavs, need_w, view.targets, view.rcs, view.weights, params, channel, scale)
-        return self
-
-    def _setup(
-        self,
-        uavs: Array,
-        need_w: Array | float,
-        targets: Array,
-        rcs: Array,
-        weights: Array,
-        params: Params,
-        channel: ChannelModel,
-        scale: float | Array | None = None,
-    ) -> None:
-        self.uavs = uavs
-        self.need = np.asarray(need_w, dtype=float) / _full_power_unit(params)
-        dist = model.target_distance(uavs, targets)
-        self.full_snr = model.radar_snr(np.zeros(dist.shape), dist, rcs, params)  # eta at gamma = 0
-        self.scale = model.scalar(np.sum(weights * self.full_snr, axis=-1)) if scale is None else scale
-        self.weights = weights / np.asarray(self.scale)[..., None]
+    ):
+        """The objective of ``view``; or of UAVs at ``uavs`` [m] that need received power ``need_w`` [W],
+        with F fixed at ``scale`` (one per layout for a batch)."""
+        if need_w is None:
+            gain = model.channel_gain(view.uavs, view.fbs, params, channel)
+            received = model.received_power(view.gamma, gain, params)
+            need_w = params.sinr_min * (received.sum(axis=-1, keepdims=True) - received + params.comm_noise_w)
+        self.uavs = view.uavs if uavs is None else uavs
+        self.need = np.asarray(need_w, dtype=float) / params.full_power_received_w
+        dist = model.target_distance(self.uavs, view.targets)
+        self.full_snr = model.radar_snr(np.zeros(dist.shape), dist, view.rcs, params)  # eta at gamma = 0
+        self.scale = model.scalar(np.sum(view.weights * self.full_snr, axis=-1)) if scale is None else scale
+        self.weights = view.weights / np.asarray(self.scale)[..., None]
         self.barrier_weight = BARRIER_WEIGHT / dist.shape[-1]
         self.snr_min = params.snr_min
         self.params = params
@@ -284,16 +254,13 @@ OBJECTIVES: dict[str, tuple[Factory, Callable[[Params], float]]] = {
 }
 
 
-#: The objectives whose factories also take a batched :class:`FbsView` (a leading layout axis) and
-#: give a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`; a batched solve of any other runs layout by layout.
+#: The objectives whose factories also take a batched :class:`FbsView` (a leading layout axis); a batched
+#: solve of any other runs layout by layout.
 BATCHED: set[str] = {"sum_rate", "max_min_rate", "least_power", "sensing"}
 
 
 def batch_capable(objective: str, channel: ChannelModel) -> bool:
-    """Whether layouts may share one batched FBS ascent: a batch-capable objective under a batch-capable channel.
-
-    The one test every batched solver asks (DJRC, DJRC+, FROC, ORFC); otherwise they run layout by layout.
-    """
+    """Whether layouts may share one batched FBS ascent (a batch-capable objective and channel), or run one by one."""
     return objective in BATCHED and maps_batches(channel)
 
 
@@ -311,9 +278,8 @@ def register_objective(
     tol_factor : callable, optional
         ``tol_factor(params)`` turns ``fbs_tol`` [bit/s/m] into the objective's gradient unit (1 for bit/s).
     batched : bool, optional
-        Whether ``factory`` also takes a batched view and gives a
-        :class:`~uavjrc.solvers.fbs.BatchFbsObjective` whose rows are bit-for-bit the
-        one-layout objectives (see the module notes); only then do batched solves batch it.
+        Whether ``factory`` also takes a batched view, giving an objective of L layouts whose rows are
+        bit-for-bit the one-layout objectives (see the module notes); only then do batched solves batch it.
     """
     OBJECTIVES[name] = (factory, tol_factor)
     if batched:
