@@ -1,15 +1,9 @@
 """The one driver of the iterative methods: every layout of a run advances together, one batched iteration at a time.
 
-A method's iteration is written once, on arrays with a leading layout axis
-(a :class:`Batch`: DJRC's and DJRC+'s swarms, FROC's and ORFC's paths).
-:func:`uavjrc.solve` runs a batch of one layout, :func:`uavjrc.solve_batch`
-one batch per group of layouts of one size, parameters and channel; both
-through :class:`Lockstep`. Nothing in an iteration mixes layouts (per-layout
-reductions, neighbour searches within a layout), so each layout gets, bit for
-bit, the iterations it gets alone. A layout that ends leaves the batch with
-its state; its solver then sets its status and message.
-
-The optimum is not iterative in this sense and keeps its own lifecycle.
+A method's iteration is written once, on a :class:`Batch` (arrays with a leading layout axis);
+:func:`uavjrc.solve` runs a batch of one, :func:`uavjrc.solve_batch` one batch per group of layouts
+of one size, parameters and channel, both through :class:`Lockstep`. Nothing in an iteration mixes
+layouts, so each layout gets, bit for bit, the iterations it gets alone. The optimum keeps its own lifecycle.
 """
 
 from __future__ import annotations
@@ -26,9 +20,8 @@ from ..core.params import Params
 from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
 from .common import Callback, IterativeSolver
+from .fbs import Rows
 from .fbs_objectives import batch_capable
-
-Rows = NDArray[np.intp]
 
 #: The history's per-iteration fields: each a (L,) or (L, ...) array of a batch's record.
 TOTALS_FIELDS = ("eta_total", "rate_total_bps", "n_satisfied")
@@ -64,10 +57,8 @@ class Batch(Protocol):
 class Lockstep:
     """:class:`Stepped` solvers (one per layout, the same method and sizes) advanced as one :class:`Batch`.
 
-    ``rows`` maps the batch's rows to the solvers still running. The history
-    of every iteration is kept as (rows, fields) and handed to each solver's
-    :class:`~uavjrc.scenario.result.History` by :meth:`sync` (the end of a run, or
-    each step when the caller looks at the solvers in between).
+    ``rows`` maps the batch's rows to the solvers still running; each iteration's history is kept as
+    (rows, fields) until :meth:`sync` hands it to the solvers' :class:`~uavjrc.scenario.result.History`.
     """
 
     def __init__(self, solvers: Sequence[Stepped]):
@@ -127,11 +118,7 @@ class Lockstep:
         self._histories()
 
     def _histories(self) -> None:
-        """Append every recorded iteration to the history of each layout that took it.
-
-        The iterations' arrays are regrouped by layout (a stable sort keeps each
-        layout's iterations in order), so memory stays that of the histories themselves.
-        """
+        """Append every recorded iteration to the history of each layout that took it (a stable sort by layout)."""
         if not self.record:
             return
         record, self.record = self.record, []
@@ -152,12 +139,8 @@ class Lockstep:
 class Stepped(IterativeSolver):
     """An iterative method whose iteration is a :class:`Batch`: the lifecycle and ``run_batch`` of all of them.
 
-    Subclasses implement :meth:`begin` (one layout's start), :meth:`start_batch`
-    (the running layouts' start as a batch), :meth:`conclude` (status and
-    message of a layout that ended) and :meth:`result`. ``setup``,
-    ``has_next``, ``next`` and ``run`` are defined here only, so
-    :func:`uavjrc.solve_batch` may batch exactly the classes that do not
-    change them.
+    Subclasses implement :meth:`begin`, :meth:`start_batch`, :meth:`conclude` and :meth:`result`;
+    :func:`uavjrc.solve_batch` batches exactly the classes that keep this ``setup``, ``has_next`` and ``next``.
     """
 
     def __init__(self, scenario: Scenario, options: Any, channel: ChannelModel, **kwargs: Any):
@@ -167,7 +150,6 @@ class Stepped(IterativeSolver):
         #: The channel as the batch asks it: offsets (L, M, 3), layout by layout if it maps (M, 3) only.
         self.batch_channel = batch_channel(channel)
 
-    # --- what a method provides ------------------------------------------------------------
     def begin(self) -> None:  # pragma: no cover - abstract
         """One layout's start state (and its first history entry); set ``ended`` if it cannot start."""
         raise NotImplementedError
@@ -181,7 +163,6 @@ class Stepped(IterativeSolver):
         """Status and message of this layout, ended by the batch before an iteration or ``after`` one."""
         raise NotImplementedError
 
-    # --- the lifecycle -----------------------------------------------------------------------
     def setup(self) -> None:
         """:meth:`begin`, then this layout as a batch of one."""
         self.begin()
@@ -197,11 +178,8 @@ class Stepped(IterativeSolver):
         self._lockstep.sync()
 
     def run(self, callback: Callback | None = None) -> SolveResult:
-        """``setup()``, then the batch of one to its end, ``callback(iterate())`` after each iteration.
-
-        A subclass that changes ``setup``, ``has_next`` or ``next`` runs through them
-        (:meth:`~uavjrc.solvers.common.LifecycleSolver.run`).
-        """
+        """``setup()``, then the batch of one to its end, ``callback(iterate())`` after each iteration
+        (through a subclass's own ``setup``, ``has_next`` or ``next``, if it changes one)."""
         if any(getattr(type(self), name) is not getattr(Stepped, name) for name in LIFECYCLE):
             return super().run(callback)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # as LifecycleSolver.run
@@ -214,10 +192,8 @@ class Stepped(IterativeSolver):
     def run_batch(cls, scenarios: Sequence[Scenario], options: Any, channel: ChannelModel) -> list[SolveResult]:
         """Solve layouts of one size, parameters and channel as one batch: the answers of ``run()`` for each.
 
-        Every layout begins on its own; then all that are still running
-        advance together (:class:`Lockstep`). An FBS objective or channel
-        that maps one layout only
-        (:func:`~uavjrc.solvers.fbs_objectives.batch_capable`) runs layout by layout.
+        Every layout begins on its own, then those still running advance together; an FBS objective or
+        channel that maps one layout only (:func:`~uavjrc.solvers.fbs_objectives.batch_capable`) runs one by one.
         """
         solvers = [cls(scenario, options, channel) for scenario in scenarios]
         if len(solvers) < 2 or not batch_capable(options.fbs_objective, channel):
@@ -230,12 +206,7 @@ class Stepped(IterativeSolver):
 
 
 class LayoutByLayout:
-    """A channel model that maps only one layout's offsets (M, 3), seen as a batched one: layout by layout.
-
-    For models without ``batched = True`` (see :class:`~uavjrc.core.channel.ChannelModel`), where a
-    batch of FBS start candidates needs gains of offsets (L, M, 3): each layout's gains are then
-    the model's own, computed alone.
-    """
+    """A channel model that maps only one layout's offsets (M, 3) (no ``batched = True``) asked layout by layout."""
 
     batched = True
 

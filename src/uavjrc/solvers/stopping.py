@@ -1,9 +1,7 @@
-"""When DJRC and DJRC+ stop, written once: the solvers' drivers and the distributed runtime's FBS both use these.
+"""When DJRC and DJRC+ stop, written once for the solvers' drivers and the distributed runtime's FBS.
 
-Each rule takes the figures the FBS knows after an iteration (or a round of
-the runtime): one layout's plain numbers, or a batch's (L,) arrays. The
-runtime adds only what loss adds (a rule other than T_m is concluded only
-in a round with every report, see :mod:`uavjrc.runtime.methods`).
+Each rule takes what the FBS knows after an iteration (or a runtime round): one layout's numbers or a
+batch's (L,) arrays.
 """
 
 from __future__ import annotations
@@ -39,11 +37,7 @@ def djrc_blocked(n_acted: Any, feasible: Any) -> Any:
 
 
 def plus_settled(uav_move_m: Any, fbs_move_m: Any, gamma_change: Any, settle_m: float, rate_margin: float) -> Any:
-    """DJRC+ settles when nothing moved more than ``settle_m`` [m] and no gamma changed by a tenth of the margin.
-
-    The moves [m] and the largest relative gamma change of the iteration are
-    floats, or (L,) arrays for a batch.
-    """
+    """DJRC+ settles when nothing moved more than ``settle_m`` [m] and no gamma changed by a tenth of the margin."""
     return (np.maximum(uav_move_m, fbs_move_m) < settle_m) & (np.asarray(gamma_change) < 0.1 * rate_margin)
 
 
@@ -64,11 +58,8 @@ def layout_changes(old_position: Array, old_gamma: Array, position: Array, gamma
 
 
 class KeepBest:
-    """DJRC+'s FBS-side stopping state: the best feasible iterate and when the progress stalled.
-
-    Used by :class:`~uavjrc.solvers.djrc_plus.DjrcPlus` (one per layout) and by
-    the distributed runtime's FBS, each from what it knows (every UAV's state
-    after an iteration).
+    """DJRC+'s FBS-side stopping state (one per layout, and the runtime's FBS): the best feasible iterate
+    and when the progress stalled.
 
     Parameters
     ----------
@@ -90,10 +81,8 @@ class KeepBest:
         self.keep_value(iteration, float(weighted_snr(uavs, params)), snapshot)
 
     def keep_value(self, iteration: int, value: float, snapshot: Any) -> None:
-        """:meth:`keep` of a feasible iterate whose weighted radar SNR ``value`` is known.
-
-        ``snapshot`` may be a function that makes it: then it is called only if the iterate is kept.
-        """
+        """:meth:`keep` of a feasible iterate of weighted radar SNR ``value`` (``snapshot`` may be a function
+        that makes it, called only if the iterate is kept)."""
         if self.best is None or value > self.best[0] * (1.0 + self.stall_rtol):
             self.improved_at = iteration
         if self.best is None or value > self.best[0]:

@@ -1,13 +1,9 @@
 """Warm starts across a changed set of targets (victims found, victims rescued).
 
-An operation re-plans whenever its set of victims changes. The earlier
-answer still holds good stations for the victims both sets share, so
-:func:`adapt_warm_start` builds a start for the new set from it: a shared
-target (matched by name when both sides name their targets, else by its
-ground position) keeps its earlier UAV position and power split; a new
-target starts as a cold solve would start it (Algorithm 1 line 1, at
-(x_n, y_n, d_g), lifted or moved aside where an earlier UAV stands closer
-than d_g); the FBS starts where it was. See docs/operations.md.
+An operation re-plans whenever its set of victims changes; :func:`adapt_warm_start` builds a start for
+the new set from the earlier answer: a shared target (matched by name, else by ground position) keeps
+its UAV position and power split, a new one starts cold (:func:`_place_new`), the FBS where it was
+(docs/operations.md).
 """
 
 from __future__ import annotations
@@ -33,11 +29,8 @@ def _earlier_targets(start: Any) -> Array | None:
 
 
 def match_targets(scenario: Scenario, start: Any) -> NDArray[np.intp] | None:
-    """For each target of ``scenario``, the index of the same target in ``start`` (-1: new).
-
-    ``None`` when ``start`` says nothing about its targets (a bare
-    deployment of the right shape is then taken as it is).
-    """
+    """For each target of ``scenario``, the index of the same target in ``start`` (-1: new); ``None`` when
+    ``start`` says nothing about its targets (a bare deployment is then taken as it is)."""
     earlier = _earlier_targets(start)
     if earlier is None:
         return None
@@ -82,13 +75,8 @@ def _place_new(target: Array, taken: Array, params: Any) -> Array:
 
 
 def adapt_warm_start(scenario: Scenario, start: Any) -> Any:
-    """``start`` (an earlier result or deployment) as a deployment for ``scenario``'s targets.
-
-    Returns ``start`` unchanged when it describes the same targets (or
-    says nothing about them); otherwise a :class:`~uavjrc.core.evaluation.Deployment`
-    with the shared targets' earlier stations and power splits, new targets
-    placed by :func:`_place_new` and the earlier FBS.
-    """
+    """``start`` (an earlier result or deployment) as a :class:`~uavjrc.core.evaluation.Deployment` for
+    ``scenario``'s targets (``start`` itself when it describes the same targets or says nothing of them)."""
     match = match_targets(scenario, start)
     if match is None:
         return start
@@ -104,10 +92,8 @@ def adapt_warm_start(scenario: Scenario, start: Any) -> Any:
     for k in np.flatnonzero(~shared):
         uavs[k] = _place_new(scenario.targets[k], np.array(taken).reshape(-1, 3), scenario.params)
         taken.append(uavs[k])
-    p = scenario.params
-    return Deployment.build(
-        scenario.targets, uavs, gamma, np.asarray(start.fbs, dtype=float), p, scenario.weights, scenario.rcs
-    )
+    fbs = np.asarray(start.fbs, dtype=float)
+    return Deployment.build(scenario.targets, uavs, gamma, fbs, scenario.params, scenario.weights, scenario.rcs)
 
 
 __all__ = ["SAME_TARGET_M", "adapt_warm_start", "match_targets"]
