@@ -1,16 +1,13 @@
 """FBS placement, problem P2: maximise an objective (the sum rate R_t by default) over the FBS position.
 
-Projected gradient ascent on the box ``[X_min, X_max] x [Y_min, Y_max] x
-[max_m H_m + d_h, H_max]``, written once over a leading layout axis: a single
-layout is a batch of one. Both the objective (:class:`FbsObjective`; P2's
-:class:`SumRate` by default, the others in :mod:`uavjrc.solvers.fbs_objectives`)
-and the step rule (:class:`BacktrackingStep` by default, the paper's
-:class:`FixedStep`) are strategy objects. Every layout of a batch runs its own
-sequence of trials, stops on its own and then drops out of the arrays evaluated
-next, so it gets exactly the bits it gets alone: the objectives of this package
-reduce over UAVs along ``axis=-1`` (or ``-2``) and take dot products with
-``np.vecdot`` or a stacked ``matmul``, which numpy evaluates row by row with the
-same kernels as for one layout.
+Projected gradient ascent on the box ``[X_min, X_max] x [Y_min, Y_max] x [max_m H_m + d_h, H_max]``,
+written once over a leading layout axis: a single layout is a batch of one. The objective
+(:class:`FbsObjective`; the others in :mod:`uavjrc.solvers.fbs_objectives`) and the step rule
+(:class:`BacktrackingStep`, the paper's :class:`FixedStep`) are strategy objects. Every layout runs
+its own trials, stops on its own and then drops out of the arrays evaluated next, so it gets exactly
+the bits it gets alone: the objectives reduce over UAVs along ``axis=-1`` (or ``-2``) and take dot
+products with ``np.vecdot`` or a stacked ``matmul``, which numpy evaluates row by row with the same
+kernels as for one layout.
 """
 
 from __future__ import annotations
@@ -65,13 +62,10 @@ class FbsBounds:
 class FbsObjective(Protocol):
     """What the FBS maximises over its position [m], for the UAVs held fixed.
 
-    Built from the UAVs' state, e.g. ``SumRate(uavs, gamma, params, channel)``:
-    for one layout (positions (M, 3) [m], power splits (M,)) it maps an FBS
-    position (3,) to a float; built with a leading layout axis ((L, M, 3),
-    (L, M)) it maps (L, 3) to (L,), row l bit-for-bit layout l's objective
-    alone (see the module notes), and ``take(rows)`` (:class:`LayoutRows`)
-    gives the objective of layouts ``rows``. The ascent runs a one-layout
-    objective as a batch of one (:class:`OneLayout`).
+    Built from the UAVs' state, e.g. ``SumRate(uavs, gamma, params, channel)``: of one layout
+    (positions (M, 3) [m], power splits (M,)) it maps an FBS position (3,) to a float
+    (:class:`OneLayout` makes it a batch of one); of L layouts ((L, M, 3), (L, M)) it maps (L, 3) to
+    (L,), row l bit-for-bit layout l's alone, and ``take(rows)`` (:class:`LayoutRows`) keeps layouts ``rows``.
     """
 
     def value(self, fbs: Array) -> float | Array:
@@ -151,10 +145,8 @@ class SumRate(LayoutRows):
 
 @dataclass
 class Ascent:
-    """State of the ascent of L layouts, updated in place row by row as each layout steps.
-
-    Point (L, 3) [m], objective (L,), projected gradient (L, 3) and next trial length (L,) [m].
-    """
+    """State of the ascent of L layouts, updated in place as each layout steps: point (L, 3) [m],
+    objective (L,), projected gradient (L, 3) and next trial length (L,) [m]."""
 
     point: Array
     value: Array
@@ -168,12 +160,7 @@ def _rows(x: Any, rows: Rows, n: int) -> Any:
 
 
 class StepRule(Protocol):
-    """How the ascent moves: :meth:`ascend` runs L layouts to their stops, each as it runs alone.
-
-    A layout stops when its projected gradient norm falls below ``tol``, when no
-    step improves its objective, or after ``max_steps`` steps; a stopped layout
-    is no longer evaluated.
-    """
+    """How the ascent moves: :meth:`ascend` runs L layouts to their stops (see :func:`optimise_fbs_batch`)."""
 
     def ascend(self, f: FbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent: ...
 
@@ -241,12 +228,9 @@ class BacktrackingStep:
             if every and ahead.all():  # the common case: every layout took a step and goes on
                 go.begin(won, size, self.max_step_m)
                 continue
-            if every:
-                go.begin(ahead, size[ahead], self.max_step_m)
-                go.leave(~ahead)
-                continue
             # A step begun after an accepted one is at least min(2 min_step_m, max_step_m) long,
             # so only the halved rows can run out of length.
+            won = np.flatnonzero(ok)
             go.begin(won[ahead], size[ahead], self.max_step_m)
             go.length = np.where(ok, go.length, 0.5 * go.length)
             stop = ~(go.length >= self.min_step_m)
@@ -263,12 +247,8 @@ class BacktrackingStep:
 
 
 class _LineSearch:
-    """The layouts of a batch still ascending (compacted: row k is layout ``rows[k]`` of ``state``).
-
-    Holds each layout's point, objective, gradient and trial length as in
-    :class:`Ascent`, plus its step direction, current trial length [m] and
-    steps taken; a layout that stops is written back to ``state`` and dropped.
-    """
+    """The layouts still ascending: row k is layout ``rows[k]`` of ``state``, its fields as there plus the step
+    direction, current trial length [m] and steps taken; a layout that stops is written back and dropped."""
 
     def __init__(self, f: FbsObjective, bounds: FbsBounds, state: Ascent, rows: Rows):
         n = len(state.point)
@@ -288,10 +268,7 @@ class _LineSearch:
         self.length[which] = np.minimum(self.trial_m[which], max_step_m)
 
     def accept(self, which: Rows | slice, new: Array, value: Array, trial_m: Array) -> Array:
-        """Rows ``which`` move to ``new`` (their objective ``value`` there): one step taken.
-
-        Returns their new projected gradients' norms.
-        """
+        """Rows ``which`` move to ``new`` (objective ``value`` there); returns their new projected gradients' norms."""
         every = isinstance(which, slice)
         _, grad = (self.f if every else self.f.take(which)).value_and_grad(new)
         grad = (self.bounds if every else self.bounds.take(which)).projected_gradient(new, grad)
