@@ -50,7 +50,8 @@ class FbsBounds:
         return FbsBounds(self.lo[rows], self.hi)
 
     def project(self, point: Array) -> Array:
-        return np.clip(point, self.lo, self.hi)
+        """``np.clip(point, lo, hi)``, bit for bit (signed zeros and NaN alike), without its Python overhead."""
+        return np.minimum(np.maximum(point, self.lo), self.hi)
 
     def projected_gradient(self, point: Array, grad: Array) -> Array:
         """Gradient with the components that push out of an active bound removed."""
@@ -205,29 +206,35 @@ class BacktrackingStep:
     armijo: float = 1e-4
 
     def ascend(self, f: FbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent:
-        going = np.flatnonzero(norm(state.grad) >= tol) if max_steps > 0 else np.arange(0)
+        size = norm(state.grad)
+        going = np.flatnonzero(size >= tol) if max_steps > 0 else np.arange(0)
         if len(going) == 0:
             return state
         go = _LineSearch(f, bounds, state, going)
-        go.begin(slice(None), norm(go.grad), self.max_step_m)
+        go.begin(slice(None), size[going], self.max_step_m)
         self._stop_short(go)  # a caller's first trial may already be too short
         while go.size:
             new = go.bounds.project(go.point + go.length[:, None] * go.direction)
             value = go.f.value(new)
             rise = value - go.value
             ok = (rise > 0) & (rise >= self.armijo * dot(go.grad, new - go.point))
-            accepted = np.count_nonzero(ok)
-            if accepted == 0:
+            accepted = np.count_nonzero(ok)  # (``count_nonzero`` is cheaper than ``all``/``any`` on a few rows)
+            if accepted == go.size:  # the common case (always, for one layout): every layout took a step
+                size = go.accept(slice(None), new, value, np.minimum(2 * go.length, self.max_step_m))
+                ahead = size >= tol
+                if go.most + go.offset >= max_steps:  # some layout may have taken its last step
+                    ahead &= go.steps + go.offset < max_steps
+                if np.count_nonzero(ahead) == go.size:
+                    go.begin(slice(None), size, self.max_step_m)
+                    continue
+            elif accepted == 0:
                 go.length = 0.5 * go.length
                 self._stop_short(go)
                 continue
-            every = accepted == go.size
-            won = slice(None) if every else np.flatnonzero(ok)
-            size = go.accept(won, new[won], value[won], np.minimum(2 * go.length[won], self.max_step_m))
-            ahead = (go.steps[won] < max_steps) & (size >= tol)
-            if every and ahead.all():  # the common case: every layout took a step and goes on
-                go.begin(won, size, self.max_step_m)
-                continue
+            else:
+                won = np.flatnonzero(ok)
+                size = go.accept(won, new[won], value[won], np.minimum(2 * go.length[won], self.max_step_m))
+                ahead = (go.steps[won] + go.offset < max_steps) & (size >= tol)
             # A step begun after an accepted one is at least min(2 min_step_m, max_step_m) long,
             # so only the halved rows can run out of length.
             won = np.flatnonzero(ok)
@@ -253,10 +260,14 @@ class _LineSearch:
     def __init__(self, f: FbsObjective, bounds: FbsBounds, state: Ascent, rows: Rows):
         n = len(state.point)
         self.state, self.rows, self.f, self.bounds = state, rows, _rows(f, rows, n), _rows(bounds, rows, n)
-        self.point, self.value = state.point[rows], state.value[rows]
-        self.grad, self.trial_m = state.grad[rows], state.trial_m[rows]
+        # With every layout going, the state's own arrays (changed in place or replaced, then written back).
+        self.point, self.value, self.grad, self.trial_m = (
+            x if len(rows) == n else x[rows] for x in (state.point, state.value, state.grad, state.trial_m)
+        )
         self.direction, self.length = np.zeros_like(self.point), np.zeros(len(rows))
-        self.steps = np.zeros(len(rows), dtype=np.intp)
+        # Steps taken: ``steps + offset``, the steps every row took counted once in ``offset``;
+        # ``most`` >= max(steps).
+        self.steps, self.offset, self.most = np.zeros(len(rows), dtype=np.intp), 0, 0
 
     @property
     def size(self) -> int:
@@ -264,21 +275,30 @@ class _LineSearch:
 
     def begin(self, which: Rows | NDArray[np.bool_] | slice, grad_norm: Array, max_step_m: float) -> None:
         """Start a step of rows ``which`` (gradient norms ``grad_norm``): the last trial length, capped."""
+        if isinstance(which, slice):  # every row: new arrays, without the copies into the old ones
+            self.direction, self.length = self.grad / grad_norm[:, None], np.minimum(self.trial_m, max_step_m)
+            return
         self.direction[which] = self.grad[which] / grad_norm[:, None]
         self.length[which] = np.minimum(self.trial_m[which], max_step_m)
 
     def accept(self, which: Rows | slice, new: Array, value: Array, trial_m: Array) -> Array:
         """Rows ``which`` move to ``new`` (objective ``value`` there); returns their new projected gradients' norms."""
-        every = isinstance(which, slice)
-        _, grad = (self.f if every else self.f.take(which)).value_and_grad(new)
-        grad = (self.bounds if every else self.bounds.take(which)).projected_gradient(new, grad)
+        if isinstance(which, slice):  # every row, as in begin()
+            _, grad = self.f.value_and_grad(new)
+            self.grad = self.bounds.projected_gradient(new, grad)
+            self.point, self.value, self.trial_m = new, value, trial_m
+            self.offset += 1
+            return norm(self.grad)
+        _, grad = self.f.take(which).value_and_grad(new)
+        grad = self.bounds.take(which).projected_gradient(new, grad)
         self.point[which], self.value[which], self.grad[which], self.trial_m[which] = new, value, grad, trial_m
         self.steps[which] += 1
+        self.most += 1
         return norm(grad)
 
     def leave(self, stop: NDArray[np.bool_]) -> None:
         """Rows ``stop`` have stopped: write them back to the state and drop them."""
-        if not stop.any():
+        if not np.count_nonzero(stop):
             return
         out = self.rows[stop]
         self.state.point[out], self.state.value[out] = self.point[stop], self.value[stop]
