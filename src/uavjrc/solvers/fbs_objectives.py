@@ -98,20 +98,15 @@ class FbsView:
     weights: Array
 
 
-class MaxMinRate(LayoutRows):
-    """Soft minimum of the rate margins r_m / R_min (dimensionless), maximised."""
-
-    per_layout = ("uavs", "unit")
+class MaxMinRate(SumRate):
+    """Soft minimum of the rate margins r_m / R_min (dimensionless), maximised; P2's received powers."""
 
     def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
-        self.uavs = view.uavs
-        self.unit = model.comm_power(view.gamma, params) * params.gain_uav_tx * params.gain_fbs_rx
-        self.params = params
-        self.channel = channel
+        super().__init__(view.uavs, view.gamma, params, channel)
         self.scale = params.bandwidth_comm_hz / math.log(2.0) / (params.rate_min_bps or 1.0)
 
     def _margins(self, h: Array) -> tuple[Array, Array, Array]:
-        s = self.unit * h
+        s = self.received_unit * h
         total = s.sum(axis=-1, keepdims=True)
         denom = total - s + self.params.comm_noise_w
         return self.scale * np.log1p(s / denom), denom, total
@@ -131,7 +126,7 @@ class MaxMinRate(LayoutRows):
         h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs[..., None, :], self.params)
         margins, denom, total = self._margins(h)
         value, share = self._softmin(margins)
-        ds = -(self.unit[..., None] * dh_ddelta)  # d S_m / d L
+        ds = -(self.received_unit[..., None] * dh_ddelta)  # d S_m / d L
         dtotal = ds.sum(axis=-2)
         weight = share / denom
         # r_m = scale [log(total + N) - log(denom_m)]: three O(M) reductions, as for P2.
