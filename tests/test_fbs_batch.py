@@ -7,7 +7,7 @@ import pytest
 
 from uavjrc import Params
 from uavjrc.core.channel import ElevationAngleChannel, FixedProbabilityChannel
-from uavjrc.solvers.fbs import BacktrackingStep, FbsBounds, FixedStep, optimise_fbs, optimise_fbs_batch
+from uavjrc.solvers.fbs import BacktrackingStep, FbsBounds, FixedStep, optimise_fbs
 from uavjrc.solvers.fbs_objectives import FbsView, make_objective
 
 OBJECTIVES = ["sum_rate", "max_min_rate", "least_power", "sensing"]
@@ -52,7 +52,7 @@ def test_batch_ascent_is_the_one_layout_ascent(objective: str, rule, m: int, cha
     d = _layouts(30, m, m * 7 + len(objective), params)
     everyone = slice(None)
     batch_f, tol = make_objective(objective, _view(d, everyone), params, channel, 1.0)
-    out = optimise_fbs_batch(
+    out = optimise_fbs(
         d["fbs"],
         d["uavs"],
         d["gamma"],
@@ -88,7 +88,7 @@ def test_batch_ascent_is_the_one_layout_ascent(objective: str, rule, m: int, cha
 def test_batch_default_objective_is_sum_rate() -> None:
     params, channel = Params(), FixedProbabilityChannel()
     d = _layouts(12, 5, 3, params)
-    out = optimise_fbs_batch(d["fbs"], d["uavs"], d["gamma"], params, channel, trial_m=d["trial"])
+    out = optimise_fbs(d["fbs"], d["uavs"], d["gamma"], params, channel, trial_m=d["trial"])
     for k in range(12):
         one = optimise_fbs(d["fbs"][k], d["uavs"][k], d["gamma"][k], params, channel, trial_m=float(d["trial"][k]))
         assert one.fbs.tobytes() == out.fbs[k].tobytes() and one.value == out.value[k]

@@ -22,7 +22,7 @@ from ..core.resources import history_bytes, linear_bytes
 from ..core.system import System, close_pairs, fbs_floor, separation_limit
 from ..scenario.result import FULL_HISTORY_MAX_UAVS, History, SolveResult
 from ..scenario.scenario import Scenario
-from .fbs import FbsOutcome, StepRule, make_rule, optimise_fbs, optimise_fbs_batch
+from .fbs import FbsOutcome, StepRule, make_rule, optimise_fbs
 from .fbs_objectives import FbsObjectiveName, FbsView, make_objective
 
 
@@ -66,14 +66,12 @@ class FbsOptions(SolverOptions):
     ) -> FbsOutcome:
         """The FBS ascent of ``fbs_objective`` from ``view``: the one call of every method, runtime and env.
 
-        ``view`` is one layout (FBS (3,): :func:`~uavjrc.solvers.fbs.optimise_fbs`) or a batch
-        (arrays (L, ...), FBS (L, 3): :func:`~uavjrc.solvers.fbs.optimise_fbs_batch`, fields of the
-        outcome (L, ...)). ``trial_m`` is the step rule's state [m] from the last call, ``max_steps``
-        T_F (``fbs_steps`` by default).
+        ``view`` is one layout (FBS (3,)) or a batch (arrays (L, ...), FBS (L, 3): fields of the outcome
+        (L, ...)); :func:`~uavjrc.solvers.fbs.optimise_fbs` runs both. ``trial_m`` is the step rule's
+        state [m] from the last call, ``max_steps`` T_F (``fbs_steps`` by default).
         """
         objective, tol = make_objective(self.fbs_objective, view, params, channel, self.fbs_tol)
-        ascent = optimise_fbs_batch if view.fbs.ndim == 2 else optimise_fbs
-        return ascent(
+        return optimise_fbs(
             view.fbs,
             view.uavs,
             view.gamma,

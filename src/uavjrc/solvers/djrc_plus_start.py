@@ -22,7 +22,7 @@ from .djrc_plus_response import (
     _best_on_ground,
 )
 from .djrc_swarm import UavState
-from .fbs import FbsBounds, LayoutRows, optimise_fbs_batch
+from .fbs import FbsBounds, LayoutRows, optimise_fbs
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsView, Sensing, common_power_w
 from .stepper import batch_channel
 
@@ -182,7 +182,7 @@ def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelMo
     scores = predicted.value(starts).reshape(n_layouts, n_candidates)
     order = np.argsort(scores, axis=1)[:, ::-1][:, : options.fbs_polish]  # the few most promising, O(steps M) each
     chosen = (np.arange(n_layouts)[:, None] * n_candidates + order).reshape(-1)
-    out = optimise_fbs_batch(
+    out = optimise_fbs(
         starts[chosen],
         repeated.position[chosen],
         repeated.gamma[chosen],

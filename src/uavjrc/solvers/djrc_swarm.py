@@ -25,7 +25,7 @@ independent layouts of M UAVs each (:class:`~uavjrc.solvers.djrc.DjrcBatch`); a 
 layouts: the FBS's sums are per-layout reductions, the neighbour sensing and
 the C3 repair search one k-d tree in which layouts lie far apart
 (:func:`uavjrc.core.system.layout_coordinates`), and the FBS update is the
-batched ascent (:func:`~uavjrc.solvers.fbs.optimise_fbs_batch`). So each
+batched ascent (:func:`~uavjrc.solvers.fbs.optimise_fbs`). So each
 layout gets, bit for bit, the iterations it gets alone.
 """
 

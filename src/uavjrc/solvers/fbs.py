@@ -161,7 +161,7 @@ def _rows(x: Any, rows: Rows, n: int) -> Any:
 
 
 class StepRule(Protocol):
-    """How the ascent moves: :meth:`ascend` runs L layouts to their stops (see :func:`optimise_fbs_batch`)."""
+    """How the ascent moves: :meth:`ascend` runs L layouts to their stops (see :func:`optimise_fbs`)."""
 
     def ascend(self, f: FbsObjective, bounds: FbsBounds, state: Ascent, max_steps: int, tol: float) -> Ascent: ...
 
@@ -314,70 +314,12 @@ class _LineSearch:
 
 @dataclass(frozen=True)
 class FbsOutcome:
-    """Result of :func:`optimise_fbs_batch`: FBS positions (L, 3) [m], the objective there (L,) and the
-    next trial step lengths (L,) [m]; for :func:`optimise_fbs` (3,), a float and a float."""
+    """Result of :func:`optimise_fbs`: FBS position (3,) [m], the objective there (a float) and the next
+    trial step length (a float) [m]; of L layouts (L, 3), (L,) and (L,)."""
 
     fbs: Array
     value: float | Array
     trial_m: float | Array
-
-
-def optimise_fbs_batch(
-    fbs: Array,
-    uavs: Array,
-    gamma: Array,
-    params: Params,
-    channel: ChannelModel,
-    *,
-    max_steps: int = 20,
-    tol: float = 1.0,
-    rule: StepRule | None = None,
-    trial_m: Array | None = None,
-    objective: FbsObjective | None = None,
-) -> FbsOutcome:
-    """Maximise ``objective`` (P2's sum rate by default) over the FBS position of L layouts from ``fbs``.
-
-    Projected gradient ascent; a layout stops when its projected gradient norm
-    falls below ``tol`` (bit/s/m for the sum rate), when no step improves its
-    objective, or after ``max_steps`` steps (T_F). Row l is bit-for-bit layout
-    l's answer alone.
-
-    Parameters
-    ----------
-    fbs : ndarray (L, 3)
-        Start positions [m].
-    uavs : ndarray (L, M, 3)
-        UAV positions [m] (they set each layout's FBS floor).
-    gamma : ndarray (L, M)
-        Power splits.
-    params : Params
-    channel : ChannelModel
-    max_steps : int
-        T_F, the most steps per layout.
-    tol : float
-        Stop below this projected gradient norm (the objective's unit per metre).
-    rule : StepRule, optional
-        :class:`BacktrackingStep` by default.
-    trial_m : ndarray (L,), optional
-        Each layout's first trial step length [m] (0 or omitted: no limit); callers that warm-start
-        pass back :attr:`FbsOutcome.trial_m`.
-    objective : FbsObjective, optional
-        Of L layouts (with ``take``), built from the same ``uavs`` (and ``gamma``); P2's
-        :class:`SumRate` by default.
-
-    Returns
-    -------
-    FbsOutcome
-        With fields (L, 3), (L,) and (L,).
-    """
-    f = objective if objective is not None else SumRate(uavs, gamma, params, channel)
-    bounds = FbsBounds.for_uavs(uavs, params)
-    trial = np.full(len(fbs), np.inf) if trial_m is None else np.asarray(trial_m, dtype=float)
-    point = bounds.project(np.asarray(fbs, dtype=float))
-    value, grad = f.value_and_grad(point)
-    state = Ascent(point, value, bounds.projected_gradient(point, grad), np.where(trial == 0, np.inf, trial))
-    state = (rule or BacktrackingStep()).ascend(f, bounds, state, max_steps, tol)
-    return FbsOutcome(state.point, state.value, state.trial_m)
 
 
 def optimise_fbs(
@@ -390,29 +332,66 @@ def optimise_fbs(
     max_steps: int = 20,
     tol: float = 1.0,
     rule: StepRule | None = None,
-    trial_m: float | None = None,
+    trial_m: float | Array | None = None,
     objective: FbsObjective | None = None,
 ) -> FbsOutcome:
-    """:func:`optimise_fbs_batch` of one layout: ``fbs`` (3,), ``uavs`` (M, 3), ``gamma`` (M,).
+    """Maximise ``objective`` (P2's sum rate by default) over the FBS position from ``fbs``, of one layout or L.
 
-    ``objective`` is one layout's (``value`` of an FBS position (3,) a float;
-    P2's :class:`SumRate` by default), run as a batch of one (:class:`OneLayout`).
-    Returns an :class:`FbsOutcome` of the position (3,) [m], a float and a float.
+    Projected gradient ascent; a layout stops when its projected gradient norm
+    falls below ``tol`` (bit/s/m for the sum rate), when no step improves its
+    objective, or after ``max_steps`` steps (T_F). Row l of a batch is
+    bit-for-bit layout l's answer alone; one layout is run as a batch of one.
+
+    Parameters
+    ----------
+    fbs : ndarray (3,) or (L, 3)
+        Start position [m] of one layout, or of each of L.
+    uavs : ndarray (M, 3) or (L, M, 3)
+        UAV positions [m] (they set each layout's FBS floor).
+    gamma : ndarray (M,) or (L, M)
+        Power splits.
+    params : Params
+    channel : ChannelModel
+    max_steps : int
+        T_F, the most steps per layout.
+    tol : float
+        Stop below this projected gradient norm (the objective's unit per metre).
+    rule : StepRule, optional
+        :class:`BacktrackingStep` by default.
+    trial_m : float or ndarray (L,), optional
+        The first trial step length [m] (0 or omitted: no limit); callers that warm-start pass back
+        :attr:`FbsOutcome.trial_m`.
+    objective : FbsObjective, optional
+        Built from the same ``uavs`` (and ``gamma``); P2's :class:`SumRate` by default.
+
+    Returns
+    -------
+    FbsOutcome
     """
-    f = OneLayout(objective if objective is not None else SumRate(uavs, gamma, params, channel))
-    out = optimise_fbs_batch(
-        np.asarray(fbs, dtype=float)[None],
-        uavs[None],
-        gamma[None],
-        params,
-        channel,
-        max_steps=max_steps,
-        tol=tol,
-        rule=rule,
-        trial_m=None if trial_m is None else np.array([trial_m], dtype=float),
-        objective=f,
-    )
-    return FbsOutcome(out.fbs[0], float(out.value[0]), float(out.trial_m[0]))
+    fbs = np.asarray(fbs, dtype=float)
+    f = objective if objective is not None else SumRate(uavs, gamma, params, channel)
+    if fbs.ndim == 1:
+        trial = None if trial_m is None else np.array([trial_m], dtype=float)
+        out = optimise_fbs(
+            fbs[None],
+            uavs[None],
+            gamma[None],
+            params,
+            channel,
+            max_steps=max_steps,
+            tol=tol,
+            rule=rule,
+            trial_m=trial,
+            objective=OneLayout(f),
+        )
+        return FbsOutcome(out.fbs[0], float(out.value[0]), float(out.trial_m[0]))
+    bounds = FbsBounds.for_uavs(uavs, params)
+    trial = np.full(len(fbs), np.inf) if trial_m is None else np.asarray(trial_m, dtype=float)
+    point = bounds.project(fbs)
+    value, grad = f.value_and_grad(point)
+    state = Ascent(point, value, bounds.projected_gradient(point, grad), np.where(trial == 0, np.inf, trial))
+    state = (rule or BacktrackingStep()).ascend(f, bounds, state, max_steps, tol)
+    return FbsOutcome(state.point, state.value, state.trial_m)
 
 
 def make_rule(name: str, lr: float, max_step_m: float) -> StepRule:
@@ -437,5 +416,4 @@ __all__ = [
     "SumRate",
     "make_rule",
     "optimise_fbs",
-    "optimise_fbs_batch",
 ]
