@@ -193,12 +193,10 @@ class FixedStep:
 class BacktrackingStep:
     """Move along the gradient at most ``max_step_m``; halve until the objective rises (Armijo).
 
-    The trial length starts at twice the last accepted one (capped), so a
-    warm-started FBS near its optimum spends few evaluations. A layout stops
-    when no step of at least ``min_step_m`` improves the objective. Each round
-    evaluates one trial point of every layout still going, whether that is its
-    first trial of a step or its third halving, so a round costs one evaluation
-    however the layouts' line searches differ.
+    The trial length starts at twice the last accepted one (capped), so a warm-started FBS near its
+    optimum spends few evaluations; a layout stops when no step of at least ``min_step_m`` improves
+    its objective. Each round evaluates one trial point of every layout still going (a first trial or
+    a halving), so a round costs one evaluation however the layouts' line searches differ.
     """
 
     max_step_m: float = 10.0
@@ -337,9 +335,8 @@ def optimise_fbs(
 ) -> FbsOutcome:
     """Maximise ``objective`` (P2's sum rate by default) over the FBS position from ``fbs``, of one layout or L.
 
-    Projected gradient ascent; a layout stops when its projected gradient norm
-    falls below ``tol`` (bit/s/m for the sum rate), when no step improves its
-    objective, or after ``max_steps`` steps (T_F). Row l of a batch is
+    Projected gradient ascent; a layout stops when its projected gradient norm falls below ``tol``,
+    when no step improves its objective, or after ``max_steps`` steps (T_F). Row l of a batch is
     bit-for-bit layout l's answer alone; one layout is run as a batch of one.
 
     Parameters
@@ -355,7 +352,7 @@ def optimise_fbs(
     max_steps : int
         T_F, the most steps per layout.
     tol : float
-        Stop below this projected gradient norm (the objective's unit per metre).
+        Stop below this projected gradient norm (the objective's unit per metre: bit/s/m for R_t).
     rule : StepRule, optional
         :class:`BacktrackingStep` by default.
     trial_m : float or ndarray (L,), optional

@@ -288,14 +288,14 @@ def make_objective(
 ) -> tuple[FbsObjective, float]:
     """The objective registered as ``name`` for ``view``, and ``tol`` [bit/s/m] in its gradient unit.
 
-    A batched ``view`` of an objective not registered ``batched`` must hold one layout (solves run
-    such objectives layout by layout, :func:`batch_capable`): its objective is then a batch of one.
+    A batched ``view`` of an objective not registered ``batched`` holds one layout (solves run such
+    objectives layout by layout, :func:`batch_capable`): its objective is a batch of one.
     """
     factory, tol_factor = OBJECTIVES[_registered(name)]
-    if view.fbs.ndim == 1 or name in BATCHED:
-        return factory(view, params, channel), tol * tol_factor(params)
-    one = FbsView(*(np.asarray(getattr(view, f.name))[0] for f in fields(view)))
-    return OneLayout(factory(one, params, channel)), tol * tol_factor(params)
+    if view.fbs.ndim == 2 and name not in BATCHED:
+        view = FbsView(*(np.asarray(getattr(view, f.name))[0] for f in fields(view)))
+        return OneLayout(factory(view, params, channel)), tol * tol_factor(params)
+    return factory(view, params, channel), tol * tol_factor(params)
 
 
 __all__ = [
