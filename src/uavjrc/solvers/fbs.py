@@ -208,8 +208,7 @@ class BacktrackingStep:
         going = np.flatnonzero(size >= tol) if max_steps > 0 else np.arange(0)
         if len(going) == 0:
             return state
-        go = _LineSearch(f, bounds, state, going)
-        go.begin(slice(None), size[going], self.max_step_m)
+        go = _LineSearch(f, bounds, state, going, size[going], self.max_step_m)
         self._stop_short(go)  # a caller's first trial may already be too short
         while go.size:
             new = go.bounds.project(go.point + go.length[:, None] * go.direction)
@@ -247,25 +246,29 @@ class BacktrackingStep:
     def _stop_short(self, go: _LineSearch) -> None:
         """Layouts whose trial length fell below ``min_step_m`` (or is NaN) have no improving step: they stop."""
         short = ~(go.length >= self.min_step_m)
-        go.trial_m[short] = self.min_step_m
-        go.leave(short)
+        if np.count_nonzero(short):
+            go.trial_m[short] = self.min_step_m
+            go.leave(short)
 
 
 class _LineSearch:
     """The layouts still ascending: row k is layout ``rows[k]`` of ``state``, its fields as there plus the step
     direction, current trial length [m] and steps taken; a layout that stops is written back and dropped."""
 
-    def __init__(self, f: FbsObjective, bounds: FbsBounds, state: Ascent, rows: Rows):
+    def __init__(
+        self, f: FbsObjective, bounds: FbsBounds, state: Ascent, rows: Rows, grad_norm: Array, max_step_m: float
+    ):
+        """Rows ``rows`` of ``state`` (projected gradient norms ``grad_norm``), each beginning its first step."""
         n = len(state.point)
         self.state, self.rows, self.f, self.bounds = state, rows, _rows(f, rows, n), _rows(bounds, rows, n)
         # With every layout going, the state's own arrays (changed in place or replaced, then written back).
         self.point, self.value, self.grad, self.trial_m = (
             x if len(rows) == n else x[rows] for x in (state.point, state.value, state.grad, state.trial_m)
         )
-        self.direction, self.length = np.zeros_like(self.point), np.zeros(len(rows))
         # Steps taken: ``steps + offset``, the steps every row took counted once in ``offset``;
         # ``most`` >= max(steps).
         self.steps, self.offset, self.most = np.zeros(len(rows), dtype=np.intp), 0, 0
+        self.begin(slice(None), grad_norm, max_step_m)
 
     @property
     def size(self) -> int:
@@ -298,10 +301,14 @@ class _LineSearch:
         """Rows ``stop`` have stopped: write them back to the state and drop them."""
         if not np.count_nonzero(stop):
             return
+        keep = np.flatnonzero(~stop)
+        if len(keep) == 0 and len(self.rows) == len(self.state.point):  # all at once, never compacted
+            self.state.point, self.state.value, self.state.grad = self.point, self.value, self.grad
+            self.state.trial_m, self.rows = self.trial_m, keep
+            return
         out = self.rows[stop]
         self.state.point[out], self.state.value[out] = self.point[stop], self.value[stop]
         self.state.grad[out], self.state.trial_m[out] = self.grad[stop], self.trial_m[stop]
-        keep = np.flatnonzero(~stop)
         self.rows = self.rows[keep]
         if len(keep) == 0:
             return
