@@ -157,19 +157,14 @@ def solve(
     method : {'djrc', 'djrc+', 'froc', 'orfc', 'optimal'} or any registered name
         The algorithm.
     channel : str, mapping or ChannelModel, optional
-        UAV-FBS channel model; overrides the scenario's (``scenario.channel``,
-        the paper's ``'fixed'`` unless its file has a ``[channel]`` table).
+        UAV-FBS channel model; overrides ``scenario.channel`` (the paper's ``'fixed'`` by default).
     callback : callable, optional
-        Called as ``callback(iterate)`` after every iteration with the
-        state it left (a :class:`~uavjrc.solvers.common.Iterate`); e.g. a
-        :class:`~uavjrc.cli.progress.ProgressBar`.
+        Called as ``callback(iterate)`` after every iteration with the state it left (an
+        :class:`~uavjrc.solvers.common.Iterate`); e.g. a :class:`~uavjrc.cli.progress.ProgressBar`.
     warm_start : SolveResult or Deployment, optional
-        A deployment to start from, for methods that can use one (DJRC
-        starts the swarm there, FROC/ORFC take its FBS, the optimum adds it
-        as a start). An earlier result for a different set of targets is
-        adapted first (:func:`~uavjrc.solvers.warm.adapt_warm_start`): shared
-        targets keep their stations, new ones start cold; if that start ends
-        infeasible, the cold start is tried as well.
+        A deployment to start from (DJRC starts the swarm there, FROC/ORFC take its FBS, the optimum
+        adds it as a start); one for other targets is adapted first
+        (:func:`~uavjrc.solvers.warm.adapt_warm_start`) and then raced against the cold start (:func:`_better_of`).
     **options
         The method's options (see each solver's ``Options``), e.g. ``max_iter``.
 

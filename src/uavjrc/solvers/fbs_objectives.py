@@ -10,23 +10,16 @@ is one of L layouts, row l bit-for-bit layout l's alone (the one scalar
 may differ from it in the last bit).
 
 ``sum_rate``
-    P2, the paper's: R_t = sum_m r_m [bit/s]. It rewards the UAV under the
-    FBS, not the feasibility that problem P asks for.
+    P2, the paper's: R_t = sum_m r_m [bit/s]; it rewards the UAV under the FBS, not feasibility.
 ``max_min_rate``
-    A smooth max-min of the rate margins r_m / R_min (a soft minimum with
-    temperature :data:`SOFTMIN_TEMPERATURE`): it pulls the FBS towards the
-    UAV whose rate is lowest.
+    A soft minimum of the rate margins r_m / R_min: it pulls the FBS towards the UAV whose rate is lowest.
 ``least_power``
-    Minus the mean power split the UAVs need for R_min when all of them
-    transmit the least common power that gives every one R_min (all received
-    powers equal, see :mod:`uavjrc.solvers.nlp`): for the paper's channel, the
-    FBS at the centroid of the UAVs.
+    Minus the mean power split the UAVs need for R_min at the least common received power that gives
+    every one R_min (:mod:`uavjrc.solvers.nlp`): for the paper's channel, the FBS at the UAVs' centroid.
 ``sensing``
-    What problem P maximises, seen from the FBS: the weighted radar SNR the
-    UAVs would have at their positions if each transmitted exactly the comms
-    power R_min needs at the interference the FBS measures, plus a log
-    barrier that keeps every UAV inside its radar range (C1). This is the
-    feasibility-seeking objective of ``djrc+``.
+    What problem P maximises, seen from the FBS: the weighted radar SNR the UAVs would have if each
+    transmitted exactly the comms power R_min needs at the interference the FBS measures, plus a log
+    barrier that keeps every UAV inside its radar range (C1); the feasibility-seeking objective of ``djrc+``.
 """
 
 from __future__ import annotations
