@@ -15,7 +15,7 @@ from .common import start_positions
 from .djrc_plus_options import DjrcPlusOptions
 from .djrc_plus_response import CLEARANCE_SLACK, best_position
 from .djrc_swarm import UavState
-from .fbs import FbsBounds, LayoutRows, optimise_fbs_batch
+from .fbs import FbsBounds, LayoutRows, optimise_fbs
 from .fbs_objectives import DIMENSIONLESS_TOL, FbsView, Sensing, common_power_w
 from .stepper import batch_channel
 
@@ -118,9 +118,8 @@ class PredictedSensing(LayoutRows):
         ground = self.position[..., :2].reshape(-1, 2)
         where = best_position(ground, fbs_rows, self.a.reshape(-1), self.params)
         view = FbsView(self.position, self.gamma, fbs, self.target, self.rcs, self.weights)
-        sensing = Sensing.at(
-            where.reshape(self.position.shape), self.need_w, view, self.params, self.channel, self.scale
-        )
+        uavs = where.reshape(self.position.shape)
+        sensing = Sensing(view, self.params, self.channel, uavs=uavs, need_w=self.need_w, scale=self.scale)
         self._last = (fbs.copy(), sensing)
         return sensing
 
@@ -159,7 +158,7 @@ def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelMo
     scores = predicted.value(starts).reshape(n_layouts, n_candidates)
     order = np.argsort(scores, axis=1)[:, ::-1][:, : options.fbs_polish]  # the few most promising, O(steps M) each
     chosen = (np.arange(n_layouts)[:, None] * n_candidates + order).reshape(-1)
-    out = optimise_fbs_batch(
+    out = optimise_fbs(
         starts[chosen],
         repeated.position[chosen],
         repeated.gamma[chosen],

@@ -1,48 +1,32 @@
 """FBS objectives beyond P2, registered by name for the option ``fbs_objective``.
 
 Every objective is an :class:`~uavjrc.solvers.fbs.FbsObjective`: a smooth
-function of the FBS position, built from what the FBS knows when it places
-itself (:class:`FbsView`), with an exact O(M) gradient. They are maximised by
-the same projected ascent as P2 (:func:`~uavjrc.solvers.fbs.optimise_fbs`).
+function of the FBS position with an exact O(M) gradient, built from what the
+FBS knows when it places itself (:class:`FbsView`: each UAV's position, which
+it hears, and its received power, which it measures, and the mission's targets,
+RCS and weights, as eq. (15) already assumes). Built from a batched view, each
+is one of L layouts, row l bit-for-bit layout l's alone (the one scalar
+``math.log`` of the soft minimum stays ``math.log`` per layout: numpy's ``log``
+may differ from it in the last bit).
 
 ``sum_rate``
-    P2, the paper's: R_t = sum_m r_m [bit/s]. It rewards the UAV under the
-    FBS, not the feasibility that problem P asks for.
+    P2, the paper's: R_t = sum_m r_m [bit/s]; it rewards the UAV under the FBS, not feasibility.
 ``max_min_rate``
-    A smooth max-min of the rate margins r_m / R_min (a soft minimum with
-    temperature :data:`SOFTMIN_TEMPERATURE`): it pulls the FBS towards the
-    UAV whose rate is lowest.
+    A soft minimum of the rate margins r_m / R_min: it pulls the FBS towards the UAV whose rate is lowest.
 ``least_power``
-    Minus the mean power split the UAVs need for R_min when all of them
-    transmit the least common power that gives every one R_min (all received
-    powers equal, see :mod:`uavjrc.solvers.nlp`): for the paper's channel, the
-    FBS at the centroid of the UAVs.
+    Minus the mean power split the UAVs need for R_min at the least common received power that gives
+    every one R_min (:mod:`uavjrc.solvers.nlp`): for the paper's channel, the FBS at the UAVs' centroid.
 ``sensing``
-    What problem P maximises, seen from the FBS: the weighted radar SNR the
-    UAVs would have at their positions if each transmitted exactly the comms
-    power R_min needs at the interference the FBS measures, plus a log
-    barrier that keeps every UAV inside its radar range (C1). This is the
-    feasibility-seeking objective of ``djrc+``.
-
-Information: the FBS hears each UAV's position (reported) and received power
-(measured); it knows the mission (targets, their RCS and weights), as eq. (15)
-already assumes when it starts above the target centroid.
-
-Batches: built from a :class:`FbsView` whose arrays lead with a layout axis
-(L, M, ...), each objective is a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`
-(values (L,), gradients (L, 3), ``take(rows)``) whose row l is bit-for-bit
-layout l's objective alone: sums over UAVs are ``axis=-1`` reductions, dot
-products stacked ``matmul`` (:func:`~uavjrc.core.model.dot`,
-:func:`~uavjrc.core.model.vecmat`), and the one scalar ``math.log`` of the
-soft minimum stays ``math.log`` per layout (numpy's ``log`` may differ from it
-in the last bit).
+    What problem P maximises, seen from the FBS: the weighted radar SNR the UAVs would have if each
+    transmitted exactly the comms power R_min needs at the interference the FBS measures, plus a log
+    barrier that keeps every UAV inside its radar range (C1); the feasibility-seeking objective of ``djrc+``.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Annotated
 
 import numpy as np
@@ -53,7 +37,7 @@ from ..core.channel import ChannelModel, maps_batches
 from ..core.model import dot, vecmat
 from ..core.numeric import Array
 from ..core.params import Params
-from .fbs import FbsObjective, LayoutRows, SumRate
+from .fbs import FbsObjective, LayoutRows, OneLayout, SumRate
 
 
 def _registered(name: str) -> str:
@@ -107,25 +91,15 @@ class FbsView:
     weights: Array
 
 
-def _full_power_unit(params: Params) -> float:
-    """p_t g^T g_h^R [W]: received power per unit channel gain at gamma = 1."""
-    return params.p_total_w * params.gain_uav_tx * params.gain_fbs_rx
-
-
-class MaxMinRate(LayoutRows):
-    """Soft minimum of the rate margins r_m / R_min (dimensionless), maximised."""
-
-    per_layout = ("uavs", "unit")
+class MaxMinRate(SumRate):
+    """Soft minimum of the rate margins r_m / R_min (dimensionless), maximised; P2's received powers."""
 
     def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
-        self.uavs = view.uavs
-        self.unit = model.comm_power(view.gamma, params) * params.gain_uav_tx * params.gain_fbs_rx
-        self.params = params
-        self.channel = channel
+        super().__init__(view.uavs, view.gamma, params, channel)
         self.scale = params.bandwidth_comm_hz / math.log(2.0) / (params.rate_min_bps or 1.0)
 
     def _margins(self, h: Array) -> tuple[Array, Array, Array]:
-        s = self.unit * h
+        s = self.received_unit * h
         total = s.sum(axis=-1, keepdims=True)
         denom = total - s + self.params.comm_noise_w
         return self.scale * np.log1p(s / denom), denom, total
@@ -145,7 +119,7 @@ class MaxMinRate(LayoutRows):
         h, dh_ddelta = self.channel.gain_grad(self.uavs - fbs[..., None, :], self.params)
         margins, denom, total = self._margins(h)
         value, share = self._softmin(margins)
-        ds = -(self.unit[..., None] * dh_ddelta)  # d S_m / d L
+        ds = -(self.received_unit[..., None] * dh_ddelta)  # d S_m / d L
         dtotal = ds.sum(axis=-2)
         weight = share / denom
         # r_m = scale [log(total + N) - log(denom_m)]: three O(M) reductions, as for P2.
@@ -172,7 +146,7 @@ class LeastPower(LayoutRows):
 
     def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
         self.uavs = view.uavs
-        self.need = common_power_w(view.uavs.shape[-2], params) / _full_power_unit(params)
+        self.need = common_power_w(view.uavs.shape[-2], params) / params.full_power_received_w
         self.params = params
         self.channel = channel
 
@@ -214,44 +188,28 @@ class Sensing(LayoutRows):
 
     per_layout = ("uavs", "need", "full_snr", "scale", "weights")
 
-    def __init__(self, view: FbsView, params: Params, channel: ChannelModel):
-        received = model.received_power(view.gamma, model.channel_gain(view.uavs, view.fbs, params, channel), params)
-        need_w = params.sinr_min * (received.sum(axis=-1, keepdims=True) - received + params.comm_noise_w)
-        self._setup(view.uavs, need_w, view.targets, view.rcs, view.weights, params, channel)
-
-    @classmethod
-    def at(
-        cls,
-        uavs: Array,
-        need_w: Array | float,
+    def __init__(
+        self,
         view: FbsView,
         params: Params,
         channel: ChannelModel,
+        *,
+        uavs: Array | None = None,
+        need_w: Array | float | None = None,
         scale: float | Array | None = None,
-    ) -> Sensing:
-        """The objective for UAVs at ``uavs`` that need received power ``need_w`` [W] (``scale``: fixed F,
-        one per layout for a batch)."""
-        self = cls.__new__(cls)
-        self._setup(uavs, need_w, view.targets, view.rcs, view.weights, params, channel, scale)
-        return self
-
-    def _setup(
-        self,
-        uavs: Array,
-        need_w: Array | float,
-        targets: Array,
-        rcs: Array,
-        weights: Array,
-        params: Params,
-        channel: ChannelModel,
-        scale: float | Array | None = None,
-    ) -> None:
-        self.uavs = uavs
-        self.need = np.asarray(need_w, dtype=float) / _full_power_unit(params)
-        dist = model.target_distance(uavs, targets)
-        self.full_snr = model.radar_snr(np.zeros(dist.shape), dist, rcs, params)  # eta at gamma = 0
-        self.scale = model.scalar(np.sum(weights * self.full_snr, axis=-1)) if scale is None else scale
-        self.weights = weights / np.asarray(self.scale)[..., None]
+    ):
+        """The objective of ``view``; or of UAVs at ``uavs`` [m] that need received power ``need_w`` [W],
+        with F fixed at ``scale`` (one per layout for a batch)."""
+        if need_w is None:
+            gain = model.channel_gain(view.uavs, view.fbs, params, channel)
+            received = model.received_power(view.gamma, gain, params)
+            need_w = params.sinr_min * (received.sum(axis=-1, keepdims=True) - received + params.comm_noise_w)
+        self.uavs = view.uavs if uavs is None else uavs
+        self.need = np.asarray(need_w, dtype=float) / params.full_power_received_w
+        dist = model.target_distance(self.uavs, view.targets)
+        self.full_snr = model.radar_snr(np.zeros(dist.shape), dist, view.rcs, params)  # eta at gamma = 0
+        self.scale = model.scalar(np.sum(view.weights * self.full_snr, axis=-1)) if scale is None else scale
+        self.weights = view.weights / np.asarray(self.scale)[..., None]
         self.barrier_weight = BARRIER_WEIGHT / dist.shape[-1]
         self.snr_min = params.snr_min
         self.params = params
@@ -284,16 +242,13 @@ OBJECTIVES: dict[str, tuple[Factory, Callable[[Params], float]]] = {
 }
 
 
-#: The objectives whose factories also take a batched :class:`FbsView` (a leading layout axis) and
-#: give a :class:`~uavjrc.solvers.fbs.BatchFbsObjective`; a batched solve of any other runs layout by layout.
+#: The objectives whose factories also take a batched :class:`FbsView` (a leading layout axis); a batched
+#: solve of any other runs layout by layout.
 BATCHED: set[str] = {"sum_rate", "max_min_rate", "least_power", "sensing"}
 
 
 def batch_capable(objective: str, channel: ChannelModel) -> bool:
-    """Whether layouts may share one batched FBS ascent: a batch-capable objective under a batch-capable channel.
-
-    The one test every batched solver asks (DJRC, DJRC+, FROC, ORFC); otherwise they run layout by layout.
-    """
+    """Whether layouts may share one batched FBS ascent (a batch-capable objective and channel), or run one by one."""
     return objective in BATCHED and maps_batches(channel)
 
 
@@ -311,9 +266,8 @@ def register_objective(
     tol_factor : callable, optional
         ``tol_factor(params)`` turns ``fbs_tol`` [bit/s/m] into the objective's gradient unit (1 for bit/s).
     batched : bool, optional
-        Whether ``factory`` also takes a batched view and gives a
-        :class:`~uavjrc.solvers.fbs.BatchFbsObjective` whose rows are bit-for-bit the
-        one-layout objectives (see the module notes); only then do batched solves batch it.
+        Whether ``factory`` also takes a batched view, giving an objective of L layouts whose rows are
+        bit-for-bit the one-layout objectives (see the module notes); only then do batched solves batch it.
     """
     OBJECTIVES[name] = (factory, tol_factor)
     if batched:
@@ -325,8 +279,15 @@ def register_objective(
 def make_objective(
     name: str, view: FbsView, params: Params, channel: ChannelModel, tol: float
 ) -> tuple[FbsObjective, float]:
-    """The objective registered as ``name`` for ``view``, and ``tol`` [bit/s/m] in its gradient unit."""
+    """The objective registered as ``name`` for ``view``, and ``tol`` [bit/s/m] in its gradient unit.
+
+    A batched ``view`` of an objective not registered ``batched`` holds one layout (solves run such
+    objectives layout by layout, :func:`batch_capable`): its objective is a batch of one.
+    """
     factory, tol_factor = OBJECTIVES[_registered(name)]
+    if view.fbs.ndim == 2 and name not in BATCHED:
+        view = FbsView(*(np.asarray(getattr(view, f.name))[0] for f in fields(view)))
+        return OneLayout(factory(view, params, channel)), tol * tol_factor(params)
     return factory(view, params, channel), tol * tol_factor(params)
 
 
