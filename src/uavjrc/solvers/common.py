@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -14,7 +15,7 @@ from scipy.spatial import cKDTree
 from ..core import model
 from ..core.channel import ChannelModel
 from ..core.errors import InputError
-from ..core.evaluation import Deployment
+from ..core.evaluation import Deployment, Evaluation
 from ..core.numeric import Array, plain_scalar
 from ..core.options import StrictOptions
 from ..core.params import Params
@@ -83,6 +84,14 @@ class FbsOptions(SolverOptions):
             trial_m=trial_m,
             objective=objective,
         )
+
+
+class IterativeOptions(FbsOptions):
+    """Options of the iterative methods (DJRC, DJRC+, FROC, ORFC): the FBS update's and the history's."""
+
+    history: Literal["auto", "full", "totals"] = Field(
+        "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
+    )
 
 
 @dataclass(frozen=True)
@@ -177,6 +186,7 @@ class LifecycleSolver:
         self.params = scenario.params
         self.system = System(scenario.params, channel)
         self.warm_start = None if warm_start is None else self.check_warm_start(warm_start)
+        self._started = time.perf_counter()
 
     def setup(self) -> None:  # pragma: no cover - abstract
         """Build the start state."""
@@ -222,6 +232,33 @@ class LifecycleSolver:
         except AttributeError:
             raise InputError("must have uavs, gamma and fbs (a result or a deployment)", None, "warm_start") from None
         return Deployment.build(sc.targets, uavs, gamma, fbs, self.params, sc.weights, sc.rcs, source="warm_start")
+
+    def answer(
+        self,
+        status: str,
+        message: str,
+        iterations: int,
+        deployment: Deployment,
+        history: History,
+        info: dict[str, Any],
+        evaluation: Evaluation | None = None,
+    ) -> SolveResult:
+        """:meth:`SolveResult.build <uavjrc.scenario.result.SolveResult.build>` with this run's name, parameters,
+        options, channel and time since ``_started`` [s] (set when the run begins)."""
+        return SolveResult.build(
+            self.name,
+            status,
+            message,
+            iterations,
+            deployment,
+            self.params,
+            history=history,
+            elapsed_s=time.perf_counter() - self._started,
+            options=self.options.model_dump(),
+            info=info,
+            channel=self.channel,
+            evaluation=evaluation,
+        )
 
 
 class IterativeSolver(LifecycleSolver):

@@ -40,7 +40,6 @@ class DJRC(Stepped):
         self.state: SwarmState | None = None
         self.status: str | None = None
         self.message = ""
-        self._started = 0.0
 
     def begin(self) -> None:
         """Algorithm 1 lines 1-2: start positions, gamma = 0, FBS by eq. (15).
@@ -106,19 +105,7 @@ class DJRC(Stepped):
         u, sc = self.state.uavs, self.scenario
         dep = Deployment(sc.targets, u.position, u.gamma, self.state.fbs, sc.weights, sc.rcs)
         info = {"stuck_uavs": list(self.state.stuck), "n_stuck": self.state.n_stuck}
-        return SolveResult.build(
-            self.name,
-            self.status,
-            self.message,
-            self.state.iteration,
-            dep,
-            self.params,
-            history=self.history,
-            elapsed_s=time.perf_counter() - self._started,
-            options=self.options.model_dump(),
-            info=info,
-            channel=self.channel,
-        )
+        return self.answer(self.status, self.message, self.state.iteration, dep, self.history, info)
 
     def _record(self) -> None:
         s = self.state

@@ -6,11 +6,11 @@ from typing import Literal
 
 from pydantic import Field
 
-from .common import FbsOptions
+from .common import IterativeOptions
 from .fbs_objectives import FbsObjectiveName
 
 
-class DjrcPlusOptions(FbsOptions):
+class DjrcPlusOptions(IterativeOptions):
     """DJRC+ options (defaults chosen here, see docs/djrc_plus.md)."""
 
     max_iter: int = Field(200, ge=0, description="most outer iterations")
@@ -29,9 +29,6 @@ class DjrcPlusOptions(FbsOptions):
     fbs_start_steps: int = Field(20, ge=0, description="ascent steps of the predicted objective per FBS start")
     fbs_objective: FbsObjectiveName = Field(
         "sensing", description="what the FBS maximises: sensing (default), sum_rate (P2), max_min_rate, least_power"
-    )
-    history: Literal["auto", "full", "totals"] = Field(
-        "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
     )
     start: Literal["spread", "layers"] = Field(
         "spread",

@@ -23,14 +23,14 @@ from ..core.channel import ChannelModel
 from ..core.numeric import Array
 from ..core.params import Params
 from ..core.system import System, check_layout_radius, close_pairs, layout_coordinates
-from .common import FbsOptions
+from .common import FbsOptions, IterativeOptions
 from .fbs import FbsOutcome
 from .fbs_objectives import FbsView
 
 HOLD, RAISE_GAMMA, MOVE = 0, 1, 2  # a1 = RAISE_GAMMA, a2 = MOVE
 
 
-class DjrcOptions(FbsOptions):
+class DjrcOptions(IterativeOptions):
     """DJRC options (defaults chosen here; the paper gives none)."""
 
     max_iter: int = Field(1000, ge=0, description="T_m: most outer iterations")
@@ -38,9 +38,6 @@ class DjrcOptions(FbsOptions):
     step_move_m: float = Field(5.0, gt=0, description="Delta_r: move length of action a2 [m]")
     move: Literal["straight", "sphere"] = Field(
         "straight", description="a2 geometry: straight towards the FBS (eq. 20) or on a growing sphere"
-    )
-    history: Literal["auto", "full", "totals"] = Field(
-        "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
     )
 
 

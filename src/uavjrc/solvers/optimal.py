@@ -451,19 +451,8 @@ class Optimal(LifecycleSolver):
         }
         history = History(mode="totals")
         history.record(ev.eta_total, ev.rate_total_bps, ev.n_rate_satisfied, dep.uavs, dep.gamma, dep.fbs)
-        return SolveResult.build(
-            self.name,
-            "converged" if feasible else "infeasible",
-            message,
-            int(best.report.get("nit", 0)),
-            dep,
-            self.params,
-            history=history,
-            elapsed_s=time.perf_counter() - self._started,
-            options=self.options.model_dump(),
-            info=info,
-            channel=self.channel,
-        )
+        status = "converged" if feasible else "infeasible"
+        return self.answer(status, message, int(best.report.get("nit", 0)), dep, history, info)
 
     def _deployment(self, start: Start) -> Deployment:
         sc = self.scenario

@@ -11,7 +11,7 @@ import functools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,7 +23,7 @@ from ..core.evaluation import Deployment, Evaluation
 from ..core.numeric import Array
 from ..scenario.result import SolveResult, summarise_violations
 from ..scenario.scenario import Scenario
-from .common import FbsOptions, Iterate, initial_fbs, names, start_positions
+from .common import Iterate, IterativeOptions, initial_fbs, names, start_positions
 from .fbs_objectives import FbsView
 from .path_geometry import FbsPath, separate
 from .stepper import Stepped, stacked
@@ -54,7 +54,7 @@ class FbsDamping:
         return fbs + self.factor * step if self.factor < 1.0 else proposal
 
 
-class PathOptions(FbsOptions):
+class PathOptions(IterativeOptions):
     """Options shared by FROC and ORFC (defaults chosen here; the paper gives none)."""
 
     gamma_fixed: float = Field(0.5, ge=0, le=1, description="fixed power split factor of every UAV")
@@ -62,9 +62,6 @@ class PathOptions(FbsOptions):
     fbs_move_tol_m: float = Field(1.0, gt=0, description="stop when an FBS update moves it less than this [m]")
     separate: bool = Field(
         True, description="C3 repair: a UAV ending closer than d_g to one of lower index yields along its path"
-    )
-    history: Literal["auto", "full", "totals"] = Field(
-        "auto", description="per-iteration record: full state, totals only, or auto (full up to 1000 UAVs)"
     )
 
 
@@ -209,20 +206,7 @@ class PathBaseline(Stepped):
             "path_s": placement.s.tolist(),
             "fbs_damping": damping.factor,
         }
-        return SolveResult.build(
-            self.name,
-            status,
-            message,
-            self.iterations,
-            dep,
-            self.params,
-            history=self.history,
-            elapsed_s=time.perf_counter() - self._started,
-            options=self.options.model_dump(),
-            info=info,
-            channel=self.channel,
-            evaluation=ev,
-        )
+        return self.answer(status, message, self.iterations, dep, self.history, info, ev)
 
     def _verdict(self, ev: Evaluation) -> tuple[str, str]:
         """Status and message from the audit ``ev`` of the answer."""
