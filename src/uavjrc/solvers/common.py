@@ -60,6 +60,7 @@ class FbsOptions(SolverOptions):
     )
 
     def step_rule(self) -> StepRule:
+        """The ``fbs_rule`` with its ``fbs_lr`` or ``fbs_max_step_m``."""
         return make_rule(self.fbs_rule, self.fbs_lr, self.fbs_max_step_m)
 
     def ascend(
@@ -102,22 +103,12 @@ class Iterate:
     ----------
     method : str
         The solver's registered name.
-    iteration : int
-        Iterations done so far.
-    uavs : ndarray (M, 3)
-        UAV positions [m].
-    gamma : ndarray (M,)
-        Power splits.
-    fbs : ndarray (3,)
-        FBS position [m].
-    eta_total : float
-        Total radar SNR eta_t (linear).
-    rate_total_bps : float
-        Sum rate R_t [bit/s].
-    n_satisfied : int
-        UAVs meeting R_min.
-    total : int or None
-        Most iterations the method may take (for a progress bar), if it has a limit.
+    iteration, total : int, int or None
+        Iterations done so far; the most the method may take (for a progress bar), if it has a limit.
+    uavs, gamma, fbs : ndarray (M, 3), (M,), (3,)
+        UAV positions [m], power splits, FBS position [m].
+    eta_total, rate_total_bps, n_satisfied : float, float, int
+        Total radar SNR eta_t (linear), sum rate R_t [bit/s], UAVs meeting R_min.
     state : object
         The method's own state object (e.g. DJRC's :class:`~uavjrc.solvers.djrc_swarm.SwarmState`).
     """
@@ -153,9 +144,8 @@ class Style:
 class LifecycleSolver:
     """The one lifecycle of every method, pymoo style: ``setup(); while has_next(): next(); result()``.
 
-    Subclasses set ``name`` and ``Options`` (and ``label``, ``style``,
-    ``reference``) and implement :meth:`setup`, :meth:`has_next`,
-    :meth:`next`, :meth:`result` and :meth:`iterate`.
+    Subclasses set ``name`` and ``Options`` (and ``label``, ``style``, ``reference``) and implement
+    :meth:`setup`, :meth:`has_next`, :meth:`next`, :meth:`result` and :meth:`iterate`.
 
     Parameters
     ----------
@@ -166,8 +156,7 @@ class LifecycleSolver:
     channel : ChannelModel
         The UAV-FBS channel model to plan with.
     warm_start : SolveResult or Deployment, optional
-        A deployment to start from, for methods that can use one (each says
-        how in its docs); :meth:`check_warm_start` validates it.
+        A deployment to start from, for methods that can use one (each says how); see :meth:`check_warm_start`.
     """
 
     name: str = "solver"
@@ -284,18 +273,16 @@ def initial_fbs(targets: Array, uav_heights: Array, params: Params) -> Array:
 def start_positions(targets: Array, params: Params) -> tuple[Array, list[int]]:
     """Algorithm 1 line 1: every UAV at (x_n, y_n, d_g), separated where targets crowd.
 
-    Targets closer than d_g to each other would start in breach of C3, so UAVs
-    are stacked in layers d_g apart (within H_max - d_h, the FBS's margin):
-    wherever two UAVs of a layer are closer than d_g, the one with the larger
-    index moves up one layer. Each layer costs O(M log M) however crowded it is.
+    UAVs are stacked in layers d_g apart (within H_max - d_h, the FBS's margin): wherever two UAVs of a
+    layer are closer than d_g (a breach of C3), the one with the larger index moves up one layer, at
+    O(M log M) per layer however crowded it is.
 
     Returns
     -------
     positions : ndarray (M, 3)
         Start positions [m].
     unresolved : list of int
-        UAVs still in breach of C3 because no layer is left (empty when the
-        start is valid).
+        UAVs still in breach of C3 because no layer is left (empty when the start is valid).
     """
     m = len(targets)
     positions = np.column_stack([targets, np.full(m, params.d_g_m)])

@@ -1,13 +1,9 @@
 """FBS placement, problem P2: maximise an objective (the sum rate R_t by default) over the FBS position.
 
 Projected gradient ascent on the box ``[X_min, X_max] x [Y_min, Y_max] x [max_m H_m + d_h, H_max]``,
-written once over a leading layout axis: a single layout is a batch of one. The objective
-(:class:`FbsObjective`; the others in :mod:`uavjrc.solvers.fbs_objectives`) and the step rule
-(:class:`BacktrackingStep`, the paper's :class:`FixedStep`) are strategy objects. Every layout runs
-its own trials, stops on its own and then drops out of the arrays evaluated next, so it gets exactly
-the bits it gets alone: the objectives reduce over UAVs along ``axis=-1`` (or ``-2``) and take dot
-products with ``np.vecdot`` or a stacked ``matmul``, which numpy evaluates row by row with the same
-kernels as for one layout.
+written once over a leading layout axis (one layout is a batch of one; docs/solvers.md, "One FBS ascent"),
+with the objective (:class:`FbsObjective`) and the step rule (:class:`BacktrackingStep`, the paper's
+:class:`FixedStep`) as strategy objects.
 """
 
 from __future__ import annotations
@@ -63,10 +59,9 @@ class FbsBounds:
 class FbsObjective(Protocol):
     """What the FBS maximises over its position [m], for the UAVs held fixed.
 
-    Built from the UAVs' state, e.g. ``SumRate(uavs, gamma, params, channel)``: of one layout
-    (positions (M, 3) [m], power splits (M,)) it maps an FBS position (3,) to a float
-    (:class:`OneLayout` makes it a batch of one); of L layouts ((L, M, 3), (L, M)) it maps (L, 3) to
-    (L,), row l bit-for-bit layout l's alone, and ``take(rows)`` (:class:`LayoutRows`) keeps layouts ``rows``.
+    Of one layout it maps an FBS position (3,) to a float (:class:`OneLayout` makes it a batch of one);
+    of L layouts (L, 3) to (L,), row l bit-for-bit layout l's alone, and ``take(rows)``
+    (:class:`LayoutRows`) keeps layouts ``rows``.
     """
 
     def value(self, fbs: Array) -> float | Array:
@@ -79,15 +74,11 @@ class FbsObjective(Protocol):
 
 
 class LayoutRows:
-    """``take(rows)`` for objectives whose array attributes named in ``per_layout`` lead with the layout axis.
-
-    Attributes that are scalars (0-d) are shared by every layout and kept as they are.
-    """
+    """``take(rows)`` for objectives whose arrays named in ``per_layout`` lead with the layout axis (0-d: shared)."""
 
     per_layout: tuple[str, ...] = ()
 
     def take(self, rows: Rows) -> LayoutRows:
-        """The objective of layouts ``rows`` of the batch."""
         out = copy.copy(self)
         for name in self.per_layout:
             value = getattr(self, name)
@@ -110,8 +101,7 @@ class OneLayout:
         return np.array([value]), grad[None]
 
     def take(self, rows: Rows) -> OneLayout:
-        """The only layout (the ascent takes no rows of a batch of one but all of them)."""
-        return self
+        return self  # the ascent takes no rows of a batch of one but all of them
 
 
 class SumRate(LayoutRows):
@@ -136,11 +126,10 @@ class SumRate(LayoutRows):
         self.channel = channel
 
     def value(self, fbs: Array) -> float | Array:
-        """R_t [bit/s] with the FBS at ``fbs`` (..., 3)."""
+        """R_t [bit/s] with the FBS at ``fbs`` (..., 3) [m]."""
         return model.sum_rate(self.received_unit, self.uavs - fbs[..., None, :], self.params, self.channel)
 
     def value_and_grad(self, fbs: Array) -> tuple[float | Array, Array]:
-        """R_t [bit/s] and its gradient [bit/s/m]."""
         return model.sum_rate_and_grad(self.received_unit, self.uavs - fbs[..., None, :], self.params, self.channel)
 
 
@@ -258,7 +247,6 @@ class _LineSearch:
     def __init__(
         self, f: FbsObjective, bounds: FbsBounds, state: Ascent, rows: Rows, grad_norm: Array, max_step_m: float
     ):
-        """Rows ``rows`` of ``state`` (projected gradient norms ``grad_norm``), each beginning its first step."""
         n = len(state.point)
         self.state, self.rows, self.f, self.bounds = state, rows, _rows(f, rows, n), _rows(bounds, rows, n)
         # With every layout going, the state's own arrays (changed in place or replaced, then written back).
@@ -342,18 +330,13 @@ def optimise_fbs(
 ) -> FbsOutcome:
     """Maximise ``objective`` (P2's sum rate by default) over the FBS position from ``fbs``, of one layout or L.
 
-    Projected gradient ascent; a layout stops when its projected gradient norm falls below ``tol``,
-    when no step improves its objective, or after ``max_steps`` steps (T_F). Row l of a batch is
-    bit-for-bit layout l's answer alone; one layout is run as a batch of one.
+    A layout stops when its projected gradient norm falls below ``tol``, when no step improves its
+    objective, or after ``max_steps`` steps (T_F); row l of a batch is bit-for-bit layout l's answer alone.
 
     Parameters
     ----------
-    fbs : ndarray (3,) or (L, 3)
-        Start position [m] of one layout, or of each of L.
-    uavs : ndarray (M, 3) or (L, M, 3)
-        UAV positions [m] (they set each layout's FBS floor).
-    gamma : ndarray (M,) or (L, M)
-        Power splits.
+    fbs, uavs, gamma : ndarray (3,), (M, 3), (M,); or (L, 3), (L, M, 3), (L, M)
+        Start FBS position [m], UAV positions [m] (they set the FBS floor) and power splits, of one layout or L.
     params : Params
     channel : ChannelModel
     max_steps : int
@@ -363,8 +346,7 @@ def optimise_fbs(
     rule : StepRule, optional
         :class:`BacktrackingStep` by default.
     trial_m : float or ndarray (L,), optional
-        The first trial step length [m] (0 or omitted: no limit); callers that warm-start pass back
-        :attr:`FbsOutcome.trial_m`.
+        The first trial step length [m] (0 or omitted: no limit); a warm start passes back :attr:`FbsOutcome.trial_m`.
     objective : FbsObjective, optional
         Built from the same ``uavs`` (and ``gamma``); P2's :class:`SumRate` by default.
 

@@ -1,25 +1,7 @@
-"""FBS objectives beyond P2, registered by name for the option ``fbs_objective``.
+"""FBS objectives beyond P2, registered by name for the option ``fbs_objective`` (docs/solvers.md, "FBS objectives").
 
-Every objective is an :class:`~uavjrc.solvers.fbs.FbsObjective`: a smooth
-function of the FBS position with an exact O(M) gradient, built from what the
-FBS knows when it places itself (:class:`FbsView`: each UAV's position, which
-it hears, and its received power, which it measures, and the mission's targets,
-RCS and weights, as eq. (15) already assumes). Built from a batched view, each
-is one of L layouts, row l bit-for-bit layout l's alone (the one scalar
-``math.log`` of the soft minimum stays ``math.log`` per layout: numpy's ``log``
-may differ from it in the last bit).
-
-``sum_rate``
-    P2, the paper's: R_t = sum_m r_m [bit/s]; it rewards the UAV under the FBS, not feasibility.
-``max_min_rate``
-    A soft minimum of the rate margins r_m / R_min: it pulls the FBS towards the UAV whose rate is lowest.
-``least_power``
-    Minus the mean power split the UAVs need for R_min at the least common received power that gives
-    every one R_min (:mod:`uavjrc.solvers.nlp`): for the paper's channel, the FBS at the UAVs' centroid.
-``sensing``
-    What problem P maximises, seen from the FBS: the weighted radar SNR the UAVs would have if each
-    transmitted exactly the comms power R_min needs at the interference the FBS measures, plus a log
-    barrier that keeps every UAV inside its radar range (C1); the feasibility-seeking objective of ``djrc+``.
+Each is an :class:`~uavjrc.solvers.fbs.FbsObjective` built from an :class:`FbsView`; from a batched view,
+one of L layouts whose row l is bit-for-bit layout l's alone.
 """
 
 from __future__ import annotations
@@ -63,24 +45,16 @@ DIMENSIONLESS_TOL = 1e-6
 
 @dataclass(frozen=True)
 class FbsView:
-    """What the FBS knows when it places itself; row m is UAV m.
-
-    Every array may lead with a layout axis (L,) for a batch of layouts.
+    """What the FBS knows when it places itself; row m is UAV m, and every array may lead with a layout axis (L,).
 
     Attributes
     ----------
-    uavs : ndarray (M, 3)
-        Reported UAV positions [m].
+    uavs, fbs : ndarray (M, 3), (3,)
+        Reported UAV positions and where the FBS is now [m].
     gamma : ndarray (M,)
         Power splits (the FBS infers them from the received power it measures).
-    fbs : ndarray (3,)
-        Where the FBS is now [m].
-    targets : ndarray (M, 2)
-        The mission's targets [m].
-    rcs : ndarray (M,)
-        Target RCS [m^2].
-    weights : ndarray (M,)
-        Objective weights (summing to one).
+    targets, rcs, weights : ndarray (M, 2), (M,), (M,)
+        The mission's targets [m], their RCS [m^2] and objective weights (summing to one).
     """
 
     uavs: Array
@@ -108,7 +82,7 @@ class MaxMinRate(SumRate):
         low = margins.min(axis=-1, keepdims=True)
         expo = np.exp(-SOFTMIN_TEMPERATURE * (margins - low))
         esum = expo.sum(axis=-1, keepdims=True)
-        log_sum = np.array([math.log(v) for v in esum.ravel()]).reshape(esum.shape)  # math.log: see the notes
+        log_sum = np.array([math.log(v) for v in esum.ravel()]).reshape(esum.shape)  # math.log: see docs/solvers.md
         return model.scalar((low - log_sum / SOFTMIN_TEMPERATURE)[..., 0]), expo / esum
 
     def value(self, fbs: Array) -> float | Array:
@@ -242,8 +216,7 @@ OBJECTIVES: dict[str, tuple[Factory, Callable[[Params], float]]] = {
 }
 
 
-#: The objectives whose factories also take a batched :class:`FbsView` (a leading layout axis); a batched
-#: solve of any other runs layout by layout.
+#: The objectives whose factories also take a batched :class:`FbsView`; solves run any other layout by layout.
 BATCHED: set[str] = {"sum_rate", "max_min_rate", "least_power", "sensing"}
 
 
@@ -257,17 +230,10 @@ def register_objective(
 ) -> None:
     """Make ``fbs_objective=name`` available to every method that places the FBS.
 
-    Parameters
-    ----------
-    name : str
-        The option value.
-    factory : callable
-        ``factory(view, params, channel)`` -> an :class:`~uavjrc.solvers.fbs.FbsObjective` for the UAVs in ``view``.
-    tol_factor : callable, optional
-        ``tol_factor(params)`` turns ``fbs_tol`` [bit/s/m] into the objective's gradient unit (1 for bit/s).
-    batched : bool, optional
-        Whether ``factory`` also takes a batched view, giving an objective of L layouts whose rows are
-        bit-for-bit the one-layout objectives (see the module notes); only then do batched solves batch it.
+    ``factory(view, params, channel)`` gives the :class:`~uavjrc.solvers.fbs.FbsObjective` of the UAVs in
+    ``view``; ``tol_factor(params)`` turns ``fbs_tol`` [bit/s/m] into its gradient unit (1 for bit/s);
+    ``batched``: ``factory`` also takes a batched view (rows bit-for-bit the one-layout objectives), so
+    batched solves batch it.
     """
     OBJECTIVES[name] = (factory, tol_factor)
     if batched:
