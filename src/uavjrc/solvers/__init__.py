@@ -1,18 +1,10 @@
 """One entry point for every method: ``solve(scenario, method=..., **options)``.
 
-Each method lives in its own module and registers a solver class (a
-:class:`~uavjrc.solvers.common.LifecycleSolver`: an ``Options`` model, a
-``label``, a plot ``style``, built as ``Solver(scenario, options, channel,
-warm_start=None)``) with :func:`register`. The registry is the one list of
-methods: every other list (the CLI's choices, the reproduction's methods, the
-report's comparisons, the optimum's starts, the figures' labels and styles)
-reads the facts a class states (all optional): ``label`` and ``style``
-(:func:`method_label`, :func:`method_style`), ``reference``
-(:func:`reference_methods`), ``compared`` (:func:`compared_methods`),
-``quick`` (:func:`quick_methods`), ``paper`` and ``optimum_seed``
-(:func:`paper_methods`, :func:`optimum_seed_methods`; these two not inherited).
-Whether a method also runs distributed is the runtime's adapter registry
-(:func:`uavjrc.runtime.runtime_methods`), which sits above this one.
+Each method registers a :class:`~uavjrc.solvers.common.LifecycleSolver` class with :func:`register`.
+The registry is the one list of methods: every other list (the CLI's choices, the reproduction's
+methods, the report's comparisons, the optimum's starts, the figures' labels and styles) reads the
+facts a class states (docs/extending.md). Whether a method also runs distributed is the runtime's
+adapter registry (:func:`uavjrc.runtime.runtime_methods`), which sits above this one.
 """
 
 from __future__ import annotations
@@ -162,9 +154,9 @@ def solve(
         Called as ``callback(iterate)`` after every iteration with the state it left (an
         :class:`~uavjrc.solvers.common.Iterate`); e.g. a :class:`~uavjrc.cli.progress.ProgressBar`.
     warm_start : SolveResult or Deployment, optional
-        A deployment to start from (DJRC starts the swarm there, FROC/ORFC take its FBS, the optimum
-        adds it as a start); one for other targets is adapted first
-        (:func:`~uavjrc.solvers.warm.adapt_warm_start`) and then raced against the cold start (:func:`_better_of`).
+        A deployment to start from (DJRC starts the swarm there, FROC/ORFC take its FBS, the optimum adds
+        it as a start); one for other targets is adapted first (:func:`~uavjrc.solvers.warm.adapt_warm_start`),
+        then raced against the cold start (:func:`_better_of`).
     **options
         The method's options (see each solver's ``Options``), e.g. ``max_iter``.
 
@@ -222,23 +214,17 @@ def solve_batch(
 ) -> list[SolveResult]:
     """Plan many independent layouts with one method: the answers of ``[solve(s, method) for s in scenarios]``.
 
-    A method whose class offers ``run_batch(scenarios, options, channel)`` solves each group of
-    layouts with the same number of targets, parameters and channel as one problem with a leading
-    layout axis, bit-for-bit :func:`solve`'s answers; other methods, and a subclass that changes the
-    lifecycle without its own ``run_batch`` (:func:`_batch_runner`), are solved one by one. A group is
-    cut where its layouts' memory estimates together would exceed the limit. Each result's
+    A class with ``run_batch(scenarios, options, channel)`` solves each group of layouts of one size,
+    parameters and channel (:func:`_groups`) as one problem with a leading layout axis, bit-for-bit
+    :func:`solve`'s answers; other methods (:func:`_batch_runner`) are solved one by one. Each result's
     ``elapsed_s`` is its group's wall time shared equally.
 
     Parameters
     ----------
     scenarios : sequence of Scenario
         The layouts; they need not share a size or parameters.
-    method : str
-        Any registered method.
-    channel : str, mapping or ChannelModel, optional
-        Overrides every scenario's channel, as in :func:`solve`.
-    **options
-        The method's options, the same for every layout.
+    method, channel, **options
+        As for :func:`solve` (the same for every layout).
 
     Returns
     -------
