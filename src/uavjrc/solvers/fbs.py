@@ -356,27 +356,18 @@ def optimise_fbs(
     """
     fbs = np.asarray(fbs, dtype=float)
     f = objective if objective is not None else SumRate(uavs, gamma, params, channel)
-    if fbs.ndim == 1:
-        trial = None if trial_m is None else np.array([trial_m], dtype=float)
-        out = optimise_fbs(
-            fbs[None],
-            uavs[None],
-            gamma[None],
-            params,
-            channel,
-            max_steps=max_steps,
-            tol=tol,
-            rule=rule,
-            trial_m=trial,
-            objective=OneLayout(f),
-        )
-        return FbsOutcome(out.fbs[0], float(out.value[0]), float(out.trial_m[0]))
+    one = fbs.ndim == 1
+    if one:  # a batch of one
+        fbs, uavs, f = fbs[None], uavs[None], OneLayout(f)
+        trial_m = None if trial_m is None else np.array([trial_m], dtype=float)
     bounds = FbsBounds.for_uavs(uavs, params)
     trial = np.full(len(fbs), np.inf) if trial_m is None else np.asarray(trial_m, dtype=float)
     point = bounds.project(fbs)
     value, grad = f.value_and_grad(point)
     state = Ascent(point, value, bounds.projected_gradient(point, grad), np.where(trial == 0, np.inf, trial))
     state = (rule or BacktrackingStep()).ascend(f, bounds, state, max_steps, tol)
+    if one:
+        return FbsOutcome(state.point[0], float(state.value[0]), float(state.trial_m[0]))
     return FbsOutcome(state.point, state.value, state.trial_m)
 
 

@@ -1,9 +1,7 @@
 """The one driver of the iterative methods: every layout of a run advances together, one batched iteration at a time.
 
 A method's iteration is written once, on a :class:`Batch` (arrays with a leading layout axis);
-:func:`uavjrc.solve` runs a batch of one, :func:`uavjrc.solve_batch` one batch per group of layouts
-of one size, parameters and channel, both through :class:`Lockstep`. Nothing in an iteration mixes
-layouts, so each layout gets, bit for bit, the iterations it gets alone. The optimum keeps its own lifecycle.
+:func:`uavjrc.solve` runs a batch of one, :func:`uavjrc.solve_batch` one per group of layouts (docs/solvers.md).
 """
 
 from __future__ import annotations
@@ -81,10 +79,8 @@ class Lockstep:
         self.sync()
 
     def advance(self) -> bool:
-        """End the layouts due before an iteration, take one iteration of the others, end those it stopped.
-
-        Returns whether an iteration was taken.
-        """
+        """End the layouts due before an iteration, take one iteration of the others, end those it stopped;
+        whether an iteration was taken."""
         if self.batch is None:
             return False
         self._finish(self.batch.ends(after=False), after=False)
@@ -98,7 +94,7 @@ class Lockstep:
         return True
 
     def _finish(self, stop: NDArray[np.bool_], after: bool) -> None:
-        """Hand the layouts ``stop`` back to their solvers, which then conclude by their stopping rules."""
+        """Hand the layouts ``stop`` back to their solvers, which conclude by their stopping rules."""
         assert self.batch is not None
         if not stop.any():
             return
@@ -178,8 +174,8 @@ class Stepped(IterativeSolver):
         self._lockstep.sync()
 
     def run(self, callback: Callback | None = None) -> SolveResult:
-        """``setup()``, then the batch of one to its end, ``callback(iterate())`` after each iteration
-        (through a subclass's own ``setup``, ``has_next`` or ``next``, if it changes one)."""
+        """As :meth:`LifecycleSolver.run <uavjrc.solvers.common.LifecycleSolver.run>`, the batch of one in one go
+        unless a subclass changes ``setup``, ``has_next`` or ``next``."""
         if any(getattr(type(self), name) is not getattr(Stepped, name) for name in LIFECYCLE):
             return super().run(callback)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # as LifecycleSolver.run
@@ -190,11 +186,8 @@ class Stepped(IterativeSolver):
 
     @classmethod
     def run_batch(cls, scenarios: Sequence[Scenario], options: Any, channel: ChannelModel) -> list[SolveResult]:
-        """Solve layouts of one size, parameters and channel as one batch: the answers of ``run()`` for each.
-
-        Every layout begins on its own, then those still running advance together; an FBS objective or
-        channel that maps one layout only (:func:`~uavjrc.solvers.fbs_objectives.batch_capable`) runs one by one.
-        """
+        """Solve layouts of one size, parameters and channel as one batch: the answers of ``run()`` for each
+        (one by one for an objective or channel that maps one layout only, :func:`~.fbs_objectives.batch_capable`)."""
         solvers = [cls(scenario, options, channel) for scenario in scenarios]
         if len(solvers) < 2 or not batch_capable(options.fbs_objective, channel):
             return [solver.run() for solver in solvers]
