@@ -53,7 +53,15 @@ from ..solvers.djrc_swarm import (
     measure,
     uav_step,
 )
-from ..solvers.stopping import KeepBest, djrc_blocked, djrc_converged, out_of_iterations, plus_settled, step_change
+from ..solvers.stopping import (
+    KeepBest,
+    djrc_blocked,
+    djrc_converged,
+    out_of_iterations,
+    plus_settled,
+    step_change,
+    weighted_snr,
+)
 
 
 @dataclass(frozen=True)
@@ -349,8 +357,8 @@ class PlusRules:
         if self.ids is None or not np.array_equal(o.after.ids, self.ids):
             # A UAV was lost or came back: an iterate of the old swarm is not one of this one.
             self.keep, self.ids = KeepBest(opt), o.after.ids.copy()
-        # only a round with every report shows the swarm's true state: only such a round may be kept
-        self.keep.keep(o.round, o.last.feasible and o.fresh, o.after, self.params, snapshot)
+        if o.last.feasible and o.fresh:  # only a round with every report shows the swarm's true state
+            self.keep.keep(o.round, float(weighted_snr(o.after, self.params)), snapshot)
         uav_move, gamma_change = step_change(o.before.position, o.before.gamma, o.after.position, o.after.gamma)
         settled = plus_settled(uav_move, o.fbs_move_m, gamma_change, opt.settle_m, opt.rate_margin)
         if not (settled or self.keep.stalled(o.round, o.last.n_satisfied)) or not o.fresh:

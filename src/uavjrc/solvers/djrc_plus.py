@@ -106,7 +106,7 @@ class PlusBatch:
         stop = np.array(settled, dtype=bool)
         for k, keep in enumerate(self.keep):  # each layout's stopping state (a few numbers)
             if last.feasible[k]:  # type: ignore[index]
-                keep.keep_value(state.iteration, float(value[k]), lambda k=k: state.layout(k))
+                keep.keep(state.iteration, float(value[k]), lambda k=k: state.layout(k))
             stop[k] = stop[k] or keep.stalled(state.iteration, int(last.n_satisfied[k]))  # type: ignore[index]
         return PlusBatch(state, last, self.keep, lead, stop)
 

@@ -1,7 +1,6 @@
 """When DJRC and DJRC+ stop, written once for the solvers' drivers and the distributed runtime's FBS.
 
-Each rule takes what the FBS knows after an iteration (or a runtime round): one layout's numbers or a
-batch's (L,) arrays.
+Each rule takes what the FBS knows after an iteration (or a runtime round): one layout's numbers or (L,) arrays.
 """
 
 from __future__ import annotations
@@ -64,8 +63,7 @@ class KeepBest:
     Parameters
     ----------
     options : DjrcPlusOptions
-        ``patience`` (iterations without a better feasible iterate before the
-        run stalls) and ``stall_rtol`` (a rise smaller than this share does not count).
+        Its ``patience`` and ``stall_rtol``.
     """
 
     def __init__(self, options: Any):
@@ -74,15 +72,9 @@ class KeepBest:
         self.improved_at = 0
         self.most_satisfied = (-1, 0)
 
-    def keep(self, iteration: int, feasible: bool, uavs: Any, params: Params, snapshot: Any) -> None:
-        """Remember ``snapshot`` if iteration ``iteration`` is feasible and its weighted radar SNR the best so far."""
-        if not feasible:
-            return
-        self.keep_value(iteration, float(weighted_snr(uavs, params)), snapshot)
-
-    def keep_value(self, iteration: int, value: float, snapshot: Any) -> None:
-        """:meth:`keep` of a feasible iterate of weighted radar SNR ``value`` (``snapshot`` may be a function
-        that makes it, called only if the iterate is kept)."""
+    def keep(self, iteration: int, value: float, snapshot: Any) -> None:
+        """Remember ``snapshot`` of feasible iteration ``iteration`` if its :func:`weighted_snr` ``value`` is the
+        best so far (``snapshot`` may be a function that makes it, called only if the iterate is kept)."""
         if self.best is None or value > self.best[0] * (1.0 + self.stall_rtol):
             self.improved_at = iteration
         if self.best is None or value > self.best[0]:
