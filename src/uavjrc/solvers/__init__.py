@@ -106,8 +106,7 @@ _SPARE_COLOURS = ("C4", "C5", "C6", "C8", "C9")
 def method_label(method: str) -> str:
     """The name of ``method`` in tables, reports and legends (its class's ``label``, else the name)."""
     _load_builtins()
-    cls = _REGISTRY.get(method)
-    return (getattr(cls, "label", "") if cls is not None else "") or method
+    return getattr(_REGISTRY.get(method), "label", "") or method
 
 
 def method_style(method: str, index: int = 0) -> dict[str, Any]:

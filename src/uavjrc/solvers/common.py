@@ -66,12 +66,9 @@ class FbsOptions(SolverOptions):
     def ascend(
         self, view: FbsView, params: Params, channel: ChannelModel, trial_m: Any = None, max_steps: int | None = None
     ) -> FbsOutcome:
-        """The FBS ascent of ``fbs_objective`` from ``view``: the one call of every method, runtime and env.
-
-        ``view`` is one layout (FBS (3,)) or a batch (arrays (L, ...), FBS (L, 3): fields of the outcome
-        (L, ...)); :func:`~uavjrc.solvers.fbs.optimise_fbs` runs both. ``trial_m`` is the step rule's
-        state [m] from the last call, ``max_steps`` T_F (``fbs_steps`` by default).
-        """
+        """The FBS ascent (:func:`~uavjrc.solvers.fbs.optimise_fbs`) of ``fbs_objective`` from ``view``, of one
+        layout or a batch: the one call of every method, runtime and env. ``trial_m`` [m] is the step rule's
+        state from the last call, ``max_steps`` T_F (``fbs_steps`` by default)."""
         objective, tol = make_objective(self.fbs_objective, view, params, channel, self.fbs_tol)
         return optimise_fbs(
             view.fbs,
@@ -304,10 +301,9 @@ def start_positions(targets: Array, params: Params) -> tuple[Array, list[int]]:
 def has_lower_neighbour(points: Array, min_distance: float) -> NDArray[np.bool_]:
     """For each point, whether a point of lower index lies closer than ``min_distance`` [m].
 
-    The verdict of :func:`~uavjrc.core.system.close_pairs` (the larger index of every pair) without
-    listing the O(M^2) pairs of a crowd: in square cells of side 0.7 ``min_distance`` (a shorter
-    diagonal) every point but a cell's first has a closer lower-index point, so only the cells' first
-    points are checked, each against at most 25 cells: O(M log M) at any density.
+    :func:`~uavjrc.core.system.close_pairs`'s verdict without listing the O(M^2) pairs of a crowd: in cells
+    of side 0.7 ``min_distance`` every point but a cell's first has a closer lower-index point, so only the
+    first points are checked, each against at most 25 cells: O(M log M) at any density.
     """
     m = len(points)
     out = np.zeros(m, dtype=bool)

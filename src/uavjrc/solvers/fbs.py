@@ -180,12 +180,11 @@ class FixedStep:
 
 @dataclass(frozen=True)
 class BacktrackingStep:
-    """Move along the gradient at most ``max_step_m``; halve until the objective rises (Armijo).
+    """Move along the gradient at most ``max_step_m`` [m]; halve until the objective rises (Armijo).
 
-    The trial length starts at twice the last accepted one (capped), so a warm-started FBS near its
-    optimum spends few evaluations; a layout stops when no step of at least ``min_step_m`` improves
-    its objective. Each round evaluates one trial point of every layout still going (a first trial or
-    a halving), so a round costs one evaluation however the layouts' line searches differ.
+    The trial length starts at twice the last accepted one (capped); a layout stops when no step of at
+    least ``min_step_m`` [m] improves its objective. A round evaluates one trial point of every layout
+    still going (a first trial or a halving), one evaluation however the layouts' line searches differ.
     """
 
     max_step_m: float = 10.0

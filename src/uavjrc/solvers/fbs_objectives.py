@@ -32,14 +32,11 @@ def _registered(name: str) -> str:
 FbsObjectiveName = Annotated[str, AfterValidator(_registered)]
 #: Soft-min temperature of ``max_min_rate`` (per unit of rate margin r_m / R_min).
 SOFTMIN_TEMPERATURE = 4.0
-#: Weight of the C1 barrier of ``sensing`` relative to the (normalised) radar objective;
-#: the barrier costs at most about this share of the objective (the log-barrier duality gap).
+#: Weight of ``sensing``'s C1 barrier relative to the normalised radar objective (about the share it costs).
 BARRIER_WEIGHT = 1e-3
-#: Below this radar slack eta_m / eta_min - 1 the log barrier continues as its quadratic
-#: Taylor expansion, so an infeasible UAV is pulled in smoothly instead of giving log(<0).
+#: Below this radar slack eta_m / eta_min - 1 the log barrier goes on as its quadratic Taylor form (no log(<0)).
 BARRIER_KNEE = 1e-6
-#: ``fbs_tol`` is in bit/s/m for P2 (R_t is about 1e6 bit/s); the dimensionless objectives use
-#: ``fbs_tol`` times this, the same relative precision.
+#: Factor of ``fbs_tol`` for the dimensionless objectives: its relative precision on R_t (about 1e6 bit/s).
 DIMENSIONLESS_TOL = 1e-6
 
 
@@ -103,11 +100,8 @@ class MaxMinRate(SumRate):
 
 
 def common_power_w(m: int, params: Params) -> float:
-    """P* = Psi N / (1 - (M - 1) Psi) [W]: the equal received power that gives every UAV R_min.
-
-    When (M - 1) Psi >= 1 no such power exists; the noise-limited Psi N is returned
-    (only the shape of ``least_power`` matters then).
-    """
+    """P* = Psi N / (1 - (M - 1) Psi) [W]: the equal received power that gives every UAV R_min (if
+    (M - 1) Psi >= 1 none does: the noise-limited Psi N, only the shape of ``least_power`` matters then)."""
     psi, noise = params.sinr_min, params.comm_noise_w
     room = 1.0 - (m - 1) * psi
     return psi * noise / room if room > 0 else psi * noise

@@ -52,10 +52,8 @@ def match_targets(scenario: Scenario, start: Any) -> NDArray[np.intp] | None:
 def _place_new(target: Array, taken: Array, params: Any) -> Array:
     """A start for a new target's UAV at least d_g from every position in ``taken`` (K, 3) [m].
 
-    Tries the cold start (x, y, d_g), then the layers above it (d_g apart,
-    within H_max - d_h), then points d_g to 2 d_g aside on each layer; the
-    first clear one wins. Without a clear one the cold start is returned
-    (the solver then reports the breach of C3).
+    The first clear one of the cold start (x, y, d_g), the layers above it (d_g apart, within H_max - d_h)
+    and points d_g to 2 d_g aside on each layer; else the cold start (the solver reports the breach of C3).
     """
     d_g, ceiling = params.d_g_m, params.h_max_m - params.d_h_m
     heights = np.arange(d_g, ceiling + 1e-9, d_g) if ceiling >= d_g else np.array([d_g])
