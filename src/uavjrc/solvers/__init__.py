@@ -110,10 +110,7 @@ def method_label(method: str) -> str:
 
 
 def method_style(method: str, index: int = 0) -> dict[str, Any]:
-    """Colour, marker, label (and line style) of ``method`` in every figure.
-
-    A method without a registered ``style`` gets spare colour number ``index`` and a diamond.
-    """
+    """Colour, marker, label and line style of ``method`` in figures (no ``style``: spare colour ``index``, diamond)."""
     _load_builtins()
     style = getattr(_REGISTRY.get(method), "style", None) or Style(_SPARE_COLOURS[index % len(_SPARE_COLOURS)], "D")
     return {"color": style.color, "marker": style.marker, "linestyle": style.linestyle, "label": method_label(method)}
@@ -188,8 +185,7 @@ def _placed(result: SolveResult, scenario: Scenario) -> SolveResult:
     return result
 
 
-#: Across a changed target set, the cold answer replaces the warm one only when it is better
-#: by more than this [dB]: an operation prefers stations that stay where they are.
+#: The cold answer replaces the warm one only when better by more than this [dB]: stations had better stay put.
 WARM_SLACK_DB = 0.1
 
 

@@ -252,8 +252,7 @@ class _LineSearch:
         self.point, self.value, self.grad, self.trial_m = (
             x if len(rows) == n else x[rows] for x in (state.point, state.value, state.grad, state.trial_m)
         )
-        # Steps taken: ``steps + offset``, the steps every row took counted once in ``offset``;
-        # ``most`` >= max(steps).
+        # Steps taken: ``steps + offset`` (the steps every row took counted once in ``offset``); most >= max(steps).
         self.steps, self.offset, self.most = np.zeros(len(rows), dtype=np.intp), 0, 0
         self.begin(slice(None), grad_norm, max_step_m)
 

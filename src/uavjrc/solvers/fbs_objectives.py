@@ -211,7 +211,7 @@ OBJECTIVES: dict[str, tuple[Factory, Callable[[Params], float]]] = {
 
 
 #: The objectives whose factories also take a batched :class:`FbsView`; solves run any other layout by layout.
-BATCHED: set[str] = {"sum_rate", "max_min_rate", "least_power", "sensing"}
+BATCHED: set[str] = set(OBJECTIVES)
 
 
 def batch_capable(objective: str, channel: ChannelModel) -> bool:

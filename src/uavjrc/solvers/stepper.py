@@ -55,8 +55,7 @@ class Batch(Protocol):
 class Lockstep:
     """:class:`Stepped` solvers (one per layout, the same method and sizes) advanced as one :class:`Batch`.
 
-    ``rows`` maps the batch's rows to the solvers still running; each iteration's history is kept as
-    (rows, fields) until :meth:`sync` hands it to the solvers' :class:`~uavjrc.scenario.result.History`.
+    ``rows`` maps the batch's rows to the solvers still running; the history is kept until :meth:`sync`.
     """
 
     def __init__(self, solvers: Sequence[Stepped]):

@@ -78,8 +78,7 @@ def adapt_warm_start(scenario: Scenario, start: Any) -> Any:
     match = match_targets(scenario, start)
     if match is None:
         return start
-    earlier = _earlier_targets(start)
-    if len(earlier) == scenario.n_targets and np.array_equal(match, np.arange(scenario.n_targets)):
+    if len(_earlier_targets(start)) == scenario.n_targets and np.array_equal(match, np.arange(scenario.n_targets)):
         return start
     uavs_then, gamma_then = np.asarray(start.uavs, dtype=float), np.asarray(start.gamma, dtype=float)
     shared = match >= 0
