@@ -239,11 +239,8 @@ def register_objective(
 def make_objective(
     name: str, view: FbsView, params: Params, channel: ChannelModel, tol: float
 ) -> tuple[FbsObjective, float]:
-    """The objective registered as ``name`` for ``view``, and ``tol`` [bit/s/m] in its gradient unit.
-
-    A batched ``view`` of an objective not registered ``batched`` holds one layout (solves run such
-    objectives layout by layout, :func:`batch_capable`): its objective is a batch of one.
-    """
+    """The objective registered as ``name`` for ``view``, and ``tol`` [bit/s/m] in its gradient unit (a batch of
+    one for an objective not registered ``batched``, whose batched ``view`` holds one layout: :func:`batch_capable`)."""
     factory, tol_factor = OBJECTIVES[_registered(name)]
     if view.fbs.ndim == 2 and name not in BATCHED:
         view = FbsView(*(np.asarray(getattr(view, f.name))[0] for f in fields(view)))
