@@ -109,10 +109,8 @@ class SumRate(LayoutRows):
 
     Parameters
     ----------
-    uavs : ndarray (..., M, 3)
-        UAV positions [m]; a leading axis (L,) makes it a batch of layouts.
-    gamma : ndarray (..., M)
-        Power split factors.
+    uavs, gamma : ndarray (..., M, 3), (..., M)
+        UAV positions [m] and power split factors; a leading axis (L,) makes it a batch of layouts.
     params : Params
     channel : ChannelModel
     """

@@ -91,8 +91,7 @@ class KeepBest:
 
 
 def weighted_snr(uavs: Any, params: Params) -> Any:
-    """The weighted radar SNR sum_m w_m eta_m of ``uavs`` (a :class:`~uavjrc.solvers.djrc_swarm.UavState`) that
-    DJRC+ keeps the best of: a float, or (L,) for a batch."""
+    """sum_m w_m eta_m of ``uavs`` (a :class:`~uavjrc.solvers.djrc_swarm.UavState`): a float, or (L,) for a batch."""
     snr = model.radar_snr(uavs.gamma, model.target_distance(uavs.position, uavs.target), uavs.rcs, params)
     return dot(uavs.weights(), snr)
 
