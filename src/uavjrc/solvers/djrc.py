@@ -187,25 +187,12 @@ def swarm_record(state: SwarmState, last: Totals) -> dict[str, Array]:
 
 def _stack(states: list[SwarmState]) -> SwarmState:
     """One-swarm start states of equally many UAVs as one batch."""
-    m = states[0].uavs.gamma.shape[-1]
-    uavs = UavState(
-        stacked([s.uavs.position for s in states]),
-        stacked([s.uavs.gamma for s in states]),
-        stacked([s.uavs.target for s in states]),
-        stacked([s.uavs.rcs for s in states]),
-        np.arange(len(states) * m).reshape(len(states), m),
-        stacked([s.uavs.weights() for s in states]),
-    )
-    zeros = np.zeros(len(states), dtype=np.intp)
-    return SwarmState(
-        uavs,
-        stacked([s.fbs for s in states]),
-        states[0].iteration,
-        zeros,
-        np.zeros((len(states), m), dtype=bool),
-        zeros,
-        np.array([s.fbs_trial_m for s in states], dtype=float),
-    )
+    n, m, u = len(states), states[0].uavs.gamma.shape[-1], [s.uavs for s in states]
+    columns = [stacked([getattr(x, name) for x in u]) for name in ("position", "gamma", "target", "rcs")]
+    uavs = UavState(*columns, np.arange(n * m).reshape(n, m), stacked([x.weights() for x in u]))
+    zeros, trial_m = np.zeros(n, dtype=np.intp), np.array([s.fbs_trial_m for s in states], dtype=float)
+    fbs = stacked([s.fbs for s in states])
+    return SwarmState(uavs, fbs, states[0].iteration, zeros, np.zeros((n, m), dtype=bool), zeros, trial_m)
 
 
 __all__ = ["DJRC", "DjrcBatch"]

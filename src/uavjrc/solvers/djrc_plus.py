@@ -1,11 +1,7 @@
 """DJRC+, a distributed planner that meets every UAV's rate wherever it can (docs/djrc_plus.md): the driver.
 
-DJRC's information model and machinery (start, neighbour sensing, the undo of
-simultaneous moves that end too close, the FBS ascent) with two decisions
-changed: each UAV's exact best response (:mod:`uavjrc.solvers.djrc_plus_response`)
-and a feasibility-seeking FBS (``fbs_objective="sensing"``) with a predicted
-start (:mod:`uavjrc.solvers.djrc_plus_start`). The answer is the best feasible
-iterate, audited as every answer is.
+DJRC's machinery with each UAV's exact best response (:mod:`~uavjrc.solvers.djrc_plus_response`) and a
+feasibility-seeking FBS with a predicted start (:mod:`~uavjrc.solvers.djrc_plus_start`).
 """
 
 from __future__ import annotations
@@ -34,11 +30,8 @@ from .stopping import KeepBest, layout_changes, out_of_iterations, plus_settled,
 
 
 def fbs_update(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> FbsOutcome:
-    """The FBS side of one DJRC+ iteration (:func:`~uavjrc.solvers.djrc_swarm.fbs_ascent`, one layout or a batch).
-
-    At iteration 0 the FBS does not move: the UAVs answer the start first (its view
-    of them is first-order right only once they sit at their best responses).
-    """
+    """The FBS side of one DJRC+ iteration (:func:`~uavjrc.solvers.djrc_swarm.fbs_ascent`); at iteration 0 the
+    FBS holds while the UAVs answer the start (docs/djrc_plus.md)."""
     held = options if state.iteration > 0 else options.model_copy(update={"fbs_steps": 0})
     return fbs_ascent(state.uavs, state.fbs, state.fbs_trial_m, params, channel, held)
 
@@ -55,11 +48,8 @@ class PlusIterate:
 
 
 def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusIterate:
-    """One DJRC+ iteration of a batch (arrays (L, M, ...)): FBS update, broadcast, simultaneous best responses.
-
-    The UAV side (:func:`~uavjrc.solvers.djrc_plus_response.respond`) sees the layouts' UAVs as the rows
-    of one swarm, sensing and undoing within each layout: each layout gets the bits it gets alone.
-    """
+    """One DJRC+ iteration of a batch (arrays (L, M, ...)): FBS update, broadcast, simultaneous best responses
+    (:func:`~uavjrc.solvers.djrc_plus_response.respond`, the layouts' UAVs as rows, sensing within each layout)."""
     u, (n, m) = state.uavs, state.uavs.gamma.shape
     ascent = fbs_update(state, params, channel, options)
     heard = measure(replace(state, fbs=ascent.fbs), params, channel)

@@ -46,12 +46,8 @@ class BestResponse:
 
 
 class ProximitySensor(KdTreeSensor):
-    """DJRC's neighbour sensing, plus where the nearest sensed neighbour is.
-
-    ``ids`` names the UAV at each of ``positions`` (default: its row). With
-    ``layout_size``, UAVs of independent layouts of that many UAVs, numbered
-    row-major, each sensing its own layout only (:func:`~uavjrc.core.system.layout_coordinates`).
-    """
+    """DJRC's neighbour sensing, plus where the nearest sensed neighbour is; ``ids`` names the UAV at each of
+    ``positions`` (default: its row), ``layout_size`` makes them independent layouts of that many UAVs."""
 
     def __init__(self, positions: Array, ids: Rows | None = None, layout_size: int | None = None):
         self._positions = positions
@@ -212,12 +208,8 @@ def best_response(
 
 
 def _clear_move(state: UavState, wanted: Array, sensor: ProximitySensor, params: Params, score: Scorer) -> Array:
-    """Where each UAV goes towards ``wanted`` [m] keeping d_g from every sensed neighbour's current position.
-
-    A blocked UAV takes the best free one, by ``score(points, rows)``, of: pushed
-    off its nearest neighbour (also slid round it), one or two d_g along or
-    across its way, half way, staying, or a concession (:func:`_concession_points`).
-    """
+    """Where each UAV goes towards ``wanted`` [m] keeping d_g from every sensed neighbour's current position;
+    a blocked UAV takes the best free alternative by ``score`` (docs/djrc_plus.md)."""
     d_g = params.d_g_m
     position = wanted.copy()
     blocked = np.any(wanted != state.position, axis=1)  # a UAV that stays is clear: C3 holds now
@@ -262,16 +254,9 @@ def _clear_move(state: UavState, wanted: Array, sensor: ProximitySensor, params:
 def _concession_points(
     here: Array, goal: Array, neighbour: Array, stay: Array, params: Params
 ) -> tuple[Rows, Array, Array]:
-    """The room blocked UAVs may make for the neighbour that blocks them: who, where (option-major), the floor.
-
-    A blocked UAV nearer than d_g / 2 to its wanted point ``goal`` (K, 3) [m]
-    that holds C1 where it is (radar SNR ``stay`` at ``here`` [m]) offers the
-    even split: the point d_g / 2 from ``goal`` away from its blocker at
-    ``neighbour`` [m], also turned by :data:`SLIDE_ANGLES`, at a radar SNR of
-    at least eta_min and at most :data:`CONCESSION_DB` below ``stay`` (the floor;
-    docs/djrc_plus.md, clustered layouts). Returns the indices (E,) into the K
-    UAVs of those that may give way, their points (5 E, 3) [m] and floors (E,).
-    """
+    """The room blocked UAVs (at ``here``, wanting ``goal``, blocked by ``neighbour``, (K, 3) [m]; radar SNR
+    ``stay`` (K,)) may make for their blocker (docs/djrc_plus.md, clustered layouts): the indices (E,) of
+    those that may give way, their points (5 E, 3) [m], option-major, and their SNR floors (E,)."""
     d_g = params.d_g_m
     giving = np.flatnonzero((_flat_norm(here - goal) < 0.5 * d_g * (1.0 - 1e-3)) & (stay >= params.snr_min))
     here, goal, neighbour = here[giving], goal[giving], neighbour[giving]
@@ -293,14 +278,8 @@ def _flat_norm(vectors: Array) -> Array:
 def _best_free(
     state: UavState, rows: Rows, groups: list[tuple[Array, Rows, Array]], sensor: Sensor, params: Params, score: Scorer
 ) -> list[tuple[Mask, Array]]:
-    """For each group of alternatives, each UAV's best free one above its floor: whether one exists, where [m].
-
-    A group ``(candidate, who, floor)`` holds alternatives (n E, 3) [m],
-    option-major, of the UAVs ``rows[who]`` (E,), NaN rows being none, and the
-    value (E,) an alternative must beat. The best is the highest ``score`` at
-    least d_g from every sensed neighbour, the first in option order among
-    equals. All groups are scored in one call and sensed in one query.
-    """
+    """For each group ``(candidate (n E, 3) [m] option-major, NaN rows none; who (E,); floor (E,))`` each UAV
+    ``rows[who]``'s highest-``score`` free alternative above its floor (first of equals): whether any, where [m]."""
     d_g = params.d_g_m
     owner = np.concatenate([np.tile(who, len(c) // max(len(who), 1)) for c, who, _ in groups])
     floor = np.concatenate([np.tile(f, len(c) // max(len(who), 1)) for c, who, f in groups])
@@ -357,12 +336,6 @@ def _scorer(u: UavState, fbs: Array, need_w: Array, params: Params, channel: Cha
     return score
 
 
-def _rows(u: UavState, rows: Rows) -> UavState:
-    """The UAVs ``rows`` only (their own rows of every array)."""
-    weight = None if u.weight is None else u.weight[rows]
-    return UavState(u.position[rows], u.gamma[rows], u.target[rows], u.rcs[rows], u.ids[rows], weight)
-
-
 def retry_response(
     mine: UavState, best: Array, around: Sensor, fbs: Array, need_w: Array, params: Params, channel: ChannelModel
 ) -> tuple[Array, Array, Mask]:
@@ -412,7 +385,7 @@ def respond(
         position = np.where(undo[:, None], u.position, position)
         rows = np.flatnonzero(undo)
         around = UnionSensor(sensor, swarm.sensor(position, u.ids, reply.moved & ~undo))
-        mine = replace(_rows(u, rows), position=position[rows])
+        mine = replace(u.rows(rows), position=position[rows])
         position[rows], gamma[rows], short[rows] = retry_response(
             mine, reply.target_position[rows], around, _of_rows(fbs, rows), reply.need_w[rows], params, channel
         )
@@ -421,7 +394,7 @@ def respond(
         rows = np.flatnonzero(undo)
         position[rows] = u.position[rows]
         gamma[rows], short[rows] = least_gamma(
-            position[rows], _of_rows(fbs, rows), reply.need_w[rows], _rows(u, rows), params, channel
+            position[rows], _of_rows(fbs, rows), reply.need_w[rows], u.rows(rows), params, channel
         )
     return position, gamma, short
 

@@ -144,15 +144,12 @@ def choose_start(state: UavState, fbs: Array, params: Params, channel: ChannelMo
     """
     channel = batch_channel(channel)
     if state.position.ndim == 2:
-        u = state
-        layouts = UavState(*(x[None] for x in (u.position, u.gamma, u.target, u.rcs, u.ids, u.weights())))
-        return choose_start(layouts, fbs[None], params, channel, options)[0]
+        return choose_start(state.rows(np.newaxis), fbs[None], params, channel, options)[0]
     floor = FbsBounds.for_uavs(state.position, params).lo[:, 2]
     candidates = fbs_candidates(state.target, fbs, options.fbs_starts)  # (L, C, 3): a fixed handful each
     candidates[..., 2] = floor[:, None]
     n_layouts, n_candidates = candidates.shape[:2]
-    u, each = state, np.repeat(np.arange(n_layouts), n_candidates)  # one problem per candidate
-    repeated = UavState(u.position[each], u.gamma[each], u.target[each], u.rcs[each], u.ids[each], u.weights()[each])
+    repeated = state.rows(np.repeat(np.arange(n_layouts), n_candidates))  # one problem per candidate
     starts = candidates.reshape(-1, 3)
     predicted = PredictedSensing(repeated, starts, params, channel)
     scores = predicted.value(starts).reshape(n_layouts, n_candidates)

@@ -1,11 +1,7 @@
 """DJRC's swarm: what each UAV knows and hears, its decision, and one iteration of Algorithm 1 (docs/djrc.md).
 
-:class:`UavState` is each UAV's own data, :class:`Broadcast` what the FBS
-sends to all, a :class:`NeighbourSensor` the sensing C3 needs; :func:`uav_step`
-decides row-wise from these only. :func:`swarm_step` is one iteration
-(:func:`observe`, :func:`decide`, :func:`apply`). Every array may lead with a
-layout axis (L, M, ...), a batch of L layouts of which nothing mixes two, so
-each layout gets, bit for bit, the iterations it gets alone.
+Every array may lead with a layout axis (L, M, ...): nothing mixes two layouts, so each gets, bit for
+bit, the iterations it gets alone.
 """
 
 from __future__ import annotations
@@ -74,6 +70,11 @@ class UavState:
         """The objective weights, uniform when none were given."""
         m = self.gamma.shape[-1]
         return np.full(self.gamma.shape, 1.0 / m) if self.weight is None else self.weight
+
+    def rows(self, index: Any) -> UavState:
+        """The UAVs ``index`` (any numpy index of the UAV axes), ids and weights kept."""
+        fields = (self.position, self.gamma, self.target, self.rcs, self.ids, self.weights())
+        return UavState(*(x[index] for x in fields))
 
     def take(self, rows: int | NDArray[np.intp]) -> UavState:
         """Layouts ``rows`` of a batch (an int: that layout as one swarm), their UAVs renumbered row-major from 0."""
@@ -206,15 +207,8 @@ def uav_step(
     channel: ChannelModel,
     config: StepConfig,
 ) -> Decision:
-    """Every UAV decides its action from its own state and the broadcast (docs/reference.md §3.2-3.5).
-
-    Only UAVs below R_min act. Each scores a1 (gamma += Delta_gamma) and a2
-    (move Delta_r towards the FBS) with reward (19), computing its would-be
-    rate with the other UAVs' received power as broadcast. An action is
-    unavailable when it cannot be taken (gamma = 1; a move that would leave
-    the area, end closer than d_g to another UAV, or not move at all) or when
-    it would break the UAV's radar-range constraint C1. Ties go to a1.
-    """
+    """Every UAV below R_min scores a1 and a2 by reward (19) from its own state and the broadcast, and takes
+    the better available one, ties to a1 (docs/reference.md §3.2-3.5; availability: docs/djrc.md)."""
     unit_power = params.full_power_received_w
     fbs = broadcast.fbs
     ground = _ground(state.target)
@@ -263,14 +257,8 @@ def uav_step(
 
 
 def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArray[np.bool_]:
-    """Movers whose simultaneous moves must be undone to keep C3.
-
-    Each mover checked its destination against every UAV's *current* position,
-    so a breach is between two destinations; of each such pair the larger index
-    goes back to its old position, d_g from every destination and current
-    position, so one pass restores C3. For a batch (movers (L, M), destinations
-    (L, M, 3)) only pairs within a layout count.
-    """
+    """Movers whose simultaneous moves must be undone to keep C3: of each pair of destinations ``new`` [m]
+    closer than ``d_g`` [m] the larger index goes back (one pass restores C3, docs/djrc.md); within layouts."""
     index = np.flatnonzero(movers)
     undo = np.zeros(movers.shape, dtype=bool)
     if len(index) < 2:

@@ -1,9 +1,7 @@
 """FROC, Fixed Radar Optimised Communications: the comms-first baseline (docs/baselines.md, docs/reference.md §4).
 
-Every UAV keeps the fixed power split ``gamma_fixed`` and sits on its path
-towards the FBS (:mod:`uavjrc.solvers.path`) as far along as its radar still
-reaches its target (d_mn = R_m), or at the path end below the FBS
-(``info["capped_uavs"]``); the C3 repair yields towards the start.
+Each UAV, at ``gamma_fixed``, sits as far along its path towards the FBS as its radar reaches its target
+(d_mn = R_m), or at the path end; the C3 repair yields towards the start.
 """
 
 from __future__ import annotations
@@ -47,11 +45,8 @@ class FROC(PathBaseline):
 
     @classmethod
     def estimate_bytes(cls, scenario: Scenario, options: FrocOptions) -> int:
-        """Peak memory [bytes]: O(M) state, the history, and the UAV pairs of the first C3 repair round.
-
-        The pairs (O(M^2) where many UAVs meet below the FBS) are bounded by all
-        M (M - 1) / 2 where that fits in the memory limit, else counted on the first placement.
-        """
+        """Peak memory [bytes]: O(M) state, the history, and the UAV pairs of the first C3 repair round
+        (all M (M - 1) / 2 where that fits in the memory limit, else counted on the first placement)."""
         need = super().estimate_bytes(scenario, options)
         if options.separate:
             m = scenario.n_targets

@@ -1,12 +1,7 @@
 """ORFC, Optimised Radar Fixed Communications: the radar-first baseline (docs/baselines.md, docs/reference.md §4).
 
-Every UAV keeps the fixed power split ``gamma_fixed`` and sits on its path
-towards the FBS (:mod:`uavjrc.solvers.path`) at the point closest to its
-target where its rate reaches R_min (``info["moved_uavs"]``), found for all
-UAVs at once; the interference couples them, so the placement is swept
-simultaneously (Jacobi) to its fixed point. A UAV that misses R_min even at
-its path end stays there (``info["unreachable_uavs"]``); the C3 repair yields
-towards the FBS.
+Each UAV, at ``gamma_fixed``, sits at the first point of its path towards the FBS where its rate reaches
+R_min, swept simultaneously (Jacobi) to a fixed point; the C3 repair yields towards the FBS.
 """
 
 from __future__ import annotations
@@ -59,15 +54,10 @@ class ORFC(PathBaseline):
         ("yielded_uavs", "move past R_min to keep d_g from another UAV"),
         ("unreachable_uavs", "cannot reach R_min even at the end of the path below the FBS"),
     )
-    # The memory estimate is the iterative solvers': each C3 repair round counts its pairs before listing them.
 
     def place_layouts(self, rows: Layouts) -> list[Placement]:
-        """Jacobi sweeps of the rate point from s = 0 to their fixed point, each layout to its own.
-
-        A layout whose path parameters settle leaves the sweeps, so each layout
-        gets the sweeps, and the bits, it would get alone. Every sweep can only
-        raise the interference, so the required s only grows.
-        """
+        """Jacobi sweeps of the rate point from s = 0 to each layout's own fixed point (a settled layout leaves,
+        so each gets the bits it gets alone; the interference only grows, and so does the required s)."""
         p, m = self.params, rows.m
         path = FbsPath.towards(rows.start, rows.fbs, p)
         unit = model.received_power(rows.gamma, 1.0, p)  # received power per unit channel gain [W]
@@ -160,12 +150,8 @@ class RatePath:
         return self.unit * self.channel.gain(self.path.points(s) - self.path.fbs, self.params)
 
     def smallest(self, need: Array) -> tuple[Array, NDArray[np.bool_]]:
-        """Smallest path parameter where each UAV's received power reaches ``need`` (M,) [W], and who cannot.
-
-        The received power grows along the path: 0 where the start meets
-        ``need``, 1 (and unreachable) where the end misses it, else the feasible
-        end of a bisection bracket of width :data:`S_TOL` (or the closed form).
-        """
+        """Smallest path parameter where each UAV's received power reaches ``need`` (M,) [W] (1 and unreachable
+        where the path end misses it): the closed form or a bisection to :data:`S_TOL`, the power growing along s."""
         ok_start, ok_end = self.at_start >= need, self.at_end >= need
         rows = np.flatnonzero(~ok_start & ok_end)
         s = np.where(ok_start, 0.0, 1.0)
