@@ -166,10 +166,8 @@ class IpoptNlp:
         self._lock = threading.Lock()
 
     def parameters(self, problem: ReducedProblem, x0: Array) -> Array:
-        """The objective scale for a start at ``x0``, then :func:`layout_constants` of ``problem``.
-
-        The scale makes the objective start at -1, or is 1 / (sum w A / d_g^4) where sum w eta <= 0 at x0.
-        """
+        """The objective scale for a start at ``x0`` (the objective starts at -1, or 1 / (sum w A / d_g^4) where
+        sum w eta <= 0 there), then :func:`layout_constants` of ``problem``."""
         consts = layout_constants(problem)
         total = float(self.total(x0, np.concatenate([[1.0], consts])))
         s_ref = float(problem.weights @ problem.radar_a) / problem.params.d_g_m**4
@@ -226,10 +224,8 @@ class IpoptPolisher:
         self.base = neighbour_pairs(problem.ground, neighbour_radius_m)
 
     def polish(self, x0: Array) -> tuple[Array, dict[str, Any]]:
-        """Solve from ``x0``, adding the broken pairs and solving again; the answer and its report.
-
-        A re-solve starts warm (:data:`WARM_OPTIONS`) from the last answer and multipliers, the new rows' at 0.
-        """
+        """Solve from ``x0``, adding the broken pairs and solving again warm (:data:`WARM_OPTIONS`): the answer
+        and its report."""
         pr = self.problem
         pairs = _union(self.base, self.learned)
         x, iterations, rounds, added, lam = x0, 0, 0, 0, None
@@ -250,10 +246,7 @@ class IpoptPolisher:
 
 
 def _expand_rows(lam_g: Array, m: int, old: Pairs, new: Pairs) -> Array:
-    """Row multipliers for C3 pairs ``new`` (a superset of ``old``): old rows keep theirs, new rows get 0.
-
-    Rows are C1 (M), the FBS margin (M), then one C3 row per pair in the order of the pair list.
-    """
+    """Row multipliers (C1 (M), FBS margin (M), C3 per pair) for pairs ``new`` (those of ``old`` and more)."""
     out = np.zeros(2 * m + len(new))
     out[: 2 * m] = lam_g[: 2 * m]
     out[2 * m + np.searchsorted(new[:, 0] * m + new[:, 1], old[:, 0] * m + old[:, 1])] = lam_g[2 * m :]

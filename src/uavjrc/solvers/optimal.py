@@ -122,10 +122,9 @@ def procedure_note(options: OptimalOptions | None = None) -> str:
     return (
         f"The optimum is the best audited feasible candidate of a multi-start local NLP solver: {engine} on the "
         f"{o.formulation} formulation{limit}. Starts: the answers of {seeds} (each also a candidate as it is, so "
-        "the optimum is never below a "
-        f"feasible heuristic answer), {o.hub_starts} hub starts (the FBS above one of the most central targets) "
-        f"and {o.starts} seeded random starts; {rule}. It is a local method, so a gap is a lower bound on the "
-        "distance to the global optimum (docs/optimal.md)."
+        f"the optimum is never below a feasible heuristic answer), {o.hub_starts} hub starts (the FBS above one "
+        f"of the most central targets) and {o.starts} seeded random starts; {rule}. It is a local method, so a "
+        "gap is a lower bound on the distance to the global optimum (docs/optimal.md)."
     )
 
 
@@ -227,12 +226,9 @@ def infeasibility_certificate(problem: ReducedProblem) -> str | None:
 
 @dataclass
 class StopRule:
-    """When the multi-start stops polishing: a patience, the starts polished in any case, a hopeless count.
-
-    It stops once ``patience`` (> 0) starts in a row have not raised the best feasible objective by
-    more than :data:`IMPROVE_RTOL` relative and at least ``always`` starts are done, or once
-    ``infeasible_patience`` (> 0) starts gave no feasible candidate. It counts starts, never time.
-    """
+    """When the multi-start stops (counting starts, never time): ``patience`` (> 0) starts in a row without a
+    better best feasible objective (:data:`IMPROVE_RTOL`) once ``always`` are done, or ``infeasible_patience``
+    (> 0) starts without a feasible candidate."""
 
     patience: int
     always: int = 0
@@ -281,11 +277,8 @@ class Optimal(LifecycleSolver):
 
     @classmethod
     def estimate_bytes(cls, scenario: Scenario, options: OptimalOptions) -> int:
-        """Peak memory [bytes] of SLSQP and its dense Jacobians, the hub ranking and the seed methods.
-
-        SLSQP's workspace for n variables and r rows (the C3 rows watched at the start) is
-        n(n+1)/2 + 3 r n + 8 n^2 + O(n + r) floats; this bounds IPOPT's need too.
-        """
+        """Peak memory [bytes] of SLSQP's workspace (n(n+1)/2 + 3 r n + 8 n^2 + O(n + r) floats for n variables
+        and r rows; it bounds IPOPT's too), the hub ranking and the seed methods."""
         p, m = scenario.params, scenario.n_targets
         n = (3 if options.formulation == "reduced" else 4) * m + 3
         pairs = m * (m - 1) // 2
@@ -342,10 +335,8 @@ class Optimal(LifecycleSolver):
         return self.options.nlp_solver == "ipopt" and self.scenario.n_targets >= LARGE_M
 
     def polish(self, start: Start, problem: Problem | None = None) -> tuple[Start, dict[str, Any]]:
-        """Polish ``start`` on ``problem`` (the tightened P by default); the answer and the NLP's report.
-
-        IPOPT (with lazy C3 rows) serves the reduced formulation only; the full one runs SLSQP.
-        """
+        """Polish ``start`` on ``problem`` (the tightened P by default; the full form always by SLSQP): the answer
+        and the NLP's report."""
         pr = problem or self.problem
         polisher = self._polishers.get(id(pr))
         if polisher is None:

@@ -1,9 +1,5 @@
-"""The driver shared by the FROC and ORFC baselines: UAV placement on the paths towards the FBS, and P2.
-
-Placement and the FBS update alternate to a fixed point, every layout of a
-batch at once (:class:`PathBatch`, :mod:`uavjrc.solvers.stepper`); the paths
-are :mod:`uavjrc.solvers.path_geometry`'s (docs/baselines.md).
-"""
+"""The driver shared by FROC and ORFC: UAV placement on the paths towards the FBS and P2, alternated to a
+fixed point for every layout of a batch at once (docs/baselines.md)."""
 
 from __future__ import annotations
 
@@ -31,12 +27,8 @@ from .stepper import Stepped, stacked
 
 @dataclass
 class FbsDamping:
-    """Damping of the FBS update against oscillations of the placement/P2 alternation (docs/baselines.md).
-
-    The FBS moves ``factor`` times P2's proposed step; ``factor`` starts at 1
-    and halves whenever the step points backwards (negative dot product with
-    the previous one) while being at least ``persist`` times as long.
-    """
+    """Damping of the FBS update (docs/baselines.md): the FBS moves ``factor`` times P2's step, halved whenever
+    a step reverses the last one while at least ``persist`` times as long."""
 
     factor: float = 1.0
     reversals: int = 0
@@ -70,12 +62,8 @@ class PathOptions(FbsOptions):
 
 @dataclass(frozen=True)
 class Placement:
-    """One layout's UAV placement for a fixed FBS.
-
-    ``s`` (M,) are the path parameters, ``positions`` (M, 3) [m] the UAV
-    positions, ``converged`` whether the placement reached its own fixed
-    point, ``masks`` (M,) the UAVs the solver reports (e.g. ``capped_uavs``).
-    """
+    """One layout's UAV placement for a fixed FBS: path parameters ``s`` (M,), ``positions`` (M, 3) [m], whether
+    it reached its own fixed point, and ``masks`` (M,) of the UAVs the solver reports (e.g. ``capped_uavs``)."""
 
     s: Array
     positions: Array
@@ -142,15 +130,9 @@ class Layouts:
 
 
 class PathBaseline(Stepped):
-    """Driver shared by FROC and ORFC: alternate UAV placement on the paths and P2 (docs/baselines.md, "Loop").
-
-    Subclasses set ``name`` and ``Options`` and implement :meth:`place_layouts`.
-    From the start layout and the FBS by eq. (15) (or the ``warm_start``'s FBS;
-    the paths always start at the start layout), each iteration moves the FBS
-    by P2, damped (:class:`FbsDamping`), and places every UAV on its path to it,
-    until an update moves the FBS less than ``fbs_move_tol_m``. The answer is
-    the last placement; ``info["fbs_damping"]`` is the final damping factor.
-    """
+    """Driver shared by FROC and ORFC: alternate P2 (damped, :class:`FbsDamping`) and UAV placement on the paths
+    until the FBS moves less than ``fbs_move_tol_m`` (docs/baselines.md, "Loop"); subclasses implement
+    :meth:`place_layouts`."""
 
     name = "path"
     Options: type[PathOptions] = PathOptions

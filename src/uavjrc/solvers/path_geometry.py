@@ -28,10 +28,8 @@ from ..core.system import close_pairs, separation_limit
 
 @dataclass(frozen=True)
 class FbsPath:
-    """The straight, height-capped paths of UAVs towards the FBS; row m is one UAV.
-
-    The rows may belong to several layouts (a batch); everything is row-wise,
-    so a row gets the same bits whatever else is in the batch.
+    """The straight, height-capped paths of UAVs towards the FBS; row m is one UAV (row-wise: a batch's rows
+    may belong to several layouts).
 
     Attributes
     ----------
@@ -90,12 +88,8 @@ class FbsPath:
         return _capped(self.start + s[:, None] * self.segment_direction[0], self.cap)
 
     def exit_sphere(self, centres: Array, radius: Array) -> Array:
-        """Path parameter where each path leaves the sphere of ``radius`` (M,) [m] around ``centres`` (M, 3).
-
-        The larger root of ``|q(s) - c|^2 = r^2`` on the rising segment if it
-        lies before the knee, else on the level one; 0 where the start is
-        outside already, ``inf`` where the extended path never leaves (the caller clips).
-        """
+        """Path parameter where each path leaves the sphere of ``radius`` (M,) [m] around ``centres`` (M, 3) [m]:
+        0 where the start is outside, ``inf`` where the extended path never leaves (the caller clips)."""
         _, rise_out, _, level_out = self.interval(self.ball(centres), radius)
         s = np.where(rise_out <= self.knee, rise_out, level_out)
         outside = model.row_norm(self.start - centres) > radius
@@ -106,12 +100,8 @@ class FbsPath:
         return Ball.of(self.segment_start - centres, self.segment_direction)
 
     def interval(self, ball: Ball, radius: float | Array) -> tuple[Array, Array, Array, Array]:
-        """Where each path runs inside the ball of ``radius`` [m] (coefficients ``ball`` of :meth:`ball`).
-
-        The entry and exit parameters of the rising and of the level segment's
-        line, ``(rise_in, rise_out, level_in, level_out)``, not clipped to the
-        segments (``nan`` where a line misses the ball).
-        """
+        """``(rise_in, rise_out, level_in, level_out)``: where the rising and the level segment's lines enter and
+        leave the ball of ``radius`` [m] (``ball`` of :meth:`ball`), unclipped, ``nan`` where a line misses it."""
         lo, hi = _quadratic_roots(ball.a, ball.b, ball.offset_sq, radius)  # rising and level segment at once
         return lo[0], hi[0], self.knee + lo[1], self.knee + hi[1]
 
@@ -159,11 +149,8 @@ class Ball:
 
 
 def _quadratic_roots(a: Array, b: Array, offset_sq: Array, radius: float | Array) -> tuple[Array, Array]:
-    """Both roots (smaller, larger) of ``a s^2 + b s + offset_sq = radius^2``, elementwise.
-
-    ``(-inf, inf)`` where ``a = 0`` (a path of no length) and the point is
-    inside, ``nan`` where there is no real root.
-    """
+    """Both roots (smaller, larger) of ``a s^2 + b s + offset_sq = radius^2``, elementwise; ``(-inf, inf)`` where
+    ``a = 0`` and the point is inside, ``nan`` where there is no real root."""
     c = offset_sq - np.asarray(radius) ** 2
     disc = b * b - 4.0 * a * c
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -202,12 +189,7 @@ def separate(
     advice: str = "set separate=false",
     layouts: int = 1,
 ) -> Separation:
-    """Restore C3 by letting UAVs yield along their own paths (docs/baselines.md, option ``separate``).
-
-    Each round (at most 4 M + 10) settles every pair closer than ``d_g`` by
-    moving the UAV of larger index (or the other, if it has no path left that
-    way) just far enough along its path; the path parameters only move one
-    way, so the rounds end.
+    """Restore C3 by letting UAVs yield along their own paths, at most 4 M + 10 rounds (docs/baselines.md).
 
     Parameters
     ----------
@@ -270,12 +252,8 @@ DIRECT_PAIRS_CHUNK = 2**20
 def _layout_pairs(
     q: Array, m: int, layouts: NDArray[np.intp], d_g: float, counted: bool, method: str, advice: str
 ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """Row pairs (i, j), i < j, closer than ``d_g`` [m] (C3) within each of ``layouts`` (blocks of ``m`` rows of ``q``).
-
-    With ``counted``, each layout's memory need is checked first. Up to
-    :data:`DIRECT_PAIRS_MAX` UAVs every pair is compared directly (the pairs of
-    :func:`~uavjrc.core.system.close_pairs`, its distance filter), beyond that one k-d tree per layout.
-    """
+    """Row pairs (i, j), i < j, closer than ``d_g`` [m] within each of ``layouts`` (blocks of ``m`` rows of ``q``),
+    memory checked first with ``counted``: all pairs compared up to :data:`DIRECT_PAIRS_MAX` UAVs, else k-d trees."""
     if len(layouts) == 0:
         return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp)
     if counted:
