@@ -170,19 +170,14 @@ class DjrcBatch:
         return DjrcBatch(state, totals(state, lead.params, lead.batch_channel), lead)
 
     def record(self) -> dict[str, Array]:
-        return swarm_record(self.state, self.last)
+        state_fields = {"uavs": self.state.uavs.position, "gamma": self.state.uavs.gamma, "fbs": self.state.fbs}
+        return {name: getattr(self.last, name) for name in TOTALS_FIELDS} | state_fields
 
     def take(self, rows: NDArray[np.intp]) -> DjrcBatch:
         return DjrcBatch(self.state.take(rows), self.last.take(rows), self.lead)
 
     def hand_back(self, row: int, solver: DJRC) -> None:
         solver.state, solver._last = self.state.layout(row), self.last.layout(row)
-
-
-def swarm_record(state: SwarmState, last: Totals) -> dict[str, Array]:
-    """A swarm batch's history fields of one iteration (:meth:`~uavjrc.solvers.stepper.Batch.record`)."""
-    state_fields = {"uavs": state.uavs.position, "gamma": state.uavs.gamma, "fbs": state.fbs}
-    return {name: getattr(last, name) for name in TOTALS_FIELDS} | state_fields
 
 
 def _stack(states: list[SwarmState]) -> SwarmState:

@@ -20,7 +20,7 @@ from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
 from . import register
 from .common import Style
-from .djrc import DJRC, _stack, swarm_record
+from .djrc import DJRC, DjrcBatch, _stack
 from .djrc_plus_options import DjrcPlusOptions
 from .djrc_plus_response import Swarms, respond
 from .djrc_plus_start import choose_start, plus_start
@@ -73,13 +73,11 @@ def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options:
 
 
 @dataclass(frozen=True)
-class PlusBatch:
+class PlusBatch(DjrcBatch):
     """DJRC+'s running layouts as one :class:`~uavjrc.solvers.stepper.Batch`, with each layout's :class:`KeepBest`."""
 
-    state: SwarmState
-    last: Totals
-    keep: list[KeepBest]
     lead: DjrcPlus
+    keep: list[KeepBest]
     stop: NDArray[np.bool_]
 
     def ends(self, after: bool) -> NDArray[np.bool_]:
@@ -98,14 +96,11 @@ class PlusBatch:
             if last.feasible[k]:  # type: ignore[index]
                 keep.keep_value(state.iteration, float(value[k]), lambda k=k: state.layout(k))
             stop[k] = stop[k] or keep.stalled(state.iteration, int(last.n_satisfied[k]))  # type: ignore[index]
-        return PlusBatch(state, last, self.keep, lead, stop)
-
-    def record(self) -> dict[str, Array]:
-        return swarm_record(self.state, self.last)
+        return PlusBatch(state, last, lead, self.keep, stop)
 
     def take(self, rows: NDArray[np.intp]) -> PlusBatch:
         keep = [self.keep[k] for k in rows]
-        return PlusBatch(self.state.take(rows), self.last.take(rows), keep, self.lead, self.stop[rows])
+        return PlusBatch(self.state.take(rows), self.last.take(rows), self.lead, keep, self.stop[rows])
 
     def hand_back(self, row: int, solver: DjrcPlus) -> None:
         solver.state, solver._last, solver._rule = self.state.layout(row), self.last.layout(row), self.keep[row]
@@ -137,7 +132,7 @@ class DjrcPlus(DJRC):
         if lead.options.fbs_start != "centroid":
             state = replace(state, fbs=choose_start(state.uavs, state.fbs, lead.params, lead.channel, lead.options))
         last = Totals.stack([s._last for s in solvers])
-        return PlusBatch(state, last, [s._rule for s in solvers], lead, np.zeros(len(solvers), dtype=bool))
+        return PlusBatch(state, last, lead, [s._rule for s in solvers], np.zeros(len(solvers), dtype=bool))
 
     def conclude(self, after: bool) -> None:
         """Settled or stalled after an iteration (converged with the best feasible iterate, or infeasible); T_m."""
