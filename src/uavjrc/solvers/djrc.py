@@ -43,10 +43,7 @@ class DJRC(Stepped):
         self._started = 0.0
 
     def begin(self) -> None:
-        """Algorithm 1 lines 1-2: start positions, gamma = 0, FBS by eq. (15).
-
-        With ``warm_start`` the swarm starts from its positions, power splits and FBS instead.
-        """
+        """Algorithm 1 lines 1-2: start positions, gamma = 0, FBS by eq. (15) (or the ``warm_start``'s)."""
         self._started = time.perf_counter()
         p, sc = self.params, self.scenario
         if self.warm_start is not None:

@@ -111,11 +111,8 @@ class NeighbourSensor(Protocol):
 
 
 class KdTreeSensor:
-    """:class:`NeighbourSensor` of a whole swarm in one process: a k-d tree of its positions (M, 3) [m].
-
-    Positions (L, M, 3) are L swarms (a batch): owners are numbered row-major
-    over all of them and each point senses its owner's swarm only.
-    """
+    """:class:`NeighbourSensor` of a whole swarm in one process: a k-d tree of its positions (M, 3) [m]; of
+    (L, M, 3), L swarms, owners numbered row-major over all, each sensing its own swarm only."""
 
     def __init__(self, positions: Array):
         self._m = positions.shape[-2]
@@ -137,12 +134,8 @@ class KdTreeSensor:
 
 @dataclass(frozen=True)
 class Decision:
-    """Outcome of :func:`uavjrc.solvers.djrc_swarm.uav_step` for every UAV (rows as in :class:`UavState`).
-
-    ``action`` is HOLD (0), a1 (1) or a2 (2); ``stuck`` marks UAVs below
-    R_min with neither action available; ``rate_bps`` is the rate each UAV
-    computed for itself before acting.
-    """
+    """Outcome of :func:`uav_step` for every UAV: ``action`` HOLD (0), a1 (1) or a2 (2), ``stuck`` UAVs below R_min
+    with neither action available, ``rate_bps`` each UAV's own rate before acting [bit/s]."""
 
     action: NDArray[np.int8]
     gamma: Array
@@ -271,11 +264,8 @@ def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArr
 
 @dataclass(frozen=True)
 class SwarmState:
-    """Everything that changes between iterations (diffrax style: passed in, returned).
-
-    For a batch ``fbs`` is (L, 3), ``n_stuck``, ``n_acted`` and ``fbs_trial_m``
-    are (L,) and ``stuck`` the (L, M) mask of stuck UAVs; ``iteration`` is shared.
-    """
+    """Everything that changes between iterations (passed in, returned); for a batch ``fbs`` is (L, 3),
+    ``n_stuck``, ``n_acted`` and ``fbs_trial_m`` [m] (L,), ``stuck`` an (L, M) mask; ``iteration`` is shared."""
 
     uavs: UavState
     fbs: Array
@@ -336,11 +326,8 @@ def decide(state: SwarmState, observation: Observation, system: System, config: 
 def fbs_ascent(
     uavs: UavState, fbs: Array, trial_m: Any, params: Params, channel: ChannelModel, options: FbsOptions
 ) -> FbsOutcome:
-    """DJRC's FBS update (P2, or the objective ``options.fbs_objective``) over the UAVs as they now are.
-
-    Used by the solver (``fbs`` (3,) or (L, 3)), the runtime's FBS and the
-    PettingZoo env; ``trial_m`` is the step rule's state [m] from the last call.
-    """
+    """DJRC's FBS update (P2, or ``options.fbs_objective``) from ``fbs`` (3,) or (L, 3) [m] over the UAVs as they
+    now are; ``trial_m`` is the step rule's state [m] from the last call (also the runtime's and the env's)."""
     view = FbsView(uavs.position, uavs.gamma, fbs, uavs.target, uavs.rcs, uavs.weights())
     return options.ascend(view, params, channel, trial_m, options.fbs_steps)
 

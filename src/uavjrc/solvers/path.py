@@ -233,10 +233,8 @@ class PathBaseline(Stepped):
     def _separate(
         self, path: FbsPath, s: Array, forward: bool, layouts: int
     ) -> tuple[Array, NDArray[np.bool_], NDArray[np.bool_]]:
-        """The C3 repair (:func:`~uavjrc.solvers.path_geometry.separate`) if option ``separate`` asks for it.
-
-        Returns the path parameters and the masks of the rows that yielded and of those left in a pair too close.
-        """
+        """The C3 repair (:func:`~uavjrc.solvers.path_geometry.separate`) if option ``separate`` asks for it: the
+        path parameters and the masks of the rows that yielded and of those left in a pair too close."""
         unseparated = np.zeros(len(s), dtype=bool)
         if not self.options.separate:
             return s, unseparated, unseparated.copy()
