@@ -42,10 +42,7 @@ class DJRC(Stepped):
         self.message = ""
 
     def begin(self) -> None:
-        """Algorithm 1 lines 1-2: start positions, gamma = 0, FBS by eq. (15).
-
-        With ``warm_start`` the swarm starts from its positions, power splits and FBS instead.
-        """
+        """Algorithm 1 lines 1-2: start positions, gamma = 0, FBS by eq. (15) (or the ``warm_start``'s)."""
         self._started = time.perf_counter()
         p, sc = self.params, self.scenario
         if self.warm_start is not None:
@@ -157,7 +154,8 @@ class DjrcBatch:
         return DjrcBatch(state, totals(state, lead.params, lead.batch_channel), lead)
 
     def record(self) -> dict[str, Array]:
-        return swarm_record(self.state, self.last)
+        state_fields = {"uavs": self.state.uavs.position, "gamma": self.state.uavs.gamma, "fbs": self.state.fbs}
+        return {name: getattr(self.last, name) for name in TOTALS_FIELDS} | state_fields
 
     def take(self, rows: NDArray[np.intp]) -> DjrcBatch:
         return DjrcBatch(self.state.take(rows), self.last.take(rows), self.lead)
@@ -166,33 +164,14 @@ class DjrcBatch:
         solver.state, solver._last = self.state.layout(row), self.last.layout(row)
 
 
-def swarm_record(state: SwarmState, last: Totals) -> dict[str, Array]:
-    """A swarm batch's history fields of one iteration (:meth:`~uavjrc.solvers.stepper.Batch.record`)."""
-    state_fields = {"uavs": state.uavs.position, "gamma": state.uavs.gamma, "fbs": state.fbs}
-    return {name: getattr(last, name) for name in TOTALS_FIELDS} | state_fields
-
-
 def _stack(states: list[SwarmState]) -> SwarmState:
     """One-swarm start states of equally many UAVs as one batch."""
-    m = states[0].uavs.gamma.shape[-1]
-    uavs = UavState(
-        stacked([s.uavs.position for s in states]),
-        stacked([s.uavs.gamma for s in states]),
-        stacked([s.uavs.target for s in states]),
-        stacked([s.uavs.rcs for s in states]),
-        np.arange(len(states) * m).reshape(len(states), m),
-        stacked([s.uavs.weights() for s in states]),
-    )
-    zeros = np.zeros(len(states), dtype=np.intp)
-    return SwarmState(
-        uavs,
-        stacked([s.fbs for s in states]),
-        states[0].iteration,
-        zeros,
-        np.zeros((len(states), m), dtype=bool),
-        zeros,
-        np.array([s.fbs_trial_m for s in states], dtype=float),
-    )
+    n, m, u = len(states), states[0].uavs.gamma.shape[-1], [s.uavs for s in states]
+    columns = [stacked([getattr(x, name) for x in u]) for name in ("position", "gamma", "target", "rcs")]
+    uavs = UavState(*columns, np.arange(n * m).reshape(n, m), stacked([x.weights() for x in u]))
+    zeros, trial_m = np.zeros(n, dtype=np.intp), np.array([s.fbs_trial_m for s in states], dtype=float)
+    fbs = stacked([s.fbs for s in states])
+    return SwarmState(uavs, fbs, states[0].iteration, zeros, np.zeros((n, m), dtype=bool), zeros, trial_m)
 
 
 __all__ = ["DJRC", "DjrcBatch"]

@@ -1,11 +1,7 @@
 """DJRC+, a distributed planner that meets every UAV's rate wherever it can (docs/djrc_plus.md): the driver.
 
-DJRC's information model and machinery (start, neighbour sensing, the undo of
-simultaneous moves that end too close, the FBS ascent) with two decisions
-changed: each UAV's exact best response (:mod:`uavjrc.solvers.djrc_plus_response`)
-and a feasibility-seeking FBS (``fbs_objective="sensing"``) with a predicted
-start (:mod:`uavjrc.solvers.djrc_plus_start`). The answer is the best feasible
-iterate, audited as every answer is.
+DJRC's machinery with each UAV's exact best response (:mod:`~uavjrc.solvers.djrc_plus_response`) and a
+feasibility-seeking FBS with a predicted start (:mod:`~uavjrc.solvers.djrc_plus_start`).
 """
 
 from __future__ import annotations
@@ -24,7 +20,7 @@ from ..scenario.result import SolveResult
 from ..scenario.scenario import Scenario
 from . import register
 from .common import Style
-from .djrc import DJRC, _stack, swarm_record
+from .djrc import DJRC, DjrcBatch, _stack
 from .djrc_plus_options import DjrcPlusOptions
 from .djrc_plus_response import Swarms, respond
 from .djrc_plus_start import choose_start, plus_start
@@ -34,11 +30,8 @@ from .stopping import KeepBest, layout_changes, out_of_iterations, plus_settled,
 
 
 def fbs_update(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> FbsOutcome:
-    """The FBS side of one DJRC+ iteration (:func:`~uavjrc.solvers.djrc_swarm.fbs_ascent`, one layout or a batch).
-
-    At iteration 0 the FBS does not move: the UAVs answer the start first (its view
-    of them is first-order right only once they sit at their best responses).
-    """
+    """The FBS side of one DJRC+ iteration (:func:`~uavjrc.solvers.djrc_swarm.fbs_ascent`); at iteration 0 the
+    FBS holds while the UAVs answer the start (docs/djrc_plus.md)."""
     held = options if state.iteration > 0 else options.model_copy(update={"fbs_steps": 0})
     return fbs_ascent(state.uavs, state.fbs, state.fbs_trial_m, params, channel, held)
 
@@ -55,11 +48,8 @@ class PlusIterate:
 
 
 def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options: DjrcPlusOptions) -> PlusIterate:
-    """One DJRC+ iteration of a batch (arrays (L, M, ...)): FBS update, broadcast, simultaneous best responses.
-
-    The UAV side (:func:`~uavjrc.solvers.djrc_plus_response.respond`) sees the layouts' UAVs as the rows
-    of one swarm, sensing and undoing within each layout: each layout gets the bits it gets alone.
-    """
+    """One DJRC+ iteration of a batch (arrays (L, M, ...)): FBS update, broadcast, simultaneous best responses
+    (:func:`~uavjrc.solvers.djrc_plus_response.respond`, the layouts' UAVs as rows, sensing within each layout)."""
     u, (n, m) = state.uavs, state.uavs.gamma.shape
     ascent = fbs_update(state, params, channel, options)
     heard = measure(replace(state, fbs=ascent.fbs), params, channel)
@@ -83,13 +73,11 @@ def plus_step(state: SwarmState, params: Params, channel: ChannelModel, options:
 
 
 @dataclass(frozen=True)
-class PlusBatch:
+class PlusBatch(DjrcBatch):
     """DJRC+'s running layouts as one :class:`~uavjrc.solvers.stepper.Batch`, with each layout's :class:`KeepBest`."""
 
-    state: SwarmState
-    last: Totals
-    keep: list[KeepBest]
     lead: DjrcPlus
+    keep: list[KeepBest]
     stop: NDArray[np.bool_]
 
     def ends(self, after: bool) -> NDArray[np.bool_]:
@@ -108,14 +96,11 @@ class PlusBatch:
             if last.feasible[k]:  # type: ignore[index]
                 keep.keep(state.iteration, float(value[k]), lambda k=k: state.layout(k))
             stop[k] = stop[k] or keep.stalled(state.iteration, int(last.n_satisfied[k]))  # type: ignore[index]
-        return PlusBatch(state, last, self.keep, lead, stop)
-
-    def record(self) -> dict[str, Array]:
-        return swarm_record(self.state, self.last)
+        return PlusBatch(state, last, lead, self.keep, stop)
 
     def take(self, rows: NDArray[np.intp]) -> PlusBatch:
         keep = [self.keep[k] for k in rows]
-        return PlusBatch(self.state.take(rows), self.last.take(rows), keep, self.lead, self.stop[rows])
+        return PlusBatch(self.state.take(rows), self.last.take(rows), self.lead, keep, self.stop[rows])
 
     def hand_back(self, row: int, solver: DjrcPlus) -> None:
         solver.state, solver._last, solver._rule = self.state.layout(row), self.last.layout(row), self.keep[row]
@@ -147,7 +132,7 @@ class DjrcPlus(DJRC):
         if lead.options.fbs_start != "centroid":
             state = replace(state, fbs=choose_start(state.uavs, state.fbs, lead.params, lead.channel, lead.options))
         last = Totals.stack([s._last for s in solvers])
-        return PlusBatch(state, last, [s._rule for s in solvers], lead, np.zeros(len(solvers), dtype=bool))
+        return PlusBatch(state, last, lead, [s._rule for s in solvers], np.zeros(len(solvers), dtype=bool))
 
     def conclude(self, after: bool) -> None:
         """Settled or stalled after an iteration (converged with the best feasible iterate, or infeasible); T_m."""

@@ -1,11 +1,7 @@
 """DJRC's swarm: what each UAV knows and hears, its decision, and one iteration of Algorithm 1 (docs/djrc.md).
 
-:class:`UavState` is each UAV's own data, :class:`Broadcast` what the FBS
-sends to all, a :class:`NeighbourSensor` the sensing C3 needs; :func:`uav_step`
-decides row-wise from these only. :func:`swarm_step` is one iteration
-(:func:`observe`, :func:`decide`, :func:`apply`). Every array may lead with a
-layout axis (L, M, ...), a batch of L layouts of which nothing mixes two, so
-each layout gets, bit for bit, the iterations it gets alone.
+Every array may lead with a layout axis (L, M, ...): nothing mixes two layouts, so each gets, bit for
+bit, the iterations it gets alone.
 """
 
 from __future__ import annotations
@@ -72,6 +68,11 @@ class UavState:
         m = self.gamma.shape[-1]
         return np.full(self.gamma.shape, 1.0 / m) if self.weight is None else self.weight
 
+    def rows(self, index: Any) -> UavState:
+        """The UAVs ``index`` (any numpy index of the UAV axes), ids and weights kept."""
+        fields = (self.position, self.gamma, self.target, self.rcs, self.ids, self.weights())
+        return UavState(*(x[index] for x in fields))
+
     def take(self, rows: int | NDArray[np.intp]) -> UavState:
         """Layouts ``rows`` of a batch (an int: that layout as one swarm), their UAVs renumbered row-major from 0."""
         gamma, weight = self.gamma[rows], None if self.weight is None else self.weight[rows]
@@ -107,11 +108,8 @@ class NeighbourSensor(Protocol):
 
 
 class KdTreeSensor:
-    """:class:`NeighbourSensor` of a whole swarm in one process: a k-d tree of its positions (M, 3) [m].
-
-    Positions (L, M, 3) are L swarms (a batch): owners are numbered row-major
-    over all of them and each point senses its owner's swarm only.
-    """
+    """:class:`NeighbourSensor` of a whole swarm in one process: a k-d tree of its positions (M, 3) [m]; of
+    (L, M, 3), L swarms, owners numbered row-major over all, each sensing its own swarm only."""
 
     def __init__(self, positions: Array):
         self._m = positions.shape[-2]
@@ -133,12 +131,8 @@ class KdTreeSensor:
 
 @dataclass(frozen=True)
 class Decision:
-    """Outcome of :func:`uavjrc.solvers.djrc_swarm.uav_step` for every UAV (rows as in :class:`UavState`).
-
-    ``action`` is HOLD (0), a1 (1) or a2 (2); ``stuck`` marks UAVs below
-    R_min with neither action available; ``rate_bps`` is the rate each UAV
-    computed for itself before acting.
-    """
+    """Outcome of :func:`uav_step` for every UAV: ``action`` HOLD (0), a1 (1) or a2 (2), ``stuck`` UAVs below R_min
+    with neither action available, ``rate_bps`` each UAV's own rate before acting [bit/s]."""
 
     action: NDArray[np.int8]
     gamma: Array
@@ -203,15 +197,8 @@ def uav_step(
     channel: ChannelModel,
     config: StepConfig,
 ) -> Decision:
-    """Every UAV decides its action from its own state and the broadcast (docs/reference.md §3.2-3.5).
-
-    Only UAVs below R_min act. Each scores a1 (gamma += Delta_gamma) and a2
-    (move Delta_r towards the FBS) with reward (19), computing its would-be
-    rate with the other UAVs' received power as broadcast. An action is
-    unavailable when it cannot be taken (gamma = 1; a move that would leave
-    the area, end closer than d_g to another UAV, or not move at all) or when
-    it would break the UAV's radar-range constraint C1. Ties go to a1.
-    """
+    """Every UAV below R_min scores a1 and a2 by reward (19) from its own state and the broadcast, and takes
+    the better available one, ties to a1 (docs/reference.md §3.2-3.5; availability: docs/djrc.md)."""
     unit_power = params.full_power_received_w
     fbs = broadcast.fbs
     ground = _ground(state.target)
@@ -260,14 +247,8 @@ def uav_step(
 
 
 def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArray[np.bool_]:
-    """Movers whose simultaneous moves must be undone to keep C3.
-
-    Each mover checked its destination against every UAV's *current* position,
-    so a breach is between two destinations; of each such pair the larger index
-    goes back to its old position, d_g from every destination and current
-    position, so one pass restores C3. For a batch (movers (L, M), destinations
-    (L, M, 3)) only pairs within a layout count.
-    """
+    """Movers whose simultaneous moves must be undone to keep C3: of each pair of destinations ``new`` [m]
+    closer than ``d_g`` [m] the larger index goes back (one pass restores C3, docs/djrc.md); within layouts."""
     index = np.flatnonzero(movers)
     undo = np.zeros(movers.shape, dtype=bool)
     if len(index) < 2:
@@ -280,11 +261,8 @@ def undo_close_moves(new: Array, movers: NDArray[np.bool_], d_g: float) -> NDArr
 
 @dataclass(frozen=True)
 class SwarmState:
-    """Everything that changes between iterations (diffrax style: passed in, returned).
-
-    For a batch ``fbs`` is (L, 3), ``n_stuck``, ``n_acted`` and ``fbs_trial_m``
-    are (L,) and ``stuck`` the (L, M) mask of stuck UAVs; ``iteration`` is shared.
-    """
+    """Everything that changes between iterations (passed in, returned); for a batch ``fbs`` is (L, 3),
+    ``n_stuck``, ``n_acted`` and ``fbs_trial_m`` [m] (L,), ``stuck`` an (L, M) mask; ``iteration`` is shared."""
 
     uavs: UavState
     fbs: Array
@@ -345,11 +323,8 @@ def decide(state: SwarmState, observation: Observation, system: System, config: 
 def fbs_ascent(
     uavs: UavState, fbs: Array, trial_m: Any, params: Params, channel: ChannelModel, options: FbsOptions
 ) -> FbsOutcome:
-    """DJRC's FBS update (P2, or the objective ``options.fbs_objective``) over the UAVs as they now are.
-
-    Used by the solver (``fbs`` (3,) or (L, 3)), the runtime's FBS and the
-    PettingZoo env; ``trial_m`` is the step rule's state [m] from the last call.
-    """
+    """DJRC's FBS update (P2, or ``options.fbs_objective``) from ``fbs`` (3,) or (L, 3) [m] over the UAVs as they
+    now are; ``trial_m`` is the step rule's state [m] from the last call (also the runtime's and the env's)."""
     view = FbsView(uavs.position, uavs.gamma, fbs, uavs.target, uavs.rcs, uavs.weights())
     return options.ascend(view, params, channel, trial_m, options.fbs_steps)
 
