@@ -196,6 +196,23 @@ def test_one_array_alias() -> None:
     assert not stale, f"these import the alias now, delete them from PENDING_ARRAY: {sorted(stale)}"
 
 
+#: Size limits of the layout (docs/architecture.md): a module is split by responsibility before it
+#: passes MODULE_MAX_LINES, and the solvers stay within SOLVERS_MAX_LINES (one copy of each idea).
+MODULE_MAX_LINES = 600
+SOLVERS_MAX_LINES = 5_200
+
+
+def _lines(path: Path) -> int:
+    return len(path.read_text(encoding="utf-8").splitlines())
+
+
+def test_no_module_over_the_size_limit() -> None:
+    sizes = {name: _lines(path) for name, path in modules(SRC).items()}
+    assert {n: k for n, k in sizes.items() if k > MODULE_MAX_LINES} == {}
+    solvers = sum(k for n, k in sizes.items() if n == "uavjrc.solvers" or n.startswith("uavjrc.solvers."))
+    assert 0 < solvers <= SOLVERS_MAX_LINES, f"solvers/ holds {solvers} lines"
+
+
 def test_the_checks_fail_on_a_planted_cycle_and_an_upward_import(tmp_path: Path) -> None:
     copy = tmp_path / "uavjrc"
     shutil.copytree(SRC, copy, ignore=shutil.ignore_patterns("__pycache__"))
